@@ -1,0 +1,216 @@
+"""Bi-osculating conics and the auto-epipolar measure (paper Sec. III).
+
+Overlay the desired and current images and back-project both onto one mirror: a pair of
+corresponding points (xd, xa) spans the plane psi with normal ``n = xd x xa``; its intersection
+with the mirror is the pair's *bi-osculating conic* (bi-conic). Stacking the normals gives
+``M = [xd_1 x xa_1, ..., xd_N x xa_N]^T`` (N, 3). When the two views differ by a pure
+translation, every plane contains the baseline, M has rank 2 and the bi-conics meet in the two
+epipoles; the paper measures this with ``xi = sigma_3^2 / sigma_2`` (eq. 5) of M's singular
+values and the common line l is the right singular vector of sigma_3.
+
+Which points enter M. The paper uses mirror points. Their norm changes about tenfold between the
+mirror's vertex and its rim, so features near the rim weigh more and xi carries units of
+metres squared that scale with the mirror's size (FIELD-NOTES: about 1e4 smaller than on unit
+directions for a 4 cm mirror). episervo uses *unit directions* by default (``on="unit"``): each
+feature weighs the same, xi is dimensionless and the controller's thresholds carry over between
+mirrors. ``on="mirror"`` gives the paper's exact quantity. Both have the same zero set (scaling
+the rows of M does not change its rank), so the auto-epipolar condition is the same.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import HyperbolicCamera
+from .checks import check_points3, check_same_length
+from .errors import InputError
+
+MEASURE_POINTS = ("unit", "mirror")
+
+
+@dataclass(frozen=True)
+class AutoEpipolar:
+    """The auto-epipolar measure of a set of pairs.
+
+    xi: sigma_3^2 / sigma_2 (eq. 5); dimensionless on unit directions, metres^2 on mirror points.
+    sigma: (3,) singular values of M, descending. l: (3,) unit common line (right singular
+    vector of sigma_3), in the overlaid mirror frame, sign arbitrary. n: number of pairs.
+    """
+
+    xi: float
+    sigma: np.ndarray
+    l: np.ndarray
+    n: int
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    """(N, 3) -> (N, 3) rows scaled to unit norm (zero rows become NaN)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def biconic_normals(xd: np.ndarray, xa: np.ndarray) -> np.ndarray:
+    """(N, 3) normals ``xd_i x xa_i`` of the bi-conic planes: the rows of M."""
+    return np.cross(xd, xa)
+
+
+def xi_from_singular_values(sigma: np.ndarray) -> float:
+    """xi = sigma_3^2 / sigma_2 (eq. 5); 0 when sigma_2 == 0 (all pairs coincide)."""
+    return float(sigma[2] ** 2 / sigma[1]) if sigma[1] > 0 else 0.0
+
+
+def measure_normals(M: np.ndarray) -> AutoEpipolar:
+    """Auto-epipolar measure of an already-built, finite (N, 3) matrix M, N >= 3."""
+    _, S, Vt = np.linalg.svd(M, full_matrices=False)
+    return AutoEpipolar(xi=xi_from_singular_values(S), sigma=S, l=Vt[2].copy(), n=M.shape[0])
+
+
+def auto_epipolar(xd, xa, *, on: str = "unit") -> AutoEpipolar:
+    """Auto-epipolar measure of (N, 3) desired and current mirror points (N >= 3).
+
+    ``on="unit"`` (default) normalises both to unit directions first; ``on="mirror"`` uses the
+    points as given (the paper's definition). Raises InputError on bad shapes or NaN.
+    """
+    if on not in MEASURE_POINTS:
+        raise InputError("on", f"one of {MEASURE_POINTS}", on)
+    xd = check_points3(xd, "xd")
+    xa = check_points3(xa, "xa")
+    check_same_length(xd, xa, "xd", "xa")
+    if xd.shape[0] < 3:
+        raise InputError("xd/xa", ">= 3 pairs", xd.shape[0])
+    if on == "unit":
+        xd, xa = unit(xd), unit(xa)
+    return measure_normals(biconic_normals(xd, xa))
+
+
+def xi_under_rotation(ud: np.ndarray, ua: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """xi of the pairs (ud, Rz(psi) ua) for every angle in ``psi`` (K,), radians -> (K,).
+
+    ud, ua: (N, 3) unit directions. Rotating the current view about the mirror axis is exactly
+    what a rotation of the robot does to it, so the minimum over psi sits at the heading error
+    theta_actual - theta_desired (for planar motion). Computed for all angles at once through
+    the 3x3 Gram matrix ``M(psi)^T M(psi)``, whose entries are trigonometric polynomials of psi;
+    its eigenvalues are the squared singular values (precision about 1e-8 relative, enough for a
+    scan; use :func:`auto_epipolar` for the precise value at one angle).
+    """
+    # Rz(psi) a = cos(psi) A a + sin(psi) B a + C a, with A = diag(1,1,0), C = diag(0,0,1)
+    # and B the 90-degree rotation of the xy part.
+    Aa = ua * np.array([1.0, 1.0, 0.0])
+    Ba = np.stack([-ua[:, 1], ua[:, 0], np.zeros(len(ua))], axis=1)
+    Ca = ua * np.array([0.0, 0.0, 1.0])
+    n1, n2, n3 = np.cross(ud, Aa), np.cross(ud, Ba), np.cross(ud, Ca)
+    G = {}
+    for i, p in enumerate((n1, n2, n3)):
+        for j, q in enumerate((n1, n2, n3)):
+            if j >= i:
+                G[i, j] = p.T @ q
+    c, s = np.cos(psi), np.sin(psi)
+    coef = {(0, 0): c * c, (1, 1): s * s, (2, 2): np.ones_like(psi),
+            (0, 1): 2 * c * s, (0, 2): 2 * c, (1, 2): 2 * s}
+    Gpsi = np.zeros((len(psi), 3, 3))
+    for (i, j), w in coef.items():
+        g = G[i, j]
+        if i != j:
+            g = 0.5 * (g + g.T)
+        Gpsi += w[:, None, None] * g[None]
+    lam = np.linalg.eigvalsh(Gpsi)  # ascending
+    lam = np.maximum(lam, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(lam[:, 1] > 0, lam[:, 0] / np.sqrt(lam[:, 1]), 0.0)
+
+
+def heading_from_rotation_scan(ud: np.ndarray, ua: np.ndarray, steps: int = 360) -> float:
+    """Heading error theta_actual - theta_desired, radians in (-pi, pi], that minimises
+    :func:`xi_under_rotation` over a grid of ``steps`` angles refined by a parabola."""
+    psi = np.linspace(-np.pi, np.pi, steps, endpoint=False)
+    x = xi_under_rotation(ud, ua, psi)
+    k = int(np.argmin(x))
+    h = psi[1] - psi[0]
+    fine = psi[k] + np.linspace(-h, h, 21)
+    xf = xi_under_rotation(ud, ua, fine)
+    j = int(np.clip(np.argmin(xf), 1, len(fine) - 2))
+    y0, y1, y2 = xf[j - 1], xf[j], xf[j + 1]
+    den = y0 - 2 * y1 + y2
+    off = 0.5 * (y0 - y2) / den if den > 0 else 0.0
+    best = fine[j] + float(np.clip(off, -1, 1)) * (fine[1] - fine[0])
+    return float(np.mod(best + np.pi, 2 * np.pi) - np.pi)
+
+
+def epipole_directions(l: np.ndarray) -> np.ndarray:
+    """(2, 3) the two epipole directions ``+l`` and ``-l`` (where all bi-conics meet)."""
+    l = np.asarray(l, dtype=np.float64) / np.linalg.norm(l)
+    return np.stack([l, -l])
+
+
+def epipole_pixels(camera: HyperbolicCamera, l: np.ndarray) -> np.ndarray:
+    """(2, 2) image epipoles of the common line l: pixels of the mirror points along +l and -l
+    (no rim test: an epipole can lie outside the visible ring, e.g. straight down)."""
+    return camera.pixel_from_direction(epipole_directions(l))
+
+
+def biconic_polyline(camera: HyperbolicCamera, xd, xa, samples: int = 181) -> np.ndarray:
+    """Image bi-conic of one pair, for drawing: (samples, 2) pixels of the plane
+    ``psi: n = xd x xa`` cut with the mirror, NaN where the conic leaves the mirror's rim.
+
+    xd, xa: (3,) mirror points (or directions) of the pair in the overlaid mirror frame.
+    """
+    xd = np.asarray(xd, dtype=np.float64).reshape(3)
+    xa = np.asarray(xa, dtype=np.float64).reshape(3)
+    n = np.cross(xd, xa)
+    nn = np.linalg.norm(n)
+    if nn == 0:
+        raise InputError("xd/xa", "two distinct directions", "parallel points")
+    n /= nn
+    u = xd / np.linalg.norm(xd)
+    w = np.cross(n, u)
+    t = np.linspace(-np.pi, np.pi, samples)
+    d = np.cos(t)[:, None] * u + np.sin(t)[:, None] * w
+    x = camera.mirror_from_direction(d)
+    x[~camera._inside_rim_mirror(x)] = np.nan
+    return camera.pixel_from_mirror(x)
+
+
+def arc_lengths_px(camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray,
+                   segments: int = 8) -> np.ndarray:
+    """(N,) length in pixels of each pair's image bi-conic between its two points.
+
+    ud, ua: (N, 3) unit directions. The bi-conic of a pair is the image of the great circle
+    through ud and ua (the plane psi meets the view sphere in it); the arc between the two is
+    sampled at ``segments + 1`` directions (spherical interpolation), each mapped through the
+    mirror to a pixel, and the polyline's length summed. Once the views are auto-epipolar the
+    bi-conic *is* the pair's epipolar conic, so this is the paper's s_i, "the distance between
+    m_ai and m_di computed along the conic C_di". With 8 segments the error against the exact
+    arc is below 0.1 % for arcs up to 90 degrees.
+    """
+    cosang = np.clip(np.einsum("ij,ij->i", ud, ua), -1.0, 1.0)
+    ang = np.arccos(cosang)
+    t = np.linspace(0.0, 1.0, segments + 1)
+    sin_ang = np.sin(ang)
+    small = sin_ang < 1e-9
+    safe = np.where(small, 1.0, sin_ang)
+    wa = np.sin(np.outer(ang, t)) / safe[:, None]          # (N, K) weight of ua
+    wd = np.sin(np.outer(ang, 1.0 - t)) / safe[:, None]    # (N, K) weight of ud
+    wa[small] = t
+    wd[small] = 1.0 - t
+    d = wd[:, :, None] * ud[:, None, :] + wa[:, :, None] * ua[:, None, :]   # (N, K, 3)
+    px = camera.pixel_from_direction(d.reshape(-1, 3)).reshape(len(ud), segments + 1, 2)
+    return np.sum(np.linalg.norm(np.diff(px, axis=1), axis=2), axis=1)
+
+
+def azimuths(camera: HyperbolicCamera, m: np.ndarray) -> np.ndarray:
+    """(N,) image azimuths, radians: atan2 of the pixel offset from the principal point
+    (the paper's arctan(m_y / m_x) with the image centred on (cx, cy))."""
+    return np.arctan2((m[:, 1] - camera.cy) / camera.fy, (m[:, 0] - camera.cx) / camera.fx)
+
+
+def summed_azimuth_difference(camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray) -> float:
+    """phi = sum_i |wrap(az(ma_i) - az(md_i))|, radians (paper Sec. IV, Fig. 6b).
+
+    The paper sums the signed differences; features on the two sides of the baseline then
+    cancel, so episervo sums their magnitudes, which fall monotonically to zero as the robot
+    moves to the goal along the baseline.
+    """
+    d = azimuths(camera, ma) - azimuths(camera, md)
+    return float(np.sum(np.abs(np.mod(d + np.pi, 2 * np.pi) - np.pi)))

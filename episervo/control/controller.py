@@ -1,0 +1,263 @@
+"""The two-step epipolar visual servoing controller (paper Sec. IV), as a pure object.
+
+Feed it matched pixel pairs (desired, current) and the time step; it returns a velocity command
+in the robot frame and keeps an inspectable :class:`ControllerState`. No I/O, no clocks: the
+caller's ``dt`` is the only notion of time, so the same object runs in a simulation, a replay
+or a service.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..biconic import (arc_lengths_px, biconic_normals, heading_from_rotation_scan,
+                       summed_azimuth_difference, unit, xi_from_singular_values)
+from ..camera import HyperbolicCamera
+from ..checks import check_pixels, check_positive, check_same_length
+from .config import ControllerConfig
+from .limits import apply_limits
+from .progress import ProgressMonitor
+from .types import ZERO_TWIST, ControllerState, Phase, Twist
+
+
+class _Measurement:
+    """Everything one frame gives the controller, computed once per step."""
+
+    __slots__ = ("md", "ma", "ud", "ua", "n", "n_rejected", "xi", "sigma", "l", "sigma3_unit")
+
+    def __init__(self, camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray, xi_on: str):
+        xd = camera._back_project(md)
+        xa = camera._back_project(ma)
+        ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
+        self.n = int(np.count_nonzero(ok))
+        self.n_rejected = int(len(ok) - self.n)
+        self.md, self.ma = md[ok], ma[ok]
+        xd, xa = xd[ok], xa[ok]
+        self.ud, self.ua = unit(xd), unit(xa)
+        if self.n < 3:
+            self.xi, self.sigma, self.l, self.sigma3_unit = math.nan, np.full(3, np.nan), \
+                np.full(3, np.nan), math.nan
+            return
+        M = biconic_normals(self.ud, self.ua) if xi_on == "unit" else biconic_normals(xd, xa)
+        _, S, Vt = np.linalg.svd(M, full_matrices=False)
+        self.sigma, self.l = S, Vt[2]
+        self.xi = xi_from_singular_values(S)
+        if xi_on == "unit":
+            self.sigma3_unit = float(S[2])
+        else:
+            self.sigma3_unit = float(np.linalg.svd(biconic_normals(self.ud, self.ua),
+                                                   compute_uv=False)[2])
+
+
+class EpipolarController:
+    """Epipolar visual servoing of a holonomic robot with a central catadioptric camera.
+
+    camera: the calibration the controller believes (it may differ from the true one).
+    config: :class:`ControllerConfig` (``ControllerConfig.paper()`` for the paper's law).
+
+    Call :meth:`step` once per frame with (N, 2) desired and current pixels of the same N
+    features, and the seconds since the previous frame. Rows with NaN, or outside the mirror,
+    are dropped and counted (``state.n_rejected``); wrong shapes raise InputError.
+    """
+
+    def __init__(self, camera: HyperbolicCamera, config: ControllerConfig | None = None):
+        self.camera = camera
+        self.config = config or ControllerConfig.default()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the run: back to the first phase, zero command."""
+        cfg = self.config
+        self.state = ControllerState(phase=Phase.ALIGN if cfg.initial_alignment else Phase.ROTATE,
+                                     reason="starting")
+        self._prev_cmd = ZERO_TWIST
+        self._last_dtheta = 0.0
+        self._prev_psi: float | None = None
+        self._starved = 0.0
+        self._c: np.ndarray | None = None
+        self._s_start: float | None = None
+        self._xi_exit = cfg.xi_exit
+        self._count = 0
+        self._init_phase_trackers()
+
+    # ------------------------------------------------------------------ public
+    @property
+    def phase(self) -> Phase:
+        return self.state.phase
+
+    def step(self, md, ma, dt: float) -> Twist:
+        """One control step: (N, 2) desired pixels, (N, 2) current pixels, dt seconds -> Twist."""
+        md = check_pixels(md, "md", allow_nan=True)
+        ma = check_pixels(ma, "ma", allow_nan=True)
+        check_same_length(md, ma, "md", "ma")
+        dt = check_positive(dt, "dt")
+        return self._step(md, ma, dt)
+
+    # ------------------------------------------------------------------ internals
+    def _init_phase_trackers(self) -> None:
+        self._count = 0
+        self._rot_progress = ProgressMonitor(0.5 * self.config.rotate_stall_s, 0.9)
+        self._s_progress = ProgressMonitor(0.5 * self.config.translate_stall_s, 0.98)
+        self._rotated = 0.0
+        self._guess: np.ndarray | None = None
+        self._phi0 = math.nan
+        self._travel = 0.0
+
+    def _enter(self, phase: Phase, reason: str) -> None:
+        self.state.phase = phase
+        self.state.reason = reason
+        self.state.entered_because = reason
+        self.state.phase_time_s = 0.0
+        self._init_phase_trackers()
+
+    def _step(self, md: np.ndarray, ma: np.ndarray, dt: float) -> Twist:
+        cfg, st = self.config, self.state
+        st.time_s += dt
+        st.phase_time_s += dt
+        self._dt = dt
+        if st.phase.terminal:
+            self._prev_cmd = ZERO_TWIST
+            return ZERO_TWIST
+        m = _Measurement(self.camera, md, ma, cfg.xi_on)
+        st.n_pairs, st.n_rejected = m.n, m.n_rejected
+        if m.n < cfg.min_pairs:
+            self._starved += dt
+            if self._starved >= cfg.starvation_timeout_s:
+                self._enter(Phase.FAILED, f"only {m.n} usable pairs (need >= {cfg.min_pairs}) "
+                                          f"for {self._starved:.2f} s")
+            else:
+                st.reason = f"waiting: {m.n} usable pairs < {cfg.min_pairs}; commanding zero"
+            self._prev_cmd, self._last_dtheta, self._prev_psi = ZERO_TWIST, 0.0, None
+            return ZERO_TWIST
+        self._starved = 0.0
+        st.xi, st.sigma, st.l = m.xi, m.sigma, m.l
+        st.phi = summed_azimuth_difference(self.camera, m.md, m.ma)
+        psi = m.xi if cfg.rotation_error == "xi" else m.sigma3_unit
+        st.heading_estimate = None
+
+        if st.phase is Phase.ALIGN:
+            want = self._align(m)
+        elif st.phase is Phase.ROTATE:
+            want = self._rotate(m, psi)
+        elif st.phase is Phase.DISAMBIGUATE:
+            want = self._disambiguate(m)
+        else:
+            want = self._translate(m)
+        self._prev_psi = psi
+        if st.phase.terminal:
+            cmd = ZERO_TWIST
+        else:
+            cmd = apply_limits(want, self._prev_cmd, cfg.limits, dt)
+        self._last_dtheta = cmd.omega * dt
+        self._travel += cmd.speed * dt
+        self._prev_cmd = cmd
+        return cmd
+
+    # ---- ALIGN: coarse rotation into the basin of eq. (7), from a virtual-rotation scan
+    def _align(self, m: _Measurement) -> Twist:
+        cfg, st = self.config, self.state
+        est = heading_from_rotation_scan(m.ud, m.ua, cfg.scan_steps)
+        st.heading_estimate = est
+        if abs(est) < cfg.align_tolerance_rad:
+            st.sigma_s = 1.0 if est >= 0 else -1.0
+            self._enter(Phase.ROTATE, f"aligned: heading estimate {math.degrees(est):.1f} deg")
+            return self._rotate(m, m.xi if cfg.rotation_error == "xi" else m.sigma3_unit)
+        st.reason = f"aligning: heading estimate {math.degrees(est):.1f} deg"
+        return Twist(0.0, 0.0, -cfg.align_gain * est)
+
+    # ---- ROTATE: eq. (7), omega = -alpha * sigma_s * Psi
+    def _rotate(self, m: _Measurement, psi: float) -> Twist:
+        cfg, st = self.config, self.state
+        if self._prev_psi is not None and abs(self._last_dtheta) > 0.0:
+            dpsi = psi - self._prev_psi
+            if dpsi != 0.0:
+                st.sigma_s = 1.0 if dpsi * self._last_dtheta > 0 else -1.0
+        self._rotated += abs(self._last_dtheta)
+        if self._rotated > cfg.max_rotation_rad:
+            self._enter(Phase.FAILED, f"xi not decreasing: rotated "
+                                      f"{math.degrees(self._rotated):.0f} deg, xi={m.xi:.3g}")
+            return ZERO_TWIST
+        self._count = self._count + 1 if m.xi < cfg.xi_enter else 0
+        handover = None
+        if self._count >= cfg.enter_frames:
+            handover = f"xi={m.xi:.3g} < {cfg.xi_enter:g}"
+        elif self._rot_progress.update(psi, self._dt):
+            handover = f"xi={m.xi:.3g} at its noise floor"
+            self._xi_exit = max(cfg.xi_exit, 3.0 * m.xi)
+        if handover is not None:
+            if self._c is None:
+                self._start_disambiguation(m, handover)
+                return self._disambiguate(m)
+            self._enter(Phase.TRANSLATE, handover + "; translating")
+            return self._translate(m)
+        st.reason = f"rotating: xi={m.xi:.3g}"
+        # Before any rotation the sign is a guess; the next frame's change of Psi corrects it.
+        return Twist(0.0, 0.0, -cfg.alpha * st.sigma_s * psi)
+
+    # ---- DISAMBIGUATE: probe toward a guessed epipole, watch phi (Sec. IV)
+    def _start_disambiguation(self, m: _Measurement, why: str) -> None:
+        l = self._horizontal(m.l)
+        # Guess from the features' motion: seen from the current position, displaced by +t from
+        # the goal, features sit farther from +t than in the desired view.
+        score = float(np.sum((m.ud - m.ua) @ l))
+        guess = l if score >= 0 else -l
+        self._enter(Phase.DISAMBIGUATE, why + "; probing the guessed epipole")
+        self._guess = guess
+        self._phi0 = self.state.phi
+
+    def _disambiguate(self, m: _Measurement) -> Twist:
+        cfg, st = self.config, self.state
+        if self._travel >= cfg.probe_distance:
+            dphi = st.phi - self._phi0
+            keep = dphi < 0
+            self._c = self._guess if keep else -self._guess
+            self._enter(Phase.TRANSLATE, f"epipole chosen: phi changed by {dphi:+.3g} rad, "
+                                         f"{'kept' if keep else 'flipped'} the guess")
+            return self._translate(m)
+        st.epipole = self._guess
+        st.epipole_px = self.camera.pixel_from_direction(self._guess[None])[0]
+        st.reason = f"probing: {self._travel * 100:.1f}/{cfg.probe_distance * 100:.1f} cm"
+        g = self._guess
+        return Twist(-cfg.probe_speed * g[0], -cfg.probe_speed * g[1], 0.0)
+
+    # ---- TRANSLATE: eq. (8), v = -k * s * c_d with c_d locked on the current common line
+    def _translate(self, m: _Measurement) -> Twist:
+        cfg, st = self.config, self.state
+        l = self._horizontal(m.l)
+        c = l if float(l @ self._c) >= 0 else -l
+        self._c = c
+        st.epipole = c
+        st.epipole_px = self.camera.pixel_from_direction(c[None])[0]
+        si = arc_lengths_px(self.camera, m.ud, m.ua)
+        st.s = float(np.sum(si))
+        st.s_mean = st.s / m.n
+        if self._s_start is None:
+            self._s_start = st.s_mean
+        if st.s_mean < cfg.s_stop_px:
+            self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px < {cfg.s_stop_px:g}")
+            return ZERO_TWIST
+        if self._s_progress.update(st.s_mean, self._dt):
+            if st.s_mean < cfg.stall_fraction * self._s_start:
+                self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px at its noise floor")
+            else:
+                self._enter(Phase.FAILED, f"s not decreasing: s_mean={st.s_mean:.3g} px for "
+                                          f"{cfg.translate_stall_s:g} s")
+            return ZERO_TWIST
+        if cfg.recheck_heading:
+            self._count = self._count + 1 if m.xi > self._xi_exit else 0
+            if self._count >= cfg.enter_frames:
+                self._enter(Phase.ROTATE, f"heading drifted: xi={m.xi:.3g} > {self._xi_exit:.3g}")
+                self.state.sigma_s = 1.0
+                return Twist(0.0, 0.0, 0.0)
+        st.reason = f"translating: s_mean={st.s_mean:.3g} px"
+        g = cfg.k * st.s_mean
+        return Twist(-g * c[0], -g * c[1], 0.0)
+
+    @staticmethod
+    def _horizontal(l: np.ndarray) -> np.ndarray:
+        """The common line projected on the floor plane, unit (planar motion: l_z ~ 0)."""
+        v = np.array([l[0], l[1], 0.0])
+        n = np.linalg.norm(v)
+        return v / n if n > 0 else np.array([1.0, 0.0, 0.0])

@@ -1,0 +1,48 @@
+"""Velocity and acceleration limits of a holonomic base, shared by the controller and the base."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..checks import check_positive
+from .types import Twist
+
+
+@dataclass(frozen=True)
+class TwistLimits:
+    """v_max m/s (norm of (vx, vy)), omega_max rad/s, a_max m/s^2, alpha_max rad/s^2."""
+
+    v_max: float = 0.8
+    omega_max: float = 1.0
+    a_max: float = 1.0
+    alpha_max: float = 2.0
+
+    def __post_init__(self):
+        for k in ("v_max", "omega_max", "a_max", "alpha_max"):
+            check_positive(getattr(self, k), k)
+
+
+def clamp_twist(cmd: Twist, limits: TwistLimits) -> Twist:
+    """Scale (vx, vy) to at most v_max (keeping its direction) and clip omega."""
+    v = math.hypot(cmd.vx, cmd.vy)
+    k = limits.v_max / v if v > limits.v_max else 1.0
+    w = max(-limits.omega_max, min(limits.omega_max, cmd.omega))
+    return Twist(cmd.vx * k, cmd.vy * k, w)
+
+
+def limit_rate(cmd: Twist, prev: Twist, limits: TwistLimits, dt: float) -> Twist:
+    """Move from ``prev`` toward ``cmd`` by at most a_max*dt (as a vector) and alpha_max*dt."""
+    dvx, dvy = cmd.vx - prev.vx, cmd.vy - prev.vy
+    dv = math.hypot(dvx, dvy)
+    dv_max = limits.a_max * dt
+    k = dv_max / dv if dv > dv_max else 1.0
+    dw = cmd.omega - prev.omega
+    dw_max = limits.alpha_max * dt
+    dw = max(-dw_max, min(dw_max, dw))
+    return Twist(prev.vx + k * dvx, prev.vy + k * dvy, prev.omega + dw)
+
+
+def apply_limits(cmd: Twist, prev: Twist, limits: TwistLimits, dt: float) -> Twist:
+    """Velocity clamp, then acceleration limit from the previous command."""
+    return limit_rate(clamp_twist(cmd, limits), prev, limits, dt)

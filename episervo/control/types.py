@@ -1,0 +1,83 @@
+"""Value types of the controller: phases, the velocity command and the inspectable state."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class Phase(str, enum.Enum):
+    """Controller phases, in the order a run goes through them.
+
+    ALIGN: coarse rotation into the basin of the paper's law (default controller only).
+    ROTATE: eq. (7), drive xi to zero. DISAMBIGUATE: probe motion to pick the epipole.
+    TRANSLATE: eq. (8) along the common line. DONE: at the goal. FAILED: stopped, see reason.
+    """
+
+    ALIGN = "ALIGN"
+    ROTATE = "ROTATE"
+    DISAMBIGUATE = "DISAMBIGUATE"
+    TRANSLATE = "TRANSLATE"
+    DONE = "DONE"
+    FAILED = "FAILED"
+
+    @property
+    def terminal(self) -> bool:
+        return self in (Phase.DONE, Phase.FAILED)
+
+
+@dataclass(frozen=True)
+class Twist:
+    """Velocity command in the robot frame: vx forward and vy left, m/s; omega about +z, rad/s."""
+
+    vx: float = 0.0
+    vy: float = 0.0
+    omega: float = 0.0
+
+    @property
+    def speed(self) -> float:
+        return float(np.hypot(self.vx, self.vy))
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.vx, self.vy, self.omega])
+
+
+ZERO_TWIST = Twist()
+
+
+@dataclass
+class ControllerState:
+    """What the controller saw and decided at its last step.
+
+    phase, reason: current phase and what it is doing (text for people); entered_because: why
+    the controller entered the current phase. xi: auto-epipolar
+    measure (see ``ControllerConfig.xi_on``). s: the paper's s(t), summed bi-conic arc lengths,
+    pixels; s_mean = s / n_pairs (the controller's thresholds and gain use s_mean so they do
+    not depend on how many features are tracked). sigma_s: sign of d xi / d theta in use.
+    sigma: (3,) singular values of M. l: (3,) unit common line, overlaid mirror frame.
+    epipole: (3,) chosen epipole direction c_d (pointing at the current position as seen from
+    the goal), or None before DISAMBIGUATE has chosen. epipole_px: (2,) its image point.
+    heading_estimate: heading error from the rotation scan, radians (ALIGN only, else None).
+    phi: summed azimuth difference, radians. n_pairs: usable pairs; n_rejected: pairs dropped
+    (non-finite or outside the mirror).
+    """
+
+    phase: Phase = Phase.ROTATE
+    reason: str = "starting"
+    entered_because: str = "starting"
+    xi: float = float("nan")
+    s: float = float("nan")
+    s_mean: float = float("nan")
+    sigma_s: float = 1.0
+    sigma: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    l: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    epipole: np.ndarray | None = None
+    epipole_px: np.ndarray | None = None
+    heading_estimate: float | None = None
+    phi: float = float("nan")
+    n_pairs: int = 0
+    n_rejected: int = 0
+    time_s: float = 0.0
+    phase_time_s: float = 0.0

@@ -1,0 +1,102 @@
+"""Two-view epipolar geometry of central panoramic cameras (paper Sec. II-A).
+
+Views: {d} desired and {a} actual, both mirror frames. A scene point seen at mirror points
+xd (desired) and xa (actual) satisfies ``xd^T E xa = 0`` (eq. 1) with ``E = t^ R`` (eq. 3),
+where ``X_d = R X_a + t``: R (3, 3) is the actual frame's orientation in the desired frame and
+t (3,) the actual focus's position in the desired frame, metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .checks import check_matrix, check_points3, check_same_length
+from .errors import InputError
+from .frames import skew
+
+
+def essential_from_motion(R, t) -> np.ndarray:
+    """(3, 3) essential matrix ``E = t^ R`` (eq. 3) for ``X_d = R X_a + t``."""
+    R = check_matrix(R, "R", (3, 3))
+    t = check_matrix(t, "t", (3,))
+    return skew(t) @ R
+
+
+def epipoles(E) -> tuple[np.ndarray, np.ndarray]:
+    """Unit mirror-epipole directions ``(c_d, c_a)`` of an essential matrix.
+
+    c_d (3,), desired frame: the null space of E^T, along the baseline (+/- t).
+    c_a (3,), actual frame: the null space of E, along +/- R^T t.
+    Each is defined up to sign: the two mirror epipoles of a view are ``+c`` and ``-c``
+    scaled onto the mirror (see :func:`episervo.biconic.epipole_pixels`).
+    """
+    E = check_matrix(E, "E", (3, 3))
+    U, _, Vt = np.linalg.svd(E)
+    return U[:, 2].copy(), Vt[2].copy()
+
+
+def epipolar_plane_normals(E, xd=None, xa=None):
+    """Epipolar plane normals: ``n_d = E xa`` (desired frame) and/or ``n_a = E^T xd`` (actual).
+
+    xd, xa: (N, 3) mirror points. Returns (N, 3) arrays (``None`` for an argument not given).
+    """
+    E = check_matrix(E, "E", (3, 3))
+    nd = None if xa is None else check_points3(xa, "xa") @ E.T
+    na = None if xd is None else check_points3(xd, "xd") @ E
+    return nd, na
+
+
+def epipolar_residuals(E: np.ndarray, xd: np.ndarray, xa: np.ndarray) -> np.ndarray:
+    """(N,) angular epipolar residuals, radians: the angle between each unit ``xd`` and the
+    epipolar plane ``E xa`` it should lie on. Rows of xd, xa are (N, 3) mirror points."""
+    nd = xa @ E.T
+    nn = np.linalg.norm(nd, axis=1) * np.linalg.norm(xd, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.abs(np.arcsin(np.clip(np.einsum("ij,ij->i", xd, nd) / nn, -1.0, 1.0)))
+
+
+def estimate_essential(xd, xa, *, planar: bool = False) -> np.ndarray:
+    """Linear estimate of E from (N, 3) corresponding mirror points.
+
+    Points are normalised to unit directions (the sphere). General motion (N >= 8): rows
+    ``kron(xd, xa)`` are stacked, the null vector taken and projected to the essential manifold
+    (two equal singular values, one zero). ``planar=True`` (motion on the floor, mirror axis
+    vertical, N >= 4): E = t^ Rz(theta) with t = (tx, ty, 0) has only four non-zero entries
+    ``[[0, 0, p], [0, 0, q], [r, w, 0]]``, estimated linearly and balanced so that
+    |(p, q)| = |(r, w)|.
+
+    Returns E (3, 3) with unit Frobenius norm, defined up to sign.
+    """
+    xd = check_points3(xd, "xd")
+    xa = check_points3(xa, "xa")
+    check_same_length(xd, xa, "xd", "xa")
+    n_min = 4 if planar else 8
+    if xd.shape[0] < n_min:
+        raise InputError("xd/xa", f">= {n_min} correspondences", xd.shape[0])
+    ud = xd / np.linalg.norm(xd, axis=1, keepdims=True)
+    ua = xa / np.linalg.norm(xa, axis=1, keepdims=True)
+    if planar:
+        return _estimate_planar(ud, ua)
+    A = (ud[:, :, None] * ua[:, None, :]).reshape(-1, 9)
+    _, _, Vt = np.linalg.svd(A, full_matrices=False)
+    E = Vt[-1].reshape(3, 3)
+    U, S, Vt = np.linalg.svd(E)
+    s = 0.5 * (S[0] + S[1])
+    E = U @ np.diag([s, s, 0.0]) @ Vt
+    return E / np.linalg.norm(E)
+
+
+def _estimate_planar(ud: np.ndarray, ua: np.ndarray) -> np.ndarray:
+    # Planar motion: R = Rz(th), t = (tx, ty, 0). E = t^ R has entries
+    #   E = [[0, 0, ty], [0, 0, -tx], [-ty c + tx s, ty s + tx c, 0]]
+    #     = [[0, 0, p], [0, 0, q], [r, w, 0]]: 4 unknowns, linear in (p, q, r, w).
+    A = np.stack([ud[:, 0] * ua[:, 2], ud[:, 1] * ua[:, 2],
+                  ud[:, 2] * ua[:, 0], ud[:, 2] * ua[:, 1]], axis=1)
+    _, _, Vt = np.linalg.svd(A, full_matrices=False)
+    p, q, r, w = Vt[-1]
+    n1, n2 = np.hypot(p, q), np.hypot(r, w)
+    if n1 > 0 and n2 > 0:  # the exact planar E has |(p, q)| = |(r, w)| = |t|
+        g = np.sqrt(n2 / n1)
+        p, q, r, w = p * g, q * g, r / g, w / g
+    E = np.array([[0.0, 0.0, p], [0.0, 0.0, q], [r, w, 0.0]])
+    return E / np.linalg.norm(E)

@@ -1,0 +1,38 @@
+"""The project's exception hierarchy: one root, specific subclasses carrying the offending values."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class EpiservoError(Exception):
+    """Root of every error raised by episervo on purpose."""
+
+
+class InputError(EpiservoError, ValueError):
+    """An argument has the wrong shape, type or value.
+
+    Attributes: ``name`` of the argument, ``expected`` (text), ``got`` (the offending value or a
+    description of it).
+    """
+
+    def __init__(self, name: str, expected: str, got: Any):
+        self.name, self.expected, self.got = name, expected, got
+        super().__init__(f"{name}: expected {expected}, got {got}")
+
+
+class CalibrationError(EpiservoError, ValueError):
+    """A calibration (mirror or intrinsics) is invalid or a calibration file cannot be read."""
+
+    def __init__(self, message: str, source: str | None = None):
+        self.source = source
+        super().__init__(f"{source}: {message}" if source else message)
+
+
+class ConfigError(EpiservoError, ValueError):
+    """A configuration or scenario file is missing, unreadable or holds a bad value."""
+
+    def __init__(self, message: str, source: str | None = None, key: str | None = None):
+        self.source, self.key = source, key
+        where = ":".join(p for p in (source, key) if p)
+        super().__init__(f"{where}: {message}" if where else message)

@@ -1,0 +1,1 @@
+"""Simulated world and devices for episervo: scene, ideal camera, holonomic base, scenarios."""

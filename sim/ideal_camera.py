@@ -1,0 +1,34 @@
+"""The ideal virtual camera: projects scene points with the true calibration, plus pixel noise."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from episervo.camera import HyperbolicCamera
+from episervo.frames import world_to_mirror
+
+
+class IdealCamera:
+    """Projects world points seen from a robot pose to pixels.
+
+    camera: the true calibration. points_world: (N, 3) metres. height: mirror focus above the
+    floor, metres. noise_px: standard deviation of Gaussian pixel noise added to every
+    observation (u and v independently). rng: numpy Generator for the noise.
+    """
+
+    def __init__(self, camera: HyperbolicCamera, points_world: np.ndarray, height: float,
+                 noise_px: float = 0.0, rng: np.random.Generator | None = None):
+        self.camera = camera
+        self.points_world = np.asarray(points_world, dtype=np.float64)
+        self.height = float(height)
+        self.noise_px = float(noise_px)
+        self.rng = rng or np.random.default_rng(0)
+
+    def observe(self, pose_world_robot) -> np.ndarray:
+        """(N, 2) pixels of every scene point from ``pose_world_robot`` (NaN where unseen);
+        row i is always point i, so rows are the track ids."""
+        m = self.camera.project(world_to_mirror(self.points_world, pose_world_robot, self.height))
+        if self.noise_px > 0:
+            m = m + self.rng.normal(0.0, self.noise_px, m.shape)
+            m[~self.camera._inside_rim_pixels(m)] = np.nan
+        return m

@@ -1,0 +1,173 @@
+"""Scenario files (TOML): the world, the camera, the goal and start poses, run settings.
+
+Example (``sim/scenarios/paper.toml``)::
+
+    name = "paper"
+    [world]            # a hall with features on its walls (sim.world.HallSpec fields)
+    half_x = 20.0
+    [camera]           # sim.scenario.CameraSpec fields, or calibration = "file.toml"
+    height = 1.0
+    [goal]
+    pose = [0.0, 0.0, 0.0]      # x m, y m, theta rad (world frame)
+    [start]
+    pose = [10.0, 7.0, 0.7853981633974483]
+    [run]
+    rate_hz = 30.0
+    max_time_s = 180.0
+    [controller]       # episervo.control.ControllerConfig fields (optional)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from episervo.camera import HyperbolicCamera, default_camera
+from episervo.errors import ConfigError
+
+from .world import HallSpec
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """The simulated camera: a calibration file, or a default camera built from these fields.
+
+    height: mirror focus above the floor, metres. width, height_px: image size. a, b: mirror,
+    metres. rim_elevation_deg: elevation of the rays at the mirror rim.
+    """
+
+    height: float = 1.0
+    width: int = 640
+    height_px: int = 640
+    a: float = 0.04
+    b: float = 0.02
+    rim_elevation_deg: float = 15.0
+    calibration: str | None = None
+
+    def build(self, base_dir: Path | None = None) -> HyperbolicCamera:
+        if self.calibration:
+            p = Path(self.calibration)
+            if not p.is_absolute() and base_dir is not None:
+                p = base_dir / p
+            return HyperbolicCamera.load(p)
+        return default_camera(self.width, self.height_px, a=self.a, b=self.b,
+                              rim_elevation_deg=self.rim_elevation_deg)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """rate_hz: camera/controller rate. max_time_s: give up after this much simulated time.
+    noise_px: Gaussian pixel noise. calib_error_pct: calibration error handed to the controller.
+    seed: noise and calibration-error seed. controller: "default" or "paper"."""
+
+    rate_hz: float = 30.0
+    max_time_s: float = 180.0
+    noise_px: float = 0.0
+    calib_error_pct: float = 0.0
+    seed: int = 0
+    controller: str = "default"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    world: HallSpec
+    camera: CameraSpec
+    goal: tuple[float, float, float]
+    start: tuple[float, float, float]
+    run: RunSpec
+    controller: dict[str, Any] = field(default_factory=dict)
+    description: str = ""
+    source: str | None = None
+    base_dir: Path | None = None
+
+    def with_run(self, **kw) -> "Scenario":
+        return dataclasses.replace(self, run=dataclasses.replace(self.run, **kw))
+
+
+def _table(d: dict, key: str, cls, source: str):
+    t = d.get(key, {})
+    if not isinstance(t, dict):
+        raise ConfigError(f"[{key}] must be a table", source=source, key=key)
+    names = {f.name for f in dataclasses.fields(cls)}
+    bad = sorted(set(t) - names)
+    if bad:
+        raise ConfigError(f"unknown key(s) {bad} in [{key}]; known: {sorted(names)}",
+                          source=source, key=key)
+    try:
+        return cls(**t)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(str(exc), source=source, key=key) from None
+
+
+def parse_pose(v: Any, what: str, source: str | None = None) -> tuple[float, float, float]:
+    """A pose from [x, y, theta] or "x,y,theta" (metres, metres, radians)."""
+    if isinstance(v, str):
+        v = v.split(",")
+    try:
+        x, y, th = (float(c) for c in v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{what} must be x,y,theta (three numbers), got {v!r}",
+                          source=source, key=what) from None
+    if not all(math.isfinite(c) for c in (x, y, th)):
+        raise ConfigError(f"{what} must be finite, got {v!r}", source=source, key=what)
+    return (x, y, th)
+
+
+def scenario_from_dict(d: dict, source: str = "<scenario>", base_dir: Path | None = None
+                       ) -> Scenario:
+    known = {"name", "description", "world", "camera", "goal", "start", "run", "controller"}
+    bad = sorted(set(d) - known)
+    if bad:
+        raise ConfigError(f"unknown top-level key(s) {bad}; known: {sorted(known)}", source)
+    for k in ("goal", "start"):
+        if not isinstance(d.get(k), dict) or "pose" not in d[k]:
+            raise ConfigError(f"[{k}] with a pose = [x, y, theta] is required", source, k)
+    run = _table(d, "run", RunSpec, source)
+    if run.controller not in ("default", "paper"):
+        raise ConfigError(f"controller must be 'default' or 'paper', got {run.controller!r}",
+                          source, "run.controller")
+    for k in ("rate_hz", "max_time_s"):
+        if not getattr(run, k) > 0:
+            raise ConfigError(f"must be > 0, got {getattr(run, k)!r}", source, f"run.{k}")
+    ctrl = d.get("controller", {})
+    if not isinstance(ctrl, dict):
+        raise ConfigError("[controller] must be a table", source, "controller")
+    return Scenario(name=str(d.get("name", Path(source).stem)), world=_table(d, "world", HallSpec,
+                    source), camera=_table(d, "camera", CameraSpec, source),
+                    goal=parse_pose(d["goal"]["pose"], "goal.pose", source),
+                    start=parse_pose(d["start"]["pose"], "start.pose", source), run=run,
+                    controller=dict(ctrl), description=str(d.get("description", "")),
+                    source=source, base_dir=base_dir)
+
+
+def builtin_scenarios() -> list[str]:
+    root = resources.files("sim") / "scenarios"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """Load a built-in scenario by name (``paper``) or a TOML file by path.
+
+    Raises ConfigError naming the file and the problem (missing, not TOML, bad keys)."""
+    p = Path(name_or_path)
+    if not p.suffix and not p.exists():
+        builtin = resources.files("sim") / "scenarios" / f"{name_or_path}.toml"
+        if not builtin.is_file():
+            raise ConfigError(f"no such scenario; built-in ones: {builtin_scenarios()}, or give "
+                              f"a path to a .toml file", source=name_or_path)
+        p = Path(str(builtin))
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read scenario file: {exc.strerror}", source=str(p)) from None
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", source=str(p)) from None
+    return scenario_from_dict(d, source=str(p), base_dir=p.parent)

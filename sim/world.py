@@ -1,0 +1,39 @@
+"""Scene points for the ideal-feature simulation: a rectangular hall with features on its walls."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class HallSpec:
+    """A hall centred on the world origin.
+
+    half_x, half_y: half extents, metres (walls at x = +/-half_x, y = +/-half_y).
+    points_per_wall: features per wall. z_min, z_max: feature heights above the floor, metres.
+    seed: the feature layout is a pure function of the spec.
+    """
+
+    half_x: float = 20.0
+    half_y: float = 20.0
+    points_per_wall: int = 75
+    z_min: float = 0.2
+    z_max: float = 4.0
+    seed: int = 0
+
+
+def hall_points(spec: HallSpec) -> np.ndarray:
+    """(N, 3) feature points on the four walls in the world frame, metres (N = 4 * per wall)."""
+    rng = np.random.default_rng(spec.seed)
+    n = spec.points_per_wall
+    out = []
+    for axis, sign in ((0, 1), (0, -1), (1, 1), (1, -1)):
+        along = spec.half_y if axis == 0 else spec.half_x
+        p = np.empty((n, 3))
+        p[:, axis] = sign * (spec.half_x if axis == 0 else spec.half_y)
+        p[:, 1 - axis] = rng.uniform(-along, along, n)
+        p[:, 2] = rng.uniform(spec.z_min, spec.z_max, n)
+        out.append(p)
+    return np.concatenate(out)
