@@ -121,10 +121,12 @@ def xi_under_rotation(ud: np.ndarray, ua: np.ndarray, psi: np.ndarray) -> np.nda
         return np.where(lam[:, 1] > 0, lam[:, 0] / np.sqrt(lam[:, 1]), 0.0)
 
 
-def heading_from_rotation_scan(ud: np.ndarray, ua: np.ndarray, steps: int = 360) -> float:
+def heading_from_rotation_scan(ud: np.ndarray, ua: np.ndarray, steps: int = 360,
+                               window: float = np.pi) -> float:
     """Heading error theta_actual - theta_desired, radians in (-pi, pi], that minimises
-    :func:`xi_under_rotation` over a grid of ``steps`` angles refined by a parabola."""
-    psi = np.linspace(-np.pi, np.pi, steps, endpoint=False)
+    :func:`xi_under_rotation` over ``steps`` angles in [-window, window) refined by a
+    parabola."""
+    psi = np.linspace(-window, window, steps, endpoint=False)
     x = xi_under_rotation(ud, ua, psi)
     k = int(np.argmin(x))
     h = psi[1] - psi[0]
@@ -196,7 +198,16 @@ def arc_lengths_px(camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray,
     wd[small] = 1.0 - t
     d = wd[:, :, None] * ud[:, None, :] + wa[:, :, None] * ua[:, None, :]   # (N, K, 3)
     px = camera.pixel_from_direction(d.reshape(-1, 3)).reshape(len(ud), segments + 1, 2)
-    return np.sum(np.linalg.norm(np.diff(px, axis=1), axis=2), axis=1)
+    seg = np.linalg.norm(np.diff(px, axis=1), axis=2)                      # (N, K)
+    bad = ~np.isfinite(seg)
+    if bad.any():
+        # The arc passes above the mirror's asymptote (no image there): measure those
+        # segments by their angle at the median pixels-per-radian of the valid segments.
+        seg_ang = (ang / segments)[:, None] * np.ones_like(seg)
+        good = ~bad & (seg_ang > 0)
+        scale = float(np.median(seg[good] / seg_ang[good])) if good.any() else camera.f_mean
+        seg = np.where(bad, seg_ang * scale, seg)
+    return np.sum(seg, axis=1)
 
 
 def azimuths(camera: HyperbolicCamera, m: np.ndarray) -> np.ndarray:

@@ -1,7 +1,8 @@
 """Controller configuration: gains, thresholds and limits, with defaults that work.
 
-Two presets: :meth:`ControllerConfig.default` (initial alignment on, the baseline-independent
-rotation error sigma_3, heading re-checked during translation) and :meth:`ControllerConfig.paper`
+Two presets: :meth:`ControllerConfig.default` (initial alignment on, eq. 7 with the sign and step
+from virtual rotations of the current view, heading re-checked during translation, a line
+search along the baseline at the end) and :meth:`ControllerConfig.paper`
 (the paper's laws exactly: eq. 7 on xi, then eq. 8, no alignment, no re-rotation).
 """
 
@@ -15,7 +16,7 @@ from typing import Any
 from ..errors import ConfigError
 from .limits import TwistLimits
 
-ROTATION_ERRORS = ("xi", "sigma3")
+ROTATION_LAWS = ("newton", "sigma3", "xi")
 
 
 @dataclass(frozen=True)
@@ -23,15 +24,25 @@ class ControllerConfig:
     """All controller parameters. Units: seconds, metres, radians, pixels (px).
 
     Rotation (eq. 7, omega = -alpha * sigma_s * Psi):
-      rotation_error: Psi = "xi" (the paper's eq. 5) or "sigma3" (the smallest singular value
-        of M on unit directions, about 0.85 * |heading error| at any distance from the goal;
-        xi = sigma3^2 / sigma2 grows as 1/sigma2 near the goal, so one gain cannot serve both
-        ends of a run). alpha: rad/s per unit of Psi.
-      xi_enter: ROTATE hands over once xi < xi_enter on ``enter_frames`` consecutive frames.
-      xi_exit: during TRANSLATE, xi above it on ``enter_frames`` frames sends the robot back to
-        ROTATE (hysteresis: xi_exit > xi_enter) -- only when ``recheck_heading``.
+      rotation_law:
+        "xi"     -- the paper: Psi = xi (eq. 5), sigma_s = sign(d xi / d theta) from the change
+                    of xi over the last commanded rotation.
+        "sigma3" -- as "xi" but Psi = sigma_3 of M on unit directions, about 0.85 * |heading
+                    error| at any distance from the goal (xi = sigma_3^2 / sigma_2 grows as
+                    1/sigma_2 near the goal, so one gain cannot serve a whole run).
+        "newton" -- (default) sigma_s and Psi from *virtual* rotations of the current view by
+                    +/- virtual_step_rad: sigma_s = sign(xi(+d) - xi(-d)) and Psi = |xi'/xi''|,
+                    the Newton step to the minimum of xi. Needs no motion to know the sign, so
+                    it does not chatter at xi's noise floor; Psi is in radians.
+      alpha: rad/s per unit of Psi (1/s for "newton" and "sigma3").
+      xi_enter: ROTATE hands over once xi < xi_enter on ``enter_frames`` consecutive frames
+        ("newton" also once |Psi| < heading_enter_rad).
+      xi_exit / heading_exit_rad: during TRANSLATE, xi (resp. |Psi| for "newton") above it on
+        ``enter_frames`` frames sends the robot back to ROTATE (hysteresis) -- only when
+        ``recheck_heading``.
       rotate_stall_s: ROTATE also hands over when the mean of Psi over the last half of this
-        span is not 10 % below the half before: xi has reached its noise floor. The exit threshold then rises to 3x that floor.
+        span is not 10 % below the half before: xi has reached its noise floor -- provided
+        xi < xi_floor_max; a stall above it is a local minimum and FAILS.
       max_rotation_rad: total rotation in one ROTATE phase after which it FAILS ("xi not
         decreasing").
     Alignment (default controller): rotate with omega = -align_gain * heading_estimate, the
@@ -42,7 +53,10 @@ class ControllerConfig:
     Translation (eq. 8, v = -k * s_mean * c_d): k in (m/s)/px; DONE when s_mean < s_stop_px,
       or when the mean of s_mean over half of translate_stall_s is not 2 % below the half
       before, once it is below stall_fraction of its value at the start of translation (its
-      noise floor); FAILED if it stalls above that.
+      noise floor); FAILED if it stalls above that. line_search: once s_mean rises
+      10 % + s_rise_px + 4 x its frame-to-frame jitter above its lowest value the robot has passed the minimum along the
+      baseline (noise makes the epipole unreliable near the goal): reverse and halve the gain;
+      after max_reversals reversals, DONE.
     Pairs: fewer than min_pairs usable pairs commands zero; after starvation_timeout_s of that
       the controller FAILS.
     """
@@ -50,12 +64,16 @@ class ControllerConfig:
     initial_alignment: bool = True
     recheck_heading: bool = True
     xi_on: str = "unit"
-    rotation_error: str = "sigma3"
+    rotation_law: str = "newton"
     alpha: float = 3.0
+    virtual_step_rad: float = 2e-3
     xi_enter: float = 1e-9
     xi_exit: float = 1e-8
+    heading_enter_rad: float = 2e-5
+    heading_exit_rad: float = 1.7e-4
     enter_frames: int = 3
     rotate_stall_s: float = 2.0
+    xi_floor_max: float = 0.2
     max_rotation_rad: float = 3.0 * math.pi
     align_gain: float = 1.5
     align_tolerance_rad: float = math.radians(20.0)
@@ -66,19 +84,23 @@ class ControllerConfig:
     s_stop_px: float = 0.005
     translate_stall_s: float = 2.0
     stall_fraction: float = 0.05
+    line_search: bool = True
+    s_rise_px: float = 0.001
+    max_reversals: int = 4
     min_pairs: int = 8
     starvation_timeout_s: float = 0.5
     limits: TwistLimits = field(default_factory=TwistLimits)
 
     def __post_init__(self):
-        if self.rotation_error not in ROTATION_ERRORS:
-            raise ConfigError(f"must be one of {ROTATION_ERRORS}, got {self.rotation_error!r}",
-                              key="rotation_error")
+        if self.rotation_law not in ROTATION_LAWS:
+            raise ConfigError(f"must be one of {ROTATION_LAWS}, got {self.rotation_law!r}",
+                              key="rotation_law")
         if self.xi_on not in ("unit", "mirror"):
             raise ConfigError(f"must be 'unit' or 'mirror', got {self.xi_on!r}", key="xi_on")
-        for name in ("alpha", "xi_enter", "xi_exit", "rotate_stall_s", "max_rotation_rad",
+        for name in ("alpha", "xi_enter", "xi_exit", "rotate_stall_s", "xi_floor_max", "max_rotation_rad",
                      "align_gain", "align_tolerance_rad", "probe_speed",
-                     "probe_distance", "k", "s_stop_px", "translate_stall_s", "stall_fraction"):
+                     "probe_distance", "k", "s_stop_px", "virtual_step_rad", "heading_enter_rad",
+                     "heading_exit_rad", "s_rise_px", "translate_stall_s", "stall_fraction"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"must be a finite number > 0, got {v!r}", key=name)
@@ -98,8 +120,8 @@ class ControllerConfig:
     @classmethod
     def paper(cls, **overrides) -> "ControllerConfig":
         """The paper's controller: eq. (7) on xi, one rotation then one translation."""
-        base = dict(initial_alignment=False, recheck_heading=False, rotation_error="xi",
-                    alpha=400.0, xi_enter=1e-8, xi_exit=1e-7)
+        base = dict(initial_alignment=False, recheck_heading=False, rotation_law="xi",
+                    alpha=400.0, xi_enter=1e-8, xi_exit=1e-7, line_search=False)
         base.update(overrides)
         return cls(**base)
 

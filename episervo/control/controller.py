@@ -16,6 +16,7 @@ from ..biconic import (arc_lengths_px, biconic_normals, heading_from_rotation_sc
                        summed_azimuth_difference, unit, xi_from_singular_values)
 from ..camera import HyperbolicCamera
 from ..checks import check_pixels, check_positive, check_same_length
+from ..frames import rot_z
 from .config import ControllerConfig
 from .limits import apply_limits
 from .progress import ProgressMonitor
@@ -25,7 +26,8 @@ from .types import ZERO_TWIST, ControllerState, Phase, Twist
 class _Measurement:
     """Everything one frame gives the controller, computed once per step."""
 
-    __slots__ = ("md", "ma", "ud", "ua", "n", "n_rejected", "xi", "sigma", "l", "sigma3_unit")
+    __slots__ = ("md", "ma", "ud", "ua", "xd", "xa", "n", "n_rejected", "xi", "sigma", "l",
+                 "sigma3_unit", "xi_on")
 
     def __init__(self, camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray, xi_on: str):
         xd = camera._back_project(md)
@@ -34,21 +36,43 @@ class _Measurement:
         self.n = int(np.count_nonzero(ok))
         self.n_rejected = int(len(ok) - self.n)
         self.md, self.ma = md[ok], ma[ok]
-        xd, xa = xd[ok], xa[ok]
-        self.ud, self.ua = unit(xd), unit(xa)
+        self.xd, self.xa = xd[ok], xa[ok]
+        self.ud, self.ua = unit(self.xd), unit(self.xa)
+        self.xi_on = xi_on
         if self.n < 3:
             self.xi, self.sigma, self.l, self.sigma3_unit = math.nan, np.full(3, np.nan), \
                 np.full(3, np.nan), math.nan
             return
-        M = biconic_normals(self.ud, self.ua) if xi_on == "unit" else biconic_normals(xd, xa)
-        _, S, Vt = np.linalg.svd(M, full_matrices=False)
-        self.sigma, self.l = S, Vt[2]
-        self.xi = xi_from_singular_values(S)
+        self.xi, self.sigma, self.l = self._xi(self.xa if xi_on == "mirror" else self.ua)
         if xi_on == "unit":
-            self.sigma3_unit = float(S[2])
+            self.sigma3_unit = float(self.sigma[2])
         else:
             self.sigma3_unit = float(np.linalg.svd(biconic_normals(self.ud, self.ua),
                                                    compute_uv=False)[2])
+
+    def _xi(self, a: np.ndarray):
+        d = self.xd if self.xi_on == "mirror" else self.ud
+        _, S, Vt = np.linalg.svd(biconic_normals(d, a), full_matrices=False)
+        return xi_from_singular_values(S), S, Vt[2]
+
+    def newton_heading(self, step: float) -> tuple[float, float]:
+        """(sign of d xi / d theta, Newton step to the minimum of xi), from virtual rotations.
+
+        Rotating the robot by +d rotates the current view by -d about the mirror axis, so
+        xi(theta + d) = xi of the pairs (xd, Rz(-d) xa). The Newton step -xi'/xi'' (radians)
+        estimates the heading error theta - theta_min; it is clipped to +/- 0.5 rad.
+        """
+        a = self.xa if self.xi_on == "mirror" else self.ua
+        f_plus = self._xi(a @ rot_z(-step).T)[0]
+        f_minus = self._xi(a @ rot_z(step).T)[0]
+        d1 = (f_plus - f_minus) / (2.0 * step)
+        d2 = (f_plus - 2.0 * self.xi + f_minus) / (step * step)
+        if d2 > 0 and abs(d1) / d2 < 10.0 * step:
+            return (1.0 if d1 >= 0 else -1.0), abs(d1) / d2
+        # Not locally convex (noise dominates at this scale) or far from the minimum: take the
+        # minimum of a local scan instead.
+        h = heading_from_rotation_scan(self.ud, self.ua, 41, window=0.35)
+        return (1.0 if h >= 0 else -1.0), abs(h)
 
 
 class EpipolarController:
@@ -79,6 +103,10 @@ class EpipolarController:
         self._c: np.ndarray | None = None
         self._s_start: float | None = None
         self._xi_exit = cfg.xi_exit
+        self._heading_exit = cfg.heading_exit_rad
+        self._newton_sign = 1.0
+        self._reversals = 0
+        self._gain_scale = 1.0
         self._count = 0
         self._init_phase_trackers()
 
@@ -100,6 +128,9 @@ class EpipolarController:
         self._count = 0
         self._rot_progress = ProgressMonitor(0.5 * self.config.rotate_stall_s, 0.9)
         self._s_progress = ProgressMonitor(0.5 * self.config.translate_stall_s, 0.98)
+        self._s_low = math.inf
+        self._s_hist: list[float] = []
+        self._s_jitter = 0.0
         self._rotated = 0.0
         self._guess: np.ndarray | None = None
         self._phi0 = math.nan
@@ -134,8 +165,8 @@ class EpipolarController:
         self._starved = 0.0
         st.xi, st.sigma, st.l = m.xi, m.sigma, m.l
         st.phi = summed_azimuth_difference(self.camera, m.md, m.ma)
-        psi = m.xi if cfg.rotation_error == "xi" else m.sigma3_unit
         st.heading_estimate = None
+        psi = self._psi(m)
 
         if st.phase is Phase.ALIGN:
             want = self._align(m)
@@ -150,10 +181,25 @@ class EpipolarController:
             cmd = ZERO_TWIST
         else:
             cmd = apply_limits(want, self._prev_cmd, cfg.limits, dt)
+            if not np.all(np.isfinite(cmd.as_array())):
+                self._enter(Phase.FAILED, f"internal: non-finite command {cmd} "
+                                          f"(xi={m.xi}, s={st.s})")
+                cmd = ZERO_TWIST
         self._last_dtheta = cmd.omega * dt
         self._travel += cmd.speed * dt
         self._prev_cmd = cmd
         return cmd
+
+    def _psi(self, m: _Measurement) -> float:
+        """The rotation error Psi of eq. (7) for the configured law (see ControllerConfig)."""
+        law = self.config.rotation_law
+        if law == "xi":
+            return m.xi
+        if law == "sigma3":
+            return m.sigma3_unit
+        sign, step = m.newton_heading(self.config.virtual_step_rad)
+        self._newton_sign = sign
+        return step
 
     # ---- ALIGN: coarse rotation into the basin of eq. (7), from a virtual-rotation scan
     def _align(self, m: _Measurement) -> Twist:
@@ -163,14 +209,18 @@ class EpipolarController:
         if abs(est) < cfg.align_tolerance_rad:
             st.sigma_s = 1.0 if est >= 0 else -1.0
             self._enter(Phase.ROTATE, f"aligned: heading estimate {math.degrees(est):.1f} deg")
-            return self._rotate(m, m.xi if cfg.rotation_error == "xi" else m.sigma3_unit)
+            return self._rotate(m, self._psi(m))
         st.reason = f"aligning: heading estimate {math.degrees(est):.1f} deg"
         return Twist(0.0, 0.0, -cfg.align_gain * est)
 
     # ---- ROTATE: eq. (7), omega = -alpha * sigma_s * Psi
     def _rotate(self, m: _Measurement, psi: float) -> Twist:
         cfg, st = self.config, self.state
-        if self._prev_psi is not None and abs(self._last_dtheta) > 0.0:
+        newton = cfg.rotation_law == "newton"
+        if newton:
+            st.sigma_s = self._newton_sign
+            st.heading_estimate = st.sigma_s * psi
+        elif self._prev_psi is not None and abs(self._last_dtheta) > 0.0:
             dpsi = psi - self._prev_psi
             if dpsi != 0.0:
                 st.sigma_s = 1.0 if dpsi * self._last_dtheta > 0 else -1.0
@@ -179,13 +229,21 @@ class EpipolarController:
             self._enter(Phase.FAILED, f"xi not decreasing: rotated "
                                       f"{math.degrees(self._rotated):.0f} deg, xi={m.xi:.3g}")
             return ZERO_TWIST
-        self._count = self._count + 1 if m.xi < cfg.xi_enter else 0
+        close = m.xi < cfg.xi_enter or (newton and psi < cfg.heading_enter_rad)
+        self._count = self._count + 1 if close else 0
         handover = None
         if self._count >= cfg.enter_frames:
-            handover = f"xi={m.xi:.3g} < {cfg.xi_enter:g}"
+            handover = (f"heading estimate {math.degrees(psi):.4f} deg, xi={m.xi:.3g}"
+                        if newton else f"xi={m.xi:.3g} < {cfg.xi_enter:g}")
         elif self._rot_progress.update(psi, self._dt):
+            if cfg.rotation_law != "newton" and m.xi > cfg.xi_floor_max:
+                self._enter(Phase.FAILED, f"xi not decreasing: stuck at xi={m.xi:.3g} > "
+                                          f"{cfg.xi_floor_max:g}, a local minimum (heading "
+                                          f"outside the basin of eq. 7?)")
+                return ZERO_TWIST
             handover = f"xi={m.xi:.3g} at its noise floor"
             self._xi_exit = max(cfg.xi_exit, 3.0 * m.xi)
+            self._heading_exit = max(cfg.heading_exit_rad, 3.0 * psi)
         if handover is not None:
             if self._c is None:
                 self._start_disambiguation(m, handover)
@@ -193,7 +251,8 @@ class EpipolarController:
             self._enter(Phase.TRANSLATE, handover + "; translating")
             return self._translate(m)
         st.reason = f"rotating: xi={m.xi:.3g}"
-        # Before any rotation the sign is a guess; the next frame's change of Psi corrects it.
+        # Before any rotation the commanded-sign laws guess sigma_s; the next frame's change of
+        # Psi corrects it.
         return Twist(0.0, 0.0, -cfg.alpha * st.sigma_s * psi)
 
     # ---- DISAMBIGUATE: probe toward a guessed epipole, watch phi (Sec. IV)
@@ -246,13 +305,39 @@ class EpipolarController:
                                           f"{cfg.translate_stall_s:g} s")
             return ZERO_TWIST
         if cfg.recheck_heading:
-            self._count = self._count + 1 if m.xi > self._xi_exit else 0
+            if cfg.rotation_law == "newton":
+                sign, step = m.newton_heading(cfg.virtual_step_rad)
+                drifted = step > self._heading_exit
+                what = f"heading estimate {math.degrees(step):.3f} deg"
+            else:
+                drifted = m.xi > self._xi_exit
+                what = f"xi={m.xi:.3g} > {self._xi_exit:.3g}"
+            self._count = self._count + 1 if drifted else 0
             if self._count >= cfg.enter_frames:
-                self._enter(Phase.ROTATE, f"heading drifted: xi={m.xi:.3g} > {self._xi_exit:.3g}")
+                self._enter(Phase.ROTATE, f"heading drifted: {what}")
                 self.state.sigma_s = 1.0
-                return Twist(0.0, 0.0, 0.0)
+                return ZERO_TWIST
+        if cfg.line_search:
+            self._s_low = min(self._s_low, st.s_mean)
+            self._s_hist.append(st.s_mean)
+            if len(self._s_hist) >= 3:
+                a, b, c2 = self._s_hist[-3:]
+                # second difference: removes the smooth trend, white noise of std sd gives
+                # |.| of mean about 1.95 sd
+                self._s_jitter = 0.9 * self._s_jitter + 0.1 * abs(a - 2 * b + c2) / 1.95
+                del self._s_hist[:-3]
+            if st.s_mean > 1.1 * self._s_low + cfg.s_rise_px + 4.0 * self._s_jitter:
+                self._reversals += 1
+                if self._reversals > cfg.max_reversals:
+                    self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px: at its minimum along "
+                                            f"the baseline after {cfg.max_reversals} reversals")
+                    return ZERO_TWIST
+                self._gain_scale *= 0.5
+                self._c = -c
+                self._s_low = st.s_mean
+                c = self._c
         st.reason = f"translating: s_mean={st.s_mean:.3g} px"
-        g = cfg.k * st.s_mean
+        g = cfg.k * self._gain_scale * st.s_mean
         return Twist(-g * c[0], -g * c[1], 0.0)
 
     @staticmethod

@@ -1,0 +1,121 @@
+"""Many runs from random starts: convergence rate and error distribution."""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .runner import run_scenario
+from .scenario import Scenario
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """starts: number of random starts. half_extent: starts uniform in a square of this half
+    side around the goal, metres; headings uniform in (-pi, pi]. seed: start layout seed.
+    noise_levels / calib_errors: every start runs at each (noise_px, calib_error_pct) pair.
+    tol_position_m / tol_heading_deg: a converged run within both counts as a success."""
+
+    starts: int = 200
+    half_extent: float = 10.0
+    seed: int = 1
+    noise_levels: tuple[float, ...] = (0.0,)
+    calib_errors: tuple[float, ...] = (0.0,)
+    tol_position_m: float = 0.01
+    tol_heading_deg: float = 0.05
+
+
+def random_starts(spec: SweepSpec, goal) -> np.ndarray:
+    """(starts, 3) start poses (x, y, theta) around ``goal``."""
+    rng = np.random.default_rng(spec.seed)
+    xy = rng.uniform(-spec.half_extent, spec.half_extent, (spec.starts, 2))
+    th = np.pi - rng.uniform(0.0, 2 * np.pi, spec.starts)  # (-pi, pi]
+    return np.column_stack([xy[:, 0] + goal[0], xy[:, 1] + goal[1], th])
+
+
+def _one(args) -> dict:
+    scenario, start, noise, calib, seed = args
+    sc = Scenario(**{**scenario.__dict__, "start": tuple(map(float, start))})
+    sc = sc.with_run(noise_px=noise, calib_error_pct=calib, seed=seed)
+    m = run_scenario(sc).metrics
+    m.pop("phase_changes", None)
+    return m
+
+
+def run_sweep(scenario: Scenario, spec: SweepSpec, workers: int | None = None,
+              progress: Callable[[int, int], None] | None = None) -> dict:
+    """Run every (start, noise, calibration error) and summarise per condition."""
+    starts = random_starts(spec, scenario.goal)
+    jobs = [(scenario, s, nz, ce, spec.seed * 100003 + i)
+            for nz in spec.noise_levels for ce in spec.calib_errors
+            for i, s in enumerate(starts)]
+    workers = workers or min(os.cpu_count() or 1, 4)
+    results: list[dict] = []
+    if workers == 1:
+        it: Iterable[dict] = map(_one, jobs)
+    else:
+        pool = ProcessPoolExecutor(workers)
+        it = pool.map(_one, jobs, chunksize=2)
+    try:
+        for k, m in enumerate(it, 1):
+            results.append(m)
+            if progress:
+                progress(k, len(jobs))
+    finally:
+        if workers != 1:
+            pool.shutdown(cancel_futures=True)
+    conditions = []
+    for nz in spec.noise_levels:
+        for ce in spec.calib_errors:
+            rs = [r for r in results if r["noise_px"] == nz and r["calib_error_pct"] == ce]
+            conditions.append(summarise_condition(rs, nz, ce, spec))
+    return {"scenario": scenario.name, "controller": scenario.run.controller,
+            "spec": spec.__dict__, "conditions": conditions, "runs": results}
+
+
+def _pct(a, q):
+    return float(np.percentile(a, q)) if len(a) else math.nan
+
+
+def summarise_condition(rs: list[dict], noise: float, calib: float, spec: SweepSpec) -> dict:
+    conv = [r for r in rs if r["converged"]]
+    pos = np.array([r["position_error_m"] for r in conv])
+    head = np.abs(np.array([r["heading_error_deg"] for r in conv]))
+    rel = np.array([r["position_error_m"] / max(r["start_distance_m"], 1e-9) for r in conv])
+    ok = [r for r in conv if r["position_error_m"] <= spec.tol_position_m
+          and abs(r["heading_error_deg"]) <= spec.tol_heading_deg]
+    return {
+        "noise_px": noise, "calib_error_pct": calib, "runs": len(rs),
+        "converged": len(conv), "converged_rate": len(conv) / max(len(rs), 1),
+        "within_tolerance": len(ok), "success_rate": len(ok) / max(len(rs), 1),
+        "position_error_m": {"median": _pct(pos, 50), "p95": _pct(pos, 95),
+                             "max": float(pos.max()) if len(pos) else math.nan},
+        "relative_position_error": {"median": _pct(rel, 50), "p95": _pct(rel, 95)},
+        "heading_error_deg": {"median": _pct(head, 50), "p95": _pct(head, 95),
+                              "max": float(head.max()) if len(head) else math.nan},
+        "sim_time_s": {"median": _pct([r["sim_time_s"] for r in conv], 50)},
+        "failures": [{"start": r["start_pose"], "phase": r["final_phase"],
+                      "reason": r["reason"], "position_error_m": r["position_error_m"],
+                      "heading_error_deg": r["heading_error_deg"]}
+                     for r in rs if r not in ok][:50],
+    }
+
+
+def format_table(summary: dict) -> str:
+    """A plain-text table of a sweep summary."""
+    head = (f"{'noise px':>8} {'calib %':>7} {'runs':>5} {'conv %':>7} {'ok %':>6} "
+            f"{'pos med m':>10} {'pos p95 m':>10} {'hdg med deg':>11} {'hdg p95 deg':>11}")
+    lines = [f"scenario {summary['scenario']}, controller {summary['controller']}", head,
+             "-" * len(head)]
+    for c in summary["conditions"]:
+        lines.append(f"{c['noise_px']:8.2f} {c['calib_error_pct']:7.2f} {c['runs']:5d} "
+                     f"{100 * c['converged_rate']:7.1f} {100 * c['success_rate']:6.1f} "
+                     f"{c['position_error_m']['median']:10.4f} {c['position_error_m']['p95']:10.4f} "
+                     f"{c['heading_error_deg']['median']:11.4f} "
+                     f"{c['heading_error_deg']['p95']:11.4f}")
+    return "\n".join(lines)
