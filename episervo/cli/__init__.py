@@ -1,0 +1,1 @@
+"""The ``episervo`` command line (application layer)."""

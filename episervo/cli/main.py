@@ -1,0 +1,185 @@
+"""``episervo`` console script: one entry point, one subcommand per job.
+
+Argument parsing lives here only; every subcommand calls a typed function.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from ..errors import EpiservoError
+
+
+def _pose_arg(text: str) -> tuple[float, float, float]:
+    """x,y,theta with theta in radians, or with a 'deg' suffix in degrees."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected x,y,theta, got {text!r}")
+    try:
+        x, y = float(parts[0]), float(parts[1])
+        th = parts[2].strip()
+        theta = math.radians(float(th[:-3])) if th.endswith("deg") else float(th)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers in x,y,theta, got {text!r}") from None
+    if not all(map(math.isfinite, (x, y, theta))):
+        raise argparse.ArgumentTypeError(f"pose must be finite, got {text!r}")
+    return (x, y, theta)
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}")
+
+
+def _nonneg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return v
+
+
+def _add_sim_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper",
+                   help="built-in scenario name (see sim/scenarios/) or a .toml path "
+                        "(default: paper)")
+    p.add_argument("--seed", type=int, default=None, help="noise / calibration-error seed")
+    p.add_argument("--noise-px", type=_nonneg, default=None,
+                   help="Gaussian pixel noise, standard deviation in pixels")
+    p.add_argument("--calib-error", type=_nonneg, default=None, metavar="PCT",
+                   help="calibration error handed to the controller, percent")
+    p.add_argument("--controller", choices=("default", "paper"), default=None,
+                   help="default: with initial alignment and the robust laws; "
+                        "paper: the paper's laws exactly")
+    p.add_argument("--max-time", type=float, default=None, help="simulated seconds allowed")
+
+
+def _scenario_from_args(args):
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    kw = {}
+    for a, k in (("seed", "seed"), ("noise_px", "noise_px"), ("calib_error", "calib_error_pct"),
+                 ("controller", "controller"), ("max_time", "max_time_s")):
+        v = getattr(args, a, None)
+        if v is not None:
+            kw[k] = v
+    return sc.with_run(**kw) if kw else sc
+
+
+def cmd_simulate(args) -> int:
+    from dataclasses import replace
+
+    from sim.outputs import write_run
+    from sim.runner import run_scenario
+
+    sc = _scenario_from_args(args)
+    if args.start is not None:
+        sc = replace(sc, start=args.start)
+    prog = None if args.quiet else (lambda s: print("\r" + s, end="", file=sys.stderr,
+                                                    flush=True))
+    res = run_scenario(sc, progress=prog)
+    if prog:
+        print(file=sys.stderr)
+    out = Path(args.out)
+    paths = write_run(res, out, figures=not args.no_figures)
+    m = res.metrics
+    print(f"{sc.name} [{m['controller']}]: {m['final_phase']} ({m['reason']}) after "
+          f"{m['sim_time_s']:.2f} s simulated, {m['steps']} steps, {m['wall_time_s']:.2f} s wall")
+    print(f"  position error {m['position_error_m']:.5f} m, heading error "
+          f"{m['heading_error_deg']:+.5f} deg; phases "
+          + ", ".join(f"{k} {v:.2f} s" for k, v in m["phases"].items()))
+    print(f"  wrote {len(paths)} files to {out}/")
+    return 0 if m["converged"] else 1
+
+
+def cmd_sweep(args) -> int:
+    from sim.sweep import SweepSpec, format_table, run_sweep
+
+    sc = _scenario_from_args(args)
+    spec = SweepSpec(starts=args.starts, half_extent=args.half_extent, seed=args.sweep_seed,
+                     noise_levels=args.noise_levels, calib_errors=args.calib_errors,
+                     tol_position_m=args.tol_position, tol_heading_deg=args.tol_heading)
+    total = spec.starts * len(spec.noise_levels) * len(spec.calib_errors)
+
+    def prog(k, n):
+        if not args.quiet:
+            print(f"\rrun {k}/{n}", end="", file=sys.stderr, flush=True)
+
+    summary = run_sweep(sc, spec, workers=args.workers, progress=prog)
+    if not args.quiet:
+        print(file=sys.stderr)
+    print(format_table(summary))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "sweep.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        (out / "sweep.txt").write_text(format_table(summary) + "\n")
+        print(f"wrote {out}/sweep.json ({total} runs)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="episervo", description="Epipolar visual servoing with "
+                                "panoramic cameras: simulation, services and tools.")
+    from .. import __version__
+
+    p.add_argument("--version", action="version", version=f"episervo {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    s = sub.add_parser("simulate", help="run one closed-loop simulation (ideal features)",
+                       description="Closed loop in one process: ideal virtual camera -> "
+                                   "controller -> holonomic kinematics. Writes DIR/metrics.json, "
+                                   "DIR/timeseries.csv and PNG figures. Exit status 1 when the "
+                                   "run does not converge.")
+    _add_sim_args(s)
+    s.add_argument("--start", type=_pose_arg, default=None, metavar="X,Y,THETA",
+                   help="start pose override: metres and radians, or e.g. 10,7,45deg "
+                        "(write --start=-3,2,0 for a negative x)")
+    s.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    s.add_argument("--quiet", action="store_true", help="no progress line")
+    s.set_defaults(func=cmd_simulate)
+
+    w = sub.add_parser("sweep", help="many random starts: convergence rate and errors",
+                       description="Runs random starts (uniform in a square around the goal, "
+                                   "any heading) at each noise level and calibration error; "
+                                   "prints a table and writes DIR/sweep.json.")
+    _add_sim_args(w)
+    w.add_argument("--starts", type=int, default=200)
+    w.add_argument("--half-extent", type=float, default=10.0, help="metres (default 10)")
+    w.add_argument("--sweep-seed", type=int, default=1, help="seed of the start layout")
+    w.add_argument("--noise-levels", type=_floats, default=(0.0,), metavar="PX,...")
+    w.add_argument("--calib-errors", type=_floats, default=(0.0,), metavar="PCT,...")
+    w.add_argument("--tol-position", type=float, default=0.01, help="metres (default 0.01)")
+    w.add_argument("--tol-heading", type=float, default=0.05, help="degrees (default 0.05)")
+    w.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    w.add_argument("--out", default=None, metavar="DIR")
+    w.add_argument("--quiet", action="store_true")
+    w.set_defaults(func=cmd_sweep)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except EpiservoError as exc:
+        print(f"episervo {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\nepiservo {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def entry() -> None:
+    sys.exit(main())

@@ -1,0 +1,167 @@
+"""Paper-style figures (Fig. 3, 4, 7, 8) from plain arrays. Application layer: uses matplotlib.
+
+Every function takes numpy arrays and writes one PNG; nothing here knows about the simulator,
+so recorded sessions can be plotted the same way.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .biconic import biconic_polyline, epipole_pixels  # noqa: E402
+from .camera import HyperbolicCamera  # noqa: E402
+
+PHASE_COLOURS = {"ALIGN": "tab:purple", "ROTATE": "tab:orange", "DISAMBIGUATE": "tab:red",
+                 "TRANSLATE": "tab:blue", "DONE": "tab:green", "FAILED": "black"}
+
+
+def _shade_phases(ax, t: np.ndarray, phase: np.ndarray) -> None:
+    if len(t) == 0:
+        return
+    start = 0
+    for i in range(1, len(t) + 1):
+        if i == len(t) or phase[i] != phase[start]:
+            end = t[i] if i < len(t) else t[-1]
+            ax.axvspan(t[start], end, color=PHASE_COLOURS.get(str(phase[start]), "grey"),
+                       alpha=0.08, lw=0)
+            start = i
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_xi_vs_heading(heading_deg: np.ndarray, xi: np.ndarray, path: Path,
+                       title: str = "xi against heading (Fig. 3)") -> Path:
+    """xi against the robot heading at a fixed position: linear (as the paper) and log."""
+    fig, axs = plt.subplots(2, 1, figsize=(6.5, 6.0), sharex=True)
+    axs[0].plot(heading_deg, xi, lw=1.5)
+    axs[1].semilogy(heading_deg, np.maximum(xi, 1e-300), lw=1.5)
+    axs[0].set_ylabel("xi = sigma3^2 / sigma2")
+    axs[1].set_ylabel("xi (log)")
+    axs[1].set_xlabel("heading theta - theta_goal [deg]")
+    for ax in axs:
+        ax.set_xlim(-180, 180)
+        ax.set_xticks(range(-180, 181, 45))
+        ax.grid(True, which="both", alpha=0.3)
+    axs[0].set_title(title)
+    return _save(fig, path)
+
+
+def plot_trajectory(x, y, theta, phase, goal, path: Path, points_xy=None,
+                    title: str = "trajectory") -> Path:
+    """Top view: the path coloured by phase, heading arrows, start and goal."""
+    fig, ax = plt.subplots(figsize=(6.5, 6.0))
+    if points_xy is not None and len(points_xy):
+        ax.scatter(points_xy[:, 0], points_xy[:, 1], s=3, c="0.7", label="scene points")
+    for name, col in PHASE_COLOURS.items():
+        sel = phase == name
+        if np.any(sel):
+            ax.plot(x[sel], y[sel], ".", ms=2, color=col, label=name)
+    k = max(1, len(x) // 25)
+    ax.quiver(x[::k], y[::k], np.cos(theta[::k]), np.sin(theta[::k]), angles="xy",
+              scale=25, width=0.003, color="0.3")
+    ax.plot(x[0], y[0], "o", color="tab:red", ms=8, label="start")
+    ax.plot(goal[0], goal[1], "*", color="tab:green", ms=14, label="goal")
+    ax.set_aspect("equal")
+    pad = 1.0
+    ax.set_xlim(min(x.min(), goal[0]) - pad, max(x.max(), goal[0]) + pad)
+    ax.set_ylim(min(y.min(), goal[1]) - pad, max(y.max(), goal[1]) + pad)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def plot_rotation(t, omega, xi, heading_deg, phase, path: Path) -> Path:
+    """First step (Fig. 7): omega(t), xi(t), heading(t)."""
+    fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    axs[0].plot(t, omega)
+    axs[0].set_ylabel("omega [rad/s]")
+    axs[1].semilogy(t, np.maximum(xi, 1e-300))
+    axs[1].set_ylabel("xi")
+    axs[2].plot(t, heading_deg)
+    axs[2].set_ylabel("heading error [deg]")
+    axs[2].set_xlabel("t [s]")
+    for ax in axs:
+        _shade_phases(ax, t, phase)
+        ax.grid(True, alpha=0.3)
+    axs[0].set_title("rotation: omega, xi, heading (Fig. 7); shading = phase")
+    return _save(fig, path)
+
+
+def plot_translation(t, vx, vy, s, distance, phase, path: Path) -> Path:
+    """Second step (Fig. 8): v(t), s(t), distance to goal."""
+    fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    axs[0].plot(t, vx, label="vx")
+    axs[0].plot(t, vy, label="vy")
+    axs[0].set_ylabel("v [m/s] (robot frame)")
+    axs[0].legend(fontsize=8)
+    axs[1].semilogy(t, np.where(np.isfinite(s) & (s > 0), s, np.nan))
+    axs[1].set_ylabel("s(t) [px] (summed)")
+    if distance is not None:
+        axs[2].semilogy(t, np.maximum(distance, 1e-6))
+        axs[2].set_ylabel("distance to goal [m]")
+    axs[2].set_xlabel("t [s]")
+    for ax in axs:
+        _shade_phases(ax, t, phase)
+        ax.grid(True, alpha=0.3, which="both")
+    axs[0].set_title("translation: v, s, distance (Fig. 8); shading = phase")
+    return _save(fig, path)
+
+
+def plot_image_features(camera: HyperbolicCamera, desired_px: np.ndarray,
+                        tracks: list[np.ndarray], path: Path, l=None, n_biconics: int = 12,
+                        image: np.ndarray | None = None,
+                        title: str = "features in the image (Fig. 4, 8)") -> Path:
+    """The panoramic image plane: desired features (circles), current features over time
+    (crosses, start to end), bi-conics of a few pairs at the start and the epipoles of the
+    common line ``l`` if given. tracks: list of (N, 2) pixel arrays, rows matching desired_px.
+    """
+    fig, ax = plt.subplots(figsize=(7, 7))
+    if image is not None:
+        ax.imshow(image, cmap="gray", origin="upper")
+    ang = np.linspace(0, 2 * np.pi, 361)
+    r = camera.rim_px if np.isfinite(camera.rim_px) else 0.5 * min(camera.width, camera.height)
+    ax.plot(camera.cx + r * np.cos(ang), camera.cy + r * np.sin(ang), "k-", lw=0.8)
+    if tracks:
+        stack = np.stack(tracks)  # (T, N, 2)
+        for j in range(stack.shape[1]):
+            ax.plot(stack[:, j, 0], stack[:, j, 1], "-", color="tab:blue", lw=0.4, alpha=0.5)
+        ax.plot(stack[0, :, 0], stack[0, :, 1], "x", color="tab:red", ms=4, label="start")
+        ax.plot(stack[-1, :, 0], stack[-1, :, 1], "+", color="tab:blue", ms=5, label="end")
+        first = stack[0]
+        ok = np.flatnonzero(np.isfinite(first[:, 0]) & np.isfinite(desired_px[:, 0]))
+        if len(ok):
+            pick = ok[np.linspace(0, len(ok) - 1, min(n_biconics, len(ok))).astype(int)]
+            xd = camera.back_project(desired_px[pick])
+            xa = camera.back_project(first[pick])
+            for a_, b_ in zip(xd, xa):
+                if np.all(np.isfinite(a_)) and np.all(np.isfinite(b_)) and \
+                        np.linalg.norm(np.cross(a_, b_)) > 0:
+                    pl = biconic_polyline(camera, a_, b_)
+                    ax.plot(pl[:, 0], pl[:, 1], "-", color="tab:orange", lw=0.7, alpha=0.8)
+    ax.plot(desired_px[:, 0], desired_px[:, 1], "o", mfc="none", color="tab:green", ms=5,
+            label="desired")
+    if l is not None and np.all(np.isfinite(l)):
+        e = epipole_pixels(camera, l)
+        ax.plot(e[:, 0], e[:, 1], "D", color="magenta", ms=8, label="epipoles")
+    ax.set_xlim(0, camera.width)
+    ax.set_ylim(camera.height, 0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("u [px]")
+    ax.set_ylabel("v [px]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title + "; orange: bi-conics at start")
+    return _save(fig, path)
