@@ -83,7 +83,7 @@ class ControllerConfig:
     k: float = 0.2
     s_stop_px: float = 0.005
     translate_stall_s: float = 2.0
-    stall_fraction: float = 0.05
+    stall_fraction: float = 0.1
     line_search: bool = True
     s_rise_px: float = 0.001
     max_reversals: int = 4

@@ -284,12 +284,25 @@ class EpipolarController:
     # ---- TRANSLATE: eq. (8), v = -k * s * c_d with c_d locked on the current common line
     def _translate(self, m: _Measurement) -> Twist:
         cfg, st = self.config, self.state
-        l = self._horizontal(m.l)
+        ua, l_raw = m.ua, m.l
+        heading = None
+        if cfg.rotation_law == "newton":
+            # Take the residual heading error out of the current view before reading the
+            # baseline and s: near the goal a residual of a few hundredths of a degree is as
+            # large as the parallax and would tilt the common line (derotation, not motion).
+            sign, step = m.newton_heading(cfg.virtual_step_rad)
+            heading = sign * step
+            st.heading_estimate = heading
+            if step < cfg.align_tolerance_rad:
+                ua = m.ua @ rot_z(heading).T
+                _, _, Vt = np.linalg.svd(biconic_normals(m.ud, ua), full_matrices=False)
+                l_raw = Vt[2]
+        l = self._horizontal(l_raw)
         c = l if float(l @ self._c) >= 0 else -l
         self._c = c
         st.epipole = c
         st.epipole_px = self.camera.pixel_from_direction(c[None])[0]
-        si = arc_lengths_px(self.camera, m.ud, m.ua)
+        si = arc_lengths_px(self.camera, m.ud, ua)
         st.s = float(np.sum(si))
         st.s_mean = st.s / m.n
         if self._s_start is None:
@@ -305,8 +318,8 @@ class EpipolarController:
                                           f"{cfg.translate_stall_s:g} s")
             return ZERO_TWIST
         if cfg.recheck_heading:
-            if cfg.rotation_law == "newton":
-                sign, step = m.newton_heading(cfg.virtual_step_rad)
+            if heading is not None:
+                step = abs(heading)
                 drifted = step > self._heading_exit
                 what = f"heading estimate {math.degrees(step):.3f} deg"
             else:

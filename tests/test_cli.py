@@ -1,0 +1,80 @@
+"""The episervo console script: smoke runs, outputs, help, and errors without tracebacks."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from episervo.cli.main import main
+
+
+def run_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "episervo.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_simulate_writes_metrics_timeseries_and_figures(tmp_path):
+    rc = main(["simulate", "--scenario", "paper", "--out", str(tmp_path), "--quiet"])
+    assert rc == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    for key in ("converged", "position_error_m", "heading_error_deg", "final_pose", "steps",
+                "sim_time_s", "wall_time_s", "phases"):
+        assert key in m
+    assert m["converged"] is True and len(m["final_pose"]) == 3
+    with open(tmp_path / "timeseries.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == m["steps"]
+    assert set(rows[0]) >= {"t", "x", "y", "theta", "xi", "s", "omega", "vx", "vy", "phase"}
+    for png in ("fig3_xi_vs_heading.png", "fig4_image_features.png", "fig7_rotation.png",
+                "fig8_translation.png", "trajectory.png"):
+        data = (tmp_path / png).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_simulate_nonconvergence_exit_status(tmp_path):
+    rc = main(["simulate", "--out", str(tmp_path), "--max-time", "2", "--no-figures",
+               "--quiet"])
+    assert rc == 1
+    assert json.loads((tmp_path / "metrics.json").read_text())["converged"] is False
+
+
+def test_start_override_and_degrees(tmp_path):
+    rc = main(["simulate", "--start=-2,3,30deg", "--out", str(tmp_path), "--no-figures",
+               "--quiet"])
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert rc == 0 and m["start_pose"][:2] == [-2.0, 3.0]
+    assert m["start_pose"][2] == pytest.approx(0.5235987755982988)
+
+
+@pytest.mark.parametrize("content,needle", [("not = [valid", "not valid TOML"),
+                                             ("name = 'x'\n", "[goal] with a pose"),
+                                             ("[goal]\npose=[0,0,0]\n[start]\npose=[1,2]\n",
+                                              "start.pose")])
+def test_bad_scenario_file_gives_clear_error(tmp_path, content, needle):
+    p = tmp_path / "bad.toml"
+    p.write_text(content)
+    r = run_cli("simulate", "--scenario", str(p), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2
+    assert needle in r.stderr and "Traceback" not in r.stderr
+
+
+def test_missing_scenario_file(tmp_path):
+    r = run_cli("simulate", "--scenario", str(tmp_path / "nope.toml"), "--out", str(tmp_path))
+    assert r.returncode == 2 and "cannot read scenario file" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("sub", ["simulate", "sweep"])
+def test_help(sub):
+    r = run_cli(sub, "--help")
+    assert r.returncode == 0 and "usage: episervo " + sub in r.stdout
+
+
+def test_sweep_small(tmp_path):
+    rc = main(["sweep", "--starts", "3", "--workers", "1", "--out", str(tmp_path), "--quiet"])
+    assert rc == 0
+    s = json.loads((tmp_path / "sweep.json").read_text())
+    c = s["conditions"][0]
+    assert c["runs"] == 3 and 0.0 <= c["success_rate"] <= 1.0 and len(s["runs"]) == 3

@@ -1,0 +1,133 @@
+"""Epipolar geometry and bi-conics: properties on random scenes and motions."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from episervo.biconic import (arc_lengths_px, auto_epipolar, biconic_polyline, epipole_pixels,
+                              heading_from_rotation_scan, unit, xi_under_rotation)
+from episervo.epipolar import epipoles, essential_from_motion, estimate_essential
+from episervo.errors import InputError
+from episervo.frames import integrate_body_twist, relative_motion, rot_z, wrap_angle
+
+from conftest import random_scene_points
+
+planar = st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.pi))
+
+
+def views(camera, seed, qd, qa, n=150):
+    """Mirror points of the same scene seen from two planar poses (desired, actual)."""
+    rng = np.random.default_rng(seed)
+    P = random_scene_points(rng, n, camera)          # in the desired mirror frame
+    R, t = relative_motion(qd, qa)
+    Pa = (P - t) @ R                                  # X_a = R^T (X_d - t)
+    xd, xa = camera.to_mirror(P), camera.to_mirror(Pa)
+    ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
+    return xd[ok], xa[ok], R, t
+
+
+@settings(max_examples=40, deadline=None)
+@given(qa=planar, seed=st.integers(0, 2 ** 31))
+def test_essential_annihilates_true_correspondences(camera, qa, seed):
+    xd, xa, R, t = views(camera, seed, (0, 0, 0), qa)
+    E = essential_from_motion(R, t)
+    r = np.einsum("ij,jk,ik->i", unit(xd), E, unit(xa))
+    assert np.max(np.abs(r)) < 1e-12 * max(1.0, np.linalg.norm(t))
+    cd, ca = epipoles(E)
+    if np.linalg.norm(t) > 1e-6:
+        assert abs(abs(cd @ t) / np.linalg.norm(t) - 1) < 1e-9       # c_d along the baseline
+        assert abs(abs(ca @ (R.T @ t)) / np.linalg.norm(t) - 1) < 1e-9
+
+
+@settings(max_examples=25, deadline=None)
+@given(qa=planar, seed=st.integers(0, 2 ** 31))
+def test_eight_point_recovers_essential(camera, qa, seed):
+    if np.hypot(qa[0], qa[1]) < 0.1:
+        return
+    xd, xa, R, t = views(camera, seed, (0, 0, 0), qa)
+    E = essential_from_motion(R, t)
+    E /= np.linalg.norm(E)
+    for planar_model in (False, True):
+        Eh = estimate_essential(xd, xa, planar=planar_model)
+        assert min(np.linalg.norm(Eh - E), np.linalg.norm(Eh + E)) < 1e-6
+
+
+def test_eight_point_needs_enough_pairs(camera):
+    with pytest.raises(InputError, match=">= 8"):
+        estimate_essential(np.ones((5, 3)), np.ones((5, 3)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.floats(-10, 10), y=st.floats(-10, 10), seed=st.integers(0, 2 ** 31))
+def test_xi_zero_for_pure_translation_and_l_along_t(camera, x, y, seed):
+    if np.hypot(x, y) < 0.05:
+        return
+    xd, xa, R, t = views(camera, seed, (0, 0, 0), (x, y, 0.0))
+    for on in ("unit", "mirror"):
+        r = auto_epipolar(xd, xa, on=on)
+        assert r.xi <= 1e-25 * max(1.0, r.sigma[0] ** 2)
+        assert abs(abs(r.l @ t) / np.linalg.norm(t) - 1) < 1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(qa=planar, seed=st.integers(0, 2 ** 31))
+def test_xi_clearly_positive_with_rotation(camera, qa, seed):
+    # With no translation at all, a half turn is degenerate too: every normal xd x Rz(pi) xd is
+    # horizontal, M has rank 2 and xi = 0 (any vertical plane contains the "baseline").
+    if abs(qa[2]) < np.radians(1) or np.hypot(qa[0], qa[1]) < 0.1:
+        return
+    xd, xa, _, _ = views(camera, seed, (0, 0, 0), qa)
+    assert auto_epipolar(xd, xa).xi > 1e-6
+
+
+def test_xi_grows_with_heading_error_near_zero(camera):
+    xi = [auto_epipolar(*views(camera, 5, (0, 0, 0), (6, -3, np.radians(h)))[:2]).xi
+          for h in (0.01, 0.1, 1, 10)]
+    assert all(a < b for a, b in zip(xi, xi[1:]))
+
+
+def test_rotation_scan_matches_direct_measure_and_finds_heading(camera):
+    xd, xa, _, _ = views(camera, 9, (0, 0, 0), (7, 4, np.radians(130)))
+    ud, ua = unit(xd), unit(xa)
+    psi = np.linspace(-3, 3, 13)
+    direct = [auto_epipolar(ud, ua @ rot_z(p).T).xi for p in psi]
+    np.testing.assert_allclose(xi_under_rotation(ud, ua, psi), direct, rtol=1e-6, atol=1e-12)
+    assert abs(heading_from_rotation_scan(ud, ua) - np.radians(130)) < 1e-3
+
+
+def test_epipoles_lie_on_every_biconic_in_auto_epipolar_configuration(camera):
+    xd, xa, _, t = views(camera, 2, (0, 0, 0), (3, -2, 0.0))
+    r = auto_epipolar(xd, xa)
+    ud, ua = unit(xd), unit(xa)
+    n = unit(np.cross(ud, ua))
+    # both epipole directions are in every bi-conic plane (Proposition 1)
+    assert np.max(np.abs(n @ r.l)) < 1e-12
+    e = epipole_pixels(camera, r.l)
+    assert e.shape == (2, 2) and np.all(np.isfinite(e))
+    pl = biconic_polyline(camera, xd[0], xa[0])
+    assert pl.shape[1] == 2 and np.isfinite(pl).sum() > 20
+
+
+def test_arc_length_along_biconic(camera):
+    xd, xa, _, _ = views(camera, 4, (0, 0, 0), (2, 1, 0.0))
+    ud, ua = unit(xd), unit(xa)
+    coarse = arc_lengths_px(camera, ud, ua, segments=1)     # the straight chord
+    fine = arc_lengths_px(camera, ud, ua, segments=8)
+    exact = arc_lengths_px(camera, ud, ua, segments=256)
+    assert np.all(fine >= coarse - 1e-9)                     # a curve is never shorter
+    np.testing.assert_allclose(fine, exact, rtol=2e-3)
+    np.testing.assert_allclose(arc_lengths_px(camera, ud, ud), 0.0, atol=1e-9)
+
+
+def test_frames_helpers():
+    assert wrap_angle(3 * np.pi) == pytest.approx(np.pi)
+    assert wrap_angle(-np.pi) == pytest.approx(np.pi)
+    p = (1.0, 2.0, 0.3)
+    # a full circle of constant twist returns to the start
+    q = p
+    for _ in range(100):
+        q = integrate_body_twist(q, 0.5, 0.0, 2 * np.pi / 10.0, 0.1)
+    np.testing.assert_allclose(q, p, atol=1e-9)
+    q = integrate_body_twist((0, 0, np.pi / 2), 1.0, 0.0, 0.0, 2.0)
+    np.testing.assert_allclose(q, (0, 2, np.pi / 2), atol=1e-12)
