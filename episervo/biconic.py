@@ -48,12 +48,23 @@ class AutoEpipolar:
 def unit(v: np.ndarray) -> np.ndarray:
     """(N, 3) -> (N, 3) rows scaled to unit norm (zero rows become NaN)."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        return v / np.linalg.norm(v, axis=1, keepdims=True)
+        return v / np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+
+
+def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of two (N, 3) arrays (np.cross costs ~10x more on small N)."""
+    out = np.empty_like(a)
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    out[:, 0] = a1 * b2 - a2 * b1
+    out[:, 1] = a2 * b0 - a0 * b2
+    out[:, 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def biconic_normals(xd: np.ndarray, xa: np.ndarray) -> np.ndarray:
     """(N, 3) normals ``xd_i x xa_i`` of the bi-conic planes: the rows of M."""
-    return np.cross(xd, xa)
+    return cross_rows(xd, xa)
 
 
 def xi_from_singular_values(sigma: np.ndarray) -> float:
@@ -100,7 +111,7 @@ def xi_under_rotation(ud: np.ndarray, ua: np.ndarray, psi: np.ndarray) -> np.nda
     Aa = ua * np.array([1.0, 1.0, 0.0])
     Ba = np.stack([-ua[:, 1], ua[:, 0], np.zeros(len(ua))], axis=1)
     Ca = ua * np.array([0.0, 0.0, 1.0])
-    n1, n2, n3 = np.cross(ud, Aa), np.cross(ud, Ba), np.cross(ud, Ca)
+    n1, n2, n3 = cross_rows(ud, Aa), cross_rows(ud, Ba), cross_rows(ud, Ca)
     G = {}
     for i, p in enumerate((n1, n2, n3)):
         for j, q in enumerate((n1, n2, n3)):
@@ -198,7 +209,8 @@ def arc_lengths_px(camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray,
     wd[small] = 1.0 - t
     d = wd[:, :, None] * ud[:, None, :] + wa[:, :, None] * ua[:, None, :]   # (N, K, 3)
     px = camera.pixel_from_direction(d.reshape(-1, 3)).reshape(len(ud), segments + 1, 2)
-    seg = np.linalg.norm(np.diff(px, axis=1), axis=2)                      # (N, K)
+    dp = np.diff(px, axis=1)
+    seg = np.sqrt(dp[..., 0] ** 2 + dp[..., 1] ** 2)                         # (N, K)
     bad = ~np.isfinite(seg)
     if bad.any():
         # The arc passes above the mirror's asymptote (no image there): measure those

@@ -165,7 +165,7 @@ class HyperbolicCamera:
     def mirror_from_direction(self, d: np.ndarray) -> np.ndarray:
         """(N, 3) directions from the focus (any norm > 0) -> (N, 3) mirror points; no rim test."""
         a, b, e = self.a, self.b, self.e
-        n = np.linalg.norm(d, axis=1)
+        n = np.sqrt(np.einsum("ij,ij->i", d, d))
         with np.errstate(divide="ignore", invalid="ignore"):
             lam = np.where(a * n - e * d[:, 2] > 0, (b * b) / (a * n - e * d[:, 2]), np.nan)
         return d * lam[:, None]

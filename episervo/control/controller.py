@@ -63,8 +63,12 @@ class _Measurement:
         estimates the heading error theta - theta_min; it is clipped to +/- 0.5 rad.
         """
         a = self.xa if self.xi_on == "mirror" else self.ua
-        f_plus = self._xi(a @ rot_z(-step).T)[0]
-        f_minus = self._xi(a @ rot_z(step).T)[0]
+        d = self.xd if self.xi_on == "mirror" else self.ud
+        M2 = np.stack([biconic_normals(d, a @ rot_z(-step).T),
+                       biconic_normals(d, a @ rot_z(step).T)])
+        S2 = np.linalg.svd(M2, compute_uv=False)         # (2, 3), one batched call
+        f_plus = xi_from_singular_values(S2[0])
+        f_minus = xi_from_singular_values(S2[1])
         d1 = (f_plus - f_minus) / (2.0 * step)
         d2 = (f_plus - 2.0 * self.xi + f_minus) / (step * step)
         if d2 > 0 and abs(d1) / d2 < 10.0 * step:

@@ -1,0 +1,94 @@
+"""Benchmark: cost of one controller step with N pairs, per phase. Prints figures, writes JSON.
+
+    python benchmarks/bench_controller.py [--pairs 100] [--repeats 2000] [--out DIR]
+
+Target (issue 2): a step with 100 pairs costs <= 200 microseconds. The figures are medians of
+``repeats`` steps on a copy of a controller that is in the phase being measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from episervo.control import ControllerConfig, EpipolarController, Phase
+from sim.ideal_camera import IdealCamera
+from sim.scenario import load_scenario
+from sim.world import hall_points
+
+
+def pairs(eye, goal, pose, n, rng):
+    md, ma = eye.observe(goal), eye.observe(pose)
+    ok = np.flatnonzero(np.isfinite(md[:, 0]) & np.isfinite(ma[:, 0]))
+    pick = rng.choice(ok, size=min(n, len(ok)), replace=False)
+    return md[pick], ma[pick]
+
+
+def controller_in(phase: Phase, cam, md, ma, cfg) -> EpipolarController:
+    c = EpipolarController(cam, cfg)
+    for _ in range(2000):
+        if c.phase is phase:
+            return c
+        c.step(md, ma, 1 / 30)
+    raise RuntimeError(f"controller never reached {phase} (at {c.phase}: {c.state.reason})")
+
+
+def time_steps(c: EpipolarController, md, ma, repeats: int) -> np.ndarray:
+    out = np.empty(repeats)
+    for i in range(repeats):
+        cc = copy.deepcopy(c)
+        t0 = time.perf_counter_ns()
+        cc.step(md, ma, 1 / 30)
+        out[i] = (time.perf_counter_ns() - t0) / 1e3
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=2000)
+    ap.add_argument("--out", default="benchmarks/results")
+    args = ap.parse_args()
+    sc = load_scenario("paper")
+    cam = sc.camera.build()
+    eye = IdealCamera(cam, hall_points(sc.world), sc.camera.height)
+    rng = np.random.default_rng(0)
+    cases = {
+        "ALIGN (rotation scan)": (Phase.ALIGN, (10, 7, math.radians(60)), ControllerConfig()),
+        "ROTATE (newton law)": (Phase.ROTATE, (10, 7, math.radians(10)), ControllerConfig()),
+        "ROTATE (paper law)": (Phase.ROTATE, (10, 7, math.radians(10)), ControllerConfig.paper()),
+        "TRANSLATE (default)": (Phase.TRANSLATE, (10, 7, 0.0), ControllerConfig()),
+        "TRANSLATE (paper)": (Phase.TRANSLATE, (10, 7, 0.0), ControllerConfig.paper()),
+    }
+    results = {}
+    print(f"controller step cost, {args.pairs} pairs, median of {args.repeats} steps")
+    for name, (phase, pose, cfg) in cases.items():
+        md, ma = pairs(eye, sc.goal, pose, args.pairs, rng)
+        c = controller_in(phase, cam, md, ma, cfg)
+        us = time_steps(c, md, ma, args.repeats)
+        results[name] = {"median_us": float(np.median(us)), "p90_us": float(np.percentile(us, 90)),
+                         "min_us": float(us.min()), "pairs": int(len(md))}
+        print(f"  {name:<24} median {results[name]['median_us']:7.1f} us   "
+              f"p90 {results[name]['p90_us']:7.1f} us")
+    worst = max(v["median_us"] for k, v in results.items() if not k.startswith("ALIGN"))
+    print(f"worst steady-phase median: {worst:.1f} us (target <= 200 us); ALIGN runs only "
+          f"while the heading is beyond {math.degrees(ControllerConfig().align_tolerance_rad):.0f}"
+          f" deg")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"benchmark": "controller_step", "pairs": args.pairs, "repeats": args.repeats,
+           "machine": platform.machine(), "python": platform.python_version(),
+           "numpy": np.__version__, "results": results, "worst_steady_median_us": worst}
+    (out / "controller_step.json").write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"wrote {out / 'controller_step.json'}")
+
+
+if __name__ == "__main__":
+    main()
