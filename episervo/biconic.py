@@ -186,7 +186,7 @@ def biconic_polyline(camera: HyperbolicCamera, xd, xa, samples: int = 181) -> np
 
 
 def arc_lengths_px(camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray,
-                   segments: int = 8) -> np.ndarray:
+                   segments: int = 4) -> np.ndarray:
     """(N,) length in pixels of each pair's image bi-conic between its two points.
 
     ud, ua: (N, 3) unit directions. The bi-conic of a pair is the image of the great circle
@@ -194,8 +194,10 @@ def arc_lengths_px(camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray,
     sampled at ``segments + 1`` directions (spherical interpolation), each mapped through the
     mirror to a pixel, and the polyline's length summed. Once the views are auto-epipolar the
     bi-conic *is* the pair's epipolar conic, so this is the paper's s_i, "the distance between
-    m_ai and m_di computed along the conic C_di". With 8 segments the error against the exact
-    arc is below 0.1 % for arcs up to 90 degrees.
+    m_ai and m_di computed along the conic C_di". The polyline is never longer than the arc;
+    measured against 256 segments (default camera): with 4 segments the sum is 0.5 % short at
+    the paper's 12 m start (worst pair 6 %) and 2e-6 short at 10 cm from the goal; the error
+    falls as 1/segments^2.
     """
     cosang = np.clip(np.einsum("ij,ij->i", ud, ua), -1.0, 1.0)
     ang = np.arccos(cosang)

@@ -71,7 +71,7 @@ class _Measurement:
         f_minus = xi_from_singular_values(S2[1])
         d1 = (f_plus - f_minus) / (2.0 * step)
         d2 = (f_plus - 2.0 * self.xi + f_minus) / (step * step)
-        if d2 > 0 and abs(d1) / d2 < 10.0 * step:
+        if d2 > 0 and abs(d1) / d2 < 0.1:
             return (1.0 if d1 >= 0 else -1.0), abs(d1) / d2
         # Not locally convex (noise dominates at this scale) or far from the minimum: take the
         # minimum of a local scan instead.
