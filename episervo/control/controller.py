@@ -27,7 +27,7 @@ class _Measurement:
     """Everything one frame gives the controller, computed once per step."""
 
     __slots__ = ("md", "ma", "ud", "ua", "xd", "xa", "n", "n_rejected", "xi", "sigma", "l",
-                 "sigma3_unit", "xi_on")
+                 "sigma3_unit", "xi_on", "_newton")
 
     def __init__(self, camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray, xi_on: str):
         xd = camera._back_project(md)
@@ -39,6 +39,7 @@ class _Measurement:
         self.xd, self.xa = xd[ok], xa[ok]
         self.ud, self.ua = unit(self.xd), unit(self.xa)
         self.xi_on = xi_on
+        self._newton: tuple[float, float] | None = None
         if self.n < 3:
             self.xi, self.sigma, self.l, self.sigma3_unit = math.nan, np.full(3, np.nan), \
                 np.full(3, np.nan), math.nan
@@ -60,8 +61,13 @@ class _Measurement:
 
         Rotating the robot by +d rotates the current view by -d about the mirror axis, so
         xi(theta + d) = xi of the pairs (xd, Rz(-d) xa). The Newton step -xi'/xi'' (radians)
-        estimates the heading error theta - theta_min; it is clipped to +/- 0.5 rad.
+        estimates the heading error theta - theta_min. Computed once per frame.
         """
+        if self._newton is None:
+            self._newton = self._newton_heading(step)
+        return self._newton
+
+    def _newton_heading(self, step: float) -> tuple[float, float]:
         a = self.xa if self.xi_on == "mirror" else self.ua
         d = self.xd if self.xi_on == "mirror" else self.ud
         M2 = np.stack([biconic_normals(d, a @ rot_z(-step).T),
