@@ -174,7 +174,8 @@ class EpipolarController:
             return ZERO_TWIST
         self._starved = 0.0
         st.xi, st.sigma, st.l = m.xi, m.sigma, m.l
-        st.phi = summed_azimuth_difference(self.camera, m.md, m.ma)
+        if st.phase in (Phase.ROTATE, Phase.DISAMBIGUATE):  # phi is only read there
+            st.phi = summed_azimuth_difference(self.camera, m.md, m.ma)
         st.heading_estimate = None
         psi = self._psi(m)
 

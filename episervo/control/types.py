@@ -60,7 +60,8 @@ class ControllerState:
     epipole: (3,) chosen epipole direction c_d (pointing at the current position as seen from
     the goal), or None before DISAMBIGUATE has chosen. epipole_px: (2,) its image point.
     heading_estimate: heading error from the rotation scan, radians (ALIGN only, else None).
-    phi: summed azimuth difference, radians. n_pairs: usable pairs; n_rejected: pairs dropped
+    phi: summed azimuth difference, radians (updated in ROTATE and DISAMBIGUATE).
+    n_pairs: usable pairs; n_rejected: pairs dropped
     (non-finite or outside the mirror).
     """
 
