@@ -59,7 +59,8 @@ class ControllerState:
     sigma: (3,) singular values of M. l: (3,) unit common line, overlaid mirror frame.
     epipole: (3,) chosen epipole direction c_d (pointing at the current position as seen from
     the goal), or None before DISAMBIGUATE has chosen. epipole_px: (2,) its image point.
-    heading_estimate: heading error from the rotation scan, radians (ALIGN only, else None).
+    heading_estimate: image-based heading error estimate, radians (ALIGN: rotation scan;
+    ROTATE and TRANSLATE with the "newton" law: virtual rotations), else None.
     phi: summed azimuth difference, radians (updated in ROTATE and DISAMBIGUATE).
     n_pairs: usable pairs; n_rejected: pairs dropped
     (non-finite or outside the mirror).
