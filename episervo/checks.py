@@ -66,16 +66,6 @@ def check_positive(x: Any, name: str) -> float:
     return v
 
 
-def check_finite_scalar(x: Any, name: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise InputError(name, "a number", _describe(x)) from None
-    if not np.isfinite(v):
-        raise InputError(name, "a finite number", v)
-    return v
-
-
 def check_matrix(x: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64)
     if a.shape != shape:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Iterable
 
 import numpy as np
@@ -40,7 +40,7 @@ def random_starts(spec: SweepSpec, goal) -> np.ndarray:
 
 def _one(args) -> dict:
     scenario, start, noise, calib, seed = args
-    sc = Scenario(**{**scenario.__dict__, "start": tuple(map(float, start))})
+    sc = replace(scenario, start=tuple(map(float, start)))
     sc = sc.with_run(noise_px=noise, calib_error_pct=calib, seed=seed)
     m = run_scenario(sc).metrics
     m.pop("phase_changes", None)

@@ -45,11 +45,14 @@ class _Measurement:
                 np.full(3, np.nan), math.nan
             return
         self.xi, self.sigma, self.l = self._xi(self.xa if xi_on == "mirror" else self.ua)
-        if xi_on == "unit":
-            self.sigma3_unit = float(self.sigma[2])
-        else:
+        self.sigma3_unit = float(self.sigma[2]) if xi_on == "unit" else None
+
+    def sigma3_on_unit(self) -> float:
+        """sigma_3 of M built on unit directions (whatever ``xi_on`` is)."""
+        if self.sigma3_unit is None:
             self.sigma3_unit = float(np.linalg.svd(biconic_normals(self.ud, self.ua),
                                                    compute_uv=False)[2])
+        return self.sigma3_unit
 
     def _xi(self, a: np.ndarray):
         d = self.xd if self.xi_on == "mirror" else self.ud
@@ -114,7 +117,6 @@ class EpipolarController:
         self._s_start: float | None = None
         self._xi_exit = cfg.xi_exit
         self._heading_exit = cfg.heading_exit_rad
-        self._newton_sign = 1.0
         self._reversals = 0
         self._gain_scale = 1.0
         self._count = 0
@@ -177,17 +179,14 @@ class EpipolarController:
         if st.phase in (Phase.ROTATE, Phase.DISAMBIGUATE):  # phi is only read there
             st.phi = summed_azimuth_difference(self.camera, m.md, m.ma)
         st.heading_estimate = None
-        psi = self._psi(m)
-
         if st.phase is Phase.ALIGN:
             want = self._align(m)
         elif st.phase is Phase.ROTATE:
-            want = self._rotate(m, psi)
+            want = self._rotate(m)
         elif st.phase is Phase.DISAMBIGUATE:
             want = self._disambiguate(m)
         else:
             want = self._translate(m)
-        self._prev_psi = psi
         if st.phase.terminal:
             cmd = ZERO_TWIST
         else:
@@ -207,10 +206,8 @@ class EpipolarController:
         if law == "xi":
             return m.xi
         if law == "sigma3":
-            return m.sigma3_unit
-        sign, step = m.newton_heading(self.config.virtual_step_rad)
-        self._newton_sign = sign
-        return step
+            return m.sigma3_on_unit()
+        return m.newton_heading(self.config.virtual_step_rad)[1]
 
     # ---- ALIGN: coarse rotation into the basin of eq. (7), from a virtual-rotation scan
     def _align(self, m: _Measurement) -> Twist:
@@ -220,19 +217,21 @@ class EpipolarController:
         if abs(est) < cfg.align_tolerance_rad:
             st.sigma_s = 1.0 if est >= 0 else -1.0
             self._enter(Phase.ROTATE, f"aligned: heading estimate {math.degrees(est):.1f} deg")
-            return self._rotate(m, self._psi(m))
+            return self._rotate(m)
         st.reason = f"aligning: heading estimate {math.degrees(est):.1f} deg"
         return Twist(0.0, 0.0, -cfg.align_gain * est)
 
     # ---- ROTATE: eq. (7), omega = -alpha * sigma_s * Psi
-    def _rotate(self, m: _Measurement, psi: float) -> Twist:
+    def _rotate(self, m: _Measurement) -> Twist:
         cfg, st = self.config, self.state
+        psi, prev_psi = self._psi(m), self._prev_psi
+        self._prev_psi = psi
         newton = cfg.rotation_law == "newton"
         if newton:
-            st.sigma_s = self._newton_sign
+            st.sigma_s = m.newton_heading(cfg.virtual_step_rad)[0]
             st.heading_estimate = st.sigma_s * psi
-        elif self._prev_psi is not None and abs(self._last_dtheta) > 0.0:
-            dpsi = psi - self._prev_psi
+        elif prev_psi is not None and abs(self._last_dtheta) > 0.0:
+            dpsi = psi - prev_psi
             if dpsi != 0.0:
                 st.sigma_s = 1.0 if dpsi * self._last_dtheta > 0 else -1.0
         self._rotated += abs(self._last_dtheta)

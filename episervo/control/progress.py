@@ -34,7 +34,3 @@ class ProgressMonitor:
         self._prev_mean = mean
         self._t, self._sum, self._n = 0.0, 0.0, 0
         return stalled
-
-    @property
-    def last_mean(self) -> float:
-        return self._prev_mean
