@@ -191,33 +191,30 @@ def arc_lengths_px(camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray,
 
     ud, ua: (N, 3) unit directions. The bi-conic of a pair is the image of the great circle
     through ud and ua (the plane psi meets the view sphere in it); the arc between the two is
-    sampled at ``segments + 1`` directions (spherical interpolation), each mapped through the
-    mirror to a pixel, and the polyline's length summed. Once the views are auto-epipolar the
-    bi-conic *is* the pair's epipolar conic, so this is the paper's s_i, "the distance between
-    m_ai and m_di computed along the conic C_di". The polyline is never longer than the arc;
-    measured against 256 segments (default camera): with 4 segments the sum is 0.5 % short at
-    the paper's 12 m start (worst pair 6 %) and 2e-6 short at 10 cm from the goal; the error
-    falls as 1/segments^2.
+    sampled at ``segments + 1`` directions along the chord from ud to ua (each seen from the
+    focus, so they lie on the arc), each mapped through the mirror to a pixel, and the
+    polyline's length summed. Once the views are auto-epipolar the bi-conic *is* the pair's
+    epipolar conic, so this is the paper's s_i, "the distance between m_ai and m_di computed
+    along the conic C_di". The polyline is never longer than the arc; measured against a fine
+    spherical sampling (default camera, 4 segments): the sum over all pairs is 1 % short at
+    the paper's 12 m start, 5e-4 at 2 m and 2e-6 at 10 cm from the goal (where it decides when
+    to stop); the error falls as 1/segments^2.
     """
-    cosang = np.clip(np.einsum("ij,ij->i", ud, ua), -1.0, 1.0)
-    ang = np.arccos(cosang)
-    t = np.linspace(0.0, 1.0, segments + 1)
-    sin_ang = np.sin(ang)
-    small = sin_ang < 1e-9
-    safe = np.where(small, 1.0, sin_ang)
-    wa = np.sin(np.outer(ang, t)) / safe[:, None]          # (N, K) weight of ua
-    wd = np.sin(np.outer(ang, 1.0 - t)) / safe[:, None]    # (N, K) weight of ud
-    wa[small] = t
-    wd[small] = 1.0 - t
-    d = wd[:, :, None] * ud[:, None, :] + wa[:, :, None] * ua[:, None, :]   # (N, K, 3)
-    px = camera.pixel_from_direction(d.reshape(-1, 3)).reshape(len(ud), segments + 1, 2)
-    dp = np.diff(px, axis=1)
-    seg = np.sqrt(dp[..., 0] ** 2 + dp[..., 1] ** 2)                         # (N, K)
+    t = np.linspace(0.0, 1.0, segments + 1)[None, :, None]
+    # Points of the chord from ud to ua, seen from the focus, sweep the same great-circle arc
+    # (pixel_from_direction takes any norm), at a speed that varies by less than 2x for arcs
+    # below 90 degrees: no trigonometry needed.
+    d = ud[:, None, :] + t * (ua - ud)[:, None, :]                     # (N, K + 1, 3)
+    px = camera.pixel_from_direction(d)                                 # (N, K + 1, 2)
+    dp = px[:, 1:] - px[:, :-1]
+    seg = np.sqrt(dp[..., 0] ** 2 + dp[..., 1] ** 2)                    # (N, K)
     bad = ~np.isfinite(seg)
     if bad.any():
-        # The arc passes above the mirror's asymptote (no image there): measure those
-        # segments by their angle at the median pixels-per-radian of the valid segments.
-        seg_ang = (ang / segments)[:, None] * np.ones_like(seg)
+        # The arc passes above the mirror's asymptote (no image there) or is a half turn:
+        # measure those segments by their angle at the median pixels-per-radian of the rest.
+        dn = d / np.linalg.norm(d, axis=2, keepdims=True)
+        seg_ang = np.arccos(np.clip(np.einsum("nki,nki->nk", dn[:, 1:], dn[:, :-1]), -1, 1))
+        seg_ang = np.where(np.isfinite(seg_ang), seg_ang, np.pi / segments)
         good = ~bad & (seg_ang > 0)
         scale = float(np.median(seg[good] / seg_ang[good])) if good.any() else camera.f_mean
         seg = np.where(bad, seg_ang * scale, seg)

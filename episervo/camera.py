@@ -151,15 +151,16 @@ class HyperbolicCamera:
         a, b, e = self.a, self.b, self.e
         vx = (m[:, 0] - self.cx) / self.fx
         vy = (m[:, 1] - self.cy) / self.fy
-        nv = np.sqrt(vx * vx + vy * vy + 1.0)
-        den = e - a * nv
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(den > 0, (b * b) / den, np.nan)
+        r2 = vx * vx + vy * vy
+        den = e - a * np.sqrt(r2 + 1.0)
+        ok = den > 0                                   # False for NaN pixels too
+        if not math.isinf(self.rim_px):                # the rim, in normalised coordinates
+            ok &= r2 <= (self.rim_px / self.f_mean) ** 2 * (1.0 + 1e-12)
+        s = (b * b) / np.where(ok, den, np.nan)
         x = np.empty((m.shape[0], 3))
         x[:, 0] = s * vx
         x[:, 1] = s * vy
         x[:, 2] = s - 2.0 * e
-        x[~self._inside_rim_pixels(m)] = np.nan
         return x
 
     def mirror_from_direction(self, d: np.ndarray) -> np.ndarray:
@@ -171,8 +172,21 @@ class HyperbolicCamera:
         return d * lam[:, None]
 
     def pixel_from_direction(self, d: np.ndarray) -> np.ndarray:
-        """(N, 3) directions from the focus -> (N, 2) pixels; no rim test (for drawing)."""
-        return self._pixel_from_mirror(self.mirror_from_direction(d))
+        """(..., 3) directions from the focus (any norm > 0) -> (..., 2) pixels; no rim test.
+
+        Closed form (mirror point and pinhole folded together, the unified-model shape):
+        ``u = cx + fx b^2 d_x / (2 a e |d| - (a^2 + e^2) d_z)``, likewise v; NaN where the
+        direction has no mirror point (a |d| <= e d_z).
+        """
+        a, b, e = self.a, self.b, self.e
+        dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+        n = np.sqrt(dx * dx + dy * dy + dz * dz)
+        den = (2.0 * a * e) * n - (a * a + e * e) * dz
+        k = np.where(a * n - e * dz > 0, (b * b) / den, np.nan)
+        out = np.empty(d.shape[:-1] + (2,))
+        out[..., 0] = self.cx + self.fx * k * dx
+        out[..., 1] = self.cy + self.fy * k * dy
+        return out
 
     # ------------------------------------------------------------------ field of view
     def _inside_rim_pixels(self, m: np.ndarray) -> np.ndarray:

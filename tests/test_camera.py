@@ -128,3 +128,14 @@ def test_calibration_file_errors(tmp_path):
     neg.write_text(json.dumps(d))
     with pytest.raises(CalibrationError, match="b must be"):
         HyperbolicCamera.load(neg)
+
+
+def test_pixel_from_direction_matches_projection(camera):
+    rng = np.random.default_rng(8)
+    P = random_scene_points(rng, 300, camera)
+    d = P / rng.uniform(0.5, 3.0, (300, 1))            # any norm
+    np.testing.assert_allclose(camera.pixel_from_direction(d), camera.project(P), atol=1e-9)
+    up = camera.pixel_from_direction(np.array([[0.0, 0.0, 1.0]]))
+    assert np.isnan(up).all()                          # no mirror point straight up
+    grid = camera.pixel_from_direction(P.reshape(30, 10, 3))
+    assert grid.shape == (30, 10, 2)

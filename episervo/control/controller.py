@@ -30,14 +30,19 @@ class _Measurement:
                  "sigma3_unit", "xi_on", "_newton")
 
     def __init__(self, camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray, xi_on: str):
-        xd = camera._back_project(md)
-        xa = camera._back_project(ma)
-        ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
+        N = len(md)
+        x = camera._back_project(np.concatenate([md, ma]))     # one pass for both views
+        ok = np.isfinite(x[:N, 0]) & np.isfinite(x[N:, 0])
         self.n = int(np.count_nonzero(ok))
-        self.n_rejected = int(len(ok) - self.n)
-        self.md, self.ma = md[ok], ma[ok]
-        self.xd, self.xa = xd[ok], xa[ok]
-        self.ud, self.ua = unit(self.xd), unit(self.xa)
+        self.n_rejected = N - self.n
+        if self.n < N:
+            x = np.concatenate([x[:N][ok], x[N:][ok]])
+            md, ma = md[ok], ma[ok]
+        self.md, self.ma = md, ma
+        n = self.n
+        u = unit(x)
+        self.xd, self.xa = x[:n], x[n:]
+        self.ud, self.ua = u[:n], u[n:]
         self.xi_on = xi_on
         self._newton: tuple[float, float] | None = None
         if self.n < 3:
