@@ -77,7 +77,7 @@ class ControllerConfig:
     max_rotation_rad: float = 3.0 * math.pi
     align_gain: float = 1.5
     align_tolerance_rad: float = math.radians(20.0)
-    scan_steps: int = 180
+    scan_steps: int = 90
     probe_speed: float = 0.1
     probe_distance: float = 0.05
     k: float = 0.2

@@ -85,11 +85,11 @@ class _Measurement:
         f_minus = xi_from_singular_values(S2[1])
         d1 = (f_plus - f_minus) / (2.0 * step)
         d2 = (f_plus - 2.0 * self.xi + f_minus) / (step * step)
-        if d2 > 0 and abs(d1) / d2 < 0.1:
+        if d2 > 0 and abs(d1) / d2 < 0.35:
             return (1.0 if d1 >= 0 else -1.0), abs(d1) / d2
         # Not locally convex (noise dominates at this scale) or far from the minimum: take the
         # minimum of a local scan instead.
-        h = heading_from_rotation_scan(self.ud, self.ua, 41, window=0.35)
+        h = heading_from_rotation_scan(self.ud, self.ua, 141, window=0.35)
         return (1.0 if h >= 0 else -1.0), abs(h)
 
 
@@ -371,6 +371,6 @@ class EpipolarController:
     @staticmethod
     def _horizontal(l: np.ndarray) -> np.ndarray:
         """The common line projected on the floor plane, unit (planar motion: l_z ~ 0)."""
-        v = np.array([l[0], l[1], 0.0])
-        n = np.linalg.norm(v)
-        return v / n if n > 0 else np.array([1.0, 0.0, 0.0])
+        x, y = float(l[0]), float(l[1])
+        n = math.hypot(x, y)
+        return np.array([x / n, y / n, 0.0]) if n > 0 else np.array([1.0, 0.0, 0.0])
