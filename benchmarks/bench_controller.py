@@ -62,9 +62,9 @@ def main() -> None:
     rng = np.random.default_rng(0)
     cases = {
         "ALIGN (rotation scan)": (Phase.ALIGN, (10, 7, math.radians(60)), ControllerConfig()),
-        "ROTATE far (newton, scan)": (Phase.ROTATE, (10, 7, math.radians(10)),
+        "ROTATE 10 deg (newton)": (Phase.ROTATE, (10, 7, math.radians(10)),
                                       ControllerConfig()),
-        "ROTATE near (newton)": (Phase.ROTATE, (10, 7, math.radians(1)), ControllerConfig()),
+        "ROTATE 1 deg (newton)": (Phase.ROTATE, (10, 7, math.radians(1)), ControllerConfig()),
         "ROTATE (paper law)": (Phase.ROTATE, (10, 7, math.radians(10)), ControllerConfig.paper()),
         "TRANSLATE (default)": (Phase.TRANSLATE, (10, 7, 0.0), ControllerConfig()),
         "TRANSLATE (paper)": (Phase.TRANSLATE, (10, 7, 0.0), ControllerConfig.paper()),
@@ -80,10 +80,10 @@ def main() -> None:
         print(f"  {name:<24} median {results[name]['median_us']:7.1f} us   "
               f"p90 {results[name]['p90_us']:7.1f} us")
     worst = max(v["median_us"] for k, v in results.items()
-                if not k.startswith("ALIGN") and "far" not in k)
+                if not k.startswith("ALIGN"))
     print(f"worst steady-phase median: {worst:.1f} us (target <= 200 us); ALIGN runs only "
           f"while the heading is beyond {math.degrees(ControllerConfig().align_tolerance_rad):.0f}"
-          f" deg, the ROTATE scan fallback only beyond about 6 deg")
+          f" deg")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"benchmark": "controller_step", "pairs": args.pairs, "repeats": args.repeats,
