@@ -1,0 +1,168 @@
+"""The textured hall: four walls, floor, ceiling and pillars, with one texture atlas.
+
+World frame: z up, the hall centred on the origin, walls at x = +/-half_x and y = +/-half_y,
+floor z = 0, ceiling z = height. Pillars are vertical cylinders from floor to ceiling. Every
+vertical surface has a texture coordinate U (metres along it) and z; floor and ceiling are
+textured by (x, y). All textures live in one atlas image so a frame is one ``cv2.remap``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from episervo.errors import ConfigError
+
+from .texture import blob_texture
+
+GAP = 4  # texels between atlas bands (no bilinear bleeding)
+
+
+@dataclass(frozen=True)
+class Pillar:
+    """A vertical cylinder: centre (x, y) metres, radius metres."""
+
+    x: float
+    y: float
+    radius: float
+
+
+@dataclass(frozen=True)
+class HallScene:
+    """half_x, half_y, height: hall extents, metres. pillars: tuple of Pillar.
+    texels_per_m: wall and pillar texture resolution; floor_texels_per_m: floor and ceiling.
+    seed: the textures are a pure function of the scene."""
+
+    half_x: float = 20.0
+    half_y: float = 20.0
+    height: float = 4.0
+    pillars: tuple[Pillar, ...] = ()
+    texels_per_m: float = 64.0
+    floor_texels_per_m: float = 32.0
+    seed: int = 0
+
+
+@dataclass
+class SceneAtlas:
+    """A built scene: the atlas and where each surface sits in it.
+
+    atlas_bgr (H, W, 3) and atlas_gray (H, W) uint8. vertical_offsets (S, 2) atlas (x, y) of U=0
+    at the top (z = height) of each vertical surface: 0..3 the walls x+, x-, y+, y-, then the
+    pillars. floor_offset / ceiling_offset: atlas (x, y) of the corner (-half_x, -half_y).
+    """
+
+    scene: HallScene
+    atlas_bgr: np.ndarray
+    atlas_gray: np.ndarray
+    vertical_offsets: np.ndarray
+    floor_offset: tuple[float, float]
+    ceiling_offset: tuple[float, float]
+    pillar_xyr: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+
+def build_scene(scene: HallScene) -> SceneAtlas:
+    """Generate the textures and pack them into one atlas (about 0.3 s for the default hall)."""
+    if scene.half_x <= 0 or scene.half_y <= 0 or scene.height <= 0:
+        raise ConfigError(f"hall extents must be > 0, got {scene}", key="world")
+    for p in scene.pillars:
+        if p.radius <= 0 or abs(p.x) + p.radius >= scene.half_x or \
+                abs(p.y) + p.radius >= scene.half_y:
+            raise ConfigError(f"pillar {p} must have a radius > 0 and lie inside the hall",
+                              key="world.pillars")
+    rng = np.random.default_rng(scene.seed)
+    t, ft = scene.texels_per_m, scene.floor_texels_per_m
+    band_h = int(math.ceil(scene.height * t))
+    lengths = [2 * scene.half_y, 2 * scene.half_y, 2 * scene.half_x, 2 * scene.half_x]
+    lengths += [2 * math.pi * p.radius for p in scene.pillars]
+    tiles, offsets = [], []
+    x, y = GAP, GAP
+    row_w, row_h = 0, 0
+    max_w = int(math.ceil(max(lengths[:4]) * t)) + 2 * GAP
+    for L in lengths:
+        w = int(math.ceil(L * t)) + 2
+        if x + w > max_w:
+            x, y = GAP, y + row_h + GAP
+            row_h = 0
+        tiles.append((x, y, blob_texture(w, band_h, t, rng)))
+        offsets.append((x, y))
+        x += w + GAP
+        row_h = max(row_h, band_h)
+    y += row_h + GAP
+    fw, fh = int(math.ceil(2 * scene.half_x * ft)) + 2, int(math.ceil(2 * scene.half_y * ft)) + 2
+    floor_xy = (GAP, y)
+    ceil_xy = (GAP + fw + GAP, y) if 2 * fw + 3 * GAP <= max_w else (GAP, y + fh + GAP)
+    # floor and ceiling are seen at grazing angles: coarse shapes only, so they do not alias
+    tiles.append((*floor_xy, blob_texture(fw, fh, ft, rng, density=0.3, min_size_m=0.25,
+                                          max_size_m=2.0)))
+    tiles.append((*ceil_xy, blob_texture(fw, fh, ft, rng, density=0.3, min_size_m=0.25,
+                                         max_size_m=2.0)))
+    W = max(max_w, ceil_xy[0] + fw + GAP)
+    H = max(ty + im.shape[0] for _, ty, im in tiles) + GAP
+    atlas = np.zeros((H, W, 3), np.uint8)
+    for tx, ty, im in tiles:
+        atlas[ty:ty + im.shape[0], tx:tx + im.shape[1]] = im
+    import cv2
+
+    gray = cv2.cvtColor(atlas, cv2.COLOR_BGR2GRAY)
+    pxyr = np.array([[p.x, p.y, p.radius] for p in scene.pillars], dtype=np.float64)
+    return SceneAtlas(scene, atlas, gray, np.array(offsets, dtype=np.float64), floor_xy,
+                      ceil_xy, pxyr.reshape(-1, 3))
+
+
+def cast_vertical(sa: SceneAtlas, px: float, py: float, alpha: np.ndarray,
+                  cos_sin: tuple[np.ndarray, np.ndarray] | None = None):
+    """Horizontal ray cast from (px, py) along world azimuths ``alpha`` (K,), radians.
+
+    cos_sin: precomputed (cos(alpha), sin(alpha)); for a full circle of K equally spaced
+    azimuths starting at 0 each pillar is only tested on the azimuths it can cover.
+    Returns (D, S, U): distance to the first vertical surface, metres; its index (walls 0..3,
+    pillars 4..); and the texture coordinate U along it, metres.
+    """
+    sc = sa.scene
+    c, s = cos_sin if cos_sin is not None else (np.cos(alpha), np.sin(alpha))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(c != 0, (np.where(c > 0, sc.half_x, -sc.half_x) - px) / c, np.inf)
+        ty = np.where(s != 0, (np.where(s > 0, sc.half_y, -sc.half_y) - py) / s, np.inf)
+    use_x = tx <= ty
+    D = np.where(use_x, tx, ty)
+    S = np.where(use_x, np.where(c > 0, 0, 1), np.where(s > 0, 2, 3)).astype(np.int32)
+    hx, hy = px + D * c, py + D * s
+    U = np.where(use_x, np.where(c > 0, hy + sc.half_y, sc.half_y - hy),
+                 np.where(s > 0, sc.half_x - hx, hx + sc.half_x))
+    K = len(alpha)
+    for i, (qx, qy, r) in enumerate(sa.pillar_xyr):
+        ox, oy = px - qx, py - qy
+        dist = math.hypot(ox, oy)
+        # azimuths that can meet the pillar: within asin(r / dist) of its bearing
+        beta = math.atan2(-oy, -ox)
+        gam = math.asin(min(1.0, r / dist)) + 2 * math.pi / K
+        k_lo = int(math.floor((beta - gam) * K / (2 * math.pi)))
+        k_hi = int(math.ceil((beta + gam) * K / (2 * math.pi)))
+        idx = np.arange(k_lo, k_hi + 1) % K
+        ci, si = c[idx], s[idx]
+        b = ci * ox + si * oy
+        disc = b * b - (ox * ox + oy * oy - r * r)
+        ok = disc > 0
+        t = -b - np.sqrt(np.where(ok, disc, 0.0))
+        hit = ok & (t > 0) & (t < D[idx])
+        idx, t = idx[hit], t[hit]
+        D[idx] = t
+        S[idx] = 4 + i
+        ang = np.arctan2(oy + t * s[idx], ox + t * c[idx])
+        U[idx] = np.mod(ang, 2 * np.pi) * r
+    return D, S, U
+
+
+def check_pose_in_hall(sa: SceneAtlas, pose, margin: float = 0.05) -> None:
+    """Raise ConfigError if the robot position is outside the hall or inside a pillar."""
+    x, y = pose[0], pose[1]
+    sc = sa.scene
+    if abs(x) >= sc.half_x - margin or abs(y) >= sc.half_y - margin:
+        raise ConfigError(f"pose ({x:.3f}, {y:.3f}) is outside the hall "
+                          f"(+/-{sc.half_x}, +/-{sc.half_y} m)", key="pose")
+    for qx, qy, r in sa.pillar_xyr:
+        if math.hypot(x - qx, y - qy) <= r + margin:
+            raise ConfigError(f"pose ({x:.3f}, {y:.3f}) is inside the pillar at "
+                              f"({qx}, {qy}) r={r}", key="pose")

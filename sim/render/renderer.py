@@ -1,0 +1,217 @@
+"""Catadioptric renderer: the image of the hall from any robot pose, through the mirror model.
+
+Once, from the calibration: every pixel inside the rim is back-projected to its ray (azimuth
+and tangent of elevation in the mirror frame, which is the robot frame lifted by ``height``).
+Per frame: the hall's surfaces are all vertical except floor and ceiling, so one horizontal
+ray cast over ``azimuth_samples`` world azimuths gives the distance D and texture coordinate U
+of the first vertical surface; each pixel interpolates D and U at its world azimuth, its hit
+height is h + D tan(el), and a hit below 0 or above the ceiling lands on the floor or ceiling
+instead. The texture coordinates become the maps of a single ``cv2.remap`` of the atlas.
+
+Anti-aliasing: the atlas has a mip level at half resolution; pixels whose footprint covers more
+than about 1.5 texels read a blend of the two levels (by footprint), so distant walls do not
+shimmer as the robot moves.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from episervo.camera import HyperbolicCamera
+
+from .hall import SceneAtlas, cast_vertical, check_pose_in_hall
+
+
+class CatadioptricRenderer:
+    """Renders mono8 (default) or bgr8 images of ``scene`` seen by ``camera``.
+
+    camera: the true calibration. scene: a built :class:`SceneAtlas`. height: mirror focus
+    above the floor, metres. azimuth_samples: resolution of the per-frame horizontal ray cast.
+    """
+
+    def __init__(self, camera: HyperbolicCamera, scene: SceneAtlas, height: float,
+                 azimuth_samples: int = 8192, colour: bool = False):
+        self.camera, self.scene, self.height = camera, scene, float(height)
+        self.colour = colour
+        self.K = int(azimuth_samples)
+        H, W = camera.height, camera.width
+        vv, uu = np.mgrid[0:H, 0:W]
+        px = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
+        x = camera._back_project(px)
+        inside = np.isfinite(x[:, 0])
+        self.index = np.flatnonzero(inside)
+        x = x[inside]
+        rho = np.hypot(x[:, 0], x[:, 1])
+        az = np.arctan2(x[:, 1], x[:, 0])
+        self.az = az.astype(np.float64)
+        self.tan_el = (x[:, 2] / np.maximum(rho, 1e-12)).astype(np.float64)
+        self.cos_az, self.sin_az = np.cos(az), np.sin(az)
+        self.cos_el = rho / np.linalg.norm(x, axis=1)
+        # angular size of a pixel (radians), from the neighbour one pixel to the right
+        nb = px[inside] + np.array([1.0, 0.0])
+        xn = camera._back_project(nb)
+        dn = np.where(np.isfinite(xn), xn, x)
+        u1 = x / np.linalg.norm(x, axis=1, keepdims=True)
+        u2 = dn / np.linalg.norm(dn, axis=1, keepdims=True)
+        self.pix_angle = np.arccos(np.clip(np.einsum("ij,ij->i", u1, u2), -1, 1))
+        self.pix_angle = np.maximum(self.pix_angle, np.median(self.pix_angle) * 0.2)
+        if self.K & (self.K - 1):
+            raise ValueError(f"azimuth_samples must be a power of two, got {self.K}")
+        self._alpha = np.arange(self.K) * (2 * math.pi / self.K)
+        self._cs = (np.cos(self._alpha), np.sin(self._alpha))
+        self._prepare_fast(camera)
+        src = scene.atlas_bgr if colour else scene.atlas_gray
+        self._lvl0 = src
+        self._lvl1 = cv2.pyrDown(src)
+        self._shape = (H, W)
+        self._map_x = np.full(H * W, -10.0, np.float32)    # outside the rim: off the atlas
+        self._map_y = np.full(H * W, -10.0, np.float32)
+        self._wgt = np.zeros(H * W, np.float32)
+
+    # ------------------------------------------------------------------ geometry
+    def _hits(self, pose):
+        """Per inside-rim pixel: kind (0 vertical, 1 floor, 2 ceiling), surface, U or (X, Y),
+        z and range, for a robot at ``pose``."""
+        check_pose_in_hall(self.scene, pose)
+        x0, y0, th = (float(v) for v in pose)
+        sc = self.scene.scene
+        D, S, U = cast_vertical(self.scene, x0, y0, self._alpha, self._cs)
+        f = np.mod(self.az + th, 2 * math.pi) * (self.K / (2 * math.pi))
+        k0 = np.floor(f).astype(np.int64)
+        w = f - k0
+        k0 %= self.K
+        k1 = (k0 + 1) % self.K
+        S0, S1 = S[k0], S[k1]
+        D0, D1 = D[k0], D[k1]
+        U0, U1 = U[k0], U[k1]
+        smooth = (S0 == S1) & (np.abs(U1 - U0) < 0.5)
+        near1 = w >= 0.5
+        Dp = np.where(smooth, D0 + w * (D1 - D0), np.where(near1, D1, D0))
+        Up = np.where(smooth, U0 + w * (U1 - U0), np.where(near1, U1, U0))
+        Sp = np.where(near1 & ~smooth, S1, S0)
+        h = self.height
+        z = h + Dp * self.tan_el
+        vertical = (z >= 0.0) & (z <= sc.height)
+        with np.errstate(divide="ignore"):
+            r = np.where(self.tan_el < 0, -h / self.tan_el, (sc.height - h) / self.tan_el)
+        r = np.where(vertical, Dp, r)
+        c, s = math.cos(th), math.sin(th)
+        ca = self.cos_az * c - self.sin_az * s
+        sa = self.sin_az * c + self.cos_az * s
+        X, Y = x0 + r * ca, y0 + r * sa
+        Z = np.where(vertical, z, np.where(self.tan_el < 0, 0.0, sc.height))
+        kind = np.where(vertical, 0, np.where(self.tan_el < 0, 1, 2))
+        rng = r / self.cos_el
+        return kind, Sp, Up, X, Y, Z, rng
+
+    def _maps(self, pose):
+        kind, S, U, X, Y, Z, rng = self._hits(pose)
+        sa, sc = self.scene, self.scene.scene
+        t, ft = sc.texels_per_m, sc.floor_texels_per_m
+        off = sa.vertical_offsets[S]
+        mx = np.where(kind == 0, off[:, 0] + U * t, 0.0)
+        my = np.where(kind == 0, off[:, 1] + (sc.height - Z) * t, 0.0)
+        fo = np.where(kind[:, None] == 1, np.array(sa.floor_offset), np.array(sa.ceiling_offset))
+        mx = np.where(kind == 0, mx, fo[:, 0] + (X + sc.half_x) * ft)
+        my = np.where(kind == 0, my, fo[:, 1] + (Y + sc.half_y) * ft)
+        footprint = rng * self.pix_angle * np.where(kind == 0, t, ft)
+        return mx, my, footprint, (kind, X, Y, Z)
+
+    def _prepare_fast(self, camera: HyperbolicCamera) -> None:
+        """Per-pixel constants of the fast path (float32): every per-frame quantity is then a
+        table lookup plus a few multiply-adds (see :meth:`_maps_fast`)."""
+        sc, sa = self.scene.scene, self.scene
+        h, ft = self.height, sc.floor_texels_per_m
+        f32 = np.float32
+        te = self.tan_el
+        self._f_az = (np.mod(self.az, 2 * math.pi) * (self.K / (2 * math.pi))).astype(f32)
+        self._f_tan = te.astype(f32)
+        below = te < 0
+        with np.errstate(divide="ignore"):
+            self._f_cat = (self.cos_az / te).astype(f32)
+            self._f_sat = (self.sin_az / te).astype(f32)
+        self._f_kfc = np.where(below, -h * ft, (sc.height - h) * ft).astype(f32)
+        base = np.where(below[:, None], np.array(sa.floor_offset), np.array(sa.ceiling_offset))
+        self._f_bx = (base[:, 0] + sc.half_x * ft).astype(f32)
+        self._f_by = (base[:, 1] + sc.half_y * ft).astype(f32)
+        q = self.pix_angle / self.cos_el
+        self._f_q = q.astype(f32)
+        with np.errstate(divide="ignore"):
+            r_fc = np.where(below, -h / te, (sc.height - h) / te)
+        self._f_fp_fc = (r_fc * q * ft).astype(f32)
+        n_pad = -(-len(te) // 1024) * 1024
+        self._f_pad = np.zeros(n_pad, f32)
+        self._f_zero = np.zeros((n_pad // 1024, 1024), f32)
+        self._f_lo = f32(-h * sc.texels_per_m)
+        self._f_hi = f32((sc.height - h) * sc.texels_per_m)
+
+    def _maps_fast(self, pose):
+        """Atlas coordinates (mx, my) and texel footprint for every inside-rim pixel, float32.
+
+        Vertical surfaces: mx = A(alpha), my = B(alpha) - C(alpha) tan(el) with
+        A = x offset + U t, B = y offset + (H - h) t, C = D t, tabulated per world azimuth and
+        interpolated (nearest across surface edges). Floor and ceiling: r = k / tan(el) is fixed
+        per pixel, so their coordinates are base + pose offset + k (cos, sin)(az + theta) /
+        tan(el), with cos/tan and sin/tan precomputed.
+        """
+        check_pose_in_hall(self.scene, pose)
+        x0, y0, th = (float(v) for v in pose)
+        sa, sc = self.scene, self.scene.scene
+        t, ft, h = sc.texels_per_m, sc.floor_texels_per_m, self.height
+        D, S, U = cast_vertical(sa, x0, y0, self._alpha, self._cs)
+        off = sa.vertical_offsets[S]
+        # the table as a 1-row, 4-channel float image: (A, B, C, edge), wrapped by one entry
+        T = np.empty((1, self.K + 1, 4), np.float32)
+        T[0, :-1, 0] = off[:, 0] + U * t
+        T[0, :-1, 1] = off[:, 1] + (sc.height - h) * t
+        T[0, :-1, 2] = D * t
+        Sn, Un = np.roll(S, -1), np.roll(U, -1)
+        T[0, :-1, 3] = (S != Sn) | (np.abs(Un - U) > 0.5)   # discontinuity after entry k
+        T[0, -1] = T[0, 0]
+        f = self._f_az + np.float32(np.mod(th, 2 * math.pi) * self.K / (2 * math.pi))
+        n = len(f)
+        fpad = self._f_pad
+        fpad[:n] = np.where(f >= self.K, f - self.K, f)
+        fm, zero = fpad.reshape(-1, 1024), self._f_zero     # remap wants < 32767 columns
+        Ti = cv2.remap(T, fm, zero, cv2.INTER_LINEAR).reshape(-1, 4)[:n]
+        # next to a surface edge (the interpolated edge flag is > 0): take the nearest entry
+        e = np.flatnonzero(Ti[:, 3] > 0)
+        Ti[e, :3] = T[0, np.rint(fpad[e]).astype(np.int64), :3]
+        dz = Ti[:, 2] * self._f_tan                       # D t tan(el): hit height offset
+        vertical = (dz >= self._f_lo) & (dz <= self._f_hi)
+        c, s = np.float32(math.cos(th)), np.float32(math.sin(th))
+        fcx = self._f_bx + np.float32(x0 * ft) + self._f_kfc * (self._f_cat * c - self._f_sat * s)
+        fcy = self._f_by + np.float32(y0 * ft) + self._f_kfc * (self._f_sat * c + self._f_cat * s)
+        mx = np.where(vertical, Ti[:, 0], fcx)
+        my = np.where(vertical, Ti[:, 1] - dz, fcy)
+        fp = np.where(vertical, Ti[:, 2] * self._f_q, self._f_fp_fc)
+        return mx, my, fp
+
+    # ------------------------------------------------------------------ public
+    def render(self, pose) -> np.ndarray:
+        """The image at ``pose_world_robot`` (x m, y m, theta rad): (H, W) uint8, or (H, W, 3)
+        BGR when ``colour``. Pixels outside the mirror rim are 0."""
+        mx, my, fp = self._maps_fast(pose)
+        H, W = self._shape
+        map_x, map_y, wgt = self._map_x, self._map_y, self._wgt
+        map_x[self.index] = mx
+        map_y[self.index] = my
+        # blend toward the half-resolution level where a pixel covers > 1.5 texels
+        wgt[self.index] = np.clip((fp - 1.5) * np.float32(1 / 1.5), 0.0, 1.0)
+        mxf, myf = map_x.reshape(H, W), map_y.reshape(H, W)
+        img0 = cv2.remap(self._lvl0, mxf, myf, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        img1 = cv2.remap(self._lvl1, mxf * 0.5 - 0.25, myf * 0.5 - 0.25, cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT)
+        w1 = wgt.reshape(H, W)
+        return cv2.blendLinear(img0, img1, 1.0 - w1, w1)
+
+    def ground_truth(self, pose) -> np.ndarray:
+        """(H, W, 3) world point seen at each pixel, metres; NaN outside the mirror rim."""
+        _, _, _, (kind, X, Y, Z) = self._maps(pose)
+        H, W = self._shape
+        out = np.full((H * W, 3), np.nan)
+        out[self.index] = np.column_stack([X, Y, Z])
+        return out.reshape(H, W, 3)
