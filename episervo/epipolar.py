@@ -100,3 +100,56 @@ def _estimate_planar(ud: np.ndarray, ua: np.ndarray) -> np.ndarray:
         p, q, r, w = p * g, q * g, r / g, w / g
     E = np.array([[0.0, 0.0, p], [0.0, 0.0, q], [r, w, 0.0]])
     return E / np.linalg.norm(E)
+
+
+def symmetric_epipolar_error(E: np.ndarray, ud: np.ndarray, ua: np.ndarray) -> np.ndarray:
+    """(N,) larger of the two angular distances, radians: ud from the plane E ua, and ua from
+    the plane E^T ud. ud, ua: (N, 3) unit directions."""
+    nd = ua @ E.T
+    na = ud @ E
+    r = np.einsum("ij,ij->i", ud, nd)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e1 = np.abs(r) / np.linalg.norm(nd, axis=1)
+        e2 = np.abs(r) / np.linalg.norm(na, axis=1)
+    return np.nan_to_num(np.maximum(e1, e2), nan=np.inf)
+
+
+def ransac_essential(xd, xa, *, threshold_rad: float = 4e-3, planar: bool = True,
+                     iterations: int = 300, rng: np.random.Generator | None = None,
+                     min_inliers: int = 8) -> tuple[np.ndarray | None, np.ndarray]:
+    """Robust E from (N, 3) mirror points with outliers.
+
+    Samples minimal sets (4 pairs planar, 8 general), fits :func:`estimate_essential`, counts
+    pairs whose :func:`symmetric_epipolar_error` is below ``threshold_rad`` and refits on the
+    best consensus. Returns (E or None, (N,) bool inlier mask); None when fewer than
+    ``min_inliers`` agree. ``iterations`` bounds the work; ``rng`` makes it repeatable.
+    """
+    xd = check_points3(xd, "xd")
+    xa = check_points3(xa, "xa")
+    check_same_length(xd, xa, "xd", "xa")
+    n = xd.shape[0]
+    k = 4 if planar else 8
+    none = np.zeros(n, dtype=bool)
+    if n < max(k, min_inliers):
+        return None, none
+    rng = rng or np.random.default_rng(0)
+    ud = xd / np.linalg.norm(xd, axis=1, keepdims=True)
+    ua = xa / np.linalg.norm(xa, axis=1, keepdims=True)
+    fit = _estimate_planar if planar else None
+    best, best_count = none, 0
+    for _ in range(iterations):
+        idx = rng.choice(n, k, replace=False)
+        E = fit(ud[idx], ua[idx]) if planar else estimate_essential(ud[idx], ua[idx])
+        inl = symmetric_epipolar_error(E, ud, ua) < threshold_rad
+        c = int(np.count_nonzero(inl))
+        if c > best_count:
+            best, best_count = inl, c
+            if c > 0.9 * n:
+                break
+    if best_count < min_inliers:
+        return None, none
+    E = fit(ud[best], ua[best]) if planar else estimate_essential(ud[best], ua[best])
+    inl = symmetric_epipolar_error(E, ud, ua) < threshold_rad
+    if np.count_nonzero(inl) < min_inliers:
+        return None, none
+    return E, inl

@@ -13,21 +13,24 @@ from episervo.biconic import auto_epipolar
 from episervo.frames import world_to_mirror
 
 from .runner import TIMESERIES_COLUMNS, RunResult
+from .world import hall_points
 
 CSV_COLUMNS = ("t", "x", "y", "theta", "xi", "s", "omega", "vx", "vy", "phase", "s_mean",
                "n_pairs")
 
 
 def xi_against_heading(result: RunResult, steps: int = 361) -> tuple[np.ndarray, np.ndarray]:
-    """xi at the start position for headings -180..180 deg (true calibration, ideal points)."""
+    """xi at the start position for headings -180..180 deg (true calibration, the hall's ideal
+    wall points whatever the run's feature source)."""
     sc = result.scenario
     cam, h = result.camera, sc.camera.height
-    xd = cam.to_mirror(world_to_mirror(result.points_world, sc.goal, h))
+    points = hall_points(sc.world)
+    xd = cam.to_mirror(world_to_mirror(points, sc.goal, h))
     heads = np.linspace(-180.0, 180.0, steps)
     out = np.full(steps, np.nan)
     for i, hd in enumerate(heads):
         pose = (sc.start[0], sc.start[1], sc.goal[2] + math.radians(hd))
-        xa = cam.to_mirror(world_to_mirror(result.points_world, pose, h))
+        xa = cam.to_mirror(world_to_mirror(points, pose, h))
         ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
         if ok.sum() >= 3:
             out[i] = auto_epipolar(xd[ok], xa[ok]).xi

@@ -11,12 +11,12 @@ import numpy as np
 
 from episervo.camera import HyperbolicCamera
 from episervo.control import ControllerConfig, EpipolarController, Phase, Twist
+from episervo.errors import EpiservoError
 from episervo.frames import integrate_body_twist, wrap_angle
 
 from .calibration_error import perturb_calibration
-from .ideal_camera import IdealCamera
+from .features import make_features
 from .scenario import Scenario
-from .world import hall_points
 
 TIMESERIES_COLUMNS = ("t", "x", "y", "theta", "xi", "s", "s_mean", "omega", "vx", "vy",
                       "phase", "n_pairs")
@@ -42,6 +42,7 @@ class RunResult:
     controller_camera: HyperbolicCamera
     points_world: np.ndarray
     phase_changes: list[tuple[float, str, str]] = field(default_factory=list)
+    features: object = None
 
     def column(self, name: str) -> np.ndarray:
         i = TIMESERIES_COLUMNS.index(name)
@@ -61,13 +62,12 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
     t0 = time.perf_counter()
     run = scenario.run
     cam = scenario.camera.build(scenario.base_dir)
-    points = hall_points(scenario.world)
     rng = np.random.default_rng(run.seed)
-    eye = IdealCamera(cam, points, scenario.camera.height, run.noise_px, rng)
+    eye = make_features(scenario, cam, rng)
     ctrl_cam = perturb_calibration(cam, run.calib_error_pct, np.random.default_rng(run.seed + 7))
     ctrl = EpipolarController(ctrl_cam, controller_config_for(scenario))
     dt = 1.0 / run.rate_hz
-    md_all = eye.observe(scenario.goal)
+    md_all = eye.desired_px
     pose = tuple(float(c) for c in scenario.start)
     rows, snaps, changes = [], [], []
     last_phase = ctrl.phase.value
@@ -76,8 +76,13 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
     last_print = 0.0
     t = 0.0
     cmd = Twist()
+    stopped_by = None
     for k in range(n_steps):
-        ma_all = eye.observe(pose)
+        try:
+            ma_all = eye.observe(pose)
+        except EpiservoError as exc:     # e.g. the robot drove into a pillar
+            stopped_by = f"simulation stopped: {exc}"
+            break
         seen = np.isfinite(md_all[:, 0]) & np.isfinite(ma_all[:, 0])
         cmd = ctrl.step(md_all[seen], ma_all[seen], dt)
         st = ctrl.state
@@ -98,9 +103,16 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
             break
         pose = integrate_body_twist(pose, cmd.vx, cmd.vy, cmd.omega, dt)
         t += dt
-    snaps.append((t, eye.observe(pose)))
+    if stopped_by is None:
+        snaps.append((t, ma_all.copy()))
     metrics = summarise(scenario, ctrl, pose, rows, changes, t, time.perf_counter() - t0)
-    return RunResult(scenario, rows, metrics, md_all, snaps, cam, ctrl_cam, points, changes)
+    if stopped_by is not None:
+        metrics.update(converged=False, final_phase="FAILED", reason=stopped_by)
+    metrics["features"] = eye.kind
+    if eye.kind == "rendered":
+        metrics["tracker_status_frames"] = dict(eye.status_counts)
+    return RunResult(scenario, rows, metrics, md_all, snaps, cam, ctrl_cam, eye.points_world,
+                     changes, features=eye)
 
 
 def summarise(scenario: Scenario, ctrl: EpipolarController, pose, rows, changes, t_end: float,

@@ -63,7 +63,9 @@ class CameraSpec:
 class RunSpec:
     """rate_hz: camera/controller rate. max_time_s: give up after this much simulated time.
     noise_px: Gaussian pixel noise. calib_error_pct: calibration error handed to the controller.
-    seed: noise and calibration-error seed. controller: "default" or "paper"."""
+    seed: noise and calibration-error seed. controller: "default" or "paper".
+    features: "ideal" (projected scene points) or "rendered" (images + OpenCV tracker); with
+    rendered features noise_px adds image noise of 4 * noise_px grey levels."""
 
     rate_hz: float = 30.0
     max_time_s: float = 180.0
@@ -71,6 +73,7 @@ class RunSpec:
     calib_error_pct: float = 0.0
     seed: int = 0
     controller: str = "default"
+    features: str = "ideal"
 
 
 @dataclass(frozen=True)
@@ -132,6 +135,9 @@ def scenario_from_dict(d: dict, source: str = "<scenario>", base_dir: Path | Non
     if run.controller not in ("default", "paper"):
         raise ConfigError(f"controller must be 'default' or 'paper', got {run.controller!r}",
                           source, "run.controller")
+    if run.features not in ("ideal", "rendered"):
+        raise ConfigError(f"features must be 'ideal' or 'rendered', got {run.features!r}",
+                          source, "run.features")
     for k in ("rate_hz", "max_time_s"):
         if not getattr(run, k) > 0:
             raise ConfigError(f"must be > 0, got {getattr(run, k)!r}", source, f"run.{k}")

@@ -22,6 +22,17 @@ class HallSpec:
     z_min: float = 0.2
     z_max: float = 4.0
     seed: int = 0
+    height: float = 4.0
+    pillars: tuple[tuple[float, float, float], ...] = ()
+    texels_per_m: float = 64.0
+    floor_texels_per_m: float = 32.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "pillars", tuple(tuple(float(v) for v in p)
+                                                  for p in self.pillars))
+        for p in self.pillars:
+            if len(p) != 3:
+                raise ValueError(f"a pillar is [x, y, radius], got {list(p)}")
 
 
 def hall_points(spec: HallSpec) -> np.ndarray:
@@ -37,3 +48,13 @@ def hall_points(spec: HallSpec) -> np.ndarray:
         p[:, 2] = rng.uniform(spec.z_min, spec.z_max, n)
         out.append(p)
     return np.concatenate(out)
+
+
+def hall_scene(spec: HallSpec):
+    """The renderer's scene for this hall (import here: rendering needs OpenCV)."""
+    from .render.hall import HallScene, Pillar
+
+    return HallScene(half_x=spec.half_x, half_y=spec.half_y, height=spec.height,
+                     pillars=tuple(Pillar(*p) for p in spec.pillars),
+                     texels_per_m=spec.texels_per_m, floor_texels_per_m=spec.floor_texels_per_m,
+                     seed=spec.seed)

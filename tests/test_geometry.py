@@ -131,3 +131,22 @@ def test_frames_helpers():
     np.testing.assert_allclose(q, p, atol=1e-9)
     q = integrate_body_twist((0, 0, np.pi / 2), 1.0, 0.0, 0.0, 2.0)
     np.testing.assert_allclose(q, (0, 2, np.pi / 2), atol=1e-12)
+
+
+def test_ransac_rejects_outliers(camera):
+    from episervo.epipolar import ransac_essential
+
+    xd, xa, R, t = views(camera, 12, (0, 0, 0), (6.0, -2.0, 0.7), n=200)
+    rng = np.random.default_rng(1)
+    bad = rng.choice(len(xa), 40, replace=False)
+    xa = xa.copy()
+    xa[bad] = xa[rng.permutation(bad)]                 # 40 wrong correspondences
+    E, inl = ransac_essential(xd, xa, rng=np.random.default_rng(2))
+    assert E is not None
+    truly_bad = np.zeros(len(xa), bool)
+    truly_bad[bad] = True
+    assert not np.any(inl & truly_bad)                  # no outlier kept
+    assert np.count_nonzero(inl) >= 0.95 * (len(xa) - 40)
+    Et = essential_from_motion(R, t)
+    Et /= np.linalg.norm(Et)
+    assert min(np.linalg.norm(E - Et), np.linalg.norm(E + Et)) < 1e-6

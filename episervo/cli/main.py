@@ -60,6 +60,9 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
                    help="default: with initial alignment and the robust laws; "
                         "paper: the paper's laws exactly")
     p.add_argument("--max-time", type=float, default=None, help="simulated seconds allowed")
+    p.add_argument("--features", choices=("ideal", "rendered"), default=None,
+                   help="ideal: projected scene points; rendered: rendered images through "
+                        "the OpenCV tracker")
 
 
 def _scenario_from_args(args):
@@ -68,7 +71,8 @@ def _scenario_from_args(args):
     sc = load_scenario(args.scenario)
     kw = {}
     for a, k in (("seed", "seed"), ("noise_px", "noise_px"), ("calib_error", "calib_error_pct"),
-                 ("controller", "controller"), ("max_time", "max_time_s")):
+                 ("controller", "controller"), ("max_time", "max_time_s"),
+                 ("features", "features")):
         v = getattr(args, a, None)
         if v is not None:
             kw[k] = v

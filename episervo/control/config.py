@@ -39,7 +39,12 @@ class ControllerConfig:
         ("newton" also once |Psi| < heading_enter_rad).
       xi_exit / heading_exit_rad: during TRANSLATE, xi (resp. |Psi| for "newton") above it on
         ``enter_frames`` frames sends the robot back to ROTATE (hysteresis) -- only when
-        ``recheck_heading``.
+        ``recheck_heading``. heading_exit_rad (2 deg) is loose on purpose: translation reads
+        the derotated view, so a small heading error does not bend the path; tracked features
+        make the estimate wander by tenths of a degree as the robot moves; the final check at the
+        goal (heading_done_rad) sets the heading.
+      heading_done_rad: before DONE ("newton" law) the heading estimate -- at its most precise
+        at the goal -- must be within this, else ROTATE again, at most final_rotations times.
       rotate_stall_s: ROTATE also hands over when the mean of Psi over the last half of this
         span is not 10 % below the half before: xi has reached its noise floor -- provided
         xi < xi_floor_max; a stall above it is a local minimum and FAILS.
@@ -55,7 +60,8 @@ class ControllerConfig:
       before, once it is below stall_fraction of its value at the start of translation (its
       noise floor); FAILED if it stalls above that. line_search: once s_mean rises
       10 % + s_rise_px + 4 x its frame-to-frame jitter above its lowest value the robot has passed the minimum along the
-      baseline (noise makes the epipole unreliable near the goal): reverse and halve the gain;
+      baseline (noise makes the epipole unreliable near the goal): reverse and halve the gain
+      (down to a quarter);
       after max_reversals reversals, DONE.
     Pairs: fewer than min_pairs usable pairs commands zero; after starvation_timeout_s of that
       the controller FAILS.
@@ -70,7 +76,9 @@ class ControllerConfig:
     xi_enter: float = 1e-9
     xi_exit: float = 1e-8
     heading_enter_rad: float = 2e-5
-    heading_exit_rad: float = 1.7e-4
+    heading_exit_rad: float = 0.035
+    heading_done_rad: float = 1.7e-4
+    final_rotations: int = 2
     enter_frames: int = 3
     rotate_stall_s: float = 2.0
     xi_floor_max: float = 0.2
@@ -100,7 +108,7 @@ class ControllerConfig:
         for name in ("alpha", "xi_enter", "xi_exit", "rotate_stall_s", "xi_floor_max", "max_rotation_rad",
                      "align_gain", "align_tolerance_rad", "probe_speed",
                      "probe_distance", "k", "s_stop_px", "virtual_step_rad", "heading_enter_rad",
-                     "heading_exit_rad", "s_rise_px", "translate_stall_s", "stall_fraction"):
+                     "heading_exit_rad", "heading_done_rad", "s_rise_px", "translate_stall_s", "stall_fraction"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"must be a finite number > 0, got {v!r}", key=name)

@@ -122,8 +122,9 @@ class EpipolarController:
         self._s_start: float | None = None
         self._xi_exit = cfg.xi_exit
         self._heading_exit = cfg.heading_exit_rad
-        self._reversals = 0
-        self._gain_scale = 1.0
+        self._final_rotations = 0
+        self._reversals = 0                 # line search along the baseline: kept across
+        self._gain_scale = 1.0              # re-rotations, so it resumes where it was
         self._count = 0
         self._init_phase_trackers()
 
@@ -323,10 +324,14 @@ class EpipolarController:
         if self._s_start is None:
             self._s_start = st.s_mean
         if st.s_mean < cfg.s_stop_px:
+            if self._final_heading_check(heading):
+                return ZERO_TWIST
             self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px < {cfg.s_stop_px:g}")
             return ZERO_TWIST
         if self._s_progress.update(st.s_mean, self._dt):
             if st.s_mean < cfg.stall_fraction * self._s_start:
+                if self._final_heading_check(heading):
+                    return ZERO_TWIST
                 self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px at its noise floor")
             else:
                 self._enter(Phase.FAILED, f"s not decreasing: s_mean={st.s_mean:.3g} px for "
@@ -334,9 +339,9 @@ class EpipolarController:
             return ZERO_TWIST
         if cfg.recheck_heading:
             if heading is not None:
-                step = abs(heading)
-                drifted = step > self._heading_exit
-                what = f"heading estimate {math.degrees(step):.3f} deg"
+                drifted = abs(heading) > self._heading_exit
+                what = (f"heading estimate {math.degrees(abs(heading)):.3f} deg > "
+                        f"{math.degrees(self._heading_exit):.3f}")
             else:
                 drifted = m.xi > self._xi_exit
                 what = f"xi={m.xi:.3g} > {self._xi_exit:.3g}"
@@ -357,16 +362,32 @@ class EpipolarController:
             if st.s_mean > 1.1 * self._s_low + cfg.s_rise_px + 4.0 * self._s_jitter:
                 self._reversals += 1
                 if self._reversals > cfg.max_reversals:
+                    if self._final_heading_check(heading):
+                        return ZERO_TWIST
                     self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px: at its minimum along "
                                             f"the baseline after {cfg.max_reversals} reversals")
                     return ZERO_TWIST
-                self._gain_scale *= 0.5
+                self._gain_scale = max(0.25, 0.5 * self._gain_scale)
                 self._c = -c
                 self._s_low = st.s_mean
                 c = self._c
         st.reason = f"translating: s_mean={st.s_mean:.3g} px"
         g = cfg.k * self._gain_scale * st.s_mean
         return Twist(-g * c[0], -g * c[1], 0.0)
+
+    def _final_heading_check(self, heading: float | None) -> bool:
+        """At the goal the heading estimate is at its best (current and desired views alike):
+        before DONE, rotate once more if it exceeds heading_done_rad (at most
+        ``final_rotations`` times, so a noise floor cannot loop). True if ROTATE was entered."""
+        cfg = self.config
+        if heading is None or not cfg.recheck_heading or abs(heading) <= cfg.heading_done_rad \
+                or self._final_rotations >= cfg.final_rotations:
+            return False
+        self._final_rotations += 1
+        self._enter(Phase.ROTATE, f"final heading check: estimate "
+                                  f"{math.degrees(heading):+.4f} deg")
+        self.state.sigma_s = 1.0
+        return True
 
     @staticmethod
     def _horizontal(l: np.ndarray) -> np.ndarray:

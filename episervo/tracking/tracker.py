@@ -1,0 +1,229 @@
+"""Panoramic feature tracker: initial matching, LK tracking, geometric verification.
+
+Pipeline per frame (all pixel coordinates in the catadioptric image):
+1. No tracks yet (or too few): detect SIFT features in the current image inside the mirror
+   ring, match them to the desired image's SIFT features (Lowe ratio test, mutual best), and
+   keep the pairs that agree with one planar essential matrix (RANSAC on back-projected mirror
+   points, :func:`episervo.epipolar.ransac_essential`).
+2. Otherwise: pyramidal Lucas-Kanade from the previous image with a forward-backward check.
+   Once the current and desired views look alike (median displacement below
+   ``anchor_px``), points are tracked from the *desired* image instead (initial guess: the
+   last position), which removes the drift that frame-to-frame tracking accumulates: at the
+   goal the pairs coincide to LK's precision.
+3. Every frame the pairs are re-verified against one planar E; outliers are dropped.
+4. Fewer than ``replenish_below`` pairs: re-match against the desired features not tracked.
+
+States: OK, DEGRADED (fewer than ``wanted`` pairs), LOST (fewer than 8). A frame never raises:
+bad images (wrong size, wrong type, blank) give LOST with a reason.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..camera import HyperbolicCamera
+from ..epipolar import ransac_essential
+
+
+class TrackerStatus(str, enum.Enum):
+    OK = "OK"
+    DEGRADED = "DEGRADED"
+    LOST = "LOST"
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """max_features: SIFT features per image. wanted: pairs for OK. replenish_below: re-match
+    when fewer. ratio: Lowe ratio. ransac_threshold_rad: epipolar tolerance (about 1.3 px at
+    the horizon of the default camera). lk_window, lk_levels: Lucas-Kanade window and pyramid
+    levels. fb_max_px: forward-backward tolerance. anchor_px: switch to desired-anchored
+    tracking below this median displacement. ring_margin_px: detect this far inside the rim;
+    inner_radius_px: and outside this radius (the blurred floor below the robot)."""
+
+    max_features: int = 800
+    wanted: int = 60
+    replenish_below: int = 80
+    ratio: float = 0.8
+    ransac_threshold_rad: float = 4e-3
+    ransac_iterations: int = 300
+    lk_window: int = 21
+    lk_levels: int = 3
+    fb_max_px: float = 0.5
+    anchor_px: float = 12.0
+    ring_margin_px: float = 6.0
+    inner_radius_px: float = 120.0
+
+
+@dataclass
+class Matches:
+    """One frame's output. ids (N,) int track ids; desired_px, current_px (N, 2) pixels;
+    quality (N,) in (0, 1] (1 = forward-backward error 0); status and a reason."""
+
+    ids: np.ndarray
+    desired_px: np.ndarray
+    current_px: np.ndarray
+    quality: np.ndarray
+    status: TrackerStatus
+    reason: str = ""
+    counts: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.ids)
+
+
+def _empty(status: TrackerStatus, reason: str) -> Matches:
+    z = np.zeros((0, 2))
+    return Matches(np.zeros(0, np.int64), z, z.copy(), np.zeros(0), status, reason)
+
+
+class PanoramicTracker:
+    """Tracks the desired image's features through a stream of current images.
+
+    camera: calibration (for the mirror mask and the geometric verification).
+    desired: the target image, (H, W) uint8 mono or (H, W, 3) BGR, of the camera's size.
+    """
+
+    def __init__(self, camera: HyperbolicCamera, desired: np.ndarray,
+                 config: TrackerConfig | None = None, seed: int = 0):
+        self.camera = camera
+        self.config = config or TrackerConfig()
+        self._rng = np.random.default_rng(seed)
+        self.mask = self._ring_mask()
+        gray, why = self._to_gray(desired)
+        if gray is None:
+            raise ValueError(f"desired image: {why}")
+        self.desired = gray
+        self._sift = cv2.SIFT_create(nfeatures=self.config.max_features)
+        kp, des = self._sift.detectAndCompute(gray, self.mask)
+        self.desired_kp = np.array([k.pt for k in kp], np.float64).reshape(-1, 2)
+        self.desired_des = des if des is not None else np.zeros((0, 128), np.float32)
+        self._matcher = cv2.BFMatcher(cv2.NORM_L2)
+        self.reset()
+
+    def reset(self) -> None:
+        self._ids = np.zeros(0, np.int64)        # index into desired_kp
+        self._cur = np.zeros((0, 2))
+        self._prev: np.ndarray | None = None
+        self.frames = 0
+        self.rematches = 0
+
+    # ------------------------------------------------------------------ helpers
+    def _ring_mask(self) -> np.ndarray:
+        c = self.camera
+        vv, uu = np.mgrid[0:c.height, 0:c.width]
+        r = np.hypot((uu - c.cx) * c.f_mean / c.fx, (vv - c.cy) * c.f_mean / c.fy)
+        rim = c.rim_px if np.isfinite(c.rim_px) else 0.5 * min(c.width, c.height)
+        m = (r < rim - self.config.ring_margin_px) & (r > self.config.inner_radius_px)
+        return (m * 255).astype(np.uint8)
+
+    def _to_gray(self, img) -> tuple[np.ndarray | None, str]:
+        if not isinstance(img, np.ndarray):
+            return None, f"expected a numpy image, got {type(img).__name__}"
+        if img.dtype != np.uint8:
+            return None, f"expected uint8 pixels, got {img.dtype}"
+        c = self.camera
+        if img.ndim == 3 and img.shape[2] == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        if img.ndim != 2 or img.shape != (c.height, c.width):
+            return None, f"expected a {c.width}x{c.height} mono or BGR image, got {img.shape}"
+        return img, ""
+
+    def _verify(self, md: np.ndarray, ma: np.ndarray) -> np.ndarray:
+        """(N,) bool: pairs consistent with one planar essential matrix (and inside the rim)."""
+        xd = self.camera.back_project(md)
+        xa = self.camera.back_project(ma)
+        ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
+        keep = np.zeros(len(md), bool)
+        if ok.sum() < 8:
+            return keep
+        _, inl = ransac_essential(xd[ok], xa[ok], threshold_rad=self.config.ransac_threshold_rad,
+                                  iterations=self.config.ransac_iterations, rng=self._rng)
+        keep[np.flatnonzero(ok)[inl]] = True
+        return keep
+
+    def _match(self, gray: np.ndarray, exclude: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Descriptor matches (desired index, current pixel) for desired features not in
+        ``exclude``: ratio test and mutual best."""
+        kp, des = self._sift.detectAndCompute(gray, self.mask)
+        if des is None or len(kp) < 2 or len(self.desired_des) < 2:
+            return np.zeros(0, np.int64), np.zeros((0, 2))
+        fwd = self._matcher.knnMatch(self.desired_des, des, k=2)
+        back = self._matcher.match(des, self.desired_des)
+        back_best = {m.queryIdx: m.trainIdx for m in back}
+        pts = np.array([k.pt for k in kp], np.float64)
+        taken = set(int(i) for i in exclude)
+        di, cur = [], []
+        for pair in fwd:
+            if len(pair) < 2:
+                continue
+            m, m2 = pair
+            if m.distance < self.config.ratio * m2.distance and back_best.get(m.trainIdx) == \
+                    m.queryIdx and m.queryIdx not in taken:
+                di.append(m.queryIdx)
+                cur.append(pts[m.trainIdx])
+        return np.array(di, np.int64), np.array(cur, np.float64).reshape(-1, 2)
+
+    def _lk(self, src: np.ndarray, dst: np.ndarray, p0: np.ndarray, init: np.ndarray | None):
+        """LK from src to dst with a forward-backward check -> (points (N, 2), ok, fb error)."""
+        cfg = self.config
+        crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+        kw = dict(winSize=(cfg.lk_window, cfg.lk_window), maxLevel=cfg.lk_levels, criteria=crit)
+        p0f = p0.astype(np.float32).reshape(-1, 1, 2)
+        if init is not None:
+            p1, st, _ = cv2.calcOpticalFlowPyrLK(src, dst, p0f, init.astype(np.float32).reshape(
+                -1, 1, 2).copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
+        else:
+            p1, st, _ = cv2.calcOpticalFlowPyrLK(src, dst, p0f, None, **kw)
+        pb, stb, _ = cv2.calcOpticalFlowPyrLK(dst, src, p1, p0f.copy(),
+                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
+        fb = np.linalg.norm(pb.reshape(-1, 2) - p0, axis=1)
+        ok = (st.ravel() == 1) & (stb.ravel() == 1) & (fb < cfg.fb_max_px)
+        return p1.reshape(-1, 2).astype(np.float64), ok, fb
+
+    # ------------------------------------------------------------------ the frame
+    def step(self, image) -> Matches:
+        """Track into a new current image; never raises for a bad frame."""
+        gray, why = self._to_gray(image)
+        if gray is None:
+            return _empty(TrackerStatus.LOST, f"bad frame: {why}")
+        self.frames += 1
+        cfg = self.config
+        counts = {"dropped_lk": 0, "dropped_geometry": 0, "added": 0}
+        quality = np.ones(len(self._ids))
+        if len(self._ids) and self._prev is not None:
+            md = self.desired_kp[self._ids]
+            disp = np.median(np.linalg.norm(self._cur - md, axis=1))
+            if disp < cfg.anchor_px:
+                p1, ok, fb = self._lk(self.desired, gray, md, self._cur)
+            else:
+                p1, ok, fb = self._lk(self._prev, gray, self._cur, None)
+            counts["dropped_lk"] = int(np.count_nonzero(~ok))
+            self._ids, self._cur = self._ids[ok], p1[ok]
+            quality = 1.0 / (1.0 + fb[ok])
+        if len(self._ids) < cfg.replenish_below:
+            di, cur = self._match(gray, self._ids)
+            if len(di):
+                self.rematches += 1
+                counts["added"] = len(di)
+                self._ids = np.concatenate([self._ids, di])
+                self._cur = np.concatenate([self._cur, cur])
+                quality = np.concatenate([quality, np.full(len(di), 0.5)])
+        if len(self._ids):
+            keep = self._verify(self.desired_kp[self._ids], self._cur)
+            counts["dropped_geometry"] = int(np.count_nonzero(~keep))
+            self._ids, self._cur, quality = self._ids[keep], self._cur[keep], quality[keep]
+        self._prev = gray
+        n = len(self._ids)
+        if n < 8:
+            status, reason = TrackerStatus.LOST, f"{n} verified pairs (< 8)"
+        elif n < cfg.wanted:
+            status, reason = TrackerStatus.DEGRADED, f"{n} verified pairs (< {cfg.wanted})"
+        else:
+            status, reason = TrackerStatus.OK, f"{n} verified pairs"
+        return Matches(self._ids.copy(), self.desired_kp[self._ids], self._cur.copy(),
+                       quality, status, reason, counts)

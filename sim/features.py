@@ -1,0 +1,80 @@
+"""Feature sources of the closed loop: what the controller sees at each robot pose.
+
+Both give the desired features once (``desired_px``, (M, 2) pixels) and, per pose, the current
+pixels of the same M features ((M, 2), NaN where a feature is not seen or not tracked), so the
+loop and the figures treat them alike.
+
+- IdealFeatures: scene points projected with the true calibration (+ Gaussian pixel noise).
+- RenderedFeatures: images rendered from the textured hall, run through the OpenCV tracker;
+  the M features are the tracker's features of the desired image.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from episervo.camera import HyperbolicCamera
+from episervo.tracking import PanoramicTracker, TrackerConfig
+
+from .ideal_camera import IdealCamera
+from .render import CatadioptricRenderer, build_scene
+from .scenario import Scenario
+from .world import hall_points, hall_scene
+
+
+class IdealFeatures:
+    kind = "ideal"
+
+    def __init__(self, scenario: Scenario, camera: HyperbolicCamera, rng: np.random.Generator):
+        self.points_world = hall_points(scenario.world)
+        self.eye = IdealCamera(camera, self.points_world, scenario.camera.height,
+                               scenario.run.noise_px, rng)
+        self.desired_px = self.eye.observe(scenario.goal)
+        self.status = "OK"
+        self.last_image = None
+
+    def observe(self, pose) -> np.ndarray:
+        return self.eye.observe(pose)
+
+
+class RenderedFeatures:
+    kind = "rendered"
+
+    def __init__(self, scenario: Scenario, camera: HyperbolicCamera, rng: np.random.Generator,
+                 tracker_config: TrackerConfig | None = None):
+        self.scene = build_scene(hall_scene(scenario.world))
+        self.renderer = CatadioptricRenderer(camera, self.scene, scenario.camera.height)
+        self.noise_px = scenario.run.noise_px
+        self.rng = rng
+        self.desired_image = self._image(scenario.goal)
+        self.tracker = PanoramicTracker(camera, self.desired_image, tracker_config,
+                                        seed=scenario.run.seed)
+        self.desired_px = self.tracker.desired_kp.copy()
+        self.points_world = np.zeros((0, 3))
+        self.status = "OK"
+        self.status_counts: dict[str, int] = {}
+        self.last_image = self.desired_image
+        self.last_matches = None
+
+    def _image(self, pose) -> np.ndarray:
+        img = self.renderer.render(pose)
+        if self.noise_px > 0:  # here: image noise, grey levels of standard deviation 4 * noise_px
+            img = np.clip(img + self.rng.normal(0, 4.0 * self.noise_px, img.shape), 0, 255)
+            img = img.astype(np.uint8)
+        return img
+
+    def observe(self, pose) -> np.ndarray:
+        img = self._image(pose)
+        m = self.tracker.step(img)
+        self.last_image, self.last_matches = img, m
+        self.status = m.status.value
+        self.status_counts[self.status] = self.status_counts.get(self.status, 0) + 1
+        out = np.full_like(self.desired_px, np.nan)
+        out[m.ids] = m.current_px
+        return out
+
+
+def make_features(scenario: Scenario, camera: HyperbolicCamera, rng: np.random.Generator):
+    if scenario.run.features == "rendered":
+        return RenderedFeatures(scenario, camera, rng)
+    return IdealFeatures(scenario, camera, rng)
