@@ -126,7 +126,7 @@ def plot_image_features(camera: HyperbolicCamera, desired_px: np.ndarray,
                         image: np.ndarray | None = None,
                         title: str = "features in the image (Fig. 4, 8)") -> Path:
     """The panoramic image plane: desired features (circles), current features over time
-    (crosses, start to end), bi-conics of a few pairs at the start and the epipoles of the
+    (crosses, first to last array), bi-conics of a few pairs of the first array and the epipoles of the
     common line ``l`` if given. tracks: list of (N, 2) pixel arrays, rows matching desired_px.
     """
     fig, ax = plt.subplots(figsize=(7, 7))
@@ -163,5 +163,5 @@ def plot_image_features(camera: HyperbolicCamera, desired_px: np.ndarray,
     ax.set_xlabel("u [px]")
     ax.set_ylabel("v [px]")
     ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(title + "; orange: bi-conics at start")
+    ax.set_title(title + "; orange: bi-conics")
     return _save(fig, path)

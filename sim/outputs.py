@@ -81,5 +81,14 @@ def write_figures(result: RunResult, out: Path) -> list[Path]:
                                         out / "fig8_translation.png"))
     tracks = [s for _, s in result.snapshots]
     files.append(plots.plot_image_features(result.camera, result.desired_px, tracks,
-                                           out / "fig4_image_features.png"))
+                                           out / "fig8_feature_motion.png",
+                                           title="feature motion over the run"))
+    for kf in result.keyframes:
+        cur = kf["current_px"]
+        seen = np.isfinite(cur[:, 0]) & np.isfinite(result.desired_px[:, 0])
+        files.append(plots.plot_image_features(
+            result.camera, result.desired_px[seen], [cur[seen]],
+            out / f"fig4_{kf['label']}.png", l=kf["l"] if kf["label"] == "aligned" else None,
+            image=kf["image"], title=f"{kf['label']} (t={kf['t']:.1f} s): "
+                                     f"{int(seen.sum())} pairs"))
     return files

@@ -43,6 +43,7 @@ class RunResult:
     points_world: np.ndarray
     phase_changes: list[tuple[float, str, str]] = field(default_factory=list)
     features: object = None
+    keyframes: list[dict] = field(default_factory=list)
 
     def column(self, name: str) -> np.ndarray:
         i = TIMESERIES_COLUMNS.index(name)
@@ -69,7 +70,7 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
     dt = 1.0 / run.rate_hz
     md_all = eye.desired_px
     pose = tuple(float(c) for c in scenario.start)
-    rows, snaps, changes = [], [], []
+    rows, snaps, changes, keyframes = [], [], [], []
     last_phase = ctrl.phase.value
     changes.append((0.0, last_phase, ctrl.state.reason))
     n_steps = int(math.ceil(run.max_time_s / dt))
@@ -86,9 +87,14 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
         seen = np.isfinite(md_all[:, 0]) & np.isfinite(ma_all[:, 0])
         cmd = ctrl.step(md_all[seen], ma_all[seen], dt)
         st = ctrl.state
+        if k == 0:
+            keyframes.append(_keyframe("start", t, eye, ma_all, st))
         if st.phase.value != last_phase:
             last_phase = st.phase.value
             changes.append((t, last_phase, st.entered_because))
+            if last_phase == "DISAMBIGUATE" and not any(f["label"] == "aligned"
+                                                         for f in keyframes):
+                keyframes.append(_keyframe("aligned", t, eye, ma_all, st))
         rows.append((t, pose[0], pose[1], pose[2], st.xi, st.s, st.s_mean, cmd.omega, cmd.vx,
                      cmd.vy, st.phase.value, st.n_pairs))
         if k % snapshot_every == 0:
@@ -112,7 +118,14 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
     if eye.kind == "rendered":
         metrics["tracker_status_frames"] = dict(eye.status_counts)
     return RunResult(scenario, rows, metrics, md_all, snaps, cam, ctrl_cam, eye.points_world,
-                     changes, features=eye)
+                     changes, features=eye, keyframes=keyframes)
+
+
+def _keyframe(label: str, t: float, eye, current_all: np.ndarray, st) -> dict:
+    """What the paper's Fig. 4 shows at one moment: the image (rendered mode), the current
+    features and the common line l."""
+    return {"label": label, "t": t, "image": eye.last_image, "current_px": current_all.copy(),
+            "l": np.array(st.l, dtype=float)}
 
 
 def summarise(scenario: Scenario, ctrl: EpipolarController, pose, rows, changes, t_end: float,

@@ -27,7 +27,8 @@ def test_simulate_writes_metrics_timeseries_and_figures(tmp_path):
         rows = list(csv.DictReader(f))
     assert len(rows) == m["steps"]
     assert set(rows[0]) >= {"t", "x", "y", "theta", "xi", "s", "omega", "vx", "vy", "phase"}
-    for png in ("fig3_xi_vs_heading.png", "fig4_image_features.png", "fig7_rotation.png",
+    for png in ("fig3_xi_vs_heading.png", "fig4_start.png", "fig4_aligned.png", "fig7_rotation.png",
+                "fig8_feature_motion.png",
                 "fig8_translation.png", "trajectory.png"):
         data = (tmp_path / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000

@@ -131,6 +131,58 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    import cv2
+    import numpy as np
+
+    from sim.render import CatadioptricRenderer, build_scene
+    from sim.world import hall_scene
+
+    sc = _scenario_from_args(args)
+    cam = sc.camera.build(sc.base_dir)
+    rend = CatadioptricRenderer(cam, build_scene(hall_scene(sc.world)), sc.camera.height,
+                                colour=args.colour)
+    img = rend.render(args.pose)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), img):
+        raise EpiservoError(f"could not write image {out} (unknown extension?)")
+    print(f"wrote {out} ({img.shape[1]}x{img.shape[0]}, {'bgr8' if args.colour else 'mono8'})")
+    if args.ground_truth:
+        np.save(args.ground_truth, rend.ground_truth(args.pose).astype(np.float32))
+        print(f"wrote {args.ground_truth} (H, W, 3) world points in metres, NaN off-mirror")
+    return 0
+
+
+def cmd_track_eval(args) -> int:
+    from sim.track_eval import evaluate
+
+    sc = _scenario_from_args(args)
+
+    def prog(k, n):
+        if not args.quiet:
+            print(f"\rpose {k}/{n}", end="", file=sys.stderr, flush=True)
+
+    r = evaluate(sc, poses=args.poses, seed=args.sweep_seed, half_extent=args.half_extent,
+                 progress=prog)
+    if not args.quiet:
+        print(file=sys.stderr)
+    st, rnd = r["start"], r["random"]
+    print(f"desired image: {r['desired_features']} SIFT features")
+    print(f"scenario start {tuple(round(v, 3) for v in st['pose'])}: {st['n_pairs']} verified "
+          f"pairs, {100 * st['within_2px']:.1f} % within 2 px, median {st['median_px']:.2f} px"
+          f" -> {'OK' if st['ok'] else 'FAIL'}")
+    print(f"{rnd['poses']} random starts: success {100 * rnd['success_rate']:.1f} % "
+          f"({rnd['criteria']}), median pairs {rnd['pairs_median']:.0f}, median precision "
+          f"{100 * rnd['precision_median']:.1f} %, median error {rnd['median_error_px']:.2f} px")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "track_eval.json").write_text(json.dumps(r, indent=2, default=float) + "\n")
+        print(f"wrote {out}/track_eval.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="episervo", description="Epipolar visual servoing with "
                                 "panoramic cameras: simulation, services and tools.")
@@ -170,6 +222,30 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", default=None, metavar="DIR")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
+    r = sub.add_parser("render", help="render the catadioptric image at a pose",
+                       description="Renders the scenario's textured hall through the camera "
+                                   "model from one robot pose.")
+    _add_sim_args(r)
+    r.add_argument("--pose", type=_pose_arg, required=True, metavar="X,Y,THETA",
+                   help="robot pose: metres and radians, or e.g. 10,7,45deg")
+    r.add_argument("-o", "--output", required=True, help="image file (.png, .jpg, ...)")
+    r.add_argument("--colour", action="store_true", help="bgr8 instead of mono8")
+    r.add_argument("--ground-truth", metavar="FILE.npy", help="also save the world point "
+                                                               "seen at every pixel")
+    r.set_defaults(func=cmd_render)
+
+    e = sub.add_parser("track-eval", help="score the tracker's initial matching against "
+                                          "ground truth",
+                       description="Matches the desired image (at the goal) to images at the "
+                                   "scenario start and at random starts, and scores every pair "
+                                   "against the renderer's ground truth.")
+    _add_sim_args(e)
+    e.add_argument("--poses", type=int, default=50)
+    e.add_argument("--half-extent", type=float, default=10.0)
+    e.add_argument("--sweep-seed", type=int, default=1)
+    e.add_argument("--out", default=None, metavar="DIR")
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(func=cmd_track_eval)
     return p
 
 

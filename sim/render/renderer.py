@@ -62,7 +62,7 @@ class CatadioptricRenderer:
             raise ValueError(f"azimuth_samples must be a power of two, got {self.K}")
         self._alpha = np.arange(self.K) * (2 * math.pi / self.K)
         self._cs = (np.cos(self._alpha), np.sin(self._alpha))
-        self._prepare_fast(camera)
+        self._prepare_maps(camera)
         src = scene.atlas_bgr if colour else scene.atlas_gray
         self._lvl0 = src
         self._lvl1 = cv2.pyrDown(src)
@@ -72,57 +72,39 @@ class CatadioptricRenderer:
         self._wgt = np.zeros(H * W, np.float32)
 
     # ------------------------------------------------------------------ geometry
-    def _hits(self, pose):
-        """Per inside-rim pixel: kind (0 vertical, 1 floor, 2 ceiling), surface, U or (X, Y),
-        z and range, for a robot at ``pose``."""
+    def world_points_along(self, pose, az: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
+        """Exact ray cast (no azimuth table): (N,) mirror-frame azimuths and tangents of
+        elevation -> (N, 3) world points hit, metres."""
         check_pose_in_hall(self.scene, pose)
         x0, y0, th = (float(v) for v in pose)
         sc = self.scene.scene
-        D, S, U = cast_vertical(self.scene, x0, y0, self._alpha, self._cs)
-        f = np.mod(self.az + th, 2 * math.pi) * (self.K / (2 * math.pi))
-        k0 = np.floor(f).astype(np.int64)
-        w = f - k0
-        k0 %= self.K
-        k1 = (k0 + 1) % self.K
-        S0, S1 = S[k0], S[k1]
-        D0, D1 = D[k0], D[k1]
-        U0, U1 = U[k0], U[k1]
-        smooth = (S0 == S1) & (np.abs(U1 - U0) < 0.5)
-        near1 = w >= 0.5
-        Dp = np.where(smooth, D0 + w * (D1 - D0), np.where(near1, D1, D0))
-        Up = np.where(smooth, U0 + w * (U1 - U0), np.where(near1, U1, U0))
-        Sp = np.where(near1 & ~smooth, S1, S0)
+        alpha = np.mod(az + th, 2 * math.pi)
+        D, _, _ = cast_vertical(self.scene, x0, y0, alpha)
         h = self.height
-        z = h + Dp * self.tan_el
+        z = h + D * tan_el
         vertical = (z >= 0.0) & (z <= sc.height)
         with np.errstate(divide="ignore"):
-            r = np.where(self.tan_el < 0, -h / self.tan_el, (sc.height - h) / self.tan_el)
-        r = np.where(vertical, Dp, r)
-        c, s = math.cos(th), math.sin(th)
-        ca = self.cos_az * c - self.sin_az * s
-        sa = self.sin_az * c + self.cos_az * s
-        X, Y = x0 + r * ca, y0 + r * sa
-        Z = np.where(vertical, z, np.where(self.tan_el < 0, 0.0, sc.height))
-        kind = np.where(vertical, 0, np.where(self.tan_el < 0, 1, 2))
-        rng = r / self.cos_el
-        return kind, Sp, Up, X, Y, Z, rng
+            r = np.where(tan_el < 0, -h / tan_el, (sc.height - h) / tan_el)
+        r = np.where(vertical, D, r)
+        Z = np.where(vertical, z, np.where(tan_el < 0, 0.0, sc.height))
+        return np.column_stack([x0 + r * np.cos(alpha), y0 + r * np.sin(alpha), Z])
 
-    def _maps(self, pose):
-        kind, S, U, X, Y, Z, rng = self._hits(pose)
-        sa, sc = self.scene, self.scene.scene
-        t, ft = sc.texels_per_m, sc.floor_texels_per_m
-        off = sa.vertical_offsets[S]
-        mx = np.where(kind == 0, off[:, 0] + U * t, 0.0)
-        my = np.where(kind == 0, off[:, 1] + (sc.height - Z) * t, 0.0)
-        fo = np.where(kind[:, None] == 1, np.array(sa.floor_offset), np.array(sa.ceiling_offset))
-        mx = np.where(kind == 0, mx, fo[:, 0] + (X + sc.half_x) * ft)
-        my = np.where(kind == 0, my, fo[:, 1] + (Y + sc.half_y) * ft)
-        footprint = rng * self.pix_angle * np.where(kind == 0, t, ft)
-        return mx, my, footprint, (kind, X, Y, Z)
+    def world_points(self, pose, pixels: np.ndarray) -> np.ndarray:
+        """Ground truth: (N, 2) pixels (sub-pixel) -> (N, 3) world points seen there, metres;
+        NaN rows outside the mirror."""
+        x = self.camera.back_project(pixels)
+        out = np.full((len(x), 3), np.nan)
+        ok = np.isfinite(x[:, 0])
+        if ok.any():
+            xo = x[ok]
+            rho = np.hypot(xo[:, 0], xo[:, 1])
+            out[ok] = self.world_points_along(pose, np.arctan2(xo[:, 1], xo[:, 0]),
+                                              xo[:, 2] / np.maximum(rho, 1e-12))
+        return out
 
-    def _prepare_fast(self, camera: HyperbolicCamera) -> None:
+    def _prepare_maps(self, camera: HyperbolicCamera) -> None:
         """Per-pixel constants of the fast path (float32): every per-frame quantity is then a
-        table lookup plus a few multiply-adds (see :meth:`_maps_fast`)."""
+        table lookup plus a few multiply-adds (see :meth:`_maps`)."""
         sc, sa = self.scene.scene, self.scene
         h, ft = self.height, sc.floor_texels_per_m
         f32 = np.float32
@@ -148,7 +130,7 @@ class CatadioptricRenderer:
         self._f_lo = f32(-h * sc.texels_per_m)
         self._f_hi = f32((sc.height - h) * sc.texels_per_m)
 
-    def _maps_fast(self, pose):
+    def _maps(self, pose):
         """Atlas coordinates (mx, my) and texel footprint for every inside-rim pixel, float32.
 
         Vertical surfaces: mx = A(alpha), my = B(alpha) - C(alpha) tan(el) with
@@ -194,7 +176,7 @@ class CatadioptricRenderer:
     def render(self, pose) -> np.ndarray:
         """The image at ``pose_world_robot`` (x m, y m, theta rad): (H, W) uint8, or (H, W, 3)
         BGR when ``colour``. Pixels outside the mirror rim are 0."""
-        mx, my, fp = self._maps_fast(pose)
+        mx, my, fp = self._maps(pose)
         H, W = self._shape
         map_x, map_y, wgt = self._map_x, self._map_y, self._wgt
         map_x[self.index] = mx
@@ -209,9 +191,8 @@ class CatadioptricRenderer:
         return cv2.blendLinear(img0, img1, 1.0 - w1, w1)
 
     def ground_truth(self, pose) -> np.ndarray:
-        """(H, W, 3) world point seen at each pixel, metres; NaN outside the mirror rim."""
-        _, _, _, (kind, X, Y, Z) = self._maps(pose)
+        """(H, W, 3) world point seen at each pixel centre, metres; NaN outside the mirror rim."""
         H, W = self._shape
         out = np.full((H * W, 3), np.nan)
-        out[self.index] = np.column_stack([X, Y, Z])
+        out[self.index] = self.world_points_along(pose, self.az, self.tan_el)
         return out.reshape(H, W, 3)
