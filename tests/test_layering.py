@@ -1,4 +1,7 @@
-"""The core library stays pure: no networking, OpenCV, plotting or file I/O imports."""
+"""The core library stays pure: no networking, OpenCV, plotting or file I/O imports.
+
+``episervo.tracking`` (OpenCV) and ``episervo.plots``/``episervo.cli`` are the library's
+application layer and are not checked here."""
 
 import ast
 from pathlib import Path

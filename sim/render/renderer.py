@@ -185,7 +185,7 @@ class CatadioptricRenderer:
         wgt[self.index] = np.clip((fp - 1.5) * np.float32(1 / 1.5), 0.0, 1.0)
         mxf, myf = map_x.reshape(H, W), map_y.reshape(H, W)
         img0 = cv2.remap(self._lvl0, mxf, myf, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        img1 = cv2.remap(self._lvl1, mxf * 0.5 - 0.25, myf * 0.5 - 0.25, cv2.INTER_LINEAR,
+        img1 = cv2.remap(self._lvl1, mxf * 0.5, myf * 0.5, cv2.INTER_LINEAR,  # pyrDown: x / 2
                          borderMode=cv2.BORDER_CONSTANT)
         w1 = wgt.reshape(H, W)
         return cv2.blendLinear(img0, img1, 1.0 - w1, w1)

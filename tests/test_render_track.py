@@ -1,0 +1,175 @@
+"""Rendering virtual camera and OpenCV tracker: geometry, ground truth, precision, bad frames."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from episervo.control import ControllerConfig, EpipolarController, Phase
+from episervo.frames import world_to_mirror
+from episervo.tracking import PanoramicTracker, TrackerStatus
+from sim.render import CatadioptricRenderer, build_scene
+from sim.render.hall import HallScene, Pillar
+from sim.scenario import load_scenario
+from sim.track_eval import score_initial_match
+from sim.world import hall_scene
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario("paper")
+
+
+@pytest.fixture(scope="module")
+def world(paper):
+    cam = paper.camera.build()
+    scene = build_scene(hall_scene(paper.world))
+    return cam, scene, CatadioptricRenderer(cam, scene, paper.camera.height)
+
+
+@pytest.fixture(scope="module")
+def tracker(world, paper):
+    cam, _, rend = world
+    return PanoramicTracker(cam, rend.render(paper.goal))
+
+
+def test_rendered_landmark_appears_where_project_puts_it(world, paper):
+    cam, scene, _ = world
+    # paint a black disc on a white patch of the x = +20 m wall at (y, z) = (2.0, 1.5) m
+    sc = scene.scene
+    t = sc.texels_per_m
+    ox, oy = scene.vertical_offsets[0]
+    cx, cy = ox + (2.0 + sc.half_y) * t, oy + (sc.height - 1.5) * t
+    atlas = scene.atlas_bgr.copy()
+    cv2.rectangle(atlas, (int(cx - 60), int(cy - 60)), (int(cx + 60), int(cy + 60)),
+                  (255, 255, 255), -1)
+    cv2.circle(atlas, (int(round(cx)), int(round(cy))), 0, (0, 0, 0), -1)
+    r = 5.0
+    yy, xx = np.mgrid[-8:9, -8:9]
+    disc = (xx ** 2 + yy ** 2) <= r * r
+    patch = atlas[int(round(cy)) - 8:int(round(cy)) + 9, int(round(cx)) - 8:int(round(cx)) + 9]
+    patch[disc] = 0
+    # the disc's centre in texels is (round(cx), round(cy)): its world point
+    U = (round(cx) - ox) / t
+    Z = sc.height - (round(cy) - oy) / t
+    landmark = np.array([[sc.half_x, U - sc.half_y, Z]])
+    scene2 = type(scene)(**{**scene.__dict__, "atlas_bgr": atlas,
+                            "atlas_gray": cv2.cvtColor(atlas, cv2.COLOR_BGR2GRAY)})
+    rend = CatadioptricRenderer(cam, scene2, paper.camera.height)
+    for pose in [(12.0, 0.0, 0.3), (8.0, 4.0, -1.0), (14.0, 3.0, 2.5)]:
+        img = rend.render(pose).astype(float)
+        m = cam.project(world_to_mirror(landmark, pose, paper.camera.height))[0]
+        u0, v0 = int(round(m[0])), int(round(m[1]))
+        win = img[v0 - 5:v0 + 6, u0 - 5:u0 + 6]
+        w = np.clip(200.0 - win, 0, None)                   # darkness inside the white patch
+        vv, uu = np.mgrid[v0 - 5:v0 + 6, u0 - 5:u0 + 6]
+        centroid = np.array([(w * uu).sum() / w.sum(), (w * vv).sum() / w.sum()])
+        assert np.linalg.norm(centroid - m) < 0.5, (pose, centroid, m)
+
+
+def test_ground_truth_projects_back_to_its_pixel(world):
+    cam, _, rend = world
+    rng = np.random.default_rng(0)
+    r = rng.uniform(60, cam.rim_px - 2, 400)
+    a = rng.uniform(-np.pi, np.pi, 400)
+    px = np.column_stack([cam.cx + r * np.cos(a), cam.cy + r * np.sin(a)])
+    pose = (-3.0, 5.0, 0.7)
+    W = rend.world_points(pose, px)
+    assert np.all(np.isfinite(W))
+    back = cam.project(world_to_mirror(W, pose, rend.height))
+    np.testing.assert_allclose(back, px, atol=1e-6)
+    gt = rend.ground_truth(pose)
+    assert np.isnan(gt[0, 0]).all() and np.isfinite(gt[320, 420]).all()
+
+
+def test_render_is_deterministic_and_masked(world):
+    cam, _, rend = world
+    a, b = rend.render((1.0, 2.0, 0.5)), rend.render((1.0, 2.0, 0.5))
+    assert a.dtype == np.uint8 and a.shape == (cam.height, cam.width)
+    assert np.array_equal(a, b)
+    assert a[0, 0] == 0 and a[5, 5] == 0                     # outside the rim
+    assert a[320, 560].item() > 0
+    assert rend.render((1.0, 2.0, 0.5001)).tobytes() != a.tobytes()
+
+
+def test_colour_and_pillars(paper):
+    cam = paper.camera.build()
+    scene = build_scene(HallScene(pillars=(Pillar(2.0, 0.0, 0.5),), seed=3))
+    rend = CatadioptricRenderer(cam, scene, 1.0, colour=True)
+    img = rend.render((0.0, 0.0, 0.0))
+    assert img.shape == (cam.height, cam.width, 3)
+    # the pillar 1.5 m ahead covers the horizon straight ahead: its ground truth is on it
+    m = cam.project(np.array([[1.0, 0.0, 0.0]]))
+    W = rend.world_points((0.0, 0.0, 0.0), m)
+    assert math.hypot(W[0, 0] - 2.0, W[0, 1]) == pytest.approx(0.5, abs=1e-6)
+    with pytest.raises(Exception, match="inside the pillar"):
+        rend.render((2.1, 0.0, 0.0))
+
+
+def test_initial_matching_at_the_paper_start(world, tracker, paper):
+    _, _, rend = world
+    s = score_initial_match(rend, tracker, paper.goal, paper.start)
+    assert s.n_pairs >= 40 and s.within_2px >= 0.95, s
+
+
+def test_tracking_keeps_pairs_precise_over_motion(world, tracker, paper):
+    cam, _, rend = world
+    tracker.reset()
+    pose = np.array([6.0, -3.0, 0.4])
+    for k in range(15):
+        m = tracker.step(rend.render(tuple(pose)))
+        pose = pose + np.array([-0.03, 0.015, -0.01])       # about 1 m/s, 0.3 rad/s at 30 Hz
+    assert m.status is TrackerStatus.OK
+    W = rend.world_points(paper.goal, m.desired_px)
+    err = np.linalg.norm(cam.project(world_to_mirror(W, tuple(pose - np.array(
+        [-0.03, 0.015, -0.01])), rend.height)) - m.current_px, axis=1)
+    # a few tracks drift along their epipolar curve (T-junctions where wall texture meets the
+    # floor move with the viewpoint): measured 93-94 % within 2 px after 15 frames
+    assert np.mean(err < 2.0) >= 0.9 and np.median(err) < 0.8
+
+
+@pytest.mark.parametrize("frame,why", [
+    (np.zeros((640, 640), np.uint8), "verified pairs"),           # covered lens
+    (np.full((640, 640), 128, np.uint8), "verified pairs"),        # uniform
+    (np.zeros((480, 640), np.uint8), "expected a 640x640"),        # wrong size
+    (np.zeros((640, 640), np.float32), "uint8"),                   # wrong type
+    ("not an image", "numpy image"),
+])
+def test_bad_frames_give_lost_without_raising(tracker, frame, why):
+    tracker.reset()
+    m = tracker.step(frame)
+    assert m.status is TrackerStatus.LOST and why in m.reason and m.n < 8
+
+
+def test_few_features_degrade(world, paper):
+    cam, _, rend = world
+    img = rend.render(paper.goal)
+    trk = PanoramicTracker(cam, img)
+    sparse = np.full_like(img, 120)
+    keep = np.zeros(img.shape, bool)
+    keep[300:340, 520:600] = True                              # one small window of texture
+    sparse[keep] = img[keep]
+    m = trk.step(sparse)
+    assert m.status in (TrackerStatus.DEGRADED, TrackerStatus.LOST) and m.n < 60
+
+
+def test_lost_tracker_fails_the_controller_with_a_reason(world, tracker, paper):
+    cam, _, rend = world
+    tracker.reset()
+    ctrl = EpipolarController(cam, ControllerConfig(starvation_timeout_s=0.2))
+    m = tracker.step(rend.render(paper.start))
+    ctrl.step(m.desired_px, m.current_px, 1 / 30)
+    for _ in range(10):
+        m = tracker.step(np.zeros((640, 640), np.uint8))       # the lens is covered
+        ctrl.step(m.desired_px, m.current_px, 1 / 30)
+    assert ctrl.phase is Phase.FAILED and "usable pairs" in ctrl.state.reason
+
+
+def test_closed_loop_through_rendered_images(paper):
+    from sim.runner import run_scenario
+
+    m = run_scenario(paper.with_run(features="rendered")).metrics
+    assert m["converged"], m["reason"]
+    assert m["position_error_m"] <= 0.05 and abs(m["heading_error_deg"]) <= 0.5
+    assert m["features"] == "rendered" and m["tracker_status_frames"].get("OK", 0) > 0
