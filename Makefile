@@ -25,6 +25,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_controller.py --out benchmarks/results
+	$(BIN)/python benchmarks/bench_render_track.py --out benchmarks/results
 
 sweep: $(STAMP)
 	$(BIN)/episervo sweep --scenario paper --starts 200 --out runs/sweep

@@ -30,9 +30,19 @@ class SweepSpec:
     tol_heading_deg: float = 0.05
 
 
-def random_starts(spec: SweepSpec, goal) -> np.ndarray:
-    """(starts, 3) start poses (x, y, theta) around ``goal``."""
+def random_starts(spec: SweepSpec, goal, scenario: Scenario | None = None) -> np.ndarray:
+    """(starts, 3) start poses (x, y, theta) around ``goal``. With rendered features the
+    hall's pillars are real obstacles: starts whose straight path to the goal passes within
+    1 m of a pillar are drawn again (the controller has no obstacle avoidance)."""
     rng = np.random.default_rng(spec.seed)
+    if scenario is not None and scenario.run.features == "rendered" and scenario.world.pillars:
+        from .render.hall import SceneAtlas
+        from .track_eval import random_clear_starts
+        from .world import hall_scene
+
+        geo = SceneAtlas(hall_scene(scenario.world), None, None, None, (0, 0), (0, 0),
+                         np.array(scenario.world.pillars, dtype=float).reshape(-1, 3))
+        return random_clear_starts(geo, goal, spec.starts, spec.half_extent, rng)
     xy = rng.uniform(-spec.half_extent, spec.half_extent, (spec.starts, 2))
     th = np.pi - rng.uniform(0.0, 2 * np.pi, spec.starts)  # (-pi, pi]
     return np.column_stack([xy[:, 0] + goal[0], xy[:, 1] + goal[1], th])
@@ -50,7 +60,7 @@ def _one(args) -> dict:
 def run_sweep(scenario: Scenario, spec: SweepSpec, workers: int | None = None,
               progress: Callable[[int, int], None] | None = None) -> dict:
     """Run every (start, noise, calibration error) and summarise per condition."""
-    starts = random_starts(spec, scenario.goal)
+    starts = random_starts(spec, scenario.goal, scenario)
     jobs = [(scenario, s, nz, ce, spec.seed * 100003 + i)
             for nz in spec.noise_levels for ce in spec.calib_errors
             for i, s in enumerate(starts)]

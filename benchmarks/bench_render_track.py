@@ -1,0 +1,105 @@
+"""Benchmark: rendering, tracking and the in-process rendered loop. Prints, writes JSON.
+
+    python benchmarks/bench_render_track.py [--repeats 50] [--out DIR]
+
+Targets (issue 3): render one 640 x 640 mono frame <= 10 ms; one tracking step (LK on 200
+features with the forward-backward check, plus the geometric verification) <= 10 ms; and the
+frame rate of the whole in-process loop (render -> track -> control -> kinematics).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from episervo.tracking import PanoramicTracker
+from sim.render import CatadioptricRenderer, build_scene
+from sim.runner import run_scenario
+from sim.scenario import load_scenario
+from sim.world import hall_scene
+
+
+def median_ms(fn, repeats: int) -> tuple[float, float]:
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(ts)), float(np.percentile(ts, 90))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--loop-time", type=float, default=10.0, help="simulated seconds of loop")
+    ap.add_argument("--out", default="benchmarks/results")
+    args = ap.parse_args()
+    sc = load_scenario("paper")
+    cam = sc.camera.build()
+    scene = build_scene(hall_scene(sc.world))
+    rend = CatadioptricRenderer(cam, scene, sc.camera.height)
+    res = {}
+    poses = [(10.0 - 0.01 * i, 7.0 - 0.007 * i, 0.7 - 0.01 * i) for i in range(args.repeats)]
+    it = iter(poses * 2)
+    res["render_mono_ms"] = median_ms(lambda: rend.render(next(it)), args.repeats)
+    rend_c = CatadioptricRenderer(cam, scene, sc.camera.height, colour=True)
+    it = iter(poses * 2)
+    res["render_bgr_ms"] = median_ms(lambda: rend_c.render(next(it)), args.repeats)
+
+    desired = rend.render(sc.goal)
+    trk = PanoramicTracker(cam, desired)
+    a, b = rend.render((6.0, -3.0, 0.4)), rend.render((5.97, -2.985, 0.39))
+    m = trk.step(a)
+    # 200 features: the verified pairs, padded to 200 with copies shifted by a third of a pixel
+    reps = int(math.ceil(200 / max(1, m.n)))
+    pts = np.concatenate([trk._cur + 0.33 * k for k in range(reps)])[:200]
+    md = np.concatenate([trk.desired_kp[trk._ids]] * reps)[:200]
+    def lk_step():
+        p1, ok, _ = trk._lk(a, b, pts, None)
+        trk._verify(md[ok], p1[ok])
+
+    res["lk200_fb_verify_ms"] = median_ms(lk_step, args.repeats)
+
+    def tracker_step():
+        t2 = copy.copy(trk)
+        t2._ids, t2._cur, t2._prev = trk._ids.copy(), trk._cur.copy(), a
+        t2.step(b)
+
+    res["tracker_step_ms"] = median_ms(tracker_step, args.repeats)
+    res["tracker_step_pairs"] = int(m.n)
+    res["initial_match_ms"] = median_ms(lambda: (trk.reset(), trk.step(a)), 5)
+
+    run = run_scenario(sc.with_run(features="rendered", max_time_s=args.loop_time))
+    steps, wall = run.metrics["steps"], run.metrics["wall_time_s"]
+    res["rendered_loop_fps"] = steps / wall
+    res["rendered_loop_steps"] = steps
+    ideal = run_scenario(sc.with_run(max_time_s=args.loop_time))
+    res["ideal_loop_fps"] = ideal.metrics["steps"] / ideal.metrics["wall_time_s"]
+
+    print(f"render 640x640 mono   median {res['render_mono_ms'][0]:6.2f} ms  "
+          f"p90 {res['render_mono_ms'][1]:6.2f} ms   (target <= 10 ms)")
+    print(f"render 640x640 bgr    median {res['render_bgr_ms'][0]:6.2f} ms")
+    print(f"LK 200 pts + FB + E   median {res['lk200_fb_verify_ms'][0]:6.2f} ms  "
+          f"p90 {res['lk200_fb_verify_ms'][1]:6.2f} ms   (target <= 10 ms)")
+    print(f"tracker step ({res['tracker_step_pairs']} pairs) median "
+          f"{res['tracker_step_ms'][0]:6.2f} ms")
+    print(f"initial match (SIFT)  median {res['initial_match_ms'][0]:6.1f} ms")
+    print(f"in-process loop: rendered {res['rendered_loop_fps']:.1f} frames/s, "
+          f"ideal {res['ideal_loop_fps']:.0f} frames/s (simulated rate 30 Hz)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"benchmark": "render_track", "machine": platform.machine(),
+           "python": platform.python_version(), "results": res}
+    (out / "render_track.json").write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"wrote {out / 'render_track.json'}")
+
+
+if __name__ == "__main__":
+    main()
