@@ -36,3 +36,14 @@ class ConfigError(EpiservoError, ValueError):
         self.source, self.key = source, key
         where = ":".join(p for p in (source, key) if p)
         super().__init__(f"{where}: {message}" if where else message)
+
+
+class MessageError(EpiservoError, ValueError):
+    """A wire message could not be decoded or failed validation.
+
+    Attributes: ``schema`` (the expected or announced schema name, if known) and ``reason``.
+    """
+
+    def __init__(self, reason: str, schema: str | None = None):
+        self.schema, self.reason = schema, reason
+        super().__init__(f"{schema}: {reason}" if schema else reason)

@@ -1,0 +1,85 @@
+"""The base's safety rules as a pure object (no clock, no I/O): every base driver uses it.
+
+Rules (docs/protocol.md, "Safety"):
+- deadman: with no accepted command for ``timeout_s`` (default 0.5 s) the output is zero;
+- commands with NaN/inf, or beyond ``reject_factor`` times a limit, are rejected (counted,
+  the previous command stays in force until the deadman);
+- accepted commands are clamped to the limits and the output is rate limited (acceleration);
+- the e-stop latches: output zero until an explicit release, commands meanwhile are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ..control.limits import TwistLimits, apply_limits
+from ..control.types import ZERO_TWIST, Twist
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """timeout_s: deadman. limits: velocity and acceleration limits. reject_factor: commands
+    above this multiple of a velocity limit are rejected rather than clamped."""
+
+    timeout_s: float = 0.5
+    limits: TwistLimits = field(default_factory=TwistLimits)
+    reject_factor: float = 3.0
+
+
+class BaseSafety:
+    """Feed it commands with :meth:`command`, read what the motors get with :meth:`output`."""
+
+    def __init__(self, config: SafetyConfig | None = None):
+        self.config = config or SafetyConfig()
+        self._cmd = ZERO_TWIST
+        self._last_cmd_time: float | None = None
+        self._out = ZERO_TWIST
+        self.estopped = False
+        self.estop_reason = ""
+        self.counters = {"accepted": 0, "rejected_nonfinite": 0, "rejected_range": 0,
+                         "ignored_estop": 0, "timeouts": 0}
+        self._timed_out = True
+
+    def command(self, cmd: Twist, now: float) -> tuple[bool, str]:
+        """Offer a command at time ``now`` (seconds); returns (accepted, reason)."""
+        vals = (cmd.vx, cmd.vy, cmd.omega)
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+            self.counters["rejected_nonfinite"] += 1
+            return False, f"non-finite command {vals}"
+        lim, k = self.config.limits, self.config.reject_factor
+        if math.hypot(cmd.vx, cmd.vy) > k * lim.v_max or abs(cmd.omega) > k * lim.omega_max:
+            self.counters["rejected_range"] += 1
+            return False, f"command {vals} beyond {k:g}x the limits"
+        if self.estopped:
+            self.counters["ignored_estop"] += 1
+            return False, "e-stop latched"
+        self._cmd = cmd
+        self._last_cmd_time = now
+        self.counters["accepted"] += 1
+        return True, "ok"
+
+    def engage_estop(self, reason: str = "") -> None:
+        self.estopped, self.estop_reason = True, reason or "engaged"
+        self._cmd = ZERO_TWIST
+
+    def release_estop(self) -> None:
+        """Explicit release; motion resumes only with a new command."""
+        self.estopped, self.estop_reason = False, ""
+        self._cmd, self._last_cmd_time = ZERO_TWIST, None
+
+    def timed_out(self, now: float) -> bool:
+        return self._last_cmd_time is None or now - self._last_cmd_time > self.config.timeout_s
+
+    def output(self, now: float, dt: float) -> Twist:
+        """The twist to apply over the next ``dt`` seconds at time ``now``."""
+        if self.estopped:
+            self._out = ZERO_TWIST       # an e-stop stops at once, not on a ramp
+            return self._out
+        timed_out = self.timed_out(now)
+        if timed_out and not self._timed_out:
+            self.counters["timeouts"] += 1
+        self._timed_out = timed_out
+        want = ZERO_TWIST if timed_out else self._cmd
+        self._out = apply_limits(want, self._out, self.config.limits, dt)
+        return self._out

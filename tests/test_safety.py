@@ -1,0 +1,63 @@
+"""Base safety rules: deadman, rejection, clamping, acceleration, latched e-stop."""
+
+import math
+
+import pytest
+
+from episervo.control import Twist, TwistLimits
+from episervo.drivers import BaseSafety, SafetyConfig
+
+LIM = TwistLimits(v_max=1.0, omega_max=1.0, a_max=2.0, alpha_max=4.0)
+
+
+def run(s, t0, t1, dt=0.01):
+    t, out = t0, None
+    while t < t1 - 1e-12:
+        out = s.output(t, dt)
+        t += dt
+    return out
+
+
+def test_deadman_stops_within_timeout_plus_ramp():
+    s = BaseSafety(SafetyConfig(timeout_s=0.5, limits=LIM))
+    assert s.command(Twist(0.5, 0, 0), 0.0)[0]
+    assert run(s, 0.0, 0.4).vx == pytest.approx(0.5)
+    # no more commands: zero requested after 0.5 s, reached within v / a_max more
+    out = run(s, 0.4, 0.5 + 0.5 / LIM.a_max + 0.02)
+    assert out == Twist() and s.counters["timeouts"] == 1
+
+
+def test_nonfinite_and_out_of_range_rejected():
+    s = BaseSafety(SafetyConfig(limits=LIM))
+    for bad in (Twist(math.nan, 0, 0), Twist(0, math.inf, 0), Twist(0, 0, -math.inf)):
+        ok, why = s.command(bad, 0.0)
+        assert not ok and "non-finite" in why
+    ok, why = s.command(Twist(5.0, 0, 0), 0.0)
+    assert not ok and "beyond" in why
+    assert s.counters["rejected_nonfinite"] == 3 and s.counters["rejected_range"] == 1
+    assert run(s, 0.0, 0.2) == Twist()
+
+
+def test_clamped_and_rate_limited():
+    s = BaseSafety(SafetyConfig(limits=LIM))
+    assert s.command(Twist(2.0, 0.0, -2.0), 0.0)[0]        # within 3x: clamped
+    out = s.output(0.0, 0.1)
+    assert out.vx == pytest.approx(0.2) and out.omega == pytest.approx(-0.4)   # ramp
+    run(s, 0.1, 0.3)
+    assert s.command(Twist(2.0, 0.0, -2.0), 0.3)[0]         # keep the deadman fed
+    out = run(s, 0.3, 0.55)
+    assert out.vx == pytest.approx(1.0) and out.omega == pytest.approx(-1.0)
+
+
+def test_estop_latches_until_released():
+    s = BaseSafety(SafetyConfig(limits=LIM))
+    s.command(Twist(0.5, 0, 0), 0.0)
+    run(s, 0.0, 0.3)
+    s.engage_estop("test")
+    assert s.output(0.3, 0.01) == Twist()                    # at once
+    assert s.command(Twist(0.5, 0, 0), 0.31) == (False, "e-stop latched")
+    assert run(s, 0.31, 0.4) == Twist()
+    s.release_estop()
+    assert run(s, 0.4, 0.5) == Twist()                       # no motion without a new command
+    assert s.command(Twist(0.5, 0, 0), 0.5)[0]
+    assert run(s, 0.5, 0.9).vx == pytest.approx(0.5)
