@@ -347,8 +347,16 @@ class ControllerStateMsg(Message):
     heading_estimate: float | None = None
 
 
+@_message("episervo.Teach", 1, "Make the next camera image the tracker's desired image.",
+          STAMP)
+@dataclass(frozen=True)
+class TeachMsg(Message):
+    stamp: float
+
+
 ALL_MESSAGES: tuple[type[Message], ...] = (ImageMsg, CalibrationMsg, MatchesMsg, TwistMsg,
-                                           OdometryMsg, PoseMsg, EstopMsg, ControllerStateMsg)
+                                           OdometryMsg, PoseMsg, EstopMsg, ControllerStateMsg,
+                                           TeachMsg)
 BY_SCHEMA = {m.SCHEMA: m for m in ALL_MESSAGES}
 
 

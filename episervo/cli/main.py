@@ -183,6 +183,12 @@ def cmd_track_eval(args) -> int:
     return 0
 
 
+def cmd_launch(args) -> int:
+    from services.launcher import launch
+
+    return launch(args.file, out=args.out, quiet=args.quiet)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="episervo", description="Epipolar visual servoing with "
                                 "panoramic cameras: simulation, services and tools.")
@@ -246,6 +252,15 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, metavar="DIR")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_track_eval)
+    la = sub.add_parser("launch", help="run the services of a launch file",
+                        description="Starts each [[process]] of the launch file as a child "
+                                    "process, restarts crashed ones by their policy, stops all "
+                                    "on Ctrl-C/SIGTERM. With --out, writes metrics.json when "
+                                    "the controller is DONE or FAILED, then exits.")
+    la.add_argument("file", help="launch file, e.g. deploy/sim.toml")
+    la.add_argument("--out", default=None, metavar="DIR", help="run folder (logs, metrics)")
+    la.add_argument("--quiet", action="store_true")
+    la.set_defaults(func=cmd_launch)
     return p
 
 

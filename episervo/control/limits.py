@@ -36,11 +36,14 @@ def limit_rate(cmd: Twist, prev: Twist, limits: TwistLimits, dt: float) -> Twist
     dvx, dvy = cmd.vx - prev.vx, cmd.vy - prev.vy
     dv = math.hypot(dvx, dvy)
     dv_max = limits.a_max * dt
-    k = dv_max / dv if dv > dv_max else 1.0
     dw = cmd.omega - prev.omega
     dw_max = limits.alpha_max * dt
-    dw = max(-dw_max, min(dw_max, dw))
-    return Twist(prev.vx + k * dvx, prev.vy + k * dvy, prev.omega + dw)
+    # a command already within the limits passes bit for bit (a base applying the same limits
+    # to a controller's output must not change it)
+    vx, vy = (cmd.vx, cmd.vy) if dv <= dv_max else (prev.vx + dv_max / dv * dvx,
+                                                    prev.vy + dv_max / dv * dvy)
+    omega = cmd.omega if abs(dw) <= dw_max else prev.omega + math.copysign(dw_max, dw)
+    return Twist(vx, vy, omega)
 
 
 def apply_limits(cmd: Twist, prev: Twist, limits: TwistLimits, dt: float) -> Twist:

@@ -1,0 +1,107 @@
+"""Virtual catadioptric camera: renders the hall at the simulated base's pose, publishes
+images and serves the calibration (queryable and, once a second, a publication).
+
+lockstep: one image per pose message, with the pose's seq and stamp.
+realtime: ``rate_hz`` images of the latest pose, stamped with the publishing time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+from dataclasses import dataclass
+
+from episervo.messages import CalibrationMsg, ImageMsg, PoseMsg
+
+from .common import Service, ZenohOptions, base_parser, log, run_entry
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    scenario: str = "paper"
+    clock: str = "lockstep"
+    rate_hz: float = 30.0
+    colour: bool = False
+
+
+def main(cfg: CameraConfig, opt: ZenohOptions, stop: threading.Event | None = None) -> int:
+    from sim.render import CatadioptricRenderer, build_scene
+    from sim.scenario import load_scenario
+    from sim.world import hall_scene
+
+    sc = load_scenario(cfg.scenario)
+    cam = sc.camera.build(sc.base_dir)
+    rend = CatadioptricRenderer(cam, build_scene(hall_scene(sc.world)), sc.camera.height,
+                                colour=cfg.colour)
+    calib = CalibrationMsg.from_camera(cam, 0.0, sc.camera.height)
+    with Service("camera", opt, stop) as svc:
+        pub_img, pub_cal = svc.publisher(svc.keys.image), svc.publisher(svc.keys.calibration)
+        latest: dict = {}
+        cond = threading.Condition()
+
+        def on_pose(m: PoseMsg) -> None:
+            with cond:
+                latest["pose"] = m
+                cond.notify_all()
+
+        def on_calib_query(query) -> None:
+            query.reply(svc.keys.calibration, calib.encode())
+
+        svc._decls.append(svc.session.declare_queryable(svc.keys.calibration, on_calib_query))
+        svc.subscribe(svc.keys.pose, PoseMsg, on_pose)
+        last_cal = 0.0
+        log.info("camera: %s, %dx%d", cfg.clock, cam.width, cam.height)
+        last_msg, frame_seq = None, 0
+        nxt = time.monotonic()
+        while not svc.stop.is_set():
+            if time.monotonic() - last_cal > 1.0:
+                svc.put(pub_cal, calib)
+                last_cal = time.monotonic()
+            if cfg.clock == "lockstep":
+                with cond:
+                    cond.wait_for(lambda: svc.stop.is_set() or (
+                        latest.get("pose") is not None and latest["pose"] is not last_msg), 0.2)
+                    m = latest.get("pose")
+                if m is None or m is last_msg or svc.stop.is_set():
+                    continue
+                last_msg = m                     # one image per pose message
+                stamp, seq = m.stamp, m.seq
+            else:
+                nxt += 1.0 / cfg.rate_hz
+                svc.stop.wait(max(0.0, nxt - time.monotonic()))
+                m = latest.get("pose")
+                if m is None:
+                    continue
+                frame_seq += 1
+                stamp, seq = time.time(), frame_seq
+            try:
+                img = rend.render((m.x, m.y, m.theta))
+            except Exception as exc:  # e.g. a pose inside a pillar
+                svc.counters.inc("render_errors")
+                log.error("camera: cannot render pose %s: %s", (m.x, m.y, m.theta), exc)
+                continue
+            svc.put(pub_img, ImageMsg.from_array(img, stamp, seq))
+    return 0
+
+
+def build(args: argparse.Namespace) -> CameraConfig:
+    return CameraConfig(scenario=args.scenario, clock=args.clock, rate_hz=args.rate,
+                        colour=args.colour)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = base_parser("episervo-camera", "Virtual catadioptric camera (renders the hall).")
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--rate", type=float, default=30.0, help="realtime frames per second")
+    p.add_argument("--colour", action="store_true")
+    return p
+
+
+def entry(argv=None) -> int:
+    return run_entry(main, build, parser(), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(entry())

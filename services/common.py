@@ -1,0 +1,223 @@
+"""What every episervo service shares: Zenoh flags and session, keys, liveliness, status
+counters, malformed-message accounting, and a clean stop on SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import zenoh
+
+from episervo.errors import MessageError
+from episervo.messages import Message
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+log = logging.getLogger("episervo")
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """connect / listen: endpoints (e.g. tcp/127.0.0.1:7447). config: a Zenoh JSON5 file
+    (for a robot install: TLS, users, access control); mode: peer, client or router.
+    robot: the namespace, keys are episervo/<robot>/..."""
+
+    connect: tuple[str, ...] = (DEFAULT_ROUTER,)
+    listen: tuple[str, ...] = ()
+    config: str | None = None
+    mode: str = "peer"
+    robot: str = "sim"
+
+
+def add_zenoh_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("zenoh")
+    g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
+    g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT")
+    g.add_argument("--config", default=None, metavar="FILE.json5",
+                   help="Zenoh configuration file (overrides the defaults)")
+    g.add_argument("--mode", choices=("peer", "client", "router"), default="peer")
+    g.add_argument("--robot", default="sim", help="robot namespace (default: sim)")
+
+
+def zenoh_options(args) -> ZenohOptions:
+    return ZenohOptions(connect=tuple(args.connect) if args.connect else (DEFAULT_ROUTER,),
+                        listen=tuple(args.listen or ()), config=args.config, mode=args.mode,
+                        robot=args.robot)
+
+
+def zenoh_config(opt: ZenohOptions) -> zenoh.Config:
+    """Loopback-friendly defaults: explicit endpoints, multicast scouting off. A config file,
+    when given, is the base and the flags are applied on top."""
+    conf = zenoh.Config.from_file(opt.config) if opt.config else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(opt.mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if opt.connect and opt.mode != "router":
+        conf.insert_json5("connect/endpoints", json.dumps(list(opt.connect)))
+    if opt.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(opt.listen)))
+    return conf
+
+
+class Keys:
+    """Key expressions of one robot (docs/protocol.md)."""
+
+    def __init__(self, robot: str):
+        r = f"episervo/{robot}"
+        self.root = r
+        self.image = f"{r}/camera/image"
+        self.calibration = f"{r}/camera/calibration"
+        self.matches = f"{r}/tracker/matches"
+        self.desired = f"{r}/tracker/desired"
+        self.teach = f"{r}/tracker/teach"
+        self.state = f"{r}/controller/state"
+        self.cmd_vel = f"{r}/base/cmd_vel"
+        self.odom = f"{r}/base/odom"
+        self.estop = f"{r}/base/estop"
+        self.pose = f"{r}/sim/pose"
+        self.alive = f"{r}/alive"
+
+    def status(self, service: str) -> str:
+        return f"{self.root}/{service}/status"
+
+
+@dataclass
+class Counters:
+    """Per-service counters, served as JSON on <root>/<service>/status."""
+
+    values: dict[str, int] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def inc(self, name: str, n: int = 1) -> None:
+        with self.lock:
+            self.values[name] = self.values.get(name, 0) + n
+
+    def snapshot(self) -> dict[str, int]:
+        with self.lock:
+            return dict(self.values)
+
+
+class Service:
+    """A running service: session, liveliness token, status queryable, counters, stop event.
+
+    Use as a context manager; ``decoder(cls, key, handler)`` wraps a subscriber callback so a
+    malformed payload is logged (key and reason), counted and dropped, never raised.
+    """
+
+    def __init__(self, name: str, opt: ZenohOptions, stop: threading.Event | None = None):
+        self.name, self.opt = name, opt
+        self.keys = Keys(opt.robot)
+        self.counters = Counters()
+        self.stop = stop or threading.Event()
+        self.session: zenoh.Session | None = None
+        self._decls: list = []
+        self.extra_status: Callable[[], dict] | None = None
+
+    def __enter__(self) -> "Service":
+        self.session = zenoh.open(zenoh_config(self.opt))
+        self._decls.append(self.session.liveliness().declare_token(
+            f"{self.keys.alive}/{self.name}"))
+        self._decls.append(self.session.declare_queryable(self.keys.status(self.name),
+                                                          self._on_status))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        for d in reversed(self._decls):
+            try:
+                d.undeclare()
+            except Exception:  # already gone with a closing session
+                pass
+        self._decls.clear()
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    def _on_status(self, query) -> None:
+        st = {"service": self.name, "counters": self.counters.snapshot()}
+        if self.extra_status:
+            st.update(self.extra_status())
+        query.reply(self.keys.status(self.name), json.dumps(st).encode())
+
+    def publisher(self, key: str):
+        pub = self.session.declare_publisher(key)
+        self._decls.append(pub)
+        return pub
+
+    def subscribe(self, key: str, cls: type[Message], handler: Callable[[Message], None]):
+        """Subscribe with decoding and malformed-message accounting."""
+        counter = "malformed_" + key.rsplit("/", 2)[-2] + "_" + key.rsplit("/", 1)[-1]
+
+        def cb(sample) -> None:
+            try:
+                msg = cls.decode(sample.payload.to_bytes())
+            except MessageError as exc:
+                self.counters.inc(counter)
+                n = self.counters.values.get(counter, 0)
+                if n <= 5 or n % 1000 == 0:  # log the first few and then every 1000th
+                    log.warning("%s: malformed message on %s (#%d): %s", self.name,
+                                sample.key_expr, n, exc)
+                return
+            self.counters.inc("received_" + cls.SCHEMA.split(".")[-1])
+            try:
+                handler(msg)
+            except Exception:  # a handler bug must not kill the subscriber thread
+                self.counters.inc("handler_errors")
+                log.exception("%s: error handling %s", self.name, key)
+
+        sub = self.session.declare_subscriber(key, cb)
+        self._decls.append(sub)
+        return sub
+
+    def put(self, pub, msg: Message, counter: str | None = None) -> None:
+        pub.put(msg.encode())
+        self.counters.inc(counter or "published_" + msg.SCHEMA.split(".")[-1])
+
+
+def install_signal_handlers(stop: threading.Event) -> None:
+    """SIGINT and SIGTERM set ``stop``; the service loop then leaves its ``with`` block,
+    which undeclares everything and closes the session (no hang at exit)."""
+
+    def handler(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def run_entry(main: Callable[..., int], build: Callable[[argparse.Namespace], tuple],
+              parser: argparse.ArgumentParser, argv=None) -> int:
+    """Parse, set up logging and signals, call ``main(config, opt, stop)``."""
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=getattr(logging, args.log_level.upper()),
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    stop = threading.Event()
+    install_signal_handlers(stop)
+    cfg = build(args)
+    return main(cfg, zenoh_options(args), stop)
+
+
+def base_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description=description)
+    add_zenoh_args(p)
+    p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    return p
+
+
+def wait_until(pred: Callable[[], bool], timeout: float, stop: threading.Event | None = None,
+               poll: float = 0.005) -> bool:
+    """Poll ``pred`` until true, ``timeout`` passes or ``stop`` is set."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        if stop is not None and stop.wait(poll):
+            return False
+        if stop is None:
+            time.sleep(poll)
+    return pred()

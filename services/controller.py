@@ -1,0 +1,99 @@
+"""Epipolar controller service: matched pairs + calibration -> velocity commands and state.
+
+Never imports ``sim``. Pairs are sorted by track id before each step, so the result does not
+depend on the tracker's internal order. With ``--dt`` the controller uses that fixed period
+(lockstep); otherwise the difference of the frames' stamps. When no pairs arrive for
+``stale_s`` it publishes zero commands (10 Hz) until they come back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from episervo.control import ControllerConfig, EpipolarController, Phase
+from episervo.messages import ControllerStateMsg, MatchesMsg, TwistMsg
+
+from .common import Service, ZenohOptions, base_parser, log, run_entry
+from .tracker import fetch_calibration
+
+
+@dataclass(frozen=True)
+class ControllerServiceConfig:
+    controller: str = "default"
+    dt_s: float | None = None
+    stale_s: float = 0.3
+
+
+def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
+         stop: threading.Event | None = None) -> int:
+    with Service("controller", opt, stop) as svc:
+        cam = fetch_calibration(svc, 30.0)
+        if cam is None:
+            log.error("controller: no calibration on %s", svc.keys.calibration)
+            return 1
+        ctrl = EpipolarController(cam, ControllerConfig.preset(cfg.controller))
+        pub_cmd, pub_state = svc.publisher(svc.keys.cmd_vel), svc.publisher(svc.keys.state)
+        lock = threading.Lock()
+        last = {"stamp": None, "wall": time.monotonic(), "seq": -1}
+
+        def on_matches(m: MatchesMsg) -> None:
+            with lock:
+                if m.seq <= last["seq"] and cfg.dt_s is not None:
+                    svc.counters.inc("duplicate_frames")   # a lockstep retry: answer again
+                dt = cfg.dt_s
+                if dt is None:
+                    dt = (m.stamp - last["stamp"]) if last["stamp"] is not None else 1 / 30
+                    dt = dt if 0 < dt < 1.0 else 1 / 30
+                order = np.argsort(m.ids, kind="stable")
+                if m.seq <= last["seq"] and cfg.dt_s is not None and "cmd" in last:
+                    cmd = last["cmd"]                        # same frame: same answer
+                else:
+                    cmd = ctrl.step(m.desired_px[order], m.current_px[order], dt)
+                    last["cmd"] = cmd
+                last.update(stamp=m.stamp, wall=time.monotonic(), seq=max(m.seq, last["seq"]))
+                st = ctrl.state
+            svc.put(pub_cmd, TwistMsg(m.stamp, m.seq, cmd.vx, cmd.vy, cmd.omega))
+            svc.put(pub_state, ControllerStateMsg(
+                m.stamp, m.seq, st.phase.value, st.reason, float(st.xi), float(st.s),
+                int(st.n_pairs), cmd.vx, cmd.vy, cmd.omega,
+                None if st.heading_estimate is None else float(st.heading_estimate)))
+            if st.phase.terminal:
+                svc.counters.inc("terminal_" + st.phase.value)
+
+        svc.subscribe(svc.keys.matches, MatchesMsg, on_matches)
+        svc.extra_status = lambda: {"phase": ctrl.state.phase.value,
+                                    "reason": ctrl.state.reason}
+        log.info("controller: %s law, waiting for pairs on %s", cfg.controller, svc.keys.matches)
+        while not svc.stop.wait(0.1):
+            if cfg.dt_s is None and time.monotonic() - last["wall"] > cfg.stale_s:
+                svc.counters.inc("stale_zero_commands")
+                svc.put(pub_cmd, TwistMsg(time.time(), -1, 0.0, 0.0, 0.0))
+        if ctrl.state.phase is Phase.DONE:
+            log.info("controller: DONE (%s)", ctrl.state.reason)
+    return 0
+
+
+def build(args: argparse.Namespace) -> ControllerServiceConfig:
+    return ControllerServiceConfig(controller=args.controller, dt_s=args.dt,
+                                   stale_s=args.stale)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = base_parser("episervo-controller", "Epipolar visual servoing controller.")
+    p.add_argument("--controller", choices=("default", "paper"), default="default")
+    p.add_argument("--dt", type=float, default=None, help="fixed control period (lockstep), s")
+    p.add_argument("--stale", type=float, default=0.3, help="pairs older than this: zero, s")
+    return p
+
+
+def entry(argv=None) -> int:
+    return run_entry(main, build, parser(), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(entry())

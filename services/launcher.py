@@ -1,0 +1,291 @@
+"""``episervo launch FILE.toml``: start the services of a launch file as child processes,
+show their status, restart crashed ones by policy, stop all cleanly on Ctrl-C / SIGTERM, and
+(with ``--out``) write the run's metrics.json once the controller is DONE or FAILED.
+
+Launch file (see deploy/sim.toml)::
+
+    [launch]
+    robot = "sim"                          # key namespace
+    connect = "tcp/127.0.0.1:7447"         # where every service connects
+    scenario = "paper"                     # goal and metrics (simulation)
+    desired = "{run}/desired.png"          # optional: render the desired image first (sim)
+    max_wall_s = 600                       # give up after this long
+
+    [[process]]
+    name = "router"
+    module = "services.router"             # python -m <module>
+    args = ["--listen", "tcp/127.0.0.1:7447"]
+    restart = "always"                     # never | on-failure | always
+
+``{run}`` is the run folder (``--out`` or a temporary one), ``{robot}`` and ``{connect}`` the
+values above.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from episervo.errors import ConfigError
+
+RESTART = ("never", "on-failure", "always")
+
+
+@dataclass
+class ProcessSpec:
+    name: str
+    module: str
+    args: list[str] = field(default_factory=list)
+    restart: str = "on-failure"
+    max_restarts: int = 5
+
+
+@dataclass
+class LaunchSpec:
+    robot: str = "sim"
+    connect: str = "tcp/127.0.0.1:7447"
+    scenario: str | None = None
+    desired: str | None = None
+    max_wall_s: float = 600.0
+    processes: list[ProcessSpec] = field(default_factory=list)
+    source: str = ""
+
+
+def load_launch(path: str) -> LaunchSpec:
+    p = Path(path)
+    try:
+        d = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError(f"cannot read launch file: {exc.strerror}", str(p)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", str(p)) from None
+    top = d.get("launch", {})
+    known = {"robot", "connect", "scenario", "desired", "max_wall_s"}
+    bad = sorted(set(top) - known)
+    if bad:
+        raise ConfigError(f"unknown [launch] key(s) {bad}; known {sorted(known)}", str(p))
+    spec = LaunchSpec(**top, source=str(p))
+    procs = d.get("process", [])
+    if not procs:
+        raise ConfigError("no [[process]] entries", str(p))
+    for i, pr in enumerate(procs):
+        try:
+            ps = ProcessSpec(**pr)
+        except TypeError as exc:
+            raise ConfigError(f"[[process]] #{i + 1}: {exc}", str(p)) from None
+        if ps.restart not in RESTART:
+            raise ConfigError(f"{ps.name}: restart must be one of {RESTART}", str(p))
+        spec.processes.append(ps)
+    return spec
+
+
+class Child:
+    def __init__(self, spec: ProcessSpec, argv: list[str], log_dir: Path, env: dict):
+        self.spec, self.argv, self.log_dir, self.env = spec, argv, log_dir, env
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+        self.started = 0.0
+
+    def start(self) -> None:
+        log = open(self.log_dir / f"{self.spec.name}.log", "ab")
+        self.proc = subprocess.Popen(self.argv, stdout=log, stderr=subprocess.STDOUT,
+                                     env=self.env, start_new_session=True)
+        log.close()
+        self.started = time.monotonic()
+
+    def poll(self) -> int | None:
+        return None if self.proc is None else self.proc.poll()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        if self.proc is None or self.proc.poll() is not None:
+            return
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(2)
+
+
+def render_desired(scenario: str, out: Path) -> None:
+    import cv2
+
+    from sim.render import CatadioptricRenderer, build_scene
+    from sim.scenario import load_scenario
+    from sim.world import hall_scene
+
+    sc = load_scenario(scenario)
+    rend = CatadioptricRenderer(sc.camera.build(sc.base_dir), build_scene(hall_scene(sc.world)),
+                                sc.camera.height)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), rend.render(sc.goal))
+
+
+class RunWatcher:
+    """Follows controller state and ground-truth pose over Zenoh to write metrics.json."""
+
+    def __init__(self, spec: LaunchSpec):
+        import zenoh
+
+        from episervo.messages import ControllerStateMsg, PoseMsg
+
+        from .common import Keys, ZenohOptions, zenoh_config
+
+        self.keys = Keys(spec.robot)
+        self.session = zenoh.open(zenoh_config(ZenohOptions(connect=(spec.connect,),
+                                                            robot=spec.robot)))
+        self.done = threading.Event()
+        self.pose = None
+        self.states: list = []
+        self.phase_changes: list = []
+        self.lock = threading.Lock()
+
+        def on_state(sample):
+            try:
+                m = ControllerStateMsg.decode(sample.payload.to_bytes())
+            except Exception:
+                return
+            with self.lock:
+                if not self.phase_changes or self.phase_changes[-1][1] != m.phase:
+                    self.phase_changes.append((m.stamp, m.phase, m.reason))
+                if not self.done.is_set():
+                    self.last_state = m          # frozen at the first DONE / FAILED
+                if m.phase in ("DONE", "FAILED"):
+                    self.done.set()
+
+        def on_pose(sample):
+            try:
+                m = PoseMsg.decode(sample.payload.to_bytes())
+            except Exception:
+                return
+            with self.lock:
+                self.pose = m
+
+        self.subs = [self.session.declare_subscriber(self.keys.state, on_state),
+                     self.session.declare_subscriber(self.keys.pose, on_pose)]
+
+    def metrics(self, scenario, wall: float) -> dict:
+        from episervo.frames import wrap_angle
+
+        with self.lock:
+            st, pose, changes = getattr(self, "last_state", None), self.pose, \
+                list(self.phase_changes)
+        gx, gy, gth = scenario.goal
+        sx, sy, _ = scenario.start
+        phases: dict[str, float] = {}
+        t_end = st.stamp if st else 0.0
+        for (ta, name, _), nxt in zip(changes, changes[1:] + [(t_end, None, None)]):
+            if name not in ("DONE", "FAILED"):
+                phases[name] = round(phases.get(name, 0.0) + nxt[0] - ta, 6)
+        fp = [pose.x, pose.y, pose.theta] if pose else [math.nan] * 3
+        return {"scenario": scenario.name, "converged": bool(st and st.phase == "DONE"),
+                "final_phase": st.phase if st else None, "reason": st.reason if st else "",
+                "position_error_m": math.hypot(fp[0] - gx, fp[1] - gy),
+                "heading_error_deg": math.degrees(wrap_angle(fp[2] - gth)),
+                "final_pose": fp, "start_pose": list(scenario.start),
+                "goal_pose": list(scenario.goal), "start_distance_m": math.hypot(sx - gx, sy - gy),
+                "steps": st.seq + 1 if st else 0, "sim_time_s": t_end, "wall_time_s": wall,
+                "phases": phases, "features": "rendered", "transport": "zenoh",
+                "phase_changes": [{"t": t, "phase": p, "reason": r} for t, p, r in changes]}
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+        self.session.close()
+
+
+def launch(path: str, out: str | None = None, quiet: bool = False,
+           stop: threading.Event | None = None) -> int:
+    spec = load_launch(path)
+    stop = stop or threading.Event()
+    run = Path(out) if out else Path(tempfile.mkdtemp(prefix="episervo-run-"))
+    run.mkdir(parents=True, exist_ok=True)
+    subst = {"run": str(run), "robot": spec.robot, "connect": spec.connect}
+
+    def fmt(s: str) -> str:
+        return s.format(**subst)
+
+    def say(msg: str) -> None:
+        if not quiet:
+            print(f"[launch] {msg}", file=sys.stderr, flush=True)
+
+    if spec.desired:
+        say(f"rendering the desired image of {spec.scenario} -> {fmt(spec.desired)}")
+        render_desired(spec.scenario or "paper", Path(fmt(spec.desired)))
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    children = []
+    for ps in spec.processes:
+        argv = [sys.executable, "-m", ps.module, *[fmt(a) for a in ps.args]]
+        if ps.module != "services.router":
+            argv += ["--connect", spec.connect, "--robot", spec.robot]
+        children.append(Child(ps, argv, run, env))
+    watcher = None
+    t0 = time.monotonic()
+    rc = 0
+    try:
+        for c in children:
+            c.start()
+            say(f"started {c.spec.name} (pid {c.proc.pid})")
+            if c.spec.module == "services.router":
+                time.sleep(0.3)  # the router must listen before peers connect to it
+        if out:
+            watcher = RunWatcher(spec)
+        last_status = 0.0
+        while not stop.is_set():
+            if watcher is not None and watcher.done.is_set():
+                break
+            if time.monotonic() - t0 > spec.max_wall_s:
+                say(f"giving up after {spec.max_wall_s:g} s")
+                rc = 3
+                break
+            for c in children:
+                code = c.poll()
+                if code is None:
+                    continue
+                pol = c.spec.restart
+                again = pol == "always" or (pol == "on-failure" and code != 0)
+                if again and c.restarts < c.spec.max_restarts:
+                    c.restarts += 1
+                    say(f"{c.spec.name} exited with {code}; restart {c.restarts}/"
+                        f"{c.spec.max_restarts}")
+                    c.start()
+                elif c.proc is not None and c.proc.returncode is not None and not getattr(
+                        c, "reported", False):
+                    c.reported = True
+                    say(f"{c.spec.name} exited with {code}; not restarted ({pol})")
+            if time.monotonic() - last_status > 5.0:
+                last_status = time.monotonic()
+                say("status: " + ", ".join(
+                    f"{c.spec.name}={'up' if c.poll() is None else 'down'}"
+                    + (f"(r{c.restarts})" if c.restarts else "") for c in children))
+            stop.wait(0.1)
+        if watcher is not None and watcher.done.is_set():
+            from sim.scenario import load_scenario
+
+            m = watcher.metrics(load_scenario(spec.scenario or "paper"), time.monotonic() - t0)
+            m["restarts"] = {c.spec.name: c.restarts for c in children}
+            (run / "metrics.json").write_text(json.dumps(m, indent=2, default=float) + "\n")
+            say(f"{m['final_phase']}: position error {m['position_error_m']:.4f} m, heading "
+                f"error {m['heading_error_deg']:+.4f} deg, {m['sim_time_s']:.1f} s simulated "
+                f"in {m['wall_time_s']:.1f} s; wrote {run}/metrics.json")
+            rc = 0 if m["converged"] else 1
+    finally:
+        if watcher is not None:
+            watcher.close()
+        for c in reversed(children):
+            c.stop()
+        say("all processes stopped")
+    return rc

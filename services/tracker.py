@@ -1,0 +1,125 @@
+"""Feature tracker service: desired image + camera images -> matched pairs.
+
+The desired image comes from a file (``--desired``) or is taught: a message on
+``.../tracker/teach`` makes the next camera image the desired one (``episervo teach``).
+Heavy work runs on a worker thread that always takes the newest frame (Zenoh callbacks
+must stay short); in lockstep every frame is the newest.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from episervo.messages import CalibrationMsg, ImageMsg, MatchesMsg, TeachMsg
+from episervo.tracking import PanoramicTracker
+
+from .common import Service, ZenohOptions, base_parser, log, run_entry
+
+
+@dataclass(frozen=True)
+class TrackerServiceConfig:
+    desired: str | None = None
+    seed: int = 0
+    calibration_timeout_s: float = 30.0
+
+
+def fetch_calibration(svc: Service, timeout: float):
+    """Query the camera's calibration until it answers (or ``timeout`` / stop)."""
+    end = time.monotonic() + timeout
+    while not svc.stop.is_set() and time.monotonic() < end:
+        for rep in svc.session.get(svc.keys.calibration, timeout=1.0):
+            if rep.ok is not None:
+                try:
+                    return CalibrationMsg.decode(rep.ok.payload.to_bytes()).to_camera()
+                except Exception as exc:
+                    svc.counters.inc("malformed_calibration")
+                    log.warning("%s: bad calibration reply: %s", svc.name, exc)
+        svc.stop.wait(0.2)
+    return None
+
+
+def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
+         stop: threading.Event | None = None) -> int:
+    with Service("tracker", opt, stop) as svc:
+        cam = fetch_calibration(svc, cfg.calibration_timeout_s)
+        if cam is None:
+            log.error("tracker: no calibration on %s", svc.keys.calibration)
+            return 1
+        tracker = None
+        if cfg.desired:
+            img = cv2.imread(cfg.desired, cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                log.error("tracker: cannot read desired image %s", cfg.desired)
+                return 2
+            tracker = PanoramicTracker(cam, img, seed=cfg.seed)
+            log.info("tracker: desired image %s, %d features", cfg.desired,
+                     len(tracker.desired_kp))
+        slot: dict = {}
+        cond = threading.Condition()
+        teach = threading.Event()
+
+        def on_image(m: ImageMsg) -> None:
+            with cond:
+                if "img" in slot:
+                    svc.counters.inc("frames_skipped")   # the worker was busy: keep newest
+                slot["img"] = m
+                cond.notify()
+
+        svc.subscribe(svc.keys.image, ImageMsg, on_image)
+        svc.subscribe(svc.keys.teach, TeachMsg, lambda m: teach.set())
+        pub = svc.publisher(svc.keys.matches)
+        svc.extra_status = lambda: {"has_desired": tracker is not None}
+        last_out: MatchesMsg | None = None
+        while not svc.stop.is_set():
+            with cond:
+                cond.wait_for(lambda: "img" in slot or svc.stop.is_set(), 0.2)
+                m = slot.pop("img", None)
+            if m is None:
+                continue
+            frame = m.to_array()
+            if teach.is_set():
+                teach.clear()
+                tracker, last_out = PanoramicTracker(cam, frame, seed=cfg.seed), None
+                log.info("tracker: taught a new desired image (%d features)",
+                         len(tracker.desired_kp))
+                continue
+            if tracker is None:
+                svc.counters.inc("frames_without_desired")
+                continue
+            if last_out is not None and m.seq == last_out.seq and m.seq >= 0:
+                # the same frame again (a lockstep retry): answer as before, so every frame
+                # changes the tracker's state exactly once
+                svc.counters.inc("duplicate_frames")
+                svc.put(pub, last_out)
+                continue
+            r = tracker.step(frame)
+            last_out = MatchesMsg(m.stamp, m.seq, r.status.value, r.reason,
+                                  r.ids.astype(np.int64), r.desired_px, r.current_px,
+                                  r.quality.astype(np.float32))
+            svc.put(pub, last_out)
+    return 0
+
+
+def build(args: argparse.Namespace) -> TrackerServiceConfig:
+    return TrackerServiceConfig(desired=args.desired, seed=args.seed)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = base_parser("episervo-tracker", "Feature tracker: images -> matched pairs.")
+    p.add_argument("--desired", default=None, help="desired image file (else: teach)")
+    p.add_argument("--seed", type=int, default=0, help="RANSAC seed")
+    return p
+
+
+def entry(argv=None) -> int:
+    return run_entry(main, build, parser(), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(entry())

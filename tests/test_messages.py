@@ -1,0 +1,99 @@
+"""Wire messages: round trips, JSON Schemas, and every kind of malformed payload."""
+
+import json
+import math
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from episervo.camera import default_camera
+from episervo.errors import MessageError
+from episervo.messages import (ALL_MESSAGES, CalibrationMsg, ControllerStateMsg, ImageMsg,
+                               MatchesMsg, TwistMsg, decode_any)
+
+
+def samples():
+    img = (np.arange(640 * 640) % 251).astype(np.uint8).reshape(640, 640)
+    return [TwistMsg(1.5, 7, 0.1, -0.2, 0.3),
+            ImageMsg.from_array(img, 2.0, 9),
+            CalibrationMsg.from_camera(default_camera(), 0.0, 1.0),
+            MatchesMsg(3.0, 4, "OK", "fine", np.arange(5), np.random.rand(5, 2) * 600,
+                       np.random.rand(5, 2) * 600, np.ones(5, np.float32)),
+            ControllerStateMsg(1.0, 2, "ROTATE", "rotating", math.nan, math.nan, 12, 0, 0, 0.1)]
+
+
+@pytest.mark.parametrize("msg", samples(), ids=lambda m: m.SCHEMA)
+def test_round_trip(msg):
+    back = type(msg).decode(msg.encode())
+    for f in msg.FIELDS:
+        a, b = getattr(msg, f.name), getattr(back, f.name)
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        elif isinstance(a, float) and math.isnan(a):
+            assert math.isnan(b)
+        else:
+            assert a == b
+    assert type(decode_any(msg.encode())) is type(msg)
+
+
+def test_calibration_round_trips_to_the_camera():
+    cam = default_camera()
+    assert CalibrationMsg.decode(CalibrationMsg.from_camera(cam).encode()).to_camera() == cam
+
+
+def test_json_schemas_are_complete():
+    for cls in ALL_MESSAGES:
+        js = cls.json_schema()
+        json.dumps(js)
+        assert js["title"] == cls.SCHEMA
+        assert set(js["properties"]) == {"schema", "v"} | {f.name for f in cls.FIELDS}
+
+
+BAD = [
+    (b"\xc1", "not msgpack"),
+    (msgpack.packb([1, 2]), "expected a msgpack map"),
+    (msgpack.packb({"schema": "episervo.Pose", "v": 1}), "schema is 'episervo.Pose'"),
+    (msgpack.packb({"schema": "episervo.Twist", "v": 2}), "version 2"),
+    (msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 1, "vx": 0.0,
+                    "vy": 0.0}), "missing field 'omega'"),
+    (msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 1, "vx": "1",
+                    "vy": 0.0, "omega": 0.0}), "vx: expected float"),
+    (msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 1,
+                    "vx": float("nan"), "vy": 0.0, "omega": 0.0}), "vx: not finite"),
+]
+
+
+@pytest.mark.parametrize("payload,why", BAD)
+def test_malformed_twist_is_rejected_with_a_reason(payload, why):
+    with pytest.raises(MessageError, match=why.replace("(", r"\(")):
+        TwistMsg.decode(payload)
+
+
+def test_bad_arrays_and_images():
+    m = samples()[3]
+    d = msgpack.unpackb(m.encode())
+    d["current_px"] = d["current_px"][:-16]
+    with pytest.raises(MessageError, match="rows"):
+        MatchesMsg.decode(msgpack.packb(d))
+    d["current_px"] = b"\x00" * 7
+    with pytest.raises(MessageError, match="whole number"):
+        MatchesMsg.decode(msgpack.packb(d))
+    im = msgpack.unpackb(samples()[1].encode())
+    im["data"] = im["data"][:-1]
+    with pytest.raises(MessageError, match="expected 640 x 640"):
+        ImageMsg.decode(msgpack.packb(im))
+    with pytest.raises(MessageError, match="unknown schema"):
+        decode_any(msgpack.packb({"schema": "x.Y", "v": 1}))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200))
+def test_random_bytes_never_escape_as_other_errors(data):
+    for cls in ALL_MESSAGES:
+        try:
+            cls.decode(data)
+        except MessageError:
+            pass
