@@ -53,7 +53,8 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                 if m.seq <= last["seq"] and cfg.dt_s is not None and "cmd" in last:
                     cmd = last["cmd"]                        # same frame: same answer
                 else:
-                    cmd = ctrl.step(m.desired_px[order], m.current_px[order], dt)
+                    cmd = ctrl.step(m.desired_px[order], m.current_px[order], dt,
+                                    ids=m.ids[order])
                     last["cmd"] = cmd
                 last.update(stamp=m.stamp, wall=time.monotonic(), seq=max(m.seq, last["seq"]))
                 st = ctrl.state

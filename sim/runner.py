@@ -85,7 +85,7 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
             stopped_by = f"simulation stopped: {exc}"
             break
         seen = np.isfinite(md_all[:, 0]) & np.isfinite(ma_all[:, 0])
-        cmd = ctrl.step(md_all[seen], ma_all[seen], dt)
+        cmd = ctrl.step(md_all[seen], ma_all[seen], dt, ids=np.flatnonzero(seen))
         st = ctrl.state
         if k == 0:
             keyframes.append(_keyframe("start", t, eye, ma_all, st))

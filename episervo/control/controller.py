@@ -16,6 +16,7 @@ from ..biconic import (arc_lengths_px, biconic_normals, heading_from_rotation_sc
                        summed_azimuth_difference, unit, xi_from_singular_values)
 from ..camera import HyperbolicCamera
 from ..checks import check_pixels, check_positive, check_same_length
+from ..errors import InputError
 from ..frames import rot_z
 from .config import ControllerConfig
 from .limits import apply_limits
@@ -27,7 +28,7 @@ class _Measurement:
     """Everything one frame gives the controller, computed once per step."""
 
     __slots__ = ("md", "ma", "ud", "ua", "xd", "xa", "n", "n_rejected", "xi", "sigma", "l",
-                 "sigma3_unit", "xi_on", "_newton")
+                 "sigma3_unit", "xi_on", "_newton", "ok")
 
     def __init__(self, camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray, xi_on: str):
         N = len(md)
@@ -35,6 +36,7 @@ class _Measurement:
         ok = np.isfinite(x[:N, 0]) & np.isfinite(x[N:, 0])
         self.n = int(np.count_nonzero(ok))
         self.n_rejected = N - self.n
+        self.ok = ok
         if self.n < N:
             x = np.concatenate([x[:N][ok], x[N:][ok]])
             md, ma = md[ok], ma[ok]
@@ -115,6 +117,7 @@ class EpipolarController:
         self.state = ControllerState(phase=Phase.ALIGN if cfg.initial_alignment else Phase.ROTATE,
                                      reason="starting")
         self._prev_cmd = ZERO_TWIST
+        self._ids_in = None
         self._last_dtheta = 0.0
         self._prev_psi: float | None = None
         self._starved = 0.0
@@ -133,12 +136,23 @@ class EpipolarController:
     def phase(self) -> Phase:
         return self.state.phase
 
-    def step(self, md, ma, dt: float) -> Twist:
-        """One control step: (N, 2) desired pixels, (N, 2) current pixels, dt seconds -> Twist."""
+    def step(self, md, ma, dt: float, ids=None) -> Twist:
+        """One control step: (N, 2) desired pixels, (N, 2) current pixels, dt seconds -> Twist.
+
+        ids: optional (N,) integer track ids. With them, the progress of s (its stall and line
+        search tests) is measured on the pairs common to consecutive frames, so pairs that a
+        tracker adds or drops do not look like motion.
+        """
         md = check_pixels(md, "md", allow_nan=True)
         ma = check_pixels(ma, "ma", allow_nan=True)
         check_same_length(md, ma, "md", "ma")
         dt = check_positive(dt, "dt")
+        if ids is not None:
+            ids = np.asarray(ids)
+            if ids.shape != (md.shape[0],) or ids.dtype.kind not in "iu":
+                raise InputError("ids", f"({md.shape[0]},) integers",
+                                 f"shape {ids.shape} dtype {ids.dtype}")
+        self._ids_in = ids
         return self._step(md, ma, dt)
 
     # ------------------------------------------------------------------ internals
@@ -147,6 +161,7 @@ class EpipolarController:
         self._rot_progress = ProgressMonitor(0.5 * self.config.rotate_stall_s, 0.9)
         self._s_progress = ProgressMonitor(0.5 * self.config.translate_stall_s, 0.98)
         self._s_low = math.inf
+        self._prev_pairs = None
         self._s_hist: list[float] = []
         self._s_jitter = 0.0
         self._rotated = 0.0
@@ -321,15 +336,16 @@ class EpipolarController:
         si = arc_lengths_px(self.camera, m.ud, ua)
         st.s = float(np.sum(si))
         st.s_mean = st.s / m.n
+        s_track = self._s_on_common_pairs(m, si)
         if self._s_start is None:
-            self._s_start = st.s_mean
+            self._s_start = s_track
         if st.s_mean < cfg.s_stop_px:
             if self._final_heading_check(heading):
                 return ZERO_TWIST
             self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px < {cfg.s_stop_px:g}")
             return ZERO_TWIST
-        if self._s_progress.update(st.s_mean, self._dt):
-            if st.s_mean < cfg.stall_fraction * self._s_start:
+        if self._s_progress.update(s_track, self._dt):
+            if s_track < cfg.stall_fraction * self._s_start:
                 if self._final_heading_check(heading):
                     return ZERO_TWIST
                 self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px at its noise floor")
@@ -351,15 +367,15 @@ class EpipolarController:
                 self.state.sigma_s = 1.0
                 return ZERO_TWIST
         if cfg.line_search:
-            self._s_low = min(self._s_low, st.s_mean)
-            self._s_hist.append(st.s_mean)
+            self._s_low = min(self._s_low, s_track)
+            self._s_hist.append(s_track)
             if len(self._s_hist) >= 3:
                 a, b, c2 = self._s_hist[-3:]
                 # second difference: removes the smooth trend, white noise of std sd gives
                 # |.| of mean about 1.95 sd
                 self._s_jitter = 0.9 * self._s_jitter + 0.1 * abs(a - 2 * b + c2) / 1.95
                 del self._s_hist[:-3]
-            if st.s_mean > 1.1 * self._s_low + cfg.s_rise_px + 4.0 * self._s_jitter:
+            if s_track > 1.1 * self._s_low + cfg.s_rise_px + 4.0 * self._s_jitter:
                 self._reversals += 1
                 if self._reversals > cfg.max_reversals:
                     if self._final_heading_check(heading):
@@ -369,11 +385,30 @@ class EpipolarController:
                     return ZERO_TWIST
                 self._gain_scale = max(0.25, 0.5 * self._gain_scale)
                 self._c = -c
-                self._s_low = st.s_mean
+                self._s_low = s_track
                 c = self._c
         st.reason = f"translating: s_mean={st.s_mean:.3g} px"
         g = cfg.k * self._gain_scale * st.s_mean
         return Twist(-g * c[0], -g * c[1], 0.0)
+
+    def _s_on_common_pairs(self, m: _Measurement, si: np.ndarray) -> float:
+        """s_mean followed through pair-set changes: scaled by the ratio of summed arcs over
+        the pairs present in this frame and the last (needs ids; else plain s_mean)."""
+        s_mean = float(np.mean(si))
+        ids = self._ids_in
+        if ids is None:
+            return s_mean
+        ids = ids[m.ok]
+        prev = self._prev_pairs
+        track = s_mean
+        if prev is not None:
+            p_ids, p_si, p_track = prev
+            _, a, b = np.intersect1d(ids, p_ids, assume_unique=True, return_indices=True)
+            den = float(np.sum(p_si[b]))
+            if len(a) >= self.config.min_pairs and den > 0:
+                track = p_track * float(np.sum(si[a])) / den
+        self._prev_pairs = (ids, si, track)
+        return track
 
     def _final_heading_check(self, heading: float | None) -> bool:
         """At the goal the heading estimate is at its best (current and desired views alike):

@@ -200,6 +200,12 @@ class PanoramicTracker:
             disp = np.median(np.linalg.norm(self._cur - md, axis=1))
             if disp < cfg.anchor_px:
                 p1, ok, fb = self._lk(self.desired, gray, md, self._cur)
+                # views alike: every true pair is displaced about as little as the median;
+                # a pair far beyond it is a wrong match that slipped through verification
+                d = np.linalg.norm(p1 - md, axis=1)
+                far = d > 3.0 * max(disp, 1.0) + 5.0
+                counts["dropped_displacement"] = int(np.count_nonzero(far & ok))
+                ok &= ~far
             else:
                 p1, ok, fb = self._lk(self._prev, gray, self._cur, None)
             counts["dropped_lk"] = int(np.count_nonzero(~ok))
