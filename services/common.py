@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import threading
 import time
@@ -139,7 +140,7 @@ class Service:
             self.session = None
 
     def _on_status(self, query) -> None:
-        st = {"service": self.name, "counters": self.counters.snapshot()}
+        st = {"service": self.name, "pid": os.getpid(), "counters": self.counters.snapshot()}
         if self.extra_status:
             st.update(self.extra_status())
         query.reply(self.keys.status(self.name), json.dumps(st).encode())

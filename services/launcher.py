@@ -184,6 +184,7 @@ class RunWatcher:
         sx, sy, _ = scenario.start
         phases: dict[str, float] = {}
         t_end = st.stamp if st else 0.0
+        t_first = changes[0][0] if changes else 0.0
         for (ta, name, _), nxt in zip(changes, changes[1:] + [(t_end, None, None)]):
             if name not in ("DONE", "FAILED"):
                 phases[name] = round(phases.get(name, 0.0) + nxt[0] - ta, 6)
@@ -194,7 +195,8 @@ class RunWatcher:
                 "heading_error_deg": math.degrees(wrap_angle(fp[2] - gth)),
                 "final_pose": fp, "start_pose": list(scenario.start),
                 "goal_pose": list(scenario.goal), "start_distance_m": math.hypot(sx - gx, sy - gy),
-                "steps": st.seq + 1 if st else 0, "sim_time_s": t_end, "wall_time_s": wall,
+                "steps": st.seq + 1 if st else 0, "sim_time_s": t_end - t_first,
+                "wall_time_s": wall,
                 "phases": phases, "features": "rendered", "transport": "zenoh",
                 "phase_changes": [{"t": t, "phase": p, "reason": r} for t, p, r in changes]}
 
@@ -277,6 +279,14 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
 
             m = watcher.metrics(load_scenario(spec.scenario or "paper"), time.monotonic() - t0)
             m["restarts"] = {c.spec.name: c.restarts for c in children}
+            try:  # the services' own counters, before they stop
+                from .common import ZenohOptions
+                from .tools import status
+
+                m["services"] = status(ZenohOptions(connect=(spec.connect,), robot=spec.robot),
+                                       timeout=1.0)
+            except Exception as exc:
+                m["services"] = {"error": str(exc)}
             (run / "metrics.json").write_text(json.dumps(m, indent=2, default=float) + "\n")
             say(f"{m['final_phase']}: position error {m['position_error_m']:.4f} m, heading "
                 f"error {m['heading_error_deg']:+.4f} deg, {m['sim_time_s']:.1f} s simulated "

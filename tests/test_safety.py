@@ -18,13 +18,12 @@ def run(s, t0, t1, dt=0.01):
     return out
 
 
-def test_deadman_stops_within_timeout_plus_ramp():
+def test_deadman_stops_at_the_timeout():
     s = BaseSafety(SafetyConfig(timeout_s=0.5, limits=LIM))
     assert s.command(Twist(0.5, 0, 0), 0.0)[0]
-    assert run(s, 0.0, 0.4).vx == pytest.approx(0.5)
-    # no more commands: zero requested after 0.5 s, reached within v / a_max more
-    out = run(s, 0.4, 0.5 + 0.5 / LIM.a_max + 0.02)
-    assert out == Twist() and s.counters["timeouts"] == 1
+    assert run(s, 0.0, 0.5).vx == pytest.approx(0.5)        # still fed at 0.5 s
+    assert s.output(0.51, 0.01) == Twist()                    # the first period past it: zero
+    assert s.counters["timeouts"] == 1
 
 
 def test_nonfinite_and_out_of_range_rejected():

@@ -1,6 +1,7 @@
 """Multi-process runs over a loopback Zenoh router (separate OS processes per service)."""
 
 import json
+import math
 import socket
 from pathlib import Path
 
@@ -51,3 +52,138 @@ def test_lockstep_over_zenoh_reproduces_the_in_process_run(tmp_path, in_process_
             assert (out / f"{svc}.log").exists()
     np.testing.assert_allclose(finals[0], in_process_rendered["final_pose"], atol=1e-9, rtol=0)
     assert np.array_equal(finals[0], finals[1])          # two lockstep runs are identical
+
+
+class Background:
+    """Runs launch() on a thread; stop() ends it through its stop event (bounded wait)."""
+
+    def __init__(self, path: Path, out: Path):
+        import threading
+
+        self.stop_event = threading.Event()
+        self.rc = None
+        self.out = out
+        self.thread = threading.Thread(target=self._run, args=(path,), daemon=True)
+        self.thread.start()
+
+    def _run(self, path):
+        self.rc = launch(str(path), out=str(self.out), quiet=True, stop=self.stop_event)
+
+    def join(self, timeout: float) -> bool:
+        self.thread.join(timeout)
+        return not self.thread.is_alive()
+
+    def stop(self):
+        self.stop_event.set()
+        self.thread.join(30)
+
+
+def session_for(path: Path):
+    import zenoh
+
+    from services.common import ZenohOptions, zenoh_config
+
+    connect = [ln.split('"')[1] for ln in path.read_text().splitlines()
+               if ln.startswith("connect")][0]
+    return zenoh.open(zenoh_config(ZenohOptions(connect=(connect,))))
+
+
+def wait_for(pred, timeout: float, poll: float = 0.02) -> bool:
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(poll)       # polling an observed condition, bounded by the timeout
+    return pred()
+
+
+@pytest.mark.slow
+def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
+    import os
+    import signal
+    import threading
+    import time
+
+    from episervo.messages import OdometryMsg
+    from services.common import Keys, ZenohOptions
+    from services.tools import status
+
+    path = launch_file(tmp_path, "rt.toml")
+    path.write_text((ROOT / "deploy" / "sim-realtime.toml").read_text().replace(
+        "7447", path.read_text().split("127.0.0.1:")[1].split('"')[0]))
+    bg = Background(path, tmp_path / "rt")
+    odom = []
+    lock = threading.Lock()
+    with session_for(path) as s:
+        def on_odom(sample):
+            m = OdometryMsg.decode(sample.payload.to_bytes())
+            with lock:
+                odom.append((time.monotonic(), m))
+
+        sub = s.declare_subscriber(Keys("sim").odom, on_odom)
+        try:
+            moving = lambda: bool(odom) and math.hypot(odom[-1][1].vx, odom[-1][1].vy) > 0.3
+            assert wait_for(moving, 120), "the robot never started translating"
+            connect = path.read_text().split('connect = "')[1].split('"')[0]
+            found: dict = {}
+
+            def look() -> bool:
+                found.update(status(ZenohOptions(connect=(connect,))).get("controller", {}))
+                return "pid" in found
+
+            assert wait_for(look, 10), "the controller does not answer status queries"
+            os.kill(found["pid"], signal.SIGKILL)
+            t_kill = time.monotonic()
+            stopped = lambda: any(t > t_kill and m.vx == m.vy == m.omega == 0.0
+                                  for t, m in list(odom))
+            assert wait_for(stopped, 5.0), "the base did not stop"
+            t_stop = min(t for t, m in list(odom) if t > t_kill and m.vx == m.vy == m.omega == 0)
+            # the deadman (0.5 s) plus one odometry period (1/30 s) plus delivery slack
+            assert t_stop - t_kill <= 0.5 + 1 / 30 + 0.05, t_stop - t_kill
+        finally:
+            sub.undeclare()
+    assert bg.join(240), "the run did not finish"
+    m = json.loads((tmp_path / "rt" / "metrics.json").read_text())
+    assert m["converged"], m["reason"]
+    assert m["restarts"]["controller"] >= 1
+    print(f"base stopped {t_stop - t_kill:.3f} s after the controller was killed")
+
+
+@pytest.mark.slow
+def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
+    import msgpack
+
+    from services.common import Keys
+
+    path = launch_file(tmp_path, "flood.toml")
+    bg = Background(path, tmp_path / "flood")
+    keys = Keys("sim")
+    inputs = [keys.pose, keys.image, keys.matches, keys.cmd_vel, keys.estop, keys.teach]
+    garbage = [b"\xc1", msgpack.packb([1, 2, 3]), msgpack.packb({"schema": "episervo.Twist",
+                                                                  "v": 99}),
+               msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 0,
+                              "vx": "fast", "vy": 0.0, "omega": 0.0})]
+    n = 10_000
+    with session_for(path) as s:
+        pubs = [s.declare_publisher(k) for k in inputs]
+
+        seen = []
+        sub = s.declare_subscriber(keys.state, lambda smp: seen.append(1))
+        assert wait_for(lambda: len(seen) > 30, 120), "the run did not start"
+        for pub in pubs:
+            for i in range(n):
+                pub.put(garbage[i % len(garbage)])
+        sub.undeclare()
+        for p in pubs:
+            p.undeclare()
+    assert bg.join(300), "the run did not finish"
+    m = json.loads((tmp_path / "flood" / "metrics.json").read_text())
+    assert bg.rc == 0 and m["converged"], m["reason"]
+    svc = m["services"]
+    counts = {name: sum(v for k, v in d.get("counters", {}).items() if k.startswith("malformed"))
+              for name, d in svc.items()}
+    assert counts["camera"] >= n and counts["tracker"] >= 2 * n
+    assert counts["controller"] >= n and counts["base"] >= 2 * n
+    print("malformed messages counted:", counts)

@@ -183,6 +183,46 @@ def cmd_track_eval(args) -> int:
     return 0
 
 
+def cmd_status(args) -> int:
+    from services.common import zenoh_options
+    from services.tools import status
+
+    st = status(zenoh_options(args), timeout=args.timeout)
+    if args.json:
+        print(json.dumps(st, indent=2))
+        return 0 if st else 1
+    if not st:
+        print(f"no episervo services alive under episervo/{args.robot} "
+              f"(connect: {', '.join(args.connect or ['tcp/127.0.0.1:7447'])})")
+        return 1
+    for name, d in sorted(st.items()):
+        counters = d.get("counters", {})
+        bad = {k: v for k, v in counters.items() if k.startswith("malformed")}
+        extra = {k: v for k, v in d.items() if k not in ("alive", "service", "counters")}
+        print(f"{name:<11} alive  " + "  ".join(f"{k}={v}" for k, v in extra.items()))
+        if bad:
+            print(f"{'':<11} malformed: " + ", ".join(f"{k[10:]}={v}" for k, v in bad.items()))
+    return 0
+
+
+def cmd_teach(args) -> int:
+    from services.common import zenoh_options
+    from services.tools import teach
+
+    teach(zenoh_options(args))
+    print("asked the tracker to take the next camera image as the desired image")
+    return 0
+
+
+def cmd_estop(args) -> int:
+    from services.common import zenoh_options
+    from services.tools import estop
+
+    estop(zenoh_options(args), args.action == "engage", args.reason)
+    print(f"e-stop {args.action} sent")
+    return 0
+
+
 def cmd_launch(args) -> int:
     from services.launcher import launch
 
@@ -252,6 +292,22 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, metavar="DIR")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_track_eval)
+    from services.common import add_zenoh_args
+
+    stt = sub.add_parser("status", help="list the services alive and their counters")
+    add_zenoh_args(stt)
+    stt.add_argument("--json", action="store_true")
+    stt.add_argument("--timeout", type=float, default=2.0)
+    stt.set_defaults(func=cmd_status)
+    te = sub.add_parser("teach", help="make the next camera image the desired image")
+    add_zenoh_args(te)
+    te.set_defaults(func=cmd_teach)
+    es = sub.add_parser("estop", help="engage or release the base's latched e-stop")
+    add_zenoh_args(es)
+    es.add_argument("action", choices=("engage", "release"))
+    es.add_argument("--reason", default="")
+    es.set_defaults(func=cmd_estop)
+
     la = sub.add_parser("launch", help="run the services of a launch file",
                         description="Starts each [[process]] of the launch file as a child "
                                     "process, restarts crashed ones by their policy, stops all "

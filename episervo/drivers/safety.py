@@ -1,7 +1,8 @@
 """The base's safety rules as a pure object (no clock, no I/O): every base driver uses it.
 
 Rules (docs/protocol.md, "Safety"):
-- deadman: with no accepted command for ``timeout_s`` (default 0.5 s) the output is zero;
+- deadman: with no accepted command for ``timeout_s`` (default 0.5 s) the output is zero at
+  once (no ramp: the motors' own braking takes over, as for the e-stop);
 - commands with NaN/inf, or beyond ``reject_factor`` times a limit, are rejected (counted,
   the previous command stays in force until the deadman);
 - accepted commands are clamped to the limits and the output is rate limited (acceleration);
@@ -80,6 +81,8 @@ class BaseSafety:
         if timed_out and not self._timed_out:
             self.counters["timeouts"] += 1
         self._timed_out = timed_out
-        want = ZERO_TWIST if timed_out else self._cmd
-        self._out = apply_limits(want, self._out, self.config.limits, dt)
+        if timed_out:
+            self._out = ZERO_TWIST
+            return self._out
+        self._out = apply_limits(self._cmd, self._out, self.config.limits, dt)
         return self._out

@@ -78,7 +78,7 @@ def build_scene(scene: HallScene) -> SceneAtlas:
     lengths += [2 * math.pi * p.radius for p in scene.pillars]
     tiles, offsets = [], []
     x, y = GAP, GAP
-    row_w, row_h = 0, 0
+    row_h = 0
     max_w = int(math.ceil(max(lengths[:4]) * t)) + 2 * GAP
     for L in lengths:
         w = int(math.ceil(L * t)) + 2
