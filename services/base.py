@@ -23,7 +23,7 @@ from episervo.drivers import BaseSafety, SafetyConfig
 from episervo.frames import integrate_body_twist
 from episervo.messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
 
-from .common import Service, ZenohOptions, base_parser, log, run_entry
+from episervo.transport import Service, ZenohOptions, base_parser, log, run_entry
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from episervo.messages import CalibrationMsg, ImageMsg, PoseMsg
 
-from .common import Service, ZenohOptions, base_parser, log, run_entry
+from episervo.transport import Service, ZenohOptions, base_parser, log, run_entry
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import numpy as np
 from episervo.control import ControllerConfig, EpipolarController, Phase
 from episervo.messages import ControllerStateMsg, MatchesMsg, TwistMsg
 
-from .common import Service, ZenohOptions, base_parser, log, run_entry
+from episervo.transport import Service, ZenohOptions, base_parser, log, run_entry
 from .tracker import fetch_calibration
 
 

@@ -43,8 +43,12 @@ RESTART = ("never", "on-failure", "always")
 
 @dataclass
 class ProcessSpec:
+    """module: run as ``python -m module``; or script: a Python file (relative paths from the
+    project root)."""
+
     name: str
-    module: str
+    module: str | None = None
+    script: str | None = None
     args: list[str] = field(default_factory=list)
     restart: str = "on-failure"
     max_restarts: int = 5
@@ -83,6 +87,8 @@ def load_launch(path: str) -> LaunchSpec:
             ps = ProcessSpec(**pr)
         except TypeError as exc:
             raise ConfigError(f"[[process]] #{i + 1}: {exc}", str(p)) from None
+        if (ps.module is None) == (ps.script is None):
+            raise ConfigError(f"{ps.name}: give exactly one of module or script", str(p))
         if ps.restart not in RESTART:
             raise ConfigError(f"{ps.name}: restart must be one of {RESTART}", str(p))
         spec.processes.append(ps)
@@ -139,7 +145,7 @@ class RunWatcher:
 
         from episervo.messages import ControllerStateMsg, PoseMsg
 
-        from .common import Keys, ZenohOptions, zenoh_config
+        from episervo.transport import Keys, ZenohOptions, zenoh_config
 
         self.keys = Keys(spec.robot)
         self.session = zenoh.open(zenoh_config(ZenohOptions(connect=(spec.connect,),
@@ -230,7 +236,12 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
     env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
     children = []
     for ps in spec.processes:
-        argv = [sys.executable, "-m", ps.module, *[fmt(a) for a in ps.args]]
+        if ps.module:
+            argv = [sys.executable, "-m", ps.module, *[fmt(a) for a in ps.args]]
+        else:
+            script = Path(fmt(ps.script))
+            script = script if script.is_absolute() else Path(root) / script
+            argv = [sys.executable, str(script), *[fmt(a) for a in ps.args]]
         if ps.module != "services.router":
             argv += ["--connect", spec.connect, "--robot", spec.robot]
         children.append(Child(ps, argv, run, env))
@@ -280,7 +291,7 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
             m = watcher.metrics(load_scenario(spec.scenario or "paper"), time.monotonic() - t0)
             m["restarts"] = {c.spec.name: c.restarts for c in children}
             try:  # the services' own counters, before they stop
-                from .common import ZenohOptions
+                from episervo.transport import ZenohOptions
                 from .tools import status
 
                 m["services"] = status(ZenohOptions(connect=(spec.connect,), robot=spec.robot),

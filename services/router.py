@@ -8,7 +8,7 @@ import threading
 
 import zenoh
 
-from .common import ZenohOptions, base_parser, log, run_entry, zenoh_config
+from episervo.transport import ZenohOptions, base_parser, log, run_entry, zenoh_config
 
 
 def main(cfg: None, opt: ZenohOptions, stop: threading.Event | None = None) -> int:

@@ -9,7 +9,7 @@ import zenoh
 
 from episervo.messages import EstopMsg, TeachMsg
 
-from .common import Keys, ZenohOptions, zenoh_config
+from episervo.transport import Keys, ZenohOptions, zenoh_config
 
 
 def status(opt: ZenohOptions, timeout: float = 2.0) -> dict[str, dict]:

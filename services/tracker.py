@@ -19,7 +19,7 @@ import numpy as np
 from episervo.messages import CalibrationMsg, ImageMsg, MatchesMsg, TeachMsg
 from episervo.tracking import PanoramicTracker
 
-from .common import Service, ZenohOptions, base_parser, log, run_entry
+from episervo.transport import Service, ZenohOptions, base_parser, log, run_entry
 
 
 @dataclass(frozen=True)

@@ -81,7 +81,7 @@ class Background:
 def session_for(path: Path):
     import zenoh
 
-    from services.common import ZenohOptions, zenoh_config
+    from episervo.transport import ZenohOptions, zenoh_config
 
     connect = [ln.split('"')[1] for ln in path.read_text().splitlines()
                if ln.startswith("connect")][0]
@@ -107,7 +107,7 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
     import time
 
     from episervo.messages import OdometryMsg
-    from services.common import Keys, ZenohOptions
+    from episervo.transport import Keys, ZenohOptions
     from services.tools import status
 
     path = launch_file(tmp_path, "rt.toml")
@@ -155,7 +155,7 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
 def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
     import msgpack
 
-    from services.common import Keys
+    from episervo.transport import Keys
 
     path = launch_file(tmp_path, "flood.toml")
     bg = Background(path, tmp_path / "flood")
@@ -187,3 +187,15 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
     assert counts["camera"] >= n and counts["tracker"] >= 2 * n
     assert counts["controller"] >= n and counts["base"] >= 2 * n
     print("malformed messages counted:", counts)
+
+
+@pytest.mark.slow
+def test_example_driver_in_place_of_the_simulated_base(tmp_path):
+    src = (ROOT / "deploy" / "examples" / "example-driver.toml").read_text()
+    path = tmp_path / "ex.toml"
+    path.write_text(src.replace("7447", str(free_port())))
+    rc = launch(str(path), out=str(tmp_path / "ex"), quiet=True)
+    m = json.loads((tmp_path / "ex" / "metrics.json").read_text())
+    assert rc == 0 and m["converged"], m["reason"]
+    counters = m["services"]["base"]["counters"]
+    assert counters["applied_nonzero"] > 100 and counters["received_Twist"] > 100

@@ -184,7 +184,7 @@ def cmd_track_eval(args) -> int:
 
 
 def cmd_status(args) -> int:
-    from services.common import zenoh_options
+    from episervo.transport import zenoh_options
     from services.tools import status
 
     st = status(zenoh_options(args), timeout=args.timeout)
@@ -206,7 +206,7 @@ def cmd_status(args) -> int:
 
 
 def cmd_teach(args) -> int:
-    from services.common import zenoh_options
+    from episervo.transport import zenoh_options
     from services.tools import teach
 
     teach(zenoh_options(args))
@@ -215,7 +215,7 @@ def cmd_teach(args) -> int:
 
 
 def cmd_estop(args) -> int:
-    from services.common import zenoh_options
+    from episervo.transport import zenoh_options
     from services.tools import estop
 
     estop(zenoh_options(args), args.action == "engage", args.reason)
@@ -292,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, metavar="DIR")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_track_eval)
-    from services.common import add_zenoh_args
+    from episervo.transport import add_zenoh_args
 
     stt = sub.add_parser("status", help="list the services alive and their counters")
     add_zenoh_args(stt)

@@ -1,5 +1,7 @@
-"""What every episervo service shares: Zenoh flags and session, keys, liveliness, status
-counters, malformed-message accounting, and a clean stop on SIGINT/SIGTERM."""
+"""Zenoh transport shared by the services and the driver SDK: flags and session, keys,
+liveliness, status counters, malformed-message accounting, clean stop on SIGINT/SIGTERM.
+
+Application layer: the pure core (camera, geometry, control) never imports this module."""
 
 from __future__ import annotations
 
