@@ -97,3 +97,16 @@ def test_random_bytes_never_escape_as_other_errors(data):
             cls.decode(data)
         except MessageError:
             pass
+
+
+def test_protocol_doc_names_every_schema_and_field():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "protocol.md").read_text()
+    for cls in ALL_MESSAGES:
+        assert f"`{cls.SCHEMA}` v{cls.VERSION}" in doc, cls.SCHEMA
+        for f in cls.FIELDS:
+            assert f"`{f.name}`" in doc, (cls.SCHEMA, f.name)
+    on_disk = json.loads((Path(__file__).resolve().parents[1] / "docs" / "schemas" /
+                          "episervo.Twist.json").read_text())
+    assert on_disk == TwistMsg.json_schema()

@@ -223,6 +223,17 @@ def cmd_estop(args) -> int:
     return 0
 
 
+def cmd_schemas(args) -> int:
+    from ..messages import ALL_MESSAGES
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for cls in ALL_MESSAGES:
+        (out / f"{cls.SCHEMA}.json").write_text(json.dumps(cls.json_schema(), indent=2) + "\n")
+    print(f"wrote {len(ALL_MESSAGES)} JSON Schemas to {out}/")
+    return 0
+
+
 def cmd_launch(args) -> int:
     from services.launcher import launch
 
@@ -307,6 +318,10 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("action", choices=("engage", "release"))
     es.add_argument("--reason", default="")
     es.set_defaults(func=cmd_estop)
+
+    sc_ = sub.add_parser("schemas", help="write the JSON Schema of every wire message")
+    sc_.add_argument("--out", default="docs/schemas", metavar="DIR")
+    sc_.set_defaults(func=cmd_schemas)
 
     la = sub.add_parser("launch", help="run the services of a launch file",
                         description="Starts each [[process]] of the launch file as a child "
