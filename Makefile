@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs/demo
 
-.PHONY: demo test venv bench sweep clean
+.PHONY: demo demo-inprocess test venv bench sweep clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -18,7 +18,11 @@ $(STAMP): $(BIN)/python pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/episervo simulate --scenario paper --out $(OUT)
+	$(BIN)/episervo launch deploy/sim.toml --out $(OUT)
+	@$(BIN)/python -c "import json; m = json.load(open('$(OUT)/metrics.json')); print('paper scenario over Zenoh (lockstep):', m['final_phase'], '- position error %.4f m, heading error %+.4f deg' % (m['position_error_m'], m['heading_error_deg']))"
+
+demo-inprocess: $(STAMP)
+	$(BIN)/episervo simulate --scenario paper --features rendered --out $(OUT)-inprocess
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -26,6 +30,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_controller.py --out benchmarks/results
 	$(BIN)/python benchmarks/bench_render_track.py --out benchmarks/results
+	$(BIN)/python benchmarks/bench_pipeline_latency.py --out benchmarks/results
 
 sweep: $(STAMP)
 	$(BIN)/episervo sweep --scenario paper --starts 200 --out runs/sweep
