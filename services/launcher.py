@@ -249,8 +249,13 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
     t0 = time.monotonic()
     rc = 0
     try:
+        def write_pids() -> None:
+            (run / "pids.json").write_text(json.dumps(
+                {c.spec.name: c.proc.pid for c in children if c.proc is not None}) + "\n")
+
         for c in children:
             c.start()
+            write_pids()
             say(f"started {c.spec.name} (pid {c.proc.pid})")
             if c.spec.module == "services.router":
                 time.sleep(0.3)  # the router must listen before peers connect to it
@@ -275,6 +280,7 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
                     say(f"{c.spec.name} exited with {code}; restart {c.restarts}/"
                         f"{c.spec.max_restarts}")
                     c.start()
+                    write_pids()
                 elif c.proc is not None and c.proc.returncode is not None and not getattr(
                         c, "reported", False):
                     c.reported = True

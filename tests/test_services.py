@@ -77,6 +77,14 @@ class Background:
         self.stop_event.set()
         self.thread.join(30)
 
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        # always end the launch (it stops its children), even when an assertion failed
+        if self.thread.is_alive():
+            self.stop()
+
 
 def session_for(path: Path):
     import zenoh
@@ -113,10 +121,9 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
     path = launch_file(tmp_path, "rt.toml")
     path.write_text((ROOT / "deploy" / "sim-realtime.toml").read_text().replace(
         "7447", path.read_text().split("127.0.0.1:")[1].split('"')[0]))
-    bg = Background(path, tmp_path / "rt")
     odom = []
     lock = threading.Lock()
-    with session_for(path) as s:
+    with Background(path, tmp_path / "rt") as bg, session_for(path) as s:
         def on_odom(sample):
             m = OdometryMsg.decode(sample.payload.to_bytes())
             with lock:
@@ -144,7 +151,7 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
             assert t_stop - t_kill <= 0.5 + 1 / 30 + 0.05, t_stop - t_kill
         finally:
             sub.undeclare()
-    assert bg.join(240), "the run did not finish"
+        assert bg.join(240), "the run did not finish"
     m = json.loads((tmp_path / "rt" / "metrics.json").read_text())
     assert m["converged"], m["reason"]
     assert m["restarts"]["controller"] >= 1
@@ -158,7 +165,6 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
     from episervo.transport import Keys
 
     path = launch_file(tmp_path, "flood.toml")
-    bg = Background(path, tmp_path / "flood")
     keys = Keys("sim")
     inputs = [keys.pose, keys.image, keys.matches, keys.cmd_vel, keys.estop, keys.teach]
     garbage = [b"\xc1", msgpack.packb([1, 2, 3]), msgpack.packb({"schema": "episervo.Twist",
@@ -166,7 +172,7 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
                msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 0,
                               "vx": "fast", "vy": 0.0, "omega": 0.0})]
     n = 10_000
-    with session_for(path) as s:
+    with Background(path, tmp_path / "flood") as bg, session_for(path) as s:
         pubs = [s.declare_publisher(k) for k in inputs]
 
         seen = []
@@ -178,7 +184,7 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
         sub.undeclare()
         for p in pubs:
             p.undeclare()
-    assert bg.join(300), "the run did not finish"
+        assert bg.join(300), "the run did not finish"
     m = json.loads((tmp_path / "flood" / "metrics.json").read_text())
     assert bg.rc == 0 and m["converged"], m["reason"]
     svc = m["services"]
@@ -199,3 +205,40 @@ def test_example_driver_in_place_of_the_simulated_base(tmp_path):
     assert rc == 0 and m["converged"], m["reason"]
     counters = m["services"]["base"]["counters"]
     assert counters["applied_nonzero"] > 100 and counters["received_Twist"] > 100
+
+
+def test_launcher_stops_all_children_on_sigterm(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    path = launch_file(tmp_path, "term.toml")
+    run = tmp_path / "t"
+    proc = subprocess.Popen([sys.executable, "-m", "episervo.cli", "launch", str(path), "--out",
+                             str(run)], stderr=subprocess.PIPE, text=True)
+
+    def pids() -> dict:
+        try:
+            return json.loads((run / "pids.json").read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def alive(pid: int) -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
+    try:
+        assert wait_for(lambda: len(pids()) == 5, 60), pids()
+        started = pids()
+        assert all(alive(p) for p in started.values())
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(30)
+        assert "all processes stopped" in proc.stderr.read()
+        assert wait_for(lambda: not any(alive(p) for p in started.values()), 5), started
+    finally:
+        if proc.poll() is None:
+            proc.kill()

@@ -235,9 +235,15 @@ def cmd_schemas(args) -> int:
 
 
 def cmd_launch(args) -> int:
+    import threading
+
     from services.launcher import launch
 
-    return launch(args.file, out=args.out, quiet=args.quiet)
+    from ..transport import install_signal_handlers
+
+    stop = threading.Event()
+    install_signal_handlers(stop)      # Ctrl-C / SIGTERM: stop every child cleanly
+    return launch(args.file, out=args.out, quiet=args.quiet, stop=stop)
 
 
 def build_parser() -> argparse.ArgumentParser:
