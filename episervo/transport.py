@@ -131,6 +131,8 @@ class Service:
 
     def __exit__(self, *exc) -> None:
         self.stop.set()
+        # one parseable line with the final counters (the launcher collects them)
+        log.info("%s final counters %s", self.name, json.dumps(self.counters.snapshot()))
         for d in reversed(self._decls):
             try:
                 d.undeclare()

@@ -212,9 +212,29 @@ class RunWatcher:
         self.session.close()
 
 
+def final_counters(log_path: Path) -> dict | None:
+    """The last 'final counters {...}' line a service logged at exit."""
+    try:
+        lines = log_path.read_text(errors="replace").splitlines()
+    except OSError:
+        return None
+    for ln in reversed(lines):
+        if " final counters " in ln:
+            try:
+                return json.loads(ln.split(" final counters ", 1)[1])
+            except ValueError:
+                return None
+    return None
+
+
 def launch(path: str, out: str | None = None, quiet: bool = False,
-           stop: threading.Event | None = None) -> int:
+           stop: threading.Event | None = None, record: str | None = None) -> int:
     spec = load_launch(path)
+    if record:
+        # the recorder starts right after the router and stops after every publisher
+        spec.processes.insert(1 if spec.processes[0].module == "services.router" else 0,
+                              ProcessSpec("recorder", "services.recorder",
+                                          args=["-o", record], restart="on-failure"))
     stop = stop or threading.Event()
     run = Path(out) if out else Path(tempfile.mkdtemp(prefix="episervo-run-"))
     run.mkdir(parents=True, exist_ok=True)
@@ -259,6 +279,8 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
             say(f"started {c.spec.name} (pid {c.proc.pid})")
             if c.spec.module == "services.router":
                 time.sleep(0.3)  # the router must listen before peers connect to it
+            if c.spec.name == "recorder":
+                _wait_token(spec, "recorder", 15.0)   # record from the first message on
         if out:
             watcher = RunWatcher(spec)
         last_status = 0.0
@@ -312,7 +334,33 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
     finally:
         if watcher is not None:
             watcher.close()
-        for c in reversed(children):
+        last = [c for c in children if c.spec.name == "recorder" or
+                c.spec.module == "services.router"]
+        for c in reversed([c for c in children if c not in last]):
+            c.stop()
+        for c in reversed(last):       # publishers first, then the recorder, then the router
             c.stop()
         say("all processes stopped")
+        if out:
+            counters = {c.spec.name: final_counters(run / f"{c.spec.name}.log") for c in children}
+            mp = run / "metrics.json"
+            if mp.exists():
+                m = json.loads(mp.read_text())
+                m["final_counters"] = counters
+                mp.write_text(json.dumps(m, indent=2, default=float) + "\n")
     return rc
+
+
+def _wait_token(spec: LaunchSpec, name: str, timeout: float) -> bool:
+    import zenoh
+
+    from episervo.transport import Keys, ZenohOptions, zenoh_config
+
+    key = f"{Keys(spec.robot).alive}/{name}"
+    with zenoh.open(zenoh_config(ZenohOptions(connect=(spec.connect,)))) as s:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(r.ok is not None for r in s.liveliness().get(key, timeout=0.5)):
+                return True
+            time.sleep(0.05)
+    return False

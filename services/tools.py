@@ -55,3 +55,4 @@ def teach(opt: ZenohOptions) -> None:
 
 def estop(opt: ZenohOptions, engage: bool, reason: str = "") -> None:
     publish_once(opt, "estop", EstopMsg(time.time(), engage, reason or None).encode())
+

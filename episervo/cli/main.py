@@ -234,6 +234,25 @@ def cmd_schemas(args) -> int:
     return 0
 
 
+def cmd_info(args) -> int:
+    from ..recording import recording_info
+
+    info = recording_info(args.file)
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"{info['path']}: {info['size_bytes'] / 1e6:.2f} MB, {info['messages']} messages, "
+          f"{info['duration_s']:.2f} s" + ("" if info["complete"] else
+                                            f"  [INCOMPLETE: {info['truncated']}]"))
+    for key, c in sorted(info["channels"].items()):
+        print(f"  {key:<40} {c['schema'] or '(no schema)':<26} {c['count']:>7}  "
+              f"{c['rate_hz']:7.2f} Hz")
+    if info["unknown_schemas"]:
+        print(f"  unknown schemas (stored, not decodable by this build): "
+              f"{', '.join(info['unknown_schemas'])}")
+    return 0
+
+
 def cmd_launch(args) -> int:
     import threading
 
@@ -243,7 +262,7 @@ def cmd_launch(args) -> int:
 
     stop = threading.Event()
     install_signal_handlers(stop)      # Ctrl-C / SIGTERM: stop every child cleanly
-    return launch(args.file, out=args.out, quiet=args.quiet, stop=stop)
+    return launch(args.file, out=args.out, quiet=args.quiet, stop=stop, record=args.record)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -325,6 +344,13 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--reason", default="")
     es.set_defaults(func=cmd_estop)
 
+    sub.add_parser("record", help="record messages to MCAP (Ctrl-C to stop); "
+                                  "'episervo record --help' for its options")
+    inf = sub.add_parser("info", help="channels, counts, rates and duration of a recording")
+    inf.add_argument("file")
+    inf.add_argument("--json", action="store_true")
+    inf.set_defaults(func=cmd_info)
+
     sc_ = sub.add_parser("schemas", help="write the JSON Schema of every wire message")
     sc_.add_argument("--out", default="docs/schemas", metavar="DIR")
     sc_.set_defaults(func=cmd_schemas)
@@ -336,12 +362,23 @@ def build_parser() -> argparse.ArgumentParser:
                                     "the controller is DONE or FAILED, then exits.")
     la.add_argument("file", help="launch file, e.g. deploy/sim.toml")
     la.add_argument("--out", default=None, metavar="DIR", help="run folder (logs, metrics)")
+    la.add_argument("--record", default=None, metavar="FILE.mcap",
+                    help="record every message of the run to MCAP")
     la.add_argument("--quiet", action="store_true")
     la.set_defaults(func=cmd_launch)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["record"]:          # the recorder service owns its arguments
+        from services import recorder
+
+        from ..transport import run_entry
+
+        p = recorder.parser()
+        p.prog = "episervo record"
+        return run_entry(recorder.main, recorder.build, p, argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -1,0 +1,117 @@
+"""MCAP recordings: round trip, crash (SIGKILL) tolerance, truncated/empty/foreign files."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from episervo.messages import ImageMsg, TwistMsg
+from episervo.recording import (CHUNK_BYTES, McapRecorder, RecordingError, read_recording,
+                                recording_info)
+
+
+def write_session(path, n=50):
+    r = McapRecorder(path)
+    img = np.zeros((64, 64), np.uint8)
+    for i in range(n):
+        r.write("episervo/t/base/cmd_vel", TwistMsg(i * 0.1, i, 0.1, 0, 0).encode(),
+                1_000_000_000 + i * 100_000_000)
+        r.write("episervo/t/camera/image", ImageMsg.from_array(img, i * 0.1, i).encode(),
+                1_000_000_000 + i * 100_000_000 + 1)
+    r.close()
+    return r
+
+
+def test_round_trip_and_info(tmp_path):
+    p = tmp_path / "s.mcap"
+    rec = write_session(p)
+    res = read_recording(p)
+    assert res.complete and len(res.messages) == 100
+    key, schema, log_t, pub_t, data = res.messages[0]
+    assert schema == "episervo.Twist" and TwistMsg.decode(data).seq == 0
+    assert pub_t == 0 and log_t == 1_000_000_000          # publish = stamp, log = receive
+    info = recording_info(p)
+    assert info["channels"]["episervo/t/base/cmd_vel"]["count"] == 50
+    assert info["channels"]["episervo/t/camera/image"]["rate_hz"] == pytest.approx(10.0)
+    assert rec.counts == {"episervo/t/base/cmd_vel": 50, "episervo/t/camera/image": 50}
+
+
+def test_truncated_file_reads_up_to_the_cut(tmp_path):
+    p = tmp_path / "s.mcap"
+    write_session(p, n=400)
+    data = p.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    res = read_recording(cut)
+    assert not res.complete and "truncated" in res.truncated_reason
+    assert 0 < len(res.messages) < 800
+    seqs = [msgpack.unpackb(m[4])["seq"] for m in res.messages if m[1] == "episervo.Twist"]
+    assert seqs == list(range(len(seqs)))                   # a clean prefix, nothing garbled
+    assert recording_info(cut)["complete"] is False
+
+
+@pytest.mark.parametrize("content,why", [(b"", "empty file"), (b"hello world, not mcap",
+                                                                  "not an MCAP file")])
+def test_empty_and_foreign_files(tmp_path, content, why):
+    p = tmp_path / "x.mcap"
+    p.write_bytes(content)
+    with pytest.raises(RecordingError, match=why):
+        read_recording(p)
+    with pytest.raises(RecordingError, match="cannot open"):
+        read_recording(tmp_path / "missing.mcap")
+
+
+def test_unknown_schema_is_kept_and_reported(tmp_path):
+    p = tmp_path / "u.mcap"
+    r = McapRecorder(p)
+    r.write("episervo/t/other", msgpack.packb({"schema": "acme.Widget", "v": 3, "x": 1}), 5)
+    r.write("episervo/t/raw", b"\x00\x01 not msgpack", 6)
+    r.close()
+    info = recording_info(p)
+    assert info["unknown_schemas"] == ["acme.Widget"]
+    assert info["channels"]["episervo/t/raw"]["schema"] == ""
+    assert info["messages"] == 2
+
+
+WRITER = r"""
+import sys, time
+from episervo.recording import McapRecorder
+from episervo.messages import TwistMsg
+r = McapRecorder(sys.argv[1])
+side = open(sys.argv[2], "w")
+i = 0
+while True:
+    r.write("episervo/t/base/cmd_vel", TwistMsg(i * 0.01, i, 0.0, 0.0, 0.0).encode(), i + 1)
+    side.write(f"{i}\n"); side.flush()
+    i += 1
+    if i % 50 == 0:
+        time.sleep(0.001)
+"""
+
+
+def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
+    p, side = tmp_path / "k.mcap", tmp_path / "written.txt"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(p), str(side)])
+    try:
+        end = time.monotonic() + 30
+        while time.monotonic() < end:            # wait until a few chunks are on disk
+            if p.exists() and p.stat().st_size > 3 * CHUNK_BYTES // 10:  # ~3 zstd chunks
+                break
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    written = int(side.read_text().split()[-1]) + 1
+    res = read_recording(p)
+    got = [msgpack.unpackb(m[4])["seq"] for m in res.messages]
+    assert not res.complete and got == list(range(len(got)))
+    per_chunk = CHUNK_BYTES // len(TwistMsg(0.0, 0, 0.0, 0.0, 0.0).encode()) + 1
+    assert 0 < written - len(got) <= per_chunk + 1, (written, len(got), per_chunk)
+    assert os.path.getsize(p) > 0
