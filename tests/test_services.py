@@ -242,3 +242,26 @@ def test_launcher_stops_all_children_on_sigterm(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+@pytest.mark.slow
+def test_recorded_run_holds_every_published_message(tmp_path):
+    from episervo.recording import recording_info
+
+    out = tmp_path / "rec"
+    rc = launch(str(launch_file(tmp_path, "rec.toml")), out=str(out), quiet=True,
+                record=str(out / "session.mcap"))
+    m = json.loads((out / "metrics.json").read_text())
+    assert rc == 0 and m["converged"]
+    info = recording_info(out / "session.mcap")
+    assert info["complete"], info["truncated"]
+    fc = m["final_counters"]
+    ch = {k.rsplit("/", 2)[-2] + "/" + k.rsplit("/", 1)[-1]: v["count"]
+          for k, v in info["channels"].items()}
+    assert ch["camera/image"] == fc["camera"]["published_Image"]
+    assert ch["sim/pose"] == fc["base"]["published_Pose"]
+    assert ch["base/odom"] == fc["base"]["published_Odometry"]
+    assert ch["tracker/matches"] == fc["tracker"]["published_Matches"]
+    assert ch["base/cmd_vel"] == fc["controller"]["published_Twist"]
+    assert ch["controller/state"] == fc["controller"]["published_ControllerState"]
+    assert fc["recorder"]["received"] == info["messages"]
