@@ -115,3 +115,71 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
     per_chunk = CHUNK_BYTES // len(TwistMsg(0.0, 0, 0.0, 0.0, 0.0).encode()) + 1
     assert 0 < written - len(got) <= per_chunk + 1, (written, len(got), per_chunk)
     assert os.path.getsize(p) > 0
+
+
+def replay_into_subscriber(path, n, rate):
+    """Replay ``path`` over a loopback router into a subscriber; (receive times, stamps)."""
+    import socket
+    import threading
+
+    import zenoh
+
+    from episervo.transport import ZenohOptions, zenoh_config
+    from services.replay import replay
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    router = zenoh.open(zenoh_config(ZenohOptions(connect=(), listen=(ep,), mode="router")))
+    got, done = [], threading.Event()
+    try:
+        with zenoh.open(zenoh_config(ZenohOptions(connect=(ep,)))) as sub_s:
+            def cb(smp):
+                got.append((time.perf_counter(), TwistMsg.decode(smp.payload.to_bytes()).stamp))
+                if len(got) == n:
+                    done.set()
+
+            sub = sub_s.declare_subscriber("episervo/g/**", cb)
+            # a new replayer session may publish before it has learnt the subscriber: retry
+            # (bounded) until one complete pass arrives
+            for _ in range(3):
+                got.clear()
+                t0 = time.perf_counter()
+                res = replay(str(path), ZenohOptions(connect=(ep,)), rate=rate)
+                elapsed = time.perf_counter() - t0
+                if done.wait(5):
+                    break
+            sub.undeclare()
+    finally:
+        router.close()
+    return res, got, elapsed
+
+
+def gap_file(tmp_path, n=150):
+    rng = np.random.default_rng(0)
+    p = tmp_path / "g.mcap"
+    r = McapRecorder(p)
+    t = 0
+    for i in range(n):
+        t += int(rng.uniform(2e6, 30e6))                  # gaps of 2 to 30 ms
+        r.write("episervo/g/base/cmd_vel", TwistMsg(t / 1e9, i, 0.0, 0.0, 0.0).encode(), t)
+    r.close()
+    return p, t / 1e9
+
+
+def test_replay_delivers_everything_in_order_with_the_original_pacing(tmp_path):
+    p, span = gap_file(tmp_path)
+    res, got, elapsed = replay_into_subscriber(p, 150, rate=1.0)
+    assert res["messages"] == 150 and len(got) == 150
+    stamps = [g[1] for g in got]
+    assert stamps == sorted(stamps)
+    # paced by the recording: never faster than the recorded span (a bound load cannot break;
+    # the gap precision itself is measured by benchmarks/bench_replay.py)
+    first = sorted(stamps)[0]
+    assert elapsed >= (span - first) * 0.999
+
+
+def test_replay_as_fast_as_possible_drops_nothing(tmp_path):
+    p, _ = gap_file(tmp_path, n=2000)
+    res, got, _ = replay_into_subscriber(p, 2000, rate=0.0)
+    assert res["messages"] == 2000 and len(got) == 2000

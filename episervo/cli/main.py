@@ -253,6 +253,35 @@ def cmd_info(args) -> int:
     return 0
 
 
+def cmd_replay(args) -> int:
+    import threading
+
+    from services.replay import replay
+
+    from ..transport import install_signal_handlers, zenoh_options
+
+    stop = threading.Event()
+    install_signal_handlers(stop)
+    remap = []
+    for r in args.remap or []:
+        if "=" not in r:
+            raise EpiservoError(f"--remap expects FROM=TO, got {r!r}")
+        remap.append(tuple(r.split("=", 1)))
+
+    def prog(k, n):
+        if not args.quiet:
+            print(f"\rreplayed {k}/{n}", end="", file=sys.stderr, flush=True)
+
+    res = replay(args.file, zenoh_options(args), rate=args.rate, loop=args.loop,
+                 keys=tuple(args.keys or ()), start_offset_s=args.start_offset,
+                 remap=tuple(remap), stop=stop, progress=prog)
+    if not args.quiet:
+        print(file=sys.stderr)
+    note = "" if res["complete_file"] else f" (file incomplete: {res['truncated']})"
+    print(f"replayed {res['messages']} messages on {len(res['counts'])} keys{note}")
+    return 0
+
+
 def cmd_launch(args) -> int:
     import threading
 
@@ -350,6 +379,19 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("file")
     inf.add_argument("--json", action="store_true")
     inf.set_defaults(func=cmd_info)
+
+    rp = sub.add_parser("replay", help="republish a recording with its original timing")
+    add_zenoh_args(rp)
+    rp.add_argument("file")
+    rp.add_argument("--rate", type=float, default=1.0, help="time scale; 0 = as fast as "
+                                                             "possible, nothing dropped")
+    rp.add_argument("--loop", action="store_true")
+    rp.add_argument("--keys", nargs="*", default=None, metavar="KEYEXPR")
+    rp.add_argument("--start-offset", type=float, default=0.0, metavar="S")
+    rp.add_argument("--remap", action="append", default=None, metavar="FROM=TO",
+                    help="publish keys starting with FROM under TO instead")
+    rp.add_argument("--quiet", action="store_true")
+    rp.set_defaults(func=cmd_replay)
 
     sc_ = sub.add_parser("schemas", help="write the JSON Schema of every wire message")
     sc_.add_argument("--out", default="docs/schemas", metavar="DIR")

@@ -1,0 +1,80 @@
+"""Replay a recording: republish every message on its key with the original timing.
+
+``rate`` scales time (2 = twice as fast); ``rate=0`` publishes as fast as the transport
+takes it, with blocking congestion control so nothing is dropped. Timing: a coarse sleep
+then a short spin to the target instant of each message, so gaps are reproduced to well
+under a millisecond on an idle machine.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+import zenoh
+
+from episervo.recording import read_recording
+from episervo.transport import ZenohOptions, zenoh_config
+
+
+def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
+    """Messages (sorted by log time) whose key matches one of ``keys`` (key expressions; all
+    when empty), from ``start_offset_s`` seconds after the first one."""
+    msgs = sorted(messages, key=lambda m: m[2])
+    if not msgs:
+        return []
+    if keys:
+        kes = [zenoh.KeyExpr(k) for k in keys]
+        msgs = [m for m in msgs if any(ke.intersects(zenoh.KeyExpr(m[0])) for ke in kes)]
+    t0 = msgs[0][2] if msgs else 0
+    return [m for m in msgs if m[2] - t0 >= start_offset_s * 1e9]
+
+
+def replay(path: str, opt: ZenohOptions, rate: float = 1.0, loop: bool = False,
+           keys: tuple[str, ...] = (), start_offset_s: float = 0.0,
+           remap: tuple[tuple[str, str], ...] = (), stop: threading.Event | None = None,
+           progress: Callable[[int, int], None] | None = None) -> dict:
+    """Publish the recording; returns counts per key and whether it was truncated."""
+    stop = stop or threading.Event()
+    rec = read_recording(path)
+    msgs = select(rec.messages, keys, start_offset_s)
+    counts: dict[str, int] = {}
+
+    def out_key(k: str) -> str:
+        for a, b in remap:
+            if k.startswith(a):
+                return b + k[len(a):]
+        return k
+
+    with zenoh.open(zenoh_config(opt)) as s:
+        pubs = {}
+        for k in {m[0] for m in msgs}:
+            pubs[k] = s.declare_publisher(out_key(k), congestion_control=zenoh.CongestionControl
+                                          .BLOCK)
+        passes = 0
+        while not stop.is_set() and msgs:
+            t_wall0, t_log0 = time.perf_counter(), msgs[0][2]
+            for i, (key, _, t_log, _, data) in enumerate(msgs):
+                if stop.is_set():
+                    break
+                if rate > 0:
+                    target = t_wall0 + (t_log - t_log0) / 1e9 / rate
+                    while True:
+                        dt = target - time.perf_counter()
+                        if dt <= 0:
+                            break
+                        if dt > 0.002:
+                            stop.wait(dt - 0.0015)
+                        # the last 1.5 ms: spin for precision
+                pubs[key].put(data)
+                counts[key] = counts.get(key, 0) + 1
+                if progress and (i % 200 == 0 or i == len(msgs) - 1):
+                    progress(i + 1, len(msgs))
+            passes += 1
+            if not loop:
+                break
+        for p in pubs.values():
+            p.undeclare()
+    return {"counts": counts, "messages": sum(counts.values()), "passes": passes,
+            "complete_file": rec.complete, "truncated": rec.truncated_reason}
