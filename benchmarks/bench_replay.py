@@ -2,7 +2,7 @@
 
     python benchmarks/bench_replay.py [--messages 600] [--out DIR]
 
-Writes a recording of small messages with gaps drawn from 2 to 30 ms, (plus a 640 x 640 image every 33 ms),
+Writes a recording of small messages with gaps drawn from 2 to 30 ms,
 replays it at rate 1 over a loopback router into a subscriber in this process, and reports
 the error of every received gap against the recorded one (p50, p99; target p99 <= 2 ms).
 """
