@@ -18,7 +18,8 @@ $(STAMP): $(BIN)/python pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/episervo launch deploy/sim.toml --out $(OUT)
+	$(BIN)/episervo launch deploy/sim.toml --out $(OUT) --record $(OUT)/session.mcap
+	$(BIN)/episervo report $(OUT)/session.mcap -o $(OUT)/report
 	@$(BIN)/python -c "import json; m = json.load(open('$(OUT)/metrics.json')); print('paper scenario over Zenoh (lockstep):', m['final_phase'], '- position error %.4f m, heading error %+.4f deg' % (m['position_error_m'], m['heading_error_deg']))"
 
 demo-inprocess: $(STAMP)

@@ -265,3 +265,13 @@ def test_recorded_run_holds_every_published_message(tmp_path):
     assert ch["base/cmd_vel"] == fc["controller"]["published_Twist"]
     assert ch["controller/state"] == fc["controller"]["published_ControllerState"]
     assert fc["recorder"]["received"] == info["messages"]
+    # the report, from the recording alone
+    from episervo.report import report
+
+    summary = report(out / "session.mcap", tmp_path / "report")
+    assert summary["final_phase"] == "DONE"
+    assert summary["position_error_m"] == pytest.approx(m["position_error_m"], abs=1e-9)
+    for png in ("trajectory.png", "fig7_rotation.png", "fig8_translation.png",
+                "fig4_start.png", "fig4_aligned.png"):
+        assert (tmp_path / "report" / png).read_bytes()[:4] == b"\x89PNG"
+    assert "DONE" in (tmp_path / "report" / "summary.md").read_text()

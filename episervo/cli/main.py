@@ -282,6 +282,17 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from ..report import report
+
+    s = report(args.file, args.out, goal=args.goal)
+    print(f"wrote {len(s.get('figures', []))} figures and summary.md/json to {args.out}/"
+          + (f"; {s['final_phase']}, error {s['position_error_m']:.4f} m / "
+             f"{s['heading_error_deg']:+.4f} deg" if "position_error_m" in s and
+             "final_phase" in s else ""))
+    return 0
+
+
 def cmd_launch(args) -> int:
     import threading
 
@@ -392,6 +403,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="publish keys starting with FROM under TO instead")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=cmd_replay)
+
+    rr = sub.add_parser("report", help="paper-style figures and a summary from a recording")
+    rr.add_argument("file")
+    rr.add_argument("-o", "--out", required=True, metavar="DIR")
+    rr.add_argument("--goal", type=_pose_arg, default=(0.0, 0.0, 0.0), metavar="X,Y,THETA",
+                    help="goal pose for the errors (default 0,0,0)")
+    rr.set_defaults(func=cmd_report)
 
     sc_ = sub.add_parser("schemas", help="write the JSON Schema of every wire message")
     sc_.add_argument("--out", default="docs/schemas", metavar="DIR")

@@ -1,0 +1,137 @@
+"""``episervo report``: the paper-style figures and a run summary from a recording alone."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .biconic import auto_epipolar
+from .frames import wrap_angle
+from .messages import (BY_SCHEMA, CalibrationMsg, ControllerStateMsg, ImageMsg, MatchesMsg,
+                       MessageError, PoseMsg, decode)
+from .recording import read_recording
+
+
+def _decode_all(messages, cls):
+    out = []
+    for key, schema, log_t, pub_t, data in messages:
+        if schema == cls.SCHEMA:
+            try:
+                out.append(decode(data, cls))
+            except MessageError:
+                pass
+    return out
+
+
+def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
+    """Write figures (PNG), summary.json and summary.md to ``out``; returns the summary."""
+    from . import plots
+
+    rec = read_recording(path)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    states = sorted(_decode_all(rec.messages, ControllerStateMsg), key=lambda m: m.stamp)
+    poses = sorted(_decode_all(rec.messages, PoseMsg), key=lambda m: m.stamp)
+    calib = _decode_all(rec.messages, CalibrationMsg)
+    files = []
+    summary: dict = {"recording": str(path), "complete_file": rec.complete,
+                     "truncated": rec.truncated_reason, "messages": len(rec.messages),
+                     "unknown_schemas": sorted({m[1] for m in rec.messages
+                                                if m[1] and m[1] not in BY_SCHEMA})}
+    t0 = states[0].stamp if states else (poses[0].stamp if poses else 0.0)
+    if states:
+        t = np.array([s.stamp - t0 for s in states])
+        phase = np.array([s.phase for s in states])
+        changes = [(t[0], phase[0], states[0].reason)]
+        for i in range(1, len(states)):
+            if phase[i] != phase[i - 1]:
+                changes.append((t[i], phase[i], states[i].reason))
+        durations: dict[str, float] = {}
+        for (ta, name, _), nxt in zip(changes, changes[1:] + [(t[-1], None, None)]):
+            if name not in ("DONE", "FAILED"):
+                durations[name] = round(durations.get(name, 0.0) + nxt[0] - ta, 4)
+        summary.update(final_phase=str(phase[-1]), final_reason=states[-1].reason,
+                       phases=durations, phase_changes=[{"t": round(float(a), 4), "phase": str(b),
+                                                         "reason": c} for a, b, c in changes])
+        heading = None
+        if poses:
+            pt = np.array([p.stamp - t0 for p in poses])
+            th = np.interp(t, pt, np.unwrap([p.theta for p in poses]))
+            heading = np.degrees(wrap_angle(th - goal[2]))
+        files.append(plots.plot_rotation(t, np.array([s.omega for s in states]),
+                                         np.array([s.xi for s in states]),
+                                         heading if heading is not None else np.zeros_like(t),
+                                         phase, out / "fig7_rotation.png"))
+        dist = None
+        if poses:
+            px_, py_ = np.interp(t, pt, [p.x for p in poses]), np.interp(t, pt,
+                                                                          [p.y for p in poses])
+            dist = np.hypot(px_ - goal[0], py_ - goal[1])
+        files.append(plots.plot_translation(t, np.array([s.vx for s in states]),
+                                            np.array([s.vy for s in states]),
+                                            np.array([s.s for s in states]), dist, phase,
+                                            out / "fig8_translation.png"))
+    if poses:
+        x = np.array([p.x for p in poses])
+        y = np.array([p.y for p in poses])
+        th = np.array([p.theta for p in poses])
+        if states:
+            st_t = np.array([s.stamp for s in states])
+            idx = np.clip(np.searchsorted(st_t, [p.stamp for p in poses]), 0, len(states) - 1)
+            ph = np.array([states[i].phase for i in idx])
+        else:
+            ph = np.array(["?"] * len(poses))
+        final = poses[-1]
+        summary.update(final_pose=[final.x, final.y, final.theta], goal_pose=list(goal),
+                       position_error_m=math.hypot(final.x - goal[0], final.y - goal[1]),
+                       heading_error_deg=math.degrees(wrap_angle(final.theta - goal[2])))
+        files.append(plots.plot_trajectory(x, y, th, ph, goal, out / "trajectory.png",
+                                           title="trajectory (ground truth)"))
+    if calib:
+        cam = calib[-1].to_camera()
+        matches = {m.seq: m for m in _decode_all(rec.messages, MatchesMsg)}
+        images = {m.seq: m for m in _decode_all(rec.messages, ImageMsg)}
+        frames = []
+        if matches:
+            frames.append(("start", min(matches)))
+        aligned = next((s.seq for s in states if s.phase == "DISAMBIGUATE"), None)
+        if aligned is not None and aligned in matches:
+            frames.append(("aligned", aligned))
+        for label, seq in frames:
+            m = matches[seq]
+            if len(m.ids) < 3:
+                continue
+            img = images[seq].to_array() if seq in images else None
+            l = None
+            if label == "aligned":
+                xd, xa = cam.back_project(m.desired_px), cam.back_project(m.current_px)
+                ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
+                if ok.sum() >= 3:
+                    l = auto_epipolar(xd[ok], xa[ok]).l
+            files.append(plots.plot_image_features(
+                cam, m.desired_px, [m.current_px], out / f"fig4_{label}.png", l=l, image=img,
+                title=f"{label} (frame {seq}): {len(m.ids)} pairs"))
+    summary["figures"] = [p.name for p in files]
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    (out / "summary.md").write_text(_markdown(summary))
+    return summary
+
+
+def _markdown(s: dict) -> str:
+    lines = [f"# Run report: `{s['recording']}`", ""]
+    if not s["complete_file"]:
+        lines += [f"**Incomplete recording**: {s['truncated']}", ""]
+    lines += [f"- messages: {s['messages']}"]
+    if "final_phase" in s:
+        lines += [f"- result: **{s['final_phase']}** ({s['final_reason']})"]
+    if "position_error_m" in s:
+        lines += [f"- final error (ground truth): {s['position_error_m']:.4f} m, "
+                  f"{s['heading_error_deg']:+.4f} deg"]
+    if s.get("phases"):
+        lines += ["", "| phase | duration s |", "|---|---|"]
+        lines += [f"| {k} | {v:.2f} |" for k, v in s["phases"].items()]
+    lines += ["", "Figures: " + ", ".join(s.get("figures", []))]
+    return "\n".join(lines) + "\n"
