@@ -95,6 +95,17 @@ def load_launch(path: str) -> LaunchSpec:
     return spec
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: get SIGTERM when the launcher dies, however it dies (Linux
+    prctl PR_SET_PDEATHSIG), so no service outlives its launcher."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
 class Child:
     def __init__(self, spec: ProcessSpec, argv: list[str], log_dir: Path, env: dict):
         self.spec, self.argv, self.log_dir, self.env = spec, argv, log_dir, env
@@ -105,7 +116,8 @@ class Child:
     def start(self) -> None:
         log = open(self.log_dir / f"{self.spec.name}.log", "ab")
         self.proc = subprocess.Popen(self.argv, stdout=log, stderr=subprocess.STDOUT,
-                                     env=self.env, start_new_session=True)
+                                     env=self.env, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
         log.close()
         self.started = time.monotonic()
 

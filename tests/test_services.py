@@ -275,3 +275,38 @@ def test_recorded_run_holds_every_published_message(tmp_path):
                 "fig4_start.png", "fig4_aligned.png"):
         assert (tmp_path / "report" / png).read_bytes()[:4] == b"\x89PNG"
     assert "DONE" in (tmp_path / "report" / "summary.md").read_text()
+
+
+def test_children_die_with_a_killed_launcher(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    path = launch_file(tmp_path, "orphan.toml")
+    run = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "episervo.cli", "launch", str(path), "--out",
+                             str(run), "--quiet"])
+    pids: dict = {}
+
+    def started() -> bool:
+        try:
+            pids.update(json.loads((run / "pids.json").read_text()))
+        except (OSError, ValueError):
+            return False
+        return len(pids) == 5
+
+    try:
+        assert wait_for(started, 60)
+        proc.send_signal(signal.SIGKILL)            # no chance to clean up
+        proc.wait(10)
+        assert wait_for(lambda: not any(os.path.exists(f"/proc/{p}") for p in pids.values()),
+                        10), pids
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for p in pids.values():
+            try:
+                os.kill(p, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

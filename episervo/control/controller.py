@@ -392,8 +392,8 @@ class EpipolarController:
         return Twist(-g * c[0], -g * c[1], 0.0)
 
     def _s_on_common_pairs(self, m: _Measurement, si: np.ndarray) -> float:
-        """s_mean followed through pair-set changes: scaled by the ratio of summed arcs over
-        the pairs present in this frame and the last (needs ids; else plain s_mean)."""
+        """s_mean followed through pair-set changes: scaled by the ratio of the median arcs
+        of the pairs present in this frame and the last (needs ids; else plain s_mean)."""
         s_mean = float(np.mean(si))
         ids = self._ids_in
         if ids is None:
@@ -404,9 +404,10 @@ class EpipolarController:
         if prev is not None:
             p_ids, p_si, p_track = prev
             _, a, b = np.intersect1d(ids, p_ids, assume_unique=True, return_indices=True)
-            den = float(np.sum(p_si[b]))
+            den = float(np.median(p_si[b])) if len(b) else 0.0
             if len(a) >= self.config.min_pairs and den > 0:
-                track = p_track * float(np.sum(si[a])) / den
+                # medians: a few wrong pairs with large arcs cannot hide the progress
+                track = p_track * float(np.median(si[a])) / den
         self._prev_pairs = (ids, si, track)
         return track
 
