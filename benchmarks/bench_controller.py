@@ -36,16 +36,18 @@ def controller_in(phase: Phase, cam, md, ma, cfg) -> EpipolarController:
     for _ in range(2000):
         if c.phase is phase:
             return c
-        c.step(md, ma, 1 / 30)
+        c.step(md, ma, 1 / 30, ids=np.arange(len(md)))
     raise RuntimeError(f"controller never reached {phase} (at {c.phase}: {c.state.reason})")
 
 
 def time_steps(c: EpipolarController, md, ma, repeats: int) -> np.ndarray:
+    """Median cost of a step as the loop makes it: with track ids (sorted)."""
+    ids = np.arange(len(md))
     out = np.empty(repeats)
     for i in range(repeats):
         cc = copy.deepcopy(c)
         t0 = time.perf_counter_ns()
-        cc.step(md, ma, 1 / 30)
+        cc.step(md, ma, 1 / 30, ids=ids)
         out[i] = (time.perf_counter_ns() - t0) / 1e3
     return out
 

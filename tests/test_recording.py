@@ -183,3 +183,26 @@ def test_replay_as_fast_as_possible_drops_nothing(tmp_path):
     p, _ = gap_file(tmp_path, n=2000)
     res, got, _ = replay_into_subscriber(p, 2000, rate=0.0)
     assert res["messages"] == 2000 and len(got) == 2000
+
+
+def test_foxglove_export_is_json_with_schemas(tmp_path):
+    import base64
+    import json
+
+    from mcap.reader import make_reader
+
+    from episervo.foxglove import export_foxglove
+
+    p = tmp_path / "s.mcap"
+    write_session(p, n=5)
+    r = export_foxglove(p, tmp_path / "fox.mcap")
+    assert r["messages"] == 10 and r["skipped"] == 0
+    with open(tmp_path / "fox.mcap", "rb") as f:
+        seen = {}
+        for schema, ch, msg in make_reader(f).iter_messages():
+            assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
+            seen[schema.name] = json.loads(msg.data)
+    img = seen["foxglove.RawImage"]
+    assert img["width"] == 64 and img["encoding"] == "mono8"
+    assert len(base64.b64decode(img["data"])) == 64 * 64
+    assert seen["episervo.Twist"]["vx"] == 0.1

@@ -293,6 +293,16 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from ..foxglove import export_foxglove
+
+    r = export_foxglove(args.file, args.output)
+    print(f"wrote {args.output}: {r['messages']} JSON messages on {len(r['channels'])} "
+          f"channels" + (f", {r['skipped']} skipped (unknown schema or undecodable)"
+                         if r["skipped"] else ""))
+    return 0
+
+
 def cmd_launch(args) -> int:
     import threading
 
@@ -410,6 +420,12 @@ def build_parser() -> argparse.ArgumentParser:
     rr.add_argument("--goal", type=_pose_arg, default=(0.0, 0.0, 0.0), metavar="X,Y,THETA",
                     help="goal pose for the errors (default 0,0,0)")
     rr.set_defaults(func=cmd_report)
+
+    ex = sub.add_parser("export", help="convert a recording for other tools")
+    ex.add_argument("format", choices=("foxglove",))
+    ex.add_argument("file")
+    ex.add_argument("output", metavar="OUT.mcap")
+    ex.set_defaults(func=cmd_export)
 
     sc_ = sub.add_parser("schemas", help="write the JSON Schema of every wire message")
     sc_.add_argument("--out", default="docs/schemas", metavar="DIR")

@@ -95,6 +95,17 @@ class _Measurement:
         return (1.0 if h >= 0 else -1.0), abs(h)
 
 
+def _common_rows(ids: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices (a, b) with ids[a] == prev[b]; a binary search when ``prev`` is sorted
+    (the usual case: trackers and the simulator hand pairs over sorted by id)."""
+    if len(prev) and np.all(prev[1:] > prev[:-1]):
+        pos = np.minimum(np.searchsorted(prev, ids), len(prev) - 1)
+        a = np.flatnonzero(prev[pos] == ids)
+        return a, pos[a]
+    _, a, b = np.intersect1d(ids, prev, assume_unique=True, return_indices=True)
+    return a, b
+
+
 class EpipolarController:
     """Epipolar visual servoing of a holonomic robot with a central catadioptric camera.
 
@@ -403,7 +414,7 @@ class EpipolarController:
         track = s_mean
         if prev is not None:
             p_ids, p_si, p_track = prev
-            _, a, b = np.intersect1d(ids, p_ids, assume_unique=True, return_indices=True)
+            a, b = _common_rows(ids, p_ids)
             den = float(np.median(p_si[b])) if len(b) else 0.0
             if len(a) >= self.config.min_pairs and den > 0:
                 # medians: a few wrong pairs with large arcs cannot hide the progress
