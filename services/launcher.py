@@ -350,6 +350,8 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
                 c.spec.module == "services.router"]
         for c in reversed([c for c in children if c not in last]):
             c.stop()
+        if any(c.spec.name == "recorder" for c in last):
+            time.sleep(0.5)            # drain: let the router deliver the publishers' last words
         for c in reversed(last):       # publishers first, then the recorder, then the router
             c.stop()
         say("all processes stopped")

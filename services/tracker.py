@@ -74,6 +74,14 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
         svc.subscribe(svc.keys.image, ImageMsg, on_image)
         svc.subscribe(svc.keys.teach, TeachMsg, lambda m: teach.set())
         pub = svc.publisher(svc.keys.matches)
+        pub_desired = svc.publisher(svc.keys.desired)
+
+        def announce(img) -> None:
+            # the desired image goes on the wire too, so a recording can be re-run offline
+            svc.put(pub_desired, ImageMsg.from_array(img, time.time(), -1))
+
+        if tracker is not None:
+            announce(tracker.desired)
         svc.extra_status = lambda: {"has_desired": tracker is not None}
         last_out: MatchesMsg | None = None
         while not svc.stop.is_set():
@@ -86,6 +94,7 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
             if teach.is_set():
                 teach.clear()
                 tracker, last_out = PanoramicTracker(cam, frame, seed=cfg.seed), None
+                announce(tracker.desired)
                 log.info("tracker: taught a new desired image (%d features)",
                          len(tracker.desired_kp))
                 continue

@@ -275,6 +275,11 @@ def test_recorded_run_holds_every_published_message(tmp_path):
                 "fig4_start.png", "fig4_aligned.png"):
         assert (tmp_path / "report" / png).read_bytes()[:4] == b"\x89PNG"
     assert "DONE" in (tmp_path / "report" / "summary.md").read_text()
+    # a lockstep re-run of the recorded images reproduces the recorded commands exactly
+    from episervo.rerun import rerun
+
+    r = rerun(out / "session.mcap", out=tmp_path / "rerun")
+    assert r["compared"] > 900 and r["identical"] == r["compared"], r
 
 
 def test_children_die_with_a_killed_launcher(tmp_path):

@@ -303,6 +303,18 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_rerun(args) -> int:
+    from ..rerun import rerun
+
+    r = rerun(args.file, controller=args.controller, dt=args.dt, out=args.out)
+    same = r["identical"] == r["compared"]
+    print(f"re-ran {r['frames']} recorded frames ({args.controller} controller): "
+          f"{r['identical']}/{r['compared']} commands identical, max difference "
+          f"{r['max_abs_diff']:.3g}; final phase {r['final_phase']}"
+          + (f"; wrote {args.out}/" if args.out else ""))
+    return 0 if same or args.controller != "default" else 1
+
+
 def cmd_launch(args) -> int:
     import threading
 
@@ -426,6 +438,14 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("file")
     ex.add_argument("output", metavar="OUT.mcap")
     ex.set_defaults(func=cmd_export)
+
+    rn = sub.add_parser("rerun", help="re-run tracker and controller on a recording's images "
+                                      "and compare the commands")
+    rn.add_argument("file")
+    rn.add_argument("--controller", choices=("default", "paper"), default="default")
+    rn.add_argument("--dt", type=float, default=1 / 30, help="control period, s")
+    rn.add_argument("--out", default=None, metavar="DIR")
+    rn.set_defaults(func=cmd_rerun)
 
     sc_ = sub.add_parser("schemas", help="write the JSON Schema of every wire message")
     sc_.add_argument("--out", default="docs/schemas", metavar="DIR")
