@@ -38,7 +38,8 @@ def main(cfg: RecorderConfig, opt: ZenohOptions, stop: threading.Event | None = 
     part = 0
     rec = McapRecorder(_split_name(base, 0) if cfg.split_duration_s else base, cfg.compression)
     started = time.monotonic()
-    stats = {"received": 0}
+    stats = {"received": 0, "bytes": 0}
+    t_start = time.monotonic()
 
     def writer() -> None:
         nonlocal rec, part, started
@@ -58,8 +59,10 @@ def main(cfg: RecorderConfig, opt: ZenohOptions, stop: threading.Event | None = 
     th.start()
     with zenoh.open(zenoh_config(opt)) as session:
         def cb(sample) -> None:
+            data = sample.payload.to_bytes()
             stats["received"] += 1
-            q.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+            stats["bytes"] += len(data)
+            q.put((str(sample.key_expr), data, time.time_ns()))
 
         subs = [session.declare_subscriber(k, cb) for k in keys]
         token = session.liveliness().declare_token(f"{Keys(opt.robot).alive}/recorder")
@@ -72,7 +75,15 @@ def main(cfg: RecorderConfig, opt: ZenohOptions, stop: threading.Event | None = 
                 s.undeclare()
     q.put(None)
     th.join()
-    log.info("recorder final counters %s", json.dumps({"received": stats["received"]}))
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    wall = time.monotonic() - t_start
+    cpu = ru.ru_utime + ru.ru_stime
+    log.info("recorder final counters %s", json.dumps({
+        "received": stats["received"], "bytes": stats["bytes"], "wall_s": round(wall, 3),
+        "cpu_s": round(cpu, 3), "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
+        "write_rate_MBps": round(stats["bytes"] / wall / 1e6, 3) if wall > 0 else None}))
     return 0
 
 
