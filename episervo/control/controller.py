@@ -362,7 +362,9 @@ class EpipolarController:
                 self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px at its noise floor")
             else:
                 self._enter(Phase.FAILED, f"s not decreasing: s_mean={st.s_mean:.3g} px for "
-                                          f"{cfg.translate_stall_s:g} s")
+                                          f"{cfg.translate_stall_s:g} s (tracked s "
+                                          f"{s_track:.3g} px vs {self._s_start:.3g} at the "
+                                          f"start of translation)")
             return ZERO_TWIST
         if cfg.recheck_heading:
             if heading is not None:
