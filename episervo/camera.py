@@ -179,6 +179,13 @@ class HyperbolicCamera:
         direction has no mirror point (a |d| <= e d_z).
         """
         a, b, e = self.a, self.b, self.e
+        if d.ndim == 1:                       # one direction: scalar arithmetic, no temporaries
+            x, y, z = float(d[0]), float(d[1]), float(d[2])
+            n = math.sqrt(x * x + y * y + z * z)
+            if not a * n - e * z > 0:
+                return np.array([math.nan, math.nan])
+            k = (b * b) / ((2.0 * a * e) * n - (a * a + e * e) * z)
+            return np.array([self.cx + self.fx * k * x, self.cy + self.fy * k * y])
         dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
         n = np.sqrt(dx * dx + dy * dy + dz * dz)
         den = (2.0 * a * e) * n - (a * a + e * e) * dz

@@ -139,3 +139,5 @@ def test_pixel_from_direction_matches_projection(camera):
     assert np.isnan(up).all()                          # no mirror point straight up
     grid = camera.pixel_from_direction(P.reshape(30, 10, 3))
     assert grid.shape == (30, 10, 2)
+    np.testing.assert_allclose(camera.pixel_from_direction(d[7]), camera.project(P)[7],
+                               atol=1e-9)                 # the single-vector path

@@ -27,10 +27,11 @@ from .types import ZERO_TWIST, ControllerState, Phase, Twist
 class _Measurement:
     """Everything one frame gives the controller, computed once per step."""
 
-    __slots__ = ("md", "ma", "ud", "ua", "xd", "xa", "n", "n_rejected", "xi", "sigma", "l",
+    __slots__ = ("md", "ma", "ud", "ua", "xd", "xa", "n", "n_rejected", "xi", "sigma", "_l",
                  "sigma3_unit", "xi_on", "_newton", "ok")
 
-    def __init__(self, camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray, xi_on: str):
+    def __init__(self, camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray, xi_on: str,
+                 need_l: bool = True):
         N = len(md)
         x = camera._back_project(np.concatenate([md, ma]))     # one pass for both views
         ok = np.isfinite(x[:N, 0]) & np.isfinite(x[N:, 0])
@@ -47,12 +48,30 @@ class _Measurement:
         self.ud, self.ua = u[:n], u[n:]
         self.xi_on = xi_on
         self._newton: tuple[float, float] | None = None
+        self._l = None
         if self.n < 3:
-            self.xi, self.sigma, self.l, self.sigma3_unit = math.nan, np.full(3, np.nan), \
+            self.xi, self.sigma, self._l, self.sigma3_unit = math.nan, np.full(3, np.nan), \
                 np.full(3, np.nan), math.nan
             return
-        self.xi, self.sigma, self.l = self._xi(self.xa if xi_on == "mirror" else self.ua)
+        M = self._M(self.xa if xi_on == "mirror" else self.ua)
+        if need_l:
+            _, self.sigma, Vt = np.linalg.svd(M, full_matrices=False)
+            self._l = Vt[2]
+        else:                       # the caller reads l from another matrix: values only
+            self.sigma = np.linalg.svd(M, compute_uv=False)
+        self.xi = xi_from_singular_values(self.sigma)
         self.sigma3_unit = float(self.sigma[2]) if xi_on == "unit" else None
+
+    @property
+    def l(self) -> np.ndarray:
+        """(3,) common line: right singular vector of sigma_3 (computed on first use)."""
+        if self._l is None:
+            self._l = np.linalg.svd(self._M(self.xa if self.xi_on == "mirror" else self.ua),
+                                    full_matrices=False)[2][2]
+        return self._l
+
+    def _M(self, a: np.ndarray) -> np.ndarray:
+        return biconic_normals(self.xd if self.xi_on == "mirror" else self.ud, a)
 
     def sigma3_on_unit(self) -> float:
         """sigma_3 of M built on unit directions (whatever ``xi_on`` is)."""
@@ -60,11 +79,6 @@ class _Measurement:
             self.sigma3_unit = float(np.linalg.svd(biconic_normals(self.ud, self.ua),
                                                    compute_uv=False)[2])
         return self.sigma3_unit
-
-    def _xi(self, a: np.ndarray):
-        d = self.xd if self.xi_on == "mirror" else self.ud
-        _, S, Vt = np.linalg.svd(biconic_normals(d, a), full_matrices=False)
-        return xi_from_singular_values(S), S, Vt[2]
 
     def newton_heading(self, step: float) -> tuple[float, float]:
         """(sign of d xi / d theta, Newton step to the minimum of xi), from virtual rotations.
@@ -195,7 +209,8 @@ class EpipolarController:
         if st.phase.terminal:
             self._prev_cmd = ZERO_TWIST
             return ZERO_TWIST
-        m = _Measurement(self.camera, md, ma, cfg.xi_on)
+        m = _Measurement(self.camera, md, ma, cfg.xi_on,
+                         need_l=not (st.phase is Phase.TRANSLATE and cfg.rotation_law == "newton"))
         st.n_pairs, st.n_rejected = m.n, m.n_rejected
         if m.n < cfg.min_pairs:
             self._starved += dt
@@ -207,7 +222,7 @@ class EpipolarController:
             self._prev_cmd, self._last_dtheta, self._prev_psi = ZERO_TWIST, 0.0, None
             return ZERO_TWIST
         self._starved = 0.0
-        st.xi, st.sigma, st.l = m.xi, m.sigma, m.l
+        st.xi, st.sigma = m.xi, m.sigma
         if st.phase in (Phase.ROTATE, Phase.DISAMBIGUATE):  # phi is only read there
             st.phi = summed_azimuth_difference(self.camera, m.md, m.ma)
         st.heading_estimate = None
@@ -244,6 +259,7 @@ class EpipolarController:
     # ---- ALIGN: coarse rotation into the basin of eq. (7), from a virtual-rotation scan
     def _align(self, m: _Measurement) -> Twist:
         cfg, st = self.config, self.state
+        st.l = m.l
         est = heading_from_rotation_scan(m.ud, m.ua, cfg.scan_steps)
         st.heading_estimate = est
         if abs(est) < cfg.align_tolerance_rad:
@@ -256,6 +272,7 @@ class EpipolarController:
     # ---- ROTATE: eq. (7), omega = -alpha * sigma_s * Psi
     def _rotate(self, m: _Measurement) -> Twist:
         cfg, st = self.config, self.state
+        st.l = m.l
         psi, prev_psi = self._psi(m), self._prev_psi
         self._prev_psi = psi
         newton = cfg.rotation_law == "newton"
@@ -310,6 +327,7 @@ class EpipolarController:
 
     def _disambiguate(self, m: _Measurement) -> Twist:
         cfg, st = self.config, self.state
+        st.l = m.l
         if self._travel >= cfg.probe_distance:
             dphi = st.phi - self._phi0
             keep = dphi < 0
@@ -318,7 +336,7 @@ class EpipolarController:
                                          f"{'kept' if keep else 'flipped'} the guess")
             return self._translate(m)
         st.epipole = self._guess
-        st.epipole_px = self.camera.pixel_from_direction(self._guess[None])[0]
+        st.epipole_px = self.camera.pixel_from_direction(self._guess)
         st.reason = f"probing: {self._travel * 100:.1f}/{cfg.probe_distance * 100:.1f} cm"
         g = self._guess
         return Twist(-cfg.probe_speed * g[0], -cfg.probe_speed * g[1], 0.0)
@@ -326,7 +344,7 @@ class EpipolarController:
     # ---- TRANSLATE: eq. (8), v = -k * s * c_d with c_d locked on the current common line
     def _translate(self, m: _Measurement) -> Twist:
         cfg, st = self.config, self.state
-        ua, l_raw = m.ua, m.l
+        ua, l_raw = m.ua, None
         heading = None
         if cfg.rotation_law == "newton":
             # Take the residual heading error out of the current view before reading the
@@ -339,15 +357,18 @@ class EpipolarController:
                 ua = m.ua @ rot_z(heading).T
                 _, _, Vt = np.linalg.svd(biconic_normals(m.ud, ua), full_matrices=False)
                 l_raw = Vt[2]
+        if l_raw is None:
+            l_raw = m.l
+        st.l = l_raw
         l = self._horizontal(l_raw)
         c = l if float(l @ self._c) >= 0 else -l
         self._c = c
         st.epipole = c
-        st.epipole_px = self.camera.pixel_from_direction(c[None])[0]
+        st.epipole_px = self.camera.pixel_from_direction(c)
         si = arc_lengths_px(self.camera, m.ud, ua)
         st.s = float(np.sum(si))
         st.s_mean = st.s / m.n
-        s_track = self._s_on_common_pairs(m, si)
+        s_track = self._s_on_common_pairs(m, si, st.s_mean)
         if self._s_start is None:
             self._s_start = s_track
         if st.s_mean < cfg.s_stop_px:
@@ -404,23 +425,26 @@ class EpipolarController:
         g = cfg.k * self._gain_scale * st.s_mean
         return Twist(-g * c[0], -g * c[1], 0.0)
 
-    def _s_on_common_pairs(self, m: _Measurement, si: np.ndarray) -> float:
-        """s_mean followed through pair-set changes: scaled by the ratio of the median arcs
+    def _s_on_common_pairs(self, m: _Measurement, si: np.ndarray, s_mean: float) -> float:
+        """s_mean followed through pair-set changes: scaled by the ratio of the summed arcs
         of the pairs present in this frame and the last (needs ids; else plain s_mean)."""
-        s_mean = float(np.mean(si))
         ids = self._ids_in
         if ids is None:
             return s_mean
-        ids = ids[m.ok]
+        if m.n_rejected:
+            ids = ids[m.ok]
         prev = self._prev_pairs
         track = s_mean
         if prev is not None:
             p_ids, p_si, p_track = prev
-            a, b = _common_rows(ids, p_ids)
-            den = float(np.median(p_si[b])) if len(b) else 0.0
-            if len(a) >= self.config.min_pairs and den > 0:
-                # medians: a few wrong pairs with large arcs cannot hide the progress
-                track = p_track * float(np.median(si[a])) / den
+            if len(ids) == len(p_ids) and np.array_equal(ids, p_ids):
+                den = float(np.sum(p_si))         # the usual frame: the same pairs
+                track = p_track * float(np.sum(si)) / den if den > 0 else s_mean
+            else:
+                a, b = _common_rows(ids, p_ids)
+                den = float(np.sum(p_si[b]))
+                if len(a) >= self.config.min_pairs and den > 0:
+                    track = p_track * float(np.sum(si[a])) / den
         self._prev_pairs = (ids, si, track)
         return track
 
