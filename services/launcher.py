@@ -16,6 +16,7 @@ Launch file (see deploy/sim.toml)::
     module = "services.router"             # python -m <module>
     args = ["--listen", "tcp/127.0.0.1:7447"]
     restart = "always"                     # never | on-failure | always
+    restart_delay_s = 1.0                  # wait before a restart
 
 ``{run}`` is the run folder (``--out`` or a temporary one), ``{robot}`` and ``{connect}`` the
 values above.
@@ -52,6 +53,7 @@ class ProcessSpec:
     args: list[str] = field(default_factory=list)
     restart: str = "on-failure"
     max_restarts: int = 5
+    restart_delay_s: float = 1.0
 
 
 @dataclass
@@ -310,9 +312,17 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
                 pol = c.spec.restart
                 again = pol == "always" or (pol == "on-failure" and code != 0)
                 if again and c.restarts < c.spec.max_restarts:
+                    # like systemd's RestartSec: a crash loop cannot spin, and the others see
+                    # the outage (a base's deadman fires before a new controller takes over)
+                    if getattr(c, "due", None) is None:
+                        c.due = time.monotonic() + c.spec.restart_delay_s
+                        say(f"{c.spec.name} exited with {code}; restarting in "
+                            f"{c.spec.restart_delay_s:g} s")
+                    if time.monotonic() < c.due:
+                        continue
+                    c.due = None
                     c.restarts += 1
-                    say(f"{c.spec.name} exited with {code}; restart {c.restarts}/"
-                        f"{c.spec.max_restarts}")
+                    say(f"{c.spec.name}: restart {c.restarts}/{c.spec.max_restarts}")
                     c.start()
                     write_pids()
                 elif c.proc is not None and c.proc.returncode is not None and not getattr(

@@ -34,7 +34,8 @@ def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
 def replay(path: str, opt: ZenohOptions, rate: float = 1.0, loop: bool = False,
            keys: tuple[str, ...] = (), start_offset_s: float = 0.0,
            remap: tuple[tuple[str, str], ...] = (), stop: threading.Event | None = None,
-           progress: Callable[[int, int], None] | None = None) -> dict:
+           progress: Callable[[int, int], None] | None = None,
+           match_timeout_s: float = 2.0) -> dict:
     """Publish the recording; returns counts per key and whether it was truncated."""
     stop = stop or threading.Event()
     rec = read_recording(path)
@@ -52,6 +53,12 @@ def replay(path: str, opt: ZenohOptions, rate: float = 1.0, loop: bool = False,
         for k in {m[0] for m in msgs}:
             pubs[k] = s.declare_publisher(out_key(k), congestion_control=zenoh.CongestionControl
                                           .BLOCK)
+        # a new session learns the subscribers within milliseconds; publishing before that
+        # would lose the first messages, so wait (bounded) until every key has one
+        end = time.monotonic() + match_timeout_s
+        while time.monotonic() < end and not stop.is_set() and not all(
+                p.matching_status.matching for p in pubs.values()):
+            stop.wait(0.01)
         passes = 0
         while not stop.is_set() and msgs:
             t_wall0, t_log0 = time.perf_counter(), msgs[0][2]

@@ -108,12 +108,15 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    written = int(side.read_text().split()[-1]) + 1
+    # the writer logs message i to the side file just after handing it to the recorder, so
+    # between side and side + 1 messages had been written when the kill came
+    side_count = int(side.read_text().split()[-1]) + 1
     res = read_recording(p)
     got = [msgpack.unpackb(m[4])["seq"] for m in res.messages]
     assert not res.complete and got == list(range(len(got)))
     per_chunk = CHUNK_BYTES // len(TwistMsg(0.0, 0, 0.0, 0.0, 0.0).encode()) + 1
-    assert 0 < written - len(got) <= per_chunk + 1, (written, len(got), per_chunk)
+    assert len(got) <= side_count + 1
+    assert side_count - len(got) <= per_chunk, (side_count, len(got), per_chunk)
     assert os.path.getsize(p) > 0
 
 
