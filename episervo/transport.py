@@ -154,6 +154,16 @@ class Service:
         self._decls.append(pub)
         return pub
 
+    def wait_for_subscribers(self, pubs, timeout: float = 2.0) -> bool:
+        """Bounded wait until each publisher knows a subscriber: a new session publishing at
+        once can lose its first messages while routes are being learnt."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not self.stop.is_set():
+            if all(p.matching_status.matching for p in pubs):
+                return True
+            self.stop.wait(0.01)
+        return False
+
     def subscribe(self, key: str, cls: type[Message], handler: Callable[[Message], None]):
         """Subscribe with decoding and malformed-message accounting."""
         counter = "malformed_" + key.rsplit("/", 2)[-2] + "_" + key.rsplit("/", 1)[-1]

@@ -52,6 +52,7 @@ def main(cfg: CameraConfig, opt: ZenohOptions, stop: threading.Event | None = No
         svc.subscribe(svc.keys.pose, PoseMsg, on_pose)
         last_cal = 0.0
         log.info("camera: %s, %dx%d", cfg.clock, cam.width, cam.height)
+        svc.wait_for_subscribers([pub_cal])      # so the first calibration is not lost
         last_msg, frame_seq = None, 0
         nxt = time.monotonic()
         while not svc.stop.is_set():

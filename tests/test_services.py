@@ -57,17 +57,18 @@ def test_lockstep_over_zenoh_reproduces_the_in_process_run(tmp_path, in_process_
 class Background:
     """Runs launch() on a thread; stop() ends it through its stop event (bounded wait)."""
 
-    def __init__(self, path: Path, out: Path):
+    def __init__(self, path: Path, out: Path, record: str | None = None):
         import threading
 
         self.stop_event = threading.Event()
         self.rc = None
-        self.out = out
+        self.out, self.record = out, record
         self.thread = threading.Thread(target=self._run, args=(path,), daemon=True)
         self.thread.start()
 
     def _run(self, path):
-        self.rc = launch(str(path), out=str(self.out), quiet=True, stop=self.stop_event)
+        self.rc = launch(str(path), out=str(self.out), quiet=True, stop=self.stop_event,
+                         record=self.record)
 
     def join(self, timeout: float) -> bool:
         self.thread.join(timeout)
@@ -173,7 +174,12 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
                               "vx": "fast", "vy": 0.0, "omega": 0.0})]
     n = 10_000
     with Background(path, tmp_path / "flood") as bg, session_for(path) as s:
-        pubs = [s.declare_publisher(k) for k in inputs]
+        import zenoh
+
+        # blocking congestion control: every malformed message is delivered, none dropped in
+        # transit, so the counters must show all of them
+        pubs = [s.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK)
+                for k in inputs]
 
         seen = []
         sub = s.declare_subscriber(keys.state, lambda smp: seen.append(1))
@@ -315,3 +321,44 @@ def test_children_die_with_a_killed_launcher(tmp_path):
                 os.kill(p, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+@pytest.mark.slow
+def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from episervo.recording import CHUNK_BYTES, read_recording, recording_info
+
+    path = launch_file(tmp_path, "kill_rec.toml")
+    connect = path.read_text().split('connect = "')[1].split('"')[0]
+    out = tmp_path / "kr"
+    killed = tmp_path / "killed.mcap"
+    with Background(path, out, record=str(out / "reference.mcap")) as bg:
+        rec = subprocess.Popen([sys.executable, "-m", "episervo.cli", "record", "-o",
+                                str(killed), "--connect", connect, "--log-level", "warning"])
+        try:
+            assert wait_for(lambda: killed.exists() and killed.stat().st_size > 5_000_000, 120)
+            os.kill(rec.pid, signal.SIGKILL)          # no chance to write its footer
+            t_kill = time.time_ns()
+            rec.wait(10)
+        finally:
+            if rec.poll() is None:
+                rec.kill()
+        assert bg.join(300), "the run did not finish"
+    info = recording_info(killed)                      # `episervo info` opens it
+    assert not info["complete"] and info["channels"]["episervo/sim/camera/image"]["count"] > 5
+    got = {(m[0], m[4]) for m in read_recording(killed).messages}
+    ref = read_recording(out / "reference.mcap")
+    assert ref.complete
+    before = [m for m in ref.messages if m[2] < t_kill]
+    assert got <= {(m[0], m[4]) for m in ref.messages}          # nothing invented or garbled
+    lost = [m for m in before if (m[0], m[4]) not in got]
+    lost_bytes = sum(len(m[4]) for m in lost)
+    biggest = max(len(m[4]) for m in before)
+    # at most the chunk it was filling: <= 256 KiB of messages plus the one that overflowed,
+    # plus what was still in flight to it when the kill came (a frame's worth)
+    assert lost_bytes <= CHUNK_BYTES + 2 * biggest, (len(lost), lost_bytes)
