@@ -9,7 +9,8 @@
 2. Compute: the same tracker and controller steps on the same images, in this process.
 3. Bare Zenoh, same run: the same topology with minimal forwarding processes -- image-size
    payload to hop 1, a matches-size payload to hop 2, a command-size payload back.
-Transport overhead = pipeline latency - compute; target <= 1.5 x the bare chain.
+Transport overhead = pipeline latency - compute (the services' own step timings, reported in
+their status); target <= 1.5 x the bare chain.
 4. The lockstep paper run (deploy/sim.toml): wall time and its ratio to simulated time.
 """
 
@@ -131,6 +132,13 @@ def main() -> None:
             time.sleep(0.01)
         sub.undeclare()
         res["pipeline"] = stats(lat) | {"answered": len(lat)}
+        from services.tools import status
+
+        st = status(ZenohOptions(connect=(ep,), robot="bench"))
+        res["in_service"] = {"tracker_step_ms_p50": st.get("tracker", {}).get("step_ms_p50"),
+                             "tracker_queue_ms_p50": st.get("tracker", {}).get("queue_ms_p50"),
+                             "controller_step_ms_p50": st.get("controller", {}).get(
+                                 "step_ms_p50")}
         # 2. compute of the same steps in this process
         trk = PanoramicTracker(cam, desired)
         ctrl = EpipolarController(cam, ControllerConfig())
@@ -174,9 +182,18 @@ def main() -> None:
         time.sleep(0.5)
         sub.undeclare()
         res["bare_zenoh_chain"] = stats(bare)
-        overhead = res["pipeline"]["p50_ms"] - res["compute"]["p50_ms"]
+        ins = res["in_service"]
+        in_service = (ins["tracker_step_ms_p50"] or 0.0) + (ins["controller_step_ms_p50"] or 0.0)
+        # compute = what the services themselves measured around their steps (the same code
+        # on the same machine, but under the services' real contention); the in-process
+        # figure is kept beside it
+        overhead = res["pipeline"]["p50_ms"] - in_service
+        res["compute_in_service_p50_ms"] = in_service
         res["transport_overhead_p50_ms"] = overhead
         res["overhead_vs_bare_p50"] = overhead / res["bare_zenoh_chain"]["p50_ms"]
+        res["overhead_vs_bare_p50_inprocess_compute"] = (
+            (res["pipeline"]["p50_ms"] - res["compute"]["p50_ms"])
+            / res["bare_zenoh_chain"]["p50_ms"])
         q.undeclare()
         me.close()
     finally:
@@ -204,10 +221,16 @@ def main() -> None:
           f"({p['answered']}/{args.frames} answered)")
     print(f"compute (tracker + controller + encode): p50 {c['p50_ms']:.2f} ms, "
           f"p99 {c['p99_ms']:.2f} ms")
+    ins = res["in_service"]
+    print(f"inside the services: tracker step p50 {ins['tracker_step_ms_p50']:.2f} ms, "
+          f"waiting for the worker p50 {ins['tracker_queue_ms_p50']:.2f} ms, controller step "
+          f"p50 {ins['controller_step_ms_p50']:.2f} ms")
     print(f"bare Zenoh, same 3 hops and payloads: p50 {b['p50_ms']:.2f} ms, "
           f"p99 {b['p99_ms']:.2f} ms")
-    print(f"transport overhead p50 {res['transport_overhead_p50_ms']:.2f} ms = "
-          f"{res['overhead_vs_bare_p50']:.2f} x bare (target <= 1.5)")
+    print(f"transport overhead p50 (latency - in-service compute) "
+          f"{res['transport_overhead_p50_ms']:.2f} ms = {res['overhead_vs_bare_p50']:.2f} x bare "
+          f"(target <= 1.5); with the in-process compute instead: "
+          f"{res['overhead_vs_bare_p50_inprocess_compute']:.2f} x")
     if "lockstep" in res:
         ls = res["lockstep"]
         print(f"lockstep paper run: {ls['sim_time_s']:.1f} s simulated in {ls['wall_time_s']:.1f}"

@@ -53,8 +53,11 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                 if m.seq <= last["seq"] and cfg.dt_s is not None and "cmd" in last:
                     cmd = last["cmd"]                        # same frame: same answer
                 else:
+                    t_step = time.perf_counter()
                     cmd = ctrl.step(m.desired_px[order], m.current_px[order], dt,
                                     ids=m.ids[order])
+                    step_ms.append((time.perf_counter() - t_step) * 1e3)
+                    del step_ms[:-500]
                     last["cmd"] = cmd
                 last.update(stamp=m.stamp, wall=time.monotonic(), seq=max(m.seq, last["seq"]))
                 st = ctrl.state
@@ -67,8 +70,10 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                 svc.counters.inc("terminal_" + st.phase.value)
 
         svc.subscribe(svc.keys.matches, MatchesMsg, on_matches)
+        step_ms: list[float] = []
         svc.extra_status = lambda: {"phase": ctrl.state.phase.value,
-                                    "reason": ctrl.state.reason}
+                                    "reason": ctrl.state.reason,
+                                    "step_ms_p50": float(np.median(step_ms)) if step_ms else None}
         log.info("controller: %s law, waiting for pairs on %s", cfg.controller, svc.keys.matches)
         while not svc.stop.wait(0.1):
             if cfg.dt_s is None and time.monotonic() - last["wall"] > cfg.stale_s:

@@ -64,7 +64,14 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
         cond = threading.Condition()
         teach = threading.Event()
 
+        work_ms: list[float] = []
+        wait_ms: list[float] = []
+        m_received: dict[int, float] = {}
+
         def on_image(m: ImageMsg) -> None:
+            m_received[m.seq] = time.perf_counter()
+            if len(m_received) > 64:
+                m_received.pop(next(iter(m_received)))
             with cond:
                 if "img" in slot:
                     svc.counters.inc("frames_skipped")   # the worker was busy: keep newest
@@ -82,7 +89,10 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
 
         if tracker is not None:
             announce(tracker.desired)
-        svc.extra_status = lambda: {"has_desired": tracker is not None}
+        svc.extra_status = lambda: {
+            "has_desired": tracker is not None,
+            "step_ms_p50": float(np.median(work_ms)) if work_ms else None,
+            "queue_ms_p50": float(np.median(wait_ms)) if wait_ms else None}
         last_out: MatchesMsg | None = None
         while not svc.stop.is_set():
             with cond:
@@ -107,7 +117,11 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
                 svc.counters.inc("duplicate_frames")
                 svc.put(pub, last_out)
                 continue
+            t_work = time.perf_counter()
             r = tracker.step(frame)
+            work_ms.append((time.perf_counter() - t_work) * 1e3)
+            wait_ms.append((t_work - m_received.get(m.seq, t_work)) * 1e3)
+            del work_ms[:-500], wait_ms[:-500]
             last_out = MatchesMsg(m.stamp, m.seq, r.status.value, r.reason,
                                   r.ids.astype(np.int64), r.desired_px, r.current_px,
                                   r.quality.astype(np.float32))
