@@ -18,7 +18,7 @@ from typing import Callable
 import zenoh
 
 from episervo.errors import MessageError
-from episervo.messages import Message
+from episervo.messages import CalibrationMsg, Message
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 log = logging.getLogger("episervo")
@@ -224,15 +224,16 @@ def base_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
-def wait_until(pred: Callable[[], bool], timeout: float, stop: threading.Event | None = None,
-               poll: float = 0.005) -> bool:
-    """Poll ``pred`` until true, ``timeout`` passes or ``stop`` is set."""
+def fetch_calibration(svc: Service, timeout: float):
+    """Query the camera's calibration until it answers (or ``timeout`` / stop)."""
     end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        if stop is not None and stop.wait(poll):
-            return False
-        if stop is None:
-            time.sleep(poll)
-    return pred()
+    while not svc.stop.is_set() and time.monotonic() < end:
+        for rep in svc.session.get(svc.keys.calibration, timeout=1.0):
+            if rep.ok is not None:
+                try:
+                    return CalibrationMsg.decode(rep.ok.payload.to_bytes()).to_camera()
+                except Exception as exc:
+                    svc.counters.inc("malformed_calibration")
+                    log.warning("%s: bad calibration reply: %s", svc.name, exc)
+        svc.stop.wait(0.2)
+    return None

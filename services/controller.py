@@ -18,8 +18,8 @@ import numpy as np
 from episervo.control import ControllerConfig, EpipolarController, Phase
 from episervo.messages import ControllerStateMsg, MatchesMsg, TwistMsg
 
-from episervo.transport import Service, ZenohOptions, base_parser, log, run_entry
-from .tracker import fetch_calibration
+from episervo.transport import (Service, ZenohOptions, base_parser, fetch_calibration, log,
+                                run_entry)
 
 
 @dataclass(frozen=True)

@@ -16,10 +16,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from episervo.messages import CalibrationMsg, ImageMsg, MatchesMsg, TeachMsg
+from episervo.messages import ImageMsg, MatchesMsg, TeachMsg
 from episervo.tracking import PanoramicTracker
 
-from episervo.transport import Service, ZenohOptions, base_parser, log, run_entry
+from episervo.transport import (Service, ZenohOptions, base_parser, fetch_calibration, log,
+                                run_entry)
 
 
 @dataclass(frozen=True)
@@ -27,21 +28,6 @@ class TrackerServiceConfig:
     desired: str | None = None
     seed: int = 0
     calibration_timeout_s: float = 30.0
-
-
-def fetch_calibration(svc: Service, timeout: float):
-    """Query the camera's calibration until it answers (or ``timeout`` / stop)."""
-    end = time.monotonic() + timeout
-    while not svc.stop.is_set() and time.monotonic() < end:
-        for rep in svc.session.get(svc.keys.calibration, timeout=1.0):
-            if rep.ok is not None:
-                try:
-                    return CalibrationMsg.decode(rep.ok.payload.to_bytes()).to_camera()
-                except Exception as exc:
-                    svc.counters.inc("malformed_calibration")
-                    log.warning("%s: bad calibration reply: %s", svc.name, exc)
-        svc.stop.wait(0.2)
-    return None
 
 
 def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
