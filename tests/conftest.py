@@ -18,3 +18,17 @@ def random_scene_points(rng: np.random.Generator, n: int, camera) -> np.ndarray:
     r = rng.uniform(1.0, 20.0, n)
     return np.column_stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az),
                             r * np.sin(el)])
+
+
+def wait_for(pred, timeout: float, poll: float = 0.02) -> bool:
+    """Wait until ``pred()`` holds, re-checking every ``poll`` s, at most ``timeout`` s."""
+    import threading
+    import time
+
+    tick = threading.Event()           # never set: its wait() is a bounded pause between checks
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        tick.wait(poll)
+    return pred()

@@ -10,6 +10,7 @@ import msgpack
 import numpy as np
 import pytest
 
+from conftest import wait_for
 from episervo.messages import ImageMsg, TwistMsg
 from episervo.recording import (CHUNK_BYTES, McapRecorder, RecordingError, read_recording,
                                 recording_info)
@@ -79,7 +80,7 @@ def test_unknown_schema_is_kept_and_reported(tmp_path):
 
 
 WRITER = r"""
-import sys, time
+import sys
 from episervo.recording import McapRecorder
 from episervo.messages import TwistMsg
 r = McapRecorder(sys.argv[1])
@@ -89,8 +90,6 @@ while True:
     r.write("episervo/t/base/cmd_vel", TwistMsg(i * 0.01, i, 0.0, 0.0, 0.0).encode(), i + 1)
     side.write(f"{i}\n"); side.flush()
     i += 1
-    if i % 50 == 0:
-        time.sleep(0.001)
 """
 
 
@@ -98,11 +97,8 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
     p, side = tmp_path / "k.mcap", tmp_path / "written.txt"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(p), str(side)])
     try:
-        end = time.monotonic() + 30
-        while time.monotonic() < end:            # wait until a few chunks are on disk
-            if p.exists() and p.stat().st_size > 3 * CHUNK_BYTES // 10:  # ~3 zstd chunks
-                break
-            time.sleep(0.02)
+        # wait until a few (zstd) chunks are on disk
+        assert wait_for(lambda: p.exists() and p.stat().st_size > 3 * CHUNK_BYTES // 10, 30)
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
     finally:

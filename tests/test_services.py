@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import wait_for
 from services.launcher import launch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,16 +97,6 @@ def session_for(path: Path):
                if ln.startswith("connect")][0]
     return zenoh.open(zenoh_config(ZenohOptions(connect=(connect,))))
 
-
-def wait_for(pred, timeout: float, poll: float = 0.02) -> bool:
-    import time
-
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(poll)       # polling an observed condition, bounded by the timeout
-    return pred()
 
 
 @pytest.mark.slow
