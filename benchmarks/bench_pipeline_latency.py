@@ -6,11 +6,12 @@
    publishes 640 x 640 mono images of the paper run at 30 Hz; the tracker and controller run
    as separate processes. Latency = time from an image's publication to the arrival of the
    command with the same seq (both read on this process's monotonic clock).
-2. Compute: the same tracker and controller steps on the same images, in this process.
-3. Bare Zenoh, same run: the same topology with minimal forwarding processes -- image-size
-   payload to hop 1, a matches-size payload to hop 2, a command-size payload back.
-Transport overhead = pipeline latency - compute (the services' own step timings, reported in
-their status); target <= 1.5 x the bare chain.
+2. Bare Zenoh, interleaved in the same run: half a period after each image, the same topology
+   with minimal forwarding processes -- an image-size payload to hop 1, a matches-size payload
+   to hop 2, a command-size payload back -- so both chains see the same machine load.
+3. Transport overhead, per frame = that frame's latency - the compute the two services report
+   for that frame (``compute_ms`` of its Matches and ControllerState messages); target: its
+   p50 within 1.5 x the bare chain's p50. The same steps run in this process, for reference.
 4. The lockstep paper run (deploy/sim.toml): wall time and its ratio to simulated time.
 """
 
@@ -36,7 +37,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from episervo.control import ControllerConfig, EpipolarController  # noqa: E402
-from episervo.messages import CalibrationMsg, ImageMsg, MatchesMsg, TwistMsg  # noqa: E402
+from episervo.messages import (CalibrationMsg, ControllerStateMsg, ImageMsg,  # noqa: E402
+                               MatchesMsg, TwistMsg)
 from episervo.tracking import PanoramicTracker  # noqa: E402
 from episervo.transport import Keys, ZenohOptions, zenoh_config  # noqa: E402
 
@@ -55,6 +57,20 @@ def wait_alive(session, pattern: str, n: int, timeout: float = 30.0) -> None:
             return
         time.sleep(0.1)
     raise RuntimeError(f"only {len(found)} of {n} processes alive on {pattern}")
+
+
+def wait_calibrated(ep: str, timeout: float = 30.0) -> None:
+    """Until the tracker and the controller have fetched the calibration (their status then
+    carries their own fields)."""
+    from services.tools import status
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        st = status(ZenohOptions(connect=(ep,), robot="bench"))
+        if "has_desired" in st.get("tracker", {}) and "phase" in st.get("controller", {}):
+            return
+        time.sleep(0.1)
+    raise RuntimeError("tracker or controller never got the calibration")
 
 
 def stats(ms: list[float]) -> dict:
@@ -103,43 +119,86 @@ def main() -> None:
                                     str(tmp / "desired.png"), *common], env=env),
                   subprocess.Popen([sys.executable, "-m", "services.controller", *common],
                                    env=env)]
+        for a, b, pad in (("bare/img", "bare/matches", 4000), ("bare/matches", "bare/cmd", 80)):
+            procs.append(subprocess.Popen([sys.executable, str(ROOT / "benchmarks" / "_echo.py"),
+                                           ep, a, b, str(pad)], env=env))
         wait_alive(me, "episervo/bench/alive/*", 2)
-        # 1. the pipeline, realtime at 30 Hz
+        wait_alive(me, "bench/alive/*", 2)
+        # per seq: publication time, command arrival, the two services' own compute
         sent: dict[int, float] = {}
-        lat: list[float] = []
+        lat: dict[int, float] = {}
+        trk_ms: dict[int, float] = {}
+        ctl_ms: dict[int, float] = {}
+        bare_sent: dict[int, float] = {}
+        bare: dict[int, float] = {}
         lock = threading.Lock()
 
         def on_cmd(smp):
-            m = TwistMsg.decode(smp.payload.to_bytes())
             t = time.monotonic()
+            m = TwistMsg.decode(smp.payload.to_bytes())
             with lock:
                 if m.seq in sent:
-                    lat.append((t - sent.pop(m.seq)) * 1e3)
+                    lat[m.seq] = (t - sent[m.seq]) * 1e3
 
-        sub = me.declare_subscriber(keys.cmd_vel, on_cmd)
+        def on_matches(smp):
+            m = MatchesMsg.decode(smp.payload.to_bytes())
+            if m.compute_ms is not None:
+                trk_ms[m.seq] = m.compute_ms
+
+        def on_state(smp):
+            m = ControllerStateMsg.decode(smp.payload.to_bytes())
+            if m.compute_ms is not None:
+                ctl_ms[m.seq] = m.compute_ms
+
+        def on_bare(smp):
+            t = time.monotonic()
+            k = int.from_bytes(smp.payload.to_bytes()[:8], "little")
+            with lock:
+                if k in bare_sent:
+                    bare[k] = (t - bare_sent[k]) * 1e3
+
+        subs = [me.declare_subscriber(keys.cmd_vel, on_cmd),
+                me.declare_subscriber(keys.matches, on_matches),
+                me.declare_subscriber(keys.state, on_state),
+                me.declare_subscriber("bare/cmd", on_bare)]
         pub = me.declare_publisher(keys.image)
-        time.sleep(1.0)        # let the tracker fetch the calibration (it polls 0.2 s)
+        pub_bare = me.declare_publisher("bare/img")
+        wait_calibrated(ep)
+        # 1 + 3. the pipeline at 30 Hz; the bare chain half a period after each image, so both
+        # see the same machine load (the pipeline answers in well under half a period)
+        bare_payload = bytearray(images[0].size + 100)
+        period = 1 / 30
         nxt = time.monotonic()
         for k, img in enumerate(images, 1):
             msg = ImageMsg.from_array(img, time.time(), k).encode()
             with lock:
                 sent[k] = time.monotonic()
             pub.put(msg)
-            nxt += 1 / 30
+            bare_payload[:8] = k.to_bytes(8, "little")
+            b = bytes(bare_payload)
+            time.sleep(max(0.0, nxt + period / 2 - time.monotonic()))
+            with lock:
+                bare_sent[k] = time.monotonic()
+            pub_bare.put(b)
+            nxt += period
             time.sleep(max(0.0, nxt - time.monotonic()))
         end = time.monotonic() + 2.0
-        while time.monotonic() < end and sent:
+        while time.monotonic() < end and (len(lat) < len(sent) or len(bare) < len(bare_sent)):
             time.sleep(0.01)
-        sub.undeclare()
-        res["pipeline"] = stats(lat) | {"answered": len(lat)}
-        from services.tools import status
-
-        st = status(ZenohOptions(connect=(ep,), robot="bench"))
-        res["in_service"] = {"tracker_step_ms_p50": st.get("tracker", {}).get("step_ms_p50"),
-                             "tracker_queue_ms_p50": st.get("tracker", {}).get("queue_ms_p50"),
-                             "controller_step_ms_p50": st.get("controller", {}).get(
-                                 "step_ms_p50")}
-        # 2. compute of the same steps in this process
+        for sub in subs:
+            sub.undeclare()
+        both = [k for k in lat if k in trk_ms and k in ctl_ms]
+        res["pipeline"] = stats(list(lat.values())) | {"answered": len(lat)}
+        res["compute_in_service"] = stats([trk_ms[k] + ctl_ms[k] for k in both]) | {
+            "tracker_p50_ms": float(np.median([trk_ms[k] for k in both])),
+            "controller_p50_ms": float(np.median([ctl_ms[k] for k in both]))}
+        res["transport_overhead"] = stats([lat[k] - trk_ms[k] - ctl_ms[k] for k in both])
+        res["bare_zenoh_chain"] = stats(list(bare.values()))
+        res["overhead_vs_bare_p50"] = (res["transport_overhead"]["p50_ms"]
+                                       / res["bare_zenoh_chain"]["p50_ms"])
+        res["overhead_vs_bare_p99"] = (res["transport_overhead"]["p99_ms"]
+                                       / res["bare_zenoh_chain"]["p99_ms"])
+        # 2. compute of the same steps in this process, for reference
         trk = PanoramicTracker(cam, desired)
         ctrl = EpipolarController(cam, ControllerConfig())
         comp = []
@@ -148,52 +207,8 @@ def main() -> None:
             m = trk.step(img)
             order = np.argsort(m.ids)
             ctrl.step(m.desired_px[order], m.current_px[order], 1 / 30, ids=m.ids[order])
-            MatchesMsg(0.0, 0, m.status.value, m.reason, m.ids, m.desired_px, m.current_px,
-                       m.quality.astype(np.float32)).encode()
             comp.append((time.perf_counter() - t0) * 1e3)
-        res["compute"] = stats(comp)
-        # 3. bare Zenoh, same topology: big -> hop1 -> small -> hop2 -> small -> back
-        for a, b, pad in (("bare/img", "bare/matches", 4000), ("bare/matches", "bare/cmd", 80)):
-            procs.append(subprocess.Popen([sys.executable, str(ROOT / "benchmarks" / "_echo.py"),
-                                           ep, a, b, str(pad)], env=env))
-        wait_alive(me, "bench/alive/*", 2)
-        bare: list[float] = []
-        got = {}
-
-        def on_bare(smp):
-            k = int.from_bytes(smp.payload.to_bytes()[:8], "little")
-            t = time.monotonic()
-            with lock:
-                if k in got:
-                    bare.append((t - got.pop(k)) * 1e3)
-
-        sub = me.declare_subscriber("bare/cmd", on_bare)
-        pub2 = me.declare_publisher("bare/img")
-        time.sleep(0.5)
-        payload = bytearray(images[0].size + 100)
-        nxt = time.monotonic()
-        for k in range(1, args.frames + 1):
-            payload[:8] = k.to_bytes(8, "little")
-            with lock:
-                got[k] = time.monotonic()
-            pub2.put(bytes(payload))
-            nxt += 1 / 30
-            time.sleep(max(0.0, nxt - time.monotonic()))
-        time.sleep(0.5)
-        sub.undeclare()
-        res["bare_zenoh_chain"] = stats(bare)
-        ins = res["in_service"]
-        in_service = (ins["tracker_step_ms_p50"] or 0.0) + (ins["controller_step_ms_p50"] or 0.0)
-        # compute = what the services themselves measured around their steps (the same code
-        # on the same machine, but under the services' real contention); the in-process
-        # figure is kept beside it
-        overhead = res["pipeline"]["p50_ms"] - in_service
-        res["compute_in_service_p50_ms"] = in_service
-        res["transport_overhead_p50_ms"] = overhead
-        res["overhead_vs_bare_p50"] = overhead / res["bare_zenoh_chain"]["p50_ms"]
-        res["overhead_vs_bare_p50_inprocess_compute"] = (
-            (res["pipeline"]["p50_ms"] - res["compute"]["p50_ms"])
-            / res["bare_zenoh_chain"]["p50_ms"])
+        res["compute_in_process"] = stats(comp)
         q.undeclare()
         me.close()
     finally:
@@ -216,21 +231,20 @@ def main() -> None:
         res["lockstep"] = {"converged": m["converged"], "sim_time_s": m["sim_time_s"],
                            "wall_time_s": m["wall_time_s"],
                            "wall_per_sim": m["wall_time_s"] / m["sim_time_s"]}
-    p, c, b = res["pipeline"], res["compute"], res["bare_zenoh_chain"]
+    p, o, b = res["pipeline"], res["transport_overhead"], res["bare_zenoh_chain"]
+    c, ci = res["compute_in_service"], res["compute_in_process"]
     print(f"pipeline image -> command: p50 {p['p50_ms']:.2f} ms, p99 {p['p99_ms']:.2f} ms "
           f"({p['answered']}/{args.frames} answered)")
-    print(f"compute (tracker + controller + encode): p50 {c['p50_ms']:.2f} ms, "
-          f"p99 {c['p99_ms']:.2f} ms")
-    ins = res["in_service"]
-    print(f"inside the services: tracker step p50 {ins['tracker_step_ms_p50']:.2f} ms, "
-          f"waiting for the worker p50 {ins['tracker_queue_ms_p50']:.2f} ms, controller step "
-          f"p50 {ins['controller_step_ms_p50']:.2f} ms")
-    print(f"bare Zenoh, same 3 hops and payloads: p50 {b['p50_ms']:.2f} ms, "
+    print(f"compute inside the services, per frame (tracker + controller step): p50 "
+          f"{c['p50_ms']:.2f} ms (tracker {c['tracker_p50_ms']:.2f}, controller "
+          f"{c['controller_p50_ms']:.2f}), p99 {c['p99_ms']:.2f} ms; the same steps in one "
+          f"process: p50 {ci['p50_ms']:.2f} ms")
+    print(f"transport overhead per frame (latency - that frame's compute): p50 "
+          f"{o['p50_ms']:.2f} ms, p99 {o['p99_ms']:.2f} ms")
+    print(f"bare Zenoh, same 3 hops and payloads, interleaved: p50 {b['p50_ms']:.2f} ms, "
           f"p99 {b['p99_ms']:.2f} ms")
-    print(f"transport overhead p50 (latency - in-service compute) "
-          f"{res['transport_overhead_p50_ms']:.2f} ms = {res['overhead_vs_bare_p50']:.2f} x bare "
-          f"(target <= 1.5); with the in-process compute instead: "
-          f"{res['overhead_vs_bare_p50_inprocess_compute']:.2f} x")
+    print(f"overhead / bare: p50 {res['overhead_vs_bare_p50']:.2f} x (target <= 1.5), "
+          f"p99 {res['overhead_vs_bare_p99']:.2f} x")
     if "lockstep" in res:
         ls = res["lockstep"]
         print(f"lockstep paper run: {ls['sim_time_s']:.1f} s simulated in {ls['wall_time_s']:.1f}"

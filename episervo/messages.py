@@ -49,18 +49,19 @@ class Message:
     VERSION: ClassVar[int]
     FIELDS: ClassVar[tuple[Field, ...]]
     DOC: ClassVar[str] = ""
+    _PLAN: ClassVar[tuple]
 
     def encode(self) -> bytes:
         d: dict[str, Any] = {"schema": self.SCHEMA, "v": self.VERSION}
-        for f in self.FIELDS:
+        for f, kind, dt, _ in self._PLAN:
             v = getattr(self, f.name)
             if v is None:
                 continue
-            if f.kind == "array":
-                v = np.ascontiguousarray(v, dtype=np.dtype(f.dtype).newbyteorder("<")).tobytes()
-            elif f.kind == "float":
+            if kind == "array":
+                v = np.ascontiguousarray(v, dtype=dt).tobytes()
+            elif kind == "float":
                 v = float(v)
-            elif f.kind == "int":
+            elif kind == "int":
                 v = int(v)
             d[f.name] = v
         return msgpack.packb(d, use_bin_type=True)
@@ -126,37 +127,37 @@ def decode(payload: bytes, cls: type[Message]):
                            f"v{cls.VERSION})", cls.SCHEMA)
     kw: dict[str, Any] = {}
     rows = None
-    for f in cls.FIELDS:
+    for f, kind, dt, width in cls._PLAN:
         x = d.get(f.name)
         if x is None:
             if f.optional:
                 kw[f.name] = None
                 continue
             raise MessageError(f"missing field {f.name!r}", cls.SCHEMA)
-        if f.kind == "array":
-            if not isinstance(x, bytes):
+        if kind == "array":
+            if type(x) is not bytes:
                 raise MessageError(f"{f.name}: expected bin, got {type(x).__name__}", cls.SCHEMA)
-            dt = np.dtype(f.dtype).newbyteorder("<")
-            width = dt.itemsize * max(f.cols, 1)
             if len(x) % width:
                 raise MessageError(f"{f.name}: {len(x)} bytes is not a whole number of "
                                    f"{width}-byte rows", cls.SCHEMA)
-            a = np.frombuffer(x, dtype=dt).astype(np.dtype(f.dtype))
-            a = a.reshape(-1, f.cols) if f.cols else a
+            # a read-only view on the payload's bytes when the wire order is native
+            a = np.frombuffer(x, dtype=dt)
+            if f.cols:
+                a = a.reshape(-1, f.cols)
             if rows is not None and a.shape[0] != rows:
                 raise MessageError(f"{f.name}: {a.shape[0]} rows, other arrays have {rows}",
                                    cls.SCHEMA)
             rows = a.shape[0]
-            if f.finite and a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+            if f.finite and dt.kind == "f" and not np.isfinite(a).all():
                 raise MessageError(f"{f.name}: NaN or inf", cls.SCHEMA)
-            kw[f.name] = a
+            kw[f.name] = a if dt.isnative else a.astype(dt.newbyteorder("="))
             continue
-        ok = isinstance(x, _PY_TYPES[f.kind]) and not (f.kind in ("int", "float")
-                                                        and isinstance(x, bool))
+        ok = isinstance(x, _PY_TYPES[kind]) and not (kind in ("int", "float")
+                                                      and isinstance(x, bool))
         if not ok:
-            raise MessageError(f"{f.name}: expected {f.kind}, got {type(x).__name__}",
+            raise MessageError(f"{f.name}: expected {kind}, got {type(x).__name__}",
                                cls.SCHEMA)
-        if f.kind == "float":
+        if kind == "float":
             x = float(x)
             if f.finite and not math.isfinite(x):
                 raise MessageError(f"{f.name}: not finite ({x})", cls.SCHEMA)
@@ -177,6 +178,12 @@ def _message(schema: str, version: int, doc: str, *fields: Field):
         names = [f.name for f in dataclasses.fields(c)]
         if names != [f.name for f in fields]:
             raise TypeError(f"{c.__name__}: dataclass fields {names} != wire fields")
+        # per field, worked out once: (field, kind, wire dtype (little-endian), row bytes)
+        plan = []
+        for f in fields:
+            dt = np.dtype(f.dtype).newbyteorder("<") if f.kind == "array" else None
+            plan.append((f, f.kind, dt, dt.itemsize * max(f.cols, 1) if dt else 0))
+        c._PLAN = tuple(plan)
         return c
 
     return wrap
@@ -185,6 +192,9 @@ def _message(schema: str, version: int, doc: str, *fields: Field):
 STAMP = Field("stamp", "float", "time of the data (sender's clock, or simulated time in "
               "lockstep)", "s")
 SEQ = Field("seq", "int", "sequence number of the frame this message belongs to")
+COMPUTE_MS = Field("compute_ms", "float", "time the sender's algorithm step took on this frame "
+                   "(wall clock; excludes decoding, queueing and publishing)", "ms",
+                   optional=True)
 
 
 @_message("episervo.Image", 1, "A camera frame.", STAMP, SEQ,
@@ -256,7 +266,8 @@ class CalibrationMsg(Message):
           Field("ids", "array", "track ids", dtype="int64"),
           Field("desired_px", "array", "desired-image pixels (u, v)", "px", cols=2),
           Field("current_px", "array", "current-image pixels (u, v)", "px", cols=2),
-          Field("quality", "array", "per pair, (0, 1]", dtype="float32"))
+          Field("quality", "array", "per pair, (0, 1]", dtype="float32"),
+          COMPUTE_MS)
 @dataclass(frozen=True)
 class MatchesMsg(Message):
     stamp: float
@@ -267,6 +278,7 @@ class MatchesMsg(Message):
     desired_px: np.ndarray
     current_px: np.ndarray
     quality: np.ndarray
+    compute_ms: float | None = None
 
 
 @_message("episervo.Twist", 1, "Velocity command in the robot frame.", STAMP, SEQ,
@@ -331,7 +343,8 @@ class EstopMsg(Message):
           Field("n_pairs", "int"),
           Field("vx", "float", unit="m/s"), Field("vy", "float", unit="m/s"),
           Field("omega", "float", unit="rad/s"),
-          Field("heading_estimate", "float", unit="rad", finite=False, optional=True))
+          Field("heading_estimate", "float", unit="rad", finite=False, optional=True),
+          COMPUTE_MS)
 @dataclass(frozen=True)
 class ControllerStateMsg(Message):
     stamp: float
@@ -345,6 +358,7 @@ class ControllerStateMsg(Message):
     vy: float
     omega: float
     heading_estimate: float | None = None
+    compute_ms: float | None = None
 
 
 @_message("episervo.Teach", 1, "Make the next camera image the tracker's desired image.",
@@ -358,6 +372,30 @@ ALL_MESSAGES: tuple[type[Message], ...] = (ImageMsg, CalibrationMsg, MatchesMsg,
                                            OdometryMsg, PoseMsg, EstopMsg, ControllerStateMsg,
                                            TeachMsg)
 BY_SCHEMA = {m.SCHEMA: m for m in ALL_MESSAGES}
+
+
+def _type_text(f: Field) -> str:
+    if f.kind == "array":
+        t = f"bin: {f.dtype}" + (f" x {f.cols}" if f.cols else "")
+    else:
+        t = f.kind + (f" ({' / '.join(f.choices)})" if f.choices else "")
+    if f.optional:
+        t += ", optional"
+    if f.kind in ("float", "array") and not f.finite:
+        t += ", may be NaN"
+    return t
+
+
+def markdown_reference() -> str:
+    """The payload reference of docs/protocol.md: one section and field table per message,
+    generated from the definitions above (``episervo schemas`` writes it into the doc)."""
+    parts = []
+    for cls in ALL_MESSAGES:
+        rows = [f"| `{f.name}` | {_type_text(f)} | {f.unit} | {f.doc} |" for f in cls.FIELDS]
+        parts.append(f"### `{cls.SCHEMA}` v{cls.VERSION}\n\n{cls.DOC}\n\n"
+                     "| field | type | unit | meaning |\n|---|---|---|---|\n"
+                     + "\n".join(rows) + "\n")
+    return "\n".join(parts)
 
 
 def decode_any(payload: bytes) -> Message:

@@ -51,12 +51,13 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                     dt = dt if 0 < dt < 1.0 else 1 / 30
                 order = np.argsort(m.ids, kind="stable")
                 if m.seq <= last["seq"] and cfg.dt_s is not None and "cmd" in last:
-                    cmd = last["cmd"]                        # same frame: same answer
+                    cmd, step = last["cmd"], None            # same frame: same answer
                 else:
                     t_step = time.perf_counter()
                     cmd = ctrl.step(m.desired_px[order], m.current_px[order], dt,
                                     ids=m.ids[order])
-                    step_ms.append((time.perf_counter() - t_step) * 1e3)
+                    step = (time.perf_counter() - t_step) * 1e3
+                    step_ms.append(step)
                     del step_ms[:-500]
                     last["cmd"] = cmd
                 last.update(stamp=m.stamp, wall=time.monotonic(), seq=max(m.seq, last["seq"]))
@@ -65,7 +66,7 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
             svc.put(pub_state, ControllerStateMsg(
                 m.stamp, m.seq, st.phase.value, st.reason, float(st.xi), float(st.s),
                 int(st.n_pairs), cmd.vx, cmd.vy, cmd.omega,
-                None if st.heading_estimate is None else float(st.heading_estimate)))
+                None if st.heading_estimate is None else float(st.heading_estimate), step))
             if st.phase.terminal:
                 svc.counters.inc("terminal_" + st.phase.value)
 

@@ -105,12 +105,13 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
                 continue
             t_work = time.perf_counter()
             r = tracker.step(frame)
-            work_ms.append((time.perf_counter() - t_work) * 1e3)
+            step = (time.perf_counter() - t_work) * 1e3
+            work_ms.append(step)
             wait_ms.append((t_work - m_received.get(m.seq, t_work)) * 1e3)
             del work_ms[:-500], wait_ms[:-500]
             last_out = MatchesMsg(m.stamp, m.seq, r.status.value, r.reason,
                                   r.ids.astype(np.int64), r.desired_px, r.current_px,
-                                  r.quality.astype(np.float32))
+                                  r.quality.astype(np.float32), compute_ms=step)
             svc.put(pub, last_out)
     return 0
 

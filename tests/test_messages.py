@@ -99,14 +99,19 @@ def test_random_bytes_never_escape_as_other_errors(data):
             pass
 
 
-def test_protocol_doc_names_every_schema_and_field():
+def test_protocol_doc_holds_the_generated_payload_reference():
     from pathlib import Path
 
+    from episervo.cli.main import DOC_BEGIN, DOC_END
+    from episervo.messages import markdown_reference
+
     doc = (Path(__file__).resolve().parents[1] / "docs" / "protocol.md").read_text()
+    section = doc[doc.index(DOC_BEGIN) + len(DOC_BEGIN):doc.index(DOC_END)]
+    assert section.strip() == markdown_reference().strip(), "run `episervo schemas`"
     for cls in ALL_MESSAGES:
-        assert f"`{cls.SCHEMA}` v{cls.VERSION}" in doc, cls.SCHEMA
+        assert f"`{cls.SCHEMA}` v{cls.VERSION}" in section, cls.SCHEMA
         for f in cls.FIELDS:
-            assert f"`{f.name}`" in doc, (cls.SCHEMA, f.name)
+            assert f"`{f.name}`" in section, (cls.SCHEMA, f.name)
     on_disk = json.loads((Path(__file__).resolve().parents[1] / "docs" / "schemas" /
                           "episervo.Twist.json").read_text())
     assert on_disk == TwistMsg.json_schema()
