@@ -108,8 +108,9 @@ class Counters:
 class Service:
     """A running service: session, liveliness token, status queryable, counters, stop event.
 
-    Use as a context manager; ``decoder(cls, key, handler)`` wraps a subscriber callback so a
-    malformed payload is logged (key and reason), counted and dropped, never raised.
+    Use as a context manager. ``subscribe`` (a callback) and ``latest`` (a newest-sample
+    receiver) decode every payload: a malformed one is logged (key and reason), counted and
+    dropped, never raised.
     """
 
     def __init__(self, name: str, opt: ZenohOptions, stop: threading.Event | None = None):
@@ -119,6 +120,9 @@ class Service:
         self.stop = stop or threading.Event()
         self.session: zenoh.Session | None = None
         self._decls: list = []
+        self._latest: list[Latest] = []
+        self._watcher: threading.Thread | None = None
+        self._closed = threading.Event()
         self.extra_status: Callable[[], dict] | None = None
 
     def __enter__(self) -> "Service":
@@ -131,6 +135,9 @@ class Service:
 
     def __exit__(self, *exc) -> None:
         self.stop.set()
+        self._closed.set()
+        if self._watcher is not None:
+            self._watcher.join(2.0)
         # one parseable line with the final counters (the launcher collects them)
         log.info("%s final counters %s", self.name, json.dumps(self.counters.snapshot()))
         for d in reversed(self._decls):
@@ -164,21 +171,33 @@ class Service:
             self.stop.wait(0.01)
         return False
 
+    def _decode(self, sample, cls: type[Message], counter: str):
+        """The sample's message, or None after logging and counting a malformed payload."""
+        try:
+            msg = cls.decode(sample.payload.to_bytes())
+        except MessageError as exc:
+            self.counters.inc(counter)
+            n = self.counters.values.get(counter, 0)
+            if n <= 5 or n % 1000 == 0:  # log the first few and then every 1000th
+                log.warning("%s: malformed message on %s (#%d): %s", self.name,
+                            sample.key_expr, n, exc)
+            return None
+        self.counters.inc("received_" + cls.SCHEMA.split(".")[-1])
+        return msg
+
+    @staticmethod
+    def _malformed_counter(key: str) -> str:
+        return "malformed_" + key.rsplit("/", 2)[-2] + "_" + key.rsplit("/", 1)[-1]
+
     def subscribe(self, key: str, cls: type[Message], handler: Callable[[Message], None]):
-        """Subscribe with decoding and malformed-message accounting."""
-        counter = "malformed_" + key.rsplit("/", 2)[-2] + "_" + key.rsplit("/", 1)[-1]
+        """Subscribe with decoding and malformed-message accounting; ``handler`` runs on
+        Zenoh's thread, so it must be short."""
+        counter = self._malformed_counter(key)
 
         def cb(sample) -> None:
-            try:
-                msg = cls.decode(sample.payload.to_bytes())
-            except MessageError as exc:
-                self.counters.inc(counter)
-                n = self.counters.values.get(counter, 0)
-                if n <= 5 or n % 1000 == 0:  # log the first few and then every 1000th
-                    log.warning("%s: malformed message on %s (#%d): %s", self.name,
-                                sample.key_expr, n, exc)
+            msg = self._decode(sample, cls, counter)
+            if msg is None:
                 return
-            self.counters.inc("received_" + cls.SCHEMA.split(".")[-1])
             try:
                 handler(msg)
             except Exception:  # a handler bug must not kill the subscriber thread
@@ -189,9 +208,61 @@ class Service:
         self._decls.append(sub)
         return sub
 
+    def latest(self, key: str, cls: type[Message]) -> "Latest":
+        """A receiver for a loop that may be slower than its input: ``recv()`` returns the
+        newest valid message that has arrived. Samples wait in a Zenoh FIFO channel (no Python
+        callback or thread hand-off per sample); every queued one is decoded, so malformed
+        payloads are all counted, and the valid ones it passes over are the caller's to count
+        (e.g. from gaps in ``seq``)."""
+        r = Latest(self, key, cls)
+        self._latest.append(r)
+        self._decls.append(r.sub)
+        if self._watcher is None:
+            self._watcher = threading.Thread(target=self._wake_on_stop, daemon=True,
+                                             name=f"{self.name}-stop-watch")
+            self._watcher.start()
+        return r
+
+    def _wake_on_stop(self) -> None:
+        # a blocked Latest.recv() only returns when a sample arrives: once stopped, send each
+        # receiver a session-local empty sample until the service has left its with-block
+        self.stop.wait()
+        while not self._closed.is_set():
+            for r in self._latest:
+                r.wake()
+            self._closed.wait(0.2)
+
     def put(self, pub, msg: Message, counter: str | None = None) -> None:
         pub.put(msg.encode())
         self.counters.inc(counter or "published_" + msg.SCHEMA.split(".")[-1])
+
+
+class Latest:
+    """Newest-message receiver of :meth:`Service.latest`."""
+
+    CAPACITY = 32   # samples queued inside Zenoh; when full, Zenoh's thread waits for us
+
+    def __init__(self, svc: Service, key: str, cls: type[Message]):
+        self.svc, self.key, self.cls = svc, key, cls
+        self.counter = svc._malformed_counter(key)
+        self.sub = svc.session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.CAPACITY))
+
+    def recv(self) -> Message | None:
+        """Block until a valid message has arrived and return the newest one queued
+        (malformed ones are counted and skipped); None once the service is stopping."""
+        newest = None
+        while newest is None and not self.svc.stop.is_set():
+            sample = self.sub.recv()
+            while sample is not None and not self.svc.stop.is_set():
+                newest = self.svc._decode(sample, self.cls, self.counter) or newest
+                sample = self.sub.try_recv()
+        return None if self.svc.stop.is_set() else newest
+
+    def wake(self) -> None:
+        try:
+            self.svc.session.put(self.key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        except Exception:  # the session is closing
+            pass
 
 
 def install_signal_handlers(stop: threading.Event) -> None:

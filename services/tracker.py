@@ -2,8 +2,9 @@
 
 The desired image comes from a file (``--desired``) or is taught: a message on
 ``.../tracker/teach`` makes the next camera image the desired one (``episervo teach``).
-Heavy work runs on a worker thread that always takes the newest frame (Zenoh callbacks
-must stay short); in lockstep every frame is the newest.
+Images arrive through a newest-message receiver (``Service.latest``): when tracking
+is slower than the camera, the older queued frames are passed over and counted from the gaps in
+``seq``; in lockstep every frame is the newest.
 """
 
 from __future__ import annotations
@@ -46,25 +47,9 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
             tracker = PanoramicTracker(cam, img, seed=cfg.seed)
             log.info("tracker: desired image %s, %d features", cfg.desired,
                      len(tracker.desired_kp))
-        slot: dict = {}
-        cond = threading.Condition()
         teach = threading.Event()
-
         work_ms: list[float] = []
-        wait_ms: list[float] = []
-        m_received: dict[int, float] = {}
-
-        def on_image(m: ImageMsg) -> None:
-            m_received[m.seq] = time.perf_counter()
-            if len(m_received) > 64:
-                m_received.pop(next(iter(m_received)))
-            with cond:
-                if "img" in slot:
-                    svc.counters.inc("frames_skipped")   # the worker was busy: keep newest
-                slot["img"] = m
-                cond.notify()
-
-        svc.subscribe(svc.keys.image, ImageMsg, on_image)
+        frames = svc.latest(svc.keys.image, ImageMsg)
         svc.subscribe(svc.keys.teach, TeachMsg, lambda m: teach.set())
         pub = svc.publisher(svc.keys.matches)
         pub_desired = svc.publisher(svc.keys.desired)
@@ -77,15 +62,14 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
             announce(tracker.desired)
         svc.extra_status = lambda: {
             "has_desired": tracker is not None,
-            "step_ms_p50": float(np.median(work_ms)) if work_ms else None,
-            "queue_ms_p50": float(np.median(wait_ms)) if wait_ms else None}
+            "step_ms_p50": float(np.median(work_ms)) if work_ms else None}
         last_out: MatchesMsg | None = None
-        while not svc.stop.is_set():
-            with cond:
-                cond.wait_for(lambda: "img" in slot or svc.stop.is_set(), 0.2)
-                m = slot.pop("img", None)
-            if m is None:
-                continue
+        last_seq = None
+        while (m := frames.recv()) is not None:
+            if last_seq is not None and m.seq > last_seq + 1:
+                # newer frames replaced these while the tracker was busy (or they were lost)
+                svc.counters.inc("frames_skipped", m.seq - last_seq - 1)
+            last_seq = m.seq
             frame = m.to_array()
             if teach.is_set():
                 teach.clear()
@@ -107,8 +91,7 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
             r = tracker.step(frame)
             step = (time.perf_counter() - t_work) * 1e3
             work_ms.append(step)
-            wait_ms.append((t_work - m_received.get(m.seq, t_work)) * 1e3)
-            del work_ms[:-500], wait_ms[:-500]
+            del work_ms[:-500]
             last_out = MatchesMsg(m.stamp, m.seq, r.status.value, r.reason,
                                   r.ids.astype(np.int64), r.desired_px, r.current_px,
                                   r.quality.astype(np.float32), compute_ms=step)
