@@ -198,6 +198,18 @@ def main() -> None:
                                        / res["bare_zenoh_chain"]["p50_ms"])
         res["overhead_vs_bare_p99"] = (res["transport_overhead"]["p99_ms"]
                                        / res["bare_zenoh_chain"]["p99_ms"])
+        # where the overhead goes: the services' own time outside their steps (decoding,
+        # validation, encoding, publishing; p50 per frame from their status) and the rest,
+        # the Zenoh hops themselves
+        from services.tools import status
+
+        st = status(ZenohOptions(connect=(ep,), robot="bench"))
+        io = {n: st.get(n, {}).get("io_ms_p50") for n in ("tracker", "controller")}
+        res["services_io_p50_ms"] = io
+        if None not in io.values():
+            hops = res["transport_overhead"]["p50_ms"] - sum(io.values())
+            res["hops_p50_ms"] = hops
+            res["hops_vs_bare_p50"] = hops / res["bare_zenoh_chain"]["p50_ms"]
         # 2. compute of the same steps in this process, for reference
         trk = PanoramicTracker(cam, desired)
         ctrl = EpipolarController(cam, ControllerConfig())
@@ -245,6 +257,11 @@ def main() -> None:
           f"p99 {b['p99_ms']:.2f} ms")
     print(f"overhead / bare: p50 {res['overhead_vs_bare_p50']:.2f} x (target <= 1.5), "
           f"p99 {res['overhead_vs_bare_p99']:.2f} x")
+    if "hops_p50_ms" in res:
+        io = res["services_io_p50_ms"]
+        print(f"  of which the services' decode/encode/publish: tracker {io['tracker']:.2f} ms, "
+              f"controller {io['controller']:.2f} ms; the Zenoh hops: {res['hops_p50_ms']:.2f}"
+              f" ms = {res['hops_vs_bare_p50']:.2f} x bare")
     if "lockstep" in res:
         ls = res["lockstep"]
         print(f"lockstep paper run: {ls['sim_time_s']:.1f} s simulated in {ls['wall_time_s']:.1f}"

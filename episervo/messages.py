@@ -107,13 +107,19 @@ def _unpack(payload: bytes) -> dict:
     return d
 
 
-def peek_schema(payload: bytes) -> tuple[str, int]:
-    """(schema, version) of a payload, without validating the fields."""
+def peek_header(payload: bytes) -> tuple[str, int, float | None]:
+    """(schema, version, stamp or None) of a payload, without validating the other fields."""
     d = _unpack(payload)
-    s, v = d.get("schema"), d.get("v")
+    s, v, t = d.get("schema"), d.get("v"), d.get("stamp")
     if not isinstance(s, str) or not isinstance(v, int):
         raise MessageError("missing 'schema' (str) or 'v' (int)")
-    return s, v
+    ok = isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)
+    return s, v, float(t) if ok else None
+
+
+def peek_schema(payload: bytes) -> tuple[str, int]:
+    """(schema, version) of a payload, without validating the fields."""
+    return peek_header(payload)[:2]
 
 
 def decode(payload: bytes, cls: type[Message]):

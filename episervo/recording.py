@@ -12,6 +12,7 @@ most the chunk it was filling.
 from __future__ import annotations
 
 import json
+import math
 import os
 import threading
 from dataclasses import dataclass, field
@@ -22,7 +23,7 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
 
 from .errors import EpiservoError
-from .messages import BY_SCHEMA, MessageError, peek_schema
+from .messages import BY_SCHEMA, MessageError, peek_header
 
 CHUNK_BYTES = 256 * 1024
 
@@ -63,8 +64,8 @@ class McapRecorder:
 
     def write(self, key: str, payload: bytes, receive_ns: int) -> None:
         try:
-            name, _ = peek_schema(payload)
-            stamp = _stamp_ns(payload)
+            name, _, t = peek_header(payload)
+            stamp = int(t * 1e9) if t is not None and t >= 0 else None
         except MessageError:
             name, stamp = "", receive_ns          # recorded as it came, without a schema
         with self._lock:
@@ -92,12 +93,53 @@ class McapRecorder:
                 self._f.close()
 
 
-def _stamp_ns(payload: bytes) -> int | None:
-    import msgpack
+def split_name(base: str | Path, i: int) -> Path:
+    """Part ``i`` of a split recording: ``session.mcap`` -> ``session_000.mcap``, ..."""
+    base = Path(base)
+    return base.with_name(f"{base.stem}_{i:03d}{base.suffix or '.mcap'}")
 
-    d = msgpack.unpackb(payload, raw=False)
-    s = d.get("stamp") if isinstance(d, dict) else None
-    return int(s * 1e9) if isinstance(s, (int, float)) and s >= 0 else None
+
+class SplitRecorder:
+    """A recorder that starts a new file every ``split_s`` seconds of receive time (the first
+    message of a part opens its window); each part is a complete MCAP file on its own.
+    ``paths``: the parts so far; ``counts``: messages per key over all parts."""
+
+    def __init__(self, base: str | Path, split_s: float, compression: str = "zstd",
+                 chunk_bytes: int = CHUNK_BYTES):
+        if not (math.isfinite(split_s) and split_s > 0):
+            raise ValueError(f"split duration must be > 0 s, got {split_s!r}")
+        self.base, self.split_ns = Path(base), int(split_s * 1e9)
+        self._args = (compression, chunk_bytes)
+        self.paths: list[Path] = []
+        self._done: dict[str, int] = {}
+        self._rec = self._next()
+        self._t0: int | None = None
+        self.closed = False
+
+    def _next(self) -> McapRecorder:
+        self.paths.append(split_name(self.base, len(self.paths)))
+        return McapRecorder(self.paths[-1], *self._args)
+
+    def write(self, key: str, payload: bytes, receive_ns: int) -> None:
+        if self._t0 is None:
+            self._t0 = receive_ns
+        elif receive_ns - self._t0 >= self.split_ns:
+            for k, n in self._rec.counts.items():
+                self._done[k] = self._done.get(k, 0) + n
+            self._rec.close()
+            self._rec, self._t0 = self._next(), receive_ns
+        self._rec.write(key, payload, receive_ns)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        out = dict(self._done)
+        for k, n in self._rec.counts.items():
+            out[k] = out.get(k, 0) + n
+        return out
+
+    def close(self) -> None:
+        self._rec.close()
+        self.closed = True
 
 
 @dataclass

@@ -123,6 +123,7 @@ class Service:
         self._latest: list[Latest] = []
         self._watcher: threading.Thread | None = None
         self._closed = threading.Event()
+        self._rx = threading.local()
         self.extra_status: Callable[[], dict] | None = None
 
     def __enter__(self) -> "Service":
@@ -176,14 +177,18 @@ class Service:
         try:
             msg = cls.decode(sample.payload.to_bytes())
         except MessageError as exc:
-            self.counters.inc(counter)
-            n = self.counters.values.get(counter, 0)
-            if n <= 5 or n % 1000 == 0:  # log the first few and then every 1000th
-                log.warning("%s: malformed message on %s (#%d): %s", self.name,
-                            sample.key_expr, n, exc)
+            self.warn_counted(counter, "malformed message on %s: %s", sample.key_expr, exc)
             return None
         self.counters.inc("received_" + cls.SCHEMA.split(".")[-1])
         return msg
+
+    def warn_counted(self, counter: str, fmt: str, *args) -> None:
+        """Count an event and log it: the first five, then every 1000th (a flood of bad input
+        must not flood the log)."""
+        self.counters.inc(counter)
+        n = self.counters.values.get(counter, 0)
+        if n <= 5 or n % 1000 == 0:
+            log.warning("%s: " + fmt + " (%s #%d)", self.name, *args, counter, n)
 
     @staticmethod
     def _malformed_counter(key: str) -> str:
@@ -195,6 +200,7 @@ class Service:
         counter = self._malformed_counter(key)
 
         def cb(sample) -> None:
+            self._rx.t = time.perf_counter()
             msg = self._decode(sample, cls, counter)
             if msg is None:
                 return
@@ -207,6 +213,11 @@ class Service:
         sub = self.session.declare_subscriber(key, cb)
         self._decls.append(sub)
         return sub
+
+    def received_at(self) -> float:
+        """perf_counter() when the message this thread is handling arrived (before decoding):
+        in a ``subscribe`` handler, or after ``Latest.recv()`` returned."""
+        return getattr(self._rx, "t", time.perf_counter())
 
     def latest(self, key: str, cls: type[Message]) -> "Latest":
         """A receiver for a loop that may be slower than its input: ``recv()`` returns the
@@ -254,7 +265,10 @@ class Latest:
         while newest is None and not self.svc.stop.is_set():
             sample = self.sub.recv()
             while sample is not None and not self.svc.stop.is_set():
-                newest = self.svc._decode(sample, self.cls, self.counter) or newest
+                t = time.perf_counter()
+                msg = self.svc._decode(sample, self.cls, self.counter)
+                if msg is not None:
+                    newest, self.svc._rx.t = msg, t
                 sample = self.sub.try_recv()
         return None if self.svc.stop.is_set() else newest
 

@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 from episervo.control import Twist, TwistLimits
 from episervo.drivers import BaseSafety, SafetyConfig
+from episervo.drivers.sdk import subscribe_safety
 from episervo.frames import integrate_body_twist
-from episervo.messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
+from episervo.messages import OdometryMsg, PoseMsg, TwistMsg
 
 from episervo.transport import Service, ZenohOptions, base_parser, log, run_entry
 
@@ -56,26 +57,11 @@ def main(cfg: BaseConfig, opt: ZenohOptions, stop: threading.Event | None = None
         def now() -> float:
             return state["t"] if cfg.clock == "lockstep" else time.monotonic() - t_wall0
 
-        def on_cmd(m: TwistMsg) -> None:
-            with got:
-                ok, why = safety.command(Twist(m.vx, m.vy, m.omega), now())
-                if not ok:
-                    svc.counters.inc("commands_rejected")
-                    log.warning("base: rejected command seq %d: %s", m.seq, why)
-                cmds[m.seq] = m if ok else TwistMsg(m.stamp, m.seq, 0.0, 0.0, 0.0)
-                got.notify_all()
+        def on_command(m: TwistMsg, ok: bool) -> None:    # runs under ``got``
+            cmds[m.seq] = m if ok else TwistMsg(m.stamp, m.seq, 0.0, 0.0, 0.0)
+            got.notify_all()
 
-        def on_estop(m: EstopMsg) -> None:
-            with lock:
-                if m.engage:
-                    safety.engage_estop(m.reason or "")
-                    log.warning("base: E-STOP engaged: %s", m.reason or "")
-                else:
-                    safety.release_estop()
-                    log.warning("base: e-stop released")
-
-        svc.subscribe(svc.keys.cmd_vel, TwistMsg, on_cmd)
-        svc.subscribe(svc.keys.estop, EstopMsg, on_estop)
+        subscribe_safety(svc, safety, got, now, on_command)
         svc.extra_status = lambda: {"seq": state["seq"], "t": state["t"],
                                     "pose": list(state["pose"]), "estop": safety.estopped,
                                     "safety": dict(safety.counters)}

@@ -3,7 +3,10 @@
 Never imports ``sim``. Pairs are sorted by track id before each step, so the result does not
 depend on the tracker's internal order. With ``--dt`` the controller uses that fixed period
 (lockstep); otherwise the difference of the frames' stamps. When no pairs arrive for
-``stale_s`` it publishes zero commands (10 Hz) until they come back.
+``stale_s`` it publishes zero commands (10 Hz) until they come back. While the base's odometry
+reports its e-stop latched, the controller pauses: it answers each frame with a zero command
+and a state whose reason says so, without stepping, so that the stopped robot is not taken
+for a stalled run; it resumes where it was once the e-stop is released.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from episervo.control import ControllerConfig, EpipolarController, Phase
-from episervo.messages import ControllerStateMsg, MatchesMsg, TwistMsg
+from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
 
 from episervo.transport import (Service, ZenohOptions, base_parser, fetch_calibration, log,
                                 run_entry)
@@ -40,8 +43,20 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
         pub_cmd, pub_state = svc.publisher(svc.keys.cmd_vel), svc.publisher(svc.keys.state)
         lock = threading.Lock()
         last = {"stamp": None, "wall": time.monotonic(), "seq": -1}
+        base = {"estop": False}
+        step_ms: list[float] = []
+        io_ms: list[float] = []      # per frame, time outside the step: decode, encode, publish
+
+        def on_odom(m: OdometryMsg) -> None:
+            if m.estop != base["estop"]:
+                log.warning("controller: base e-stop %s", "engaged: pausing" if m.estop
+                            else "released: resuming")
+            base["estop"] = m.estop
 
         def on_matches(m: MatchesMsg) -> None:
+            if base["estop"]:
+                pause(m)
+                return
             with lock:
                 if m.seq <= last["seq"] and cfg.dt_s is not None:
                     svc.counters.inc("duplicate_frames")   # a lockstep retry: answer again
@@ -63,6 +78,9 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                 last.update(stamp=m.stamp, wall=time.monotonic(), seq=max(m.seq, last["seq"]))
                 st = ctrl.state
             svc.put(pub_cmd, TwistMsg(m.stamp, m.seq, cmd.vx, cmd.vy, cmd.omega))
+            if step is not None:
+                io_ms.append((time.perf_counter() - svc.received_at()) * 1e3 - step)
+                del io_ms[:-500]
             svc.put(pub_state, ControllerStateMsg(
                 m.stamp, m.seq, st.phase.value, st.reason, float(st.xi), float(st.s),
                 int(st.n_pairs), cmd.vx, cmd.vy, cmd.omega,
@@ -70,11 +88,23 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
             if st.phase.terminal:
                 svc.counters.inc("terminal_" + st.phase.value)
 
+        def pause(m: MatchesMsg) -> None:
+            with lock:
+                last.update(stamp=m.stamp, wall=time.monotonic(), seq=max(m.seq, last["seq"]))
+                st = ctrl.state
+            svc.counters.inc("paused_frames")
+            svc.put(pub_cmd, TwistMsg(m.stamp, m.seq, 0.0, 0.0, 0.0))
+            svc.put(pub_state, ControllerStateMsg(
+                m.stamp, m.seq, st.phase.value, "paused: base e-stop engaged", float(st.xi),
+                float(st.s), int(st.n_pairs), 0.0, 0.0, 0.0,
+                None if st.heading_estimate is None else float(st.heading_estimate)))
+
+        svc.subscribe(svc.keys.odom, OdometryMsg, on_odom)
         svc.subscribe(svc.keys.matches, MatchesMsg, on_matches)
-        step_ms: list[float] = []
         svc.extra_status = lambda: {"phase": ctrl.state.phase.value,
                                     "reason": ctrl.state.reason,
-                                    "step_ms_p50": float(np.median(step_ms)) if step_ms else None}
+                                    "step_ms_p50": float(np.median(step_ms)) if step_ms else None,
+                                    "io_ms_p50": float(np.median(io_ms)) if io_ms else None}
         log.info("controller: %s law, waiting for pairs on %s", cfg.controller, svc.keys.matches)
         while not svc.stop.wait(0.1):
             if cfg.dt_s is None and time.monotonic() - last["wall"] > cfg.stale_s:

@@ -10,11 +10,10 @@ import queue
 import threading
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import zenoh
 
-from episervo.recording import McapRecorder
+from episervo.recording import McapRecorder, SplitRecorder
 from episervo.transport import Keys, ZenohOptions, base_parser, log, run_entry, zenoh_config
 
 
@@ -26,32 +25,20 @@ class RecorderConfig:
     compression: str = "zstd"
 
 
-def _split_name(base: Path, i: int) -> Path:
-    return base.with_name(f"{base.stem}_{i:03d}{base.suffix or '.mcap'}")
-
-
 def main(cfg: RecorderConfig, opt: ZenohOptions, stop: threading.Event | None = None) -> int:
     stop = stop or threading.Event()
     keys = cfg.keys or (f"{Keys(opt.robot).root}/**",)
     q: queue.SimpleQueue = queue.SimpleQueue()
-    base = Path(cfg.output)
-    part = 0
-    rec = McapRecorder(_split_name(base, 0) if cfg.split_duration_s else base, cfg.compression)
-    started = time.monotonic()
+    rec = (SplitRecorder(cfg.output, cfg.split_duration_s, cfg.compression)
+           if cfg.split_duration_s else McapRecorder(cfg.output, cfg.compression))
     stats = {"received": 0, "bytes": 0}
     t_start = time.monotonic()
 
     def writer() -> None:
-        nonlocal rec, part, started
         while True:
             item = q.get()
             if item is None:
                 break
-            if cfg.split_duration_s and time.monotonic() - started > cfg.split_duration_s:
-                rec.close()
-                part += 1
-                rec = McapRecorder(_split_name(base, part), cfg.compression)
-                started = time.monotonic()
             rec.write(*item)
         rec.close()
 
@@ -92,12 +79,22 @@ def build(args: argparse.Namespace) -> RecorderConfig:
                           split_duration_s=args.split_duration, compression=args.compression)
 
 
+def _positive_seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not (v > 0 and v != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+    return v
+
+
 def parser() -> argparse.ArgumentParser:
     p = base_parser("episervo-record", "Record episervo messages to MCAP.")
     p.add_argument("-o", "--output", default="session.mcap")
     p.add_argument("--keys", nargs="*", default=None, metavar="KEYEXPR",
                    help="key expressions (default: everything under the robot namespace)")
-    p.add_argument("--split-duration", type=float, default=None, metavar="S",
+    p.add_argument("--split-duration", type=_positive_seconds, default=None, metavar="S",
                    help="start a new file every S seconds (FILE_000.mcap, FILE_001.mcap, ...)")
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     return p

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import threading
 import time
+from typing import Callable
 
 import zenoh
 
-from episervo.messages import EstopMsg, TeachMsg
+from episervo.errors import MessageError
+from episervo.messages import EstopMsg, ImageMsg, Message, OdometryMsg, TeachMsg
 
 from episervo.transport import Keys, ZenohOptions, zenoh_config
 
@@ -37,22 +40,58 @@ def status(opt: ZenohOptions, timeout: float = 2.0) -> dict[str, dict]:
     return out
 
 
-def publish_once(opt: ZenohOptions, key_attr: str, payload: bytes, wait_s: float = 1.0) -> None:
+def publish_confirmed(opt: ZenohOptions, key_attr: str, payload: bytes, watch_attr: str,
+                      cls: type[Message], accept: Callable[[Message], bool], timeout: float,
+                      resend_s: float | None = None) -> tuple[Message | None, float]:
+    """Publish ``payload`` on ``key_attr`` and wait until a message on ``watch_attr`` passes
+    ``accept``: (that message or None on timeout, seconds from the first publication).
+
+    The watcher is declared before publishing, so the answer cannot be missed. The payload
+    is sent once a subscriber is known (bounded by ``timeout``), and again every ``resend_s``
+    while unconfirmed (for idempotent commands such as the e-stop)."""
     keys = Keys(opt.robot)
+    got: list[Message] = []
+    done = threading.Event()
+
+    def on_answer(sample) -> None:
+        try:
+            m = cls.decode(sample.payload.to_bytes())
+        except MessageError:
+            return
+        if not done.is_set() and accept(m):
+            got.append(m)
+            done.set()
+
     with zenoh.open(zenoh_config(opt)) as s:
+        sub = s.declare_subscriber(getattr(keys, watch_attr), on_answer)
         pub = s.declare_publisher(getattr(keys, key_attr))
-        # give the session a moment to learn the subscribers (bounded), then publish
-        deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline and not pub.matching_status.matching:
-            time.sleep(0.01)
-        pub.put(payload)
+        end = time.monotonic() + timeout
+        t_first = None
+        while not done.is_set() and time.monotonic() < end:
+            if not pub.matching_status.matching:
+                done.wait(0.01)
+                continue
+            if t_first is None or resend_s is not None:
+                pub.put(payload)
+                t_first = t_first or time.monotonic()
+            done.wait(resend_s or max(0.0, end - time.monotonic()))
+        t_done = time.monotonic()
         pub.undeclare()
+        sub.undeclare()
+    return (got[0] if got else None), (t_done - t_first if t_first else 0.0)
 
 
-def teach(opt: ZenohOptions) -> None:
-    publish_once(opt, "teach", TeachMsg(time.time()).encode())
+def teach(opt: ZenohOptions, timeout: float = 10.0) -> tuple[ImageMsg | None, float]:
+    """Ask the tracker to take the next camera image as the desired one; returns the desired
+    image it then announces on tracker/desired (None if none came within ``timeout``)."""
+    return publish_confirmed(opt, "teach", TeachMsg(time.time()).encode(), "desired", ImageMsg,
+                             lambda m: True, timeout)
 
 
-def estop(opt: ZenohOptions, engage: bool, reason: str = "") -> None:
-    publish_once(opt, "estop", EstopMsg(time.time(), engage, reason or None).encode())
-
+def estop(opt: ZenohOptions, engage: bool, reason: str = "",
+          timeout: float = 2.0) -> tuple[OdometryMsg | None, float]:
+    """Engage or release the base's latched e-stop, resent every 0.1 s until the base's
+    odometry shows it (returned; None if no base confirmed within ``timeout``)."""
+    return publish_confirmed(opt, "estop", EstopMsg(time.time(), engage, reason or None).encode(),
+                             "odom", OdometryMsg, lambda m: m.estop == engage, timeout,
+                             resend_s=0.1)

@@ -49,6 +49,7 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
                      len(tracker.desired_kp))
         teach = threading.Event()
         work_ms: list[float] = []
+        io_ms: list[float] = []      # per frame, time outside the step: decode, encode, publish
         frames = svc.latest(svc.keys.image, ImageMsg)
         svc.subscribe(svc.keys.teach, TeachMsg, lambda m: teach.set())
         pub = svc.publisher(svc.keys.matches)
@@ -62,7 +63,8 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
             announce(tracker.desired)
         svc.extra_status = lambda: {
             "has_desired": tracker is not None,
-            "step_ms_p50": float(np.median(work_ms)) if work_ms else None}
+            "step_ms_p50": float(np.median(work_ms)) if work_ms else None,
+            "io_ms_p50": float(np.median(io_ms)) if io_ms else None}
         last_out: MatchesMsg | None = None
         last_seq = None
         while (m := frames.recv()) is not None:
@@ -96,6 +98,8 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
                                   r.ids.astype(np.int64), r.desired_px, r.current_px,
                                   r.quality.astype(np.float32), compute_ms=step)
             svc.put(pub, last_out)
+            io_ms.append((time.perf_counter() - svc.received_at()) * 1e3 - step)
+            del io_ms[:-500]
     return 0
 
 

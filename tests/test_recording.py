@@ -205,3 +205,36 @@ def test_foxglove_export_is_json_with_schemas(tmp_path):
     assert img["width"] == 64 and img["encoding"] == "mono8"
     assert len(base64.b64decode(img["data"])) == 64 * 64
     assert seen["episervo.Twist"]["vx"] == 0.1
+
+
+def test_split_recording_starts_a_new_complete_file_each_period(tmp_path):
+    from episervo.recording import SplitRecorder, recording_info
+
+    rec = SplitRecorder(tmp_path / "s.mcap", split_s=1.0, chunk_bytes=4096)
+    t0 = 1_000_000_000_000
+    n = 350                                         # 3.5 s of messages, one every 10 ms
+    for i in range(n):
+        rec.write("episervo/s/base/cmd_vel", TwistMsg(i * 0.01, i, 0.0, 0.0, 0.0).encode(),
+                  t0 + i * 10_000_000)
+    rec.close()
+    assert [p.name for p in rec.paths] == [f"s_{i:03d}.mcap" for i in range(4)]
+    assert rec.counts == {"episervo/s/base/cmd_vel": n}
+    seqs = []
+    for p in rec.paths:
+        res = read_recording(p)
+        assert res.complete, p                      # every part closed properly
+        times = [m[2] for m in res.messages]
+        assert times[-1] - times[0] < 1_000_000_000  # each part spans less than the period
+        seqs += [TwistMsg.decode(m[4]).seq for m in res.messages]
+        assert recording_info(p)["messages"] == len(res.messages)
+    assert seqs == list(range(n))                   # nothing lost or repeated across parts
+    assert [len(read_recording(p).messages) for p in rec.paths] == [100, 100, 100, 50]
+
+
+def test_recorder_rejects_a_bad_split_duration(capsys):
+    from services.recorder import parser
+
+    for bad in ("0", "-1", "nan", "soon"):
+        with pytest.raises(SystemExit):
+            parser().parse_args(["--split-duration", bad])
+        assert "split-duration" in capsys.readouterr().err

@@ -31,6 +31,20 @@ def launch_file(tmp_path: Path, name: str = "sim.toml", **replace) -> Path:
     return p
 
 
+def realtime_launch_file(tmp_path: Path, name: str, **replace) -> Path:
+    path = tmp_path / name
+    text = (ROOT / "deploy" / "sim-realtime.toml").read_text().replace("7447", str(free_port()))
+    for a, b in replace.items():
+        assert a in text, a
+        text = text.replace(a, b)
+    path.write_text(text)
+    return path
+
+
+def connect_of(path: Path) -> str:
+    return path.read_text().split('connect = "')[1].split('"')[0]
+
+
 @pytest.fixture(scope="module")
 def in_process_rendered():
     from sim.runner import run_scenario
@@ -110,9 +124,7 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
     from episervo.transport import Keys, ZenohOptions
     from services.tools import status
 
-    path = launch_file(tmp_path, "rt.toml")
-    path.write_text((ROOT / "deploy" / "sim-realtime.toml").read_text().replace(
-        "7447", path.read_text().split("127.0.0.1:")[1].split('"')[0]))
+    path = realtime_launch_file(tmp_path, "rt.toml")
     odom = []
     lock = threading.Lock()
     with Background(path, tmp_path / "rt") as bg, session_for(path) as s:
@@ -125,7 +137,7 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
         try:
             moving = lambda: bool(odom) and math.hypot(odom[-1][1].vx, odom[-1][1].vy) > 0.3
             assert wait_for(moving, 120), "the robot never started translating"
-            connect = path.read_text().split('connect = "')[1].split('"')[0]
+            connect = connect_of(path)
             found: dict = {}
 
             def look() -> bool:
@@ -353,3 +365,126 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
     # at most the chunk it was filling: <= 256 KiB of messages plus the one that overflowed,
     # plus what was still in flight to it when the kill came (a frame's worth)
     assert lost_bytes <= CHUNK_BYTES + 2 * biggest, (len(lost), lost_bytes)
+
+
+@pytest.mark.slow
+def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
+    import threading
+    import time
+
+    from episervo.control import ControllerConfig
+    from episervo.messages import ControllerStateMsg, OdometryMsg, TwistMsg
+    from episervo.transport import Keys, ZenohOptions
+    from services.tools import estop
+
+    path = realtime_launch_file(tmp_path, "estop.toml")
+    opt = ZenohOptions(connect=(connect_of(path),))
+    keys = Keys("sim")
+    odom, states = [], []
+    lock = threading.Lock()
+    with Background(path, tmp_path / "estop", record=str(tmp_path / "estop.mcap")) as bg, \
+            session_for(path) as s:
+        def on_odom(sample):
+            m = OdometryMsg.decode(sample.payload.to_bytes())
+            with lock:
+                odom.append(m)
+
+        def on_state(sample):
+            m = ControllerStateMsg.decode(sample.payload.to_bytes())
+            with lock:
+                states.append(m)
+
+        subs = [s.declare_subscriber(keys.odom, on_odom),
+                s.declare_subscriber(keys.state, on_state)]
+        rogue = s.declare_publisher(keys.cmd_vel)
+        try:
+            assert wait_for(lambda: bool(states) and states[-1].phase == "TRANSLATE"
+                            and bool(odom) and math.hypot(odom[-1].vx, odom[-1].vy) > 0.1,
+                            120), "the robot never started translating"
+            ack, dt = estop(opt, True, "test")
+            assert ack is not None and ack.estop, "no base confirmed the e-stop"
+            with lock:
+                n_odom, n_state = len(odom), len(states)
+            # hold it longer than the controller's stall window, and command motion meanwhile
+            # (as a driver unaware of the e-stop would): the base must not move
+            hold = int(1.5 * ControllerConfig().translate_stall_s * 30)
+            for k in range(hold):
+                assert wait_for(lambda: len(odom) > n_odom + k, 5)
+                rogue.put(TwistMsg(time.time(), -1, 0.2, 0.0, 0.1).encode())
+            with lock:
+                held = odom[n_odom + 1:n_odom + hold]
+                paused = states[n_state + 1:]
+            assert all(m.estop and m.vx == m.vy == m.omega == 0.0 for m in held)
+            assert paused and all(m.reason.startswith("paused") and m.vx == m.vy == m.omega == 0
+                                  and m.phase == "TRANSLATE" for m in paused), paused[-1:]
+            ack, _ = estop(opt, False)
+            assert ack is not None and not ack.estop, "no base confirmed the release"
+        finally:
+            rogue.undeclare()
+            for sub in subs:
+                sub.undeclare()
+        assert bg.join(240), "the run did not finish"
+    m = json.loads((tmp_path / "estop" / "metrics.json").read_text())
+    assert m["converged"], m["reason"]
+    safety = m["services"]["base"]["safety"]
+    assert safety["ignored_estop"] >= hold, safety
+    print(f"e-stop confirmed after {dt:.3f} s, held {len(held)} odometry periods "
+          f"({len(paused)} paused controller frames, {safety['ignored_estop']} commands "
+          f"ignored); after the release the run converged at {m['final_pose']}")
+
+
+@pytest.mark.slow
+def test_teach_over_zenoh_sets_the_desired_image_from_the_camera(tmp_path):
+    import time
+
+    import cv2
+
+    from episervo.cli.main import main as cli
+    from episervo.transport import ZenohOptions
+    from services.tools import status
+
+    path = realtime_launch_file(tmp_path, "teach.toml", **{
+        'desired = "{run}/desired.png"\n': "",
+        'args = ["--desired", "{run}/desired.png"]': "args = []"})
+    connect = connect_of(path)
+    with Background(path, tmp_path / "teach") as bg:
+        waiting: dict = {}
+
+        def frames_without_desired() -> bool:
+            waiting.update(status(ZenohOptions(connect=(connect,))).get("tracker", {}))
+            return waiting.get("counters", {}).get("frames_without_desired", 0) > 0
+
+        assert wait_for(frames_without_desired, 60), "the tracker never saw a camera frame"
+        assert waiting["has_desired"] is False
+        saved = tmp_path / "taught.png"
+        t0 = time.monotonic()
+        assert cli(["teach", "--connect", connect, "--save", str(saved)]) == 0
+        img = cv2.imread(str(saved), cv2.IMREAD_GRAYSCALE)
+        assert img is not None and img.shape == (640, 640) and img.std() > 10
+        # taught where the robot stands: the controller finds it is there and stops
+        assert bg.join(120), "the controller did not finish after teaching"
+        wall = time.monotonic() - t0
+    m = json.loads((tmp_path / "teach" / "metrics.json").read_text())
+    assert m["final_phase"] == "DONE", m["reason"]
+    moved = math.hypot(m["final_pose"][0] - m["start_pose"][0],
+                       m["final_pose"][1] - m["start_pose"][1])
+    turned = abs(math.remainder(m["final_pose"][2] - m["start_pose"][2], math.tau))
+    assert moved < 0.01 and turned < math.radians(0.5), (moved, turned)
+    print(f"taught, then DONE {wall:.1f} s later, {moved * 1000:.1f} mm and "
+          f"{math.degrees(turned):.3f} deg from where it was taught")
+
+
+def test_estop_and_teach_report_failure_when_nobody_answers(tmp_path, capsys):
+    from episervo.cli.main import main as cli
+
+    port = free_port()        # nothing listens here: the tools must say so, not hang
+    connect = f"tcp/127.0.0.1:{port}"
+    import zenoh
+
+    from episervo.transport import ZenohOptions, zenoh_config
+
+    with zenoh.open(zenoh_config(ZenohOptions(connect=(), listen=(connect,), mode="router"))):
+        assert cli(["estop", "engage", "--connect", connect, "--timeout", "0.5"]) == 1
+        assert "no base" in capsys.readouterr().err
+        assert cli(["teach", "--connect", connect, "--timeout", "0.5"]) == 1
+        assert "no tracker" in capsys.readouterr().err

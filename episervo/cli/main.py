@@ -209,8 +209,21 @@ def cmd_teach(args) -> int:
     from episervo.transport import zenoh_options
     from services.tools import teach
 
-    teach(zenoh_options(args))
-    print("asked the tracker to take the next camera image as the desired image")
+    opt = zenoh_options(args)
+    img, dt = teach(opt, args.timeout)
+    if img is None:
+        print(f"error: no tracker on episervo/{opt.robot}/tracker/teach announced a new desired "
+              f"image within {args.timeout:g} s (is the tracker running? is the camera "
+              f"publishing?)", file=sys.stderr)
+        return 1
+    print(f"the tracker took a {img.width} x {img.height} image as the desired one "
+          f"({dt:.2f} s)")
+    if args.save:
+        import cv2
+
+        if not cv2.imwrite(args.save, img.to_array()):
+            raise EpiservoError(f"could not write image {args.save} (unknown extension?)")
+        print(f"saved it to {args.save}")
     return 0
 
 
@@ -218,8 +231,16 @@ def cmd_estop(args) -> int:
     from episervo.transport import zenoh_options
     from services.tools import estop
 
-    estop(zenoh_options(args), args.action == "engage", args.reason)
-    print(f"e-stop {args.action} sent")
+    opt = zenoh_options(args)
+    engage = args.action == "engage"
+    odom, dt = estop(opt, engage, args.reason, args.timeout)
+    if odom is None:
+        print(f"error: no base on episervo/{opt.robot}/base/odom confirmed the e-stop "
+              f"{args.action} within {args.timeout:g} s (is the base running?)",
+              file=sys.stderr)
+        return 1
+    print(f"e-stop {'engaged' if engage else 'released'}: the base reports estop="
+          f"{str(odom.estop).lower()} ({dt:.2f} s)")
     return 0
 
 
@@ -415,11 +436,16 @@ def build_parser() -> argparse.ArgumentParser:
     stt.set_defaults(func=cmd_status)
     te = sub.add_parser("teach", help="make the next camera image the desired image")
     add_zenoh_args(te)
+    te.add_argument("--save", metavar="FILE", help="also write the taught image to FILE (.png)")
+    te.add_argument("--timeout", type=float, default=10.0,
+                    help="seconds to wait for the tracker's new desired image")
     te.set_defaults(func=cmd_teach)
     es = sub.add_parser("estop", help="engage or release the base's latched e-stop")
     add_zenoh_args(es)
     es.add_argument("action", choices=("engage", "release"))
     es.add_argument("--reason", default="")
+    es.add_argument("--timeout", type=float, default=2.0,
+                    help="seconds to wait for the base's odometry to confirm")
     es.set_defaults(func=cmd_estop)
 
     sub.add_parser("record", help="record messages to MCAP (Ctrl-C to stop); "

@@ -13,6 +13,7 @@ from __future__ import annotations
 import abc
 import threading
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -83,6 +84,34 @@ def run_camera(driver: CameraDriver, opt: ZenohOptions, rate_hz: float = 30.0,
     return 0
 
 
+def subscribe_safety(svc: Service, guard: BaseSafety, lock, now: Callable[[], float],
+                     on_command: Callable[[TwistMsg, bool], None] | None = None) -> None:
+    """Feed ``cmd_vel`` and ``estop`` of ``svc``'s robot into ``guard`` (under ``lock``, a Lock
+    or Condition shared with whatever reads ``guard``); ``now()`` is the guard's clock, s.
+    Rejected commands are counted and logged (rate-limited); ``on_command(msg, accepted)``
+    runs under the lock after each command."""
+
+    def on_cmd(m: TwistMsg) -> None:
+        with lock:
+            ok, why = guard.command(Twist(m.vx, m.vy, m.omega), now())
+            if on_command is not None:
+                on_command(m, ok)
+        if not ok:
+            svc.warn_counted("commands_rejected", "rejected command seq %d: %s", m.seq, why)
+
+    def on_estop(m: EstopMsg) -> None:
+        with lock:
+            if m.engage:
+                guard.engage_estop(m.reason or "")
+            else:
+                guard.release_estop()
+        log.warning("%s: e-stop %s%s", svc.name, "ENGAGED" if m.engage else "released",
+                    f": {m.reason}" if m.engage and m.reason else "")
+
+    svc.subscribe(svc.keys.cmd_vel, TwistMsg, on_cmd)
+    svc.subscribe(svc.keys.estop, EstopMsg, on_estop)
+
+
 def run_base(driver: BaseDriver, opt: ZenohOptions, rate_hz: float = 50.0,
              safety: SafetyConfig | None = None, stop: threading.Event | None = None,
              name: str = "base") -> int:
@@ -95,19 +124,7 @@ def run_base(driver: BaseDriver, opt: ZenohOptions, rate_hz: float = 50.0,
     with Service(name, opt, stop) as svc:
         t0 = time.monotonic()
 
-        def on_cmd(m: TwistMsg) -> None:
-            with lock:
-                ok, why = guard.command(Twist(m.vx, m.vy, m.omega), time.monotonic() - t0)
-            if not ok:
-                svc.counters.inc("commands_rejected")
-                log.warning("%s: rejected command: %s", name, why)
-
-        def on_estop(m: EstopMsg) -> None:
-            with lock:
-                guard.engage_estop(m.reason or "") if m.engage else guard.release_estop()
-
-        svc.subscribe(svc.keys.cmd_vel, TwistMsg, on_cmd)
-        svc.subscribe(svc.keys.estop, EstopMsg, on_estop)
+        subscribe_safety(svc, guard, lock, lambda: time.monotonic() - t0)
         svc.extra_status = lambda: {"estop": guard.estopped, "safety": dict(guard.counters)}
         pub = svc.publisher(svc.keys.odom)
         pose, seq, dt = (0.0, 0.0, 0.0), 0, 1.0 / rate_hz
