@@ -14,9 +14,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import msgpack
+import msgspec
 import numpy as np
 
 from .errors import MessageError
@@ -50,6 +51,7 @@ class Message:
     FIELDS: ClassVar[tuple[Field, ...]]
     DOC: ClassVar[str] = ""
     _PLAN: ClassVar[tuple]
+    _WIRE: ClassVar[Any]
 
     def encode(self) -> bytes:
         d: dict[str, Any] = {"schema": self.SCHEMA, "v": self.VERSION}
@@ -123,14 +125,38 @@ def peek_schema(payload: bytes) -> tuple[str, int]:
 
 
 def decode(payload: bytes, cls: type[Message]):
-    """Decode and validate ``payload`` as ``cls``; raises MessageError."""
+    """Decode and validate ``payload`` as ``cls``; raises MessageError.
+
+    msgspec parses and type-checks against the message's fields in one pass, leaving ``bin``
+    values as views into ``payload`` (an image is not copied); the remaining checks (finite
+    numbers, array sizes) follow. A payload msgspec rejects is examined again field by field,
+    so the error names the field and the reason in this module's words."""
+    try:
+        w = cls._WIRE.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError, TypeError) as exc:
+        _decode_checked(payload, cls)      # raises with a precise reason
+        raise MessageError(str(exc), cls.SCHEMA) from None
+    _check_header(cls, w.schema, w.v)
+    return _build(cls, {f.name: getattr(w, f.name) for f in cls.FIELDS}, typed=True)
+
+
+def _decode_checked(payload: bytes, cls: type[Message]):
+    """The field-by-field decoder (plain msgpack, every type checked here)."""
     d = _unpack(payload)
-    s, v = d.get("schema"), d.get("v")
+    _check_header(cls, d.get("schema"), d.get("v"))
+    return _build(cls, d, typed=False)
+
+
+def _check_header(cls: type[Message], s, v) -> None:
     if s != cls.SCHEMA:
         raise MessageError(f"schema is {s!r}, expected {cls.SCHEMA!r}", cls.SCHEMA)
     if v != cls.VERSION:
         raise MessageError(f"version {v!r} not supported (this build speaks "
                            f"v{cls.VERSION})", cls.SCHEMA)
+
+
+def _build(cls: type[Message], d: dict, typed: bool):
+    """Check the values of ``d`` (types too unless ``typed``) and make the message."""
     kw: dict[str, Any] = {}
     rows = None
     for f, kind, dt, width in cls._PLAN:
@@ -141,7 +167,7 @@ def decode(payload: bytes, cls: type[Message]):
                 continue
             raise MessageError(f"missing field {f.name!r}", cls.SCHEMA)
         if kind == "array":
-            if type(x) is not bytes:
+            if not typed and type(x) is not bytes:
                 raise MessageError(f"{f.name}: expected bin, got {type(x).__name__}", cls.SCHEMA)
             if len(x) % width:
                 raise MessageError(f"{f.name}: {len(x)} bytes is not a whole number of "
@@ -158,11 +184,12 @@ def decode(payload: bytes, cls: type[Message]):
                 raise MessageError(f"{f.name}: NaN or inf", cls.SCHEMA)
             kw[f.name] = a if dt.isnative else a.astype(dt.newbyteorder("="))
             continue
-        ok = isinstance(x, _PY_TYPES[kind]) and not (kind in ("int", "float")
-                                                      and isinstance(x, bool))
-        if not ok:
-            raise MessageError(f"{f.name}: expected {kind}, got {type(x).__name__}",
-                               cls.SCHEMA)
+        if not typed:
+            ok = isinstance(x, _PY_TYPES[kind]) and not (kind in ("int", "float")
+                                                          and isinstance(x, bool))
+            if not ok:
+                raise MessageError(f"{f.name}: expected {kind}, got {type(x).__name__}",
+                                   cls.SCHEMA)
         if kind == "float":
             x = float(x)
             if f.finite and not math.isfinite(x):
@@ -174,6 +201,23 @@ def decode(payload: bytes, cls: type[Message]):
         return cls(**kw)
     except (TypeError, ValueError) as exc:
         raise MessageError(str(exc), cls.SCHEMA) from None
+
+
+_WIRE_TYPES = {"float": float, "int": int, "str": str, "bool": bool, "bytes": memoryview,
+               "array": memoryview}
+
+
+def _wire_decoder(c: type[Message]) -> msgspec.msgpack.Decoder:
+    """A msgspec decoder for the payload map of ``c``: schema, v and the fields, with their
+    wire types (bin as memoryview: no copy); unknown keys are ignored."""
+    fields = [("schema", object), ("v", object)]
+    for f in c.FIELDS:
+        t = _WIRE_TYPES[f.kind]
+        if f.choices:
+            t = Literal[f.choices]
+        fields.append((f.name, t | None, None) if f.optional else (f.name, t))
+    return msgspec.msgpack.Decoder(msgspec.defstruct(c.__name__ + "Wire", fields,
+                                                     kw_only=True))
 
 
 def _message(schema: str, version: int, doc: str, *fields: Field):
@@ -190,6 +234,7 @@ def _message(schema: str, version: int, doc: str, *fields: Field):
             dt = np.dtype(f.dtype).newbyteorder("<") if f.kind == "array" else None
             plan.append((f, f.kind, dt, dt.itemsize * max(f.cols, 1) if dt else 0))
         c._PLAN = tuple(plan)
+        c._WIRE = _wire_decoder(c)
         return c
 
     return wrap
@@ -214,7 +259,7 @@ class ImageMsg(Message):
     width: int
     height: int
     encoding: str
-    data: bytes
+    data: bytes          # or a memoryview into the received payload (decoding does not copy)
 
     def __post_init__(self):
         ch = 1 if self.encoding == "mono8" else 3
