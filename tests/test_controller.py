@@ -153,3 +153,29 @@ def test_runs_are_deterministic(paper):
     a = run_scenario(paper.with_run(noise_px=1.0, seed=5, max_time_s=5)).rows
     b = run_scenario(paper.with_run(noise_px=1.0, seed=5, max_time_s=5)).rows
     assert a == b
+
+
+def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper):
+    """If the epipole chosen after the probe is the wrong one (a realtime run saw it once),
+    s grows instead of shrinking: the controller must turn round, not stop and fail."""
+    from episervo.frames import integrate_body_twist
+    from sim.features import make_features
+    from sim.runner import controller_config_for
+
+    cam = paper.camera.build()
+    eye = make_features(paper, cam, np.random.default_rng(0))
+    ctrl = EpipolarController(cam, controller_config_for(paper))
+    pose, dt, flipped = tuple(paper.start), 1 / 30, False
+    for _ in range(3000):
+        ma = eye.observe(pose)
+        seen = np.isfinite(eye.desired_px[:, 0]) & np.isfinite(ma[:, 0])
+        if ctrl.phase is Phase.TRANSLATE and not flipped:
+            ctrl._c = -ctrl._c          # white box: make the epipole choice the wrong one
+            flipped = True
+        cmd = ctrl.step(eye.desired_px[seen], ma[seen], dt, ids=np.flatnonzero(seen))
+        if ctrl.phase.terminal:
+            break
+        pose = integrate_body_twist(pose, cmd.vx, cmd.vy, cmd.omega, dt)
+    assert flipped
+    assert ctrl.phase is Phase.DONE, ctrl.state.reason
+    assert math.hypot(pose[0] - paper.goal[0], pose[1] - paper.goal[1]) < 0.01

@@ -148,6 +148,8 @@ class EpipolarController:
         self._starved = 0.0
         self._c: np.ndarray | None = None
         self._s_start: float | None = None
+        self._t_translate = 0.0             # seconds spent translating, and at the last
+        self._t_reversal = -math.inf        # reversal along the baseline
         self._xi_exit = cfg.xi_exit
         self._heading_exit = cfg.heading_exit_rad
         self._final_rotations = 0
@@ -371,6 +373,7 @@ class EpipolarController:
         s_track = self._s_on_common_pairs(m, si, st.s_mean)
         if self._s_start is None:
             self._s_start = s_track
+        self._t_translate += self._dt
         if st.s_mean < cfg.s_stop_px:
             if self._final_heading_check(heading):
                 return ZERO_TWIST
@@ -381,6 +384,21 @@ class EpipolarController:
                 if self._final_heading_check(heading):
                     return ZERO_TWIST
                 self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px at its noise floor")
+            elif s_track > self._s_start and self._reversals < cfg.max_reversals:
+                # farther from the goal than when translation began: the epipole chosen after
+                # the probe was the wrong one (or the robot was pushed). Turn round, unless the
+                # line search has just done so; either way give the new direction fresh
+                # windows before judging progress again.
+                if self._t_translate - self._t_reversal > cfg.translate_stall_s:
+                    self._reversals += 1
+                    self._t_reversal = self._t_translate
+                    self._c = -c
+                    self._s_low = s_track
+                st.reason = (f"s grew from {self._s_start:.3g} to {s_track:.3g} px: reversed "
+                             f"along the baseline")
+                self._s_progress.reset()
+                return Twist(-cfg.k * self._gain_scale * st.s_mean * self._c[0],
+                             -cfg.k * self._gain_scale * st.s_mean * self._c[1], 0.0)
             else:
                 self._enter(Phase.FAILED, f"s not decreasing: s_mean={st.s_mean:.3g} px for "
                                           f"{cfg.translate_stall_s:g} s (tracked s "
@@ -418,6 +436,7 @@ class EpipolarController:
                                             f"the baseline after {cfg.max_reversals} reversals")
                     return ZERO_TWIST
                 self._gain_scale = max(0.25, 0.5 * self._gain_scale)
+                self._t_reversal = self._t_translate
                 self._c = -c
                 self._s_low = s_track
                 c = self._c
