@@ -121,6 +121,43 @@ def plot_translation(t, vx, vy, s, distance, phase, path: Path) -> Path:
     return _save(fig, path)
 
 
+def plot_latency(lat: dict, path: Path) -> Path:
+    """Per-frame latency from a recording (see ``report.frame_latencies``): the two stages
+    stacked over time, split into each service's reported compute and the rest (transport,
+    decoding, queueing); and the distribution of image -> command."""
+    fig, axs = plt.subplots(2, 1, figsize=(7, 6.5))
+    t = lat["t"]
+    tc = np.nan_to_num(lat["tracker_compute_ms"])
+    cc = np.nan_to_num(lat["controller_compute_ms"])
+    layers = [tc, np.maximum(lat["tracker_ms"] - tc, 0), cc,
+              np.maximum(lat["controller_ms"] - cc, 0)]
+    labels = ["tracker step", "image -> tracker -> matches, rest", "controller step",
+              "matches -> controller -> command, rest"]
+    axs[0].stackplot(t, *layers, labels=labels,
+                     colors=["tab:blue", "lightsteelblue", "tab:orange", "navajowhite"])
+    axs[0].set_xlabel("t [s] (recorder clock, from the first frame)")
+    axs[0].set_ylabel("latency [ms]")
+    axs[0].legend(fontsize=7, loc="upper right")
+    axs[0].set_ylim(0, max(1.0, float(np.percentile(lat["total_ms"], 99)) * 1.2))
+    axs[0].grid(True, alpha=0.3)
+    total = lat["total_ms"]
+    top = max(1.0, float(np.percentile(total, 99)) * 1.5)
+    beyond = int(np.sum(total > top))
+    axs[1].hist(np.minimum(total, top), bins=60, range=(0, top), color="tab:grey")
+    if beyond:
+        axs[1].text(0.98, 0.5, f"{beyond} frame(s) above {top:.0f} ms (max "
+                    f"{float(total.max()):.0f} ms) in the last bin", transform=axs[1].transAxes,
+                    ha="right", fontsize=8)
+    for q, ls in ((50, "-"), (99, "--")):
+        v = float(np.percentile(total, q))
+        axs[1].axvline(v, color="black", ls=ls, lw=1, label=f"p{q} {v:.1f} ms")
+    axs[1].set_xlabel("image -> command [ms]")
+    axs[1].set_ylabel("frames")
+    axs[1].legend(fontsize=8)
+    axs[0].set_title(f"per-frame latency, {len(total)} frames")
+    return _save(fig, path)
+
+
 def plot_image_features(camera: HyperbolicCamera, desired_px: np.ndarray,
                         tracks: list[np.ndarray], path: Path, l=None, n_biconics: int = 12,
                         image: np.ndarray | None = None,

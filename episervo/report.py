@@ -11,7 +11,7 @@ import numpy as np
 from .biconic import auto_epipolar
 from .frames import wrap_angle
 from .messages import (BY_SCHEMA, CalibrationMsg, ControllerStateMsg, ImageMsg, MatchesMsg,
-                       MessageError, PoseMsg, decode)
+                       MessageError, PoseMsg, TwistMsg, decode)
 from .recording import read_recording
 
 
@@ -24,6 +24,48 @@ def _decode_all(messages, cls):
             except MessageError:
                 pass
     return out
+
+
+def frame_latencies(messages) -> dict[str, np.ndarray]:
+    """Per frame (``seq``) seen as image, matches and command in a recording: the stage
+    latencies in ms from the recorder's receive times (one clock, so valid across hosts and in
+    lockstep), and the compute each service reported (``compute_ms``; NaN when absent).
+
+    Keys: seq, t (s from the first frame), tracker_ms (image -> matches), controller_ms
+    (matches -> command), total_ms, tracker_compute_ms, controller_compute_ms."""
+    first: dict[str, dict[int, float]] = {"img": {}, "match": {}, "cmd": {}}
+    compute: dict[str, dict[int, float]] = {"match": {}, "state": {}}
+    kinds = {ImageMsg.SCHEMA: ("img", ImageMsg), MatchesMsg.SCHEMA: ("match", MatchesMsg),
+             TwistMsg.SCHEMA: ("cmd", TwistMsg), ControllerStateMsg.SCHEMA: ("state",
+                                                                             ControllerStateMsg)}
+    for key, schema, log_t, _, data in messages:
+        kind = kinds.get(schema)
+        if kind is None or (kind[0] == "img" and not key.endswith("/camera/image")):
+            continue
+        try:
+            m = decode(data, kind[1])
+        except MessageError:
+            continue
+        if m.seq < 0:
+            continue
+        if kind[0] in first:
+            first[kind[0]].setdefault(m.seq, log_t / 1e6)   # a lockstep retry: keep the first
+        if kind[0] in compute and m.compute_ms is not None:
+            compute[kind[0]].setdefault(m.seq, m.compute_ms)
+    seqs = sorted(set(first["img"]) & set(first["match"]) & set(first["cmd"]))
+    img = np.array([first["img"][k] for k in seqs])
+    mat = np.array([first["match"][k] for k in seqs])
+    cmd = np.array([first["cmd"][k] for k in seqs])
+    return {"seq": np.array(seqs, dtype=int), "t": (img - img[0]) / 1e3 if seqs else img,
+            "tracker_ms": mat - img, "controller_ms": cmd - mat, "total_ms": cmd - img,
+            "tracker_compute_ms": np.array([compute["match"].get(k, np.nan) for k in seqs]),
+            "controller_compute_ms": np.array([compute["state"].get(k, np.nan) for k in seqs])}
+
+
+def _percentiles(a: np.ndarray) -> dict:
+    a = a[np.isfinite(a)]
+    return ({"p50": round(float(np.percentile(a, 50)), 3),
+             "p99": round(float(np.percentile(a, 99)), 3)} if len(a) else {})
 
 
 def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
@@ -114,6 +156,12 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
             files.append(plots.plot_image_features(
                 cam, m.desired_px, [m.current_px], out / f"fig4_{label}.png", l=l, image=img,
                 title=f"{label} (frame {seq}): {len(m.ids)} pairs"))
+    lat = frame_latencies(rec.messages)
+    if len(lat["seq"]):
+        summary["latency_ms"] = {k[:-3]: _percentiles(lat[k]) | {"frames": int(len(lat["seq"]))}
+                                 for k in ("total_ms", "tracker_ms", "controller_ms",
+                                           "tracker_compute_ms", "controller_compute_ms")}
+        files.append(plots.plot_latency(lat, out / "latency.png"))
     summary["figures"] = [p.name for p in files]
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     (out / "summary.md").write_text(_markdown(summary))
@@ -133,5 +181,12 @@ def _markdown(s: dict) -> str:
     if s.get("phases"):
         lines += ["", "| phase | duration s |", "|---|---|"]
         lines += [f"| {k} | {v:.2f} |" for k, v in s["phases"].items()]
+    if s.get("latency_ms"):
+        lines += ["", "| latency, ms (recorder clock) | p50 | p99 |", "|---|---|---|"]
+        names = {"total": "image -> command", "tracker": "image -> matches",
+                 "controller": "matches -> command", "tracker_compute": "tracker step",
+                 "controller_compute": "controller step"}
+        lines += [f"| {names[k]} | {v['p50']:.2f} | {v['p99']:.2f} |"
+                  for k, v in s["latency_ms"].items() if "p50" in v]
     lines += ["", "Figures: " + ", ".join(s.get("figures", []))]
     return "\n".join(lines) + "\n"

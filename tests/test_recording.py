@@ -238,3 +238,36 @@ def test_recorder_rejects_a_bad_split_duration(capsys):
         with pytest.raises(SystemExit):
             parser().parse_args(["--split-duration", bad])
         assert "split-duration" in capsys.readouterr().err
+
+
+def test_frame_latencies_from_receive_times():
+    from episervo.messages import ControllerStateMsg, MatchesMsg
+    from episervo.report import frame_latencies
+
+    img = ImageMsg.from_array(np.zeros((4, 4), np.uint8), 0.0, 0)
+    msgs = []
+    for seq in range(5):
+        t = 1_000_000_000 + seq * 33_000_000                      # ns
+        im = ImageMsg(0.0, seq, 4, 4, "mono8", img.data).encode()
+        ma = MatchesMsg(0.0, seq, "OK", "", np.arange(3), np.ones((3, 2)), np.ones((3, 2)),
+                        np.ones(3, np.float32), compute_ms=4.0).encode()
+        st = ControllerStateMsg(0.0, seq, "ROTATE", "", 0.1, 1.0, 3, 0, 0, 0.1,
+                                compute_ms=0.5).encode()
+        msgs += [("episervo/r/camera/image", ImageMsg.SCHEMA, t, 0, im),
+                 ("episervo/r/tracker/matches", MatchesMsg.SCHEMA, t + 5_000_000, 0, ma),
+                 ("episervo/r/base/cmd_vel", TwistMsg.SCHEMA, t + 6_500_000, 0,
+                  TwistMsg(0.0, seq, 0.0, 0.0, 0.1).encode()),
+                 ("episervo/r/controller/state", ControllerStateMsg.SCHEMA, t + 6_600_000, 0,
+                  st)]
+    # the desired image (seq -1) and a command with no frame are not frames
+    msgs.append(("episervo/r/tracker/desired", ImageMsg.SCHEMA, 0, 0,
+                 ImageMsg(0.0, -1, 4, 4, "mono8", img.data).encode()))
+    msgs.append(("episervo/r/base/cmd_vel", TwistMsg.SCHEMA, 0, 0,
+                 TwistMsg(0.0, 99, 0.0, 0.0, 0.0).encode()))
+    lat = frame_latencies(msgs)
+    assert list(lat["seq"]) == [0, 1, 2, 3, 4]
+    np.testing.assert_allclose(lat["tracker_ms"], 5.0)
+    np.testing.assert_allclose(lat["controller_ms"], 1.5)
+    np.testing.assert_allclose(lat["total_ms"], 6.5)
+    np.testing.assert_allclose(lat["tracker_compute_ms"], 4.0)
+    np.testing.assert_allclose(lat["t"], np.arange(5) * 0.033)
