@@ -46,10 +46,11 @@ def main(cfg: RecorderConfig, opt: ZenohOptions, stop: threading.Event | None = 
     th.start()
     with zenoh.open(zenoh_config(opt)) as session:
         def cb(sample) -> None:
+            t = time.time_ns()                  # the receive time, before copying the payload
             data = sample.payload.to_bytes()
             stats["received"] += 1
             stats["bytes"] += len(data)
-            q.put((str(sample.key_expr), data, time.time_ns()))
+            q.put((str(sample.key_expr), data, t))
 
         subs = [session.declare_subscriber(k, cb) for k in keys]
         token = session.liveliness().declare_token(f"{Keys(opt.robot).alive}/recorder")
