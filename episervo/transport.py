@@ -139,6 +139,8 @@ class Service:
         self._closed.set()
         if self._watcher is not None:
             self._watcher.join(2.0)
+        if self.session is not None:
+            flush_session(self.session, f"{self.keys.root}/_flush/{self.name}")
         # one parseable line with the final counters (the launcher collects them)
         log.info("%s final counters %s", self.name, json.dumps(self.counters.snapshot()))
         for d in reversed(self._decls):
@@ -246,6 +248,20 @@ class Service:
     def put(self, pub, msg: Message, counter: str | None = None) -> None:
         pub.put(msg.encode())
         self.counters.inc(counter or "published_" + msg.SCHEMA.split(".")[-1])
+
+
+def flush_session(session: zenoh.Session, key: str, timeout: float = 1.0) -> bool:
+    """Barrier before closing a session: a query on ``key`` (which nobody serves) travels
+    behind everything this session has published, so once the router has answered it, those
+    messages have left the process (closing at once can drop the last ones). Bounded by
+    ``timeout``; False if no answer came."""
+    t_end = time.monotonic() + timeout
+    try:
+        for _ in session.get(key, timeout=timeout):
+            pass
+    except Exception:  # a closing or disconnected session: nothing more to flush
+        return False
+    return time.monotonic() < t_end
 
 
 class Latest:

@@ -15,7 +15,7 @@ from typing import Callable
 import zenoh
 
 from episervo.recording import read_recording
-from episervo.transport import ZenohOptions, zenoh_config
+from episervo.transport import Keys, ZenohOptions, flush_session, zenoh_config
 
 
 def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
@@ -81,6 +81,7 @@ def replay(path: str, opt: ZenohOptions, rate: float = 1.0, loop: bool = False,
             passes += 1
             if not loop:
                 break
+        flush_session(s, f"{Keys(opt.robot).root}/_flush/replay")
         for p in pubs.values():
             p.undeclare()
     return {"counts": counts, "messages": sum(counts.values()), "passes": passes,
