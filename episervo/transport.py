@@ -124,6 +124,8 @@ class Service:
         self._watcher: threading.Thread | None = None
         self._closed = threading.Event()
         self._rx = threading.local()
+        self._inflight = threading.Condition()
+        self._running = 0                   # subscriber handlers running now
         self.extra_status: Callable[[], dict] | None = None
 
     def __enter__(self) -> "Service":
@@ -139,16 +141,20 @@ class Service:
         self._closed.set()
         if self._watcher is not None:
             self._watcher.join(2.0)
-        if self.session is not None:
-            flush_session(self.session, f"{self.keys.root}/_flush/{self.name}")
-        # one parseable line with the final counters (the launcher collects them)
-        log.info("%s final counters %s", self.name, json.dumps(self.counters.snapshot()))
+        # let handlers already running finish (new samples are ignored from now on), so that
+        # nothing is published after the final counters below
+        with self._inflight:
+            self._inflight.wait_for(lambda: self._running == 0, 2.0)
         for d in reversed(self._decls):
             try:
                 d.undeclare()
             except Exception:  # already gone with a closing session
                 pass
         self._decls.clear()
+        if self.session is not None:
+            flush_session(self.session, f"{self.keys.root}/_flush/{self.name}")
+        # one parseable line with the final counters (the launcher collects them)
+        log.info("%s final counters %s", self.name, json.dumps(self.counters.snapshot()))
         if self.session is not None:
             self.session.close()
             self.session = None
@@ -202,15 +208,22 @@ class Service:
         counter = self._malformed_counter(key)
 
         def cb(sample) -> None:
-            self._rx.t = time.perf_counter()
-            msg = self._decode(sample, cls, counter)
-            if msg is None:
-                return
+            with self._inflight:
+                if self._closed.is_set():
+                    return                      # shutting down: publish nothing more
+                self._running += 1
             try:
-                handler(msg)
+                self._rx.t = time.perf_counter()
+                msg = self._decode(sample, cls, counter)
+                if msg is not None:
+                    handler(msg)
             except Exception:  # a handler bug must not kill the subscriber thread
                 self.counters.inc("handler_errors")
                 log.exception("%s: error handling %s", self.name, key)
+            finally:
+                with self._inflight:
+                    self._running -= 1
+                    self._inflight.notify_all()
 
         sub = self.session.declare_subscriber(key, cb)
         self._decls.append(sub)
