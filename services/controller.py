@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from episervo.control import ControllerConfig, EpipolarController, Phase
+from episervo.control import ControllerConfig, EpipolarController, Phase, Twist
 from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
 
 from episervo.transport import (Service, ZenohOptions, base_parser, fetch_calibration, log,
@@ -77,14 +77,7 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                     last["cmd"] = cmd
                 last.update(stamp=m.stamp, wall=time.monotonic(), seq=max(m.seq, last["seq"]))
                 st = ctrl.state
-            svc.put(pub_cmd, TwistMsg(m.stamp, m.seq, cmd.vx, cmd.vy, cmd.omega))
-            if step is not None:
-                io_ms.append((time.perf_counter() - svc.received_at()) * 1e3 - step)
-                del io_ms[:-500]
-            svc.put(pub_state, ControllerStateMsg(
-                m.stamp, m.seq, st.phase.value, st.reason, float(st.xi), float(st.s),
-                int(st.n_pairs), cmd.vx, cmd.vy, cmd.omega,
-                None if st.heading_estimate is None else float(st.heading_estimate), step))
+            answer(m, cmd, st, st.reason, step)
             if st.phase.terminal:
                 svc.counters.inc("terminal_" + st.phase.value)
 
@@ -93,11 +86,18 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                 last.update(stamp=m.stamp, wall=time.monotonic(), seq=max(m.seq, last["seq"]))
                 st = ctrl.state
             svc.counters.inc("paused_frames")
-            svc.put(pub_cmd, TwistMsg(m.stamp, m.seq, 0.0, 0.0, 0.0))
+            answer(m, Twist(), st, "paused: base e-stop engaged", None)
+
+        def answer(m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None) -> None:
+            """Publish the command for frame ``m``, then the state (``step``: compute, ms)."""
+            svc.put(pub_cmd, TwistMsg(m.stamp, m.seq, cmd.vx, cmd.vy, cmd.omega))
+            if step is not None:
+                io_ms.append((time.perf_counter() - svc.received_at()) * 1e3 - step)
+                del io_ms[:-500]
             svc.put(pub_state, ControllerStateMsg(
-                m.stamp, m.seq, st.phase.value, "paused: base e-stop engaged", float(st.xi),
-                float(st.s), int(st.n_pairs), 0.0, 0.0, 0.0,
-                None if st.heading_estimate is None else float(st.heading_estimate)))
+                m.stamp, m.seq, st.phase.value, reason, float(st.xi), float(st.s),
+                int(st.n_pairs), cmd.vx, cmd.vy, cmd.omega,
+                None if st.heading_estimate is None else float(st.heading_estimate), step))
 
         svc.subscribe(svc.keys.odom, OdometryMsg, on_odom)
         svc.subscribe(svc.keys.matches, MatchesMsg, on_matches)

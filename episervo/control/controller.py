@@ -397,8 +397,7 @@ class EpipolarController:
                 st.reason = (f"s grew from {self._s_start:.3g} to {s_track:.3g} px: reversed "
                              f"along the baseline")
                 self._s_progress.reset()
-                return Twist(-cfg.k * self._gain_scale * st.s_mean * self._c[0],
-                             -cfg.k * self._gain_scale * st.s_mean * self._c[1], 0.0)
+                return self._along_baseline(self._c)
             else:
                 self._enter(Phase.FAILED, f"s not decreasing: s_mean={st.s_mean:.3g} px for "
                                           f"{cfg.translate_stall_s:g} s (tracked s "
@@ -441,7 +440,11 @@ class EpipolarController:
                 self._s_low = s_track
                 c = self._c
         st.reason = f"translating: s_mean={st.s_mean:.3g} px"
-        g = cfg.k * self._gain_scale * st.s_mean
+        return self._along_baseline(c)
+
+    def _along_baseline(self, c: np.ndarray) -> Twist:
+        """Eq. (8): v = -k s_mean c, c the unit epipole direction (robot frame)."""
+        g = self.config.k * self._gain_scale * self.state.s_mean
         return Twist(-g * c[0], -g * c[1], 0.0)
 
     def _s_on_common_pairs(self, m: _Measurement, si: np.ndarray, s_mean: float) -> float:
