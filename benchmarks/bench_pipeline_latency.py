@@ -49,9 +49,17 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_alive(session, pattern: str, n: int, timeout: float = 30.0) -> None:
+def check_running(procs) -> None:
+    dead = [(" ".join(map(str, p.args[1:3])), p.returncode) for p in procs
+            if p.poll() is not None]
+    if dead:
+        raise RuntimeError(f"a benchmark process exited early: {dead}")
+
+
+def wait_alive(session, pattern: str, n: int, procs, timeout: float = 30.0) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
+        check_running(procs)
         found = [r for r in session.liveliness().get(pattern, timeout=1.0) if r.ok is not None]
         if len(found) >= n:
             return
@@ -59,13 +67,14 @@ def wait_alive(session, pattern: str, n: int, timeout: float = 30.0) -> None:
     raise RuntimeError(f"only {len(found)} of {n} processes alive on {pattern}")
 
 
-def wait_calibrated(ep: str, timeout: float = 30.0) -> None:
+def wait_calibrated(ep: str, procs, timeout: float = 30.0) -> None:
     """Until the tracker and the controller have fetched the calibration (their status then
     carries their own fields)."""
     from services.tools import status
 
     end = time.monotonic() + timeout
     while time.monotonic() < end:
+        check_running(procs)
         st = status(ZenohOptions(connect=(ep,), robot="bench"))
         if "has_desired" in st.get("tracker", {}) and "phase" in st.get("controller", {}):
             return
@@ -108,8 +117,10 @@ def main() -> None:
     router = zenoh.open(zenoh_config(ZenohOptions(connect=(), listen=(ep,), mode="router")))
     res: dict = {"frames": args.frames, "payload_bytes": int(images[0].size)}
     procs = []
+    opened: list = []       # sessions to close on any exit (else the interpreter can hang)
     try:
         me = zenoh.open(zenoh_config(ZenohOptions(connect=(ep,))))
+        opened.append(me)
         keys = Keys("bench")
         calib = CalibrationMsg.from_camera(cam, 0.0, 1.0)
         q = me.declare_queryable(keys.calibration, lambda qq: qq.reply(keys.calibration,
@@ -122,8 +133,8 @@ def main() -> None:
         for a, b, pad in (("bare/img", "bare/matches", 4000), ("bare/matches", "bare/cmd", 80)):
             procs.append(subprocess.Popen([sys.executable, str(ROOT / "benchmarks" / "_echo.py"),
                                            ep, a, b, str(pad)], env=env))
-        wait_alive(me, "episervo/bench/alive/*", 2)
-        wait_alive(me, "bench/alive/*", 2)
+        wait_alive(me, "episervo/bench/alive/*", 2, procs)
+        wait_alive(me, "bench/alive/*", 2, procs)
         # per seq: publication time, command arrival, the two services' own compute
         sent: dict[int, float] = {}
         lat: dict[int, float] = {}
@@ -140,15 +151,11 @@ def main() -> None:
                 if m.seq in sent:
                     lat[m.seq] = (t - sent[m.seq]) * 1e3
 
-        def on_matches(smp):
-            m = MatchesMsg.decode(smp.payload.to_bytes())
-            if m.compute_ms is not None:
-                trk_ms[m.seq] = m.compute_ms
-
-        def on_state(smp):
-            m = ControllerStateMsg.decode(smp.payload.to_bytes())
-            if m.compute_ms is not None:
-                ctl_ms[m.seq] = m.compute_ms
+        # the middle hop of both chains has the same passive observer: it keeps the payload
+        # and decodes it after the run (the router then fans out to two subscribers in both)
+        raw_matches: list[bytes] = []
+        raw_states: list[bytes] = []
+        raw_bare_mid: list[bytes] = []
 
         def on_bare(smp):
             t = time.monotonic()
@@ -158,12 +165,16 @@ def main() -> None:
                     bare[k] = (t - bare_sent[k]) * 1e3
 
         subs = [me.declare_subscriber(keys.cmd_vel, on_cmd),
-                me.declare_subscriber(keys.matches, on_matches),
-                me.declare_subscriber(keys.state, on_state),
+                me.declare_subscriber(keys.matches,
+                                      lambda smp: raw_matches.append(smp.payload.to_bytes())),
+                me.declare_subscriber("bare/matches",
+                                      lambda smp: raw_bare_mid.append(smp.payload.to_bytes())),
+                me.declare_subscriber(keys.state,
+                                      lambda smp: raw_states.append(smp.payload.to_bytes())),
                 me.declare_subscriber("bare/cmd", on_bare)]
         pub = me.declare_publisher(keys.image)
         pub_bare = me.declare_publisher("bare/img")
-        wait_calibrated(ep)
+        wait_calibrated(ep, procs)
         # 1 + 3. the pipeline at 30 Hz; the bare chain half a period after each image, so both
         # see the same machine load (the pipeline answers in well under half a period)
         bare_payload = bytearray(images[0].size + 100)
@@ -187,6 +198,12 @@ def main() -> None:
             time.sleep(0.01)
         for sub in subs:
             sub.undeclare()
+        for raw, cls, into in ((raw_matches, MatchesMsg, trk_ms), (raw_states, ControllerStateMsg,
+                                                                    ctl_ms)):
+            for b in raw:
+                m = cls.decode(b)
+                if m.compute_ms is not None:
+                    into[m.seq] = m.compute_ms
         both = [k for k in lat if k in trk_ms and k in ctl_ms]
         res["pipeline"] = stats(list(lat.values())) | {"answered": len(lat)}
         res["compute_in_service"] = stats([trk_ms[k] + ctl_ms[k] for k in both]) | {
@@ -206,6 +223,8 @@ def main() -> None:
         st = status(ZenohOptions(connect=(ep,), robot="bench"))
         io = {n: st.get(n, {}).get("io_ms_p50") for n in ("tracker", "controller")}
         res["services_io_p50_ms"] = io
+        # frames without a command: passed over by the tracker while it was busy, or lost
+        res["tracker_counters"] = st.get("tracker", {}).get("counters", {})
         if None not in io.values():
             hops = res["transport_overhead"]["p50_ms"] - sum(io.values())
             res["hops_p50_ms"] = hops
@@ -222,8 +241,9 @@ def main() -> None:
             comp.append((time.perf_counter() - t0) * 1e3)
         res["compute_in_process"] = stats(comp)
         q.undeclare()
-        me.close()
     finally:
+        for sess in opened:
+            sess.close()
         for p in procs:
             p.terminate()
         for p in procs:
@@ -245,8 +265,10 @@ def main() -> None:
                            "wall_per_sim": m["wall_time_s"] / m["sim_time_s"]}
     p, o, b = res["pipeline"], res["transport_overhead"], res["bare_zenoh_chain"]
     c, ci = res["compute_in_service"], res["compute_in_process"]
+    skipped = res.get("tracker_counters", {}).get("frames_skipped", 0)
     print(f"pipeline image -> command: p50 {p['p50_ms']:.2f} ms, p99 {p['p99_ms']:.2f} ms "
-          f"({p['answered']}/{args.frames} answered)")
+          f"({p['answered']}/{args.frames} answered; the tracker passed over {skipped} "
+          f"frames that arrived while it was busy)")
     print(f"compute inside the services, per frame (tracker + controller step): p50 "
           f"{c['p50_ms']:.2f} ms (tracker {c['tracker_p50_ms']:.2f}, controller "
           f"{c['controller_p50_ms']:.2f}), p99 {c['p99_ms']:.2f} ms; the same steps in one "

@@ -22,6 +22,7 @@ import numpy as np
 
 from .errors import MessageError
 
+_ENCODER = msgspec.msgpack.Encoder()
 _PY_TYPES = {"float": (int, float), "int": (int,), "str": (str,), "bool": (bool,),
              "bytes": (bytes,)}
 
@@ -47,6 +48,7 @@ class Message:
     """Base of wire messages: subclasses are frozen dataclasses with SCHEMA, VERSION, FIELDS."""
 
     SCHEMA: ClassVar[str]
+    NAME: ClassVar[str]           # the schema without its namespace: "Twist"
     VERSION: ClassVar[int]
     FIELDS: ClassVar[tuple[Field, ...]]
     DOC: ClassVar[str] = ""
@@ -54,19 +56,20 @@ class Message:
     _WIRE: ClassVar[Any]
 
     def encode(self) -> bytes:
+        """The msgpack payload (arrays are written from their buffers, not copied first)."""
         d: dict[str, Any] = {"schema": self.SCHEMA, "v": self.VERSION}
         for f, kind, dt, _ in self._PLAN:
             v = getattr(self, f.name)
             if v is None:
                 continue
             if kind == "array":
-                v = np.ascontiguousarray(v, dtype=dt).tobytes()
+                v = memoryview(np.ascontiguousarray(v, dtype=dt))
             elif kind == "float":
                 v = float(v)
             elif kind == "int":
                 v = int(v)
             d[f.name] = v
-        return msgpack.packb(d, use_bin_type=True)
+        return _ENCODER.encode(d)
 
     @classmethod
     def decode(cls, payload: bytes):
@@ -137,7 +140,7 @@ def decode(payload: bytes, cls: type[Message]):
         _decode_checked(payload, cls)      # raises with a precise reason
         raise MessageError(str(exc), cls.SCHEMA) from None
     _check_header(cls, w.schema, w.v)
-    return _build(cls, {f.name: getattr(w, f.name) for f in cls.FIELDS}, typed=True)
+    return _build(cls, msgspec.structs.asdict(w), typed=True)
 
 
 def _decode_checked(payload: bytes, cls: type[Message]):
@@ -225,6 +228,7 @@ def _message(schema: str, version: int, doc: str, *fields: Field):
 
     def wrap(c):
         c.SCHEMA, c.VERSION, c.DOC, c.FIELDS = schema, version, doc, fields
+        c.NAME = schema.rsplit(".", 1)[-1]
         names = [f.name for f in dataclasses.fields(c)]
         if names != [f.name for f in fields]:
             raise TypeError(f"{c.__name__}: dataclass fields {names} != wire fields")

@@ -187,7 +187,7 @@ class Service:
         except MessageError as exc:
             self.warn_counted(counter, "malformed message on %s: %s", sample.key_expr, exc)
             return None
-        self.counters.inc("received_" + cls.SCHEMA.split(".")[-1])
+        self.counters.inc("received_" + cls.NAME)
         return msg
 
     def warn_counted(self, counter: str, fmt: str, *args) -> None:
@@ -260,7 +260,7 @@ class Service:
 
     def put(self, pub, msg: Message, counter: str | None = None) -> None:
         pub.put(msg.encode())
-        self.counters.inc(counter or "published_" + msg.SCHEMA.split(".")[-1])
+        self.counters.inc(counter or "published_" + msg.NAME)
 
 
 def flush_session(session: zenoh.Session, key: str, timeout: float = 1.0) -> bool:

@@ -39,6 +39,19 @@ def test_round_trip(msg):
     assert type(decode_any(msg.encode())) is type(msg)
 
 
+@pytest.mark.parametrize("msg", samples(), ids=lambda m: m.SCHEMA)
+def test_payload_is_the_documented_msgpack_map(msg):
+    # what a driver in another language would build from docs/protocol.md, packed by the
+    # reference msgpack library: schema, v, then the fields (arrays as little-endian bin)
+    doc = {"schema": msg.SCHEMA, "v": msg.VERSION}
+    for f in msg.FIELDS:
+        v = getattr(msg, f.name)
+        if v is not None:
+            doc[f.name] = (np.asarray(v, np.dtype(f.dtype).newbyteorder("<")).tobytes()
+                           if f.kind == "array" else float(v) if f.kind == "float" else v)
+    assert msg.encode() == msgpack.packb(doc, use_bin_type=True)
+
+
 def test_calibration_round_trips_to_the_camera():
     cam = default_camera()
     assert CalibrationMsg.decode(CalibrationMsg.from_camera(cam).encode()).to_camera() == cam
