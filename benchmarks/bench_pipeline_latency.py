@@ -1,6 +1,6 @@
 """Benchmark: end-to-end latency of the Zenoh pipeline vs bare Zenoh, and the lockstep run.
 
-    python benchmarks/bench_pipeline_latency.py [--frames 300] [--out DIR]
+    python benchmarks/bench_pipeline_latency.py [--frames 300] [--repeat 3] [--out DIR]
 
 1. Pipeline, realtime: this process acts as the camera -- it serves the calibration and
    publishes 640 x 640 mono images of the paper run at 30 Hz; the tracker and controller run
@@ -13,6 +13,9 @@
    for that frame (``compute_ms`` of its Matches and ControllerState messages); target: its
    p50 within 1.5 x the bare chain's p50. The same steps run in this process, for reference.
 4. The lockstep paper run (deploy/sim.toml): wall time and its ratio to simulated time.
+
+Steps 1-3 run ``--repeat`` times, each with fresh processes and router (one run's p50 moves by
+10-20 % on a shared machine); the summary gives the median, min and max over the runs.
 """
 
 from __future__ import annotations
@@ -102,22 +105,16 @@ def paper_images(n: int):
     return cam, rend.render(sc.goal), [rend.render(p) for p in poses]
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--out", default="benchmarks/results")
-    ap.add_argument("--skip-lockstep", action="store_true")
-    args = ap.parse_args()
-    cam, desired, images = paper_images(args.frames)
-    tmp = Path(tempfile.mkdtemp(prefix="episervo-bench-"))
-    cv2.imwrite(str(tmp / "desired.png"), desired)
+def measure_pipeline(cam, desired, images, tmp: Path) -> dict:
+    """Steps 1-3 once, with a fresh router, services and bare forwarders."""
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     router = zenoh.open(zenoh_config(ZenohOptions(connect=(), listen=(ep,), mode="router")))
-    res: dict = {"frames": args.frames, "payload_bytes": int(images[0].size)}
-    procs = []
+    res: dict = {}
+    procs: list = []
     opened: list = []       # sessions to close on any exit (else the interpreter can hang)
+    echo_stats = {hop: tmp / f"echo_{port}_{hop}.json" for hop in ("hop1", "hop2")}
     try:
         me = zenoh.open(zenoh_config(ZenohOptions(connect=(ep,))))
         opened.append(me)
@@ -130,9 +127,10 @@ def main() -> None:
                                     str(tmp / "desired.png"), *common], env=env),
                   subprocess.Popen([sys.executable, "-m", "services.controller", *common],
                                    env=env)]
-        for a, b, pad in (("bare/img", "bare/matches", 4000), ("bare/matches", "bare/cmd", 80)):
+        for hop, a, b, pad in (("hop1", "bare/img", "bare/matches", 4000),
+                               ("hop2", "bare/matches", "bare/cmd", 80)):
             procs.append(subprocess.Popen([sys.executable, str(ROOT / "benchmarks" / "_echo.py"),
-                                           ep, a, b, str(pad)], env=env))
+                                           ep, a, b, str(pad), str(echo_stats[hop])], env=env))
         wait_alive(me, "episervo/bench/alive/*", 2, procs)
         wait_alive(me, "bench/alive/*", 2, procs)
         # per seq: publication time, command arrival, the two services' own compute
@@ -151,12 +149,6 @@ def main() -> None:
                 if m.seq in sent:
                     lat[m.seq] = (t - sent[m.seq]) * 1e3
 
-        # the middle hop of both chains has the same passive observer: it keeps the payload
-        # and decodes it after the run (the router then fans out to two subscribers in both)
-        raw_matches: list[bytes] = []
-        raw_states: list[bytes] = []
-        raw_bare_mid: list[bytes] = []
-
         def on_bare(smp):
             t = time.monotonic()
             k = int.from_bytes(smp.payload.to_bytes()[:8], "little")
@@ -164,6 +156,11 @@ def main() -> None:
                 if k in bare_sent:
                     bare[k] = (t - bare_sent[k]) * 1e3
 
+        # the middle hop of both chains has the same passive observer: it keeps the payload
+        # and decodes it after the run (the router then fans out to two subscribers in both)
+        raw_matches: list[bytes] = []
+        raw_states: list[bytes] = []
+        raw_bare_mid: list[bytes] = []
         subs = [me.declare_subscriber(keys.cmd_vel, on_cmd),
                 me.declare_subscriber(keys.matches,
                                       lambda smp: raw_matches.append(smp.payload.to_bytes())),
@@ -175,8 +172,8 @@ def main() -> None:
         pub = me.declare_publisher(keys.image)
         pub_bare = me.declare_publisher("bare/img")
         wait_calibrated(ep, procs)
-        # 1 + 3. the pipeline at 30 Hz; the bare chain half a period after each image, so both
-        # see the same machine load (the pipeline answers in well under half a period)
+        # the pipeline at 30 Hz; the bare chain half a period after each image, so both see
+        # the same machine load (the pipeline answers in well under half a period)
         bare_payload = bytearray(images[0].size + 100)
         period = 1 / 30
         nxt = time.monotonic()
@@ -198,14 +195,14 @@ def main() -> None:
             time.sleep(0.01)
         for sub in subs:
             sub.undeclare()
-        for raw, cls, into in ((raw_matches, MatchesMsg, trk_ms), (raw_states, ControllerStateMsg,
-                                                                    ctl_ms)):
+        for raw, cls, into in ((raw_matches, MatchesMsg, trk_ms),
+                               (raw_states, ControllerStateMsg, ctl_ms)):
             for b in raw:
                 m = cls.decode(b)
                 if m.compute_ms is not None:
                     into[m.seq] = m.compute_ms
         both = [k for k in lat if k in trk_ms and k in ctl_ms]
-        res["pipeline"] = stats(list(lat.values())) | {"answered": len(lat)}
+        res["pipeline"] = stats(list(lat.values())) | {"answered": len(lat), "sent": len(sent)}
         res["compute_in_service"] = stats([trk_ms[k] + ctl_ms[k] for k in both]) | {
             "tracker_p50_ms": float(np.median([trk_ms[k] for k in both])),
             "controller_p50_ms": float(np.median([ctl_ms[k] for k in both]))}
@@ -229,17 +226,6 @@ def main() -> None:
             hops = res["transport_overhead"]["p50_ms"] - sum(io.values())
             res["hops_p50_ms"] = hops
             res["hops_vs_bare_p50"] = hops / res["bare_zenoh_chain"]["p50_ms"]
-        # 2. compute of the same steps in this process, for reference
-        trk = PanoramicTracker(cam, desired)
-        ctrl = EpipolarController(cam, ControllerConfig())
-        comp = []
-        for img in images:
-            t0 = time.perf_counter()
-            m = trk.step(img)
-            order = np.argsort(m.ids)
-            ctrl.step(m.desired_px[order], m.current_px[order], 1 / 30, ids=m.ids[order])
-            comp.append((time.perf_counter() - t0) * 1e3)
-        res["compute_in_process"] = stats(comp)
         q.undeclare()
     finally:
         for sess in opened:
@@ -252,40 +238,87 @@ def main() -> None:
             except subprocess.TimeoutExpired:
                 p.kill()
         router.close()
-    if not args.skip_lockstep:
-        from services.launcher import launch
+    # the bare forwarders' own time per message (payload read + put), beside the services'
+    res["bare_forwarders_p50_ms"] = {
+        hop: json.loads(f.read_text())["p50_ms"] for hop, f in echo_stats.items() if f.exists()}
+    return res
 
-        text = (ROOT / "deploy" / "sim.toml").read_text().replace("7447", str(free_port()))
-        lf = tmp / "sim.toml"
-        lf.write_text(text)
-        launch(str(lf), out=str(tmp / "lockstep"), quiet=True)
-        m = json.loads((tmp / "lockstep" / "metrics.json").read_text())
-        res["lockstep"] = {"converged": m["converged"], "sim_time_s": m["sim_time_s"],
-                           "wall_time_s": m["wall_time_s"],
-                           "wall_per_sim": m["wall_time_s"] / m["sim_time_s"]}
-    p, o, b = res["pipeline"], res["transport_overhead"], res["bare_zenoh_chain"]
-    c, ci = res["compute_in_service"], res["compute_in_process"]
-    skipped = res.get("tracker_counters", {}).get("frames_skipped", 0)
-    print(f"pipeline image -> command: p50 {p['p50_ms']:.2f} ms, p99 {p['p99_ms']:.2f} ms "
-          f"({p['answered']}/{args.frames} answered; the tracker passed over {skipped} "
-          f"frames that arrived while it was busy)")
-    print(f"compute inside the services, per frame (tracker + controller step): p50 "
-          f"{c['p50_ms']:.2f} ms (tracker {c['tracker_p50_ms']:.2f}, controller "
-          f"{c['controller_p50_ms']:.2f}), p99 {c['p99_ms']:.2f} ms; the same steps in one "
-          f"process: p50 {ci['p50_ms']:.2f} ms")
-    print(f"transport overhead per frame (latency - that frame's compute): p50 "
-          f"{o['p50_ms']:.2f} ms, p99 {o['p99_ms']:.2f} ms")
-    print(f"bare Zenoh, same 3 hops and payloads, interleaved: p50 {b['p50_ms']:.2f} ms, "
-          f"p99 {b['p99_ms']:.2f} ms")
-    print(f"overhead / bare: p50 {res['overhead_vs_bare_p50']:.2f} x (target <= 1.5), "
-          f"p99 {res['overhead_vs_bare_p99']:.2f} x")
-    if "hops_p50_ms" in res:
-        io = res["services_io_p50_ms"]
-        print(f"  of which the services' decode/encode/publish: tracker {io['tracker']:.2f} ms, "
-              f"controller {io['controller']:.2f} ms; the Zenoh hops: {res['hops_p50_ms']:.2f}"
-              f" ms = {res['hops_vs_bare_p50']:.2f} x bare")
-    if "lockstep" in res:
-        ls = res["lockstep"]
+
+def compute_in_process(cam, desired, images) -> dict:
+    """The same tracker and controller steps in this process, for reference."""
+    trk = PanoramicTracker(cam, desired)
+    ctrl = EpipolarController(cam, ControllerConfig())
+    comp = []
+    for img in images:
+        t0 = time.perf_counter()
+        m = trk.step(img)
+        order = np.argsort(m.ids)
+        ctrl.step(m.desired_px[order], m.current_px[order], 1 / 30, ids=m.ids[order])
+        comp.append((time.perf_counter() - t0) * 1e3)
+    return stats(comp)
+
+
+def lockstep_run(tmp: Path) -> dict:
+    """Step 4: the paper scenario of deploy/sim.toml in lockstep, on a free port."""
+    from services.launcher import launch
+
+    text = (ROOT / "deploy" / "sim.toml").read_text().replace("7447", str(free_port()))
+    lf = tmp / "sim.toml"
+    lf.write_text(text)
+    launch(str(lf), out=str(tmp / "lockstep"), quiet=True)
+    m = json.loads((tmp / "lockstep" / "metrics.json").read_text())
+    return {"converged": m["converged"], "sim_time_s": m["sim_time_s"],
+            "wall_time_s": m["wall_time_s"], "wall_per_sim": m["wall_time_s"] / m["sim_time_s"]}
+
+
+def print_run(i: int, r: dict) -> None:
+    p, o, b, c = (r["pipeline"], r["transport_overhead"], r["bare_zenoh_chain"],
+                  r["compute_in_service"])
+    skipped = r["tracker_counters"].get("frames_skipped", 0)
+    print(f"run {i}: image -> command p50 {p['p50_ms']:.2f} ms, p99 {p['p99_ms']:.2f} ms "
+          f"({p['answered']}/{p['sent']} answered; the tracker passed over {skipped} frames "
+          f"that came while it was busy)")
+    print(f"  compute in the services per frame: p50 {c['p50_ms']:.2f} ms (tracker "
+          f"{c['tracker_p50_ms']:.2f}, controller {c['controller_p50_ms']:.2f})")
+    print(f"  transport overhead (latency - that frame's compute): p50 {o['p50_ms']:.2f} ms, "
+          f"p99 {o['p99_ms']:.2f} ms; bare Zenoh chain: p50 {b['p50_ms']:.2f} ms, p99 "
+          f"{b['p99_ms']:.2f} ms -> {r['overhead_vs_bare_p50']:.2f} x bare (p99 "
+          f"{r['overhead_vs_bare_p99']:.2f} x)")
+    if "hops_p50_ms" in r:
+        io, bf = r["services_io_p50_ms"], r["bare_forwarders_p50_ms"]
+        print(f"  the services' own decode/encode/publish: tracker {io['tracker']:.2f} ms, "
+              f"controller {io['controller']:.2f} ms (the bare forwarders' read + put: "
+              f"{bf.get('hop1', float('nan')):.2f}, {bf.get('hop2', float('nan')):.2f} ms); "
+              f"the rest, the Zenoh hops: {r['hops_p50_ms']:.2f} ms")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--repeat", type=int, default=3, help="pipeline runs (fresh processes)")
+    ap.add_argument("--out", default="benchmarks/results")
+    ap.add_argument("--skip-lockstep", action="store_true")
+    args = ap.parse_args()
+    if args.frames < 10 or args.repeat < 1:
+        ap.error("need --frames >= 10 and --repeat >= 1")
+    cam, desired, images = paper_images(args.frames)
+    tmp = Path(tempfile.mkdtemp(prefix="episervo-bench-"))
+    cv2.imwrite(str(tmp / "desired.png"), desired)
+    res: dict = {"frames": args.frames, "payload_bytes": int(images[0].size), "runs": []}
+    for i in range(1, args.repeat + 1):
+        r = measure_pipeline(cam, desired, images, tmp)
+        res["runs"].append(r)
+        print_run(i, r)
+    ratios = [r["overhead_vs_bare_p50"] for r in res["runs"]]
+    res["overhead_vs_bare_p50"] = {"median": float(np.median(ratios)), "min": min(ratios),
+                                   "max": max(ratios), "target": 1.5}
+    res["compute_in_process"] = compute_in_process(cam, desired, images)
+    ov = res["overhead_vs_bare_p50"]
+    print(f"overhead / bare, p50, over {args.repeat} runs: median {ov['median']:.2f} x, "
+          f"min {ov['min']:.2f}, max {ov['max']:.2f} (target <= 1.5); the same steps in one "
+          f"process: p50 {res['compute_in_process']['p50_ms']:.2f} ms")
+    if not args.skip_lockstep:
+        ls = res["lockstep"] = lockstep_run(tmp)
         print(f"lockstep paper run: {ls['sim_time_s']:.1f} s simulated in {ls['wall_time_s']:.1f}"
               f" s wall ({ls['wall_per_sim']:.2f} wall s per simulated s)")
     out = Path(args.out)
