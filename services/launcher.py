@@ -137,6 +137,11 @@ class Child:
             self.proc.wait(2)
 
 
+# modules whose service declares a liveliness token named after the module
+_TOKEN_MODULES = ("services.base", "services.camera", "services.tracker",
+                  "services.controller", "services.recorder")
+
+
 def render_desired(scenario: str, out: Path) -> None:
     import cv2
 
@@ -344,8 +349,13 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
                 from episervo.transport import ZenohOptions
                 from .tools import status
 
+                # the project's services declare their process name as their token; a
+                # service busy with a backlog may be slow to answer, not absent
+                expect = tuple(c.spec.name for c in children
+                               if c.spec.module in _TOKEN_MODULES and
+                               c.spec.name == c.spec.module.rsplit(".", 1)[-1])
                 m["services"] = status(ZenohOptions(connect=(spec.connect,), robot=spec.robot),
-                                       timeout=1.0)
+                                       timeout=3.0, expect=expect)
             except Exception as exc:
                 m["services"] = {"error": str(exc)}
             (run / "metrics.json").write_text(json.dumps(m, indent=2, default=float) + "\n")

@@ -15,28 +15,43 @@ from episervo.messages import EstopMsg, ImageMsg, Message, OdometryMsg, TeachMsg
 from episervo.transport import Keys, ZenohOptions, zenoh_config
 
 
-def status(opt: ZenohOptions, timeout: float = 2.0) -> dict[str, dict]:
-    """Services alive under the robot namespace (liveliness) and their status counters."""
+def status(opt: ZenohOptions, timeout: float = 2.0,
+           expect: tuple[str, ...] = ()) -> dict[str, dict]:
+    """Services alive under the robot namespace (liveliness) and their status replies.
+
+    Asks until ``expect`` (service names) are all alive, or, without ``expect``, until any
+    service answers; then queries every status at once. A service listed in ``expect`` that
+    is not alive, or alive but silent within ``timeout`` (busy, e.g. working through a
+    backlog), gets a ``status_error`` saying so instead of being left out."""
     keys = Keys(opt.robot)
     out: dict[str, dict] = {}
     with zenoh.open(zenoh_config(opt)) as s:
-        # a new session may not have reached the router yet: ask again until an answer comes
-        # or the timeout passes
+        # a new session may not have reached the router yet: ask again until the answers are
+        # complete or the timeout passes
         end = time.monotonic() + timeout
-        while not out and time.monotonic() < end:
-            for rep in s.liveliness().get(f"{keys.alive}/*", timeout=timeout):
+        while time.monotonic() < end:
+            for rep in s.liveliness().get(f"{keys.alive}/*", timeout=max(0.1, end -
+                                                                           time.monotonic())):
                 if rep.ok is not None:
-                    name = str(rep.ok.key_expr).rsplit("/", 1)[-1]
-                    out[name] = {"alive": True}
-            if not out:
-                time.sleep(0.1)
-        for name in list(out):
-            for rep in s.get(keys.status(name), timeout=timeout):
+                    out[str(rep.ok.key_expr).rsplit("/", 1)[-1]] = {"alive": True}
+            if (all(n in out for n in expect) if expect else out):
+                break
+            time.sleep(0.1)
+        # all status queries in flight together: one busy service does not delay the others
+        pending = {name: s.get(keys.status(name), timeout=max(0.5, end - time.monotonic()))
+                   for name in out}
+        for name, replies in pending.items():
+            for rep in replies:
                 if rep.ok is not None:
                     try:
                         out[name].update(json.loads(rep.ok.payload.to_bytes()))
                     except ValueError:
                         out[name]["status_error"] = "unreadable status reply"
+            if "service" not in out[name] and "status_error" not in out[name]:
+                out[name]["status_error"] = f"alive, but no status reply within {timeout:g} s"
+    for name in expect:
+        out.setdefault(name, {"alive": False,
+                              "status_error": f"no liveliness token within {timeout:g} s"})
     return out
 
 

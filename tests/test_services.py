@@ -196,9 +196,12 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
         assert bg.join(300), "the run did not finish"
     m = json.loads((tmp_path / "flood" / "metrics.json").read_text())
     assert bg.rc == 0 and m["converged"], m["reason"]
-    svc = m["services"]
-    counts = {name: sum(v for k, v in d.get("counters", {}).items() if k.startswith("malformed"))
-              for name, d in svc.items()}
+    # every service is accounted for at DONE, answering or reported as not answering
+    assert {"base", "camera", "tracker", "controller"} <= set(m["services"]), m["services"]
+    # what each service had counted when it exited (it may still be working through the
+    # flood's backlog at DONE)
+    counts = {name: sum(v for k, v in (d or {}).items() if k.startswith("malformed"))
+              for name, d in m["final_counters"].items()}
     assert counts["camera"] >= n and counts["tracker"] >= 2 * n
     assert counts["controller"] >= n and counts["base"] >= 2 * n
     print("malformed messages counted:", counts)
@@ -488,3 +491,24 @@ def test_estop_and_teach_report_failure_when_nobody_answers(tmp_path, capsys):
         assert "no base" in capsys.readouterr().err
         assert cli(["teach", "--connect", connect, "--timeout", "0.5"]) == 1
         assert "no tracker" in capsys.readouterr().err
+
+
+def test_status_names_silent_and_missing_services():
+    import zenoh
+
+    from episervo.transport import Service, ZenohOptions, zenoh_config
+    from services.tools import status
+
+    connect = f"tcp/127.0.0.1:{free_port()}"
+    opt = ZenohOptions(connect=(connect,), robot="st")
+    with zenoh.open(zenoh_config(ZenohOptions(connect=(), listen=(connect,), mode="router"))), \
+            Service("tracker", opt) as svc, zenoh.open(zenoh_config(opt)) as ghost:
+        svc.counters.inc("received_Image", 3)
+        # alive (its token is declared) but never answers a status query
+        token = ghost.liveliness().declare_token("episervo/st/alive/camera")
+        st = status(opt, timeout=1.0, expect=("tracker", "camera", "base"))
+        token.undeclare()
+    assert st["tracker"]["counters"] == {"received_Image": 3}
+    assert "status_error" not in st["tracker"]
+    assert st["camera"]["alive"] and "no status reply" in st["camera"]["status_error"]
+    assert not st["base"]["alive"] and "no liveliness token" in st["base"]["status_error"]
