@@ -155,9 +155,15 @@ def test_runs_are_deterministic(paper):
     assert a == b
 
 
-def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper):
+@pytest.mark.parametrize("delay_frames", [0, 3])
+def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper, delay_frames):
     """If the epipole chosen after the probe is the wrong one (a realtime run saw it once),
-    s grows instead of shrinking: the controller must turn round, not stop and fail."""
+    s grows instead of shrinking: the controller must turn round, not stop and fail. With
+    actuation delay (commands applied ``delay_frames`` frames late, as a real base does) the
+    turn itself looks like a stall for a while; it must not turn round again (a realtime
+    e-stop run oscillated that way until FAILED)."""
+    from collections import deque
+
     from episervo.frames import integrate_body_twist
     from sim.features import make_features
     from sim.runner import controller_config_for
@@ -166,16 +172,22 @@ def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper):
     eye = make_features(paper, cam, np.random.default_rng(0))
     ctrl = EpipolarController(cam, controller_config_for(paper))
     pose, dt, flipped = tuple(paper.start), 1 / 30, False
+    pending = deque([(0.0, 0.0, 0.0)] * delay_frames)
+    turns = 0
     for _ in range(3000):
         ma = eye.observe(pose)
         seen = np.isfinite(eye.desired_px[:, 0]) & np.isfinite(ma[:, 0])
         if ctrl.phase is Phase.TRANSLATE and not flipped:
             ctrl._c = -ctrl._c          # white box: make the epipole choice the wrong one
             flipped = True
+        before = ctrl._reversals
         cmd = ctrl.step(eye.desired_px[seen], ma[seen], dt, ids=np.flatnonzero(seen))
+        turns += ctrl._reversals > before       # turned by the stall test or the line search
         if ctrl.phase.terminal:
             break
-        pose = integrate_body_twist(pose, cmd.vx, cmd.vy, cmd.omega, dt)
+        pending.append((cmd.vx, cmd.vy, cmd.omega))
+        pose = integrate_body_twist(pose, *pending.popleft(), dt)
     assert flipped
     assert ctrl.phase is Phase.DONE, ctrl.state.reason
+    assert turns == 1
     assert math.hypot(pose[0] - paper.goal[0], pose[1] - paper.goal[1]) < 0.01

@@ -188,6 +188,8 @@ class EpipolarController:
         self._rot_progress = ProgressMonitor(0.5 * self.config.rotate_stall_s, 0.9)
         self._s_progress = ProgressMonitor(0.5 * self.config.translate_stall_s, 0.98)
         self._s_low = math.inf
+        self._s_peak = -math.inf            # highest tracked s since translation or its turn
+        self._holds = 0                     # stall verdicts passed over while s came back
         self._prev_pairs = None
         self._s_hist: list[float] = []
         self._s_jitter = 0.0
@@ -373,6 +375,7 @@ class EpipolarController:
         s_track = self._s_on_common_pairs(m, si, st.s_mean)
         if self._s_start is None:
             self._s_start = s_track
+        self._s_peak = max(self._s_peak, s_track)
         self._t_translate += self._dt
         if st.s_mean < cfg.s_stop_px:
             if self._final_heading_check(heading):
@@ -386,16 +389,26 @@ class EpipolarController:
                 self._enter(Phase.DONE, f"s_mean={st.s_mean:.3g} px at its noise floor")
             elif s_track > self._s_start and self._reversals < cfg.max_reversals:
                 # farther from the goal than when translation began: the epipole chosen after
-                # the probe was the wrong one (or the robot was pushed). Turn round, unless the
-                # line search has just done so; either way give the new direction fresh
-                # windows before judging progress again.
-                if self._t_translate - self._t_reversal > cfg.translate_stall_s:
-                    self._reversals += 1
-                    self._t_reversal = self._t_translate
-                    self._c = -c
-                    self._s_low = s_track
-                st.reason = (f"s grew from {self._s_start:.3g} to {s_track:.3g} px: reversed "
-                             f"along the baseline")
+                # the probe was the wrong one (or the robot was pushed). Turn round, unless
+                # - s is already well below its peak since the last turn: the robot is coming
+                #   back. Its windows straddle the turn, so they look stalled. With actuation
+                #   delay, turning again here would oscillate until FAILED. This is passed
+                #   over at most twice per turn, so a real stall still ends;
+                # - the line search has just turned.
+                # Either way, give the direction fresh windows before judging progress again.
+                if s_track < self._s_progress.ratio * self._s_peak and self._holds < 2:
+                    self._holds += 1
+                    st.reason = (f"s {s_track:.3g} px, down from {self._s_peak:.3g} since the "
+                                 f"turn: keeping the direction")
+                else:
+                    if self._t_translate - self._t_reversal > cfg.translate_stall_s:
+                        self._reversals += 1
+                        self._t_reversal = self._t_translate
+                        self._c = -c
+                        self._s_low = s_track
+                        self._s_peak, self._holds = s_track, 0
+                    st.reason = (f"s grew from {self._s_start:.3g} to {s_track:.3g} px: "
+                                 f"reversed along the baseline")
                 self._s_progress.reset()
                 return self._along_baseline(self._c)
             else:
@@ -438,6 +451,7 @@ class EpipolarController:
                 self._t_reversal = self._t_translate
                 self._c = -c
                 self._s_low = s_track
+                self._s_peak, self._holds = s_track, 0
                 c = self._c
         st.reason = f"translating: s_mean={st.s_mean:.3g} px"
         return self._along_baseline(c)
