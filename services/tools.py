@@ -38,8 +38,8 @@ def status(opt: ZenohOptions, timeout: float = 2.0,
                 break
             time.sleep(0.1)
         # all status queries in flight together: one busy service does not delay the others
-        pending = {name: s.get(keys.status(name), timeout=max(0.5, end - time.monotonic()))
-                   for name in out}
+        wait = max(0.5, end - time.monotonic())
+        pending = {name: s.get(keys.status(name), timeout=wait) for name in out}
         for name, replies in pending.items():
             for rep in replies:
                 if rep.ok is not None:
@@ -48,7 +48,7 @@ def status(opt: ZenohOptions, timeout: float = 2.0,
                     except ValueError:
                         out[name]["status_error"] = "unreadable status reply"
             if "service" not in out[name] and "status_error" not in out[name]:
-                out[name]["status_error"] = f"alive, but no status reply within {timeout:g} s"
+                out[name]["status_error"] = f"alive, but no status reply within {wait:.1f} s"
     for name in expect:
         out.setdefault(name, {"alive": False,
                               "status_error": f"no liveliness token within {timeout:g} s"})
