@@ -73,6 +73,9 @@ def main(cfg: BaseConfig, opt: ZenohOptions, stop: threading.Event | None = None
                                           out.omega, safety.estopped, safety.timed_out(now())))
 
         log.info("base: %s clock, start %s", cfg.clock, cfg.start)
+        # a new session learns the routes to existing subscribers (a recorder started first)
+        # shortly after it opens: publishing at once could lose the first pose and odometry
+        svc.wait_for_subscribers([pub_pose, pub_odom])
         if cfg.clock == "lockstep":
             dt = 1.0 / cfg.rate_hz
             publish(Twist())
