@@ -10,8 +10,10 @@ import json
 import logging
 import os
 import signal
+import statistics
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -275,6 +277,30 @@ def flush_session(session: zenoh.Session, key: str, timeout: float = 1.0) -> boo
     except Exception:  # a closing or disconnected session: nothing more to flush
         return False
     return time.monotonic() < t_end
+
+
+class FrameTimes:
+    """Per-frame timings of a service over its last ``n`` frames, for its status: the
+    algorithm's step and the rest of the frame's handling (decoding, encoding, publishing:
+    from the message's arrival, :meth:`Service.received_at`, to the answer, minus the step)."""
+
+    def __init__(self, svc: Service, n: int = 500):
+        self.svc = svc
+        self._step: deque[float] = deque(maxlen=n)
+        self._io: deque[float] = deque(maxlen=n)
+
+    def step(self, ms: float) -> None:
+        self._step.append(ms)
+
+    def answered(self, step_ms: float) -> None:
+        """Call once the frame's answer is published (``step_ms``: its step)."""
+        self._io.append((time.perf_counter() - self.svc.received_at()) * 1e3 - step_ms)
+
+    def status(self) -> dict:
+        # list() copies atomically: the status queryable runs on another thread
+        step, io = list(self._step), list(self._io)
+        return {"step_ms_p50": statistics.median(step) if step else None,
+                "io_ms_p50": statistics.median(io) if io else None}
 
 
 class Latest:

@@ -21,8 +21,8 @@ import numpy as np
 from episervo.control import ControllerConfig, EpipolarController, Phase, Twist
 from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
 
-from episervo.transport import (Service, ZenohOptions, base_parser, fetch_calibration, log,
-                                run_entry)
+from episervo.transport import (FrameTimes, Service, ZenohOptions, base_parser,
+                                fetch_calibration, log, run_entry)
 
 
 @dataclass(frozen=True)
@@ -44,8 +44,7 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
         lock = threading.Lock()
         last = {"stamp": None, "wall": time.monotonic(), "seq": -1}
         base = {"estop": False}
-        step_ms: list[float] = []
-        io_ms: list[float] = []      # per frame, time outside the step: decode, encode, publish
+        times = FrameTimes(svc)
 
         def on_odom(m: OdometryMsg) -> None:
             if m.estop != base["estop"]:
@@ -72,8 +71,7 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                     cmd = ctrl.step(m.desired_px[order], m.current_px[order], dt,
                                     ids=m.ids[order])
                     step = (time.perf_counter() - t_step) * 1e3
-                    step_ms.append(step)
-                    del step_ms[:-500]
+                    times.step(step)
                     last["cmd"] = cmd
                 last.update(stamp=m.stamp, wall=time.monotonic(), seq=max(m.seq, last["seq"]))
                 st = ctrl.state
@@ -92,8 +90,7 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
             """Publish the command for frame ``m``, then the state (``step``: compute, ms)."""
             svc.put(pub_cmd, TwistMsg(m.stamp, m.seq, cmd.vx, cmd.vy, cmd.omega))
             if step is not None:
-                io_ms.append((time.perf_counter() - svc.received_at()) * 1e3 - step)
-                del io_ms[:-500]
+                times.answered(step)
             svc.put(pub_state, ControllerStateMsg(
                 m.stamp, m.seq, st.phase.value, reason, float(st.xi), float(st.s),
                 int(st.n_pairs), cmd.vx, cmd.vy, cmd.omega,
@@ -103,8 +100,7 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
         svc.subscribe(svc.keys.matches, MatchesMsg, on_matches)
         svc.extra_status = lambda: {"phase": ctrl.state.phase.value,
                                     "reason": ctrl.state.reason,
-                                    "step_ms_p50": float(np.median(step_ms)) if step_ms else None,
-                                    "io_ms_p50": float(np.median(io_ms)) if io_ms else None}
+                                    **times.status()}
         log.info("controller: %s law, waiting for pairs on %s", cfg.controller, svc.keys.matches)
         while not svc.stop.wait(0.1):
             if cfg.dt_s is None and time.monotonic() - last["wall"] > cfg.stale_s:

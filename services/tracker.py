@@ -20,8 +20,8 @@ import numpy as np
 from episervo.messages import ImageMsg, MatchesMsg, TeachMsg
 from episervo.tracking import PanoramicTracker
 
-from episervo.transport import (Service, ZenohOptions, base_parser, fetch_calibration, log,
-                                run_entry)
+from episervo.transport import (FrameTimes, Service, ZenohOptions, base_parser,
+                                fetch_calibration, log, run_entry)
 
 
 @dataclass(frozen=True)
@@ -48,8 +48,7 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
             log.info("tracker: desired image %s, %d features", cfg.desired,
                      len(tracker.desired_kp))
         teach = threading.Event()
-        work_ms: list[float] = []
-        io_ms: list[float] = []      # per frame, time outside the step: decode, encode, publish
+        times = FrameTimes(svc)
         frames = svc.latest(svc.keys.image, ImageMsg)
         svc.subscribe(svc.keys.teach, TeachMsg, lambda m: teach.set())
         pub = svc.publisher(svc.keys.matches)
@@ -62,9 +61,7 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
         if tracker is not None:
             announce(tracker.desired)
         svc.extra_status = lambda: {
-            "has_desired": tracker is not None,
-            "step_ms_p50": float(np.median(work_ms)) if work_ms else None,
-            "io_ms_p50": float(np.median(io_ms)) if io_ms else None}
+            "has_desired": tracker is not None, **times.status()}
         last_out: MatchesMsg | None = None
         last_seq = None
         while (m := frames.recv()) is not None:
@@ -92,14 +89,12 @@ def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
             t_work = time.perf_counter()
             r = tracker.step(frame)
             step = (time.perf_counter() - t_work) * 1e3
-            work_ms.append(step)
-            del work_ms[:-500]
+            times.step(step)
             last_out = MatchesMsg(m.stamp, m.seq, r.status.value, r.reason,
                                   r.ids.astype(np.int64), r.desired_px, r.current_px,
                                   r.quality.astype(np.float32), compute_ms=step)
             svc.put(pub, last_out)
-            io_ms.append((time.perf_counter() - svc.received_at()) * 1e3 - step)
-            del io_ms[:-500]
+            times.answered(step)
     return 0
 
 
