@@ -27,6 +27,7 @@ import numpy as np
 from .camera import HyperbolicCamera
 from .checks import check_points3, check_same_length
 from .errors import InputError
+from .frames import rot_z
 
 MEASURE_POINTS = ("unit", "mirror")
 
@@ -71,6 +72,11 @@ def biconic_normals(xd: np.ndarray, xa: np.ndarray) -> np.ndarray:
 def xi_from_singular_values(sigma: np.ndarray) -> float:
     """xi = sigma_3^2 / sigma_2 (eq. 5); 0 when sigma_2 == 0 (all pairs coincide)."""
     return float(sigma[2] ** 2 / sigma[1]) if sigma[1] > 0 else 0.0
+
+
+def singular_values(M: np.ndarray) -> np.ndarray:
+    """(3,) singular values of an (N, 3) matrix M, descending (no vectors: cheaper)."""
+    return np.linalg.svd(M, compute_uv=False)
 
 
 def measure_normals(M: np.ndarray) -> AutoEpipolar:
@@ -174,6 +180,66 @@ def heading_from_rotation_scan(ud: np.ndarray, ua: np.ndarray, steps: int = 360,
     off = 0.5 * (y0 - y2) / den if den > 0 else 0.0
     best = psi[k] + float(np.clip(off, -1, 1)) * (psi[1] - psi[0])
     return float(np.mod(best + np.pi, 2 * np.pi) - np.pi)
+
+
+def rotate_about_axis(a: np.ndarray, psi: float) -> np.ndarray:
+    """(N, 3) directions rotated by ``psi`` radians about the mirror axis (+z)."""
+    c, s = np.cos(psi), np.sin(psi)
+    out = np.empty_like(a)
+    out[:, 0] = c * a[:, 0] - s * a[:, 1]
+    out[:, 1] = s * a[:, 0] + c * a[:, 1]
+    out[:, 2] = a[:, 2]
+    return out
+
+
+def newton_heading(d: np.ndarray, a: np.ndarray, xi0: float, step: float,
+                   convex_ratio: float = 0.35, scan_steps: int = 141,
+                   scan_window: float = 0.35) -> tuple[float, float]:
+    """(sign of d xi / d theta, |Newton step| to the minimum of xi), from virtual rotations.
+
+    d, a: (N, 3) desired and current points (unit directions or mirror points, as xi0 was
+    measured); xi0: xi of the pairs as they are; step: virtual rotation, radians.
+    Rotating the robot by +s rotates the current view by -s about the mirror axis, so
+    xi(theta + s) = xi of (d, Rz(-s) a). The Newton step |xi'/xi''| (radians) estimates
+    |theta - theta_min|. Where xi is not locally convex at this scale (noise, or far from the
+    minimum) the minimum of a local :func:`heading_from_rotation_scan` is taken instead.
+    """
+    M2 = np.stack([biconic_normals(d, a @ rot_z(-step).T),
+                   biconic_normals(d, a @ rot_z(step).T)])
+    S2 = np.linalg.svd(M2, compute_uv=False)         # (2, 3), one batched call
+    f_plus = xi_from_singular_values(S2[0])
+    f_minus = xi_from_singular_values(S2[1])
+    d1 = (f_plus - f_minus) / (2.0 * step)
+    d2 = (f_plus - 2.0 * xi0 + f_minus) / (step * step)
+    if d2 > 0 and abs(d1) / d2 < convex_ratio:
+        return (1.0 if d1 >= 0 else -1.0), abs(d1) / d2
+    h = heading_from_rotation_scan(unit(d), unit(a), scan_steps, window=scan_window)
+    return (1.0 if h >= 0 else -1.0), abs(h)
+
+
+def baseline_components(ud: np.ndarray, ua: np.ndarray, c: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each pair's displacement split along and across its epipolar great circle.
+
+    ud, ua: (N, 3) unit directions of the desired and current (derotated) views; c: (3,) unit
+    epipole direction. For each pair, g_i = c - (c . ud_i) ud_i is the tangent at ud_i toward
+    c and h_i = ud_i x c the normal of the great circle through ud_i and c; both have norm
+    sin(angle(ud_i, c)). Returns (along, across, sin): (N,) components of ua_i - ud_i, radians,
+    along g_i (positive toward c) and along h_i, and (N,) the sines.
+
+    In pure translation with the current camera at +lambda c from the desired one, a point at
+    distance rho_i moves by about -lambda g_i / rho_i: along_i = -lambda sin_i / rho_i and
+    across_i = 0 but for noise. So ``across`` measures the noise floor, and ``along`` the signed
+    distance to the goal, with no absolute value to bias it.
+    """
+    g = c[None, :] - (ud @ c)[:, None] * ud
+    sin = np.sqrt(np.einsum("ij,ij->i", g, g))
+    h = cross_rows(ud, np.broadcast_to(c, ud.shape))
+    dv = ua - ud
+    with np.errstate(invalid="ignore", divide="ignore"):
+        along = np.einsum("ij,ij->i", dv, g) / sin
+        across = np.einsum("ij,ij->i", dv, h) / sin
+    return along, across, sin
 
 
 def epipole_directions(l: np.ndarray) -> np.ndarray:

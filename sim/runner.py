@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -59,7 +60,15 @@ def controller_config_for(scenario: Scenario) -> ControllerConfig:
 
 def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None = None,
                  snapshot_every: int = 15) -> RunResult:
-    """Run the closed loop until the controller is DONE or FAILED or max_time_s passes."""
+    """Run the closed loop until the controller ends (DONE, STALLED or FAILED) or max_time_s.
+
+    The run's conditions (``scenario.run``): camera frames every 1 / rate_hz seconds, each
+    interval jittered uniformly by +/- dt_jitter of it; each frame after the first lost with
+    probability ``drop`` before the tracker and controller see it (the base keeps its last
+    command, and stops after ``deadman_s`` without one, as a real base does); each command
+    applied ``delay_frames`` frames after the frame it answers. The controller is told the
+    true time since the last frame it processed, as stamps would tell it.
+    """
     t0 = time.perf_counter()
     run = scenario.run
     cam = scenario.camera.build(scenario.base_dir)
@@ -67,53 +76,73 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
     eye = make_features(scenario, cam, rng)
     ctrl_cam = perturb_calibration(cam, run.calib_error_pct, np.random.default_rng(run.seed + 7))
     ctrl = EpipolarController(ctrl_cam, controller_config_for(scenario))
+    cond = np.random.default_rng(run.seed + 11)       # jitter and drops: their own stream
     dt = 1.0 / run.rate_hz
     md_all = eye.desired_px
     pose = tuple(float(c) for c in scenario.start)
     rows, snaps, changes, keyframes = [], [], [], []
     last_phase = ctrl.phase.value
     changes.append((0.0, last_phase, ctrl.state.reason))
-    n_steps = int(math.ceil(run.max_time_s / dt))
     last_print = 0.0
     t = 0.0
-    cmd = Twist()
+    since = dt                       # time since the controller's last processed frame
+    cmd = applied = Twist()
+    pending: deque[Twist | None] = deque([None] * run.delay_frames)
+    t_cmd = 0.0                      # when the base last received a command
     stopped_by = None
-    for k in range(n_steps):
-        try:
-            ma_all = eye.observe(pose)
-        except EpiservoError as exc:     # e.g. the robot drove into a pillar
-            stopped_by = f"simulation stopped: {exc}"
-            break
-        seen = np.isfinite(md_all[:, 0]) & np.isfinite(ma_all[:, 0])
-        cmd = ctrl.step(md_all[seen], ma_all[seen], dt, ids=np.flatnonzero(seen))
-        st = ctrl.state
-        if k == 0:
-            keyframes.append(_keyframe("start", t, eye, ma_all, st))
-        if st.phase.value != last_phase:
-            last_phase = st.phase.value
-            changes.append((t, last_phase, st.entered_because))
-            if last_phase == "DISAMBIGUATE" and not any(f["label"] == "aligned"
-                                                         for f in keyframes):
-                keyframes.append(_keyframe("aligned", t, eye, ma_all, st))
-        rows.append((t, pose[0], pose[1], pose[2], st.xi, st.s, st.s_mean, cmd.omega, cmd.vx,
-                     cmd.vy, st.phase.value, st.n_pairs))
-        if k % snapshot_every == 0:
-            snaps.append((t, ma_all.copy()))
-        if progress is not None and (time.perf_counter() - last_print > 0.5 or st.phase.terminal):
-            last_print = time.perf_counter()
-            d = math.hypot(pose[0] - scenario.goal[0], pose[1] - scenario.goal[1])
-            progress(f"t={t:6.2f}s {st.phase.value:<12} dist={d:7.3f} m "
-                     f"heading={math.degrees(wrap_angle(pose[2] - scenario.goal[2])):+8.3f} deg "
-                     f"xi={st.xi:.2e} pairs={st.n_pairs}")
-        if st.phase.terminal:
-            break
-        pose = integrate_body_twist(pose, cmd.vx, cmd.vy, cmd.omega, dt)
-        t += dt
+    ma_all = np.full_like(md_all, np.nan)
+    processed = 0
+    while t < run.max_time_s:
+        dropped = processed > 0 and run.drop > 0 and cond.random() < run.drop
+        if not dropped:
+            try:
+                ma_all = eye.observe(pose)
+            except EpiservoError as exc:     # e.g. the robot drove into a pillar
+                stopped_by = f"simulation stopped: {exc}"
+                break
+            seen = np.isfinite(md_all[:, 0]) & np.isfinite(ma_all[:, 0])
+            cmd = ctrl.step(md_all[seen], ma_all[seen], since, ids=np.flatnonzero(seen))
+            since = 0.0
+            st = ctrl.state
+            if processed == 0:
+                keyframes.append(_keyframe("start", t, eye, ma_all, st))
+            if st.phase.value != last_phase:
+                last_phase = st.phase.value
+                changes.append((t, last_phase, st.entered_because))
+                if last_phase == "DISAMBIGUATE" and not any(f["label"] == "aligned"
+                                                             for f in keyframes):
+                    keyframes.append(_keyframe("aligned", t, eye, ma_all, st))
+            rows.append((t, pose[0], pose[1], pose[2], st.xi, st.s, st.s_mean, cmd.omega,
+                         cmd.vx, cmd.vy, st.phase.value, st.n_pairs))
+            if processed % snapshot_every == 0:
+                snaps.append((t, ma_all.copy()))
+            processed += 1
+            if progress is not None and (time.perf_counter() - last_print > 0.5
+                                         or st.phase.terminal):
+                last_print = time.perf_counter()
+                d = math.hypot(pose[0] - scenario.goal[0], pose[1] - scenario.goal[1])
+                progress(f"t={t:6.2f}s {st.phase.value:<12} dist={d:7.3f} m "
+                         f"heading={math.degrees(wrap_angle(pose[2] - scenario.goal[2])):+8.3f}"
+                         f" deg xi={st.xi:.2e} pairs={st.n_pairs}")
+            if st.phase.terminal:
+                break
+        pending.append(None if dropped else cmd)
+        arrived = pending.popleft()
+        if arrived is not None:
+            applied, t_cmd = arrived, t
+        elif t - t_cmd > run.deadman_s:
+            applied = Twist()
+        step = dt if run.dt_jitter == 0 else dt * (1.0 + cond.uniform(-run.dt_jitter,
+                                                                        run.dt_jitter))
+        pose = integrate_body_twist(pose, applied.vx, applied.vy, applied.omega, step)
+        t += step
+        since += step
     if stopped_by is None:
         snaps.append((t, ma_all.copy()))
     metrics = summarise(scenario, ctrl, pose, rows, changes, t, time.perf_counter() - t0)
     if stopped_by is not None:
-        metrics.update(converged=False, final_phase="FAILED", reason=stopped_by)
+        metrics.update(verdict="FAILED", final_phase="FAILED", reason=stopped_by)
+        metrics["false_done"] = False
     metrics["features"] = eye.kind
     if eye.kind == "rendered":
         metrics["tracker_status_frames"] = dict(eye.status_counts)
@@ -130,33 +159,56 @@ def _keyframe(label: str, t: float, eye, current_all: np.ndarray, st) -> dict:
 
 def summarise(scenario: Scenario, ctrl: EpipolarController, pose, rows, changes, t_end: float,
               wall: float) -> dict:
-    """metrics.json content: converged, errors, final pose, timing and phase durations."""
-    gx, gy, gth = scenario.goal
-    sx, sy, _ = scenario.start
+    """metrics.json content: the controller's verdict next to the ground truth.
+
+    verdict: the controller's final phase (DONE, STALLED or FAILED), or TIMEOUT when max_time_s
+    ran out first. converged: the ground-truth error is within the run's tolerance
+    (tol_position_m and tol_heading_deg, given next to it), whatever the controller said.
+    false_done: DONE but not converged. distance_estimate_m: the controller's own estimate.
+    """
+    run = scenario.run
     phases: dict[str, float] = {}
     bounds = [c[0] for c in changes] + [t_end]
     for (t_a, name, _), t_b in zip(changes, bounds[1:]):
         phases[name] = phases.get(name, 0.0) + (t_b - t_a)
     phases = {k: round(v, 6) for k, v in phases.items() if not Phase(k).terminal}
     st = ctrl.state
+    err = pose_errors(scenario.goal, pose)
+    converged = (err["position_error_m"] <= run.tol_position_m
+                 and abs(err["heading_error_deg"]) <= run.tol_heading_deg)
+    verdict = st.phase.value if st.phase.terminal else "TIMEOUT"
+    a = st.arrival
     return {
         "scenario": scenario.name,
-        "controller": scenario.run.controller,
-        "converged": st.phase is Phase.DONE,
+        "controller": run.controller,
+        "verdict": verdict,
+        "converged": converged,
+        "false_done": verdict == "DONE" and not converged,
+        "tolerance": {"position_m": run.tol_position_m, "heading_deg": run.tol_heading_deg},
         "final_phase": st.phase.value,
         "reason": st.reason,
-        "position_error_m": math.hypot(pose[0] - gx, pose[1] - gy),
-        "heading_error_deg": math.degrees(wrap_angle(pose[2] - gth)),
+        **err,
+        "distance_estimate_m": None if a is None else float(a.distance_m),
+        "noise_estimate_px": None if a is None else float(a.noise_px),
         "final_pose": [pose[0], pose[1], pose[2]],
         "start_pose": list(scenario.start),
         "goal_pose": list(scenario.goal),
-        "start_distance_m": math.hypot(sx - gx, sy - gy),
+        "start_distance_m": math.hypot(scenario.start[0] - scenario.goal[0],
+                                       scenario.start[1] - scenario.goal[1]),
         "steps": len(rows),
         "sim_time_s": t_end,
         "wall_time_s": wall,
         "phases": phases,
         "phase_changes": [{"t": round(t, 6), "phase": p, "reason": r} for t, p, r in changes],
-        "noise_px": scenario.run.noise_px,
-        "calib_error_pct": scenario.run.calib_error_pct,
-        "seed": scenario.run.seed,
+        "noise_px": run.noise_px,
+        "calib_error_pct": run.calib_error_pct,
+        "seed": run.seed,
+        "conditions": {"rate_hz": run.rate_hz, "dt_jitter": run.dt_jitter, "drop": run.drop,
+                       "delay_frames": run.delay_frames},
     }
+
+
+def pose_errors(goal, pose) -> dict:
+    """Ground-truth error of ``pose`` against ``goal``: position_error_m, heading_error_deg."""
+    return {"position_error_m": math.hypot(pose[0] - goal[0], pose[1] - goal[1]),
+            "heading_error_deg": math.degrees(wrap_angle(pose[2] - goal[2]))}

@@ -65,7 +65,11 @@ class RunSpec:
     noise_px: Gaussian pixel noise. calib_error_pct: calibration error handed to the controller.
     seed: noise and calibration-error seed. controller: "default" or "paper".
     features: "ideal" (projected scene points) or "rendered" (images + OpenCV tracker); with
-    rendered features noise_px adds image noise of 4 * noise_px grey levels."""
+    rendered features noise_px adds image noise of 4 * noise_px grey levels.
+    Frame timing (sim.runner.run_scenario): dt_jitter, each frame interval jittered by up to
+    +/- this fraction; drop, the probability that a frame is lost; delay_frames, frames of
+    actuation delay; deadman_s, a base without commands for this long stops.
+    tol_position_m, tol_heading_deg: the ground-truth tolerance of ``converged``."""
 
     rate_hz: float = 30.0
     max_time_s: float = 180.0
@@ -74,6 +78,12 @@ class RunSpec:
     seed: int = 0
     controller: str = "default"
     features: str = "ideal"
+    dt_jitter: float = 0.0
+    drop: float = 0.0
+    delay_frames: int = 0
+    deadman_s: float = 0.5
+    tol_position_m: float = 0.02
+    tol_heading_deg: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -138,9 +148,16 @@ def scenario_from_dict(d: dict, source: str = "<scenario>", base_dir: Path | Non
     if run.features not in ("ideal", "rendered"):
         raise ConfigError(f"features must be 'ideal' or 'rendered', got {run.features!r}",
                           source, "run.features")
-    for k in ("rate_hz", "max_time_s"):
+    for k in ("rate_hz", "max_time_s", "deadman_s", "tol_position_m", "tol_heading_deg"):
         if not getattr(run, k) > 0:
             raise ConfigError(f"must be > 0, got {getattr(run, k)!r}", source, f"run.{k}")
+    if not 0 <= run.dt_jitter < 1:
+        raise ConfigError(f"must be in [0, 1), got {run.dt_jitter!r}", source, "run.dt_jitter")
+    if not 0 <= run.drop < 1:
+        raise ConfigError(f"must be in [0, 1), got {run.drop!r}", source, "run.drop")
+    if not (isinstance(run.delay_frames, int) and run.delay_frames >= 0):
+        raise ConfigError(f"must be a whole number >= 0, got {run.delay_frames!r}", source,
+                          "run.delay_frames")
     ctrl = d.get("controller", {})
     if not isinstance(ctrl, dict):
         raise ConfigError("[controller] must be a table", source, "controller")

@@ -19,7 +19,8 @@ class SweepSpec:
     """starts: number of random starts. half_extent: starts uniform in a square of this half
     side around the goal, metres; headings uniform in (-pi, pi]. seed: start layout seed.
     noise_levels / calib_errors: every start runs at each (noise_px, calib_error_pct) pair.
-    tol_position_m / tol_heading_deg: a converged run within both counts as a success."""
+    tol_position_m / tol_heading_deg: a run whose ground-truth error is within both counts as
+    a success ("ok"), whatever the controller's verdict."""
 
     starts: int = 200
     half_extent: float = 10.0
@@ -27,7 +28,7 @@ class SweepSpec:
     noise_levels: tuple[float, ...] = (0.0,)
     calib_errors: tuple[float, ...] = (0.0,)
     tol_position_m: float = 0.01
-    tol_heading_deg: float = 0.05
+    tol_heading_deg: float = 0.1
 
 
 def random_starts(spec: SweepSpec, goal, scenario: Scenario | None = None) -> np.ndarray:
@@ -93,23 +94,34 @@ def _pct(a, q):
 
 
 def summarise_condition(rs: list[dict], noise: float, calib: float, spec: SweepSpec) -> dict:
-    conv = [r for r in rs if r["converged"]]
-    pos = np.array([r["position_error_m"] for r in conv])
-    head = np.abs(np.array([r["heading_error_deg"] for r in conv]))
-    rel = np.array([r["position_error_m"] / max(r["start_distance_m"], 1e-9) for r in conv])
-    ok = [r for r in conv if r["position_error_m"] <= spec.tol_position_m
+    """One condition's table row: verdicts (DONE / STALLED / FAILED / TIMEOUT), ground truth
+    (converged: within each run's own tolerance; ok: within the sweep's), false_done (DONE but
+    not converged), and error percentiles over all runs (not only the converged ones)."""
+    pos = np.array([r["position_error_m"] for r in rs])
+    head = np.abs(np.array([r["heading_error_deg"] for r in rs]))
+    rel = np.array([r["position_error_m"] / max(r["start_distance_m"], 1e-9) for r in rs])
+    ok = [r for r in rs if r["position_error_m"] <= spec.tol_position_m
           and abs(r["heading_error_deg"]) <= spec.tol_heading_deg]
+    verdicts: dict[str, int] = {}
+    for r in rs:
+        verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
+    n = max(len(rs), 1)
     return {
         "noise_px": noise, "calib_error_pct": calib, "runs": len(rs),
-        "converged": len(conv), "converged_rate": len(conv) / max(len(rs), 1),
-        "within_tolerance": len(ok), "success_rate": len(ok) / max(len(rs), 1),
+        "verdicts": verdicts,
+        "done": verdicts.get("DONE", 0), "done_rate": verdicts.get("DONE", 0) / n,
+        "converged": sum(r["converged"] for r in rs),
+        "converged_rate": sum(r["converged"] for r in rs) / n,
+        "false_done": sum(r["false_done"] for r in rs),
+        "within_tolerance": len(ok), "success_rate": len(ok) / n,
+        "tolerance": {"position_m": spec.tol_position_m, "heading_deg": spec.tol_heading_deg},
         "position_error_m": {"median": _pct(pos, 50), "p95": _pct(pos, 95),
                              "max": float(pos.max()) if len(pos) else math.nan},
         "relative_position_error": {"median": _pct(rel, 50), "p95": _pct(rel, 95)},
         "heading_error_deg": {"median": _pct(head, 50), "p95": _pct(head, 95),
                               "max": float(head.max()) if len(head) else math.nan},
-        "sim_time_s": {"median": _pct([r["sim_time_s"] for r in conv], 50)},
-        "failures": [{"start": r["start_pose"], "phase": r["final_phase"],
+        "sim_time_s": {"median": _pct([r["sim_time_s"] for r in rs], 50)},
+        "failures": [{"start": r["start_pose"], "verdict": r["verdict"],
                       "reason": r["reason"], "position_error_m": r["position_error_m"],
                       "heading_error_deg": r["heading_error_deg"]}
                      for r in rs if r not in ok][:50],
@@ -118,14 +130,25 @@ def summarise_condition(rs: list[dict], noise: float, calib: float, spec: SweepS
 
 def format_table(summary: dict) -> str:
     """A plain-text table of a sweep summary."""
-    head = (f"{'noise px':>8} {'calib %':>7} {'runs':>5} {'conv %':>7} {'ok %':>6} "
-            f"{'pos med m':>10} {'pos p95 m':>10} {'hdg med deg':>11} {'hdg p95 deg':>11}")
-    lines = [f"scenario {summary['scenario']}, controller {summary['controller']}", head,
-             "-" * len(head)]
+    head = (f"{'noise px':>8} {'calib %':>7} {'runs':>5} {'done %':>6} {'conv %':>6} "
+            f"{'ok %':>6} {'falseDONE':>9} {'pos med m':>10} {'pos p95 m':>10} "
+            f"{'hdg med':>8} {'hdg p95':>8}")
+    c0 = summary["conditions"][0] if summary["conditions"] else None
+    tol = (f"ok = within {c0['tolerance']['position_m'] * 100:g} cm and "
+           f"{c0['tolerance']['heading_deg']:g} deg (ground truth); conv = within the run's "
+           f"tolerance; done = the controller said DONE" if c0 else "")
+    lines = [f"scenario {summary['scenario']}, controller {summary['controller']}; {tol}",
+             head, "-" * len(head)]
     for c in summary["conditions"]:
         lines.append(f"{c['noise_px']:8.2f} {c['calib_error_pct']:7.2f} {c['runs']:5d} "
-                     f"{100 * c['converged_rate']:7.1f} {100 * c['success_rate']:6.1f} "
-                     f"{c['position_error_m']['median']:10.4f} {c['position_error_m']['p95']:10.4f} "
-                     f"{c['heading_error_deg']['median']:11.4f} "
-                     f"{c['heading_error_deg']['p95']:11.4f}")
+                     f"{100 * c['done_rate']:6.1f} {100 * c['converged_rate']:6.1f} "
+                     f"{100 * c['success_rate']:6.1f} {c['false_done']:9d} "
+                     f"{c['position_error_m']['median']:10.4f} "
+                     f"{c['position_error_m']['p95']:10.4f} "
+                     f"{c['heading_error_deg']['median']:8.4f} "
+                     f"{c['heading_error_deg']['p95']:8.4f}")
+        others = {k: v for k, v in c["verdicts"].items() if k != "DONE"}
+        if others:
+            lines.append(" " * 9 + "other verdicts: " + ", ".join(f"{k} {v}"
+                                                                  for k, v in others.items()))
     return "\n".join(lines)

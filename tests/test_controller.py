@@ -43,7 +43,7 @@ def test_bad_shapes_raise_input_error(camera):
 
 def test_too_few_pairs_commands_zero_then_fails_with_reason(paper):
     cam, md, ma = pairs_at(paper, (3, 2, 0.3))
-    c = EpipolarController(cam, ControllerConfig(starvation_timeout_s=0.3))
+    c = EpipolarController(cam, ControllerConfig(starvation_frames=3))
     cmd = c.step(md[:5], ma[:5], 0.1)
     assert cmd == Twist() and c.phase is Phase.ALIGN
     assert "5 usable pairs" in c.state.reason
@@ -68,7 +68,7 @@ def test_nan_and_out_of_mirror_rows_are_dropped_and_counted(paper):
 
 def test_all_nan_input_fails_cleanly(paper):
     cam, md, ma = pairs_at(paper, (3, 2, 0.3))
-    c = EpipolarController(cam, ControllerConfig(starvation_timeout_s=0.1))
+    c = EpipolarController(cam, ControllerConfig(starvation_frames=1))
     for _ in range(3):
         cmd = c.step(md, np.full_like(ma, np.nan), 0.1)
     assert c.phase is Phase.FAILED and "0 usable pairs" in c.state.reason and cmd == Twist()
@@ -155,13 +155,14 @@ def test_runs_are_deterministic(paper):
     assert a == b
 
 
-@pytest.mark.parametrize("delay_frames", [0, 3])
-def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper, delay_frames):
+@pytest.mark.parametrize("law,delay_frames", [("s", 0), ("s", 3), ("signed", 0), ("signed", 3)])
+def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper, law, delay_frames):
     """If the epipole chosen after the probe is the wrong one (a realtime run saw it once),
-    s grows instead of shrinking: the controller must turn round, not stop and fail. With
+    eq. (8) moves away and s grows: the controller must turn round, not stop and fail. With
     actuation delay (commands applied ``delay_frames`` frames late, as a real base does) the
     turn itself looks like a stall for a while; it must not turn round again (a realtime
-    e-stop run oscillated that way until FAILED)."""
+    e-stop run oscillated that way until FAILED). The signed law reads the direction from
+    the sign of its estimate, so the wrong choice costs it no turn at all."""
     from collections import deque
 
     from episervo.frames import integrate_body_twist
@@ -170,7 +171,8 @@ def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper, delay_f
 
     cam = paper.camera.build()
     eye = make_features(paper, cam, np.random.default_rng(0))
-    ctrl = EpipolarController(cam, controller_config_for(paper))
+    cfg = replace(controller_config_for(paper), translation_law=law)
+    ctrl = EpipolarController(cam, cfg)
     pose, dt, flipped = tuple(paper.start), 1 / 30, False
     pending = deque([(0.0, 0.0, 0.0)] * delay_frames)
     turns = 0
@@ -178,16 +180,17 @@ def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper, delay_f
         ma = eye.observe(pose)
         seen = np.isfinite(eye.desired_px[:, 0]) & np.isfinite(ma[:, 0])
         if ctrl.phase is Phase.TRANSLATE and not flipped:
-            ctrl._c = -ctrl._c          # white box: make the epipole choice the wrong one
+            ctrl.ctx.run.c = -ctrl.ctx.run.c   # white box: make the epipole choice wrong
             flipped = True
-        before = ctrl._reversals
+        c_before = None if ctrl.ctx.run.c is None else ctrl.ctx.run.c.copy()
         cmd = ctrl.step(eye.desired_px[seen], ma[seen], dt, ids=np.flatnonzero(seen))
-        turns += ctrl._reversals > before       # turned by the stall test or the line search
+        if c_before is not None and ctrl.phase is Phase.TRANSLATE:
+            turns += float(c_before @ ctrl.ctx.run.c) < -0.5     # the epipole turned round
         if ctrl.phase.terminal:
             break
         pending.append((cmd.vx, cmd.vy, cmd.omega))
         pose = integrate_body_twist(pose, *pending.popleft(), dt)
     assert flipped
     assert ctrl.phase is Phase.DONE, ctrl.state.reason
-    assert turns == 1
+    assert turns == (1 if law == "s" else 0)
     assert math.hypot(pose[0] - paper.goal[0], pose[1] - paper.goal[1]) < 0.01

@@ -157,7 +157,7 @@ def test_few_features_degrade(world, paper):
 def test_lost_tracker_fails_the_controller_with_a_reason(world, tracker, paper):
     cam, _, rend = world
     tracker.reset()
-    ctrl = EpipolarController(cam, ControllerConfig(starvation_timeout_s=0.2))
+    ctrl = EpipolarController(cam, ControllerConfig(starvation_frames=2))
     m = tracker.step(rend.render(paper.start))
     ctrl.step(m.desired_px, m.current_px, 1 / 30)
     for _ in range(10):

@@ -410,7 +410,7 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
                 n_odom, n_state = len(odom), len(states)
             # hold it longer than the controller's stall window, and command motion meanwhile
             # (as a driver unaware of the e-stop would): the base must not move
-            hold = int(1.5 * ControllerConfig().translate_stall_s * 30)
+            hold = 3 * ControllerConfig().translate_window_frames
             for k in range(hold):
                 assert wait_for(lambda: len(odom) > n_odom + k, 5)
                 rogue.put(TwistMsg(time.time(), -1, 0.2, 0.0, 0.1).encode())

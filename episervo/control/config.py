@@ -14,9 +14,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ConfigError
+from .laws import rotation_law_names, translation_law_names
 from .limits import TwistLimits
 
-ROTATION_LAWS = ("newton", "sigma3", "xi")
+ROTATION_LAWS = rotation_law_names()
+TRANSLATION_LAWS = translation_law_names()
 
 
 @dataclass(frozen=True)
@@ -45,9 +47,13 @@ class ControllerConfig:
         goal (heading_done_rad) sets the heading.
       heading_done_rad: before DONE ("newton" law) the heading estimate -- at its most precise
         at the goal -- must be within this, else ROTATE again, at most final_rotations times.
-      rotate_stall_s: ROTATE also hands over when the mean of Psi over the last half of this
-        span is not 10 % below the half before: xi has reached its noise floor -- provided
-        xi < xi_floor_max; a stall above it is a local minimum and FAILS.
+      rotate_window_frames: ROTATE also hands over when the mean of Psi over a window of this
+        many frames is not 10 % below the window before: xi has reached its noise floor --
+        provided xi < xi_floor_max; a stall above it is a local minimum and FAILS.
+      max_step_fraction: laws whose error is an angle or a distance (the "newton" rotation,
+        ALIGN, the "signed" translation) command at most this fraction of it per frame
+        (gain <= fraction / dt): stable under up to 5 frames of actuation delay at any frame
+        rate.
       max_rotation_rad: total rotation in one ROTATE phase after which it FAILS ("xi not
         decreasing").
     Alignment (default controller): rotate with omega = -align_gain * heading_estimate, the
@@ -55,16 +61,29 @@ class ControllerConfig:
       |estimate| < align_tolerance_rad.
     Disambiguation: move probe_distance at probe_speed toward the guessed epipole; keep it if
       the summed azimuth difference phi fell, else take the other.
-    Translation (eq. 8, v = -k * s_mean * c_d): k in (m/s)/px; DONE when s_mean < s_stop_px,
-      or when the mean of s_mean over half of translate_stall_s is not 2 % below the half
-      before, once it is below stall_fraction of its value at the start of translation (its
-      noise floor); FAILED if it stalls above that. line_search: once s_mean rises
-      10 % + s_rise_px + 4 x its frame-to-frame jitter above its lowest value the robot has passed the minimum along the
-      baseline (noise makes the epipole unreliable near the goal): reverse and halve the gain
-      (down to a quarter);
-      after max_reversals reversals, DONE.
-    Pairs: fewer than min_pairs usable pairs commands zero; after starvation_timeout_s of that
-      the controller FAILS.
+    Translation: translation_law
+        "signed" -- (default) v = -translate_gain * d * c, d the signed distance estimate along
+                    the baseline (episervo.control.arrival), blended with the planar estimate
+                    below planar_blend_m.
+        "s"      -- the paper's eq. (8), v = -k * s_mean * c_d, k in (m/s)/px; proposes
+                    arrival when s_mean < s_stop_px, or when the mean of s_mean over a window
+                    of translate_window_frames is not 2 % below the window before once it is
+                    below stall_fraction of its value at the start of translation (its noise
+                    floor); FAILED if it stalls above that. line_search: once s_mean rises
+                    10 % + s_rise_px + 4 x its frame-to-frame jitter above its lowest value
+                    the robot has passed the minimum along the baseline: reverse and halve the
+                    gain (down to a quarter); after max_reversals reversals, propose arrival.
+    Arrival (both laws; the one test of DONE, episervo.control.arrival.arrival_test): s_mean
+      <= done_floor_factor x the noise floor's s + s_stop_px; the planar distance estimate
+      within max(done_z standard errors, done_distance_m), and with done_z errors within
+      claim_distance_m; the heading estimate within max(heading_done_rad, done_z errors), and
+      with them within claim_heading_rad. Otherwise the run ends STALLED, never DONE.
+      kappa (the features' mean inverse depth, 1/m) converts the image offset to metres:
+      kappa_prior until it is fitted over kappa_window_frames frames spanning
+      kappa_min_travel_m of commanded motion, bounded to [kappa_min, kappa_max].
+    Pairs: fewer than min_pairs usable pairs commands zero; after starvation_frames such frames
+      in a row the controller FAILS.
+    Every window and timeout counts processed frames or commanded motion, never seconds.
     """
 
     initial_alignment: bool = True
@@ -80,7 +99,7 @@ class ControllerConfig:
     heading_done_rad: float = 1.7e-4
     final_rotations: int = 2
     enter_frames: int = 3
-    rotate_stall_s: float = 2.0
+    rotate_window_frames: int = 30
     xi_floor_max: float = 0.2
     max_rotation_rad: float = 3.0 * math.pi
     align_gain: float = 1.5
@@ -90,25 +109,46 @@ class ControllerConfig:
     probe_distance: float = 0.05
     k: float = 0.2
     s_stop_px: float = 0.005
-    translate_stall_s: float = 2.0
+    translate_window_frames: int = 30
     stall_fraction: float = 0.1
     line_search: bool = True
     s_rise_px: float = 0.001
     max_reversals: int = 4
     min_pairs: int = 8
-    starvation_timeout_s: float = 0.5
+    starvation_frames: int = 15
+    translation_law: str = "signed"
+    translate_gain: float = 1.5
+    planar_blend_m: float = 0.5
+    max_step_fraction: float = 0.12
+    done_z: float = 3.0
+    done_floor_factor: float = 1.5
+    done_distance_m: float = 1e-3
+    claim_distance_m: float = 0.02
+    claim_heading_rad: float = math.radians(0.2)
+    kappa_prior: float = 0.1
+    kappa_window_frames: int = 15
+    kappa_min_travel_m: float = 0.05
+    kappa_min: float = 0.01
+    kappa_max: float = 2.0
     limits: TwistLimits = field(default_factory=TwistLimits)
 
     def __post_init__(self):
         if self.rotation_law not in ROTATION_LAWS:
             raise ConfigError(f"must be one of {ROTATION_LAWS}, got {self.rotation_law!r}",
                               key="rotation_law")
+        if self.translation_law not in TRANSLATION_LAWS:
+            raise ConfigError(f"must be one of {TRANSLATION_LAWS}, got "
+                              f"{self.translation_law!r}", key="translation_law")
         if self.xi_on not in ("unit", "mirror"):
             raise ConfigError(f"must be 'unit' or 'mirror', got {self.xi_on!r}", key="xi_on")
-        for name in ("alpha", "xi_enter", "xi_exit", "rotate_stall_s", "xi_floor_max", "max_rotation_rad",
+        for name in ("alpha", "xi_enter", "xi_exit", "xi_floor_max", "max_rotation_rad",
                      "align_gain", "align_tolerance_rad", "probe_speed",
                      "probe_distance", "k", "s_stop_px", "virtual_step_rad", "heading_enter_rad",
-                     "heading_exit_rad", "heading_done_rad", "s_rise_px", "translate_stall_s", "stall_fraction"):
+                     "heading_exit_rad", "heading_done_rad", "s_rise_px", "stall_fraction",
+                     "translate_gain", "planar_blend_m", "max_step_fraction", "done_z",
+                     "done_floor_factor", "done_distance_m", "claim_distance_m",
+                     "claim_heading_rad", "kappa_prior", "kappa_min_travel_m", "kappa_min",
+                     "kappa_max"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"must be a finite number > 0, got {v!r}", key=name)
@@ -118,8 +158,19 @@ class ControllerConfig:
         if int(self.min_pairs) < 8:
             raise ConfigError(f"must be >= 8 (eight pairs fix E), got {self.min_pairs}",
                               key="min_pairs")
-        if int(self.enter_frames) < 1 or int(self.scan_steps) < 8:
-            raise ConfigError("enter_frames must be >= 1 and scan_steps >= 8")
+        for name in ("enter_frames", "rotate_window_frames", "translate_window_frames",
+                     "starvation_frames", "kappa_window_frames", "final_rotations",
+                     "max_reversals"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= (0 if name in (
+                    "final_rotations", "max_reversals") else 1)):
+                raise ConfigError(f"must be a whole number of frames >= 1 (counts: >= 0), "
+                                  f"got {v!r}", key=name)
+        if int(self.scan_steps) < 8:
+            raise ConfigError("scan_steps must be >= 8", key="scan_steps")
+        if self.kappa_min >= self.kappa_max:
+            raise ConfigError(f"kappa_min ({self.kappa_min}) must be below kappa_max "
+                              f"({self.kappa_max})", key="kappa_min")
 
     @classmethod
     def default(cls, **overrides) -> "ControllerConfig":
@@ -129,7 +180,11 @@ class ControllerConfig:
     def paper(cls, **overrides) -> "ControllerConfig":
         """The paper's controller: eq. (7) on xi, one rotation then one translation."""
         base = dict(initial_alignment=False, recheck_heading=False, rotation_law="xi",
-                    alpha=400.0, xi_enter=1e-8, xi_exit=1e-7, line_search=False)
+                    alpha=400.0, xi_enter=1e-8, xi_exit=1e-7, line_search=False,
+                    translation_law="s",
+                    # its windows as they always ran: "1 s" at 30 Hz, which the float sum of
+                    # dt first reached on the 31st frame (so its runs stay bit for bit the same)
+                    rotate_window_frames=31, translate_window_frames=31, starvation_frames=16)
         base.update(overrides)
         return cls(**base)
 

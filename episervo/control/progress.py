@@ -1,4 +1,8 @@
-"""Stall detection for a quantity that should keep falling (xi in ROTATE, s in TRANSLATE)."""
+"""Stall detection for a quantity that should keep falling (xi in ROTATE, s in TRANSLATE).
+
+Windows count processed frames, never seconds: a loaded machine that delivers fewer frames
+per second gives the test the same evidence per window, at any frame rate.
+"""
 
 from __future__ import annotations
 
@@ -6,31 +10,29 @@ import math
 
 
 class ProgressMonitor:
-    """Compares the mean of a value over consecutive windows of ``window_s`` seconds.
+    """Compares the mean of a value over consecutive windows of ``window_frames`` frames.
 
     :meth:`update` returns True once a window's mean is not below ``ratio`` times the previous
     window's mean: the value has stopped falling (a noise floor, or no progress at all).
     Means rather than minima, so an overshoot that passes near zero does not count as progress.
     """
 
-    def __init__(self, window_s: float, ratio: float):
-        self.window_s, self.ratio = window_s, ratio
+    def __init__(self, window_frames: int, ratio: float):
+        self.window, self.ratio = max(1, int(window_frames)), ratio
         self.reset()
 
     def reset(self) -> None:
-        self._t = 0.0
         self._sum = 0.0
         self._n = 0
         self._prev_mean = math.inf
 
-    def update(self, value: float, dt: float) -> bool:
-        self._t += dt
+    def update(self, value: float) -> bool:
         self._sum += value
         self._n += 1
-        if self._t < self.window_s:
+        if self._n < self.window:
             return False
         mean = self._sum / self._n
         stalled = mean >= self.ratio * self._prev_mean
         self._prev_mean = mean
-        self._t, self._sum, self._n = 0.0, 0.0, 0
+        self._sum, self._n = 0.0, 0
         return stalled

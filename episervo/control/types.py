@@ -13,7 +13,10 @@ class Phase(str, enum.Enum):
 
     ALIGN: coarse rotation into the basin of the paper's law (default controller only).
     ROTATE: eq. (7), drive xi to zero. DISAMBIGUATE: probe motion to pick the epipole.
-    TRANSLATE: eq. (8) along the common line. DONE: at the goal. FAILED: stopped, see reason.
+    TRANSLATE: eq. (8) along the common line. Terminal: DONE, the image says the robot is at
+    the goal (the arrival test passed); STALLED, stopped before the image could say so (the
+    reason gives the residual and the estimated remaining distance); FAILED, the method broke
+    down (no pairs, xi or s not decreasing).
     """
 
     ALIGN = "ALIGN"
@@ -21,11 +24,12 @@ class Phase(str, enum.Enum):
     DISAMBIGUATE = "DISAMBIGUATE"
     TRANSLATE = "TRANSLATE"
     DONE = "DONE"
+    STALLED = "STALLED"
     FAILED = "FAILED"
 
     @property
     def terminal(self) -> bool:
-        return self in (Phase.DONE, Phase.FAILED)
+        return self in (Phase.DONE, Phase.STALLED, Phase.FAILED)
 
 
 @dataclass(frozen=True)
@@ -63,7 +67,10 @@ class ControllerState:
     ROTATE and TRANSLATE with the "newton" law: virtual rotations), else None.
     phi: summed azimuth difference, radians (updated in ROTATE and DISAMBIGUATE).
     n_pairs: usable pairs; n_rejected: pairs dropped
-    (non-finite or outside the mirror).
+    (non-finite or outside the mirror). arrival: the last TRANSLATE frame's
+    :class:`~episervo.control.arrival.ArrivalEstimate` (noise floor, distance estimate), or
+    None before translation. frames: frames processed; time_s, phase_time_s: seconds of the
+    caller's dt since the start and since the phase was entered.
     """
 
     phase: Phase = Phase.ROTATE
@@ -81,5 +88,13 @@ class ControllerState:
     phi: float = float("nan")
     n_pairs: int = 0
     n_rejected: int = 0
+    arrival: object = None
+    frames: int = 0
     time_s: float = 0.0
     phase_time_s: float = 0.0
+
+    @property
+    def distance_estimate_m(self) -> float | None:
+        """Estimated distance to the goal, metres, from the image (None before TRANSLATE)."""
+        a = self.arrival
+        return None if a is None else float(a.distance_m)

@@ -1,0 +1,294 @@
+"""How far the image says the goal is, how well it can say it, and the test DONE must pass.
+
+The controller never sees ground truth. What it can measure at each frame of the translation
+(derotated current view, epipole direction c):
+
+- its noise floor: in pure translation every current feature lies on the epipolar great
+  circle of its desired feature, so each pair's displacement *across* that circle is noise
+  alone (both views' noise). Its robust spread is the per-pair noise, radians, and in pixels at
+  the features' median image scale;
+- the signed offset Lambda along the baseline: each pair's displacement *along* its circle is
+  -lambda sin_i / rho_i (lambda: the distance to the goal along c, rho_i the point's depth),
+  so the weighted mean Lambda = -sum(along_i sin_i) / sum(sin_i^2) is lambda times a mean
+  inverse depth kappa. It is signed (no absolute value to bias it at the floor), so it falls
+  to zero at the goal and its standard error from the floor is known;
+- kappa, from the motion: Lambda changes by kappa per metre travelled along c, and the
+  commanded travel is known. The distance estimate is Lambda / kappa, metres.
+
+``arrival_test`` is the one place where the verdict DONE is decided.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..biconic import baseline_components
+from ..camera import HyperbolicCamera
+
+#: E|d| of a 2-D Gaussian offset whose per-axis deviation is 1: sqrt(pi / 2)
+RAYLEIGH_MEAN = math.sqrt(math.pi / 2.0)
+#: robust standard deviation from the median absolute value of a zero-mean Gaussian
+MAD_TO_SIGMA = 1.4826
+
+
+@dataclass(frozen=True)
+class ArrivalEstimate:
+    """One frame's estimate of where the goal is, from the image alone.
+
+    noise_rad / noise_px: per-pair noise (across-circle robust deviation), radians and pixels.
+    s_floor_px: the s_mean this noise alone gives at the goal, pixels.
+    offset_rad, offset_se_rad: Lambda along c and its standard error, radians (positive: the
+    robot is on the +c side of the goal). planar_rad: (2,) the same fitted in the floor plane
+    with no epipole (x, y of the robot frame, radians; see :func:`planar_motion`) and
+    planar_se_rad its largest standard error. kappa: inverse depth in use, 1/m
+    (``kappa_measured``: learnt from the robot's own motion, else the prior).
+    along_m: offset_rad / kappa, metres, signed; distance_m, distance_se_m: |planar| / kappa
+    and its error, metres. dheading_rad: the residual heading of the planar fit, radians (add it
+    to the heading estimate the view was derotated by); heading_se_rad: its standard error.
+    n: pairs used.
+    """
+
+    noise_rad: float
+    noise_px: float
+    s_floor_px: float
+    offset_rad: float
+    offset_se_rad: float
+    planar_rad: np.ndarray
+    planar_se_rad: float
+    kappa: float
+    kappa_measured: bool
+    along_m: float
+    distance_m: float
+    distance_se_m: float
+    dheading_rad: float
+    heading_se_rad: float
+    n: int
+
+    @property
+    def planar_m(self) -> np.ndarray:
+        """(2,) planar offset of the robot from the goal, metres, robot frame (estimate)."""
+        return self.planar_rad / self.kappa
+
+
+_NAN2 = np.full(2, np.nan)
+
+
+def planar_motion(ud: np.ndarray, ua: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Least-squares small planar motion between the views: (dpsi, tau, cov).
+
+    ud, ua: (n, 3) unit directions (ua derotated by the heading estimate in use). Near the
+    goal a residual rotation dpsi about the axis and a planar translation t move direction i
+    by about -dpsi (z x u_i) - (I - u_i u_i^T) t / rho_i. With one common inverse depth kappa
+    the model is linear in (dpsi, tau = kappa t): three unknowns for all pairs, no epipole,
+    so it still holds where the common line is lost in the noise, and tau is zero only at the
+    goal. dpsi: radians, to add to the heading estimate; tau: (2,) radians, robot-frame x, y;
+    cov: (3, 3) covariance of (dpsi, tau) per unit noise variance (multiply by noise^2).
+    """
+    dv = ua - ud
+    proj = dv - np.einsum("ij,ij->i", ud, dv)[:, None] * ud          # tangent part
+    n = len(ud)
+    J = np.empty((n, 3, 3))
+    J[:, :, 0] = np.column_stack([-ud[:, 1], ud[:, 0], np.zeros(n)])  # z x u (tangent)
+    ex = np.zeros((n, 3))
+    ex[:, 0] = 1.0
+    ey = np.zeros((n, 3))
+    ey[:, 1] = 1.0
+    J[:, :, 1] = ex - ud[:, [0]] * ud
+    J[:, :, 2] = ey - ud[:, [1]] * ud
+    N = np.einsum("nki,nkj->ij", J, J)
+    rhs = np.einsum("nki,nk->i", J, proj)
+    cov = np.linalg.inv(N)
+    p = cov @ rhs
+    return -float(p[0]), -p[1:], cov
+
+
+class ArrivalEstimator:
+    """Keeps kappa from the commanded motion and gives an :class:`ArrivalEstimate` per frame.
+
+    Call :meth:`update` once per TRANSLATE frame with the derotated unit directions, the epipole
+    c in use and the cumulative commanded displacement along c (metres, robot frame).
+    """
+
+    def __init__(self, camera: HyperbolicCamera, kappa_prior: float, window_frames: int,
+                 min_travel_m: float, kappa_bounds: tuple[float, float]):
+        self.camera = camera
+        self.kappa = kappa_prior
+        self.measured = False
+        self.window: deque[tuple[float, float]] = deque(maxlen=max(3, int(window_frames)))
+        self.min_travel = min_travel_m
+        self.bounds = kappa_bounds
+        # kappa is learnt only where the offset stands far above its noise: near the goal the
+        # epipole (hence the direction of the fit) is lost in the noise
+        self.learn_above = 50.0
+
+    def update(self, ud: np.ndarray, ua: np.ndarray, md: np.ndarray, c: np.ndarray,
+               displacement_m: float, sign_ref: float = 1.0) -> ArrivalEstimate:
+        """ud, ua: (n, 3) desired and derotated current unit directions; md: (n, 2) desired
+        pixels; c: (3,) unit epipole in use. displacement_m: cumulative commanded motion along
+        a fixed reference direction, metres; sign_ref: sign of c . that direction (so the
+        offsets fitted against it keep one sign convention when c turns round)."""
+        along, across, sin = baseline_components(ud, ua, c)
+        good = np.isfinite(along) & np.isfinite(across) & (sin > 1e-3)
+        along, across, sin = along[good], across[good], sin[good]
+        n = int(along.size)
+        if n < 3:
+            return ArrivalEstimate(math.nan, math.nan, math.nan, math.nan, math.nan, _NAN2,
+                                   math.nan, self.kappa, self.measured, math.nan, math.nan,
+                                   math.nan, math.nan, math.nan, n)
+        noise = MAD_TO_SIGMA * float(np.median(np.abs(across)))
+        w = float(np.dot(sin, sin))
+        offset = -float(np.dot(along, sin)) / w
+        # outliers (mismatched tracks) would drag the means: refit without pairs whose along
+        # residual exceeds 5 noise deviations plus the depth spread of the model
+        resid = along + offset * sin
+        scale = max(noise, MAD_TO_SIGMA * float(np.median(np.abs(resid))))
+        keep = np.abs(resid) <= 5.0 * scale + 1e-12
+        kept = int(keep.sum())
+        if 3 <= kept < n:
+            sk = sin[keep]
+            w = float(np.dot(sk, sk))
+            offset = -float(np.dot(along[keep], sk)) / w
+        se = noise / math.sqrt(w) if w > 0 else math.inf
+        udg, uag = ud[good], ua[good]
+        if 3 <= kept < n:
+            udg, uag = udg[keep], uag[keep]
+        dpsi, tau, cov = planar_motion(udg, uag)
+        tau_se = noise * math.sqrt(float(np.max(np.linalg.eigvalsh(cov[1:, 1:]))))
+        px_per_rad = self._px_per_rad(ud[good], md[good])
+        if abs(offset) > self.learn_above * se:
+            self._learn_kappa(displacement_m, sign_ref * offset)
+        heading_se = noise * math.sqrt(float(cov[0, 0]))
+        noise_px = noise * px_per_rad
+        k = self.kappa
+        return ArrivalEstimate(noise, noise_px, RAYLEIGH_MEAN * noise_px, offset, se, tau,
+                               tau_se, k, self.measured, offset / k,
+                               float(np.hypot(tau[0], tau[1])) / k, tau_se / k, dpsi,
+                               heading_se, n)
+
+    def _px_per_rad(self, ud: np.ndarray, md: np.ndarray) -> float:
+        """Median image scale of the features, pixels per radian (along elevation)."""
+        k = min(len(ud), 64)
+        u = ud[:k]
+        t = np.column_stack([-u[:, 0] * u[:, 2], -u[:, 1] * u[:, 2], u[:, 0] ** 2 + u[:, 1] ** 2])
+        eps = 1e-3
+        p = self.camera.pixel_from_direction(u + eps * t / np.maximum(
+            np.linalg.norm(t, axis=1, keepdims=True), 1e-12))
+        d = np.hypot(p[:, 0] - md[:k, 0], p[:, 1] - md[:k, 1]) / eps
+        d = d[np.isfinite(d)]
+        return float(np.median(d)) if d.size else self.camera.f_mean
+
+    def _learn_kappa(self, displacement_m: float, offset: float) -> None:
+        if self.window and abs(displacement_m - self.window[-1][0]) > 1.0:
+            self.window.clear()                  # a gap (re-rotation): start the fit again
+        """kappa = d Lambda / d displacement along c, fitted over the last frames once they
+        span ``min_travel_m`` of commanded motion (frozen near the goal, where they do not)."""
+        self.window.append((displacement_m, offset))
+        if len(self.window) < self.window.maxlen:
+            return
+        x = np.array([p[0] for p in self.window])
+        if float(x.max() - x.min()) < self.min_travel:
+            return
+        y = np.array([p[1] for p in self.window])
+        xc = x - x.mean()
+        slope = float(np.dot(xc, y - y.mean()) / np.dot(xc, xc))
+        if not math.isfinite(slope) or slope <= 0:
+            return
+        k = min(max(slope, self.bounds[0]), self.bounds[1])
+        self.kappa = k if not self.measured else 0.7 * self.kappa + 0.3 * k
+        self.measured = True
+
+
+class FloorAverage:
+    """Averages the arrival estimate over consecutive frames at the floor.
+
+    Only the current view's noise averages out; the desired view's is one draw, the same every
+    frame. The current share is measured from frame-to-frame changes of the estimate (the
+    desired noise cancels in them; the robot barely moves at the floor), the desired share is
+    the rest, so the averaged standard error is sqrt(var_desired + var_current / K).
+    """
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self.k = 0
+        self._sum = np.zeros(3)          # tau x, tau y (m), heading (rad)
+        self._dsq = np.zeros(3)
+        self._last: np.ndarray | None = None
+
+    def update(self, est: ArrivalEstimate, heading: float) -> tuple[ArrivalEstimate, float]:
+        """Add one frame; returns the averaged estimate and heading."""
+        x = np.array([*est.planar_m, heading])
+        if self._last is not None:
+            self._dsq += (x - self._last) ** 2
+        self._last = x
+        self.k += 1
+        self._sum += x
+        mean = self._sum / self.k
+        se = np.array([est.distance_se_m, est.distance_se_m, est.heading_se_rad])
+        if self.k >= 3:
+            var_cur = np.minimum(self._dsq / (2.0 * (self.k - 1)), se ** 2)
+            se = np.sqrt(se ** 2 - var_cur + var_cur / self.k)
+        avg = dataclasses.replace(est, distance_m=float(np.hypot(mean[0], mean[1])),
+                                  distance_se_m=float(max(se[0], se[1])),
+                                  heading_se_rad=float(se[2]))
+        return avg, float(mean[2])
+
+
+@dataclass(frozen=True)
+class ArrivalVerdict:
+    """ok: the image says the robot is at the goal. reason: why (or why not), for people."""
+
+    ok: bool
+    position_ok: bool
+    heading_ok: bool
+    reason: str
+
+
+def arrival_test(est: ArrivalEstimate, s_mean: float, heading: float | None, cfg
+                 ) -> ArrivalVerdict:
+    """DONE's test, from the image only (``cfg``: a ControllerConfig).
+
+    Position: s_mean is no more than what the noise floor alone explains
+    (``done_floor_factor`` x the floor + ``s_stop_px``); the planar distance estimate is
+    consistent with zero (within ``done_z`` standard errors, or ``done_distance_m``); and its
+    upper bound (estimate + done_z errors) is within ``claim_distance_m``. Heading: the
+    estimate is within max(heading_done_rad, done_z errors) and its bound within
+    ``claim_heading_rad``.
+    """
+    z = cfg.done_z
+    if not math.isfinite(est.offset_rad) or not math.isfinite(s_mean):
+        return ArrivalVerdict(False, False, False, "no arrival estimate (too few pairs)")
+    s_limit = cfg.done_floor_factor * est.s_floor_px + cfg.s_stop_px
+    d, se = est.distance_m, est.distance_se_m
+    d_limit = max(z * se, cfg.done_distance_m)
+    why = []
+    s_ok = s_mean <= s_limit
+    if not s_ok:
+        why.append(f"s_mean {s_mean:.3g} px > {s_limit:.3g} (floor {est.s_floor_px:.3g})")
+    d_ok = d <= d_limit
+    if not d_ok:
+        why.append(f"distance estimate {d * 100:.2f} cm beyond {d_limit * 100:.2f}")
+    resolvable = d + z * se <= cfg.claim_distance_m
+    if d_ok and not resolvable:
+        why.append(f"the image bounds the distance only to {(d + z * se) * 100:.1f} cm "
+                   f"(noise {est.noise_px:.2f} px), more than {cfg.claim_distance_m * 100:g}")
+    h_ok = True
+    if heading is not None:
+        h_se = z * est.heading_se_rad
+        h_limit = max(cfg.heading_done_rad, h_se)
+        h_ok = abs(heading) <= h_limit and abs(heading) + h_se <= cfg.claim_heading_rad
+        if not h_ok:
+            why.append(f"heading estimate {math.degrees(heading):+.4f} deg beyond "
+                       f"{math.degrees(h_limit):.4f} (or its bound beyond "
+                       f"{math.degrees(cfg.claim_heading_rad):g})")
+    pos_ok = s_ok and d_ok and resolvable
+    ok = pos_ok and h_ok
+    text = (f"s_mean {s_mean:.3g} px (floor {est.s_floor_px:.3g}), distance estimate "
+            f"{d * 100:.2f} +/- {se * 100:.2f} cm")
+    return ArrivalVerdict(ok, pos_ok, h_ok, text if ok else "; ".join(why))

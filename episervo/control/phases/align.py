@@ -1,0 +1,36 @@
+"""ALIGN: coarse rotation into the basin of eq. (7), from a virtual-rotation scan."""
+
+from __future__ import annotations
+
+import math
+
+from ...biconic import heading_from_rotation_scan
+from ..laws.base import capped_gain
+from ..types import Phase, Twist
+from .base import Outcome, PhaseHandler, Transition
+
+
+class Align(PhaseHandler):
+    """omega = -align_gain * h, h the virtual rotation of the current view that minimises xi
+    over the full circle (xi has further minima near +/-180 deg that eq. 7 alone would
+    descend into). Default controller only."""
+
+    phase = Phase.ALIGN
+    transitions = (
+        Transition("aligned", Phase.ALIGN, Phase.ROTATE,
+                   "|heading estimate of the full-circle scan| < align_tolerance_rad",
+                   immediate=True),
+    )
+
+    def step(self, ctx, m) -> Outcome:
+        cfg, st = self.config, ctx.state
+        st.l = m.l
+        est = heading_from_rotation_scan(m.ud, m.ua, cfg.scan_steps)
+        st.heading_estimate = est
+        if abs(est) < cfg.align_tolerance_rad:
+            st.sigma_s = 1.0 if est >= 0 else -1.0
+            return Outcome(Twist(), "aligned",
+                           f"aligned: heading estimate {math.degrees(est):.1f} deg")
+        st.reason = f"aligning: heading estimate {math.degrees(est):.1f} deg"
+        gain = capped_gain(cfg.align_gain, cfg.max_step_fraction, ctx.dt)
+        return Outcome(Twist(0.0, 0.0, -gain * est))

@@ -1,0 +1,115 @@
+"""What every phase shares: the transition declaration, a step's outcome, the run's memory."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+
+from ..types import Phase, Twist
+
+if TYPE_CHECKING:
+    from ...camera import HyperbolicCamera
+    from ..arrival import ArrivalEstimator
+    from ..config import ControllerConfig
+    from ..laws import RotationLaw
+    from ..measurement import Measurement
+    from ..types import ControllerState
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One edge of the phase machine.
+
+    name: what the phase returns to take it. source, target: phases (source None: any running
+    phase, a transition of the machine itself). when: its condition, for
+    people (docs/controller.md draws the table from these). immediate: the target phase also
+    steps on the frame of the transition (else that frame's command is zero).
+    """
+
+    name: str
+    source: Phase | None
+    target: Phase
+    when: str
+    immediate: bool = False
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """A phase's answer to one frame: the twist it wants and, optionally, a transition."""
+
+    twist: Twist
+    transition: str | None = None
+    reason: str = ""
+
+
+@dataclass
+class RunMemory:
+    """What survives phase changes within one run.
+
+    c: (3,) chosen epipole, robot frame, None until DISAMBIGUATE chose. xi_exit, heading_exit:
+    TRANSLATE's re-rotation thresholds (raised to the floor found by ROTATE). final_rotations:
+    final heading checks done. carry: what a translation law keeps across re-rotations.
+    arrival: the arrival estimator (its kappa is learnt from the run's motion).
+    """
+
+    c: np.ndarray | None = None
+    xi_exit: float = math.inf
+    heading_exit: float = math.inf
+    final_rotations: int = 0
+    carry: dict = field(default_factory=dict)
+    arrival: "ArrivalEstimator | None" = None
+
+
+@dataclass
+class Context:
+    """Everything a phase reads besides the frame's measurement.
+
+    dt: seconds since the previous processed frame. last_dtheta: rotation commanded over that
+    interval, radians; prev_cmd: the command then in force. phase_travel: commanded travel
+    since the phase was entered, metres.
+    """
+
+    config: "ControllerConfig"
+    camera: "HyperbolicCamera"
+    state: "ControllerState"
+    run: RunMemory
+    rotation: "RotationLaw"
+    ids: np.ndarray | None = None
+    dt: float = 0.0
+    last_dtheta: float = 0.0
+    prev_cmd: Twist = Twist()
+    phase_travel: float = 0.0
+
+
+class PhaseHandler:
+    """One phase of the machine (one module of this package each).
+
+    phase: the Phase it runs. transitions: its outgoing edges. :meth:`enter` is called on every
+    entry (fresh per-visit trackers); :meth:`step` once per frame.
+    """
+
+    phase: ClassVar[Phase]
+    transitions: ClassVar[tuple[Transition, ...]] = ()
+
+    def __init__(self, config: "ControllerConfig"):
+        self.config = config
+
+    def needs_common_line(self) -> bool:
+        """Whether this phase reads the frame's common line l (else only xi is computed)."""
+        return True
+
+    def enter(self, ctx: Context, m: "Measurement | None") -> None:
+        pass
+
+    def step(self, ctx: Context, m: "Measurement") -> Outcome:
+        raise NotImplementedError
+
+
+def horizontal(l: np.ndarray) -> np.ndarray:
+    """The common line projected on the floor plane, unit (planar motion: l_z ~ 0)."""
+    x, y = float(l[0]), float(l[1])
+    n = math.hypot(x, y)
+    return np.array([x / n, y / n, 0.0]) if n > 0 else np.array([1.0, 0.0, 0.0])

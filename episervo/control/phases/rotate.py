@@ -1,0 +1,79 @@
+"""ROTATE: eq. (7), omega = -alpha * sigma_s * Psi, until the views are auto-epipolar."""
+
+from __future__ import annotations
+
+import math
+
+from ..progress import ProgressMonitor
+from ..types import Phase, Twist
+from .base import Outcome, PhaseHandler, Transition
+
+
+class Rotate(PhaseHandler):
+    """Drives Psi (the rotation law's error) to zero; hands over once xi (or, for a law in
+    radians, the heading estimate) is below its entry threshold on enter_frames frames, or
+    once Psi stops falling over two windows of rotate_window_frames (its noise floor)."""
+
+    phase = Phase.ROTATE
+    transitions = (
+        Transition("auto-epipolar", Phase.ROTATE, Phase.DISAMBIGUATE,
+                   "no epipole chosen yet, and xi < xi_enter (radian laws: |heading| < "
+                   "heading_enter_rad) on enter_frames frames, or Psi at its noise floor "
+                   "(window mean not 10 % below the last) with xi <= xi_floor_max",
+                   immediate=True),
+        Transition("re-aligned", Phase.ROTATE, Phase.TRANSLATE,
+                   "as auto-epipolar, once an epipole has been chosen (after a re-rotation)",
+                   immediate=True),
+        Transition("xi not decreasing", Phase.ROTATE, Phase.FAILED,
+                   "rotated more than max_rotation_rad in this phase, or Psi stalled with "
+                   "xi > xi_floor_max (a local minimum: heading outside the basin of eq. 7)"),
+    )
+
+    def needs_common_line(self) -> bool:
+        return True
+
+    def enter(self, ctx, m) -> None:
+        self.count = 0
+        self.rotated = 0.0
+        self.progress = ProgressMonitor(self.config.rotate_window_frames, 0.9)
+        ctx.rotation.reset(ctx.state.sigma_s)
+
+    def step(self, ctx, m) -> Outcome:
+        cfg, st, run = self.config, ctx.state, ctx.run
+        st.l = m.l
+        st.phi = m.phi(ctx.camera)
+        law = ctx.rotation
+        e = law.error(m, ctx.last_dtheta)
+        psi = e.psi
+        st.sigma_s = e.sigma_s
+        if e.heading is not None:
+            st.heading_estimate = e.heading
+        self.rotated += abs(ctx.last_dtheta)
+        if self.rotated > cfg.max_rotation_rad:
+            return Outcome(Twist(), "xi not decreasing",
+                           f"xi not decreasing: rotated {math.degrees(self.rotated):.0f} deg, "
+                           f"xi={m.xi:.3g}")
+        close = m.xi < cfg.xi_enter or (law.radians and psi < cfg.heading_enter_rad)
+        self.count = self.count + 1 if close else 0
+        handover = None
+        if self.count >= cfg.enter_frames:
+            handover = (f"heading estimate {math.degrees(psi):.4f} deg, xi={m.xi:.3g}"
+                        if law.radians else f"xi={m.xi:.3g} < {cfg.xi_enter:g}")
+        elif self.progress.update(psi):
+            if not law.radians and m.xi > cfg.xi_floor_max:
+                return Outcome(Twist(), "xi not decreasing",
+                               f"xi not decreasing: stuck at xi={m.xi:.3g} > "
+                               f"{cfg.xi_floor_max:g}, a local minimum (heading outside the "
+                               f"basin of eq. 7?)")
+            handover = f"xi={m.xi:.3g} at its noise floor"
+            run.xi_exit = max(cfg.xi_exit, 3.0 * m.xi)
+            run.heading_exit = max(cfg.heading_exit_rad, 3.0 * psi)
+        if handover is not None:
+            if run.c is None:
+                return Outcome(Twist(), "auto-epipolar",
+                               handover + "; probing the guessed epipole")
+            return Outcome(Twist(), "re-aligned", handover + "; translating")
+        st.reason = f"rotating: xi={m.xi:.3g}"
+        # Before any rotation the commanded-sign laws guess sigma_s; the next frame's change of
+        # Psi corrects it.
+        return Outcome(Twist(0.0, 0.0, law.omega(e, ctx.dt)))

@@ -1,0 +1,186 @@
+"""TRANSLATE: along the baseline given by the epipoles (eq. 8 or the signed law) to the goal.
+
+Each frame: take the residual heading out of the current view (radian laws), read the common
+line and keep the epipole's sign continuous, measure s (summed bi-conic arcs, eq. 8's s(t))
+and the arrival estimate (noise floor, signed distance), re-check the heading, then let the
+translation law decide. The law only *proposes* arrival; :func:`arrival_test` decides DONE.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...biconic import arc_lengths_px, biconic_normals, measure_normals, rotate_about_axis
+from ..arrival import ArrivalEstimate, ArrivalEstimator, arrival_test
+from ..laws import translation_law
+from ..types import Phase, Twist
+from .base import Outcome, PhaseHandler, Transition, horizontal
+
+
+@dataclass
+class TranslationView:
+    """What the translation law reads of one frame. c: (3,) epipole in use, robot frame.
+    s_mean: s / n, px; s_track: s_mean followed through pair-set changes; arrival: the
+    frame's :class:`ArrivalEstimate`; heading: the planar fit's heading estimate (the
+    derotation plus its residual), radians, or None."""
+
+    c: np.ndarray
+    s_mean: float
+    s_track: float
+    arrival: ArrivalEstimate
+    heading: float | None
+    #: what the arrival test should judge, if the law averaged it: (estimate, heading)
+    verdict_inputs: tuple | None = None
+
+
+class Translate(PhaseHandler):
+    phase = Phase.TRANSLATE
+    transitions = (
+        Transition("arrived", Phase.TRANSLATE, Phase.DONE,
+                   "the law proposes arrival (or stalls at the floor) and the arrival test "
+                   "passes: s_mean within the noise floor, the signed distance consistent "
+                   "with zero and resolvable to claim_distance_m, the heading within its "
+                   "threshold"),
+        Transition("final heading check", Phase.TRANSLATE, Phase.ROTATE,
+                   "as arrived, the position passes but the heading does not, recheck_heading "
+                   "and fewer than final_rotations checks done"),
+        Transition("stopped short", Phase.TRANSLATE, Phase.STALLED,
+                   "the law proposes arrival or stalls, and the arrival test fails (reason, "
+                   "residual px and distance estimate in the reason)"),
+        Transition("diverging", Phase.TRANSLATE, Phase.FAILED,
+                   "the law sees no progress far from the floor"),
+        Transition("heading drifted", Phase.TRANSLATE, Phase.ROTATE,
+                   "recheck_heading and |heading| > heading_exit (xi > xi_exit for laws not "
+                   "in radians) on enter_frames frames"),
+    )
+
+    def needs_common_line(self) -> bool:
+        # a radian law derotates the view and reads l from that matrix instead
+        return self.config.rotation_law != "newton"
+
+    def enter(self, ctx, m) -> None:
+        run = ctx.run
+        self.count = 0
+        self.tracked = TrackedS(self.config.min_pairs)
+        self.law = translation_law(self.config.translation_law)(self.config, run.carry)
+        if run.arrival is None:
+            cfg = self.config
+            run.arrival = ArrivalEstimator(ctx.camera, cfg.kappa_prior, cfg.kappa_window_frames,
+                                           cfg.kappa_min_travel_m, (cfg.kappa_min, cfg.kappa_max))
+            run.carry["c_ref"] = run.c.copy()
+            run.carry["displacement"] = 0.0
+
+    def step(self, ctx, m) -> Outcome:
+        cfg, st, run = self.config, ctx.state, ctx.run
+        ua, l_raw, heading, derotated = m.ua, None, None, 0.0
+        if ctx.rotation.radians:
+            # Take the residual heading error out of the current view before reading the
+            # baseline and s: near the goal a residual of a few hundredths of a degree is as
+            # large as the parallax and would tilt the common line (derotation, not motion).
+            sign, step = m.newton_heading(cfg.virtual_step_rad)
+            heading = sign * step
+            st.heading_estimate = heading
+            if step < cfg.align_tolerance_rad:
+                derotated = heading
+                ua = rotate_about_axis(m.ua, heading)
+                l_raw = measure_normals(biconic_normals(m.ud, ua)).l
+        if l_raw is None:
+            l_raw = m.l
+        st.l = l_raw
+        l = horizontal(l_raw)
+        c = l if float(l @ run.c) >= 0 else -l
+        run.c = c
+        si = arc_lengths_px(ctx.camera, m.ud, ua)
+        st.s = float(np.sum(si))
+        st.s_mean = st.s / m.n
+        s_track = self.tracked.update(ctx.ids, m, si, st.s_mean)
+        carry = run.carry
+        c_ref = carry["c_ref"]
+        p = ctx.prev_cmd
+        carry["displacement"] += (p.vx * c_ref[0] + p.vy * c_ref[1]) * ctx.dt
+        est = run.arrival.update(m.ud, ua, m.md, c, carry["displacement"],
+                                 1.0 if float(c @ c_ref) >= 0 else -1.0)
+        st.arrival = est
+        if cfg.recheck_heading:
+            if heading is not None:
+                drifted = abs(heading) > run.heading_exit
+                what = (f"heading estimate {math.degrees(abs(heading)):.3f} deg > "
+                        f"{math.degrees(run.heading_exit):.3f}")
+            else:
+                drifted = m.xi > run.xi_exit
+                what = f"xi={m.xi:.3g} > {run.xi_exit:.3g}"
+            self.count = self.count + 1 if drifted else 0
+            if self.count >= cfg.enter_frames:
+                st.sigma_s = 1.0
+                return Outcome(Twist(), "heading drifted", f"heading drifted: {what}")
+        # the heading as the planar fit sees it: what the view was derotated by, plus its residual
+        fine = derotated + est.dheading_rad if math.isfinite(est.dheading_rad) else heading
+        view = TranslationView(c, st.s_mean, s_track, est, fine)
+        out = self.law.step(ctx, m, view)
+        st.epipole = run.c
+        st.epipole_px = ctx.camera.pixel_from_direction(run.c)
+        if out.verdict is None:
+            st.reason = out.reason
+            return Outcome(Twist(float(out.velocity[0]), float(out.velocity[1]), out.omega))
+        if out.verdict == "diverging":
+            return Outcome(Twist(), "diverging", out.reason)
+        if view.verdict_inputs is not None:
+            est, fine = view.verdict_inputs
+            st.arrival = est
+        heading = fine
+        st.heading_estimate = heading
+        v = arrival_test(est, st.s_mean, heading, cfg)
+        if v.ok:
+            return Outcome(Twist(), "arrived", f"{out.reason}; {v.reason}")
+        if v.position_ok and cfg.recheck_heading and run.final_rotations < cfg.final_rotations:
+            run.final_rotations += 1
+            st.sigma_s = 1.0
+            return Outcome(Twist(), "final heading check",
+                           f"final heading check: estimate {math.degrees(heading):+.4f} deg")
+        return Outcome(Twist(), "stopped short",
+                       f"stopped short of the goal ({out.reason}): {v.reason}; residual "
+                       f"s_mean {st.s_mean:.3g} px, distance estimate "
+                       f"{abs(est.distance_m) * 100:.1f} +/- {est.distance_se_m * 100:.1f} cm")
+
+
+class TrackedS:
+    """s_mean followed through pair-set changes: scaled by the ratio of the summed arcs of the
+    pairs present in this frame and the last (needs track ids; else plain s_mean), so pairs a
+    tracker adds or drops do not look like motion."""
+
+    def __init__(self, min_pairs: int):
+        self.min_pairs = min_pairs
+        self.prev: tuple[np.ndarray, np.ndarray, float] | None = None
+
+    def update(self, ids: np.ndarray | None, m, si: np.ndarray, s_mean: float) -> float:
+        if ids is None:
+            return s_mean
+        if m.n_rejected:
+            ids = ids[m.ok]
+        track = s_mean
+        if self.prev is not None:
+            p_ids, p_si, p_track = self.prev
+            if len(ids) == len(p_ids) and np.array_equal(ids, p_ids):
+                den = float(np.sum(p_si))         # the usual frame: the same pairs
+                track = p_track * float(np.sum(si)) / den if den > 0 else s_mean
+            else:
+                a, b = common_rows(ids, p_ids)
+                den = float(np.sum(p_si[b]))
+                if len(a) >= self.min_pairs and den > 0:
+                    track = p_track * float(np.sum(si[a])) / den
+        self.prev = (ids, si, track)
+        return track
+
+
+def common_rows(ids: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices (a, b) with ids[a] == prev[b]; a binary search when ``prev`` is sorted
+    (the usual case: trackers and the simulator hand pairs over sorted by id)."""
+    if len(prev) and np.all(prev[1:] > prev[:-1]):
+        pos = np.minimum(np.searchsorted(prev, ids), len(prev) - 1)
+        a = np.flatnonzero(prev[pos] == ids)
+        return a, pos[a]
+    _, a, b = np.intersect1d(ids, prev, assume_unique=True, return_indices=True)
+    return a, b
