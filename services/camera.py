@@ -26,14 +26,12 @@ class CameraConfig:
 
 
 def main(cfg: CameraConfig, opt: ZenohOptions, stop: threading.Event | None = None) -> int:
-    from sim.render import CatadioptricRenderer, build_scene
     from sim.scenario import load_scenario
-    from sim.world import hall_scene
+    from sim.virtual_camera import VirtualCamera
 
     sc = load_scenario(cfg.scenario)
-    cam = sc.camera.build(sc.base_dir)
-    rend = CatadioptricRenderer(cam, build_scene(hall_scene(sc.world)), sc.camera.height,
-                                colour=cfg.colour)
+    vcam = VirtualCamera(sc, colour=cfg.colour)
+    cam = vcam.camera
     calib = CalibrationMsg.from_camera(cam, 0.0, sc.camera.height)
     with Service("camera", opt, stop) as svc:
         pub_img, pub_cal = svc.publisher(svc.keys.image), svc.publisher(svc.keys.calibration)
@@ -77,7 +75,7 @@ def main(cfg: CameraConfig, opt: ZenohOptions, stop: threading.Event | None = No
                 frame_seq += 1
                 stamp, seq = time.time(), frame_seq
             try:
-                img = rend.render((m.x, m.y, m.theta))
+                img = vcam.image((m.x, m.y, m.theta))
             except Exception as exc:  # e.g. a pose inside a pillar
                 svc.counters.inc("render_errors")
                 log.error("camera: cannot render pose %s: %s", (m.x, m.y, m.theta), exc)

@@ -145,15 +145,12 @@ _TOKEN_MODULES = ("services.base", "services.camera", "services.tracker",
 def render_desired(scenario: str, out: Path) -> None:
     import cv2
 
-    from sim.render import CatadioptricRenderer, build_scene
     from sim.scenario import load_scenario
-    from sim.world import hall_scene
+    from sim.virtual_camera import VirtualCamera
 
     sc = load_scenario(scenario)
-    rend = CatadioptricRenderer(sc.camera.build(sc.base_dir), build_scene(hall_scene(sc.world)),
-                                sc.camera.height)
     out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out), rend.render(sc.goal))
+    cv2.imwrite(str(out), VirtualCamera(sc).image(sc.goal))
 
 
 class RunWatcher:

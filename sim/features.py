@@ -17,9 +17,10 @@ from episervo.camera import HyperbolicCamera
 from episervo.tracking import PanoramicTracker, TrackerConfig
 
 from .ideal_camera import IdealCamera
-from .render import CatadioptricRenderer, build_scene
+from .render.optics import optics_for
 from .scenario import Scenario
-from .world import hall_points, hall_scene
+from .virtual_camera import VirtualCamera
+from .world import hall_points
 
 
 class IdealFeatures:
@@ -29,12 +30,15 @@ class IdealFeatures:
         self.points_world = hall_points(scenario.world)
         self.eye = IdealCamera(camera, self.points_world, scenario.camera.height,
                                scenario.run.noise_px, rng)
-        self.desired_px = self.eye.observe(scenario.goal)
+        self.optics = optics_for(scenario.camera, camera, rng)
+        self.desired_px = self.observe(scenario.goal)
         self.status = "OK"
         self.last_image = None
 
     def observe(self, pose) -> np.ndarray:
-        return self.eye.observe(pose)
+        m = self.eye.observe(pose)
+        m[self.optics.hidden(m)] = np.nan            # behind the camera body
+        return m
 
 
 class RenderedFeatures:
@@ -42,8 +46,8 @@ class RenderedFeatures:
 
     def __init__(self, scenario: Scenario, camera: HyperbolicCamera, rng: np.random.Generator,
                  tracker_config: TrackerConfig | None = None):
-        self.scene = build_scene(hall_scene(scenario.world))
-        self.renderer = CatadioptricRenderer(camera, self.scene, scenario.camera.height)
+        self.vcam = VirtualCamera(scenario, rng=rng)
+        self.renderer, self.scene = self.vcam.renderer, self.vcam.renderer.scene
         self.noise_px = scenario.run.noise_px
         self.rng = rng
         self.desired_image = self._image(scenario.goal)
@@ -57,7 +61,7 @@ class RenderedFeatures:
         self.last_matches = None
 
     def _image(self, pose) -> np.ndarray:
-        img = self.renderer.render(pose)
+        img = self.vcam.image(pose)
         if self.noise_px > 0:  # here: image noise, grey levels of standard deviation 4 * noise_px
             img = np.clip(img + self.rng.normal(0, 4.0 * self.noise_px, img.shape), 0, 255)
             img = img.astype(np.uint8)

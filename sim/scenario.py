@@ -38,7 +38,11 @@ class CameraSpec:
     """The simulated camera: a calibration file, or a default camera built from these fields.
 
     height: mirror focus above the floor, metres. width, height_px: image size. a, b: mirror,
-    metres. rim_elevation_deg: elevation of the rays at the mirror rim.
+    metres. rim_elevation_deg: elevation of the rays at the mirror rim. aspect: fy / fx.
+    principal_offset_px: (du, dv) of the principal point from the image centre.
+    Imperfections of the virtual camera (sim.render.optics): body_radius_px, a camera body or
+    mast hiding the image within this radius of the principal point (the nadir);
+    blur_sigma_px, optical blur; read_noise, sensor noise, grey levels (standard deviation).
     """
 
     height: float = 1.0
@@ -48,6 +52,24 @@ class CameraSpec:
     b: float = 0.02
     rim_elevation_deg: float = 15.0
     calibration: str | None = None
+    aspect: float = 1.0
+    principal_offset_px: tuple[float, float] = (0.0, 0.0)
+    body_radius_px: float = 0.0
+    blur_sigma_px: float = 0.0
+    read_noise: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "principal_offset_px",
+                           tuple(float(v) for v in self.principal_offset_px))
+        if len(self.principal_offset_px) != 2:
+            raise ValueError(f"principal_offset_px must be [du, dv], got "
+                             f"{list(self.principal_offset_px)}")
+        for k in ("aspect",):
+            if not getattr(self, k) > 0:
+                raise ValueError(f"{k} must be > 0, got {getattr(self, k)!r}")
+        for k in ("body_radius_px", "blur_sigma_px", "read_noise"):
+            if not getattr(self, k) >= 0:
+                raise ValueError(f"{k} must be >= 0, got {getattr(self, k)!r}")
 
     def build(self, base_dir: Path | None = None) -> HyperbolicCamera:
         if self.calibration:
@@ -55,8 +77,15 @@ class CameraSpec:
             if not p.is_absolute() and base_dir is not None:
                 p = base_dir / p
             return HyperbolicCamera.load(p)
-        return default_camera(self.width, self.height_px, a=self.a, b=self.b,
-                              rim_elevation_deg=self.rim_elevation_deg)
+        cam = default_camera(self.width, self.height_px, a=self.a, b=self.b,
+                             rim_elevation_deg=self.rim_elevation_deg)
+        if self.aspect != 1.0 or self.principal_offset_px != (0.0, 0.0):
+            du, dv = self.principal_offset_px
+            # the rim stays inside the image: shrink it by the offset (and by fy < fx)
+            rim = (cam.rim_px - max(abs(du), abs(dv))) * min(1.0, self.aspect)
+            cam = cam.with_changes(fy=cam.fy * self.aspect, cx=cam.cx + du, cy=cam.cy + dv,
+                                   rim_px=rim)
+        return cam
 
 
 @dataclass(frozen=True)

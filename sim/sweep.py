@@ -46,7 +46,16 @@ def random_starts(spec: SweepSpec, goal, scenario: Scenario | None = None) -> np
         return random_clear_starts(geo, goal, spec.starts, spec.half_extent, rng)
     xy = rng.uniform(-spec.half_extent, spec.half_extent, (spec.starts, 2))
     th = np.pi - rng.uniform(0.0, 2 * np.pi, spec.starts)  # (-pi, pi]
-    return np.column_stack([xy[:, 0] + goal[0], xy[:, 1] + goal[1], th])
+    out = np.column_stack([xy[:, 0] + goal[0], xy[:, 1] + goal[1], th])
+    if scenario is not None:             # keep 1.5 m inside the walls (redraw, bounded)
+        w = scenario.world
+        for _ in range(1000):
+            bad = (np.abs(out[:, 0]) > w.half_x - 1.5) | (np.abs(out[:, 1]) > w.half_y - 1.5)
+            if not bad.any():
+                break
+            out[bad, :2] = rng.uniform(-spec.half_extent, spec.half_extent,
+                                       (int(bad.sum()), 2)) + np.array(goal[:2])
+    return out
 
 
 def _one(args) -> dict:

@@ -35,10 +35,12 @@ def random_clear_starts(scene: SceneAtlas, goal, n: int, half_extent: float,
     """(n, 3) start poses uniform in the square around ``goal``, any heading, whose path to
     the goal is clear of pillars (rejection sampling, bounded)."""
     out = []
+    sc = scene.scene
     for _ in range(200 * n):
         x, y = rng.uniform(-half_extent, half_extent, 2) + np.array(goal[:2])
         th = math.pi - rng.uniform(0, 2 * math.pi)
-        if clear_of_pillars(scene, (x, y), goal):
+        inside = abs(x) < sc.half_x - 1.5 and abs(y) < sc.half_y - 1.5
+        if inside and clear_of_pillars(scene, (x, y), goal):
             out.append((x, y, th))
             if len(out) == n:
                 break

@@ -13,7 +13,9 @@ class HallSpec:
 
     half_x, half_y: half extents, metres (walls at x = +/-half_x, y = +/-half_y).
     points_per_wall: features per wall. z_min, z_max: feature heights above the floor, metres.
-    seed: the feature layout is a pure function of the spec.
+    seed: the feature layout is a pure function of the spec. pillars: (x, y, radius) metres,
+    obstacles of the rendered hall. texels_per_m ... light_falloff: the rendered hall's
+    textures and lighting (sim.render.hall.HallScene).
     """
 
     half_x: float = 20.0
@@ -26,10 +28,16 @@ class HallSpec:
     pillars: tuple[tuple[float, float, float], ...] = ()
     texels_per_m: float = 64.0
     floor_texels_per_m: float = 32.0
+    texture: str = "blobs"
+    wall_gains: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    floor_gain: float = 1.0
+    ceiling_gain: float = 1.0
+    light_falloff: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "pillars", tuple(tuple(float(v) for v in p)
                                                   for p in self.pillars))
+        object.__setattr__(self, "wall_gains", tuple(float(v) for v in self.wall_gains))
         for p in self.pillars:
             if len(p) != 3:
                 raise ValueError(f"a pillar is [x, y, radius], got {list(p)}")
@@ -57,4 +65,6 @@ def hall_scene(spec: HallSpec):
     return HallScene(half_x=spec.half_x, half_y=spec.half_y, height=spec.height,
                      pillars=tuple(Pillar(*p) for p in spec.pillars),
                      texels_per_m=spec.texels_per_m, floor_texels_per_m=spec.floor_texels_per_m,
-                     seed=spec.seed)
+                     seed=spec.seed, texture=spec.texture, wall_gains=spec.wall_gains,
+                     floor_gain=spec.floor_gain, ceiling_gain=spec.ceiling_gain,
+                     light_falloff=spec.light_falloff)

@@ -135,14 +135,12 @@ def cmd_render(args) -> int:
     import cv2
     import numpy as np
 
-    from sim.render import CatadioptricRenderer, build_scene
-    from sim.world import hall_scene
+    from sim.virtual_camera import VirtualCamera
 
     sc = _scenario_from_args(args)
-    cam = sc.camera.build(sc.base_dir)
-    rend = CatadioptricRenderer(cam, build_scene(hall_scene(sc.world)), sc.camera.height,
-                                colour=args.colour)
-    img = rend.render(args.pose)
+    vcam = VirtualCamera(sc, colour=args.colour)
+    rend = vcam.renderer
+    img = vcam.image(args.pose)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), img):

@@ -15,7 +15,7 @@ import numpy as np
 
 from episervo.errors import ConfigError
 
-from .texture import blob_texture
+from .texture import blob_texture, panel_texture
 
 GAP = 4  # texels between atlas bands (no bilinear bleeding)
 
@@ -33,7 +33,11 @@ class Pillar:
 class HallScene:
     """half_x, half_y, height: hall extents, metres. pillars: tuple of Pillar.
     texels_per_m: wall and pillar texture resolution; floor_texels_per_m: floor and ceiling.
-    seed: the textures are a pure function of the scene."""
+    seed: the textures are a pure function of the scene. texture: "blobs" (dead leaves) or
+    "panels" (shelving, posters, stripes) on the walls. Lighting, baked into the textures:
+    wall_gains (4,) brightness of the walls x+, x-, y+, y- (1 = as drawn), floor_gain and
+    ceiling_gain, and light_falloff, the fraction by which a wall darkens from the ceiling
+    down to the floor (lamps overhead)."""
 
     half_x: float = 20.0
     half_y: float = 20.0
@@ -42,6 +46,14 @@ class HallScene:
     texels_per_m: float = 64.0
     floor_texels_per_m: float = 32.0
     seed: int = 0
+    texture: str = "blobs"
+    wall_gains: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    floor_gain: float = 1.0
+    ceiling_gain: float = 1.0
+    light_falloff: float = 0.0
+
+
+TEXTURES = ("blobs", "panels")
 
 
 @dataclass
@@ -71,8 +83,18 @@ def build_scene(scene: HallScene) -> SceneAtlas:
                 abs(p.y) + p.radius >= scene.half_y:
             raise ConfigError(f"pillar {p} must have a radius > 0 and lie inside the hall",
                               key="world.pillars")
+    if scene.texture not in TEXTURES:
+        raise ConfigError(f"texture must be one of {TEXTURES}, got {scene.texture!r}",
+                          key="world.texture")
+    if len(scene.wall_gains) != 4 or not all(g > 0 for g in scene.wall_gains):
+        raise ConfigError(f"wall_gains must be 4 numbers > 0, got {scene.wall_gains}",
+                          key="world.wall_gains")
+    if not 0 <= scene.light_falloff < 1:
+        raise ConfigError(f"light_falloff must be in [0, 1), got {scene.light_falloff}",
+                          key="world.light_falloff")
     rng = np.random.default_rng(scene.seed)
     t, ft = scene.texels_per_m, scene.floor_texels_per_m
+    wall_tex = blob_texture if scene.texture == "blobs" else panel_texture
     band_h = int(math.ceil(scene.height * t))
     lengths = [2 * scene.half_y, 2 * scene.half_y, 2 * scene.half_x, 2 * scene.half_x]
     lengths += [2 * math.pi * p.radius for p in scene.pillars]
@@ -80,12 +102,18 @@ def build_scene(scene: HallScene) -> SceneAtlas:
     x, y = GAP, GAP
     row_h = 0
     max_w = int(math.ceil(max(lengths[:4]) * t)) + 2 * GAP
-    for L in lengths:
+    # brightness down a wall: 1 at the ceiling, 1 - light_falloff at the floor
+    shade = (1.0 - scene.light_falloff * np.linspace(0.0, 1.0, band_h))[:, None, None]
+    for i, L in enumerate(lengths):
         w = int(math.ceil(L * t)) + 2
         if x + w > max_w:
             x, y = GAP, y + row_h + GAP
             row_h = 0
-        tiles.append((x, y, blob_texture(w, band_h, t, rng)))
+        tex = wall_tex(w, band_h, t, rng) if i < 4 else blob_texture(w, band_h, t, rng)
+        gain = scene.wall_gains[i] if i < 4 else float(np.mean(scene.wall_gains))
+        if gain != 1.0 or scene.light_falloff:
+            tex = np.clip(tex * (gain * shade), 0, 255).astype(np.uint8)
+        tiles.append((x, y, tex))
         offsets.append((x, y))
         x += w + GAP
         row_h = max(row_h, band_h)
@@ -94,10 +122,11 @@ def build_scene(scene: HallScene) -> SceneAtlas:
     floor_xy = (GAP, y)
     ceil_xy = (GAP + fw + GAP, y) if 2 * fw + 3 * GAP <= max_w else (GAP, y + fh + GAP)
     # floor and ceiling are seen at grazing angles: coarse shapes only, so they do not alias
-    tiles.append((*floor_xy, blob_texture(fw, fh, ft, rng, density=0.3, min_size_m=0.25,
-                                          max_size_m=2.0)))
-    tiles.append((*ceil_xy, blob_texture(fw, fh, ft, rng, density=0.3, min_size_m=0.25,
-                                         max_size_m=2.0)))
+    for xy, gain in ((floor_xy, scene.floor_gain), (ceil_xy, scene.ceiling_gain)):
+        tex = blob_texture(fw, fh, ft, rng, density=0.3, min_size_m=0.25, max_size_m=2.0)
+        if gain != 1.0:
+            tex = np.clip(tex * gain, 0, 255).astype(np.uint8)
+        tiles.append((*xy, tex))
     W = max(max_w, ceil_xy[0] + fw + GAP)
     H = max(ty + im.shape[0] for _, ty, im in tiles) + GAP
     atlas = np.zeros((H, W, 3), np.uint8)

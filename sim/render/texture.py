@@ -42,3 +42,54 @@ def blob_texture(width: int, height: int, texels_per_m: float, rng: np.random.Ge
                             [x + rng.uniform(0, s), y + s]], np.int32)
             cv2.fillConvexPoly(img, pts, c, cv2.LINE_AA)
     return cv2.GaussianBlur(img, (0, 0), 1.0)
+
+
+def panel_texture(width: int, height: int, texels_per_m: float, rng: np.random.Generator,
+                  colour: bool = True) -> np.ndarray:
+    """(height, width, 3) uint8 BGR texture of another kind than :func:`blob_texture`: a
+    wall of panels 0.6-2.4 m wide (shelving, posters, doors), each filled with one of
+    stripes, a checker, a grid of labels or a plain tone with a few marks, lightly blurred.
+    A second world to test against is not the first one re-seeded."""
+    img = np.empty((height, width, 3), np.uint8)
+    img[:] = rng.integers(60, 200, 3, dtype=np.uint8)
+    x = 0
+    t = texels_per_m
+    while x < width:
+        w = int(rng.uniform(0.6, 2.4) * t)
+        y0 = int(rng.uniform(0.0, 0.4) * height)
+        y1 = height - int(rng.uniform(0.0, 0.3) * height)
+        base = rng.integers(0, 256, 3)
+        other = rng.integers(0, 256, 3)
+        if not colour:
+            base[:], other[:] = base[0], other[0]
+        b, o = tuple(int(v) for v in base), tuple(int(v) for v in other)
+        cv2.rectangle(img, (x, y0), (x + w, y1), b, -1)
+        kind = int(rng.integers(0, 4))
+        if kind == 0:                                       # stripes, either way
+            step = max(3, int(rng.uniform(0.05, 0.3) * t))
+            horizontal = bool(rng.integers(0, 2))
+            for k in range(0, (y1 - y0) if horizontal else w, 2 * step):
+                if horizontal:
+                    cv2.rectangle(img, (x, y0 + k), (x + w, y0 + k + step), o, -1)
+                else:
+                    cv2.rectangle(img, (x + k, y0), (x + k + step, y1), o, -1)
+        elif kind == 1:                                     # checker
+            cell = max(4, int(rng.uniform(0.1, 0.4) * t))
+            for i, yy in enumerate(range(y0, y1, cell)):
+                for j, xx in enumerate(range(x, x + w, cell)):
+                    if (i + j) % 2:
+                        cv2.rectangle(img, (xx, yy), (xx + cell, yy + cell), o, -1)
+        elif kind == 2:                                     # labels on shelves
+            for yy in range(y0, y1, max(6, int(0.45 * t))):
+                cv2.line(img, (x, yy), (x + w, yy), o, max(1, int(0.04 * t)))
+                for _ in range(int(rng.integers(1, 5))):
+                    lx = x + int(rng.uniform(0, max(1, w - 0.3 * t)))
+                    c = tuple(int(v) for v in rng.integers(0, 256, 3))
+                    cv2.rectangle(img, (lx, yy + 3), (lx + int(0.2 * t), yy + int(0.15 * t)),
+                                  c if colour else (c[0],) * 3, -1)
+        else:                                               # plain, a few marks
+            for _ in range(int(rng.integers(2, 8))):
+                cx_, cy_ = x + int(rng.uniform(0, w)), int(rng.uniform(y0, y1))
+                cv2.circle(img, (cx_, cy_), int(rng.uniform(0.03, 0.2) * t), o, -1, cv2.LINE_AA)
+        x += w + int(rng.uniform(0.0, 0.3) * t)
+    return cv2.GaussianBlur(img, (0, 0), 1.0)

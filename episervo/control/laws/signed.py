@@ -22,7 +22,8 @@ class SignedLaw(TranslationLaw):
     after enter_frames frames at least; "stalled" after 2 x translate_window_frames frames at
     the floor without that; "diverging" after two windows in which
     the commanded travel toward the goal (>= 5 cm) did not bring the estimate down by a fifth
-    of it. Below planar_blend_m it also servoes the residual heading of the planar fit.
+    of it; "stalled" also after four windows of almost no motion (< 2 cm) in which the estimate
+    found no new low (by 10 %): a bias of the tracker that servoing cannot remove. Below planar_blend_m it also servoes the residual heading of the planar fit.
     """
 
     name = "signed"
@@ -33,6 +34,8 @@ class SignedLaw(TranslationLaw):
         self._n, self._sum, self._travel = 0, 0.0, 0.0
         self._prev_mean: float | None = None
         self.no_progress = 0
+        self._best = math.inf           # lowest window mean of |d| so far
+        self._since_best = 0            # windows since it last fell by 10 %
 
     def step(self, ctx, m, view) -> TranslationStep:
         cfg = self.config
@@ -67,6 +70,14 @@ class SignedLaw(TranslationLaw):
                 self.no_progress = 0
             travel, before = self._travel, self._prev_mean
             self._prev_mean, self._n, self._sum, self._travel = mean, 0, 0.0, 0.0
+            if mean < 0.9 * self._best:
+                self._best, self._since_best = mean, 0
+            elif travel < 0.02:         # holding still, off the floor, no new low
+                self._since_best += 1
+            if self._since_best >= 4:
+                return TranslationStep(zero, "stalled", f"the distance estimate has not fallen "
+                                                        f"for {4 * cfg.translate_window_frames} "
+                                                        f"frames: " + text)
             if self.no_progress >= 2:
                 return TranslationStep(zero, "diverging",
                                        f"no progress: {travel:.2f} m commanded toward the "
@@ -77,11 +88,10 @@ class SignedLaw(TranslationLaw):
         c = view.c[:2]
         c_perp = np.array([-c[1], c[0]])
         # along the baseline (eq. 8's direction) by the signed offset; near the goal, where the
-        # common line is lost in the noise, also across it by the planar fit (which needs no
-        # epipole), blended in linearly below planar_blend_m
+        # common line is lost in the noise, by the planar fit (which needs no epipole), blended
+        # in linearly below planar_blend_m
         w = min(max(1.0 - abs(est.along_m) / cfg.planar_blend_m, 0.0), 1.0)
-        across = float(est.planar_m @ c_perp)
-        v = -g * (est.along_m * c + w * across * c_perp)
+        v = -g * ((1.0 - w) * est.along_m * c + w * est.planar_m)
         # and, there, the residual heading (the planar fit's estimate is at its best there)
         omega = -g * w * view.heading if view.heading is not None else 0.0
         return TranslationStep(v, None, "translating: " + text, omega)
