@@ -47,6 +47,38 @@ def _nonneg(text: str) -> float:
     return v
 
 
+def _positive(text: str) -> float:
+    v = _nonneg(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return v
+
+
+def _fraction(text: str) -> float:
+    v = _nonneg(text)
+    if v >= 1:
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1), got {text!r}")
+    return v
+
+
+def _frames(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of frames, got {text!r}") \
+            from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a number of frames >= 0, got {text!r}")
+    return v
+
+
+def _tolerance(text: str) -> tuple[float, float]:
+    v = _floats(text)
+    if len(v) != 2 or not all(math.isfinite(x) and x > 0 for x in v):
+        raise argparse.ArgumentTypeError(f"expected M,DEG (two numbers > 0), got {text!r}")
+    return (v[0], v[1])
+
+
 def _add_sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper",
                    help="built-in scenario name (see sim/scenarios/) or a .toml path "
@@ -63,6 +95,16 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--features", choices=("ideal", "rendered"), default=None,
                    help="ideal: projected scene points; rendered: rendered images through "
                         "the OpenCV tracker")
+    p.add_argument("--frame-rate", type=_positive, default=None, metavar="HZ",
+                   help="camera frame rate (default: the scenario's, 30)")
+    p.add_argument("--dt-jitter", type=_fraction, default=None, metavar="FRAC",
+                   help="jitter every frame interval by up to +/- this fraction (e.g. 0.5)")
+    p.add_argument("--drop", type=_fraction, default=None, metavar="FRAC",
+                   help="lose this fraction of frames at random (e.g. 0.2)")
+    p.add_argument("--delay", type=_frames, default=None, metavar="FRAMES",
+                   help="apply every command this many frames late (actuation delay)")
+    p.add_argument("--tolerance", type=_tolerance, default=None, metavar="M,DEG",
+                   help="ground-truth tolerance of 'converged' (default 0.02,0.2)")
 
 
 def _scenario_from_args(args):
@@ -72,10 +114,14 @@ def _scenario_from_args(args):
     kw = {}
     for a, k in (("seed", "seed"), ("noise_px", "noise_px"), ("calib_error", "calib_error_pct"),
                  ("controller", "controller"), ("max_time", "max_time_s"),
-                 ("features", "features")):
+                 ("features", "features"), ("frame_rate", "rate_hz"),
+                 ("dt_jitter", "dt_jitter"), ("drop", "drop"), ("delay", "delay_frames")):
         v = getattr(args, a, None)
         if v is not None:
             kw[k] = v
+    tol = getattr(args, "tolerance", None)
+    if tol is not None:
+        kw["tol_position_m"], kw["tol_heading_deg"] = tol
     return sc.with_run(**kw) if kw else sc
 
 
@@ -96,11 +142,15 @@ def cmd_simulate(args) -> int:
     out = Path(args.out)
     paths = write_run(res, out, figures=not args.no_figures)
     m = res.metrics
-    print(f"{sc.name} [{m['controller']}]: {m['final_phase']} ({m['reason']}) after "
+    print(f"{sc.name} [{m['controller']}]: verdict {m['verdict']} ({m['reason']}) after "
           f"{m['sim_time_s']:.2f} s simulated, {m['steps']} steps, {m['wall_time_s']:.2f} s wall")
-    print(f"  position error {m['position_error_m']:.5f} m, heading error "
-          f"{m['heading_error_deg']:+.5f} deg; phases "
-          + ", ".join(f"{k} {v:.2f} s" for k, v in m["phases"].items()))
+    tol = m["tolerance"]
+    print(f"  ground truth: position error {m['position_error_m']:.5f} m, heading error "
+          f"{m['heading_error_deg']:+.5f} deg: "
+          f"{'converged' if m['converged'] else 'NOT converged'} (tolerance "
+          f"{tol['position_m']:g} m, {tol['heading_deg']:g} deg)"
+          + ("; FALSE DONE" if m["false_done"] else ""))
+    print("  phases " + ", ".join(f"{k} {v:.2f} s" for k, v in m["phases"].items()))
     print(f"  wrote {len(paths)} files to {out}/")
     return 0 if m["converged"] else 1
 
@@ -129,6 +179,31 @@ def cmd_sweep(args) -> int:
         (out / "sweep.txt").write_text(format_table(summary) + "\n")
         print(f"wrote {out}/sweep.json ({total} runs)")
     return 0
+
+
+def cmd_matrix(args) -> int:
+    from sim.studies import MatrixSpec, condition_matrix, format_matrix
+
+    sc = _scenario_from_args(args)
+    spec = MatrixSpec(rates_hz=args.rates, delays=tuple(int(d) for d in args.delays),
+                      drops=args.drops, dt_jitter=args.jitter, starts=args.starts,
+                      tol_position_m=args.tol_position, tol_heading_deg=args.tol_heading)
+
+    def prog(k, n):
+        if not args.quiet:
+            print(f"\rrun {k}/{n}", end="", file=sys.stderr, flush=True)
+
+    res = condition_matrix(sc, spec, workers=args.workers, progress=prog)
+    if not args.quiet:
+        print(file=sys.stderr)
+    print(format_matrix(res))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "matrix.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+        (out / "matrix.txt").write_text(format_matrix(res) + "\n")
+        print(f"wrote {out}/matrix.json")
+    return 0 if res["passed"] else 1
 
 
 def cmd_render(args) -> int:
@@ -374,8 +449,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="run one closed-loop simulation (ideal features)",
                        description="Closed loop in one process: ideal virtual camera -> "
                                    "controller -> holonomic kinematics. Writes DIR/metrics.json, "
-                                   "DIR/timeseries.csv and PNG figures. Exit status 1 when the "
-                                   "run does not converge.")
+                                   "DIR/timeseries.csv and PNG figures. Prints the controller's "
+                                   "verdict (DONE, STALLED, FAILED) and, apart from it, the "
+                                   "ground truth. Exit status 1 when the run does not converge "
+                                   "(ground truth outside --tolerance).")
     _add_sim_args(s)
     s.add_argument("--start", type=_pose_arg, default=None, metavar="X,Y,THETA",
                    help="start pose override: metres and radians, or e.g. 10,7,45deg "
@@ -395,12 +472,32 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--sweep-seed", type=int, default=1, help="seed of the start layout")
     w.add_argument("--noise-levels", type=_floats, default=(0.0,), metavar="PX,...")
     w.add_argument("--calib-errors", type=_floats, default=(0.0,), metavar="PCT,...")
-    w.add_argument("--tol-position", type=float, default=0.01, help="metres (default 0.01)")
-    w.add_argument("--tol-heading", type=float, default=0.05, help="degrees (default 0.05)")
+    w.add_argument("--tol-position", type=float, default=0.01,
+                   help="'ok' when within this, metres (default 0.01)")
+    w.add_argument("--tol-heading", type=float, default=0.1,
+                   help="and this, degrees (default 0.1)")
     w.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     w.add_argument("--out", default=None, metavar="DIR")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
+    mx = sub.add_parser("matrix", help="the frame-rate x delay x drop study of the loop",
+                        description="Runs the scenario under every combination of frame rate, "
+                                    "actuation delay and frame drops (with dt jitter); prints "
+                                    "a table and writes DIR/matrix.json. Exit status 1 if a "
+                                    "cell fails.")
+    _add_sim_args(mx)
+    mx.add_argument("--rates", type=_floats, default=(5.0, 10.0, 30.0, 60.0), metavar="HZ,...")
+    mx.add_argument("--delays", type=_floats, default=(0, 2, 5), metavar="FRAMES,...")
+    mx.add_argument("--drops", type=_floats, default=(0.0, 0.2), metavar="FRAC,...")
+    mx.add_argument("--jitter", type=_fraction, default=0.5, metavar="FRAC")
+    mx.add_argument("--starts", type=int, default=1, help="runs per cell (default 1)")
+    mx.add_argument("--tol-position", type=float, default=0.01, help="metres (default 0.01)")
+    mx.add_argument("--tol-heading", type=float, default=0.1, help="degrees (default 0.1)")
+    mx.add_argument("--workers", type=int, default=None)
+    mx.add_argument("--out", default=None, metavar="DIR")
+    mx.add_argument("--quiet", action="store_true")
+    mx.set_defaults(func=cmd_matrix)
+
     r = sub.add_parser("render", help="render the catadioptric image at a pose",
                        description="Renders the scenario's textured hall through the camera "
                                    "model from one robot pose.")

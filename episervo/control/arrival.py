@@ -48,7 +48,7 @@ class ArrivalEstimate:
     planar_se_rad its largest standard error. kappa: inverse depth in use, 1/m
     (``kappa_measured``: learnt from the robot's own motion, else the prior).
     along_m: offset_rad / kappa, metres, signed; distance_m, distance_se_m: |planar| / kappa
-    and its error, metres. dheading_rad: the residual heading of the planar fit, radians (add it
+    and its error (the larger axis), metres; planar_var_m2: (2,) variance of each axis, m^2. dheading_rad: the residual heading of the planar fit, radians (add it
     to the heading estimate the view was derotated by); heading_se_rad: its standard error.
     n: pairs used.
     """
@@ -65,6 +65,7 @@ class ArrivalEstimate:
     along_m: float
     distance_m: float
     distance_se_m: float
+    planar_var_m2: np.ndarray
     dheading_rad: float
     heading_se_rad: float
     n: int
@@ -139,7 +140,7 @@ class ArrivalEstimator:
         if n < 3:
             return ArrivalEstimate(math.nan, math.nan, math.nan, math.nan, math.nan, _NAN2,
                                    math.nan, self.kappa, self.measured, math.nan, math.nan,
-                                   math.nan, math.nan, math.nan, n)
+                                   math.nan, _NAN2, math.nan, math.nan, n)
         noise = MAD_TO_SIGMA * float(np.median(np.abs(across)))
         w = float(np.dot(sin, sin))
         offset = -float(np.dot(along, sin)) / w
@@ -167,8 +168,8 @@ class ArrivalEstimator:
         k = self.kappa
         return ArrivalEstimate(noise, noise_px, RAYLEIGH_MEAN * noise_px, offset, se, tau,
                                tau_se, k, self.measured, offset / k,
-                               float(np.hypot(tau[0], tau[1])) / k, tau_se / k, dpsi,
-                               heading_se, n)
+                               float(np.hypot(tau[0], tau[1])) / k, tau_se / k,
+                               noise ** 2 * np.diag(cov)[1:] / k ** 2, dpsi, heading_se, n)
 
     def _px_per_rad(self, ud: np.ndarray, md: np.ndarray) -> float:
         """Median image scale of the features, pixels per radian (along elevation)."""
@@ -230,13 +231,15 @@ class FloorAverage:
         self.k += 1
         self._sum += x
         mean = self._sum / self.k
-        se = np.array([est.distance_se_m, est.distance_se_m, est.heading_se_rad])
-        if self.k >= 3:
-            var_cur = np.minimum(self._dsq / (2.0 * (self.k - 1)), se ** 2)
-            se = np.sqrt(se ** 2 - var_cur + var_cur / self.k)
+        var = np.array([*est.planar_var_m2, est.heading_se_rad ** 2])
+        if self.k >= 3 and np.all(var > 0):
+            # the current view's share of the variance, pooled over the three axes (each
+            # measured against its own single-frame variance), at most all of it
+            share = min(1.0, float(np.mean(self._dsq / (2.0 * (self.k - 1)) / var)))
+            var = var * (1.0 - share + share / self.k)
         avg = dataclasses.replace(est, distance_m=float(np.hypot(mean[0], mean[1])),
-                                  distance_se_m=float(max(se[0], se[1])),
-                                  heading_se_rad=float(se[2]))
+                                  distance_se_m=float(np.sqrt(max(var[0], var[1]))),
+                                  planar_var_m2=var[:2], heading_se_rad=float(np.sqrt(var[2])))
         return avg, float(mean[2])
 
 

@@ -48,3 +48,18 @@ def mermaid() -> str:
         if p.terminal:
             lines.append(f"    {p.value} --> [*]")
     return "\n".join(lines)
+
+
+def markdown_table() -> str:
+    """The table as markdown rows: transition, from, to, condition (docs/controller.md)."""
+    rows = ["| transition | from | to | when |", "|---|---|---|---|"]
+    for t in table():
+        src = "any running phase" if t.source is None else t.source.value
+        rows.append(f"| {t.name} | {src} | {t.target.value} | {t.when}"
+                    f"{' (the target steps on the same frame)' if t.immediate else ''} |")
+    return "\n".join(rows)
+
+
+def generated_doc_block() -> str:
+    """What docs/controller.md holds between its transition-table markers."""
+    return "```mermaid\n" + mermaid() + "\n```\n\n" + markdown_table()

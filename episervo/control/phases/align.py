@@ -18,7 +18,7 @@ class Align(PhaseHandler):
     phase = Phase.ALIGN
     transitions = (
         Transition("aligned", Phase.ALIGN, Phase.ROTATE,
-                   "|heading estimate of the full-circle scan| < align_tolerance_rad",
+                   "abs(heading estimate of the full-circle scan) < align_tolerance_rad",
                    immediate=True),
     )
 

@@ -17,7 +17,7 @@ class Rotate(PhaseHandler):
     phase = Phase.ROTATE
     transitions = (
         Transition("auto-epipolar", Phase.ROTATE, Phase.DISAMBIGUATE,
-                   "no epipole chosen yet, and xi < xi_enter (radian laws: |heading| < "
+                   "no epipole chosen yet, and xi < xi_enter (radian laws: abs(heading) < "
                    "heading_enter_rad) on enter_frames frames, or Psi at its noise floor "
                    "(window mean not 10 % below the last) with xi <= xi_floor_max",
                    immediate=True),

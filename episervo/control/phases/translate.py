@@ -41,9 +41,9 @@ class Translate(PhaseHandler):
     transitions = (
         Transition("arrived", Phase.TRANSLATE, Phase.DONE,
                    "the law proposes arrival (or stalls at the floor) and the arrival test "
-                   "passes: s_mean within the noise floor, the signed distance consistent "
-                   "with zero and resolvable to claim_distance_m, the heading within its "
-                   "threshold"),
+                   "passes: s_mean within its noise floor, the distance estimate consistent "
+                   "with zero and its bound within claim_distance_m, the heading estimate "
+                   "and its bound within theirs"),
         Transition("final heading check", Phase.TRANSLATE, Phase.ROTATE,
                    "as arrived, the position passes but the heading does not, recheck_heading "
                    "and fewer than final_rotations checks done"),
@@ -53,7 +53,7 @@ class Translate(PhaseHandler):
         Transition("diverging", Phase.TRANSLATE, Phase.FAILED,
                    "the law sees no progress far from the floor"),
         Transition("heading drifted", Phase.TRANSLATE, Phase.ROTATE,
-                   "recheck_heading and |heading| > heading_exit (xi > xi_exit for laws not "
+                   "recheck_heading and abs(heading) > heading_exit (xi > xi_exit for laws not "
                    "in radians) on enter_frames frames"),
     )
 

@@ -1,0 +1,268 @@
+"""The controller's phase machine, its table and docs, the arrival estimate and the honest verdict."""
+
+import math
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from episervo.control import ControllerConfig, EpipolarController, Phase
+from episervo.control.arrival import (ArrivalEstimator, FloorAverage, arrival_test,
+                                      planar_motion)
+from episervo.control.laws import rotation_law_names, translation_law_names
+from episervo.control.phases import handler_classes
+from episervo.control.transitions import generated_doc_block, lookup, table
+from episervo.errors import ConfigError
+from episervo.frames import rot_z
+from sim.runner import run_scenario
+from sim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario("paper")
+
+
+@pytest.fixture(scope="module")
+def warehouse():
+    return load_scenario("warehouse")
+
+
+# ---------------------------------------------------------------- the table and its drawing
+def test_docs_show_the_transition_table_the_code_has():
+    text = (ROOT / "docs" / "controller.md").read_text()
+    begin = text.index("<!-- transitions:begin")
+    begin = text.index("\n", begin) + 1
+    end = text.index("<!-- transitions:end -->")
+    assert text[begin:end].strip() == generated_doc_block().strip(), \
+        "docs/controller.md's diagram is stale: regenerate it from generated_doc_block()"
+
+
+def test_every_transition_a_phase_takes_is_in_the_table():
+    """Scan each phase module for the transition names it returns; each must be declared by
+    that phase (or be the machine's own), and each declared one must be taken somewhere."""
+    declared = {(t.source, t.name) for t in table()}
+    taken = set()
+    for phase, cls in handler_classes().items():
+        src = Path(__import__(cls.__module__, fromlist=["x"]).__file__).read_text()
+        for name in re.findall(r'Outcome\(\s*Twist\([^)]*\)\s*,\s*"([^"]+)"', src):
+            assert (phase, name) in declared, f"{phase.value} returns undeclared {name!r}"
+            taken.add((phase, name))
+    for t in table():
+        if t.source is not None:
+            assert (t.source, t.name) in taken, f"declared but never taken: {t}"
+    machine = (ROOT / "episervo" / "control" / "controller.py").read_text()
+    for t in table():
+        if t.source is None:
+            assert f'"{t.name}"' in machine
+    with pytest.raises(KeyError, match="no transition 'arrived' out of ROTATE"):
+        lookup(Phase.ROTATE, "arrived")
+
+
+def test_laws_and_phases_are_found_by_module():
+    assert set(rotation_law_names()) == {"newton", "sigma3", "xi"}
+    assert set(translation_law_names()) == {"s", "signed"}
+    assert set(handler_classes()) == {Phase.ALIGN, Phase.ROTATE, Phase.DISAMBIGUATE,
+                                      Phase.TRANSLATE}
+    with pytest.raises(ConfigError, match="translation_law"):
+        ControllerConfig(translation_law="teleport")
+    with pytest.raises(ConfigError, match="rotate_window_frames"):
+        ControllerConfig(rotate_window_frames=1.5)
+
+
+# ---------------------------------------------------------------- the paper, unchanged
+def test_paper_controller_reproduces_its_run_from_before_the_phase_machine(paper):
+    """Final pose and step count of ``--controller paper`` on the paper scenario, recorded
+    with the controller as it was before it became a phase machine (commit cc52312)."""
+    m = run_scenario(paper.with_run(controller="paper")).metrics
+    assert m["steps"] == 1317
+    np.testing.assert_allclose(m["final_pose"], [-0.0065305566753707045, -0.004217678006505612,
+                                                 -0.00013479412931038937], rtol=1e-9, atol=1e-12)
+    # its stop at the floor of eq. 8 is 7.8 mm from the goal: the image says so, and the
+    # verdict is not DONE
+    assert m["verdict"] == "STALLED" and m["converged"] and not m["false_done"]
+    assert "residual s_mean" in m["reason"]
+    assert m["distance_estimate_m"] == pytest.approx(m["position_error_m"], rel=0.2)
+
+
+# ---------------------------------------------------------------- the arrival estimate
+def _directions(rng, n=300):
+    az = rng.uniform(-math.pi, math.pi, n)
+    el = rng.uniform(-0.8, 0.25, n)
+    rho = rng.uniform(5.0, 25.0, n)
+    P = np.column_stack([rho * np.cos(el) * np.cos(az), rho * np.cos(el) * np.sin(az),
+                         rho * np.sin(el)])
+    return P
+
+
+def test_planar_fit_recovers_a_small_offset_and_heading():
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        P = _directions(rng)
+        t = rng.uniform(-0.05, 0.05, 2)
+        psi = rng.uniform(-2e-3, 2e-3)
+        ud = P / np.linalg.norm(P, axis=1, keepdims=True)
+        Q = (P - np.array([t[0], t[1], 0.0])) @ rot_z(-psi).T    # seen from the offset robot
+        ua = Q / np.linalg.norm(Q, axis=1, keepdims=True)
+        dpsi, tau, cov = planar_motion(ud, ua)
+        assert dpsi == pytest.approx(psi, abs=2e-4)
+        # tau = kappa t with kappa a mean inverse depth (1/25 .. 1/5): same direction
+        cos = float(tau @ t) / (np.linalg.norm(tau) * np.linalg.norm(t))
+        assert cos > 0.95, seed
+        assert 1 / 30 < np.linalg.norm(tau) / np.linalg.norm(t) < 1 / 4
+        assert np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+def test_signed_offset_has_the_sign_of_the_side_and_noise_gives_its_floor(camera):
+    rng = np.random.default_rng(4)
+    P = _directions(rng)
+    ud = P / np.linalg.norm(P, axis=1, keepdims=True)
+    md = camera.pixel_from_direction(ud)
+    c = np.array([0.6, 0.8, 0.0])
+    for lam in (0.5, -0.5):
+        Q = P - lam * c
+        ua = Q / np.linalg.norm(Q, axis=1, keepdims=True)
+        est = ArrivalEstimator(camera, 0.1, 15, 0.05, (0.01, 2.0)).update(ud, ua, md, c, 0.0)
+        assert math.copysign(1.0, est.offset_rad) == math.copysign(1.0, lam)
+        assert est.noise_rad < 1e-9                 # no noise: nothing across the circles
+    # noise of 1e-3 rad on the current directions: the floor estimate finds it
+    Q = P - 0.5 * c
+    ua = Q / np.linalg.norm(Q, axis=1, keepdims=True) + rng.normal(0, 1e-3, (len(P), 3))
+    est = ArrivalEstimator(camera, 0.1, 15, 0.05, (0.01, 2.0)).update(ud, ua, md, c, 0.0)
+    assert est.noise_rad == pytest.approx(1e-3, rel=0.15)     # isotropic noise, one axis
+
+
+def test_floor_average_shrinks_current_noise_but_not_the_desired_bias(camera):
+    """At the floor, K frames of independent current noise average down as 1/sqrt(K); a fixed
+    offset (the desired image's one draw of noise) does not, and the averaged standard error
+    must not pretend it does."""
+    rng = np.random.default_rng(2)
+    P = _directions(rng)
+    ud = P / np.linalg.norm(P, axis=1, keepdims=True)
+    md = camera.pixel_from_direction(ud)
+    c = np.array([1.0, 0.0, 0.0])
+    est_a = ArrivalEstimator(camera, 0.05, 15, 0.05, (0.01, 2.0))
+    avg_cur, avg_des = FloorAverage(), FloorAverage()
+    fixed = rng.normal(0, 1e-3, ud.shape)
+    for k in range(40):
+        ua = ud + rng.normal(0, 1e-3, ud.shape)            # current noise only
+        e1 = est_a.update(ud, ua, md, c, 0.0)
+        e2 = est_a.update(ud, ud + fixed, md, c, 0.0)
+        a1, _ = avg_cur.update(e1, e1.dheading_rad)
+        a2, _ = avg_des.update(e2, e2.dheading_rad)
+    single = est_a.update(ud, ud + rng.normal(0, 1e-3, ud.shape), md, c, 0.0).distance_se_m
+    assert a1.distance_se_m < 0.4 * single       # 1/sqrt(40) = 0.16, share measured
+    assert a2.distance_se_m == pytest.approx(est_a.update(ud, ud + fixed, md, c,
+                                                          0.0).distance_se_m, rel=0.05)
+
+
+def test_arrival_test_needs_every_condition(camera):
+    rng = np.random.default_rng(0)
+    P = _directions(rng)
+    ud = P / np.linalg.norm(P, axis=1, keepdims=True)
+    md = camera.pixel_from_direction(ud)
+    est = ArrivalEstimator(camera, 0.05, 15, 0.05, (0.01, 2.0)).update(
+        ud, ud + rng.normal(0, 2e-4, ud.shape), md, np.array([1.0, 0, 0]), 0.0)
+    cfg = ControllerConfig()
+    assert arrival_test(est, est.s_floor_px, 0.0, cfg).ok
+    assert not arrival_test(est, 10 * est.s_floor_px + 1, 0.0, cfg).ok            # s too big
+    assert not arrival_test(est, est.s_floor_px, math.radians(1.0), cfg).ok        # heading
+    far = replace(est, distance_m=0.05)
+    v = arrival_test(far, est.s_floor_px, 0.0, cfg)
+    assert not v.ok and "distance estimate" in v.reason
+    blurred = replace(est, distance_m=0.0, distance_se_m=0.01)                     # 3 cm bound
+    v = arrival_test(blurred, est.s_floor_px, 0.0, cfg)
+    assert not v.ok and "bounds the distance only" in v.reason
+
+
+# ---------------------------------------------------------------- rates, delay, drops
+@pytest.mark.parametrize("world", ["paper", "warehouse"])
+@pytest.mark.parametrize("rate,delay,drop", [(5, 0, 0.0), (5, 5, 0.2), (60, 5, 0.2),
+                                             (60, 0, 0.2), (12, 3, 0.2)])
+def test_loop_converges_at_any_rate_delay_and_drop(world, rate, delay, drop):
+    sc = load_scenario(world).with_run(rate_hz=rate, delay_frames=delay, drop=drop,
+                                       dt_jitter=0.5, max_time_s=300)
+    m = run_scenario(sc).metrics
+    assert m["verdict"] == "DONE", m["reason"]
+    assert m["position_error_m"] <= 0.01 and abs(m["heading_error_deg"]) <= 0.1, m
+
+
+def test_frame_conditions_are_checked(paper):
+    from sim.scenario import scenario_from_dict
+
+    with pytest.raises(ConfigError, match="run.drop"):
+        scenario_from_dict({"goal": {"pose": [0, 0, 0]}, "start": {"pose": [1, 1, 0]},
+                            "run": {"drop": 1.5}})
+    with pytest.raises(ConfigError, match="run.delay_frames"):
+        scenario_from_dict({"goal": {"pose": [0, 0, 0]}, "start": {"pose": [1, 1, 0]},
+                            "run": {"delay_frames": -1}})
+
+
+# ---------------------------------------------------------------- the honest verdict
+@pytest.mark.parametrize("world", ["paper", "warehouse"])
+def test_noisy_runs_never_say_done_away_from_the_goal(world):
+    """1 px of noise from 6 starts, then 3 px: DONE only when it is true (ground truth
+    within the run's tolerance); otherwise STALLED with the remaining distance estimated."""
+    from sim.sweep import SweepSpec, random_starts
+
+    sc = load_scenario(world)
+    starts = random_starts(SweepSpec(starts=6, seed=3), sc.goal, sc)
+    for i, start in enumerate(starts):
+        for noise in (1.0, 3.0):
+            m = run_scenario(replace(sc, start=tuple(start)).with_run(noise_px=noise,
+                                                                       seed=i)).metrics
+            assert not m["false_done"], m
+            assert m["verdict"] in ("DONE", "STALLED"), m["reason"]
+            if noise == 1.0:
+                assert m["position_error_m"] < 0.08, m
+            if m["verdict"] == "STALLED":
+                assert "distance estimate" in m["reason"] and "residual" in m["reason"]
+                assert m["distance_estimate_m"] is not None
+
+
+def test_controller_cannot_confirm_arrival_through_heavy_noise(paper):
+    m = run_scenario(paper.with_run(noise_px=4.0, seed=2)).metrics
+    assert m["verdict"] == "STALLED"
+    assert "bounds the distance only" in m["reason"] or "beyond" in m["reason"]
+    assert not m["false_done"]
+
+
+def test_metrics_hold_the_verdict_apart_from_the_ground_truth(paper):
+    m = run_scenario(paper).metrics
+    assert m["verdict"] == "DONE" and m["converged"] and not m["false_done"]
+    assert m["tolerance"] == {"position_m": 0.02, "heading_deg": 0.2}
+    assert m["position_error_m"] <= 1e-3 and abs(m["heading_error_deg"]) <= 0.01
+    tight = run_scenario(paper.with_run(tol_position_m=1e-5)).metrics
+    assert tight["verdict"] == "DONE" and not tight["converged"] and tight["false_done"]
+
+
+def test_timeout_is_not_a_verdict_of_the_controller(paper):
+    m = run_scenario(paper.with_run(max_time_s=2.0)).metrics
+    assert m["verdict"] == "TIMEOUT" and not m["converged"]
+    assert m["final_phase"] in ("ALIGN", "ROTATE")
+
+
+def test_stalled_state_reports_distance_through_the_controller_api(paper):
+    from sim.features import make_features
+    from sim.runner import controller_config_for
+
+    cam = paper.camera.build()
+    eye = make_features(paper.with_run(noise_px=4.0, seed=2), cam, np.random.default_rng(2))
+    ctrl = EpipolarController(cam, controller_config_for(paper))
+    from episervo.frames import integrate_body_twist
+
+    pose = tuple(paper.start)
+    for _ in range(4000):
+        ma = eye.observe(pose)
+        seen = np.isfinite(eye.desired_px[:, 0]) & np.isfinite(ma[:, 0])
+        cmd = ctrl.step(eye.desired_px[seen], ma[seen], 1 / 30, ids=np.flatnonzero(seen))
+        if ctrl.phase.terminal:
+            break
+        pose = integrate_body_twist(pose, cmd.vx, cmd.vy, cmd.omega, 1 / 30)
+    st = ctrl.state
+    assert st.phase in (Phase.STALLED, Phase.DONE)
+    assert st.distance_estimate_m is not None and st.arrival.noise_px > 0
