@@ -390,16 +390,23 @@ class EstopMsg(Message):
     reason: str | None = None
 
 
-@_message("episervo.ControllerState", 1, "The controller's phase and measures, per frame.",
+@_message("episervo.ControllerState", 2, "The controller's phase and measures, per frame. v2: "
+          "the terminal phase STALLED (stopped before the image could confirm arrival) and the "
+          "arrival estimate (distance_estimate, noise_px).",
           STAMP, SEQ, Field("phase", "str", choices=("ALIGN", "ROTATE", "DISAMBIGUATE",
-                                                       "TRANSLATE", "DONE", "FAILED")),
+                                                       "TRANSLATE", "DONE", "STALLED",
+                                                       "FAILED")),
           Field("reason", "str"), Field("xi", "float", "auto-epipolar measure", finite=False),
           Field("s", "float", "summed bi-conic arc lengths", "px", finite=False),
           Field("n_pairs", "int"),
           Field("vx", "float", unit="m/s"), Field("vy", "float", unit="m/s"),
           Field("omega", "float", unit="rad/s"),
           Field("heading_estimate", "float", unit="rad", finite=False, optional=True),
-          COMPUTE_MS)
+          COMPUTE_MS,
+          Field("distance_estimate", "float", "the controller's estimate of the distance to "
+                "the goal, from the image (TRANSLATE on)", "m", finite=False, optional=True),
+          Field("noise_px", "float", "its estimate of the per-pair measurement noise",
+                "px", finite=False, optional=True))
 @dataclass(frozen=True)
 class ControllerStateMsg(Message):
     stamp: float
@@ -414,6 +421,8 @@ class ControllerStateMsg(Message):
     omega: float
     heading_estimate: float | None = None
     compute_ms: float | None = None
+    distance_estimate: float | None = None
+    noise_px: float | None = None
 
 
 @_message("episervo.Teach", 1, "Make the next camera image the tracker's desired image.",

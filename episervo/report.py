@@ -93,7 +93,7 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
                 changes.append((t[i], phase[i], states[i].reason))
         durations: dict[str, float] = {}
         for (ta, name, _), nxt in zip(changes, changes[1:] + [(t[-1], None, None)]):
-            if name not in ("DONE", "FAILED"):
+            if name not in ("DONE", "STALLED", "FAILED"):
                 durations[name] = round(durations.get(name, 0.0) + nxt[0] - ta, 4)
         summary.update(final_phase=str(phase[-1]), final_reason=states[-1].reason,
                        phases=durations, phase_changes=[{"t": round(float(a), 4), "phase": str(b),

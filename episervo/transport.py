@@ -288,9 +288,14 @@ class FrameTimes:
         self.svc = svc
         self._step: deque[float] = deque(maxlen=n)
         self._io: deque[float] = deque(maxlen=n)
+        self._age: deque[float] = deque(maxlen=n)
 
     def step(self, ms: float) -> None:
         self._step.append(ms)
+
+    def age(self, stamp: float) -> None:
+        """Record the age of the image a frame came from (epoch-stamped, realtime only)."""
+        self._age.append((time.time() - stamp) * 1e3)
 
     def answered(self, step_ms: float) -> None:
         """Call once the frame's answer is published (``step_ms``: its step)."""
@@ -298,9 +303,13 @@ class FrameTimes:
 
     def status(self) -> dict:
         # list() copies atomically: the status queryable runs on another thread
-        step, io = list(self._step), list(self._io)
-        return {"step_ms_p50": statistics.median(step) if step else None,
-                "io_ms_p50": statistics.median(io) if io else None}
+        step, io, age = list(self._step), list(self._io), sorted(self._age)
+        out = {"step_ms_p50": statistics.median(step) if step else None,
+               "io_ms_p50": statistics.median(io) if io else None}
+        if age:
+            out.update(image_age_ms_p50=statistics.median(age),
+                       image_age_ms_p95=age[min(len(age) - 1, int(0.95 * len(age)))])
+        return out
 
 
 class Latest:

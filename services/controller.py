@@ -61,6 +61,7 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                     svc.counters.inc("duplicate_frames")   # a lockstep retry: answer again
                 dt = cfg.dt_s
                 if dt is None:
+                    times.age(m.stamp)
                     dt = (m.stamp - last["stamp"]) if last["stamp"] is not None else 1 / 30
                     dt = dt if 0 < dt < 1.0 else 1 / 30
                 order = np.argsort(m.ids, kind="stable")
@@ -91,10 +92,13 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
             svc.put(pub_cmd, TwistMsg(m.stamp, m.seq, cmd.vx, cmd.vy, cmd.omega))
             if step is not None:
                 times.answered(step)
+            a = st.arrival
             svc.put(pub_state, ControllerStateMsg(
                 m.stamp, m.seq, st.phase.value, reason, float(st.xi), float(st.s),
                 int(st.n_pairs), cmd.vx, cmd.vy, cmd.omega,
-                None if st.heading_estimate is None else float(st.heading_estimate), step))
+                None if st.heading_estimate is None else float(st.heading_estimate), step,
+                None if a is None else float(a.distance_m),
+                None if a is None else float(a.noise_px)))
 
         svc.subscribe(svc.keys.odom, OdometryMsg, on_odom)
         svc.subscribe(svc.keys.matches, MatchesMsg, on_matches)
@@ -106,8 +110,8 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
             if cfg.dt_s is None and time.monotonic() - last["wall"] > cfg.stale_s:
                 svc.counters.inc("stale_zero_commands")
                 svc.put(pub_cmd, TwistMsg(time.time(), -1, 0.0, 0.0, 0.0))
-        if ctrl.state.phase is Phase.DONE:
-            log.info("controller: DONE (%s)", ctrl.state.reason)
+        if ctrl.state.phase.terminal:
+            log.info("controller: %s (%s)", ctrl.state.phase.value, ctrl.state.reason)
     return 0
 
 

@@ -137,6 +137,8 @@ class Child:
             self.proc.wait(2)
 
 
+TERMINAL = ("DONE", "STALLED", "FAILED")
+
 # modules whose service declares a liveliness token named after the module
 _TOKEN_MODULES = ("services.base", "services.camera", "services.tracker",
                   "services.controller", "services.recorder")
@@ -181,8 +183,8 @@ class RunWatcher:
                 if not self.phase_changes or self.phase_changes[-1][1] != m.phase:
                     self.phase_changes.append((m.stamp, m.phase, m.reason))
                 if not self.done.is_set():
-                    self.last_state = m          # frozen at the first DONE / FAILED
-                if m.phase in ("DONE", "FAILED"):
+                    self.last_state = m          # frozen at the first terminal phase
+                if m.phase in TERMINAL:
                     self.done.set()
 
         def on_pose(sample):
@@ -192,40 +194,79 @@ class RunWatcher:
                 return
             with self.lock:
                 self.pose = m
+                if self.first_pose is None:
+                    self.first_pose = m          # where the base really started
 
+        self.first_pose = None
         self.subs = [self.session.declare_subscriber(self.keys.state, on_state),
                      self.session.declare_subscriber(self.keys.pose, on_pose)]
 
     def metrics(self, scenario, wall: float) -> dict:
-        from episervo.frames import wrap_angle
+        """metrics.json: the controller's verdict next to the ground truth (as the in-process
+        runner writes it). Times are seconds since the first controller state; start_pose is
+        the first pose the base published."""
+        from sim.runner import pose_errors
 
         with self.lock:
             st, pose, changes = getattr(self, "last_state", None), self.pose, \
                 list(self.phase_changes)
-        gx, gy, gth = scenario.goal
-        sx, sy, _ = scenario.start
+            first = self.first_pose
         phases: dict[str, float] = {}
-        t_end = st.stamp if st else 0.0
         t_first = changes[0][0] if changes else 0.0
+        t_end = st.stamp if st else t_first
         for (ta, name, _), nxt in zip(changes, changes[1:] + [(t_end, None, None)]):
-            if name not in ("DONE", "FAILED"):
+            if name not in TERMINAL:
                 phases[name] = round(phases.get(name, 0.0) + nxt[0] - ta, 6)
         fp = [pose.x, pose.y, pose.theta] if pose else [math.nan] * 3
-        return {"scenario": scenario.name, "converged": bool(st and st.phase == "DONE"),
+        start = [first.x, first.y, first.theta] if first else list(scenario.start)
+        err = pose_errors(scenario.goal, fp)
+        run = scenario.run
+        converged = (err["position_error_m"] <= run.tol_position_m
+                     and abs(err["heading_error_deg"]) <= run.tol_heading_deg)
+        verdict = st.phase if st and st.phase in TERMINAL else "TIMEOUT"
+        gx, gy, _ = scenario.goal
+        return {"scenario": scenario.name, "verdict": verdict, "converged": converged,
+                "false_done": verdict == "DONE" and not converged,
+                "tolerance": {"position_m": run.tol_position_m,
+                              "heading_deg": run.tol_heading_deg},
                 "final_phase": st.phase if st else None, "reason": st.reason if st else "",
-                "position_error_m": math.hypot(fp[0] - gx, fp[1] - gy),
-                "heading_error_deg": math.degrees(wrap_angle(fp[2] - gth)),
-                "final_pose": fp, "start_pose": list(scenario.start),
-                "goal_pose": list(scenario.goal), "start_distance_m": math.hypot(sx - gx, sy - gy),
+                **err,
+                "distance_estimate_m": st.distance_estimate if st else None,
+                "noise_estimate_px": st.noise_px if st else None,
+                "final_pose": fp, "start_pose": start,
+                "goal_pose": list(scenario.goal),
+                "start_distance_m": math.hypot(start[0] - gx, start[1] - gy),
                 "steps": st.seq + 1 if st else 0, "sim_time_s": t_end - t_first,
                 "wall_time_s": wall,
                 "phases": phases, "features": "rendered", "transport": "zenoh",
-                "phase_changes": [{"t": t, "phase": p, "reason": r} for t, p, r in changes]}
+                "phase_changes": [{"t": round(t - t_first, 6), "phase": p, "reason": r}
+                                  for t, p, r in changes]}
 
     def close(self) -> None:
         for s in self.subs:
             s.undeclare()
         self.session.close()
+
+
+def timing_summary(m: dict) -> dict:
+    """The run's frame timing from the services' status at the end: the camera's effective
+    rate (images published over the run's duration), the image age at the controller and the
+    frames the tracker skipped (None where a service did not answer)."""
+    sv = m.get("services", {})
+
+    def get(name, *keys):
+        d = sv.get(name, {})
+        for k in keys:
+            d = d.get(k) if isinstance(d, dict) else None
+        return d
+
+    images = get("camera", "counters", "published_Image")
+    dur = m.get("sim_time_s") or 0.0
+    return {"camera_rate_hz": images / dur if images and dur > 0 else None,
+            "image_age_ms_p50": get("controller", "image_age_ms_p50"),
+            "image_age_ms_p95": get("controller", "image_age_ms_p95"),
+            "tracker_frames_skipped": get("tracker", "counters", "frames_skipped") or 0,
+            "tracker_frames": get("tracker", "counters", "published_Matches")}
 
 
 def final_counters(log_path: Path) -> dict | None:
@@ -355,9 +396,12 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
                                        timeout=3.0, expect=expect)
             except Exception as exc:
                 m["services"] = {"error": str(exc)}
+            m["timing"] = timing_summary(m)
             (run / "metrics.json").write_text(json.dumps(m, indent=2, default=float) + "\n")
-            say(f"{m['final_phase']}: position error {m['position_error_m']:.4f} m, heading "
-                f"error {m['heading_error_deg']:+.4f} deg, {m['sim_time_s']:.1f} s simulated "
+            say(f"verdict {m['verdict']}; ground truth: position error "
+                f"{m['position_error_m']:.4f} m, heading error {m['heading_error_deg']:+.4f} deg"
+                f" ({'converged' if m['converged'] else 'NOT converged'}"
+                f"{', FALSE DONE' if m['false_done'] else ''}), {m['sim_time_s']:.1f} s of run "
                 f"in {m['wall_time_s']:.1f} s; wrote {run}/metrics.json")
             rc = 0 if m["converged"] else 1
     finally:
