@@ -111,9 +111,13 @@ def planar_motion(ud: np.ndarray, ua: np.ndarray) -> tuple[float, np.ndarray, np
 class ArrivalEstimator:
     """Keeps kappa from the commanded motion and gives an :class:`ArrivalEstimate` per frame.
 
+    MAX_LAG: frames of delay between a command and its image that the kappa fit allows for.
+
     Call :meth:`update` once per TRANSLATE frame with the derotated unit directions, the epipole
     c in use and the cumulative commanded displacement along c (metres, robot frame).
     """
+
+    MAX_LAG = 8
 
     def __init__(self, camera: HyperbolicCamera, kappa_prior: float, window_frames: int,
                  min_travel_m: float, kappa_bounds: tuple[float, float]):
@@ -184,23 +188,37 @@ class ArrivalEstimator:
         return float(np.median(d)) if d.size else self.camera.f_mean
 
     def _learn_kappa(self, displacement_m: float, offset: float) -> None:
+        """kappa = d Lambda / d displacement along c, fitted over the last frames once they
+        span ``min_travel_m`` of commanded motion (frozen near the goal, where they do not).
+
+        The image shows a command only after the actuation and image delay, so Lambda is
+        regressed on the displacement of up to ``MAX_LAG`` frames earlier and the lag that
+        fits best is taken (a command ramp seen late would otherwise halve kappa)."""
         if self.window and abs(displacement_m - self.window[-1][0]) > 1.0:
             self.window.clear()                  # a gap (re-rotation): start the fit again
-        """kappa = d Lambda / d displacement along c, fitted over the last frames once they
-        span ``min_travel_m`` of commanded motion (frozen near the goal, where they do not)."""
         self.window.append((displacement_m, offset))
-        if len(self.window) < self.window.maxlen:
+        n = len(self.window)
+        if n < self.window.maxlen:
             return
-        x = np.array([p[0] for p in self.window])
-        if float(x.max() - x.min()) < self.min_travel:
+        x_all = np.array([p[0] for p in self.window])
+        y_all = np.array([p[1] for p in self.window])
+        best = None
+        for lag in range(0, min(self.MAX_LAG, n - 8) + 1):
+            x = x_all[:n - lag]
+            y = y_all[lag:]
+            xc = x - x.mean()
+            sxx = float(np.dot(xc, xc))
+            if float(x.max() - x.min()) < self.min_travel or sxx <= 0:
+                continue
+            slope = float(np.dot(xc, y - y.mean()) / sxx)
+            r = y - y.mean() - slope * xc
+            sse = float(np.dot(r, r)) / len(y)
+            if best is None or sse < best[0]:
+                best = (sse, slope)
+        if best is None or not math.isfinite(best[1]) or best[1] <= 0:
             return
-        y = np.array([p[1] for p in self.window])
-        xc = x - x.mean()
-        slope = float(np.dot(xc, y - y.mean()) / np.dot(xc, xc))
-        if not math.isfinite(slope) or slope <= 0:
-            return
-        k = min(max(slope, self.bounds[0]), self.bounds[1])
-        self.kappa = k if not self.measured else 0.7 * self.kappa + 0.3 * k
+        k = min(max(best[1], self.bounds[0]), self.bounds[1])
+        self.kappa = k if not self.measured else 0.8 * self.kappa + 0.2 * k
         self.measured = True
 
 

@@ -126,7 +126,7 @@ class ControllerConfig:
     claim_distance_m: float = 0.02
     claim_heading_rad: float = math.radians(0.2)
     kappa_prior: float = 0.1
-    kappa_window_frames: int = 15
+    kappa_window_frames: int = 30
     kappa_min_travel_m: float = 0.05
     kappa_min: float = 0.01
     kappa_max: float = 2.0

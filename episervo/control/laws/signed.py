@@ -20,8 +20,8 @@ class SignedLaw(TranslationLaw):
     choice only flips it). While the estimate is consistent with zero it is averaged
     (:class:`FloorAverage`); arrival is proposed once that average passes the arrival test,
     after enter_frames frames at least; "stalled" after 2 x translate_window_frames frames at
-    the floor without that; "diverging" after two windows in which
-    the commanded travel toward the goal (>= 5 cm) did not bring the estimate down by a fifth
+    the floor without that; "diverging" after three windows in which
+    the commanded travel toward the goal (>= 5 cm) did not bring the estimate down by a tenth
     of it; "stalled" also after four windows of almost no motion (< 2 cm) in which the estimate
     found no new low (by 10 %): a bias of the tracker that servoing cannot remove. Below planar_blend_m it also servoes the residual heading of the planar fit.
     """
@@ -58,19 +58,22 @@ class SignedLaw(TranslationLaw):
                                                         f"{self.floor.k} frames")
         else:
             self.floor.reset()
+        # progress is judged on the image offset itself (radians), against the travel
+        # commanded meanwhile times the current kappa: a kappa that is still being learnt does
+        # not make the distance in metres look as if it grew
         self._n += 1
-        self._sum += abs(d)
+        self._sum += abs(est.offset_rad)
         self._travel += ctx.prev_cmd.speed * ctx.dt
         if self._n >= cfg.translate_window_frames:
             mean = self._sum / self._n
             if (self._prev_mean is not None and self._travel >= 0.05 and not consistent
-                    and self._prev_mean - mean < 0.2 * self._travel):
+                    and self._prev_mean - mean < 0.1 * est.kappa * self._travel):
                 self.no_progress += 1
             else:
                 self.no_progress = 0
             travel, before = self._travel, self._prev_mean
             self._prev_mean, self._n, self._sum, self._travel = mean, 0, 0.0, 0.0
-            if mean < 0.9 * self._best:
+            if mean < 0.9 * self._best:          # (means of the offset, radians)
                 self._best, self._since_best = mean, 0
             elif travel < 0.02:         # holding still, off the floor, no new low
                 self._since_best += 1
@@ -78,12 +81,13 @@ class SignedLaw(TranslationLaw):
                 return TranslationStep(zero, "stalled", f"the distance estimate has not fallen "
                                                         f"for {4 * cfg.translate_window_frames} "
                                                         f"frames: " + text)
-            if self.no_progress >= 2:
+            if self.no_progress >= 3:
+                k = est.kappa
                 return TranslationStep(zero, "diverging",
                                        f"no progress: {travel:.2f} m commanded toward the "
                                        f"goal in {cfg.translate_window_frames} frames, "
-                                       f"distance estimate {mean:.2f} m (was "
-                                       f"{before:.2f} m a window before)")
+                                       f"distance estimate {mean / k:.2f} m (was "
+                                       f"{before / k:.2f} m a window before)")
         g = capped_gain(cfg.translate_gain, cfg.max_step_fraction, ctx.dt)
         c = view.c[:2]
         c_perp = np.array([-c[1], c[0]])
