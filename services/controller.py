@@ -2,8 +2,10 @@
 
 Never imports ``sim``. Pairs are sorted by track id before each step, so the result does not
 depend on the tracker's internal order. With ``--dt`` the controller uses that fixed period
-(lockstep); otherwise the difference of the frames' stamps. When no pairs arrive for
-``stale_s`` it publishes zero commands (10 Hz) until they come back. While the base's odometry
+(lockstep); otherwise the difference of the frames' stamps (at most 1 s: after a longer gap
+the command restarts from a 1 s step, whose capped gain is small). When no pairs arrive for
+``stale_s`` -- or for three of the recent frame intervals, if frames come slower than that
+on a loaded machine -- it publishes zero commands (10 Hz) until they come back. While the base's odometry
 reports its e-stop latched, the controller pauses: it answers each frame with a zero command
 and a state whose reason says so, without stepping, so that the stopped robot is not taken
 for a stalled run; it resumes where it was once the e-stop is released.
@@ -12,8 +14,10 @@ for a stalled run; it resumes where it was once the e-stop is released.
 from __future__ import annotations
 
 import argparse
+import statistics
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +49,14 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
         last = {"stamp": None, "wall": time.monotonic(), "seq": -1}
         base = {"estop": False}
         times = FrameTimes(svc)
+        intervals: deque[float] = deque(maxlen=30)      # recent frame intervals, s
+
+        def stale_after() -> float:
+            """Seconds without pairs after which the controller commands zero: stale_s, or
+            three recent frame intervals when frames come slower (a loaded machine), at most
+            1 s; the base's own deadman stops it sooner whatever this says."""
+            return min(1.0, max(cfg.stale_s, 3.0 * statistics.median(intervals))) if intervals \
+                else cfg.stale_s
 
         def on_odom(m: OdometryMsg) -> None:
             if m.estop != base["estop"]:
@@ -63,7 +75,8 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                 if dt is None:
                     times.age(m.stamp)
                     dt = (m.stamp - last["stamp"]) if last["stamp"] is not None else 1 / 30
-                    dt = dt if 0 < dt < 1.0 else 1 / 30
+                    dt = min(dt, 1.0) if dt > 0 else 1 / 30
+                    intervals.append(dt)
                 order = np.argsort(m.ids, kind="stable")
                 if m.seq <= last["seq"] and cfg.dt_s is not None and "cmd" in last:
                     cmd, step = last["cmd"], None            # same frame: same answer
@@ -107,7 +120,7 @@ def main(cfg: ControllerServiceConfig, opt: ZenohOptions,
                                     **times.status()}
         log.info("controller: %s law, waiting for pairs on %s", cfg.controller, svc.keys.matches)
         while not svc.stop.wait(0.1):
-            if cfg.dt_s is None and time.monotonic() - last["wall"] > cfg.stale_s:
+            if cfg.dt_s is None and time.monotonic() - last["wall"] > stale_after():
                 svc.counters.inc("stale_zero_commands")
                 svc.put(pub_cmd, TwistMsg(time.time(), -1, 0.0, 0.0, 0.0))
         if ctrl.state.phase.terminal:

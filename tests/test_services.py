@@ -291,7 +291,9 @@ def test_recorded_run_holds_every_published_message(tmp_path):
     from episervo.rerun import rerun
 
     r = rerun(out / "session.mcap", out=tmp_path / "rerun")
-    assert r["compared"] > 900 and r["identical"] == r["compared"], r
+    # every recorded frame but the first (which has no previous command) is compared
+    assert r["frames"] > 300 and r["compared"] >= r["frames"] - 2, r
+    assert r["identical"] == r["compared"], r
 
 
 def test_children_die_with_a_killed_launcher(tmp_path):

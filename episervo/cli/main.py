@@ -162,23 +162,27 @@ def cmd_sweep(args) -> int:
     spec = SweepSpec(starts=args.starts, half_extent=args.half_extent, seed=args.sweep_seed,
                      noise_levels=args.noise_levels, calib_errors=args.calib_errors,
                      tol_position_m=args.tol_position, tol_heading_deg=args.tol_heading)
-    total = spec.starts * len(spec.noise_levels) * len(spec.calib_errors)
+    return _study(args, lambda prog: run_sweep(sc, spec, workers=args.workers, progress=prog),
+                  format_table, "sweep", lambda res: 0)
 
+
+def _study(args, run, fmt, name: str, status) -> int:
+    """Run a study with a progress line, print its table, write DIR/<name>.json and .txt."""
     def prog(k, n):
         if not args.quiet:
             print(f"\rrun {k}/{n}", end="", file=sys.stderr, flush=True)
 
-    summary = run_sweep(sc, spec, workers=args.workers, progress=prog)
+    res = run(prog)
     if not args.quiet:
         print(file=sys.stderr)
-    print(format_table(summary))
+    print(fmt(res))
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "sweep.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
-        (out / "sweep.txt").write_text(format_table(summary) + "\n")
-        print(f"wrote {out}/sweep.json ({total} runs)")
-    return 0
+        (out / f"{name}.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+        (out / f"{name}.txt").write_text(fmt(res) + "\n")
+        print(f"wrote {out}/{name}.json")
+    return status(res)
 
 
 def cmd_matrix(args) -> int:
@@ -189,21 +193,9 @@ def cmd_matrix(args) -> int:
                       drops=args.drops, dt_jitter=args.jitter, starts=args.starts,
                       tol_position_m=args.tol_position, tol_heading_deg=args.tol_heading)
 
-    def prog(k, n):
-        if not args.quiet:
-            print(f"\rrun {k}/{n}", end="", file=sys.stderr, flush=True)
-
-    res = condition_matrix(sc, spec, workers=args.workers, progress=prog)
-    if not args.quiet:
-        print(file=sys.stderr)
-    print(format_matrix(res))
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "matrix.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
-        (out / "matrix.txt").write_text(format_matrix(res) + "\n")
-        print(f"wrote {out}/matrix.json")
-    return 0 if res["passed"] else 1
+    return _study(args, lambda prog: condition_matrix(sc, spec, workers=args.workers,
+                                                      progress=prog),
+                  format_matrix, "matrix", lambda res: 0 if res["passed"] else 1)
 
 
 def cmd_render(args) -> int:

@@ -120,7 +120,8 @@ class EpipolarController:
             else:
                 st.reason = f"waiting: {m.n} usable pairs < {cfg.min_pairs}; commanding zero"
             ctx.prev_cmd, ctx.last_dtheta = ZERO_TWIST, 0.0
-            ctx.rotation.reset(st.sigma_s) if st.phase is Phase.ROTATE else None
+            if st.phase is Phase.ROTATE:      # the next Psi has no previous one to compare with
+                ctx.rotation.reset(st.sigma_s)
             return ZERO_TWIST
         self._starved = 0
         st.xi, st.sigma = m.xi, m.sigma
