@@ -20,7 +20,7 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/episervo launch deploy/sim.toml --out $(OUT) --record $(OUT)/session.mcap
 	$(BIN)/episervo report $(OUT)/session.mcap -o $(OUT)/report
-	@$(BIN)/python -c "import json; m = json.load(open('$(OUT)/metrics.json')); print('paper scenario over Zenoh (lockstep):', m['final_phase'], '- position error %.4f m, heading error %+.4f deg' % (m['position_error_m'], m['heading_error_deg']))"
+	@$(BIN)/python -c "import json; m = json.load(open('$(OUT)/metrics.json')); print('paper scenario over Zenoh (lockstep): verdict', m['verdict'], '- ground truth: position error %.4f m, heading error %+.4f deg,' % (m['position_error_m'], m['heading_error_deg']), 'converged' if m['converged'] else 'NOT converged', '(tolerance %g m, %g deg)' % (m['tolerance']['position_m'], m['tolerance']['heading_deg']))"
 
 demo-inprocess: $(STAMP)
 	$(BIN)/episervo simulate --scenario paper --features rendered --out $(OUT)-inprocess
