@@ -137,6 +137,12 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
         pose = integrate_body_twist(pose, applied.vx, applied.vy, applied.omega, step)
         t += step
         since += step
+    # the base still executes what it was sent before the end (actuation delay)
+    for late in pending:
+        if late is None:
+            continue
+        pose = integrate_body_twist(pose, late.vx, late.vy, late.omega, dt)
+        t += dt
     if stopped_by is None:
         snaps.append((t, ma_all.copy()))
     metrics = summarise(scenario, ctrl, pose, rows, changes, t, time.perf_counter() - t0)

@@ -266,3 +266,29 @@ def test_stalled_state_reports_distance_through_the_controller_api(paper):
     st = ctrl.state
     assert st.phase in (Phase.STALLED, Phase.DONE)
     assert st.distance_estimate_m is not None and st.arrival.noise_px > 0
+
+
+def test_a_non_finite_command_fails_before_the_clamp_can_hide_it(paper):
+    """max(-lim, min(lim, nan)) is lim: a NaN rotation rate must be caught before limiting."""
+    from sim.features import make_features
+    from sim.runner import controller_config_for
+
+    cam = paper.camera.build()
+    eye = make_features(paper, cam, np.random.default_rng(0))
+    ctrl = EpipolarController(cam, replace(controller_config_for(paper),
+                                           initial_alignment=False))
+    ctrl.ctx.rotation.omega = lambda e, dt: math.nan         # a law gone wrong
+    ma = eye.observe(paper.start)
+    seen = np.isfinite(eye.desired_px[:, 0]) & np.isfinite(ma[:, 0])
+    cmd = ctrl.step(eye.desired_px[seen], ma[seen], 1 / 30)
+    assert ctrl.phase is Phase.FAILED and "non-finite command" in ctrl.state.reason
+    assert cmd.as_array().tolist() == [0.0, 0.0, 0.0]
+
+
+def test_newton_law_without_alignment_refuses_a_local_minimum(paper):
+    """Started 170 deg off with ALIGN disabled, eq. 7 descends into xi's minimum near 180 deg;
+    the controller must say so (FAILED), not translate from there or claim DONE."""
+    m = run_scenario(replace(paper, start=(3.0, 2.0, math.radians(170)),
+                             controller={"initial_alignment": False})).metrics
+    assert m["verdict"] == "FAILED" and "local minimum" in m["reason"]
+    assert not m["false_done"]

@@ -77,6 +77,7 @@ class ArrivalEstimate:
 
 
 _NAN2 = np.full(2, np.nan)
+_NAN2.setflags(write=False)
 
 
 def planar_motion(ud: np.ndarray, ua: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -103,7 +104,7 @@ def planar_motion(ud: np.ndarray, ua: np.ndarray) -> tuple[float, np.ndarray, np
     J[:, :, 2] = ey - ud[:, [1]] * ud
     N = np.einsum("nki,nkj->ij", J, J)
     rhs = np.einsum("nki,nk->i", J, proj)
-    cov = np.linalg.inv(N)
+    cov = np.linalg.pinv(N)          # degenerate geometry (all pairs on one circle): no raise
     p = cov @ rhs
     return -float(p[0]), -p[1:], cov
 
@@ -240,11 +241,20 @@ class FloorAverage:
         self._dsq = np.zeros(3)
         self._last: np.ndarray | None = None
 
-    def update(self, est: ArrivalEstimate, heading: float) -> tuple[ArrivalEstimate, float]:
-        """Add one frame; returns the averaged estimate and heading."""
+    def update(self, est: ArrivalEstimate, heading: float, moved_m: np.ndarray | None = None,
+               turned_rad: float = 0.0) -> tuple[ArrivalEstimate, float]:
+        """Add one frame; returns the averaged estimate and heading (radians).
+
+        moved_m: (2,) the commanded motion since the last frame, metres, in the frame of the
+        planar estimate; turned_rad: the commanded rotation. They are taken out of the
+        frame-to-frame changes, which should hold the current view's noise alone."""
         x = np.array([*est.planar_m, heading])
         if self._last is not None:
-            self._dsq += (x - self._last) ** 2
+            step = x - self._last
+            if moved_m is not None:
+                step[:2] -= moved_m
+            step[2] -= turned_rad
+            self._dsq += step ** 2
         self._last = x
         self.k += 1
         self._sum += x
@@ -285,6 +295,11 @@ def arrival_test(est: ArrivalEstimate, s_mean: float, heading: float | None, cfg
     z = cfg.done_z
     if not math.isfinite(est.offset_rad) or not math.isfinite(s_mean):
         return ArrivalVerdict(False, False, False, "no arrival estimate (too few pairs)")
+    if not est.kappa_measured:
+        # the scale of the distance is the prior's: bound it with the farthest scene allowed
+        k = cfg.kappa_min / est.kappa
+        est = dataclasses.replace(est, distance_m=est.distance_m / k,
+                                  distance_se_m=est.distance_se_m / k)
     s_limit = cfg.done_floor_factor * est.s_floor_px + cfg.s_stop_px
     d, se = est.distance_m, est.distance_se_m
     d_limit = max(z * se, cfg.done_distance_m)

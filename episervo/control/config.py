@@ -44,9 +44,11 @@ class ControllerConfig:
         ``recheck_heading``. heading_exit_rad (2 deg) is loose on purpose: translation reads
         the derotated view, so a small heading error does not bend the path; tracked features
         make the estimate wander by tenths of a degree as the robot moves; the final check at the
-        goal (heading_done_rad) sets the heading.
-      heading_done_rad: before DONE ("newton" law) the heading estimate -- at its most precise
-        at the goal -- must be within this, else ROTATE again, at most final_rotations times.
+        goal (heading_done_rad) sets the heading. After max_drift_rotations such re-rotations
+        the run FAILS ("heading keeps drifting").
+      heading_done_rad: before DONE (any law) the planar fit's heading estimate -- at its most
+        precise at the goal -- must be within max(this, done_z standard errors), else ROTATE
+        again (recheck_heading), at most final_rotations times.
       rotate_window_frames: ROTATE also hands over when the mean of Psi over a window of this
         many frames is not 10 % below the window before: xi has reached its noise floor --
         provided xi < xi_floor_max; a stall above it is a local minimum and FAILS.
@@ -98,6 +100,7 @@ class ControllerConfig:
     heading_exit_rad: float = 0.035
     heading_done_rad: float = 1.7e-4
     final_rotations: int = 2
+    max_drift_rotations: int = 5
     enter_frames: int = 3
     rotate_window_frames: int = 30
     xi_floor_max: float = 0.2
@@ -160,10 +163,10 @@ class ControllerConfig:
                               key="min_pairs")
         for name in ("enter_frames", "rotate_window_frames", "translate_window_frames",
                      "starvation_frames", "kappa_window_frames", "final_rotations",
-                     "max_reversals"):
+                     "max_reversals", "max_drift_rotations"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= (0 if name in (
-                    "final_rotations", "max_reversals") else 1)):
+                    "final_rotations", "max_reversals", "max_drift_rotations") else 1)):
                 raise ConfigError(f"must be a whole number of frames >= 1 (counts: >= 0), "
                                   f"got {v!r}", key=name)
         if int(self.scan_steps) < 8:

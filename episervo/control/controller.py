@@ -106,6 +106,9 @@ class EpipolarController:
         st.phase_time_s += dt
         st.frames += 1
         ctx.dt = dt
+        # what the command in force did over the interval that just ended
+        ctx.last_dtheta = ctx.prev_cmd.omega * dt
+        ctx.phase_travel += ctx.prev_cmd.speed * dt
         if st.phase.terminal:
             ctx.prev_cmd = ZERO_TWIST
             return ZERO_TWIST
@@ -131,13 +134,11 @@ class EpipolarController:
             out = self._take(out.transition, out.reason, m)
         if st.phase.terminal:
             cmd = ZERO_TWIST
+        elif not np.all(np.isfinite(out.twist.as_array())):   # before the clamp hides it
+            self._take("non-finite command", f"internal: non-finite command {out.twist} "
+                                             f"(xi={m.xi}, s={st.s})", m)
+            cmd = ZERO_TWIST
         else:
             cmd = apply_limits(out.twist, ctx.prev_cmd, cfg.limits, dt)
-            if not np.all(np.isfinite(cmd.as_array())):
-                self._take("non-finite command", f"internal: non-finite command {cmd} "
-                                                 f"(xi={m.xi}, s={st.s})", m)
-                cmd = ZERO_TWIST
-        ctx.last_dtheta = cmd.omega * dt
-        ctx.phase_travel += cmd.speed * dt
         ctx.prev_cmd = cmd
         return cmd

@@ -26,6 +26,11 @@ class ProgressMonitor:
         self._n = 0
         self._prev_mean = math.inf
 
+    @property
+    def last_mean(self) -> float:
+        """The mean of the last complete window (inf before the first)."""
+        return self._prev_mean
+
     def update(self, value: float) -> bool:
         self._sum += value
         self._n += 1

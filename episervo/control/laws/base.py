@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -54,7 +53,7 @@ class RotationLaw:
         """The commanded rate, rad/s."""
         alpha = self.config.alpha
         if self.radians:
-            alpha = min(alpha, self.config.max_step_fraction / dt)
+            alpha = capped_gain(alpha, self.config.max_step_fraction, dt)
         return -alpha * e.sigma_s * e.psi
 
 
@@ -83,8 +82,9 @@ class CommandedSignLaw(RotationLaw):
 class TranslationStep:
     """What a translation law decides on one frame.
 
-    velocity: (2,) commanded (vx, vy), m/s, robot frame; omega: rad/s (a law may correct the
-    residual heading near the goal). verdict: None to go on, else one of
+    velocity: (2,) commanded (vx, vy), m/s, in the frame of the view the law read (the goal's
+    axes once derotated; the phase turns it into the robot frame); omega: rad/s (a law may
+    correct the residual heading near the goal). verdict: None to go on, else one of
     "arrived" (the law believes the robot is at the goal: the arrival test decides), "stalled"
     (no progress, s near its floor), "diverging" (no progress, s far from its floor).
     reason: text for people.
@@ -115,6 +115,3 @@ def capped_gain(gain: float, fraction: float, dt: float) -> float:
     with d frames of actuation delay the loop stays stable while fraction * (d + 1) < ~1.5."""
     return min(gain, fraction / dt) if dt > 0 else gain
 
-
-def finite_or(x: float, default: float) -> float:
-    return x if math.isfinite(x) else default

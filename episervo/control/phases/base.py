@@ -49,9 +49,11 @@ class Outcome:
 class RunMemory:
     """What survives phase changes within one run.
 
-    c: (3,) chosen epipole, robot frame, None until DISAMBIGUATE chose. xi_exit, heading_exit:
-    TRANSLATE's re-rotation thresholds (raised to the floor found by ROTATE). final_rotations:
-    final heading checks done. carry: what a translation law keeps across re-rotations.
+    c: (3,) chosen epipole, None until DISAMBIGUATE chose (robot frame; in TRANSLATE, the frame
+    of the derotated view, i.e. the goal's axes). xi_exit, heading_exit: TRANSLATE's
+    re-rotation thresholds (raised to the floor found by ROTATE). final_rotations: final
+    heading checks done; drift_rotations: re-rotations because the heading drifted. carry: what
+    a translation law keeps across re-rotations.
     arrival: the arrival estimator (its kappa is learnt from the run's motion).
     """
 
@@ -59,6 +61,7 @@ class RunMemory:
     xi_exit: float = math.inf
     heading_exit: float = math.inf
     final_rotations: int = 0
+    drift_rotations: int = 0
     carry: dict = field(default_factory=dict)
     arrival: "ArrivalEstimator | None" = None
 
@@ -69,7 +72,8 @@ class Context:
 
     dt: seconds since the previous processed frame. last_dtheta: rotation commanded over that
     interval, radians; prev_cmd: the command then in force. phase_travel: commanded travel
-    since the phase was entered, metres.
+    since the phase was entered, metres. ids: (N,) integer track ids of this frame's pairs,
+    or None.
     """
 
     config: "ControllerConfig"

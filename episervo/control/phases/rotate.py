@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from ...biconic import heading_from_rotation_scan
 from ..progress import ProgressMonitor
 from ..types import Phase, Twist
 from .base import Outcome, PhaseHandler, Transition
@@ -25,12 +26,11 @@ class Rotate(PhaseHandler):
                    "as auto-epipolar, once an epipole has been chosen (after a re-rotation)",
                    immediate=True),
         Transition("xi not decreasing", Phase.ROTATE, Phase.FAILED,
-                   "rotated more than max_rotation_rad in this phase, or Psi stalled with "
-                   "xi > xi_floor_max (a local minimum: heading outside the basin of eq. 7)"),
+                   "rotated more than max_rotation_rad in this phase, or it would hand over "
+                   "at a local minimum of xi (xi > xi_floor_max; radian laws without ALIGN, on "
+                   "the first rotation: the full-circle scan puts the minimum beyond "
+                   "align_tolerance_rad)"),
     )
-
-    def needs_common_line(self) -> bool:
-        return True
 
     def enter(self, ctx, m) -> None:
         self.count = 0
@@ -60,14 +60,33 @@ class Rotate(PhaseHandler):
             handover = (f"heading estimate {math.degrees(psi):.4f} deg, xi={m.xi:.3g}"
                         if law.radians else f"xi={m.xi:.3g} < {cfg.xi_enter:g}")
         elif self.progress.update(psi):
-            if not law.radians and m.xi > cfg.xi_floor_max:
-                return Outcome(Twist(), "xi not decreasing",
-                               f"xi not decreasing: stuck at xi={m.xi:.3g} > "
-                               f"{cfg.xi_floor_max:g}, a local minimum (heading outside the "
-                               f"basin of eq. 7?)")
             handover = f"xi={m.xi:.3g} at its noise floor"
+            # the re-check thresholds rise to 3x the floor (a window's mean, not one frame),
+            # never past half the alignment tolerance (the derotation stops there)
+            floor = self.progress.last_mean
             run.xi_exit = max(cfg.xi_exit, 3.0 * m.xi)
-            run.heading_exit = max(cfg.heading_exit_rad, 3.0 * psi)
+            run.heading_exit = min(max(cfg.heading_exit_rad, 3.0 * floor),
+                                   0.5 * cfg.align_tolerance_rad)
+        if handover is not None:
+            # a local minimum of xi (near +/-180 deg) is no place to hand over: the paper's
+            # laws know it by xi above xi_floor_max. A radian law, whose floor under noise can
+            # be higher, asks the full-circle scan where the global minimum is -- on its first
+            # rotation without ALIGN only: ALIGN already brought it into the basin, and near
+            # the goal a half turn about the axis is auto-epipolar too (t ~ 0), so the scan
+            # cannot tell the two apart there
+            if law.radians:
+                local = False
+                if run.c is None and not cfg.initial_alignment:
+                    h = heading_from_rotation_scan(m.ud, m.ua, cfg.scan_steps)
+                    local = abs(h) > cfg.align_tolerance_rad
+                    what = f"the full-circle minimum of xi is {math.degrees(h):.0f} deg away"
+            else:
+                local = m.xi > cfg.xi_floor_max
+                what = f"stuck at xi={m.xi:.3g} > {cfg.xi_floor_max:g}"
+            if local:
+                return Outcome(Twist(), "xi not decreasing",
+                               f"xi not decreasing: {what}, a local minimum (heading outside "
+                               f"the basin of eq. 7)")
         if handover is not None:
             if run.c is None:
                 return Outcome(Twist(), "auto-epipolar",

@@ -15,7 +15,7 @@ import numpy as np
 
 from ...biconic import arc_lengths_px, biconic_normals, measure_normals, rotate_about_axis
 from ..arrival import ArrivalEstimate, ArrivalEstimator, arrival_test
-from ..laws import translation_law
+from ..laws import rotation_law, translation_law
 from ..types import Phase, Twist
 from .base import Outcome, PhaseHandler, Transition, horizontal
 
@@ -32,8 +32,10 @@ class TranslationView:
     s_track: float
     arrival: ArrivalEstimate
     heading: float | None
-    #: what the arrival test should judge, if the law averaged it: (estimate, heading)
+    #: what the arrival test should judge, if the law averaged it: (ArrivalEstimate, heading
+    #: radians), and the law's own verdict on them if it ran the test
     verdict_inputs: tuple | None = None
+    verdict: object = None
 
 
 class Translate(PhaseHandler):
@@ -54,12 +56,14 @@ class Translate(PhaseHandler):
                    "the law sees no progress far from the floor"),
         Transition("heading drifted", Phase.TRANSLATE, Phase.ROTATE,
                    "recheck_heading and abs(heading) > heading_exit (xi > xi_exit for laws not "
-                   "in radians) on enter_frames frames"),
+                   "in radians) on enter_frames frames, fewer than max_drift_rotations times"),
+        Transition("heading keeps drifting", Phase.TRANSLATE, Phase.FAILED,
+                   "as heading drifted, once max_drift_rotations re-rotations are spent"),
     )
 
     def needs_common_line(self) -> bool:
         # a radian law derotates the view and reads l from that matrix instead
-        return self.config.rotation_law != "newton"
+        return not rotation_law(self.config.rotation_law).radians
 
     def enter(self, ctx, m) -> None:
         run = ctx.run
@@ -114,6 +118,11 @@ class Translate(PhaseHandler):
                 what = f"xi={m.xi:.3g} > {run.xi_exit:.3g}"
             self.count = self.count + 1 if drifted else 0
             if self.count >= cfg.enter_frames:
+                if run.drift_rotations >= cfg.max_drift_rotations:
+                    return Outcome(Twist(), "heading keeps drifting",
+                                   f"heading keeps drifting: {what} after "
+                                   f"{run.drift_rotations} re-rotations")
+                run.drift_rotations += 1
                 st.sigma_s = 1.0
                 return Outcome(Twist(), "heading drifted", f"heading drifted: {what}")
         # the heading as the planar fit sees it: what the view was derotated by, plus its residual
@@ -124,7 +133,12 @@ class Translate(PhaseHandler):
         st.epipole_px = ctx.camera.pixel_from_direction(run.c)
         if out.verdict is None:
             st.reason = out.reason
-            return Outcome(Twist(float(out.velocity[0]), float(out.velocity[1]), out.omega))
+            # the law read the derotated view (the goal's axes): back to the robot frame
+            v = out.velocity
+            if derotated:
+                cs, sn = math.cos(derotated), math.sin(derotated)
+                v = np.array([cs * v[0] + sn * v[1], -sn * v[0] + cs * v[1]])
+            return Outcome(Twist(float(v[0]), float(v[1]), out.omega))
         if out.verdict == "diverging":
             return Outcome(Twist(), "diverging", out.reason)
         if view.verdict_inputs is not None:
@@ -132,7 +146,8 @@ class Translate(PhaseHandler):
             st.arrival = est
         heading = fine
         st.heading_estimate = heading
-        v = arrival_test(est, st.s_mean, heading, cfg)
+        v = view.verdict if view.verdict is not None else arrival_test(est, st.s_mean,
+                                                                        heading, cfg)
         if v.ok:
             return Outcome(Twist(), "arrived", f"{out.reason}; {v.reason}")
         if v.position_ok and cfg.recheck_heading and run.final_rotations < cfg.final_rotations:
