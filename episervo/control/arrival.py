@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..biconic import baseline_components
+from ..biconic import baseline_components, rotate_about_axis
 from ..camera import HyperbolicCamera
 
 #: E|d| of a 2-D Gaussian offset whose per-axis deviation is 1: sqrt(pi / 2)
@@ -131,13 +131,24 @@ class ArrivalEstimator:
         # kappa is learnt only where the offset stands far above its noise: near the goal the
         # epipole (hence the direction of the fit) is lost in the noise
         self.learn_above = 50.0
+        self.near_m = 1.0
 
     def update(self, ud: np.ndarray, ua: np.ndarray, md: np.ndarray, c: np.ndarray,
                displacement_m: float, sign_ref: float = 1.0) -> ArrivalEstimate:
         """ud, ua: (n, 3) desired and derotated current unit directions; md: (n, 2) desired
         pixels; c: (3,) unit epipole in use. displacement_m: cumulative commanded motion along
         a fixed reference direction, metres; sign_ref: sign of c . that direction (so the
-        offsets fitted against it keep one sign convention when c turns round)."""
+        offsets fitted against it keep one sign convention when c turns round).
+
+        Within ``near_m`` of the goal the planar fit's residual heading is taken out of ua
+        first, so the across-circle residuals (the noise floor) hold noise, not heading."""
+        dpsi0 = 0.0
+        ok = np.isfinite(ua[:, 0]) & np.isfinite(ud[:, 0])
+        if int(ok.sum()) >= 3:
+            d0, tau0, _ = planar_motion(ud[ok], ua[ok])
+            if math.isfinite(d0) and float(np.hypot(*tau0)) / self.kappa < self.near_m:
+                dpsi0 = d0
+                ua = rotate_about_axis(ua, dpsi0)
         along, across, sin = baseline_components(ud, ua, c)
         good = np.isfinite(along) & np.isfinite(across) & (sin > 1e-3)
         along, across, sin = along[good], across[good], sin[good]
@@ -164,6 +175,7 @@ class ArrivalEstimator:
         if 3 <= kept < n:
             udg, uag = udg[keep], uag[keep]
         dpsi, tau, cov = planar_motion(udg, uag)
+        dpsi += dpsi0
         tau_se = noise * math.sqrt(float(np.max(np.linalg.eigvalsh(cov[1:, 1:]))))
         px_per_rad = self._px_per_rad(ud[good], md[good])
         if abs(offset) > self.learn_above * se:
@@ -288,9 +300,10 @@ def arrival_test(est: ArrivalEstimate, s_mean: float, heading: float | None, cfg
     Position: s_mean is no more than what the noise floor alone explains
     (``done_floor_factor`` x the floor + ``s_stop_px``); the planar distance estimate is
     consistent with zero (within ``done_z`` standard errors, or ``done_distance_m``); and its
-    upper bound (estimate + done_z errors) is within ``claim_distance_m``. Heading: the
-    estimate is within max(heading_done_rad, done_z errors) and its bound within
-    ``claim_heading_rad``.
+    upper bound (estimate + claim_z errors) is within ``claim_distance_m``. Heading: the
+    estimate is within max(heading_done_rad, done_z errors) and its bound (claim_z errors)
+    within ``claim_heading_rad``. claim_z (4) exceeds done_z (3): the bound is a claim about
+    the ground truth, whose error tails are measured a little heavier than a Gaussian's.
     """
     z = cfg.done_z
     if not math.isfinite(est.offset_rad) or not math.isfinite(s_mean):
@@ -310,15 +323,17 @@ def arrival_test(est: ArrivalEstimate, s_mean: float, heading: float | None, cfg
     d_ok = d <= d_limit
     if not d_ok:
         why.append(f"distance estimate {d * 100:.2f} cm beyond {d_limit * 100:.2f}")
-    resolvable = d + z * se <= cfg.claim_distance_m
+    zc = cfg.claim_z
+    resolvable = d + zc * se <= cfg.claim_distance_m
     if d_ok and not resolvable:
-        why.append(f"the image bounds the distance only to {(d + z * se) * 100:.1f} cm "
+        why.append(f"the image bounds the distance only to {(d + zc * se) * 100:.1f} cm "
                    f"(noise {est.noise_px:.2f} px), more than {cfg.claim_distance_m * 100:g}")
     h_ok = True
     if heading is not None:
         h_se = z * est.heading_se_rad
         h_limit = max(cfg.heading_done_rad, h_se)
-        h_ok = abs(heading) <= h_limit and abs(heading) + h_se <= cfg.claim_heading_rad
+        h_ok = (abs(heading) <= h_limit
+                and abs(heading) + zc * est.heading_se_rad <= cfg.claim_heading_rad)
         if not h_ok:
             why.append(f"heading estimate {math.degrees(heading):+.4f} deg beyond "
                        f"{math.degrees(h_limit):.4f} (or its bound beyond "

@@ -77,9 +77,9 @@ class ControllerConfig:
                     gain (down to a quarter); after max_reversals reversals, propose arrival.
     Arrival (both laws; the one test of DONE, episervo.control.arrival.arrival_test): s_mean
       <= done_floor_factor x the noise floor's s + s_stop_px; the planar distance estimate
-      within max(done_z standard errors, done_distance_m), and with done_z errors within
+      within max(done_z standard errors, done_distance_m), and with claim_z errors within
       claim_distance_m; the heading estimate within max(heading_done_rad, done_z errors), and
-      with them within claim_heading_rad. Otherwise the run ends STALLED, never DONE.
+      with claim_z errors within claim_heading_rad. Otherwise the run ends STALLED, never DONE.
       kappa (the features' mean inverse depth, 1/m) converts the image offset to metres:
       kappa_prior until it is fitted over kappa_window_frames frames spanning
       kappa_min_travel_m of commanded motion, bounded to [kappa_min, kappa_max].
@@ -124,6 +124,7 @@ class ControllerConfig:
     planar_blend_m: float = 0.5
     max_step_fraction: float = 0.12
     done_z: float = 3.0
+    claim_z: float = 4.0
     done_floor_factor: float = 1.5
     done_distance_m: float = 1e-3
     claim_distance_m: float = 0.02
@@ -149,6 +150,7 @@ class ControllerConfig:
                      "probe_distance", "k", "s_stop_px", "virtual_step_rad", "heading_enter_rad",
                      "heading_exit_rad", "heading_done_rad", "s_rise_px", "stall_fraction",
                      "translate_gain", "planar_blend_m", "max_step_fraction", "done_z",
+                     "claim_z",
                      "done_floor_factor", "done_distance_m", "claim_distance_m",
                      "claim_heading_rad", "kappa_prior", "kappa_min_travel_m", "kappa_min",
                      "kappa_max"):

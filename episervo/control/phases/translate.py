@@ -97,10 +97,6 @@ class Translate(PhaseHandler):
         l = horizontal(l_raw)
         c = l if float(l @ run.c) >= 0 else -l
         run.c = c
-        si = arc_lengths_px(ctx.camera, m.ud, ua)
-        st.s = float(np.sum(si))
-        st.s_mean = st.s / m.n
-        s_track = self.tracked.update(ctx.ids, m, si, st.s_mean)
         carry = run.carry
         c_ref = carry["c_ref"]
         p = ctx.prev_cmd
@@ -108,6 +104,15 @@ class Translate(PhaseHandler):
         est = run.arrival.update(m.ud, ua, m.md, c, carry["displacement"],
                                  1.0 if float(c @ c_ref) >= 0 else -1.0)
         st.arrival = est
+        if derotated and math.isfinite(est.dheading_rad):
+            # s on the view derotated by the planar fit's finer heading: near the goal the
+            # virtual-rotation estimate wanders by tenths of a degree under noise, which alone
+            # moves a feature at the horizon by pixels
+            ua = rotate_about_axis(ua, est.dheading_rad)
+        si = arc_lengths_px(ctx.camera, m.ud, ua)
+        st.s = float(np.sum(si))
+        st.s_mean = st.s / m.n
+        s_track = self.tracked.update(ctx.ids, m, si, st.s_mean)
         if cfg.recheck_heading:
             if heading is not None:
                 drifted = abs(heading) > run.heading_exit
