@@ -131,7 +131,7 @@ class ArrivalEstimator:
         # kappa is learnt only where the offset stands far above its noise: near the goal the
         # epipole (hence the direction of the fit) is lost in the noise
         self.learn_above = 50.0
-        self.near_m = 1.0
+        self.near_m = 0.1      # m; farther, a translation with uneven depths biases the fit
 
     def update(self, ud: np.ndarray, ua: np.ndarray, md: np.ndarray, c: np.ndarray,
                displacement_m: float, sign_ref: float = 1.0) -> ArrivalEstimate:
