@@ -139,7 +139,7 @@ def test_signed_offset_has_the_sign_of_the_side_and_noise_gives_its_floor(camera
 def test_floor_average_shrinks_current_noise_but_not_the_desired_bias(camera):
     """At the floor, K frames of independent current noise average down as 1/sqrt(K); a fixed
     offset (the desired image's one draw of noise) does not, and the averaged standard error
-    must not pretend it does."""
+    must not pretend it does, nor shrink much on a few frames."""
     rng = np.random.default_rng(2)
     P = _directions(rng)
     ud = P / np.linalg.norm(P, axis=1, keepdims=True)
@@ -148,14 +148,16 @@ def test_floor_average_shrinks_current_noise_but_not_the_desired_bias(camera):
     est_a = ArrivalEstimator(camera, 0.05, 15, 0.05, (0.01, 2.0))
     avg_cur, avg_des = FloorAverage(), FloorAverage()
     fixed = rng.normal(0, 1e-3, ud.shape)
-    for k in range(40):
+    for k in range(200):
         ua = ud + rng.normal(0, 1e-3, ud.shape)            # current noise only
         e1 = est_a.update(ud, ua, md, c, 0.0)
         e2 = est_a.update(ud, ud + fixed, md, c, 0.0)
         a1, _ = avg_cur.update(e1, e1.dheading_rad)
         a2, _ = avg_des.update(e2, e2.dheading_rad)
     single = est_a.update(ud, ud + rng.normal(0, 1e-3, ud.shape), md, c, 0.0).distance_se_m
-    assert a1.distance_se_m < 0.4 * single       # 1/sqrt(40) = 0.16, share measured
+    # 1/sqrt(200) = 0.07 if the share were known; it is taken at the low end of what 199
+    # differences say (0.8 of it), so about 0.45
+    assert a1.distance_se_m < 0.6 * single
     assert a2.distance_se_m == pytest.approx(est_a.update(ud, ud + fixed, md, c,
                                                           0.0).distance_se_m, rel=0.05)
 

@@ -274,8 +274,12 @@ class FloorAverage:
         var = np.array([*est.planar_var_m2, est.heading_se_rad ** 2])
         if self.k >= 3 and np.all(var > 0):
             # the current view's share of the variance, pooled over the three axes (each
-            # measured against its own single-frame variance), at most all of it
+            # measured against its own single-frame variance), at most all of it -- taken at
+            # the low end of its own uncertainty (a variance from K - 1 differences is known to
+            # about sqrt(2 / (K - 1))), so a few frames cannot shrink the error bars: over 9
+            # frames a share read as 1 let a 2.2 cm error pass as 0.8 +/- 0.3 cm
             share = min(1.0, float(np.mean(self._dsq / (2.0 * (self.k - 1)) / var)))
+            share *= max(0.0, 1.0 - 2.0 * math.sqrt(2.0 / (self.k - 1)))
             var = var * (1.0 - share + share / self.k)
         avg = dataclasses.replace(est, distance_m=float(np.hypot(mean[0], mean[1])),
                                   distance_se_m=float(np.sqrt(max(var[0], var[1]))),

@@ -64,7 +64,8 @@ class ControllerState:
     epipole: (3,) chosen epipole direction c_d (pointing at the current position as seen from
     the goal), or None before DISAMBIGUATE has chosen. epipole_px: (2,) its image point.
     heading_estimate: image-based heading error estimate, radians (ALIGN: rotation scan;
-    ROTATE and TRANSLATE with the "newton" law: virtual rotations), else None.
+    ROTATE and TRANSLATE with the "newton" law: virtual rotations; on the frame of a verdict:
+    the planar fit's, which the arrival test judges), else None.
     phi: summed azimuth difference, radians (updated in ROTATE and DISAMBIGUATE).
     n_pairs: usable pairs; n_rejected: pairs dropped
     (non-finite or outside the mirror). arrival: the last TRANSLATE frame's

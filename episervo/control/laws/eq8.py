@@ -67,16 +67,18 @@ class Eq8Law(TranslationLaw):
                     self.holds += 1
                     reason = (f"s {s_track:.3g} px, down from {self.s_peak:.3g} since the "
                               f"turn: keeping the direction")
-                else:
-                    if carry["frames"] - carry["reversal_frame"] > 2 * cfg.translate_window_frames:
-                        carry["reversals"] += 1
-                        carry["reversal_frame"] = carry["frames"]
-                        run.c = -run.c
-                        if self.search is not None:
-                            self.search.restart(s_track)
-                        self.s_peak, self.holds = s_track, 0
+                elif carry["frames"] - carry["reversal_frame"] > 2 * cfg.translate_window_frames:
+                    carry["reversals"] += 1
+                    carry["reversal_frame"] = carry["frames"]
+                    run.c = -run.c
+                    if self.search is not None:
+                        self.search.restart(s_track)
+                    self.s_peak, self.holds = s_track, 0
                     reason = (f"s grew from {s_start:.3g} to {s_track:.3g} px: reversed "
                               f"along the baseline")
+                else:
+                    reason = (f"s grew from {s_start:.3g} to {s_track:.3g} px, just after a "
+                              f"turn: waiting for it to take effect")
                 self.progress.reset()
                 return self._along(ctx, run.c, s_mean, reason)
             return TranslationStep(zero, "diverging",
