@@ -177,9 +177,18 @@ def test_arrival_test_needs_every_condition(camera):
     far = replace(est, distance_m=0.05)
     v = arrival_test(far, est.s_floor_px, 0.0, cfg)
     assert not v.ok and "distance estimate" in v.reason
-    blurred = replace(est, distance_m=0.0, distance_se_m=0.01)                     # 3 cm bound
+    blurred = replace(est, distance_m=0.0, distance_se_m=0.01)                     # 4 cm bound
     v = arrival_test(blurred, est.s_floor_px, 0.0, cfg)
     assert not v.ok and "bounds the distance only" in v.reason
+    # kappa never learnt (a robot taught where it stands): the claim is scaled to the farthest
+    # scene allowed -- a tiny estimate still passes, a merely small one does not
+    assert not est.kappa_measured
+    assert arrival_test(replace(est, distance_m=1e-5, distance_se_m=1e-5), est.s_floor_px, 0.0,
+                        cfg).ok
+    v = arrival_test(replace(est, distance_m=1e-3, distance_se_m=1e-3), est.s_floor_px, 0.0, cfg)
+    assert not v.ok and "bounds the distance only" in v.reason
+    assert arrival_test(replace(est, distance_m=1e-3, distance_se_m=1e-3, kappa_measured=True),
+                        est.s_floor_px, 0.0, cfg).ok
 
 
 # ---------------------------------------------------------------- rates, delay, drops

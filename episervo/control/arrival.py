@@ -312,14 +312,12 @@ def arrival_test(est: ArrivalEstimate, s_mean: float, heading: float | None, cfg
     z = cfg.done_z
     if not math.isfinite(est.offset_rad) or not math.isfinite(s_mean):
         return ArrivalVerdict(False, False, False, "no arrival estimate (too few pairs)")
-    if not est.kappa_measured:
-        # the scale of the distance is the prior's: bound it with the farthest scene allowed
-        k = cfg.kappa_min / est.kappa
-        est = dataclasses.replace(est, distance_m=est.distance_m / k,
-                                  distance_se_m=est.distance_se_m / k)
     s_limit = cfg.done_floor_factor * est.s_floor_px + cfg.s_stop_px
     d, se = est.distance_m, est.distance_se_m
     d_limit = max(z * se, cfg.done_distance_m)
+    # the claim's scale: kappa learnt from the motion, else (a robot that never moved, e.g.
+    # taught where it stands) the farthest scene allowed, kappa_min, bounds it
+    scale = 1.0 if est.kappa_measured else est.kappa / cfg.kappa_min
     why = []
     s_ok = s_mean <= s_limit
     if not s_ok:
@@ -328,9 +326,10 @@ def arrival_test(est: ArrivalEstimate, s_mean: float, heading: float | None, cfg
     if not d_ok:
         why.append(f"distance estimate {d * 100:.2f} cm beyond {d_limit * 100:.2f}")
     zc = cfg.claim_z
-    resolvable = d + zc * se <= cfg.claim_distance_m
+    bound = (d + zc * se) * scale
+    resolvable = bound <= cfg.claim_distance_m
     if d_ok and not resolvable:
-        why.append(f"the image bounds the distance only to {(d + zc * se) * 100:.1f} cm "
+        why.append(f"the image bounds the distance only to {bound * 100:.1f} cm "
                    f"(noise {est.noise_px:.2f} px), more than {cfg.claim_distance_m * 100:g}")
     h_ok = True
     if heading is not None:
