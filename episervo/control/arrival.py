@@ -207,8 +207,6 @@ class ArrivalEstimator:
         The image shows a command only after the actuation and image delay, so Lambda is
         regressed on the displacement of up to ``MAX_LAG`` frames earlier and the lag that
         fits best is taken (a command ramp seen late would otherwise halve kappa)."""
-        if self.window and abs(displacement_m - self.window[-1][0]) > 1.0:
-            self.window.clear()                  # a gap (re-rotation): start the fit again
         self.window.append((displacement_m, offset))
         n = len(self.window)
         if n < self.window.maxlen:
