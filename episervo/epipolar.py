@@ -102,6 +102,38 @@ def _estimate_planar(ud: np.ndarray, ua: np.ndarray) -> np.ndarray:
     return E / np.linalg.norm(E)
 
 
+def _planar_two_point(ud: np.ndarray, ua: np.ndarray) -> list[np.ndarray]:
+    # Minimal planar solver. With t = (cos phi, sin phi, 0) and psi = theta - phi the entries
+    # are (p, q, r, w) = (sin phi, -cos phi, sin psi, cos psi): x = (p, q, r, w) lies in the
+    # 2-D null space of the two pairs' rows, x = a n1 + b n2, with |(p, q)| = |(r, w)| = 1.
+    # The equal norms give a homogeneous quadratic in (a, b): at most two E (up to sign).
+    A = np.stack([ud[:, 0] * ua[:, 2], ud[:, 1] * ua[:, 2],
+                  ud[:, 2] * ua[:, 0], ud[:, 2] * ua[:, 1]], axis=1)
+    _, _, Vt = np.linalg.svd(A, full_matrices=True)
+    n1, n2 = Vt[2], Vt[3]
+    # |P x|^2 - |Q x|^2 = 0 with P the first two entries, Q the last two
+    d = np.array([1.0, 1.0, -1.0, -1.0])
+    c2, c1, c0 = (n1 * n1 * d).sum(), 2.0 * (n1 * n2 * d).sum(), (n2 * n2 * d).sum()
+    if abs(c2) < 1e-12:
+        roots = [-c0 / c1] if abs(c1) > 1e-12 else []
+        xs = [r * n1 + n2 for r in roots]
+        if abs(c1) > 1e-12:
+            xs.append(n1)          # a root at infinity: b = 0
+    else:
+        disc = c1 * c1 - 4.0 * c2 * c0
+        if disc < 0:
+            return []
+        sq = np.sqrt(disc)
+        xs = [((-c1 + sq) / (2 * c2)) * n1 + n2, ((-c1 - sq) / (2 * c2)) * n1 + n2]
+    out = []
+    for p, q, r, w in xs:
+        E = np.array([[0.0, 0.0, p], [0.0, 0.0, q], [r, w, 0.0]])
+        nrm = np.linalg.norm(E)
+        if nrm > 0 and np.isfinite(nrm):
+            out.append(E / nrm)
+    return out
+
+
 def symmetric_epipolar_error(E: np.ndarray, ud: np.ndarray, ua: np.ndarray) -> np.ndarray:
     """(N,) larger of the two angular distances, radians: ud from the plane E ua, and ua from
     the plane E^T ud. ud, ua: (N, 3) unit directions."""
@@ -114,41 +146,57 @@ def symmetric_epipolar_error(E: np.ndarray, ud: np.ndarray, ua: np.ndarray) -> n
     return np.nan_to_num(np.maximum(e1, e2), nan=np.inf)
 
 
+def ransac_samples_needed(inlier_share: float, sample_size: int, confidence: float) -> int:
+    """Samples after which a sample of ``sample_size`` inliers has been drawn with probability
+    ``confidence``, when a share ``inlier_share`` of the pairs are inliers."""
+    good = inlier_share ** sample_size
+    if good >= 1.0:
+        return 1
+    if good <= 0.0:
+        return 1 << 30
+    return int(np.ceil(np.log(1.0 - confidence) / np.log1p(-good)))
+
+
 def ransac_essential(xd, xa, *, threshold_rad: float = 4e-3, planar: bool = True,
-                     iterations: int = 300, rng: np.random.Generator | None = None,
-                     min_inliers: int = 8) -> tuple[np.ndarray | None, np.ndarray]:
+                     iterations: int = 2000, rng: np.random.Generator | None = None,
+                     min_inliers: int = 8, confidence: float = 0.999
+                     ) -> tuple[np.ndarray | None, np.ndarray]:
     """Robust E from (N, 3) mirror points with outliers.
 
-    Samples minimal sets (4 pairs planar, 8 general), fits :func:`estimate_essential`, counts
-    pairs whose :func:`symmetric_epipolar_error` is below ``threshold_rad`` and refits on the
-    best consensus. Returns (E or None, (N,) bool inlier mask); None when fewer than
-    ``min_inliers`` agree. ``iterations`` bounds the work; ``rng`` makes it repeatable.
+    Samples minimal sets (2 pairs planar: the planar E has two degrees of freedom, solved in
+    closed form; 8 general), fits :func:`estimate_essential`, counts pairs whose
+    :func:`symmetric_epipolar_error` is below ``threshold_rad`` and refits on the best
+    consensus. The number of samples adapts to the best inlier share so far (stop once a clean
+    sample has been drawn with probability ``confidence``); ``iterations`` bounds it. Returns
+    (E or None, (N,) bool inlier mask); None when fewer than ``min_inliers`` agree. ``rng``
+    makes it repeatable.
     """
     xd = check_points3(xd, "xd")
     xa = check_points3(xa, "xa")
     check_same_length(xd, xa, "xd", "xa")
     n = xd.shape[0]
-    k = 4 if planar else 8
+    k = 2 if planar else 8
     none = np.zeros(n, dtype=bool)
     if n < max(k, min_inliers):
         return None, none
     rng = rng or np.random.default_rng(0)
     ud = xd / np.linalg.norm(xd, axis=1, keepdims=True)
     ua = xa / np.linalg.norm(xa, axis=1, keepdims=True)
-    fit = _estimate_planar if planar else None
+    fit = _estimate_planar if planar else estimate_essential
     best, best_count = none, 0
-    for _ in range(iterations):
+    needed, i = iterations, 0
+    while i < min(needed, iterations):
+        i += 1
         idx = rng.choice(n, k, replace=False)
-        E = fit(ud[idx], ua[idx]) if planar else estimate_essential(ud[idx], ua[idx])
-        inl = symmetric_epipolar_error(E, ud, ua) < threshold_rad
-        c = int(np.count_nonzero(inl))
-        if c > best_count:
-            best, best_count = inl, c
-            if c > 0.9 * n:
-                break
+        for E in (_planar_two_point(ud[idx], ua[idx]) if planar else [fit(ud[idx], ua[idx])]):
+            inl = symmetric_epipolar_error(E, ud, ua) < threshold_rad
+            c = int(np.count_nonzero(inl))
+            if c > best_count:
+                best, best_count = inl, c
+                needed = ransac_samples_needed(c / n, k, confidence)
     if best_count < min_inliers:
         return None, none
-    E = fit(ud[best], ua[best]) if planar else estimate_essential(ud[best], ua[best])
+    E = fit(ud[best], ua[best])
     inl = symmetric_epipolar_error(E, ud, ua) < threshold_rad
     if np.count_nonzero(inl) < min_inliers:
         return None, none

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from episervo.biconic import (arc_lengths_px, auto_epipolar, biconic_polyline, epipole_pixels,
@@ -150,3 +150,50 @@ def test_ransac_rejects_outliers(camera):
     Et = essential_from_motion(R, t)
     Et /= np.linalg.norm(Et)
     assert min(np.linalg.norm(E - Et), np.linalg.norm(E + Et)) < 1e-6
+
+
+@settings(max_examples=40, deadline=None)
+@given(qa=planar, seed=st.integers(0, 2 ** 31))
+def test_two_point_planar_solver_recovers_the_motion(camera, qa, seed):
+    from episervo.epipolar import _planar_two_point
+
+    xd, xa, R, t = views(camera, seed, (0, 0, 0), qa, n=40)
+    assume(len(xd) >= 10 and np.linalg.norm(t) > 1e-3)
+    ud = xd / np.linalg.norm(xd, axis=1, keepdims=True)
+    ua = xa / np.linalg.norm(xa, axis=1, keepdims=True)
+    Et = essential_from_motion(R, t)
+    Et /= np.linalg.norm(Et)
+    # one of at most two solutions from any two pairs is the true E (up to sign)
+    Es = _planar_two_point(ud[:2], ua[:2])
+    assert 1 <= len(Es) <= 2
+    assert min(min(np.linalg.norm(E - Et), np.linalg.norm(E + Et)) for E in Es) < 1e-6
+
+
+def test_ransac_sample_count_adapts_to_the_inlier_share():
+    from episervo.epipolar import ransac_samples_needed
+
+    assert ransac_samples_needed(1.0, 2, 0.999) == 1
+    # two-point samples at 20 % inliers: 1 - 0.96^n >= 0.999
+    n = ransac_samples_needed(0.2, 2, 0.999)
+    assert 1 - 0.96 ** n >= 0.999 > 1 - 0.96 ** (n - 1)
+    assert ransac_samples_needed(0.2, 4, 0.999) > 10 * n
+    assert ransac_samples_needed(0.0, 2, 0.999) >= 2000
+
+
+def test_ransac_finds_a_fifth_of_inliers(camera):
+    """A far start: most candidate pairs are wrong; the minimal two-point sample still finds
+    the true motion within the default sample budget."""
+    from episervo.epipolar import ransac_essential
+
+    xd, xa, R, t = views(camera, 5, (0, 0, 0), (7.0, 4.0, 2.0), n=200)
+    rng = np.random.default_rng(3)
+    n_bad = int(0.8 * len(xa))
+    bad = rng.choice(len(xa), n_bad, replace=False)
+    xa = xa.copy()
+    xa[bad] = xa[rng.permutation(bad)]
+    E, inl = ransac_essential(xd, xa, rng=np.random.default_rng(4))
+    assert E is not None
+    good = np.ones(len(xa), bool)
+    good[bad] = False
+    assert np.count_nonzero(inl & good) >= 0.9 * np.count_nonzero(good)
+    assert np.count_nonzero(inl & ~good) <= 0.05 * n_bad

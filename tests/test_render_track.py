@@ -173,3 +173,15 @@ def test_closed_loop_through_rendered_images(paper):
     assert m["converged"], m["reason"]
     assert m["position_error_m"] <= 0.05 and abs(m["heading_error_deg"]) <= 0.5
     assert m["features"] == "rendered" and m["tracker_status_frames"].get("OK", 0) > 0
+
+
+@pytest.mark.parametrize("start", [(1.74, 8.01, 2.24), (-7.0, 8.26, -0.25)])
+def test_initial_matching_far_from_the_goal_in_the_warehouse(start):
+    """Starts 9-13 m from the goal and 2 m from a wall, where 800 features gave no verified
+    pair at all (the sweep's three FAILED runs): the denser initial set finds the motion."""
+    wh = load_scenario("warehouse")
+    cam = wh.camera.build(wh.base_dir)
+    rend = CatadioptricRenderer(cam, build_scene(hall_scene(wh.world)), wh.camera.height)
+    trk = PanoramicTracker(cam, rend.render(wh.goal))
+    s = score_initial_match(rend, trk, wh.goal, start)
+    assert s.n_pairs >= 8 and s.within_2px >= 0.9, s

@@ -37,7 +37,9 @@ class TrackerStatus(str, enum.Enum):
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """max_features: SIFT features per image. wanted: pairs for OK. replenish_below: re-match
+    """max_features: SIFT features per current image when replenishing; initial_features: in
+    the desired image, and in the current image while there are fewer than 8 tracks (a start
+    far from the goal, or after a loss: most candidate pairs are wrong then). wanted: pairs for OK. replenish_below: re-match
     when fewer. ratio: Lowe ratio. ransac_threshold_rad: epipolar tolerance (about 1.3 px at
     the horizon of the default camera). lk_window, lk_levels: Lucas-Kanade window and pyramid
     levels. fb_max_px: forward-backward tolerance. anchor_px: switch to desired-anchored
@@ -45,11 +47,12 @@ class TrackerConfig:
     inner_radius_px: and outside this radius (the blurred floor below the robot)."""
 
     max_features: int = 800
+    initial_features: int = 2400
     wanted: int = 60
     replenish_below: int = 80
     ratio: float = 0.8
     ransac_threshold_rad: float = 4e-3
-    ransac_iterations: int = 300
+    ransac_iterations: int = 2000
     lk_window: int = 21
     lk_levels: int = 3
     fb_max_px: float = 0.5
@@ -99,7 +102,8 @@ class PanoramicTracker:
             raise ValueError(f"desired image: {why}")
         self.desired = gray
         self._sift = cv2.SIFT_create(nfeatures=self.config.max_features)
-        kp, des = self._sift.detectAndCompute(gray, self.mask)
+        self._sift_initial = cv2.SIFT_create(nfeatures=self.config.initial_features)
+        kp, des = self._sift_initial.detectAndCompute(gray, self.mask)
         self.desired_kp = np.array([k.pt for k in kp], np.float64).reshape(-1, 2)
         self.desired_des = des if des is not None else np.zeros((0, 128), np.float32)
         self._matcher = cv2.BFMatcher(cv2.NORM_L2)
@@ -146,10 +150,12 @@ class PanoramicTracker:
         keep[np.flatnonzero(ok)[inl]] = True
         return keep
 
-    def _match(self, gray: np.ndarray, exclude: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _match(self, gray: np.ndarray, exclude: np.ndarray, initial: bool = False
+               ) -> tuple[np.ndarray, np.ndarray]:
         """Descriptor matches (desired index, current pixel) for desired features not in
-        ``exclude``: ratio test and mutual best."""
-        kp, des = self._sift.detectAndCompute(gray, self.mask)
+        ``exclude``: ratio test and mutual best. initial: detect the denser feature set."""
+        sift = self._sift_initial if initial else self._sift
+        kp, des = sift.detectAndCompute(gray, self.mask)
         if des is None or len(kp) < 2 or len(self.desired_des) < 2:
             return np.zeros(0, np.int64), np.zeros((0, 2))
         fwd = self._matcher.knnMatch(self.desired_des, des, k=2)
@@ -212,7 +218,7 @@ class PanoramicTracker:
             self._ids, self._cur = self._ids[ok], p1[ok]
             quality = 1.0 / (1.0 + fb[ok])
         if len(self._ids) < cfg.replenish_below:
-            di, cur = self._match(gray, self._ids)
+            di, cur = self._match(gray, self._ids, initial=len(self._ids) < 8)
             if len(di):
                 self.rematches += 1
                 counts["added"] = len(di)
