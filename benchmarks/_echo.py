@@ -10,7 +10,7 @@ import time
 
 import zenoh
 
-from episervo.transport import ZenohOptions, install_signal_handlers, zenoh_config
+from episervo.runtime import ZenohOptions, install_signal_handlers, zenoh_config
 
 connect, key_in, key_out, pad, stats_file = (sys.argv[1], sys.argv[2], sys.argv[3],
                                              int(sys.argv[4]), sys.argv[5])

@@ -43,7 +43,7 @@ from episervo.control import ControllerConfig, EpipolarController  # noqa: E402
 from episervo.messages import (CalibrationMsg, ControllerStateMsg, ImageMsg,  # noqa: E402
                                MatchesMsg, TwistMsg)
 from episervo.tracking import PanoramicTracker  # noqa: E402
-from episervo.transport import Keys, ZenohOptions, zenoh_config  # noqa: E402
+from episervo.runtime import Keys, ZenohOptions, zenoh_config  # noqa: E402
 
 
 def free_port() -> int:
@@ -260,7 +260,7 @@ def compute_in_process(cam, desired, images) -> dict:
 
 def lockstep_run(tmp: Path) -> dict:
     """Step 4: the paper scenario of deploy/sim.toml in lockstep, on a free port."""
-    from services.launcher import launch
+    from episervo.launch import launch
 
     text = (ROOT / "deploy" / "sim.toml").read_text().replace("7447", str(free_port()))
     lf = tmp / "sim.toml"

@@ -101,7 +101,7 @@ restart = "always"
 
 
 def one_run(world: str, start, condition: str, out: Path, max_wall_s: float) -> dict:
-    from services.launcher import launch
+    from episervo.launch import launch
 
     out.mkdir(parents=True, exist_ok=True)
     lf = out / "launch.toml"

@@ -19,6 +19,28 @@ def wrap_angle(a):
     return float(w) if np.ndim(w) == 0 else w
 
 
+def parse_pose(value, what: str = "pose") -> tuple[float, float, float]:
+    """The one pose grammar: ``(x m, y m, theta rad)`` from ``"x,y,theta"`` (theta in radians,
+    or in degrees with a ``deg`` suffix: ``"-3,2,45deg"``) or a sequence of three numbers.
+    Raises InputError naming ``what`` and the value."""
+    from .errors import InputError
+
+    parts = value.split(",") if isinstance(value, str) else value
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        x, y = float(parts[0]), float(parts[1])
+        th = parts[2].strip() if isinstance(parts[2], str) else parts[2]
+        theta = (math.radians(float(th[:-3])) if isinstance(th, str) and th.endswith("deg")
+                 else float(th))
+    except (TypeError, ValueError):
+        raise InputError(what, "x,y,theta (metres, metres, radians or e.g. 45deg)",
+                         repr(value)) from None
+    if not all(math.isfinite(c) for c in (x, y, theta)):
+        raise InputError(what, "finite numbers", repr(value))
+    return (x, y, theta)
+
+
 def rot_z(theta: float) -> np.ndarray:
     """(3, 3) rotation by ``theta`` radians about +z."""
     c, s = math.cos(theta), math.sin(theta)

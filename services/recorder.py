@@ -1,83 +1,68 @@
-"""Recorder: subscribe under the robot namespace and write every message to MCAP as it was
-on the wire (see episervo.recording). Callbacks only enqueue; a writer thread compresses and
-writes, so a slow disk never stalls Zenoh delivery and nothing is dropped."""
+"""Recorder node: subscribe under the robot namespace and write every message to MCAP as it
+was on the wire (see episervo.recording). Callbacks only enqueue; a writer thread compresses
+and writes, so a slow disk never stalls Zenoh delivery and nothing is dropped."""
 
 from __future__ import annotations
 
 import argparse
-import json
+import logging
 import queue
+import resource
 import threading
 import time
-from dataclasses import dataclass
-
-import zenoh
 
 from episervo.recording import McapRecorder, SplitRecorder
-from episervo.transport import Keys, ZenohOptions, base_parser, log, run_entry, zenoh_config
+from episervo.runtime import Node, node_parser, run_node
+
+log = logging.getLogger("episervo")
 
 
-@dataclass(frozen=True)
-class RecorderConfig:
-    output: str = "session.mcap"
-    keys: tuple[str, ...] = ()
-    split_duration_s: float | None = None
-    compression: str = "zstd"
+class RecorderNode(Node):
+    def __init__(self, opt, stop=None, *, output: str = "session.mcap",
+                 keys: tuple[str, ...] = (), split_duration_s: float | None = None,
+                 compression: str = "zstd"):
+        super().__init__("recorder", opt, stop)
+        self.output, self.compression = output, compression
+        self.key_exprs = keys or (f"{self.keys.root}/**",)
+        self.rec = (SplitRecorder(output, split_duration_s, compression)
+                    if split_duration_s else McapRecorder(output, compression))
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+        self.bytes = 0
+        self.t_start = time.monotonic()
+        self.writer = threading.Thread(target=self._write, name="mcap-writer", daemon=True)
+        self.writer.start()
 
+    def _write(self) -> None:
+        while (item := self.q.get()) is not None:
+            self.rec.write(*item)
+        self.rec.close()
 
-def main(cfg: RecorderConfig, opt: ZenohOptions, stop: threading.Event | None = None) -> int:
-    stop = stop or threading.Event()
-    keys = cfg.keys or (f"{Keys(opt.robot).root}/**",)
-    q: queue.SimpleQueue = queue.SimpleQueue()
-    rec = (SplitRecorder(cfg.output, cfg.split_duration_s, cfg.compression)
-           if cfg.split_duration_s else McapRecorder(cfg.output, cfg.compression))
-    stats = {"received": 0, "bytes": 0}
-    t_start = time.monotonic()
+    def _on_message(self, key: str, data: bytes, t_ns: int) -> None:
+        self.counters.inc("received")
+        with self.counters.lock:
+            self.bytes += len(data)
+        self.q.put((key, data, t_ns))
 
-    def writer() -> None:
-        while True:
-            item = q.get()
-            if item is None:
-                break
-            rec.write(*item)
-        rec.close()
+    def setup(self) -> None:
+        for k in self.key_exprs:
+            self.subscribe_bytes(k, self._on_message)
+        log.info("recorder: %s -> %s", ", ".join(self.key_exprs), self.output)
 
-    th = threading.Thread(target=writer, name="mcap-writer", daemon=True)
-    th.start()
-    with zenoh.open(zenoh_config(opt)) as session:
-        def cb(sample) -> None:
-            t = time.time_ns()                  # the receive time, before copying the payload
-            data = sample.payload.to_bytes()
-            stats["received"] += 1
-            stats["bytes"] += len(data)
-            q.put((str(sample.key_expr), data, t))
+    def status(self) -> dict:
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        wall = time.monotonic() - self.t_start
+        cpu = ru.ru_utime + ru.ru_stime
+        return {"output": self.output, "bytes": self.bytes, "wall_s": round(wall, 3),
+                "cpu_s": round(cpu, 3), "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
+                "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None}
 
-        subs = [session.declare_subscriber(k, cb) for k in keys]
-        token = session.liveliness().declare_token(f"{Keys(opt.robot).alive}/recorder")
-        log.info("recorder: %s -> %s", ", ".join(keys), cfg.output)
+    def __exit__(self, *exc) -> None:
+        # unsubscribe first (the base class), then let the writer finish the file
         try:
-            stop.wait()
+            super().__exit__(*exc)
         finally:
-            token.undeclare()
-            for s in subs:
-                s.undeclare()
-    q.put(None)
-    th.join()
-    import resource
-
-    ru = resource.getrusage(resource.RUSAGE_SELF)
-    wall = time.monotonic() - t_start
-    cpu = ru.ru_utime + ru.ru_stime
-    log.info("recorder final counters %s", json.dumps({
-        "received": stats["received"], "bytes": stats["bytes"], "wall_s": round(wall, 3),
-        "cpu_s": round(cpu, 3), "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
-        "write_rate_MBps": round(stats["bytes"] / wall / 1e6, 3) if wall > 0 else None}))
-    return 0
-
-
-def build(args: argparse.Namespace) -> RecorderConfig:
-    return RecorderConfig(output=args.output, keys=tuple(args.keys or ()),
-                          split_duration_s=args.split_duration, compression=args.compression)
+            self.q.put(None)
+            self.writer.join()
 
 
 def _positive_seconds(text: str) -> float:
@@ -91,7 +76,7 @@ def _positive_seconds(text: str) -> float:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = base_parser("episervo-record", "Record episervo messages to MCAP.")
+    p = node_parser("episervo-record", "Record episervo messages to MCAP.")
     p.add_argument("-o", "--output", default="session.mcap")
     p.add_argument("--keys", nargs="*", default=None, metavar="KEYEXPR",
                    help="key expressions (default: everything under the robot namespace)")
@@ -101,8 +86,14 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
+    return run_node(lambda a, opt, stop: RecorderNode(
+        opt, stop, output=a.output, keys=tuple(a.keys or ()),
+        split_duration_s=a.split_duration, compression=a.compression), p, argv)
+
+
 def entry(argv=None) -> int:
-    return run_entry(main, build, parser(), argv)
+    return entry_with(parser(), argv)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from typing import Callable
 import zenoh
 
 from episervo.recording import read_recording
-from episervo.transport import Keys, ZenohOptions, flush_session, zenoh_config
+from episervo.runtime import Node, ZenohOptions
 
 
 def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
@@ -31,6 +31,23 @@ def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
     return [m for m in msgs if m[2] - t0 >= start_offset_s * 1e9]
 
 
+def _remapped(k: str, remap: tuple[tuple[str, str], ...]) -> str:
+    for a, b in remap:
+        if k.startswith(a):
+            return b + k[len(a):]
+    return k
+
+
+def _wait_until(target: float, stop: threading.Event) -> None:
+    while True:
+        dt = target - time.perf_counter()
+        if dt <= 0:
+            return
+        if dt > 0.002:
+            stop.wait(dt - 0.0015)
+        # the last 1.5 ms: spin for precision
+
+
 def replay(path: str, opt: ZenohOptions, rate: float = 1.0, loop: bool = False,
            keys: tuple[str, ...] = (), start_offset_s: float = 0.0,
            remap: tuple[tuple[str, str], ...] = (), stop: threading.Event | None = None,
@@ -41,48 +58,25 @@ def replay(path: str, opt: ZenohOptions, rate: float = 1.0, loop: bool = False,
     rec = read_recording(path)
     msgs = select(rec.messages, keys, start_offset_s)
     counts: dict[str, int] = {}
-
-    def out_key(k: str) -> str:
-        for a, b in remap:
-            if k.startswith(a):
-                return b + k[len(a):]
-        return k
-
-    with zenoh.open(zenoh_config(opt)) as s:
-        pubs = {}
-        for k in {m[0] for m in msgs}:
-            pubs[k] = s.declare_publisher(out_key(k), congestion_control=zenoh.CongestionControl
-                                          .BLOCK)
+    passes = 0
+    with Node("replay", opt, stop, liveliness=False) as node:
+        pubs = {k: node.publisher(_remapped(k, remap), block=True) for k in {m[0] for m in msgs}}
         # a new session learns the subscribers within milliseconds; publishing before that
         # would lose the first messages, so wait (bounded) until every key has one
-        end = time.monotonic() + match_timeout_s
-        while time.monotonic() < end and not stop.is_set() and not all(
-                p.matching_status.matching for p in pubs.values()):
-            stop.wait(0.01)
-        passes = 0
+        node.wait_matched(list(pubs.values()), match_timeout_s)
         while not stop.is_set() and msgs:
             t_wall0, t_log0 = time.perf_counter(), msgs[0][2]
             for i, (key, _, t_log, _, data) in enumerate(msgs):
                 if stop.is_set():
                     break
                 if rate > 0:
-                    target = t_wall0 + (t_log - t_log0) / 1e9 / rate
-                    while True:
-                        dt = target - time.perf_counter()
-                        if dt <= 0:
-                            break
-                        if dt > 0.002:
-                            stop.wait(dt - 0.0015)
-                        # the last 1.5 ms: spin for precision
-                pubs[key].put(data)
+                    _wait_until(t_wall0 + (t_log - t_log0) / 1e9 / rate, stop)
+                pubs[key].put_bytes(data)
                 counts[key] = counts.get(key, 0) + 1
                 if progress and (i % 200 == 0 or i == len(msgs) - 1):
                     progress(i + 1, len(msgs))
             passes += 1
             if not loop:
                 break
-        flush_session(s, f"{Keys(opt.robot).root}/_flush/replay")
-        for p in pubs.values():
-            p.undeclare()
     return {"counts": counts, "messages": sum(counts.values()), "passes": passes,
             "complete_file": rec.complete, "truncated": rec.truncated_reason}

@@ -1,32 +1,29 @@
-"""A Zenoh router in a Python session (enough on loopback; a robot install may run zenohd
-with deploy/zenoh-router.json5 instead)."""
+"""A Zenoh router in a Python node (enough on loopback; a robot install may run zenohd with
+deploy/zenoh-router.json5 instead)."""
 
 from __future__ import annotations
 
-import argparse
-import threading
+import dataclasses
+import logging
 
-import zenoh
+from episervo.runtime import DEFAULT_ROUTER, Node, node_parser, run_node
 
-from episervo.transport import ZenohOptions, base_parser, log, run_entry, zenoh_config
+log = logging.getLogger("episervo")
 
 
-def main(cfg: None, opt: ZenohOptions, stop: threading.Event | None = None) -> int:
-    stop = stop or threading.Event()
-    opt = ZenohOptions(connect=(), listen=opt.listen or ("tcp/127.0.0.1:7447",),
-                       config=opt.config, mode="router", robot=opt.robot)
-    session = zenoh.open(zenoh_config(opt))
-    try:
-        log.info("router: listening on %s", ", ".join(opt.listen))
-        stop.wait()
-    finally:
-        session.close()
-    return 0
+class RouterNode(Node):
+    def __init__(self, opt, stop=None):
+        opt = dataclasses.replace(opt, connect=(), listen=opt.listen or (DEFAULT_ROUTER,),
+                                  mode="router")
+        super().__init__("router", opt, stop, liveliness=False)
+
+    def setup(self) -> None:
+        log.info("router: listening on %s", ", ".join(self.opt.listen))
 
 
 def entry(argv=None) -> int:
-    p: argparse.ArgumentParser = base_parser("episervo-router", "Zenoh router for episervo.")
-    return run_entry(main, lambda a: None, p, argv)
+    p = node_parser("episervo-router", "Zenoh router for episervo.")
+    return run_node(lambda a, opt, stop: RouterNode(opt, stop), p, argv)
 
 
 if __name__ == "__main__":

@@ -1,116 +1,111 @@
-"""Feature tracker service: desired image + camera images -> matched pairs.
+"""Feature tracker node: desired image + camera images -> matched pairs.
 
 The desired image comes from a file (``--desired``) or is taught: a message on
 ``.../tracker/teach`` makes the next camera image the desired one (``episervo teach``).
-Images arrive through a newest-message receiver (``Service.latest``): when tracking
-is slower than the camera, the older queued frames are passed over and counted from the gaps in
-``seq``; in lockstep every frame is the newest.
+Images arrive through a newest-message receiver: when tracking is slower than the camera,
+the older queued frames are passed over and counted from the gaps in ``seq``.
 """
 
 from __future__ import annotations
 
-import argparse
+import logging
 import threading
 import time
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from episervo.messages import ImageMsg, MatchesMsg, TeachMsg
+from episervo.errors import ConfigError
+from episervo.messages import CalibrationMsg, ImageMsg, MatchesMsg, TeachMsg
+from episervo.runtime import FrameTimes, Node, node_parser, run_node
 from episervo.tracking import PanoramicTracker
 
-from episervo.transport import (FrameTimes, Service, ZenohOptions, base_parser,
-                                fetch_calibration, log, run_entry)
+log = logging.getLogger("episervo")
 
 
-@dataclass(frozen=True)
-class TrackerServiceConfig:
-    desired: str | None = None
-    seed: int = 0
-    calibration_timeout_s: float = 30.0
+class TrackerNode(Node):
+    def __init__(self, opt, stop=None, *, desired: str | None = None, seed: int = 0,
+                 calibration_timeout_s: float = 30.0):
+        super().__init__("tracker", opt, stop)
+        self.seed, self.calibration_timeout_s = seed, calibration_timeout_s
+        self.desired_img = None
+        if desired:
+            self.desired_img = cv2.imread(desired, cv2.IMREAD_GRAYSCALE)
+            if self.desired_img is None:
+                raise ConfigError("cannot read the desired image", desired)
+        self.tracker: PanoramicTracker | None = None
+        self.teach = threading.Event()
+        self.times = FrameTimes(self.received_at)
 
+    def setup(self) -> None:
+        calib = self.query_message(self.keys.calibration, CalibrationMsg,
+                                   self.calibration_timeout_s)
+        if calib is None:
+            raise TimeoutError(f"no calibration on {self.keys.calibration} within "
+                               f"{self.calibration_timeout_s:g} s")
+        self.camera = calib.to_camera()
+        self.frames = self.latest(self.keys.image, ImageMsg)
+        self.subscribe(self.keys.teach, TeachMsg, lambda m: self.teach.set())
+        self.pub = self.publisher(self.keys.matches)
+        self.pub_desired = self.publisher(self.keys.desired)
+        if self.desired_img is not None:
+            self.set_desired(self.desired_img)
 
-def main(cfg: TrackerServiceConfig, opt: ZenohOptions,
-         stop: threading.Event | None = None) -> int:
-    with Service("tracker", opt, stop) as svc:
-        cam = fetch_calibration(svc, cfg.calibration_timeout_s)
-        if cam is None:
-            log.error("tracker: no calibration on %s", svc.keys.calibration)
-            return 1
-        tracker = None
-        if cfg.desired:
-            img = cv2.imread(cfg.desired, cv2.IMREAD_GRAYSCALE)
-            if img is None:
-                log.error("tracker: cannot read desired image %s", cfg.desired)
-                return 2
-            tracker = PanoramicTracker(cam, img, seed=cfg.seed)
-            log.info("tracker: desired image %s, %d features", cfg.desired,
-                     len(tracker.desired_kp))
-        teach = threading.Event()
-        times = FrameTimes(svc)
-        frames = svc.latest(svc.keys.image, ImageMsg)
-        svc.subscribe(svc.keys.teach, TeachMsg, lambda m: teach.set())
-        pub = svc.publisher(svc.keys.matches)
-        pub_desired = svc.publisher(svc.keys.desired)
+    def set_desired(self, img: np.ndarray) -> None:
+        self.tracker = PanoramicTracker(self.camera, img, seed=self.seed)
+        # the desired image goes on the wire too, so a recording can be re-run offline
+        self.pub_desired.put(ImageMsg.from_array(self.tracker.desired, time.time(), -1))
+        self.counters.inc("desired_images")
+        log.info("tracker: desired image set (%d features)", len(self.tracker.desired_kp))
 
-        def announce(img) -> None:
-            # the desired image goes on the wire too, so a recording can be re-run offline
-            svc.put(pub_desired, ImageMsg.from_array(img, time.time(), -1))
+    def status(self) -> dict:
+        return {"has_desired": self.tracker is not None, **self.times.status()}
 
-        if tracker is not None:
-            announce(tracker.desired)
-        svc.extra_status = lambda: {
-            "has_desired": tracker is not None, **times.status()}
+    def run(self) -> int:
         last_out: MatchesMsg | None = None
         last_seq = None
-        while (m := frames.recv()) is not None:
+        while (m := self.frames.recv()) is not None:
             if last_seq is not None and m.seq > last_seq + 1:
                 # newer frames replaced these while the tracker was busy (or they were lost)
-                svc.counters.inc("frames_skipped", m.seq - last_seq - 1)
+                self.counters.inc("frames_skipped", m.seq - last_seq - 1)
             last_seq = m.seq
             frame = m.to_array()
-            if teach.is_set():
-                teach.clear()
-                tracker, last_out = PanoramicTracker(cam, frame, seed=cfg.seed), None
-                announce(tracker.desired)
-                log.info("tracker: taught a new desired image (%d features)",
-                         len(tracker.desired_kp))
+            if self.teach.is_set():
+                self.teach.clear()
+                self.set_desired(frame)
+                last_out = None
                 continue
-            if tracker is None:
-                svc.counters.inc("frames_without_desired")
+            if self.tracker is None:
+                self.counters.inc("frames_without_desired")
                 continue
             if last_out is not None and m.seq == last_out.seq and m.seq >= 0:
                 # the same frame again (a lockstep retry): answer as before, so every frame
                 # changes the tracker's state exactly once
-                svc.counters.inc("duplicate_frames")
-                svc.put(pub, last_out)
+                self.counters.inc("duplicate_frames")
+                self.pub.put(last_out)
                 continue
-            t_work = time.perf_counter()
-            r = tracker.step(frame)
-            step = (time.perf_counter() - t_work) * 1e3
-            times.step(step)
+            t0 = time.perf_counter()
+            r = self.tracker.step(frame)
+            step = (time.perf_counter() - t0) * 1e3
+            self.times.step(step)
             last_out = MatchesMsg(m.stamp, m.seq, r.status.value, r.reason,
                                   r.ids.astype(np.int64), r.desired_px, r.current_px,
                                   r.quality.astype(np.float32), compute_ms=step)
-            svc.put(pub, last_out)
-            times.answered(step)
-    return 0
+            self.pub.put(last_out)
+            self.times.answered(step)
+        return 0
 
 
-def build(args: argparse.Namespace) -> TrackerServiceConfig:
-    return TrackerServiceConfig(desired=args.desired, seed=args.seed)
-
-
-def parser() -> argparse.ArgumentParser:
-    p = base_parser("episervo-tracker", "Feature tracker: images -> matched pairs.")
+def parser():
+    p = node_parser("episervo-tracker", "Feature tracker: images -> matched pairs.")
     p.add_argument("--desired", default=None, help="desired image file (else: teach)")
     p.add_argument("--seed", type=int, default=0, help="RANSAC seed")
     return p
 
 
 def entry(argv=None) -> int:
-    return run_entry(main, build, parser(), argv)
+    return run_node(lambda a, opt, stop: TrackerNode(opt, stop, desired=a.desired,
+                                                     seed=a.seed), parser(), argv)
 
 
 if __name__ == "__main__":

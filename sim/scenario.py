@@ -28,7 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from episervo.camera import HyperbolicCamera, default_camera
-from episervo.errors import ConfigError
+from episervo.errors import ConfigError, InputError
+from episervo.frames import parse_pose as frames_parse_pose
 
 from .world import HallSpec
 
@@ -148,17 +149,11 @@ def _table(d: dict, key: str, cls, source: str):
 
 
 def parse_pose(v: Any, what: str, source: str | None = None) -> tuple[float, float, float]:
-    """A pose from [x, y, theta] or "x,y,theta" (metres, metres, radians)."""
-    if isinstance(v, str):
-        v = v.split(",")
+    """A scenario pose (the core's grammar, :func:`episervo.frames.parse_pose`)."""
     try:
-        x, y, th = (float(c) for c in v)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{what} must be x,y,theta (three numbers), got {v!r}",
-                          source=source, key=what) from None
-    if not all(math.isfinite(c) for c in (x, y, th)):
-        raise ConfigError(f"{what} must be finite, got {v!r}", source=source, key=what)
-    return (x, y, th)
+        return frames_parse_pose(v, what)
+    except InputError as exc:
+        raise ConfigError(str(exc), source=source, key=what) from None
 
 
 def scenario_from_dict(d: dict, source: str = "<scenario>", base_dir: Path | None = None

@@ -32,3 +32,25 @@ def wait_for(pred, timeout: float, poll: float = 0.02) -> bool:
             return True
         tick.wait(poll)
     return pred()
+
+
+def free_endpoint() -> str:
+    """A loopback endpoint on a port the OS has just given out (bound, then released)."""
+    from episervo.launch.isolation import free_port
+
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+def router(endpoint: str):
+    """A router node listening on ``endpoint`` (a context manager)."""
+    from episervo.runtime import ZenohOptions
+    from services.router import RouterNode
+
+    return RouterNode(ZenohOptions(connect=(), listen=(endpoint,)))
+
+
+def client(endpoint: str, robot: str = "sim", name: str = "test-client"):
+    """A tool node (no liveliness token) connected to ``endpoint`` (a context manager)."""
+    from episervo.runtime import Node, ZenohOptions
+
+    return Node(name, ZenohOptions(connect=(endpoint,), robot=robot), liveliness=False)

@@ -118,39 +118,30 @@ def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
 
 def replay_into_subscriber(path, n, rate):
     """Replay ``path`` over a loopback router into a subscriber; (receive times, stamps)."""
-    import socket
     import threading
 
-    import zenoh
-
-    from episervo.transport import ZenohOptions, zenoh_config
+    from conftest import client, free_endpoint, router
+    from episervo.runtime import ZenohOptions
     from services.replay import replay
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-    router = zenoh.open(zenoh_config(ZenohOptions(connect=(), listen=(ep,), mode="router")))
+    ep = free_endpoint()
     got, done = [], threading.Event()
-    try:
-        with zenoh.open(zenoh_config(ZenohOptions(connect=(ep,)))) as sub_s:
-            def cb(smp):
-                got.append((time.perf_counter(), TwistMsg.decode(smp.payload.to_bytes()).stamp))
-                if len(got) == n:
-                    done.set()
+    with router(ep), client(ep, robot="g") as sub:
+        def cb(m):
+            got.append((sub.received_at(), m.stamp))
+            if len(got) == n:
+                done.set()
 
-            sub = sub_s.declare_subscriber("episervo/g/**", cb)
-            # a new replayer session may publish before it has learnt the subscriber: retry
-            # (bounded) until one complete pass arrives
-            for _ in range(3):
-                got.clear()
-                t0 = time.perf_counter()
-                res = replay(str(path), ZenohOptions(connect=(ep,)), rate=rate)
-                elapsed = time.perf_counter() - t0
-                if done.wait(5):
-                    break
-            sub.undeclare()
-    finally:
-        router.close()
+        sub.subscribe("episervo/g/**", TwistMsg, cb)
+        # a new replayer session may publish before it has learnt the subscriber: retry
+        # (bounded) until one complete pass arrives
+        for _ in range(3):
+            got.clear()
+            t0 = time.perf_counter()
+            res = replay(str(path), ZenohOptions(connect=(ep,)), rate=rate)
+            elapsed = time.perf_counter() - t0
+            if done.wait(5):
+                break
     return res, got, elapsed
 
 

@@ -1,30 +1,26 @@
-"""Multi-process runs over a loopback Zenoh router (separate OS processes per service)."""
+"""Multi-process runs over a loopback Zenoh router (separate OS processes per node)."""
 
 import json
 import math
-import socket
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import wait_for
-from services.launcher import launch
+from conftest import client, free_endpoint, router, wait_for
+from episervo.launch import launch
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def launch_file(tmp_path: Path, name: str = "sim.toml", **replace) -> Path:
-    text = (ROOT / "deploy" / "sim.toml").read_text()
-    port = free_port()
-    text = text.replace("7447", str(port))
+def launch_file(tmp_path: Path, name: str = "sim.toml", src: str = "sim.toml",
+                **replace) -> Path:
+    """A copy of deploy/<src> (each launch picks its own free port) with replacements."""
+    text = (ROOT / "deploy" / src).read_text()
     for a, b in replace.items():
+        assert a in text, a
         text = text.replace(a, b)
     p = tmp_path / name
     p.write_text(text)
@@ -32,17 +28,14 @@ def launch_file(tmp_path: Path, name: str = "sim.toml", **replace) -> Path:
 
 
 def realtime_launch_file(tmp_path: Path, name: str, **replace) -> Path:
-    path = tmp_path / name
-    text = (ROOT / "deploy" / "sim-realtime.toml").read_text().replace("7447", str(free_port()))
-    for a, b in replace.items():
-        assert a in text, a
-        text = text.replace(a, b)
-    path.write_text(text)
-    return path
+    return launch_file(tmp_path, name, "sim-realtime.toml", **replace)
 
 
-def connect_of(path: Path) -> str:
-    return path.read_text().split('connect = "')[1].split('"')[0]
+def connect_of(run: Path, timeout: float = 60.0) -> str:
+    """The endpoint a launch picked (its run folder's launch.json)."""
+    f = run / "launch.json"
+    assert wait_for(f.exists, timeout), f"no {f}"
+    return json.loads(f.read_text())["connect"]
 
 
 @pytest.fixture(scope="module")
@@ -54,19 +47,28 @@ def in_process_rendered():
 
 
 @pytest.mark.slow
-def test_lockstep_over_zenoh_reproduces_the_in_process_run(tmp_path, in_process_rendered):
-    finals = []
-    for i in range(2):
-        out = tmp_path / f"run{i}"
-        rc = launch(str(launch_file(tmp_path, f"l{i}.toml")), out=str(out), quiet=True)
+def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(tmp_path,
+                                                                       in_process_rendered):
+    """As a new user would: the same launch file twice at the same time. Each launch picks
+    its own port, so the runs cannot merge: both reproduce the in-process run bit for bit,
+    and each base received exactly the commands its own controller published."""
+    path = launch_file(tmp_path, "sim.toml")
+    runs = [tmp_path / "a", tmp_path / "b"]
+    with Background(path, runs[0]) as a, Background(path, runs[1]) as b:
+        assert a.join(600) and b.join(600), "the runs did not finish"
+    assert connect_of(runs[0]) != connect_of(runs[1])
+    for bg, out in zip((a, b), runs):
         m = json.loads((out / "metrics.json").read_text())
-        assert rc == 0 and m["converged"], m["reason"]
-        finals.append(np.array(m["final_pose"]))
+        assert bg.rc == 0 and m["converged"], m["reason"]
         assert m["steps"] == in_process_rendered["steps"]
-        for svc in ("base", "camera", "tracker", "controller"):
-            assert (out / f"{svc}.log").exists()
-    np.testing.assert_allclose(finals[0], in_process_rendered["final_pose"], atol=1e-9, rtol=0)
-    assert np.array_equal(finals[0], finals[1])          # two lockstep runs are identical
+        np.testing.assert_array_equal(m["final_pose"], in_process_rendered["final_pose"])
+        pids = json.loads((out / "pids.json").read_text())
+        recs = {n: json.loads((out / f"{n}.counters.json").read_text())
+                for n in ("base", "controller", "camera", "tracker")}
+        assert all(r["pid"] == pids[n] for n, r in recs.items())    # its own nodes only
+        fc = {n: r["counters"] for n, r in recs.items()}
+        assert fc["base"]["received_Twist"] == fc["controller"]["published_Twist"], fc
+        assert fc["camera"]["published_Image"] == fc["tracker"]["received_Image"], fc
 
 
 class Background:
@@ -102,61 +104,44 @@ class Background:
             self.stop()
 
 
-def session_for(path: Path):
-    import zenoh
-
-    from episervo.transport import ZenohOptions, zenoh_config
-
-    connect = [ln.split('"')[1] for ln in path.read_text().splitlines()
-               if ln.startswith("connect")][0]
-    return zenoh.open(zenoh_config(ZenohOptions(connect=(connect,))))
-
-
-
 @pytest.mark.slow
 def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
     import os
     import signal
-    import threading
-    import time
 
     from episervo.messages import OdometryMsg
-    from episervo.transport import Keys, ZenohOptions
+    from episervo.runtime import ZenohOptions
     from services.tools import status
 
     path = realtime_launch_file(tmp_path, "rt.toml")
     odom = []
     lock = threading.Lock()
-    with Background(path, tmp_path / "rt") as bg, session_for(path) as s:
-        def on_odom(sample):
-            m = OdometryMsg.decode(sample.payload.to_bytes())
+    run = tmp_path / "rt"
+    with Background(path, run) as bg, client(connect_of(run)) as c:
+        def on_odom(m):
             with lock:
                 odom.append((time.monotonic(), m))
 
-        sub = s.declare_subscriber(Keys("sim").odom, on_odom)
-        try:
-            moving = lambda: bool(odom) and math.hypot(odom[-1][1].vx, odom[-1][1].vy) > 0.3
-            assert wait_for(moving, 120), "the robot never started translating"
-            connect = connect_of(path)
-            found: dict = {}
+        c.subscribe(c.keys.odom, OdometryMsg, on_odom)
+        moving = lambda: bool(odom) and math.hypot(odom[-1][1].vx, odom[-1][1].vy) > 0.3
+        assert wait_for(moving, 120), "the robot never started translating"
+        found: dict = {}
 
-            def look() -> bool:
-                found.update(status(ZenohOptions(connect=(connect,))).get("controller", {}))
-                return "pid" in found
+        def look() -> bool:
+            found.update(status(ZenohOptions(connect=(connect_of(run),))).get("controller", {}))
+            return "pid" in found
 
-            assert wait_for(look, 10), "the controller does not answer status queries"
-            os.kill(found["pid"], signal.SIGKILL)
-            t_kill = time.monotonic()
-            stopped = lambda: any(t > t_kill and m.vx == m.vy == m.omega == 0.0
-                                  for t, m in list(odom))
-            assert wait_for(stopped, 5.0), "the base did not stop"
-            t_stop = min(t for t, m in list(odom) if t > t_kill and m.vx == m.vy == m.omega == 0)
-            # the deadman (0.5 s) plus one odometry period (1/30 s) plus delivery slack
-            assert t_stop - t_kill <= 0.5 + 1 / 30 + 0.05, t_stop - t_kill
-        finally:
-            sub.undeclare()
+        assert wait_for(look, 10), "the controller does not answer status queries"
+        os.kill(found["pid"], signal.SIGKILL)
+        t_kill = time.monotonic()
+        stopped = lambda: any(t > t_kill and m.vx == m.vy == m.omega == 0.0
+                              for t, m in list(odom))
+        assert wait_for(stopped, 5.0), "the base did not stop"
+        t_stop = min(t for t, m in list(odom) if t > t_kill and m.vx == m.vy == m.omega == 0)
+        # the deadman (0.5 s) plus one odometry period (1/30 s) plus delivery slack
+        assert t_stop - t_kill <= 0.5 + 1 / 30 + 0.05, t_stop - t_kill
         assert bg.join(240), "the run did not finish"
-    m = json.loads((tmp_path / "rt" / "metrics.json").read_text())
+    m = json.loads((run / "metrics.json").read_text())
     assert m["converged"], m["reason"]
     assert m["restarts"]["controller"] >= 1
     print(f"base stopped {t_stop - t_kill:.3f} s after the controller was killed")
@@ -166,39 +151,33 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
 def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
     import msgpack
 
-    from episervo.transport import Keys
-
     path = launch_file(tmp_path, "flood.toml")
-    keys = Keys("sim")
-    inputs = [keys.pose, keys.image, keys.matches, keys.cmd_vel, keys.estop, keys.teach]
     garbage = [b"\xc1", msgpack.packb([1, 2, 3]), msgpack.packb({"schema": "episervo.Twist",
                                                                   "v": 99}),
                msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 0,
                               "vx": "fast", "vy": 0.0, "omega": 0.0})]
     n = 10_000
-    with Background(path, tmp_path / "flood") as bg, session_for(path) as s:
-        import zenoh
+    run = tmp_path / "flood"
+    with Background(path, run) as bg, client(connect_of(run)) as c:
+        from episervo.messages import ControllerStateMsg
 
+        keys = c.keys
+        inputs = [keys.pose, keys.image, keys.matches, keys.cmd_vel, keys.estop, keys.teach]
         # blocking congestion control: every malformed message is delivered, none dropped in
         # transit, so the counters must show all of them
-        pubs = [s.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK)
-                for k in inputs]
-
+        pubs = [c.publisher(k, block=True) for k in inputs]
         seen = []
-        sub = s.declare_subscriber(keys.state, lambda smp: seen.append(1))
+        c.subscribe(keys.state, ControllerStateMsg, lambda m: seen.append(1))
         assert wait_for(lambda: len(seen) > 30, 120), "the run did not start"
         for pub in pubs:
             for i in range(n):
-                pub.put(garbage[i % len(garbage)])
-        sub.undeclare()
-        for p in pubs:
-            p.undeclare()
+                pub.put_bytes(garbage[i % len(garbage)])
         assert bg.join(300), "the run did not finish"
-    m = json.loads((tmp_path / "flood" / "metrics.json").read_text())
+    m = json.loads((run / "metrics.json").read_text())
     assert bg.rc == 0 and m["converged"], m["reason"]
-    # every service is accounted for at DONE, answering or reported as not answering
+    # every node is accounted for at DONE, answering or reported as not answering
     assert {"base", "camera", "tracker", "controller"} <= set(m["services"]), m["services"]
-    # what each service had counted when it exited (it may still be working through the
+    # what each node had counted when it exited (it may still be working through the
     # flood's backlog at DONE)
     counts = {name: sum(v for k, v in (d or {}).items() if k.startswith("malformed"))
               for name, d in m["final_counters"].items()}
@@ -209,14 +188,14 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
 
 @pytest.mark.slow
 def test_example_driver_in_place_of_the_simulated_base(tmp_path):
-    src = (ROOT / "deploy" / "examples" / "example-driver.toml").read_text()
-    path = tmp_path / "ex.toml"
-    path.write_text(src.replace("7447", str(free_port())))
-    rc = launch(str(path), out=str(tmp_path / "ex"), quiet=True)
+    """The example driver runs the SDK's base node, as the simulated base does."""
+    src = ROOT / "deploy" / "examples" / "example-driver.toml"
+    rc = launch(str(src), out=str(tmp_path / "ex"), quiet=True)
     m = json.loads((tmp_path / "ex" / "metrics.json").read_text())
     assert rc == 0 and m["converged"], m["reason"]
-    counters = m["services"]["base"]["counters"]
+    counters = m["final_counters"]["base"]
     assert counters["applied_nonzero"] > 100 and counters["received_Twist"] > 100
+    assert counters["published_Pose"] == counters["published_Odometry"] > 100
 
 
 def test_launcher_stops_all_children_on_sigterm(tmp_path):
@@ -244,8 +223,9 @@ def test_launcher_stops_all_children_on_sigterm(tmp_path):
         return True
 
     try:
-        assert wait_for(lambda: len(pids()) == 5, 60), pids()
+        assert wait_for(lambda: len(pids()) == 7, 60), pids()
         started = pids()
+        started.pop("desired")                     # the setup step has done its work
         assert all(alive(p) for p in started.values())
         proc.send_signal(signal.SIGTERM)
         proc.wait(30)
@@ -313,7 +293,7 @@ def test_children_die_with_a_killed_launcher(tmp_path):
             pids.update(json.loads((run / "pids.json").read_text()))
         except (OSError, ValueError):
             return False
-        return len(pids) == 5
+        return len(pids) == 7
 
     try:
         assert wait_for(started, 60)
@@ -342,10 +322,10 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
     from episervo.recording import CHUNK_BYTES, read_recording, recording_info
 
     path = launch_file(tmp_path, "kill_rec.toml")
-    connect = path.read_text().split('connect = "')[1].split('"')[0]
     out = tmp_path / "kr"
     killed = tmp_path / "killed.mcap"
     with Background(path, out, record=str(out / "reference.mcap")) as bg:
+        connect = connect_of(out)
         rec = subprocess.Popen([sys.executable, "-m", "episervo.cli", "record", "-o",
                                 str(killed), "--connect", connect, "--log-level", "warning"])
         try:
@@ -374,62 +354,53 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
 
 @pytest.mark.slow
 def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
-    import threading
-    import time
-
     from episervo.control import ControllerConfig
     from episervo.messages import ControllerStateMsg, OdometryMsg, TwistMsg
-    from episervo.transport import Keys, ZenohOptions
+    from episervo.runtime import ZenohOptions
     from services.tools import estop
 
     path = realtime_launch_file(tmp_path, "estop.toml")
-    opt = ZenohOptions(connect=(connect_of(path),))
-    keys = Keys("sim")
+    run = tmp_path / "estop"
     odom, states = [], []
     lock = threading.Lock()
-    with Background(path, tmp_path / "estop", record=str(tmp_path / "estop.mcap")) as bg, \
-            session_for(path) as s:
-        def on_odom(sample):
-            m = OdometryMsg.decode(sample.payload.to_bytes())
+    with Background(path, run, record=str(tmp_path / "estop.mcap")) as bg, \
+            client(connect_of(run)) as c:
+        opt = ZenohOptions(connect=(connect_of(run),))
+
+        def on_odom(m):
             with lock:
                 odom.append(m)
 
-        def on_state(sample):
-            m = ControllerStateMsg.decode(sample.payload.to_bytes())
+        def on_state(m):
             with lock:
                 states.append(m)
 
-        subs = [s.declare_subscriber(keys.odom, on_odom),
-                s.declare_subscriber(keys.state, on_state)]
-        rogue = s.declare_publisher(keys.cmd_vel)
-        try:
-            assert wait_for(lambda: bool(states) and states[-1].phase == "TRANSLATE"
-                            and bool(odom) and math.hypot(odom[-1].vx, odom[-1].vy) > 0.1,
-                            120), "the robot never started translating"
-            ack, dt = estop(opt, True, "test")
-            assert ack is not None and ack.estop, "no base confirmed the e-stop"
-            with lock:
-                n_odom, n_state = len(odom), len(states)
-            # hold it longer than the controller's stall window, and command motion meanwhile
-            # (as a driver unaware of the e-stop would): the base must not move
-            hold = 3 * ControllerConfig().translate_window_frames
-            for k in range(hold):
-                assert wait_for(lambda: len(odom) > n_odom + k, 5)
-                rogue.put(TwistMsg(time.time(), -1, 0.2, 0.0, 0.1).encode())
-            with lock:
-                held = odom[n_odom + 1:n_odom + hold]
-                paused = states[n_state + 1:]
-            assert all(m.estop and m.vx == m.vy == m.omega == 0.0 for m in held)
-            assert paused and all(m.reason.startswith("paused") and m.vx == m.vy == m.omega == 0
-                                  and m.phase == "TRANSLATE" for m in paused), paused[-1:]
-            ack, _ = estop(opt, False)
-            assert ack is not None and not ack.estop, "no base confirmed the release"
-        finally:
-            rogue.undeclare()
-            for sub in subs:
-                sub.undeclare()
+        c.subscribe(c.keys.odom, OdometryMsg, on_odom)
+        c.subscribe(c.keys.state, ControllerStateMsg, on_state)
+        rogue = c.publisher(c.keys.cmd_vel)
+        assert wait_for(lambda: bool(states) and states[-1].phase == "TRANSLATE"
+                        and bool(odom) and math.hypot(odom[-1].vx, odom[-1].vy) > 0.1,
+                        120), "the robot never started translating"
+        ack, dt = estop(opt, True, "test")
+        assert ack is not None and ack.estop, "no base confirmed the e-stop"
+        with lock:
+            n_odom, n_state = len(odom), len(states)
+        # hold it longer than the controller's stall window, and command motion meanwhile
+        # (as a driver unaware of the e-stop would): the base must not move
+        hold = 3 * ControllerConfig().translate_window_frames
+        for k in range(hold):
+            assert wait_for(lambda: len(odom) > n_odom + k, 5)
+            rogue.put(TwistMsg(time.time(), -1, 0.2, 0.0, 0.1))
+        with lock:
+            held = odom[n_odom + 1:n_odom + hold]
+            paused = states[n_state + 1:]
+        assert all(m.estop and m.vx == m.vy == m.omega == 0.0 for m in held)
+        assert paused and all(m.reason.startswith("paused") and m.vx == m.vy == m.omega == 0
+                              and m.phase == "TRANSLATE" for m in paused), paused[-1:]
+        ack, _ = estop(opt, False)
+        assert ack is not None and not ack.estop, "no base confirmed the release"
         assert bg.join(240), "the run did not finish"
-    m = json.loads((tmp_path / "estop" / "metrics.json").read_text())
+    m = json.loads((run / "metrics.json").read_text())
     assert m["converged"], m["reason"]
     safety = m["services"]["base"]["safety"]
     assert safety["ignored_estop"] >= hold, safety
@@ -440,19 +411,19 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
 
 @pytest.mark.slow
 def test_teach_over_zenoh_sets_the_desired_image_from_the_camera(tmp_path):
-    import time
-
     import cv2
 
     from episervo.cli.main import main as cli
-    from episervo.transport import ZenohOptions
+    from episervo.runtime import ZenohOptions
     from services.tools import status
 
+    text = (ROOT / "deploy" / "sim-realtime.toml").read_text()
+    setup = text[text.index('[[process]]\nname = "desired"'):text.index('[[process]]\nname = "base"')]
     path = realtime_launch_file(tmp_path, "teach.toml", **{
-        'desired = "{run}/desired.png"\n': "",
-        'args = ["--desired", "{run}/desired.png"]': "args = []"})
-    connect = connect_of(path)
-    with Background(path, tmp_path / "teach") as bg:
+        setup: "", 'args = ["--desired", "{run}/desired.png"]': "args = []"})
+    run = tmp_path / "teach"
+    with Background(path, run) as bg:
+        connect = connect_of(run)
         waiting: dict = {}
 
         def frames_without_desired() -> bool:
@@ -469,7 +440,7 @@ def test_teach_over_zenoh_sets_the_desired_image_from_the_camera(tmp_path):
         # taught where the robot stands: the controller finds it is there and stops
         assert bg.join(120), "the controller did not finish after teaching"
         wall = time.monotonic() - t0
-    m = json.loads((tmp_path / "teach" / "metrics.json").read_text())
+    m = json.loads((run / "metrics.json").read_text())
     assert m["final_phase"] == "DONE", m["reason"]
     moved = math.hypot(m["final_pose"][0] - m["start_pose"][0],
                        m["final_pose"][1] - m["start_pose"][1])
@@ -482,13 +453,8 @@ def test_teach_over_zenoh_sets_the_desired_image_from_the_camera(tmp_path):
 def test_estop_and_teach_report_failure_when_nobody_answers(tmp_path, capsys):
     from episervo.cli.main import main as cli
 
-    port = free_port()        # nothing listens here: the tools must say so, not hang
-    connect = f"tcp/127.0.0.1:{port}"
-    import zenoh
-
-    from episervo.transport import ZenohOptions, zenoh_config
-
-    with zenoh.open(zenoh_config(ZenohOptions(connect=(), listen=(connect,), mode="router"))):
+    connect = free_endpoint()      # a router, but no robot: the tools must say so, not hang
+    with router(connect):
         assert cli(["estop", "engage", "--connect", connect, "--timeout", "0.5"]) == 1
         assert "no base" in capsys.readouterr().err
         assert cli(["teach", "--connect", connect, "--timeout", "0.5"]) == 1
@@ -496,20 +462,16 @@ def test_estop_and_teach_report_failure_when_nobody_answers(tmp_path, capsys):
 
 
 def test_status_names_silent_and_missing_services():
-    import zenoh
-
-    from episervo.transport import Service, ZenohOptions, zenoh_config
+    from episervo.runtime import Node, ZenohOptions
     from services.tools import status
 
-    connect = f"tcp/127.0.0.1:{free_port()}"
+    connect = free_endpoint()
     opt = ZenohOptions(connect=(connect,), robot="st")
-    with zenoh.open(zenoh_config(ZenohOptions(connect=(), listen=(connect,), mode="router"))), \
-            Service("tracker", opt) as svc, zenoh.open(zenoh_config(opt)) as ghost:
-        svc.counters.inc("received_Image", 3)
+    with router(connect), Node("tracker", opt) as node, client(connect, "st") as ghost:
+        node.counters.inc("received_Image", 3)
         # alive (its token is declared) but never answers a status query
-        token = ghost.liveliness().declare_token("episervo/st/alive/camera")
+        ghost.declare_token("episervo/st/alive/camera")
         st = status(opt, timeout=1.0, expect=("tracker", "camera", "base"))
-        token.undeclare()
     assert st["tracker"]["counters"] == {"received_Image": 3}
     assert "status_error" not in st["tracker"]
     assert st["camera"]["alive"] and "no status reply" in st["camera"]["status_error"]

@@ -2,65 +2,48 @@
 
 A stand-in for a real motor controller: ``apply()`` is where a real driver would write wheel
 velocities to its hardware (serial, CAN, vendor SDK). This one integrates what it is told
-(a perfect holonomic base) and, so the simulated camera can render what it would see, also
-publishes that pose on the simulation ground-truth key.
+(a perfect holonomic base) and, so that the simulated camera can render what it would see,
+reports that pose as the simulation's ground truth.
 
     python deploy/examples/kinematic_base_driver.py --connect tcp/127.0.0.1:7447 \\
-        --start 10,7,0.785
+        --start 10,7,45deg
 
 Everything else -- the Zenoh session, the deadman, NaN/out-of-range rejection, clamping,
-acceleration limits, the latched e-stop, odometry -- comes from ``episervo.drivers.run_base``.
+acceleration limits, the latched e-stop, odometry, status and counters -- comes from the
+SDK's :class:`episervo.drivers.BaseNode`, the same node the simulated base runs in.
 """
 
 from __future__ import annotations
 
-import argparse
-import threading
-
+from episervo.cli.args import pose_arg
 from episervo.control import Twist
-from episervo.drivers import BaseDriver, run_base
+from episervo.drivers import BaseDriver, BaseNode
 from episervo.frames import integrate_body_twist
-from episervo.messages import PoseMsg
-from episervo.transport import add_zenoh_args, install_signal_handlers, zenoh_options
+from episervo.runtime import node_parser, run_node
 
 
 class KinematicBase(BaseDriver):
-    def __init__(self, start, rate_hz: float, publish_pose=None):
-        self.pose, self.dt = tuple(start), 1.0 / rate_hz
-        self.publish_pose = publish_pose
-        self.applied = 0
+    def __init__(self, start):
+        self.pose = tuple(start)
 
-    def apply(self, twist: Twist) -> None:
+    def apply(self, twist: Twist, dt: float) -> None:
         # a real driver: convert to wheel speeds and send them to the motor controller here
-        self.pose = integrate_body_twist(self.pose, twist.vx, twist.vy, twist.omega, self.dt)
-        self.applied += 1
-        if self.publish_pose:
-            self.publish_pose(self.pose, self.applied)
+        self.pose = integrate_body_twist(self.pose, twist.vx, twist.vy, twist.omega, dt)
 
     def odometry(self):
-        return self.pose
+        return self.pose          # a real driver: its wheel odometry
+
+    def ground_truth(self):
+        return self.pose          # simulation only: a real driver leaves this out
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_zenoh_args(p)
-    p.add_argument("--start", default="0,0,0", help="x,y,theta (m, m, rad)")
-    p.add_argument("--rate", type=float, default=50.0)
-    args = p.parse_args(argv)
-    opt = zenoh_options(args)
-    stop = threading.Event()
-    install_signal_handlers(stop)
-    start = tuple(float(v) for v in args.start.split(","))
-
-    import zenoh
-
-    from episervo.transport import Keys, zenoh_config
-
-    with zenoh.open(zenoh_config(opt)) as s:
-        pub = s.declare_publisher(Keys(opt.robot).pose)
-        base = KinematicBase(start, args.rate, lambda pose, k: pub.put(
-            PoseMsg(k * (1.0 / args.rate), k, *pose).encode()))
-        return run_base(base, opt, rate_hz=args.rate, stop=stop)
+    p = node_parser("kinematic_base_driver", __doc__.splitlines()[0])
+    p.add_argument("--start", type=pose_arg, default=(0.0, 0.0, 0.0),
+                   help="x,y,theta (m, m, rad or e.g. 45deg)")
+    p.add_argument("--rate", type=float, default=50.0, help="control rate, Hz")
+    return run_node(lambda a, opt, stop: BaseNode(KinematicBase(a.start), opt, rate_hz=a.rate,
+                                                  stop=stop), p, argv)
 
 
 if __name__ == "__main__":

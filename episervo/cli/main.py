@@ -249,7 +249,7 @@ def cmd_track_eval(args) -> int:
 
 
 def cmd_status(args) -> int:
-    from episervo.transport import zenoh_options
+    from episervo.runtime import zenoh_options
     from services.tools import status
 
     st = status(zenoh_options(args), timeout=args.timeout)
@@ -271,7 +271,7 @@ def cmd_status(args) -> int:
 
 
 def cmd_teach(args) -> int:
-    from episervo.transport import zenoh_options
+    from episervo.runtime import zenoh_options
     from services.tools import teach
 
     opt = zenoh_options(args)
@@ -293,7 +293,7 @@ def cmd_teach(args) -> int:
 
 
 def cmd_estop(args) -> int:
-    from episervo.transport import zenoh_options
+    from episervo.runtime import zenoh_options
     from services.tools import estop
 
     opt = zenoh_options(args)
@@ -360,7 +360,7 @@ def cmd_replay(args) -> int:
 
     from services.replay import replay
 
-    from ..transport import install_signal_handlers, zenoh_options
+    from ..runtime import install_signal_handlers, zenoh_options
 
     stop = threading.Event()
     install_signal_handlers(stop)
@@ -420,9 +420,8 @@ def cmd_rerun(args) -> int:
 def cmd_launch(args) -> int:
     import threading
 
-    from services.launcher import launch
-
-    from ..transport import install_signal_handlers
+    from ..launch import launch
+    from ..runtime import install_signal_handlers
 
     stop = threading.Event()
     install_signal_handlers(stop)      # Ctrl-C / SIGTERM: stop every child cleanly
@@ -514,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, metavar="DIR")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_track_eval)
-    from episervo.transport import add_zenoh_args
+    from episervo.runtime import add_zenoh_args
 
     stt = sub.add_parser("status", help="list the services alive and their counters")
     add_zenoh_args(stt)
@@ -601,11 +600,9 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["record"]:          # the recorder service owns its arguments
         from services import recorder
 
-        from ..transport import run_entry
-
         p = recorder.parser()
         p.prog = "episervo record"
-        return run_entry(recorder.main, recorder.build, p, argv[1:])
+        return recorder.entry_with(p, argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -2,13 +2,17 @@
 
 from .safety import BaseSafety, SafetyConfig
 
-__all__ = ["BaseSafety", "SafetyConfig", "BaseDriver", "CameraDriver", "run_base",
-           "run_camera"]
+__all__ = ["BaseSafety", "SafetyConfig", "BaseDriver", "BaseNode", "CameraDriver",
+           "CameraNode", "run_base", "run_camera"]
 
 
 def __getattr__(name):  # the Zenoh part loads on first use
-    if name in ("BaseDriver", "CameraDriver", "run_base", "run_camera"):
-        from . import sdk
+    if name in ("BaseDriver", "BaseNode", "run_base"):
+        from . import base
 
-        return getattr(sdk, name)
+        return getattr(base, name)
+    if name in ("CameraDriver", "CameraNode", "run_camera"):
+        from . import camera
+
+        return getattr(camera, name)
     raise AttributeError(name)

@@ -1,0 +1,52 @@
+"""Argument types shared by the command line and the node entry points."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import InputError
+from ..frames import parse_pose
+
+#: options whose value is a pose (may start with a minus sign: ``--start -3,2,45deg``)
+POSE_OPTIONS = ("--start", "--goal", "--pose")
+
+
+def pose_arg(text: str) -> tuple[float, float, float]:
+    """argparse type: x,y,theta in metres and radians, or with a 'deg' suffix in degrees."""
+    try:
+        return parse_pose(text)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def join_pose_values(argv: list[str], options=POSE_OPTIONS) -> list[str]:
+    """``--start -3,2,0`` -> ``--start=-3,2,0``: argparse takes a value that starts with '-'
+    (and is not a plain negative number) for an option, and would refuse it."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a in options and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and "," in argv[i + 1]:
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+def floats_arg(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}")
+
+
+def nonneg_arg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return v

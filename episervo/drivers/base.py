@@ -1,0 +1,204 @@
+"""Base side of the driver SDK: :class:`BaseDriver` (what a device implements) and
+:class:`BaseNode` (everything else): the same path for the simulated base and a real one.
+
+Every command goes through the safety rules (:class:`~episervo.drivers.safety.BaseSafety`:
+deadman, rejection of NaN/inf and out-of-range commands, clamping, acceleration limits,
+latched e-stop), so a driver cannot forget them.
+
+Clocks:
+- realtime: ``apply(twist, dt)`` every ``1 / rate_hz`` s of wall time with the safety
+  output; odometry (and the ground truth, if the driver has one) every ``publish_every``-th
+  period.
+- lockstep: the base owns simulated time. It publishes step k, waits for the command of step
+  k (seq == k), applies it for one period ``1 / rate_hz`` and publishes step k + 1. If the
+  command does not come within ``retry_s`` of wall time it publishes step k again, so a
+  restarted pipeline picks the run up where it was.
+"""
+
+from __future__ import annotations
+
+import abc
+import threading
+import time
+from typing import Callable
+
+from ..control.types import Twist
+from ..frames import integrate_body_twist
+from ..messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
+from ..runtime import Node, ZenohOptions
+from .safety import BaseSafety, SafetyConfig
+
+CLOCKS = ("realtime", "lockstep")
+
+
+class BaseDriver(abc.ABC):
+    """A holonomic base."""
+
+    @abc.abstractmethod
+    def apply(self, twist: Twist, dt: float) -> None:
+        """Send this velocity (robot frame, m/s and rad/s) to the motors for the next ``dt``
+        seconds. Called with the output of the safety rules: zero when commands stop, when
+        the e-stop is latched, or when a command was rejected."""
+
+    def odometry(self) -> tuple[float, float, float] | None:
+        """The wheel odometry pose (x m, y m, theta rad), if the base has one (else the node
+        integrates what was applied)."""
+        return None
+
+    def ground_truth(self) -> tuple[float, float, float] | None:
+        """Simulated bases: the true pose, published on ``sim/pose`` (it drives a simulated
+        camera, and lockstep runs)."""
+        return None
+
+    def close(self) -> None:
+        """Stop the motors and release the device."""
+
+
+def subscribe_safety(node: Node, guard: BaseSafety, lock, now: Callable[[], float],
+                     on_command: Callable[[TwistMsg, bool], None] | None = None) -> None:
+    """Feed ``cmd_vel`` and ``estop`` of ``node``'s robot into ``guard`` (under ``lock``, a
+    Lock or Condition shared with whatever reads ``guard``); ``now()`` is the guard's clock,
+    s. Rejected commands are counted and logged (rate-limited); ``on_command(msg, accepted)``
+    runs under the lock after each command."""
+
+    def on_cmd(m: TwistMsg) -> None:
+        with lock:
+            ok, why = guard.command(Twist(m.vx, m.vy, m.omega), now())
+            if on_command is not None:
+                on_command(m, ok)
+        if not ok:
+            node.warn_counted("commands_rejected", "rejected command seq %d: %s", m.seq, why)
+
+    def on_estop(m: EstopMsg) -> None:
+        with lock:
+            if m.engage:
+                guard.engage_estop(m.reason or "")
+            else:
+                guard.release_estop()
+        node.warn_counted("estop_" + ("engaged" if m.engage else "released"), "e-stop %s%s",
+                          "ENGAGED" if m.engage else "released",
+                          f": {m.reason}" if m.engage and m.reason else "")
+
+    node.subscribe(node.keys.cmd_vel, TwistMsg, on_cmd)
+    node.subscribe(node.keys.estop, EstopMsg, on_estop)
+
+
+class BaseNode(Node):
+    """Runs a :class:`BaseDriver` behind the safety rules (see the module docstring)."""
+
+    def __init__(self, driver: BaseDriver, opt: ZenohOptions, *, clock: str = "realtime",
+                 rate_hz: float = 50.0, publish_every: int = 1,
+                 safety: SafetyConfig | None = None, retry_s: float = 0.5, max_steps: int = 0,
+                 stop: threading.Event | None = None, name: str = "base"):
+        if clock not in CLOCKS:
+            raise ValueError(f"base clock must be one of {CLOCKS}, got {clock!r}")
+        if not rate_hz > 0 or publish_every < 1:
+            raise ValueError(f"base rate must be > 0 Hz and publish_every >= 1, got {rate_hz} "
+                             f"Hz and {publish_every}")
+        super().__init__(name, opt, stop)
+        self.driver, self.clock, self.dt = driver, clock, 1.0 / rate_hz
+        self.publish_every, self.retry_s, self.max_steps = publish_every, retry_s, max_steps
+        self.guard = BaseSafety(safety)
+        self.lock = threading.Condition()
+        self.cmds: dict[int, TwistMsg] = {}
+        self.seq, self.t = 0, 0.0
+        self.pose = (0.0, 0.0, 0.0)        # integrated, for a driver without odometry
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        """The safety rules' clock: simulated time in lockstep, wall time otherwise, s."""
+        return self.t if self.clock == "lockstep" else time.monotonic() - self._t0
+
+    def setup(self) -> None:
+        subscribe_safety(self, self.guard, self.lock, self.now, self._on_command)
+        self.pub_odom = self.publisher(self.keys.odom)
+        self.pub_pose = (self.publisher(self.keys.pose)
+                         if self.driver.ground_truth() is not None else None)
+        # a new session learns the routes to existing subscribers (a recorder started first)
+        # shortly after it opens: publishing at once could lose the first messages
+        self.wait_matched([p for p in (self.pub_odom, self.pub_pose) if p is not None])
+
+    def _on_command(self, m: TwistMsg, ok: bool) -> None:       # runs under self.lock
+        if self.clock == "lockstep":
+            self.cmds[m.seq] = m if ok else TwistMsg(m.stamp, m.seq, 0.0, 0.0, 0.0)
+            self.lock.notify_all()
+
+    def status(self) -> dict:
+        return {"seq": self.seq, "t": self.t, "pose": list(self.odometry()),
+                "estop": self.guard.estopped, "safety": dict(self.guard.counters)}
+
+    def odometry(self) -> tuple[float, float, float]:
+        odo = self.driver.odometry()
+        return tuple(odo) if odo is not None else self.pose
+
+    def _apply(self, out: Twist) -> None:
+        self.driver.apply(out, self.dt)
+        self.pose = integrate_body_twist(self.pose, out.vx, out.vy, out.omega, self.dt)
+        self.counters.inc("applied_nonzero" if out != Twist() else "applied_zero")
+
+    def _publish(self, out: Twist) -> None:
+        x, y, th = self.odometry()
+        if self.pub_pose is not None:
+            gx, gy, gth = self.driver.ground_truth()
+            self.pub_pose.put(PoseMsg(self.t, self.seq, gx, gy, gth))
+        self.pub_odom.put(OdometryMsg(self.t, self.seq, x, y, th, out.vx, out.vy, out.omega,
+                                      self.guard.estopped, self.guard.timed_out(self.now())))
+
+    def run(self) -> int:
+        try:
+            if self.clock == "lockstep":
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            self.driver.apply(Twist(), self.dt)
+            self.driver.close()
+        return 0
+
+    def _run_lockstep(self) -> None:
+        self._publish(Twist())
+        while not self.stop.is_set():
+            k = self.seq
+            with self.lock:
+                ok = self.lock.wait_for(lambda: k in self.cmds or self.stop.is_set(),
+                                        self.retry_s)
+                cmd = self.cmds.pop(k, None)
+                for old in [s for s in self.cmds if s < k]:
+                    del self.cmds[old]
+                if self.stop.is_set():
+                    break
+                if ok and cmd is not None:
+                    out = self.guard.output(self.t, self.dt)
+            if not ok or cmd is None:
+                self.counters.inc("lockstep_retries")
+                self._publish(Twist())                # ask again for step k
+                continue
+            self._apply(out)
+            self.seq = k + 1
+            self.t = self.seq * self.dt
+            self._publish(out)
+            if self.max_steps and self.seq >= self.max_steps:
+                break
+
+    def _run_realtime(self) -> None:
+        tick, nxt = 0, time.monotonic()
+        while not self.stop.is_set():
+            with self.lock:
+                out = self.guard.output(self.now(), self.dt)
+            self._apply(out)
+            self.t = self.now()
+            tick += 1
+            if tick % self.publish_every == 0:
+                self.seq += 1
+                self._publish(out)
+            nxt += self.dt
+            self.stop.wait(max(0.0, nxt - time.monotonic()))
+
+
+def run_base(driver: BaseDriver, opt: ZenohOptions, rate_hz: float = 50.0,
+             safety: SafetyConfig | None = None, stop: threading.Event | None = None,
+             clock: str = "realtime", publish_every: int = 1, name: str = "base") -> int:
+    """Run ``driver`` as the robot's base until ``stop`` is set."""
+    with BaseNode(driver, opt, clock=clock, rate_hz=rate_hz, publish_every=publish_every,
+                  safety=safety, stop=stop, name=name) as node:
+        return node.run()

@@ -1,0 +1,156 @@
+"""Camera side of the driver SDK: :class:`CameraDriver` (what a device implements) and
+:class:`CameraNode` (everything else), the same path for the simulated camera and a real one.
+
+Clocks:
+- realtime: ``grab()`` at up to ``rate_hz``; each image stamped with its capture time (epoch
+  seconds, taken before ``grab``) and a frame counter.
+- lockstep: one image per ground-truth pose message (``sim/pose``), with that message's stamp
+  and seq, so a simulation is repeatable bit for bit. Any driver can take part: set
+  ``wants_pose`` and take the pose in ``set_pose``.
+"""
+
+from __future__ import annotations
+
+import abc
+import threading
+import time
+
+import numpy as np
+
+from ..camera import HyperbolicCamera
+from ..messages import CalibrationMsg, ImageMsg, PoseMsg
+from ..runtime import Node, ZenohOptions
+from .delay import DelayLine
+
+CLOCKS = ("realtime", "lockstep")
+
+
+class CameraDriver(abc.ABC):
+    """A panoramic camera. ``calibration`` is its HyperbolicCamera; ``mount_height`` metres
+    (mirror focus above the floor, if known). ``wants_pose``: the driver renders what it sees
+    from the simulation's ground-truth pose (given to ``set_pose`` before ``grab``)."""
+
+    calibration: HyperbolicCamera
+    mount_height: float | None = None
+    wants_pose: bool = False
+
+    @abc.abstractmethod
+    def grab(self) -> np.ndarray | None:
+        """The next frame: (H, W) uint8 mono or (H, W, 3) uint8 BGR; None if none is ready.
+        May raise: the node logs and counts it (``grab_errors``) and goes on."""
+
+    def set_pose(self, pose_world_robot: tuple[float, float, float]) -> None:
+        """Simulated cameras: the pose (x m, y m, theta rad) the next frame is taken at."""
+
+    def close(self) -> None:
+        """Release the device."""
+
+
+class CameraNode(Node):
+    """Publishes the driver's frames on ``camera/image`` and serves its calibration on
+    ``camera/calibration`` (a queryable, and a publication once a second).
+
+    latency_s (realtime): publish each image that long after its capture, as a camera with a
+    slow link delivers it (the stamp stays the capture time); for studies."""
+
+    def __init__(self, driver: CameraDriver, opt: ZenohOptions, *, clock: str = "realtime",
+                 rate_hz: float = 30.0, latency_s: float = 0.0,
+                 stop: threading.Event | None = None, name: str = "camera"):
+        if clock not in CLOCKS:
+            raise ValueError(f"camera clock must be one of {CLOCKS}, got {clock!r}")
+        if not rate_hz > 0:
+            raise ValueError(f"camera rate must be > 0 Hz, got {rate_hz}")
+        if latency_s < 0 or (latency_s > 0 and clock != "realtime"):
+            raise ValueError(f"camera latency must be >= 0 s and needs the realtime clock "
+                             f"(got {latency_s} s with {clock})")
+        super().__init__(name, opt, stop)
+        self.driver, self.clock, self.rate_hz, self.latency_s = driver, clock, rate_hz, latency_s
+        self.calib = CalibrationMsg.from_camera(driver.calibration, 0.0, driver.mount_height)
+        self._pose: PoseMsg | None = None
+        self._cond = threading.Condition()
+
+    def setup(self) -> None:
+        calib = self.calib.encode()
+        self.queryable(self.keys.calibration, lambda: calib)
+        self.pub_img = self.publisher(self.keys.image)
+        self.pub_cal = self.publisher(self.keys.calibration)
+        if self.driver.wants_pose or self.clock == "lockstep":
+            self.subscribe(self.keys.pose, PoseMsg, self._on_pose)
+        self.wait_matched([self.pub_cal])         # so the first calibration is not lost
+        self.timer(1.0, lambda: self.pub_cal.put(self.calib), "calibration")
+        self.delay = (DelayLine(self.pub_img.put, self.latency_s, self.stop,
+                                lambda: self.counters.inc("latency_queue_dropped"))
+                      if self.latency_s > 0 else None)
+
+    def _on_pose(self, m: PoseMsg) -> None:
+        with self._cond:
+            self._pose = m
+            self._cond.notify_all()
+
+    def status(self) -> dict:
+        c = self.driver.calibration
+        return {"clock": self.clock, "size": [c.width, c.height]}
+
+    def _frame(self, stamp: float, seq: int) -> None:
+        t_capture = time.monotonic()
+        try:
+            img = self.driver.grab()
+        except Exception as exc:  # e.g. a simulated pose inside a pillar, a device error
+            self.warn_counted("grab_errors", "cannot grab a frame: %s", exc)
+            return
+        if img is None:
+            self.counters.inc("grab_empty")
+            return
+        try:
+            msg = ImageMsg.from_array(img, stamp, seq)
+        except ValueError as exc:
+            self.warn_counted("bad_frames", "bad frame from the driver: %s", exc)
+            return
+        if self.delay is not None:
+            self.delay.put(t_capture, msg)
+        else:
+            self.pub_img.put(msg)
+
+    def run(self) -> int:
+        try:
+            if self.clock == "lockstep":
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            self.driver.close()
+        return 0
+
+    def _run_lockstep(self) -> None:
+        last = None
+        while not self.stop.is_set():
+            with self._cond:
+                self._cond.wait_for(lambda: self.stop.is_set() or (
+                    self._pose is not None and self._pose is not last), 0.2)
+                m = self._pose
+            if m is None or m is last or self.stop.is_set():
+                continue
+            last = m                              # one image per pose message
+            self.driver.set_pose((m.x, m.y, m.theta))
+            self._frame(m.stamp, m.seq)
+
+    def _run_realtime(self) -> None:
+        seq, nxt = 0, time.monotonic()
+        while not self.stop.is_set():
+            nxt += 1.0 / self.rate_hz
+            self.stop.wait(max(0.0, nxt - time.monotonic()))
+            if self.driver.wants_pose:
+                m = self._pose
+                if m is None:
+                    continue                      # no pose yet: nothing to render
+                self.driver.set_pose((m.x, m.y, m.theta))
+            seq += 1
+            self._frame(time.time(), seq)
+
+
+def run_camera(driver: CameraDriver, opt: ZenohOptions, rate_hz: float = 30.0,
+               stop: threading.Event | None = None, clock: str = "realtime") -> int:
+    """Run ``driver`` as the robot's camera until ``stop`` is set (or SIGINT/SIGTERM when
+    started from :func:`episervo.runtime.run_node`)."""
+    with CameraNode(driver, opt, clock=clock, rate_hz=rate_hz, stop=stop) as node:
+        return node.run()

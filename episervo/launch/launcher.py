@@ -1,0 +1,296 @@
+"""``episervo launch FILE.toml``: run the processes of a launch file (docs/launch.md).
+
+Order: the router (the launch waits until it listens), setup steps (each to completion),
+the recorder (the launch waits for its token), then the rest in file order. A child that
+exits is restarted by its policy; one that cannot run at all (an import or usage error, or
+``max_start_failures`` exits at start) aborts the launch at once, with the end of its log on
+the console. The run ends at the controller's first terminal phase (after the judge, if
+any, has written metrics.json), at ``max_wall_s``, or on Ctrl-C / SIGTERM. Processes stop
+in reverse order, the recorder and the router last; each node then leaves its counters in
+``{run}/<node>.counters.json``, and the launcher gathers them into ``{run}/summary.json``
+(and metrics.json).
+
+Exit status: 0 converged (with a judge) or DONE; 1 not; 3 max_wall_s; 4 refused to start
+(taken endpoint, robot already live); 5 aborted (a child cannot run); 2 a bad launch file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from ..errors import ConfigError
+from ..runtime import RUN_DIR_ENV, Node, ZenohOptions, read_counters
+from .children import Child
+from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
+from .monitor import MonitorNode, ProgressLine
+from .spec import LaunchSpec, ProcessSpec, Restart, Role, load_launch, script_path
+
+EXIT_REFUSED, EXIT_ABORTED, EXIT_WALL = 4, 5, 3
+
+
+class LaunchRefused(ConfigError):
+    """The launch would collide with another one (endpoint taken, robot already live)."""
+
+
+class LaunchAborted(RuntimeError):
+    """A child cannot run; ``child`` is its name."""
+
+    def __init__(self, child: Child, why: str):
+        self.child, self.why = child, why
+        super().__init__(f"{child.name} cannot run ({why})")
+
+
+def _argv(spec: LaunchSpec, ps: ProcessSpec, subst: dict) -> list[str]:
+    args = [a.format(**subst) for a in ps.args]
+    head = ([sys.executable, "-m", ps.module] if ps.module
+            else [sys.executable, str(script_path(spec, ps))])
+    tail = ["--connect", subst["connect"], "--robot", spec.robot] if ps.connect_args else []
+    return head + args + tail
+
+
+def robot_nodes(connect: str, robot: str, timeout: float = 1.0) -> list[str]:
+    """Names of the live nodes of ``robot`` reachable at ``connect``."""
+    with Node("launch-check", ZenohOptions(connect=(connect,), robot=robot),
+              liveliness=False) as n:
+        if not n.wait_router(5.0):
+            raise LaunchRefused(f"no router answers at {connect}")
+        return n.alive("*", timeout=timeout)
+
+
+class Launch:
+    """One launch: its children, its run folder, its console."""
+
+    def __init__(self, spec: LaunchSpec, run: Path, quiet: bool, stop: threading.Event,
+                 record: str | None):
+        self.spec, self.run, self.stop = spec, run, stop
+        self.out = ProgressLine(quiet)
+        if record:
+            spec.processes.insert(0, ProcessSpec("recorder", Role.RECORDER, "services.recorder",
+                                                 args=["-o", record]))
+        self.connect = spec.connect or f"tcp/127.0.0.1:{free_port()}"
+        subst = {"run": str(run), "robot": spec.robot, "connect": self.connect}
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **{RUN_DIR_ENV: str(run)})
+        root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+        order = [Role.ROUTER, Role.SETUP, Role.RECORDER]
+        procs = sorted(spec.processes, key=lambda p: order.index(p.role) if p.role in order
+                       else len(order))
+        self.children = [Child(ps, _argv(spec, ps, subst), run, env) for ps in procs]
+
+    # ------------------------------------------------------------------ start
+    def check_isolation(self) -> None:
+        host, port = tcp_host_port(self.connect)
+        if not self.spec.with_role(Role.ROUTER) and not self.spec.connect:
+            raise ConfigError("no process has role = \"router\": give [launch] connect, the "
+                              "endpoint of the router to join", self.spec.source)
+        if self.spec.with_role(Role.ROUTER) and port_in_use(host, port):
+            raise LaunchRefused(f"the router's endpoint {self.connect} is taken (another "
+                                "launch?); leave [launch] connect out to get a free port")
+
+    def check_robot_free(self) -> None:
+        live = robot_nodes(self.connect, self.spec.robot)
+        if live:
+            raise LaunchRefused(f"robot {self.spec.robot!r} already has live nodes at "
+                                f"{self.connect}: {', '.join(live)} (another launch?); give "
+                                "this one another robot name")
+
+    def start_all(self) -> None:
+        checked = False
+        for c in self.children:
+            if c.spec.role != Role.ROUTER and not checked:
+                self.check_robot_free()
+                checked = True
+            c.start()
+            self.write_pids()
+            self.out.say(f"started {c.name} (pid {c.proc.pid})")
+            if c.spec.role == Role.ROUTER:
+                host, port = tcp_host_port(self.connect)
+                if not wait_listening(host, port, 20.0, lambda: c.alive):
+                    raise LaunchAborted(c, f"not listening on {self.connect}")
+            elif c.spec.role == Role.SETUP:
+                code = c.proc.wait()
+                if code != 0:
+                    raise LaunchAborted(c, f"setup step exited with {code}")
+            elif c.spec.role == Role.RECORDER:
+                self.wait_token("recorder", c, 20.0)
+
+    def wait_token(self, name: str, c: Child, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not self.stop.is_set():
+            if not c.alive:
+                self.check_exit(c, c.poll())
+                return
+            if name in robot_nodes(self.connect, self.spec.robot, 0.5):
+                return
+        self.out.say(f"{name}: no liveliness token within {timeout:g} s; going on")
+
+    def write_pids(self) -> None:
+        (self.run / "pids.json").write_text(json.dumps(
+            {c.name: c.proc.pid for c in self.children if c.proc is not None}) + "\n")
+
+    # ------------------------------------------------------------------ watch
+    def check_exit(self, c: Child, code: int) -> None:
+        """Decide about a child that exited with ``code``: abort, restart later, or report."""
+        if c.spec.role == Role.SETUP or (c.spec.role == Role.JUDGE and code == 0):
+            return                     # done with its work
+        if not c.exit_seen:            # judge this exit once
+            c.exit_seen = True
+            at_start = c.exited_at - c.started < self.spec.start_window_s
+            fatal = c.fatal(code)
+            if code != 0 and at_start:
+                c.start_failures += 1
+            if code != 0 and (fatal or c.start_failures >= self.spec.max_start_failures):
+                raise LaunchAborted(c, fatal or f"{c.start_failures} exits at start, last "
+                                    f"{code}")
+        if c.wants_restart(code):
+            if c.restart_due is None:
+                c.restart_due = time.monotonic() + c.spec.restart_delay_s
+                self.out.say(f"{c.name} exited with {code}; restarting in "
+                             f"{c.spec.restart_delay_s:g} s")
+            if time.monotonic() >= c.restart_due:
+                c.restart_due = None
+                c.restarts += 1
+                self.out.say(f"{c.name}: restart {c.restarts}/{c.spec.max_restarts}")
+                c.start()
+                self.write_pids()
+        elif not c.reported:
+            c.reported = True
+            self.out.say(f"{c.name} exited with {code}; not restarted ({c.spec.restart.value})")
+
+    def watch(self, monitor: MonitorNode) -> int | None:
+        """Until the run ends: None when it ended by its controller, else an exit status."""
+        t0 = time.monotonic()
+        judges = [c for c in self.children if c.spec.role == Role.JUDGE]
+        while not self.stop.is_set():
+            if monitor.terminal.is_set():
+                end = time.monotonic() + 30.0
+                while any(j.alive for j in judges) and time.monotonic() < end:
+                    self.stop.wait(0.05)
+                return None
+            if time.monotonic() - t0 > self.spec.max_wall_s:
+                self.out.say(f"giving up after {self.spec.max_wall_s:g} s (max_wall_s)")
+                return EXIT_WALL
+            for c in self.children:
+                code = c.poll()
+                if code is not None:
+                    self.check_exit(c, code)
+            self.out.update(monitor.progress())
+            self.stop.wait(0.1)
+        return 0
+
+    # ------------------------------------------------------------------ stop
+    def stop_all(self) -> None:
+        late = [c for c in self.children if c.spec.role in (Role.RECORDER, Role.ROUTER)]
+        for c in reversed([c for c in self.children if c not in late]):
+            c.stop()
+        if any(c.spec.role == Role.RECORDER for c in late):
+            time.sleep(0.5)            # drain: let the router deliver the publishers' last words
+        for c in sorted(late, key=lambda c: c.spec.role == Role.ROUTER):
+            c.stop()                   # publishers first, then the recorder, then the router
+        self.out.say("all processes stopped")
+
+    def summary(self, monitor: MonitorNode, services: dict) -> dict:
+        counters = {}
+        for f in sorted(self.run.glob("*.counters.json")):
+            rec = read_counters(self.run, f.name[:-len(".counters.json")])
+            if rec is not None:
+                counters[rec.get("service", f.name)] = rec
+        st = monitor.final or monitor.state
+        return {"robot": self.spec.robot, "connect": self.connect,
+                "verdict": monitor.final.phase if monitor.final else None,
+                "reason": st.reason if st else None,
+                "restarts": {c.name: c.restarts for c in self.children},
+                "services": services,
+                "final_counters": {k: v.get("counters", {}) for k, v in counters.items()},
+                "final_status": counters}
+
+
+def timing_summary(m: dict) -> dict:
+    """The run's frame timing from the nodes' status at the end: the camera's effective rate
+    (images published over the run's duration), the image age at the controller and the
+    frames the tracker skipped (None where a node did not answer)."""
+    sv = m.get("services", {})
+
+    def get(name, *keys):
+        d = sv.get(name, {})
+        for k in keys:
+            d = d.get(k) if isinstance(d, dict) else None
+        return d
+
+    images = get("camera", "counters", "published_Image")
+    dur = m.get("sim_time_s") or 0.0
+    return {"camera_rate_hz": images / dur if images and dur > 0 else None,
+            "image_age_ms_p50": get("controller", "image_age_ms_p50"),
+            "image_age_ms_p95": get("controller", "image_age_ms_p95"),
+            "tracker_frames_skipped": get("tracker", "counters", "frames_skipped") or 0,
+            "tracker_frames": get("tracker", "counters", "published_Matches")}
+
+
+def launch(path: str, out: str | None = None, quiet: bool = False,
+           stop: threading.Event | None = None, record: str | None = None) -> int:
+    """Run a launch file; returns the exit status (see the module docstring)."""
+    from services.tools import status
+
+    spec = load_launch(path)
+    stop = stop or threading.Event()
+    run = Path(out) if out else Path(tempfile.mkdtemp(prefix="episervo-run-"))
+    run.mkdir(parents=True, exist_ok=True)
+    for old in run.glob("*.counters.json"):
+        old.unlink()                   # a re-used run folder: only this launch's counters
+    la = Launch(spec, run, quiet, stop, record)
+    try:
+        la.check_isolation()
+    except LaunchRefused as exc:
+        la.out.say(f"refused: {exc}")
+        return EXIT_REFUSED
+    (run / "launch.json").write_text(json.dumps({"file": str(Path(path).resolve()),
+                                                 "robot": spec.robot, "connect": la.connect,
+                                                 "pid": os.getpid()}) + "\n")
+    la.out.say(f"robot {spec.robot!r} on {la.connect}; run folder {run}")
+    rc, services = 0, {}
+    monitor = None
+    try:
+        la.start_all()
+        monitor = MonitorNode(ZenohOptions(connect=(la.connect,), robot=spec.robot))
+        monitor.__enter__()
+        rc = la.watch(monitor)
+        if rc is None:
+            expect = tuple(c.spec.role.value for c in la.children if c.spec.role in (
+                Role.BASE, Role.CAMERA, Role.TRACKER, Role.CONTROLLER))
+            services = status(ZenohOptions(connect=(la.connect,), robot=spec.robot),
+                              timeout=3.0, expect=expect)
+    except LaunchRefused as exc:
+        la.out.say(f"refused: {exc}")
+        rc = EXIT_REFUSED
+    except LaunchAborted as exc:
+        la.out.say(f"ABORTED: {exc}; the end of {exc.child.log_path}:")
+        for ln in exc.child.tail(15):
+            la.out.say(f"  {exc.child.name}| {ln}")
+        rc = EXIT_ABORTED
+    finally:
+        if monitor is not None:
+            monitor.__exit__(None, None, None)
+        la.stop_all()
+    summary = la.summary(monitor, services) if monitor else {}
+    (run / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    mp = run / "metrics.json"
+    if rc is None and mp.exists():
+        m = json.loads(mp.read_text())
+        m.update({k: summary[k] for k in ("restarts", "services", "final_counters")})
+        m["timing"] = timing_summary(m)
+        mp.write_text(json.dumps(m, indent=2, default=float) + "\n")
+        la.out.say(f"verdict {m['verdict']}; ground truth: position error "
+                   f"{m['position_error_m']:.4f} m, heading error {m['heading_error_deg']:+.4f}"
+                   f" deg ({'converged' if m['converged'] else 'NOT converged'}"
+                   f"{', FALSE DONE' if m['false_done'] else ''}); wrote {mp}")
+        return 0 if m["converged"] else 1
+    if rc is None:
+        la.out.say(f"verdict {summary.get('verdict')}: {summary.get('reason')}")
+        return 0 if summary.get("verdict") == "DONE" else 1
+    return rc

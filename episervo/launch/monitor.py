@@ -1,0 +1,77 @@
+"""The launcher's own node: follows the controller's state for the progress line and the end
+of the run (no ground truth: that is the judge's, in ``sim``)."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+from ..messages import ControllerStateMsg
+from ..runtime import Node, ZenohOptions
+
+TERMINAL = ("DONE", "STALLED", "FAILED")
+
+
+class MonitorNode(Node):
+    """``state``: the newest ControllerState; ``terminal``: set at the first terminal phase
+    (``final`` holds that state)."""
+
+    def __init__(self, opt: ZenohOptions):
+        super().__init__("launch", opt, liveliness=False)
+        self.state: ControllerStateMsg | None = None
+        self.final: ControllerStateMsg | None = None
+        self.terminal = threading.Event()
+        self.t0 = time.monotonic()
+
+    def setup(self) -> None:
+        self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
+
+    def _on_state(self, m: ControllerStateMsg) -> None:
+        self.state = m
+        if m.phase in TERMINAL and not self.terminal.is_set():
+            self.final = m
+            self.terminal.set()
+
+    def progress(self) -> str:
+        """One line: phase, distance estimate, xi, s, pairs, elapsed wall time."""
+        m = self.state
+        t = time.monotonic() - self.t0
+        if m is None:
+            return f"waiting for the controller's state ({t:.0f} s)"
+        d = f"{m.distance_estimate:.3f} m" if m.distance_estimate is not None else "-"
+        s = f"{m.s:.2f} px" if m.s == m.s else "-"
+        return (f"{m.phase:<11} distance {d:>9}  xi {m.xi:9.3g}  s {s:>9}  pairs {m.n_pairs:4d}"
+                f"  frame {m.seq:6d}  {t:5.0f} s")
+
+
+class ProgressLine:
+    """A live status line on a terminal (rewritten in place at most ``hz`` times a second),
+    or a plain line every ``every_s`` seconds when stderr is a file or pipe."""
+
+    def __init__(self, quiet: bool, hz: float = 2.0, every_s: float = 5.0):
+        self.quiet, self.tty = quiet, sys.stderr.isatty()
+        self.period = 1.0 / hz if self.tty else every_s
+        self.last = 0.0
+        self.shown = False
+
+    def update(self, text: str) -> None:
+        if self.quiet or time.monotonic() - self.last < self.period:
+            return
+        self.last = time.monotonic()
+        if self.tty:
+            sys.stderr.write("\r\033[K[launch] " + text)
+            self.shown = True
+        else:
+            sys.stderr.write("[launch] " + text + "\n")
+        sys.stderr.flush()
+
+    def say(self, msg: str) -> None:
+        """A message on its own line (the live line is redrawn after it)."""
+        if self.quiet:
+            return
+        if self.shown:
+            sys.stderr.write("\r\033[K")
+            self.shown = False
+        print(f"[launch] {msg}", file=sys.stderr, flush=True)
+        self.last = 0.0

@@ -1,0 +1,166 @@
+"""Launch files (TOML): what to run, in which role, with which restart policy.
+
+Every key is documented in docs/launch.md (a test keeps the two in step with
+:data:`LAUNCH_KEYS` and :data:`PROCESS_KEYS`)."""
+
+from __future__ import annotations
+
+import enum
+import importlib.util
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import ConfigError
+
+
+class Role(str, enum.Enum):
+    """What a process is to the launcher. router: started first, the launch waits until it
+    listens, stopped last. setup: runs to completion before the next process starts (e.g.
+    rendering a desired image); a failure aborts the launch. recorder: started right after
+    the router; the launch waits for its token, and stops it after every publisher. judge:
+    writes ``{run}/metrics.json`` (simulation ground truth); at the terminal phase the
+    launch waits for it to finish. The device and algorithm roles are for status and the
+    summary; ``other`` for anything else."""
+
+    ROUTER = "router"
+    SETUP = "setup"
+    RECORDER = "recorder"
+    BASE = "base"
+    CAMERA = "camera"
+    TRACKER = "tracker"
+    CONTROLLER = "controller"
+    JUDGE = "judge"
+    VIEWER = "viewer"
+    OTHER = "other"
+
+
+class Restart(str, enum.Enum):
+    """never: an exit is reported, not restarted. on-failure: restarted after a nonzero exit.
+    always: restarted after any exit."""
+
+    NEVER = "never"
+    ON_FAILURE = "on-failure"
+    ALWAYS = "always"
+
+
+#: [launch] keys and their meaning (docs/launch.md says the same at length)
+LAUNCH_KEYS = {
+    "robot": "key namespace of every node (episervo/<robot>/...)",
+    "connect": "router endpoint every node connects to; default: a free loopback port",
+    "max_wall_s": "give up after this many seconds of wall time (exit status 3)",
+    "max_start_failures": "a child exiting this many times at start aborts the launch",
+    "start_window_s": "an exit within this many seconds of a start is a start failure",
+}
+#: [[process]] keys
+PROCESS_KEYS = {
+    "name": "the process's name: its log is {run}/<name>.log",
+    "role": "one of the Role values",
+    "module": "run as `python -m <module>` (exactly one of module and script)",
+    "script": "run a Python file; a relative path is from the launch file's folder",
+    "args": "arguments; {run}, {robot} and {connect} are substituted",
+    "restart": "never | on-failure | always",
+    "max_restarts": "restarts allowed over the launch (then the child stays down)",
+    "restart_delay_s": "wait this long before a restart",
+    "connect_args": "append --connect <endpoint> --robot <robot> (default true; false for "
+                    "the router and for programs that do not take them)",
+}
+
+
+@dataclass
+class ProcessSpec:
+    name: str
+    role: Role
+    module: str | None = None
+    script: str | None = None
+    args: list[str] = field(default_factory=list)
+    restart: Restart = Restart.ON_FAILURE
+    max_restarts: int = 5
+    restart_delay_s: float = 1.0
+    connect_args: bool = True
+
+
+@dataclass
+class LaunchSpec:
+    robot: str = "sim"
+    connect: str | None = None
+    max_wall_s: float = 600.0
+    max_start_failures: int = 3
+    start_window_s: float = 10.0
+    processes: list[ProcessSpec] = field(default_factory=list)
+    source: str = ""
+
+    def with_role(self, role: Role) -> list[ProcessSpec]:
+        return [p for p in self.processes if p.role == role]
+
+
+def _enum(cls, value, what: str, source: str):
+    try:
+        return cls(value)
+    except ValueError:
+        raise ConfigError(f"{what} must be one of {[v.value for v in cls]}, got {value!r}",
+                          source) from None
+
+
+def load_launch(path: str | Path) -> LaunchSpec:
+    """Read and check a launch file: unknown keys, missing roles, modules that cannot be
+    imported and scripts that do not exist are errors naming the process."""
+    p = Path(path)
+    try:
+        d = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError(f"cannot read launch file: {exc.strerror}", str(p)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", str(p)) from None
+    bad = sorted(set(d) - {"launch", "process"})
+    if bad:
+        raise ConfigError(f"unknown table(s) {bad}; known [launch] and [[process]]", str(p))
+    top = d.get("launch", {})
+    bad = sorted(set(top) - set(LAUNCH_KEYS))
+    if bad:
+        raise ConfigError(f"unknown [launch] key(s) {bad}; known {sorted(LAUNCH_KEYS)} "
+                          "(docs/launch.md)", str(p))
+    spec = LaunchSpec(**top, source=str(p))
+    procs = d.get("process", [])
+    if not procs:
+        raise ConfigError("no [[process]] entries", str(p))
+    names = set()
+    for i, pr in enumerate(procs):
+        where = f"[[process]] #{i + 1} ({pr.get('name', '?')})"
+        bad = sorted(set(pr) - set(PROCESS_KEYS))
+        if bad:
+            raise ConfigError(f"{where}: unknown key(s) {bad}; known {sorted(PROCESS_KEYS)}",
+                              str(p))
+        for key in ("name", "role"):
+            if key not in pr:
+                raise ConfigError(f"{where}: missing {key!r}", str(p))
+        ps = ProcessSpec(**{**pr, "role": _enum(Role, pr["role"], f"{where} role", str(p)),
+                            "restart": _enum(Restart, pr.get("restart", "on-failure"),
+                                             f"{where} restart", str(p))})
+        if ps.name in names:
+            raise ConfigError(f"{where}: the name {ps.name!r} is used twice", str(p))
+        names.add(ps.name)
+        if (ps.module is None) == (ps.script is None):
+            raise ConfigError(f"{where}: give exactly one of module or script", str(p))
+        if ps.module is not None:
+            try:
+                found = importlib.util.find_spec(ps.module) is not None
+            except (ImportError, ValueError):
+                found = False
+            if not found:
+                raise ConfigError(f"{where}: No module named {ps.module!r}", str(p))
+        else:
+            script = script_path(spec, ps)
+            if not script.is_file():
+                raise ConfigError(f"{where}: no script {script}", str(p))
+        if ps.role == Role.ROUTER:
+            ps.connect_args = pr.get("connect_args", False)
+        spec.processes.append(ps)
+    if len(spec.with_role(Role.ROUTER)) > 1:
+        raise ConfigError("at most one process may have role = \"router\"", str(p))
+    return spec
+
+
+def script_path(spec: LaunchSpec, ps: ProcessSpec) -> Path:
+    s = Path(ps.script)
+    return s if s.is_absolute() else Path(spec.source).resolve().parent / s

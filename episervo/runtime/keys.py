@@ -1,0 +1,29 @@
+"""Key expressions of one robot (docs/protocol.md)."""
+
+from __future__ import annotations
+
+
+class Keys:
+    """``episervo/<robot>/...`` for every topic, the liveliness prefix and status keys."""
+
+    def __init__(self, robot: str):
+        r = f"episervo/{robot}"
+        self.robot = robot
+        self.root = r
+        self.image = f"{r}/camera/image"
+        self.calibration = f"{r}/camera/calibration"
+        self.matches = f"{r}/tracker/matches"
+        self.desired = f"{r}/tracker/desired"
+        self.teach = f"{r}/tracker/teach"
+        self.state = f"{r}/controller/state"
+        self.cmd_vel = f"{r}/base/cmd_vel"
+        self.odom = f"{r}/base/odom"
+        self.estop = f"{r}/base/estop"
+        self.pose = f"{r}/sim/pose"
+        self.alive = f"{r}/alive"
+
+    def status(self, node: str) -> str:
+        return f"{self.root}/{node}/status"
+
+    def token(self, node: str) -> str:
+        return f"{self.alive}/{node}"

@@ -1,0 +1,376 @@
+"""The node runtime: the one place in the project that opens a Zenoh session.
+
+Every service, tool, recorder, replay and the launcher's monitor is a :class:`Node`. A node
+owns its session and everything declared on it, and gives:
+
+- typed subscriptions that decode and validate every payload, count what arrived, and log
+  and count (never raise) what was malformed; raw subscriptions for the recorder;
+- newest-message receivers (:meth:`Node.latest`) for loops slower than their input;
+- publishers that count what they sent; waiting for subscribers with Zenoh's matching
+  listener, not by polling;
+- queryables, queries and liveliness queries;
+- timers paced by the runtime on monotonic deadlines;
+- its liveliness token ``episervo/<robot>/alive/<name>`` and status queryable
+  ``episervo/<robot>/<name>/status`` (JSON: name, pid, counters and ``status()``);
+- at exit, ``<run_dir>/<name>.counters.json`` with the same record, and a clean close
+  (handlers finish, nothing is published after the final counters, the last messages are
+  flushed to the router).
+
+Use it as a context manager; subclasses put their declarations in :meth:`Node.setup` and
+their work in :meth:`Node.run` (default: serve until stopped).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+import time
+from typing import Any, Callable
+
+import zenoh
+
+from ..errors import MessageError
+from ..messages import Message
+from .counters import Counters, write_counters
+from .keys import Keys
+from .options import ZenohOptions, zenoh_config
+from .receivers import Latest
+
+log = logging.getLogger("episervo")
+
+
+class Publisher:
+    """A declared publisher; :meth:`put` encodes and counts ``published_<Message>``."""
+
+    def __init__(self, node: "Node", key: str, pub):
+        self.node, self.key, self.zpub = node, key, pub
+
+    def put(self, msg: Message, counter: str | None = None) -> None:
+        self.zpub.put(msg.encode())
+        self.node.counters.inc(counter or "published_" + msg.NAME)
+
+    def put_bytes(self, data: bytes, counter: str = "published_bytes") -> None:
+        self.zpub.put(data)
+        self.node.counters.inc(counter)
+
+    @property
+    def matched(self) -> bool:
+        return bool(self.zpub.matching_status.matching)
+
+
+class Node:
+    """One participant on the robot's Zenoh network (see the module docstring).
+
+    name: the node's name (token, status key, counters file). opt: where to connect.
+    stop: set it to end the node (SIGINT/SIGTERM set it, see :func:`run_node`).
+    liveliness: declare the token and status queryable (a router or a tool may not)."""
+
+    def __init__(self, name: str, opt: ZenohOptions, stop: threading.Event | None = None,
+                 liveliness: bool = True):
+        self.name, self.opt = name, opt
+        self.keys = Keys(opt.robot)
+        self.counters = Counters()
+        self.stop = stop or threading.Event()
+        self.liveliness = liveliness
+        self.session: zenoh.Session | None = None
+        self._decls: list = []
+        self._latest: list[Latest] = []
+        self._threads: list[threading.Thread] = []
+        self._closed = threading.Event()
+        self._rx = threading.local()
+        self._inflight = threading.Condition()
+        self._running = 0                   # subscriber handlers running now
+
+    # ---------------------------------------------------------------- lifecycle
+    def setup(self) -> None:
+        """Declare subscriptions, publishers, queryables and timers (session is open)."""
+
+    def run(self) -> int:
+        """The node's work once set up; by default serve callbacks and timers until stopped.
+        Returns the process exit status."""
+        self.stop.wait()
+        return 0
+
+    def status(self) -> dict:
+        """Extra fields of the status reply and counters file."""
+        return {}
+
+    def __enter__(self) -> "Node":
+        self.session = zenoh.open(zenoh_config(self.opt))
+        try:
+            self.setup()
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        if self.liveliness:       # alive = set up: its subscriptions exist from now on
+            self._decls.append(self.session.declare_queryable(self.keys.status(self.name),
+                                                              self._on_status))
+            self._decls.append(self.session.liveliness().declare_token(
+                self.keys.token(self.name)))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self._closed.set()
+        for th in self._threads:
+            if th is not threading.current_thread():
+                th.join(2.0)
+        # let handlers already running finish (new samples are ignored from now on), so that
+        # nothing is published after the final counters below
+        with self._inflight:
+            self._inflight.wait_for(lambda: self._running == 0, 2.0)
+        for d in reversed(self._decls):
+            try:
+                d.undeclare()
+            except Exception:  # already gone with a closing session
+                pass
+        self._decls.clear()
+        if self.session is not None:
+            self.flush()
+        record = self.record()
+        log.info("%s final counters %s", self.name, json.dumps(record["counters"]))
+        if self.opt.run_dir and self.liveliness:
+            try:
+                write_counters(self.opt.run_dir, self.name, record)
+            except OSError as exc:
+                log.error("%s: cannot write counters to %s: %s", self.name, self.opt.run_dir,
+                          exc)
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    def record(self) -> dict:
+        """What the status queryable answers and the counters file holds."""
+        st: dict[str, Any] = {"service": self.name, "pid": os.getpid(),
+                              "counters": self.counters.snapshot()}
+        try:
+            st.update(self.status())
+        except Exception as exc:  # a status bug must not hide the counters
+            st["status_error"] = f"{type(exc).__name__}: {exc}"
+        return st
+
+    def _on_status(self, query) -> None:
+        query.reply(self.keys.status(self.name), json.dumps(self.record(),
+                                                            default=float).encode())
+
+    # ---------------------------------------------------------------- publishing
+    def publisher(self, key: str, block: bool = False) -> Publisher:
+        """block: blocking congestion control (a replay: nothing dropped in transit)."""
+        kw = {"congestion_control": zenoh.CongestionControl.BLOCK} if block else {}
+        pub = self.session.declare_publisher(key, **kw)
+        self._decls.append(pub)
+        return Publisher(self, key, pub)
+
+    def wait_matched(self, pubs: list[Publisher], timeout: float = 2.0) -> bool:
+        """Wait (bounded) until every publisher has a subscriber, with Zenoh's matching
+        listener: a new session publishing at once can lose its first messages while routes
+        are being learnt. False on timeout or stop."""
+        ready = threading.Event()
+        listeners = []
+
+        def check(_status=None) -> None:
+            if all(p.matched for p in pubs):
+                ready.set()
+
+        for p in pubs:
+            listeners.append(p.zpub.declare_matching_listener(check))
+        check()
+        end = time.monotonic() + timeout
+        while not ready.is_set() and not self.stop.is_set() and time.monotonic() < end:
+            ready.wait(min(0.1, max(0.0, end - time.monotonic())))
+        for lst in listeners:
+            try:
+                lst.undeclare()
+            except Exception:
+                pass
+        return ready.is_set()
+
+    def wait_router(self, timeout: float = 5.0) -> bool:
+        """Wait (bounded) until this session is connected to a router: a query made before
+        that reaches nobody."""
+        end = time.monotonic() + timeout
+        while not self.stop.is_set():
+            if list(self.session.info.routers_zid()):
+                return True
+            if time.monotonic() >= end:
+                return False
+            self.stop.wait(0.02)
+        return False
+
+    def flush(self, timeout: float = 1.0) -> bool:
+        """Barrier: a query on a key nobody serves travels behind everything this session has
+        published, so once the router has answered it those messages have left the process.
+        Bounded by ``timeout``; False if no answer came."""
+        t_end = time.monotonic() + timeout
+        try:
+            for _ in self.session.get(f"{self.keys.root}/_flush/{self.name}", timeout=timeout):
+                pass
+        except Exception:  # a closing or disconnected session: nothing more to flush
+            return False
+        return time.monotonic() < t_end
+
+    # ---------------------------------------------------------------- receiving
+    def warn_counted(self, counter: str, fmt: str, *args) -> None:
+        self.counters.warn(self.name, counter, fmt, *args)
+
+    @staticmethod
+    def malformed_counter(key: str) -> str:
+        return "malformed_" + key.rsplit("/", 2)[-2] + "_" + key.rsplit("/", 1)[-1]
+
+    def decode(self, payload: bytes, key: str, cls: type[Message], counter: str):
+        """The payload's message, or None after logging and counting a malformed one."""
+        try:
+            msg = cls.decode(payload)
+        except MessageError as exc:
+            self.warn_counted(counter, "malformed message on %s: %s", key, exc)
+            return None
+        self.counters.inc("received_" + cls.NAME)
+        return msg
+
+    def _guarded(self, key: str, work: Callable[[Any], None]):
+        """A Zenoh callback that runs ``work(sample)`` unless the node is closing, counts a
+        handler error instead of killing Zenoh's thread, and lets __exit__ wait for it."""
+
+        def cb(sample) -> None:
+            with self._inflight:
+                if self._closed.is_set():
+                    return                      # shutting down: publish nothing more
+                self._running += 1
+            try:
+                self._rx.t = time.perf_counter()
+                work(sample)
+            except Exception:
+                self.counters.inc("handler_errors")
+                log.exception("%s: error handling %s", self.name, key)
+            finally:
+                with self._inflight:
+                    self._running -= 1
+                    self._inflight.notify_all()
+
+        return cb
+
+    def subscribe(self, key: str, cls: type[Message], handler: Callable[[Any], None]):
+        """Typed subscription; ``handler(msg)`` runs on Zenoh's thread, so it must be short."""
+        counter = self.malformed_counter(key)
+
+        def work(sample) -> None:
+            msg = self.decode(sample.payload.to_bytes(), str(sample.key_expr), cls, counter)
+            if msg is not None:
+                handler(msg)
+
+        sub = self.session.declare_subscriber(key, self._guarded(key, work))
+        self._decls.append(sub)
+        return sub
+
+    def subscribe_bytes(self, key: str, handler: Callable[[str, bytes, int], None]):
+        """Raw subscription: ``handler(key, payload, receive time ns)`` (the recorder)."""
+
+        def work(sample) -> None:
+            t = time.time_ns()
+            handler(str(sample.key_expr), sample.payload.to_bytes(), t)
+
+        sub = self.session.declare_subscriber(key, self._guarded(key, work))
+        self._decls.append(sub)
+        return sub
+
+    def received_at(self) -> float:
+        """perf_counter() when the message this thread is handling arrived (before decoding):
+        in a ``subscribe`` handler, or after ``Latest.recv()`` returned."""
+        return getattr(self._rx, "t", time.perf_counter())
+
+    def latest(self, key: str, cls: type[Message]) -> Latest:
+        """A receiver for a loop slower than its input (see :class:`Latest`)."""
+        r = Latest(self, key, cls)
+        self._latest.append(r)
+        self._decls.append(r.sub)
+        if len(self._latest) == 1:
+            self._thread(self._wake_on_stop, "stop-watch")
+        return r
+
+    def _wake_on_stop(self) -> None:
+        # a blocked Latest.recv() only returns when a sample arrives: once stopped, send each
+        # receiver a session-local empty sample until the node has left its with-block
+        self.stop.wait()
+        while not self._closed.is_set():
+            for r in self._latest:
+                r.wake()
+            self._closed.wait(0.2)
+
+    # ---------------------------------------------------------------- queries
+    def queryable(self, key: str, reply: Callable[[], bytes]):
+        """Serve ``reply()`` to every query on ``key``."""
+
+        def on_query(query) -> None:
+            query.reply(key, reply())
+
+        q = self.session.declare_queryable(key, on_query)
+        self._decls.append(q)
+        return q
+
+    def query(self, key: str, timeout: float) -> list[tuple[str, bytes]]:
+        """(key, payload) of the replies to one query on ``key`` within ``timeout``."""
+        out = []
+        for rep in self.session.get(key, timeout=timeout):
+            if rep.ok is not None:
+                out.append((str(rep.ok.key_expr), rep.ok.payload.to_bytes()))
+        return out
+
+    def query_message(self, key: str, cls: type[Message], timeout: float):
+        """Ask ``key`` until a valid ``cls`` answers (every 0.2 s, up to ``timeout`` or stop);
+        malformed replies are counted (``malformed_reply_<key tail>``) and skipped."""
+        end = time.monotonic() + timeout
+        counter = "malformed_reply_" + key.rsplit("/", 1)[-1]
+        while not self.stop.is_set() and time.monotonic() < end:
+            for k, data in self.query(key, min(1.0, max(0.05, end - time.monotonic()))):
+                msg = self.decode(data, k, cls, counter)
+                if msg is not None:
+                    return msg
+            self.stop.wait(0.2)
+        return None
+
+    def declare_token(self, key: str):
+        """An extra liveliness token on ``key`` (undeclared when the node exits)."""
+        tok = self.session.liveliness().declare_token(key)
+        self._decls.append(tok)
+        return tok
+
+    def alive(self, pattern: str = "*", timeout: float = 0.5) -> list[str]:
+        """Names of the live nodes of this robot matching ``pattern``."""
+        out = []
+        for rep in self.session.liveliness().get(self.keys.token(pattern), timeout=timeout):
+            if rep.ok is not None:
+                out.append(str(rep.ok.key_expr).rsplit("/", 1)[-1])
+        return sorted(set(out))
+
+    # ---------------------------------------------------------------- timers
+    def _thread(self, target: Callable[[], None], what: str) -> threading.Thread:
+        th = threading.Thread(target=target, name=f"{self.name}-{what}", daemon=True)
+        self._threads.append(th)
+        th.start()
+        return th
+
+    def timer(self, period_s: float, fn: Callable[[], None], name: str = "timer"):
+        """Call ``fn()`` every ``period_s`` on a runtime thread, on monotonic deadlines. A call
+        that overruns its period skips the missed ticks (``timer_overruns_<name>``); an
+        exception is logged and counted (``timer_errors_<name>``) and the timer goes on."""
+        if not period_s > 0:
+            raise ValueError(f"timer {name}: period must be > 0 s, got {period_s}")
+
+        def loop() -> None:
+            nxt = time.monotonic()
+            while not self.stop.is_set():
+                try:
+                    fn()
+                except Exception:
+                    self.counters.inc(f"timer_errors_{name}")
+                    log.exception("%s: timer %s failed", self.name, name)
+                nxt += period_s
+                now = time.monotonic()
+                if now > nxt + period_s:
+                    self.counters.inc(f"timer_overruns_{name}")
+                    nxt = now
+                self.stop.wait(max(0.0, nxt - now))
+
+        return self._thread(loop, name)

@@ -1,0 +1,65 @@
+"""Where a node connects and how: Zenoh options, their command-line flags, the Zenoh config.
+
+Loopback by default, multicast scouting always off (nothing is discovered by accident)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from dataclasses import dataclass
+
+import zenoh
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+#: environment variable the launcher sets for its children: the run folder, where each node
+#: writes ``<name>.counters.json`` when it exits
+RUN_DIR_ENV = "EPISERVO_RUN_DIR"
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """connect / listen: endpoints (e.g. tcp/127.0.0.1:7447). config: a Zenoh JSON5 file
+    (for a robot install: TLS, users, access control); mode: peer, client or router.
+    robot: the namespace, keys are episervo/<robot>/... run_dir: where the node writes its
+    counters at exit (default: $EPISERVO_RUN_DIR, else nowhere)."""
+
+    connect: tuple[str, ...] = (DEFAULT_ROUTER,)
+    listen: tuple[str, ...] = ()
+    config: str | None = None
+    mode: str = "peer"
+    robot: str = "sim"
+    run_dir: str | None = None
+
+
+def add_zenoh_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("zenoh")
+    g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
+    g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT")
+    g.add_argument("--config", default=None, metavar="FILE.json5",
+                   help="Zenoh configuration file (overrides the defaults)")
+    g.add_argument("--mode", choices=("peer", "client", "router"), default="peer")
+    g.add_argument("--robot", default="sim", help="robot namespace (default: sim)")
+    g.add_argument("--run-dir", default=None, metavar="DIR",
+                   help=f"write <name>.counters.json here at exit (default: ${RUN_DIR_ENV})")
+
+
+def zenoh_options(args) -> ZenohOptions:
+    return ZenohOptions(connect=tuple(args.connect) if args.connect else (DEFAULT_ROUTER,),
+                        listen=tuple(args.listen or ()), config=args.config, mode=args.mode,
+                        robot=args.robot,
+                        run_dir=getattr(args, "run_dir", None) or os.environ.get(RUN_DIR_ENV))
+
+
+def zenoh_config(opt: ZenohOptions) -> zenoh.Config:
+    """Loopback-friendly defaults: explicit endpoints, multicast scouting off. A config file,
+    when given, is the base and the flags are applied on top."""
+    conf = zenoh.Config.from_file(opt.config) if opt.config else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(opt.mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if opt.connect and opt.mode != "router":
+        conf.insert_json5("connect/endpoints", json.dumps(list(opt.connect)))
+    if opt.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(opt.listen)))
+    return conf

@@ -1,0 +1,50 @@
+"""Newest-message receiver of :meth:`episervo.runtime.Node.latest`."""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import zenoh
+
+from ..messages import Message
+
+if TYPE_CHECKING:
+    from .node import Node
+
+
+class Latest:
+    """Samples wait in a Zenoh FIFO channel (no Python callback or thread hand-off per
+    sample); :meth:`recv` decodes every queued one, so malformed payloads are all counted,
+    and returns the newest valid message. The valid ones it passes over are the caller's to
+    count (e.g. from gaps in ``seq``)."""
+
+    CAPACITY = 32   # samples queued inside Zenoh; when full, Zenoh's thread waits for us
+
+    def __init__(self, node: "Node", key: str, cls: type[Message]):
+        self.node, self.key, self.cls = node, key, cls
+        self.counter = node.malformed_counter(key)
+        self.sub = node.session.declare_subscriber(key,
+                                                   zenoh.handlers.FifoChannel(self.CAPACITY))
+
+    def recv(self) -> Message | None:
+        """Block until a valid message has arrived and return the newest one queued
+        (malformed ones are counted and skipped); None once the node is stopping."""
+        node = self.node
+        newest = None
+        while newest is None and not node.stop.is_set():
+            sample = self.sub.recv()
+            while sample is not None and not node.stop.is_set():
+                t = time.perf_counter()
+                msg = node.decode(sample.payload.to_bytes(), self.key, self.cls, self.counter)
+                if msg is not None:
+                    newest, node._rx.t = msg, t
+                sample = self.sub.try_recv()
+        return None if node.stop.is_set() else newest
+
+    def wake(self) -> None:
+        try:
+            self.node.session.put(self.key, b"",
+                                  allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        except Exception:  # the session is closing
+            pass

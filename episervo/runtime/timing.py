@@ -1,0 +1,41 @@
+"""Per-frame timings of a node, for its status."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections import deque
+from typing import Callable
+
+
+class FrameTimes:
+    """Per-frame timings over the last ``n`` frames: the algorithm's step and the rest of the
+    frame's handling (decoding, encoding, publishing: from the message's arrival,
+    ``received_at()``, to the answer, minus the step), and the age of the frames' images."""
+
+    def __init__(self, received_at: Callable[[], float], n: int = 500):
+        self.received_at = received_at
+        self._step: deque[float] = deque(maxlen=n)
+        self._io: deque[float] = deque(maxlen=n)
+        self._age: deque[float] = deque(maxlen=n)
+
+    def step(self, ms: float) -> None:
+        self._step.append(ms)
+
+    def age(self, stamp: float) -> None:
+        """Record the age of the image a frame came from (epoch-stamped, realtime only)."""
+        self._age.append((time.time() - stamp) * 1e3)
+
+    def answered(self, step_ms: float) -> None:
+        """Call once the frame's answer is published (``step_ms``: its step)."""
+        self._io.append((time.perf_counter() - self.received_at()) * 1e3 - step_ms)
+
+    def status(self) -> dict:
+        # list() copies atomically: the status queryable runs on another thread
+        step, io, age = list(self._step), list(self._io), sorted(self._age)
+        out = {"step_ms_p50": statistics.median(step) if step else None,
+               "io_ms_p50": statistics.median(io) if io else None}
+        if age:
+            out.update(image_age_ms_p50=statistics.median(age),
+                       image_age_ms_p95=age[min(len(age) - 1, int(0.95 * len(age)))])
+        return out

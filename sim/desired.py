@@ -1,0 +1,35 @@
+"""Render a scenario's goal view as the desired image (a launch's setup step)::
+
+    python -m sim.desired --scenario paper --out runs/x/desired.png
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import cv2
+
+from .scenario import load_scenario
+from .virtual_camera import VirtualCamera
+
+
+def render_desired(scenario: str, out: Path) -> Path:
+    sc = load_scenario(scenario)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), VirtualCamera(sc).image(sc.goal)):
+        raise OSError(f"cannot write {out}")
+    return out
+
+
+def entry(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m sim.desired", description=__doc__)
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--out", required=True)
+    a = p.parse_args(argv)
+    print(f"desired image of {a.scenario}: {render_desired(a.scenario, Path(a.out))}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(entry())

@@ -1,0 +1,110 @@
+"""The judge: a simulation node that compares the controller's verdict with the ground truth
+(``sim/pose``) and writes ``metrics.json`` -- the same fields as the in-process runner.
+
+It writes once, at the controller's first terminal phase (then exits), or when stopped
+before (verdict TIMEOUT). Times are seconds since the first controller state; start_pose is
+the first pose the base published."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from pathlib import Path
+
+from episervo.messages import ControllerStateMsg, PoseMsg
+from episervo.runtime import Node, node_parser, run_node
+
+from .runner import pose_errors
+from .scenario import Scenario, load_scenario
+
+TERMINAL = ("DONE", "STALLED", "FAILED")
+
+
+class JudgeNode(Node):
+    def __init__(self, opt, stop=None, *, scenario: Scenario, out: Path):
+        super().__init__("judge", opt, stop)
+        self.scenario, self.out = scenario, Path(out)
+        self.lock = threading.Lock()
+        self.final: ControllerStateMsg | None = None
+        self.pose = self.first_pose = None
+        self.changes: list[tuple[float, str, str]] = []
+        self.done = threading.Event()
+        self.t0 = time.monotonic()
+
+    def setup(self) -> None:
+        self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
+        self.subscribe(self.keys.pose, PoseMsg, self._on_pose)
+
+    def _on_state(self, m: ControllerStateMsg) -> None:
+        with self.lock:
+            if self.done.is_set():
+                return
+            if not self.changes or self.changes[-1][1] != m.phase:
+                self.changes.append((m.stamp, m.phase, m.reason))
+            self.final = m
+            if m.phase in TERMINAL:
+                self.done.set()
+
+    def _on_pose(self, m: PoseMsg) -> None:
+        with self.lock:
+            self.pose = m
+            self.first_pose = self.first_pose or m
+
+    def run(self) -> int:
+        while not self.done.wait(0.1) and not self.stop.is_set():
+            pass
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.out.write_text(json.dumps(self.metrics(), indent=2, default=float) + "\n")
+        return 0
+
+    def metrics(self) -> dict:
+        with self.lock:
+            st, pose, first, changes = self.final, self.pose, self.first_pose, list(self.changes)
+        sc, run = self.scenario, self.scenario.run
+        terminal = st is not None and st.phase in TERMINAL
+        t_first = changes[0][0] if changes else 0.0
+        t_end = st.stamp if st else t_first
+        phases: dict[str, float] = {}
+        for (ta, name, _), nxt in zip(changes, changes[1:] + [(t_end, None, None)]):
+            if name not in TERMINAL:
+                phases[name] = round(phases.get(name, 0.0) + nxt[0] - ta, 6)
+        fp = [pose.x, pose.y, pose.theta] if pose else [math.nan] * 3
+        start = [first.x, first.y, first.theta] if first else list(sc.start)
+        err = pose_errors(sc.goal, fp)
+        converged = (err["position_error_m"] <= run.tol_position_m
+                     and abs(err["heading_error_deg"]) <= run.tol_heading_deg)
+        verdict = st.phase if terminal else "TIMEOUT"
+        gx, gy, _ = sc.goal
+        return {"scenario": sc.name, "verdict": verdict, "converged": converged,
+                "false_done": verdict == "DONE" and not converged,
+                "tolerance": {"position_m": run.tol_position_m,
+                              "heading_deg": run.tol_heading_deg},
+                "final_phase": st.phase if st else None, "reason": st.reason if st else "",
+                **err,
+                "distance_estimate_m": st.distance_estimate if st else None,
+                "noise_estimate_px": st.noise_px if st else None,
+                "final_pose": fp, "start_pose": start, "goal_pose": list(sc.goal),
+                "start_distance_m": math.hypot(start[0] - gx, start[1] - gy),
+                "steps": st.seq + 1 if st else 0, "sim_time_s": t_end - t_first,
+                "wall_time_s": time.monotonic() - self.t0,
+                "phases": phases, "features": "rendered", "transport": "zenoh",
+                "phase_changes": [{"t": round(t - t_first, 6), "phase": p, "reason": r}
+                                  for t, p, r in changes]}
+
+
+def parser():
+    p = node_parser("episervo-judge", "Simulation judge: verdict vs ground truth -> metrics.")
+    p.add_argument("--scenario", default="paper", help="built-in scenario name or .toml path")
+    p.add_argument("--out", required=True, help="metrics.json to write")
+    return p
+
+
+def entry(argv=None) -> int:
+    return run_node(lambda a, opt, stop: JudgeNode(opt, stop, scenario=load_scenario(
+        a.scenario), out=Path(a.out)), parser(), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(entry())

@@ -1,0 +1,156 @@
+"""The driver SDK's nodes, over the simulated devices and the example driver alike: the
+same checks for every implementation, plus the camera's delay line."""
+
+import importlib.util
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import client, free_endpoint, router, wait_for
+from episervo.control import Twist
+from episervo.drivers.delay import DelayLine
+from episervo.messages import ImageMsg, OdometryMsg, PoseMsg, TwistMsg
+from episervo.runtime import ZenohOptions
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def example_driver_class():
+    spec = importlib.util.spec_from_file_location(
+        "kinematic_base_driver", ROOT / "deploy" / "examples" / "kinematic_base_driver.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.KinematicBase
+
+
+def sim_base(start):
+    from sim.devices import SimBase
+
+    return SimBase(start)
+
+
+BASES = {"simulated": sim_base, "example": lambda start: example_driver_class()(start)}
+
+
+class Sender:
+    def __init__(self):
+        self.sent: list[tuple[float, ImageMsg]] = []
+
+    def __call__(self, msg) -> None:
+        self.sent.append((time.monotonic(), msg))
+
+
+def test_delay_line_publishes_each_image_its_latency_after_capture_in_order():
+    send, stop = Sender(), threading.Event()
+    line = DelayLine(send, 0.1, stop)
+    img = np.zeros((4, 4), np.uint8)
+    t0 = time.monotonic()
+    captured = []
+    try:
+        for k in range(5):
+            t = time.monotonic()
+            captured.append(t)
+            line.put(t, ImageMsg.from_array(img, 100.0 + k, k))
+        assert wait_for(lambda: len(send.sent) == 5, 5.0)
+    finally:
+        stop.set()
+        line.thread.join(2)
+    assert [m.seq for _, m in send.sent] == [0, 1, 2, 3, 4]
+    assert [m.stamp for _, m in send.sent] == [100.0 + k for k in range(5)]  # capture stamps
+    for (t_sent, _), t_cap in zip(send.sent, captured):
+        assert t_sent >= t_cap + 0.1
+    assert send.sent[0][0] - t0 >= 0.1
+
+
+def test_delay_line_is_bounded_and_counts_what_it_drops():
+    send, stop, dropped = Sender(), threading.Event(), []
+    line = DelayLine(send, 30.0, stop, lambda: dropped.append(1), limit=4)  # nothing comes due
+    img = np.zeros((2, 2), np.uint8)
+    try:
+        for k in range(10):
+            line.put(time.monotonic(), ImageMsg.from_array(img, float(k), k))
+        with line.cond:
+            queued = [m.seq for _, m in line.queue]
+    finally:
+        stop.set()
+        line.thread.join(2)
+    assert queued == [6, 7, 8, 9]
+    assert len(dropped) == 6 and send.sent == []
+
+
+def test_camera_latency_needs_the_realtime_clock():
+    from episervo.drivers.camera import CameraNode
+    from sim.devices import SimCamera
+    from sim.scenario import load_scenario
+
+    cam = SimCamera(load_scenario("paper"))
+    with pytest.raises(ValueError, match="needs the realtime clock"):
+        CameraNode(cam, ZenohOptions(), clock="lockstep", latency_s=0.1)
+    assert CameraNode(cam, ZenohOptions(), clock="realtime", latency_s=0.1).latency_s == 0.1
+
+
+@pytest.mark.parametrize("impl", sorted(BASES))
+def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth(impl):
+    """Lockstep is the SDK's: any driver steps exactly once per command of the current seq,
+    and a command for another step is not applied."""
+    from episervo.drivers import BaseNode
+
+    ep = free_endpoint()
+    odom, poses = [], []
+    with router(ep), client(ep) as c:
+        c.subscribe(c.keys.odom, OdometryMsg, odom.append)
+        c.subscribe(c.keys.pose, PoseMsg, poses.append)
+        cmd = c.publisher(c.keys.cmd_vel)
+        stop = threading.Event()
+        node = BaseNode(BASES[impl]((1.0, 2.0, 0.0)), ZenohOptions(connect=(ep,)),
+                        clock="lockstep", rate_hz=10.0, retry_s=5.0, stop=stop)
+        th = threading.Thread(target=lambda: node.__enter__().run(), daemon=True)
+        th.start()
+        try:
+            assert wait_for(lambda: len(odom) >= 1, 20), "no first odometry"
+            assert c.wait_matched([cmd], 10)
+            for k in range(3):
+                cmd.put(TwistMsg(float(k), k + 50, 0.5, 0.0, 0.0))   # not this step: ignored
+                cmd.put(TwistMsg(float(k), k, 0.5, 0.0, 0.0))
+                assert wait_for(lambda: len(odom) >= k + 2, 10), f"no step {k + 1}"
+        finally:
+            stop.set()
+            th.join(10)
+            node.__exit__(None, None, None)
+    assert [m.seq for m in odom[:4]] == [0, 1, 2, 3]
+    assert [m.seq for m in poses[:4]] == [0, 1, 2, 3]       # ground truth with each step
+    # acceleration-limited from rest, then 3 periods of 0.1 s: it moved forward, a little
+    assert 1.0 < odom[3].x < 1.0 + 3 * 0.05 and odom[3].y == 2.0
+    assert odom[3].x == poses[3].x
+    assert node.counters.get("applied_nonzero") == 3
+
+
+@pytest.mark.parametrize("impl", sorted(BASES))
+def test_base_node_in_realtime_stops_by_itself_when_commands_stop(impl):
+    from episervo.drivers import BaseNode, SafetyConfig
+
+    ep = free_endpoint()
+    odom = []
+    with router(ep), client(ep) as c:
+        c.subscribe(c.keys.odom, OdometryMsg, lambda m: odom.append((time.monotonic(), m)))
+        cmd = c.publisher(c.keys.cmd_vel)
+        with BaseNode(BASES[impl]((0.0, 0.0, 0.0)), ZenohOptions(connect=(ep,)),
+                      rate_hz=50.0, safety=SafetyConfig(timeout_s=0.3)) as node:
+            th = threading.Thread(target=node.run, daemon=True)
+            th.start()
+            assert c.wait_matched([cmd], 10)
+            for _ in range(20):
+                cmd.put(TwistMsg(time.time(), -1, 0.3, 0.0, 0.0))
+                assert wait_for(lambda: bool(odom) and odom[-1][1].vx > 0.0, 5)
+            t_last = time.monotonic()
+            stopped = lambda: any(t > t_last and m.vx == 0.0 for t, m in list(odom))
+            assert wait_for(stopped, 5), "the base did not stop"
+            t_stop = min(t for t, m in list(odom) if t > t_last and m.vx == 0.0)
+            node.stop.set()
+            th.join(10)
+    # the deadman plus one period plus delivery slack
+    assert t_stop - t_last <= 0.3 + 0.02 + 0.1, t_stop - t_last
+    assert odom[-1][1].timed_out

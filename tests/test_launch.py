@@ -1,0 +1,137 @@
+"""The launcher: launch-file checks, isolation of launches, failing loudly and at once."""
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import free_endpoint, router
+from episervo.errors import ConfigError
+from episervo.launch import load_launch
+from episervo.launch.spec import LAUNCH_KEYS, PROCESS_KEYS, Restart, Role
+
+ROOT = Path(__file__).resolve().parents[1]
+TRIVIAL = '''
+[launch]
+robot = "{robot}"
+{connect}
+max_wall_s = 60
+
+{router}
+[[process]]
+name = "{name}"
+role = "tracker"
+{what}
+'''
+ROUTER = '''[[process]]
+name = "router"
+role = "router"
+module = "services.router"
+args = ["--listen", "{connect}"]
+'''
+
+
+def write(tmp_path: Path, what: str, name: str = "tracker", robot: str = "sim",
+          connect: str | None = None, with_router: bool = True) -> Path:
+    p = tmp_path / "l.toml"
+    p.write_text(TRIVIAL.format(robot=robot, name=name, what=what,
+                                connect=f'connect = "{connect}"' if connect else "",
+                                router=ROUTER if with_router else ""))
+    return p
+
+
+def cli_launch(path: Path, out: Path, timeout: float = 60.0):
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "episervo.cli", "launch", str(path), "--out",
+                        str(out)], capture_output=True, text=True, timeout=timeout)
+    return r.returncode, r.stderr, time.monotonic() - t0
+
+
+def test_deploy_files_declare_roles_and_load(tmp_path):
+    for f in ("sim.toml", "sim-realtime.toml", "examples/example-driver.toml"):
+        spec = load_launch(ROOT / "deploy" / f)
+        roles = {p.role for p in spec.processes}
+        assert {Role.ROUTER, Role.BASE, Role.CAMERA, Role.TRACKER, Role.CONTROLLER} <= roles, f
+        assert all(isinstance(p.restart, Restart) for p in spec.processes)
+        assert spec.connect is None                # a free port for every launch
+
+
+@pytest.mark.parametrize("what,expect", [
+    ('module = "services.tracker"\nrole2 = "x"', "unknown key"),
+    ('module = "services.tracker"\nrestart = "sometimes"', "restart must be one of"),
+    ('module = "services.trackr"', "No module named 'services.trackr'"),
+    ('script = "nowhere.py"', "no script"),
+    ('module = "services.tracker"\nscript = "x.py"', "exactly one of module or script"),
+])
+def test_bad_process_entries_are_refused_naming_the_process(tmp_path, what, expect):
+    with pytest.raises(ConfigError, match=expect) as e:
+        load_launch(write(tmp_path, what))
+    assert "tracker" in str(e.value)
+
+
+def test_a_misspelt_module_exits_at_once_with_the_import_error_on_the_console(tmp_path):
+    rc, err, wall = cli_launch(write(tmp_path, 'module = "services.trackr"'), tmp_path / "r")
+    assert rc != 0 and "No module named 'services.trackr'" in err, err
+    assert wall < 30, wall
+
+
+def test_a_child_that_cannot_import_aborts_the_launch_with_its_log(tmp_path):
+    """A module that exists but fails at import (a missing dependency): found only when it
+    runs. The launch aborts at once, shows the end of its log, exits nonzero."""
+    bad = tmp_path / "broken_driver.py"
+    bad.write_text("import definitely_not_installed_xyz\n")
+    rc, err, wall = cli_launch(write(tmp_path, f'script = "{bad.name}"'), tmp_path / "r")
+    assert rc == 5, (rc, err)
+    assert "ABORTED" in err and "definitely_not_installed_xyz" in err, err
+    assert "restart 1/" not in err                   # not retried: it cannot work
+    assert wall < 30, wall
+
+
+def test_a_child_that_keeps_failing_at_start_aborts_after_max_start_failures(tmp_path):
+    bad = tmp_path / "flaky.py"
+    bad.write_text("import sys\nprint('cannot open /dev/ttyUSB0')\nsys.exit(1)\n")
+    p = write(tmp_path, f'script = "{bad.name}"\nrestart_delay_s = 0.1')
+    rc, err, wall = cli_launch(p, tmp_path / "r")
+    assert rc == 5 and "3 exits at start" in err and "ttyUSB0" in err, err
+
+
+def test_a_taken_endpoint_is_refused(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        rc, err, _ = cli_launch(write(tmp_path, 'module = "services.tracker"', connect=ep),
+                                tmp_path / "r")
+    assert rc == 4 and "is taken" in err, err
+
+
+def test_a_robot_name_with_live_nodes_is_refused(tmp_path):
+    from conftest import client
+
+    ep = free_endpoint()
+    with router(ep), client(ep, robot="busy") as other:
+        other.declare_token("episervo/busy/alive/base")      # another launch's base
+        p = write(tmp_path, 'module = "services.tracker"', robot="busy", connect=ep,
+                  with_router=False)
+        rc, err, _ = cli_launch(p, tmp_path / "r")
+    assert rc == 4 and "already has live nodes" in err and "base" in err, err
+
+
+def test_no_router_and_no_endpoint_is_a_config_error(tmp_path):
+    rc, err, _ = cli_launch(write(tmp_path, 'module = "services.tracker"', with_router=False),
+                            tmp_path / "r")
+    assert rc == 2 and "give [launch] connect" in err, err
+
+
+def test_docs_describe_every_launch_key():
+    doc = (ROOT / "docs" / "launch.md").read_text()
+    missing = [k for k in list(LAUNCH_KEYS) + list(PROCESS_KEYS) if f"`{k}`" not in doc]
+    missing += [r.value for r in Role if f"`{r.value}`" not in doc]
+    missing += [r.value for r in Restart if f"`{r.value}`" not in doc]
+    assert not missing, missing
+    for flag in ("--connect", "--robot", "{run}", "{connect}", "{robot}", "EPISERVO_RUN_DIR"):
+        assert flag in doc, flag
