@@ -262,10 +262,7 @@ def lockstep_run(tmp: Path) -> dict:
     """Step 4: the paper scenario of deploy/sim.toml in lockstep, on a free port."""
     from episervo.launch import launch
 
-    text = (ROOT / "deploy" / "sim.toml").read_text().replace("7447", str(free_port()))
-    lf = tmp / "sim.toml"
-    lf.write_text(text)
-    launch(str(lf), out=str(tmp / "lockstep"), quiet=True)
+    launch(str(ROOT / "deploy" / "sim.toml"), out=str(tmp / "lockstep"), quiet=True)
     m = json.loads((tmp / "lockstep" / "metrics.json").read_text())
     return {"converged": m["converged"], "sim_time_s": m["sim_time_s"],
             "wall_time_s": m["wall_time_s"], "wall_per_sim": m["wall_time_s"] / m["sim_time_s"]}

@@ -25,7 +25,6 @@ import json
 import math
 import multiprocessing as mp
 import os
-import socket
 import sys
 import tempfile
 import time
@@ -39,65 +38,26 @@ sys.path.insert(0, str(ROOT))
 TOL_M, TOL_DEG = 0.02, 0.3
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _hog(deadline: float) -> None:
     x = 0
     while time.monotonic() < deadline:          # bounded: stops by itself
         x = (x * 1103515245 + 12345) & 0x7FFFFFFF
 
 
-def launch_file(world: str, start, port: int, latency: float, path: Path,
-                max_wall_s: float) -> None:
-    cam_args = ["--scenario", world, "--clock", "realtime", "--rate", "30"]
-    if latency > 0:
-        cam_args += ["--latency", str(latency)]
+def launch_file(world: str, start, latency: float, path: Path, max_wall_s: float) -> None:
+    """deploy/sim-realtime.toml for ``world``, from ``start``, with camera ``latency`` s (the
+    launch picks its own free port)."""
+    text = (ROOT / "deploy" / "sim-realtime.toml").read_text()
+    base = '["--scenario", "paper", "--clock", "realtime"]'
+    cam = '["--scenario", "paper", "--clock", "realtime", "--rate", "30"]'
+    assert base in text and cam in text
     start_arg = "--start=" + ",".join(f"{v:.6f}" for v in start)
-
-    def arr(a):
-        return "[" + ", ".join(json.dumps(x) for x in a) + "]"
-
-    path.write_text(f"""[launch]
-robot = "study"
-connect = "tcp/127.0.0.1:{port}"
-scenario = "{world}"
-desired = "{{run}}/desired.png"
-max_wall_s = {max_wall_s}
-
-[[process]]
-name = "router"
-module = "services.router"
-args = ["--listen", "tcp/127.0.0.1:{port}"]
-restart = "always"
-
-[[process]]
-name = "base"
-module = "services.base"
-args = {arr(["--scenario", world, "--clock", "realtime", start_arg])}
-restart = "on-failure"
-
-[[process]]
-name = "camera"
-module = "services.camera"
-args = {arr(cam_args)}
-restart = "on-failure"
-
-[[process]]
-name = "tracker"
-module = "services.tracker"
-args = ["--desired", "{{run}}/desired.png"]
-restart = "on-failure"
-
-[[process]]
-name = "controller"
-module = "services.controller"
-args = ["--controller", "default"]
-restart = "always"
-""")
+    text = text.replace(base, json.dumps(["--scenario", world, "--clock", "realtime",
+                                          start_arg]))
+    text = text.replace(cam, json.dumps(["--scenario", world, "--clock", "realtime", "--rate",
+                                         "30"] + (["--latency", str(latency)] if latency else [])))
+    text = text.replace('"paper"', json.dumps(world)).replace('robot = "sim"', 'robot = "study"')
+    path.write_text(text.replace("max_wall_s = 300", f"max_wall_s = {max_wall_s}"))
 
 
 def one_run(world: str, start, condition: str, out: Path, max_wall_s: float) -> dict:
@@ -105,7 +65,7 @@ def one_run(world: str, start, condition: str, out: Path, max_wall_s: float) -> 
 
     out.mkdir(parents=True, exist_ok=True)
     lf = out / "launch.toml"
-    launch_file(world, start, free_port(), 0.1 if condition == "latency" else 0.0, lf,
+    launch_file(world, start, 0.1 if condition == "latency" else 0.0, lf,
                 max_wall_s)
     hogs = []
     if condition == "hogs":
