@@ -35,3 +35,47 @@ def test_core_imports_nothing_forbidden():
 def test_controller_does_no_file_io():
     src = "".join(f.read_text() for f in (ROOT / "control").rglob("*.py"))
     assert "open(" not in src and "read_text" not in src
+
+
+PROJECT = ROOT.parent
+
+
+def _py_files(*dirs):
+    for d in dirs:
+        yield from sorted((PROJECT / d).rglob("*.py"))
+
+
+def test_only_the_runtime_opens_zenoh_sessions():
+    """Every process is a runtime Node; benchmarks/ keeps a bare-Zenoh baseline on purpose
+    (it measures what the runtime costs) and is not checked."""
+    bad = []
+    for f in _py_files("episervo", "services", "sim", "deploy", "tests"):
+        if f.parent.name == "runtime":
+            continue
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and \
+                    node.func.attr == "open" and isinstance(node.func.value, ast.Name) and \
+                    node.func.value.id == "zenoh":
+                bad.append(f"{f.relative_to(PROJECT)}:{node.lineno}")
+    assert not bad, bad
+
+
+def test_every_service_is_a_small_node_class():
+    from episervo.runtime import Node
+
+    import importlib
+
+    for f in sorted((PROJECT / "services").glob("*.py")):
+        if f.name in ("__init__.py", "tools.py", "replay.py"):
+            continue                      # tools and replay are functions over tool nodes
+        tree = ast.parse(f.read_text())
+        classes = [n for n in tree.body if isinstance(n, ast.ClassDef)]
+        mod = importlib.import_module(f"services.{f.stem}")
+        nodes = [c for c in classes if issubclass(getattr(mod, c.name), Node)]
+        if f.stem in ("base", "camera"):
+            # the simulated devices run through the driver SDK's nodes
+            assert "episervo.drivers" in f.read_text() and not classes, f.name
+            continue
+        assert len(nodes) == 1, f"{f.name}: {[c.name for c in classes]}"
+        length = nodes[0].end_lineno - nodes[0].lineno + 1
+        assert length <= 125, f"{f.name}: {nodes[0].name} is {length} lines"

@@ -128,3 +128,17 @@ def test_protocol_doc_holds_the_generated_payload_reference():
     on_disk = json.loads((Path(__file__).resolve().parents[1] / "docs" / "schemas" /
                           "episervo.Twist.json").read_text())
     assert on_disk == TwistMsg.json_schema()
+
+
+def test_wire_bytes_match_the_golden_files():
+    """The bytes on the wire for every message are exactly as recorded (docs/protocol.md):
+    an implementation change must not change them; a protocol change bumps a version."""
+    from wire_samples import GOLDEN, golden_name, wire_samples
+
+    samples_ = wire_samples()
+    assert {type(m) for m in samples_} == set(ALL_MESSAGES)     # every message is covered
+    for i, m in enumerate(samples_):
+        golden = (GOLDEN / golden_name(i, m)).read_bytes()
+        assert m.encode() == golden, golden_name(i, m)
+        back = type(m).decode(golden)
+        assert back.encode() == golden                          # and they decode to the same
