@@ -12,8 +12,13 @@ import zenoh
 
 from episervo.runtime import ZenohOptions, install_signal_handlers, zenoh_config
 
-connect, key_in, key_out, pad, stats_file = (sys.argv[1], sys.argv[2], sys.argv[3],
-                                             int(sys.argv[4]), sys.argv[5])
+connect, key_in, key_out, pad, stats_file = (
+    sys.argv[1],
+    sys.argv[2],
+    sys.argv[3],
+    int(sys.argv[4]),
+    sys.argv[5],
+)
 stop = threading.Event()
 install_signal_handlers(stop)
 spent: list[float] = []

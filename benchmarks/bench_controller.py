@@ -64,8 +64,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     cases = {
         "ALIGN (rotation scan)": (Phase.ALIGN, (10, 7, math.radians(60)), ControllerConfig()),
-        "ROTATE 10 deg (newton)": (Phase.ROTATE, (10, 7, math.radians(10)),
-                                      ControllerConfig()),
+        "ROTATE 10 deg (newton)": (Phase.ROTATE, (10, 7, math.radians(10)), ControllerConfig()),
         "ROTATE 1 deg (newton)": (Phase.ROTATE, (10, 7, math.radians(1)), ControllerConfig()),
         "ROTATE (paper law)": (Phase.ROTATE, (10, 7, math.radians(10)), ControllerConfig.paper()),
         "TRANSLATE (default)": (Phase.TRANSLATE, (10, 7, 0.0), ControllerConfig()),
@@ -77,20 +76,34 @@ def main() -> None:
         md, ma = pairs(eye, sc.goal, pose, args.pairs, rng)
         c = controller_in(phase, cam, md, ma, cfg)
         us = time_steps(c, md, ma, args.repeats)
-        results[name] = {"median_us": float(np.median(us)), "p90_us": float(np.percentile(us, 90)),
-                         "min_us": float(us.min()), "pairs": int(len(md))}
-        print(f"  {name:<24} median {results[name]['median_us']:7.1f} us   "
-              f"p90 {results[name]['p90_us']:7.1f} us")
-    worst = max(v["median_us"] for k, v in results.items()
-                if not k.startswith("ALIGN"))
-    print(f"worst steady-phase median: {worst:.1f} us (target <= 200 us); ALIGN runs only "
-          f"while the heading is beyond {math.degrees(ControllerConfig().align_tolerance_rad):.0f}"
-          f" deg")
+        results[name] = {
+            "median_us": float(np.median(us)),
+            "p90_us": float(np.percentile(us, 90)),
+            "min_us": float(us.min()),
+            "pairs": int(len(md)),
+        }
+        print(
+            f"  {name:<24} median {results[name]['median_us']:7.1f} us   "
+            f"p90 {results[name]['p90_us']:7.1f} us"
+        )
+    worst = max(v["median_us"] for k, v in results.items() if not k.startswith("ALIGN"))
+    print(
+        f"worst steady-phase median: {worst:.1f} us (target <= 200 us); ALIGN runs only "
+        f"while the heading is beyond {math.degrees(ControllerConfig().align_tolerance_rad):.0f}"
+        f" deg"
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"benchmark": "controller_step", "pairs": args.pairs, "repeats": args.repeats,
-           "machine": platform.machine(), "python": platform.python_version(),
-           "numpy": np.__version__, "results": results, "worst_steady_median_us": worst}
+    doc = {
+        "benchmark": "controller_step",
+        "pairs": args.pairs,
+        "repeats": args.repeats,
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "results": results,
+        "worst_steady_median_us": worst,
+    }
     (out / "controller_step.json").write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out / 'controller_step.json'}")
 

@@ -40,8 +40,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from episervo.control import ControllerConfig, EpipolarController  # noqa: E402
-from episervo.messages import (CalibrationMsg, ControllerStateMsg, ImageMsg,  # noqa: E402
-                               MatchesMsg, TwistMsg)
+from episervo.messages import (
+    CalibrationMsg,
+    ControllerStateMsg,
+    ImageMsg,  # noqa: E402
+    MatchesMsg,
+    TwistMsg,
+)
 from episervo.tracking import PanoramicTracker  # noqa: E402
 from episervo.runtime import Keys, ZenohOptions, zenoh_config  # noqa: E402
 
@@ -53,8 +58,7 @@ def free_port() -> int:
 
 
 def check_running(procs) -> None:
-    dead = [(" ".join(map(str, p.args[1:3])), p.returncode) for p in procs
-            if p.poll() is not None]
+    dead = [(" ".join(map(str, p.args[1:3])), p.returncode) for p in procs if p.poll() is not None]
     if dead:
         raise RuntimeError(f"a benchmark process exited early: {dead}")
 
@@ -87,8 +91,11 @@ def wait_calibrated(ep: str, procs, timeout: float = 30.0) -> None:
 
 def stats(ms: list[float]) -> dict:
     a = np.array(ms)
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "n": int(len(a))}
+    return {
+        "p50_ms": float(np.percentile(a, 50)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "n": int(len(a)),
+    }
 
 
 def paper_images(n: int):
@@ -100,7 +107,7 @@ def paper_images(n: int):
     sc = load_scenario("paper")
     cam = sc.camera.build()
     rend = CatadioptricRenderer(cam, build_scene(hall_scene(sc.world)), sc.camera.height)
-    run = run_scenario(sc.with_run(max_time_s=n / 30.0 + 1))    # a realistic path (ideal run)
+    run = run_scenario(sc.with_run(max_time_s=n / 30.0 + 1))  # a realistic path (ideal run)
     poses = [(r[1], r[2], r[3]) for r in run.rows][:n]
     return cam, rend.render(sc.goal), [rend.render(p) for p in poses]
 
@@ -113,24 +120,49 @@ def measure_pipeline(cam, desired, images, tmp: Path) -> dict:
     router = zenoh.open(zenoh_config(ZenohOptions(connect=(), listen=(ep,), mode="router")))
     res: dict = {}
     procs: list = []
-    opened: list = []       # sessions to close on any exit (else the interpreter can hang)
+    opened: list = []  # sessions to close on any exit (else the interpreter can hang)
     echo_stats = {hop: tmp / f"echo_{port}_{hop}.json" for hop in ("hop1", "hop2")}
     try:
         me = zenoh.open(zenoh_config(ZenohOptions(connect=(ep,))))
         opened.append(me)
         keys = Keys("bench")
         calib = CalibrationMsg.from_camera(cam, 0.0, 1.0)
-        q = me.declare_queryable(keys.calibration, lambda qq: qq.reply(keys.calibration,
-                                                                       calib.encode()))
+        q = me.declare_queryable(
+            keys.calibration, lambda qq: qq.reply(keys.calibration, calib.encode())
+        )
         common = ["--connect", ep, "--robot", "bench", "--log-level", "warning"]
-        procs += [subprocess.Popen([sys.executable, "-m", "services.tracker", "--desired",
-                                    str(tmp / "desired.png"), *common], env=env),
-                  subprocess.Popen([sys.executable, "-m", "services.controller", *common],
-                                   env=env)]
-        for hop, a, b, pad in (("hop1", "bare/img", "bare/matches", 4000),
-                               ("hop2", "bare/matches", "bare/cmd", 80)):
-            procs.append(subprocess.Popen([sys.executable, str(ROOT / "benchmarks" / "_echo.py"),
-                                           ep, a, b, str(pad), str(echo_stats[hop])], env=env))
+        procs += [
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "services.tracker",
+                    "--desired",
+                    str(tmp / "desired.png"),
+                    *common,
+                ],
+                env=env,
+            ),
+            subprocess.Popen([sys.executable, "-m", "services.controller", *common], env=env),
+        ]
+        for hop, a, b, pad in (
+            ("hop1", "bare/img", "bare/matches", 4000),
+            ("hop2", "bare/matches", "bare/cmd", 80),
+        ):
+            procs.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        str(ROOT / "benchmarks" / "_echo.py"),
+                        ep,
+                        a,
+                        b,
+                        str(pad),
+                        str(echo_stats[hop]),
+                    ],
+                    env=env,
+                )
+            )
         wait_alive(me, "episervo/bench/alive/*", 2, procs)
         wait_alive(me, "bench/alive/*", 2, procs)
         # per seq: publication time, command arrival, the two services' own compute
@@ -161,14 +193,19 @@ def measure_pipeline(cam, desired, images, tmp: Path) -> dict:
         raw_matches: list[bytes] = []
         raw_states: list[bytes] = []
         raw_bare_mid: list[bytes] = []
-        subs = [me.declare_subscriber(keys.cmd_vel, on_cmd),
-                me.declare_subscriber(keys.matches,
-                                      lambda smp: raw_matches.append(smp.payload.to_bytes())),
-                me.declare_subscriber("bare/matches",
-                                      lambda smp: raw_bare_mid.append(smp.payload.to_bytes())),
-                me.declare_subscriber(keys.state,
-                                      lambda smp: raw_states.append(smp.payload.to_bytes())),
-                me.declare_subscriber("bare/cmd", on_bare)]
+        subs = [
+            me.declare_subscriber(keys.cmd_vel, on_cmd),
+            me.declare_subscriber(
+                keys.matches, lambda smp: raw_matches.append(smp.payload.to_bytes())
+            ),
+            me.declare_subscriber(
+                "bare/matches", lambda smp: raw_bare_mid.append(smp.payload.to_bytes())
+            ),
+            me.declare_subscriber(
+                keys.state, lambda smp: raw_states.append(smp.payload.to_bytes())
+            ),
+            me.declare_subscriber("bare/cmd", on_bare),
+        ]
         pub = me.declare_publisher(keys.image)
         pub_bare = me.declare_publisher("bare/img")
         wait_calibrated(ep, procs)
@@ -195,8 +232,10 @@ def measure_pipeline(cam, desired, images, tmp: Path) -> dict:
             time.sleep(0.01)
         for sub in subs:
             sub.undeclare()
-        for raw, cls, into in ((raw_matches, MatchesMsg, trk_ms),
-                               (raw_states, ControllerStateMsg, ctl_ms)):
+        for raw, cls, into in (
+            (raw_matches, MatchesMsg, trk_ms),
+            (raw_states, ControllerStateMsg, ctl_ms),
+        ):
             for b in raw:
                 m = cls.decode(b)
                 if m.compute_ms is not None:
@@ -205,13 +244,16 @@ def measure_pipeline(cam, desired, images, tmp: Path) -> dict:
         res["pipeline"] = stats(list(lat.values())) | {"answered": len(lat), "sent": len(sent)}
         res["compute_in_service"] = stats([trk_ms[k] + ctl_ms[k] for k in both]) | {
             "tracker_p50_ms": float(np.median([trk_ms[k] for k in both])),
-            "controller_p50_ms": float(np.median([ctl_ms[k] for k in both]))}
+            "controller_p50_ms": float(np.median([ctl_ms[k] for k in both])),
+        }
         res["transport_overhead"] = stats([lat[k] - trk_ms[k] - ctl_ms[k] for k in both])
         res["bare_zenoh_chain"] = stats(list(bare.values()))
-        res["overhead_vs_bare_p50"] = (res["transport_overhead"]["p50_ms"]
-                                       / res["bare_zenoh_chain"]["p50_ms"])
-        res["overhead_vs_bare_p99"] = (res["transport_overhead"]["p99_ms"]
-                                       / res["bare_zenoh_chain"]["p99_ms"])
+        res["overhead_vs_bare_p50"] = (
+            res["transport_overhead"]["p50_ms"] / res["bare_zenoh_chain"]["p50_ms"]
+        )
+        res["overhead_vs_bare_p99"] = (
+            res["transport_overhead"]["p99_ms"] / res["bare_zenoh_chain"]["p99_ms"]
+        )
         # where the overhead goes: the services' own time outside their steps (decoding,
         # validation, encoding, publishing; p50 per frame from their status) and the rest,
         # the Zenoh hops themselves
@@ -240,7 +282,8 @@ def measure_pipeline(cam, desired, images, tmp: Path) -> dict:
         router.close()
     # the bare forwarders' own time per message (payload read + put), beside the services'
     res["bare_forwarders_p50_ms"] = {
-        hop: json.loads(f.read_text())["p50_ms"] for hop, f in echo_stats.items() if f.exists()}
+        hop: json.loads(f.read_text())["p50_ms"] for hop, f in echo_stats.items() if f.exists()
+    }
     return res
 
 
@@ -264,29 +307,45 @@ def lockstep_run(tmp: Path) -> dict:
 
     launch(str(ROOT / "deploy" / "sim.toml"), out=str(tmp / "lockstep"), quiet=True)
     m = json.loads((tmp / "lockstep" / "metrics.json").read_text())
-    return {"converged": m["converged"], "sim_time_s": m["sim_time_s"],
-            "wall_time_s": m["wall_time_s"], "wall_per_sim": m["wall_time_s"] / m["sim_time_s"]}
+    return {
+        "converged": m["converged"],
+        "sim_time_s": m["sim_time_s"],
+        "wall_time_s": m["wall_time_s"],
+        "wall_per_sim": m["wall_time_s"] / m["sim_time_s"],
+    }
 
 
 def print_run(i: int, r: dict) -> None:
-    p, o, b, c = (r["pipeline"], r["transport_overhead"], r["bare_zenoh_chain"],
-                  r["compute_in_service"])
+    p, o, b, c = (
+        r["pipeline"],
+        r["transport_overhead"],
+        r["bare_zenoh_chain"],
+        r["compute_in_service"],
+    )
     skipped = r["tracker_counters"].get("frames_skipped", 0)
-    print(f"run {i}: image -> command p50 {p['p50_ms']:.2f} ms, p99 {p['p99_ms']:.2f} ms "
-          f"({p['answered']}/{p['sent']} answered; the tracker passed over {skipped} frames "
-          f"that came while it was busy)")
-    print(f"  compute in the services per frame: p50 {c['p50_ms']:.2f} ms (tracker "
-          f"{c['tracker_p50_ms']:.2f}, controller {c['controller_p50_ms']:.2f})")
-    print(f"  transport overhead (latency - that frame's compute): p50 {o['p50_ms']:.2f} ms, "
-          f"p99 {o['p99_ms']:.2f} ms; bare Zenoh chain: p50 {b['p50_ms']:.2f} ms, p99 "
-          f"{b['p99_ms']:.2f} ms -> {r['overhead_vs_bare_p50']:.2f} x bare (p99 "
-          f"{r['overhead_vs_bare_p99']:.2f} x)")
+    print(
+        f"run {i}: image -> command p50 {p['p50_ms']:.2f} ms, p99 {p['p99_ms']:.2f} ms "
+        f"({p['answered']}/{p['sent']} answered; the tracker passed over {skipped} frames "
+        f"that came while it was busy)"
+    )
+    print(
+        f"  compute in the services per frame: p50 {c['p50_ms']:.2f} ms (tracker "
+        f"{c['tracker_p50_ms']:.2f}, controller {c['controller_p50_ms']:.2f})"
+    )
+    print(
+        f"  transport overhead (latency - that frame's compute): p50 {o['p50_ms']:.2f} ms, "
+        f"p99 {o['p99_ms']:.2f} ms; bare Zenoh chain: p50 {b['p50_ms']:.2f} ms, p99 "
+        f"{b['p99_ms']:.2f} ms -> {r['overhead_vs_bare_p50']:.2f} x bare (p99 "
+        f"{r['overhead_vs_bare_p99']:.2f} x)"
+    )
     if "hops_p50_ms" in r:
         io, bf = r["services_io_p50_ms"], r["bare_forwarders_p50_ms"]
-        print(f"  the services' own decode/encode/publish: tracker {io['tracker']:.2f} ms, "
-              f"controller {io['controller']:.2f} ms (the bare forwarders' read + put: "
-              f"{bf.get('hop1', float('nan')):.2f}, {bf.get('hop2', float('nan')):.2f} ms); "
-              f"the rest, the Zenoh hops: {r['hops_p50_ms']:.2f} ms")
+        print(
+            f"  the services' own decode/encode/publish: tracker {io['tracker']:.2f} ms, "
+            f"controller {io['controller']:.2f} ms (the bare forwarders' read + put: "
+            f"{bf.get('hop1', float('nan')):.2f}, {bf.get('hop2', float('nan')):.2f} ms); "
+            f"the rest, the Zenoh hops: {r['hops_p50_ms']:.2f} ms"
+        )
 
 
 def main() -> None:
@@ -307,17 +366,25 @@ def main() -> None:
         res["runs"].append(r)
         print_run(i, r)
     ratios = [r["overhead_vs_bare_p50"] for r in res["runs"]]
-    res["overhead_vs_bare_p50"] = {"median": float(np.median(ratios)), "min": min(ratios),
-                                   "max": max(ratios), "target": 1.5}
+    res["overhead_vs_bare_p50"] = {
+        "median": float(np.median(ratios)),
+        "min": min(ratios),
+        "max": max(ratios),
+        "target": 1.5,
+    }
     res["compute_in_process"] = compute_in_process(cam, desired, images)
     ov = res["overhead_vs_bare_p50"]
-    print(f"overhead / bare, p50, over {args.repeat} runs: median {ov['median']:.2f} x, "
-          f"min {ov['min']:.2f}, max {ov['max']:.2f} (target <= 1.5); the same steps in one "
-          f"process: p50 {res['compute_in_process']['p50_ms']:.2f} ms")
+    print(
+        f"overhead / bare, p50, over {args.repeat} runs: median {ov['median']:.2f} x, "
+        f"min {ov['min']:.2f}, max {ov['max']:.2f} (target <= 1.5); the same steps in one "
+        f"process: p50 {res['compute_in_process']['p50_ms']:.2f} ms"
+    )
     if not args.skip_lockstep:
         ls = res["lockstep"] = lockstep_run(tmp)
-        print(f"lockstep paper run: {ls['sim_time_s']:.1f} s simulated in {ls['wall_time_s']:.1f}"
-              f" s wall ({ls['wall_per_sim']:.2f} wall s per simulated s)")
+        print(
+            f"lockstep paper run: {ls['sim_time_s']:.1f} s simulated in {ls['wall_time_s']:.1f}"
+            f" s wall ({ls['wall_per_sim']:.2f} wall s per simulated s)"
+        )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"benchmark": "pipeline_latency", "machine": platform.machine(), "results": res}

@@ -61,6 +61,7 @@ def main() -> None:
     reps = int(math.ceil(200 / max(1, m.n)))
     pts = np.concatenate([trk._cur + 0.33 * k for k in range(reps)])[:200]
     md = np.concatenate([trk.desired_kp[trk._ids]] * reps)[:200]
+
     def lk_step():
         p1, ok, _ = trk._lk(a, b, pts, None)
         trk._verify(md[ok], p1[ok])
@@ -83,20 +84,32 @@ def main() -> None:
     ideal = run_scenario(sc.with_run(max_time_s=args.loop_time))
     res["ideal_loop_fps"] = ideal.metrics["steps"] / ideal.metrics["wall_time_s"]
 
-    print(f"render 640x640 mono   median {res['render_mono_ms'][0]:6.2f} ms  "
-          f"p90 {res['render_mono_ms'][1]:6.2f} ms   (target <= 10 ms)")
+    print(
+        f"render 640x640 mono   median {res['render_mono_ms'][0]:6.2f} ms  "
+        f"p90 {res['render_mono_ms'][1]:6.2f} ms   (target <= 10 ms)"
+    )
     print(f"render 640x640 bgr    median {res['render_bgr_ms'][0]:6.2f} ms")
-    print(f"LK 200 pts + FB + E   median {res['lk200_fb_verify_ms'][0]:6.2f} ms  "
-          f"p90 {res['lk200_fb_verify_ms'][1]:6.2f} ms   (target <= 10 ms)")
-    print(f"tracker step ({res['tracker_step_pairs']} pairs) median "
-          f"{res['tracker_step_ms'][0]:6.2f} ms")
+    print(
+        f"LK 200 pts + FB + E   median {res['lk200_fb_verify_ms'][0]:6.2f} ms  "
+        f"p90 {res['lk200_fb_verify_ms'][1]:6.2f} ms   (target <= 10 ms)"
+    )
+    print(
+        f"tracker step ({res['tracker_step_pairs']} pairs) median "
+        f"{res['tracker_step_ms'][0]:6.2f} ms"
+    )
     print(f"initial match (SIFT)  median {res['initial_match_ms'][0]:6.1f} ms")
-    print(f"in-process loop: rendered {res['rendered_loop_fps']:.1f} frames/s, "
-          f"ideal {res['ideal_loop_fps']:.0f} frames/s (simulated rate 30 Hz)")
+    print(
+        f"in-process loop: rendered {res['rendered_loop_fps']:.1f} frames/s, "
+        f"ideal {res['ideal_loop_fps']:.0f} frames/s (simulated rate 30 Hz)"
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"benchmark": "render_track", "machine": platform.machine(),
-           "python": platform.python_version(), "results": res}
+    doc = {
+        "benchmark": "render_track",
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+        "results": res,
+    }
     (out / "render_track.json").write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out / 'render_track.json'}")
 

@@ -34,12 +34,19 @@ def main() -> None:
     recv = np.diff([g[0] for g in got])
     orig = np.diff([g[1] for g in got])
     err = np.abs(recv - orig) * 1e3
-    out = {"messages": len(got), "gap_error_ms": {"p50": float(np.percentile(err, 50)),
-                                                   "p99": float(np.percentile(err, 99)),
-                                                   "max": float(err.max())}}
-    print(f"replay of {len(got)} messages at rate 1: gap error p50 "
-          f"{out['gap_error_ms']['p50']:.3f} ms, p99 {out['gap_error_ms']['p99']:.3f} ms "
-          f"(target p99 <= 2 ms)")
+    out = {
+        "messages": len(got),
+        "gap_error_ms": {
+            "p50": float(np.percentile(err, 50)),
+            "p99": float(np.percentile(err, 99)),
+            "max": float(err.max()),
+        },
+    }
+    print(
+        f"replay of {len(got)} messages at rate 1: gap error p50 "
+        f"{out['gap_error_ms']['p50']:.3f} ms, p99 {out['gap_error_ms']['p99']:.3f} ms "
+        f"(target p99 <= 2 ms)"
+    )
     d = Path(args.out)
     d.mkdir(parents=True, exist_ok=True)
     (d / "replay.json").write_text(json.dumps(out, indent=2) + "\n")

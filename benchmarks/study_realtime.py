@@ -40,7 +40,7 @@ TOL_M, TOL_DEG = 0.02, 0.3
 
 def _hog(deadline: float) -> None:
     x = 0
-    while time.monotonic() < deadline:          # bounded: stops by itself
+    while time.monotonic() < deadline:  # bounded: stops by itself
         x = (x * 1103515245 + 12345) & 0x7FFFFFFF
 
 
@@ -52,10 +52,14 @@ def launch_file(world: str, start, latency: float, path: Path, max_wall_s: float
     cam = '["--scenario", "paper", "--clock", "realtime", "--rate", "30"]'
     assert base in text and cam in text
     start_arg = "--start=" + ",".join(f"{v:.6f}" for v in start)
-    text = text.replace(base, json.dumps(["--scenario", world, "--clock", "realtime",
-                                          start_arg]))
-    text = text.replace(cam, json.dumps(["--scenario", world, "--clock", "realtime", "--rate",
-                                         "30"] + (["--latency", str(latency)] if latency else [])))
+    text = text.replace(base, json.dumps(["--scenario", world, "--clock", "realtime", start_arg]))
+    text = text.replace(
+        cam,
+        json.dumps(
+            ["--scenario", world, "--clock", "realtime", "--rate", "30"]
+            + (["--latency", str(latency)] if latency else [])
+        ),
+    )
     text = text.replace('"paper"', json.dumps(world)).replace('robot = "sim"', 'robot = "study"')
     path.write_text(text.replace("max_wall_s = 300", f"max_wall_s = {max_wall_s}"))
 
@@ -65,8 +69,7 @@ def one_run(world: str, start, condition: str, out: Path, max_wall_s: float) -> 
 
     out.mkdir(parents=True, exist_ok=True)
     lf = out / "launch.toml"
-    launch_file(world, start, 0.1 if condition == "latency" else 0.0, lf,
-                max_wall_s)
+    launch_file(world, start, 0.1 if condition == "latency" else 0.0, lf, max_wall_s)
     hogs = []
     if condition == "hogs":
         deadline = time.monotonic() + max_wall_s + 30
@@ -83,16 +86,32 @@ def one_run(world: str, start, condition: str, out: Path, max_wall_s: float) -> 
     wall = time.monotonic() - t0
     mpath = out / "metrics.json"
     if not mpath.exists():
-        return {"world": world, "condition": condition, "start": list(start), "rc": rc,
-                "verdict": "NO METRICS", "wall_s": wall}
+        return {
+            "world": world,
+            "condition": condition,
+            "start": list(start),
+            "rc": rc,
+            "verdict": "NO METRICS",
+            "wall_s": wall,
+        }
     m = json.loads(mpath.read_text())
-    ok = (m["position_error_m"] <= TOL_M and abs(m["heading_error_deg"]) <= TOL_DEG)
-    return {"world": world, "condition": condition, "start": list(start), "rc": rc,
-            "verdict": m["verdict"], "success": ok,
-            "false_done": m["verdict"] == "DONE" and not ok,
-            "position_error_m": m["position_error_m"], "heading_error_deg": m["heading_error_deg"],
-            "distance_estimate_m": m.get("distance_estimate_m"), "reason": m["reason"],
-            "run_s": m["sim_time_s"], "wall_s": wall, **m.get("timing", {})}
+    ok = m["position_error_m"] <= TOL_M and abs(m["heading_error_deg"]) <= TOL_DEG
+    return {
+        "world": world,
+        "condition": condition,
+        "start": list(start),
+        "rc": rc,
+        "verdict": m["verdict"],
+        "success": ok,
+        "false_done": m["verdict"] == "DONE" and not ok,
+        "position_error_m": m["position_error_m"],
+        "heading_error_deg": m["heading_error_deg"],
+        "distance_estimate_m": m.get("distance_estimate_m"),
+        "reason": m["reason"],
+        "run_s": m["sim_time_s"],
+        "wall_s": wall,
+        **m.get("timing", {}),
+    }
 
 
 def starts_for(world: str, n: int, seed: int) -> list:
@@ -102,8 +121,15 @@ def starts_for(world: str, n: int, seed: int) -> list:
     from sim.world import hall_scene
 
     sc = load_scenario(world)
-    geo = SceneAtlas(hall_scene(sc.world), None, None, None, (0, 0), (0, 0),
-                     np.array(sc.world.pillars, dtype=float).reshape(-1, 3))
+    geo = SceneAtlas(
+        hall_scene(sc.world),
+        None,
+        None,
+        None,
+        (0, 0),
+        (0, 0),
+        np.array(sc.world.pillars, dtype=float).reshape(-1, 3),
+    )
     half = min(8.0, sc.world.half_x - 2, sc.world.half_y - 2)
     starts = random_clear_starts(geo, sc.goal, n, half, np.random.default_rng(seed))
     return [tuple(float(v) for v in s) for s in starts]
@@ -113,13 +139,15 @@ def fmt(r: dict) -> str:
     def f(v, spec):
         return format(v, spec) if isinstance(v, (int, float)) and v is not None else "-"
 
-    return (f"{r['world']:10} {r['condition']:8} {r['verdict']:8} "
-            f"{f(r.get('position_error_m', math.nan) * 100, '7.2f')} cm "
-            f"{f(r.get('heading_error_deg'), '+7.3f')} deg  "
-            f"{'ok ' if r.get('success') else 'BAD'} "
-            f"cam {f(r.get('camera_rate_hz'), '5.1f')} Hz  age p50 "
-            f"{f(r.get('image_age_ms_p50'), '5.0f')} ms p95 {f(r.get('image_age_ms_p95'), '5.0f')}"
-            f" ms  skipped {r.get('tracker_frames_skipped', '-')}/{r.get('tracker_frames', '-')}")
+    return (
+        f"{r['world']:10} {r['condition']:8} {r['verdict']:8} "
+        f"{f(r.get('position_error_m', math.nan) * 100, '7.2f')} cm "
+        f"{f(r.get('heading_error_deg'), '+7.3f')} deg  "
+        f"{'ok ' if r.get('success') else 'BAD'} "
+        f"cam {f(r.get('camera_rate_hz'), '5.1f')} Hz  age p50 "
+        f"{f(r.get('image_age_ms_p50'), '5.0f')} ms p95 {f(r.get('image_age_ms_p95'), '5.0f')}"
+        f" ms  skipped {r.get('tracker_frames_skipped', '-')}/{r.get('tracker_frames', '-')}"
+    )
 
 
 def main(argv=None) -> int:
@@ -144,20 +172,39 @@ def main(argv=None) -> int:
     for world in a.worlds.split(","):
         for cond in a.conditions.split(","):
             rs = [r for r in results if r["world"] == world and r["condition"] == cond]
-            summary.append({"world": world, "condition": cond, "runs": len(rs),
-                            "success": sum(bool(r.get("success")) for r in rs),
-                            "false_done": sum(bool(r.get("false_done")) for r in rs),
-                            "verdicts": {v: sum(r["verdict"] == v for r in rs)
-                                         for v in sorted({r["verdict"] for r in rs})}})
+            summary.append(
+                {
+                    "world": world,
+                    "condition": cond,
+                    "runs": len(rs),
+                    "success": sum(bool(r.get("success")) for r in rs),
+                    "false_done": sum(bool(r.get("false_done")) for r in rs),
+                    "verdicts": {
+                        v: sum(r["verdict"] == v for r in rs)
+                        for v in sorted({r["verdict"] for r in rs})
+                    },
+                }
+            )
     print(f"\nsuccess = within {TOL_M * 100:g} cm and {TOL_DEG:g} deg (ground truth)")
     for s in summary:
-        print(f"{s['world']:10} {s['condition']:8} {s['success']}/{s['runs']} within tolerance, "
-              f"false DONE {s['false_done']}, verdicts {s['verdicts']}")
+        print(
+            f"{s['world']:10} {s['condition']:8} {s['success']}/{s['runs']} within tolerance, "
+            f"false DONE {s['false_done']}, verdicts {s['verdicts']}"
+        )
     out.mkdir(parents=True, exist_ok=True)
-    (out / "study_realtime.json").write_text(json.dumps(
-        {"machine_cpus": os.cpu_count(), "tolerance": {"position_m": TOL_M,
-                                                        "heading_deg": TOL_DEG},
-         "summary": summary, "runs": results}, indent=2, default=float) + "\n")
+    (out / "study_realtime.json").write_text(
+        json.dumps(
+            {
+                "machine_cpus": os.cpu_count(),
+                "tolerance": {"position_m": TOL_M, "heading_deg": TOL_DEG},
+                "summary": summary,
+                "runs": results,
+            },
+            indent=2,
+            default=float,
+        )
+        + "\n"
+    )
     print(f"wrote {out / 'study_realtime.json'}")
     return 0
 

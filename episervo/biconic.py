@@ -132,7 +132,7 @@ def _rotation_gram(ud: np.ndarray, ua: np.ndarray) -> np.ndarray:
 
 
 def _xi_from_rotation_gram(G: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    basis = np.stack([np.cos(psi), np.sin(psi), np.ones_like(psi)], axis=1)       # (K, 3)
+    basis = np.stack([np.cos(psi), np.sin(psi), np.ones_like(psi)], axis=1)  # (K, 3)
     W = (basis[:, :, None] * basis[:, None, :]).reshape(-1, 9)
     Gpsi = (W @ G).reshape(-1, 3, 3)
     lam = sym3_eigvals(0.5 * (Gpsi + Gpsi.transpose(0, 2, 1)))
@@ -153,18 +153,22 @@ def sym3_eigvals(A: np.ndarray) -> np.ndarray:
     p1 = a01 * a01 + a02 * a02 + a12 * a12
     b00, b11, b22 = a00 - q, a11 - q, a22 - q
     p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
-    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
-           + a02 * (a01 * a12 - b11 * a02))
+    det = (
+        b00 * (b11 * b22 - a12 * a12)
+        - a01 * (a01 * b22 - a12 * a02)
+        + a02 * (a01 * a12 - b11 * a02)
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
-        r = np.where(p > 0, det / (2.0 * p ** 3), 0.0)
+        r = np.where(p > 0, det / (2.0 * p**3), 0.0)
     phi = np.arccos(np.clip(r, -1.0, 1.0)) / 3.0
     l1 = q + 2.0 * p * np.cos(phi)
     l3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
     return np.stack([l1, 3.0 * q - l1 - l3, l3], axis=1)
 
 
-def heading_from_rotation_scan(ud: np.ndarray, ua: np.ndarray, steps: int = 360,
-                               window: float = np.pi) -> float:
+def heading_from_rotation_scan(
+    ud: np.ndarray, ua: np.ndarray, steps: int = 360, window: float = np.pi
+) -> float:
     """Heading error theta_actual - theta_desired, radians in (-pi, pi], that minimises
     :func:`xi_under_rotation` over ``steps`` angles in [-window, window) refined by a
     parabola."""
@@ -192,9 +196,15 @@ def rotate_about_axis(a: np.ndarray, psi: float) -> np.ndarray:
     return out
 
 
-def newton_heading(d: np.ndarray, a: np.ndarray, xi0: float, step: float,
-                   convex_ratio: float = 0.35, scan_steps: int = 141,
-                   scan_window: float = 0.35) -> tuple[float, float]:
+def newton_heading(
+    d: np.ndarray,
+    a: np.ndarray,
+    xi0: float,
+    step: float,
+    convex_ratio: float = 0.35,
+    scan_steps: int = 141,
+    scan_window: float = 0.35,
+) -> tuple[float, float]:
     """(sign of d xi / d theta, |Newton step| to the minimum of xi), from virtual rotations.
 
     d, a: (N, 3) desired and current points (unit directions or mirror points, as xi0 was
@@ -204,9 +214,8 @@ def newton_heading(d: np.ndarray, a: np.ndarray, xi0: float, step: float,
     |theta - theta_min|. Where xi is not locally convex at this scale (noise, or far from the
     minimum) the minimum of a local :func:`heading_from_rotation_scan` is taken instead.
     """
-    M2 = np.stack([biconic_normals(d, a @ rot_z(-step).T),
-                   biconic_normals(d, a @ rot_z(step).T)])
-    S2 = np.linalg.svd(M2, compute_uv=False)         # (2, 3), one batched call
+    M2 = np.stack([biconic_normals(d, a @ rot_z(-step).T), biconic_normals(d, a @ rot_z(step).T)])
+    S2 = np.linalg.svd(M2, compute_uv=False)  # (2, 3), one batched call
     f_plus = xi_from_singular_values(S2[0])
     f_minus = xi_from_singular_values(S2[1])
     d1 = (f_plus - f_minus) / (2.0 * step)
@@ -217,8 +226,9 @@ def newton_heading(d: np.ndarray, a: np.ndarray, xi0: float, step: float,
     return (1.0 if h >= 0 else -1.0), abs(h)
 
 
-def baseline_components(ud: np.ndarray, ua: np.ndarray, c: np.ndarray
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def baseline_components(
+    ud: np.ndarray, ua: np.ndarray, c: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each pair's displacement split along and across its epipolar great circle.
 
     ud, ua: (N, 3) unit directions of the desired and current (derotated) views; c: (3,) unit
@@ -281,8 +291,9 @@ def _chord_steps(segments: int) -> np.ndarray:
     return np.linspace(0.0, 1.0, segments + 1)[None, :, None]
 
 
-def arc_lengths_px(camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray,
-                   segments: int = 4) -> np.ndarray:
+def arc_lengths_px(
+    camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray, segments: int = 4
+) -> np.ndarray:
     """(N,) length in pixels of each pair's image bi-conic between its two points.
 
     ud, ua: (N, 3) unit directions. The bi-conic of a pair is the image of the great circle
@@ -300,10 +311,10 @@ def arc_lengths_px(camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray,
     # Points of the chord from ud to ua, seen from the focus, sweep the same great-circle arc
     # (pixel_from_direction takes any norm), at a speed that varies by less than 2x for arcs
     # below 90 degrees: no trigonometry needed.
-    d = ud[:, None, :] + t * (ua - ud)[:, None, :]                     # (N, K + 1, 3)
-    px = camera.pixel_from_direction(d)                                 # (N, K + 1, 2)
+    d = ud[:, None, :] + t * (ua - ud)[:, None, :]  # (N, K + 1, 3)
+    px = camera.pixel_from_direction(d)  # (N, K + 1, 2)
     dp = px[:, 1:] - px[:, :-1]
-    seg = np.sqrt(dp[..., 0] ** 2 + dp[..., 1] ** 2)                    # (N, K)
+    seg = np.sqrt(dp[..., 0] ** 2 + dp[..., 1] ** 2)  # (N, K)
     bad = ~np.isfinite(seg)
     if bad.any():
         # The arc passes above the mirror's asymptote (no image there) or is a half turn:

@@ -85,13 +85,13 @@ class HyperbolicCamera:
     def unified_xi(self) -> float:
         """Mirror parameter of the equivalent unified (Geyer-Daniilidis / Mei) sphere model."""
         e = self.e
-        return 2.0 * self.a * e / (self.a ** 2 + e ** 2)
+        return 2.0 * self.a * e / (self.a**2 + e**2)
 
     @property
     def unified_gamma(self) -> tuple[float, float]:
         """Generalised focal lengths (gamma_x, gamma_y) of the unified model, pixels."""
         e = self.e
-        k = self.b ** 2 / (self.a ** 2 + e ** 2)
+        k = self.b**2 / (self.a**2 + e**2)
         return self.fx * k, self.fy * k
 
     def with_changes(self, **kw) -> "HyperbolicCamera":
@@ -153,8 +153,8 @@ class HyperbolicCamera:
         vy = (m[:, 1] - self.cy) / self.fy
         r2 = vx * vx + vy * vy
         den = e - a * np.sqrt(r2 + 1.0)
-        ok = den > 0                                   # False for NaN pixels too
-        if not math.isinf(self.rim_px):                # the rim, in normalised coordinates
+        ok = den > 0  # False for NaN pixels too
+        if not math.isinf(self.rim_px):  # the rim, in normalised coordinates
             ok &= r2 <= (self.rim_px / self.f_mean) ** 2 * (1.0 + 1e-12)
         s = (b * b) / np.where(ok, den, np.nan)
         x = np.empty((m.shape[0], 3))
@@ -179,7 +179,7 @@ class HyperbolicCamera:
         direction has no mirror point (a |d| <= e d_z).
         """
         a, b, e = self.a, self.b, self.e
-        if d.ndim == 1:                       # one direction: scalar arithmetic, no temporaries
+        if d.ndim == 1:  # one direction: scalar arithmetic, no temporaries
             x, y, z = float(d[0]), float(d[1]), float(d[2])
             n = math.sqrt(x * x + y * y + z * z)
             if not a * n - e * z > 0:
@@ -189,10 +189,10 @@ class HyperbolicCamera:
         dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
         n = np.sqrt(dx * dx + dy * dy + dz * dz)
         den = (2.0 * a * e) * n - (a * a + e * e) * dz
-        k = np.where(a * n - e * dz > 0, (b * b) / den, np.nan)
+        kv = np.where(a * n - e * dz > 0, (b * b) / den, np.nan)
         out = np.empty(d.shape[:-1] + (2,))
-        out[..., 0] = self.cx + self.fx * k * dx
-        out[..., 1] = self.cy + self.fy * k * dy
+        out[..., 0] = self.cx + self.fx * kv * dx
+        out[..., 1] = self.cy + self.fy * kv * dy
         return out
 
     # ------------------------------------------------------------------ field of view
@@ -203,7 +203,7 @@ class HyperbolicCamera:
         du = (m[:, 0] - self.cx) * (f / self.fx)
         dv = (m[:, 1] - self.cy) * (f / self.fy)
         with np.errstate(invalid="ignore"):
-            return du * du + dv * dv <= self.rim_px ** 2 * (1.0 + 1e-12)
+            return du * du + dv * dv <= self.rim_px**2 * (1.0 + 1e-12)
 
     def _inside_rim_mirror(self, x: np.ndarray) -> np.ndarray:
         if math.isinf(self.rim_px):
@@ -213,7 +213,7 @@ class HyperbolicCamera:
         with np.errstate(invalid="ignore", divide="ignore"):
             du = f * x[:, 0] / zc
             dv = f * x[:, 1] / zc
-            return du * du + dv * dv <= self.rim_px ** 2 * (1.0 + 1e-12)
+            return du * du + dv * dv <= self.rim_px**2 * (1.0 + 1e-12)
 
     def elevation_at_radius(self, r_px: float) -> float:
         """Elevation (radians above the mirror's xy plane) of the ray seen at pixel radius r_px."""
@@ -227,8 +227,11 @@ class HyperbolicCamera:
             "version": CALIBRATION_VERSION,
             "mirror": {"a": self.a, "b": self.b},
             "intrinsics": {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy},
-            "image": {"width": int(self.width), "height": int(self.height),
-                      "rim_px": None if math.isinf(self.rim_px) else self.rim_px},
+            "image": {
+                "width": int(self.width),
+                "height": int(self.height),
+                "rim_px": None if math.isinf(self.rim_px) else self.rim_px,
+            },
         }
 
     @classmethod
@@ -236,18 +239,27 @@ class HyperbolicCamera:
         """Build from the calibration-file mapping; raises CalibrationError naming a bad key."""
         try:
             if d.get("schema", CALIBRATION_SCHEMA) != CALIBRATION_SCHEMA:
-                raise CalibrationError(f"schema is {d.get('schema')!r}, expected "
-                                       f"{CALIBRATION_SCHEMA!r}", source)
+                raise CalibrationError(
+                    f"schema is {d.get('schema')!r}, expected {CALIBRATION_SCHEMA!r}", source
+                )
             if int(d.get("version", CALIBRATION_VERSION)) > CALIBRATION_VERSION:
-                raise CalibrationError(f"version {d['version']} is newer than supported "
-                                       f"{CALIBRATION_VERSION}", source)
+                raise CalibrationError(
+                    f"version {d['version']} is newer than supported {CALIBRATION_VERSION}", source
+                )
             mir, k = d["mirror"], d["intrinsics"]
             img = d.get("image", {})
             rim = img.get("rim_px")
-            return cls(a=float(mir["a"]), b=float(mir["b"]), fx=float(k["fx"]),
-                       fy=float(k["fy"]), cx=float(k["cx"]), cy=float(k["cy"]),
-                       width=int(img.get("width", 640)), height=int(img.get("height", 640)),
-                       rim_px=math.inf if rim is None else float(rim))
+            return cls(
+                a=float(mir["a"]),
+                b=float(mir["b"]),
+                fx=float(k["fx"]),
+                fy=float(k["fy"]),
+                cx=float(k["cx"]),
+                cy=float(k["cy"]),
+                width=int(img.get("width", 640)),
+                height=int(img.get("height", 640)),
+                rim_px=math.inf if rim is None else float(rim),
+            )
         except KeyError as exc:
             raise CalibrationError(f"missing key {exc.args[0]!r}", source) from None
         except (TypeError, ValueError) as exc:
@@ -277,8 +289,9 @@ class HyperbolicCamera:
         try:
             text = path.read_text()
         except OSError as exc:
-            raise CalibrationError(f"cannot read calibration file: {exc.strerror}",
-                                   str(path)) from None
+            raise CalibrationError(
+                f"cannot read calibration file: {exc.strerror}", str(path)
+            ) from None
         try:
             d = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
         except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
@@ -286,9 +299,14 @@ class HyperbolicCamera:
         return cls.from_dict(d, source=str(path))
 
 
-def default_camera(width: int = 640, height: int = 640, margin_px: float = 4.0,
-                   a: float = 0.04, b: float = 0.02, rim_elevation_deg: float = 15.0
-                   ) -> HyperbolicCamera:
+def default_camera(
+    width: int = 640,
+    height: int = 640,
+    margin_px: float = 4.0,
+    a: float = 0.04,
+    b: float = 0.02,
+    rim_elevation_deg: float = 15.0,
+) -> HyperbolicCamera:
     """A camera whose mirror rim fills the image.
 
     The mirror (a, b metres) is cut at the rim where rays ``rim_elevation_deg`` above the
@@ -302,5 +320,14 @@ def default_camera(width: int = 640, height: int = 640, margin_px: float = 4.0,
     x = d[0] * lam
     r_rim_px = 0.5 * min(width, height) - margin_px
     f = float(r_rim_px * (x[2] + 2 * e) / x[0])
-    return HyperbolicCamera(a=a, b=b, fx=f, fy=f, cx=(width - 1) / 2.0, cy=(height - 1) / 2.0,
-                            width=width, height=height, rim_px=r_rim_px)
+    return HyperbolicCamera(
+        a=a,
+        b=b,
+        fx=f,
+        fy=f,
+        cx=(width - 1) / 2.0,
+        cy=(height - 1) / 2.0,
+        width=width,
+        height=height,
+        rim_px=r_rim_px,
+    )

@@ -51,8 +51,9 @@ def check_pixels(x: Any, name: str = "pixels", *, allow_nan: bool = False) -> np
 
 def check_same_length(a: np.ndarray, b: np.ndarray, name_a: str, name_b: str) -> None:
     if a.shape[0] != b.shape[0]:
-        raise InputError(f"{name_a}/{name_b}", "the same number of rows",
-                         f"{a.shape[0]} and {b.shape[0]}")
+        raise InputError(
+            f"{name_a}/{name_b}", "the same number of rows", f"{a.shape[0]} and {b.shape[0]}"
+        )
 
 
 def check_positive(x: Any, name: str) -> float:

@@ -90,8 +90,9 @@ def _estimate_planar(ud: np.ndarray, ua: np.ndarray) -> np.ndarray:
     # Planar motion: R = Rz(th), t = (tx, ty, 0). E = t^ R has entries
     #   E = [[0, 0, ty], [0, 0, -tx], [-ty c + tx s, ty s + tx c, 0]]
     #     = [[0, 0, p], [0, 0, q], [r, w, 0]]: 4 unknowns, linear in (p, q, r, w).
-    A = np.stack([ud[:, 0] * ua[:, 2], ud[:, 1] * ua[:, 2],
-                  ud[:, 2] * ua[:, 0], ud[:, 2] * ua[:, 1]], axis=1)
+    A = np.stack(
+        [ud[:, 0] * ua[:, 2], ud[:, 1] * ua[:, 2], ud[:, 2] * ua[:, 0], ud[:, 2] * ua[:, 1]], axis=1
+    )
     _, _, Vt = np.linalg.svd(A, full_matrices=False)
     p, q, r, w = Vt[-1]
     n1, n2 = np.hypot(p, q), np.hypot(r, w)
@@ -107,8 +108,9 @@ def _planar_two_point(ud: np.ndarray, ua: np.ndarray) -> list[np.ndarray]:
     # are (p, q, r, w) = (sin phi, -cos phi, sin psi, cos psi): x = (p, q, r, w) lies in the
     # 2-D null space of the two pairs' rows, x = a n1 + b n2, with |(p, q)| = |(r, w)| = 1.
     # The equal norms give a homogeneous quadratic in (a, b): at most two E (up to sign).
-    A = np.stack([ud[:, 0] * ua[:, 2], ud[:, 1] * ua[:, 2],
-                  ud[:, 2] * ua[:, 0], ud[:, 2] * ua[:, 1]], axis=1)
+    A = np.stack(
+        [ud[:, 0] * ua[:, 2], ud[:, 1] * ua[:, 2], ud[:, 2] * ua[:, 0], ud[:, 2] * ua[:, 1]], axis=1
+    )
     _, _, Vt = np.linalg.svd(A, full_matrices=True)
     n1, n2 = Vt[2], Vt[3]
     # |P x|^2 - |Q x|^2 = 0 with P the first two entries, Q the last two
@@ -118,7 +120,7 @@ def _planar_two_point(ud: np.ndarray, ua: np.ndarray) -> list[np.ndarray]:
         roots = [-c0 / c1] if abs(c1) > 1e-12 else []
         xs = [r * n1 + n2 for r in roots]
         if abs(c1) > 1e-12:
-            xs.append(n1)          # a root at infinity: b = 0
+            xs.append(n1)  # a root at infinity: b = 0
     else:
         disc = c1 * c1 - 4.0 * c2 * c0
         if disc < 0:
@@ -149,7 +151,7 @@ def symmetric_epipolar_error(E: np.ndarray, ud: np.ndarray, ua: np.ndarray) -> n
 def ransac_samples_needed(inlier_share: float, sample_size: int, confidence: float) -> int:
     """Samples after which a sample of ``sample_size`` inliers has been drawn with probability
     ``confidence``, when a share ``inlier_share`` of the pairs are inliers."""
-    good = inlier_share ** sample_size
+    good = inlier_share**sample_size
     if good >= 1.0:
         return 1
     if good <= 0.0:
@@ -157,10 +159,17 @@ def ransac_samples_needed(inlier_share: float, sample_size: int, confidence: flo
     return int(np.ceil(np.log(1.0 - confidence) / np.log1p(-good)))
 
 
-def ransac_essential(xd, xa, *, threshold_rad: float = 4e-3, planar: bool = True,
-                     iterations: int = 2000, rng: np.random.Generator | None = None,
-                     min_inliers: int = 8, confidence: float = 0.999
-                     ) -> tuple[np.ndarray | None, np.ndarray]:
+def ransac_essential(
+    xd,
+    xa,
+    *,
+    threshold_rad: float = 4e-3,
+    planar: bool = True,
+    iterations: int = 2000,
+    rng: np.random.Generator | None = None,
+    min_inliers: int = 8,
+    confidence: float = 0.999,
+) -> tuple[np.ndarray | None, np.ndarray]:
     """Robust E from (N, 3) mirror points with outliers.
 
     Samples minimal sets (2 pairs planar: the planar E has two degrees of freedom, solved in
@@ -188,7 +197,7 @@ def ransac_essential(xd, xa, *, threshold_rad: float = 4e-3, planar: bool = True
     while i < min(needed, iterations):
         i += 1
         idx = rng.choice(n, k, replace=False)
-        for E in (_planar_two_point(ud[idx], ua[idx]) if planar else [fit(ud[idx], ua[idx])]):
+        for E in _planar_two_point(ud[idx], ua[idx]) if planar else [fit(ud[idx], ua[idx])]:
             inl = symmetric_epipolar_error(E, ud, ua) < threshold_rad
             c = int(np.count_nonzero(inl))
             if c > best_count:

@@ -1,4 +1,5 @@
-"""The project's exception hierarchy: one root, specific subclasses carrying the offending values."""
+"""The project's exception hierarchy: one root, specific subclasses carrying the offending
+values."""
 
 from __future__ import annotations
 

@@ -19,13 +19,21 @@ from .messages import BY_SCHEMA, ImageMsg, MessageError, decode
 from .recording import read_recording
 
 RAW_IMAGE_SCHEMA = {
-    "title": "foxglove.RawImage", "type": "object",
+    "title": "foxglove.RawImage",
+    "type": "object",
     "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
-                                                       "nsec": {"type": "integer"}}},
-        "frame_id": {"type": "string"}, "width": {"type": "integer"},
-        "height": {"type": "integer"}, "encoding": {"type": "string"},
-        "step": {"type": "integer"}, "data": {"type": "string", "contentEncoding": "base64"}}}
+        "timestamp": {
+            "type": "object",
+            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+        },
+        "frame_id": {"type": "string"},
+        "width": {"type": "integer"},
+        "height": {"type": "integer"},
+        "encoding": {"type": "string"},
+        "step": {"type": "integer"},
+        "data": {"type": "string", "contentEncoding": "base64"},
+    },
+}
 
 
 def _json_schema(cls) -> dict:
@@ -33,17 +41,23 @@ def _json_schema(cls) -> dict:
     for f in cls.FIELDS:
         if f.kind == "array":
             item = {"type": "number"}
-            js["properties"][f.name] = {"type": "array", "items": {"type": "array", "items": item}
-                                        if f.cols else item, "description": f.doc}
+            js["properties"][f.name] = {
+                "type": "array",
+                "items": {"type": "array", "items": item} if f.cols else item,
+                "description": f.doc,
+            }
     return js
 
 
 def _clean(v):
     if isinstance(v, np.ndarray):
-        return [_clean(x) for x in v.tolist()] if v.ndim > 1 else \
-            [None if isinstance(x, float) and not math.isfinite(x) else x for x in v.tolist()]
+        return (
+            [_clean(x) for x in v.tolist()]
+            if v.ndim > 1
+            else [None if isinstance(x, float) and not math.isfinite(x) else x for x in v.tolist()]
+        )
     if isinstance(v, float) and not math.isfinite(v):
-        return None                       # JSON has no NaN
+        return None  # JSON has no NaN
     if isinstance(v, bytes):
         return base64.b64encode(v).decode()
     return v
@@ -73,22 +87,32 @@ def export_foxglove(src: str | Path, dst: str | Path) -> dict:
             if cls is ImageMsg:
                 name, js = "foxglove.RawImage", RAW_IMAGE_SCHEMA
                 sec = int(msg.stamp)
-                obj = {"timestamp": {"sec": sec, "nsec": int((msg.stamp - sec) * 1e9)},
-                       "frame_id": "camera", "width": msg.width, "height": msg.height,
-                       "encoding": msg.encoding,
-                       "step": msg.width * (1 if msg.encoding == "mono8" else 3),
-                       "data": base64.b64encode(msg.data).decode()}
+                obj = {
+                    "timestamp": {"sec": sec, "nsec": int((msg.stamp - sec) * 1e9)},
+                    "frame_id": "camera",
+                    "width": msg.width,
+                    "height": msg.height,
+                    "encoding": msg.encoding,
+                    "step": msg.width * (1 if msg.encoding == "mono8" else 3),
+                    "data": base64.b64encode(msg.data).decode(),
+                }
             else:
                 name, js = cls.SCHEMA, None
                 obj = {fl.name: _clean(getattr(msg, fl.name)) for fl in cls.FIELDS}
             if name not in schema_ids:
                 schema_ids[name] = w.register_schema(
-                    name, "jsonschema", json.dumps(js or _json_schema(cls)).encode())
+                    name, "jsonschema", json.dumps(js or _json_schema(cls)).encode()
+                )
             if key not in channels:
                 channels[key] = w.register_channel(key, "json", schema_ids[name])
-            w.add_message(channels[key], log_time=log_t, publish_time=pub_t,
-                          data=json.dumps(obj).encode())
+            w.add_message(
+                channels[key], log_time=log_t, publish_time=pub_t, data=json.dumps(obj).encode()
+            )
             counts[key] = counts.get(key, 0) + 1
         w.finish()
-    return {"messages": sum(counts.values()), "channels": counts, "skipped": skipped,
-            "source_complete": rec.complete}
+    return {
+        "messages": sum(counts.values()),
+        "channels": counts,
+        "skipped": skipped,
+        "source_complete": rec.complete,
+    }

@@ -31,11 +31,15 @@ def parse_pose(value, what: str = "pose") -> tuple[float, float, float]:
             raise ValueError
         x, y = float(parts[0]), float(parts[1])
         th = parts[2].strip() if isinstance(parts[2], str) else parts[2]
-        theta = (math.radians(float(th[:-3])) if isinstance(th, str) and th.endswith("deg")
-                 else float(th))
+        theta = (
+            math.radians(float(th[:-3]))
+            if isinstance(th, str) and th.endswith("deg")
+            else float(th)
+        )
     except (TypeError, ValueError):
-        raise InputError(what, "x,y,theta (metres, metres, radians or e.g. 45deg)",
-                         repr(value)) from None
+        raise InputError(
+            what, "x,y,theta (metres, metres, radians or e.g. 45deg)", repr(value)
+        ) from None
     if not all(math.isfinite(c) for c in (x, y, theta)):
         raise InputError(what, "finite numbers", repr(value))
     return (x, y, theta)

@@ -23,8 +23,13 @@ import numpy as np
 from .errors import MessageError
 
 _ENCODER = msgspec.msgpack.Encoder()
-_PY_TYPES = {"float": (int, float), "int": (int,), "str": (str,), "bool": (bool,),
-             "bytes": (bytes,)}
+_PY_TYPES = {
+    "float": (int, float),
+    "int": (int,),
+    "str": (str,),
+    "bool": (bool,),
+    "bytes": (bytes,),
+}
 
 
 @dataclass(frozen=True)
@@ -48,7 +53,7 @@ class Message:
     """Base of wire messages: subclasses are frozen dataclasses with SCHEMA, VERSION, FIELDS."""
 
     SCHEMA: ClassVar[str]
-    NAME: ClassVar[str]           # the schema without its namespace: "Twist"
+    NAME: ClassVar[str]  # the schema without its namespace: "Twist"
     VERSION: ClassVar[int]
     FIELDS: ClassVar[tuple[Field, ...]]
     DOC: ClassVar[str] = ""
@@ -81,12 +86,23 @@ class Message:
         required = ["schema", "v"]
         for f in cls.FIELDS:
             if f.kind == "array":
-                p = {"type": "string", "contentEncoding": "base64",
-                     "description": f"{f.doc} ({f.dtype} little-endian, C order"
-                                    + (f", {f.cols} columns" if f.cols else "") + ")"}
+                p = {
+                    "type": "string",
+                    "contentEncoding": "base64",
+                    "description": f"{f.doc} ({f.dtype} little-endian, C order"
+                    + (f", {f.cols} columns" if f.cols else "")
+                    + ")",
+                }
             else:
-                p = {"type": {"float": "number", "int": "integer", "str": "string",
-                              "bool": "boolean", "bytes": "string"}[f.kind]}
+                p = {
+                    "type": {
+                        "float": "number",
+                        "int": "integer",
+                        "str": "string",
+                        "bool": "boolean",
+                        "bytes": "string",
+                    }[f.kind]
+                }
                 if f.kind == "bytes":
                     p["contentEncoding"] = "base64"
                 if f.choices:
@@ -95,9 +111,14 @@ class Message:
             props[f.name] = p
             if not f.optional:
                 required.append(f.name)
-        return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": cls.SCHEMA,
-                "description": cls.DOC, "type": "object", "properties": props,
-                "required": required}
+        return {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": cls.SCHEMA,
+            "description": cls.DOC,
+            "type": "object",
+            "properties": props,
+            "required": required,
+        }
 
 
 def _unpack(payload: bytes) -> dict:
@@ -137,7 +158,7 @@ def decode(payload: bytes, cls: type[Message]):
     try:
         w = cls._WIRE.decode(payload)
     except (msgspec.DecodeError, msgspec.ValidationError, TypeError) as exc:
-        _decode_checked(payload, cls)      # raises with a precise reason
+        _decode_checked(payload, cls)  # raises with a precise reason
         raise MessageError(str(exc), cls.SCHEMA) from None
     _check_header(cls, w.schema, w.v)
     return _build(cls, msgspec.structs.asdict(w), typed=True)
@@ -154,8 +175,9 @@ def _check_header(cls: type[Message], s, v) -> None:
     if s != cls.SCHEMA:
         raise MessageError(f"schema is {s!r}, expected {cls.SCHEMA!r}", cls.SCHEMA)
     if v != cls.VERSION:
-        raise MessageError(f"version {v!r} not supported (this build speaks "
-                           f"v{cls.VERSION})", cls.SCHEMA)
+        raise MessageError(
+            f"version {v!r} not supported (this build speaks v{cls.VERSION})", cls.SCHEMA
+        )
 
 
 def _build(cls: type[Message], d: dict, typed: bool):
@@ -173,26 +195,29 @@ def _build(cls: type[Message], d: dict, typed: bool):
             if not typed and type(x) is not bytes:
                 raise MessageError(f"{f.name}: expected bin, got {type(x).__name__}", cls.SCHEMA)
             if len(x) % width:
-                raise MessageError(f"{f.name}: {len(x)} bytes is not a whole number of "
-                                   f"{width}-byte rows", cls.SCHEMA)
+                raise MessageError(
+                    f"{f.name}: {len(x)} bytes is not a whole number of {width}-byte rows",
+                    cls.SCHEMA,
+                )
             # a read-only view on the payload's bytes when the wire order is native
             a = np.frombuffer(x, dtype=dt)
             if f.cols:
                 a = a.reshape(-1, f.cols)
             if rows is not None and a.shape[0] != rows:
-                raise MessageError(f"{f.name}: {a.shape[0]} rows, other arrays have {rows}",
-                                   cls.SCHEMA)
+                raise MessageError(
+                    f"{f.name}: {a.shape[0]} rows, other arrays have {rows}", cls.SCHEMA
+                )
             rows = a.shape[0]
             if f.finite and dt.kind == "f" and not np.isfinite(a).all():
                 raise MessageError(f"{f.name}: NaN or inf", cls.SCHEMA)
             kw[f.name] = a if dt.isnative else a.astype(dt.newbyteorder("="))
             continue
         if not typed:
-            ok = isinstance(x, _PY_TYPES[kind]) and not (kind in ("int", "float")
-                                                          and isinstance(x, bool))
+            ok = isinstance(x, _PY_TYPES[kind]) and not (
+                kind in ("int", "float") and isinstance(x, bool)
+            )
             if not ok:
-                raise MessageError(f"{f.name}: expected {kind}, got {type(x).__name__}",
-                                   cls.SCHEMA)
+                raise MessageError(f"{f.name}: expected {kind}, got {type(x).__name__}", cls.SCHEMA)
         if kind == "float":
             x = float(x)
             if f.finite and not math.isfinite(x):
@@ -206,8 +231,14 @@ def _build(cls: type[Message], d: dict, typed: bool):
         raise MessageError(str(exc), cls.SCHEMA) from None
 
 
-_WIRE_TYPES = {"float": float, "int": int, "str": str, "bool": bool, "bytes": memoryview,
-               "array": memoryview}
+_WIRE_TYPES = {
+    "float": float,
+    "int": int,
+    "str": str,
+    "bool": bool,
+    "bytes": memoryview,
+    "array": memoryview,
+}
 
 
 def _wire_decoder(c: type[Message]) -> msgspec.msgpack.Decoder:
@@ -219,8 +250,7 @@ def _wire_decoder(c: type[Message]) -> msgspec.msgpack.Decoder:
         if f.choices:
             t = Literal[f.choices]
         fields.append((f.name, t | None, None) if f.optional else (f.name, t))
-    return msgspec.msgpack.Decoder(msgspec.defstruct(c.__name__ + "Wire", fields,
-                                                     kw_only=True))
+    return msgspec.msgpack.Decoder(msgspec.defstruct(c.__name__ + "Wire", fields, kw_only=True))
 
 
 def _message(schema: str, version: int, doc: str, *fields: Field):
@@ -244,18 +274,31 @@ def _message(schema: str, version: int, doc: str, *fields: Field):
     return wrap
 
 
-STAMP = Field("stamp", "float", "time of the data (sender's clock, or simulated time in "
-              "lockstep)", "s")
+STAMP = Field(
+    "stamp", "float", "time of the data (sender's clock, or simulated time in lockstep)", "s"
+)
 SEQ = Field("seq", "int", "sequence number of the frame this message belongs to")
-COMPUTE_MS = Field("compute_ms", "float", "time the sender's algorithm step took on this frame "
-                   "(wall clock; excludes decoding, queueing and publishing)", "ms",
-                   optional=True)
+COMPUTE_MS = Field(
+    "compute_ms",
+    "float",
+    "time the sender's algorithm step took on this frame "
+    "(wall clock; excludes decoding, queueing and publishing)",
+    "ms",
+    optional=True,
+)
 
 
-@_message("episervo.Image", 1, "A camera frame.", STAMP, SEQ,
-          Field("width", "int", unit="px"), Field("height", "int", unit="px"),
-          Field("encoding", "str", "pixel format", choices=("mono8", "bgr8")),
-          Field("data", "bytes", "pixels, row-major, height x width x channels"))
+@_message(
+    "episervo.Image",
+    1,
+    "A camera frame.",
+    STAMP,
+    SEQ,
+    Field("width", "int", unit="px"),
+    Field("height", "int", unit="px"),
+    Field("encoding", "str", "pixel format", choices=("mono8", "bgr8")),
+    Field("data", "bytes", "pixels, row-major, height x width x channels"),
+)
 @dataclass(frozen=True)
 class ImageMsg(Message):
     stamp: float
@@ -263,13 +306,14 @@ class ImageMsg(Message):
     width: int
     height: int
     encoding: str
-    data: bytes          # or a memoryview into the received payload (decoding does not copy)
+    data: bytes  # or a memoryview into the received payload (decoding does not copy)
 
     def __post_init__(self):
         ch = 1 if self.encoding == "mono8" else 3
         if self.width <= 0 or self.height <= 0 or len(self.data) != self.width * self.height * ch:
-            raise ValueError(f"data is {len(self.data)} bytes, expected {self.width} x "
-                             f"{self.height} x {ch}")
+            raise ValueError(
+                f"data is {len(self.data)} bytes, expected {self.width} x {self.height} x {ch}"
+            )
 
     @classmethod
     def from_array(cls, img: np.ndarray, stamp: float, seq: int) -> "ImageMsg":
@@ -278,17 +322,29 @@ class ImageMsg(Message):
 
     def to_array(self) -> np.ndarray:
         a = np.frombuffer(self.data, np.uint8)
-        return a.reshape(self.height, self.width) if self.encoding == "mono8" else \
-            a.reshape(self.height, self.width, 3)
+        return (
+            a.reshape(self.height, self.width)
+            if self.encoding == "mono8"
+            else a.reshape(self.height, self.width, 3)
+        )
 
 
-@_message("episervo.Calibration", 1, "The camera calibration (see docs/camera.md).",
-          STAMP, Field("a", "float", unit="m"), Field("b", "float", unit="m"),
-          Field("fx", "float", unit="px"), Field("fy", "float", unit="px"),
-          Field("cx", "float", unit="px"), Field("cy", "float", unit="px"),
-          Field("width", "int", unit="px"), Field("height", "int", unit="px"),
-          Field("rim_px", "float", "mirror rim radius; absent = no rim", "px", optional=True),
-          Field("mount_height", "float", "mirror focus above the floor", "m", optional=True))
+@_message(
+    "episervo.Calibration",
+    1,
+    "The camera calibration (see docs/camera.md).",
+    STAMP,
+    Field("a", "float", unit="m"),
+    Field("b", "float", unit="m"),
+    Field("fx", "float", unit="px"),
+    Field("fy", "float", unit="px"),
+    Field("cx", "float", unit="px"),
+    Field("cy", "float", unit="px"),
+    Field("width", "int", unit="px"),
+    Field("height", "int", unit="px"),
+    Field("rim_px", "float", "mirror rim radius; absent = no rim", "px", optional=True),
+    Field("mount_height", "float", "mirror focus above the floor", "m", optional=True),
+)
 @dataclass(frozen=True)
 class CalibrationMsg(Message):
     stamp: float
@@ -305,24 +361,50 @@ class CalibrationMsg(Message):
 
     @classmethod
     def from_camera(cls, cam, stamp: float = 0.0, mount_height: float | None = None):
-        return cls(stamp, cam.a, cam.b, cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height,
-                   None if math.isinf(cam.rim_px) else cam.rim_px, mount_height)
+        return cls(
+            stamp,
+            cam.a,
+            cam.b,
+            cam.fx,
+            cam.fy,
+            cam.cx,
+            cam.cy,
+            cam.width,
+            cam.height,
+            None if math.isinf(cam.rim_px) else cam.rim_px,
+            mount_height,
+        )
 
     def to_camera(self):
         from .camera import HyperbolicCamera
 
-        return HyperbolicCamera(self.a, self.b, self.fx, self.fy, self.cx, self.cy, self.width,
-                                self.height, math.inf if self.rim_px is None else self.rim_px)
+        return HyperbolicCamera(
+            self.a,
+            self.b,
+            self.fx,
+            self.fy,
+            self.cx,
+            self.cy,
+            self.width,
+            self.height,
+            math.inf if self.rim_px is None else self.rim_px,
+        )
 
 
-@_message("episervo.Matches", 1, "Matched feature pairs of one frame, desired <-> current.",
-          STAMP, SEQ, Field("status", "str", "tracker state", choices=("OK", "DEGRADED", "LOST")),
-          Field("reason", "str"),
-          Field("ids", "array", "track ids", dtype="int64"),
-          Field("desired_px", "array", "desired-image pixels (u, v)", "px", cols=2),
-          Field("current_px", "array", "current-image pixels (u, v)", "px", cols=2),
-          Field("quality", "array", "per pair, (0, 1]", dtype="float32"),
-          COMPUTE_MS)
+@_message(
+    "episervo.Matches",
+    1,
+    "Matched feature pairs of one frame, desired <-> current.",
+    STAMP,
+    SEQ,
+    Field("status", "str", "tracker state", choices=("OK", "DEGRADED", "LOST")),
+    Field("reason", "str"),
+    Field("ids", "array", "track ids", dtype="int64"),
+    Field("desired_px", "array", "desired-image pixels (u, v)", "px", cols=2),
+    Field("current_px", "array", "current-image pixels (u, v)", "px", cols=2),
+    Field("quality", "array", "per pair, (0, 1]", dtype="float32"),
+    COMPUTE_MS,
+)
 @dataclass(frozen=True)
 class MatchesMsg(Message):
     stamp: float
@@ -336,9 +418,16 @@ class MatchesMsg(Message):
     compute_ms: float | None = None
 
 
-@_message("episervo.Twist", 1, "Velocity command in the robot frame.", STAMP, SEQ,
-          Field("vx", "float", "forward", "m/s"), Field("vy", "float", "left", "m/s"),
-          Field("omega", "float", "counter-clockwise about +z", "rad/s"))
+@_message(
+    "episervo.Twist",
+    1,
+    "Velocity command in the robot frame.",
+    STAMP,
+    SEQ,
+    Field("vx", "float", "forward", "m/s"),
+    Field("vy", "float", "left", "m/s"),
+    Field("omega", "float", "counter-clockwise about +z", "rad/s"),
+)
 @dataclass(frozen=True)
 class TwistMsg(Message):
     stamp: float
@@ -348,12 +437,21 @@ class TwistMsg(Message):
     omega: float
 
 
-@_message("episervo.Odometry", 1, "The base's integrated pose and velocity (odometry frame).",
-          STAMP, SEQ, Field("x", "float", unit="m"), Field("y", "float", unit="m"),
-          Field("theta", "float", unit="rad"), Field("vx", "float", unit="m/s"),
-          Field("vy", "float", unit="m/s"), Field("omega", "float", unit="rad/s"),
-          Field("estop", "bool", "e-stop latched"),
-          Field("timed_out", "bool", "no command within the command timeout"))
+@_message(
+    "episervo.Odometry",
+    1,
+    "The base's integrated pose and velocity (odometry frame).",
+    STAMP,
+    SEQ,
+    Field("x", "float", unit="m"),
+    Field("y", "float", unit="m"),
+    Field("theta", "float", unit="rad"),
+    Field("vx", "float", unit="m/s"),
+    Field("vy", "float", unit="m/s"),
+    Field("omega", "float", unit="rad/s"),
+    Field("estop", "bool", "e-stop latched"),
+    Field("timed_out", "bool", "no command within the command timeout"),
+)
 @dataclass(frozen=True)
 class OdometryMsg(Message):
     stamp: float
@@ -368,9 +466,16 @@ class OdometryMsg(Message):
     timed_out: bool
 
 
-@_message("episervo.Pose", 1, "Ground-truth robot pose in the world frame (simulation).",
-          STAMP, SEQ, Field("x", "float", unit="m"), Field("y", "float", unit="m"),
-          Field("theta", "float", unit="rad"))
+@_message(
+    "episervo.Pose",
+    1,
+    "Ground-truth robot pose in the world frame (simulation).",
+    STAMP,
+    SEQ,
+    Field("x", "float", unit="m"),
+    Field("y", "float", unit="m"),
+    Field("theta", "float", unit="rad"),
+)
 @dataclass(frozen=True)
 class PoseMsg(Message):
     stamp: float
@@ -380,9 +485,14 @@ class PoseMsg(Message):
     theta: float
 
 
-@_message("episervo.Estop", 1, "Engage (latched) or release the base's emergency stop.", STAMP,
-          Field("engage", "bool", "true: stop and latch; false: release"),
-          Field("reason", "str", optional=True))
+@_message(
+    "episervo.Estop",
+    1,
+    "Engage (latched) or release the base's emergency stop.",
+    STAMP,
+    Field("engage", "bool", "true: stop and latch; false: release"),
+    Field("reason", "str", optional=True),
+)
 @dataclass(frozen=True)
 class EstopMsg(Message):
     stamp: float
@@ -390,23 +500,45 @@ class EstopMsg(Message):
     reason: str | None = None
 
 
-@_message("episervo.ControllerState", 2, "The controller's phase and measures, per frame. v2: "
-          "the terminal phase STALLED (stopped before the image could confirm arrival) and the "
-          "arrival estimate (distance_estimate, noise_px).",
-          STAMP, SEQ, Field("phase", "str", choices=("ALIGN", "ROTATE", "DISAMBIGUATE",
-                                                       "TRANSLATE", "DONE", "STALLED",
-                                                       "FAILED")),
-          Field("reason", "str"), Field("xi", "float", "auto-epipolar measure", finite=False),
-          Field("s", "float", "summed bi-conic arc lengths", "px", finite=False),
-          Field("n_pairs", "int"),
-          Field("vx", "float", unit="m/s"), Field("vy", "float", unit="m/s"),
-          Field("omega", "float", unit="rad/s"),
-          Field("heading_estimate", "float", unit="rad", finite=False, optional=True),
-          COMPUTE_MS,
-          Field("distance_estimate", "float", "the controller's estimate of the distance to "
-                "the goal, from the image (TRANSLATE on)", "m", finite=False, optional=True),
-          Field("noise_px", "float", "its estimate of the per-pair measurement noise",
-                "px", finite=False, optional=True))
+@_message(
+    "episervo.ControllerState",
+    2,
+    "The controller's phase and measures, per frame. v2: "
+    "the terminal phase STALLED (stopped before the image could confirm arrival) and the "
+    "arrival estimate (distance_estimate, noise_px).",
+    STAMP,
+    SEQ,
+    Field(
+        "phase",
+        "str",
+        choices=("ALIGN", "ROTATE", "DISAMBIGUATE", "TRANSLATE", "DONE", "STALLED", "FAILED"),
+    ),
+    Field("reason", "str"),
+    Field("xi", "float", "auto-epipolar measure", finite=False),
+    Field("s", "float", "summed bi-conic arc lengths", "px", finite=False),
+    Field("n_pairs", "int"),
+    Field("vx", "float", unit="m/s"),
+    Field("vy", "float", unit="m/s"),
+    Field("omega", "float", unit="rad/s"),
+    Field("heading_estimate", "float", unit="rad", finite=False, optional=True),
+    COMPUTE_MS,
+    Field(
+        "distance_estimate",
+        "float",
+        "the controller's estimate of the distance to the goal, from the image (TRANSLATE on)",
+        "m",
+        finite=False,
+        optional=True,
+    ),
+    Field(
+        "noise_px",
+        "float",
+        "its estimate of the per-pair measurement noise",
+        "px",
+        finite=False,
+        optional=True,
+    ),
+)
 @dataclass(frozen=True)
 class ControllerStateMsg(Message):
     stamp: float
@@ -425,16 +557,23 @@ class ControllerStateMsg(Message):
     noise_px: float | None = None
 
 
-@_message("episervo.Teach", 1, "Make the next camera image the tracker's desired image.",
-          STAMP)
+@_message("episervo.Teach", 1, "Make the next camera image the tracker's desired image.", STAMP)
 @dataclass(frozen=True)
 class TeachMsg(Message):
     stamp: float
 
 
-ALL_MESSAGES: tuple[type[Message], ...] = (ImageMsg, CalibrationMsg, MatchesMsg, TwistMsg,
-                                           OdometryMsg, PoseMsg, EstopMsg, ControllerStateMsg,
-                                           TeachMsg)
+ALL_MESSAGES: tuple[type[Message], ...] = (
+    ImageMsg,
+    CalibrationMsg,
+    MatchesMsg,
+    TwistMsg,
+    OdometryMsg,
+    PoseMsg,
+    EstopMsg,
+    ControllerStateMsg,
+    TeachMsg,
+)
 BY_SCHEMA = {m.SCHEMA: m for m in ALL_MESSAGES}
 
 
@@ -456,9 +595,10 @@ def markdown_reference() -> str:
     parts = []
     for cls in ALL_MESSAGES:
         rows = [f"| `{f.name}` | {_type_text(f)} | {f.unit} | {f.doc} |" for f in cls.FIELDS]
-        parts.append(f"### `{cls.SCHEMA}` v{cls.VERSION}\n\n{cls.DOC}\n\n"
-                     "| field | type | unit | meaning |\n|---|---|---|---|\n"
-                     + "\n".join(rows) + "\n")
+        parts.append(
+            f"### `{cls.SCHEMA}` v{cls.VERSION}\n\n{cls.DOC}\n\n"
+            "| field | type | unit | meaning |\n|---|---|---|---|\n" + "\n".join(rows) + "\n"
+        )
     return "\n".join(parts)
 
 

@@ -17,8 +17,14 @@ import numpy as np  # noqa: E402
 from .biconic import biconic_polyline, epipole_pixels  # noqa: E402
 from .camera import HyperbolicCamera  # noqa: E402
 
-PHASE_COLOURS = {"ALIGN": "tab:purple", "ROTATE": "tab:orange", "DISAMBIGUATE": "tab:red",
-                 "TRANSLATE": "tab:blue", "DONE": "tab:green", "FAILED": "black"}
+PHASE_COLOURS = {
+    "ALIGN": "tab:purple",
+    "ROTATE": "tab:orange",
+    "DISAMBIGUATE": "tab:red",
+    "TRANSLATE": "tab:blue",
+    "DONE": "tab:green",
+    "FAILED": "black",
+}
 
 
 def _shade_phases(ax, t: np.ndarray, phase: np.ndarray) -> None:
@@ -28,8 +34,9 @@ def _shade_phases(ax, t: np.ndarray, phase: np.ndarray) -> None:
     for i in range(1, len(t) + 1):
         if i == len(t) or phase[i] != phase[start]:
             end = t[i] if i < len(t) else t[-1]
-            ax.axvspan(t[start], end, color=PHASE_COLOURS.get(str(phase[start]), "grey"),
-                       alpha=0.08, lw=0)
+            ax.axvspan(
+                t[start], end, color=PHASE_COLOURS.get(str(phase[start]), "grey"), alpha=0.08, lw=0
+            )
             start = i
 
 
@@ -40,8 +47,9 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def plot_xi_vs_heading(heading_deg: np.ndarray, xi: np.ndarray, path: Path,
-                       title: str = "xi against heading (Fig. 3)") -> Path:
+def plot_xi_vs_heading(
+    heading_deg: np.ndarray, xi: np.ndarray, path: Path, title: str = "xi against heading (Fig. 3)"
+) -> Path:
     """xi against the robot heading at a fixed position: linear (as the paper) and log."""
     fig, axs = plt.subplots(2, 1, figsize=(6.5, 6.0), sharex=True)
     axs[0].plot(heading_deg, xi, lw=1.5)
@@ -57,8 +65,9 @@ def plot_xi_vs_heading(heading_deg: np.ndarray, xi: np.ndarray, path: Path,
     return _save(fig, path)
 
 
-def plot_trajectory(x, y, theta, phase, goal, path: Path, points_xy=None,
-                    title: str = "trajectory") -> Path:
+def plot_trajectory(
+    x, y, theta, phase, goal, path: Path, points_xy=None, title: str = "trajectory"
+) -> Path:
     """Top view: the path coloured by phase, heading arrows, start and goal."""
     fig, ax = plt.subplots(figsize=(6.5, 6.0))
     if points_xy is not None and len(points_xy):
@@ -68,8 +77,16 @@ def plot_trajectory(x, y, theta, phase, goal, path: Path, points_xy=None,
         if np.any(sel):
             ax.plot(x[sel], y[sel], ".", ms=2, color=col, label=name)
     k = max(1, len(x) // 25)
-    ax.quiver(x[::k], y[::k], np.cos(theta[::k]), np.sin(theta[::k]), angles="xy",
-              scale=25, width=0.003, color="0.3")
+    ax.quiver(
+        x[::k],
+        y[::k],
+        np.cos(theta[::k]),
+        np.sin(theta[::k]),
+        angles="xy",
+        scale=25,
+        width=0.003,
+        color="0.3",
+    )
     ax.plot(x[0], y[0], "o", color="tab:red", ms=8, label="start")
     ax.plot(goal[0], goal[1], "*", color="tab:green", ms=14, label="goal")
     ax.set_aspect("equal")
@@ -129,12 +146,24 @@ def plot_latency(lat: dict, path: Path) -> Path:
     t = lat["t"]
     tc = np.nan_to_num(lat["tracker_compute_ms"])
     cc = np.nan_to_num(lat["controller_compute_ms"])
-    layers = [tc, np.maximum(lat["tracker_ms"] - tc, 0), cc,
-              np.maximum(lat["controller_ms"] - cc, 0)]
-    labels = ["tracker step", "image -> tracker -> matches, rest", "controller step",
-              "matches -> controller -> command, rest"]
-    axs[0].stackplot(t, *layers, labels=labels,
-                     colors=["tab:blue", "lightsteelblue", "tab:orange", "navajowhite"])
+    layers = [
+        tc,
+        np.maximum(lat["tracker_ms"] - tc, 0),
+        cc,
+        np.maximum(lat["controller_ms"] - cc, 0),
+    ]
+    labels = [
+        "tracker step",
+        "image -> tracker -> matches, rest",
+        "controller step",
+        "matches -> controller -> command, rest",
+    ]
+    axs[0].stackplot(
+        t,
+        *layers,
+        labels=labels,
+        colors=["tab:blue", "lightsteelblue", "tab:orange", "navajowhite"],
+    )
     axs[0].set_xlabel("t [s] (recorder clock, from the first frame)")
     axs[0].set_ylabel("latency [ms]")
     axs[0].legend(fontsize=7, loc="upper right")
@@ -145,9 +174,15 @@ def plot_latency(lat: dict, path: Path) -> Path:
     beyond = int(np.sum(total > top))
     axs[1].hist(np.minimum(total, top), bins=60, range=(0, top), color="tab:grey")
     if beyond:
-        axs[1].text(0.98, 0.5, f"{beyond} frame(s) above {top:.0f} ms (max "
-                    f"{float(total.max()):.0f} ms) in the last bin", transform=axs[1].transAxes,
-                    ha="right", fontsize=8)
+        axs[1].text(
+            0.98,
+            0.5,
+            f"{beyond} frame(s) above {top:.0f} ms (max "
+            f"{float(total.max()):.0f} ms) in the last bin",
+            transform=axs[1].transAxes,
+            ha="right",
+            fontsize=8,
+        )
     for q, ls in ((50, "-"), (99, "--")):
         v = float(np.percentile(total, q))
         axs[1].axvline(v, color="black", ls=ls, lw=1, label=f"p{q} {v:.1f} ms")
@@ -158,13 +193,20 @@ def plot_latency(lat: dict, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_image_features(camera: HyperbolicCamera, desired_px: np.ndarray,
-                        tracks: list[np.ndarray], path: Path, l=None, n_biconics: int = 12,
-                        image: np.ndarray | None = None,
-                        title: str = "features in the image (Fig. 4, 8)") -> Path:
+def plot_image_features(
+    camera: HyperbolicCamera,
+    desired_px: np.ndarray,
+    tracks: list[np.ndarray],
+    path: Path,
+    l=None,
+    n_biconics: int = 12,
+    image: np.ndarray | None = None,
+    title: str = "features in the image (Fig. 4, 8)",
+) -> Path:
     """The panoramic image plane: desired features (circles), current features over time
-    (crosses, first to last array), bi-conics of a few pairs of the first array and the epipoles of the
-    common line ``l`` if given. tracks: list of (N, 2) pixel arrays, rows matching desired_px.
+    (crosses, first to last array), bi-conics of a few pairs of the first array and the
+    epipoles of the common line ``l`` if given. tracks: list of (N, 2) pixel arrays, rows
+    matching desired_px.
     """
     fig, ax = plt.subplots(figsize=(7, 7))
     if image is not None:
@@ -185,12 +227,22 @@ def plot_image_features(camera: HyperbolicCamera, desired_px: np.ndarray,
             xd = camera.back_project(desired_px[pick])
             xa = camera.back_project(first[pick])
             for a_, b_ in zip(xd, xa):
-                if np.all(np.isfinite(a_)) and np.all(np.isfinite(b_)) and \
-                        np.linalg.norm(np.cross(a_, b_)) > 0:
+                if (
+                    np.all(np.isfinite(a_))
+                    and np.all(np.isfinite(b_))
+                    and np.linalg.norm(np.cross(a_, b_)) > 0
+                ):
                     pl = biconic_polyline(camera, a_, b_)
                     ax.plot(pl[:, 0], pl[:, 1], "-", color="tab:orange", lw=0.7, alpha=0.8)
-    ax.plot(desired_px[:, 0], desired_px[:, 1], "o", mfc="none", color="tab:green", ms=5,
-            label="desired")
+    ax.plot(
+        desired_px[:, 0],
+        desired_px[:, 1],
+        "o",
+        mfc="none",
+        color="tab:green",
+        ms=5,
+        label="desired",
+    )
     if l is not None and np.all(np.isfinite(l)):
         e = epipole_pixels(camera, l)
         ax.plot(e[:, 0], e[:, 1], "D", color="magenta", ms=8, label="epipoles")

@@ -4,7 +4,8 @@ complete, truncated (writer killed) and damaged files alike.
 Messages are stored exactly as they were on the wire: message encoding ``msgpack``, one
 channel per key, one schema per message type (its JSON Schema, encoding ``jsonschema``), log
 time = receive time, publish time = the message's own ``stamp``. The writer flushes
-its file after every message and chunks are small (256 KiB target; a chunk always holds at least one message,
+its file after every message and chunks are small (256 KiB
+target; a chunk always holds at least one message,
 so one 640 x 640 image makes a chunk of its own), so a recorder killed with SIGKILL loses at
 most the chunk it was filling.
 """
@@ -39,13 +40,15 @@ class RecordingError(EpiservoError):
 class McapRecorder:
     """Thread-safe MCAP writer: ``write(key, payload, receive_time_ns)``; ``close()``."""
 
-    def __init__(self, path: str | Path, compression: str = "zstd",
-                 chunk_bytes: int = CHUNK_BYTES):
+    def __init__(self, path: str | Path, compression: str = "zstd", chunk_bytes: int = CHUNK_BYTES):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = open(self.path, "wb")
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}[compression]
+        comp = {
+            "zstd": CompressionType.ZSTD,
+            "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE,
+        }[compression]
         self._w = Writer(self._f, chunk_size=chunk_bytes, compression=comp)
         self._w.start(profile="", library="episervo")
         self._schemas: dict[str, int] = {}
@@ -67,7 +70,7 @@ class McapRecorder:
             name, _, t = peek_header(payload)
             stamp = int(t * 1e9) if t is not None and t >= 0 else None
         except MessageError:
-            name, stamp = "", receive_ns          # recorded as it came, without a schema
+            name, stamp = "", receive_ns  # recorded as it came, without a schema
         with self._lock:
             if self.closed:
                 return
@@ -76,9 +79,13 @@ class McapRecorder:
                 sid = self._schema_id(name) if name else 0
                 ch = self._w.register_channel(key, "msgpack", sid)
                 self._channels[(key, name)] = ch
-            self._w.add_message(ch, log_time=receive_ns, data=payload,
-                                publish_time=stamp if stamp is not None else receive_ns,
-                                sequence=self.counts.get(key, 0))
+            self._w.add_message(
+                ch,
+                log_time=receive_ns,
+                data=payload,
+                publish_time=stamp if stamp is not None else receive_ns,
+                sequence=self.counts.get(key, 0),
+            )
             self.counts[key] = self.counts.get(key, 0) + 1
             self.bytes_in += len(payload)
             # the writer keeps the open chunk in memory; whatever it has handed to the file (a
@@ -104,8 +111,13 @@ class SplitRecorder:
     message of a part opens its window); each part is a complete MCAP file on its own.
     ``paths``: the parts so far; ``counts``: messages per key over all parts."""
 
-    def __init__(self, base: str | Path, split_s: float, compression: str = "zstd",
-                 chunk_bytes: int = CHUNK_BYTES):
+    def __init__(
+        self,
+        base: str | Path,
+        split_s: float,
+        compression: str = "zstd",
+        chunk_bytes: int = CHUNK_BYTES,
+    ):
         if not (math.isfinite(split_s) and split_s > 0):
             raise ValueError(f"split duration must be > 0 s, got {split_s!r}")
         self.base, self.split_ns = Path(base), int(split_s * 1e9)
@@ -172,8 +184,15 @@ def read_recording(path: str | Path) -> ReadResult:
             reader = make_reader(f)
             if reader.get_summary() is not None:
                 for schema, ch, msg in reader.iter_messages(log_time_order=False):
-                    res.messages.append((ch.topic, schema.name if schema else "", msg.log_time,
-                                         msg.publish_time, msg.data))
+                    res.messages.append(
+                        (
+                            ch.topic,
+                            schema.name if schema else "",
+                            msg.log_time,
+                            msg.publish_time,
+                            msg.data,
+                        )
+                    )
                 return res
         except (McapError, EOFError, ValueError, OSError, AssertionError):
             pass
@@ -181,12 +200,20 @@ def read_recording(path: str | Path) -> ReadResult:
     with open(p, "rb") as f:
         try:
             for schema, ch, msg in NonSeekingReader(f).iter_messages(log_time_order=False):
-                res.messages.append((ch.topic, schema.name if schema else "", msg.log_time,
-                                     msg.publish_time, msg.data))
+                res.messages.append(
+                    (
+                        ch.topic,
+                        schema.name if schema else "",
+                        msg.log_time,
+                        msg.publish_time,
+                        msg.data,
+                    )
+                )
             res.truncated_reason = "no summary section (written without a clean close)"
         except Exception as exc:  # the truncated tail: keep what was read before it
-            res.truncated_reason = (f"truncated after {len(res.messages)} messages: "
-                                    f"{type(exc).__name__}")
+            res.truncated_reason = (
+                f"truncated after {len(res.messages)} messages: {type(exc).__name__}"
+            )
     return res
 
 
@@ -206,6 +233,13 @@ def recording_info(path: str | Path) -> dict:
         span = (c.pop("last") - c.pop("first")) / 1e9
         c["rate_hz"] = (c["count"] - 1) / span if span > 0 else 0.0
     unknown = sorted({s for _, s, *_ in r.messages if s and s not in BY_SCHEMA})
-    return {"path": str(path), "size_bytes": os.path.getsize(path), "messages": len(r.messages),
-            "duration_s": (t_max - t_min) / 1e9, "complete": r.complete,
-            "truncated": r.truncated_reason, "unknown_schemas": unknown, "channels": chans}
+    return {
+        "path": str(path),
+        "size_bytes": os.path.getsize(path),
+        "messages": len(r.messages),
+        "duration_s": (t_max - t_min) / 1e9,
+        "complete": r.complete,
+        "truncated": r.truncated_reason,
+        "unknown_schemas": unknown,
+        "channels": chans,
+    }

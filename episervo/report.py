@@ -10,8 +10,17 @@ import numpy as np
 
 from .biconic import auto_epipolar
 from .frames import wrap_angle
-from .messages import (BY_SCHEMA, CalibrationMsg, ControllerStateMsg, ImageMsg, MatchesMsg,
-                       MessageError, PoseMsg, TwistMsg, decode)
+from .messages import (
+    BY_SCHEMA,
+    CalibrationMsg,
+    ControllerStateMsg,
+    ImageMsg,
+    MatchesMsg,
+    MessageError,
+    PoseMsg,
+    TwistMsg,
+    decode,
+)
 from .recording import read_recording
 
 
@@ -35,9 +44,12 @@ def frame_latencies(messages) -> dict[str, np.ndarray]:
     (matches -> command), total_ms, tracker_compute_ms, controller_compute_ms."""
     first: dict[str, dict[int, float]] = {"img": {}, "match": {}, "cmd": {}}
     compute: dict[str, dict[int, float]] = {"match": {}, "state": {}}
-    kinds = {ImageMsg.SCHEMA: ("img", ImageMsg), MatchesMsg.SCHEMA: ("match", MatchesMsg),
-             TwistMsg.SCHEMA: ("cmd", TwistMsg), ControllerStateMsg.SCHEMA: ("state",
-                                                                             ControllerStateMsg)}
+    kinds = {
+        ImageMsg.SCHEMA: ("img", ImageMsg),
+        MatchesMsg.SCHEMA: ("match", MatchesMsg),
+        TwistMsg.SCHEMA: ("cmd", TwistMsg),
+        ControllerStateMsg.SCHEMA: ("state", ControllerStateMsg),
+    }
     for key, schema, log_t, _, data in messages:
         kind = kinds.get(schema)
         if kind is None or (kind[0] == "img" and not key.endswith("/camera/image")):
@@ -49,23 +61,31 @@ def frame_latencies(messages) -> dict[str, np.ndarray]:
         if m.seq < 0:
             continue
         if kind[0] in first:
-            first[kind[0]].setdefault(m.seq, log_t / 1e6)   # a lockstep retry: keep the first
+            first[kind[0]].setdefault(m.seq, log_t / 1e6)  # a lockstep retry: keep the first
         if kind[0] in compute and m.compute_ms is not None:
             compute[kind[0]].setdefault(m.seq, m.compute_ms)
     seqs = sorted(set(first["img"]) & set(first["match"]) & set(first["cmd"]))
     img = np.array([first["img"][k] for k in seqs])
     mat = np.array([first["match"][k] for k in seqs])
     cmd = np.array([first["cmd"][k] for k in seqs])
-    return {"seq": np.array(seqs, dtype=int), "t": (img - img[0]) / 1e3 if seqs else img,
-            "tracker_ms": mat - img, "controller_ms": cmd - mat, "total_ms": cmd - img,
-            "tracker_compute_ms": np.array([compute["match"].get(k, np.nan) for k in seqs]),
-            "controller_compute_ms": np.array([compute["state"].get(k, np.nan) for k in seqs])}
+    return {
+        "seq": np.array(seqs, dtype=int),
+        "t": (img - img[0]) / 1e3 if seqs else img,
+        "tracker_ms": mat - img,
+        "controller_ms": cmd - mat,
+        "total_ms": cmd - img,
+        "tracker_compute_ms": np.array([compute["match"].get(k, np.nan) for k in seqs]),
+        "controller_compute_ms": np.array([compute["state"].get(k, np.nan) for k in seqs]),
+    }
 
 
 def _percentiles(a: np.ndarray) -> dict:
     a = a[np.isfinite(a)]
-    return ({"p50": round(float(np.percentile(a, 50)), 3),
-             "p99": round(float(np.percentile(a, 99)), 3)} if len(a) else {})
+    return (
+        {"p50": round(float(np.percentile(a, 50)), 3), "p99": round(float(np.percentile(a, 99)), 3)}
+        if len(a)
+        else {}
+    )
 
 
 def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
@@ -79,10 +99,13 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
     poses = sorted(_decode_all(rec.messages, PoseMsg), key=lambda m: m.stamp)
     calib = _decode_all(rec.messages, CalibrationMsg)
     files = []
-    summary: dict = {"recording": str(path), "complete_file": rec.complete,
-                     "truncated": rec.truncated_reason, "messages": len(rec.messages),
-                     "unknown_schemas": sorted({m[1] for m in rec.messages
-                                                if m[1] and m[1] not in BY_SCHEMA})}
+    summary: dict = {
+        "recording": str(path),
+        "complete_file": rec.complete,
+        "truncated": rec.truncated_reason,
+        "messages": len(rec.messages),
+        "unknown_schemas": sorted({m[1] for m in rec.messages if m[1] and m[1] not in BY_SCHEMA}),
+    }
     t0 = states[0].stamp if states else (poses[0].stamp if poses else 0.0)
     if states:
         t = np.array([s.stamp - t0 for s in states])
@@ -95,27 +118,47 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
         for (ta, name, _), nxt in zip(changes, changes[1:] + [(t[-1], None, None)]):
             if name not in ("DONE", "STALLED", "FAILED"):
                 durations[name] = round(durations.get(name, 0.0) + nxt[0] - ta, 4)
-        summary.update(final_phase=str(phase[-1]), final_reason=states[-1].reason,
-                       phases=durations, phase_changes=[{"t": round(float(a), 4), "phase": str(b),
-                                                         "reason": c} for a, b, c in changes])
+        summary.update(
+            final_phase=str(phase[-1]),
+            final_reason=states[-1].reason,
+            phases=durations,
+            phase_changes=[
+                {"t": round(float(a), 4), "phase": str(b), "reason": c} for a, b, c in changes
+            ],
+        )
         heading = None
         if poses:
             pt = np.array([p.stamp - t0 for p in poses])
             th = np.interp(t, pt, np.unwrap([p.theta for p in poses]))
             heading = np.degrees(wrap_angle(th - goal[2]))
-        files.append(plots.plot_rotation(t, np.array([s.omega for s in states]),
-                                         np.array([s.xi for s in states]),
-                                         heading if heading is not None else np.zeros_like(t),
-                                         phase, out / "fig7_rotation.png"))
+        files.append(
+            plots.plot_rotation(
+                t,
+                np.array([s.omega for s in states]),
+                np.array([s.xi for s in states]),
+                heading if heading is not None else np.zeros_like(t),
+                phase,
+                out / "fig7_rotation.png",
+            )
+        )
         dist = None
         if poses:
-            px_, py_ = np.interp(t, pt, [p.x for p in poses]), np.interp(t, pt,
-                                                                          [p.y for p in poses])
+            px_, py_ = (
+                np.interp(t, pt, [p.x for p in poses]),
+                np.interp(t, pt, [p.y for p in poses]),
+            )
             dist = np.hypot(px_ - goal[0], py_ - goal[1])
-        files.append(plots.plot_translation(t, np.array([s.vx for s in states]),
-                                            np.array([s.vy for s in states]),
-                                            np.array([s.s for s in states]), dist, phase,
-                                            out / "fig8_translation.png"))
+        files.append(
+            plots.plot_translation(
+                t,
+                np.array([s.vx for s in states]),
+                np.array([s.vy for s in states]),
+                np.array([s.s for s in states]),
+                dist,
+                phase,
+                out / "fig8_translation.png",
+            )
+        )
     if poses:
         x = np.array([p.x for p in poses])
         y = np.array([p.y for p in poses])
@@ -127,11 +170,17 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
         else:
             ph = np.array(["?"] * len(poses))
         final = poses[-1]
-        summary.update(final_pose=[final.x, final.y, final.theta], goal_pose=list(goal),
-                       position_error_m=math.hypot(final.x - goal[0], final.y - goal[1]),
-                       heading_error_deg=math.degrees(wrap_angle(final.theta - goal[2])))
-        files.append(plots.plot_trajectory(x, y, th, ph, goal, out / "trajectory.png",
-                                           title="trajectory (ground truth)"))
+        summary.update(
+            final_pose=[final.x, final.y, final.theta],
+            goal_pose=list(goal),
+            position_error_m=math.hypot(final.x - goal[0], final.y - goal[1]),
+            heading_error_deg=math.degrees(wrap_angle(final.theta - goal[2])),
+        )
+        files.append(
+            plots.plot_trajectory(
+                x, y, th, ph, goal, out / "trajectory.png", title="trajectory (ground truth)"
+            )
+        )
     if calib:
         cam = calib[-1].to_camera()
         matches = {m.seq: m for m in _decode_all(rec.messages, MatchesMsg)}
@@ -153,14 +202,29 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
                 ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
                 if ok.sum() >= 3:
                     l = auto_epipolar(xd[ok], xa[ok]).l
-            files.append(plots.plot_image_features(
-                cam, m.desired_px, [m.current_px], out / f"fig4_{label}.png", l=l, image=img,
-                title=f"{label} (frame {seq}): {len(m.ids)} pairs"))
+            files.append(
+                plots.plot_image_features(
+                    cam,
+                    m.desired_px,
+                    [m.current_px],
+                    out / f"fig4_{label}.png",
+                    l=l,
+                    image=img,
+                    title=f"{label} (frame {seq}): {len(m.ids)} pairs",
+                )
+            )
     lat = frame_latencies(rec.messages)
     if len(lat["seq"]):
-        summary["latency_ms"] = {k[:-3]: _percentiles(lat[k]) | {"frames": int(len(lat["seq"]))}
-                                 for k in ("total_ms", "tracker_ms", "controller_ms",
-                                           "tracker_compute_ms", "controller_compute_ms")}
+        summary["latency_ms"] = {
+            k[:-3]: _percentiles(lat[k]) | {"frames": int(len(lat["seq"]))}
+            for k in (
+                "total_ms",
+                "tracker_ms",
+                "controller_ms",
+                "tracker_compute_ms",
+                "controller_compute_ms",
+            )
+        }
         files.append(plots.plot_latency(lat, out / "latency.png"))
     summary["figures"] = [p.name for p in files]
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
@@ -176,17 +240,26 @@ def _markdown(s: dict) -> str:
     if "final_phase" in s:
         lines += [f"- result: **{s['final_phase']}** ({s['final_reason']})"]
     if "position_error_m" in s:
-        lines += [f"- final error (ground truth): {s['position_error_m']:.4f} m, "
-                  f"{s['heading_error_deg']:+.4f} deg"]
+        lines += [
+            f"- final error (ground truth): {s['position_error_m']:.4f} m, "
+            f"{s['heading_error_deg']:+.4f} deg"
+        ]
     if s.get("phases"):
         lines += ["", "| phase | duration s |", "|---|---|"]
         lines += [f"| {k} | {v:.2f} |" for k, v in s["phases"].items()]
     if s.get("latency_ms"):
         lines += ["", "| latency, ms (recorder clock) | p50 | p99 |", "|---|---|---|"]
-        names = {"total": "image -> command", "tracker": "image -> matches",
-                 "controller": "matches -> command", "tracker_compute": "tracker step",
-                 "controller_compute": "controller step"}
-        lines += [f"| {names[k]} | {v['p50']:.2f} | {v['p99']:.2f} |"
-                  for k, v in s["latency_ms"].items() if "p50" in v]
+        names = {
+            "total": "image -> command",
+            "tracker": "image -> matches",
+            "controller": "matches -> command",
+            "tracker_compute": "tracker step",
+            "controller_compute": "controller step",
+        }
+        lines += [
+            f"| {names[k]} | {v['p50']:.2f} | {v['p99']:.2f} |"
+            for k, v in s["latency_ms"].items()
+            if "p50" in v
+        ]
     lines += ["", "Figures: " + ", ".join(s.get("figures", []))]
     return "\n".join(lines) + "\n"

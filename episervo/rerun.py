@@ -32,24 +32,30 @@ def _by_key_suffix(messages, suffix: str, cls):
     return out
 
 
-def rerun(path: str | Path, controller: str = "default", dt: float = 1 / 30,
-          seed: int = 0, out: str | Path | None = None) -> dict:
+def rerun(
+    path: str | Path,
+    controller: str = "default",
+    dt: float = 1 / 30,
+    seed: int = 0,
+    out: str | Path | None = None,
+) -> dict:
     rec = read_recording(path)
     cal = _by_key_suffix(rec.messages, "/camera/calibration", CalibrationMsg)
     desired = _by_key_suffix(rec.messages, "/tracker/desired", ImageMsg)
     images = _by_key_suffix(rec.messages, "/camera/image", ImageMsg)
     cmds = _by_key_suffix(rec.messages, "/base/cmd_vel", TwistMsg)
-    for what, lst in (("calibration", cal), ("tracker/desired", desired),
-                      ("camera/image", images)):
+    for what, lst in (("calibration", cal), ("tracker/desired", desired), ("camera/image", images)):
         if not lst:
-            raise EpiservoError(f"{path}: the recording has no {what} messages; a re-run "
-                                f"needs calibration, desired image and camera images")
+            raise EpiservoError(
+                f"{path}: the recording has no {what} messages; a re-run "
+                f"needs calibration, desired image and camera images"
+            )
     cam = cal[0].to_camera()
     trk = PanoramicTracker(cam, desired[0].to_array(), seed=seed)
     ctrl = EpipolarController(cam, ControllerConfig.preset(controller))
     recorded: dict[int, TwistMsg] = {}
     for c in cmds:
-        recorded.setdefault(c.seq, c)             # lockstep retries repeat a seq: first wins
+        recorded.setdefault(c.seq, c)  # lockstep retries repeat a seq: first wins
     frames: dict[int, ImageMsg] = {}
     for im in images:
         frames.setdefault(im.seq, im)
@@ -59,16 +65,28 @@ def rerun(path: str | Path, controller: str = "default", dt: float = 1 / 30,
         order = np.argsort(m.ids, kind="stable")
         cmd = ctrl.step(m.desired_px[order], m.current_px[order], dt, ids=m.ids[order])
         r = recorded.get(seq)
-        rows.append((seq, cmd.vx, cmd.vy, cmd.omega,
-                     *((r.vx, r.vy, r.omega) if r else (np.nan,) * 3), ctrl.state.phase.value))
+        rows.append(
+            (
+                seq,
+                cmd.vx,
+                cmd.vy,
+                cmd.omega,
+                *((r.vx, r.vy, r.omega) if r else (np.nan,) * 3),
+                ctrl.state.phase.value,
+            )
+        )
     a = np.array([r[1:7] for r in rows], dtype=float)
     both = np.isfinite(a[:, 3])
     diff = np.abs(a[both, :3] - a[both, 3:6])
-    res = {"recording": str(path), "controller": controller, "frames": len(rows),
-           "compared": int(both.sum()),
-           "identical": int(np.count_nonzero(np.all(diff == 0, axis=1))),
-           "max_abs_diff": float(diff.max()) if diff.size else 0.0,
-           "final_phase": rows[-1][7] if rows else None}
+    res = {
+        "recording": str(path),
+        "controller": controller,
+        "frames": len(rows),
+        "compared": int(both.sum()),
+        "identical": int(np.count_nonzero(np.all(diff == 0, axis=1))),
+        "max_abs_diff": float(diff.max()) if diff.size else 0.0,
+        "final_phase": rows[-1][7] if rows else None,
+    }
     if out:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

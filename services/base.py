@@ -21,23 +21,47 @@ def make(args, opt, stop) -> BaseNode:
     start = args.start if args.start is not None else load_scenario(args.scenario).start
     safety = SafetyConfig(timeout_s=args.timeout)
     if args.clock == "lockstep":
-        return BaseNode(SimBase(start), opt, clock="lockstep", rate_hz=args.rate,
-                        safety=safety, max_steps=args.max_steps, stop=stop)
+        return BaseNode(
+            SimBase(start),
+            opt,
+            clock="lockstep",
+            rate_hz=args.rate,
+            safety=safety,
+            max_steps=args.max_steps,
+            stop=stop,
+        )
     every = max(1, round(args.integrate_rate / args.rate))
-    return BaseNode(SimBase(start), opt, clock="realtime", rate_hz=args.integrate_rate,
-                    publish_every=every, safety=safety, stop=stop)
+    return BaseNode(
+        SimBase(start),
+        opt,
+        clock="realtime",
+        rate_hz=args.integrate_rate,
+        publish_every=every,
+        safety=safety,
+        stop=stop,
+    )
 
 
 def parser():
     p = node_parser("episervo-base", "Simulated holonomic base (integrates cmd_vel).")
     p.add_argument("--scenario", default="paper", help="take the start pose from a scenario")
-    p.add_argument("--start", type=pose_arg, default=None, metavar="X,Y,THETA",
-                   help="start pose: metres and radians, or e.g. -3,2,45deg")
+    p.add_argument(
+        "--start",
+        type=pose_arg,
+        default=None,
+        metavar="X,Y,THETA",
+        help="start pose: metres and radians, or e.g. -3,2,45deg",
+    )
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--rate", type=float, default=30.0,
-                   help="lockstep steps per simulated second; realtime publish rate, Hz")
-    p.add_argument("--integrate-rate", type=float, default=100.0,
-                   help="realtime integration rate, Hz")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=30.0,
+        help="lockstep steps per simulated second; realtime publish rate, Hz",
+    )
+    p.add_argument(
+        "--integrate-rate", type=float, default=100.0, help="realtime integration rate, Hz"
+    )
     p.add_argument("--timeout", type=float, default=0.5, help="command deadman, s")
     p.add_argument("--max-steps", type=int, default=0, help="lockstep: stop after this many")
     return p

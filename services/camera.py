@@ -11,8 +11,14 @@ def make(args, opt, stop) -> CameraNode:
     from sim.devices import SimCamera
     from sim.scenario import load_scenario
 
-    return CameraNode(SimCamera(load_scenario(args.scenario), colour=args.colour), opt,
-                      clock=args.clock, rate_hz=args.rate, latency_s=args.latency, stop=stop)
+    return CameraNode(
+        SimCamera(load_scenario(args.scenario), colour=args.colour),
+        opt,
+        clock=args.clock,
+        rate_hz=args.rate,
+        latency_s=args.latency,
+        stop=stop,
+    )
 
 
 def parser():
@@ -21,8 +27,13 @@ def parser():
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--rate", type=float, default=30.0, help="realtime frames per second")
     p.add_argument("--colour", action="store_true")
-    p.add_argument("--latency", type=float, default=0.0, metavar="S",
-                   help="publish each image this long after its capture (realtime), seconds")
+    p.add_argument(
+        "--latency",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="publish each image this long after its capture (realtime), seconds",
+    )
     return p
 
 

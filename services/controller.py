@@ -20,35 +20,64 @@ from collections import deque
 import numpy as np
 
 from episervo.control import ControllerConfig, EpipolarController, Twist
-from episervo.messages import (CalibrationMsg, ControllerStateMsg, MatchesMsg, OdometryMsg,
-                               TwistMsg)
+from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
 from episervo.runtime import FrameTimes, Node, node_parser, run_node
+from episervo.runtime.calibration import fetch_camera
+
+
+class FrameClock:
+    """The control period from the frames' stamps (at most 1 s; 1/30 s for the first frame or
+    a stamp that went back), and when frames count as stale: after ``stale_s``, or three
+    recent frame intervals when frames come slower (a loaded machine), at most 1 s."""
+
+    def __init__(self, stale_s: float):
+        self.stale_s = stale_s
+        self.last_stamp: float | None = None
+        self.last_wall = time.monotonic()
+        self.intervals: deque[float] = deque(maxlen=30)
+
+    def dt(self, stamp: float) -> float:
+        dt = stamp - self.last_stamp if self.last_stamp is not None else 1 / 30
+        dt = min(dt, 1.0) if dt > 0 else 1 / 30
+        self.intervals.append(dt)
+        return dt
+
+    def seen(self, stamp: float) -> None:
+        self.last_stamp, self.last_wall = stamp, time.monotonic()
+
+    def stale(self) -> bool:
+        after = self.stale_s
+        if self.intervals:
+            after = min(1.0, max(self.stale_s, 3.0 * statistics.median(self.intervals)))
+        return time.monotonic() - self.last_wall > after
 
 
 class ControllerNode(Node):
-    def __init__(self, opt, stop=None, *, controller: str = "default",
-                 dt_s: float | None = None, stale_s: float = 0.3,
-                 calibration_timeout_s: float = 30.0):
+    def __init__(
+        self,
+        opt,
+        stop=None,
+        *,
+        controller: str = "default",
+        dt_s: float | None = None,
+        stale_s: float = 0.3,
+        calibration_timeout_s: float = 30.0,
+    ):
         super().__init__("controller", opt, stop)
-        self.preset, self.dt_s, self.stale_s = controller, dt_s, stale_s
+        self.preset, self.dt_s = controller, dt_s
         self.calibration_timeout_s = calibration_timeout_s
         self.lock = threading.Lock()
-        self.last_stamp: float | None = None
-        self.last_wall, self.last_seq, self.last_cmd = time.monotonic(), -1, None
+        self.last_seq, self.last_cmd = -1, None
         self.estop = False
         self.times = FrameTimes(self.received_at)
-        self.intervals: deque[float] = deque(maxlen=30)      # recent frame intervals, s
+        self.clock = FrameClock(stale_s)
         self.ctrl: EpipolarController | None = None
 
     def setup(self) -> None:
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
         self.pub_state = self.publisher(self.keys.state)
-        calib = self.query_message(self.keys.calibration, CalibrationMsg,
-                                   self.calibration_timeout_s)
-        if calib is None:
-            raise TimeoutError(f"no calibration on {self.keys.calibration} within "
-                               f"{self.calibration_timeout_s:g} s")
-        self.ctrl = EpipolarController(calib.to_camera(), ControllerConfig.preset(self.preset))
+        camera = fetch_camera(self, self.calibration_timeout_s)
+        self.ctrl = EpipolarController(camera, ControllerConfig.preset(self.preset))
         self.subscribe(self.keys.odom, OdometryMsg, self.on_odom)
         self.subscribe(self.keys.matches, MatchesMsg, self.on_matches)
         if self.dt_s is None:
@@ -56,23 +85,24 @@ class ControllerNode(Node):
 
     def status(self) -> dict:
         st = self.ctrl.state if self.ctrl else None
-        return {"phase": st.phase.value if st else None, "reason": st.reason if st else "",
-                **self.times.status()}
-
-    def stale_after(self) -> float:
-        """Seconds without pairs after which the controller commands zero."""
-        return (min(1.0, max(self.stale_s, 3.0 * statistics.median(self.intervals)))
-                if self.intervals else self.stale_s)
+        return {
+            "phase": st.phase.value if st else None,
+            "reason": st.reason if st else "",
+            **self.times.status(),
+        }
 
     def check_stale(self) -> None:
-        if time.monotonic() - self.last_wall > self.stale_after():
+        if self.clock.stale():
             self.counters.inc("stale_zero_commands")
             self.pub_cmd.put(TwistMsg(time.time(), -1, 0.0, 0.0, 0.0))
 
     def on_odom(self, m: OdometryMsg) -> None:
         if m.estop != self.estop:
-            self.warn_counted("estop_changes", "base e-stop %s",
-                              "engaged: pausing" if m.estop else "released: resuming")
+            self.warn_counted(
+                "estop_changes",
+                "base e-stop %s",
+                "engaged: pausing" if m.estop else "released: resuming",
+            )
         self.estop = m.estop
 
     def on_matches(self, m: MatchesMsg) -> None:
@@ -86,15 +116,16 @@ class ControllerNode(Node):
         with self.lock:
             repeat = self.dt_s is not None and m.seq <= self.last_seq
             if repeat:
-                self.counters.inc("duplicate_frames")     # a lockstep retry: answer again
-            dt = self.dt_s if self.dt_s is not None else self._stamp_dt(m.stamp)
+                self.counters.inc("duplicate_frames")  # a lockstep retry: answer again
+            if self.dt_s is None:
+                self.times.age(m.stamp)
+            dt = self.dt_s if self.dt_s is not None else self.clock.dt(m.stamp)
             if repeat and self.last_cmd is not None:
-                cmd, step = self.last_cmd, None           # same frame: same answer
+                cmd, step = self.last_cmd, None  # same frame: same answer
             else:
                 order = np.argsort(m.ids, kind="stable")
                 t0 = time.perf_counter()
-                cmd = self.ctrl.step(m.desired_px[order], m.current_px[order], dt,
-                                     ids=m.ids[order])
+                cmd = self.ctrl.step(m.desired_px[order], m.current_px[order], dt, ids=m.ids[order])
                 step = (time.perf_counter() - t0) * 1e3
                 self.times.step(step)
                 self.last_cmd = cmd
@@ -104,15 +135,8 @@ class ControllerNode(Node):
         if st.phase.terminal:
             self.counters.inc("terminal_" + st.phase.value)
 
-    def _stamp_dt(self, stamp: float) -> float:
-        self.times.age(stamp)
-        dt = stamp - self.last_stamp if self.last_stamp is not None else 1 / 30
-        dt = min(dt, 1.0) if dt > 0 else 1 / 30
-        self.intervals.append(dt)
-        return dt
-
     def _seen(self, m: MatchesMsg) -> None:
-        self.last_stamp, self.last_wall = m.stamp, time.monotonic()
+        self.clock.seen(m.stamp)
         self.last_seq = max(m.seq, self.last_seq)
 
     def answer(self, m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None) -> None:
@@ -121,11 +145,24 @@ class ControllerNode(Node):
         if step is not None:
             self.times.answered(step)
         a, h = st.arrival, st.heading_estimate
-        self.pub_state.put(ControllerStateMsg(
-            m.stamp, m.seq, st.phase.value, reason, float(st.xi), float(st.s),
-            int(st.n_pairs), cmd.vx, cmd.vy, cmd.omega, None if h is None else float(h), step,
-            None if a is None else float(a.distance_m),
-            None if a is None else float(a.noise_px)))
+        self.pub_state.put(
+            ControllerStateMsg(
+                m.stamp,
+                m.seq,
+                st.phase.value,
+                reason,
+                float(st.xi),
+                float(st.s),
+                int(st.n_pairs),
+                cmd.vx,
+                cmd.vy,
+                cmd.omega,
+                None if h is None else float(h),
+                step,
+                None if a is None else float(a.distance_m),
+                None if a is None else float(a.noise_px),
+            )
+        )
 
 
 def parser():
@@ -137,8 +174,13 @@ def parser():
 
 
 def entry(argv=None) -> int:
-    return run_node(lambda a, opt, stop: ControllerNode(
-        opt, stop, controller=a.controller, dt_s=a.dt, stale_s=a.stale), parser(), argv)
+    return run_node(
+        lambda a, opt, stop: ControllerNode(
+            opt, stop, controller=a.controller, dt_s=a.dt, stale_s=a.stale
+        ),
+        parser(),
+        argv,
+    )
 
 
 if __name__ == "__main__":

@@ -18,14 +18,24 @@ log = logging.getLogger("episervo")
 
 
 class RecorderNode(Node):
-    def __init__(self, opt, stop=None, *, output: str = "session.mcap",
-                 keys: tuple[str, ...] = (), split_duration_s: float | None = None,
-                 compression: str = "zstd"):
+    def __init__(
+        self,
+        opt,
+        stop=None,
+        *,
+        output: str = "session.mcap",
+        keys: tuple[str, ...] = (),
+        split_duration_s: float | None = None,
+        compression: str = "zstd",
+    ):
         super().__init__("recorder", opt, stop)
         self.output, self.compression = output, compression
         self.key_exprs = keys or (f"{self.keys.root}/**",)
-        self.rec = (SplitRecorder(output, split_duration_s, compression)
-                    if split_duration_s else McapRecorder(output, compression))
+        self.rec = (
+            SplitRecorder(output, split_duration_s, compression)
+            if split_duration_s
+            else McapRecorder(output, compression)
+        )
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.bytes = 0
         self.t_start = time.monotonic()
@@ -52,9 +62,14 @@ class RecorderNode(Node):
         ru = resource.getrusage(resource.RUSAGE_SELF)
         wall = time.monotonic() - self.t_start
         cpu = ru.ru_utime + ru.ru_stime
-        return {"output": self.output, "bytes": self.bytes, "wall_s": round(wall, 3),
-                "cpu_s": round(cpu, 3), "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
-                "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None}
+        return {
+            "output": self.output,
+            "bytes": self.bytes,
+            "wall_s": round(wall, 3),
+            "cpu_s": round(cpu, 3),
+            "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
+            "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None,
+        }
 
     def __exit__(self, *exc) -> None:
         # unsubscribe first (the base class), then let the writer finish the file
@@ -78,18 +93,37 @@ def _positive_seconds(text: str) -> float:
 def parser() -> argparse.ArgumentParser:
     p = node_parser("episervo-record", "Record episervo messages to MCAP.")
     p.add_argument("-o", "--output", default="session.mcap")
-    p.add_argument("--keys", nargs="*", default=None, metavar="KEYEXPR",
-                   help="key expressions (default: everything under the robot namespace)")
-    p.add_argument("--split-duration", type=_positive_seconds, default=None, metavar="S",
-                   help="start a new file every S seconds (FILE_000.mcap, FILE_001.mcap, ...)")
+    p.add_argument(
+        "--keys",
+        nargs="*",
+        default=None,
+        metavar="KEYEXPR",
+        help="key expressions (default: everything under the robot namespace)",
+    )
+    p.add_argument(
+        "--split-duration",
+        type=_positive_seconds,
+        default=None,
+        metavar="S",
+        help="start a new file every S seconds (FILE_000.mcap, FILE_001.mcap, ...)",
+    )
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     return p
 
 
 def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
-    return run_node(lambda a, opt, stop: RecorderNode(
-        opt, stop, output=a.output, keys=tuple(a.keys or ()),
-        split_duration_s=a.split_duration, compression=a.compression), p, argv)
+    return run_node(
+        lambda a, opt, stop: RecorderNode(
+            opt,
+            stop,
+            output=a.output,
+            keys=tuple(a.keys or ()),
+            split_duration_s=a.split_duration,
+            compression=a.compression,
+        ),
+        p,
+        argv,
+    )
 
 
 def entry(argv=None) -> int:

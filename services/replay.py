@@ -15,7 +15,7 @@ from typing import Callable
 import zenoh
 
 from episervo.recording import read_recording
-from episervo.runtime import Node, ZenohOptions
+from episervo.runtime import Node, ZenohOptions, as_tool
 
 
 def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
@@ -34,7 +34,7 @@ def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
 def _remapped(k: str, remap: tuple[tuple[str, str], ...]) -> str:
     for a, b in remap:
         if k.startswith(a):
-            return b + k[len(a):]
+            return b + k[len(a) :]
     return k
 
 
@@ -48,18 +48,25 @@ def _wait_until(target: float, stop: threading.Event) -> None:
         # the last 1.5 ms: spin for precision
 
 
-def replay(path: str, opt: ZenohOptions, rate: float = 1.0, loop: bool = False,
-           keys: tuple[str, ...] = (), start_offset_s: float = 0.0,
-           remap: tuple[tuple[str, str], ...] = (), stop: threading.Event | None = None,
-           progress: Callable[[int, int], None] | None = None,
-           match_timeout_s: float = 2.0) -> dict:
+def replay(
+    path: str,
+    opt: ZenohOptions,
+    rate: float = 1.0,
+    loop: bool = False,
+    keys: tuple[str, ...] = (),
+    start_offset_s: float = 0.0,
+    remap: tuple[tuple[str, str], ...] = (),
+    stop: threading.Event | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    match_timeout_s: float = 2.0,
+) -> dict:
     """Publish the recording; returns counts per key and whether it was truncated."""
     stop = stop or threading.Event()
     rec = read_recording(path)
     msgs = select(rec.messages, keys, start_offset_s)
     counts: dict[str, int] = {}
     passes = 0
-    with Node("replay", opt, stop, liveliness=False) as node:
+    with Node("replay", as_tool(opt), stop, liveliness=False) as node:
         pubs = {k: node.publisher(_remapped(k, remap), block=True) for k in {m[0] for m in msgs}}
         # a new session learns the subscribers within milliseconds; publishing before that
         # would lose the first messages, so wait (bounded) until every key has one
@@ -78,5 +85,10 @@ def replay(path: str, opt: ZenohOptions, rate: float = 1.0, loop: bool = False,
             passes += 1
             if not loop:
                 break
-    return {"counts": counts, "messages": sum(counts.values()), "passes": passes,
-            "complete_file": rec.complete, "truncated": rec.truncated_reason}
+    return {
+        "counts": counts,
+        "messages": sum(counts.values()),
+        "passes": passes,
+        "complete_file": rec.complete,
+        "truncated": rec.truncated_reason,
+    }

@@ -13,8 +13,9 @@ log = logging.getLogger("episervo")
 
 class RouterNode(Node):
     def __init__(self, opt, stop=None):
-        opt = dataclasses.replace(opt, connect=(), listen=opt.listen or (DEFAULT_ROUTER,),
-                                  mode="router")
+        opt = dataclasses.replace(
+            opt, connect=(), listen=opt.listen or (DEFAULT_ROUTER,), mode="router"
+        )
         super().__init__("router", opt, stop, liveliness=False)
 
     def setup(self) -> None:

@@ -9,11 +9,12 @@ import time
 from typing import Callable
 
 from episervo.messages import EstopMsg, ImageMsg, Message, OdometryMsg, TeachMsg
-from episervo.runtime import Node, ZenohOptions
+from episervo.runtime import Node, ZenohOptions, as_tool
 
 
-def status(opt: ZenohOptions, timeout: float = 2.0,
-           expect: tuple[str, ...] = ()) -> dict[str, dict]:
+def status(
+    opt: ZenohOptions, timeout: float = 2.0, expect: tuple[str, ...] = ()
+) -> dict[str, dict]:
     """Nodes alive under the robot namespace (liveliness) and their status replies.
 
     Asks until ``expect`` (node names) are all alive, or, without ``expect``, until any
@@ -21,14 +22,14 @@ def status(opt: ZenohOptions, timeout: float = 2.0,
     not alive, or alive but silent within ``timeout`` (busy, e.g. working through a
     backlog), gets a ``status_error`` saying so instead of being left out."""
     out: dict[str, dict] = {}
-    with Node("status", opt, liveliness=False) as node:
+    with Node("status", as_tool(opt), liveliness=False) as node:
         # a new session may not have reached the router yet: ask again until the answers are
         # complete or the timeout passes
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             for name in node.alive("*", timeout=max(0.1, end - time.monotonic())):
                 out[name] = {"alive": True}
-            if (all(n in out for n in expect) if expect else out):
+            if all(n in out for n in expect) if expect else out:
                 break
             time.sleep(0.1)
         # all status queries in flight together: one busy node does not delay the others
@@ -44,14 +45,22 @@ def status(opt: ZenohOptions, timeout: float = 2.0,
             if "service" not in out[name] and "status_error" not in out[name]:
                 out[name]["status_error"] = f"alive, but no status reply within {wait:.1f} s"
     for name in expect:
-        out.setdefault(name, {"alive": False,
-                              "status_error": f"no liveliness token within {timeout:g} s"})
+        out.setdefault(
+            name, {"alive": False, "status_error": f"no liveliness token within {timeout:g} s"}
+        )
     return out
 
 
-def publish_confirmed(opt: ZenohOptions, key_attr: str, msg: Message, watch_attr: str,
-                      cls: type[Message], accept: Callable[[Message], bool], timeout: float,
-                      resend_s: float | None = None) -> tuple[Message | None, float]:
+def publish_confirmed(
+    opt: ZenohOptions,
+    key_attr: str,
+    msg: Message,
+    watch_attr: str,
+    cls: type[Message],
+    accept: Callable[[Message], bool],
+    timeout: float,
+    resend_s: float | None = None,
+) -> tuple[Message | None, float]:
     """Publish ``msg`` on ``key_attr`` and wait until a message on ``watch_attr`` passes
     ``accept``: (that message or None on timeout, seconds from the first publication).
 
@@ -67,7 +76,7 @@ def publish_confirmed(opt: ZenohOptions, key_attr: str, msg: Message, watch_attr
             done.set()
 
     t_first = t_done = None
-    with Node(key_attr, opt, liveliness=False) as node:
+    with Node(key_attr, as_tool(opt), liveliness=False) as node:
         node.subscribe(getattr(node.keys, watch_attr), cls, on_answer)
         pub = node.publisher(getattr(node.keys, key_attr))
         end = time.monotonic() + timeout
@@ -86,14 +95,23 @@ def publish_confirmed(opt: ZenohOptions, key_attr: str, msg: Message, watch_attr
 def teach(opt: ZenohOptions, timeout: float = 10.0) -> tuple[ImageMsg | None, float]:
     """Ask the tracker to take the next camera image as the desired one; returns the desired
     image it then announces on tracker/desired (None if none came within ``timeout``)."""
-    return publish_confirmed(opt, "teach", TeachMsg(time.time()), "desired", ImageMsg,
-                             lambda m: True, timeout)
+    return publish_confirmed(
+        opt, "teach", TeachMsg(time.time()), "desired", ImageMsg, lambda m: True, timeout
+    )
 
 
-def estop(opt: ZenohOptions, engage: bool, reason: str = "",
-          timeout: float = 2.0) -> tuple[OdometryMsg | None, float]:
+def estop(
+    opt: ZenohOptions, engage: bool, reason: str = "", timeout: float = 2.0
+) -> tuple[OdometryMsg | None, float]:
     """Engage or release the base's latched e-stop, resent every 0.1 s until the base's
     odometry shows it (returned; None if no base confirmed within ``timeout``)."""
-    return publish_confirmed(opt, "estop", EstopMsg(time.time(), engage, reason or None),
-                             "odom", OdometryMsg, lambda m: m.estop == engage, timeout,
-                             resend_s=0.1)
+    return publish_confirmed(
+        opt,
+        "estop",
+        EstopMsg(time.time(), engage, reason or None),
+        "odom",
+        OdometryMsg,
+        lambda m: m.estop == engage,
+        timeout,
+        resend_s=0.1,
+    )

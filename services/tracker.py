@@ -16,16 +16,24 @@ import cv2
 import numpy as np
 
 from episervo.errors import ConfigError
-from episervo.messages import CalibrationMsg, ImageMsg, MatchesMsg, TeachMsg
+from episervo.messages import ImageMsg, MatchesMsg, TeachMsg
 from episervo.runtime import FrameTimes, Node, node_parser, run_node
+from episervo.runtime.calibration import fetch_camera
 from episervo.tracking import PanoramicTracker
 
 log = logging.getLogger("episervo")
 
 
 class TrackerNode(Node):
-    def __init__(self, opt, stop=None, *, desired: str | None = None, seed: int = 0,
-                 calibration_timeout_s: float = 30.0):
+    def __init__(
+        self,
+        opt,
+        stop=None,
+        *,
+        desired: str | None = None,
+        seed: int = 0,
+        calibration_timeout_s: float = 30.0,
+    ):
         super().__init__("tracker", opt, stop)
         self.seed, self.calibration_timeout_s = seed, calibration_timeout_s
         self.desired_img = None
@@ -38,12 +46,7 @@ class TrackerNode(Node):
         self.times = FrameTimes(self.received_at)
 
     def setup(self) -> None:
-        calib = self.query_message(self.keys.calibration, CalibrationMsg,
-                                   self.calibration_timeout_s)
-        if calib is None:
-            raise TimeoutError(f"no calibration on {self.keys.calibration} within "
-                               f"{self.calibration_timeout_s:g} s")
-        self.camera = calib.to_camera()
+        self.camera = fetch_camera(self, self.calibration_timeout_s)
         self.frames = self.latest(self.keys.image, ImageMsg)
         self.subscribe(self.keys.teach, TeachMsg, lambda m: self.teach.set())
         self.pub = self.publisher(self.keys.matches)
@@ -88,9 +91,17 @@ class TrackerNode(Node):
             r = self.tracker.step(frame)
             step = (time.perf_counter() - t0) * 1e3
             self.times.step(step)
-            last_out = MatchesMsg(m.stamp, m.seq, r.status.value, r.reason,
-                                  r.ids.astype(np.int64), r.desired_px, r.current_px,
-                                  r.quality.astype(np.float32), compute_ms=step)
+            last_out = MatchesMsg(
+                m.stamp,
+                m.seq,
+                r.status.value,
+                r.reason,
+                r.ids.astype(np.int64),
+                r.desired_px,
+                r.current_px,
+                r.quality.astype(np.float32),
+                compute_ms=step,
+            )
             self.pub.put(last_out)
             self.times.answered(step)
         return 0
@@ -104,8 +115,9 @@ def parser():
 
 
 def entry(argv=None) -> int:
-    return run_node(lambda a, opt, stop: TrackerNode(opt, stop, desired=a.desired,
-                                                     seed=a.seed), parser(), argv)
+    return run_node(
+        lambda a, opt, stop: TrackerNode(opt, stop, desired=a.desired, seed=a.seed), parser(), argv
+    )
 
 
 if __name__ == "__main__":

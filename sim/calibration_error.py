@@ -7,8 +7,9 @@ import numpy as np
 from episervo.camera import HyperbolicCamera
 
 
-def perturb_calibration(camera: HyperbolicCamera, pct: float,
-                        rng: np.random.Generator) -> HyperbolicCamera:
+def perturb_calibration(
+    camera: HyperbolicCamera, pct: float, rng: np.random.Generator
+) -> HyperbolicCamera:
     """Return ``camera`` with a random calibration error of size ``pct`` percent.
 
     a, b, fx and fy are each scaled by (1 + u * pct / 100) and cx, cy each shifted by
@@ -18,6 +19,11 @@ def perturb_calibration(camera: HyperbolicCamera, pct: float,
         return camera
     u = rng.uniform(-1.0, 1.0, 6)
     p = pct / 100.0
-    return camera.with_changes(a=camera.a * (1 + p * u[0]), b=camera.b * (1 + p * u[1]),
-                               fx=camera.fx * (1 + p * u[2]), fy=camera.fy * (1 + p * u[3]),
-                               cx=camera.cx + pct * u[4], cy=camera.cy + pct * u[5])
+    return camera.with_changes(
+        a=camera.a * (1 + p * u[0]),
+        b=camera.b * (1 + p * u[1]),
+        fx=camera.fx * (1 + p * u[2]),
+        fy=camera.fy * (1 + p * u[3]),
+        cx=camera.cx + pct * u[4],
+        cy=camera.cy + pct * u[5],
+    )

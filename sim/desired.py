@@ -1,6 +1,6 @@
 """Render a scenario's goal view as the desired image (a launch's setup step)::
 
-    python -m sim.desired --scenario paper --out runs/x/desired.png
+python -m sim.desired --scenario paper --out runs/x/desired.png
 """
 
 from __future__ import annotations

@@ -28,8 +28,9 @@ class IdealFeatures:
 
     def __init__(self, scenario: Scenario, camera: HyperbolicCamera, rng: np.random.Generator):
         self.points_world = hall_points(scenario.world)
-        self.eye = IdealCamera(camera, self.points_world, scenario.camera.height,
-                               scenario.run.noise_px, rng)
+        self.eye = IdealCamera(
+            camera, self.points_world, scenario.camera.height, scenario.run.noise_px, rng
+        )
         self.optics = optics_for(scenario.camera, camera, rng)
         self.desired_px = self.observe(scenario.goal)
         self.status = "OK"
@@ -37,22 +38,28 @@ class IdealFeatures:
 
     def observe(self, pose) -> np.ndarray:
         m = self.eye.observe(pose)
-        m[self.optics.hidden(m)] = np.nan            # behind the camera body
+        m[self.optics.hidden(m)] = np.nan  # behind the camera body
         return m
 
 
 class RenderedFeatures:
     kind = "rendered"
 
-    def __init__(self, scenario: Scenario, camera: HyperbolicCamera, rng: np.random.Generator,
-                 tracker_config: TrackerConfig | None = None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        camera: HyperbolicCamera,
+        rng: np.random.Generator,
+        tracker_config: TrackerConfig | None = None,
+    ):
         self.vcam = VirtualCamera(scenario, rng=rng)
         self.renderer, self.scene = self.vcam.renderer, self.vcam.renderer.scene
         self.noise_px = scenario.run.noise_px
         self.rng = rng
         self.desired_image = self._image(scenario.goal)
-        self.tracker = PanoramicTracker(camera, self.desired_image, tracker_config,
-                                        seed=scenario.run.seed)
+        self.tracker = PanoramicTracker(
+            camera, self.desired_image, tracker_config, seed=scenario.run.seed
+        )
         self.desired_px = self.tracker.desired_kp.copy()
         self.points_world = np.zeros((0, 3))
         self.status = "OK"

@@ -16,8 +16,14 @@ class IdealCamera:
     observation (u and v independently). rng: numpy Generator for the noise.
     """
 
-    def __init__(self, camera: HyperbolicCamera, points_world: np.ndarray, height: float,
-                 noise_px: float = 0.0, rng: np.random.Generator | None = None):
+    def __init__(
+        self,
+        camera: HyperbolicCamera,
+        points_world: np.ndarray,
+        height: float,
+        noise_px: float = 0.0,
+        rng: np.random.Generator | None = None,
+    ):
         self.camera = camera
         self.points_world = np.asarray(points_world, dtype=np.float64)
         self.height = float(height)

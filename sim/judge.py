@@ -73,25 +73,37 @@ class JudgeNode(Node):
         fp = [pose.x, pose.y, pose.theta] if pose else [math.nan] * 3
         start = [first.x, first.y, first.theta] if first else list(sc.start)
         err = pose_errors(sc.goal, fp)
-        converged = (err["position_error_m"] <= run.tol_position_m
-                     and abs(err["heading_error_deg"]) <= run.tol_heading_deg)
+        converged = (
+            err["position_error_m"] <= run.tol_position_m
+            and abs(err["heading_error_deg"]) <= run.tol_heading_deg
+        )
         verdict = st.phase if terminal else "TIMEOUT"
         gx, gy, _ = sc.goal
-        return {"scenario": sc.name, "verdict": verdict, "converged": converged,
-                "false_done": verdict == "DONE" and not converged,
-                "tolerance": {"position_m": run.tol_position_m,
-                              "heading_deg": run.tol_heading_deg},
-                "final_phase": st.phase if st else None, "reason": st.reason if st else "",
-                **err,
-                "distance_estimate_m": st.distance_estimate if st else None,
-                "noise_estimate_px": st.noise_px if st else None,
-                "final_pose": fp, "start_pose": start, "goal_pose": list(sc.goal),
-                "start_distance_m": math.hypot(start[0] - gx, start[1] - gy),
-                "steps": st.seq + 1 if st else 0, "sim_time_s": t_end - t_first,
-                "wall_time_s": time.monotonic() - self.t0,
-                "phases": phases, "features": "rendered", "transport": "zenoh",
-                "phase_changes": [{"t": round(t - t_first, 6), "phase": p, "reason": r}
-                                  for t, p, r in changes]}
+        return {
+            "scenario": sc.name,
+            "verdict": verdict,
+            "converged": converged,
+            "false_done": verdict == "DONE" and not converged,
+            "tolerance": {"position_m": run.tol_position_m, "heading_deg": run.tol_heading_deg},
+            "final_phase": st.phase if st else None,
+            "reason": st.reason if st else "",
+            **err,
+            "distance_estimate_m": st.distance_estimate if st else None,
+            "noise_estimate_px": st.noise_px if st else None,
+            "final_pose": fp,
+            "start_pose": start,
+            "goal_pose": list(sc.goal),
+            "start_distance_m": math.hypot(start[0] - gx, start[1] - gy),
+            "steps": st.seq + 1 if st else 0,
+            "sim_time_s": t_end - t_first,
+            "wall_time_s": time.monotonic() - self.t0,
+            "phases": phases,
+            "features": "rendered",
+            "transport": "zenoh",
+            "phase_changes": [
+                {"t": round(t - t_first, 6), "phase": p, "reason": r} for t, p, r in changes
+            ],
+        }
 
 
 def parser():
@@ -102,8 +114,13 @@ def parser():
 
 
 def entry(argv=None) -> int:
-    return run_node(lambda a, opt, stop: JudgeNode(opt, stop, scenario=load_scenario(
-        a.scenario), out=Path(a.out)), parser(), argv)
+    return run_node(
+        lambda a, opt, stop: JudgeNode(
+            opt, stop, scenario=load_scenario(a.scenario), out=Path(a.out)
+        ),
+        parser(),
+        argv,
+    )
 
 
 if __name__ == "__main__":

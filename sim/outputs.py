@@ -15,8 +15,7 @@ from episervo.frames import world_to_mirror
 from .runner import TIMESERIES_COLUMNS, RunResult
 from .world import hall_points
 
-CSV_COLUMNS = ("t", "x", "y", "theta", "xi", "s", "omega", "vx", "vy", "phase", "s_mean",
-               "n_pairs")
+CSV_COLUMNS = ("t", "x", "y", "theta", "xi", "s", "omega", "vx", "vy", "phase", "s_mean", "n_pairs")
 
 
 def xi_against_heading(result: RunResult, steps: int = 361) -> tuple[np.ndarray, np.ndarray]:
@@ -67,28 +66,65 @@ def write_figures(result: RunResult, out: Path) -> list[Path]:
     dist = np.hypot(x - sc.goal[0], y - sc.goal[1])
     files = []
     hd, xi = xi_against_heading(result)
-    files.append(plots.plot_xi_vs_heading(hd, xi, out / "fig3_xi_vs_heading.png",
-                                          title=f"xi against heading at the start "
-                                                f"({sc.start[0]:g}, {sc.start[1]:g}) m"))
-    files.append(plots.plot_trajectory(x, y, th, phase, sc.goal, out / "trajectory.png",
-                                       title=f"{sc.name}: {result.metrics['final_phase']}, "
-                                             f"error {result.metrics['position_error_m']:.4f} m"
-                                             f" / {result.metrics['heading_error_deg']:+.4f} deg"))
-    files.append(plots.plot_rotation(t, result.column("omega"), result.column("xi"), head, phase,
-                                     out / "fig7_rotation.png"))
-    files.append(plots.plot_translation(t, result.column("vx"), result.column("vy"),
-                                        result.column("s"), dist, phase,
-                                        out / "fig8_translation.png"))
+    files.append(
+        plots.plot_xi_vs_heading(
+            hd,
+            xi,
+            out / "fig3_xi_vs_heading.png",
+            title=f"xi against heading at the start ({sc.start[0]:g}, {sc.start[1]:g}) m",
+        )
+    )
+    files.append(
+        plots.plot_trajectory(
+            x,
+            y,
+            th,
+            phase,
+            sc.goal,
+            out / "trajectory.png",
+            title=f"{sc.name}: {result.metrics['final_phase']}, "
+            f"error {result.metrics['position_error_m']:.4f} m"
+            f" / {result.metrics['heading_error_deg']:+.4f} deg",
+        )
+    )
+    files.append(
+        plots.plot_rotation(
+            t, result.column("omega"), result.column("xi"), head, phase, out / "fig7_rotation.png"
+        )
+    )
+    files.append(
+        plots.plot_translation(
+            t,
+            result.column("vx"),
+            result.column("vy"),
+            result.column("s"),
+            dist,
+            phase,
+            out / "fig8_translation.png",
+        )
+    )
     tracks = [s for _, s in result.snapshots]
-    files.append(plots.plot_image_features(result.camera, result.desired_px, tracks,
-                                           out / "fig8_feature_motion.png",
-                                           title="feature motion over the run"))
+    files.append(
+        plots.plot_image_features(
+            result.camera,
+            result.desired_px,
+            tracks,
+            out / "fig8_feature_motion.png",
+            title="feature motion over the run",
+        )
+    )
     for kf in result.keyframes:
         cur = kf["current_px"]
         seen = np.isfinite(cur[:, 0]) & np.isfinite(result.desired_px[:, 0])
-        files.append(plots.plot_image_features(
-            result.camera, result.desired_px[seen], [cur[seen]],
-            out / f"fig4_{kf['label']}.png", l=kf["l"] if kf["label"] == "aligned" else None,
-            image=kf["image"], title=f"{kf['label']} (t={kf['t']:.1f} s): "
-                                     f"{int(seen.sum())} pairs"))
+        files.append(
+            plots.plot_image_features(
+                result.camera,
+                result.desired_px[seen],
+                [cur[seen]],
+                out / f"fig4_{kf['label']}.png",
+                l=kf["l"] if kf["label"] == "aligned" else None,
+                image=kf["image"],
+                title=f"{kf['label']} (t={kf['t']:.1f} s): {int(seen.sum())} pairs",
+            )
+        )
     return files

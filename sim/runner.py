@@ -19,8 +19,20 @@ from .calibration_error import perturb_calibration
 from .features import make_features
 from .scenario import Scenario
 
-TIMESERIES_COLUMNS = ("t", "x", "y", "theta", "xi", "s", "s_mean", "omega", "vx", "vy",
-                      "phase", "n_pairs")
+TIMESERIES_COLUMNS = (
+    "t",
+    "x",
+    "y",
+    "theta",
+    "xi",
+    "s",
+    "s_mean",
+    "omega",
+    "vx",
+    "vy",
+    "phase",
+    "n_pairs",
+)
 
 
 @dataclass
@@ -54,12 +66,14 @@ class RunResult:
 
 
 def controller_config_for(scenario: Scenario) -> ControllerConfig:
-    return ControllerConfig.from_dict(scenario.controller, preset=scenario.run.controller,
-                                      source=scenario.source)
+    return ControllerConfig.from_dict(
+        scenario.controller, preset=scenario.run.controller, source=scenario.source
+    )
 
 
-def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None = None,
-                 snapshot_every: int = 15) -> RunResult:
+def run_scenario(
+    scenario: Scenario, *, progress: Callable[[str], None] | None = None, snapshot_every: int = 15
+) -> RunResult:
     """Run the closed loop until the controller ends (DONE, STALLED or FAILED) or max_time_s.
 
     The run's conditions (``scenario.run``): camera frames every 1 / rate_hz seconds, each
@@ -76,7 +90,7 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
     eye = make_features(scenario, cam, rng)
     ctrl_cam = perturb_calibration(cam, run.calib_error_pct, np.random.default_rng(run.seed + 7))
     ctrl = EpipolarController(ctrl_cam, controller_config_for(scenario))
-    cond = np.random.default_rng(run.seed + 11)       # jitter and drops: their own stream
+    cond = np.random.default_rng(run.seed + 11)  # jitter and drops: their own stream
     dt = 1.0 / run.rate_hz
     md_all = eye.desired_px
     pose = tuple(float(c) for c in scenario.start)
@@ -85,10 +99,10 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
     changes.append((0.0, last_phase, ctrl.state.reason))
     last_print = 0.0
     t = 0.0
-    since = dt                       # time since the controller's last processed frame
+    since = dt  # time since the controller's last processed frame
     cmd = applied = Twist()
     pending: deque[Twist | None] = deque([None] * run.delay_frames)
-    t_cmd = 0.0                      # when the base last received a command
+    t_cmd = 0.0  # when the base last received a command
     stopped_by = None
     ma_all = np.full_like(md_all, np.nan)
     processed = 0
@@ -97,7 +111,7 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
         if not dropped:
             try:
                 ma_all = eye.observe(pose)
-            except EpiservoError as exc:     # e.g. the robot drove into a pillar
+            except EpiservoError as exc:  # e.g. the robot drove into a pillar
                 stopped_by = f"simulation stopped: {exc}"
                 break
             seen = np.isfinite(md_all[:, 0]) & np.isfinite(ma_all[:, 0])
@@ -109,21 +123,39 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
             if st.phase.value != last_phase:
                 last_phase = st.phase.value
                 changes.append((t, last_phase, st.entered_because))
-                if last_phase == "DISAMBIGUATE" and not any(f["label"] == "aligned"
-                                                             for f in keyframes):
+                if last_phase == "DISAMBIGUATE" and not any(
+                    f["label"] == "aligned" for f in keyframes
+                ):
                     keyframes.append(_keyframe("aligned", t, eye, ma_all, st))
-            rows.append((t, pose[0], pose[1], pose[2], st.xi, st.s, st.s_mean, cmd.omega,
-                         cmd.vx, cmd.vy, st.phase.value, st.n_pairs))
+            rows.append(
+                (
+                    t,
+                    pose[0],
+                    pose[1],
+                    pose[2],
+                    st.xi,
+                    st.s,
+                    st.s_mean,
+                    cmd.omega,
+                    cmd.vx,
+                    cmd.vy,
+                    st.phase.value,
+                    st.n_pairs,
+                )
+            )
             if processed % snapshot_every == 0:
                 snaps.append((t, ma_all.copy()))
             processed += 1
-            if progress is not None and (time.perf_counter() - last_print > 0.5
-                                         or st.phase.terminal):
+            if progress is not None and (
+                time.perf_counter() - last_print > 0.5 or st.phase.terminal
+            ):
                 last_print = time.perf_counter()
                 d = math.hypot(pose[0] - scenario.goal[0], pose[1] - scenario.goal[1])
-                progress(f"t={t:6.2f}s {st.phase.value:<12} dist={d:7.3f} m "
-                         f"heading={math.degrees(wrap_angle(pose[2] - scenario.goal[2])):+8.3f}"
-                         f" deg xi={st.xi:.2e} pairs={st.n_pairs}")
+                progress(
+                    f"t={t:6.2f}s {st.phase.value:<12} dist={d:7.3f} m "
+                    f"heading={math.degrees(wrap_angle(pose[2] - scenario.goal[2])):+8.3f}"
+                    f" deg xi={st.xi:.2e} pairs={st.n_pairs}"
+                )
             if st.phase.terminal:
                 break
         pending.append(None if dropped else cmd)
@@ -132,8 +164,9 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
             applied, t_cmd = arrived, t
         elif t - t_cmd > run.deadman_s:
             applied = Twist()
-        step = dt if run.dt_jitter == 0 else dt * (1.0 + cond.uniform(-run.dt_jitter,
-                                                                        run.dt_jitter))
+        step = (
+            dt if run.dt_jitter == 0 else dt * (1.0 + cond.uniform(-run.dt_jitter, run.dt_jitter))
+        )
         pose = integrate_body_twist(pose, applied.vx, applied.vy, applied.omega, step)
         t += step
         since += step
@@ -152,19 +185,36 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[str], None] | None =
     metrics["features"] = eye.kind
     if eye.kind == "rendered":
         metrics["tracker_status_frames"] = dict(eye.status_counts)
-    return RunResult(scenario, rows, metrics, md_all, snaps, cam, ctrl_cam, eye.points_world,
-                     changes, features=eye, keyframes=keyframes)
+    return RunResult(
+        scenario,
+        rows,
+        metrics,
+        md_all,
+        snaps,
+        cam,
+        ctrl_cam,
+        eye.points_world,
+        changes,
+        features=eye,
+        keyframes=keyframes,
+    )
 
 
 def _keyframe(label: str, t: float, eye, current_all: np.ndarray, st) -> dict:
     """What the paper's Fig. 4 shows at one moment: the image (rendered mode), the current
     features and the common line l."""
-    return {"label": label, "t": t, "image": eye.last_image, "current_px": current_all.copy(),
-            "l": np.array(st.l, dtype=float)}
+    return {
+        "label": label,
+        "t": t,
+        "image": eye.last_image,
+        "current_px": current_all.copy(),
+        "l": np.array(st.l, dtype=float),
+    }
 
 
-def summarise(scenario: Scenario, ctrl: EpipolarController, pose, rows, changes, t_end: float,
-              wall: float) -> dict:
+def summarise(
+    scenario: Scenario, ctrl: EpipolarController, pose, rows, changes, t_end: float, wall: float
+) -> dict:
     """metrics.json content: the controller's verdict next to the ground truth.
 
     verdict: the controller's final phase (DONE, STALLED or FAILED), or TIMEOUT when max_time_s
@@ -180,8 +230,10 @@ def summarise(scenario: Scenario, ctrl: EpipolarController, pose, rows, changes,
     phases = {k: round(v, 6) for k, v in phases.items() if not Phase(k).terminal}
     st = ctrl.state
     err = pose_errors(scenario.goal, pose)
-    converged = (err["position_error_m"] <= run.tol_position_m
-                 and abs(err["heading_error_deg"]) <= run.tol_heading_deg)
+    converged = (
+        err["position_error_m"] <= run.tol_position_m
+        and abs(err["heading_error_deg"]) <= run.tol_heading_deg
+    )
     verdict = st.phase.value if st.phase.terminal else "TIMEOUT"
     a = st.arrival
     return {
@@ -199,8 +251,9 @@ def summarise(scenario: Scenario, ctrl: EpipolarController, pose, rows, changes,
         "final_pose": [pose[0], pose[1], pose[2]],
         "start_pose": list(scenario.start),
         "goal_pose": list(scenario.goal),
-        "start_distance_m": math.hypot(scenario.start[0] - scenario.goal[0],
-                                       scenario.start[1] - scenario.goal[1]),
+        "start_distance_m": math.hypot(
+            scenario.start[0] - scenario.goal[0], scenario.start[1] - scenario.goal[1]
+        ),
         "steps": len(rows),
         "sim_time_s": t_end,
         "wall_time_s": wall,
@@ -209,12 +262,18 @@ def summarise(scenario: Scenario, ctrl: EpipolarController, pose, rows, changes,
         "noise_px": run.noise_px,
         "calib_error_pct": run.calib_error_pct,
         "seed": run.seed,
-        "conditions": {"rate_hz": run.rate_hz, "dt_jitter": run.dt_jitter, "drop": run.drop,
-                       "delay_frames": run.delay_frames},
+        "conditions": {
+            "rate_hz": run.rate_hz,
+            "dt_jitter": run.dt_jitter,
+            "drop": run.drop,
+            "delay_frames": run.delay_frames,
+        },
     }
 
 
 def pose_errors(goal, pose) -> dict:
     """Ground-truth error of ``pose`` against ``goal``: position_error_m, heading_error_deg."""
-    return {"position_error_m": math.hypot(pose[0] - goal[0], pose[1] - goal[1]),
-            "heading_error_deg": math.degrees(wrap_angle(pose[2] - goal[2]))}
+    return {
+        "position_error_m": math.hypot(pose[0] - goal[0], pose[1] - goal[1]),
+        "heading_error_deg": math.degrees(wrap_angle(pose[2] - goal[2])),
+    }

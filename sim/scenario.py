@@ -20,7 +20,6 @@ Example (``sim/scenarios/paper.toml``)::
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -60,11 +59,13 @@ class CameraSpec:
     read_noise: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, "principal_offset_px",
-                           tuple(float(v) for v in self.principal_offset_px))
+        object.__setattr__(
+            self, "principal_offset_px", tuple(float(v) for v in self.principal_offset_px)
+        )
         if len(self.principal_offset_px) != 2:
-            raise ValueError(f"principal_offset_px must be [du, dv], got "
-                             f"{list(self.principal_offset_px)}")
+            raise ValueError(
+                f"principal_offset_px must be [du, dv], got {list(self.principal_offset_px)}"
+            )
         for k in ("aspect",):
             if not getattr(self, k) > 0:
                 raise ValueError(f"{k} must be > 0, got {getattr(self, k)!r}")
@@ -78,14 +79,16 @@ class CameraSpec:
             if not p.is_absolute() and base_dir is not None:
                 p = base_dir / p
             return HyperbolicCamera.load(p)
-        cam = default_camera(self.width, self.height_px, a=self.a, b=self.b,
-                             rim_elevation_deg=self.rim_elevation_deg)
+        cam = default_camera(
+            self.width, self.height_px, a=self.a, b=self.b, rim_elevation_deg=self.rim_elevation_deg
+        )
         if self.aspect != 1.0 or self.principal_offset_px != (0.0, 0.0):
             du, dv = self.principal_offset_px
             # the rim stays inside the image: shrink it by the offset (and by fy < fx)
             rim = (cam.rim_px - max(abs(du), abs(dv))) * min(1.0, self.aspect)
-            cam = cam.with_changes(fy=cam.fy * self.aspect, cx=cam.cx + du, cy=cam.cy + dv,
-                                   rim_px=rim)
+            cam = cam.with_changes(
+                fy=cam.fy * self.aspect, cx=cam.cx + du, cy=cam.cy + dv, rim_px=rim
+            )
         return cam
 
 
@@ -140,8 +143,9 @@ def _table(d: dict, key: str, cls, source: str):
     names = {f.name for f in dataclasses.fields(cls)}
     bad = sorted(set(t) - names)
     if bad:
-        raise ConfigError(f"unknown key(s) {bad} in [{key}]; known: {sorted(names)}",
-                          source=source, key=key)
+        raise ConfigError(
+            f"unknown key(s) {bad} in [{key}]; known: {sorted(names)}", source=source, key=key
+        )
     try:
         return cls(**t)
     except (TypeError, ValueError) as exc:
@@ -156,8 +160,9 @@ def parse_pose(v: Any, what: str, source: str | None = None) -> tuple[float, flo
         raise ConfigError(str(exc), source=source, key=what) from None
 
 
-def scenario_from_dict(d: dict, source: str = "<scenario>", base_dir: Path | None = None
-                       ) -> Scenario:
+def scenario_from_dict(
+    d: dict, source: str = "<scenario>", base_dir: Path | None = None
+) -> Scenario:
     known = {"name", "description", "world", "camera", "goal", "start", "run", "controller"}
     bad = sorted(set(d) - known)
     if bad:
@@ -167,11 +172,15 @@ def scenario_from_dict(d: dict, source: str = "<scenario>", base_dir: Path | Non
             raise ConfigError(f"[{k}] with a pose = [x, y, theta] is required", source, k)
     run = _table(d, "run", RunSpec, source)
     if run.controller not in ("default", "paper"):
-        raise ConfigError(f"controller must be 'default' or 'paper', got {run.controller!r}",
-                          source, "run.controller")
+        raise ConfigError(
+            f"controller must be 'default' or 'paper', got {run.controller!r}",
+            source,
+            "run.controller",
+        )
     if run.features not in ("ideal", "rendered"):
-        raise ConfigError(f"features must be 'ideal' or 'rendered', got {run.features!r}",
-                          source, "run.features")
+        raise ConfigError(
+            f"features must be 'ideal' or 'rendered', got {run.features!r}", source, "run.features"
+        )
     for k in ("rate_hz", "max_time_s", "deadman_s", "tol_position_m", "tol_heading_deg"):
         if not getattr(run, k) > 0:
             raise ConfigError(f"must be > 0, got {getattr(run, k)!r}", source, f"run.{k}")
@@ -180,17 +189,24 @@ def scenario_from_dict(d: dict, source: str = "<scenario>", base_dir: Path | Non
     if not 0 <= run.drop < 1:
         raise ConfigError(f"must be in [0, 1), got {run.drop!r}", source, "run.drop")
     if not (isinstance(run.delay_frames, int) and run.delay_frames >= 0):
-        raise ConfigError(f"must be a whole number >= 0, got {run.delay_frames!r}", source,
-                          "run.delay_frames")
+        raise ConfigError(
+            f"must be a whole number >= 0, got {run.delay_frames!r}", source, "run.delay_frames"
+        )
     ctrl = d.get("controller", {})
     if not isinstance(ctrl, dict):
         raise ConfigError("[controller] must be a table", source, "controller")
-    return Scenario(name=str(d.get("name", Path(source).stem)), world=_table(d, "world", HallSpec,
-                    source), camera=_table(d, "camera", CameraSpec, source),
-                    goal=parse_pose(d["goal"]["pose"], "goal.pose", source),
-                    start=parse_pose(d["start"]["pose"], "start.pose", source), run=run,
-                    controller=dict(ctrl), description=str(d.get("description", "")),
-                    source=source, base_dir=base_dir)
+    return Scenario(
+        name=str(d.get("name", Path(source).stem)),
+        world=_table(d, "world", HallSpec, source),
+        camera=_table(d, "camera", CameraSpec, source),
+        goal=parse_pose(d["goal"]["pose"], "goal.pose", source),
+        start=parse_pose(d["start"]["pose"], "start.pose", source),
+        run=run,
+        controller=dict(ctrl),
+        description=str(d.get("description", "")),
+        source=source,
+        base_dir=base_dir,
+    )
 
 
 def builtin_scenarios() -> list[str]:
@@ -206,8 +222,11 @@ def load_scenario(name_or_path: str) -> Scenario:
     if not p.suffix and not p.exists():
         builtin = resources.files("sim") / "scenarios" / f"{name_or_path}.toml"
         if not builtin.is_file():
-            raise ConfigError(f"no such scenario; built-in ones: {builtin_scenarios()}, or give "
-                              f"a path to a .toml file", source=name_or_path)
+            raise ConfigError(
+                f"no such scenario; built-in ones: {builtin_scenarios()}, or give "
+                f"a path to a .toml file",
+                source=name_or_path,
+            )
         p = Path(str(builtin))
     try:
         text = p.read_text()

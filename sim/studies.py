@@ -40,25 +40,51 @@ class MatrixSpec:
 def _cell(args) -> dict:
     sc, start, hz, delay, drop, jitter, seed = args
     s = replace(sc, start=tuple(float(v) for v in start))
-    s = s.with_run(rate_hz=hz, delay_frames=delay, drop=drop, dt_jitter=jitter, seed=seed,
-                   max_time_s=max(sc.run.max_time_s, 600.0))
+    s = s.with_run(
+        rate_hz=hz,
+        delay_frames=delay,
+        drop=drop,
+        dt_jitter=jitter,
+        seed=seed,
+        max_time_s=max(sc.run.max_time_s, 600.0),
+    )
     m = run_scenario(s).metrics
-    return {k: m[k] for k in ("verdict", "converged", "false_done", "reason", "position_error_m",
-                              "heading_error_deg", "sim_time_s", "steps", "start_pose",
-                              "distance_estimate_m")}
+    return {
+        k: m[k]
+        for k in (
+            "verdict",
+            "converged",
+            "false_done",
+            "reason",
+            "position_error_m",
+            "heading_error_deg",
+            "sim_time_s",
+            "steps",
+            "start_pose",
+            "distance_estimate_m",
+        )
+    }
 
 
-def condition_matrix(scenario: Scenario, spec: MatrixSpec, workers: int | None = None,
-                     progress: Callable[[int, int], None] | None = None) -> dict:
+def condition_matrix(
+    scenario: Scenario,
+    spec: MatrixSpec,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
     """Run every (rate, delay, drop) cell; returns {"cells": [...], "passed": bool, ...}."""
     starts = [tuple(scenario.start)]
     if spec.starts > 1:
-        extra = random_starts(SweepSpec(starts=spec.starts - 1, seed=spec.seed),
-                              scenario.goal, scenario)
+        extra = random_starts(
+            SweepSpec(starts=spec.starts - 1, seed=spec.seed), scenario.goal, scenario
+        )
         starts += [tuple(r) for r in extra]
     axes = list(itertools.product(spec.rates_hz, spec.delays, spec.drops))
-    jobs = [(scenario, st, hz, d, dr, spec.dt_jitter, spec.seed * 1009 + i)
-            for (hz, d, dr) in axes for i, st in enumerate(starts)]
+    jobs = [
+        (scenario, st, hz, d, dr, spec.dt_jitter, spec.seed * 1009 + i)
+        for (hz, d, dr) in axes
+        for i, st in enumerate(starts)
+    ]
     workers = workers or min(os.cpu_count() or 1, 4)
     with ProcessPoolExecutor(workers) as pool:
         runs = []
@@ -68,38 +94,58 @@ def condition_matrix(scenario: Scenario, spec: MatrixSpec, workers: int | None =
                 progress(k, len(jobs))
     cells = []
     for i, (hz, d, dr) in enumerate(axes):
-        rs = runs[i * len(starts):(i + 1) * len(starts)]
+        rs = runs[i * len(starts) : (i + 1) * len(starts)]
         pos = np.array([r["position_error_m"] for r in rs])
         head = np.abs([r["heading_error_deg"] for r in rs])
-        ok = bool(np.all(pos <= spec.tol_position_m) and np.all(head <= spec.tol_heading_deg)
-                  and not any(r["false_done"] for r in rs))
+        ok = bool(
+            np.all(pos <= spec.tol_position_m)
+            and np.all(head <= spec.tol_heading_deg)
+            and not any(r["false_done"] for r in rs)
+        )
         verdicts: dict[str, int] = {}
         for r in rs:
             verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
-        cells.append({"rate_hz": hz, "delay_frames": d, "drop": dr, "passed": ok,
-                      "verdicts": verdicts, "false_done": sum(r["false_done"] for r in rs),
-                      "position_error_m_max": float(pos.max()),
-                      "heading_error_deg_max": float(head.max()),
-                      "sim_time_s_median": float(np.median([r["sim_time_s"] for r in rs])),
-                      "runs": rs})
-    return {"scenario": scenario.name, "features": scenario.run.features,
-            "controller": scenario.run.controller, "spec": spec.__dict__,
-            "passed": all(c["passed"] for c in cells), "cells": cells}
+        cells.append(
+            {
+                "rate_hz": hz,
+                "delay_frames": d,
+                "drop": dr,
+                "passed": ok,
+                "verdicts": verdicts,
+                "false_done": sum(r["false_done"] for r in rs),
+                "position_error_m_max": float(pos.max()),
+                "heading_error_deg_max": float(head.max()),
+                "sim_time_s_median": float(np.median([r["sim_time_s"] for r in rs])),
+                "runs": rs,
+            }
+        )
+    return {
+        "scenario": scenario.name,
+        "features": scenario.run.features,
+        "controller": scenario.run.controller,
+        "spec": spec.__dict__,
+        "passed": all(c["passed"] for c in cells),
+        "cells": cells,
+    }
 
 
 def format_matrix(result: dict) -> str:
     sp = result["spec"]
-    lines = [f"scenario {result['scenario']}, {result['features']} features, controller "
-             f"{result['controller']}; dt jitter +/-{sp['dt_jitter'] * 100:g} %, "
-             f"{sp['starts']} start(s) per cell; pass = every run within "
-             f"{sp['tol_position_m'] * 100:g} cm and {sp['tol_heading_deg']:g} deg, no false DONE",
-             f"{'rate Hz':>7} {'delay':>5} {'drop':>5} {'pass':>5} {'pos max cm':>10} "
-             f"{'hdg max deg':>11} {'t med s':>7}  verdicts"]
+    lines = [
+        f"scenario {result['scenario']}, {result['features']} features, controller "
+        f"{result['controller']}; dt jitter +/-{sp['dt_jitter'] * 100:g} %, "
+        f"{sp['starts']} start(s) per cell; pass = every run within "
+        f"{sp['tol_position_m'] * 100:g} cm and {sp['tol_heading_deg']:g} deg, no false DONE",
+        f"{'rate Hz':>7} {'delay':>5} {'drop':>5} {'pass':>5} {'pos max cm':>10} "
+        f"{'hdg max deg':>11} {'t med s':>7}  verdicts",
+    ]
     for c in result["cells"]:
         v = ", ".join(f"{k} {n}" for k, n in sorted(c["verdicts"].items()))
-        lines.append(f"{c['rate_hz']:7g} {c['delay_frames']:5d} {c['drop']:5.2f} "
-                     f"{'yes' if c['passed'] else 'NO':>5} {c['position_error_m_max'] * 100:10.3f} "
-                     f"{c['heading_error_deg_max']:11.4f} {c['sim_time_s_median']:7.1f}  {v}")
+        lines.append(
+            f"{c['rate_hz']:7g} {c['delay_frames']:5d} {c['drop']:5.2f} "
+            f"{'yes' if c['passed'] else 'NO':>5} {c['position_error_m_max'] * 100:10.3f} "
+            f"{c['heading_error_deg_max']:11.4f} {c['sim_time_s_median']:7.1f}  {v}"
+        )
     n_ok = sum(c["passed"] for c in result["cells"])
     lines.append(f"{n_ok}/{len(result['cells'])} cells pass")
     return "\n".join(lines)

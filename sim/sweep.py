@@ -41,20 +41,28 @@ def random_starts(spec: SweepSpec, goal, scenario: Scenario | None = None) -> np
         from .track_eval import random_clear_starts
         from .world import hall_scene
 
-        geo = SceneAtlas(hall_scene(scenario.world), None, None, None, (0, 0), (0, 0),
-                         np.array(scenario.world.pillars, dtype=float).reshape(-1, 3))
+        geo = SceneAtlas(
+            hall_scene(scenario.world),
+            None,
+            None,
+            None,
+            (0, 0),
+            (0, 0),
+            np.array(scenario.world.pillars, dtype=float).reshape(-1, 3),
+        )
         return random_clear_starts(geo, goal, spec.starts, spec.half_extent, rng)
     xy = rng.uniform(-spec.half_extent, spec.half_extent, (spec.starts, 2))
     th = np.pi - rng.uniform(0.0, 2 * np.pi, spec.starts)  # (-pi, pi]
     out = np.column_stack([xy[:, 0] + goal[0], xy[:, 1] + goal[1], th])
-    if scenario is not None:             # keep 1.5 m inside the walls (redraw, bounded)
+    if scenario is not None:  # keep 1.5 m inside the walls (redraw, bounded)
         w = scenario.world
         for _ in range(1000):
             bad = (np.abs(out[:, 0]) > w.half_x - 1.5) | (np.abs(out[:, 1]) > w.half_y - 1.5)
             if not bad.any():
                 break
-            out[bad, :2] = rng.uniform(-spec.half_extent, spec.half_extent,
-                                       (int(bad.sum()), 2)) + np.array(goal[:2])
+            out[bad, :2] = rng.uniform(
+                -spec.half_extent, spec.half_extent, (int(bad.sum()), 2)
+            ) + np.array(goal[:2])
     return out
 
 
@@ -67,13 +75,20 @@ def _one(args) -> dict:
     return m
 
 
-def run_sweep(scenario: Scenario, spec: SweepSpec, workers: int | None = None,
-              progress: Callable[[int, int], None] | None = None) -> dict:
+def run_sweep(
+    scenario: Scenario,
+    spec: SweepSpec,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
     """Run every (start, noise, calibration error) and summarise per condition."""
     starts = random_starts(spec, scenario.goal, scenario)
-    jobs = [(scenario, s, nz, ce, spec.seed * 100003 + i)
-            for nz in spec.noise_levels for ce in spec.calib_errors
-            for i, s in enumerate(starts)]
+    jobs = [
+        (scenario, s, nz, ce, spec.seed * 100003 + i)
+        for nz in spec.noise_levels
+        for ce in spec.calib_errors
+        for i, s in enumerate(starts)
+    ]
     workers = workers or min(os.cpu_count() or 1, 4)
     results: list[dict] = []
     if workers == 1:
@@ -94,8 +109,13 @@ def run_sweep(scenario: Scenario, spec: SweepSpec, workers: int | None = None,
         for ce in spec.calib_errors:
             rs = [r for r in results if r["noise_px"] == nz and r["calib_error_pct"] == ce]
             conditions.append(summarise_condition(rs, nz, ce, spec))
-    return {"scenario": scenario.name, "controller": scenario.run.controller,
-            "spec": spec.__dict__, "conditions": conditions, "runs": results}
+    return {
+        "scenario": scenario.name,
+        "controller": scenario.run.controller,
+        "spec": spec.__dict__,
+        "conditions": conditions,
+        "runs": results,
+    }
 
 
 def _pct(a, q):
@@ -109,55 +129,88 @@ def summarise_condition(rs: list[dict], noise: float, calib: float, spec: SweepS
     pos = np.array([r["position_error_m"] for r in rs])
     head = np.abs(np.array([r["heading_error_deg"] for r in rs]))
     rel = np.array([r["position_error_m"] / max(r["start_distance_m"], 1e-9) for r in rs])
-    ok = [r for r in rs if r["position_error_m"] <= spec.tol_position_m
-          and abs(r["heading_error_deg"]) <= spec.tol_heading_deg]
+    ok = [
+        r
+        for r in rs
+        if r["position_error_m"] <= spec.tol_position_m
+        and abs(r["heading_error_deg"]) <= spec.tol_heading_deg
+    ]
     verdicts: dict[str, int] = {}
     for r in rs:
         verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
     n = max(len(rs), 1)
     return {
-        "noise_px": noise, "calib_error_pct": calib, "runs": len(rs),
+        "noise_px": noise,
+        "calib_error_pct": calib,
+        "runs": len(rs),
         "verdicts": verdicts,
-        "done": verdicts.get("DONE", 0), "done_rate": verdicts.get("DONE", 0) / n,
+        "done": verdicts.get("DONE", 0),
+        "done_rate": verdicts.get("DONE", 0) / n,
         "converged": sum(r["converged"] for r in rs),
         "converged_rate": sum(r["converged"] for r in rs) / n,
         "false_done": sum(r["false_done"] for r in rs),
-        "within_tolerance": len(ok), "success_rate": len(ok) / n,
+        "within_tolerance": len(ok),
+        "success_rate": len(ok) / n,
         "tolerance": {"position_m": spec.tol_position_m, "heading_deg": spec.tol_heading_deg},
-        "position_error_m": {"median": _pct(pos, 50), "p95": _pct(pos, 95),
-                             "max": float(pos.max()) if len(pos) else math.nan},
+        "position_error_m": {
+            "median": _pct(pos, 50),
+            "p95": _pct(pos, 95),
+            "max": float(pos.max()) if len(pos) else math.nan,
+        },
         "relative_position_error": {"median": _pct(rel, 50), "p95": _pct(rel, 95)},
-        "heading_error_deg": {"median": _pct(head, 50), "p95": _pct(head, 95),
-                              "max": float(head.max()) if len(head) else math.nan},
+        "heading_error_deg": {
+            "median": _pct(head, 50),
+            "p95": _pct(head, 95),
+            "max": float(head.max()) if len(head) else math.nan,
+        },
         "sim_time_s": {"median": _pct([r["sim_time_s"] for r in rs], 50)},
-        "failures": [{"start": r["start_pose"], "verdict": r["verdict"],
-                      "reason": r["reason"], "position_error_m": r["position_error_m"],
-                      "heading_error_deg": r["heading_error_deg"]}
-                     for r in rs if r not in ok][:50],
+        "failures": [
+            {
+                "start": r["start_pose"],
+                "verdict": r["verdict"],
+                "reason": r["reason"],
+                "position_error_m": r["position_error_m"],
+                "heading_error_deg": r["heading_error_deg"],
+            }
+            for r in rs
+            if r not in ok
+        ][:50],
     }
 
 
 def format_table(summary: dict) -> str:
     """A plain-text table of a sweep summary."""
-    head = (f"{'noise px':>8} {'calib %':>7} {'runs':>5} {'done %':>6} {'conv %':>6} "
-            f"{'ok %':>6} {'falseDONE':>9} {'pos med m':>10} {'pos p95 m':>10} "
-            f"{'hdg med':>8} {'hdg p95':>8}")
+    head = (
+        f"{'noise px':>8} {'calib %':>7} {'runs':>5} {'done %':>6} {'conv %':>6} "
+        f"{'ok %':>6} {'falseDONE':>9} {'pos med m':>10} {'pos p95 m':>10} "
+        f"{'hdg med':>8} {'hdg p95':>8}"
+    )
     c0 = summary["conditions"][0] if summary["conditions"] else None
-    tol = (f"ok = within {c0['tolerance']['position_m'] * 100:g} cm and "
-           f"{c0['tolerance']['heading_deg']:g} deg (ground truth); conv = within the run's "
-           f"tolerance; done = the controller said DONE" if c0 else "")
-    lines = [f"scenario {summary['scenario']}, controller {summary['controller']}; {tol}",
-             head, "-" * len(head)]
+    tol = (
+        f"ok = within {c0['tolerance']['position_m'] * 100:g} cm and "
+        f"{c0['tolerance']['heading_deg']:g} deg (ground truth); conv = within the run's "
+        f"tolerance; done = the controller said DONE"
+        if c0
+        else ""
+    )
+    lines = [
+        f"scenario {summary['scenario']}, controller {summary['controller']}; {tol}",
+        head,
+        "-" * len(head),
+    ]
     for c in summary["conditions"]:
-        lines.append(f"{c['noise_px']:8.2f} {c['calib_error_pct']:7.2f} {c['runs']:5d} "
-                     f"{100 * c['done_rate']:6.1f} {100 * c['converged_rate']:6.1f} "
-                     f"{100 * c['success_rate']:6.1f} {c['false_done']:9d} "
-                     f"{c['position_error_m']['median']:10.4f} "
-                     f"{c['position_error_m']['p95']:10.4f} "
-                     f"{c['heading_error_deg']['median']:8.4f} "
-                     f"{c['heading_error_deg']['p95']:8.4f}")
+        lines.append(
+            f"{c['noise_px']:8.2f} {c['calib_error_pct']:7.2f} {c['runs']:5d} "
+            f"{100 * c['done_rate']:6.1f} {100 * c['converged_rate']:6.1f} "
+            f"{100 * c['success_rate']:6.1f} {c['false_done']:9d} "
+            f"{c['position_error_m']['median']:10.4f} "
+            f"{c['position_error_m']['p95']:10.4f} "
+            f"{c['heading_error_deg']['median']:8.4f} "
+            f"{c['heading_error_deg']['p95']:8.4f}"
+        )
         others = {k: v for k, v in c["verdicts"].items() if k != "DONE"}
         if others:
-            lines.append(" " * 9 + "other verdicts: " + ", ".join(f"{k} {v}"
-                                                                  for k, v in others.items()))
+            lines.append(
+                " " * 9 + "other verdicts: " + ", ".join(f"{k} {v}" for k, v in others.items())
+            )
     return "\n".join(lines)

@@ -30,8 +30,9 @@ def clear_of_pillars(scene: SceneAtlas, start, goal, clearance: float = 1.0) -> 
     return True
 
 
-def random_clear_starts(scene: SceneAtlas, goal, n: int, half_extent: float,
-                        rng: np.random.Generator) -> np.ndarray:
+def random_clear_starts(
+    scene: SceneAtlas, goal, n: int, half_extent: float, rng: np.random.Generator
+) -> np.ndarray:
     """(n, 3) start poses uniform in the square around ``goal``, any heading, whose path to
     the goal is clear of pillars (rejection sampling, bounded)."""
     out = []
@@ -60,8 +61,9 @@ class PairScore:
         return self.n_pairs >= min_pairs and self.within_2px >= precision
 
 
-def score_initial_match(renderer: CatadioptricRenderer, tracker: PanoramicTracker, goal,
-                        pose) -> PairScore:
+def score_initial_match(
+    renderer: CatadioptricRenderer, tracker: PanoramicTracker, goal, pose
+) -> PairScore:
     """Initial matching from the desired image (at ``goal``) to the image at ``pose``; each
     pair's error is the distance from the matched current pixel to where the desired pixel's
     ground-truth world point projects in the current view."""
@@ -74,19 +76,27 @@ def score_initial_match(renderer: CatadioptricRenderer, tracker: PanoramicTracke
     proj = cam.project(world_to_mirror(W, pose, h))
     err = np.linalg.norm(proj - m.current_px, axis=1)
     err = np.where(np.isfinite(err), err, np.inf)
-    return PairScore(tuple(float(v) for v in pose), m.n, float(np.mean(err < 2.0)),
-                     float(np.median(err)), float(np.percentile(err, 95)), m.status.value)
+    return PairScore(
+        tuple(float(v) for v in pose),
+        m.n,
+        float(np.mean(err < 2.0)),
+        float(np.median(err)),
+        float(np.percentile(err, 95)),
+        m.status.value,
+    )
 
 
-def evaluate(scenario: Scenario, poses: int = 50, seed: int = 1, half_extent: float = 10.0,
-             progress=None) -> dict:
+def evaluate(
+    scenario: Scenario, poses: int = 50, seed: int = 1, half_extent: float = 10.0, progress=None
+) -> dict:
     cam = scenario.camera.build(scenario.base_dir)
     scene = build_scene(hall_scene(scenario.world))
     rend = CatadioptricRenderer(cam, scene, scenario.camera.height)
     trk = PanoramicTracker(cam, rend.render(scenario.goal), seed=seed)
     paper = score_initial_match(rend, trk, scenario.goal, scenario.start)
-    starts = random_clear_starts(scene, scenario.goal, poses, half_extent,
-                                 np.random.default_rng(seed))
+    starts = random_clear_starts(
+        scene, scenario.goal, poses, half_extent, np.random.default_rng(seed)
+    )
     scores = []
     for k, p in enumerate(starts, 1):
         scores.append(score_initial_match(rend, trk, scenario.goal, p))
@@ -98,10 +108,13 @@ def evaluate(scenario: Scenario, poses: int = 50, seed: int = 1, half_extent: fl
         "scenario": scenario.name,
         "desired_features": int(len(trk.desired_kp)),
         "start": paper.__dict__ | {"ok": paper.ok()},
-        "random": {"poses": len(scores), "success_rate": len(ok) / max(1, len(scores)),
-                   "precision_median": float(np.median(prec)) if prec else math.nan,
-                   "pairs_median": float(np.median([s.n_pairs for s in scores])),
-                   "median_error_px": float(np.nanmedian([s.median_px for s in scores])),
-                   "criteria": ">= 40 verified pairs and >= 95 % within 2 px"},
+        "random": {
+            "poses": len(scores),
+            "success_rate": len(ok) / max(1, len(scores)),
+            "precision_median": float(np.median(prec)) if prec else math.nan,
+            "pairs_median": float(np.median([s.n_pairs for s in scores])),
+            "median_error_px": float(np.nanmedian([s.median_px for s in scores])),
+            "criteria": ">= 40 verified pairs and >= 95 % within 2 px",
+        },
         "poses": [s.__dict__ | {"ok": s.ok()} for s in scores],
     }

@@ -35,8 +35,7 @@ class HallSpec:
     light_falloff: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, "pillars", tuple(tuple(float(v) for v in p)
-                                                  for p in self.pillars))
+        object.__setattr__(self, "pillars", tuple(tuple(float(v) for v in p) for p in self.pillars))
         object.__setattr__(self, "wall_gains", tuple(float(v) for v in self.wall_gains))
         for p in self.pillars:
             if len(p) != 3:
@@ -62,9 +61,17 @@ def hall_scene(spec: HallSpec):
     """The renderer's scene for this hall (import here: rendering needs OpenCV)."""
     from .render.hall import HallScene, Pillar
 
-    return HallScene(half_x=spec.half_x, half_y=spec.half_y, height=spec.height,
-                     pillars=tuple(Pillar(*p) for p in spec.pillars),
-                     texels_per_m=spec.texels_per_m, floor_texels_per_m=spec.floor_texels_per_m,
-                     seed=spec.seed, texture=spec.texture, wall_gains=spec.wall_gains,
-                     floor_gain=spec.floor_gain, ceiling_gain=spec.ceiling_gain,
-                     light_falloff=spec.light_falloff)
+    return HallScene(
+        half_x=spec.half_x,
+        half_y=spec.half_y,
+        height=spec.height,
+        pillars=tuple(Pillar(*p) for p in spec.pillars),
+        texels_per_m=spec.texels_per_m,
+        floor_texels_per_m=spec.floor_texels_per_m,
+        seed=spec.seed,
+        texture=spec.texture,
+        wall_gains=spec.wall_gains,
+        floor_gain=spec.floor_gain,
+        ceiling_gain=spec.ceiling_gain,
+        light_falloff=spec.light_falloff,
+    )

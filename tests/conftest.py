@@ -16,8 +16,9 @@ def random_scene_points(rng: np.random.Generator, n: int, camera) -> np.ndarray:
     el = rng.uniform(np.radians(-60), el_max, n)
     az = rng.uniform(-np.pi, np.pi, n)
     r = rng.uniform(1.0, 20.0, n)
-    return np.column_stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az),
-                            r * np.sin(el)])
+    return np.column_stack(
+        [r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)]
+    )
 
 
 def wait_for(pred, timeout: float, poll: float = 0.02) -> bool:
@@ -25,7 +26,7 @@ def wait_for(pred, timeout: float, poll: float = 0.02) -> bool:
     import threading
     import time
 
-    tick = threading.Event()           # never set: its wait() is a bounded pause between checks
+    tick = threading.Event()  # never set: its wait() is a bounded pause between checks
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if pred():

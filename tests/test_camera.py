@@ -14,18 +14,23 @@ from episervo.errors import CalibrationError, InputError
 from conftest import random_scene_points
 
 cameras = st.builds(
-    lambda a, ratio, f, cx, cy: HyperbolicCamera(a=a, b=a * ratio, fx=f, fy=f * 1.01, cx=cx,
-                                                 cy=cy, width=640, height=640),
-    st.floats(0.01, 0.08), st.floats(0.3, 1.5), st.floats(200, 3000), st.floats(300, 340),
-    st.floats(300, 340))
+    lambda a, ratio, f, cx, cy: HyperbolicCamera(
+        a=a, b=a * ratio, fx=f, fy=f * 1.01, cx=cx, cy=cy, width=640, height=640
+    ),
+    st.floats(0.01, 0.08),
+    st.floats(0.3, 1.5),
+    st.floats(200, 3000),
+    st.floats(300, 340),
+    st.floats(300, 340),
+)
 
 
 def mirror_residual(cam, x):
-    return (x[:, 2] + cam.e) ** 2 / cam.a ** 2 - (x[:, 0] ** 2 + x[:, 1] ** 2) / cam.b ** 2 - 1
+    return (x[:, 2] + cam.e) ** 2 / cam.a**2 - (x[:, 0] ** 2 + x[:, 1] ** 2) / cam.b**2 - 1
 
 
 @settings(max_examples=40, deadline=None)
-@given(cam=cameras, seed=st.integers(0, 2 ** 31))
+@given(cam=cameras, seed=st.integers(0, 2**31))
 def test_projection_round_trip_and_surface(cam, seed):
     rng = np.random.default_rng(seed)
     P = random_scene_points(rng, 200, default_camera())
@@ -75,10 +80,14 @@ def test_agrees_with_unified_sphere_model(camera):
 
 
 def test_points_without_image_are_nan(camera):
-    P = np.array([[0.0, 0.0, 5.0],          # straight up: through the mirror's hole
-                  [1.0, 0.0, 1.0],          # 45 deg up: above the rim (15 deg)
-                  [1.0, 0.0, 0.0],          # horizontal: visible
-                  [0.0, 0.0, 0.0]])         # the focus itself
+    P = np.array(
+        [
+            [0.0, 0.0, 5.0],  # straight up: through the mirror's hole
+            [1.0, 0.0, 1.0],  # 45 deg up: above the rim (15 deg)
+            [1.0, 0.0, 0.0],  # horizontal: visible
+            [0.0, 0.0, 0.0],
+        ]
+    )  # the focus itself
     m = camera.project(P)
     assert np.isnan(m[0]).all() and np.isnan(m[1]).all() and np.isnan(m[3]).all()
     assert np.isfinite(m[2]).all()
@@ -88,8 +97,7 @@ def test_points_without_image_are_nan(camera):
 
 def test_default_camera_rim_fills_image(camera):
     assert camera.rim_px >= 0.48 * min(camera.width, camera.height)
-    assert math.isclose(math.degrees(camera.elevation_at_radius(camera.rim_px)), 15.0,
-                        abs_tol=1e-6)
+    assert math.isclose(math.degrees(camera.elevation_at_radius(camera.rim_px)), 15.0, abs_tol=1e-6)
 
 
 def test_bad_shapes_raise(camera):
@@ -133,11 +141,12 @@ def test_calibration_file_errors(tmp_path):
 def test_pixel_from_direction_matches_projection(camera):
     rng = np.random.default_rng(8)
     P = random_scene_points(rng, 300, camera)
-    d = P / rng.uniform(0.5, 3.0, (300, 1))            # any norm
+    d = P / rng.uniform(0.5, 3.0, (300, 1))  # any norm
     np.testing.assert_allclose(camera.pixel_from_direction(d), camera.project(P), atol=1e-9)
     up = camera.pixel_from_direction(np.array([[0.0, 0.0, 1.0]]))
-    assert np.isnan(up).all()                          # no mirror point straight up
+    assert np.isnan(up).all()  # no mirror point straight up
     grid = camera.pixel_from_direction(P.reshape(30, 10, 3))
     assert grid.shape == (30, 10, 2)
-    np.testing.assert_allclose(camera.pixel_from_direction(d[7]), camera.project(P)[7],
-                               atol=1e-9)                 # the single-vector path
+    np.testing.assert_allclose(
+        camera.pixel_from_direction(d[7]), camera.project(P)[7], atol=1e-9
+    )  # the single-vector path

@@ -11,48 +11,68 @@ from episervo.cli.main import main
 
 
 def run_cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "episervo.cli", *args], capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "episervo.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def test_simulate_writes_metrics_timeseries_and_figures(tmp_path):
     rc = main(["simulate", "--scenario", "paper", "--out", str(tmp_path), "--quiet"])
     assert rc == 0
     m = json.loads((tmp_path / "metrics.json").read_text())
-    for key in ("converged", "position_error_m", "heading_error_deg", "final_pose", "steps",
-                "sim_time_s", "wall_time_s", "phases"):
+    for key in (
+        "converged",
+        "position_error_m",
+        "heading_error_deg",
+        "final_pose",
+        "steps",
+        "sim_time_s",
+        "wall_time_s",
+        "phases",
+    ):
         assert key in m
     assert m["converged"] is True and len(m["final_pose"]) == 3
     with open(tmp_path / "timeseries.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == m["steps"]
     assert set(rows[0]) >= {"t", "x", "y", "theta", "xi", "s", "omega", "vx", "vy", "phase"}
-    for png in ("fig3_xi_vs_heading.png", "fig4_start.png", "fig4_aligned.png", "fig7_rotation.png",
-                "fig8_feature_motion.png",
-                "fig8_translation.png", "trajectory.png"):
+    for png in (
+        "fig3_xi_vs_heading.png",
+        "fig4_start.png",
+        "fig4_aligned.png",
+        "fig7_rotation.png",
+        "fig8_feature_motion.png",
+        "fig8_translation.png",
+        "trajectory.png",
+    ):
         data = (tmp_path / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
 
 
 def test_simulate_nonconvergence_exit_status(tmp_path):
-    rc = main(["simulate", "--out", str(tmp_path), "--max-time", "2", "--no-figures",
-               "--quiet"])
+    rc = main(["simulate", "--out", str(tmp_path), "--max-time", "2", "--no-figures", "--quiet"])
     assert rc == 1
     assert json.loads((tmp_path / "metrics.json").read_text())["converged"] is False
 
 
 def test_start_override_and_degrees(tmp_path):
-    rc = main(["simulate", "--start=-2,3,30deg", "--out", str(tmp_path), "--no-figures",
-               "--quiet"])
+    rc = main(["simulate", "--start=-2,3,30deg", "--out", str(tmp_path), "--no-figures", "--quiet"])
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert rc == 0 and m["start_pose"][:2] == [-2.0, 3.0]
     assert m["start_pose"][2] == pytest.approx(0.5235987755982988)
 
 
-@pytest.mark.parametrize("content,needle", [("not = [valid", "not valid TOML"),
-                                             ("name = 'x'\n", "[goal] with a pose"),
-                                             ("[goal]\npose=[0,0,0]\n[start]\npose=[1,2]\n",
-                                              "start.pose")])
+@pytest.mark.parametrize(
+    "content,needle",
+    [
+        ("not = [valid", "not valid TOML"),
+        ("name = 'x'\n", "[goal] with a pose"),
+        ("[goal]\npose=[0,0,0]\n[start]\npose=[1,2]\n", "start.pose"),
+    ],
+)
 def test_bad_scenario_file_gives_clear_error(tmp_path, content, needle):
     p = tmp_path / "bad.toml"
     p.write_text(content)

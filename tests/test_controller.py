@@ -6,8 +6,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from episervo.control import (ControllerConfig, EpipolarController, Phase, Twist, TwistLimits,
-                              apply_limits)
+from episervo.control import (
+    ControllerConfig,
+    EpipolarController,
+    Phase,
+    Twist,
+    TwistLimits,
+    apply_limits,
+)
 from episervo.errors import ConfigError, InputError
 from sim.runner import run_scenario
 from sim.scenario import load_scenario
@@ -92,8 +98,7 @@ def test_apply_limits_scales_direction_and_rate():
     out = apply_limits(Twist(3.0, 4.0, -5.0), Twist(0.6, 0.8, -1.0), lim, 1.0)
     assert out.vx == pytest.approx(0.6) and out.vy == pytest.approx(0.8)
     assert out.omega == pytest.approx(-1.0)
-    slow = apply_limits(Twist(1.0, 0.0, 1.0), Twist(), TwistLimits(a_max=0.1, alpha_max=0.2),
-                        0.5)
+    slow = apply_limits(Twist(1.0, 0.0, 1.0), Twist(), TwistLimits(a_max=0.1, alpha_max=0.2), 0.5)
     assert slow.vx == pytest.approx(0.05) and slow.omega == pytest.approx(0.1)
 
 
@@ -126,8 +131,15 @@ def test_paper_scenario_paper_controller(paper):
     assert m["position_error_m"] <= 0.05 and abs(m["heading_error_deg"]) <= 0.05
 
 
-@pytest.mark.parametrize("start", [(-6.0, 8.0, math.radians(170)), (4.0, -9.0, math.radians(-120)),
-                                   (0.5, 0.3, math.radians(90)), (-9.5, -9.5, math.radians(180))])
+@pytest.mark.parametrize(
+    "start",
+    [
+        (-6.0, 8.0, math.radians(170)),
+        (4.0, -9.0, math.radians(-120)),
+        (0.5, 0.3, math.radians(90)),
+        (-9.5, -9.5, math.radians(180)),
+    ],
+)
 def test_default_controller_converges_from_any_heading(paper, start):
     m = run_scenario(replace(paper, start=start)).metrics
     assert m["converged"], m["reason"]
@@ -135,8 +147,9 @@ def test_default_controller_converges_from_any_heading(paper, start):
 
 
 def test_paper_controller_fails_beyond_its_basin_with_a_reason(paper):
-    m = run_scenario(replace(paper, start=(-6.0, 8.0, math.radians(170))).with_run(
-        controller="paper")).metrics
+    m = run_scenario(
+        replace(paper, start=(-6.0, 8.0, math.radians(170))).with_run(controller="paper")
+    ).metrics
     assert not (m["converged"] and m["position_error_m"] < 0.01)
     if not m["converged"]:
         assert m["final_phase"] == "FAILED" and "xi" in m["reason"]
@@ -180,12 +193,12 @@ def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper, law, de
         ma = eye.observe(pose)
         seen = np.isfinite(eye.desired_px[:, 0]) & np.isfinite(ma[:, 0])
         if ctrl.phase is Phase.TRANSLATE and not flipped:
-            ctrl.ctx.run.c = -ctrl.ctx.run.c   # white box: make the epipole choice wrong
+            ctrl.ctx.run.c = -ctrl.ctx.run.c  # white box: make the epipole choice wrong
             flipped = True
         c_before = None if ctrl.ctx.run.c is None else ctrl.ctx.run.c.copy()
         cmd = ctrl.step(eye.desired_px[seen], ma[seen], dt, ids=np.flatnonzero(seen))
         if c_before is not None and ctrl.phase is Phase.TRANSLATE:
-            turns += float(c_before @ ctrl.ctx.run.c) < -0.5     # the epipole turned round
+            turns += float(c_before @ ctrl.ctx.run.c) < -0.5  # the epipole turned round
         if ctrl.phase.terminal:
             break
         pending.append((cmd.vx, cmd.vy, cmd.omega))

@@ -1,4 +1,5 @@
-"""The controller's phase machine, its table and docs, the arrival estimate and the honest verdict."""
+"""The controller's phase machine, its table and docs, the arrival estimate and the honest
+verdict."""
 
 import math
 import re
@@ -9,8 +10,7 @@ import numpy as np
 import pytest
 
 from episervo.control import ControllerConfig, EpipolarController, Phase
-from episervo.control.arrival import (ArrivalEstimator, FloorAverage, arrival_test,
-                                      planar_motion)
+from episervo.control.arrival import ArrivalEstimator, FloorAverage, arrival_test, planar_motion
 from episervo.control.laws import rotation_law_names, translation_law_names
 from episervo.control.phases import handler_classes
 from episervo.control.transitions import generated_doc_block, lookup, table
@@ -38,8 +38,9 @@ def test_docs_show_the_transition_table_the_code_has():
     begin = text.index("<!-- transitions:begin")
     begin = text.index("\n", begin) + 1
     end = text.index("<!-- transitions:end -->")
-    assert text[begin:end].strip() == generated_doc_block().strip(), \
+    assert text[begin:end].strip() == generated_doc_block().strip(), (
         "docs/controller.md's diagram is stale: regenerate it from generated_doc_block()"
+    )
 
 
 def test_every_transition_a_phase_takes_is_in_the_table():
@@ -66,8 +67,12 @@ def test_every_transition_a_phase_takes_is_in_the_table():
 def test_laws_and_phases_are_found_by_module():
     assert set(rotation_law_names()) == {"newton", "sigma3", "xi"}
     assert set(translation_law_names()) == {"s", "signed"}
-    assert set(handler_classes()) == {Phase.ALIGN, Phase.ROTATE, Phase.DISAMBIGUATE,
-                                      Phase.TRANSLATE}
+    assert set(handler_classes()) == {
+        Phase.ALIGN,
+        Phase.ROTATE,
+        Phase.DISAMBIGUATE,
+        Phase.TRANSLATE,
+    }
     with pytest.raises(ConfigError, match="translation_law"):
         ControllerConfig(translation_law="teleport")
     with pytest.raises(ConfigError, match="rotate_window_frames"):
@@ -80,8 +85,12 @@ def test_paper_controller_reproduces_its_run_from_before_the_phase_machine(paper
     with the controller as it was before it became a phase machine (commit cc52312)."""
     m = run_scenario(paper.with_run(controller="paper")).metrics
     assert m["steps"] == 1317
-    np.testing.assert_allclose(m["final_pose"], [-0.0065305566753707045, -0.004217678006505612,
-                                                 -0.00013479412931038937], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        m["final_pose"],
+        [-0.0065305566753707045, -0.004217678006505612, -0.00013479412931038937],
+        rtol=1e-9,
+        atol=1e-12,
+    )
     # its stop at the floor of eq. 8 is 7.8 mm from the goal: the image says so, and the
     # verdict is not DONE
     assert m["verdict"] == "STALLED" and m["converged"] and not m["false_done"]
@@ -94,8 +103,9 @@ def _directions(rng, n=300):
     az = rng.uniform(-math.pi, math.pi, n)
     el = rng.uniform(-0.8, 0.25, n)
     rho = rng.uniform(5.0, 25.0, n)
-    P = np.column_stack([rho * np.cos(el) * np.cos(az), rho * np.cos(el) * np.sin(az),
-                         rho * np.sin(el)])
+    P = np.column_stack(
+        [rho * np.cos(el) * np.cos(az), rho * np.cos(el) * np.sin(az), rho * np.sin(el)]
+    )
     return P
 
 
@@ -106,7 +116,7 @@ def test_planar_fit_recovers_a_small_offset_and_heading():
         t = rng.uniform(-0.05, 0.05, 2)
         psi = rng.uniform(-2e-3, 2e-3)
         ud = P / np.linalg.norm(P, axis=1, keepdims=True)
-        Q = (P - np.array([t[0], t[1], 0.0])) @ rot_z(-psi).T    # seen from the offset robot
+        Q = (P - np.array([t[0], t[1], 0.0])) @ rot_z(-psi).T  # seen from the offset robot
         ua = Q / np.linalg.norm(Q, axis=1, keepdims=True)
         dpsi, tau, cov = planar_motion(ud, ua)
         assert dpsi == pytest.approx(psi, abs=2e-4)
@@ -128,12 +138,12 @@ def test_signed_offset_has_the_sign_of_the_side_and_noise_gives_its_floor(camera
         ua = Q / np.linalg.norm(Q, axis=1, keepdims=True)
         est = ArrivalEstimator(camera, 0.1, 15, 0.05, (0.01, 2.0)).update(ud, ua, md, c, 0.0)
         assert math.copysign(1.0, est.offset_rad) == math.copysign(1.0, lam)
-        assert est.noise_rad < 1e-9                 # no noise: nothing across the circles
+        assert est.noise_rad < 1e-9  # no noise: nothing across the circles
     # noise of 1e-3 rad on the current directions: the floor estimate finds it
     Q = P - 0.5 * c
     ua = Q / np.linalg.norm(Q, axis=1, keepdims=True) + rng.normal(0, 1e-3, (len(P), 3))
     est = ArrivalEstimator(camera, 0.1, 15, 0.05, (0.01, 2.0)).update(ud, ua, md, c, 0.0)
-    assert est.noise_rad == pytest.approx(1e-3, rel=0.15)     # isotropic noise, one axis
+    assert est.noise_rad == pytest.approx(1e-3, rel=0.15)  # isotropic noise, one axis
 
 
 def test_floor_average_shrinks_current_noise_but_not_the_desired_bias(camera):
@@ -149,7 +159,7 @@ def test_floor_average_shrinks_current_noise_but_not_the_desired_bias(camera):
     avg_cur, avg_des = FloorAverage(), FloorAverage()
     fixed = rng.normal(0, 1e-3, ud.shape)
     for k in range(200):
-        ua = ud + rng.normal(0, 1e-3, ud.shape)            # current noise only
+        ua = ud + rng.normal(0, 1e-3, ud.shape)  # current noise only
         e1 = est_a.update(ud, ua, md, c, 0.0)
         e2 = est_a.update(ud, ud + fixed, md, c, 0.0)
         a1, _ = avg_cur.update(e1, e1.dheading_rad)
@@ -159,8 +169,9 @@ def test_floor_average_shrinks_current_noise_but_not_the_desired_bias(camera):
     # differences say (0.8 of it) and the formula's variance runs a little above the measured
     # one, so about 0.7
     assert a1.distance_se_m < 0.8 * single
-    assert a2.distance_se_m == pytest.approx(est_a.update(ud, ud + fixed, md, c,
-                                                          0.0).distance_se_m, rel=0.05)
+    assert a2.distance_se_m == pytest.approx(
+        est_a.update(ud, ud + fixed, md, c, 0.0).distance_se_m, rel=0.05
+    )
 
 
 def test_arrival_test_needs_every_condition(camera):
@@ -169,35 +180,43 @@ def test_arrival_test_needs_every_condition(camera):
     ud = P / np.linalg.norm(P, axis=1, keepdims=True)
     md = camera.pixel_from_direction(ud)
     est = ArrivalEstimator(camera, 0.05, 15, 0.05, (0.01, 2.0)).update(
-        ud, ud + rng.normal(0, 2e-4, ud.shape), md, np.array([1.0, 0, 0]), 0.0)
+        ud, ud + rng.normal(0, 2e-4, ud.shape), md, np.array([1.0, 0, 0]), 0.0
+    )
     cfg = ControllerConfig()
     assert arrival_test(est, est.s_floor_px, 0.0, cfg).ok
-    assert not arrival_test(est, 10 * est.s_floor_px + 1, 0.0, cfg).ok            # s too big
-    assert not arrival_test(est, est.s_floor_px, math.radians(1.0), cfg).ok        # heading
+    assert not arrival_test(est, 10 * est.s_floor_px + 1, 0.0, cfg).ok  # s too big
+    assert not arrival_test(est, est.s_floor_px, math.radians(1.0), cfg).ok  # heading
     far = replace(est, distance_m=0.05)
     v = arrival_test(far, est.s_floor_px, 0.0, cfg)
     assert not v.ok and "distance estimate" in v.reason
-    blurred = replace(est, distance_m=0.0, distance_se_m=0.01)                     # 4 cm bound
+    blurred = replace(est, distance_m=0.0, distance_se_m=0.01)  # 4 cm bound
     v = arrival_test(blurred, est.s_floor_px, 0.0, cfg)
     assert not v.ok and "bounds the distance only" in v.reason
     # kappa never learnt (a robot taught where it stands): the claim is scaled to the farthest
     # scene allowed -- a tiny estimate still passes, a merely small one does not
     assert not est.kappa_measured
-    assert arrival_test(replace(est, distance_m=1e-5, distance_se_m=1e-5), est.s_floor_px, 0.0,
-                        cfg).ok
+    assert arrival_test(
+        replace(est, distance_m=1e-5, distance_se_m=1e-5), est.s_floor_px, 0.0, cfg
+    ).ok
     v = arrival_test(replace(est, distance_m=1e-3, distance_se_m=1e-3), est.s_floor_px, 0.0, cfg)
     assert not v.ok and "bounds the distance only" in v.reason
-    assert arrival_test(replace(est, distance_m=1e-3, distance_se_m=1e-3, kappa_measured=True),
-                        est.s_floor_px, 0.0, cfg).ok
+    assert arrival_test(
+        replace(est, distance_m=1e-3, distance_se_m=1e-3, kappa_measured=True),
+        est.s_floor_px,
+        0.0,
+        cfg,
+    ).ok
 
 
 # ---------------------------------------------------------------- rates, delay, drops
 @pytest.mark.parametrize("world", ["paper", "warehouse"])
-@pytest.mark.parametrize("rate,delay,drop", [(5, 0, 0.0), (5, 5, 0.2), (60, 5, 0.2),
-                                             (60, 0, 0.2), (12, 3, 0.2)])
+@pytest.mark.parametrize(
+    "rate,delay,drop", [(5, 0, 0.0), (5, 5, 0.2), (60, 5, 0.2), (60, 0, 0.2), (12, 3, 0.2)]
+)
 def test_loop_converges_at_any_rate_delay_and_drop(world, rate, delay, drop):
-    sc = load_scenario(world).with_run(rate_hz=rate, delay_frames=delay, drop=drop,
-                                       dt_jitter=0.5, max_time_s=300)
+    sc = load_scenario(world).with_run(
+        rate_hz=rate, delay_frames=delay, drop=drop, dt_jitter=0.5, max_time_s=300
+    )
     m = run_scenario(sc).metrics
     assert m["verdict"] == "DONE", m["reason"]
     assert m["position_error_m"] <= 0.01 and abs(m["heading_error_deg"]) <= 0.1, m
@@ -207,11 +226,13 @@ def test_frame_conditions_are_checked(paper):
     from sim.scenario import scenario_from_dict
 
     with pytest.raises(ConfigError, match="run.drop"):
-        scenario_from_dict({"goal": {"pose": [0, 0, 0]}, "start": {"pose": [1, 1, 0]},
-                            "run": {"drop": 1.5}})
+        scenario_from_dict(
+            {"goal": {"pose": [0, 0, 0]}, "start": {"pose": [1, 1, 0]}, "run": {"drop": 1.5}}
+        )
     with pytest.raises(ConfigError, match="run.delay_frames"):
-        scenario_from_dict({"goal": {"pose": [0, 0, 0]}, "start": {"pose": [1, 1, 0]},
-                            "run": {"delay_frames": -1}})
+        scenario_from_dict(
+            {"goal": {"pose": [0, 0, 0]}, "start": {"pose": [1, 1, 0]}, "run": {"delay_frames": -1}}
+        )
 
 
 # ---------------------------------------------------------------- the honest verdict
@@ -225,8 +246,9 @@ def test_noisy_runs_never_say_done_away_from_the_goal(world):
     starts = random_starts(SweepSpec(starts=6, seed=3), sc.goal, sc)
     for i, start in enumerate(starts):
         for noise in (1.0, 3.0):
-            m = run_scenario(replace(sc, start=tuple(start)).with_run(noise_px=noise,
-                                                                       seed=i)).metrics
+            m = run_scenario(
+                replace(sc, start=tuple(start)).with_run(noise_px=noise, seed=i)
+            ).metrics
             assert not m["false_done"], m
             assert m["verdict"] in ("DONE", "STALLED"), m["reason"]
             if noise == 1.0:
@@ -287,9 +309,8 @@ def test_a_non_finite_command_fails_before_the_clamp_can_hide_it(paper):
 
     cam = paper.camera.build()
     eye = make_features(paper, cam, np.random.default_rng(0))
-    ctrl = EpipolarController(cam, replace(controller_config_for(paper),
-                                           initial_alignment=False))
-    ctrl.ctx.rotation.omega = lambda e, dt: math.nan         # a law gone wrong
+    ctrl = EpipolarController(cam, replace(controller_config_for(paper), initial_alignment=False))
+    ctrl.ctx.rotation.omega = lambda e, dt: math.nan  # a law gone wrong
     ma = eye.observe(paper.start)
     seen = np.isfinite(eye.desired_px[:, 0]) & np.isfinite(ma[:, 0])
     cmd = ctrl.step(eye.desired_px[seen], ma[seen], 1 / 30)
@@ -300,7 +321,8 @@ def test_a_non_finite_command_fails_before_the_clamp_can_hide_it(paper):
 def test_newton_law_without_alignment_refuses_a_local_minimum(paper):
     """Started 170 deg off with ALIGN disabled, eq. 7 descends into xi's minimum near 180 deg;
     the controller must say so (FAILED), not translate from there or claim DONE."""
-    m = run_scenario(replace(paper, start=(3.0, 2.0, math.radians(170)),
-                             controller={"initial_alignment": False})).metrics
+    m = run_scenario(
+        replace(paper, start=(3.0, 2.0, math.radians(170)), controller={"initial_alignment": False})
+    ).metrics
     assert m["verdict"] == "FAILED" and "local minimum" in m["reason"]
     assert not m["false_done"]

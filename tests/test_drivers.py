@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from conftest import client, free_endpoint, router, wait_for
-from episervo.control import Twist
 from episervo.drivers.delay import DelayLine
 from episervo.messages import ImageMsg, OdometryMsg, PoseMsg, TwistMsg
 from episervo.runtime import ZenohOptions
@@ -20,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def example_driver_class():
     spec = importlib.util.spec_from_file_location(
-        "kinematic_base_driver", ROOT / "deploy" / "examples" / "kinematic_base_driver.py")
+        "kinematic_base_driver", ROOT / "deploy" / "examples" / "kinematic_base_driver.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.KinematicBase
@@ -105,15 +105,21 @@ def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth
         c.subscribe(c.keys.pose, PoseMsg, poses.append)
         cmd = c.publisher(c.keys.cmd_vel)
         stop = threading.Event()
-        node = BaseNode(BASES[impl]((1.0, 2.0, 0.0)), ZenohOptions(connect=(ep,)),
-                        clock="lockstep", rate_hz=10.0, retry_s=5.0, stop=stop)
+        node = BaseNode(
+            BASES[impl]((1.0, 2.0, 0.0)),
+            ZenohOptions(connect=(ep,)),
+            clock="lockstep",
+            rate_hz=10.0,
+            retry_s=5.0,
+            stop=stop,
+        )
         th = threading.Thread(target=lambda: node.__enter__().run(), daemon=True)
         th.start()
         try:
             assert wait_for(lambda: len(odom) >= 1, 20), "no first odometry"
             assert c.wait_matched([cmd], 10)
             for k in range(3):
-                cmd.put(TwistMsg(float(k), k + 50, 0.5, 0.0, 0.0))   # not this step: ignored
+                cmd.put(TwistMsg(float(k), k + 50, 0.5, 0.0, 0.0))  # not this step: ignored
                 cmd.put(TwistMsg(float(k), k, 0.5, 0.0, 0.0))
                 assert wait_for(lambda: len(odom) >= k + 2, 10), f"no step {k + 1}"
         finally:
@@ -121,7 +127,7 @@ def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth
             th.join(10)
             node.__exit__(None, None, None)
     assert [m.seq for m in odom[:4]] == [0, 1, 2, 3]
-    assert [m.seq for m in poses[:4]] == [0, 1, 2, 3]       # ground truth with each step
+    assert [m.seq for m in poses[:4]] == [0, 1, 2, 3]  # ground truth with each step
     # acceleration-limited from rest, then 3 periods of 0.1 s: it moved forward, a little
     assert 1.0 < odom[3].x < 1.0 + 3 * 0.05 and odom[3].y == 2.0
     assert odom[3].x == poses[3].x
@@ -137,8 +143,12 @@ def test_base_node_in_realtime_stops_by_itself_when_commands_stop(impl):
     with router(ep), client(ep) as c:
         c.subscribe(c.keys.odom, OdometryMsg, lambda m: odom.append((time.monotonic(), m)))
         cmd = c.publisher(c.keys.cmd_vel)
-        with BaseNode(BASES[impl]((0.0, 0.0, 0.0)), ZenohOptions(connect=(ep,)),
-                      rate_hz=50.0, safety=SafetyConfig(timeout_s=0.3)) as node:
+        with BaseNode(
+            BASES[impl]((0.0, 0.0, 0.0)),
+            ZenohOptions(connect=(ep,)),
+            rate_hz=50.0,
+            safety=SafetyConfig(timeout_s=0.3),
+        ) as node:
             th = threading.Thread(target=node.run, daemon=True)
             th.start()
             assert c.wait_matched([cmd], 10)
@@ -146,7 +156,10 @@ def test_base_node_in_realtime_stops_by_itself_when_commands_stop(impl):
                 cmd.put(TwistMsg(time.time(), -1, 0.3, 0.0, 0.0))
                 assert wait_for(lambda: bool(odom) and odom[-1][1].vx > 0.0, 5)
             t_last = time.monotonic()
-            stopped = lambda: any(t > t_last and m.vx == 0.0 for t, m in list(odom))
+
+            def stopped():
+                return any(t > t_last and m.vx == 0.0 for t, m in list(odom))
+
             assert wait_for(stopped, 5), "the base did not stop"
             t_stop = min(t for t, m in list(odom) if t > t_last and m.vx == 0.0)
             node.stop.set()

@@ -5,8 +5,15 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from episervo.biconic import (arc_lengths_px, auto_epipolar, biconic_polyline, epipole_pixels,
-                              heading_from_rotation_scan, unit, xi_under_rotation)
+from episervo.biconic import (
+    arc_lengths_px,
+    auto_epipolar,
+    biconic_polyline,
+    epipole_pixels,
+    heading_from_rotation_scan,
+    unit,
+    xi_under_rotation,
+)
 from episervo.epipolar import epipoles, essential_from_motion, estimate_essential
 from episervo.errors import InputError
 from episervo.frames import integrate_body_twist, relative_motion, rot_z, wrap_angle
@@ -19,16 +26,16 @@ planar = st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.
 def views(camera, seed, qd, qa, n=150):
     """Mirror points of the same scene seen from two planar poses (desired, actual)."""
     rng = np.random.default_rng(seed)
-    P = random_scene_points(rng, n, camera)          # in the desired mirror frame
+    P = random_scene_points(rng, n, camera)  # in the desired mirror frame
     R, t = relative_motion(qd, qa)
-    Pa = (P - t) @ R                                  # X_a = R^T (X_d - t)
+    Pa = (P - t) @ R  # X_a = R^T (X_d - t)
     xd, xa = camera.to_mirror(P), camera.to_mirror(Pa)
     ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
     return xd[ok], xa[ok], R, t
 
 
 @settings(max_examples=40, deadline=None)
-@given(qa=planar, seed=st.integers(0, 2 ** 31))
+@given(qa=planar, seed=st.integers(0, 2**31))
 def test_essential_annihilates_true_correspondences(camera, qa, seed):
     xd, xa, R, t = views(camera, seed, (0, 0, 0), qa)
     E = essential_from_motion(R, t)
@@ -36,12 +43,12 @@ def test_essential_annihilates_true_correspondences(camera, qa, seed):
     assert np.max(np.abs(r)) < 1e-12 * max(1.0, np.linalg.norm(t))
     cd, ca = epipoles(E)
     if np.linalg.norm(t) > 1e-6:
-        assert abs(abs(cd @ t) / np.linalg.norm(t) - 1) < 1e-9       # c_d along the baseline
+        assert abs(abs(cd @ t) / np.linalg.norm(t) - 1) < 1e-9  # c_d along the baseline
         assert abs(abs(ca @ (R.T @ t)) / np.linalg.norm(t) - 1) < 1e-9
 
 
 @settings(max_examples=25, deadline=None)
-@given(qa=planar, seed=st.integers(0, 2 ** 31))
+@given(qa=planar, seed=st.integers(0, 2**31))
 def test_eight_point_recovers_essential(camera, qa, seed):
     if np.hypot(qa[0], qa[1]) < 0.1:
         return
@@ -59,7 +66,7 @@ def test_eight_point_needs_enough_pairs(camera):
 
 
 @settings(max_examples=40, deadline=None)
-@given(x=st.floats(-10, 10), y=st.floats(-10, 10), seed=st.integers(0, 2 ** 31))
+@given(x=st.floats(-10, 10), y=st.floats(-10, 10), seed=st.integers(0, 2**31))
 def test_xi_zero_for_pure_translation_and_l_along_t(camera, x, y, seed):
     if np.hypot(x, y) < 0.05:
         return
@@ -71,7 +78,7 @@ def test_xi_zero_for_pure_translation_and_l_along_t(camera, x, y, seed):
 
 
 @settings(max_examples=40, deadline=None)
-@given(qa=planar, seed=st.integers(0, 2 ** 31))
+@given(qa=planar, seed=st.integers(0, 2**31))
 def test_xi_clearly_positive_with_rotation(camera, qa, seed):
     # With no translation at all, a half turn is degenerate too: every normal xd x Rz(pi) xd is
     # horizontal, M has rank 2 and xi = 0 (any vertical plane contains the "baseline").
@@ -82,8 +89,10 @@ def test_xi_clearly_positive_with_rotation(camera, qa, seed):
 
 
 def test_xi_grows_with_heading_error_near_zero(camera):
-    xi = [auto_epipolar(*views(camera, 5, (0, 0, 0), (6, -3, np.radians(h)))[:2]).xi
-          for h in (0.01, 0.1, 1, 10)]
+    xi = [
+        auto_epipolar(*views(camera, 5, (0, 0, 0), (6, -3, np.radians(h)))[:2]).xi
+        for h in (0.01, 0.1, 1, 10)
+    ]
     assert all(a < b for a, b in zip(xi, xi[1:]))
 
 
@@ -112,10 +121,10 @@ def test_epipoles_lie_on_every_biconic_in_auto_epipolar_configuration(camera):
 def test_arc_length_along_biconic(camera):
     xd, xa, _, _ = views(camera, 4, (0, 0, 0), (2, 1, 0.0))
     ud, ua = unit(xd), unit(xa)
-    coarse = arc_lengths_px(camera, ud, ua, segments=1)     # the straight chord
+    coarse = arc_lengths_px(camera, ud, ua, segments=1)  # the straight chord
     fine = arc_lengths_px(camera, ud, ua, segments=8)
     exact = arc_lengths_px(camera, ud, ua, segments=256)
-    assert np.all(fine >= coarse - 1e-9)                     # a curve is never shorter
+    assert np.all(fine >= coarse - 1e-9)  # a curve is never shorter
     np.testing.assert_allclose(fine, exact, rtol=2e-3)
     np.testing.assert_allclose(arc_lengths_px(camera, ud, ud), 0.0, atol=1e-9)
 
@@ -140,12 +149,12 @@ def test_ransac_rejects_outliers(camera):
     rng = np.random.default_rng(1)
     bad = rng.choice(len(xa), 40, replace=False)
     xa = xa.copy()
-    xa[bad] = xa[rng.permutation(bad)]                 # 40 wrong correspondences
+    xa[bad] = xa[rng.permutation(bad)]  # 40 wrong correspondences
     E, inl = ransac_essential(xd, xa, rng=np.random.default_rng(2))
     assert E is not None
     truly_bad = np.zeros(len(xa), bool)
     truly_bad[bad] = True
-    assert not np.any(inl & truly_bad)                  # no outlier kept
+    assert not np.any(inl & truly_bad)  # no outlier kept
     assert np.count_nonzero(inl) >= 0.95 * (len(xa) - 40)
     Et = essential_from_motion(R, t)
     Et /= np.linalg.norm(Et)
@@ -153,7 +162,7 @@ def test_ransac_rejects_outliers(camera):
 
 
 @settings(max_examples=40, deadline=None)
-@given(qa=planar, seed=st.integers(0, 2 ** 31))
+@given(qa=planar, seed=st.integers(0, 2**31))
 def test_two_point_planar_solver_recovers_the_motion(camera, qa, seed):
     from episervo.epipolar import _planar_two_point
 
@@ -175,7 +184,7 @@ def test_ransac_sample_count_adapts_to_the_inlier_share():
     assert ransac_samples_needed(1.0, 2, 0.999) == 1
     # two-point samples at 20 % inliers: 1 - 0.96^n >= 0.999
     n = ransac_samples_needed(0.2, 2, 0.999)
-    assert 1 - 0.96 ** n >= 0.999 > 1 - 0.96 ** (n - 1)
+    assert 1 - 0.96**n >= 0.999 > 1 - 0.96 ** (n - 1)
     assert ransac_samples_needed(0.2, 4, 0.999) > 10 * n
     assert ransac_samples_needed(0.0, 2, 0.999) >= 2000
 

@@ -1,6 +1,5 @@
 """The launcher: launch-file checks, isolation of launches, failing loudly and at once."""
 
-import json
 import socket
 import subprocess
 import sys
@@ -15,7 +14,7 @@ from episervo.launch import load_launch
 from episervo.launch.spec import LAUNCH_KEYS, PROCESS_KEYS, Restart, Role
 
 ROOT = Path(__file__).resolve().parents[1]
-TRIVIAL = '''
+TRIVIAL = """
 [launch]
 robot = "{robot}"
 {connect}
@@ -26,28 +25,44 @@ max_wall_s = 60
 name = "{name}"
 role = "tracker"
 {what}
-'''
-ROUTER = '''[[process]]
+"""
+ROUTER = """[[process]]
 name = "router"
 role = "router"
 module = "services.router"
 args = ["--listen", "{connect}"]
-'''
+"""
 
 
-def write(tmp_path: Path, what: str, name: str = "tracker", robot: str = "sim",
-          connect: str | None = None, with_router: bool = True) -> Path:
+def write(
+    tmp_path: Path,
+    what: str,
+    name: str = "tracker",
+    robot: str = "sim",
+    connect: str | None = None,
+    with_router: bool = True,
+) -> Path:
     p = tmp_path / "l.toml"
-    p.write_text(TRIVIAL.format(robot=robot, name=name, what=what,
-                                connect=f'connect = "{connect}"' if connect else "",
-                                router=ROUTER if with_router else ""))
+    p.write_text(
+        TRIVIAL.format(
+            robot=robot,
+            name=name,
+            what=what,
+            connect=f'connect = "{connect}"' if connect else "",
+            router=ROUTER if with_router else "",
+        )
+    )
     return p
 
 
 def cli_launch(path: Path, out: Path, timeout: float = 60.0):
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "episervo.cli", "launch", str(path), "--out",
-                        str(out)], capture_output=True, text=True, timeout=timeout)
+    r = subprocess.run(
+        [sys.executable, "-m", "episervo.cli", "launch", str(path), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     return r.returncode, r.stderr, time.monotonic() - t0
 
 
@@ -57,16 +72,19 @@ def test_deploy_files_declare_roles_and_load(tmp_path):
         roles = {p.role for p in spec.processes}
         assert {Role.ROUTER, Role.BASE, Role.CAMERA, Role.TRACKER, Role.CONTROLLER} <= roles, f
         assert all(isinstance(p.restart, Restart) for p in spec.processes)
-        assert spec.connect is None                # a free port for every launch
+        assert spec.connect is None  # a free port for every launch
 
 
-@pytest.mark.parametrize("what,expect", [
-    ('module = "services.tracker"\nrole2 = "x"', "unknown key"),
-    ('module = "services.tracker"\nrestart = "sometimes"', "restart must be one of"),
-    ('module = "services.trackr"', "No module named 'services.trackr'"),
-    ('script = "nowhere.py"', "no script"),
-    ('module = "services.tracker"\nscript = "x.py"', "exactly one of module or script"),
-])
+@pytest.mark.parametrize(
+    "what,expect",
+    [
+        ('module = "services.tracker"\nrole2 = "x"', "unknown key"),
+        ('module = "services.tracker"\nrestart = "sometimes"', "restart must be one of"),
+        ('module = "services.trackr"', "No module named 'services.trackr'"),
+        ('script = "nowhere.py"', "no script"),
+        ('module = "services.tracker"\nscript = "x.py"', "exactly one of module or script"),
+    ],
+)
 def test_bad_process_entries_are_refused_naming_the_process(tmp_path, what, expect):
     with pytest.raises(ConfigError, match=expect) as e:
         load_launch(write(tmp_path, what))
@@ -87,7 +105,7 @@ def test_a_child_that_cannot_import_aborts_the_launch_with_its_log(tmp_path):
     rc, err, wall = cli_launch(write(tmp_path, f'script = "{bad.name}"'), tmp_path / "r")
     assert rc == 5, (rc, err)
     assert "ABORTED" in err and "definitely_not_installed_xyz" in err, err
-    assert "restart 1/" not in err                   # not retried: it cannot work
+    assert "restart 1/" not in err  # not retried: it cannot work
     assert wall < 30, wall
 
 
@@ -104,8 +122,9 @@ def test_a_taken_endpoint_is_refused(tmp_path):
         s.bind(("127.0.0.1", 0))
         s.listen()
         ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-        rc, err, _ = cli_launch(write(tmp_path, 'module = "services.tracker"', connect=ep),
-                                tmp_path / "r")
+        rc, err, _ = cli_launch(
+            write(tmp_path, 'module = "services.tracker"', connect=ep), tmp_path / "r"
+        )
     assert rc == 4 and "is taken" in err, err
 
 
@@ -114,16 +133,18 @@ def test_a_robot_name_with_live_nodes_is_refused(tmp_path):
 
     ep = free_endpoint()
     with router(ep), client(ep, robot="busy") as other:
-        other.declare_token("episervo/busy/alive/base")      # another launch's base
-        p = write(tmp_path, 'module = "services.tracker"', robot="busy", connect=ep,
-                  with_router=False)
+        other.declare_token("episervo/busy/alive/base")  # another launch's base
+        p = write(
+            tmp_path, 'module = "services.tracker"', robot="busy", connect=ep, with_router=False
+        )
         rc, err, _ = cli_launch(p, tmp_path / "r")
     assert rc == 4 and "already has live nodes" in err and "base" in err, err
 
 
 def test_no_router_and_no_endpoint_is_a_config_error(tmp_path):
-    rc, err, _ = cli_launch(write(tmp_path, 'module = "services.tracker"', with_router=False),
-                            tmp_path / "r")
+    rc, err, _ = cli_launch(
+        write(tmp_path, 'module = "services.tracker"', with_router=False), tmp_path / "r"
+    )
     assert rc == 2 and "give [launch] connect" in err, err
 
 

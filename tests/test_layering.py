@@ -6,10 +6,8 @@ application layer and are not checked here."""
 import ast
 from pathlib import Path
 
-CORE = ["camera.py", "frames.py", "epipolar.py", "biconic.py", "checks.py", "errors.py",
-        "control"]
-FORBIDDEN = {"zenoh", "cv2", "matplotlib", "mcap", "msgpack", "sim", "socket", "os",
-             "subprocess"}
+CORE = ["camera.py", "frames.py", "epipolar.py", "biconic.py", "checks.py", "errors.py", "control"]
+FORBIDDEN = {"zenoh", "cv2", "matplotlib", "mcap", "msgpack", "sim", "socket", "os", "subprocess"}
 ROOT = Path(__file__).resolve().parents[1] / "episervo"
 
 
@@ -53,9 +51,13 @@ def test_only_the_runtime_opens_zenoh_sessions():
         if f.parent.name == "runtime":
             continue
         for node in ast.walk(ast.parse(f.read_text())):
-            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and \
-                    node.func.attr == "open" and isinstance(node.func.value, ast.Name) and \
-                    node.func.value.id == "zenoh":
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "open"
+                and isinstance(node.func.value, ast.Name)
+                and node.func.value.id == "zenoh"
+            ):
                 bad.append(f"{f.relative_to(PROJECT)}:{node.lineno}")
     assert not bad, bad
 
@@ -67,7 +69,7 @@ def test_every_service_is_a_small_node_class():
 
     for f in sorted((PROJECT / "services").glob("*.py")):
         if f.name in ("__init__.py", "tools.py", "replay.py"):
-            continue                      # tools and replay are functions over tool nodes
+            continue  # tools and replay are functions over tool nodes
         tree = ast.parse(f.read_text())
         classes = [n for n in tree.body if isinstance(n, ast.ClassDef)]
         mod = importlib.import_module(f"services.{f.stem}")

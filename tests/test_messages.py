@@ -11,18 +11,35 @@ from hypothesis import strategies as st
 
 from episervo.camera import default_camera
 from episervo.errors import MessageError
-from episervo.messages import (ALL_MESSAGES, CalibrationMsg, ControllerStateMsg, ImageMsg,
-                               MatchesMsg, TwistMsg, decode_any)
+from episervo.messages import (
+    ALL_MESSAGES,
+    CalibrationMsg,
+    ControllerStateMsg,
+    ImageMsg,
+    MatchesMsg,
+    TwistMsg,
+    decode_any,
+)
 
 
 def samples():
     img = (np.arange(640 * 640) % 251).astype(np.uint8).reshape(640, 640)
-    return [TwistMsg(1.5, 7, 0.1, -0.2, 0.3),
-            ImageMsg.from_array(img, 2.0, 9),
-            CalibrationMsg.from_camera(default_camera(), 0.0, 1.0),
-            MatchesMsg(3.0, 4, "OK", "fine", np.arange(5), np.random.rand(5, 2) * 600,
-                       np.random.rand(5, 2) * 600, np.ones(5, np.float32)),
-            ControllerStateMsg(1.0, 2, "ROTATE", "rotating", math.nan, math.nan, 12, 0, 0, 0.1)]
+    return [
+        TwistMsg(1.5, 7, 0.1, -0.2, 0.3),
+        ImageMsg.from_array(img, 2.0, 9),
+        CalibrationMsg.from_camera(default_camera(), 0.0, 1.0),
+        MatchesMsg(
+            3.0,
+            4,
+            "OK",
+            "fine",
+            np.arange(5),
+            np.random.rand(5, 2) * 600,
+            np.random.rand(5, 2) * 600,
+            np.ones(5, np.float32),
+        ),
+        ControllerStateMsg(1.0, 2, "ROTATE", "rotating", math.nan, math.nan, 12, 0, 0, 0.1),
+    ]
 
 
 @pytest.mark.parametrize("msg", samples(), ids=lambda m: m.SCHEMA)
@@ -47,8 +64,13 @@ def test_payload_is_the_documented_msgpack_map(msg):
     for f in msg.FIELDS:
         v = getattr(msg, f.name)
         if v is not None:
-            doc[f.name] = (np.asarray(v, np.dtype(f.dtype).newbyteorder("<")).tobytes()
-                           if f.kind == "array" else float(v) if f.kind == "float" else v)
+            doc[f.name] = (
+                np.asarray(v, np.dtype(f.dtype).newbyteorder("<")).tobytes()
+                if f.kind == "array"
+                else float(v)
+                if f.kind == "float"
+                else v
+            )
     assert msg.encode() == msgpack.packb(doc, use_bin_type=True)
 
 
@@ -70,12 +92,40 @@ BAD = [
     (msgpack.packb([1, 2]), "expected a msgpack map"),
     (msgpack.packb({"schema": "episervo.Pose", "v": 1}), "schema is 'episervo.Pose'"),
     (msgpack.packb({"schema": "episervo.Twist", "v": 2}), "version 2"),
-    (msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 1, "vx": 0.0,
-                    "vy": 0.0}), "missing field 'omega'"),
-    (msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 1, "vx": "1",
-                    "vy": 0.0, "omega": 0.0}), "vx: expected float"),
-    (msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 1,
-                    "vx": float("nan"), "vy": 0.0, "omega": 0.0}), "vx: not finite"),
+    (
+        msgpack.packb(
+            {"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 1, "vx": 0.0, "vy": 0.0}
+        ),
+        "missing field 'omega'",
+    ),
+    (
+        msgpack.packb(
+            {
+                "schema": "episervo.Twist",
+                "v": 1,
+                "stamp": 0.0,
+                "seq": 1,
+                "vx": "1",
+                "vy": 0.0,
+                "omega": 0.0,
+            }
+        ),
+        "vx: expected float",
+    ),
+    (
+        msgpack.packb(
+            {
+                "schema": "episervo.Twist",
+                "v": 1,
+                "stamp": 0.0,
+                "seq": 1,
+                "vx": float("nan"),
+                "vy": 0.0,
+                "omega": 0.0,
+            }
+        ),
+        "vx: not finite",
+    ),
 ]
 
 
@@ -119,14 +169,17 @@ def test_protocol_doc_holds_the_generated_payload_reference():
     from episervo.messages import markdown_reference
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "protocol.md").read_text()
-    section = doc[doc.index(DOC_BEGIN) + len(DOC_BEGIN):doc.index(DOC_END)]
+    section = doc[doc.index(DOC_BEGIN) + len(DOC_BEGIN) : doc.index(DOC_END)]
     assert section.strip() == markdown_reference().strip(), "run `episervo schemas`"
     for cls in ALL_MESSAGES:
         assert f"`{cls.SCHEMA}` v{cls.VERSION}" in section, cls.SCHEMA
         for f in cls.FIELDS:
             assert f"`{f.name}`" in section, (cls.SCHEMA, f.name)
-    on_disk = json.loads((Path(__file__).resolve().parents[1] / "docs" / "schemas" /
-                          "episervo.Twist.json").read_text())
+    on_disk = json.loads(
+        (
+            Path(__file__).resolve().parents[1] / "docs" / "schemas" / "episervo.Twist.json"
+        ).read_text()
+    )
     assert on_disk == TwistMsg.json_schema()
 
 
@@ -136,9 +189,9 @@ def test_wire_bytes_match_the_golden_files():
     from wire_samples import GOLDEN, golden_name, wire_samples
 
     samples_ = wire_samples()
-    assert {type(m) for m in samples_} == set(ALL_MESSAGES)     # every message is covered
+    assert {type(m) for m in samples_} == set(ALL_MESSAGES)  # every message is covered
     for i, m in enumerate(samples_):
         golden = (GOLDEN / golden_name(i, m)).read_bytes()
         assert m.encode() == golden, golden_name(i, m)
         back = type(m).decode(golden)
-        assert back.encode() == golden                          # and they decode to the same
+        assert back.encode() == golden  # and they decode to the same

@@ -12,18 +12,29 @@ import pytest
 
 from conftest import wait_for
 from episervo.messages import ImageMsg, TwistMsg
-from episervo.recording import (CHUNK_BYTES, McapRecorder, RecordingError, read_recording,
-                                recording_info)
+from episervo.recording import (
+    CHUNK_BYTES,
+    McapRecorder,
+    RecordingError,
+    read_recording,
+    recording_info,
+)
 
 
 def write_session(path, n=50):
     r = McapRecorder(path)
     img = np.zeros((64, 64), np.uint8)
     for i in range(n):
-        r.write("episervo/t/base/cmd_vel", TwistMsg(i * 0.1, i, 0.1, 0, 0).encode(),
-                1_000_000_000 + i * 100_000_000)
-        r.write("episervo/t/camera/image", ImageMsg.from_array(img, i * 0.1, i).encode(),
-                1_000_000_000 + i * 100_000_000 + 1)
+        r.write(
+            "episervo/t/base/cmd_vel",
+            TwistMsg(i * 0.1, i, 0.1, 0, 0).encode(),
+            1_000_000_000 + i * 100_000_000,
+        )
+        r.write(
+            "episervo/t/camera/image",
+            ImageMsg.from_array(img, i * 0.1, i).encode(),
+            1_000_000_000 + i * 100_000_000 + 1,
+        )
     r.close()
     return r
 
@@ -35,7 +46,7 @@ def test_round_trip_and_info(tmp_path):
     assert res.complete and len(res.messages) == 100
     key, schema, log_t, pub_t, data = res.messages[0]
     assert schema == "episervo.Twist" and TwistMsg.decode(data).seq == 0
-    assert pub_t == 0 and log_t == 1_000_000_000          # publish = stamp, log = receive
+    assert pub_t == 0 and log_t == 1_000_000_000  # publish = stamp, log = receive
     info = recording_info(p)
     assert info["channels"]["episervo/t/base/cmd_vel"]["count"] == 50
     assert info["channels"]["episervo/t/camera/image"]["rate_hz"] == pytest.approx(10.0)
@@ -52,12 +63,13 @@ def test_truncated_file_reads_up_to_the_cut(tmp_path):
     assert not res.complete and "truncated" in res.truncated_reason
     assert 0 < len(res.messages) < 800
     seqs = [msgpack.unpackb(m[4])["seq"] for m in res.messages if m[1] == "episervo.Twist"]
-    assert seqs == list(range(len(seqs)))                   # a clean prefix, nothing garbled
+    assert seqs == list(range(len(seqs)))  # a clean prefix, nothing garbled
     assert recording_info(cut)["complete"] is False
 
 
-@pytest.mark.parametrize("content,why", [(b"", "empty file"), (b"hello world, not mcap",
-                                                                  "not an MCAP file")])
+@pytest.mark.parametrize(
+    "content,why", [(b"", "empty file"), (b"hello world, not mcap", "not an MCAP file")]
+)
 def test_empty_and_foreign_files(tmp_path, content, why):
     p = tmp_path / "x.mcap"
     p.write_bytes(content)
@@ -127,6 +139,7 @@ def replay_into_subscriber(path, n, rate):
     ep = free_endpoint()
     got, done = [], threading.Event()
     with router(ep), client(ep, robot="g") as sub:
+
         def cb(m):
             got.append((sub.received_at(), m.stamp))
             if len(got) == n:
@@ -151,7 +164,7 @@ def gap_file(tmp_path, n=150):
     r = McapRecorder(p)
     t = 0
     for i in range(n):
-        t += int(rng.uniform(2e6, 30e6))                  # gaps of 2 to 30 ms
+        t += int(rng.uniform(2e6, 30e6))  # gaps of 2 to 30 ms
         r.write("episervo/g/base/cmd_vel", TwistMsg(t / 1e9, i, 0.0, 0.0, 0.0).encode(), t)
     r.close()
     return p, t / 1e9
@@ -203,22 +216,25 @@ def test_split_recording_starts_a_new_complete_file_each_period(tmp_path):
 
     rec = SplitRecorder(tmp_path / "s.mcap", split_s=1.0, chunk_bytes=4096)
     t0 = 1_000_000_000_000
-    n = 350                                         # 3.5 s of messages, one every 10 ms
+    n = 350  # 3.5 s of messages, one every 10 ms
     for i in range(n):
-        rec.write("episervo/s/base/cmd_vel", TwistMsg(i * 0.01, i, 0.0, 0.0, 0.0).encode(),
-                  t0 + i * 10_000_000)
+        rec.write(
+            "episervo/s/base/cmd_vel",
+            TwistMsg(i * 0.01, i, 0.0, 0.0, 0.0).encode(),
+            t0 + i * 10_000_000,
+        )
     rec.close()
     assert [p.name for p in rec.paths] == [f"s_{i:03d}.mcap" for i in range(4)]
     assert rec.counts == {"episervo/s/base/cmd_vel": n}
     seqs = []
     for p in rec.paths:
         res = read_recording(p)
-        assert res.complete, p                      # every part closed properly
+        assert res.complete, p  # every part closed properly
         times = [m[2] for m in res.messages]
         assert times[-1] - times[0] < 1_000_000_000  # each part spans less than the period
         seqs += [TwistMsg.decode(m[4]).seq for m in res.messages]
         assert recording_info(p)["messages"] == len(res.messages)
-    assert seqs == list(range(n))                   # nothing lost or repeated across parts
+    assert seqs == list(range(n))  # nothing lost or repeated across parts
     assert [len(read_recording(p).messages) for p in rec.paths] == [100, 100, 100, 50]
 
 
@@ -238,23 +254,53 @@ def test_frame_latencies_from_receive_times():
     img = ImageMsg.from_array(np.zeros((4, 4), np.uint8), 0.0, 0)
     msgs = []
     for seq in range(5):
-        t = 1_000_000_000 + seq * 33_000_000                      # ns
+        t = 1_000_000_000 + seq * 33_000_000  # ns
         im = ImageMsg(0.0, seq, 4, 4, "mono8", img.data).encode()
-        ma = MatchesMsg(0.0, seq, "OK", "", np.arange(3), np.ones((3, 2)), np.ones((3, 2)),
-                        np.ones(3, np.float32), compute_ms=4.0).encode()
-        st = ControllerStateMsg(0.0, seq, "ROTATE", "", 0.1, 1.0, 3, 0, 0, 0.1,
-                                compute_ms=0.5).encode()
-        msgs += [("episervo/r/camera/image", ImageMsg.SCHEMA, t, 0, im),
-                 ("episervo/r/tracker/matches", MatchesMsg.SCHEMA, t + 5_000_000, 0, ma),
-                 ("episervo/r/base/cmd_vel", TwistMsg.SCHEMA, t + 6_500_000, 0,
-                  TwistMsg(0.0, seq, 0.0, 0.0, 0.1).encode()),
-                 ("episervo/r/controller/state", ControllerStateMsg.SCHEMA, t + 6_600_000, 0,
-                  st)]
+        ma = MatchesMsg(
+            0.0,
+            seq,
+            "OK",
+            "",
+            np.arange(3),
+            np.ones((3, 2)),
+            np.ones((3, 2)),
+            np.ones(3, np.float32),
+            compute_ms=4.0,
+        ).encode()
+        st = ControllerStateMsg(
+            0.0, seq, "ROTATE", "", 0.1, 1.0, 3, 0, 0, 0.1, compute_ms=0.5
+        ).encode()
+        msgs += [
+            ("episervo/r/camera/image", ImageMsg.SCHEMA, t, 0, im),
+            ("episervo/r/tracker/matches", MatchesMsg.SCHEMA, t + 5_000_000, 0, ma),
+            (
+                "episervo/r/base/cmd_vel",
+                TwistMsg.SCHEMA,
+                t + 6_500_000,
+                0,
+                TwistMsg(0.0, seq, 0.0, 0.0, 0.1).encode(),
+            ),
+            ("episervo/r/controller/state", ControllerStateMsg.SCHEMA, t + 6_600_000, 0, st),
+        ]
     # the desired image (seq -1) and a command with no frame are not frames
-    msgs.append(("episervo/r/tracker/desired", ImageMsg.SCHEMA, 0, 0,
-                 ImageMsg(0.0, -1, 4, 4, "mono8", img.data).encode()))
-    msgs.append(("episervo/r/base/cmd_vel", TwistMsg.SCHEMA, 0, 0,
-                 TwistMsg(0.0, 99, 0.0, 0.0, 0.0).encode()))
+    msgs.append(
+        (
+            "episervo/r/tracker/desired",
+            ImageMsg.SCHEMA,
+            0,
+            0,
+            ImageMsg(0.0, -1, 4, 4, "mono8", img.data).encode(),
+        )
+    )
+    msgs.append(
+        (
+            "episervo/r/base/cmd_vel",
+            TwistMsg.SCHEMA,
+            0,
+            0,
+            TwistMsg(0.0, 99, 0.0, 0.0, 0.0).encode(),
+        )
+    )
     lat = frame_latencies(msgs)
     assert list(lat["seq"]) == [0, 1, 2, 3, 4]
     np.testing.assert_allclose(lat["tracker_ms"], 5.0)

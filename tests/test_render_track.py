@@ -42,28 +42,34 @@ def test_rendered_landmark_appears_where_project_puts_it(world, paper):
     ox, oy = scene.vertical_offsets[0]
     cx, cy = ox + (2.0 + sc.half_y) * t, oy + (sc.height - 1.5) * t
     atlas = scene.atlas_bgr.copy()
-    cv2.rectangle(atlas, (int(cx - 60), int(cy - 60)), (int(cx + 60), int(cy + 60)),
-                  (255, 255, 255), -1)
+    cv2.rectangle(
+        atlas, (int(cx - 60), int(cy - 60)), (int(cx + 60), int(cy + 60)), (255, 255, 255), -1
+    )
     cv2.circle(atlas, (int(round(cx)), int(round(cy))), 0, (0, 0, 0), -1)
     r = 5.0
     yy, xx = np.mgrid[-8:9, -8:9]
-    disc = (xx ** 2 + yy ** 2) <= r * r
-    patch = atlas[int(round(cy)) - 8:int(round(cy)) + 9, int(round(cx)) - 8:int(round(cx)) + 9]
+    disc = (xx**2 + yy**2) <= r * r
+    patch = atlas[int(round(cy)) - 8 : int(round(cy)) + 9, int(round(cx)) - 8 : int(round(cx)) + 9]
     patch[disc] = 0
     # the disc's centre in texels is (round(cx), round(cy)): its world point
     U = (round(cx) - ox) / t
     Z = sc.height - (round(cy) - oy) / t
     landmark = np.array([[sc.half_x, U - sc.half_y, Z]])
-    scene2 = type(scene)(**{**scene.__dict__, "atlas_bgr": atlas,
-                            "atlas_gray": cv2.cvtColor(atlas, cv2.COLOR_BGR2GRAY)})
+    scene2 = type(scene)(
+        **{
+            **scene.__dict__,
+            "atlas_bgr": atlas,
+            "atlas_gray": cv2.cvtColor(atlas, cv2.COLOR_BGR2GRAY),
+        }
+    )
     rend = CatadioptricRenderer(cam, scene2, paper.camera.height)
     for pose in [(12.0, 0.0, 0.3), (8.0, 4.0, -1.0), (14.0, 3.0, 2.5)]:
         img = rend.render(pose).astype(float)
         m = cam.project(world_to_mirror(landmark, pose, paper.camera.height))[0]
         u0, v0 = int(round(m[0])), int(round(m[1]))
-        win = img[v0 - 5:v0 + 6, u0 - 5:u0 + 6]
-        w = np.clip(200.0 - win, 0, None)                   # darkness inside the white patch
-        vv, uu = np.mgrid[v0 - 5:v0 + 6, u0 - 5:u0 + 6]
+        win = img[v0 - 5 : v0 + 6, u0 - 5 : u0 + 6]
+        w = np.clip(200.0 - win, 0, None)  # darkness inside the white patch
+        vv, uu = np.mgrid[v0 - 5 : v0 + 6, u0 - 5 : u0 + 6]
         centroid = np.array([(w * uu).sum() / w.sum(), (w * vv).sum() / w.sum()])
         assert np.linalg.norm(centroid - m) < 0.5, (pose, centroid, m)
 
@@ -88,7 +94,7 @@ def test_render_is_deterministic_and_masked(world):
     a, b = rend.render((1.0, 2.0, 0.5)), rend.render((1.0, 2.0, 0.5))
     assert a.dtype == np.uint8 and a.shape == (cam.height, cam.width)
     assert np.array_equal(a, b)
-    assert a[0, 0] == 0 and a[5, 5] == 0                     # outside the rim
+    assert a[0, 0] == 0 and a[5, 5] == 0  # outside the rim
     assert a[320, 560].item() > 0
     assert rend.render((1.0, 2.0, 0.5001)).tobytes() != a.tobytes()
 
@@ -119,23 +125,29 @@ def test_tracking_keeps_pairs_precise_over_motion(world, tracker, paper):
     pose = np.array([6.0, -3.0, 0.4])
     for k in range(15):
         m = tracker.step(rend.render(tuple(pose)))
-        pose = pose + np.array([-0.03, 0.015, -0.01])       # about 1 m/s, 0.3 rad/s at 30 Hz
+        pose = pose + np.array([-0.03, 0.015, -0.01])  # about 1 m/s, 0.3 rad/s at 30 Hz
     assert m.status is TrackerStatus.OK
     W = rend.world_points(paper.goal, m.desired_px)
-    err = np.linalg.norm(cam.project(world_to_mirror(W, tuple(pose - np.array(
-        [-0.03, 0.015, -0.01])), rend.height)) - m.current_px, axis=1)
+    err = np.linalg.norm(
+        cam.project(world_to_mirror(W, tuple(pose - np.array([-0.03, 0.015, -0.01])), rend.height))
+        - m.current_px,
+        axis=1,
+    )
     # a few tracks drift along their epipolar curve (T-junctions where wall texture meets the
     # floor move with the viewpoint): measured 93-94 % within 2 px after 15 frames
     assert np.mean(err < 2.0) >= 0.9 and np.median(err) < 0.8
 
 
-@pytest.mark.parametrize("frame,why", [
-    (np.zeros((640, 640), np.uint8), "verified pairs"),           # covered lens
-    (np.full((640, 640), 128, np.uint8), "verified pairs"),        # uniform
-    (np.zeros((480, 640), np.uint8), "expected a 640x640"),        # wrong size
-    (np.zeros((640, 640), np.float32), "uint8"),                   # wrong type
-    ("not an image", "numpy image"),
-])
+@pytest.mark.parametrize(
+    "frame,why",
+    [
+        (np.zeros((640, 640), np.uint8), "verified pairs"),  # covered lens
+        (np.full((640, 640), 128, np.uint8), "verified pairs"),  # uniform
+        (np.zeros((480, 640), np.uint8), "expected a 640x640"),  # wrong size
+        (np.zeros((640, 640), np.float32), "uint8"),  # wrong type
+        ("not an image", "numpy image"),
+    ],
+)
 def test_bad_frames_give_lost_without_raising(tracker, frame, why):
     tracker.reset()
     m = tracker.step(frame)
@@ -148,7 +160,7 @@ def test_few_features_degrade(world, paper):
     trk = PanoramicTracker(cam, img)
     sparse = np.full_like(img, 120)
     keep = np.zeros(img.shape, bool)
-    keep[300:340, 520:600] = True                              # one small window of texture
+    keep[300:340, 520:600] = True  # one small window of texture
     sparse[keep] = img[keep]
     m = trk.step(sparse)
     assert m.status in (TrackerStatus.DEGRADED, TrackerStatus.LOST) and m.n < 60
@@ -161,7 +173,7 @@ def test_lost_tracker_fails_the_controller_with_a_reason(world, tracker, paper):
     m = tracker.step(rend.render(paper.start))
     ctrl.step(m.desired_px, m.current_px, 1 / 30)
     for _ in range(10):
-        m = tracker.step(np.zeros((640, 640), np.uint8))       # the lens is covered
+        m = tracker.step(np.zeros((640, 640), np.uint8))  # the lens is covered
         ctrl.step(m.desired_px, m.current_px, 1 / 30)
     assert ctrl.phase is Phase.FAILED and "usable pairs" in ctrl.state.reason
 

@@ -21,8 +21,8 @@ def run(s, t0, t1, dt=0.01):
 def test_deadman_stops_at_the_timeout():
     s = BaseSafety(SafetyConfig(timeout_s=0.5, limits=LIM))
     assert s.command(Twist(0.5, 0, 0), 0.0)[0]
-    assert run(s, 0.0, 0.5).vx == pytest.approx(0.5)        # still fed at 0.5 s
-    assert s.output(0.51, 0.01) == Twist()                    # the first period past it: zero
+    assert run(s, 0.0, 0.5).vx == pytest.approx(0.5)  # still fed at 0.5 s
+    assert s.output(0.51, 0.01) == Twist()  # the first period past it: zero
     assert s.counters["timeouts"] == 1
 
 
@@ -39,11 +39,11 @@ def test_nonfinite_and_out_of_range_rejected():
 
 def test_clamped_and_rate_limited():
     s = BaseSafety(SafetyConfig(limits=LIM))
-    assert s.command(Twist(2.0, 0.0, -2.0), 0.0)[0]        # within 3x: clamped
+    assert s.command(Twist(2.0, 0.0, -2.0), 0.0)[0]  # within 3x: clamped
     out = s.output(0.0, 0.1)
-    assert out.vx == pytest.approx(0.2) and out.omega == pytest.approx(-0.4)   # ramp
+    assert out.vx == pytest.approx(0.2) and out.omega == pytest.approx(-0.4)  # ramp
     run(s, 0.1, 0.3)
-    assert s.command(Twist(2.0, 0.0, -2.0), 0.3)[0]         # keep the deadman fed
+    assert s.command(Twist(2.0, 0.0, -2.0), 0.3)[0]  # keep the deadman fed
     out = run(s, 0.3, 0.55)
     assert out.vx == pytest.approx(1.0) and out.omega == pytest.approx(-1.0)
 
@@ -53,10 +53,10 @@ def test_estop_latches_until_released():
     s.command(Twist(0.5, 0, 0), 0.0)
     run(s, 0.0, 0.3)
     s.engage_estop("test")
-    assert s.output(0.3, 0.01) == Twist()                    # at once
+    assert s.output(0.3, 0.01) == Twist()  # at once
     assert s.command(Twist(0.5, 0, 0), 0.31) == (False, "e-stop latched")
     assert run(s, 0.31, 0.4) == Twist()
     s.release_estop()
-    assert run(s, 0.4, 0.5) == Twist()                       # no motion without a new command
+    assert run(s, 0.4, 0.5) == Twist()  # no motion without a new command
     assert s.command(Twist(0.5, 0, 0), 0.5)[0]
     assert run(s, 0.5, 0.9).vx == pytest.approx(0.5)

@@ -15,8 +15,7 @@ from episervo.launch import launch
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def launch_file(tmp_path: Path, name: str = "sim.toml", src: str = "sim.toml",
-                **replace) -> Path:
+def launch_file(tmp_path: Path, name: str = "sim.toml", src: str = "sim.toml", **replace) -> Path:
     """A copy of deploy/<src> (each launch picks its own free port) with replacements."""
     text = (ROOT / "deploy" / src).read_text()
     for a, b in replace.items():
@@ -47,8 +46,9 @@ def in_process_rendered():
 
 
 @pytest.mark.slow
-def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(tmp_path,
-                                                                       in_process_rendered):
+def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
+    tmp_path, in_process_rendered
+):
     """As a new user would: the same launch file twice at the same time. Each launch picks
     its own port, so the runs cannot merge: both reproduce the in-process run bit for bit,
     and each base received exactly the commands its own controller published."""
@@ -63,9 +63,11 @@ def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(tmp_path,
         assert m["steps"] == in_process_rendered["steps"]
         np.testing.assert_array_equal(m["final_pose"], in_process_rendered["final_pose"])
         pids = json.loads((out / "pids.json").read_text())
-        recs = {n: json.loads((out / f"{n}.counters.json").read_text())
-                for n in ("base", "controller", "camera", "tracker")}
-        assert all(r["pid"] == pids[n] for n, r in recs.items())    # its own nodes only
+        recs = {
+            n: json.loads((out / f"{n}.counters.json").read_text())
+            for n in ("base", "controller", "camera", "tracker")
+        }
+        assert all(r["pid"] == pids[n] for n, r in recs.items())  # its own nodes only
         fc = {n: r["counters"] for n, r in recs.items()}
         assert fc["base"]["received_Twist"] == fc["controller"]["published_Twist"], fc
         assert fc["camera"]["published_Image"] == fc["tracker"]["received_Image"], fc
@@ -84,8 +86,9 @@ class Background:
         self.thread.start()
 
     def _run(self, path):
-        self.rc = launch(str(path), out=str(self.out), quiet=True, stop=self.stop_event,
-                         record=self.record)
+        self.rc = launch(
+            str(path), out=str(self.out), quiet=True, stop=self.stop_event, record=self.record
+        )
 
     def join(self, timeout: float) -> bool:
         self.thread.join(timeout)
@@ -118,12 +121,16 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
     lock = threading.Lock()
     run = tmp_path / "rt"
     with Background(path, run) as bg, client(connect_of(run)) as c:
+
         def on_odom(m):
             with lock:
                 odom.append((time.monotonic(), m))
 
         c.subscribe(c.keys.odom, OdometryMsg, on_odom)
-        moving = lambda: bool(odom) and math.hypot(odom[-1][1].vx, odom[-1][1].vy) > 0.3
+
+        def moving():
+            return bool(odom) and math.hypot(odom[-1][1].vx, odom[-1][1].vy) > 0.3
+
         assert wait_for(moving, 120), "the robot never started translating"
         found: dict = {}
 
@@ -134,8 +141,10 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
         assert wait_for(look, 10), "the controller does not answer status queries"
         os.kill(found["pid"], signal.SIGKILL)
         t_kill = time.monotonic()
-        stopped = lambda: any(t > t_kill and m.vx == m.vy == m.omega == 0.0
-                              for t, m in list(odom))
+
+        def stopped():
+            return any(t > t_kill and m.vx == m.vy == m.omega == 0.0 for t, m in list(odom))
+
         assert wait_for(stopped, 5.0), "the base did not stop"
         t_stop = min(t for t, m in list(odom) if t > t_kill and m.vx == m.vy == m.omega == 0)
         # the deadman (0.5 s) plus one odometry period (1/30 s) plus delivery slack
@@ -152,10 +161,22 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
     import msgpack
 
     path = launch_file(tmp_path, "flood.toml")
-    garbage = [b"\xc1", msgpack.packb([1, 2, 3]), msgpack.packb({"schema": "episervo.Twist",
-                                                                  "v": 99}),
-               msgpack.packb({"schema": "episervo.Twist", "v": 1, "stamp": 0.0, "seq": 0,
-                              "vx": "fast", "vy": 0.0, "omega": 0.0})]
+    garbage = [
+        b"\xc1",
+        msgpack.packb([1, 2, 3]),
+        msgpack.packb({"schema": "episervo.Twist", "v": 99}),
+        msgpack.packb(
+            {
+                "schema": "episervo.Twist",
+                "v": 1,
+                "stamp": 0.0,
+                "seq": 0,
+                "vx": "fast",
+                "vy": 0.0,
+                "omega": 0.0,
+            }
+        ),
+    ]
     n = 10_000
     run = tmp_path / "flood"
     with Background(path, run) as bg, client(connect_of(run)) as c:
@@ -179,8 +200,10 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
     assert {"base", "camera", "tracker", "controller"} <= set(m["services"]), m["services"]
     # what each node had counted when it exited (it may still be working through the
     # flood's backlog at DONE)
-    counts = {name: sum(v for k, v in (d or {}).items() if k.startswith("malformed"))
-              for name, d in m["final_counters"].items()}
+    counts = {
+        name: sum(v for k, v in (d or {}).items() if k.startswith("malformed"))
+        for name, d in m["final_counters"].items()
+    }
     assert counts["camera"] >= n and counts["tracker"] >= 2 * n
     assert counts["controller"] >= n and counts["base"] >= 2 * n
     print("malformed messages counted:", counts)
@@ -206,8 +229,11 @@ def test_launcher_stops_all_children_on_sigterm(tmp_path):
 
     path = launch_file(tmp_path, "term.toml")
     run = tmp_path / "t"
-    proc = subprocess.Popen([sys.executable, "-m", "episervo.cli", "launch", str(path), "--out",
-                             str(run)], stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "episervo.cli", "launch", str(path), "--out", str(run)],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
     def pids() -> dict:
         try:
@@ -225,7 +251,7 @@ def test_launcher_stops_all_children_on_sigterm(tmp_path):
     try:
         assert wait_for(lambda: len(pids()) == 7, 60), pids()
         started = pids()
-        started.pop("desired")                     # the setup step has done its work
+        started.pop("desired")  # the setup step has done its work
         assert all(alive(p) for p in started.values())
         proc.send_signal(signal.SIGTERM)
         proc.wait(30)
@@ -241,15 +267,21 @@ def test_recorded_run_holds_every_published_message(tmp_path):
     from episervo.recording import recording_info
 
     out = tmp_path / "rec"
-    rc = launch(str(launch_file(tmp_path, "rec.toml")), out=str(out), quiet=True,
-                record=str(out / "session.mcap"))
+    rc = launch(
+        str(launch_file(tmp_path, "rec.toml")),
+        out=str(out),
+        quiet=True,
+        record=str(out / "session.mcap"),
+    )
     m = json.loads((out / "metrics.json").read_text())
     assert rc == 0 and m["converged"]
     info = recording_info(out / "session.mcap")
     assert info["complete"], info["truncated"]
     fc = m["final_counters"]
-    ch = {k.rsplit("/", 2)[-2] + "/" + k.rsplit("/", 1)[-1]: v["count"]
-          for k, v in info["channels"].items()}
+    ch = {
+        k.rsplit("/", 2)[-2] + "/" + k.rsplit("/", 1)[-1]: v["count"]
+        for k, v in info["channels"].items()
+    }
     assert ch["camera/image"] == fc["camera"]["published_Image"]
     assert ch["sim/pose"] == fc["base"]["published_Pose"]
     assert ch["base/odom"] == fc["base"]["published_Odometry"]
@@ -263,8 +295,13 @@ def test_recorded_run_holds_every_published_message(tmp_path):
     summary = report(out / "session.mcap", tmp_path / "report")
     assert summary["final_phase"] == "DONE"
     assert summary["position_error_m"] == pytest.approx(m["position_error_m"], abs=1e-9)
-    for png in ("trajectory.png", "fig7_rotation.png", "fig8_translation.png",
-                "fig4_start.png", "fig4_aligned.png"):
+    for png in (
+        "trajectory.png",
+        "fig7_rotation.png",
+        "fig8_translation.png",
+        "fig4_start.png",
+        "fig4_aligned.png",
+    ):
         assert (tmp_path / "report" / png).read_bytes()[:4] == b"\x89PNG"
     assert "DONE" in (tmp_path / "report" / "summary.md").read_text()
     # a lockstep re-run of the recorded images reproduces the recorded commands exactly
@@ -284,8 +321,9 @@ def test_children_die_with_a_killed_launcher(tmp_path):
 
     path = launch_file(tmp_path, "orphan.toml")
     run = tmp_path / "o"
-    proc = subprocess.Popen([sys.executable, "-m", "episervo.cli", "launch", str(path), "--out",
-                             str(run), "--quiet"])
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "episervo.cli", "launch", str(path), "--out", str(run), "--quiet"]
+    )
     pids: dict = {}
 
     def started() -> bool:
@@ -297,10 +335,11 @@ def test_children_die_with_a_killed_launcher(tmp_path):
 
     try:
         assert wait_for(started, 60)
-        proc.send_signal(signal.SIGKILL)            # no chance to clean up
+        proc.send_signal(signal.SIGKILL)  # no chance to clean up
         proc.wait(10)
-        assert wait_for(lambda: not any(os.path.exists(f"/proc/{p}") for p in pids.values()),
-                        10), pids
+        assert wait_for(lambda: not any(os.path.exists(f"/proc/{p}") for p in pids.values()), 10), (
+            pids
+        )
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -326,24 +365,36 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
     killed = tmp_path / "killed.mcap"
     with Background(path, out, record=str(out / "reference.mcap")) as bg:
         connect = connect_of(out)
-        rec = subprocess.Popen([sys.executable, "-m", "episervo.cli", "record", "-o",
-                                str(killed), "--connect", connect, "--log-level", "warning"])
+        rec = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "episervo.cli",
+                "record",
+                "-o",
+                str(killed),
+                "--connect",
+                connect,
+                "--log-level",
+                "warning",
+            ]
+        )
         try:
             assert wait_for(lambda: killed.exists() and killed.stat().st_size > 5_000_000, 120)
-            os.kill(rec.pid, signal.SIGKILL)          # no chance to write its footer
+            os.kill(rec.pid, signal.SIGKILL)  # no chance to write its footer
             t_kill = time.time_ns()
             rec.wait(10)
         finally:
             if rec.poll() is None:
                 rec.kill()
         assert bg.join(300), "the run did not finish"
-    info = recording_info(killed)                      # `episervo info` opens it
+    info = recording_info(killed)  # `episervo info` opens it
     assert not info["complete"] and info["channels"]["episervo/sim/camera/image"]["count"] > 5
     got = {(m[0], m[4]) for m in read_recording(killed).messages}
     ref = read_recording(out / "reference.mcap")
     assert ref.complete
     before = [m for m in ref.messages if m[2] < t_kill]
-    assert got <= {(m[0], m[4]) for m in ref.messages}          # nothing invented or garbled
+    assert got <= {(m[0], m[4]) for m in ref.messages}  # nothing invented or garbled
     lost = [m for m in before if (m[0], m[4]) not in got]
     lost_bytes = sum(len(m[4]) for m in lost)
     biggest = max(len(m[4]) for m in before)
@@ -363,8 +414,10 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
     run = tmp_path / "estop"
     odom, states = [], []
     lock = threading.Lock()
-    with Background(path, run, record=str(tmp_path / "estop.mcap")) as bg, \
-            client(connect_of(run)) as c:
+    with (
+        Background(path, run, record=str(tmp_path / "estop.mcap")) as bg,
+        client(connect_of(run)) as c,
+    ):
         opt = ZenohOptions(connect=(connect_of(run),))
 
         def on_odom(m):
@@ -378,9 +431,15 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
         c.subscribe(c.keys.odom, OdometryMsg, on_odom)
         c.subscribe(c.keys.state, ControllerStateMsg, on_state)
         rogue = c.publisher(c.keys.cmd_vel)
-        assert wait_for(lambda: bool(states) and states[-1].phase == "TRANSLATE"
-                        and bool(odom) and math.hypot(odom[-1].vx, odom[-1].vy) > 0.1,
-                        120), "the robot never started translating"
+        assert wait_for(
+            lambda: (
+                bool(states)
+                and states[-1].phase == "TRANSLATE"
+                and bool(odom)
+                and math.hypot(odom[-1].vx, odom[-1].vy) > 0.1
+            ),
+            120,
+        ), "the robot never started translating"
         ack, dt = estop(opt, True, "test")
         assert ack is not None and ack.estop, "no base confirmed the e-stop"
         with lock:
@@ -392,11 +451,15 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
             assert wait_for(lambda: len(odom) > n_odom + k, 5)
             rogue.put(TwistMsg(time.time(), -1, 0.2, 0.0, 0.1))
         with lock:
-            held = odom[n_odom + 1:n_odom + hold]
-            paused = states[n_state + 1:]
+            held = odom[n_odom + 1 : n_odom + hold]
+            paused = states[n_state + 1 :]
         assert all(m.estop and m.vx == m.vy == m.omega == 0.0 for m in held)
-        assert paused and all(m.reason.startswith("paused") and m.vx == m.vy == m.omega == 0
-                              and m.phase == "TRANSLATE" for m in paused), paused[-1:]
+        assert paused and all(
+            m.reason.startswith("paused")
+            and m.vx == m.vy == m.omega == 0
+            and m.phase == "TRANSLATE"
+            for m in paused
+        ), paused[-1:]
         ack, _ = estop(opt, False)
         assert ack is not None and not ack.estop, "no base confirmed the release"
         assert bg.join(240), "the run did not finish"
@@ -404,9 +467,11 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
     assert m["converged"], m["reason"]
     safety = m["services"]["base"]["safety"]
     assert safety["ignored_estop"] >= hold, safety
-    print(f"e-stop confirmed after {dt:.3f} s, held {len(held)} odometry periods "
-          f"({len(paused)} paused controller frames, {safety['ignored_estop']} commands "
-          f"ignored); after the release the run converged at {m['final_pose']}")
+    print(
+        f"e-stop confirmed after {dt:.3f} s, held {len(held)} odometry periods "
+        f"({len(paused)} paused controller frames, {safety['ignored_estop']} commands "
+        f"ignored); after the release the run converged at {m['final_pose']}"
+    )
 
 
 @pytest.mark.slow
@@ -418,9 +483,14 @@ def test_teach_over_zenoh_sets_the_desired_image_from_the_camera(tmp_path):
     from services.tools import status
 
     text = (ROOT / "deploy" / "sim-realtime.toml").read_text()
-    setup = text[text.index('[[process]]\nname = "desired"'):text.index('[[process]]\nname = "base"')]
-    path = realtime_launch_file(tmp_path, "teach.toml", **{
-        setup: "", 'args = ["--desired", "{run}/desired.png"]': "args = []"})
+    setup = text[
+        text.index('[[process]]\nname = "desired"') : text.index('[[process]]\nname = "base"')
+    ]
+    path = realtime_launch_file(
+        tmp_path,
+        "teach.toml",
+        **{setup: "", 'args = ["--desired", "{run}/desired.png"]': "args = []"},
+    )
     run = tmp_path / "teach"
     with Background(path, run) as bg:
         connect = connect_of(run)
@@ -442,18 +512,21 @@ def test_teach_over_zenoh_sets_the_desired_image_from_the_camera(tmp_path):
         wall = time.monotonic() - t0
     m = json.loads((run / "metrics.json").read_text())
     assert m["final_phase"] == "DONE", m["reason"]
-    moved = math.hypot(m["final_pose"][0] - m["start_pose"][0],
-                       m["final_pose"][1] - m["start_pose"][1])
+    moved = math.hypot(
+        m["final_pose"][0] - m["start_pose"][0], m["final_pose"][1] - m["start_pose"][1]
+    )
     turned = abs(math.remainder(m["final_pose"][2] - m["start_pose"][2], math.tau))
     assert moved < 0.01 and turned < math.radians(0.5), (moved, turned)
-    print(f"taught, then DONE {wall:.1f} s later, {moved * 1000:.1f} mm and "
-          f"{math.degrees(turned):.3f} deg from where it was taught")
+    print(
+        f"taught, then DONE {wall:.1f} s later, {moved * 1000:.1f} mm and "
+        f"{math.degrees(turned):.3f} deg from where it was taught"
+    )
 
 
 def test_estop_and_teach_report_failure_when_nobody_answers(tmp_path, capsys):
     from episervo.cli.main import main as cli
 
-    connect = free_endpoint()      # a router, but no robot: the tools must say so, not hang
+    connect = free_endpoint()  # a router, but no robot: the tools must say so, not hang
     with router(connect):
         assert cli(["estop", "engage", "--connect", connect, "--timeout", "0.5"]) == 1
         assert "no base" in capsys.readouterr().err

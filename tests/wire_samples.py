@@ -8,8 +8,17 @@ from pathlib import Path
 import numpy as np
 
 from episervo.camera import default_camera
-from episervo.messages import (CalibrationMsg, ControllerStateMsg, EstopMsg, ImageMsg,
-                               MatchesMsg, OdometryMsg, PoseMsg, TeachMsg, TwistMsg)
+from episervo.messages import (
+    CalibrationMsg,
+    ControllerStateMsg,
+    EstopMsg,
+    ImageMsg,
+    MatchesMsg,
+    OdometryMsg,
+    PoseMsg,
+    TeachMsg,
+    TwistMsg,
+)
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 
@@ -23,16 +32,26 @@ def wire_samples() -> list:
         ImageMsg.from_array(img, 1700000000.25, 42),
         ImageMsg.from_array(bgr, 2.5, -1),
         CalibrationMsg.from_camera(default_camera(), 0.0, 1.0),
-        MatchesMsg(3.0, 4, "DEGRADED", "3 verified pairs (< 60)", ids, d, d + 0.5,
-                   np.array([1.0, 0.5, 0.25], np.float32), compute_ms=12.5),
+        MatchesMsg(
+            3.0,
+            4,
+            "DEGRADED",
+            "3 verified pairs (< 60)",
+            ids,
+            d,
+            d + 0.5,
+            np.array([1.0, 0.5, 0.25], np.float32),
+            compute_ms=12.5,
+        ),
         TwistMsg(1.5, 7, 0.1, -0.2, 0.3),
         OdometryMsg(2.0, 8, 1.0, -2.0, 0.5, 0.1, 0.0, -0.05, False, True),
         PoseMsg(2.0, 8, 10.0, 7.0, math.pi / 4),
         EstopMsg(3.5, True, "operator"),
         EstopMsg(3.75, False, None),
         ControllerStateMsg(1.0, 2, "ROTATE", "rotating", 0.0123, math.nan, 12, 0.0, 0.0, 0.1),
-        ControllerStateMsg(9.0, 300, "DONE", "arrived", 1e-6, 0.8, 88, 0.0, 0.0, 0.0, 0.01,
-                           3.2, 0.004, 0.3),
+        ControllerStateMsg(
+            9.0, 300, "DONE", "arrived", 1e-6, 0.8, 88, 0.0, 0.0, 0.0, 0.01, 3.2, 0.004, 0.3
+        ),
         TeachMsg(5.0),
     ]
 

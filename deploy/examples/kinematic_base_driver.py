@@ -31,19 +31,26 @@ class KinematicBase(BaseDriver):
         self.pose = integrate_body_twist(self.pose, twist.vx, twist.vy, twist.omega, dt)
 
     def odometry(self):
-        return self.pose          # a real driver: its wheel odometry
+        return self.pose  # a real driver: its wheel odometry
 
     def ground_truth(self):
-        return self.pose          # simulation only: a real driver leaves this out
+        return self.pose  # simulation only: a real driver leaves this out
 
 
 def main(argv=None) -> int:
     p = node_parser("kinematic_base_driver", __doc__.splitlines()[0])
-    p.add_argument("--start", type=pose_arg, default=(0.0, 0.0, 0.0),
-                   help="x,y,theta (m, m, rad or e.g. 45deg)")
+    p.add_argument(
+        "--start",
+        type=pose_arg,
+        default=(0.0, 0.0, 0.0),
+        help="x,y,theta (m, m, rad or e.g. 45deg)",
+    )
     p.add_argument("--rate", type=float, default=50.0, help="control rate, Hz")
-    return run_node(lambda a, opt, stop: BaseNode(KinematicBase(a.start), opt, rate_hz=a.rate,
-                                                  stop=stop), p, argv)
+    return run_node(
+        lambda a, opt, stop: BaseNode(KinematicBase(a.start), opt, rate_hz=a.rate, stop=stop),
+        p,
+        argv,
+    )
 
 
 if __name__ == "__main__":

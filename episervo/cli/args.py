@@ -25,8 +25,12 @@ def join_pose_values(argv: list[str], options=POSE_OPTIONS) -> list[str]:
     out, i = [], 0
     while i < len(argv):
         a = argv[i]
-        if a in options and i + 1 < len(argv) and argv[i + 1].startswith("-") \
-                and "," in argv[i + 1]:
+        if (
+            a in options
+            and i + 1 < len(argv)
+            and argv[i + 1].startswith("-")
+            and "," in argv[i + 1]
+        ):
             out.append(f"{a}={argv[i + 1]}")
             i += 2
             continue

@@ -48,7 +48,8 @@ class ArrivalEstimate:
     planar_se_rad its largest standard error. kappa: inverse depth in use, 1/m
     (``kappa_measured``: learnt from the robot's own motion, else the prior).
     along_m: offset_rad / kappa, metres, signed; distance_m, distance_se_m: |planar| / kappa
-    and its error (the larger axis), metres; planar_var_m2: (2,) variance of each axis, m^2. dheading_rad: the residual heading of the planar fit, radians (add it
+    and its error (the larger axis), metres; planar_var_m2: (2,) variance of each axis, m^2.
+    dheading_rad: the residual heading of the planar fit, radians (add it
     to the heading estimate the view was derotated by); heading_se_rad: its standard error.
     n: pairs used.
     """
@@ -92,7 +93,7 @@ def planar_motion(ud: np.ndarray, ua: np.ndarray) -> tuple[float, np.ndarray, np
     cov: (3, 3) covariance of (dpsi, tau) per unit noise variance (multiply by noise^2).
     """
     dv = ua - ud
-    proj = dv - np.einsum("ij,ij->i", ud, dv)[:, None] * ud          # tangent part
+    proj = dv - np.einsum("ij,ij->i", ud, dv)[:, None] * ud  # tangent part
     n = len(ud)
     J = np.empty((n, 3, 3))
     J[:, :, 0] = np.column_stack([-ud[:, 1], ud[:, 0], np.zeros(n)])  # z x u (tangent)
@@ -104,7 +105,7 @@ def planar_motion(ud: np.ndarray, ua: np.ndarray) -> tuple[float, np.ndarray, np
     J[:, :, 2] = ey - ud[:, [1]] * ud
     N = np.einsum("nki,nkj->ij", J, J)
     rhs = np.einsum("nki,nk->i", J, proj)
-    cov = np.linalg.pinv(N)          # degenerate geometry (all pairs on one circle): no raise
+    cov = np.linalg.pinv(N)  # degenerate geometry (all pairs on one circle): no raise
     p = cov @ rhs
     return -float(p[0]), -p[1:], cov
 
@@ -120,21 +121,35 @@ class ArrivalEstimator:
 
     MAX_LAG = 8
 
-    def __init__(self, camera: HyperbolicCamera, kappa_prior: float, window_frames: int,
-                 min_travel_m: float, kappa_bounds: tuple[float, float]):
+    def __init__(
+        self,
+        camera: HyperbolicCamera,
+        kappa_prior: float,
+        window_frames: int,
+        min_travel_m: float,
+        kappa_bounds: tuple[float, float],
+    ):
         self.camera = camera
         self.kappa = kappa_prior
         self.measured = False
-        self.window: deque[tuple[float, float]] = deque(maxlen=max(3, int(window_frames)))
+        self.window_len = max(3, int(window_frames))
+        self.window: deque[tuple[float, float]] = deque(maxlen=self.window_len)
         self.min_travel = min_travel_m
         self.bounds = kappa_bounds
         # kappa is learnt only where the offset stands far above its noise: near the goal the
         # epipole (hence the direction of the fit) is lost in the noise
         self.learn_above = 50.0
-        self.near_m = 0.1      # m; farther, a translation with uneven depths biases the fit
+        self.near_m = 0.1  # m; farther, a translation with uneven depths biases the fit
 
-    def update(self, ud: np.ndarray, ua: np.ndarray, md: np.ndarray, c: np.ndarray,
-               displacement_m: float, sign_ref: float = 1.0) -> ArrivalEstimate:
+    def update(
+        self,
+        ud: np.ndarray,
+        ua: np.ndarray,
+        md: np.ndarray,
+        c: np.ndarray,
+        displacement_m: float,
+        sign_ref: float = 1.0,
+    ) -> ArrivalEstimate:
         """ud, ua: (n, 3) desired and derotated current unit directions; md: (n, 2) desired
         pixels; c: (3,) unit epipole in use. displacement_m: cumulative commanded motion along
         a fixed reference direction, metres; sign_ref: sign of c . that direction (so the
@@ -154,9 +169,24 @@ class ArrivalEstimator:
         along, across, sin = along[good], across[good], sin[good]
         n = int(along.size)
         if n < 3:
-            return ArrivalEstimate(math.nan, math.nan, math.nan, math.nan, math.nan, _NAN2,
-                                   math.nan, self.kappa, self.measured, math.nan, math.nan,
-                                   math.nan, _NAN2, math.nan, math.nan, n)
+            return ArrivalEstimate(
+                math.nan,
+                math.nan,
+                math.nan,
+                math.nan,
+                math.nan,
+                _NAN2,
+                math.nan,
+                self.kappa,
+                self.measured,
+                math.nan,
+                math.nan,
+                math.nan,
+                _NAN2,
+                math.nan,
+                math.nan,
+                n,
+            )
         noise = MAD_TO_SIGMA * float(np.median(np.abs(across)))
         w = float(np.dot(sin, sin))
         offset = -float(np.dot(along, sin)) / w
@@ -183,10 +213,24 @@ class ArrivalEstimator:
         heading_se = noise * math.sqrt(float(cov[0, 0]))
         noise_px = noise * px_per_rad
         k = self.kappa
-        return ArrivalEstimate(noise, noise_px, RAYLEIGH_MEAN * noise_px, offset, se, tau,
-                               tau_se, k, self.measured, offset / k,
-                               float(np.hypot(tau[0], tau[1])) / k, tau_se / k,
-                               noise ** 2 * np.diag(cov)[1:] / k ** 2, dpsi, heading_se, n)
+        return ArrivalEstimate(
+            noise,
+            noise_px,
+            RAYLEIGH_MEAN * noise_px,
+            offset,
+            se,
+            tau,
+            tau_se,
+            k,
+            self.measured,
+            offset / k,
+            float(np.hypot(tau[0], tau[1])) / k,
+            tau_se / k,
+            noise**2 * np.diag(cov)[1:] / k**2,
+            dpsi,
+            heading_se,
+            n,
+        )
 
     def _px_per_rad(self, ud: np.ndarray, md: np.ndarray) -> float:
         """Median image scale of the features, pixels per radian (along elevation)."""
@@ -194,8 +238,9 @@ class ArrivalEstimator:
         u = ud[:k]
         t = np.column_stack([-u[:, 0] * u[:, 2], -u[:, 1] * u[:, 2], u[:, 0] ** 2 + u[:, 1] ** 2])
         eps = 1e-3
-        p = self.camera.pixel_from_direction(u + eps * t / np.maximum(
-            np.linalg.norm(t, axis=1, keepdims=True), 1e-12))
+        p = self.camera.pixel_from_direction(
+            u + eps * t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+        )
         d = np.hypot(p[:, 0] - md[:k, 0], p[:, 1] - md[:k, 1]) / eps
         d = d[np.isfinite(d)]
         return float(np.median(d)) if d.size else self.camera.f_mean
@@ -209,13 +254,13 @@ class ArrivalEstimator:
         fits best is taken (a command ramp seen late would otherwise halve kappa)."""
         self.window.append((displacement_m, offset))
         n = len(self.window)
-        if n < self.window.maxlen:
+        if n < self.window_len:
             return
         x_all = np.array([p[0] for p in self.window])
         y_all = np.array([p[1] for p in self.window])
         best = None
         for lag in range(0, min(self.MAX_LAG, n - 8) + 1):
-            x = x_all[:n - lag]
+            x = x_all[: n - lag]
             y = y_all[lag:]
             xc = x - x.mean()
             sxx = float(np.dot(xc, xc))
@@ -247,12 +292,17 @@ class FloorAverage:
 
     def reset(self) -> None:
         self.k = 0
-        self._sum = np.zeros(3)          # tau x, tau y (m), heading (rad)
+        self._sum = np.zeros(3)  # tau x, tau y (m), heading (rad)
         self._dsq = np.zeros(3)
         self._last: np.ndarray | None = None
 
-    def update(self, est: ArrivalEstimate, heading: float, moved_m: np.ndarray | None = None,
-               turned_rad: float = 0.0) -> tuple[ArrivalEstimate, float]:
+    def update(
+        self,
+        est: ArrivalEstimate,
+        heading: float,
+        moved_m: np.ndarray | None = None,
+        turned_rad: float = 0.0,
+    ) -> tuple[ArrivalEstimate, float]:
         """Add one frame; returns the averaged estimate and heading (radians).
 
         moved_m: (2,) the commanded motion since the last frame, metres, in the frame of the
@@ -264,12 +314,12 @@ class FloorAverage:
             if moved_m is not None:
                 step[:2] -= moved_m
             step[2] -= turned_rad
-            self._dsq += step ** 2
+            self._dsq += step**2
         self._last = x
         self.k += 1
         self._sum += x
         mean = self._sum / self.k
-        var = np.array([*est.planar_var_m2, est.heading_se_rad ** 2])
+        var = np.array([*est.planar_var_m2, est.heading_se_rad**2])
         if self.k >= 3 and np.all(var > 0):
             # the current view's share of the variance, pooled over the three axes (each
             # measured against its own single-frame variance), at most all of it -- taken at
@@ -279,9 +329,13 @@ class FloorAverage:
             share = min(1.0, float(np.mean(self._dsq / (2.0 * (self.k - 1)) / var)))
             share *= max(0.0, 1.0 - 2.0 * math.sqrt(2.0 / (self.k - 1)))
             var = var * (1.0 - share + share / self.k)
-        avg = dataclasses.replace(est, distance_m=float(np.hypot(mean[0], mean[1])),
-                                  distance_se_m=float(np.sqrt(max(var[0], var[1]))),
-                                  planar_var_m2=var[:2], heading_se_rad=float(np.sqrt(var[2])))
+        avg = dataclasses.replace(
+            est,
+            distance_m=float(np.hypot(mean[0], mean[1])),
+            distance_se_m=float(np.sqrt(max(var[0], var[1]))),
+            planar_var_m2=var[:2],
+            heading_se_rad=float(np.sqrt(var[2])),
+        )
         return avg, float(mean[2])
 
 
@@ -295,8 +349,7 @@ class ArrivalVerdict:
     reason: str
 
 
-def arrival_test(est: ArrivalEstimate, s_mean: float, heading: float | None, cfg
-                 ) -> ArrivalVerdict:
+def arrival_test(est: ArrivalEstimate, s_mean: float, heading: float | None, cfg) -> ArrivalVerdict:
     """DONE's test, from the image only (``cfg``: a ControllerConfig).
 
     Position: s_mean is no more than what the noise floor alone explains
@@ -327,20 +380,28 @@ def arrival_test(est: ArrivalEstimate, s_mean: float, heading: float | None, cfg
     bound = (d + zc * se) * scale
     resolvable = bound <= cfg.claim_distance_m
     if d_ok and not resolvable:
-        why.append(f"the image bounds the distance only to {bound * 100:.1f} cm "
-                   f"(noise {est.noise_px:.2f} px), more than {cfg.claim_distance_m * 100:g}")
+        why.append(
+            f"the image bounds the distance only to {bound * 100:.1f} cm "
+            f"(noise {est.noise_px:.2f} px), more than {cfg.claim_distance_m * 100:g}"
+        )
     h_ok = True
     if heading is not None:
         h_se = z * est.heading_se_rad
         h_limit = max(cfg.heading_done_rad, h_se)
-        h_ok = (abs(heading) <= h_limit
-                and abs(heading) + zc * est.heading_se_rad <= cfg.claim_heading_rad)
+        h_ok = (
+            abs(heading) <= h_limit
+            and abs(heading) + zc * est.heading_se_rad <= cfg.claim_heading_rad
+        )
         if not h_ok:
-            why.append(f"heading estimate {math.degrees(heading):+.4f} deg beyond "
-                       f"{math.degrees(h_limit):.4f} (or its bound beyond "
-                       f"{math.degrees(cfg.claim_heading_rad):g})")
+            why.append(
+                f"heading estimate {math.degrees(heading):+.4f} deg beyond "
+                f"{math.degrees(h_limit):.4f} (or its bound beyond "
+                f"{math.degrees(cfg.claim_heading_rad):g})"
+            )
     pos_ok = s_ok and d_ok and resolvable
     ok = pos_ok and h_ok
-    text = (f"s_mean {s_mean:.3g} px (floor {est.s_floor_px:.3g}), distance estimate "
-            f"{d * 100:.2f} +/- {se * 100:.2f} cm")
+    text = (
+        f"s_mean {s_mean:.3g} px (floor {est.s_floor_px:.3g}), distance estimate "
+        f"{d * 100:.2f} +/- {se * 100:.2f} cm"
+    )
     return ArrivalVerdict(ok, pos_ok, h_ok, text if ok else "; ".join(why))

@@ -138,44 +138,87 @@ class ControllerConfig:
 
     def __post_init__(self):
         if self.rotation_law not in ROTATION_LAWS:
-            raise ConfigError(f"must be one of {ROTATION_LAWS}, got {self.rotation_law!r}",
-                              key="rotation_law")
+            raise ConfigError(
+                f"must be one of {ROTATION_LAWS}, got {self.rotation_law!r}", key="rotation_law"
+            )
         if self.translation_law not in TRANSLATION_LAWS:
-            raise ConfigError(f"must be one of {TRANSLATION_LAWS}, got "
-                              f"{self.translation_law!r}", key="translation_law")
+            raise ConfigError(
+                f"must be one of {TRANSLATION_LAWS}, got {self.translation_law!r}",
+                key="translation_law",
+            )
         if self.xi_on not in ("unit", "mirror"):
             raise ConfigError(f"must be 'unit' or 'mirror', got {self.xi_on!r}", key="xi_on")
-        for name in ("alpha", "xi_enter", "xi_exit", "xi_floor_max", "max_rotation_rad",
-                     "align_gain", "align_tolerance_rad", "probe_speed",
-                     "probe_distance", "k", "s_stop_px", "virtual_step_rad", "heading_enter_rad",
-                     "heading_exit_rad", "heading_done_rad", "s_rise_px", "stall_fraction",
-                     "translate_gain", "planar_blend_m", "max_step_fraction", "done_z",
-                     "claim_z",
-                     "done_floor_factor", "done_distance_m", "claim_distance_m",
-                     "claim_heading_rad", "kappa_prior", "kappa_min_travel_m", "kappa_min",
-                     "kappa_max"):
+        for name in (
+            "alpha",
+            "xi_enter",
+            "xi_exit",
+            "xi_floor_max",
+            "max_rotation_rad",
+            "align_gain",
+            "align_tolerance_rad",
+            "probe_speed",
+            "probe_distance",
+            "k",
+            "s_stop_px",
+            "virtual_step_rad",
+            "heading_enter_rad",
+            "heading_exit_rad",
+            "heading_done_rad",
+            "s_rise_px",
+            "stall_fraction",
+            "translate_gain",
+            "planar_blend_m",
+            "max_step_fraction",
+            "done_z",
+            "claim_z",
+            "done_floor_factor",
+            "done_distance_m",
+            "claim_distance_m",
+            "claim_heading_rad",
+            "kappa_prior",
+            "kappa_min_travel_m",
+            "kappa_min",
+            "kappa_max",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"must be a finite number > 0, got {v!r}", key=name)
         if self.xi_exit <= self.xi_enter:
-            raise ConfigError(f"xi_exit ({self.xi_exit}) must exceed xi_enter "
-                              f"({self.xi_enter}) for hysteresis", key="xi_exit")
+            raise ConfigError(
+                f"xi_exit ({self.xi_exit}) must exceed xi_enter ({self.xi_enter}) for hysteresis",
+                key="xi_exit",
+            )
         if int(self.min_pairs) < 8:
-            raise ConfigError(f"must be >= 8 (eight pairs fix E), got {self.min_pairs}",
-                              key="min_pairs")
-        for name in ("enter_frames", "rotate_window_frames", "translate_window_frames",
-                     "starvation_frames", "kappa_window_frames", "final_rotations",
-                     "max_reversals", "max_drift_rotations"):
+            raise ConfigError(
+                f"must be >= 8 (eight pairs fix E), got {self.min_pairs}", key="min_pairs"
+            )
+        for name in (
+            "enter_frames",
+            "rotate_window_frames",
+            "translate_window_frames",
+            "starvation_frames",
+            "kappa_window_frames",
+            "final_rotations",
+            "max_reversals",
+            "max_drift_rotations",
+        ):
             v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= (0 if name in (
-                    "final_rotations", "max_reversals", "max_drift_rotations") else 1)):
-                raise ConfigError(f"must be a whole number of frames >= 1 (counts: >= 0), "
-                                  f"got {v!r}", key=name)
+            if not (
+                isinstance(v, int)
+                and not isinstance(v, bool)
+                and v
+                >= (0 if name in ("final_rotations", "max_reversals", "max_drift_rotations") else 1)
+            ):
+                raise ConfigError(
+                    f"must be a whole number of frames >= 1 (counts: >= 0), got {v!r}", key=name
+                )
         if int(self.scan_steps) < 8:
             raise ConfigError("scan_steps must be >= 8", key="scan_steps")
         if self.kappa_min >= self.kappa_max:
-            raise ConfigError(f"kappa_min ({self.kappa_min}) must be below kappa_max "
-                              f"({self.kappa_max})", key="kappa_min")
+            raise ConfigError(
+                f"kappa_min ({self.kappa_min}) must be below kappa_max ({self.kappa_max})",
+                key="kappa_min",
+            )
 
     @classmethod
     def default(cls, **overrides) -> "ControllerConfig":
@@ -184,12 +227,21 @@ class ControllerConfig:
     @classmethod
     def paper(cls, **overrides) -> "ControllerConfig":
         """The paper's controller: eq. (7) on xi, one rotation then one translation."""
-        base = dict(initial_alignment=False, recheck_heading=False, rotation_law="xi",
-                    alpha=400.0, xi_enter=1e-8, xi_exit=1e-7, line_search=False,
-                    translation_law="s",
-                    # its windows as they always ran: "1 s" at 30 Hz, which the float sum of
-                    # dt first reached on the 31st frame (so its runs stay bit for bit the same)
-                    rotate_window_frames=31, translate_window_frames=31, starvation_frames=16)
+        base: dict[str, Any] = dict(
+            initial_alignment=False,
+            recheck_heading=False,
+            rotation_law="xi",
+            alpha=400.0,
+            xi_enter=1e-8,
+            xi_exit=1e-7,
+            line_search=False,
+            translation_law="s",
+            # its windows as they always ran: "1 s" at 30 Hz, which the float sum of
+            # dt first reached on the 31st frame (so its runs stay bit for bit the same)
+            rotate_window_frames=31,
+            translate_window_frames=31,
+            starvation_frames=16,
+        )
         base.update(overrides)
         return cls(**base)
 
@@ -199,12 +251,14 @@ class ControllerConfig:
             return cls.default(**overrides)
         if name == "paper":
             return cls.paper(**overrides)
-        raise ConfigError(f"unknown controller {name!r}; expected 'default' or 'paper'",
-                          key="controller")
+        raise ConfigError(
+            f"unknown controller {name!r}; expected 'default' or 'paper'", key="controller"
+        )
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], preset: str = "default",
-                  source: str | None = None) -> "ControllerConfig":
+    def from_dict(
+        cls, d: dict[str, Any], preset: str = "default", source: str | None = None
+    ) -> "ControllerConfig":
         """Build from a mapping (e.g. a scenario's [controller] table); unknown keys are errors.
 
         A nested ``limits`` table sets :class:`TwistLimits` fields.
@@ -213,8 +267,9 @@ class ControllerConfig:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names - {"preset"})
         if unknown:
-            raise ConfigError(f"unknown controller key(s) {unknown}; known: {sorted(names)}",
-                              source=source)
+            raise ConfigError(
+                f"unknown controller key(s) {unknown}; known: {sorted(names)}", source=source
+            )
         preset = d.pop("preset", preset)
         lim = d.pop("limits", None)
         try:
@@ -222,8 +277,9 @@ class ControllerConfig:
                 lnames = {f.name for f in dataclasses.fields(TwistLimits)}
                 bad = sorted(set(lim) - lnames)
                 if bad:
-                    raise ConfigError(f"unknown limits key(s) {bad}; known: {sorted(lnames)}",
-                                      source=source)
+                    raise ConfigError(
+                        f"unknown limits key(s) {bad}; known: {sorted(lnames)}", source=source
+                    )
                 d["limits"] = TwistLimits(**lim)
             return cls.preset(preset, **d)
         except ConfigError as exc:

@@ -47,12 +47,18 @@ class EpipolarController:
         """Forget the run: back to the first phase, zero command."""
         cfg = self.config
         self._handlers: dict[Phase, PhaseHandler] = {
-            p: cls(cfg) for p, cls in handler_classes().items()}
-        self.state = ControllerState(phase=Phase.ALIGN if cfg.initial_alignment else Phase.ROTATE,
-                                     reason="starting")
-        self.ctx = Context(cfg, self.camera, self.state,
-                           RunMemory(xi_exit=cfg.xi_exit, heading_exit=cfg.heading_exit_rad),
-                           rotation_law(cfg.rotation_law)(cfg))
+            p: cls(cfg) for p, cls in handler_classes().items()
+        }
+        self.state = ControllerState(
+            phase=Phase.ALIGN if cfg.initial_alignment else Phase.ROTATE, reason="starting"
+        )
+        self.ctx = Context(
+            cfg,
+            self.camera,
+            self.state,
+            RunMemory(xi_exit=cfg.xi_exit, heading_exit=cfg.heading_exit_rad),
+            rotation_law(cfg.rotation_law)(cfg),
+        )
         self._starved = 0
         self._handlers[self.state.phase].enter(self.ctx, None)
 
@@ -75,8 +81,9 @@ class EpipolarController:
         if ids is not None:
             ids = np.asarray(ids)
             if ids.shape != (md.shape[0],) or ids.dtype.kind not in "iu":
-                raise InputError("ids", f"({md.shape[0]},) integers",
-                                 f"shape {ids.shape} dtype {ids.dtype}")
+                raise InputError(
+                    "ids", f"({md.shape[0]},) integers", f"shape {ids.shape} dtype {ids.dtype}"
+                )
         self.ctx.ids = ids
         return self._step(md, ma, dt)
 
@@ -118,12 +125,15 @@ class EpipolarController:
         if m.n < cfg.min_pairs:
             self._starved += 1
             if self._starved >= cfg.starvation_frames:
-                self._take("starved", f"only {m.n} usable pairs (need >= {cfg.min_pairs}) "
-                                      f"for {self._starved} frames", m)
+                self._take(
+                    "starved",
+                    f"only {m.n} usable pairs (need >= {cfg.min_pairs}) for {self._starved} frames",
+                    m,
+                )
             else:
                 st.reason = f"waiting: {m.n} usable pairs < {cfg.min_pairs}; commanding zero"
             ctx.prev_cmd, ctx.last_dtheta = ZERO_TWIST, 0.0
-            if st.phase is Phase.ROTATE:      # the next Psi has no previous one to compare with
+            if st.phase is Phase.ROTATE:  # the next Psi has no previous one to compare with
                 ctx.rotation.reset(st.sigma_s)
             return ZERO_TWIST
         self._starved = 0
@@ -134,9 +144,12 @@ class EpipolarController:
             out = self._take(out.transition, out.reason, m)
         if st.phase.terminal:
             cmd = ZERO_TWIST
-        elif not np.all(np.isfinite(out.twist.as_array())):   # before the clamp hides it
-            self._take("non-finite command", f"internal: non-finite command {out.twist} "
-                                             f"(xi={m.xi}, s={st.s})", m)
+        elif not np.all(np.isfinite(out.twist.as_array())):  # before the clamp hides it
+            self._take(
+                "non-finite command",
+                f"internal: non-finite command {out.twist} (xi={m.xi}, s={st.s})",
+                m,
+            )
             cmd = ZERO_TWIST
         else:
             cmd = apply_limits(out.twist, ctx.prev_cmd, cfg.limits, dt)

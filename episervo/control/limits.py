@@ -40,8 +40,11 @@ def limit_rate(cmd: Twist, prev: Twist, limits: TwistLimits, dt: float) -> Twist
     dw_max = limits.alpha_max * dt
     # a command already within the limits passes bit for bit (a base applying the same limits
     # to a controller's output must not change it)
-    vx, vy = (cmd.vx, cmd.vy) if dv <= dv_max else (prev.vx + dv_max / dv * dvx,
-                                                    prev.vy + dv_max / dv * dvy)
+    vx, vy = (
+        (cmd.vx, cmd.vy)
+        if dv <= dv_max
+        else (prev.vx + dv_max / dv * dvx, prev.vy + dv_max / dv * dvy)
+    )
     omega = cmd.omega if abs(dw) <= dw_max else prev.omega + math.copysign(dw_max, dw)
     return Twist(vx, vy, omega)
 

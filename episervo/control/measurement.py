@@ -11,8 +11,15 @@ import math
 
 import numpy as np
 
-from ..biconic import (biconic_normals, measure_normals, newton_heading, singular_values,
-                       summed_azimuth_difference, unit, xi_from_singular_values)
+from ..biconic import (
+    biconic_normals,
+    measure_normals,
+    newton_heading,
+    singular_values,
+    summed_azimuth_difference,
+    unit,
+    xi_from_singular_values,
+)
 from ..camera import HyperbolicCamera
 
 
@@ -25,13 +32,35 @@ class Measurement:
     singular values of M, on unit directions or mirror points (``xi_on``). l: (3,) common line.
     """
 
-    __slots__ = ("md", "ma", "ud", "ua", "xd", "xa", "n", "n_rejected", "ok", "xi", "sigma",
-                 "xi_on", "_l", "_sigma3_unit", "_newton", "_phi")
+    __slots__ = (
+        "md",
+        "ma",
+        "ud",
+        "ua",
+        "xd",
+        "xa",
+        "n",
+        "n_rejected",
+        "ok",
+        "xi",
+        "sigma",
+        "xi_on",
+        "_l",
+        "_sigma3_unit",
+        "_newton",
+        "_phi",
+    )
 
-    def __init__(self, camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray, xi_on: str,
-                 need_l: bool = True):
+    def __init__(
+        self,
+        camera: HyperbolicCamera,
+        md: np.ndarray,
+        ma: np.ndarray,
+        xi_on: str,
+        need_l: bool = True,
+    ):
         N = len(md)
-        x = camera._back_project(np.concatenate([md, ma]))     # one pass for both views
+        x = camera._back_project(np.concatenate([md, ma]))  # one pass for both views
         ok = np.isfinite(x[:N, 0]) & np.isfinite(x[N:, 0])
         self.n = int(np.count_nonzero(ok))
         self.n_rejected = N - self.n
@@ -58,7 +87,7 @@ class Measurement:
         if need_l:
             ae = measure_normals(M)
             self.sigma, self._l = ae.sigma, ae.l
-        else:                       # the caller reads l from another matrix: values only
+        else:  # the caller reads l from another matrix: values only
             self.sigma = singular_values(M)
         self.xi = xi_from_singular_values(self.sigma)
         if xi_on == "unit":

@@ -12,11 +12,19 @@ from .types import Phase
 
 #: transitions the machine itself takes, from whichever phase is running
 MACHINE_TRANSITIONS = (
-    Transition("starved", None, Phase.FAILED,
-               "fewer than min_pairs usable pairs on starvation_frames consecutive frames "
-               "(from any running phase)"),
-    Transition("non-finite command", None, Phase.FAILED,
-               "a law produced a NaN or infinite command (from any running phase)"),
+    Transition(
+        "starved",
+        None,
+        Phase.FAILED,
+        "fewer than min_pairs usable pairs on starvation_frames consecutive frames "
+        "(from any running phase)",
+    ),
+    Transition(
+        "non-finite command",
+        None,
+        Phase.FAILED,
+        "a law produced a NaN or infinite command (from any running phase)",
+    ),
 )
 
 
@@ -37,8 +45,11 @@ def lookup(source: Phase, name: str) -> Transition:
 
 def mermaid() -> str:
     """The table as a mermaid state diagram (what docs/controller.md shows)."""
-    lines = ["stateDiagram-v2", "    [*] --> ALIGN: default controller",
-             "    [*] --> ROTATE: paper controller"]
+    lines = [
+        "stateDiagram-v2",
+        "    [*] --> ALIGN: default controller",
+        "    [*] --> ROTATE: paper controller",
+    ]
     for t in table():
         if t.source is None:
             lines.append(f"    running --> {t.target.value}: {t.name}")
@@ -55,8 +66,10 @@ def markdown_table() -> str:
     rows = ["| transition | from | to | when |", "|---|---|---|---|"]
     for t in table():
         src = "any running phase" if t.source is None else t.source.value
-        rows.append(f"| {t.name} | {src} | {t.target.value} | {t.when}"
-                    f"{' (the target steps on the same frame)' if t.immediate else ''} |")
+        rows.append(
+            f"| {t.name} | {src} | {t.target.value} | {t.when}"
+            f"{' (the target steps on the same frame)' if t.immediate else ''} |"
+        )
     return "\n".join(rows)
 
 

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .arrival import ArrivalEstimate
 
 
 class Phase(str, enum.Enum):
@@ -89,7 +93,7 @@ class ControllerState:
     phi: float = float("nan")
     n_pairs: int = 0
     n_rejected: int = 0
-    arrival: object = None
+    arrival: ArrivalEstimate | None = None
     frames: int = 0
     time_s: float = 0.0
     phase_time_s: float = 0.0

@@ -2,8 +2,16 @@
 
 from .safety import BaseSafety, SafetyConfig
 
-__all__ = ["BaseSafety", "SafetyConfig", "BaseDriver", "BaseNode", "CameraDriver",
-           "CameraNode", "run_base", "run_camera"]
+__all__ = [
+    "BaseSafety",
+    "SafetyConfig",
+    "BaseDriver",
+    "BaseNode",
+    "CameraDriver",
+    "CameraNode",
+    "run_base",
+    "run_camera",
+]
 
 
 def __getattr__(name):  # the Zenoh part loads on first use

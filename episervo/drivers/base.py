@@ -54,8 +54,13 @@ class BaseDriver(abc.ABC):
         """Stop the motors and release the device."""
 
 
-def subscribe_safety(node: Node, guard: BaseSafety, lock, now: Callable[[], float],
-                     on_command: Callable[[TwistMsg, bool], None] | None = None) -> None:
+def subscribe_safety(
+    node: Node,
+    guard: BaseSafety,
+    lock,
+    now: Callable[[], float],
+    on_command: Callable[[TwistMsg, bool], None] | None = None,
+) -> None:
     """Feed ``cmd_vel`` and ``estop`` of ``node``'s robot into ``guard`` (under ``lock``, a
     Lock or Condition shared with whatever reads ``guard``); ``now()`` is the guard's clock,
     s. Rejected commands are counted and logged (rate-limited); ``on_command(msg, accepted)``
@@ -75,9 +80,12 @@ def subscribe_safety(node: Node, guard: BaseSafety, lock, now: Callable[[], floa
                 guard.engage_estop(m.reason or "")
             else:
                 guard.release_estop()
-        node.warn_counted("estop_" + ("engaged" if m.engage else "released"), "e-stop %s%s",
-                          "ENGAGED" if m.engage else "released",
-                          f": {m.reason}" if m.engage and m.reason else "")
+        node.warn_counted(
+            "estop_" + ("engaged" if m.engage else "released"),
+            "e-stop %s%s",
+            "ENGAGED" if m.engage else "released",
+            f": {m.reason}" if m.engage and m.reason else "",
+        )
 
     node.subscribe(node.keys.cmd_vel, TwistMsg, on_cmd)
     node.subscribe(node.keys.estop, EstopMsg, on_estop)
@@ -86,15 +94,27 @@ def subscribe_safety(node: Node, guard: BaseSafety, lock, now: Callable[[], floa
 class BaseNode(Node):
     """Runs a :class:`BaseDriver` behind the safety rules (see the module docstring)."""
 
-    def __init__(self, driver: BaseDriver, opt: ZenohOptions, *, clock: str = "realtime",
-                 rate_hz: float = 50.0, publish_every: int = 1,
-                 safety: SafetyConfig | None = None, retry_s: float = 0.5, max_steps: int = 0,
-                 stop: threading.Event | None = None, name: str = "base"):
+    def __init__(
+        self,
+        driver: BaseDriver,
+        opt: ZenohOptions,
+        *,
+        clock: str = "realtime",
+        rate_hz: float = 50.0,
+        publish_every: int = 1,
+        safety: SafetyConfig | None = None,
+        retry_s: float = 0.5,
+        max_steps: int = 0,
+        stop: threading.Event | None = None,
+        name: str = "base",
+    ):
         if clock not in CLOCKS:
             raise ValueError(f"base clock must be one of {CLOCKS}, got {clock!r}")
         if not rate_hz > 0 or publish_every < 1:
-            raise ValueError(f"base rate must be > 0 Hz and publish_every >= 1, got {rate_hz} "
-                             f"Hz and {publish_every}")
+            raise ValueError(
+                f"base rate must be > 0 Hz and publish_every >= 1, got {rate_hz} "
+                f"Hz and {publish_every}"
+            )
         super().__init__(name, opt, stop)
         self.driver, self.clock, self.dt = driver, clock, 1.0 / rate_hz
         self.publish_every, self.retry_s, self.max_steps = publish_every, retry_s, max_steps
@@ -102,7 +122,7 @@ class BaseNode(Node):
         self.lock = threading.Condition()
         self.cmds: dict[int, TwistMsg] = {}
         self.seq, self.t = 0, 0.0
-        self.pose = (0.0, 0.0, 0.0)        # integrated, for a driver without odometry
+        self.pose = (0.0, 0.0, 0.0)  # integrated, for a driver without odometry
         self._t0 = time.monotonic()
 
     def now(self) -> float:
@@ -112,20 +132,26 @@ class BaseNode(Node):
     def setup(self) -> None:
         subscribe_safety(self, self.guard, self.lock, self.now, self._on_command)
         self.pub_odom = self.publisher(self.keys.odom)
-        self.pub_pose = (self.publisher(self.keys.pose)
-                         if self.driver.ground_truth() is not None else None)
+        self.pub_pose = (
+            self.publisher(self.keys.pose) if self.driver.ground_truth() is not None else None
+        )
         # a new session learns the routes to existing subscribers (a recorder started first)
         # shortly after it opens: publishing at once could lose the first messages
         self.wait_matched([p for p in (self.pub_odom, self.pub_pose) if p is not None])
 
-    def _on_command(self, m: TwistMsg, ok: bool) -> None:       # runs under self.lock
+    def _on_command(self, m: TwistMsg, ok: bool) -> None:  # runs under self.lock
         if self.clock == "lockstep":
             self.cmds[m.seq] = m if ok else TwistMsg(m.stamp, m.seq, 0.0, 0.0, 0.0)
             self.lock.notify_all()
 
     def status(self) -> dict:
-        return {"seq": self.seq, "t": self.t, "pose": list(self.odometry()),
-                "estop": self.guard.estopped, "safety": dict(self.guard.counters)}
+        return {
+            "seq": self.seq,
+            "t": self.t,
+            "pose": list(self.odometry()),
+            "estop": self.guard.estopped,
+            "safety": dict(self.guard.counters),
+        }
 
     def odometry(self) -> tuple[float, float, float]:
         odo = self.driver.odometry()
@@ -141,8 +167,20 @@ class BaseNode(Node):
         if self.pub_pose is not None:
             gx, gy, gth = self.driver.ground_truth()
             self.pub_pose.put(PoseMsg(self.t, self.seq, gx, gy, gth))
-        self.pub_odom.put(OdometryMsg(self.t, self.seq, x, y, th, out.vx, out.vy, out.omega,
-                                      self.guard.estopped, self.guard.timed_out(self.now())))
+        self.pub_odom.put(
+            OdometryMsg(
+                self.t,
+                self.seq,
+                x,
+                y,
+                th,
+                out.vx,
+                out.vy,
+                out.omega,
+                self.guard.estopped,
+                self.guard.timed_out(self.now()),
+            )
+        )
 
     def run(self) -> int:
         try:
@@ -160,8 +198,7 @@ class BaseNode(Node):
         while not self.stop.is_set():
             k = self.seq
             with self.lock:
-                ok = self.lock.wait_for(lambda: k in self.cmds or self.stop.is_set(),
-                                        self.retry_s)
+                ok = self.lock.wait_for(lambda: k in self.cmds or self.stop.is_set(), self.retry_s)
                 cmd = self.cmds.pop(k, None)
                 for old in [s for s in self.cmds if s < k]:
                     del self.cmds[old]
@@ -171,7 +208,7 @@ class BaseNode(Node):
                     out = self.guard.output(self.t, self.dt)
             if not ok or cmd is None:
                 self.counters.inc("lockstep_retries")
-                self._publish(Twist())                # ask again for step k
+                self._publish(Twist())  # ask again for step k
                 continue
             self._apply(out)
             self.seq = k + 1
@@ -195,10 +232,25 @@ class BaseNode(Node):
             self.stop.wait(max(0.0, nxt - time.monotonic()))
 
 
-def run_base(driver: BaseDriver, opt: ZenohOptions, rate_hz: float = 50.0,
-             safety: SafetyConfig | None = None, stop: threading.Event | None = None,
-             clock: str = "realtime", publish_every: int = 1, name: str = "base") -> int:
+def run_base(
+    driver: BaseDriver,
+    opt: ZenohOptions,
+    rate_hz: float = 50.0,
+    safety: SafetyConfig | None = None,
+    stop: threading.Event | None = None,
+    clock: str = "realtime",
+    publish_every: int = 1,
+    name: str = "base",
+) -> int:
     """Run ``driver`` as the robot's base until ``stop`` is set."""
-    with BaseNode(driver, opt, clock=clock, rate_hz=rate_hz, publish_every=publish_every,
-                  safety=safety, stop=stop, name=name) as node:
+    with BaseNode(
+        driver,
+        opt,
+        clock=clock,
+        rate_hz=rate_hz,
+        publish_every=publish_every,
+        safety=safety,
+        stop=stop,
+        name=name,
+    ) as node:
         return node.run()

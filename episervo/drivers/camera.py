@@ -53,16 +53,26 @@ class CameraNode(Node):
     latency_s (realtime): publish each image that long after its capture, as a camera with a
     slow link delivers it (the stamp stays the capture time); for studies."""
 
-    def __init__(self, driver: CameraDriver, opt: ZenohOptions, *, clock: str = "realtime",
-                 rate_hz: float = 30.0, latency_s: float = 0.0,
-                 stop: threading.Event | None = None, name: str = "camera"):
+    def __init__(
+        self,
+        driver: CameraDriver,
+        opt: ZenohOptions,
+        *,
+        clock: str = "realtime",
+        rate_hz: float = 30.0,
+        latency_s: float = 0.0,
+        stop: threading.Event | None = None,
+        name: str = "camera",
+    ):
         if clock not in CLOCKS:
             raise ValueError(f"camera clock must be one of {CLOCKS}, got {clock!r}")
         if not rate_hz > 0:
             raise ValueError(f"camera rate must be > 0 Hz, got {rate_hz}")
         if latency_s < 0 or (latency_s > 0 and clock != "realtime"):
-            raise ValueError(f"camera latency must be >= 0 s and needs the realtime clock "
-                             f"(got {latency_s} s with {clock})")
+            raise ValueError(
+                f"camera latency must be >= 0 s and needs the realtime clock "
+                f"(got {latency_s} s with {clock})"
+            )
         super().__init__(name, opt, stop)
         self.driver, self.clock, self.rate_hz, self.latency_s = driver, clock, rate_hz, latency_s
         self.calib = CalibrationMsg.from_camera(driver.calibration, 0.0, driver.mount_height)
@@ -76,11 +86,18 @@ class CameraNode(Node):
         self.pub_cal = self.publisher(self.keys.calibration)
         if self.driver.wants_pose or self.clock == "lockstep":
             self.subscribe(self.keys.pose, PoseMsg, self._on_pose)
-        self.wait_matched([self.pub_cal])         # so the first calibration is not lost
+        self.wait_matched([self.pub_cal])  # so the first calibration is not lost
         self.timer(1.0, lambda: self.pub_cal.put(self.calib), "calibration")
-        self.delay = (DelayLine(self.pub_img.put, self.latency_s, self.stop,
-                                lambda: self.counters.inc("latency_queue_dropped"))
-                      if self.latency_s > 0 else None)
+        self.delay = (
+            DelayLine(
+                self.pub_img.put,
+                self.latency_s,
+                self.stop,
+                lambda: self.counters.inc("latency_queue_dropped"),
+            )
+            if self.latency_s > 0
+            else None
+        )
 
     def _on_pose(self, m: PoseMsg) -> None:
         with self._cond:
@@ -125,12 +142,16 @@ class CameraNode(Node):
         last = None
         while not self.stop.is_set():
             with self._cond:
-                self._cond.wait_for(lambda: self.stop.is_set() or (
-                    self._pose is not None and self._pose is not last), 0.2)
+                self._cond.wait_for(
+                    lambda: (
+                        self.stop.is_set() or (self._pose is not None and self._pose is not last)
+                    ),
+                    0.2,
+                )
                 m = self._pose
             if m is None or m is last or self.stop.is_set():
                 continue
-            last = m                              # one image per pose message
+            last = m  # one image per pose message
             self.driver.set_pose((m.x, m.y, m.theta))
             self._frame(m.stamp, m.seq)
 
@@ -142,14 +163,19 @@ class CameraNode(Node):
             if self.driver.wants_pose:
                 m = self._pose
                 if m is None:
-                    continue                      # no pose yet: nothing to render
+                    continue  # no pose yet: nothing to render
                 self.driver.set_pose((m.x, m.y, m.theta))
             seq += 1
             self._frame(time.time(), seq)
 
 
-def run_camera(driver: CameraDriver, opt: ZenohOptions, rate_hz: float = 30.0,
-               stop: threading.Event | None = None, clock: str = "realtime") -> int:
+def run_camera(
+    driver: CameraDriver,
+    opt: ZenohOptions,
+    rate_hz: float = 30.0,
+    stop: threading.Event | None = None,
+    clock: str = "realtime",
+) -> int:
     """Run ``driver`` as the robot's camera until ``stop`` is set (or SIGINT/SIGTERM when
     started from :func:`episervo.runtime.run_node`)."""
     with CameraNode(driver, opt, clock=clock, rate_hz=rate_hz, stop=stop) as node:

@@ -13,10 +13,21 @@ class DelayLine:
     ``limit`` items wait; beyond that the oldest is dropped and ``on_drop()`` called, as a
     driver's full buffer would."""
 
-    def __init__(self, send: Callable[[Any], None], delay: float, stop: threading.Event,
-                 on_drop: Callable[[], None] = lambda: None, limit: int = 64):
-        self.send, self.delay, self.stop, self.on_drop, self.limit = \
-            send, delay, stop, on_drop, limit
+    def __init__(
+        self,
+        send: Callable[[Any], None],
+        delay: float,
+        stop: threading.Event,
+        on_drop: Callable[[], None] = lambda: None,
+        limit: int = 64,
+    ):
+        self.send, self.delay, self.stop, self.on_drop, self.limit = (
+            send,
+            delay,
+            stop,
+            on_drop,
+            limit,
+        )
         self.queue: list[tuple[float, Any]] = []
         self.cond = threading.Condition()
         self.thread = threading.Thread(target=self._run, name="delay-line", daemon=True)

@@ -38,8 +38,13 @@ class BaseSafety:
         self._out = ZERO_TWIST
         self.estopped = False
         self.estop_reason = ""
-        self.counters = {"accepted": 0, "rejected_nonfinite": 0, "rejected_range": 0,
-                         "ignored_estop": 0, "timeouts": 0}
+        self.counters = {
+            "accepted": 0,
+            "rejected_nonfinite": 0,
+            "rejected_range": 0,
+            "ignored_estop": 0,
+            "timeouts": 0,
+        }
         self._timed_out = True
 
     def command(self, cmd: Twist, now: float) -> tuple[bool, str]:
@@ -75,7 +80,7 @@ class BaseSafety:
     def output(self, now: float, dt: float) -> Twist:
         """The twist to apply over the next ``dt`` seconds at time ``now``."""
         if self.estopped:
-            self._out = ZERO_TWIST       # an e-stop stops at once, not on a ramp
+            self._out = ZERO_TWIST  # an e-stop stops at once, not on a ramp
             return self._out
         timed_out = self.timed_out(now)
         if timed_out and not self._timed_out:

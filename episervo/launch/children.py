@@ -11,8 +11,15 @@ from ..runtime import EXIT_USAGE
 from .spec import ProcessSpec, Restart
 
 #: log lines that mean the program cannot run at all: restarting would not help
-FATAL_MARKS = ("ModuleNotFoundError", "ImportError", "SyntaxError", "No module named",
-               "error: unrecognized arguments", "error: argument", "can't open file")
+FATAL_MARKS = (
+    "ModuleNotFoundError",
+    "ImportError",
+    "SyntaxError",
+    "No module named",
+    "error: unrecognized arguments",
+    "error: argument",
+    "can't open file",
+)
 
 
 def _die_with_parent() -> None:
@@ -47,9 +54,14 @@ class Child:
 
     def start(self) -> None:
         with open(self.log_path, "ab") as log:
-            self.proc = subprocess.Popen(self.argv, stdout=log, stderr=subprocess.STDOUT,
-                                         env=self.env, start_new_session=True,
-                                         preexec_fn=_die_with_parent)
+            self.proc = subprocess.Popen(
+                self.argv,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env=self.env,
+                start_new_session=True,
+                preexec_fn=_die_with_parent,
+            )
         self.started = time.monotonic()
         self.reported = self.exit_seen = False
 
@@ -68,8 +80,9 @@ class Child:
 
     def wants_restart(self, code: int) -> bool:
         pol = self.spec.restart
-        return (pol == Restart.ALWAYS or (pol == Restart.ON_FAILURE and code != 0)) and \
-            self.restarts < self.spec.max_restarts
+        return (
+            pol == Restart.ALWAYS or (pol == Restart.ON_FAILURE and code != 0)
+        ) and self.restarts < self.spec.max_restarts
 
     def fatal(self, code: int) -> str | None:
         """Why this exit means the program cannot run (a usage error, an import error), or

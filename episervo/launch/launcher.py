@@ -25,11 +25,11 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..runtime import RUN_DIR_ENV, Node, ZenohOptions, read_counters
+from ..runtime import RUN_DIR_ENV, Node, ZenohOptions, as_tool, read_counters
 from .children import Child
 from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
 from .monitor import MonitorNode, ProgressLine
-from .spec import LaunchSpec, ProcessSpec, Restart, Role, load_launch, script_path
+from .spec import LaunchSpec, ProcessSpec, Role, load_launch, script_path
 
 EXIT_REFUSED, EXIT_ABORTED, EXIT_WALL = 4, 5, 3
 
@@ -48,16 +48,20 @@ class LaunchAborted(RuntimeError):
 
 def _argv(spec: LaunchSpec, ps: ProcessSpec, subst: dict) -> list[str]:
     args = [a.format(**subst) for a in ps.args]
-    head = ([sys.executable, "-m", ps.module] if ps.module
-            else [sys.executable, str(script_path(spec, ps))])
+    head = (
+        [sys.executable, "-m", ps.module]
+        if ps.module
+        else [sys.executable, str(script_path(spec, ps))]
+    )
     tail = ["--connect", subst["connect"], "--robot", spec.robot] if ps.connect_args else []
     return head + args + tail
 
 
 def robot_nodes(connect: str, robot: str, timeout: float = 1.0) -> list[str]:
     """Names of the live nodes of ``robot`` reachable at ``connect``."""
-    with Node("launch-check", ZenohOptions(connect=(connect,), robot=robot),
-              liveliness=False) as n:
+    with Node(
+        "launch-check", as_tool(ZenohOptions(connect=(connect,), robot=robot)), liveliness=False
+    ) as n:
         if not n.wait_router(5.0):
             raise LaunchRefused(f"no router answers at {connect}")
         return n.alive("*", timeout=timeout)
@@ -66,39 +70,49 @@ def robot_nodes(connect: str, robot: str, timeout: float = 1.0) -> list[str]:
 class Launch:
     """One launch: its children, its run folder, its console."""
 
-    def __init__(self, spec: LaunchSpec, run: Path, quiet: bool, stop: threading.Event,
-                 record: str | None):
+    def __init__(
+        self, spec: LaunchSpec, run: Path, quiet: bool, stop: threading.Event, record: str | None
+    ):
         self.spec, self.run, self.stop = spec, run, stop
         self.out = ProgressLine(quiet)
         if record:
-            spec.processes.insert(0, ProcessSpec("recorder", Role.RECORDER, "services.recorder",
-                                                 args=["-o", record]))
+            spec.processes.insert(
+                0, ProcessSpec("recorder", Role.RECORDER, "services.recorder", args=["-o", record])
+            )
         self.connect = spec.connect or f"tcp/127.0.0.1:{free_port()}"
         subst = {"run": str(run), "robot": spec.robot, "connect": self.connect}
         env = dict(os.environ, PYTHONUNBUFFERED="1", **{RUN_DIR_ENV: str(run)})
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
         order = [Role.ROUTER, Role.SETUP, Role.RECORDER]
-        procs = sorted(spec.processes, key=lambda p: order.index(p.role) if p.role in order
-                       else len(order))
+        procs = sorted(
+            spec.processes, key=lambda p: order.index(p.role) if p.role in order else len(order)
+        )
         self.children = [Child(ps, _argv(spec, ps, subst), run, env) for ps in procs]
 
     # ------------------------------------------------------------------ start
     def check_isolation(self) -> None:
         host, port = tcp_host_port(self.connect)
         if not self.spec.with_role(Role.ROUTER) and not self.spec.connect:
-            raise ConfigError("no process has role = \"router\": give [launch] connect, the "
-                              "endpoint of the router to join", self.spec.source)
+            raise ConfigError(
+                'no process has role = "router": give [launch] connect, the '
+                "endpoint of the router to join",
+                self.spec.source,
+            )
         if self.spec.with_role(Role.ROUTER) and port_in_use(host, port):
-            raise LaunchRefused(f"the router's endpoint {self.connect} is taken (another "
-                                "launch?); leave [launch] connect out to get a free port")
+            raise LaunchRefused(
+                f"the router's endpoint {self.connect} is taken (another "
+                "launch?); leave [launch] connect out to get a free port"
+            )
 
     def check_robot_free(self) -> None:
         live = robot_nodes(self.connect, self.spec.robot)
         if live:
-            raise LaunchRefused(f"robot {self.spec.robot!r} already has live nodes at "
-                                f"{self.connect}: {', '.join(live)} (another launch?); give "
-                                "this one another robot name")
+            raise LaunchRefused(
+                f"robot {self.spec.robot!r} already has live nodes at "
+                f"{self.connect}: {', '.join(live)} (another launch?); give "
+                "this one another robot name"
+            )
 
     def start_all(self) -> None:
         checked = False
@@ -131,28 +145,29 @@ class Launch:
         self.out.say(f"{name}: no liveliness token within {timeout:g} s; going on")
 
     def write_pids(self) -> None:
-        (self.run / "pids.json").write_text(json.dumps(
-            {c.name: c.proc.pid for c in self.children if c.proc is not None}) + "\n")
+        (self.run / "pids.json").write_text(
+            json.dumps({c.name: c.proc.pid for c in self.children if c.proc is not None}) + "\n"
+        )
 
     # ------------------------------------------------------------------ watch
     def check_exit(self, c: Child, code: int) -> None:
         """Decide about a child that exited with ``code``: abort, restart later, or report."""
         if c.spec.role == Role.SETUP or (c.spec.role == Role.JUDGE and code == 0):
-            return                     # done with its work
-        if not c.exit_seen:            # judge this exit once
+            return  # done with its work
+        if not c.exit_seen:  # judge this exit once
             c.exit_seen = True
             at_start = c.exited_at - c.started < self.spec.start_window_s
             fatal = c.fatal(code)
             if code != 0 and at_start:
                 c.start_failures += 1
             if code != 0 and (fatal or c.start_failures >= self.spec.max_start_failures):
-                raise LaunchAborted(c, fatal or f"{c.start_failures} exits at start, last "
-                                    f"{code}")
+                raise LaunchAborted(c, fatal or f"{c.start_failures} exits at start, last {code}")
         if c.wants_restart(code):
             if c.restart_due is None:
                 c.restart_due = time.monotonic() + c.spec.restart_delay_s
-                self.out.say(f"{c.name} exited with {code}; restarting in "
-                             f"{c.spec.restart_delay_s:g} s")
+                self.out.say(
+                    f"{c.name} exited with {code}; restarting in {c.spec.restart_delay_s:g} s"
+                )
             if time.monotonic() >= c.restart_due:
                 c.restart_due = None
                 c.restarts += 1
@@ -190,25 +205,28 @@ class Launch:
         for c in reversed([c for c in self.children if c not in late]):
             c.stop()
         if any(c.spec.role == Role.RECORDER for c in late):
-            time.sleep(0.5)            # drain: let the router deliver the publishers' last words
+            time.sleep(0.5)  # drain: let the router deliver the publishers' last words
         for c in sorted(late, key=lambda c: c.spec.role == Role.ROUTER):
-            c.stop()                   # publishers first, then the recorder, then the router
+            c.stop()  # publishers first, then the recorder, then the router
         self.out.say("all processes stopped")
 
     def summary(self, monitor: MonitorNode, services: dict) -> dict:
         counters = {}
         for f in sorted(self.run.glob("*.counters.json")):
-            rec = read_counters(self.run, f.name[:-len(".counters.json")])
+            rec = read_counters(self.run, f.name[: -len(".counters.json")])
             if rec is not None:
                 counters[rec.get("service", f.name)] = rec
         st = monitor.final or monitor.state
-        return {"robot": self.spec.robot, "connect": self.connect,
-                "verdict": monitor.final.phase if monitor.final else None,
-                "reason": st.reason if st else None,
-                "restarts": {c.name: c.restarts for c in self.children},
-                "services": services,
-                "final_counters": {k: v.get("counters", {}) for k, v in counters.items()},
-                "final_status": counters}
+        return {
+            "robot": self.spec.robot,
+            "connect": self.connect,
+            "verdict": monitor.final.phase if monitor.final else None,
+            "reason": st.reason if st else None,
+            "restarts": {c.name: c.restarts for c in self.children},
+            "services": services,
+            "final_counters": {k: v.get("counters", {}) for k, v in counters.items()},
+            "final_status": counters,
+        }
 
 
 def timing_summary(m: dict) -> dict:
@@ -225,15 +243,22 @@ def timing_summary(m: dict) -> dict:
 
     images = get("camera", "counters", "published_Image")
     dur = m.get("sim_time_s") or 0.0
-    return {"camera_rate_hz": images / dur if images and dur > 0 else None,
-            "image_age_ms_p50": get("controller", "image_age_ms_p50"),
-            "image_age_ms_p95": get("controller", "image_age_ms_p95"),
-            "tracker_frames_skipped": get("tracker", "counters", "frames_skipped") or 0,
-            "tracker_frames": get("tracker", "counters", "published_Matches")}
+    return {
+        "camera_rate_hz": images / dur if images and dur > 0 else None,
+        "image_age_ms_p50": get("controller", "image_age_ms_p50"),
+        "image_age_ms_p95": get("controller", "image_age_ms_p95"),
+        "tracker_frames_skipped": get("tracker", "counters", "frames_skipped") or 0,
+        "tracker_frames": get("tracker", "counters", "published_Matches"),
+    }
 
 
-def launch(path: str, out: str | None = None, quiet: bool = False,
-           stop: threading.Event | None = None, record: str | None = None) -> int:
+def launch(
+    path: str,
+    out: str | None = None,
+    quiet: bool = False,
+    stop: threading.Event | None = None,
+    record: str | None = None,
+) -> int:
     """Run a launch file; returns the exit status (see the module docstring)."""
     from services.tools import status
 
@@ -242,16 +267,24 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
     run = Path(out) if out else Path(tempfile.mkdtemp(prefix="episervo-run-"))
     run.mkdir(parents=True, exist_ok=True)
     for old in run.glob("*.counters.json"):
-        old.unlink()                   # a re-used run folder: only this launch's counters
+        old.unlink()  # a re-used run folder: only this launch's counters
     la = Launch(spec, run, quiet, stop, record)
     try:
         la.check_isolation()
     except LaunchRefused as exc:
         la.out.say(f"refused: {exc}")
         return EXIT_REFUSED
-    (run / "launch.json").write_text(json.dumps({"file": str(Path(path).resolve()),
-                                                 "robot": spec.robot, "connect": la.connect,
-                                                 "pid": os.getpid()}) + "\n")
+    (run / "launch.json").write_text(
+        json.dumps(
+            {
+                "file": str(Path(path).resolve()),
+                "robot": spec.robot,
+                "connect": la.connect,
+                "pid": os.getpid(),
+            }
+        )
+        + "\n"
+    )
     la.out.say(f"robot {spec.robot!r} on {la.connect}; run folder {run}")
     rc, services = 0, {}
     monitor = None
@@ -261,10 +294,14 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
         monitor.__enter__()
         rc = la.watch(monitor)
         if rc is None:
-            expect = tuple(c.spec.role.value for c in la.children if c.spec.role in (
-                Role.BASE, Role.CAMERA, Role.TRACKER, Role.CONTROLLER))
-            services = status(ZenohOptions(connect=(la.connect,), robot=spec.robot),
-                              timeout=3.0, expect=expect)
+            expect = tuple(
+                c.spec.role.value
+                for c in la.children
+                if c.spec.role in (Role.BASE, Role.CAMERA, Role.TRACKER, Role.CONTROLLER)
+            )
+            services = status(
+                ZenohOptions(connect=(la.connect,), robot=spec.robot), timeout=3.0, expect=expect
+            )
     except LaunchRefused as exc:
         la.out.say(f"refused: {exc}")
         rc = EXIT_REFUSED
@@ -285,10 +322,12 @@ def launch(path: str, out: str | None = None, quiet: bool = False,
         m.update({k: summary[k] for k in ("restarts", "services", "final_counters")})
         m["timing"] = timing_summary(m)
         mp.write_text(json.dumps(m, indent=2, default=float) + "\n")
-        la.out.say(f"verdict {m['verdict']}; ground truth: position error "
-                   f"{m['position_error_m']:.4f} m, heading error {m['heading_error_deg']:+.4f}"
-                   f" deg ({'converged' if m['converged'] else 'NOT converged'}"
-                   f"{', FALSE DONE' if m['false_done'] else ''}); wrote {mp}")
+        la.out.say(
+            f"verdict {m['verdict']}; ground truth: position error "
+            f"{m['position_error_m']:.4f} m, heading error {m['heading_error_deg']:+.4f}"
+            f" deg ({'converged' if m['converged'] else 'NOT converged'}"
+            f"{', FALSE DONE' if m['false_done'] else ''}); wrote {mp}"
+        )
         return 0 if m["converged"] else 1
     if rc is None:
         la.out.say(f"verdict {summary.get('verdict')}: {summary.get('reason')}")

@@ -8,7 +8,7 @@ import threading
 import time
 
 from ..messages import ControllerStateMsg
-from ..runtime import Node, ZenohOptions
+from ..runtime import Node, ZenohOptions, as_tool
 
 TERMINAL = ("DONE", "STALLED", "FAILED")
 
@@ -18,7 +18,7 @@ class MonitorNode(Node):
     (``final`` holds that state)."""
 
     def __init__(self, opt: ZenohOptions):
-        super().__init__("launch", opt, liveliness=False)
+        super().__init__("launch", as_tool(opt), liveliness=False)
         self.state: ControllerStateMsg | None = None
         self.final: ControllerStateMsg | None = None
         self.terminal = threading.Event()
@@ -41,8 +41,10 @@ class MonitorNode(Node):
             return f"waiting for the controller's state ({t:.0f} s)"
         d = f"{m.distance_estimate:.3f} m" if m.distance_estimate is not None else "-"
         s = f"{m.s:.2f} px" if m.s == m.s else "-"
-        return (f"{m.phase:<11} distance {d:>9}  xi {m.xi:9.3g}  s {s:>9}  pairs {m.n_pairs:4d}"
-                f"  frame {m.seq:6d}  {t:5.0f} s")
+        return (
+            f"{m.phase:<11} distance {d:>9}  xi {m.xi:9.3g}  s {s:>9}  pairs {m.n_pairs:4d}"
+            f"  frame {m.seq:6d}  {t:5.0f} s"
+        )
 
 
 class ProgressLine:

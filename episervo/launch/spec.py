@@ -63,7 +63,7 @@ PROCESS_KEYS = {
     "max_restarts": "restarts allowed over the launch (then the child stays down)",
     "restart_delay_s": "wait this long before a restart",
     "connect_args": "append --connect <endpoint> --robot <robot> (default true; false for "
-                    "the router and for programs that do not take them)",
+    "the router and for programs that do not take them)",
 }
 
 
@@ -98,8 +98,9 @@ def _enum(cls, value, what: str, source: str):
     try:
         return cls(value)
     except ValueError:
-        raise ConfigError(f"{what} must be one of {[v.value for v in cls]}, got {value!r}",
-                          source) from None
+        raise ConfigError(
+            f"{what} must be one of {[v.value for v in cls]}, got {value!r}", source
+        ) from None
 
 
 def load_launch(path: str | Path) -> LaunchSpec:
@@ -118,8 +119,9 @@ def load_launch(path: str | Path) -> LaunchSpec:
     top = d.get("launch", {})
     bad = sorted(set(top) - set(LAUNCH_KEYS))
     if bad:
-        raise ConfigError(f"unknown [launch] key(s) {bad}; known {sorted(LAUNCH_KEYS)} "
-                          "(docs/launch.md)", str(p))
+        raise ConfigError(
+            f"unknown [launch] key(s) {bad}; known {sorted(LAUNCH_KEYS)} (docs/launch.md)", str(p)
+        )
     spec = LaunchSpec(**top, source=str(p))
     procs = d.get("process", [])
     if not procs:
@@ -129,14 +131,21 @@ def load_launch(path: str | Path) -> LaunchSpec:
         where = f"[[process]] #{i + 1} ({pr.get('name', '?')})"
         bad = sorted(set(pr) - set(PROCESS_KEYS))
         if bad:
-            raise ConfigError(f"{where}: unknown key(s) {bad}; known {sorted(PROCESS_KEYS)}",
-                              str(p))
+            raise ConfigError(
+                f"{where}: unknown key(s) {bad}; known {sorted(PROCESS_KEYS)}", str(p)
+            )
         for key in ("name", "role"):
             if key not in pr:
                 raise ConfigError(f"{where}: missing {key!r}", str(p))
-        ps = ProcessSpec(**{**pr, "role": _enum(Role, pr["role"], f"{where} role", str(p)),
-                            "restart": _enum(Restart, pr.get("restart", "on-failure"),
-                                             f"{where} restart", str(p))})
+        ps = ProcessSpec(
+            **{
+                **pr,
+                "role": _enum(Role, pr["role"], f"{where} role", str(p)),
+                "restart": _enum(
+                    Restart, pr.get("restart", "on-failure"), f"{where} restart", str(p)
+                ),
+            }
+        )
         if ps.name in names:
             raise ConfigError(f"{where}: the name {ps.name!r} is used twice", str(p))
         names.add(ps.name)
@@ -157,7 +166,7 @@ def load_launch(path: str | Path) -> LaunchSpec:
             ps.connect_args = pr.get("connect_args", False)
         spec.processes.append(ps)
     if len(spec.with_role(Role.ROUTER)) > 1:
-        raise ConfigError("at most one process may have role = \"router\"", str(p))
+        raise ConfigError('at most one process may have role = "router"', str(p))
     return spec
 
 

@@ -6,12 +6,37 @@ from .counters import Counters, read_counters, write_counters
 from .entry import EXIT_USAGE, install_signal_handlers, node_parser, run_node, setup_logging
 from .keys import Keys
 from .node import Node, Publisher
-from .options import (DEFAULT_ROUTER, RUN_DIR_ENV, ZenohOptions, add_zenoh_args,
-                      zenoh_config, zenoh_options)
+from .options import (
+    DEFAULT_ROUTER,
+    RUN_DIR_ENV,
+    ZenohOptions,
+    as_tool,
+    add_zenoh_args,
+    zenoh_config,
+    zenoh_options,
+)
 from .receivers import Latest
 from .timing import FrameTimes
 
-__all__ = ["Counters", "DEFAULT_ROUTER", "EXIT_USAGE", "FrameTimes", "Keys", "Latest", "Node",
-           "Publisher", "RUN_DIR_ENV", "ZenohOptions", "add_zenoh_args", "install_signal_handlers",
-           "node_parser", "read_counters", "run_node", "setup_logging", "write_counters",
-           "zenoh_config", "zenoh_options"]
+__all__ = [
+    "as_tool",
+    "Counters",
+    "DEFAULT_ROUTER",
+    "EXIT_USAGE",
+    "FrameTimes",
+    "Keys",
+    "Latest",
+    "Node",
+    "Publisher",
+    "RUN_DIR_ENV",
+    "ZenohOptions",
+    "add_zenoh_args",
+    "install_signal_handlers",
+    "node_parser",
+    "read_counters",
+    "run_node",
+    "setup_logging",
+    "write_counters",
+    "zenoh_config",
+    "zenoh_options",
+]

@@ -41,12 +41,17 @@ def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
 
 
 def setup_logging(level: str) -> None:
-    logging.basicConfig(level=getattr(logging, level.upper()),
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=getattr(logging, level.upper()),
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
 
 
-def run_node(make: Callable[[argparse.Namespace, ZenohOptions, threading.Event], Node],
-             parser: argparse.ArgumentParser, argv=None) -> int:
+def run_node(
+    make: Callable[[argparse.Namespace, ZenohOptions, threading.Event], Node],
+    parser: argparse.ArgumentParser,
+    argv=None,
+) -> int:
     """Parse ``argv``, set up logging and signals, build the node with ``make(args, opt,
     stop)``, run it. A configuration error (EpiservoError, ValueError from a check) exits
     with :data:`EXIT_USAGE` and one line naming what was wrong."""
@@ -62,6 +67,6 @@ def run_node(make: Callable[[argparse.Namespace, ZenohOptions, threading.Event],
     try:
         with node:
             return node.run()
-    except (EpiservoError, TimeoutError) as exc:   # e.g. no calibration came
+    except (EpiservoError, TimeoutError) as exc:  # e.g. no calibration came
         logging.getLogger("episervo").error("%s: %s", parser.prog, exc)
         return 1

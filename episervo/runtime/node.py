@@ -67,8 +67,13 @@ class Node:
     stop: set it to end the node (SIGINT/SIGTERM set it, see :func:`run_node`).
     liveliness: declare the token and status queryable (a router or a tool may not)."""
 
-    def __init__(self, name: str, opt: ZenohOptions, stop: threading.Event | None = None,
-                 liveliness: bool = True):
+    def __init__(
+        self,
+        name: str,
+        opt: ZenohOptions,
+        stop: threading.Event | None = None,
+        liveliness: bool = True,
+    ):
         self.name, self.opt = name, opt
         self.keys = Keys(opt.robot)
         self.counters = Counters()
@@ -81,7 +86,7 @@ class Node:
         self._closed = threading.Event()
         self._rx = threading.local()
         self._inflight = threading.Condition()
-        self._running = 0                   # subscriber handlers running now
+        self._running = 0  # subscriber handlers running now
 
     # ---------------------------------------------------------------- lifecycle
     def setup(self) -> None:
@@ -104,11 +109,11 @@ class Node:
         except BaseException:
             self.__exit__(None, None, None)
             raise
-        if self.liveliness:       # alive = set up: its subscriptions exist from now on
-            self._decls.append(self.session.declare_queryable(self.keys.status(self.name),
-                                                              self._on_status))
-            self._decls.append(self.session.liveliness().declare_token(
-                self.keys.token(self.name)))
+        if self.liveliness:  # alive = set up: its subscriptions exist from now on
+            self._decls.append(
+                self.session.declare_queryable(self.keys.status(self.name), self._on_status)
+            )
+            self._decls.append(self.session.liveliness().declare_token(self.keys.token(self.name)))
         return self
 
     def __exit__(self, *exc) -> None:
@@ -135,16 +140,18 @@ class Node:
             try:
                 write_counters(self.opt.run_dir, self.name, record)
             except OSError as exc:
-                log.error("%s: cannot write counters to %s: %s", self.name, self.opt.run_dir,
-                          exc)
+                log.error("%s: cannot write counters to %s: %s", self.name, self.opt.run_dir, exc)
         if self.session is not None:
             self.session.close()
             self.session = None
 
     def record(self) -> dict:
         """What the status queryable answers and the counters file holds."""
-        st: dict[str, Any] = {"service": self.name, "pid": os.getpid(),
-                              "counters": self.counters.snapshot()}
+        st: dict[str, Any] = {
+            "service": self.name,
+            "pid": os.getpid(),
+            "counters": self.counters.snapshot(),
+        }
         try:
             st.update(self.status())
         except Exception as exc:  # a status bug must not hide the counters
@@ -152,8 +159,7 @@ class Node:
         return st
 
     def _on_status(self, query) -> None:
-        query.reply(self.keys.status(self.name), json.dumps(self.record(),
-                                                            default=float).encode())
+        query.reply(self.keys.status(self.name), json.dumps(self.record(), default=float).encode())
 
     # ---------------------------------------------------------------- publishing
     def publisher(self, key: str, block: bool = False) -> Publisher:
@@ -236,7 +242,7 @@ class Node:
         def cb(sample) -> None:
             with self._inflight:
                 if self._closed.is_set():
-                    return                      # shutting down: publish nothing more
+                    return  # shutting down: publish nothing more
                 self._running += 1
             try:
                 self._rx.t = time.perf_counter()

@@ -34,22 +34,39 @@ class ZenohOptions:
 
 def add_zenoh_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("zenoh")
-    g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER})")
+    g.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER})",
+    )
     g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT")
-    g.add_argument("--config", default=None, metavar="FILE.json5",
-                   help="Zenoh configuration file (overrides the defaults)")
+    g.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE.json5",
+        help="Zenoh configuration file (overrides the defaults)",
+    )
     g.add_argument("--mode", choices=("peer", "client", "router"), default="peer")
     g.add_argument("--robot", default="sim", help="robot namespace (default: sim)")
-    g.add_argument("--run-dir", default=None, metavar="DIR",
-                   help=f"write <name>.counters.json here at exit (default: ${RUN_DIR_ENV})")
+    g.add_argument(
+        "--run-dir",
+        default=None,
+        metavar="DIR",
+        help=f"write <name>.counters.json here at exit (default: ${RUN_DIR_ENV})",
+    )
 
 
 def zenoh_options(args) -> ZenohOptions:
-    return ZenohOptions(connect=tuple(args.connect) if args.connect else (DEFAULT_ROUTER,),
-                        listen=tuple(args.listen or ()), config=args.config, mode=args.mode,
-                        robot=args.robot,
-                        run_dir=getattr(args, "run_dir", None) or os.environ.get(RUN_DIR_ENV))
+    return ZenohOptions(
+        connect=tuple(args.connect) if args.connect else (DEFAULT_ROUTER,),
+        listen=tuple(args.listen or ()),
+        config=args.config,
+        mode=args.mode,
+        robot=args.robot,
+        run_dir=getattr(args, "run_dir", None) or os.environ.get(RUN_DIR_ENV),
+    )
 
 
 def zenoh_config(opt: ZenohOptions) -> zenoh.Config:
@@ -63,3 +80,12 @@ def zenoh_config(opt: ZenohOptions) -> zenoh.Config:
     if opt.listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(opt.listen)))
     return conf
+
+
+def as_tool(opt: ZenohOptions) -> ZenohOptions:
+    """The options of a tool node (status, e-stop, teach, replay, the launcher's monitor): a
+    Zenoh client of the router rather than a peer, so that it sees every token and reply the
+    router knows at once instead of racing the peer mesh it would join."""
+    import dataclasses
+
+    return dataclasses.replace(opt, mode="client") if opt.mode == "peer" else opt

@@ -19,13 +19,12 @@ class Latest:
     and returns the newest valid message. The valid ones it passes over are the caller's to
     count (e.g. from gaps in ``seq``)."""
 
-    CAPACITY = 32   # samples queued inside Zenoh; when full, Zenoh's thread waits for us
+    CAPACITY = 32  # samples queued inside Zenoh; when full, Zenoh's thread waits for us
 
     def __init__(self, node: "Node", key: str, cls: type[Message]):
         self.node, self.key, self.cls = node, key, cls
         self.counter = node.malformed_counter(key)
-        self.sub = node.session.declare_subscriber(key,
-                                                   zenoh.handlers.FifoChannel(self.CAPACITY))
+        self.sub = node.session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.CAPACITY))
 
     def recv(self) -> Message | None:
         """Block until a valid message has arrived and return the newest one queued
@@ -44,7 +43,6 @@ class Latest:
 
     def wake(self) -> None:
         try:
-            self.node.session.put(self.key, b"",
-                                  allowed_destination=zenoh.Locality.SESSION_LOCAL)
+            self.node.session.put(self.key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
         except Exception:  # the session is closing
             pass

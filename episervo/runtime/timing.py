@@ -33,9 +33,13 @@ class FrameTimes:
     def status(self) -> dict:
         # list() copies atomically: the status queryable runs on another thread
         step, io, age = list(self._step), list(self._io), sorted(self._age)
-        out = {"step_ms_p50": statistics.median(step) if step else None,
-               "io_ms_p50": statistics.median(io) if io else None}
+        out = {
+            "step_ms_p50": statistics.median(step) if step else None,
+            "io_ms_p50": statistics.median(io) if io else None,
+        }
         if age:
-            out.update(image_age_ms_p50=statistics.median(age),
-                       image_age_ms_p95=age[min(len(age) - 1, int(0.95 * len(age)))])
+            out.update(
+                image_age_ms_p50=statistics.median(age),
+                image_age_ms_p95=age[min(len(age) - 1, int(0.95 * len(age)))],
+            )
         return out

@@ -39,9 +39,10 @@ class TrackerStatus(str, enum.Enum):
 class TrackerConfig:
     """max_features: SIFT features per current image when replenishing; initial_features: in
     the desired image, and in the current image while there are fewer than 8 tracks (a start
-    far from the goal, or after a loss: most candidate pairs are wrong then). wanted: pairs for OK. replenish_below: re-match
-    when fewer. ratio: Lowe ratio. ransac_threshold_rad: epipolar tolerance (about 1.3 px at
-    the horizon of the default camera). lk_window, lk_levels: Lucas-Kanade window and pyramid
+    far from the goal, or after a loss: most candidate pairs are wrong then).
+    wanted: pairs for OK. replenish_below: re-match when fewer. ratio: Lowe ratio.
+    ransac_threshold_rad: epipolar tolerance (about 1.3 px at the horizon of the default
+    camera). lk_window, lk_levels: Lucas-Kanade window and pyramid
     levels. fb_max_px: forward-backward tolerance. anchor_px: switch to desired-anchored
     tracking below this median displacement. ring_margin_px: detect this far inside the rim;
     inner_radius_px: and outside this radius (the blurred floor below the robot)."""
@@ -91,8 +92,13 @@ class PanoramicTracker:
     desired: the target image, (H, W) uint8 mono or (H, W, 3) BGR, of the camera's size.
     """
 
-    def __init__(self, camera: HyperbolicCamera, desired: np.ndarray,
-                 config: TrackerConfig | None = None, seed: int = 0):
+    def __init__(
+        self,
+        camera: HyperbolicCamera,
+        desired: np.ndarray,
+        config: TrackerConfig | None = None,
+        seed: int = 0,
+    ):
         self.camera = camera
         self.config = config or TrackerConfig()
         self._rng = np.random.default_rng(seed)
@@ -110,7 +116,7 @@ class PanoramicTracker:
         self.reset()
 
     def reset(self) -> None:
-        self._ids = np.zeros(0, np.int64)        # index into desired_kp
+        self._ids = np.zeros(0, np.int64)  # index into desired_kp
         self._cur = np.zeros((0, 2))
         self._prev: np.ndarray | None = None
         self.frames = 0
@@ -119,7 +125,7 @@ class PanoramicTracker:
     # ------------------------------------------------------------------ helpers
     def _ring_mask(self) -> np.ndarray:
         c = self.camera
-        vv, uu = np.mgrid[0:c.height, 0:c.width]
+        vv, uu = np.mgrid[0 : c.height, 0 : c.width]
         r = np.hypot((uu - c.cx) * c.f_mean / c.fx, (vv - c.cy) * c.f_mean / c.fy)
         rim = c.rim_px if np.isfinite(c.rim_px) else 0.5 * min(c.width, c.height)
         m = (r < rim - self.config.ring_margin_px) & (r > self.config.inner_radius_px)
@@ -145,13 +151,19 @@ class PanoramicTracker:
         keep = np.zeros(len(md), bool)
         if ok.sum() < 8:
             return keep
-        _, inl = ransac_essential(xd[ok], xa[ok], threshold_rad=self.config.ransac_threshold_rad,
-                                  iterations=self.config.ransac_iterations, rng=self._rng)
+        _, inl = ransac_essential(
+            xd[ok],
+            xa[ok],
+            threshold_rad=self.config.ransac_threshold_rad,
+            iterations=self.config.ransac_iterations,
+            rng=self._rng,
+        )
         keep[np.flatnonzero(ok)[inl]] = True
         return keep
 
-    def _match(self, gray: np.ndarray, exclude: np.ndarray, initial: bool = False
-               ) -> tuple[np.ndarray, np.ndarray]:
+    def _match(
+        self, gray: np.ndarray, exclude: np.ndarray, initial: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Descriptor matches (desired index, current pixel) for desired features not in
         ``exclude``: ratio test and mutual best. initial: detect the denser feature set."""
         sift = self._sift_initial if initial else self._sift
@@ -168,8 +180,11 @@ class PanoramicTracker:
             if len(pair) < 2:
                 continue
             m, m2 = pair
-            if m.distance < self.config.ratio * m2.distance and back_best.get(m.trainIdx) == \
-                    m.queryIdx and m.queryIdx not in taken:
+            if (
+                m.distance < self.config.ratio * m2.distance
+                and back_best.get(m.trainIdx) == m.queryIdx
+                and m.queryIdx not in taken
+            ):
                 di.append(m.queryIdx)
                 cur.append(pts[m.trainIdx])
         return np.array(di, np.int64), np.array(cur, np.float64).reshape(-1, 2)
@@ -181,12 +196,19 @@ class PanoramicTracker:
         kw = dict(winSize=(cfg.lk_window, cfg.lk_window), maxLevel=cfg.lk_levels, criteria=crit)
         p0f = p0.astype(np.float32).reshape(-1, 1, 2)
         if init is not None:
-            p1, st, _ = cv2.calcOpticalFlowPyrLK(src, dst, p0f, init.astype(np.float32).reshape(
-                -1, 1, 2).copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
+            p1, st, _ = cv2.calcOpticalFlowPyrLK(
+                src,
+                dst,
+                p0f,
+                init.astype(np.float32).reshape(-1, 1, 2).copy(),
+                flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                **kw,
+            )
         else:
             p1, st, _ = cv2.calcOpticalFlowPyrLK(src, dst, p0f, None, **kw)
-        pb, stb, _ = cv2.calcOpticalFlowPyrLK(dst, src, p1, p0f.copy(),
-                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
+        pb, stb, _ = cv2.calcOpticalFlowPyrLK(
+            dst, src, p1, p0f.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw
+        )
         fb = np.linalg.norm(pb.reshape(-1, 2) - p0, axis=1)
         ok = (st.ravel() == 1) & (stb.ravel() == 1) & (fb < cfg.fb_max_px)
         return p1.reshape(-1, 2).astype(np.float64), ok, fb
@@ -237,5 +259,12 @@ class PanoramicTracker:
             status, reason = TrackerStatus.DEGRADED, f"{n} verified pairs (< {cfg.wanted})"
         else:
             status, reason = TrackerStatus.OK, f"{n} verified pairs"
-        return Matches(self._ids.copy(), self.desired_kp[self._ids], self._cur.copy(),
-                       quality, status, reason, counts)
+        return Matches(
+            self._ids.copy(),
+            self.desired_kp[self._ids],
+            self._cur.copy(),
+            quality,
+            status,
+            reason,
+            counts,
+        )

@@ -79,19 +79,26 @@ def build_scene(scene: HallScene) -> SceneAtlas:
     if scene.half_x <= 0 or scene.half_y <= 0 or scene.height <= 0:
         raise ConfigError(f"hall extents must be > 0, got {scene}", key="world")
     for p in scene.pillars:
-        if p.radius <= 0 or abs(p.x) + p.radius >= scene.half_x or \
-                abs(p.y) + p.radius >= scene.half_y:
-            raise ConfigError(f"pillar {p} must have a radius > 0 and lie inside the hall",
-                              key="world.pillars")
+        if (
+            p.radius <= 0
+            or abs(p.x) + p.radius >= scene.half_x
+            or abs(p.y) + p.radius >= scene.half_y
+        ):
+            raise ConfigError(
+                f"pillar {p} must have a radius > 0 and lie inside the hall", key="world.pillars"
+            )
     if scene.texture not in TEXTURES:
-        raise ConfigError(f"texture must be one of {TEXTURES}, got {scene.texture!r}",
-                          key="world.texture")
+        raise ConfigError(
+            f"texture must be one of {TEXTURES}, got {scene.texture!r}", key="world.texture"
+        )
     if len(scene.wall_gains) != 4 or not all(g > 0 for g in scene.wall_gains):
-        raise ConfigError(f"wall_gains must be 4 numbers > 0, got {scene.wall_gains}",
-                          key="world.wall_gains")
+        raise ConfigError(
+            f"wall_gains must be 4 numbers > 0, got {scene.wall_gains}", key="world.wall_gains"
+        )
     if not 0 <= scene.light_falloff < 1:
-        raise ConfigError(f"light_falloff must be in [0, 1), got {scene.light_falloff}",
-                          key="world.light_falloff")
+        raise ConfigError(
+            f"light_falloff must be in [0, 1), got {scene.light_falloff}", key="world.light_falloff"
+        )
     rng = np.random.default_rng(scene.seed)
     t, ft = scene.texels_per_m, scene.floor_texels_per_m
     wall_tex = blob_texture if scene.texture == "blobs" else panel_texture
@@ -131,17 +138,29 @@ def build_scene(scene: HallScene) -> SceneAtlas:
     H = max(ty + im.shape[0] for _, ty, im in tiles) + GAP
     atlas = np.zeros((H, W, 3), np.uint8)
     for tx, ty, im in tiles:
-        atlas[ty:ty + im.shape[0], tx:tx + im.shape[1]] = im
+        atlas[ty : ty + im.shape[0], tx : tx + im.shape[1]] = im
     import cv2
 
     gray = cv2.cvtColor(atlas, cv2.COLOR_BGR2GRAY)
     pxyr = np.array([[p.x, p.y, p.radius] for p in scene.pillars], dtype=np.float64)
-    return SceneAtlas(scene, atlas, gray, np.array(offsets, dtype=np.float64), floor_xy,
-                      ceil_xy, pxyr.reshape(-1, 3))
+    return SceneAtlas(
+        scene,
+        atlas,
+        gray,
+        np.array(offsets, dtype=np.float64),
+        floor_xy,
+        ceil_xy,
+        pxyr.reshape(-1, 3),
+    )
 
 
-def cast_vertical(sa: SceneAtlas, px: float, py: float, alpha: np.ndarray,
-                  cos_sin: tuple[np.ndarray, np.ndarray] | None = None):
+def cast_vertical(
+    sa: SceneAtlas,
+    px: float,
+    py: float,
+    alpha: np.ndarray,
+    cos_sin: tuple[np.ndarray, np.ndarray] | None = None,
+):
     """Horizontal ray cast from (px, py) along world azimuths ``alpha`` (K,), radians.
 
     cos_sin: precomputed (cos(alpha), sin(alpha)); for a full circle of K equally spaced
@@ -158,8 +177,11 @@ def cast_vertical(sa: SceneAtlas, px: float, py: float, alpha: np.ndarray,
     D = np.where(use_x, tx, ty)
     S = np.where(use_x, np.where(c > 0, 0, 1), np.where(s > 0, 2, 3)).astype(np.int32)
     hx, hy = px + D * c, py + D * s
-    U = np.where(use_x, np.where(c > 0, hy + sc.half_y, sc.half_y - hy),
-                 np.where(s > 0, sc.half_x - hx, hx + sc.half_x))
+    U = np.where(
+        use_x,
+        np.where(c > 0, hy + sc.half_y, sc.half_y - hy),
+        np.where(s > 0, sc.half_x - hx, hx + sc.half_x),
+    )
     K = len(alpha)
     for i, (qx, qy, r) in enumerate(sa.pillar_xyr):
         ox, oy = px - qx, py - qy
@@ -189,9 +211,12 @@ def check_pose_in_hall(sa: SceneAtlas, pose, margin: float = 0.05) -> None:
     x, y = pose[0], pose[1]
     sc = sa.scene
     if abs(x) >= sc.half_x - margin or abs(y) >= sc.half_y - margin:
-        raise ConfigError(f"pose ({x:.3f}, {y:.3f}) is outside the hall "
-                          f"(+/-{sc.half_x}, +/-{sc.half_y} m)", key="pose")
+        raise ConfigError(
+            f"pose ({x:.3f}, {y:.3f}) is outside the hall (+/-{sc.half_x}, +/-{sc.half_y} m)",
+            key="pose",
+        )
     for qx, qy, r in sa.pillar_xyr:
         if math.hypot(x - qx, y - qy) <= r + margin:
-            raise ConfigError(f"pose ({x:.3f}, {y:.3f}) is inside the pillar at "
-                              f"({qx}, {qy}) r={r}", key="pose")
+            raise ConfigError(
+                f"pose ({x:.3f}, {y:.3f}) is inside the pillar at ({qx}, {qy}) r={r}", key="pose"
+            )

@@ -17,9 +17,14 @@ class CameraOptics:
     body or mast seen in the mirror). blur_sigma_px: Gaussian optical blur. read_noise: sensor
     noise, grey levels (standard deviation), drawn from ``rng``."""
 
-    def __init__(self, camera: HyperbolicCamera, body_radius_px: float = 0.0,
-                 blur_sigma_px: float = 0.0, read_noise: float = 0.0,
-                 rng: np.random.Generator | None = None):
+    def __init__(
+        self,
+        camera: HyperbolicCamera,
+        body_radius_px: float = 0.0,
+        blur_sigma_px: float = 0.0,
+        read_noise: float = 0.0,
+        rng: np.random.Generator | None = None,
+    ):
         self.camera = camera
         self.body_radius_px = float(body_radius_px)
         self.blur = float(blur_sigma_px)
@@ -28,8 +33,13 @@ class CameraOptics:
         self._mask = None
         if self.body_radius_px > 0:
             mask = np.zeros((camera.height, camera.width), np.uint8)
-            cv2.circle(mask, (int(round(camera.cx)), int(round(camera.cy))),
-                       int(round(self.body_radius_px)), 255, -1)
+            cv2.circle(
+                mask,
+                (int(round(camera.cx)), int(round(camera.cy))),
+                int(round(self.body_radius_px)),
+                255,
+                -1,
+            )
             self._mask = mask.astype(bool)
 
     @property
@@ -51,7 +61,7 @@ class CameraOptics:
         out = img
         if self._mask is not None:
             out = out.copy()
-            out[self._mask] = 8                      # the dark underside of the body
+            out[self._mask] = 8  # the dark underside of the body
         if self.blur > 0:
             out = cv2.GaussianBlur(out, (0, 0), self.blur)
         if self.noise > 0:

@@ -32,8 +32,14 @@ class CatadioptricRenderer:
     above the floor, metres. azimuth_samples: resolution of the per-frame horizontal ray cast.
     """
 
-    def __init__(self, camera: HyperbolicCamera, scene: SceneAtlas, height: float,
-                 azimuth_samples: int = 8192, colour: bool = False):
+    def __init__(
+        self,
+        camera: HyperbolicCamera,
+        scene: SceneAtlas,
+        height: float,
+        azimuth_samples: int = 8192,
+        colour: bool = False,
+    ):
         self.camera, self.scene, self.height = camera, scene, float(height)
         self.colour = colour
         self.K = int(azimuth_samples)
@@ -67,7 +73,7 @@ class CatadioptricRenderer:
         self._lvl0 = src
         self._lvl1 = cv2.pyrDown(src)
         self._shape = (H, W)
-        self._map_x = np.full(H * W, -10.0, np.float32)    # outside the rim: off the atlas
+        self._map_x = np.full(H * W, -10.0, np.float32)  # outside the rim: off the atlas
         self._map_y = np.full(H * W, -10.0, np.float32)
         self._wgt = np.zeros(H * W, np.float32)
 
@@ -98,8 +104,9 @@ class CatadioptricRenderer:
         if ok.any():
             xo = x[ok]
             rho = np.hypot(xo[:, 0], xo[:, 1])
-            out[ok] = self.world_points_along(pose, np.arctan2(xo[:, 1], xo[:, 0]),
-                                              xo[:, 2] / np.maximum(rho, 1e-12))
+            out[ok] = self.world_points_along(
+                pose, np.arctan2(xo[:, 1], xo[:, 0]), xo[:, 2] / np.maximum(rho, 1e-12)
+            )
         return out
 
     def _prepare_maps(self, camera: HyperbolicCamera) -> None:
@@ -151,18 +158,18 @@ class CatadioptricRenderer:
         T[0, :-1, 1] = off[:, 1] + (sc.height - h) * t
         T[0, :-1, 2] = D * t
         Sn, Un = np.roll(S, -1), np.roll(U, -1)
-        T[0, :-1, 3] = (S != Sn) | (np.abs(Un - U) > 0.5)   # discontinuity after entry k
+        T[0, :-1, 3] = (S != Sn) | (np.abs(Un - U) > 0.5)  # discontinuity after entry k
         T[0, -1] = T[0, 0]
         f = self._f_az + np.float32(np.mod(th, 2 * math.pi) * self.K / (2 * math.pi))
         n = len(f)
         fpad = self._f_pad
         fpad[:n] = np.where(f >= self.K, f - self.K, f)
-        fm, zero = fpad.reshape(-1, 1024), self._f_zero     # remap wants < 32767 columns
+        fm, zero = fpad.reshape(-1, 1024), self._f_zero  # remap wants < 32767 columns
         Ti = cv2.remap(T, fm, zero, cv2.INTER_LINEAR).reshape(-1, 4)[:n]
         # next to a surface edge (the interpolated edge flag is > 0): take the nearest entry
         e = np.flatnonzero(Ti[:, 3] > 0)
         Ti[e, :3] = T[0, np.rint(fpad[e]).astype(np.int64), :3]
-        dz = Ti[:, 2] * self._f_tan                       # D t tan(el): hit height offset
+        dz = Ti[:, 2] * self._f_tan  # D t tan(el): hit height offset
         vertical = (dz >= self._f_lo) & (dz <= self._f_hi)
         c, s = np.float32(math.cos(th)), np.float32(math.sin(th))
         fcx = self._f_bx + np.float32(x0 * ft) + self._f_kfc * (self._f_cat * c - self._f_sat * s)
@@ -185,8 +192,13 @@ class CatadioptricRenderer:
         wgt[self.index] = np.clip((fp - 1.5) * np.float32(1 / 1.5), 0.0, 1.0)
         mxf, myf = map_x.reshape(H, W), map_y.reshape(H, W)
         img0 = cv2.remap(self._lvl0, mxf, myf, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        img1 = cv2.remap(self._lvl1, mxf * 0.5, myf * 0.5, cv2.INTER_LINEAR,  # pyrDown: x / 2
-                         borderMode=cv2.BORDER_CONSTANT)
+        img1 = cv2.remap(
+            self._lvl1,
+            mxf * 0.5,
+            myf * 0.5,
+            cv2.INTER_LINEAR,  # pyrDown: x / 2
+            borderMode=cv2.BORDER_CONSTANT,
+        )
         w1 = wgt.reshape(H, W)
         return cv2.blendLinear(img0, img1, 1.0 - w1, w1)
 

@@ -23,14 +23,15 @@ def _discover() -> None:
             importlib.import_module(f"{__name__}.{info.name}")
     for cls in _subclasses(RotationLaw):
         if getattr(cls, "name", None):
-            _ROTATION[cls.name] = cls
+            _ROTATION[getattr(cls, "name")] = cls
     for cls in _subclasses(TranslationLaw):
         if getattr(cls, "name", None):
-            _TRANSLATION[cls.name] = cls
+            _TRANSLATION[getattr(cls, "name")] = cls
 
 
 def _subclasses(root: type) -> list[type]:
-    out, todo = [], list(root.__subclasses__())
+    out: list[type] = []
+    todo: list[type] = list(root.__subclasses__())
     while todo:
         c = todo.pop()
         out.append(c)
@@ -58,5 +59,11 @@ def translation_law_names() -> tuple[str, ...]:
 
 _discover()
 
-__all__ = ["RotationLaw", "TranslationLaw", "rotation_law", "translation_law",
-           "rotation_law_names", "translation_law_names"]
+__all__ = [
+    "RotationLaw",
+    "TranslationLaw",
+    "rotation_law",
+    "translation_law",
+    "rotation_law_names",
+    "translation_law_names",
+]

@@ -114,4 +114,3 @@ def capped_gain(gain: float, fraction: float, dt: float) -> float:
     """A proportional gain, 1/s, capped so one frame moves at most ``fraction`` of the error:
     with d frames of actuation delay the loop stays stable while fraction * (d + 1) < ~1.5."""
     return min(gain, fraction / dt) if dt > 0 else gain
-

@@ -31,10 +31,11 @@ class Eq8Law(TranslationLaw):
         carry.setdefault("reversals", 0)
         carry.setdefault("gain_scale", 1.0)
         self.progress = ProgressMonitor(config.translate_window_frames, 0.98)
-        self.s_peak = -math.inf          # highest tracked s since translation or its turn
-        self.holds = 0                   # stall verdicts passed over while s came back
-        self.search = (LineSearch(config.s_rise_px, config.max_reversals)
-                       if config.line_search else None)
+        self.s_peak = -math.inf  # highest tracked s since translation or its turn
+        self.holds = 0  # stall verdicts passed over while s came back
+        self.search = (
+            LineSearch(config.s_rise_px, config.max_reversals) if config.line_search else None
+        )
 
     def _along(self, ctx, c: np.ndarray, s_mean: float, reason: str) -> TranslationStep:
         g = self.config.k * self.carry["gain_scale"] * s_mean
@@ -53,8 +54,9 @@ class Eq8Law(TranslationLaw):
             return TranslationStep(zero, "arrived", f"s_mean={s_mean:.3g} px < {cfg.s_stop_px:g}")
         if self.progress.update(s_track):
             if s_track < cfg.stall_fraction * s_start:
-                return TranslationStep(zero, "stalled", f"s_mean={s_mean:.3g} px at its noise "
-                                                        f"floor")
+                return TranslationStep(
+                    zero, "stalled", f"s_mean={s_mean:.3g} px at its noise floor"
+                )
             if s_track > s_start and carry["reversals"] < cfg.max_reversals:
                 # farther from the goal than when translation began: the epipole chosen after
                 # the probe was the wrong one (or the robot was pushed). Turn round, unless
@@ -65,8 +67,10 @@ class Eq8Law(TranslationLaw):
                 # - the line search has just turned.
                 if s_track < self.progress.ratio * self.s_peak and self.holds < 2:
                     self.holds += 1
-                    reason = (f"s {s_track:.3g} px, down from {self.s_peak:.3g} since the "
-                              f"turn: keeping the direction")
+                    reason = (
+                        f"s {s_track:.3g} px, down from {self.s_peak:.3g} since the "
+                        f"turn: keeping the direction"
+                    )
                 elif carry["frames"] - carry["reversal_frame"] > 2 * cfg.translate_window_frames:
                     carry["reversals"] += 1
                     carry["reversal_frame"] = carry["frames"]
@@ -74,24 +78,34 @@ class Eq8Law(TranslationLaw):
                     if self.search is not None:
                         self.search.restart(s_track)
                     self.s_peak, self.holds = s_track, 0
-                    reason = (f"s grew from {s_start:.3g} to {s_track:.3g} px: reversed "
-                              f"along the baseline")
+                    reason = (
+                        f"s grew from {s_start:.3g} to {s_track:.3g} px: reversed "
+                        f"along the baseline"
+                    )
                 else:
-                    reason = (f"s grew from {s_start:.3g} to {s_track:.3g} px, just after a "
-                              f"turn: waiting for it to take effect")
+                    reason = (
+                        f"s grew from {s_start:.3g} to {s_track:.3g} px, just after a "
+                        f"turn: waiting for it to take effect"
+                    )
                 self.progress.reset()
                 return self._along(ctx, run.c, s_mean, reason)
-            return TranslationStep(zero, "diverging",
-                                   f"s not decreasing: s_mean={s_mean:.3g} px over "
-                                   f"{2 * cfg.translate_window_frames} frames (tracked s "
-                                   f"{s_track:.3g} px vs {s_start:.3g} at the start of "
-                                   f"translation)")
+            return TranslationStep(
+                zero,
+                "diverging",
+                f"s not decreasing: s_mean={s_mean:.3g} px over "
+                f"{2 * cfg.translate_window_frames} frames (tracked s "
+                f"{s_track:.3g} px vs {s_start:.3g} at the start of "
+                f"translation)",
+            )
         if self.search is not None:
             r = self.search.update(s_track)
             if r == "done":
-                return TranslationStep(zero, "arrived",
-                                       f"s_mean={s_mean:.3g} px: at its minimum along the "
-                                       f"baseline after {cfg.max_reversals} reversals")
+                return TranslationStep(
+                    zero,
+                    "arrived",
+                    f"s_mean={s_mean:.3g} px: at its minimum along the "
+                    f"baseline after {cfg.max_reversals} reversals",
+                )
             if r == "reverse":
                 carry["gain_scale"] = max(0.25, 0.5 * carry["gain_scale"])
                 carry["reversal_frame"] = carry["frames"]

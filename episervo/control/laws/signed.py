@@ -62,8 +62,9 @@ class SignedLaw(TranslationLaw):
         if not (math.isfinite(d) and math.isfinite(est.along_m) and view.heading is not None):
             p.blind += 1
             if p.blind >= cfg.translate_window_frames:
-                return TranslationStep(zero, "stalled", f"no distance estimate for {p.blind} "
-                                                        f"frames")
+                return TranslationStep(
+                    zero, "stalled", f"no distance estimate for {p.blind} frames"
+                )
             return TranslationStep(zero, None, "translating: no distance estimate")
         p.blind = 0
         consistent = d <= max(cfg.done_z * se, cfg.done_distance_m)
@@ -78,16 +79,16 @@ class SignedLaw(TranslationLaw):
             verdict = arrival_test(avg, view.s_mean, heading, cfg)
             view.verdict_inputs, view.verdict = (avg, heading), verdict
             if self.floor.k >= cfg.enter_frames and verdict.ok:
-                return TranslationStep(zero, "arrived", f"at the goal over {self.floor.k} "
-                                                        f"frames")
+                return TranslationStep(zero, "arrived", f"at the goal over {self.floor.k} frames")
             if self.floor.k >= 2 * cfg.translate_window_frames:
-                return TranslationStep(zero, "stalled", f"at the image's floor for "
-                                                        f"{self.floor.k} frames")
+                return TranslationStep(
+                    zero, "stalled", f"at the image's floor for {self.floor.k} frames"
+                )
         else:
             self.floor.reset()
-        verdict = self._progress(ctx, est, consistent, text)
-        if verdict is not None:
-            return verdict
+        step = self._progress(ctx, est, consistent, text)
+        if step is not None:
+            return step
         g = capped_gain(cfg.translate_gain, cfg.max_step_fraction, ctx.dt)
         c_ = view.c[:2]
         # along the baseline (eq. 8's direction) by the signed offset; near the goal, where the
@@ -108,25 +109,36 @@ class SignedLaw(TranslationLaw):
         if p.n < cfg.translate_window_frames:
             return None
         mean, travel, before = p.sum / p.n, p.travel, p.prev_mean
-        if (before is not None and travel >= 0.05 and not consistent
-                and before - mean < 0.1 * est.kappa * travel):
+        if (
+            before is not None
+            and travel >= 0.05
+            and not consistent
+            and before - mean < 0.1 * est.kappa * travel
+        ):
             p.no_progress += 1
         else:
             p.no_progress = 0
         p.prev_mean, p.n, p.sum, p.travel = mean, 0, 0.0, 0.0
         if mean < 0.9 * p.best:
             p.best, p.since_best = mean, 0
-        elif travel < 0.02:                       # holding still, off the floor, no new low
+        elif travel < 0.02:  # holding still, off the floor, no new low
             p.since_best += 1
         zero = np.zeros(2)
         if p.since_best >= 4:
-            return TranslationStep(zero, "stalled", f"the distance estimate has not fallen "
-                                                    f"for {4 * cfg.translate_window_frames} "
-                                                    f"frames: " + text)
+            return TranslationStep(
+                zero,
+                "stalled",
+                f"the distance estimate has not fallen "
+                f"for {4 * cfg.translate_window_frames} "
+                f"frames: " + text,
+            )
         if p.no_progress >= 3:
             k = est.kappa
-            return TranslationStep(zero, "diverging",
-                                   f"no progress: {travel:.2f} m of commanded travel in "
-                                   f"{cfg.translate_window_frames} frames, distance estimate "
-                                   f"{mean / k:.2f} m (was {before / k:.2f} m a window before)")
+            return TranslationStep(
+                zero,
+                "diverging",
+                f"no progress: {travel:.2f} m of commanded travel in "
+                f"{cfg.translate_window_frames} frames, distance estimate "
+                f"{mean / k:.2f} m (was {before / k:.2f} m a window before)",
+            )
         return None

@@ -17,9 +17,13 @@ class Align(PhaseHandler):
 
     phase = Phase.ALIGN
     transitions = (
-        Transition("aligned", Phase.ALIGN, Phase.ROTATE,
-                   "abs(heading estimate of the full-circle scan) < align_tolerance_rad",
-                   immediate=True),
+        Transition(
+            "aligned",
+            Phase.ALIGN,
+            Phase.ROTATE,
+            "abs(heading estimate of the full-circle scan) < align_tolerance_rad",
+            immediate=True,
+        ),
     )
 
     def step(self, ctx, m) -> Outcome:
@@ -29,8 +33,9 @@ class Align(PhaseHandler):
         st.heading_estimate = est
         if abs(est) < cfg.align_tolerance_rad:
             st.sigma_s = 1.0 if est >= 0 else -1.0
-            return Outcome(Twist(), "aligned",
-                           f"aligned: heading estimate {math.degrees(est):.1f} deg")
+            return Outcome(
+                Twist(), "aligned", f"aligned: heading estimate {math.degrees(est):.1f} deg"
+            )
         st.reason = f"aligning: heading estimate {math.degrees(est):.1f} deg"
         gain = capped_gain(cfg.align_gain, cfg.max_step_fraction, ctx.dt)
         return Outcome(Twist(0.0, 0.0, -gain * est))

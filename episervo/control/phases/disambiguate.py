@@ -15,9 +15,13 @@ class Disambiguate(PhaseHandler):
 
     phase = Phase.DISAMBIGUATE
     transitions = (
-        Transition("epipole chosen", Phase.DISAMBIGUATE, Phase.TRANSLATE,
-                   "commanded travel >= probe_distance: keep the guess if phi fell, else "
-                   "flip it", immediate=True),
+        Transition(
+            "epipole chosen",
+            Phase.DISAMBIGUATE,
+            Phase.TRANSLATE,
+            "commanded travel >= probe_distance: keep the guess if phi fell, else flip it",
+            immediate=True,
+        ),
     )
 
     def enter(self, ctx, m) -> None:
@@ -36,12 +40,14 @@ class Disambiguate(PhaseHandler):
             dphi = st.phi - self.phi0
             keep = dphi < 0
             ctx.run.c = self.guess if keep else -self.guess
-            return Outcome(Twist(), "epipole chosen",
-                           f"epipole chosen: phi changed by {dphi:+.3g} rad, "
-                           f"{'kept' if keep else 'flipped'} the guess")
+            return Outcome(
+                Twist(),
+                "epipole chosen",
+                f"epipole chosen: phi changed by {dphi:+.3g} rad, "
+                f"{'kept' if keep else 'flipped'} the guess",
+            )
         st.epipole = self.guess
         st.epipole_px = ctx.camera.pixel_from_direction(self.guess)
-        st.reason = (f"probing: {ctx.phase_travel * 100:.1f}/{cfg.probe_distance * 100:.1f} "
-                     f"cm")
+        st.reason = f"probing: {ctx.phase_travel * 100:.1f}/{cfg.probe_distance * 100:.1f} cm"
         g = self.guess
         return Outcome(Twist(-cfg.probe_speed * g[0], -cfg.probe_speed * g[1], 0.0))

@@ -17,19 +17,31 @@ class Rotate(PhaseHandler):
 
     phase = Phase.ROTATE
     transitions = (
-        Transition("auto-epipolar", Phase.ROTATE, Phase.DISAMBIGUATE,
-                   "no epipole chosen yet, and xi < xi_enter (radian laws: abs(heading) < "
-                   "heading_enter_rad) on enter_frames frames, or Psi at its noise floor "
-                   "(window mean not 10 % below the last) with xi <= xi_floor_max",
-                   immediate=True),
-        Transition("re-aligned", Phase.ROTATE, Phase.TRANSLATE,
-                   "as auto-epipolar, once an epipole has been chosen (after a re-rotation)",
-                   immediate=True),
-        Transition("xi not decreasing", Phase.ROTATE, Phase.FAILED,
-                   "rotated more than max_rotation_rad in this phase, or it would hand over "
-                   "at a local minimum of xi (xi > xi_floor_max; radian laws without ALIGN, on "
-                   "the first rotation: the full-circle scan puts the minimum beyond "
-                   "align_tolerance_rad)"),
+        Transition(
+            "auto-epipolar",
+            Phase.ROTATE,
+            Phase.DISAMBIGUATE,
+            "no epipole chosen yet, and xi < xi_enter (radian laws: abs(heading) < "
+            "heading_enter_rad) on enter_frames frames, or Psi at its noise floor "
+            "(window mean not 10 % below the last) with xi <= xi_floor_max",
+            immediate=True,
+        ),
+        Transition(
+            "re-aligned",
+            Phase.ROTATE,
+            Phase.TRANSLATE,
+            "as auto-epipolar, once an epipole has been chosen (after a re-rotation)",
+            immediate=True,
+        ),
+        Transition(
+            "xi not decreasing",
+            Phase.ROTATE,
+            Phase.FAILED,
+            "rotated more than max_rotation_rad in this phase, or it would hand over "
+            "at a local minimum of xi (xi > xi_floor_max; radian laws without ALIGN, on "
+            "the first rotation: the full-circle scan puts the minimum beyond "
+            "align_tolerance_rad)",
+        ),
     )
 
     def enter(self, ctx, m) -> None:
@@ -50,23 +62,29 @@ class Rotate(PhaseHandler):
             st.heading_estimate = e.heading
         self.rotated += abs(ctx.last_dtheta)
         if self.rotated > cfg.max_rotation_rad:
-            return Outcome(Twist(), "xi not decreasing",
-                           f"xi not decreasing: rotated {math.degrees(self.rotated):.0f} deg, "
-                           f"xi={m.xi:.3g}")
+            return Outcome(
+                Twist(),
+                "xi not decreasing",
+                f"xi not decreasing: rotated {math.degrees(self.rotated):.0f} deg, xi={m.xi:.3g}",
+            )
         close = m.xi < cfg.xi_enter or (law.radians and psi < cfg.heading_enter_rad)
         self.count = self.count + 1 if close else 0
         handover = None
         if self.count >= cfg.enter_frames:
-            handover = (f"heading estimate {math.degrees(psi):.4f} deg, xi={m.xi:.3g}"
-                        if law.radians else f"xi={m.xi:.3g} < {cfg.xi_enter:g}")
+            handover = (
+                f"heading estimate {math.degrees(psi):.4f} deg, xi={m.xi:.3g}"
+                if law.radians
+                else f"xi={m.xi:.3g} < {cfg.xi_enter:g}"
+            )
         elif self.progress.update(psi):
             handover = f"xi={m.xi:.3g} at its noise floor"
             # the re-check thresholds rise to 3x the floor (a window's mean, not one frame),
             # never past half the alignment tolerance (the derotation stops there)
             floor = self.progress.last_mean
             run.xi_exit = max(cfg.xi_exit, 3.0 * m.xi)
-            run.heading_exit = min(max(cfg.heading_exit_rad, 3.0 * floor),
-                                   0.5 * cfg.align_tolerance_rad)
+            run.heading_exit = min(
+                max(cfg.heading_exit_rad, 3.0 * floor), 0.5 * cfg.align_tolerance_rad
+            )
         if handover is not None:
             # a local minimum of xi (near +/-180 deg) is no place to hand over: the paper's
             # laws know it by xi above xi_floor_max. A radian law, whose floor under noise can
@@ -84,13 +102,15 @@ class Rotate(PhaseHandler):
                 local = m.xi > cfg.xi_floor_max
                 what = f"stuck at xi={m.xi:.3g} > {cfg.xi_floor_max:g}"
             if local:
-                return Outcome(Twist(), "xi not decreasing",
-                               f"xi not decreasing: {what}, a local minimum (heading outside "
-                               f"the basin of eq. 7)")
+                return Outcome(
+                    Twist(),
+                    "xi not decreasing",
+                    f"xi not decreasing: {what}, a local minimum (heading outside "
+                    f"the basin of eq. 7)",
+                )
         if handover is not None:
             if run.c is None:
-                return Outcome(Twist(), "auto-epipolar",
-                               handover + "; probing the guessed epipole")
+                return Outcome(Twist(), "auto-epipolar", handover + "; probing the guessed epipole")
             return Outcome(Twist(), "re-aligned", handover + "; translating")
         st.reason = f"rotating: xi={m.xi:.3g}"
         # Before any rotation the commanded-sign laws guess sigma_s; the next frame's change of

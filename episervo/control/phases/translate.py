@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...biconic import arc_lengths_px, biconic_normals, measure_normals, rotate_about_axis
-from ..arrival import ArrivalEstimate, ArrivalEstimator, arrival_test
+from ..arrival import ArrivalEstimate, ArrivalEstimator, ArrivalVerdict, arrival_test
 from ..laws import rotation_law, translation_law
 from ..types import Phase, Twist
 from .base import Outcome, PhaseHandler, Transition, horizontal
@@ -34,31 +34,55 @@ class TranslationView:
     heading: float | None
     #: what the arrival test should judge, if the law averaged it: (ArrivalEstimate, heading
     #: radians), and the law's own verdict on them if it ran the test
-    verdict_inputs: tuple | None = None
-    verdict: object = None
+    verdict_inputs: tuple[ArrivalEstimate, float | None] | None = None
+    verdict: ArrivalVerdict | None = None
 
 
 class Translate(PhaseHandler):
     phase = Phase.TRANSLATE
     transitions = (
-        Transition("arrived", Phase.TRANSLATE, Phase.DONE,
-                   "the law proposes arrival (or stalls at the floor) and the arrival test "
-                   "passes: s_mean within its noise floor, the distance estimate consistent "
-                   "with zero and its bound within claim_distance_m, the heading estimate "
-                   "and its bound within theirs"),
-        Transition("final heading check", Phase.TRANSLATE, Phase.ROTATE,
-                   "as arrived, the position passes but the heading does not, recheck_heading "
-                   "and fewer than final_rotations checks done"),
-        Transition("stopped short", Phase.TRANSLATE, Phase.STALLED,
-                   "the law proposes arrival or stalls, and the arrival test fails (reason, "
-                   "residual px and distance estimate in the reason)"),
-        Transition("diverging", Phase.TRANSLATE, Phase.FAILED,
-                   "the law sees no progress far from the floor"),
-        Transition("heading drifted", Phase.TRANSLATE, Phase.ROTATE,
-                   "recheck_heading and abs(heading) > heading_exit (xi > xi_exit for laws not "
-                   "in radians) on enter_frames frames, fewer than max_drift_rotations times"),
-        Transition("heading keeps drifting", Phase.TRANSLATE, Phase.FAILED,
-                   "as heading drifted, once max_drift_rotations re-rotations are spent"),
+        Transition(
+            "arrived",
+            Phase.TRANSLATE,
+            Phase.DONE,
+            "the law proposes arrival (or stalls at the floor) and the arrival test "
+            "passes: s_mean within its noise floor, the distance estimate consistent "
+            "with zero and its bound within claim_distance_m, the heading estimate "
+            "and its bound within theirs",
+        ),
+        Transition(
+            "final heading check",
+            Phase.TRANSLATE,
+            Phase.ROTATE,
+            "as arrived, the position passes but the heading does not, recheck_heading "
+            "and fewer than final_rotations checks done",
+        ),
+        Transition(
+            "stopped short",
+            Phase.TRANSLATE,
+            Phase.STALLED,
+            "the law proposes arrival or stalls, and the arrival test fails (reason, "
+            "residual px and distance estimate in the reason)",
+        ),
+        Transition(
+            "diverging",
+            Phase.TRANSLATE,
+            Phase.FAILED,
+            "the law sees no progress far from the floor",
+        ),
+        Transition(
+            "heading drifted",
+            Phase.TRANSLATE,
+            Phase.ROTATE,
+            "recheck_heading and abs(heading) > heading_exit (xi > xi_exit for laws not "
+            "in radians) on enter_frames frames, fewer than max_drift_rotations times",
+        ),
+        Transition(
+            "heading keeps drifting",
+            Phase.TRANSLATE,
+            Phase.FAILED,
+            "as heading drifted, once max_drift_rotations re-rotations are spent",
+        ),
     )
 
     def needs_common_line(self) -> bool:
@@ -72,8 +96,13 @@ class Translate(PhaseHandler):
         self.law = translation_law(self.config.translation_law)(self.config, run.carry)
         if run.arrival is None:
             cfg = self.config
-            run.arrival = ArrivalEstimator(ctx.camera, cfg.kappa_prior, cfg.kappa_window_frames,
-                                           cfg.kappa_min_travel_m, (cfg.kappa_min, cfg.kappa_max))
+            run.arrival = ArrivalEstimator(
+                ctx.camera,
+                cfg.kappa_prior,
+                cfg.kappa_window_frames,
+                cfg.kappa_min_travel_m,
+                (cfg.kappa_min, cfg.kappa_max),
+            )
             run.carry["c_ref"] = run.c.copy()
             run.carry["displacement"] = 0.0
 
@@ -101,8 +130,9 @@ class Translate(PhaseHandler):
         c_ref = carry["c_ref"]
         p = ctx.prev_cmd
         carry["displacement"] += (p.vx * c_ref[0] + p.vy * c_ref[1]) * ctx.dt
-        est = run.arrival.update(m.ud, ua, m.md, c, carry["displacement"],
-                                 1.0 if float(c @ c_ref) >= 0 else -1.0)
+        est = run.arrival.update(
+            m.ud, ua, m.md, c, carry["displacement"], 1.0 if float(c @ c_ref) >= 0 else -1.0
+        )
         st.arrival = est
         if derotated and math.isfinite(est.dheading_rad):
             # s on the view derotated by the planar fit's finer heading: near the goal the
@@ -116,17 +146,21 @@ class Translate(PhaseHandler):
         if cfg.recheck_heading:
             if heading is not None:
                 drifted = abs(heading) > run.heading_exit
-                what = (f"heading estimate {math.degrees(abs(heading)):.3f} deg > "
-                        f"{math.degrees(run.heading_exit):.3f}")
+                what = (
+                    f"heading estimate {math.degrees(abs(heading)):.3f} deg > "
+                    f"{math.degrees(run.heading_exit):.3f}"
+                )
             else:
                 drifted = m.xi > run.xi_exit
                 what = f"xi={m.xi:.3g} > {run.xi_exit:.3g}"
             self.count = self.count + 1 if drifted else 0
             if self.count >= cfg.enter_frames:
                 if run.drift_rotations >= cfg.max_drift_rotations:
-                    return Outcome(Twist(), "heading keeps drifting",
-                                   f"heading keeps drifting: {what} after "
-                                   f"{run.drift_rotations} re-rotations")
+                    return Outcome(
+                        Twist(),
+                        "heading keeps drifting",
+                        f"heading keeps drifting: {what} after {run.drift_rotations} re-rotations",
+                    )
                 run.drift_rotations += 1
                 st.sigma_s = 1.0
                 return Outcome(Twist(), "heading drifted", f"heading drifted: {what}")
@@ -151,19 +185,27 @@ class Translate(PhaseHandler):
             st.arrival = est
         heading = fine
         st.heading_estimate = heading
-        v = view.verdict if view.verdict is not None else arrival_test(est, st.s_mean,
-                                                                        heading, cfg)
-        if v.ok:
-            return Outcome(Twist(), "arrived", f"{out.reason}; {v.reason}")
-        if v.position_ok and cfg.recheck_heading and run.final_rotations < cfg.final_rotations:
+        verdict = (
+            view.verdict if view.verdict is not None else arrival_test(est, st.s_mean, heading, cfg)
+        )
+        if verdict.ok:
+            return Outcome(Twist(), "arrived", f"{out.reason}; {verdict.reason}")
+        recheck = cfg.recheck_heading and run.final_rotations < cfg.final_rotations
+        if verdict.position_ok and recheck:
             run.final_rotations += 1
             st.sigma_s = 1.0
-            return Outcome(Twist(), "final heading check",
-                           f"final heading check: estimate {math.degrees(heading):+.4f} deg")
-        return Outcome(Twist(), "stopped short",
-                       f"stopped short of the goal ({out.reason}): {v.reason}; residual "
-                       f"s_mean {st.s_mean:.3g} px, distance estimate "
-                       f"{abs(est.distance_m) * 100:.1f} +/- {est.distance_se_m * 100:.1f} cm")
+            return Outcome(
+                Twist(),
+                "final heading check",
+                f"final heading check: estimate {math.degrees(heading or 0.0):+.4f} deg",
+            )
+        return Outcome(
+            Twist(),
+            "stopped short",
+            f"stopped short of the goal ({out.reason}): {verdict.reason}; residual "
+            f"s_mean {st.s_mean:.3g} px, distance estimate "
+            f"{abs(est.distance_m) * 100:.1f} +/- {est.distance_se_m * 100:.1f} cm",
+        )
 
 
 class TrackedS:
@@ -184,7 +226,7 @@ class TrackedS:
         if self.prev is not None:
             p_ids, p_si, p_track = self.prev
             if len(ids) == len(p_ids) and np.array_equal(ids, p_ids):
-                den = float(np.sum(p_si))         # the usual frame: the same pairs
+                den = float(np.sum(p_si))  # the usual frame: the same pairs
                 track = p_track * float(np.sum(si)) / den if den > 0 else s_mean
             else:
                 a, b = common_rows(ids, p_ids)
