@@ -1,5 +1,6 @@
 """The launcher: launch-file checks, isolation of launches, failing loudly and at once."""
 
+import json
 import socket
 import subprocess
 import sys
@@ -156,3 +157,47 @@ def test_docs_describe_every_launch_key():
     assert not missing, missing
     for flag in ("--connect", "--robot", "{run}", "{connect}", "{robot}", "EPISERVO_RUN_DIR"):
         assert flag in doc, flag
+
+
+def test_detach_logs_and_stop(tmp_path, monkeypatch):
+    """A launch in the background is found by `logs` and `stop` without being named, and
+    `stop` ends it with all its processes."""
+    import os
+
+    from conftest import wait_for
+
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))
+    idle = tmp_path / "idle_node.py"
+    idle.write_text(
+        "from episervo.runtime import Node, node_parser, run_node\n"
+        "p = node_parser('idle', 'an idle node')\n"
+        "raise SystemExit(run_node(lambda a, opt, stop: Node('idle', opt, stop), p))\n"
+    )
+    lf = write(tmp_path, f'script = "{idle.name}"', name="idle")
+    run = tmp_path / "run"
+
+    def cli(*a):
+        return subprocess.run(
+            [sys.executable, "-m", "episervo.cli", *a],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=dict(os.environ, XDG_STATE_HOME=str(tmp_path / "state")),
+        )
+
+    r = cli("launch", str(lf), "--out", str(run), "--detach")
+    assert r.returncode == 0 and "background" in r.stdout, r.stderr
+    pids = run / "pids.json"
+    assert wait_for(lambda: pids.exists() and "idle" in pids.read_text(), 30)
+    children = json.loads(pids.read_text())
+    assert wait_for(lambda: "started idle" in cli("logs").stdout, 20)
+    r = cli("stop")
+    assert r.returncode == 0 and "stopped" in r.stdout, (r.stdout, r.stderr)
+
+    def gone():
+        return not any(os.path.exists(f"/proc/{p}") for p in children.values())
+
+    assert wait_for(gone, 10), children
+    assert "all processes stopped" in (run / "launch.log").read_text()
+    r = cli("stop")
+    assert r.returncode == 2 and "no background launch is running" in r.stderr

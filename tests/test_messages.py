@@ -165,7 +165,7 @@ def test_random_bytes_never_escape_as_other_errors(data):
 def test_protocol_doc_holds_the_generated_payload_reference():
     from pathlib import Path
 
-    from episervo.cli.main import DOC_BEGIN, DOC_END
+    from episervo.cli.protocol_cmds import DOC_BEGIN, DOC_END
     from episervo.messages import markdown_reference
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "protocol.md").read_text()

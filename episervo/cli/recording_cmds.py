@@ -1,0 +1,179 @@
+"""Recording commands: record, info, replay, report, export, rerun."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from ..errors import EpiservoError
+from .args import (
+    pose_arg,
+)
+
+
+def cmd_info(args) -> int:
+    from ..recording import recording_info
+
+    info = recording_info(args.file)
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(
+        f"{info['path']}: {info['size_bytes'] / 1e6:.2f} MB, {info['messages']} messages, "
+        f"{info['duration_s']:.2f} s"
+        + ("" if info["complete"] else f"  [INCOMPLETE: {info['truncated']}]")
+    )
+    for key, c in sorted(info["channels"].items()):
+        print(
+            f"  {key:<40} {c['schema'] or '(no schema)':<26} {c['count']:>7}  "
+            f"{c['rate_hz']:7.2f} Hz"
+        )
+    if info["unknown_schemas"]:
+        print(
+            f"  unknown schemas (stored, not decodable by this build): "
+            f"{', '.join(info['unknown_schemas'])}"
+        )
+    return 0
+
+
+def cmd_replay(args) -> int:
+    import threading
+
+    from services.replay import replay
+
+    from ..runtime import install_signal_handlers, zenoh_options
+
+    stop = threading.Event()
+    install_signal_handlers(stop)
+    remap = []
+    for r in args.remap or []:
+        if "=" not in r:
+            raise EpiservoError(f"--remap expects FROM=TO, got {r!r}")
+        remap.append(tuple(r.split("=", 1)))
+
+    def prog(k, n):
+        if not args.quiet:
+            print(f"\rreplayed {k}/{n}", end="", file=sys.stderr, flush=True)
+
+    res = replay(
+        args.file,
+        zenoh_options(args),
+        rate=args.rate,
+        loop=args.loop,
+        keys=tuple(args.keys or ()),
+        start_offset_s=args.start_offset,
+        remap=tuple(remap),
+        stop=stop,
+        progress=prog,
+    )
+    if not args.quiet:
+        print(file=sys.stderr)
+    note = "" if res["complete_file"] else f" (file incomplete: {res['truncated']})"
+    print(f"replayed {res['messages']} messages on {len(res['counts'])} keys{note}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from ..report import report
+
+    s = report(args.file, args.out, goal=args.goal)
+    print(
+        f"wrote {len(s.get('figures', []))} figures and summary.md/json to {args.out}/"
+        + (
+            f"; {s['final_phase']}, error {s['position_error_m']:.4f} m / "
+            f"{s['heading_error_deg']:+.4f} deg"
+            if "position_error_m" in s and "final_phase" in s
+            else ""
+        )
+    )
+    return 0
+
+
+def cmd_export(args) -> int:
+    from ..foxglove import export_foxglove
+
+    r = export_foxglove(args.file, args.output)
+    print(
+        f"wrote {args.output}: {r['messages']} JSON messages on {len(r['channels'])} "
+        f"channels"
+        + (f", {r['skipped']} skipped (unknown schema or undecodable)" if r["skipped"] else "")
+    )
+    return 0
+
+
+def cmd_rerun(args) -> int:
+    from ..rerun import rerun
+
+    r = rerun(args.file, controller=args.controller, dt=args.dt, out=args.out)
+    same = r["identical"] == r["compared"]
+    print(
+        f"re-ran {r['frames']} recorded frames ({args.controller} controller): "
+        f"{r['identical']}/{r['compared']} commands identical, max difference "
+        f"{r['max_abs_diff']:.3g}; final phase {r['final_phase']}"
+        + (f"; wrote {args.out}/" if args.out else "")
+    )
+    return 0 if same or args.controller != "default" else 1
+
+
+def register(sub) -> None:
+    from ..runtime import add_zenoh_args
+
+    sub.add_parser(
+        "record",
+        help="record messages to MCAP (Ctrl-C to stop); 'episervo record --help' for its options",
+    )
+
+    inf = sub.add_parser("info", help="channels, counts, rates and duration of a recording")
+    inf.add_argument("file")
+    inf.add_argument("--json", action="store_true")
+    inf.set_defaults(func=cmd_info)
+
+    rp = sub.add_parser("replay", help="republish a recording with its original timing")
+    add_zenoh_args(rp)
+    rp.add_argument("file")
+    rp.add_argument(
+        "--rate",
+        type=float,
+        default=1.0,
+        help="time scale; 0 = as fast as possible, nothing dropped",
+    )
+    rp.add_argument("--loop", action="store_true")
+    rp.add_argument("--keys", nargs="*", default=None, metavar="KEYEXPR")
+    rp.add_argument("--start-offset", type=float, default=0.0, metavar="S")
+    rp.add_argument(
+        "--remap",
+        action="append",
+        default=None,
+        metavar="FROM=TO",
+        help="publish keys starting with FROM under TO instead",
+    )
+    rp.add_argument("--quiet", action="store_true")
+    rp.set_defaults(func=cmd_replay)
+
+    rr = sub.add_parser("report", help="paper-style figures and a summary from a recording")
+    rr.add_argument("file")
+    rr.add_argument("-o", "--out", required=True, metavar="DIR")
+    rr.add_argument(
+        "--goal",
+        type=pose_arg,
+        default=(0.0, 0.0, 0.0),
+        metavar="X,Y,THETA",
+        help="goal pose for the errors (default 0,0,0)",
+    )
+    rr.set_defaults(func=cmd_report)
+
+    ex = sub.add_parser("export", help="convert a recording for other tools")
+    ex.add_argument("format", choices=("foxglove",))
+    ex.add_argument("file")
+    ex.add_argument("output", metavar="OUT.mcap")
+    ex.set_defaults(func=cmd_export)
+
+    rn = sub.add_parser(
+        "rerun",
+        help="re-run tracker and controller on a recording's images and compare the commands",
+    )
+    rn.add_argument("file")
+    rn.add_argument("--controller", choices=("default", "paper"), default="default")
+    rn.add_argument("--dt", type=float, default=1 / 30, help="control period, s")
+    rn.add_argument("--out", default=None, metavar="DIR")
+    rn.set_defaults(func=cmd_rerun)
