@@ -81,3 +81,19 @@ def test_every_service_is_a_small_node_class():
         assert len(nodes) == 1, f"{f.name}: {[c.name for c in classes]}"
         length = nodes[0].end_lineno - nodes[0].lineno + 1
         assert length <= 125, f"{f.name}: {nodes[0].name} is {length} lines"
+
+
+def test_architecture_doc_names_every_module():
+    doc = (PROJECT / "docs" / "architecture.md").read_text()
+    missing = []
+    for d in ("episervo", "sim", "services"):
+        for f in sorted((PROJECT / d).rglob("*.py")):
+            if f.name in ("__init__.py", "__main__.py"):
+                continue
+            rel = f.relative_to(PROJECT).as_posix()
+            # named by its path, or as `name.py` in a doc that names its package folder
+            pkg = f.parent.relative_to(PROJECT).as_posix()
+            in_pkg = f"`{f.name}`" in doc and (f"{pkg}/" in doc or f"{f.parent.name}/" in doc)
+            if rel not in doc and not in_pkg:
+                missing.append(rel)
+    assert not missing, f"docs/architecture.md does not name {missing}"
