@@ -27,7 +27,7 @@ import numpy as np
 from .camera import HyperbolicCamera
 from .checks import check_points3, check_same_length
 from .errors import InputError
-from .frames import rot_z
+from .frames import rot_z, wrap_angle
 
 MEASURE_POINTS = ("unit", "mirror")
 
@@ -183,7 +183,7 @@ def heading_from_rotation_scan(
     den = y0 - 2 * y1 + y2
     off = 0.5 * (y0 - y2) / den if den > 0 else 0.0
     best = psi[k] + float(np.clip(off, -1, 1)) * (psi[1] - psi[0])
-    return float(np.mod(best + np.pi, 2 * np.pi) - np.pi)
+    return float(wrap_angle(best))
 
 
 def rotate_about_axis(a: np.ndarray, psi: float) -> np.ndarray:
@@ -342,4 +342,4 @@ def summed_azimuth_difference(camera: HyperbolicCamera, md: np.ndarray, ma: np.n
     moves to the goal along the baseline.
     """
     d = azimuths(camera, ma) - azimuths(camera, md)
-    return float(np.sum(np.abs(np.mod(d + np.pi, 2 * np.pi) - np.pi)))
+    return float(np.sum(np.abs(wrap_angle(d))))

@@ -39,6 +39,16 @@ class ConfigError(EpiservoError, ValueError):
         super().__init__(f"{where}: {message}" if where else message)
 
 
+class RouterUnreachable(EpiservoError):
+    """A node could not open its Zenoh session (no router at its endpoints)."""
+
+    def __init__(self, endpoints, detail: str):
+        self.endpoints, self.detail = tuple(endpoints), detail
+        super().__init__(
+            f"cannot reach a router at {', '.join(self.endpoints) or '(none)'}: {detail}"
+        )
+
+
 class MessageError(EpiservoError, ValueError):
     """A wire message could not be decoded or failed validation.
 

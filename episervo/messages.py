@@ -1,42 +1,38 @@
-"""Wire messages: one typed class per message, msgpack encoding, JSON Schema from the same
-definitions. The protocol is documented in ``docs/protocol.md``.
+"""Wire messages: one typed class per message, declared once, as a msgspec Struct whose
+annotations carry each field's meaning and unit; the msgpack encoding, the one decoder, the
+JSON Schemas and docs/protocol.md's payload tables all come from that declaration.
 
 Every payload is a msgpack map with ``"schema"`` (e.g. ``"episervo.Twist"``), ``"v"`` (the
 schema version, an integer) and the message's fields. Arrays travel as msgpack ``bin``:
 little-endian, C order, of the field's dtype, with the row count implied by the byte length
 (all arrays of one message must agree). Decoding validates everything -- schema and version,
 field presence and types, finite numbers where the field says so, array sizes -- and raises
-:class:`~episervo.errors.MessageError` naming what was wrong.
+:class:`~episervo.errors.MessageError` naming the field and what was wrong.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
+import re
+import types
+import typing
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal, Union
 
-import msgpack
 import msgspec
 import numpy as np
 
 from .errors import MessageError
 
 _ENCODER = msgspec.msgpack.Encoder()
-_PY_TYPES = {
-    "float": (int, float),
-    "int": (int,),
-    "str": (str,),
-    "bool": (bool,),
-    "bytes": (bytes,),
-}
 
 
 @dataclass(frozen=True)
 class Field:
-    """One message field. kind: float | int | str | bool | bytes | array. unit: text for docs.
-    finite: floats must be finite. dtype/cols: array element type and columns (0 = 1-D).
-    optional: may be absent or nil. choices: allowed str values."""
+    """One message field, as derived from its declaration. kind: float | int | str | bool |
+    bytes | array. unit: text for docs. finite: floats must be finite. dtype/cols: array
+    element type and columns (0 = 1-D). optional: may be absent or nil. choices: allowed str
+    values."""
 
     name: str
     kind: str
@@ -49,8 +45,56 @@ class Field:
     choices: tuple[str, ...] = ()
 
 
-class Message:
-    """Base of wire messages: subclasses are frozen dataclasses with SCHEMA, VERSION, FIELDS."""
+def meta(
+    doc: str = "", unit: str = "", *, finite: bool = True, dtype: str = "float64", cols: int = 0
+) -> msgspec.Meta:
+    """The annotation of a field: ``Annotated[float, meta("forward", "m/s")]``."""
+    extra: dict[str, Any] = {"unit": unit, "finite": finite}
+    if dtype != "float64" or cols:
+        extra.update(dtype=dtype, cols=cols)
+    return msgspec.Meta(description=doc, extra=extra)
+
+
+#: an array field's declared type (on the wire: ``bin``)
+Array = np.ndarray
+
+_KINDS = {float: "float", int: "int", str: "str", bool: "bool", bytes: "bytes", np.ndarray: "array"}
+
+
+def _field_of(name: str, hint) -> Field:
+    """Field record from an annotation: ``Annotated[T | None, Meta]`` / ``Literal[...]``."""
+    doc, extra = "", {}
+    if typing.get_origin(hint) is Annotated:
+        hint, *metas = typing.get_args(hint)
+        for m in metas:
+            if isinstance(m, msgspec.Meta):
+                doc, extra = m.description or "", dict(m.extra or {})
+    optional = False
+    if typing.get_origin(hint) in (Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        optional = len(args) < len(typing.get_args(hint))
+        hint = args[0]
+    choices: tuple[str, ...] = ()
+    if typing.get_origin(hint) is Literal:
+        choices, hint = tuple(typing.get_args(hint)), str
+    kind = _KINDS[hint]
+    return Field(
+        name,
+        kind,
+        doc,
+        extra.get("unit", ""),
+        extra.get("finite", True),
+        extra.get("dtype", "float64"),
+        extra.get("cols", 0),
+        optional,
+        choices,
+    )
+
+
+class Message(msgspec.Struct, frozen=True):
+    """Base of wire messages. A subclass is declared with :func:`wire` (schema and version),
+    its fields in wire order, each annotated with :func:`meta`; its docstring is the
+    message's description."""
 
     SCHEMA: ClassVar[str]
     NAME: ClassVar[str]  # the schema without its namespace: "Twist"
@@ -121,23 +165,29 @@ class Message:
         }
 
 
-def _unpack(payload: bytes) -> dict:
+class _Header(msgspec.Struct, kw_only=True):
+    schema: Any = None
+    v: Any = None
+    stamp: Any = None
+
+
+_PEEK = msgspec.msgpack.Decoder(_Header)
+
+
+def _as_bytes(payload) -> bytes:
     if not isinstance(payload, (bytes, bytearray, memoryview)):
         raise MessageError(f"payload must be bytes, got {type(payload).__name__}")
-    try:
-        d = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
-    except Exception as exc:  # msgpack raises several unrelated types
-        raise MessageError(f"not msgpack: {type(exc).__name__}: {exc}") from None
-    if not isinstance(d, dict):
-        raise MessageError(f"expected a msgpack map, got {type(d).__name__}")
-    return d
+    return payload
 
 
 def peek_header(payload: bytes) -> tuple[str, int, float | None]:
     """(schema, version, stamp or None) of a payload, without validating the other fields."""
-    d = _unpack(payload)
-    s, v, t = d.get("schema"), d.get("v"), d.get("stamp")
-    if not isinstance(s, str) or not isinstance(v, int):
+    try:
+        h = _PEEK.decode(_as_bytes(payload))
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        raise MessageError(_reason(exc)) from None
+    s, v, t = h.schema, h.v, h.stamp
+    if not isinstance(s, str) or not isinstance(v, int) or isinstance(v, bool):
         raise MessageError("missing 'schema' (str) or 'v' (int)")
     ok = isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)
     return s, v, float(t) if ok else None
@@ -148,27 +198,44 @@ def peek_schema(payload: bytes) -> tuple[str, int]:
     return peek_header(payload)[:2]
 
 
+_AT = re.compile(r"^(?P<what>.*?)(?: - at `\$\.(?P<field>\w+)`.*)?$", re.S)
+
+
+def _reason(exc: Exception) -> str:
+    """msgspec's error in this module's words, naming the field."""
+    text = str(exc)
+    if isinstance(exc, msgspec.DecodeError) and not isinstance(exc, msgspec.ValidationError):
+        return f"not msgpack: {text}"
+    m = re.match(r"Object missing required field `(\w+)`", text)
+    if m:
+        return f"missing field {m.group(1)!r}"
+    m = _AT.match(text)
+    what, field = m.group("what"), m.group("field")
+    what = re.sub(
+        r"Expected `(\w+)`, got `(\w+)`", lambda g: f"expected {g.group(1)}, got {g.group(2)}", what
+    )
+    if what.startswith("expected object"):
+        return "expected a msgpack map" + what[len("expected object") :]
+    return f"{field}: {what}" if field else what
+
+
 def decode(payload: bytes, cls: type[Message]):
-    """Decode and validate ``payload`` as ``cls``; raises MessageError.
+    """Decode and validate ``payload`` as ``cls``; raises MessageError naming the field.
 
-    msgspec parses and type-checks against the message's fields in one pass, leaving ``bin``
-    values as views into ``payload`` (an image is not copied); the remaining checks (finite
-    numbers, array sizes) follow. A payload msgspec rejects is examined again field by field,
-    so the error names the field and the reason in this module's words."""
+    msgspec parses and type-checks against the message's declaration in one pass, leaving
+    ``bin`` values as views into ``payload`` (an image is not copied); the remaining checks
+    (schema and version, finite numbers, array sizes) follow."""
     try:
-        w = cls._WIRE.decode(payload)
-    except (msgspec.DecodeError, msgspec.ValidationError, TypeError) as exc:
-        _decode_checked(payload, cls)  # raises with a precise reason
-        raise MessageError(str(exc), cls.SCHEMA) from None
+        w = cls._WIRE.decode(_as_bytes(payload))
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        try:  # a wrong schema or version says so first, whatever the fields
+            s, v = peek_schema(payload)
+        except MessageError:
+            raise MessageError(_reason(exc), cls.SCHEMA) from None
+        _check_header(cls, s, v)
+        raise MessageError(_reason(exc), cls.SCHEMA) from None
     _check_header(cls, w.schema, w.v)
-    return _build(cls, msgspec.structs.asdict(w), typed=True)
-
-
-def _decode_checked(payload: bytes, cls: type[Message]):
-    """The field-by-field decoder (plain msgpack, every type checked here)."""
-    d = _unpack(payload)
-    _check_header(cls, d.get("schema"), d.get("v"))
-    return _build(cls, d, typed=False)
+    return _build(cls, w)
 
 
 def _check_header(cls: type[Message], s, v) -> None:
@@ -180,20 +247,18 @@ def _check_header(cls: type[Message], s, v) -> None:
         )
 
 
-def _build(cls: type[Message], d: dict, typed: bool):
-    """Check the values of ``d`` (types too unless ``typed``) and make the message."""
+def _build(cls: type[Message], w):
+    """Check the decoded values of ``w`` and make the message."""
     kw: dict[str, Any] = {}
     rows = None
     for f, kind, dt, width in cls._PLAN:
-        x = d.get(f.name)
+        x = getattr(w, f.name)
         if x is None:
             if f.optional:
                 kw[f.name] = None
                 continue
             raise MessageError(f"missing field {f.name!r}", cls.SCHEMA)
         if kind == "array":
-            if not typed and type(x) is not bytes:
-                raise MessageError(f"{f.name}: expected bin, got {type(x).__name__}", cls.SCHEMA)
             if len(x) % width:
                 raise MessageError(
                     f"{f.name}: {len(x)} bytes is not a whole number of {width}-byte rows",
@@ -212,18 +277,10 @@ def _build(cls: type[Message], d: dict, typed: bool):
                 raise MessageError(f"{f.name}: NaN or inf", cls.SCHEMA)
             kw[f.name] = a if dt.isnative else a.astype(dt.newbyteorder("="))
             continue
-        if not typed:
-            ok = isinstance(x, _PY_TYPES[kind]) and not (
-                kind in ("int", "float") and isinstance(x, bool)
-            )
-            if not ok:
-                raise MessageError(f"{f.name}: expected {kind}, got {type(x).__name__}", cls.SCHEMA)
         if kind == "float":
             x = float(x)
             if f.finite and not math.isfinite(x):
                 raise MessageError(f"{f.name}: not finite ({x})", cls.SCHEMA)
-        if f.choices and x not in f.choices:
-            raise MessageError(f"{f.name}: {x!r} not one of {list(f.choices)}", cls.SCHEMA)
         kw[f.name] = x
     try:
         return cls(**kw)
@@ -244,27 +301,27 @@ _WIRE_TYPES = {
 def _wire_decoder(c: type[Message]) -> msgspec.msgpack.Decoder:
     """A msgspec decoder for the payload map of ``c``: schema, v and the fields, with their
     wire types (bin as memoryview: no copy); unknown keys are ignored."""
-    fields = [("schema", object), ("v", object)]
+    fields: list[tuple] = [("schema", object), ("v", object)]
     for f in c.FIELDS:
-        t = _WIRE_TYPES[f.kind]
+        t: Any = _WIRE_TYPES[f.kind]
         if f.choices:
             t = Literal[f.choices]
         fields.append((f.name, t | None, None) if f.optional else (f.name, t))
     return msgspec.msgpack.Decoder(msgspec.defstruct(c.__name__ + "Wire", fields, kw_only=True))
 
 
-def _message(schema: str, version: int, doc: str, *fields: Field):
-    """Class decorator: attach the wire definition to a frozen dataclass."""
+def wire(schema: str, version: int):
+    """Class decorator of a message: its schema name and version; the fields, their kinds,
+    units and meanings are read from the class's own annotations."""
 
     def wrap(c):
-        c.SCHEMA, c.VERSION, c.DOC, c.FIELDS = schema, version, doc, fields
+        c.SCHEMA, c.VERSION = schema, version
         c.NAME = schema.rsplit(".", 1)[-1]
-        names = [f.name for f in dataclasses.fields(c)]
-        if names != [f.name for f in fields]:
-            raise TypeError(f"{c.__name__}: dataclass fields {names} != wire fields")
-        # per field, worked out once: (field, kind, wire dtype (little-endian), row bytes)
+        c.DOC = " ".join((c.__doc__ or "").split())
+        hints = typing.get_type_hints(c, include_extras=True)
+        c.FIELDS = tuple(_field_of(n, hints[n]) for n in c.__struct_fields__)
         plan = []
-        for f in fields:
+        for f in c.FIELDS:  # worked out once: (field, kind, wire dtype, row bytes)
             dt = np.dtype(f.dtype).newbyteorder("<") if f.kind == "array" else None
             plan.append((f, f.kind, dt, dt.itemsize * max(f.cols, 1) if dt else 0))
         c._PLAN = tuple(plan)
@@ -274,39 +331,31 @@ def _message(schema: str, version: int, doc: str, *fields: Field):
     return wrap
 
 
-STAMP = Field(
-    "stamp", "float", "time of the data (sender's clock, or simulated time in lockstep)", "s"
-)
-SEQ = Field("seq", "int", "sequence number of the frame this message belongs to")
-COMPUTE_MS = Field(
-    "compute_ms",
-    "float",
-    "time the sender's algorithm step took on this frame "
-    "(wall clock; excludes decoding, queueing and publishing)",
-    "ms",
-    optional=True,
-)
+Stamp = Annotated[
+    float, meta("time of the data (sender's clock, or simulated time in lockstep)", "s")
+]
+Seq = Annotated[int, meta("sequence number of the frame this message belongs to")]
+ComputeMs = Annotated[
+    float | None,
+    meta(
+        "time the sender's algorithm step took on this frame (wall clock; excludes decoding, "
+        "queueing and publishing)",
+        "ms",
+    ),
+]
 
 
-@_message(
-    "episervo.Image",
-    1,
-    "A camera frame.",
-    STAMP,
-    SEQ,
-    Field("width", "int", unit="px"),
-    Field("height", "int", unit="px"),
-    Field("encoding", "str", "pixel format", choices=("mono8", "bgr8")),
-    Field("data", "bytes", "pixels, row-major, height x width x channels"),
-)
-@dataclass(frozen=True)
-class ImageMsg(Message):
-    stamp: float
-    seq: int
-    width: int
-    height: int
-    encoding: str
-    data: bytes  # or a memoryview into the received payload (decoding does not copy)
+@wire("episervo.Image", 1)
+class ImageMsg(Message, frozen=True):
+    """A camera frame."""
+
+    stamp: Stamp
+    seq: Seq
+    width: Annotated[int, meta(unit="px")]
+    height: Annotated[int, meta(unit="px")]
+    encoding: Annotated[Literal["mono8", "bgr8"], meta("pixel format")]
+    # bytes, or a memoryview into the received payload (decoding does not copy)
+    data: Annotated[bytes, meta("pixels, row-major, height x width x channels")]
 
     def __post_init__(self):
         ch = 1 if self.encoding == "mono8" else 3
@@ -329,35 +378,21 @@ class ImageMsg(Message):
         )
 
 
-@_message(
-    "episervo.Calibration",
-    1,
-    "The camera calibration (see docs/camera.md).",
-    STAMP,
-    Field("a", "float", unit="m"),
-    Field("b", "float", unit="m"),
-    Field("fx", "float", unit="px"),
-    Field("fy", "float", unit="px"),
-    Field("cx", "float", unit="px"),
-    Field("cy", "float", unit="px"),
-    Field("width", "int", unit="px"),
-    Field("height", "int", unit="px"),
-    Field("rim_px", "float", "mirror rim radius; absent = no rim", "px", optional=True),
-    Field("mount_height", "float", "mirror focus above the floor", "m", optional=True),
-)
-@dataclass(frozen=True)
-class CalibrationMsg(Message):
-    stamp: float
-    a: float
-    b: float
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-    rim_px: float | None = None
-    mount_height: float | None = None
+@wire("episervo.Calibration", 1)
+class CalibrationMsg(Message, frozen=True):
+    """The camera calibration (see docs/camera.md)."""
+
+    stamp: Stamp
+    a: Annotated[float, meta(unit="m")]
+    b: Annotated[float, meta(unit="m")]
+    fx: Annotated[float, meta(unit="px")]
+    fy: Annotated[float, meta(unit="px")]
+    cx: Annotated[float, meta(unit="px")]
+    cy: Annotated[float, meta(unit="px")]
+    width: Annotated[int, meta(unit="px")]
+    height: Annotated[int, meta(unit="px")]
+    rim_px: Annotated[float | None, meta("mirror rim radius; absent = no rim", "px")] = None
+    mount_height: Annotated[float | None, meta("mirror focus above the floor", "m")] = None
 
     @classmethod
     def from_camera(cls, cam, stamp: float = 0.0, mount_height: float | None = None):
@@ -391,176 +426,104 @@ class CalibrationMsg(Message):
         )
 
 
-@_message(
-    "episervo.Matches",
-    1,
-    "Matched feature pairs of one frame, desired <-> current.",
-    STAMP,
-    SEQ,
-    Field("status", "str", "tracker state", choices=("OK", "DEGRADED", "LOST")),
-    Field("reason", "str"),
-    Field("ids", "array", "track ids", dtype="int64"),
-    Field("desired_px", "array", "desired-image pixels (u, v)", "px", cols=2),
-    Field("current_px", "array", "current-image pixels (u, v)", "px", cols=2),
-    Field("quality", "array", "per pair, (0, 1]", dtype="float32"),
-    COMPUTE_MS,
-)
-@dataclass(frozen=True)
-class MatchesMsg(Message):
-    stamp: float
-    seq: int
-    status: str
+@wire("episervo.Matches", 1)
+class MatchesMsg(Message, frozen=True):
+    """Matched feature pairs of one frame, desired <-> current."""
+
+    stamp: Stamp
+    seq: Seq
+    status: Annotated[Literal["OK", "DEGRADED", "LOST"], meta("tracker state")]
     reason: str
-    ids: np.ndarray
-    desired_px: np.ndarray
-    current_px: np.ndarray
-    quality: np.ndarray
-    compute_ms: float | None = None
+    ids: Annotated[Array, meta("track ids", dtype="int64")]
+    desired_px: Annotated[Array, meta("desired-image pixels (u, v)", "px", cols=2)]
+    current_px: Annotated[Array, meta("current-image pixels (u, v)", "px", cols=2)]
+    quality: Annotated[Array, meta("per pair, (0, 1]", dtype="float32")]
+    compute_ms: ComputeMs = None
 
 
-@_message(
-    "episervo.Twist",
-    1,
-    "Velocity command in the robot frame.",
-    STAMP,
-    SEQ,
-    Field("vx", "float", "forward", "m/s"),
-    Field("vy", "float", "left", "m/s"),
-    Field("omega", "float", "counter-clockwise about +z", "rad/s"),
-)
-@dataclass(frozen=True)
-class TwistMsg(Message):
-    stamp: float
-    seq: int
-    vx: float
-    vy: float
-    omega: float
+@wire("episervo.Twist", 1)
+class TwistMsg(Message, frozen=True):
+    """Velocity command in the robot frame."""
+
+    stamp: Stamp
+    seq: Seq
+    vx: Annotated[float, meta("forward", "m/s")]
+    vy: Annotated[float, meta("left", "m/s")]
+    omega: Annotated[float, meta("counter-clockwise about +z", "rad/s")]
 
 
-@_message(
-    "episervo.Odometry",
-    1,
-    "The base's integrated pose and velocity (odometry frame).",
-    STAMP,
-    SEQ,
-    Field("x", "float", unit="m"),
-    Field("y", "float", unit="m"),
-    Field("theta", "float", unit="rad"),
-    Field("vx", "float", unit="m/s"),
-    Field("vy", "float", unit="m/s"),
-    Field("omega", "float", unit="rad/s"),
-    Field("estop", "bool", "e-stop latched"),
-    Field("timed_out", "bool", "no command within the command timeout"),
-)
-@dataclass(frozen=True)
-class OdometryMsg(Message):
-    stamp: float
-    seq: int
-    x: float
-    y: float
-    theta: float
-    vx: float
-    vy: float
-    omega: float
-    estop: bool
-    timed_out: bool
+@wire("episervo.Odometry", 1)
+class OdometryMsg(Message, frozen=True):
+    """The base's integrated pose and velocity (odometry frame)."""
+
+    stamp: Stamp
+    seq: Seq
+    x: Annotated[float, meta(unit="m")]
+    y: Annotated[float, meta(unit="m")]
+    theta: Annotated[float, meta(unit="rad")]
+    vx: Annotated[float, meta(unit="m/s")]
+    vy: Annotated[float, meta(unit="m/s")]
+    omega: Annotated[float, meta(unit="rad/s")]
+    estop: Annotated[bool, meta("e-stop latched")]
+    timed_out: Annotated[bool, meta("no command within the command timeout")]
 
 
-@_message(
-    "episervo.Pose",
-    1,
-    "Ground-truth robot pose in the world frame (simulation).",
-    STAMP,
-    SEQ,
-    Field("x", "float", unit="m"),
-    Field("y", "float", unit="m"),
-    Field("theta", "float", unit="rad"),
-)
-@dataclass(frozen=True)
-class PoseMsg(Message):
-    stamp: float
-    seq: int
-    x: float
-    y: float
-    theta: float
+@wire("episervo.Pose", 1)
+class PoseMsg(Message, frozen=True):
+    """Ground-truth robot pose in the world frame (simulation)."""
+
+    stamp: Stamp
+    seq: Seq
+    x: Annotated[float, meta(unit="m")]
+    y: Annotated[float, meta(unit="m")]
+    theta: Annotated[float, meta(unit="rad")]
 
 
-@_message(
-    "episervo.Estop",
-    1,
-    "Engage (latched) or release the base's emergency stop.",
-    STAMP,
-    Field("engage", "bool", "true: stop and latch; false: release"),
-    Field("reason", "str", optional=True),
-)
-@dataclass(frozen=True)
-class EstopMsg(Message):
-    stamp: float
-    engage: bool
+@wire("episervo.Estop", 1)
+class EstopMsg(Message, frozen=True):
+    """Engage (latched) or release the base's emergency stop."""
+
+    stamp: Stamp
+    engage: Annotated[bool, meta("true: stop and latch; false: release")]
     reason: str | None = None
 
 
-@_message(
-    "episervo.ControllerState",
-    2,
-    "The controller's phase and measures, per frame. v2: "
-    "the terminal phase STALLED (stopped before the image could confirm arrival) and the "
-    "arrival estimate (distance_estimate, noise_px).",
-    STAMP,
-    SEQ,
-    Field(
-        "phase",
-        "str",
-        choices=("ALIGN", "ROTATE", "DISAMBIGUATE", "TRANSLATE", "DONE", "STALLED", "FAILED"),
-    ),
-    Field("reason", "str"),
-    Field("xi", "float", "auto-epipolar measure", finite=False),
-    Field("s", "float", "summed bi-conic arc lengths", "px", finite=False),
-    Field("n_pairs", "int"),
-    Field("vx", "float", unit="m/s"),
-    Field("vy", "float", unit="m/s"),
-    Field("omega", "float", unit="rad/s"),
-    Field("heading_estimate", "float", unit="rad", finite=False, optional=True),
-    COMPUTE_MS,
-    Field(
-        "distance_estimate",
-        "float",
-        "the controller's estimate of the distance to the goal, from the image (TRANSLATE on)",
-        "m",
-        finite=False,
-        optional=True,
-    ),
-    Field(
-        "noise_px",
-        "float",
-        "its estimate of the per-pair measurement noise",
-        "px",
-        finite=False,
-        optional=True,
-    ),
-)
-@dataclass(frozen=True)
-class ControllerStateMsg(Message):
-    stamp: float
-    seq: int
-    phase: str
+@wire("episervo.ControllerState", 2)
+class ControllerStateMsg(Message, frozen=True):
+    """The controller's phase and measures, per frame. v2: the terminal phase STALLED
+    (stopped before the image could confirm arrival) and the arrival estimate
+    (distance_estimate, noise_px)."""
+
+    stamp: Stamp
+    seq: Seq
+    phase: Literal["ALIGN", "ROTATE", "DISAMBIGUATE", "TRANSLATE", "DONE", "STALLED", "FAILED"]
     reason: str
-    xi: float
-    s: float
+    xi: Annotated[float, meta("auto-epipolar measure", finite=False)]
+    s: Annotated[float, meta("summed bi-conic arc lengths", "px", finite=False)]
     n_pairs: int
-    vx: float
-    vy: float
-    omega: float
-    heading_estimate: float | None = None
-    compute_ms: float | None = None
-    distance_estimate: float | None = None
-    noise_px: float | None = None
+    vx: Annotated[float, meta(unit="m/s")]
+    vy: Annotated[float, meta(unit="m/s")]
+    omega: Annotated[float, meta(unit="rad/s")]
+    heading_estimate: Annotated[float | None, meta(unit="rad", finite=False)] = None
+    compute_ms: ComputeMs = None
+    distance_estimate: Annotated[
+        float | None,
+        meta(
+            "the controller's estimate of the distance to the goal, from the image (TRANSLATE on)",
+            "m",
+            finite=False,
+        ),
+    ] = None
+    noise_px: Annotated[
+        float | None, meta("its estimate of the per-pair measurement noise", "px", finite=False)
+    ] = None
 
 
-@_message("episervo.Teach", 1, "Make the next camera image the tracker's desired image.", STAMP)
-@dataclass(frozen=True)
-class TeachMsg(Message):
-    stamp: float
+@wire("episervo.Teach", 1)
+class TeachMsg(Message, frozen=True):
+    """Make the next camera image the tracker's desired image."""
+
+    stamp: Stamp
 
 
 ALL_MESSAGES: tuple[type[Message], ...] = (

@@ -10,6 +10,7 @@ import numpy as np
 
 from .biconic import auto_epipolar
 from .frames import wrap_angle
+from .control import phase_durations
 from .messages import (
     BY_SCHEMA,
     CalibrationMsg,
@@ -114,10 +115,7 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
         for i in range(1, len(states)):
             if phase[i] != phase[i - 1]:
                 changes.append((t[i], phase[i], states[i].reason))
-        durations: dict[str, float] = {}
-        for (ta, name, _), nxt in zip(changes, changes[1:] + [(t[-1], None, None)]):
-            if name not in ("DONE", "STALLED", "FAILED"):
-                durations[name] = round(durations.get(name, 0.0) + nxt[0] - ta, 4)
+        durations = phase_durations(changes, t[-1], ndigits=4)
         summary.update(
             final_phase=str(phase[-1]),
             final_reason=states[-1].reason,

@@ -27,8 +27,9 @@ class RecorderNode(Node):
         keys: tuple[str, ...] = (),
         split_duration_s: float | None = None,
         compression: str = "zstd",
+        name: str = "recorder",
     ):
-        super().__init__("recorder", opt, stop)
+        super().__init__(name, opt, stop)
         self.output, self.compression = output, compression
         self.key_exprs = keys or (f"{self.keys.root}/**",)
         self.rec = (
@@ -37,7 +38,7 @@ class RecorderNode(Node):
             else McapRecorder(output, compression)
         )
         self.q: queue.SimpleQueue = queue.SimpleQueue()
-        self.bytes = 0
+        self.bytes = self.queued_bytes = 0
         self.t_start = time.monotonic()
         self.writer = threading.Thread(target=self._write, name="mcap-writer", daemon=True)
         self.writer.start()
@@ -45,12 +46,15 @@ class RecorderNode(Node):
     def _write(self) -> None:
         while (item := self.q.get()) is not None:
             self.rec.write(*item)
+            with self.counters.lock:
+                self.queued_bytes -= len(item[1])
         self.rec.close()
 
     def _on_message(self, key: str, data: bytes, t_ns: int) -> None:
         self.counters.inc("received")
         with self.counters.lock:
             self.bytes += len(data)
+            self.queued_bytes += len(data)
         self.q.put((key, data, t_ns))
 
     def setup(self) -> None:
@@ -65,6 +69,8 @@ class RecorderNode(Node):
         return {
             "output": self.output,
             "bytes": self.bytes,
+            # received but not yet written: what a crash now would lose beyond its chunk
+            "queued_bytes": self.queued_bytes,
             "wall_s": round(wall, 3),
             "cpu_s": round(cpu, 3),
             "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
@@ -108,6 +114,11 @@ def parser() -> argparse.ArgumentParser:
         help="start a new file every S seconds (FILE_000.mcap, FILE_001.mcap, ...)",
     )
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    p.add_argument(
+        "--name",
+        default="recorder",
+        help="node name (token, status key); give a second recorder another one",
+    )
     return p
 
 
@@ -120,6 +131,7 @@ def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
             keys=tuple(a.keys or ()),
             split_duration_s=a.split_duration,
             compression=a.compression,
+            name=a.name,
         ),
         p,
         argv,

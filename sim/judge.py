@@ -13,6 +13,7 @@ import threading
 import time
 from pathlib import Path
 
+from episervo.control import phase_durations
 from episervo.messages import ControllerStateMsg, PoseMsg
 from episervo.runtime import Node, node_parser, run_node
 
@@ -66,10 +67,7 @@ class JudgeNode(Node):
         terminal = st is not None and st.phase in TERMINAL
         t_first = changes[0][0] if changes else 0.0
         t_end = st.stamp if st else t_first
-        phases: dict[str, float] = {}
-        for (ta, name, _), nxt in zip(changes, changes[1:] + [(t_end, None, None)]):
-            if name not in TERMINAL:
-                phases[name] = round(phases.get(name, 0.0) + nxt[0] - ta, 6)
+        phases = phase_durations(changes, t_end)
         fp = [pose.x, pose.y, pose.theta] if pose else [math.nan] * 3
         start = [first.x, first.y, first.theta] if first else list(sc.start)
         err = pose_errors(sc.goal, fp)

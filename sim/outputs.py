@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from episervo.biconic import auto_epipolar
-from episervo.frames import world_to_mirror
+from episervo.frames import world_to_mirror, wrap_angle
 
 from .runner import TIMESERIES_COLUMNS, RunResult
 from .world import hall_points
@@ -62,7 +62,7 @@ def write_figures(result: RunResult, out: Path) -> list[Path]:
     sc = result.scenario
     t, x, y, th = (result.column(c) for c in ("t", "x", "y", "theta"))
     phase = result.column("phase")
-    head = np.degrees(np.mod(th - sc.goal[2] + np.pi, 2 * np.pi) - np.pi)
+    head = np.degrees(wrap_angle(th - sc.goal[2]))
     dist = np.hypot(x - sc.goal[0], y - sc.goal[1])
     files = []
     hd, xi = xi_against_heading(result)

@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 
 from episervo.camera import HyperbolicCamera
-from episervo.control import ControllerConfig, EpipolarController, Phase, Twist
+from episervo.control import ControllerConfig, EpipolarController, Twist, phase_durations
 from episervo.errors import EpiservoError
 from episervo.frames import integrate_body_twist, wrap_angle
 
@@ -223,11 +223,7 @@ def summarise(
     false_done: DONE but not converged. distance_estimate_m: the controller's own estimate.
     """
     run = scenario.run
-    phases: dict[str, float] = {}
-    bounds = [c[0] for c in changes] + [t_end]
-    for (t_a, name, _), t_b in zip(changes, bounds[1:]):
-        phases[name] = phases.get(name, 0.0) + (t_b - t_a)
-    phases = {k: round(v, 6) for k, v in phases.items() if not Phase(k).terminal}
+    phases = phase_durations(changes, t_end)
     st = ctrl.state
     err = pose_errors(scenario.goal, pose)
     converged = (

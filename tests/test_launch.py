@@ -201,3 +201,21 @@ def test_detach_logs_and_stop(tmp_path, monkeypatch):
     assert "all processes stopped" in (run / "launch.log").read_text()
     r = cli("stop")
     assert r.returncode == 2 and "no background launch is running" in r.stderr
+
+
+def test_a_run_folder_in_use_by_a_live_launch_is_refused(tmp_path):
+    """Two `make demo` at once share runs/demo: the second must not clobber the first's logs
+    and metrics."""
+    import os
+
+    run = tmp_path / "r"
+    run.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (run / "launch.json").write_text(json.dumps({"pid": holder.pid}))
+        rc, err, _ = cli_launch(write(tmp_path, 'module = "services.tracker"'), run)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert rc == 4 and f"pid {holder.pid}" in err, err
+    assert not (run / "pids.json").exists() and os.listdir(run) == ["launch.json"]

@@ -337,9 +337,13 @@ def test_children_die_with_a_killed_launcher(tmp_path):
         assert wait_for(started, 60)
         proc.send_signal(signal.SIGKILL)  # no chance to clean up
         proc.wait(10)
-        assert wait_for(lambda: not any(os.path.exists(f"/proc/{p}") for p in pids.values()), 10), (
-            pids
-        )
+
+        # each node closes its session on the SIGTERM it gets (0.6 s here when idle; on 2 cores
+        # with four CPU hogs some take several seconds): bounded, but not tight
+        def left():
+            return [n for n, p in pids.items() if os.path.exists(f"/proc/{p}")]
+
+        assert wait_for(lambda: not left(), 30), left()
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -377,10 +381,19 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
                 connect,
                 "--log-level",
                 "warning",
+                "--name",
+                "killed",
             ]
         )
         try:
+            from episervo.runtime import ZenohOptions
+            from services.tools import status
+
             assert wait_for(lambda: killed.exists() and killed.stat().st_size > 5_000_000, 120)
+            # what it has received but not yet written (a loaded machine's backlog), just
+            # before the kill
+            t_status = time.time_ns()
+            st = status(ZenohOptions(connect=(connect,)), expect=("killed",))["killed"]
             os.kill(rec.pid, signal.SIGKILL)  # no chance to write its footer
             t_kill = time.time_ns()
             rec.wait(10)
@@ -398,9 +411,14 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
     lost = [m for m in before if (m[0], m[4]) not in got]
     lost_bytes = sum(len(m[4]) for m in lost)
     biggest = max(len(m[4]) for m in before)
-    # at most the chunk it was filling: <= 256 KiB of messages plus the one that overflowed,
-    # plus what was still in flight to it when the kill came (a frame's worth)
-    assert lost_bytes <= CHUNK_BYTES + 2 * biggest, (len(lost), lost_bytes)
+    # at most the chunk it was filling (<= 256 KiB of messages plus the one that overflowed),
+    # what it held unwritten at its last status (0 on an idle machine), and what reached it
+    # between that status and the kill, plus a frame in flight
+    backlog = st["queued_bytes"]
+    late = sum(len(m[4]) for m in ref.messages if t_status <= m[2] < t_kill)
+    bound = CHUNK_BYTES + backlog + late + 2 * biggest
+    assert lost_bytes <= bound, (len(lost), lost_bytes, backlog, late)
+    print(f"lost {lost_bytes} bytes ({len(lost)} messages); backlog at the kill {backlog} bytes")
 
 
 @pytest.mark.slow

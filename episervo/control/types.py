@@ -103,3 +103,16 @@ class ControllerState:
         """Estimated distance to the goal, metres, from the image (None before TRANSLATE)."""
         a = self.arrival
         return None if a is None else float(a.distance_m)
+
+
+def phase_durations(changes, t_end: float, ndigits: int = 6) -> dict[str, float]:
+    """Seconds spent in each non-terminal phase. changes: (t s, phase name, ...) at every
+    phase change, in time order; t_end: the end of the run, s. A phase entered more than
+    once adds up."""
+    out: dict[str, float] = {}
+    bounds = [float(c[0]) for c in changes[1:]] + [float(t_end)]
+    for c, t_b in zip(changes, bounds):
+        name = str(c[1])
+        if not Phase(name).terminal:
+            out[name] = out.get(name, 0.0) + t_b - float(c[0])
+    return {k: round(v, ndigits) for k, v in out.items()}

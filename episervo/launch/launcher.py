@@ -252,6 +252,17 @@ def timing_summary(m: dict) -> dict:
     }
 
 
+def _run_owner(run: Path) -> int | None:
+    """The pid of a live launch that uses ``run`` (its launch.json), else None."""
+    from .background import alive
+
+    try:
+        pid = int(json.loads((run / "launch.json").read_text())["pid"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return pid if pid != os.getpid() and alive(pid) else None
+
+
 def launch(
     path: str,
     out: str | None = None,
@@ -266,6 +277,13 @@ def launch(
     stop = stop or threading.Event()
     run = Path(out) if out else Path(tempfile.mkdtemp(prefix="episervo-run-"))
     run.mkdir(parents=True, exist_ok=True)
+    owner = _run_owner(run)
+    if owner is not None:
+        ProgressLine(quiet).say(
+            f"refused: the run folder {run} belongs to a launch that is "
+            f"still running (pid {owner}); give another --out"
+        )
+        return EXIT_REFUSED
     for old in run.glob("*.counters.json"):
         old.unlink()  # a re-used run folder: only this launch's counters
     la = Launch(spec, run, quiet, stop, record)

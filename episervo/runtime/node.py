@@ -31,7 +31,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from ..errors import MessageError
+from ..errors import MessageError, RouterUnreachable
 from ..messages import Message
 from .counters import Counters, write_counters
 from .keys import Keys
@@ -103,7 +103,10 @@ class Node:
         return {}
 
     def __enter__(self) -> "Node":
-        self.session = zenoh.open(zenoh_config(self.opt))
+        try:
+            self.session = zenoh.open(zenoh_config(self.opt))
+        except zenoh.ZError as exc:
+            raise RouterUnreachable(self.opt.connect, str(exc)) from None
         try:
             self.setup()
         except BaseException:

@@ -15,6 +15,8 @@ DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 #: environment variable the launcher sets for its children: the run folder, where each node
 #: writes ``<name>.counters.json`` when it exits
 RUN_DIR_ENV = "EPISERVO_RUN_DIR"
+#: how long a client node keeps trying to reach its router before it gives up
+CLIENT_CONNECT_TIMEOUT_MS = 10000
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,14 @@ def zenoh_config(opt: ZenohOptions) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", "false")
     if opt.connect and opt.mode != "router":
         conf.insert_json5("connect/endpoints", json.dumps(list(opt.connect)))
+    if opt.mode == "client" and not opt.config:
+        # a client tries its router once by default: on a loaded machine, or right after a
+        # launch started its router, keep trying for a bounded time instead
+        conf.insert_json5("connect/timeout_ms", str(CLIENT_CONNECT_TIMEOUT_MS))
+        conf.insert_json5(
+            "connect/retry",
+            '{"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}',
+        )
     if opt.listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(opt.listen)))
     return conf
