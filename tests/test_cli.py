@@ -2,9 +2,12 @@
 
 import csv
 import json
+import math
 import subprocess
 import sys
 
+import cv2
+import numpy as np
 import pytest
 
 from episervo.cli.main import main
@@ -49,7 +52,11 @@ def test_simulate_writes_metrics_timeseries_and_figures(tmp_path):
         "trajectory.png",
     ):
         data = (tmp_path / png).read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+        assert data[:8] == b"\x89PNG\r\n\x1a\n", png
+        # a real figure: a decodable image of plot size, not blank (axes, curves, text)
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        assert img is not None and min(img.shape) >= 300, png
+        assert np.count_nonzero(img < 128) > 0.002 * img.size and img.std() > 5, png
 
 
 def test_simulate_nonconvergence_exit_status(tmp_path):
@@ -98,4 +105,35 @@ def test_sweep_small(tmp_path):
     assert rc == 0
     s = json.loads((tmp_path / "sweep.json").read_text())
     c = s["conditions"][0]
-    assert c["runs"] == 3 and 0.0 <= c["success_rate"] <= 1.0 and len(s["runs"]) == 3
+    assert c["runs"] == 3 and len(s["runs"]) == 3
+    # the rate is what the runs say, not merely a number in [0, 1]
+    ok = sum(
+        r["position_error_m"] <= s["spec"]["tol_position_m"]
+        and abs(r["heading_error_deg"]) <= s["spec"]["tol_heading_deg"]
+        for r in s["runs"]
+    )
+    assert c["success_rate"] == pytest.approx(ok / 3)
+
+
+def test_a_negative_pose_needs_no_equals_sign(tmp_path):
+    """One pose grammar everywhere: `--start -3,2,45deg` (argparse alone would take the value
+    for an option)."""
+    rc = main(
+        [
+            "simulate",
+            "--start",
+            "-3,2,45deg",
+            "--max-time",
+            "0.1",
+            "--no-figures",
+            "--quiet",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 1  # ran (and, in 0.1 s, did not converge)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["start_pose"] == pytest.approx([-3.0, 2.0, math.radians(45)])
+    with pytest.raises(SystemExit) as e:  # two numbers: a usage error
+        main(["simulate", "--start", "-3,2", "--out", str(tmp_path)])
+    assert e.value.code == 2

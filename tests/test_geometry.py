@@ -50,8 +50,7 @@ def test_essential_annihilates_true_correspondences(camera, qa, seed):
 @settings(max_examples=25, deadline=None)
 @given(qa=planar, seed=st.integers(0, 2**31))
 def test_eight_point_recovers_essential(camera, qa, seed):
-    if np.hypot(qa[0], qa[1]) < 0.1:
-        return
+    assume(np.hypot(qa[0], qa[1]) >= 0.1)
     xd, xa, R, t = views(camera, seed, (0, 0, 0), qa)
     E = essential_from_motion(R, t)
     E /= np.linalg.norm(E)
@@ -68,8 +67,7 @@ def test_eight_point_needs_enough_pairs(camera):
 @settings(max_examples=40, deadline=None)
 @given(x=st.floats(-10, 10), y=st.floats(-10, 10), seed=st.integers(0, 2**31))
 def test_xi_zero_for_pure_translation_and_l_along_t(camera, x, y, seed):
-    if np.hypot(x, y) < 0.05:
-        return
+    assume(np.hypot(x, y) >= 0.05)
     xd, xa, R, t = views(camera, seed, (0, 0, 0), (x, y, 0.0))
     for on in ("unit", "mirror"):
         r = auto_epipolar(xd, xa, on=on)
@@ -82,8 +80,7 @@ def test_xi_zero_for_pure_translation_and_l_along_t(camera, x, y, seed):
 def test_xi_clearly_positive_with_rotation(camera, qa, seed):
     # With no translation at all, a half turn is degenerate too: every normal xd x Rz(pi) xd is
     # horizontal, M has rank 2 and xi = 0 (any vertical plane contains the "baseline").
-    if abs(qa[2]) < np.radians(1) or np.hypot(qa[0], qa[1]) < 0.1:
-        return
+    assume(abs(qa[2]) >= np.radians(1) and np.hypot(qa[0], qa[1]) >= 0.1)
     xd, xa, _, _ = views(camera, seed, (0, 0, 0), qa)
     assert auto_epipolar(xd, xa).xi > 1e-6
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from episervo.control import ControllerConfig, EpipolarController, Phase
+from episervo.errors import ConfigError
 from episervo.frames import world_to_mirror
 from episervo.tracking import PanoramicTracker, TrackerStatus
 from sim.render import CatadioptricRenderer, build_scene
@@ -109,7 +110,7 @@ def test_colour_and_pillars(paper):
     m = cam.project(np.array([[1.0, 0.0, 0.0]]))
     W = rend.world_points((0.0, 0.0, 0.0), m)
     assert math.hypot(W[0, 0] - 2.0, W[0, 1]) == pytest.approx(0.5, abs=1e-6)
-    with pytest.raises(Exception, match="inside the pillar"):
+    with pytest.raises(ConfigError, match="inside the pillar"):
         rend.render((2.1, 0.0, 0.0))
 
 
