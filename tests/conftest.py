@@ -55,3 +55,13 @@ def client(endpoint: str, robot: str = "sim", name: str = "test-client"):
     from episervo.runtime import Node, ZenohOptions
 
     return Node(name, ZenohOptions(connect=(endpoint,), robot=robot), liveliness=False)
+
+
+@pytest.fixture(scope="session")
+def paper_rendered_metrics():
+    """metrics of the in-process paper run on rendered images (run once per session: the
+    rendered-loop test checks it, the Zenoh lockstep test compares with it)."""
+    from sim.runner import run_scenario
+    from sim.scenario import load_scenario
+
+    return run_scenario(load_scenario("paper").with_run(features="rendered")).metrics

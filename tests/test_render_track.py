@@ -179,10 +179,8 @@ def test_lost_tracker_fails_the_controller_with_a_reason(world, tracker, paper):
     assert ctrl.phase is Phase.FAILED and "usable pairs" in ctrl.state.reason
 
 
-def test_closed_loop_through_rendered_images(paper):
-    from sim.runner import run_scenario
-
-    m = run_scenario(paper.with_run(features="rendered")).metrics
+def test_closed_loop_through_rendered_images(paper_rendered_metrics):
+    m = paper_rendered_metrics
     assert m["converged"], m["reason"]
     assert m["position_error_m"] <= 0.05 and abs(m["heading_error_deg"]) <= 0.5
     assert m["features"] == "rendered" and m["tracker_status_frames"].get("OK", 0) > 0

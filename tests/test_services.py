@@ -37,17 +37,9 @@ def connect_of(run: Path, timeout: float = 60.0) -> str:
     return json.loads(f.read_text())["connect"]
 
 
-@pytest.fixture(scope="module")
-def in_process_rendered():
-    from sim.runner import run_scenario
-    from sim.scenario import load_scenario
-
-    return run_scenario(load_scenario("paper").with_run(features="rendered")).metrics
-
-
 @pytest.mark.slow
 def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
-    tmp_path, in_process_rendered
+    tmp_path, paper_rendered_metrics
 ):
     """As a new user would: the same launch file twice at the same time. Each launch picks
     its own port, so the runs cannot merge: both reproduce the in-process run bit for bit,
@@ -60,8 +52,8 @@ def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
     for bg, out in zip((a, b), runs):
         m = json.loads((out / "metrics.json").read_text())
         assert bg.rc == 0 and m["converged"], m["reason"]
-        assert m["steps"] == in_process_rendered["steps"]
-        np.testing.assert_array_equal(m["final_pose"], in_process_rendered["final_pose"])
+        assert m["steps"] == paper_rendered_metrics["steps"]
+        np.testing.assert_array_equal(m["final_pose"], paper_rendered_metrics["final_pose"])
         pids = json.loads((out / "pids.json").read_text())
         recs = {
             n: json.loads((out / f"{n}.counters.json").read_text())
