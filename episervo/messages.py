@@ -101,6 +101,8 @@ class Message(msgspec.Struct, frozen=True):
     VERSION: ClassVar[int]
     FIELDS: ClassVar[tuple[Field, ...]]
     DOC: ClassVar[str] = ""
+    #: a receiver rejects larger payloads before decoding them (per key it may set less)
+    MAX_BYTES: ClassVar[int] = 64 * 1024
     _PLAN: ClassVar[tuple]
     _WIRE: ClassVar[Any]
 
@@ -349,6 +351,8 @@ ComputeMs = Annotated[
 class ImageMsg(Message, frozen=True):
     """A camera frame."""
 
+    MAX_BYTES: ClassVar[int] = 64 * 1024 * 1024  # receivers narrow it to the calibrated size
+
     stamp: Stamp
     seq: Seq
     width: Annotated[int, meta(unit="px")]
@@ -429,6 +433,9 @@ class CalibrationMsg(Message, frozen=True):
 @wire("episervo.Matches", 1)
 class MatchesMsg(Message, frozen=True):
     """Matched feature pairs of one frame, desired <-> current."""
+
+    MAX_PAIRS: ClassVar[int] = 20_000
+    MAX_BYTES: ClassVar[int] = MAX_PAIRS * (8 + 16 + 16 + 4) + 4096
 
     stamp: Stamp
     seq: Seq

@@ -10,8 +10,10 @@ import queue
 import resource
 import threading
 import time
+from pathlib import Path
 
-from episervo.recording import McapRecorder, SplitRecorder
+from episervo.errors import ConfigError, RouterUnreachable
+from episervo.recording import McapRecorder, SplitRecorder, split_name
 from episervo.runtime import Node, node_parser, run_node
 
 log = logging.getLogger("episervo")
@@ -28,20 +30,22 @@ class RecorderNode(Node):
         split_duration_s: float | None = None,
         compression: str = "zstd",
         name: str = "recorder",
+        force: bool = False,
+        router_timeout_s: float = 10.0,
     ):
         super().__init__(name, opt, stop)
-        self.output, self.compression = output, compression
+        self.output, self.compression, self.split = output, compression, split_duration_s
+        first = split_name(output, 0) if split_duration_s else Path(output)
+        if first.exists() and not force:
+            raise ConfigError(f"{first} exists; give another -o, or --force to overwrite it")
+        if first.is_dir():
+            raise ConfigError(f"{first} is a directory")
+        self.router_timeout_s = router_timeout_s
         self.key_exprs = keys or (f"{self.keys.root}/**",)
-        self.rec = (
-            SplitRecorder(output, split_duration_s, compression)
-            if split_duration_s
-            else McapRecorder(output, compression)
-        )
         self.q: queue.SimpleQueue = queue.SimpleQueue()
         self.bytes = self.queued_bytes = 0
         self.t_start = time.monotonic()
-        self.writer = threading.Thread(target=self._write, name="mcap-writer", daemon=True)
-        self.writer.start()
+        self.writer: threading.Thread | None = None
 
     def _write(self) -> None:
         while (item := self.q.get()) is not None:
@@ -58,6 +62,18 @@ class RecorderNode(Node):
         self.q.put((key, data, t_ns))
 
     def setup(self) -> None:
+        # nothing to record without a router: say so instead of writing an empty file
+        if not self.wait_router(self.router_timeout_s):
+            raise RouterUnreachable(
+                self.opt.connect, f"no router within {self.router_timeout_s:g} s"
+            )
+        self.rec = (
+            SplitRecorder(self.output, self.split, self.compression)
+            if self.split
+            else McapRecorder(self.output, self.compression)
+        )
+        self.writer = threading.Thread(target=self._write, name="mcap-writer", daemon=True)
+        self.writer.start()
         for k in self.key_exprs:
             self.subscribe_bytes(k, self._on_message)
         log.info("recorder: %s -> %s", ", ".join(self.key_exprs), self.output)
@@ -82,8 +98,9 @@ class RecorderNode(Node):
         try:
             super().__exit__(*exc)
         finally:
-            self.q.put(None)
-            self.writer.join()
+            if self.writer is not None:
+                self.q.put(None)
+                self.writer.join()
 
 
 def _positive_seconds(text: str) -> float:
@@ -114,6 +131,7 @@ def parser() -> argparse.ArgumentParser:
         help="start a new file every S seconds (FILE_000.mcap, FILE_001.mcap, ...)",
     )
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument(
         "--name",
         default="recorder",
@@ -132,6 +150,7 @@ def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
             split_duration_s=a.split_duration,
             compression=a.compression,
             name=a.name,
+            force=a.force,
         ),
         p,
         argv,

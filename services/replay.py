@@ -14,8 +14,9 @@ from typing import Callable
 
 import zenoh
 
+from episervo.errors import EpiservoError
 from episervo.recording import read_recording
-from episervo.runtime import Node, ZenohOptions, as_tool
+from episervo.runtime import Keys, Node, ZenohOptions, as_tool
 
 
 def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
@@ -31,11 +32,40 @@ def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
     return [m for m in msgs if m[2] - t0 >= start_offset_s * 1e9]
 
 
+#: key tails that command the robot: a replay withholds them unless told otherwise
+COMMAND_TAILS = ("base/cmd_vel", "base/estop", "tracker/teach")
+
+
+def is_command_key(key: str) -> bool:
+    return any(key.endswith("/" + t) for t in COMMAND_TAILS)
+
+
+class ReplayRefused(EpiservoError):
+    """A replay that could move a live robot."""
+
+
 def _remapped(k: str, remap: tuple[tuple[str, str], ...]) -> str:
     for a, b in remap:
         if k.startswith(a):
             return b + k[len(a) :]
     return k
+
+
+def _live_bases(node: Node, robot: str) -> list[str]:
+    """Names of live nodes of ``robot`` that are bases (their status says they are)."""
+    import json
+
+    keys = Keys(robot)
+    out = []
+    names = {k.rsplit("/", 1)[-1] for k, _ in node.liveliness_query(keys.token("*"), 1.0)}
+    for name in sorted(names):
+        for _, data in node.query(keys.status(name), 1.0):
+            try:
+                if "safety" in json.loads(data):
+                    out.append(name)
+            except ValueError:
+                pass
+    return out
 
 
 def _wait_until(target: float, stop: threading.Event) -> None:
@@ -59,14 +89,38 @@ def replay(
     stop: threading.Event | None = None,
     progress: Callable[[int, int], None] | None = None,
     match_timeout_s: float = 2.0,
+    allow_commands: bool = False,
+    force: bool = False,
 ) -> dict:
-    """Publish the recording; returns counts per key and whether it was truncated."""
+    """Publish the recording; returns counts per key (``withheld``: the command messages not
+    published) and whether it was truncated.
+
+    Command keys (``base/cmd_vel``, ``base/estop``, ``tracker/teach``) are withheld unless
+    ``allow_commands``; with it, the replay refuses (ReplayRefused) while a live base answers
+    on a robot it would command, unless ``force``."""
     stop = stop or threading.Event()
     rec = read_recording(path)
     msgs = select(rec.messages, keys, start_offset_s)
+    withheld = sum(1 for m in msgs if is_command_key(m[0]))
+    if not allow_commands:
+        msgs = [m for m in msgs if not is_command_key(m[0])]
     counts: dict[str, int] = {}
     passes = 0
     with Node("replay", as_tool(opt), stop, liveliness=False) as node:
+        if allow_commands and not force:
+            robots = {
+                k.split("/")[1]
+                for k in (_remapped(m[0], remap) for m in msgs)
+                if is_command_key(k) and k.startswith("episervo/")
+            }
+            node.wait_router(2.0)
+            for robot in sorted(robots):
+                live = _live_bases(node, robot)
+                if live:
+                    raise ReplayRefused(
+                        f"robot {robot!r} has a live base ({', '.join(live)}): replaying its "
+                        "commands would move it; add --force to do it anyway"
+                    )
         pubs = {k: node.publisher(_remapped(k, remap), block=True) for k in {m[0] for m in msgs}}
         # a new session learns the subscribers within milliseconds; publishing before that
         # would lose the first messages, so wait (bounded) until every key has one
@@ -86,6 +140,7 @@ def replay(
             if not loop:
                 break
     return {
+        "withheld_commands": 0 if allow_commands else withheld,
         "counts": counts,
         "messages": sum(counts.values()),
         "passes": passes,

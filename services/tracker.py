@@ -47,7 +47,9 @@ class TrackerNode(Node):
 
     def setup(self) -> None:
         self.camera = fetch_camera(self, self.calibration_timeout_s)
-        self.frames = self.latest(self.keys.image, ImageMsg)
+        # an image of the calibrated size, as bgr8 at most, plus its header
+        size = self.camera.width * self.camera.height * 3 + 4096
+        self.frames = self.latest(self.keys.image, ImageMsg, max_bytes=size)
         self.subscribe(self.keys.teach, TeachMsg, lambda m: self.teach.set())
         self.pub = self.publisher(self.keys.matches)
         self.pub_desired = self.publisher(self.keys.desired)

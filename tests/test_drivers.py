@@ -167,3 +167,30 @@ def test_base_node_in_realtime_stops_by_itself_when_commands_stop(impl):
     # the deadman plus one period plus delivery slack
     assert t_stop - t_last <= 0.3 + 0.02 + 0.1, t_stop - t_last
     assert odom[-1][1].timed_out
+
+
+def test_oversized_payloads_are_rejected_before_decoding_and_counted():
+    """One Matches of 50 000 pairs (2.2 MB) must not reach the controller's handler; the
+    node counts it and keeps serving the next, normal one."""
+    from episervo.messages import MatchesMsg
+    from episervo.runtime import Node
+
+    ep = free_endpoint()
+    got = []
+    n = 50_000
+    big = MatchesMsg(
+        0.0, 1, "OK", "", np.arange(n), np.zeros((n, 2)), np.zeros((n, 2)), np.ones(n, np.float32)
+    )
+    small = MatchesMsg(
+        0.0, 2, "OK", "", np.arange(3), np.zeros((3, 2)), np.zeros((3, 2)), np.ones(3, np.float32)
+    )
+    with router(ep), client(ep) as c, Node("controller", ZenohOptions(connect=(ep,))) as node:
+        node.subscribe(node.keys.matches, MatchesMsg, got.append)
+        pub = c.publisher(c.keys.matches)
+        assert c.wait_matched([pub], 10)
+        pub.put(big)
+        pub.put(small)
+        assert wait_for(lambda: len(got) == 1, 10)
+        assert wait_for(lambda: node.counters.get("oversize_tracker_matches") == 1, 5)
+    assert [m.seq for m in got] == [2]
+    assert len(big.encode()) > MatchesMsg.MAX_BYTES > len(small.encode())

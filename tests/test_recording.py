@@ -10,7 +10,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from conftest import wait_for
+from conftest import free_endpoint, wait_for
 from episervo.messages import ImageMsg, TwistMsg
 from episervo.recording import (
     CHUNK_BYTES,
@@ -165,7 +165,7 @@ def gap_file(tmp_path, n=150):
     t = 0
     for i in range(n):
         t += int(rng.uniform(2e6, 30e6))  # gaps of 2 to 30 ms
-        r.write("episervo/g/base/cmd_vel", TwistMsg(t / 1e9, i, 0.0, 0.0, 0.0).encode(), t)
+        r.write("episervo/g/test/twist", TwistMsg(t / 1e9, i, 0.0, 0.0, 0.0).encode(), t)
     r.close()
     return p, t / 1e9
 
@@ -308,3 +308,68 @@ def test_frame_latencies_from_receive_times():
     np.testing.assert_allclose(lat["total_ms"], 6.5)
     np.testing.assert_allclose(lat["tracker_compute_ms"], 4.0)
     np.testing.assert_allclose(lat["t"], np.arange(5) * 0.033)
+
+
+def test_replay_withholds_command_keys_unless_allowed(tmp_path):
+    """A replay into a live system must not drive the robot: base/cmd_vel, base/estop and
+    tracker/teach are not published by default (a subscriber counts them)."""
+    import threading
+
+    from conftest import client, free_endpoint, router
+    from episervo.messages import EstopMsg, OdometryMsg, TeachMsg
+    from episervo.runtime import Node, ZenohOptions
+    from services.replay import ReplayRefused, replay
+
+    p = tmp_path / "cmds.mcap"
+    r = McapRecorder(p)
+    for i in range(20):
+        t = (i + 1) * 10_000_000
+        r.write("episervo/rp/base/cmd_vel", TwistMsg(t / 1e9, i, 0.5, 0.0, 0.0).encode(), t)
+        r.write("episervo/rp/base/estop", EstopMsg(t / 1e9, False, None).encode(), t + 1)
+        r.write("episervo/rp/tracker/teach", TeachMsg(t / 1e9).encode(), t + 2)
+        odo = OdometryMsg(t / 1e9, i, 0, 0, 0, 0, 0, 0, False, False)
+        r.write("episervo/rp/base/odom", odo.encode(), t + 3)
+    r.close()
+    ep = free_endpoint()
+    got: dict[str, int] = {}
+    lock = threading.Lock()
+    with router(ep), client(ep, robot="rp") as sub:
+        for k, cls in (
+            ("base/cmd_vel", TwistMsg),
+            ("base/estop", EstopMsg),
+            ("tracker/teach", TeachMsg),
+            ("base/odom", OdometryMsg),
+        ):
+
+            def count(m, k=k):
+                with lock:
+                    got[k] = got.get(k, 0) + 1
+
+            sub.subscribe(f"episervo/rp/{k}", cls, count)
+        res = replay(str(p), ZenohOptions(connect=(ep,), robot="rp"), rate=0)
+        assert wait_for(lambda: got.get("base/odom", 0) == 20, 10), got
+        assert res["withheld_commands"] == 60 and res["messages"] == 20
+        assert sum(v for k, v in got.items() if k != "base/odom") == 0, got
+        # allowed, but a base is live on that robot: refused
+        with Node("base", ZenohOptions(connect=(ep,), robot="rp")) as base:
+            base.status = lambda: {"safety": {}}
+            with pytest.raises(ReplayRefused, match="live base"):
+                replay(str(p), ZenohOptions(connect=(ep,), robot="rp"), rate=0, allow_commands=True)
+        assert sum(v for k, v in got.items() if k != "base/odom") == 0, got
+
+
+def test_record_keeps_an_existing_file_and_needs_a_router(tmp_path):
+    from episervo.errors import ConfigError, RouterUnreachable
+    from episervo.runtime import ZenohOptions
+    from services.recorder import RecorderNode
+
+    p = tmp_path / "session.mcap"
+    p.write_bytes(b"precious")
+    with pytest.raises(ConfigError, match="exists"):
+        RecorderNode(ZenohOptions(), output=str(p))
+    assert p.read_bytes() == b"precious"
+    nowhere = ZenohOptions(connect=(free_endpoint(),))
+    with pytest.raises(RouterUnreachable, match="no router"):
+        with RecorderNode(nowhere, output=str(tmp_path / "new.mcap"), router_timeout_s=1.0):
+            pass
+    assert not (tmp_path / "new.mcap").exists()  # no empty file left behind

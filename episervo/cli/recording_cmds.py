@@ -65,11 +65,18 @@ def cmd_replay(args) -> int:
         remap=tuple(remap),
         stop=stop,
         progress=prog,
+        allow_commands=args.allow_commands,
+        force=args.force,
     )
     if not args.quiet:
         print(file=sys.stderr)
     note = "" if res["complete_file"] else f" (file incomplete: {res['truncated']})"
     print(f"replayed {res['messages']} messages on {len(res['counts'])} keys{note}")
+    if res["withheld_commands"]:
+        print(
+            f"withheld {res['withheld_commands']} command messages (base/cmd_vel, base/estop, "
+            "tracker/teach); --allow-commands publishes them"
+        )
     return 0
 
 
@@ -146,6 +153,14 @@ def register(sub) -> None:
         default=None,
         metavar="FROM=TO",
         help="publish keys starting with FROM under TO instead",
+    )
+    rp.add_argument(
+        "--allow-commands",
+        action="store_true",
+        help="also publish base/cmd_vel, base/estop and tracker/teach (withheld by default)",
+    )
+    rp.add_argument(
+        "--force", action="store_true", help="with --allow-commands: even if a base is live"
     )
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=cmd_replay)

@@ -76,8 +76,12 @@ class Launch:
         self.spec, self.run, self.stop = spec, run, stop
         self.out = ProgressLine(quiet)
         if record:
+            # a recording inside this launch's own run folder is replaced, as its logs and
+            # metrics are; anywhere else an existing file is kept (the recorder refuses)
+            own = Path(record).resolve().is_relative_to(run.resolve())
+            args = ["-o", record] + (["--force"] if own else [])
             spec.processes.insert(
-                0, ProcessSpec("recorder", Role.RECORDER, "services.recorder", args=["-o", record])
+                0, ProcessSpec("recorder", Role.RECORDER, "services.recorder", args=args)
             )
         self.connect = spec.connect or f"tcp/127.0.0.1:{free_port()}"
         subst = {"run": str(run), "robot": spec.robot, "connect": self.connect}

@@ -228,8 +228,26 @@ class Node:
     def malformed_counter(key: str) -> str:
         return "malformed_" + key.rsplit("/", 2)[-2] + "_" + key.rsplit("/", 1)[-1]
 
-    def decode(self, payload: bytes, key: str, cls: type[Message], counter: str):
-        """The payload's message, or None after logging and counting a malformed one."""
+    def decode(
+        self,
+        payload: bytes,
+        key: str,
+        cls: type[Message],
+        counter: str,
+        max_bytes: int | None = None,
+    ):
+        """The payload's message, or None after logging and counting a malformed one, or one
+        larger than ``max_bytes`` (default ``cls.MAX_BYTES``; checked before decoding)."""
+        limit = cls.MAX_BYTES if max_bytes is None else max_bytes
+        if len(payload) > limit:
+            self.warn_counted(
+                "oversize_" + counter[len("malformed_") :],
+                "%d-byte payload on %s rejected (limit %d)",
+                len(payload),
+                key,
+                limit,
+            )
+            return None
         try:
             msg = cls.decode(payload)
         except MessageError as exc:
@@ -260,12 +278,21 @@ class Node:
 
         return cb
 
-    def subscribe(self, key: str, cls: type[Message], handler: Callable[[Any], None]):
-        """Typed subscription; ``handler(msg)`` runs on Zenoh's thread, so it must be short."""
+    def subscribe(
+        self,
+        key: str,
+        cls: type[Message],
+        handler: Callable[[Any], None],
+        max_bytes: int | None = None,
+    ):
+        """Typed subscription; ``handler(msg)`` runs on Zenoh's thread, so it must be short.
+        max_bytes: reject larger payloads undecoded (default ``cls.MAX_BYTES``)."""
         counter = self.malformed_counter(key)
 
         def work(sample) -> None:
-            msg = self.decode(sample.payload.to_bytes(), str(sample.key_expr), cls, counter)
+            msg = self.decode(
+                sample.payload.to_bytes(), str(sample.key_expr), cls, counter, max_bytes
+            )
             if msg is not None:
                 handler(msg)
 
@@ -289,9 +316,9 @@ class Node:
         in a ``subscribe`` handler, or after ``Latest.recv()`` returned."""
         return getattr(self._rx, "t", time.perf_counter())
 
-    def latest(self, key: str, cls: type[Message]) -> Latest:
+    def latest(self, key: str, cls: type[Message], max_bytes: int | None = None) -> Latest:
         """A receiver for a loop slower than its input (see :class:`Latest`)."""
-        r = Latest(self, key, cls)
+        r = Latest(self, key, cls, max_bytes)
         self._latest.append(r)
         self._decls.append(r.sub)
         if len(self._latest) == 1:
@@ -345,13 +372,18 @@ class Node:
         self._decls.append(tok)
         return tok
 
+    def liveliness_query(self, key: str, timeout: float = 0.5) -> list[tuple[str, bytes]]:
+        """(key, b"") of every live token matching ``key``."""
+        return [
+            (str(r.ok.key_expr), b"")
+            for r in self.session.liveliness().get(key, timeout=timeout)
+            if r.ok is not None
+        ]
+
     def alive(self, pattern: str = "*", timeout: float = 0.5) -> list[str]:
         """Names of the live nodes of this robot matching ``pattern``."""
-        out = []
-        for rep in self.session.liveliness().get(self.keys.token(pattern), timeout=timeout):
-            if rep.ok is not None:
-                out.append(str(rep.ok.key_expr).rsplit("/", 1)[-1])
-        return sorted(set(out))
+        found = self.liveliness_query(self.keys.token(pattern), timeout)
+        return sorted({k.rsplit("/", 1)[-1] for k, _ in found})
 
     # ---------------------------------------------------------------- timers
     def _thread(self, target: Callable[[], None], what: str) -> threading.Thread:

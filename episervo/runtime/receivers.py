@@ -21,8 +21,8 @@ class Latest:
 
     CAPACITY = 32  # samples queued inside Zenoh; when full, Zenoh's thread waits for us
 
-    def __init__(self, node: "Node", key: str, cls: type[Message]):
-        self.node, self.key, self.cls = node, key, cls
+    def __init__(self, node: "Node", key: str, cls: type[Message], max_bytes: int | None = None):
+        self.node, self.key, self.cls, self.max_bytes = node, key, cls, max_bytes
         self.counter = node.malformed_counter(key)
         self.sub = node.session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.CAPACITY))
 
@@ -35,7 +35,9 @@ class Latest:
             sample = self.sub.recv()
             while sample is not None and not node.stop.is_set():
                 t = time.perf_counter()
-                msg = node.decode(sample.payload.to_bytes(), self.key, self.cls, self.counter)
+                msg = node.decode(
+                    sample.payload.to_bytes(), self.key, self.cls, self.counter, self.max_bytes
+                )
                 if msg is not None:
                     newest, node._rx.t = msg, t
                 sample = self.sub.try_recv()
