@@ -11,6 +11,7 @@ from __future__ import annotations
 from episervo.cli.args import pose_arg
 from episervo.drivers import SafetyConfig
 from episervo.drivers.base import BaseNode
+from episervo.drivers.state import load_state
 from episervo.runtime import node_parser, run_node
 
 
@@ -19,11 +20,15 @@ def make(args, opt, stop) -> BaseNode:
     from sim.scenario import load_scenario
 
     start = args.start if args.start is not None else load_scenario(args.scenario).start
+    saved = load_state(args.state) if args.state else None
+    if saved is not None and saved.pose is not None:
+        start = tuple(saved.pose)  # restarted: resume where it was, not at the start
     safety = SafetyConfig(timeout_s=args.timeout)
     if args.clock == "lockstep":
         return BaseNode(
             SimBase(start),
             opt,
+            state_path=args.state,
             clock="lockstep",
             rate_hz=args.rate,
             safety=safety,
@@ -34,6 +39,7 @@ def make(args, opt, stop) -> BaseNode:
     return BaseNode(
         SimBase(start),
         opt,
+        state_path=args.state,
         clock="realtime",
         rate_hz=args.integrate_rate,
         publish_every=every,
@@ -63,6 +69,12 @@ def parser():
         "--integrate-rate", type=float, default=100.0, help="realtime integration rate, Hz"
     )
     p.add_argument("--timeout", type=float, default=0.5, help="command deadman, s")
+    p.add_argument(
+        "--state",
+        default=None,
+        metavar="FILE",
+        help="restart state: the e-stop latch and the last pose survive a restart",
+    )
     p.add_argument("--max-steps", type=int, default=0, help="lockstep: stop after this many")
     return p
 

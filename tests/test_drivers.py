@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import client, free_endpoint, router, wait_for
+from episervo.control import Twist
 from episervo.drivers.delay import DelayLine
 from episervo.messages import ImageMsg, OdometryMsg, PoseMsg, TwistMsg
 from episervo.runtime import ZenohOptions
@@ -194,3 +195,26 @@ def test_oversized_payloads_are_rejected_before_decoding_and_counted():
         assert wait_for(lambda: node.counters.get("oversize_tracker_matches") == 1, 5)
     assert [m.seq for m in got] == [2]
     assert len(big.encode()) > MatchesMsg.MAX_BYTES > len(small.encode())
+
+
+def test_base_state_restores_the_latch_and_refuses_a_corrupt_file(tmp_path):
+    from episervo.drivers import BaseNode
+    from episervo.drivers.state import BaseState, load_state, save_state
+    from episervo.errors import ConfigError
+
+    p = tmp_path / "base.state.json"
+    save_state(p, BaseState(True, "operator", [1.0, 2.0, 0.5], 41, 1.4), sync=True)
+    assert load_state(p) == BaseState(True, "operator", [1.0, 2.0, 0.5], 41, 1.4)
+    node = BaseNode(
+        BASES["simulated"]((1.0, 2.0, 0.5)),
+        ZenohOptions(),
+        clock="lockstep",
+        rate_hz=30.0,
+        state_path=str(p),
+    )
+    assert node.guard.estopped and node.guard.estop_reason == "operator"
+    assert (node.seq, node.t) == (41, 1.4)  # lockstep time goes on
+    assert node.guard.output(node.t, 1 / 30) == Twist()  # latched: zero, whatever comes
+    p.write_text("{not json")
+    with pytest.raises(ConfigError, match="unreadable base state"):
+        BaseNode(BASES["simulated"]((0, 0, 0)), ZenohOptions(), state_path=str(p))

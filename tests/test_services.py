@@ -332,8 +332,16 @@ def test_children_die_with_a_killed_launcher(tmp_path):
 
         # each node closes its session on the SIGTERM it gets (0.6 s here when idle; on 2 cores
         # with four CPU hogs some take several seconds): bounded, but not tight
+        def running(pid: int) -> bool:
+            # an exited child the init process has not reaped yet is a zombie ("Z"): dead
+            try:
+                with open(f"/proc/{pid}/stat") as f:
+                    return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+            except OSError:
+                return False
+
         def left():
-            return [n for n, p in pids.items() if os.path.exists(f"/proc/{p}")]
+            return [n for n, p in pids.items() if running(p)]
 
         assert wait_for(lambda: not left(), 30), left()
     finally:
@@ -470,13 +478,40 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
             and m.phase == "TRANSLATE"
             for m in paused
         ), paused[-1:]
+        # the base crashes while latched; the launcher restarts it: it comes up latched, where
+        # it was, and does not move however it is commanded
+        import os
+        import signal
+
+        with lock:
+            n_kill, last = len(odom), odom[-1]
+        os.kill(json.loads((run / "pids.json").read_text())["base"], signal.SIGKILL)
+        t_kill = time.monotonic()
+
+        def after():
+            with lock:
+                return [m for m in odom[n_kill:] if m.seq < last.seq]  # a new base's counter
+
+        assert wait_for(lambda: len(after()) > 0, 30), "the base was not restarted"
+        t_back = time.monotonic() - t_kill
+        first = after()[0]
+        assert first.estop, "the restarted base came up unlatched"
+        assert math.hypot(first.x - last.x, first.y - last.y) < 0.01, (first, last)
+        for k in range(20):
+            assert wait_for(lambda: len(after()) > k + 1, 5)
+            rogue.put(TwistMsg(time.time(), -1, 0.2, 0.0, 0.1))
+        assert all(m.estop and m.vx == m.vy == m.omega == 0.0 for m in after())
+        moved = max(math.hypot(m.x - first.x, m.y - first.y) for m in after())
+        assert moved == 0.0, moved
         ack, _ = estop(opt, False)
         assert ack is not None and not ack.estop, "no base confirmed the release"
         assert bg.join(240), "the run did not finish"
     m = json.loads((run / "metrics.json").read_text())
     assert m["converged"], m["reason"]
     safety = m["services"]["base"]["safety"]
-    assert safety["ignored_estop"] >= hold, safety
+    assert safety["ignored_estop"] >= 20, safety  # the restarted base's own count
+    assert m["restarts"]["base"] == 1
+    print(f"base restarted latched {t_back:.2f} s after its SIGKILL")
     print(
         f"e-stop confirmed after {dt:.3f} s, held {len(held)} odometry periods "
         f"({len(paused)} paused controller frames, {safety['ignored_estop']} commands "

@@ -27,6 +27,7 @@ from ..frames import integrate_body_twist
 from ..messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
 from ..runtime import Node, ZenohOptions
 from .safety import BaseSafety, SafetyConfig
+from .state import BaseState, load_state, save_state
 
 CLOCKS = ("realtime", "lockstep")
 
@@ -60,11 +61,12 @@ def subscribe_safety(
     lock,
     now: Callable[[], float],
     on_command: Callable[[TwistMsg, bool], None] | None = None,
+    on_estop: Callable[[], None] | None = None,
 ) -> None:
     """Feed ``cmd_vel`` and ``estop`` of ``node``'s robot into ``guard`` (under ``lock``, a
     Lock or Condition shared with whatever reads ``guard``); ``now()`` is the guard's clock,
     s. Rejected commands are counted and logged (rate-limited); ``on_command(msg, accepted)``
-    runs under the lock after each command."""
+    runs under the lock after each command, ``on_estop()`` after each e-stop message."""
 
     def on_cmd(m: TwistMsg) -> None:
         with lock:
@@ -74,12 +76,14 @@ def subscribe_safety(
         if not ok:
             node.warn_counted("commands_rejected", "rejected command seq %d: %s", m.seq, why)
 
-    def on_estop(m: EstopMsg) -> None:
+    def estop_msg(m: EstopMsg) -> None:
         with lock:
             if m.engage:
                 guard.engage_estop(m.reason or "")
             else:
                 guard.release_estop()
+            if on_estop is not None:
+                on_estop()
         node.warn_counted(
             "estop_" + ("engaged" if m.engage else "released"),
             "e-stop %s%s",
@@ -88,7 +92,7 @@ def subscribe_safety(
         )
 
     node.subscribe(node.keys.cmd_vel, TwistMsg, on_cmd)
-    node.subscribe(node.keys.estop, EstopMsg, on_estop)
+    node.subscribe(node.keys.estop, EstopMsg, estop_msg)
 
 
 class BaseNode(Node):
@@ -107,6 +111,7 @@ class BaseNode(Node):
         max_steps: int = 0,
         stop: threading.Event | None = None,
         name: str = "base",
+        state_path: str | None = None,
     ):
         if clock not in CLOCKS:
             raise ValueError(f"base clock must be one of {CLOCKS}, got {clock!r}")
@@ -124,13 +129,40 @@ class BaseNode(Node):
         self.seq, self.t = 0, 0.0
         self.pose = (0.0, 0.0, 0.0)  # integrated, for a driver without odometry
         self._t0 = time.monotonic()
+        self.state_path = state_path
+        saved = load_state(state_path) if state_path else None
+        if saved is not None:
+            if saved.estop:  # a base restarted while latched comes up latched
+                self.guard.engage_estop(saved.estop_reason or "restored after a restart")
+                self.counters.inc("estop_restored")
+            if clock == "lockstep":  # simulated time goes on where it was
+                self.seq, self.t = saved.seq, saved.t
+
+    def save_state(self, sync: bool) -> None:
+        """The restart state (see :mod:`episervo.drivers.state`); ``sync`` for the latch."""
+        if not self.state_path:
+            return
+        st = BaseState(
+            self.guard.estopped, self.guard.estop_reason, list(self.odometry()), self.seq, self.t
+        )
+        try:
+            save_state(self.state_path, st, sync)
+        except OSError as exc:
+            self.warn_counted("state_write_errors", "cannot write %s: %s", self.state_path, exc)
 
     def now(self) -> float:
         """The safety rules' clock: simulated time in lockstep, wall time otherwise, s."""
         return self.t if self.clock == "lockstep" else time.monotonic() - self._t0
 
     def setup(self) -> None:
-        subscribe_safety(self, self.guard, self.lock, self.now, self._on_command)
+        subscribe_safety(
+            self,
+            self.guard,
+            self.lock,
+            self.now,
+            self._on_command,
+            lambda: self.save_state(sync=True),
+        )
         self.pub_odom = self.publisher(self.keys.odom)
         self.pub_pose = (
             self.publisher(self.keys.pose) if self.driver.ground_truth() is not None else None
@@ -167,6 +199,7 @@ class BaseNode(Node):
         if self.pub_pose is not None:
             gx, gy, gth = self.driver.ground_truth()
             self.pub_pose.put(PoseMsg(self.t, self.seq, gx, gy, gth))
+        self.save_state(sync=False)
         self.pub_odom.put(
             OdometryMsg(
                 self.t,

@@ -288,8 +288,11 @@ def launch(
             f"still running (pid {owner}); give another --out"
         )
         return EXIT_REFUSED
-    for old in run.glob("*.counters.json"):
-        old.unlink()  # a re-used run folder: only this launch's counters
+    # a re-used run folder: only this launch's counters, and a fresh start for the nodes'
+    # restart state (*.state.json lives as long as a launch; a robot's latch that must outlive
+    # launches is kept outside the run folder)
+    for old in [*run.glob("*.counters.json"), *run.glob("*.state.json")]:
+        old.unlink()
     la = Launch(spec, run, quiet, stop, record)
     try:
         la.check_isolation()
