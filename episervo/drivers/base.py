@@ -26,10 +26,9 @@ from ..control.types import Twist
 from ..frames import integrate_body_twist
 from ..messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
 from ..runtime import Node, ZenohOptions
+from .device import DeviceNode
 from .safety import BaseSafety, SafetyConfig
 from .state import BaseState, load_state, save_state
-
-CLOCKS = ("realtime", "lockstep")
 
 
 class BaseDriver(abc.ABC):
@@ -95,7 +94,7 @@ def subscribe_safety(
     node.subscribe(node.keys.estop, EstopMsg, estop_msg)
 
 
-class BaseNode(Node):
+class BaseNode(DeviceNode):
     """Runs a :class:`BaseDriver` behind the safety rules (see the module docstring)."""
 
     def __init__(
@@ -113,15 +112,13 @@ class BaseNode(Node):
         name: str = "base",
         state_path: str | None = None,
     ):
-        if clock not in CLOCKS:
-            raise ValueError(f"base clock must be one of {CLOCKS}, got {clock!r}")
         if not rate_hz > 0 or publish_every < 1:
             raise ValueError(
                 f"base rate must be > 0 Hz and publish_every >= 1, got {rate_hz} "
                 f"Hz and {publish_every}"
             )
-        super().__init__(name, opt, stop)
-        self.driver, self.clock, self.dt = driver, clock, 1.0 / rate_hz
+        super().__init__(name, opt, clock, stop)
+        self.driver, self.dt = driver, 1.0 / rate_hz
         self.publish_every, self.retry_s, self.max_steps = publish_every, retry_s, max_steps
         self.guard = BaseSafety(safety)
         self.lock = threading.Condition()
@@ -215,16 +212,9 @@ class BaseNode(Node):
             )
         )
 
-    def run(self) -> int:
-        try:
-            if self.clock == "lockstep":
-                self._run_lockstep()
-            else:
-                self._run_realtime()
-        finally:
-            self.driver.apply(Twist(), self.dt)
-            self.driver.close()
-        return 0
+    def _release(self) -> None:
+        self.driver.apply(Twist(), self.dt)
+        self.driver.close()
 
     def _run_lockstep(self) -> None:
         self._publish(Twist())

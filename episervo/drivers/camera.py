@@ -19,10 +19,9 @@ import numpy as np
 
 from ..camera import HyperbolicCamera
 from ..messages import CalibrationMsg, ImageMsg, PoseMsg
-from ..runtime import Node, ZenohOptions
+from ..runtime import ZenohOptions
+from .device import DeviceNode
 from .delay import DelayLine
-
-CLOCKS = ("realtime", "lockstep")
 
 
 class CameraDriver(abc.ABC):
@@ -46,7 +45,7 @@ class CameraDriver(abc.ABC):
         """Release the device."""
 
 
-class CameraNode(Node):
+class CameraNode(DeviceNode):
     """Publishes the driver's frames on ``camera/image`` and serves its calibration on
     ``camera/calibration`` (a queryable, and a publication once a second).
 
@@ -64,8 +63,6 @@ class CameraNode(Node):
         stop: threading.Event | None = None,
         name: str = "camera",
     ):
-        if clock not in CLOCKS:
-            raise ValueError(f"camera clock must be one of {CLOCKS}, got {clock!r}")
         if not rate_hz > 0:
             raise ValueError(f"camera rate must be > 0 Hz, got {rate_hz}")
         if latency_s < 0 or (latency_s > 0 and clock != "realtime"):
@@ -73,8 +70,8 @@ class CameraNode(Node):
                 f"camera latency must be >= 0 s and needs the realtime clock "
                 f"(got {latency_s} s with {clock})"
             )
-        super().__init__(name, opt, stop)
-        self.driver, self.clock, self.rate_hz, self.latency_s = driver, clock, rate_hz, latency_s
+        super().__init__(name, opt, clock, stop)
+        self.driver, self.rate_hz, self.latency_s = driver, rate_hz, latency_s
         self.calib = CalibrationMsg.from_camera(driver.calibration, 0.0, driver.mount_height)
         self._pose: PoseMsg | None = None
         self._cond = threading.Condition()
@@ -128,15 +125,8 @@ class CameraNode(Node):
         else:
             self.pub_img.put(msg)
 
-    def run(self) -> int:
-        try:
-            if self.clock == "lockstep":
-                self._run_lockstep()
-            else:
-                self._run_realtime()
-        finally:
-            self.driver.close()
-        return 0
+    def _release(self) -> None:
+        self.driver.close()
 
     def _run_lockstep(self) -> None:
         last = None
