@@ -12,6 +12,7 @@ most the chunk it was filling.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -19,8 +20,10 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, make_reader
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Schema
+from mcap.records import Message as McapMessage
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from .errors import EpiservoError
@@ -157,64 +160,147 @@ class SplitRecorder:
 @dataclass
 class ReadResult:
     """messages: (key, schema name, log_time_ns, publish_time_ns, payload) in file order.
-    complete: the file had its summary; truncated_reason: why reading stopped early."""
+    complete: the file had its summary and no damaged chunk; truncated_reason: why not.
+    damaged_chunks: one dict per chunk whose data failed its CRC or decompression (index in
+    the file, time range of its messages, reason); their messages are not in ``messages``."""
 
     messages: list[tuple[str, str, int, int, bytes]] = field(default_factory=list)
     complete: bool = True
     truncated_reason: str = ""
+    damaged_chunks: list[dict] = field(default_factory=list)
+
+
+def _chunk_records(chunk: Chunk, index: int, res: ReadResult) -> list:
+    """The records of ``chunk`` after checking its CRC; [] (and the damage noted) if bad."""
+    try:
+        return breakup_chunk(chunk, validate_crc=True)
+    except Exception as exc:  # CRC mismatch, zstd/lz4 corruption, a garbled inner record
+        res.damaged_chunks.append(
+            {
+                "chunk": index,
+                "start_ns": chunk.message_start_time,
+                "end_ns": chunk.message_end_time,
+                "bytes": len(chunk.data),
+                "reason": f"{type(exc).__name__}: {exc}",
+            }
+        )
+        return []
+
+
+def _collect(records, schemas: dict, channels: dict, res: ReadResult) -> None:
+    for r in records:
+        if isinstance(r, Schema):
+            schemas[r.id] = r
+        elif isinstance(r, Channel):
+            channels[r.id] = r
+        elif isinstance(r, McapMessage):
+            ch = channels.get(r.channel_id)
+            if ch is None:
+                continue
+            sc = schemas.get(ch.schema_id)
+            res.messages.append(
+                (ch.topic, sc.name if sc else "", r.log_time, r.publish_time, bytes(r.data))
+            )
+
+
+def _read_indexed(f, res: ReadResult) -> bool:
+    """Through the summary: every chunk read at its own offset, so one damaged chunk costs
+    only its own messages. False if the summary cannot be read."""
+    try:
+        summary = make_reader(f).get_summary()
+    except Exception:
+        return False
+    if summary is None or not summary.chunk_indexes:
+        return False
+    schemas, channels = dict(summary.schemas), dict(summary.channels)
+    for k, idx in enumerate(summary.chunk_indexes):
+        try:
+            f.seek(idx.chunk_start_offset)
+            raw = f.read(idx.chunk_length)
+            recs = StreamReader(io.BytesIO(raw), skip_magic=True, emit_chunks=True).records
+            chunk = next(r for r in recs if isinstance(r, Chunk))
+        except Exception as exc:
+            res.damaged_chunks.append(
+                {
+                    "chunk": k,
+                    "start_ns": idx.message_start_time,
+                    "end_ns": idx.message_end_time,
+                    "bytes": idx.chunk_length,
+                    "reason": f"unreadable record: {type(exc).__name__}",
+                }
+            )
+            continue
+        _collect(_chunk_records(chunk, k, res), schemas, channels, res)
+    return True
+
+
+def _read_stream(f, res: ReadResult) -> None:
+    """Front to back (no summary: the writer was killed): up to the first record whose
+    framing is broken; a chunk with bad data is skipped and named."""
+    schemas: dict = {}
+    channels: dict = {}
+    k = 0
+    try:
+        for r in StreamReader(f, emit_chunks=True).records:
+            if isinstance(r, Chunk):
+                _collect(_chunk_records(r, k, res), schemas, channels, res)
+                k += 1
+            else:
+                _collect([r], schemas, channels, res)
+        res.truncated_reason = "no summary section (written without a clean close)"
+    except Exception as exc:  # the truncated or garbled tail: keep what was read before it
+        res.truncated_reason = (
+            f"truncated after {len(res.messages)} messages ({k} chunks): {type(exc).__name__}"
+        )
 
 
 def read_recording(path: str | Path) -> ReadResult:
-    """Read every message; a file without footer (writer killed) is read up to its last
-    complete chunk and reported as truncated. Raises RecordingError for a missing, empty or
-    non-MCAP file."""
+    """Read every intact message of a complete, truncated (writer killed) or damaged file.
+    Damaged chunks are skipped and listed. Raises RecordingError for a missing, empty,
+    directory or non-MCAP path."""
     p = Path(path)
+    if p.is_dir():
+        raise RecordingError("is a directory, not an MCAP recording", str(p))
     try:
         size = p.stat().st_size
     except OSError as exc:
         raise RecordingError(f"cannot open: {exc.strerror}", str(p)) from None
     if size == 0:
         raise RecordingError("empty file (0 bytes): not an MCAP recording", str(p))
-    with open(p, "rb") as f:
-        if f.read(8) != b"\x89MCAP0\r\n":
-            raise RecordingError("not an MCAP file (bad magic)", str(p))
-    res = ReadResult()
-    with open(p, "rb") as f:
-        try:
-            reader = make_reader(f)
-            if reader.get_summary() is not None:
-                for schema, ch, msg in reader.iter_messages(log_time_order=False):
-                    res.messages.append(
-                        (
-                            ch.topic,
-                            schema.name if schema else "",
-                            msg.log_time,
-                            msg.publish_time,
-                            msg.data,
-                        )
-                    )
-                return res
-        except (McapError, EOFError, ValueError, OSError, AssertionError):
-            pass
-    res.complete = False
-    with open(p, "rb") as f:
-        try:
-            for schema, ch, msg in NonSeekingReader(f).iter_messages(log_time_order=False):
-                res.messages.append(
-                    (
-                        ch.topic,
-                        schema.name if schema else "",
-                        msg.log_time,
-                        msg.publish_time,
-                        msg.data,
-                    )
-                )
-            res.truncated_reason = "no summary section (written without a clean close)"
-        except Exception as exc:  # the truncated tail: keep what was read before it
-            res.truncated_reason = (
-                f"truncated after {len(res.messages)} messages: {type(exc).__name__}"
-            )
+    try:
+        with open(p, "rb") as f:
+            if f.read(8) != b"\x89MCAP0\r\n":
+                raise RecordingError("not an MCAP file (bad magic)", str(p))
+            res = ReadResult()
+            f.seek(0)
+            if not _read_indexed(f, res):
+                res = ReadResult(complete=False)
+                f.seek(0)
+                _read_stream(f, res)
+    except OSError as exc:
+        raise RecordingError(f"cannot read: {exc.strerror or exc}", str(p)) from None
+    if res.damaged_chunks:
+        res.complete = False
+        note = f"{len(res.damaged_chunks)} damaged chunk(s) skipped"
+        res.truncated_reason = f"{res.truncated_reason}; {note}" if res.truncated_reason else note
     return res
+
+
+def recover_recording(src: str | Path, dst: str | Path) -> dict:
+    """Copy every intact message of ``src`` into a new, complete recording ``dst``."""
+    if Path(dst).exists():
+        raise RecordingError("exists; recover writes a new file", str(dst))
+    res = read_recording(src)
+    out = McapRecorder(dst)
+    for key, _, t_log, _, data in res.messages:
+        out.write(key, data, t_log)
+    out.close()
+    return {
+        "messages": len(res.messages),
+        "damaged_chunks": res.damaged_chunks,
+        "source_complete": res.complete,
+        "source_problem": res.truncated_reason,
+    }
 
 
 def recording_info(path: str | Path) -> dict:
@@ -240,6 +326,7 @@ def recording_info(path: str | Path) -> dict:
         "duration_s": (t_max - t_min) / 1e9,
         "complete": r.complete,
         "truncated": r.truncated_reason,
+        "damaged_chunks": r.damaged_chunks,
         "unknown_schemas": unknown,
         "channels": chans,
     }

@@ -373,3 +373,81 @@ def test_record_keeps_an_existing_file_and_needs_a_router(tmp_path):
         with RecorderNode(nowhere, output=str(tmp_path / "new.mcap"), router_timeout_s=1.0):
             pass
     assert not (tmp_path / "new.mcap").exists()  # no empty file left behind
+
+
+def test_damaged_recordings_give_one_line_and_verify_names_the_damaged_chunks(tmp_path):
+    """Ten kinds of damage: no traceback from any reader command; --verify names every
+    damaged chunk; recover keeps every message of the intact chunks."""
+    import subprocess
+    import sys
+
+    from episervo.recording import read_recording, recover_recording
+
+    good = tmp_path / "good.mcap"
+    r = McapRecorder(good)
+    from episervo.messages import ImageMsg
+
+    rng = np.random.default_rng(0)
+    for i in range(60):  # 16 KB of noise per image (it does not compress): 4+ chunks
+        img = rng.integers(0, 256, (128, 128), dtype=np.uint8)
+        r.write("episervo/f/camera/image", ImageMsg.from_array(img, i * 0.1, i).encode(), i + 1)
+        r.write("episervo/f/base/cmd_vel", TwistMsg(i * 0.1, i, 0.1, 0, 0).encode(), i + 1)
+    r.close()
+    data = good.read_bytes()
+    n = len(data)
+    ref = read_recording(good)
+    assert ref.complete and len(ref.messages) == 120
+
+    def flipped(lo, hi):
+        d = bytearray(data)
+        for k in range(lo, hi):
+            d[k] ^= 0x5A
+        return bytes(d)
+
+    cases = {
+        "truncated_half": data[: n // 2],
+        "truncated_tail": data[:-20],
+        "chunk_early": flipped(200, 260),
+        "chunk_middle": flipped(n // 2, n // 2 + 64),
+        "chunk_late": flipped(int(n * 0.7), int(n * 0.7) + 32),
+        "summary": flipped(n - 600, n - 500),
+        "footer": flipped(n - 30, n - 10),
+        "magic": flipped(0, 8),
+        "empty": b"",
+        "garbage": bytes(range(256)) * 20,
+    }
+    for name, blob in cases.items():
+        p = tmp_path / f"{name}.mcap"
+        p.write_bytes(blob)
+        for args in (["info", str(p)], ["info", "--verify", str(p)]):
+            cp = subprocess.run(
+                [sys.executable, "-m", "episervo.cli", *args],
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+            assert "Traceback" not in cp.stderr, (name, args, cp.stderr[-800:])
+        if name in ("magic", "empty", "garbage"):
+            assert cp.returncode == 1 and "error" in cp.stderr, (name, cp.stderr)
+            continue
+        res = read_recording(p)
+        got = {(m[0], m[4]) for m in res.messages}
+        assert got <= {(m[0], m[4]) for m in ref.messages}, name  # nothing invented
+        if name.startswith("chunk"):
+            assert res.damaged_chunks and cp.returncode == 1, name
+            assert "DAMAGED chunk" in cp.stdout, (name, cp.stdout)
+            lost = 120 - len(res.messages)
+            assert 0 < lost <= 40, (name, lost)  # only the damaged chunk's messages
+        out = tmp_path / f"{name}.recovered.mcap"
+        rec = recover_recording(p, out)
+        back = read_recording(out)
+        assert back.complete and rec["messages"] == len(res.messages) == len(back.messages)
+    d = tmp_path / "a_dir.mcap"
+    d.mkdir()
+    cp = subprocess.run(
+        [sys.executable, "-m", "episervo.cli", "info", str(d)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert cp.returncode == 1 and "is a directory" in cp.stderr and "Traceback" not in cp.stderr

@@ -42,8 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except EpiservoError as exc:
+        from ..recording import RecordingError
+
         print(f"episervo {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return 1 if isinstance(exc, RecordingError) else 2
     except KeyboardInterrupt:
         print(f"\nepiservo {args.command}: interrupted", file=sys.stderr)
         return 130

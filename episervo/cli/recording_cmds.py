@@ -11,13 +11,26 @@ from .args import (
 )
 
 
+def cmd_recover(args) -> int:
+    from ..recording import recover_recording
+
+    r = recover_recording(args.file, args.output)
+    print(
+        f"recovered {r['messages']} messages into {args.output}; "
+        f"{len(r['damaged_chunks'])} damaged chunk(s) left out"
+        + ("" if r["source_complete"] else f" ({r['source_problem']})")
+    )
+    return 0
+
+
 def cmd_info(args) -> int:
     from ..recording import recording_info
 
     info = recording_info(args.file)
+    bad = info["damaged_chunks"]
     if args.json:
         print(json.dumps(info, indent=2))
-        return 0
+        return 1 if args.verify and bad else 0
     print(
         f"{info['path']}: {info['size_bytes'] / 1e6:.2f} MB, {info['messages']} messages, "
         f"{info['duration_s']:.2f} s"
@@ -33,6 +46,18 @@ def cmd_info(args) -> int:
             f"  unknown schemas (stored, not decodable by this build): "
             f"{', '.join(info['unknown_schemas'])}"
         )
+    if args.verify:
+        for d in bad:
+            print(
+                f"  DAMAGED chunk {d['chunk']}: messages {d['start_ns'] / 1e9:.3f}-"
+                f"{d['end_ns'] / 1e9:.3f} s, {d['bytes']} bytes: {d['reason']}"
+            )
+        print(
+            f"  verify: {len(bad)} damaged chunk(s)"
+            if bad
+            else "  verify: every chunk's CRC checks"
+        )
+        return 1 if bad else 0
     return 0
 
 
@@ -84,6 +109,12 @@ def cmd_report(args) -> int:
     from ..report import report
 
     s = report(args.file, args.out, goal=args.goal)
+    if not s.get("complete_file", True):
+        print(
+            f"note: {args.file} is incomplete ({s.get('truncated')}): the report covers the "
+            "messages that could be read",
+            file=sys.stderr,
+        )
     print(
         f"wrote {len(s.get('figures', []))} figures and summary.md/json to {args.out}/"
         + (
@@ -133,7 +164,17 @@ def register(sub) -> None:
     inf = sub.add_parser("info", help="channels, counts, rates and duration of a recording")
     inf.add_argument("file")
     inf.add_argument("--json", action="store_true")
+    inf.add_argument(
+        "--verify",
+        action="store_true",
+        help="check every chunk's CRC, name the damaged ones (exit 1 if any)",
+    )
     inf.set_defaults(func=cmd_info)
+
+    rc_ = sub.add_parser("recover", help="copy every intact message into a new recording")
+    rc_.add_argument("file")
+    rc_.add_argument("output", metavar="OUT.mcap")
+    rc_.set_defaults(func=cmd_recover)
 
     rp = sub.add_parser("replay", help="republish a recording with its original timing")
     add_zenoh_args(rp)
