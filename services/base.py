@@ -11,7 +11,6 @@ from __future__ import annotations
 from episervo.cli.args import pose_arg
 from episervo.drivers import SafetyConfig
 from episervo.drivers.base import BaseNode
-from episervo.drivers.state import load_state
 from episervo.runtime import node_parser, run_node
 
 
@@ -20,32 +19,23 @@ def make(args, opt, stop) -> BaseNode:
     from sim.scenario import load_scenario
 
     start = args.start if args.start is not None else load_scenario(args.scenario).start
-    saved = load_state(args.state) if args.state else None
-    if saved is not None and saved.pose is not None:
-        start = tuple(saved.pose)  # restarted: resume where it was, not at the start
-    safety = SafetyConfig(timeout_s=args.timeout)
     if args.clock == "lockstep":
-        return BaseNode(
-            SimBase(start),
-            opt,
-            state_path=args.state,
-            clock="lockstep",
-            rate_hz=args.rate,
-            safety=safety,
-            max_steps=args.max_steps,
-            stop=stop,
-        )
-    every = max(1, round(args.integrate_rate / args.rate))
-    return BaseNode(
+        timing = {"rate_hz": args.rate, "max_steps": args.max_steps}
+    else:  # integrate fast, publish at about --rate
+        every = max(1, round(args.integrate_rate / args.rate))
+        timing = {"rate_hz": args.integrate_rate, "publish_every": every}
+    node = BaseNode(
         SimBase(start),
         opt,
+        clock=args.clock,
         state_path=args.state,
-        clock="realtime",
-        rate_hz=args.integrate_rate,
-        publish_every=every,
-        safety=safety,
+        safety=SafetyConfig(timeout_s=args.timeout),
         stop=stop,
+        **timing,
     )
+    if node.restored is not None and node.restored.pose is not None:
+        node.driver.pose = tuple(node.restored.pose)  # restarted: resume where it was
+    return node
 
 
 def parser():

@@ -210,7 +210,10 @@ def test_a_run_folder_in_use_by_a_live_launch_is_refused(tmp_path):
 
     run = tmp_path / "r"
     run.mkdir()
-    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    # a live process to own the folder: it waits on its stdin until the test closes it
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE
+    )
     try:
         (run / "launch.json").write_text(json.dumps({"pid": holder.pid}))
         rc, err, _ = cli_launch(write(tmp_path, 'module = "services.tracker"'), run)

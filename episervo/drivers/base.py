@@ -127,7 +127,9 @@ class BaseNode(DeviceNode):
         self.pose = (0.0, 0.0, 0.0)  # integrated, for a driver without odometry
         self._t0 = time.monotonic()
         self.state_path = state_path
-        saved = load_state(state_path) if state_path else None
+        #: the state a restarted base found (None on a first start): its driver may resume from
+        #: ``restored.pose``
+        self.restored = saved = load_state(state_path) if state_path else None
         if saved is not None:
             if saved.estop:  # a base restarted while latched comes up latched
                 self.guard.engage_estop(saved.estop_reason or "restored after a restart")

@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..runtime import RUN_DIR_ENV, Node, ZenohOptions, as_tool, read_counters
+from ..runtime import RUN_DIR_ENV, ZenohOptions, read_counters
 from .children import Child
 from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
 from .monitor import MonitorNode, ProgressLine
@@ -57,16 +57,6 @@ def _argv(spec: LaunchSpec, ps: ProcessSpec, subst: dict) -> list[str]:
     return head + args + tail
 
 
-def robot_nodes(connect: str, robot: str, timeout: float = 1.0) -> list[str]:
-    """Names of the live nodes of ``robot`` reachable at ``connect``."""
-    with Node(
-        "launch-check", as_tool(ZenohOptions(connect=(connect,), robot=robot)), liveliness=False
-    ) as n:
-        if not n.wait_router(5.0):
-            raise LaunchRefused(f"no router answers at {connect}")
-        return n.alive("*", timeout=timeout)
-
-
 class Launch:
     """One launch: its children, its run folder, its console."""
 
@@ -93,6 +83,7 @@ class Launch:
             spec.processes, key=lambda p: order.index(p.role) if p.role in order else len(order)
         )
         self.children = [Child(ps, _argv(spec, ps, subst), run, env) for ps in procs]
+        self.monitor: MonitorNode | None = None
 
     # ------------------------------------------------------------------ start
     def check_isolation(self) -> None:
@@ -109,8 +100,17 @@ class Launch:
                 "launch?); leave [launch] connect out to get a free port"
             )
 
+    def open_monitor(self) -> MonitorNode:
+        """The launcher's one session (the router listens by now): it checks the robot name,
+        waits for tokens and follows the controller."""
+        self.monitor = MonitorNode(ZenohOptions(connect=(self.connect,), robot=self.spec.robot))
+        self.monitor.__enter__()
+        if not self.monitor.wait_router(5.0):
+            raise LaunchRefused(f"no router answers at {self.connect}")
+        return self.monitor
+
     def check_robot_free(self) -> None:
-        live = robot_nodes(self.connect, self.spec.robot)
+        live = self.open_monitor().alive("*", timeout=1.0)
         if live:
             raise LaunchRefused(
                 f"robot {self.spec.robot!r} already has live nodes at "
@@ -144,7 +144,7 @@ class Launch:
             if not c.alive:
                 self.check_exit(c, c.poll())
                 return
-            if name in robot_nodes(self.connect, self.spec.robot, 0.5):
+            if name in self.monitor.alive(name, timeout=0.5):
                 return
         self.out.say(f"{name}: no liveliness token within {timeout:g} s; going on")
 
@@ -312,11 +312,9 @@ def launch(
     )
     la.out.say(f"robot {spec.robot!r} on {la.connect}; run folder {run}")
     rc, services = 0, {}
-    monitor = None
     try:
         la.start_all()
-        monitor = MonitorNode(ZenohOptions(connect=(la.connect,), robot=spec.robot))
-        monitor.__enter__()
+        monitor = la.monitor or la.open_monitor()
         rc = la.watch(monitor)
         if rc is None:
             expect = tuple(
@@ -336,10 +334,10 @@ def launch(
             la.out.say(f"  {exc.child.name}| {ln}")
         rc = EXIT_ABORTED
     finally:
-        if monitor is not None:
-            monitor.__exit__(None, None, None)
+        if la.monitor is not None:
+            la.monitor.__exit__(None, None, None)
         la.stop_all()
-    summary = la.summary(monitor, services) if monitor else {}
+    summary = la.summary(la.monitor, services) if la.monitor else {}
     (run / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     mp = run / "metrics.json"
     if rc is None and mp.exists():
