@@ -22,7 +22,7 @@ import numpy as np
 from episervo.control import ControllerConfig, EpipolarController, Twist
 from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
 from episervo.runtime import FrameTimes, Node, node_parser, run_node
-from episervo.runtime.calibration import fetch_camera
+from episervo.runtime.calibration import follow_calibration
 
 
 class FrameClock:
@@ -76,8 +76,10 @@ class ControllerNode(Node):
     def setup(self) -> None:
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
         self.pub_state = self.publisher(self.keys.state)
-        camera = fetch_camera(self, self.calibration_timeout_s)
-        self.ctrl = EpipolarController(camera, ControllerConfig.preset(self.preset))
+        self.calibration = follow_calibration(self, self.calibration_timeout_s)
+        self.ctrl = EpipolarController(
+            self.calibration.camera, ControllerConfig.preset(self.preset)
+        )
         self.subscribe(self.keys.odom, OdometryMsg, self.on_odom)
         self.subscribe(self.keys.matches, MatchesMsg, self.on_matches)
         if self.dt_s is None:
@@ -88,6 +90,7 @@ class ControllerNode(Node):
         return {
             "phase": st.phase.value if st else None,
             "reason": st.reason if st else "",
+            **(self.calibration.status() if self.ctrl else {}),
             **self.times.status(),
         }
 

@@ -37,7 +37,9 @@ COMMAND_TAILS = ("base/cmd_vel", "base/estop", "tracker/teach")
 
 
 def is_command_key(key: str) -> bool:
-    return any(key.endswith("/" + t) for t in COMMAND_TAILS)
+    """base/cmd_vel, tracker/teach, and anything under base/estop (engage, release, and the
+    single key of recordings made before they were split)."""
+    return any(key.endswith("/" + t) or f"/{t}/" in key for t in COMMAND_TAILS)
 
 
 class ReplayRefused(EpiservoError):

@@ -1,5 +1,7 @@
-"""A Zenoh router in a Python node (enough on loopback; a robot install may run zenohd with
-deploy/zenoh-router.json5 instead)."""
+"""A Zenoh router in a Python node. Without flags it listens on tcp/127.0.0.1:7447; with
+``--config`` (a deployment's DIR/zenoh/router.json5: TLS, mutual authentication, access
+control) it listens where the file says unless ``--listen`` is given. zenohd reads the same
+files."""
 
 from __future__ import annotations
 
@@ -13,13 +15,13 @@ log = logging.getLogger("episervo")
 
 class RouterNode(Node):
     def __init__(self, opt, stop=None):
-        opt = dataclasses.replace(
-            opt, connect=(), listen=opt.listen or (DEFAULT_ROUTER,), mode="router"
-        )
+        default = () if opt.config else (DEFAULT_ROUTER,)
+        opt = dataclasses.replace(opt, connect=(), listen=opt.listen or default, mode="router")
         super().__init__("router", opt, stop, liveliness=False)
 
     def setup(self) -> None:
-        log.info("router: listening on %s", ", ".join(self.opt.listen))
+        where = self.opt.listen or ("the endpoints of " + str(self.opt.config),)
+        log.info("router: listening on %s", ", ".join(where))
 
 
 def entry(argv=None) -> int:

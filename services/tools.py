@@ -21,29 +21,34 @@ def status(
     node answers; then queries every status at once. A node listed in ``expect`` that is
     not alive, or alive but silent within ``timeout`` (busy, e.g. working through a
     backlog), gets a ``status_error`` saying so instead of being left out."""
-    out: dict[str, dict] = {}
     with Node("status", as_tool(opt), liveliness=False) as node:
-        # a new session may not have reached the router yet: ask again until the answers are
-        # complete or the timeout passes
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            for name in node.alive("*", timeout=max(0.1, end - time.monotonic())):
-                out[name] = {"alive": True}
-            if all(n in out for n in expect) if expect else out:
-                break
-            time.sleep(0.1)
-        # all status queries in flight together: one busy node does not delay the others
-        wait = max(0.5, end - time.monotonic())
-        pending = {name: node.session.get(node.keys.status(name), timeout=wait) for name in out}
-        for name, replies in pending.items():
-            for rep in replies:
-                if rep.ok is not None:
-                    try:
-                        out[name].update(json.loads(rep.ok.payload.to_bytes()))
-                    except ValueError:
-                        out[name]["status_error"] = "unreadable status reply"
-            if "service" not in out[name] and "status_error" not in out[name]:
-                out[name]["status_error"] = f"alive, but no status reply within {wait:.1f} s"
+        return node_status(node, timeout, expect)
+
+
+def node_status(node: Node, timeout: float = 2.0, expect: tuple[str, ...] = ()) -> dict:
+    """:func:`status` over an open node's session (the launcher's own, at the end of a run)."""
+    out: dict[str, dict] = {}
+    # a new session may not have reached the router yet: ask again until the answers are
+    # complete or the timeout passes
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        for name in node.alive("*", timeout=max(0.1, end - time.monotonic())):
+            out[name] = {"alive": True}
+        if all(n in out for n in expect) if expect else out:
+            break
+        time.sleep(0.1)
+    # all status queries in flight together: one busy node does not delay the others
+    wait = max(0.5, end - time.monotonic())
+    pending = {name: node.session.get(node.keys.status(name), timeout=wait) for name in out}
+    for name, replies in pending.items():
+        for rep in replies:
+            if rep.ok is not None:
+                try:
+                    out[name].update(json.loads(rep.ok.payload.to_bytes()))
+                except ValueError:
+                    out[name]["status_error"] = "unreadable status reply"
+        if "service" not in out[name] and "status_error" not in out[name]:
+            out[name]["status_error"] = f"alive, but no status reply within {wait:.1f} s"
     for name in expect:
         out.setdefault(
             name, {"alive": False, "status_error": f"no liveliness token within {timeout:g} s"}
@@ -107,7 +112,7 @@ def estop(
     odometry shows it (returned; None if no base confirmed within ``timeout``)."""
     return publish_confirmed(
         opt,
-        "estop",
+        "estop_engage" if engage else "estop_release",
         EstopMsg(time.time(), engage, reason or None),
         "odom",
         OdometryMsg,

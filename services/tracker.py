@@ -18,7 +18,7 @@ import numpy as np
 from episervo.errors import ConfigError
 from episervo.messages import ImageMsg, MatchesMsg, TeachMsg
 from episervo.runtime import FrameTimes, Node, node_parser, run_node
-from episervo.runtime.calibration import fetch_camera
+from episervo.runtime.calibration import follow_calibration
 from episervo.tracking import PanoramicTracker
 
 log = logging.getLogger("episervo")
@@ -46,7 +46,8 @@ class TrackerNode(Node):
         self.times = FrameTimes(self.received_at)
 
     def setup(self) -> None:
-        self.camera = fetch_camera(self, self.calibration_timeout_s)
+        self.calibration = follow_calibration(self, self.calibration_timeout_s)
+        self.camera = self.calibration.camera
         # an image of the calibrated size, as bgr8 at most, plus its header
         size = self.camera.width * self.camera.height * 3 + 4096
         self.frames = self.latest(self.keys.image, ImageMsg, max_bytes=size)
@@ -64,7 +65,11 @@ class TrackerNode(Node):
         log.info("tracker: desired image set (%d features)", len(self.tracker.desired_kp))
 
     def status(self) -> dict:
-        return {"has_desired": self.tracker is not None, **self.times.status()}
+        return {
+            "has_desired": self.tracker is not None,
+            **self.calibration.status(),
+            **self.times.status(),
+        }
 
     def run(self) -> int:
         last_out: MatchesMsg | None = None

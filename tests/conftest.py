@@ -57,6 +57,33 @@ def client(endpoint: str, robot: str = "sim", name: str = "test-client"):
     return Node(name, ZenohOptions(connect=(endpoint,), robot=robot), liveliness=False)
 
 
+def make_deployment(tmp_path, robot: str = "sec", sim: bool = True, **kw):
+    """``episervo deploy init`` into tmp_path/deploy-<robot>, its router on a free port."""
+    from episervo.deploy import init_deployment
+    from episervo.launch.isolation import free_port
+
+    return init_deployment(tmp_path / f"deploy-{robot}", robot, sim=sim, port=free_port(), **kw)
+
+
+def as_role(dep, config, name: str = "test-client"):
+    """A tool node (no token) that connects with ``config`` (one of the deployment's)."""
+    from episervo.runtime import Node, ZenohOptions
+
+    opt = ZenohOptions(connect=(), config=str(config), robot=dep.robot)
+    return Node(name, opt, liveliness=False)
+
+
+def listening(pid: int) -> list[str]:
+    """The addresses ``pid`` listens on: TCP sockets in LISTEN and every UDP socket."""
+    import psutil
+
+    out = []
+    for c in psutil.Process(pid).net_connections(kind="inet"):
+        if c.status == psutil.CONN_LISTEN or c.type == 2:  # SOCK_DGRAM
+            out.append(f"{c.laddr.ip}:{c.laddr.port}")
+    return out
+
+
 @pytest.fixture(scope="session")
 def paper_rendered_metrics():
     """metrics of the in-process paper run on rendered images (run once per session: the

@@ -325,7 +325,8 @@ def test_replay_withholds_command_keys_unless_allowed(tmp_path):
     for i in range(20):
         t = (i + 1) * 10_000_000
         r.write("episervo/rp/base/cmd_vel", TwistMsg(t / 1e9, i, 0.5, 0.0, 0.0).encode(), t)
-        r.write("episervo/rp/base/estop", EstopMsg(t / 1e9, False, None).encode(), t + 1)
+        tail = "release" if i % 2 else "engage"
+        r.write(f"episervo/rp/base/estop/{tail}", EstopMsg(t / 1e9, False, None).encode(), t + 1)
         r.write("episervo/rp/tracker/teach", TeachMsg(t / 1e9).encode(), t + 2)
         odo = OdometryMsg(t / 1e9, i, 0, 0, 0, 0, 0, 0, False, False)
         r.write("episervo/rp/base/odom", odo.encode(), t + 3)
@@ -336,7 +337,7 @@ def test_replay_withholds_command_keys_unless_allowed(tmp_path):
     with router(ep), client(ep, robot="rp") as sub:
         for k, cls in (
             ("base/cmd_vel", TwistMsg),
-            ("base/estop", EstopMsg),
+            ("base/estop/*", EstopMsg),
             ("tracker/teach", TeachMsg),
             ("base/odom", OdometryMsg),
         ):

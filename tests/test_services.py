@@ -9,7 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import client, free_endpoint, router, wait_for
+from conftest import (
+    as_role,
+    client,
+    free_endpoint,
+    listening,
+    make_deployment,
+    router,
+    wait_for,
+)
 from episervo.launch import launch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,6 +139,13 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
             return "pid" in found
 
         assert wait_for(look, 10), "the controller does not answer status queries"
+        # the plain local setup: every process, peers included, listens on loopback only
+        pids = json.loads((run / "pids.json").read_text())
+        for name, pid in pids.items():
+            if name != "desired":  # a setup step, gone by now
+                addrs = listening(pid)
+                assert all(a.startswith("127.0.0.1:") for a in addrs), (name, addrs)
+        assert listening(pids["router"]), "the router does not listen"
         os.kill(found["pid"], signal.SIGKILL)
         t_kill = time.monotonic()
 
@@ -175,7 +190,7 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
         from episervo.messages import ControllerStateMsg
 
         keys = c.keys
-        inputs = [keys.pose, keys.image, keys.matches, keys.cmd_vel, keys.estop, keys.teach]
+        inputs = [keys.pose, keys.image, keys.matches, keys.cmd_vel, keys.estop_engage, keys.teach]
         # blocking congestion control: every malformed message is delivered, none dropped in
         # transit, so the counters must show all of them
         pubs = [c.publisher(k, block=True) for k in inputs]
@@ -423,20 +438,26 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
 
 @pytest.mark.slow
 def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
+    """In the secure deployment (`deploy init --sim`, its launch file and certificates
+    only): engaged by an operator, the e-stop holds against the controller's own
+    identity; a SIGKILLed base comes back latched where it was; released, the run
+    converges as the plain one does."""
     from episervo.control import ControllerConfig
     from episervo.messages import ControllerStateMsg, OdometryMsg, TwistMsg
     from episervo.runtime import ZenohOptions
     from services.tools import estop
 
-    path = realtime_launch_file(tmp_path, "estop.toml")
+    dep = make_deployment(tmp_path, "secure")
+    path = dep.launch_file
     run = tmp_path / "estop"
     odom, states = [], []
     lock = threading.Lock()
     with (
         Background(path, run, record=str(tmp_path / "estop.mcap")) as bg,
-        client(connect_of(run)) as c,
+        as_role(dep, dep.client("viewer")) as c,
+        as_role(dep, dep.node_config("controller"), "controller-identity") as ctl,
     ):
-        opt = ZenohOptions(connect=(connect_of(run),))
+        opt = ZenohOptions(connect=(), config=str(dep.client("operator")), robot=dep.robot)
 
         def on_odom(m):
             with lock:
@@ -448,7 +469,9 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
 
         c.subscribe(c.keys.odom, OdometryMsg, on_odom)
         c.subscribe(c.keys.state, ControllerStateMsg, on_state)
-        rogue = c.publisher(c.keys.cmd_vel)
+        # commands with the controller's own certificate: the router lets them through, so
+        # only the latch can stop them
+        rogue = ctl.publisher(ctl.keys.cmd_vel)
         assert wait_for(
             lambda: (
                 bool(states)

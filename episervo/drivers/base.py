@@ -75,7 +75,15 @@ def subscribe_safety(
         if not ok:
             node.warn_counted("commands_rejected", "rejected command seq %d: %s", m.seq, why)
 
-    def estop_msg(m: EstopMsg) -> None:
+    def estop_msg(m: EstopMsg, key_engages: bool) -> None:
+        if m.engage != key_engages:  # the key decides; a payload saying otherwise is forged
+            node.warn_counted(
+                "estop_rejected",
+                "e-stop message with engage=%s on %s rejected",
+                m.engage,
+                node.keys.estop_engage if key_engages else node.keys.estop_release,
+            )
+            return
         with lock:
             if m.engage:
                 guard.engage_estop(m.reason or "")
@@ -91,7 +99,8 @@ def subscribe_safety(
         )
 
     node.subscribe(node.keys.cmd_vel, TwistMsg, on_cmd)
-    node.subscribe(node.keys.estop, EstopMsg, estop_msg)
+    node.subscribe(node.keys.estop_engage, EstopMsg, lambda m: estop_msg(m, True))
+    node.subscribe(node.keys.estop_release, EstopMsg, lambda m: estop_msg(m, False))
 
 
 class BaseNode(DeviceNode):

@@ -29,7 +29,7 @@ from ..runtime import RUN_DIR_ENV, ZenohOptions, read_counters
 from .children import Child
 from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
 from .monitor import MonitorNode, ProgressLine
-from .spec import LaunchSpec, ProcessSpec, Role, load_launch, script_path
+from .spec import LaunchSpec, ProcessSpec, Role, load_launch, script_path, zenoh_config_of
 
 EXIT_REFUSED, EXIT_ABORTED, EXIT_WALL = 4, 5, 3
 
@@ -54,7 +54,8 @@ def _argv(spec: LaunchSpec, ps: ProcessSpec, subst: dict) -> list[str]:
         else [sys.executable, str(script_path(spec, ps))]
     )
     tail = ["--connect", subst["connect"], "--robot", spec.robot] if ps.connect_args else []
-    return head + args + tail
+    config = zenoh_config_of(spec, ps.name)
+    return head + args + tail + (["--config", config] if config else [])
 
 
 class Launch:
@@ -103,7 +104,13 @@ class Launch:
     def open_monitor(self) -> MonitorNode:
         """The launcher's one session (the router listens by now): it checks the robot name,
         waits for tokens and follows the controller."""
-        self.monitor = MonitorNode(ZenohOptions(connect=(self.connect,), robot=self.spec.robot))
+        self.monitor = MonitorNode(
+            ZenohOptions(
+                connect=(self.connect,),
+                robot=self.spec.robot,
+                config=zenoh_config_of(self.spec, "launch"),
+            )
+        )
         self.monitor.__enter__()
         if not self.monitor.wait_router(5.0):
             raise LaunchRefused(f"no router answers at {self.connect}")
@@ -275,7 +282,7 @@ def launch(
     record: str | None = None,
 ) -> int:
     """Run a launch file; returns the exit status (see the module docstring)."""
-    from services.tools import status
+    from services.tools import node_status
 
     spec = load_launch(path)
     stop = stop or threading.Event()
@@ -322,9 +329,7 @@ def launch(
                 for c in la.children
                 if c.spec.role in (Role.BASE, Role.CAMERA, Role.TRACKER, Role.CONTROLLER)
             )
-            services = status(
-                ZenohOptions(connect=(la.connect,), robot=spec.robot), timeout=3.0, expect=expect
-            )
+            services = node_status(monitor, timeout=3.0, expect=expect)
     except LaunchRefused as exc:
         la.out.say(f"refused: {exc}")
         rc = EXIT_REFUSED

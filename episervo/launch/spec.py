@@ -51,6 +51,8 @@ LAUNCH_KEYS = {
     "max_wall_s": "give up after this many seconds of wall time (exit status 3)",
     "max_start_failures": "a child exiting this many times at start aborts the launch",
     "start_window_s": "an exit within this many seconds of a start is a start failure",
+    "zenoh_configs": "a folder of Zenoh configs: <name>.json5 is given to the process of that "
+    "name as --config, launch.json5 is the launcher's own session (a deployment's DIR/zenoh)",
 }
 #: [[process]] keys
 PROCESS_KEYS = {
@@ -87,6 +89,7 @@ class LaunchSpec:
     max_wall_s: float = 600.0
     max_start_failures: int = 3
     start_window_s: float = 10.0
+    zenoh_configs: str | None = None
     processes: list[ProcessSpec] = field(default_factory=list)
     source: str = ""
 
@@ -167,7 +170,24 @@ def load_launch(path: str | Path) -> LaunchSpec:
         spec.processes.append(ps)
     if len(spec.with_role(Role.ROUTER)) > 1:
         raise ConfigError('at most one process may have role = "router"', str(p))
+    if spec.zenoh_configs is not None and zenoh_config_of(spec, "launch") is None:
+        raise ConfigError(
+            f"zenoh_configs = {spec.zenoh_configs!r}: no launch.json5 there (the launcher's "
+            "own session; `episervo deploy init` writes one)",
+            str(p),
+        )
     return spec
+
+
+def zenoh_config_of(spec: LaunchSpec, name: str) -> str | None:
+    """The Zenoh config file of process (or launcher session) ``name``: ``zenoh_configs``/
+    <name>.json5 when that file exists, else None."""
+    if spec.zenoh_configs is None:
+        return None
+    d = Path(spec.zenoh_configs)
+    d = d if d.is_absolute() else Path(spec.source).resolve().parent / d
+    f = d / f"{name}.json5"
+    return str(f) if f.is_file() else None
 
 
 def script_path(spec: LaunchSpec, ps: ProcessSpec) -> Path:

@@ -18,7 +18,10 @@ class Keys:
         self.state = f"{r}/controller/state"
         self.cmd_vel = f"{r}/base/cmd_vel"
         self.odom = f"{r}/base/odom"
-        self.estop = f"{r}/base/estop"
+        # engage and release on separate keys, so that access control can tell them apart:
+        # anyone on the robot may engage, only an operator may release
+        self.estop_engage = f"{r}/base/estop/engage"
+        self.estop_release = f"{r}/base/estop/release"
         self.pose = f"{r}/sim/pose"
         self.alive = f"{r}/alive"
 

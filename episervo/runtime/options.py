@@ -1,6 +1,9 @@
 """Where a node connects and how: Zenoh options, their command-line flags, the Zenoh config.
 
-Loopback by default, multicast scouting always off (nothing is discovered by accident)."""
+Loopback by default, multicast scouting always off (nothing is discovered by accident). A
+peer without ``--listen`` listens on an ephemeral loopback port only (Zenoh's own default is
+every interface). A deployment (``episervo deploy init``) gives each node a config file that
+makes it a TLS client of its router: no listener at all."""
 
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ class ZenohOptions:
     connect: tuple[str, ...] = (DEFAULT_ROUTER,)
     listen: tuple[str, ...] = ()
     config: str | None = None
-    mode: str = "peer"
+    mode: str | None = None  # None: the config file's mode, else peer
     robot: str = "sim"
     run_dir: str | None = None
 
@@ -41,16 +44,23 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
         action="append",
         default=None,
         metavar="ENDPOINT",
-        help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER})",
+        help=f"endpoint to connect to (repeatable; default {DEFAULT_ROUTER}, or the "
+        "config file's endpoints when --config is given)",
     )
     g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT")
     g.add_argument(
         "--config",
         default=None,
         metavar="FILE.json5",
-        help="Zenoh configuration file (overrides the defaults)",
+        help="Zenoh configuration file, e.g. a deployment's DIR/clients/operator.json5 "
+        "(its mode and endpoints apply unless the flags say otherwise)",
     )
-    g.add_argument("--mode", choices=("peer", "client", "router"), default="peer")
+    g.add_argument(
+        "--mode",
+        choices=("peer", "client", "router"),
+        default=None,
+        help="default: the config file's mode, else peer",
+    )
     g.add_argument("--robot", default="sim", help="robot namespace (default: sim)")
     g.add_argument(
         "--run-dir",
@@ -61,8 +71,9 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
 
 
 def zenoh_options(args) -> ZenohOptions:
+    default = () if args.config else (DEFAULT_ROUTER,)
     return ZenohOptions(
-        connect=tuple(args.connect) if args.connect else (DEFAULT_ROUTER,),
+        connect=tuple(args.connect) if args.connect else default,
         listen=tuple(args.listen or ()),
         config=args.config,
         mode=args.mode,
@@ -71,15 +82,29 @@ def zenoh_options(args) -> ZenohOptions:
     )
 
 
+def effective_mode(opt: ZenohOptions) -> str:
+    """peer, client or router: the flag, else the config file's ``mode``, else peer."""
+    if opt.mode is not None:
+        return opt.mode
+    if opt.config:
+        mode = json.loads(zenoh.Config.from_file(opt.config).get_json("mode"))
+        return mode or "peer"
+    return "peer"
+
+
 def zenoh_config(opt: ZenohOptions) -> zenoh.Config:
-    """Loopback-friendly defaults: explicit endpoints, multicast scouting off. A config file,
-    when given, is the base and the flags are applied on top."""
+    """Loopback-friendly defaults: explicit endpoints, multicast scouting off, a peer's
+    listener on loopback. A config file, when given, is the base and the flags are applied on
+    top."""
     conf = zenoh.Config.from_file(opt.config) if opt.config else zenoh.Config()
-    conf.insert_json5("mode", json.dumps(opt.mode))
+    mode = effective_mode(opt)
+    conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    if opt.connect and opt.mode != "router":
+    if opt.connect and mode != "router":
         conf.insert_json5("connect/endpoints", json.dumps(list(opt.connect)))
-    if opt.mode == "client" and not opt.config:
+    if mode == "peer" and not opt.listen and not opt.config:
+        conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+    if mode == "client" and not opt.config:
         # a client tries its router once by default: on a loaded machine, or right after a
         # launch started its router, keep trying for a bounded time instead
         conf.insert_json5("connect/timeout_ms", str(CLIENT_CONNECT_TIMEOUT_MS))
@@ -98,4 +123,4 @@ def as_tool(opt: ZenohOptions) -> ZenohOptions:
     router knows at once instead of racing the peer mesh it would join."""
     import dataclasses
 
-    return dataclasses.replace(opt, mode="client") if opt.mode == "peer" else opt
+    return dataclasses.replace(opt, mode="client") if effective_mode(opt) == "peer" else opt

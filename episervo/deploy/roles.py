@@ -1,0 +1,126 @@
+"""The roles of a deployment, what each may do, and the router's access control.
+
+Everyone authenticated may subscribe, query and receive under ``episervo/<robot>/**``, and
+engage the e-stop. Beyond that a role may publish only the keys listed for it, answer
+queries only on the keys it serves, and declare only its own liveliness token
+(``alive/<role>``) and status queryable (``<role>/status``). Everything else is denied at
+the router: a put is dropped where it enters, a declaration is refused whole. Nodes are
+clients of the router, so the router sees every message (docs/security.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class RoleRights:
+    """name: the role (and the node name its token and status use). put: key tails under
+    ``episervo/<robot>/`` it may publish. serve: key tails it may answer queries on.
+    node: True for a process of the robot (it declares a token and a status queryable);
+    False for people and tools. does: one line for docs and the CLI."""
+
+    name: str
+    put: tuple[str, ...]
+    serve: tuple[str, ...]
+    node: bool
+    does: str
+
+
+ROLES: tuple[RoleRights, ...] = (
+    RoleRights("controller", ("base/cmd_vel", "controller/state"), (), True, "drives the base"),
+    RoleRights("camera", ("camera/*",), ("camera/*",), True, "images and the calibration"),
+    RoleRights("base", ("base/odom", "sim/pose"), (), True, "odometry (and simulated pose)"),
+    RoleRights(
+        "tracker",
+        ("tracker/matches", "tracker/desired"),
+        ("tracker/desired",),
+        True,
+        "matched features and the desired image",
+    ),
+    RoleRights("recorder", (), (), True, "subscribes and queries only"),
+    RoleRights("judge", (), (), True, "simulation only: reads the ground truth"),
+    RoleRights(
+        "operator",
+        ("base/estop/release", "tracker/teach"),
+        (),
+        False,
+        "releases the e-stop, teaches the goal",
+    ),
+    RoleRights("viewer", (), (), False, "subscribes and queries only"),
+)
+#: what every authenticated participant may publish
+EVERYONE_PUT = ("base/estop/engage",)
+
+#: message kinds of Zenoh 1.x access control
+_RECEIVE = ("declare_subscriber", "query", "liveliness_query", "declare_liveliness_subscriber")
+_ALL = (
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_liveliness_subscriber",
+)
+
+
+def role(name: str) -> RoleRights:
+    for r in ROLES:
+        if r.name == name:
+            return r
+    raise KeyError(f"no role {name!r}; roles: {[r.name for r in ROLES]}")
+
+
+def common_name(robot: str, role_name: str) -> str:
+    """The certificate common name of ``role_name`` on ``robot`` (what the ACL matches)."""
+    return f"{role_name}.{robot}.episervo"
+
+
+def _rule(rid: str, flow: str, messages, keys) -> dict:
+    return {
+        "id": rid,
+        "permission": "allow",
+        "flows": [flow],
+        "messages": list(messages),
+        "key_exprs": list(keys),
+    }
+
+
+def access_control(robot: str, roles: tuple[RoleRights, ...] = ROLES) -> dict:
+    """The router's ``access_control`` section (default deny) for ``robot``'s roles."""
+    root = f"episervo/{robot}"
+    rules = [
+        _rule("observe", "ingress", _RECEIVE, [f"{root}/**"]),
+        _rule("deliver", "egress", _ALL, [f"{root}/**"]),
+        _rule("engage-estop", "ingress", ["put"], [f"{root}/{k}" for k in EVERYONE_PUT]),
+    ]
+    subjects = [
+        {"id": "everyone", "cert_common_names": [common_name(robot, r.name) for r in roles]}
+    ]
+    policies = [{"rules": ["observe", "deliver", "engage-estop"], "subjects": ["everyone"]}]
+    for r in roles:
+        own: list[str] = []
+        if r.put:
+            own.append(f"{r.name}-put")
+            rules.append(_rule(own[-1], "ingress", ["put"], [f"{root}/{k}" for k in r.put]))
+        serve = [f"{root}/{k}" for k in r.serve] + ([f"{root}/{r.name}/status"] if r.node else [])
+        if serve:
+            own.append(f"{r.name}-serve")
+            rules.append(_rule(own[-1], "ingress", ["declare_queryable", "reply"], serve))
+        if r.node:
+            own.append(f"{r.name}-token")
+            rules.append(
+                _rule(own[-1], "ingress", ["liveliness_token"], [f"{root}/alive/{r.name}"])
+            )
+        if own:
+            subjects.append({"id": r.name, "cert_common_names": [common_name(robot, r.name)]})
+            policies.append({"rules": own, "subjects": [r.name]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
