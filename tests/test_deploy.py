@@ -287,3 +287,23 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
             assert ps.procs[name].poll() is None, ps.log(name)
             assert listening(ps.procs[name].pid) == [], name
         assert listening(router.pid) == [f"127.0.0.1:{port}"]
+
+
+def test_docs_list_every_role_with_its_rights():
+    """docs/security.md's table says what ROLES grants, role by role."""
+    from episervo.deploy import ROLES
+
+    text = (ROOT / "docs" / "security.md").read_text()
+    rows = {}
+    for ln in text.splitlines():
+        cells = [c.strip() for c in ln.strip().strip("|").split("|")]
+        if len(cells) == 4 and cells[0].startswith("`") and cells[0].endswith("`"):
+            rows[cells[0].strip("`")] = cells
+
+    def keys(cell: str) -> tuple[str, ...]:
+        return tuple(k.strip().strip("`") for k in cell.split(",") if k.strip() != "-")
+
+    assert set(rows) == {r.name for r in ROLES}, sorted(rows)
+    for r in ROLES:
+        assert keys(rows[r.name][1]) == r.put, (r.name, rows[r.name][1])
+        assert keys(rows[r.name][2]) == r.serve, (r.name, rows[r.name][2])

@@ -617,3 +617,35 @@ def test_status_names_silent_and_missing_services():
     assert "status_error" not in st["tracker"]
     assert st["camera"]["alive"] and "no status reply" in st["camera"]["status_error"]
     assert not st["base"]["alive"] and "no liveliness token" in st["base"]["status_error"]
+
+
+@pytest.mark.parametrize("which", ["tracker", "controller"])
+def test_a_calibration_that_changes_mid_run_is_rejected_and_counted(which):
+    """The tracker and the controller follow camera/calibration: the same calibration again
+    changes nothing; a different one is rejected (the node keeps its own), counted, and
+    shown in the status."""
+    import msgspec
+
+    from episervo.camera import default_camera
+    from episervo.messages import CalibrationMsg
+    from episervo.runtime import ZenohOptions
+    from services.controller import ControllerNode
+    from services.tracker import TrackerNode
+
+    cam = default_camera()
+    good = CalibrationMsg.from_camera(cam, 0.0, 0.5)
+    ep = free_endpoint()
+    cls = TrackerNode if which == "tracker" else ControllerNode
+    with router(ep), client(ep, name="camera") as fake:
+        fake.queryable(fake.keys.calibration, lambda: good.encode())
+        pub = fake.publisher(fake.keys.calibration)
+        with cls(ZenohOptions(connect=(ep,))) as node:
+            assert fake.wait_matched([pub], 10)
+            pub.put(msgspec.structs.replace(good, stamp=5.0))  # the same, later
+            # one from the query at start, one from the publication
+            assert wait_for(lambda: node.counters.get("received_Calibration") >= 2, 10)
+            assert node.counters.get("calibration_rejected") == 0
+            pub.put(msgspec.structs.replace(good, stamp=6.0, fx=good.fx * 1.1))
+            assert wait_for(lambda: node.counters.get("calibration_rejected") == 1, 10)
+            assert node.status()["calibration_changed"] is True
+            assert node.calibration.camera.fx == cam.fx  # still the one it started with
