@@ -46,6 +46,8 @@ class RecorderNode(Node):
         self.bytes = self.queued_bytes = 0
         self.t_start = time.monotonic()
         self.writer: threading.Thread | None = None
+        self.desired_seen: set[int] = set()
+        self.tracker_seen = threading.Event()
 
     def _write(self) -> None:
         while (item := self.q.get()) is not None:
@@ -54,12 +56,22 @@ class RecorderNode(Node):
                 self.queued_bytes -= len(item[1])
         self.rec.close()
 
-    def _on_message(self, key: str, data: bytes, t_ns: int) -> None:
+    def _on_message(self, key: str, data: bytes, t_ns: int) -> bool:
+        """Queue one message for the writer; False for a desired image already recorded
+        (it may come both published and as the reply to the recorder's query)."""
+        if key == self.keys.matches and not self.tracker_seen.is_set():
+            self.tracker_seen.set()
+        elif key == self.keys.desired:
+            with self.counters.lock:
+                if hash(data) in self.desired_seen:
+                    return False
+                self.desired_seen.add(hash(data))
         self.counters.inc("received")
         with self.counters.lock:
             self.bytes += len(data)
             self.queued_bytes += len(data)
         self.q.put((key, data, t_ns))
+        return True
 
     def setup(self) -> None:
         # nothing to record without a router: say so instead of writing an empty file
@@ -76,7 +88,24 @@ class RecorderNode(Node):
         self.writer.start()
         for k in self.key_exprs:
             self.subscribe_bytes(k, self._on_message)
+        if self.key_exprs == (f"{self.keys.root}/**",):
+            # the desired image is published once, and a new subscriber's route can miss it:
+            # a recorder asks for it at start and again at the tracker's first frame
+            self._thread(self._ask_desired, "ask-desired")
         log.info("recorder: %s -> %s", ", ".join(self.key_exprs), self.output)
+
+    def _ask_desired(self) -> None:
+        self._query_desired()
+        while not self.tracker_seen.wait(0.5):
+            if self.stop.is_set():
+                return
+        if not self.desired_seen:
+            self._query_desired()
+
+    def _query_desired(self) -> None:
+        for key, data in self.query(self.keys.desired, 2.0):
+            if self._on_message(key, data, time.time_ns()):
+                self.counters.inc("desired_by_query")
 
     def status(self) -> dict:
         ru = resource.getrusage(resource.RUSAGE_SELF)

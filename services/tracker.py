@@ -54,13 +54,26 @@ class TrackerNode(Node):
         self.subscribe(self.keys.teach, TeachMsg, lambda m: self.teach.set())
         self.pub = self.publisher(self.keys.matches)
         self.pub_desired = self.publisher(self.keys.desired)
+        # the desired image, also for whoever asks later (a recorder started mid-run)
+        self.desired_bytes: bytes | None = None
+        self.queryable(self.keys.desired, lambda: self.desired_bytes)
         if self.desired_img is not None:
-            self.set_desired(self.desired_img)
+            self.set_desired(self.desired_img, announce=False)
+            # announced once a subscriber is known (a recorder's route can take a moment to
+            # reach a new session), without holding up the first frames
+            self._thread(self._announce_desired, "announce-desired")
 
-    def set_desired(self, img: np.ndarray) -> None:
+    def _announce_desired(self) -> None:
+        self.wait_matched([self.pub_desired], 5.0)
+        if self.desired_bytes is not None:
+            self.pub_desired.put_bytes(self.desired_bytes, "published_Image")
+
+    def set_desired(self, img: np.ndarray, announce: bool = True) -> None:
         self.tracker = PanoramicTracker(self.camera, img, seed=self.seed)
         # the desired image goes on the wire too, so a recording can be re-run offline
-        self.pub_desired.put(ImageMsg.from_array(self.tracker.desired, time.time(), -1))
+        self.desired_bytes = ImageMsg.from_array(self.tracker.desired, time.time(), -1).encode()
+        if announce:
+            self.pub_desired.put_bytes(self.desired_bytes, "published_Image")
         self.counters.inc("desired_images")
         log.info("tracker: desired image set (%d features)", len(self.tracker.desired_kp))
 

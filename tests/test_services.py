@@ -70,7 +70,18 @@ def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
         assert all(r["pid"] == pids[n] for n, r in recs.items())  # its own nodes only
         fc = {n: r["counters"] for n, r in recs.items()}
         assert fc["base"]["received_Twist"] == fc["controller"]["published_Twist"], fc
-        assert fc["camera"]["published_Image"] == fc["tracker"]["received_Image"], fc
+        # an image published before the tracker's subscription reached the camera is lost,
+        # and the base retries that step: never more received than published (no cross-talk)
+        lost = fc["camera"]["published_Image"] - fc["tracker"]["received_Image"]
+        assert 0 <= lost <= fc["base"].get("lockstep_retries", 0), fc
+
+
+def pids_of(run: Path) -> dict:
+    """The launch's pids.json so far ({} before it is written, or while it is)."""
+    try:
+        return json.loads((run / "pids.json").read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 class Background:
@@ -384,6 +395,9 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
     killed = tmp_path / "killed.mcap"
     with Background(path, out, record=str(out / "reference.mcap")) as bg:
         connect = connect_of(out)
+        # join once the launch has checked that its robot is free (it refuses a robot that
+        # already has live nodes, and this recorder is one)
+        assert wait_for(lambda: "base" in pids_of(out), 60)
         rec = subprocess.Popen(
             [
                 sys.executable,

@@ -335,11 +335,13 @@ class Node:
             self._closed.wait(0.2)
 
     # ---------------------------------------------------------------- queries
-    def queryable(self, key: str, reply: Callable[[], bytes]):
-        """Serve ``reply()`` to every query on ``key``."""
+    def queryable(self, key: str, reply: Callable[[], bytes | None]):
+        """Serve ``reply()`` to every query on ``key`` (no reply while it returns None)."""
 
         def on_query(query) -> None:
-            query.reply(key, reply())
+            data = reply()
+            if data is not None:
+                query.reply(key, data)
 
         q = self.session.declare_queryable(key, on_query)
         self._decls.append(q)
