@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import HyperbolicCamera
+from .camera import Camera
 from .checks import check_points3, check_same_length
 from .errors import InputError
 from .frames import rot_z, wrap_angle
@@ -258,13 +258,13 @@ def epipole_directions(l: np.ndarray) -> np.ndarray:
     return np.stack([l, -l])
 
 
-def epipole_pixels(camera: HyperbolicCamera, l: np.ndarray) -> np.ndarray:
+def epipole_pixels(camera: Camera, l: np.ndarray) -> np.ndarray:
     """(2, 2) image epipoles of the common line l: pixels of the mirror points along +l and -l
     (no rim test: an epipole can lie outside the visible ring, e.g. straight down)."""
     return camera.pixel_from_direction(epipole_directions(l))
 
 
-def biconic_polyline(camera: HyperbolicCamera, xd, xa, samples: int = 181) -> np.ndarray:
+def biconic_polyline(camera: Camera, xd, xa, samples: int = 181) -> np.ndarray:
     """Image bi-conic of one pair, for drawing: (samples, 2) pixels of the plane
     ``psi: n = xd x xa`` cut with the mirror, NaN where the conic leaves the mirror's rim.
 
@@ -291,9 +291,7 @@ def _chord_steps(segments: int) -> np.ndarray:
     return np.linspace(0.0, 1.0, segments + 1)[None, :, None]
 
 
-def arc_lengths_px(
-    camera: HyperbolicCamera, ud: np.ndarray, ua: np.ndarray, segments: int = 4
-) -> np.ndarray:
+def arc_lengths_px(camera: Camera, ud: np.ndarray, ua: np.ndarray, segments: int = 4) -> np.ndarray:
     """(N,) length in pixels of each pair's image bi-conic between its two points.
 
     ud, ua: (N, 3) unit directions. The bi-conic of a pair is the image of the great circle
@@ -328,13 +326,14 @@ def arc_lengths_px(
     return np.sum(seg, axis=1)
 
 
-def azimuths(camera: HyperbolicCamera, m: np.ndarray) -> np.ndarray:
-    """(N,) image azimuths, radians: atan2 of the pixel offset from the principal point
-    (the paper's arctan(m_y / m_x) with the image centred on (cx, cy))."""
-    return np.arctan2((m[:, 1] - camera.cy) / camera.fy, (m[:, 0] - camera.cx) / camera.fx)
+def azimuths(camera: Camera, m: np.ndarray) -> np.ndarray:
+    """(N,) image azimuths, radians: the paper's arctan(m_y / m_x) with the image centred on
+    (cx, cy), i.e. the azimuth of the ray seen at each pixel (the camera's own measure: exact
+    for a distorted camera too)."""
+    return camera.pixel_azimuths(m)
 
 
-def summed_azimuth_difference(camera: HyperbolicCamera, md: np.ndarray, ma: np.ndarray) -> float:
+def summed_azimuth_difference(camera: Camera, md: np.ndarray, ma: np.ndarray) -> float:
     """phi = sum_i |wrap(az(ma_i) - az(md_i))|, radians (paper Sec. IV, Fig. 6b).
 
     The paper sums the signed differences; features on the two sides of the baseline then

@@ -382,51 +382,85 @@ class ImageMsg(Message, frozen=True):
         )
 
 
-@wire("episervo.Calibration", 1)
+@wire("episervo.Calibration", 2)
 class CalibrationMsg(Message, frozen=True):
-    """The camera calibration (see docs/camera.md)."""
+    """The camera calibration (see docs/camera.md): a hyperbolic mirror (a, b) and a pinhole,
+    or the unified model (xi) with radial-tangential distortion; the image size and the
+    area that sees the scene (rim, dead zone)."""
 
     stamp: Stamp
-    a: Annotated[float, meta(unit="m")]
-    b: Annotated[float, meta(unit="m")]
-    fx: Annotated[float, meta(unit="px")]
-    fy: Annotated[float, meta(unit="px")]
+    model: Annotated[Literal["hyperbolic", "unified"], meta("camera model")]
+    fx: Annotated[float, meta("focal length (unified: generalised)", "px")]
+    fy: Annotated[float, meta("focal length (unified: generalised)", "px")]
     cx: Annotated[float, meta(unit="px")]
     cy: Annotated[float, meta(unit="px")]
     width: Annotated[int, meta(unit="px")]
     height: Annotated[int, meta(unit="px")]
+    a: Annotated[float | None, meta("hyperbolic: mirror parameter", "m")] = None
+    b: Annotated[float | None, meta("hyperbolic: mirror parameter", "m")] = None
+    xi: Annotated[float | None, meta("unified: mirror parameter")] = None
+    skew: Annotated[float | None, meta("unified: K[0][1]; absent = 0", "px")] = None
+    k1: Annotated[float | None, meta("unified: radial distortion; absent = 0")] = None
+    k2: Annotated[float | None, meta("unified: radial distortion; absent = 0")] = None
+    p1: Annotated[float | None, meta("unified: tangential distortion; absent = 0")] = None
+    p2: Annotated[float | None, meta("unified: tangential distortion; absent = 0")] = None
     rim_px: Annotated[float | None, meta("mirror rim radius; absent = no rim", "px")] = None
+    inner_px: Annotated[float | None, meta("dead zone (camera body) radius; absent = 0", "px")] = (
+        None
+    )
     mount_height: Annotated[float | None, meta("mirror focus above the floor", "m")] = None
+
+    def __post_init__(self):
+        need = ("a", "b") if self.model == "hyperbolic" else ("xi",)
+        missing = [n for n in need if getattr(self, n) is None]
+        if missing:
+            raise ValueError(f"a {self.model} calibration needs {', '.join(missing)}")
+        from .errors import CalibrationError
+
+        try:
+            self.to_camera()
+        except CalibrationError as exc:
+            raise ValueError(str(exc)) from None
 
     @classmethod
     def from_camera(cls, cam, stamp: float = 0.0, mount_height: float | None = None):
-        return cls(
-            stamp,
-            cam.a,
-            cam.b,
-            cam.fx,
-            cam.fy,
-            cam.cx,
-            cam.cy,
-            cam.width,
-            cam.height,
-            None if math.isinf(cam.rim_px) else cam.rim_px,
-            mount_height,
+        """The message of a HyperbolicCamera or UnifiedCamera (sectors_deg are not sent)."""
+        common = dict(
+            fx=cam.fx,
+            fy=cam.fy,
+            cx=cam.cx,
+            cy=cam.cy,
+            width=cam.width,
+            height=cam.height,
+            rim_px=None if math.isinf(cam.rim_px) else cam.rim_px,
+            inner_px=cam.inner_px or None,
+            mount_height=mount_height,
         )
+        if cam.model == "hyperbolic":
+            return cls(stamp, "hyperbolic", a=cam.a, b=cam.b, **common)
+        dist = {n: getattr(cam, n) or None for n in ("skew", "k1", "k2", "p1", "p2")}
+        return cls(stamp, "unified", xi=cam.xi, **dist, **common)
 
     def to_camera(self):
-        from .camera import HyperbolicCamera
+        """The camera (CalibrationError for values no camera can have)."""
+        from .camera import HyperbolicCamera, UnifiedCamera
 
-        return HyperbolicCamera(
-            self.a,
-            self.b,
-            self.fx,
-            self.fy,
-            self.cx,
-            self.cy,
-            self.width,
-            self.height,
-            math.inf if self.rim_px is None else self.rim_px,
+        common = dict(
+            fx=self.fx,
+            fy=self.fy,
+            cx=self.cx,
+            cy=self.cy,
+            width=self.width,
+            height=self.height,
+            rim_px=math.inf if self.rim_px is None else self.rim_px,
+            inner_px=self.inner_px or 0.0,
+        )
+        if self.model == "hyperbolic":
+            return HyperbolicCamera(a=self.a, b=self.b, **common)
+        return UnifiedCamera(
+            xi=self.xi,
+            **{n: getattr(self, n) or 0.0 for n in ("skew", "k1", "k2", "p1", "p2")},
+            **common,
         )
 
 

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .biconic import biconic_polyline, epipole_pixels  # noqa: E402
-from .camera import HyperbolicCamera  # noqa: E402
+from .camera import Camera  # noqa: E402
 
 PHASE_COLOURS = {
     "ALIGN": "tab:purple",
@@ -194,7 +194,7 @@ def plot_latency(lat: dict, path: Path) -> Path:
 
 
 def plot_image_features(
-    camera: HyperbolicCamera,
+    camera: Camera,
     desired_px: np.ndarray,
     tracks: list[np.ndarray],
     path: Path,
@@ -253,4 +253,43 @@ def plot_image_features(
     ax.set_ylabel("v [px]")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title + "; orange: bi-conics")
+    return _save(fig, path)
+
+
+def plot_calibration(camera: Camera, path: Path, image: np.ndarray | None = None) -> Path:
+    """The image area of ``camera`` (rim, dead zone, hidden sectors shaded) with the horizon
+    and elevation rings every 15 degrees, over ``image`` (H, W[, 3]) when given."""
+    from .camera.view import elevation_ring
+
+    W, H = int(camera.width), int(camera.height)
+    fig, ax = plt.subplots(figsize=(7, 7 * H / W))
+    if image is not None:
+        ax.imshow(image if image.ndim == 2 else image[..., ::-1], cmap="gray", vmin=0, vmax=255)
+    mask = camera.mask_image()
+    shade = np.zeros((H, W, 4))
+    shade[mask == 0] = (0.6, 0.0, 0.0, 0.35)  # what does not see the scene
+    ax.imshow(shade)
+    for el in range(-75, 90, 15):
+        m = elevation_ring(camera, np.radians(el))
+        if np.isfinite(m).any():
+            ax.plot(
+                m[:, 0],
+                m[:, 1],
+                lw=2.0 if el == 0 else 0.8,
+                color="tab:orange" if el == 0 else "tab:cyan",
+            )
+            k = np.nanargmin(np.where(np.isfinite(m[:, 1]), m[:, 1], np.inf))
+            if np.isfinite(m[k]).all():
+                ax.annotate(
+                    f"{el:+d} deg" if el else "horizon",
+                    m[k],
+                    color="white",
+                    fontsize=7,
+                    ha="center",
+                    va="bottom",
+                )
+    ax.plot([camera.cx], [camera.cy], "+", color="red")
+    ax.set_xlim(-0.5, W - 0.5)
+    ax.set_ylim(H - 0.5, -0.5)
+    ax.set_title(f"{camera.model} camera {W} x {H}: rings every 15 deg of elevation")
     return _save(fig, path)

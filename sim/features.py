@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from episervo.camera import HyperbolicCamera
+from episervo.camera import Camera
 from episervo.tracking import PanoramicTracker, TrackerConfig
 
 from .ideal_camera import IdealCamera
@@ -26,7 +26,7 @@ from .world import hall_points
 class IdealFeatures:
     kind = "ideal"
 
-    def __init__(self, scenario: Scenario, camera: HyperbolicCamera, rng: np.random.Generator):
+    def __init__(self, scenario: Scenario, camera: Camera, rng: np.random.Generator):
         self.points_world = hall_points(scenario.world)
         self.eye = IdealCamera(
             camera, self.points_world, scenario.camera.height, scenario.run.noise_px, rng
@@ -48,7 +48,7 @@ class RenderedFeatures:
     def __init__(
         self,
         scenario: Scenario,
-        camera: HyperbolicCamera,
+        camera: Camera,
         rng: np.random.Generator,
         tracker_config: TrackerConfig | None = None,
     ):
@@ -85,7 +85,7 @@ class RenderedFeatures:
         return out
 
 
-def make_features(scenario: Scenario, camera: HyperbolicCamera, rng: np.random.Generator):
+def make_features(scenario: Scenario, camera: Camera, rng: np.random.Generator):
     if scenario.run.features == "rendered":
         return RenderedFeatures(scenario, camera, rng)
     return IdealFeatures(scenario, camera, rng)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from episervo.camera import HyperbolicCamera
+from episervo.camera import Camera
 from episervo.frames import world_to_mirror
 
 
@@ -18,7 +18,7 @@ class IdealCamera:
 
     def __init__(
         self,
-        camera: HyperbolicCamera,
+        camera: Camera,
         points_world: np.ndarray,
         height: float,
         noise_px: float = 0.0,

@@ -10,7 +10,7 @@ from typing import Callable
 
 import numpy as np
 
-from episervo.camera import HyperbolicCamera
+from episervo.camera import Camera
 from episervo.control import ControllerConfig, EpipolarController, Twist, phase_durations
 from episervo.errors import EpiservoError
 from episervo.frames import integrate_body_twist, wrap_angle
@@ -51,8 +51,8 @@ class RunResult:
     metrics: dict
     desired_px: np.ndarray
     snapshots: list[tuple[float, np.ndarray]]
-    camera: HyperbolicCamera
-    controller_camera: HyperbolicCamera
+    camera: Camera
+    controller_camera: Camera
     points_world: np.ndarray
     phase_changes: list[tuple[float, str, str]] = field(default_factory=list)
     features: object = None

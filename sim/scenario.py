@@ -26,7 +26,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from episervo.camera import HyperbolicCamera, default_camera
+from episervo.camera import Camera, default_camera, load_calibration
 from episervo.errors import ConfigError, InputError
 from episervo.frames import parse_pose as frames_parse_pose
 
@@ -39,7 +39,8 @@ class CameraSpec:
 
     height: mirror focus above the floor, metres. width, height_px: image size. a, b: mirror,
     metres. rim_elevation_deg: elevation of the rays at the mirror rim. aspect: fy / fx.
-    principal_offset_px: (du, dv) of the principal point from the image centre.
+    principal_offset_px: (du, dv) of the principal point from the image centre. rim_px: the
+    mirror rim radius, px (for a calibration file that carries none, e.g. OpenCV's).
     Imperfections of the virtual camera (sim.render.optics): body_radius_px, a camera body or
     mast hiding the image within this radius of the principal point (the nadir);
     blur_sigma_px, optical blur; read_noise, sensor noise, grey levels (standard deviation).
@@ -51,12 +52,13 @@ class CameraSpec:
     a: float = 0.04
     b: float = 0.02
     rim_elevation_deg: float = 15.0
-    calibration: str | None = None
+    calibration: str | None = None  # a file of any kind load_calibration reads
     aspect: float = 1.0
     principal_offset_px: tuple[float, float] = (0.0, 0.0)
     body_radius_px: float = 0.0
     blur_sigma_px: float = 0.0
     read_noise: float = 0.0
+    rim_px: float | None = None
 
     def __post_init__(self):
         object.__setattr__(
@@ -73,12 +75,14 @@ class CameraSpec:
             if not getattr(self, k) >= 0:
                 raise ValueError(f"{k} must be >= 0, got {getattr(self, k)!r}")
 
-    def build(self, base_dir: Path | None = None) -> HyperbolicCamera:
+    def build(self, base_dir: Path | None = None) -> Camera:
         if self.calibration:
             p = Path(self.calibration)
             if not p.is_absolute() and base_dir is not None:
                 p = base_dir / p
-            return HyperbolicCamera.load(p)
+            # any supported file (episervo, OpenCV omnidir, Kalibr, camodocal); an OpenCV
+            # file takes its size from width/height_px, a foreign one its rim from rim_px
+            return load_calibration(p, size=(self.width, self.height_px), rim_px=self.rim_px)
         cam = default_camera(
             self.width, self.height_px, a=self.a, b=self.b, rim_elevation_deg=self.rim_elevation_deg
         )
@@ -89,7 +93,7 @@ class CameraSpec:
             cam = cam.with_changes(
                 fy=cam.fy * self.aspect, cx=cam.cx + du, cy=cam.cy + dv, rim_px=rim
             )
-        return cam
+        return cam.with_changes(rim_px=self.rim_px) if self.rim_px else cam
 
 
 @dataclass(frozen=True)

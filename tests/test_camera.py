@@ -8,7 +8,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from episervo.camera import HyperbolicCamera, default_camera
+from episervo.camera import (
+    HyperbolicCamera,
+    calibration_dict,
+    default_camera,
+    load_calibration,
+    save_calibration,
+)
 from episervo.errors import CalibrationError, InputError
 
 from conftest import random_scene_points
@@ -114,28 +120,28 @@ def test_bad_shapes_raise(camera):
 @pytest.mark.parametrize("suffix", [".toml", ".json"])
 def test_calibration_file_round_trip(tmp_path, camera, suffix):
     p = tmp_path / f"cal{suffix}"
-    camera.save(p)
-    back = HyperbolicCamera.load(p)
+    save_calibration(camera, p)
+    back = load_calibration(p)
     assert back == camera
 
 
 def test_calibration_file_errors(tmp_path):
     with pytest.raises(CalibrationError, match="cannot read"):
-        HyperbolicCamera.load(tmp_path / "missing.toml")
+        load_calibration(tmp_path / "missing.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("this is = not [toml")
     with pytest.raises(CalibrationError, match="not a valid"):
-        HyperbolicCamera.load(bad)
+        load_calibration(bad)
     partial = tmp_path / "partial.json"
     partial.write_text(json.dumps({"mirror": {"a": 0.04, "b": 0.02}}))
     with pytest.raises(CalibrationError, match="missing key 'intrinsics'"):
-        HyperbolicCamera.load(partial)
+        load_calibration(partial)
     neg = tmp_path / "neg.json"
-    d = default_camera().to_dict()
+    d = calibration_dict(default_camera())
     d["mirror"]["b"] = -3
     neg.write_text(json.dumps(d))
     with pytest.raises(CalibrationError, match="b must be"):
-        HyperbolicCamera.load(neg)
+        load_calibration(neg)
 
 
 def test_pixel_from_direction_matches_projection(camera):

@@ -6,7 +6,18 @@ application layer and are not checked here."""
 import ast
 from pathlib import Path
 
-CORE = ["camera.py", "frames.py", "epipolar.py", "biconic.py", "checks.py", "errors.py", "control"]
+# the camera models are core; their file readers (camera/files.py: OpenCV, YAML) are not
+CORE = [
+    "camera/hyperbolic.py",
+    "camera/unified.py",
+    "camera/mask.py",
+    "frames.py",
+    "epipolar.py",
+    "biconic.py",
+    "checks.py",
+    "errors.py",
+    "control",
+]
 FORBIDDEN = {"zenoh", "cv2", "matplotlib", "mcap", "msgpack", "sim", "socket", "os", "subprocess"}
 ROOT = Path(__file__).resolve().parents[1] / "episervo"
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from episervo.camera import default_camera
+from episervo.camera import UnifiedCamera, default_camera
 from episervo.messages import (
     CalibrationMsg,
     ControllerStateMsg,
@@ -53,6 +53,24 @@ def wire_samples() -> list:
             9.0, 300, "DONE", "arrived", 1e-6, 0.8, 88, 0.0, 0.0, 0.0, 0.01, 3.2, 0.004, 0.3
         ),
         TeachMsg(5.0),
+        CalibrationMsg.from_camera(
+            UnifiedCamera(
+                0.9,
+                300.0,
+                301.0,
+                320.5,
+                318.0,
+                0.25,
+                -0.2,
+                0.03,
+                0.001,
+                -0.0005,
+                rim_px=300.0,
+                inner_px=40.0,
+            ),
+            1.0,
+            0.8,
+        ),
     ]
 
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..biconic import baseline_components, rotate_about_axis
-from ..camera import HyperbolicCamera
+from ..camera import Camera
 
 #: E|d| of a 2-D Gaussian offset whose per-axis deviation is 1: sqrt(pi / 2)
 RAYLEIGH_MEAN = math.sqrt(math.pi / 2.0)
@@ -123,7 +123,7 @@ class ArrivalEstimator:
 
     def __init__(
         self,
-        camera: HyperbolicCamera,
+        camera: Camera,
         kappa_prior: float,
         window_frames: int,
         min_travel_m: float,

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import HyperbolicCamera
+from ..camera import Camera
 from ..checks import check_pixels, check_positive, check_same_length
 from ..errors import InputError
 from .config import ControllerConfig
@@ -38,7 +38,7 @@ class EpipolarController:
     are dropped and counted (``state.n_rejected``); wrong shapes raise InputError.
     """
 
-    def __init__(self, camera: HyperbolicCamera, config: ControllerConfig | None = None):
+    def __init__(self, camera: Camera, config: ControllerConfig | None = None):
         self.camera = camera
         self.config = config or ControllerConfig.default()
         self.reset()

@@ -20,7 +20,7 @@ from ..biconic import (
     unit,
     xi_from_singular_values,
 )
-from ..camera import HyperbolicCamera
+from ..camera import Camera
 
 
 class Measurement:
@@ -53,7 +53,7 @@ class Measurement:
 
     def __init__(
         self,
-        camera: HyperbolicCamera,
+        camera: Camera,
         md: np.ndarray,
         ma: np.ndarray,
         xi_on: str,
@@ -126,7 +126,7 @@ class Measurement:
             self._newton = newton_heading(self.d, self.a, self.xi, step)
         return self._newton
 
-    def phi(self, camera: HyperbolicCamera) -> float:
+    def phi(self, camera: Camera) -> float:
         """The summed azimuth difference phi of the pairs, radians (cached)."""
         if self._phi is None:
             self._phi = summed_azimuth_difference(camera, self.md, self.ma)

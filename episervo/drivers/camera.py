@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from ..camera import HyperbolicCamera
+from ..camera import Camera
 from ..messages import CalibrationMsg, ImageMsg, PoseMsg
 from ..runtime import ZenohOptions
 from .device import DeviceNode
@@ -25,11 +25,12 @@ from .delay import DelayLine
 
 
 class CameraDriver(abc.ABC):
-    """A panoramic camera. ``calibration`` is its HyperbolicCamera; ``mount_height`` metres
-    (mirror focus above the floor, if known). ``wants_pose``: the driver renders what it sees
-    from the simulation's ground-truth pose (given to ``set_pose`` before ``grab``)."""
+    """A panoramic camera. ``calibration`` is its camera model (a HyperbolicCamera or a
+    UnifiedCamera); ``mount_height`` metres (mirror focus above the floor, if known).
+    ``wants_pose``: the driver renders what it sees from the simulation's ground-truth pose
+    (given to ``set_pose`` before ``grab``)."""
 
-    calibration: HyperbolicCamera
+    calibration: Camera
     mount_height: float | None = None
     wants_pose: bool = False
 

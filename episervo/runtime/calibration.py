@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import msgspec
 
-from ..camera import HyperbolicCamera
+from ..camera import Camera
 from ..messages import CalibrationMsg
 from .node import Node
 
@@ -28,7 +28,7 @@ class CalibrationWatch:
 
     def __init__(self, node: Node, first: CalibrationMsg):
         self.node, self.first = node, first
-        self.camera: HyperbolicCamera = first.to_camera()
+        self.camera: Camera = first.to_camera()
         self.changed = False
         node.subscribe(node.keys.calibration, CalibrationMsg, self._on_calibration)
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..camera import HyperbolicCamera
+from ..camera import Camera
 from ..epipolar import ransac_essential
 
 
@@ -94,7 +94,7 @@ class PanoramicTracker:
 
     def __init__(
         self,
-        camera: HyperbolicCamera,
+        camera: Camera,
         desired: np.ndarray,
         config: TrackerConfig | None = None,
         seed: int = 0,
@@ -129,6 +129,7 @@ class PanoramicTracker:
         r = np.hypot((uu - c.cx) * c.f_mean / c.fx, (vv - c.cy) * c.f_mean / c.fy)
         rim = c.rim_px if np.isfinite(c.rim_px) else 0.5 * min(c.width, c.height)
         m = (r < rim - self.config.ring_margin_px) & (r > self.config.inner_radius_px)
+        m &= c.mask_image() > 0  # the calibration's dead zone and hidden sectors
         return (m * 255).astype(np.uint8)
 
     def _to_gray(self, img) -> tuple[np.ndarray | None, str]:

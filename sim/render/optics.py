@@ -9,7 +9,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from episervo.camera import HyperbolicCamera
+from episervo.camera import Camera
 
 
 class CameraOptics:
@@ -19,7 +19,7 @@ class CameraOptics:
 
     def __init__(
         self,
-        camera: HyperbolicCamera,
+        camera: Camera,
         body_radius_px: float = 0.0,
         blur_sigma_px: float = 0.0,
         read_noise: float = 0.0,
@@ -70,6 +70,6 @@ class CameraOptics:
         return out
 
 
-def optics_for(spec, camera: HyperbolicCamera, rng: np.random.Generator) -> CameraOptics:
+def optics_for(spec, camera: Camera, rng: np.random.Generator) -> CameraOptics:
     """The optics of a scenario's CameraSpec."""
     return CameraOptics(camera, spec.body_radius_px, spec.blur_sigma_px, spec.read_noise, rng)

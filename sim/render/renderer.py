@@ -20,7 +20,7 @@ import math
 import cv2
 import numpy as np
 
-from episervo.camera import HyperbolicCamera
+from episervo.camera import Camera
 
 from .hall import SceneAtlas, cast_vertical, check_pose_in_hall
 
@@ -34,7 +34,7 @@ class CatadioptricRenderer:
 
     def __init__(
         self,
-        camera: HyperbolicCamera,
+        camera: Camera,
         scene: SceneAtlas,
         height: float,
         azimuth_samples: int = 8192,
@@ -109,7 +109,7 @@ class CatadioptricRenderer:
             )
         return out
 
-    def _prepare_maps(self, camera: HyperbolicCamera) -> None:
+    def _prepare_maps(self, camera: Camera) -> None:
         """Per-pixel constants of the fast path (float32): every per-frame quantity is then a
         table lookup plus a few multiply-adds (see :meth:`_maps`)."""
         sc, sa = self.scene.scene, self.scene

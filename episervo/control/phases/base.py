@@ -11,7 +11,7 @@ import numpy as np
 from ..types import Phase, Twist
 
 if TYPE_CHECKING:
-    from ...camera import HyperbolicCamera
+    from ...camera import Camera
     from ..arrival import ArrivalEstimator
     from ..config import ControllerConfig
     from ..laws import RotationLaw
@@ -77,7 +77,7 @@ class Context:
     """
 
     config: "ControllerConfig"
-    camera: "HyperbolicCamera"
+    camera: "Camera"
     state: "ControllerState"
     run: RunMemory
     rotation: "RotationLaw"

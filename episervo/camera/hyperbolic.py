@@ -18,19 +18,16 @@ back as NaN rows from :meth:`HyperbolicCamera.project`, :meth:`HyperbolicCamera.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import tomllib
 from dataclasses import dataclass
-from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
-from .checks import check_pixels, check_points3
-from .errors import CalibrationError
-
-CALIBRATION_SCHEMA = "episervo.calibration"
-CALIBRATION_VERSION = 1
+from ..checks import check_pixels, check_points3
+from ..errors import CalibrationError
+from .mask import ImageArea, check_mask_fields
+from .unified import UnifiedCamera
 
 
 @dataclass(frozen=True)
@@ -51,6 +48,10 @@ class HyperbolicCamera:
     width: int = 640
     height: int = 640
     rim_px: float = math.inf
+    inner_px: float = 0.0
+    sectors_deg: tuple[tuple[float, float], ...] = ()
+
+    model: ClassVar[str] = "hyperbolic"
 
     def __post_init__(self):
         for name in ("a", "b", "fx", "fy"):
@@ -63,8 +64,8 @@ class HyperbolicCamera:
                 raise CalibrationError(f"{name} must be a finite number, got {v!r}")
         if int(self.width) <= 0 or int(self.height) <= 0:
             raise CalibrationError(f"image size must be positive, got {self.width}x{self.height}")
-        if not (self.rim_px > 0):
-            raise CalibrationError(f"rim_px must be > 0, got {self.rim_px!r}")
+        sectors = check_mask_fields(self.rim_px, self.inner_px, self.sectors_deg)
+        object.__setattr__(self, "sectors_deg", sectors)
 
     # ------------------------------------------------------------------ derived quantities
     @property
@@ -96,6 +97,40 @@ class HyperbolicCamera:
 
     def with_changes(self, **kw) -> "HyperbolicCamera":
         return dataclasses.replace(self, **kw)
+
+    def to_unified(self) -> UnifiedCamera:
+        """The same camera in the unified model: xi, gamma, no distortion (exactly equal
+        projections; back-projection gives unit rays instead of mirror points)."""
+        gx, gy = self.unified_gamma
+        return UnifiedCamera(
+            self.unified_xi,
+            gx,
+            gy,
+            self.cx,
+            self.cy,
+            width=self.width,
+            height=self.height,
+            rim_px=self.rim_px,
+            inner_px=self.inner_px,
+            sectors_deg=self.sectors_deg,
+        )
+
+    @property
+    def area(self) -> ImageArea:
+        """The image area that sees the scene: rim, dead zone and hidden sectors."""
+        f = self.f_mean
+        return ImageArea(
+            self.cx, self.cy, f / self.fx, f / self.fy, self.rim_px, self.inner_px, self.sectors_deg
+        )
+
+    def mask_image(self) -> np.ndarray:
+        """(height, width) uint8: 255 where a pixel sees the scene (rim, dead zone, mast)."""
+        return self.area.image(int(self.width), int(self.height))
+
+    def pixel_azimuths(self, m: np.ndarray) -> np.ndarray:
+        """(N,) azimuths of the rays seen at pixels (N, 2), radians, about the mirror axis
+        (the pixel's own angle about the principal point, in normalised coordinates)."""
+        return np.arctan2((m[:, 1] - self.cy) / self.fy, (m[:, 0] - self.cx) / self.fx)
 
     # ------------------------------------------------------------------ projections
     def to_mirror(self, P) -> np.ndarray:
@@ -219,84 +254,6 @@ class HyperbolicCamera:
         """Elevation (radians above the mirror's xy plane) of the ray seen at pixel radius r_px."""
         x = self._back_project(np.array([[self.cx + r_px * self.fx / self.f_mean, self.cy]]))
         return float(math.atan2(x[0, 2], math.hypot(x[0, 0], x[0, 1])))
-
-    # ------------------------------------------------------------------ files
-    def to_dict(self) -> dict:
-        return {
-            "schema": CALIBRATION_SCHEMA,
-            "version": CALIBRATION_VERSION,
-            "mirror": {"a": self.a, "b": self.b},
-            "intrinsics": {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy},
-            "image": {
-                "width": int(self.width),
-                "height": int(self.height),
-                "rim_px": None if math.isinf(self.rim_px) else self.rim_px,
-            },
-        }
-
-    @classmethod
-    def from_dict(cls, d: dict, source: str | None = None) -> "HyperbolicCamera":
-        """Build from the calibration-file mapping; raises CalibrationError naming a bad key."""
-        try:
-            if d.get("schema", CALIBRATION_SCHEMA) != CALIBRATION_SCHEMA:
-                raise CalibrationError(
-                    f"schema is {d.get('schema')!r}, expected {CALIBRATION_SCHEMA!r}", source
-                )
-            if int(d.get("version", CALIBRATION_VERSION)) > CALIBRATION_VERSION:
-                raise CalibrationError(
-                    f"version {d['version']} is newer than supported {CALIBRATION_VERSION}", source
-                )
-            mir, k = d["mirror"], d["intrinsics"]
-            img = d.get("image", {})
-            rim = img.get("rim_px")
-            return cls(
-                a=float(mir["a"]),
-                b=float(mir["b"]),
-                fx=float(k["fx"]),
-                fy=float(k["fy"]),
-                cx=float(k["cx"]),
-                cy=float(k["cy"]),
-                width=int(img.get("width", 640)),
-                height=int(img.get("height", 640)),
-                rim_px=math.inf if rim is None else float(rim),
-            )
-        except KeyError as exc:
-            raise CalibrationError(f"missing key {exc.args[0]!r}", source) from None
-        except (TypeError, ValueError) as exc:
-            if isinstance(exc, CalibrationError):
-                if source and exc.source is None:
-                    raise CalibrationError(str(exc), source) from None
-                raise
-            raise CalibrationError(f"bad value: {exc}", source) from None
-
-    def save(self, path: str | Path) -> None:
-        """Write a calibration file: ``.json`` as JSON, anything else as TOML."""
-        path = Path(path)
-        d = self.to_dict()
-        if d["image"]["rim_px"] is None:
-            del d["image"]["rim_px"]
-        if path.suffix.lower() == ".json":
-            path.write_text(json.dumps(d, indent=2) + "\n")
-        else:
-            import tomli_w
-
-            path.write_text(tomli_w.dumps(d))
-
-    @classmethod
-    def load(cls, path: str | Path) -> "HyperbolicCamera":
-        """Read a calibration file (TOML or JSON, by extension; TOML otherwise)."""
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise CalibrationError(
-                f"cannot read calibration file: {exc.strerror}", str(path)
-            ) from None
-        try:
-            d = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
-        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise CalibrationError(f"not a valid calibration file: {exc}", str(path)) from None
-        return cls.from_dict(d, source=str(path))
 
 
 def default_camera(
