@@ -66,7 +66,8 @@ def cmd_estop(args) -> int:
     if odom is None:
         print(
             f"error: no base on episervo/{opt.robot}/base/odom confirmed the e-stop "
-            f"{args.action} within {args.timeout:g} s (is the base running?)",
+            f"{args.action} within {args.timeout:g} s (is the base running? In a secure "
+            "deployment only an operator's certificate may release it: docs/security.md)",
             file=sys.stderr,
         )
         return 1
