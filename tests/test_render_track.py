@@ -196,3 +196,24 @@ def test_initial_matching_far_from_the_goal_in_the_warehouse(start):
     trk = PanoramicTracker(cam, rend.render(wh.goal))
     s = score_initial_match(rend, trk, wh.goal, start)
     assert s.n_pairs >= 8 and s.within_2px >= 0.9, s
+
+
+@pytest.mark.slow
+def test_closed_loop_through_a_distorted_camera_from_an_opencv_calibration():
+    """The paper's run rendered through the unified camera of an OpenCV omnidir file (k1
+    -0.2, p1 0.001, skew): within 1 cm and 0.1 deg, and the world point seen at a pixel
+    lands back on that pixel through the distortion."""
+    from episervo.camera import UnifiedCamera
+    from sim.runner import run_scenario
+
+    sc = load_scenario("paper-distorted")
+    cam = sc.camera.build(sc.base_dir)
+    assert isinstance(cam, UnifiedCamera) and cam.k1 == -0.2 and cam.skew == 0.2
+    rend = CatadioptricRenderer(cam, build_scene(hall_scene(sc.world)), sc.camera.height)
+    px = np.array([[100.5, 320.0], [320.0, 40.25], [500.0, 500.0]])
+    P = rend.world_points(sc.start, px)
+    back = cam.project(world_to_mirror(P, sc.start, sc.camera.height))
+    np.testing.assert_allclose(back, px, atol=1e-6)
+    m = run_scenario(sc.with_run(features="rendered")).metrics
+    assert m["converged"] and m["verdict"] == "DONE", m["reason"]
+    assert m["position_error_m"] <= 0.01 and abs(m["heading_error_deg"]) <= 0.1, m
