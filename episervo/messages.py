@@ -481,6 +481,12 @@ class MatchesMsg(Message, frozen=True):
     quality: Annotated[Array, meta("per pair, (0, 1]", dtype="float32")]
     compute_ms: ComputeMs = None
 
+    @classmethod
+    def empty(cls, stamp: float, seq: int, status: str, reason: str) -> "MatchesMsg":
+        """No pairs, with a status and its reason (e.g. LOST: no camera image)."""
+        e = np.zeros((0, 2))
+        return cls(stamp, seq, status, reason, np.zeros(0, np.int64), e, e, np.zeros(0, np.float32))
+
 
 @wire("episervo.Twist", 1)
 class TwistMsg(Message, frozen=True):

@@ -33,9 +33,13 @@ class TrackerNode(Node):
         desired: str | None = None,
         seed: int = 0,
         calibration_timeout_s: float = 30.0,
+        image_timeout_s: float = 0.0,
     ):
         super().__init__("tracker", opt, stop)
         self.seed, self.calibration_timeout_s = seed, calibration_timeout_s
+        # realtime: with no image for this long the tracker says LOST (0: never, for lockstep)
+        self.image_timeout_s = image_timeout_s
+        self.last_image_at = time.monotonic()
         self.desired_img = None
         if desired:
             self.desired_img = cv2.imread(desired, cv2.IMREAD_GRAYSCALE)
@@ -57,11 +61,23 @@ class TrackerNode(Node):
         # the desired image, also for whoever asks later (a recorder started mid-run)
         self.desired_bytes: bytes | None = None
         self.queryable(self.keys.desired, lambda: self.desired_bytes)
+        if self.image_timeout_s > 0:
+            self.timer(self.image_timeout_s / 2, self._check_images, "image-timeout")
         if self.desired_img is not None:
             self.set_desired(self.desired_img, announce=False)
             # announced once a subscriber is known (a recorder's route can take a moment to
             # reach a new session), without holding up the first frames
             self._thread(self._announce_desired, "announce-desired")
+
+    def _check_images(self) -> None:
+        """No camera image for image_timeout_s: LOST, not an old image's pairs (a camera that
+        stalled or was disconnected); the controller then answers with zero."""
+        silent = time.monotonic() - self.last_image_at
+        if self.tracker is None or silent < self.image_timeout_s:
+            return
+        self.counters.inc("lost_no_image")
+        why = f"no camera image for {silent:.1f} s (camera stalled or disconnected)"
+        self.pub.put(MatchesMsg.empty(time.time(), -1, "LOST", why))
 
     def _announce_desired(self) -> None:
         self.wait_matched([self.pub_desired], 5.0)
@@ -92,6 +108,7 @@ class TrackerNode(Node):
                 # newer frames replaced these while the tracker was busy (or they were lost)
                 self.counters.inc("frames_skipped", m.seq - last_seq - 1)
             last_seq = m.seq
+            self.last_image_at = time.monotonic()
             frame = m.to_array()
             if self.teach.is_set():
                 self.teach.clear()
@@ -131,12 +148,23 @@ def parser():
     p = node_parser("episervo-tracker", "Feature tracker: images -> matched pairs.")
     p.add_argument("--desired", default=None, help="desired image file (else: teach)")
     p.add_argument("--seed", type=int, default=0, help="RANSAC seed")
+    p.add_argument(
+        "--image-timeout",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="realtime: say LOST after S seconds without a camera image (default 0: never)",
+    )
     return p
 
 
 def entry(argv=None) -> int:
     return run_node(
-        lambda a, opt, stop: TrackerNode(opt, stop, desired=a.desired, seed=a.seed), parser(), argv
+        lambda a, opt, stop: TrackerNode(
+            opt, stop, desired=a.desired, seed=a.seed, image_timeout_s=a.image_timeout
+        ),
+        parser(),
+        argv,
     )
 
 

@@ -84,6 +84,15 @@ def listening(pid: int) -> list[str]:
     return out
 
 
+def status_of(node, name: str, timeout: float = 5.0) -> dict:
+    """The status reply of node ``name`` ({} if none within ``timeout``)."""
+    import json
+
+    for _, data in node.query(node.keys.status(name), timeout):
+        return json.loads(data)
+    return {}
+
+
 @pytest.fixture(scope="session")
 def paper_rendered_metrics():
     """metrics of the in-process paper run on rendered images (run once per session: the

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import as_role, listening, make_deployment, wait_for
+from conftest import as_role, listening, make_deployment, status_of, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -113,12 +113,6 @@ class Processes:
                 except subprocess.TimeoutExpired:
                     p.kill()
                     p.wait(5)
-
-
-def status_of(node, name: str, timeout: float = 5.0) -> dict:
-    for _, data in node.query(node.keys.status(name), timeout):
-        return json.loads(data)
-    return {}
 
 
 @pytest.mark.slow

@@ -28,11 +28,15 @@ class CameraDriver(abc.ABC):
     """A panoramic camera. ``calibration`` is its camera model (a HyperbolicCamera or a
     UnifiedCamera); ``mount_height`` metres (mirror focus above the floor, if known).
     ``wants_pose``: the driver renders what it sees from the simulation's ground-truth pose
-    (given to ``set_pose`` before ``grab``)."""
+    (given to ``set_pose`` before ``grab``). ``paced``: ``grab`` waits for the device's next
+    frame itself (a real camera), and ``last_stamp`` is that frame's capture time (epoch s);
+    otherwise the node calls ``grab`` at its rate and stamps the frame before the call."""
 
     calibration: Camera
     mount_height: float | None = None
     wants_pose: bool = False
+    paced: bool = False
+    last_stamp: float | None = None
 
     @abc.abstractmethod
     def grab(self) -> np.ndarray | None:
@@ -44,6 +48,10 @@ class CameraDriver(abc.ABC):
 
     def close(self) -> None:
         """Release the device."""
+
+    def status(self) -> dict:
+        """Fields for the node's status (a real device: its state, frames, drops)."""
+        return {}
 
 
 class CameraNode(DeviceNode):
@@ -104,27 +112,33 @@ class CameraNode(DeviceNode):
 
     def status(self) -> dict:
         c = self.driver.calibration
-        return {"clock": self.clock, "size": [c.width, c.height]}
+        extra = self.driver.status()
+        return {"clock": self.clock, "size": [c.width, c.height], **extra}
 
-    def _frame(self, stamp: float, seq: int) -> None:
+    def _frame(self, stamp: float | None, seq: int) -> bool:
+        """Grab one frame and publish it (stamp None: the driver's ``last_stamp``); False
+        when there was none."""
         t_capture = time.monotonic()
         try:
             img = self.driver.grab()
         except Exception as exc:  # e.g. a simulated pose inside a pillar, a device error
             self.warn_counted("grab_errors", "cannot grab a frame: %s", exc)
-            return
+            return False
         if img is None:
             self.counters.inc("grab_empty")
-            return
+            return False
+        if stamp is None:
+            stamp = self.driver.last_stamp or time.time()
         try:
             msg = ImageMsg.from_array(img, stamp, seq)
         except ValueError as exc:
             self.warn_counted("bad_frames", "bad frame from the driver: %s", exc)
-            return
+            return False
         if self.delay is not None:
             self.delay.put(t_capture, msg)
         else:
             self.pub_img.put(msg)
+        return True
 
     def _release(self) -> None:
         self.driver.close()
@@ -148,6 +162,11 @@ class CameraNode(DeviceNode):
 
     def _run_realtime(self) -> None:
         seq, nxt = 0, time.monotonic()
+        if self.driver.paced:  # the device sets the pace: publish each frame as it comes
+            while not self.stop.is_set():
+                if self._frame(None, seq + 1):
+                    seq += 1
+            return
         while not self.stop.is_set():
             nxt += 1.0 / self.rate_hz
             self.stop.wait(max(0.0, nxt - time.monotonic()))
