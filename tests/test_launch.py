@@ -68,7 +68,12 @@ def cli_launch(path: Path, out: Path, timeout: float = 60.0):
 
 
 def test_deploy_files_declare_roles_and_load(tmp_path):
-    for f in ("sim.toml", "sim-realtime.toml", "examples/example-driver.toml"):
+    for f in (
+        "sim.toml",
+        "sim-realtime.toml",
+        "examples/example-driver.toml",
+        "examples/real-camera.toml",
+    ):
         spec = load_launch(ROOT / "deploy" / f)
         roles = {p.role for p in spec.processes}
         assert {Role.ROUTER, Role.BASE, Role.CAMERA, Role.TRACKER, Role.CONTROLLER} <= roles, f
