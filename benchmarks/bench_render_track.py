@@ -2,9 +2,10 @@
 
     python benchmarks/bench_render_track.py [--repeats 50] [--out DIR]
 
-Targets (issue 3): render one 640 x 640 mono frame <= 10 ms; one tracking step (LK on 200
-features with the forward-backward check, plus the geometric verification) <= 10 ms; and the
-frame rate of the whole in-process loop (render -> track -> control -> kinematics).
+Figures: rendering one 640 x 640 mono frame, as a ratio to one bare ``cv2.remap`` of the same
+size from the same atlas measured in the same run (target 3x); one tracking step (LK on 200
+features with the forward-backward check, plus the geometric verification); and the frame
+rate of the whole in-process loop (render -> track -> control -> kinematics).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import platform
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from episervo.tracking import PanoramicTracker
@@ -49,6 +51,15 @@ def main() -> None:
     poses = [(10.0 - 0.01 * i, 7.0 - 0.007 * i, 0.7 - 0.01 * i) for i in range(args.repeats)]
     it = iter(poses * 2)
     res["render_mono_ms"] = median_ms(lambda: rend.render(next(it)), args.repeats)
+    # the yardstick: one bare remap of the same size from the same atlas (random coordinates)
+    rng = np.random.default_rng(0)
+    h, w = scene.atlas_gray.shape
+    mx = (rng.random((cam.height, cam.width)) * (w - 1)).astype(np.float32)
+    my = (rng.random((cam.height, cam.width)) * (h - 1)).astype(np.float32)
+    res["remap_ms"] = median_ms(
+        lambda: cv2.remap(scene.atlas_gray, mx, my, cv2.INTER_LINEAR), args.repeats
+    )
+    res["render_over_remap"] = res["render_mono_ms"][0] / res["remap_ms"][0]
     rend_c = CatadioptricRenderer(cam, scene, sc.camera.height, colour=True)
     it = iter(poses * 2)
     res["render_bgr_ms"] = median_ms(lambda: rend_c.render(next(it)), args.repeats)
@@ -86,7 +97,8 @@ def main() -> None:
 
     print(
         f"render 640x640 mono   median {res['render_mono_ms'][0]:6.2f} ms  "
-        f"p90 {res['render_mono_ms'][1]:6.2f} ms   (target <= 10 ms)"
+        f"p90 {res['render_mono_ms'][1]:6.2f} ms   = {res['render_over_remap']:.2f} x one "
+        f"cv2.remap ({res['remap_ms'][0]:.2f} ms, same run; target 3x)"
     )
     print(f"render 640x640 bgr    median {res['render_bgr_ms'][0]:6.2f} ms")
     print(

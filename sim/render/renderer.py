@@ -8,9 +8,11 @@ of the first vertical surface; each pixel interpolates D and U at its world azim
 height is h + D tan(el), and a hit below 0 or above the ceiling lands on the floor or ceiling
 instead. The texture coordinates become the maps of a single ``cv2.remap`` of the atlas.
 
-Anti-aliasing: the atlas has a mip level at half resolution; pixels whose footprint covers more
-than about 1.5 texels read a blend of the two levels (by footprint), so distant walls do not
-shimmer as the robot moves.
+Anti-aliasing: the atlas has a mip level at half resolution beside it; pixels whose footprint
+covers more than 1.5 texels read that level, so distant walls do not shimmer as the robot
+moves. Per frame that is one ray cast over the azimuth table, a few passes of OpenCV over
+precomputed per-pixel images, and one ``cv2.remap`` (benchmarks/bench_render_track.py gives
+the time as a ratio to a bare remap).
 """
 
 from __future__ import annotations
@@ -70,12 +72,15 @@ class CatadioptricRenderer:
         self._cs = (np.cos(self._alpha), np.sin(self._alpha))
         self._prepare_maps(camera)
         src = scene.atlas_bgr if colour else scene.atlas_gray
-        self._lvl0 = src
-        self._lvl1 = cv2.pyrDown(src)
+        # the atlas and, beside it, its half-resolution level (mip 1)
+        lvl1 = cv2.pyrDown(src)
+        self._atlas = np.zeros(
+            (src.shape[0], src.shape[1] + lvl1.shape[1]) + src.shape[2:], np.uint8
+        )
+        self._atlas[:, : src.shape[1]] = src
+        self._atlas[: lvl1.shape[0], src.shape[1] :] = lvl1
+        self._lvl1_x = np.float32(src.shape[1])
         self._shape = (H, W)
-        self._map_x = np.full(H * W, -10.0, np.float32)  # outside the rim: off the atlas
-        self._map_y = np.full(H * W, -10.0, np.float32)
-        self._wgt = np.zeros(H * W, np.float32)
 
     # ------------------------------------------------------------------ geometry
     def world_points_along(self, pose, az: np.ndarray, tan_el: np.ndarray) -> np.ndarray:
@@ -110,97 +115,108 @@ class CatadioptricRenderer:
         return out
 
     def _prepare_maps(self, camera: Camera) -> None:
-        """Per-pixel constants of the fast path (float32): every per-frame quantity is then a
-        table lookup plus a few multiply-adds (see :meth:`_maps`)."""
+        """Per-pixel constants of the fast path, as full (H, W) float32 images so that every
+        per-frame step is one OpenCV or numpy pass over contiguous memory (no scatter).
+        Pixels outside the rim get constants that send them off the atlas (black)."""
         sc, sa = self.scene.scene, self.scene
-        h, ft = self.height, sc.floor_texels_per_m
-        f32 = np.float32
+        h, ft, t = self.height, sc.floor_texels_per_m, sc.texels_per_m
+        H, W = camera.height, camera.width
+        n = H * W
+
+        def full(vals, fill) -> np.ndarray:
+            a = np.full(n, fill, np.float32)
+            a[self.index] = vals
+            return a.reshape(H, W)
+
         te = self.tan_el
-        self._f_az = (np.mod(self.az, 2 * math.pi) * (self.K / (2 * math.pi))).astype(f32)
-        self._f_tan = te.astype(f32)
+        K = self.K
+        self._f_az = full(np.mod(self.az, 2 * math.pi) * (K / (2 * math.pi)), 0.0)
+        self._f_tan = full(te, 1e6)  # outside the rim: never a wall's hit height
         below = te < 0
         with np.errstate(divide="ignore"):
-            self._f_cat = (self.cos_az / te).astype(f32)
-            self._f_sat = (self.sin_az / te).astype(f32)
-        self._f_kfc = np.where(below, -h * ft, (sc.height - h) * ft).astype(f32)
-        base = np.where(below[:, None], np.array(sa.floor_offset), np.array(sa.ceiling_offset))
-        self._f_bx = (base[:, 0] + sc.half_x * ft).astype(f32)
-        self._f_by = (base[:, 1] + sc.half_y * ft).astype(f32)
-        q = self.pix_angle / self.cos_el
-        self._f_q = q.astype(f32)
-        with np.errstate(divide="ignore"):
+            kfc = np.where(below, -h * ft, (sc.height - h) * ft)
             r_fc = np.where(below, -h / te, (sc.height - h) / te)
-        self._f_fp_fc = (r_fc * q * ft).astype(f32)
-        n_pad = -(-len(te) // 1024) * 1024
-        self._f_pad = np.zeros(n_pad, f32)
-        self._f_zero = np.zeros((n_pad // 1024, 1024), f32)
-        self._f_lo = f32(-h * sc.texels_per_m)
-        self._f_hi = f32((sc.height - h) * sc.texels_per_m)
+        # floor and ceiling: atlas = base + pose offset + kfc (cos, sin)(az + theta) / tan(el)
+        #                          = base + pose offset + (P c - Q s, P s + Q c)
+        self._f_P = full(kfc * self.cos_az / te, 0.0)
+        self._f_Q = full(kfc * self.sin_az / te, 0.0)
+        base = np.where(below[:, None], np.array(sa.floor_offset), np.array(sa.ceiling_offset))
+        self._f_bx = full(base[:, 0] + sc.half_x * ft, -1e7)
+        self._f_by = full(base[:, 1] + sc.half_y * ft, -1e7)
+        # mip level: a pixel covering more than 1.5 texels reads the half-resolution level;
+        # for walls that is C q > 1.5 (C = D t), for floor and ceiling a fixed set of pixels
+        q = self.pix_angle / self.cos_el
+        self._f_thr = full(1.5 / np.maximum(q, 1e-12), 1e30)
+        self._far_fc = ((full(r_fc * q * ft, 0.0) > 1.5) * 255).astype(np.uint8)
+        self._f_lo, self._f_hi = -h * t, (sc.height - h) * t
+        self._zero = np.zeros((H, W), np.float32)
+        # per-azimuth tables over two turns (k + K = k), so the pose's rotation is a shift of
+        # the lookup with no wrap-around test per pixel
+        self._TA = np.empty((1, 2 * K), np.float32)
+        self._TB = np.empty((1, 2 * K), np.float32)
+        self._TC = np.empty((1, 2 * K), np.float32)
 
-    def _maps(self, pose):
-        """Atlas coordinates (mx, my) and texel footprint for every inside-rim pixel, float32.
+    def _maps(self, pose) -> tuple[np.ndarray, np.ndarray]:
+        """Atlas coordinates (mx, my) of every pixel, (H, W) float32, for ``pose``.
 
-        Vertical surfaces: mx = A(alpha), my = B(alpha) - C(alpha) tan(el) with
-        A = x offset + U t, B = y offset + (H - h) t, C = D t, tabulated per world azimuth and
-        interpolated (nearest across surface edges). Floor and ceiling: r = k / tan(el) is fixed
-        per pixel, so their coordinates are base + pose offset + k (cos, sin)(az + theta) /
-        tan(el), with cos/tan and sin/tan precomputed.
+        Vertical surfaces: mx = A(alpha), my = B(alpha) - C(alpha) tan(el), with A = x offset
+        + U t, B = y offset + (H - h) t and C = D t tabulated per world azimuth: A and C
+        interpolated linearly, B (constant per surface) taken nearest. Next to a surface edge
+        (B is NaN there) the pixel takes the nearest entry of all three, so no pixel blends
+        two surfaces. Floor and ceiling: r = k / tan(el) is fixed per pixel, so their
+        coordinates are base + pose offset + (P c - Q s, P s + Q c). Pixels covering more
+        than 1.5 texels are sent to the half-resolution level beside the atlas.
         """
         check_pose_in_hall(self.scene, pose)
         x0, y0, th = (float(v) for v in pose)
         sa, sc = self.scene, self.scene.scene
-        t, ft, h = sc.texels_per_m, sc.floor_texels_per_m, self.height
+        t, ft, h, K = sc.texels_per_m, sc.floor_texels_per_m, self.height, self.K
         D, S, U = cast_vertical(sa, x0, y0, self._alpha, self._cs)
         off = sa.vertical_offsets[S]
-        # the table as a 1-row, 4-channel float image: (A, B, C, edge), wrapped by one entry
-        T = np.empty((1, self.K + 1, 4), np.float32)
-        T[0, :-1, 0] = off[:, 0] + U * t
-        T[0, :-1, 1] = off[:, 1] + (sc.height - h) * t
-        T[0, :-1, 2] = D * t
+        a_k = off[:, 0] + U * t
+        b_k = off[:, 1] + (sc.height - h) * t
         Sn, Un = np.roll(S, -1), np.roll(U, -1)
-        T[0, :-1, 3] = (S != Sn) | (np.abs(Un - U) > 0.5)  # discontinuity after entry k
-        T[0, -1] = T[0, 0]
-        f = self._f_az + np.float32(np.mod(th, 2 * math.pi) * self.K / (2 * math.pi))
-        n = len(f)
-        fpad = self._f_pad
-        fpad[:n] = np.where(f >= self.K, f - self.K, f)
-        fm, zero = fpad.reshape(-1, 1024), self._f_zero  # remap wants < 32767 columns
-        Ti = cv2.remap(T, fm, zero, cv2.INTER_LINEAR).reshape(-1, 4)[:n]
-        # next to a surface edge (the interpolated edge flag is > 0): take the nearest entry
-        e = np.flatnonzero(Ti[:, 3] > 0)
-        Ti[e, :3] = T[0, np.rint(fpad[e]).astype(np.int64), :3]
-        dz = Ti[:, 2] * self._f_tan  # D t tan(el): hit height offset
-        vertical = (dz >= self._f_lo) & (dz <= self._f_hi)
-        c, s = np.float32(math.cos(th)), np.float32(math.sin(th))
-        fcx = self._f_bx + np.float32(x0 * ft) + self._f_kfc * (self._f_cat * c - self._f_sat * s)
-        fcy = self._f_by + np.float32(y0 * ft) + self._f_kfc * (self._f_sat * c + self._f_cat * s)
-        mx = np.where(vertical, Ti[:, 0], fcx)
-        my = np.where(vertical, Ti[:, 1] - dz, fcy)
-        fp = np.where(vertical, Ti[:, 2] * self._f_q, self._f_fp_fc)
-        return mx, my, fp
+        edge = (S != Sn) | (np.abs(Un - U) > 0.5)  # a discontinuity after entry k
+        b_flag = np.where(edge | np.roll(edge, 1), np.nan, b_k)
+        for T, v in ((self._TA, a_k), (self._TB, b_flag), (self._TC, D * t)):
+            T[0, :K] = v
+            T[0, K:] = v
+        f = self._f_az + np.float32(np.mod(th, 2 * math.pi) * K / (2 * math.pi))
+        A = cv2.remap(self._TA, f, self._zero, cv2.INTER_LINEAR)
+        B = cv2.remap(self._TB, f, self._zero, cv2.INTER_NEAREST)
+        C = cv2.remap(self._TC, f, self._zero, cv2.INTER_LINEAR)
+        e = np.flatnonzero(np.isnan(B))
+        if len(e):  # next to an edge: the nearest entry of every table
+            k = np.rint(f.ravel()[e]).astype(np.int64) % K
+            A.ravel()[e] = a_k[k]
+            B.ravel()[e] = b_k[k]
+            C.ravel()[e] = D[k] * t
+        dz = C * self._f_tan  # D t tan(el): the hit height's offset in texels
+        vertical = cv2.inRange(dz, self._f_lo, self._f_hi)
+        c, s = math.cos(th), math.sin(th)
+        mx = cv2.addWeighted(self._f_P, c, self._f_Q, -s, x0 * ft)
+        mx += self._f_bx
+        my = cv2.addWeighted(self._f_P, s, self._f_Q, c, y0 * ft)
+        my += self._f_by
+        cv2.copyTo(A, vertical, mx)
+        B -= dz
+        cv2.copyTo(B, vertical, my)
+        far = cv2.compare(C, self._f_thr, cv2.CMP_GT)
+        cv2.bitwise_and(far, vertical, dst=far)
+        cv2.bitwise_or(far, cv2.bitwise_and(self._far_fc, cv2.bitwise_not(vertical)), dst=far)
+        hx = mx * np.float32(0.5)
+        hx += self._lvl1_x
+        cv2.copyTo(hx, far, mx)
+        cv2.copyTo(my * np.float32(0.5), far, my)
+        return mx, my
 
     # ------------------------------------------------------------------ public
     def render(self, pose) -> np.ndarray:
         """The image at ``pose_world_robot`` (x m, y m, theta rad): (H, W) uint8, or (H, W, 3)
-        BGR when ``colour``. Pixels outside the mirror rim are 0."""
-        mx, my, fp = self._maps(pose)
-        H, W = self._shape
-        map_x, map_y, wgt = self._map_x, self._map_y, self._wgt
-        map_x[self.index] = mx
-        map_y[self.index] = my
-        # blend toward the half-resolution level where a pixel covers > 1.5 texels
-        wgt[self.index] = np.clip((fp - 1.5) * np.float32(1 / 1.5), 0.0, 1.0)
-        mxf, myf = map_x.reshape(H, W), map_y.reshape(H, W)
-        img0 = cv2.remap(self._lvl0, mxf, myf, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        img1 = cv2.remap(
-            self._lvl1,
-            mxf * 0.5,
-            myf * 0.5,
-            cv2.INTER_LINEAR,  # pyrDown: x / 2
-            borderMode=cv2.BORDER_CONSTANT,
-        )
-        w1 = wgt.reshape(H, W)
-        return cv2.blendLinear(img0, img1, 1.0 - w1, w1)
+        BGR when ``colour``. Pixels outside the mirror rim are 0. One ``cv2.remap`` of the
+        atlas (both mip levels side by side) per frame."""
+        mx, my = self._maps(pose)
+        return cv2.remap(self._atlas, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
     def ground_truth(self, pose) -> np.ndarray:
         """(H, W, 3) world point seen at each pixel centre, metres; NaN outside the mirror rim."""
