@@ -409,6 +409,10 @@ class CalibrationMsg(Message, frozen=True):
         None
     )
     mount_height: Annotated[float | None, meta("mirror focus above the floor", "m")] = None
+    sectors_deg: Annotated[
+        Array | None,
+        meta("image azimuth ranges (from, to) a mast hides; absent = none", "deg", cols=2),
+    ] = None
 
     def __post_init__(self):
         need = ("a", "b") if self.model == "hyperbolic" else ("xi",)
@@ -424,7 +428,7 @@ class CalibrationMsg(Message, frozen=True):
 
     @classmethod
     def from_camera(cls, cam, stamp: float = 0.0, mount_height: float | None = None):
-        """The message of a HyperbolicCamera or UnifiedCamera (sectors_deg are not sent)."""
+        """The message of a HyperbolicCamera or UnifiedCamera."""
         common = dict(
             fx=cam.fx,
             fy=cam.fy,
@@ -435,6 +439,9 @@ class CalibrationMsg(Message, frozen=True):
             rim_px=None if math.isinf(cam.rim_px) else cam.rim_px,
             inner_px=cam.inner_px or None,
             mount_height=mount_height,
+            sectors_deg=np.array(cam.sectors_deg, np.float64).reshape(-1, 2)
+            if cam.sectors_deg
+            else None,
         )
         if cam.model == "hyperbolic":
             return cls(stamp, "hyperbolic", a=cam.a, b=cam.b, **common)
@@ -454,6 +461,9 @@ class CalibrationMsg(Message, frozen=True):
             height=self.height,
             rim_px=math.inf if self.rim_px is None else self.rim_px,
             inner_px=self.inner_px or 0.0,
+            sectors_deg=()
+            if self.sectors_deg is None
+            else tuple((float(a), float(b)) for a, b in self.sectors_deg),
         )
         if self.model == "hyperbolic":
             return HyperbolicCamera(a=self.a, b=self.b, **common)

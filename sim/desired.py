@@ -17,7 +17,7 @@ from .virtual_camera import VirtualCamera
 def render_desired(scenario: str, out: Path) -> Path:
     sc = load_scenario(scenario)
     out.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out), VirtualCamera(sc).image(sc.goal)):
+    if not cv2.imwrite(str(out), VirtualCamera(sc).desired_image(sc.goal)):
         raise OSError(f"cannot write {out}")
     return out
 

@@ -56,9 +56,13 @@ class RenderedFeatures:
         self.renderer, self.scene = self.vcam.renderer, self.vcam.renderer.scene
         self.noise_px = scenario.run.noise_px
         self.rng = rng
-        self.desired_image = self._image(scenario.goal)
+        self.desired_image = self._noisy(self.vcam.desired_image(scenario.goal))
+        # the tracker knows the calibration's mask: the camera body and mast of the realism
+        seen = camera.with_changes(
+            inner_px=self.vcam.camera.inner_px, sectors_deg=self.vcam.camera.sectors_deg
+        )
         self.tracker = PanoramicTracker(
-            camera, self.desired_image, tracker_config, seed=scenario.run.seed
+            seen, self.desired_image, tracker_config, seed=scenario.run.seed
         )
         self.desired_px = self.tracker.desired_kp.copy()
         self.points_world = np.zeros((0, 3))
@@ -68,7 +72,9 @@ class RenderedFeatures:
         self.last_matches = None
 
     def _image(self, pose) -> np.ndarray:
-        img = self.vcam.image(pose)
+        return self._noisy(self.vcam.image(pose))
+
+    def _noisy(self, img: np.ndarray) -> np.ndarray:
         if self.noise_px > 0:  # here: image noise, grey levels of standard deviation 4 * noise_px
             img = np.clip(img + self.rng.normal(0, 4.0 * self.noise_px, img.shape), 0, 255)
             img = img.astype(np.uint8)

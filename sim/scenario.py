@@ -15,6 +15,9 @@ Example (``sim/scenarios/paper.toml``)::
     rate_hz = 30.0
     max_time_s = 180.0
     [controller]       # episervo.control.ControllerConfig fields (optional)
+    [realism]          # the virtual camera's imperfections (optional; sim.render.realism)
+    preset = "realistic"          # none | realistic | harsh, then any Realism field
+    people = 3
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from episervo.camera import Camera, default_camera, load_calibration
 from episervo.errors import ConfigError, InputError
 from episervo.frames import parse_pose as frames_parse_pose
 
+from .render.realism import Realism, realism_from
 from .world import HallSpec
 
 
@@ -132,12 +136,16 @@ class Scenario:
     start: tuple[float, float, float]
     run: RunSpec
     controller: dict[str, Any] = field(default_factory=dict)
+    realism: Realism = Realism()
     description: str = ""
     source: str | None = None
     base_dir: Path | None = None
 
     def with_run(self, **kw) -> "Scenario":
         return dataclasses.replace(self, run=dataclasses.replace(self.run, **kw))
+
+    def with_realism(self, realism: Realism) -> "Scenario":
+        return dataclasses.replace(self, realism=realism)
 
 
 def _table(d: dict, key: str, cls, source: str):
@@ -167,7 +175,17 @@ def parse_pose(v: Any, what: str, source: str | None = None) -> tuple[float, flo
 def scenario_from_dict(
     d: dict, source: str = "<scenario>", base_dir: Path | None = None
 ) -> Scenario:
-    known = {"name", "description", "world", "camera", "goal", "start", "run", "controller"}
+    known = {
+        "name",
+        "description",
+        "world",
+        "camera",
+        "goal",
+        "start",
+        "run",
+        "controller",
+        "realism",
+    }
     bad = sorted(set(d) - known)
     if bad:
         raise ConfigError(f"unknown top-level key(s) {bad}; known: {sorted(known)}", source)
@@ -199,6 +217,11 @@ def scenario_from_dict(
     ctrl = d.get("controller", {})
     if not isinstance(ctrl, dict):
         raise ConfigError("[controller] must be a table", source, "controller")
+    real = dict(d.get("realism", {}))
+    try:
+        realism = realism_from(str(real.pop("preset", "none")), **real)
+    except ConfigError as exc:
+        raise ConfigError(str(exc), source, "realism") from None
     return Scenario(
         name=str(d.get("name", Path(source).stem)),
         world=_table(d, "world", HallSpec, source),
@@ -207,6 +230,7 @@ def scenario_from_dict(
         start=parse_pose(d["start"]["pose"], "start.pose", source),
         run=run,
         controller=dict(ctrl),
+        realism=realism,
         description=str(d.get("description", "")),
         source=source,
         base_dir=base_dir,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -10,10 +11,9 @@ import numpy as np
 from episervo.frames import world_to_mirror
 from episervo.tracking import PanoramicTracker
 
-from .render import CatadioptricRenderer, build_scene
+from .render import CatadioptricRenderer
 from .render.hall import SceneAtlas
 from .scenario import Scenario
-from .world import hall_scene
 
 
 def clear_of_pillars(scene: SceneAtlas, start, goal, clearance: float = 1.0) -> bool:
@@ -62,14 +62,15 @@ class PairScore:
 
 
 def score_initial_match(
-    renderer: CatadioptricRenderer, tracker: PanoramicTracker, goal, pose
+    renderer: CatadioptricRenderer, tracker: PanoramicTracker, goal, pose, image=None
 ) -> PairScore:
-    """Initial matching from the desired image (at ``goal``) to the image at ``pose``; each
-    pair's error is the distance from the matched current pixel to where the desired pixel's
-    ground-truth world point projects in the current view."""
+    """Initial matching from the desired image (at ``goal``) to the image at ``pose``
+    (``image``, default: rendered); each pair's error is the distance from the matched
+    current pixel to where the desired pixel's ground-truth world point projects in the
+    current view."""
     cam, h = renderer.camera, renderer.height
     tracker.reset()
-    m = tracker.step(renderer.render(pose))
+    m = tracker.step(renderer.render(pose) if image is None else image)
     if m.n == 0:
         return PairScore(tuple(pose), 0, 0.0, math.nan, math.nan, m.status.value)
     W = renderer.world_points(goal, m.desired_px)
@@ -89,23 +90,29 @@ def score_initial_match(
 def evaluate(
     scenario: Scenario, poses: int = 50, seed: int = 1, half_extent: float = 10.0, progress=None
 ) -> dict:
-    cam = scenario.camera.build(scenario.base_dir)
-    scene = build_scene(hall_scene(scenario.world))
-    rend = CatadioptricRenderer(cam, scene, scenario.camera.height)
-    trk = PanoramicTracker(cam, rend.render(scenario.goal), seed=seed)
-    paper = score_initial_match(rend, trk, scenario.goal, scenario.start)
+    from .virtual_camera import VirtualCamera
+
+    vcam = VirtualCamera(scenario)  # the scenario's realism: taught and run images
+    rend, scene = vcam.renderer, vcam.renderer.scene
+    trk = PanoramicTracker(vcam.camera, vcam.desired_image(scenario.goal), seed=seed)
+
+    def score(p):
+        return score_initial_match(rend, trk, scenario.goal, p, vcam.image(p, still=True))
+
+    paper = score(scenario.start)
     starts = random_clear_starts(
         scene, scenario.goal, poses, half_extent, np.random.default_rng(seed)
     )
     scores = []
     for k, p in enumerate(starts, 1):
-        scores.append(score_initial_match(rend, trk, scenario.goal, p))
+        scores.append(score(p))
         if progress:
             progress(k, len(starts))
     ok = [s for s in scores if s.ok()]
     prec = [s.within_2px for s in scores if s.n_pairs]
     return {
         "scenario": scenario.name,
+        "realism": dataclasses.asdict(scenario.realism),
         "desired_features": int(len(trk.desired_kp)),
         "start": paper.__dict__ | {"ok": paper.ok()},
         "random": {
@@ -118,3 +125,36 @@ def evaluate(
         },
         "poses": [s.__dict__ | {"ok": s.ok()} for s in scores],
     }
+
+
+def evaluate_each_imperfection(
+    scenario: Scenario, preset: str, poses: int, seed: int, half_extent: float, progress=None
+) -> list[dict]:
+    """The tracker's initial matching with no imperfection, with each imperfection of
+    ``preset`` alone, and with all of them: one row each (name, success rate, pairs, error)."""
+    from .render.realism import PRESETS, Realism
+
+    full = PRESETS[preset]
+    cases = [("none", Realism())]
+    for f in dataclasses.fields(Realism):
+        v = getattr(full, f.name)
+        if v != f.default:
+            cases.append((f.name, Realism(**{f.name: v})))
+    cases.append((f"all of {preset}", full))
+    rows = []
+    for name, r in cases:
+        res = evaluate(scenario.with_realism(r), poses, seed, half_extent)
+        rnd = res["random"]
+        rows.append(
+            {
+                "imperfection": name,
+                "success_rate": rnd["success_rate"],
+                "pairs_median": rnd["pairs_median"],
+                "precision_median": rnd["precision_median"],
+                "median_error_px": rnd["median_error_px"],
+                "start_ok": res["start"]["ok"],
+            }
+        )
+        if progress:
+            progress(len(rows), len(cases))
+    return rows

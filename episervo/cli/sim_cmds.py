@@ -19,6 +19,23 @@ from .args import (
 )
 
 
+#: one flag per imperfection: (flag, type, metavar, help); the field is the flag's name
+REALISM_FLAGS = (
+    ("--shot-noise", nonneg_arg, "K", "signal-dependent noise: variance = K x grey level"),
+    ("--read-noise", nonneg_arg, "GREY", "sensor read noise, grey levels (std)"),
+    ("--gain-drift", fraction_arg, "FRAC", "slow exposure/gain drift amplitude"),
+    ("--auto-exposure", bool, None, "the camera's gain tracks mid-grey"),
+    ("--vignetting", fraction_arg, "FRAC", "brightness lost at the rim"),
+    ("--defocus-px", nonneg_arg, "PX", "defocus blur sigma"),
+    ("--exposure-s", nonneg_arg, "S", "exposure time: motion blur from the robot's motion"),
+    ("--jpeg-quality", int, "Q", "JPEG compression at this quality (1-100)"),
+    ("--lighting-change", bool, None, "run lights dimmed 40 %%, one lamp off"),
+    ("--people", int, "N", "people walking through the hall"),
+    ("--body-radius-px", nonneg_arg, "PX", "camera body hiding the image centre"),
+    ("--mast-deg", nonneg_arg, "DEG", "a mast hiding this wide a sector"),
+)
+
+
 def _add_sim_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--scenario",
@@ -87,6 +104,16 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
         metavar="M,DEG",
         help="ground-truth tolerance of 'converged' (default 0.02,0.2)",
     )
+    g = p.add_argument_group(
+        "realism (rendered features): the virtual camera's imperfections, a preset and any "
+        "field on top (sim/render/realism.py)"
+    )
+    g.add_argument("--realism", choices=("none", "realistic", "harsh"), default=None)
+    for flag, typ, metavar, what in REALISM_FLAGS:
+        if typ is bool:
+            g.add_argument(flag, action="store_true", default=None, help=what)
+        else:
+            g.add_argument(flag, type=typ, default=None, metavar=metavar, help=what)
 
 
 def _scenario_from_args(args):
@@ -112,7 +139,26 @@ def _scenario_from_args(args):
     tol = getattr(args, "tolerance", None)
     if tol is not None:
         kw["tol_position_m"], kw["tol_heading_deg"] = tol
-    return sc.with_run(**kw) if kw else sc
+    sc = sc.with_run(**kw) if kw else sc
+    fields = {
+        f[0][2:].replace("-", "_"): getattr(args, f[0][2:].replace("-", "_"), None)
+        for f in REALISM_FLAGS
+    }
+    if getattr(args, "realism", None) is not None or any(v is not None for v in fields.values()):
+        import dataclasses
+
+        from sim.render.realism import realism_from
+
+        base = args.realism
+        if base is None:  # flags on top of the scenario's own realism
+            sc = sc.with_realism(
+                dataclasses.replace(
+                    sc.realism, **{k: v for k, v in fields.items() if v is not None}
+                )
+            )
+        else:
+            sc = sc.with_realism(realism_from(base, **fields))
+    return sc
 
 
 def cmd_simulate(args) -> int:
@@ -235,9 +281,33 @@ def cmd_render(args) -> int:
 
 
 def cmd_track_eval(args) -> int:
-    from sim.track_eval import evaluate
+    from sim.track_eval import evaluate, evaluate_each_imperfection
 
     sc = _scenario_from_args(args)
+    if args.each_imperfection:
+        preset = args.realism or "realistic"
+
+        def prog_each(k, n):
+            if not args.quiet:
+                print(f"\rcase {k}/{n}", end="", file=sys.stderr, flush=True)
+
+        rows = evaluate_each_imperfection(
+            sc, preset, args.poses, args.sweep_seed, args.half_extent, prog_each
+        )
+        if not args.quiet:
+            print(file=sys.stderr)
+        print(f"{'imperfection':<22} {'success':>8} {'pairs':>6} {'within 2 px':>11} {'error':>8}")
+        for r in rows:
+            print(
+                f"{r['imperfection']:<22} {100 * r['success_rate']:7.1f}% {r['pairs_median']:6.0f}"
+                f" {100 * r['precision_median']:10.1f}% {r['median_error_px']:6.2f} px"
+            )
+        if args.out:
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "track_eval_realism.json").write_text(json.dumps(rows, indent=2) + "\n")
+            print(f"wrote {out}/track_eval_realism.json")
+        return 0
 
     def prog(k, n):
         if not args.quiet:
@@ -369,6 +439,11 @@ def register(sub) -> None:
     )
     _add_sim_args(e)
     e.add_argument("--poses", type=int, default=50)
+    e.add_argument(
+        "--each-imperfection",
+        action="store_true",
+        help="score with each imperfection of --realism (default realistic) alone, then all",
+    )
     e.add_argument("--half-extent", type=float, default=10.0)
     e.add_argument("--sweep-seed", type=int, default=1)
     e.add_argument("--out", default=None, metavar="DIR")

@@ -20,7 +20,10 @@ from .node import Node
 
 def _same(a: CalibrationMsg, b: CalibrationMsg) -> bool:
     """Equal but for the stamp."""
-    return msgspec.structs.replace(a, stamp=0.0) == msgspec.structs.replace(b, stamp=0.0)
+    return (
+        msgspec.structs.replace(a, stamp=0.0).encode()
+        == msgspec.structs.replace(b, stamp=0.0).encode()
+    )
 
 
 class CalibrationWatch:
