@@ -65,13 +65,16 @@ def publish_confirmed(
     accept: Callable[[Message], bool],
     timeout: float,
     resend_s: float | None = None,
+    ask_s: float | None = None,
 ) -> tuple[Message | None, float]:
     """Publish ``msg`` on ``key_attr`` and wait until a message on ``watch_attr`` passes
     ``accept``: (that message or None on timeout, seconds from the first publication).
 
     The watcher is declared before publishing, so the answer cannot be missed. The message
     is sent once a subscriber is known (bounded by ``timeout``), and again every ``resend_s``
-    while unconfirmed (for idempotent commands such as the e-stop)."""
+    while unconfirmed (for idempotent commands such as the e-stop). ``ask_s``: also query
+    ``watch_attr`` that often (where the answer is served too, as the desired image is), so
+    an answer lost on its way still confirms."""
     got: list[Message] = []
     done = threading.Event()
 
@@ -87,21 +90,30 @@ def publish_confirmed(
         end = time.monotonic() + timeout
         if node.wait_matched([pub], timeout):
             t_first = time.monotonic()
+            sent = False
             while not done.is_set() and time.monotonic() < end:
-                pub.put(msg)
-                if resend_s is None:
-                    done.wait(max(0.0, end - time.monotonic()))
-                else:
-                    done.wait(resend_s)
+                if resend_s is not None or not sent:
+                    pub.put(msg)
+                    sent = True
+                wait = resend_s or ask_s or max(0.0, end - time.monotonic())
+                if not done.wait(min(wait, max(0.0, end - time.monotonic()))) and ask_s:
+                    key = getattr(node.keys, watch_attr)
+                    for k, data in node.query(key, min(1.0, ask_s)):
+                        m = node.decode(data, k, cls, "malformed_reply_" + watch_attr)
+                        if m is not None:
+                            on_answer(m)
         t_done = time.monotonic()
     return (got[0] if got else None), (t_done - t_first if t_first else 0.0)
 
 
 def teach(opt: ZenohOptions, timeout: float = 10.0) -> tuple[ImageMsg | None, float]:
     """Ask the tracker to take the next camera image as the desired one; returns the desired
-    image it then announces on tracker/desired (None if none came within ``timeout``)."""
+    image it then announces on tracker/desired (None if none came within ``timeout``). The
+    tracker also serves its desired image by query: one taught after the request (newer
+    stamp) confirms too, should the announcement be lost."""
+    t = time.time()
     return publish_confirmed(
-        opt, "teach", TeachMsg(time.time()), "desired", ImageMsg, lambda m: True, timeout
+        opt, "teach", TeachMsg(t), "desired", ImageMsg, lambda m: m.stamp >= t, timeout, ask_s=1.0
     )
 
 

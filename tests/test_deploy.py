@@ -120,6 +120,8 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
     """Over the deployment's own router: no certificate, no connection; a viewer's and a
     tracker's Twists move the robot 0 mm and never reach the base; a viewer cannot release
     the e-stop, teach, or replace the calibration; no node listens on any socket."""
+    import msgspec
+
     from episervo.errors import RouterUnreachable
     from episervo.launch.isolation import tcp_host_port, wait_listening
     from episervo.messages import (
@@ -259,7 +261,7 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
             # -- a viewer cannot serve or publish a calibration
             good = viewer.query_message(viewer.keys.calibration, CalibrationMsg, 10)
             assert good is not None
-            fake = CalibrationMsg(0.0, good.a, good.b, 2 * good.fx, good.fy, 1, 1, 64, 64)
+            fake = msgspec.structs.replace(good, fx=2 * good.fx, cx=1.0, width=64, height=64)
             viewer.queryable(viewer.keys.calibration, lambda: fake.encode())
             viewer.publisher(viewer.keys.calibration, block=True).put(fake)
             replies = [

@@ -227,3 +227,33 @@ def test_a_run_folder_in_use_by_a_live_launch_is_refused(tmp_path):
         holder.wait()
     assert rc == 4 and f"pid {holder.pid}" in err, err
     assert not (run / "pids.json").exists() and os.listdir(run) == ["launch.json"]
+
+
+def test_a_node_whose_close_hangs_still_exits_after_sigterm(tmp_path):
+    """SIGTERM sets the stop event; a process that then hangs (a session close that never
+    returns) exits by itself after the grace time, with status 124, so no node outlives its
+    launcher."""
+    import signal
+    import subprocess
+    import sys
+
+    code = (
+        "import threading, sys\n"
+        "from episervo.runtime.entry import install_signal_handlers\n"
+        "stop = threading.Event()\n"
+        "install_signal_handlers(stop, grace_s=0.5)\n"
+        "print('ready', flush=True)\n"
+        "stop.wait()\n"
+        "threading.Event().wait()  # the hang: nothing sets this\n"
+    )
+    p = subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(30) == 124
+        assert "still running 0.5 s after SIGTERM" in p.stderr.read()
+    finally:
+        if p.poll() is None:
+            p.kill()

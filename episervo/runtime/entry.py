@@ -5,6 +5,7 @@ Argument parsing happens only here; a node class takes its typed config."""
 from __future__ import annotations
 
 import argparse
+import os
 import logging
 import signal
 import sys
@@ -19,14 +20,37 @@ from .options import ZenohOptions, add_zenoh_args, zenoh_options
 #: exit status of a node that could not start (bad arguments or configuration): the
 #: launcher aborts the launch at once on it instead of restarting
 EXIT_USAGE = 2
+#: the exit status of a process that had to exit without its clean close
+EXIT_STOP_TIMEOUT = 124
 
 
-def install_signal_handlers(stop: threading.Event) -> None:
+#: after SIGINT/SIGTERM, a process still running this long exits at once (a session whose
+#: close hangs must not outlive its launcher); a second signal exits at once too
+STOP_GRACE_S = 15.0
+
+
+def _exit_hard(why: str) -> None:
+    sys.stderr.write(f"{why}: exiting without a clean close\n")
+    sys.stderr.flush()
+    os._exit(EXIT_STOP_TIMEOUT)
+
+
+def install_signal_handlers(stop: threading.Event, grace_s: float = STOP_GRACE_S) -> None:
     """SIGINT and SIGTERM set ``stop``; the node then leaves its ``with`` block, which
-    undeclares everything and closes the session (no hang at exit)."""
+    undeclares everything and closes the session. Bounded: if the process is still there
+    ``grace_s`` later, or gets a second signal, it exits at once (status 124)."""
 
     def handler(signum, frame):
+        if stop.is_set():
+            _exit_hard(f"second {signal.Signals(signum).name}")
         stop.set()
+        t = threading.Timer(
+            grace_s,
+            _exit_hard,
+            (f"still running {grace_s:g} s after {signal.Signals(signum).name}",),
+        )
+        t.daemon = True
+        t.start()
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
