@@ -5,19 +5,10 @@ driver SDK's camera node (docs/protocol.md, deploy/README.md)."""
 
 from __future__ import annotations
 
-import argparse
-
+from episervo.cli.args import pair_arg
 from episervo.drivers.camera import CameraNode
 from episervo.errors import ConfigError
 from episervo.runtime import node_parser, run_node
-
-
-def _xy(text: str) -> tuple[int, int]:
-    try:
-        x, y = (int(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y pixels, got {text!r}") from None
-    return x, y
 
 
 def make(args, opt, stop) -> CameraNode:
@@ -76,7 +67,12 @@ def parser():
     g.add_argument(
         "--size", type=int, nargs=2, metavar=("W", "H"), help="image size, for OpenCV files"
     )
-    g.add_argument("--crop", type=_xy, metavar="X,Y", help="top-left of the calibrated window")
+    g.add_argument(
+        "--crop",
+        type=pair_arg(int, "X,Y pixels"),
+        metavar="X,Y",
+        help="top-left of the calibrated window",
+    )
     g.add_argument("--mount-height", type=float, metavar="M", help="mirror focus above the floor")
     g.add_argument("--loop", action="store_true", help="a video file: play it again at its end")
     return p

@@ -88,3 +88,17 @@ def tolerance_arg(text: str) -> tuple[float, float]:
     if len(v) != 2 or not all(math.isfinite(x) and x > 0 for x in v):
         raise argparse.ArgumentTypeError(f"expected M,DEG (two numbers > 0), got {text!r}")
     return (v[0], v[1])
+
+
+def pair_arg(kind: type, what: str):
+    """argparse type: two numbers "A,B" of ``kind`` (int or float); ``what`` names them in
+    the error (e.g. "X,Y pixels")."""
+
+    def parse(text: str):
+        try:
+            a, b = (kind(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        return a, b
+
+    return parse

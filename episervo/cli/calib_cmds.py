@@ -7,6 +7,8 @@ import argparse
 import json
 from pathlib import Path
 
+from .args import pair_arg
+
 
 def _size(text: str) -> tuple[int, int]:
     try:
@@ -16,14 +18,6 @@ def _size(text: str) -> tuple[int, int]:
     if w <= 0 or h <= 0:
         raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
     return w, h
-
-
-def _sector(text: str) -> tuple[float, float]:
-    try:
-        a, b = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected FROM,TO degrees, got {text!r}") from None
-    return a, b
 
 
 def _load(args):
@@ -97,7 +91,7 @@ def _common(p) -> None:
     p.add_argument("--inner-px", type=float, help="dead zone (camera body) radius, px")
     p.add_argument(
         "--sector",
-        type=_sector,
+        type=pair_arg(float, "FROM,TO degrees"),
         action="append",
         metavar="FROM,TO",
         help="an image azimuth range hidden by a mast, degrees (repeatable)",
