@@ -60,6 +60,15 @@ def main() -> None:
         lambda: cv2.remap(scene.atlas_gray, mx, my, cv2.INTER_LINEAR), args.repeats
     )
     res["render_over_remap"] = res["render_mono_ms"][0] / res["remap_ms"][0]
+    # the same with the realistic imperfections (noise, exposure, vignetting, defocus, motion
+    # blur, JPEG, the run's lighting, people, body and mast), a frame of a moving robot
+    from sim.render.realism import PRESETS
+    from sim.virtual_camera import VirtualCamera
+
+    vcam = VirtualCamera(sc.with_realism(PRESETS["realistic"]))
+    it = iter(poses * 2)
+    res["render_realistic_ms"] = median_ms(lambda: vcam.image(next(it)), args.repeats)
+    res["realistic_over_remap"] = res["render_realistic_ms"][0] / res["remap_ms"][0]
     rend_c = CatadioptricRenderer(cam, scene, sc.camera.height, colour=True)
     it = iter(poses * 2)
     res["render_bgr_ms"] = median_ms(lambda: rend_c.render(next(it)), args.repeats)
@@ -101,6 +110,10 @@ def main() -> None:
         f"cv2.remap ({res['remap_ms'][0]:.2f} ms, same run; target 3x)"
     )
     print(f"render 640x640 bgr    median {res['render_bgr_ms'][0]:6.2f} ms")
+    print(
+        f"render + realistic    median {res['render_realistic_ms'][0]:6.2f} ms  "
+        f"= {res['realistic_over_remap']:.2f} x one cv2.remap (target 6x)"
+    )
     print(
         f"LK 200 pts + FB + E   median {res['lk200_fb_verify_ms'][0]:6.2f} ms  "
         f"p90 {res['lk200_fb_verify_ms'][1]:6.2f} ms   (target <= 10 ms)"
