@@ -19,6 +19,10 @@ from episervo.runtime import Node, node_parser, run_node
 log = logging.getLogger("episervo")
 
 
+#: a recorder stopped by a signal gets this long to write what it has queued before it exits
+RECORDER_GRACE_S = 60.0
+
+
 class RecorderNode(Node):
     def __init__(
         self,
@@ -183,6 +187,7 @@ def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
         ),
         p,
         argv,
+        grace_s=RECORDER_GRACE_S,
     )
 
 

@@ -111,9 +111,24 @@ def teach(opt: ZenohOptions, timeout: float = 10.0) -> tuple[ImageMsg | None, fl
     image it then announces on tracker/desired (None if none came within ``timeout``). The
     tracker also serves its desired image by query: one taught after the request (newer
     stamp) confirms too, should the announcement be lost."""
-    t = time.time()
+    # the desired image before the request, by query: a different one confirms (no clocks of
+    # two hosts compared)
+    with Node("teach-baseline", as_tool(opt), liveliness=False) as node:
+        node.wait_router(min(2.0, timeout))
+        before = {
+            m.stamp
+            for k, d in node.query(node.keys.desired, min(1.0, timeout))
+            if (m := node.decode(d, k, ImageMsg, "malformed_reply_desired")) is not None
+        }
     return publish_confirmed(
-        opt, "teach", TeachMsg(t), "desired", ImageMsg, lambda m: m.stamp >= t, timeout, ask_s=1.0
+        opt,
+        "teach",
+        TeachMsg(time.time()),
+        "desired",
+        ImageMsg,
+        lambda m: m.stamp not in before,
+        timeout,
+        ask_s=1.0,
     )
 
 

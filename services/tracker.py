@@ -40,6 +40,7 @@ class TrackerNode(Node):
         # realtime: with no image for this long the tracker says LOST (0: never, for lockstep)
         self.image_timeout_s = image_timeout_s
         self.last_image_at = time.monotonic()
+        self.busy = False  # working on a frame: a slow frame is not a silent camera
         self.desired_img = None
         if desired:
             self.desired_img = cv2.imread(desired, cv2.IMREAD_GRAYSCALE)
@@ -73,7 +74,7 @@ class TrackerNode(Node):
         """No camera image for image_timeout_s: LOST, not an old image's pairs (a camera that
         stalled or was disconnected); the controller then answers with zero."""
         silent = time.monotonic() - self.last_image_at
-        if self.tracker is None or silent < self.image_timeout_s:
+        if self.tracker is None or self.busy or silent < self.image_timeout_s:
             return
         self.counters.inc("lost_no_image")
         why = f"no camera image for {silent:.1f} s (camera stalled or disconnected)"
@@ -112,7 +113,9 @@ class TrackerNode(Node):
             frame = m.to_array()
             if self.teach.is_set():
                 self.teach.clear()
+                self.busy = True
                 self.set_desired(frame)
+                self.busy, self.last_image_at = False, time.monotonic()
                 last_out = None
                 continue
             if self.tracker is None:
@@ -125,7 +128,9 @@ class TrackerNode(Node):
                 self.pub.put(last_out)
                 continue
             t0 = time.perf_counter()
+            self.busy = True
             r = self.tracker.step(frame)
+            self.busy, self.last_image_at = False, time.monotonic()
             step = (time.perf_counter() - t0) * 1e3
             self.times.step(step)
             last_out = MatchesMsg(

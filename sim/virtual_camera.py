@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import cv2
 import numpy as np
 
 from .render import CatadioptricRenderer, build_scene
@@ -55,9 +54,10 @@ class VirtualCamera:
             self.run_renderer = CatadioptricRenderer(cam, dim, self.height, colour=colour)
         rng = rng if rng is not None else np.random.default_rng(scenario.run.seed + 13)
         self.optics = optics_for(scenario.camera, cam, rng)
-        cv2.setRNGSeed(scenario.run.seed + 17)  # the sensor's noise: repeatable runs
-        self.sensor = Sensor(r, cam, rng) if r.active else None
-        self.taught_sensor = Sensor(r, cam, rng) if r.active else None
+        # the sensor's noise: its own generators, so runs repeat whatever else draws numbers
+        seed = scenario.run.seed + 17
+        self.sensor = Sensor(r, cam, np.random.default_rng(seed)) if r.active else None
+        self.taught_sensor = Sensor(r, cam, np.random.default_rng(seed + 1)) if r.active else None
         self.people = People(r.people, atlas.scene, scenario.run.seed + 29) if r.people else None
         self.mask = cam.mask_image() if (r.body_radius_px or r.mast_deg) else None
         # nothing is seen beyond the rim, people included

@@ -94,7 +94,9 @@ def cmd_launch(args) -> int:
         )
         return 0
     stop = threading.Event()
-    install_signal_handlers(stop)  # Ctrl-C / SIGTERM: stop every child cleanly
+    # Ctrl-C / SIGTERM: stop every child cleanly, however long that takes (each child has
+    # its own bounded stop); a second Ctrl-C exits at once
+    install_signal_handlers(stop, grace_s=None)
     return launch(args.file, out=args.out, quiet=args.quiet, stop=stop, record=args.record)
 
 

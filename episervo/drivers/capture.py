@@ -80,7 +80,7 @@ class CaptureCamera(CameraDriver):
         self.cap = cap
         fps = cap.get(cv2.CAP_PROP_FPS)
         self.fps = fps if fps and np.isfinite(fps) and 0 < fps < 1000 else None
-        self.state, self.reason, self.backoff = "streaming", "", BACKOFF_S[0]
+        self.state, self.reason = "streaming", ""
         self.t0, self.played = time.monotonic(), 0
         return True
 
@@ -153,6 +153,8 @@ class CaptureCamera(CameraDriver):
                 if self.loop:
                     self.cap.release()
                     self.cap = None
+                    if self.played <= 1:  # opens, but yields nothing: not a loop
+                        self._disconnected(f"{self.source} has no frames")
                     return None
                 self.state, self.reason = "ended", f"end of {self.source}"
                 self.cap.release()
@@ -174,6 +176,7 @@ class CaptureCamera(CameraDriver):
         out = self._fit(frame)
         if out is None:
             return None
+        self.backoff = BACKOFF_S[0]  # it delivers: a later failure starts the back-off anew
         self.frames += 1
         self.last_stamp = stamp
         return out

@@ -218,7 +218,8 @@ class Launch:
         if any(c.spec.role == Role.RECORDER for c in late):
             time.sleep(0.5)  # drain: let the router deliver the publishers' last words
         for c in sorted(late, key=lambda c: c.spec.role == Role.ROUTER):
-            c.stop()  # publishers first, then the recorder, then the router
+            # publishers first, then the recorder (time to write its queue), then the router
+            c.stop(timeout=30.0 if c.spec.role == Role.RECORDER else 5.0)
         self.out.say("all processes stopped")
 
     def summary(self, monitor: MonitorNode, services: dict) -> dict:

@@ -35,22 +35,23 @@ def _exit_hard(why: str) -> None:
     os._exit(EXIT_STOP_TIMEOUT)
 
 
-def install_signal_handlers(stop: threading.Event, grace_s: float = STOP_GRACE_S) -> None:
+def install_signal_handlers(stop: threading.Event, grace_s: float | None = STOP_GRACE_S) -> None:
     """SIGINT and SIGTERM set ``stop``; the node then leaves its ``with`` block, which
     undeclares everything and closes the session. Bounded: if the process is still there
-    ``grace_s`` later, or gets a second signal, it exits at once (status 124)."""
+    ``grace_s`` after the first signal, or gets a second one, it exits at once (status 124).
+    grace_s None: no time limit (the launcher, which stops its children one by one)."""
+    received: list[int] = []
 
     def handler(signum, frame):
-        if stop.is_set():
-            _exit_hard(f"second {signal.Signals(signum).name}")
+        received.append(signum)
+        name = signal.Signals(signum).name
+        if len(received) > 1:
+            _exit_hard(f"second signal ({name})")
         stop.set()
-        t = threading.Timer(
-            grace_s,
-            _exit_hard,
-            (f"still running {grace_s:g} s after {signal.Signals(signum).name}",),
-        )
-        t.daemon = True
-        t.start()
+        if grace_s is not None:
+            t = threading.Timer(grace_s, _exit_hard, (f"still running {grace_s:g} s after {name}",))
+            t.daemon = True
+            t.start()
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
@@ -75,6 +76,7 @@ def run_node(
     make: Callable[[argparse.Namespace, ZenohOptions, threading.Event], Node],
     parser: argparse.ArgumentParser,
     argv=None,
+    grace_s: float = STOP_GRACE_S,
 ) -> int:
     """Parse ``argv``, set up logging and signals, build the node with ``make(args, opt,
     stop)``, run it. A configuration error (EpiservoError, ValueError from a check) exits
@@ -82,7 +84,7 @@ def run_node(
     args = parser.parse_args(join_pose_values(list(sys.argv[1:] if argv is None else argv)))
     setup_logging(args.log_level)
     stop = threading.Event()
-    install_signal_handlers(stop)
+    install_signal_handlers(stop, grace_s)
     try:
         node = make(args, zenoh_options(args), stop)
     except (EpiservoError, ValueError, OSError) as exc:

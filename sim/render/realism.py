@@ -238,7 +238,7 @@ class Sensor:
         f = f * vig * np.float32(scale)
         if r.shot_noise > 0 or r.read_noise > 0:
             n = self.noise if f.ndim == 2 else np.empty(f.shape, np.float32)
-            cv2.randn(n, 0.0, 1.0)
+            self.rng.standard_normal(dtype=np.float32, out=n)
             std = np.sqrt(np.maximum(f, 0) * np.float32(r.shot_noise) + np.float32(r.read_noise**2))
             f = f + n * std
         out = np.clip(f, 0, 255).astype(np.uint8)

@@ -152,9 +152,10 @@ class CatadioptricRenderer:
         self._zero = np.zeros((H, W), np.float32)
         # per-azimuth tables over two turns (k + K = k), so the pose's rotation is a shift of
         # the lookup with no wrap-around test per pixel
-        self._TA = np.empty((1, 2 * K), np.float32)
-        self._TB = np.empty((1, 2 * K), np.float32)
-        self._TC = np.empty((1, 2 * K), np.float32)
+        # (2K + 1 entries: the lookup reaches up to 2K, which interpolates with entry 0)
+        self._TA = np.empty((1, 2 * K + 1), np.float32)
+        self._TB = np.empty((1, 2 * K + 1), np.float32)
+        self._TC = np.empty((1, 2 * K + 1), np.float32)
 
     def _maps(self, pose) -> tuple[np.ndarray, np.ndarray]:
         """Atlas coordinates (mx, my) of every pixel, (H, W) float32, for ``pose``.
@@ -180,7 +181,8 @@ class CatadioptricRenderer:
         b_flag = np.where(edge | np.roll(edge, 1), np.nan, b_k)
         for T, v in ((self._TA, a_k), (self._TB, b_flag), (self._TC, D * t)):
             T[0, :K] = v
-            T[0, K:] = v
+            T[0, K : 2 * K] = v
+            T[0, 2 * K] = v[0]
         f = self._f_az + np.float32(np.mod(th, 2 * math.pi) * K / (2 * math.pi))
         A = cv2.remap(self._TA, f, self._zero, cv2.INTER_LINEAR)
         B = cv2.remap(self._TB, f, self._zero, cv2.INTER_NEAREST)
@@ -204,10 +206,13 @@ class CatadioptricRenderer:
         far = cv2.compare(C, self._f_thr, cv2.CMP_GT)
         cv2.bitwise_and(far, vertical, dst=far)
         cv2.bitwise_or(far, cv2.bitwise_and(self._far_fc, cv2.bitwise_not(vertical)), dst=far)
+        # level 1 (pyrDown): texel i of it is centred on level 0's 2i + 0.5
         hx = mx * np.float32(0.5)
-        hx += self._lvl1_x
+        hx += self._lvl1_x - np.float32(0.25)
         cv2.copyTo(hx, far, mx)
-        cv2.copyTo(my * np.float32(0.5), far, my)
+        hy = my * np.float32(0.5)
+        hy -= np.float32(0.25)
+        cv2.copyTo(hy, far, my)
         return mx, my
 
     # ------------------------------------------------------------------ public
