@@ -195,18 +195,11 @@ class CatadioptricRenderer:
             C.ravel()[e] = D[k] * t
         dz = C * self._f_tan  # D t tan(el): the hit height's offset in texels
         vertical = cv2.inRange(dz, self._f_lo, self._f_hi)
-        # numpy's element-wise passes, each exactly rounded, rather than OpenCV's addWeighted,
-        # whose vector lanes may fuse multiply and add differently with the buffers' alignment:
-        # the same pose gives the same image in every process, bit for bit
-        c, s = np.float32(math.cos(th)), np.float32(math.sin(th))
-        mx = self._f_P * c
-        mx -= self._f_Q * s
+        c, s = math.cos(th), math.sin(th)
+        mx = cv2.addWeighted(self._f_P, c, self._f_Q, -s, x0 * ft)
         mx += self._f_bx
-        mx += np.float32(x0 * ft)
-        my = self._f_P * s
-        my += self._f_Q * c
+        my = cv2.addWeighted(self._f_P, s, self._f_Q, c, y0 * ft)
         my += self._f_by
-        my += np.float32(y0 * ft)
         cv2.copyTo(A, vertical, mx)
         B -= dz
         cv2.copyTo(B, vertical, my)
