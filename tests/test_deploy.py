@@ -21,7 +21,7 @@ def test_deploy_init_writes_certificates_configs_and_a_launch_file(tmp_path):
     from cryptography import x509
 
     from episervo.cli.main import main
-    from episervo.deploy.pki import common_name
+    from episervo.deploy.pki import cn_of
     from episervo.errors import ConfigError
     from episervo.launch.spec import load_launch, zenoh_config_of
 
@@ -32,7 +32,7 @@ def test_deploy_init_writes_certificates_configs_and_a_launch_file(tmp_path):
     for role in roles + ["viewer", "judge"]:
         cert = x509.load_pem_x509_certificate((d / "certs" / f"{role}.pem").read_bytes())
         cert.verify_directly_issued_by(ca)  # raises when not signed by this CA
-        assert common_name(cert) == f"{role}.r7.episervo"
+        assert cn_of(cert) == f"{role}.r7.episervo"
         assert (d / "certs" / f"{role}.key").stat().st_mode & 0o077 == 0, role
     assert (d / "ca" / "ca.key").stat().st_mode & 0o077 == 0
     router = x509.load_pem_x509_certificate((d / "certs" / "router.pem").read_bytes())

@@ -136,5 +136,6 @@ def issue(ca: Issued, cn: str, names: list[str], server: bool) -> Issued:
     return Issued(key, cert)
 
 
-def common_name(cert: x509.Certificate) -> str:
+def cn_of(cert: x509.Certificate) -> str:
+    """The common name a certificate carries (what the router's access control reads)."""
     return str(cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value)
