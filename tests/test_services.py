@@ -57,6 +57,9 @@ def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
     runs = [tmp_path / "a", tmp_path / "b"]
     with Background(path, runs[0]) as a, Background(path, runs[1]) as b:
         assert a.join(600) and b.join(600), "the runs did not finish"
+    assert (a.rc, b.rc) == (0, 0), (
+        f"exit statuses {a.rc}, {b.rc} (4 = refused, 5 = aborted, 3 = wall limit)"
+    )
     assert connect_of(runs[0]) != connect_of(runs[1])
     for bg, out in zip((a, b), runs):
         m = json.loads((out / "metrics.json").read_text())
@@ -102,9 +105,13 @@ class Background:
         self.thread.start()
 
     def _run(self, path):
-        self.rc = launch(
-            str(path), out=str(self.out), quiet=True, stop=self.stop_event, record=self.record
-        )
+        try:
+            self.rc = launch(
+                str(path), out=str(self.out), quiet=True, stop=self.stop_event, record=self.record
+            )
+        except BaseException as exc:  # the test sees it as the launch's result
+            self.rc = exc
+            raise
 
     def join(self, timeout: float) -> bool:
         self.thread.join(timeout)

@@ -2,15 +2,37 @@
 
 from __future__ import annotations
 
+import random
 import socket
 import time
+from pathlib import Path
 
 from ..errors import ConfigError
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A port the OS has just given out on ``host`` (bound, then released for the router)."""
-    with socket.socket() as s:
+def ephemeral_range() -> tuple[int, int]:
+    """The kernel's range for the local ports of outgoing connections (Linux; else IANA's)."""
+    try:
+        lo, hi = (
+            int(v) for v in Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()
+        )
+        return lo, hi
+    except (OSError, ValueError):
+        return 49152, 65535
+
+
+def free_port(host: str = "127.0.0.1", rng: random.Random | None = None) -> int:
+    """A port free on ``host`` now, for a router to listen on: drawn at random below the
+    kernel's ephemeral range. A port the OS gives out for ``bind(0)`` lies inside that range,
+    where any outgoing connection (a node joining another launch's router) may take it as
+    its local port before this router binds it; below the range only listeners compete."""
+    rng = rng or random.SystemRandom()
+    lo, hi = ephemeral_range()
+    for _ in range(200):
+        port = rng.randint(10000, 65535)
+        if not lo <= port <= hi and not port_in_use(host, port):
+            return port
+    with socket.socket() as s:  # a crowded host: fall back to what the OS gives out
         s.bind((host, 0))
         return s.getsockname()[1]
 
