@@ -1,6 +1,6 @@
 """Benchmark: rendering, tracking and the in-process rendered loop. Prints, writes JSON.
 
-    python benchmarks/bench_render_track.py [--repeats 50] [--out DIR]
+    python benchmarks/bench_render_track.py [--repeats 30] [--blocks 5] [--out DIR]
 
 Figures: rendering one 640 x 640 mono frame, as a ratio to one bare ``cv2.remap`` of the same
 size from the same atlas measured in the same run (target 3x); one tracking step (LK on 200
@@ -39,7 +39,8 @@ def median_ms(fn, repeats: int) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--repeats", type=int, default=30, help="frames per block")
+    ap.add_argument("--blocks", type=int, default=5, help="alternating measurement blocks")
     ap.add_argument("--loop-time", type=float, default=10.0, help="simulated seconds of loop")
     ap.add_argument("--out", default="benchmarks/results")
     args = ap.parse_args()
@@ -48,27 +49,41 @@ def main() -> None:
     scene = build_scene(hall_scene(sc.world))
     rend = CatadioptricRenderer(cam, scene, sc.camera.height)
     res = {}
-    poses = [(10.0 - 0.01 * i, 7.0 - 0.007 * i, 0.7 - 0.01 * i) for i in range(args.repeats)]
-    it = iter(poses * 2)
-    res["render_mono_ms"] = median_ms(lambda: rend.render(next(it)), args.repeats)
+    n = args.repeats * args.blocks
+    poses = [(10.0 - 0.01 * i, 7.0 - 0.007 * i, 0.7 - 0.01 * i) for i in range(n)]
     # the yardstick: one bare remap of the same size from the same atlas (random coordinates)
     rng = np.random.default_rng(0)
     h, w = scene.atlas_gray.shape
     mx = (rng.random((cam.height, cam.width)) * (w - 1)).astype(np.float32)
     my = (rng.random((cam.height, cam.width)) * (h - 1)).astype(np.float32)
-    res["remap_ms"] = median_ms(
-        lambda: cv2.remap(scene.atlas_gray, mx, my, cv2.INTER_LINEAR), args.repeats
-    )
-    res["render_over_remap"] = res["render_mono_ms"][0] / res["remap_ms"][0]
     # the same with the realistic imperfections (noise, exposure, vignetting, defocus, motion
     # blur, JPEG, the run's lighting, people, body and mast), a frame of a moving robot
     from sim.render.realism import PRESETS
     from sim.virtual_camera import VirtualCamera
 
     vcam = VirtualCamera(sc.with_realism(PRESETS["realistic"]))
-    it = iter(poses * 2)
-    res["render_realistic_ms"] = median_ms(lambda: vcam.image(next(it)), args.repeats)
-    res["realistic_over_remap"] = res["render_realistic_ms"][0] / res["remap_ms"][0]
+    # a shared machine drifts: the three are measured in alternating blocks, each block's
+    # ratios from its own medians, and the figure is the median block
+    blocks: dict[str, list] = {"render": [], "remap": [], "realistic": []}
+    for b in range(args.blocks):
+        block = poses[b * args.repeats : (b + 1) * args.repeats]  # a robot moving on
+        it = iter(block)
+        blocks["render"].append(median_ms(lambda: rend.render(next(it)), args.repeats))
+        blocks["remap"].append(
+            median_ms(lambda: cv2.remap(scene.atlas_gray, mx, my, cv2.INTER_LINEAR), args.repeats)
+        )
+        it = iter(block)
+        blocks["realistic"].append(median_ms(lambda: vcam.image(next(it)), args.repeats))
+    r_render = [a[0] / m[0] for a, m in zip(blocks["render"], blocks["remap"])]
+    r_real = [a[0] / m[0] for a, m in zip(blocks["realistic"], blocks["remap"])]
+    mid = int(np.argsort(r_render)[len(r_render) // 2])
+    res["render_mono_ms"] = blocks["render"][mid]
+    res["remap_ms"] = blocks["remap"][mid]
+    res["render_over_remap"] = float(np.median(r_render))
+    res["render_over_remap_blocks"] = [round(r, 3) for r in r_render]
+    res["render_realistic_ms"] = blocks["realistic"][mid]
+    res["realistic_over_remap"] = float(np.median(r_real))
+    res["realistic_over_remap_blocks"] = [round(r, 3) for r in r_real]
     rend_c = CatadioptricRenderer(cam, scene, sc.camera.height, colour=True)
     it = iter(poses * 2)
     res["render_bgr_ms"] = median_ms(lambda: rend_c.render(next(it)), args.repeats)
@@ -107,12 +122,14 @@ def main() -> None:
     print(
         f"render 640x640 mono   median {res['render_mono_ms'][0]:6.2f} ms  "
         f"p90 {res['render_mono_ms'][1]:6.2f} ms   = {res['render_over_remap']:.2f} x one "
-        f"cv2.remap ({res['remap_ms'][0]:.2f} ms, same run; target 3x)"
+        f"cv2.remap ({res['remap_ms'][0]:.2f} ms, same run; target 3x; blocks "
+        f"{res['render_over_remap_blocks']})"
     )
     print(f"render 640x640 bgr    median {res['render_bgr_ms'][0]:6.2f} ms")
     print(
         f"render + realistic    median {res['render_realistic_ms'][0]:6.2f} ms  "
-        f"= {res['realistic_over_remap']:.2f} x one cv2.remap (target 6x)"
+        f"= {res['realistic_over_remap']:.2f} x one cv2.remap (target 6x; blocks "
+        f"{res['realistic_over_remap_blocks']})"
     )
     print(
         f"LK 200 pts + FB + E   median {res['lk200_fb_verify_ms'][0]:6.2f} ms  "

@@ -222,10 +222,17 @@ def scenario_from_dict(
         realism = realism_from(str(real.pop("preset", "none")), **real)
     except ConfigError as exc:
         raise ConfigError(str(exc), source, "realism") from None
+    camera = _table(d, "camera", CameraSpec, source)
+    if camera.calibration and base_dir is not None:
+        # a calibration file named relative to the scenario file: resolved once, here, so
+        # the camera builds the same from any working directory
+        p = Path(camera.calibration)
+        if not p.is_absolute():
+            camera = dataclasses.replace(camera, calibration=str((base_dir / p).resolve()))
     return Scenario(
         name=str(d.get("name", Path(source).stem)),
         world=_table(d, "world", HallSpec, source),
-        camera=_table(d, "camera", CameraSpec, source),
+        camera=camera,
         goal=parse_pose(d["goal"]["pose"], "goal.pose", source),
         start=parse_pose(d["start"]["pose"], "start.pose", source),
         run=run,

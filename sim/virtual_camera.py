@@ -59,9 +59,11 @@ class VirtualCamera:
         self.sensor = Sensor(r, cam, np.random.default_rng(seed)) if r.active else None
         self.taught_sensor = Sensor(r, cam, np.random.default_rng(seed + 1)) if r.active else None
         self.people = People(r.people, atlas.scene, scenario.run.seed + 29) if r.people else None
-        self.mask = cam.mask_image() if (r.body_radius_px or r.mast_deg) else None
-        # nothing is seen beyond the rim, people included
-        self.rim = cam.with_changes(inner_px=0.0, sectors_deg=()).mask_image() if r.people else None
+        # where the body and mast hide the mirror (painted dark), and the rim (nothing is
+        # seen beyond it, people included): precomputed, so a frame is one masked copy each
+        self.hidden = (cam.mask_image() == 0) if (r.body_radius_px or r.mast_deg) else None
+        rim = cam.with_changes(inner_px=0.0, sectors_deg=()).mask_image() if r.people else None
+        self.beyond_rim = (rim == 0) if rim is not None else None
         self.frames = 0
         self._last_pose: tuple[float, float, float] | None = None
 
@@ -92,15 +94,22 @@ class VirtualCamera:
         return (acc / n).astype(np.uint8)
 
     def _finish(self, img: np.ndarray, pose, t: float, sensor, people: bool) -> np.ndarray:
+        copied = False
         if people and self.people is not None:
-            img = img.copy()
+            img, copied = img.copy(), True
             self.people.draw(img, self.camera, pose, self.height, t)
-            img[self.rim == 0] = 0
-        if self.mask is not None:
-            img = img.copy() if not people else img
-            img[self.mask == 0] = 8  # the dark underside of the body, the mast
+            np.copyto(img, 0, where=self._fit(self.beyond_rim, img))
+        if self.hidden is not None:
+            img = img if copied else img.copy()
+            # the dark underside of the body, the mast
+            np.copyto(img, 8, where=self._fit(self.hidden, img))
         img = self.optics.apply(img)
         return sensor.apply(img, t) if sensor is not None else img
+
+    @staticmethod
+    def _fit(mask: np.ndarray, img: np.ndarray) -> np.ndarray:
+        """An (H, W) mask for an (H, W) or (H, W, 3) image."""
+        return mask if img.ndim == 2 else mask[..., None]
 
     def image(self, pose_world_robot, still: bool = False) -> np.ndarray:
         """(H, W) uint8 (or BGR) image at (x m, y m, theta rad), the next frame of the run;

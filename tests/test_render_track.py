@@ -1,6 +1,7 @@
 """Rendering virtual camera and OpenCV tracker: geometry, ground truth, precision, bad frames."""
 
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -88,6 +89,26 @@ def test_ground_truth_projects_back_to_its_pixel(world):
     np.testing.assert_allclose(back, px, atol=1e-6)
     gt = rend.ground_truth(pose)
     assert np.isnan(gt[0, 0]).all() and np.isfinite(gt[320, 420]).all()
+
+
+def test_ground_truth_of_the_whole_image_sees_the_pillars():
+    """The ground truth of many rays at once equals the same rays cast one by one, pillars
+    included (a cast over arbitrary azimuths tests every pillar on every ray)."""
+    wh = load_scenario("warehouse")
+    cam = wh.camera.build()
+    scene = build_scene(hall_scene(wh.world))
+    rend = CatadioptricRenderer(cam, scene, wh.camera.height)
+    qx, qy, r = scene.pillar_xyr[0]
+    pose = (qx - r - 1.0, qy, 0.3)  # a metre from the first pillar
+    rng = np.random.default_rng(1)
+    rad = rng.uniform(60, cam.rim_px - 2, 600)
+    a = rng.uniform(-np.pi, np.pi, 600)
+    px = np.column_stack([cam.cx + rad * np.cos(a), cam.cy + rad * np.sin(a)])
+    together = rend.world_points(pose, px)
+    one_by_one = np.vstack([rend.world_points(pose, p[None]) for p in px])
+    np.testing.assert_allclose(together, one_by_one, atol=1e-9)
+    on_pillar = np.abs(np.hypot(together[:, 0] - qx, together[:, 1] - qy) - r) < 1e-6
+    assert on_pillar.sum() > 20, on_pillar.sum()
 
 
 def test_render_is_deterministic_and_masked(world):
@@ -196,6 +217,14 @@ def test_initial_matching_far_from_the_goal_in_the_warehouse(start):
     trk = PanoramicTracker(cam, rend.render(wh.goal))
     s = score_initial_match(rend, trk, wh.goal, start)
     assert s.n_pairs >= 8 and s.within_2px >= 0.9, s
+
+
+def test_a_scenario_builds_its_calibration_file_from_any_directory(tmp_path, monkeypatch):
+    """A calibration named relative to the scenario file is found from another directory."""
+    monkeypatch.chdir(tmp_path)
+    sc = load_scenario("paper-distorted")
+    assert Path(sc.camera.calibration).is_absolute() and Path(sc.camera.calibration).is_file()
+    assert sc.camera.build().k1 == pytest.approx(-0.2)
 
 
 @pytest.mark.slow

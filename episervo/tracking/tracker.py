@@ -42,10 +42,12 @@ class TrackerConfig:
     far from the goal, or after a loss: most candidate pairs are wrong then).
     wanted: pairs for OK. replenish_below: re-match when fewer. ratio: Lowe ratio.
     ransac_threshold_rad: epipolar tolerance (about 1.3 px at the horizon of the default
-    camera). lk_window, lk_levels: Lucas-Kanade window and pyramid
-    levels. fb_max_px: forward-backward tolerance. anchor_px: switch to desired-anchored
-    tracking below this median displacement. ring_margin_px: detect this far inside the rim;
-    inner_radius_px: and outside this radius (the blurred floor below the robot)."""
+    camera). lk_window, lk_levels: Lucas-Kanade window and pyramid levels; anchored_levels:
+    pyramid levels when tracking from the desired image, whose initial guess is the last
+    position (the motion of one frame: a few pixels). fb_max_px: forward-backward tolerance.
+    anchor_px: switch to desired-anchored tracking below this median displacement.
+    ring_margin_px: detect this far inside the rim; inner_radius_px: and outside this radius
+    (the blurred floor below the robot)."""
 
     max_features: int = 800
     initial_features: int = 2400
@@ -56,6 +58,7 @@ class TrackerConfig:
     ransac_iterations: int = 2000
     lk_window: int = 21
     lk_levels: int = 3
+    anchored_levels: int = 1
     fb_max_px: float = 0.5
     anchor_px: float = 12.0
     ring_margin_px: float = 6.0
@@ -190,11 +193,20 @@ class PanoramicTracker:
                 cur.append(pts[m.trainIdx])
         return np.array(di, np.int64), np.array(cur, np.float64).reshape(-1, 2)
 
-    def _lk(self, src: np.ndarray, dst: np.ndarray, p0: np.ndarray, init: np.ndarray | None):
-        """LK from src to dst with a forward-backward check -> (points (N, 2), ok, fb error)."""
+    def _lk(
+        self,
+        src: np.ndarray,
+        dst: np.ndarray,
+        p0: np.ndarray,
+        init: np.ndarray | None,
+        levels: int | None = None,
+    ):
+        """LK from src to dst with a forward-backward check -> (points (N, 2), ok, fb error).
+        levels: pyramid levels above the image (default ``lk_levels``)."""
         cfg = self.config
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
-        kw = dict(winSize=(cfg.lk_window, cfg.lk_window), maxLevel=cfg.lk_levels, criteria=crit)
+        lv = cfg.lk_levels if levels is None else levels
+        kw = dict(winSize=(cfg.lk_window, cfg.lk_window), maxLevel=lv, criteria=crit)
         p0f = p0.astype(np.float32).reshape(-1, 1, 2)
         if init is not None:
             p1, st, _ = cv2.calcOpticalFlowPyrLK(
@@ -228,7 +240,8 @@ class PanoramicTracker:
             md = self.desired_kp[self._ids]
             disp = np.median(np.linalg.norm(self._cur - md, axis=1))
             if disp < cfg.anchor_px:
-                p1, ok, fb = self._lk(self.desired, gray, md, self._cur)
+                # from the last positions: the motion since the last frame is small
+                p1, ok, fb = self._lk(self.desired, gray, md, self._cur, cfg.anchored_levels)
                 # views alike: every true pair is displaced about as little as the median;
                 # a pair far beyond it is a wrong match that slipped through verification
                 d = np.linalg.norm(p1 - md, axis=1)

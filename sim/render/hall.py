@@ -160,11 +160,13 @@ def cast_vertical(
     py: float,
     alpha: np.ndarray,
     cos_sin: tuple[np.ndarray, np.ndarray] | None = None,
+    circle_from: float | None = None,
 ):
     """Horizontal ray cast from (px, py) along world azimuths ``alpha`` (K,), radians.
 
-    cos_sin: precomputed (cos(alpha), sin(alpha)); for a full circle of K equally spaced
-    azimuths starting at 0 each pillar is only tested on the azimuths it can cover.
+    cos_sin: precomputed (cos(alpha), sin(alpha)). circle_from: given when ``alpha`` is a full
+    circle of K equally spaced azimuths, ``alpha[k] = circle_from + 2 pi k / K``; each pillar
+    is then tested only on the azimuths that can meet it (else on every ray).
     Returns (D, S, U): distance to the first vertical surface, metres; its index (walls 0..3,
     pillars 4..); and the texture coordinate U along it, metres.
     """
@@ -186,12 +188,15 @@ def cast_vertical(
     for i, (qx, qy, r) in enumerate(sa.pillar_xyr):
         ox, oy = px - qx, py - qy
         dist = math.hypot(ox, oy)
-        # azimuths that can meet the pillar: within asin(r / dist) of its bearing
-        beta = math.atan2(-oy, -ox)
-        gam = math.asin(min(1.0, r / dist)) + 2 * math.pi / K
-        k_lo = int(math.floor((beta - gam) * K / (2 * math.pi)))
-        k_hi = int(math.ceil((beta + gam) * K / (2 * math.pi)))
-        idx = np.arange(k_lo, k_hi + 1) % K
+        if circle_from is None:
+            idx = np.arange(K)
+        else:
+            # azimuths that can meet the pillar: within asin(r / dist) of its bearing
+            beta = math.atan2(-oy, -ox) - circle_from
+            gam = math.asin(min(1.0, r / dist)) + 2 * math.pi / K
+            k_lo = int(math.floor((beta - gam) * K / (2 * math.pi)))
+            k_hi = int(math.ceil((beta + gam) * K / (2 * math.pi)))
+            idx = np.arange(k_lo, k_hi + 1) % K
         ci, si = c[idx], s[idx]
         b = ci * ox + si * oy
         disc = b * b - (ox * ox + oy * oy - r * r)

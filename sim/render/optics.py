@@ -11,6 +11,8 @@ import numpy as np
 
 from episervo.camera import Camera
 
+from .noise import add_noise_u8
+
 
 class CameraOptics:
     """body_radius_px: pixels within this radius of the principal point are black (a camera
@@ -65,8 +67,7 @@ class CameraOptics:
         if self.blur > 0:
             out = cv2.GaussianBlur(out, (0, 0), self.blur)
         if self.noise > 0:
-            n = self.rng.normal(0.0, self.noise, out.shape).astype(np.float32)
-            out = np.clip(out.astype(np.float32) + n, 0, 255).astype(np.uint8)
+            out = add_noise_u8(out.astype(np.float32), self.noise, self.rng)
         return out
 
 

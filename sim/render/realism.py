@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .noise import add_noise_u8
+
 from episervo.errors import ConfigError
 
 
@@ -218,6 +220,7 @@ class Sensor:
         self.vig = (1.0 - realism.vignetting * np.clip(rr, 0, 1) ** 2).astype(np.float32)
         self.gain = 1.0
         self.t_last: float | None = None
+        self._vig3 = np.ascontiguousarray(np.repeat(self.vig[..., None], 3, axis=2))
         self.noise = np.empty((H, W), np.float32)
 
     def apply(self, img: np.ndarray, t: float) -> np.ndarray:
@@ -234,14 +237,14 @@ class Sensor:
             self.gain = float(np.clip(self.gain + k * (want - self.gain), 0.25, 4.0))
         self.t_last = t
         scale = self.gain * drift
-        vig = self.vig if f.ndim == 2 else self.vig[..., None]
-        f = f * vig * np.float32(scale)
+        vig = self.vig if f.ndim == 2 else self._vig3
+        f = cv2.multiply(f, vig, scale=scale)
         if r.shot_noise > 0 or r.read_noise > 0:
-            n = self.noise if f.ndim == 2 else np.empty(f.shape, np.float32)
-            self.rng.standard_normal(dtype=np.float32, out=n)
-            std = np.sqrt(np.maximum(f, 0) * np.float32(r.shot_noise) + np.float32(r.read_noise**2))
-            f = f + n * std
-        out = np.clip(f, 0, 255).astype(np.uint8)
+            # variance: shot_noise x signal + read_noise^2 (grey levels^2)
+            std = cv2.sqrt(cv2.addWeighted(f, float(r.shot_noise), f, 0.0, float(r.read_noise**2)))
+            out = add_noise_u8(f, std, self.rng, self.noise)
+        else:
+            out = cv2.convertScaleAbs(f)  # f >= 0: rounded, saturated
         if r.jpeg_quality:
             ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(r.jpeg_quality)])
             out = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)

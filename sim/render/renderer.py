@@ -8,11 +8,15 @@ of the first vertical surface; each pixel interpolates D and U at its world azim
 height is h + D tan(el), and a hit below 0 or above the ceiling lands on the floor or ceiling
 instead. The texture coordinates become the maps of a single ``cv2.remap`` of the atlas.
 
-Anti-aliasing: the atlas has a mip level at half resolution beside it; pixels whose footprint
-covers more than 1.5 texels read that level, so distant walls do not shimmer as the robot
-moves. Per frame that is one ray cast over the azimuth table, a few passes of OpenCV over
-precomputed per-pixel images, and one ``cv2.remap`` (benchmarks/bench_render_track.py gives
-the time as a ratio to a bare remap).
+The ray cast turns with the robot (entry k is the mirror azimuth 2 pi k / K), so each pixel's
+place in the tables is fixed by the calibration.
+
+Anti-aliasing: beside the atlas lies a low-passed copy of it at full resolution (its half-
+resolution level, brought back up); pixels whose footprint covers more than 1.5 texels read
+that copy, a constant offset away, so distant walls do not shimmer as the robot moves. Per
+frame that is one ray cast over the azimuth table, a few passes of OpenCV over precomputed
+per-pixel images, and one ``cv2.remap`` (benchmarks/bench_render_track.py gives the time as a
+ratio to a bare remap).
 """
 
 from __future__ import annotations
@@ -25,6 +29,10 @@ import numpy as np
 from episervo.camera import Camera
 
 from .hall import SceneAtlas, cast_vertical, check_pose_in_hall
+
+
+TABLE_OVERSAMPLING = 8  # table entries per ray of the cast
+TABLE_COLS = 512  # row length of the oversampled tables (OpenCV's remap wants < 32767)
 
 
 class CatadioptricRenderer:
@@ -70,16 +78,12 @@ class CatadioptricRenderer:
             raise ValueError(f"azimuth_samples must be a power of two, got {self.K}")
         self._alpha = np.arange(self.K) * (2 * math.pi / self.K)
         self._cs = (np.cos(self._alpha), np.sin(self._alpha))
+        self._low_x = float(scene.atlas_gray.shape[1])  # the low-passed copy's x offset
         self._prepare_maps(camera)
         src = scene.atlas_bgr if colour else scene.atlas_gray
-        # the atlas and, beside it, its half-resolution level (mip 1)
-        lvl1 = cv2.pyrDown(src)
-        self._atlas = np.zeros(
-            (src.shape[0], src.shape[1] + lvl1.shape[1]) + src.shape[2:], np.uint8
-        )
-        self._atlas[:, : src.shape[1]] = src
-        self._atlas[: lvl1.shape[0], src.shape[1] :] = lvl1
-        self._lvl1_x = np.float32(src.shape[1])
+        # the atlas and, beside it, its low-passed copy (mip level 1 at full resolution)
+        low = cv2.pyrUp(cv2.pyrDown(src), dstsize=(src.shape[1], src.shape[0]))
+        self._atlas = np.ascontiguousarray(np.concatenate([src, low], axis=1))
         self._shape = (H, W)
 
     # ------------------------------------------------------------------ geometry
@@ -130,7 +134,23 @@ class CatadioptricRenderer:
 
         te = self.tan_el
         K = self.K
-        self._f_az = full(np.mod(self.az, 2 * math.pi) * (K / (2 * math.pi)), 0.0)
+        # the tables are oversampled M times (linear between the ray cast's entries, nearest
+        # across a surface's edge), so a pixel reads its entry nearest: one fixed-point lookup
+        # per table, laid out as (K M / TABLE_COLS, TABLE_COLS) for OpenCV's size limit
+        M = TABLE_OVERSAMPLING
+        f = np.mod(self.az, 2 * math.pi) * (K / (2 * math.pi))
+        idx = np.zeros(n, np.int64)
+        idx[self.index] = np.rint(f * M).astype(np.int64) % (K * M)
+        idx = idx.reshape(H, W)
+        self._lookup, _ = cv2.convertMaps(
+            (idx % TABLE_COLS).astype(np.float32),
+            (idx // TABLE_COLS).astype(np.float32),
+            cv2.CV_16SC2,
+            nninterpolation=True,
+        )
+        self._w = np.vstack([np.ones(M), np.arange(M) / M]).astype(np.float32)
+        self._vd = np.empty((K, 2), np.float32)
+        self._tables = [np.empty((K * M // TABLE_COLS, TABLE_COLS), np.float32) for _ in "ABC"]
         self._f_tan = full(te, 1e6)  # outside the rim: never a wall's hit height
         below = te < 0
         with np.errstate(divide="ignore"):
@@ -141,79 +161,70 @@ class CatadioptricRenderer:
         self._f_P = full(kfc * self.cos_az / te, 0.0)
         self._f_Q = full(kfc * self.sin_az / te, 0.0)
         base = np.where(below[:, None], np.array(sa.floor_offset), np.array(sa.ceiling_offset))
-        self._f_bx = full(base[:, 0] + sc.half_x * ft, -1e7)
-        self._f_by = full(base[:, 1] + sc.half_y * ft, -1e7)
-        # mip level: a pixel covering more than 1.5 texels reads the half-resolution level;
-        # for walls that is C q > 1.5 (C = D t), for floor and ceiling a fixed set of pixels
+        # anti-aliasing: a pixel covering more than 1.5 texels reads the low-passed copy; for
+        # walls that is C q > 1.5 (C = D t), for floor and ceiling a fixed set of pixels, whose
+        # offset to the copy is part of their base
         q = self.pix_angle / self.cos_el
+        far_fc = r_fc * q * ft > 1.5
+        self._f_bx = full(base[:, 0] + sc.half_x * ft + np.where(far_fc, self._low_x, 0.0), -1e7)
+        self._f_by = full(base[:, 1] + sc.half_y * ft, -1e7)
         self._f_thr = full(1.5 / np.maximum(q, 1e-12), 1e30)
-        self._far_fc = ((full(r_fc * q * ft, 0.0) > 1.5) * 255).astype(np.uint8)
         self._f_lo, self._f_hi = -h * t, (sc.height - h) * t
-        self._zero = np.zeros((H, W), np.float32)
-        # per-azimuth tables over two turns (k + K = k), so the pose's rotation is a shift of
-        # the lookup with no wrap-around test per pixel
-        # (2K + 1 entries: the lookup reaches up to 2K, which interpolates with entry 0)
-        self._TA = np.empty((1, 2 * K + 1), np.float32)
-        self._TB = np.empty((1, 2 * K + 1), np.float32)
-        self._TC = np.empty((1, 2 * K + 1), np.float32)
 
     def _maps(self, pose) -> tuple[np.ndarray, np.ndarray]:
         """Atlas coordinates (mx, my) of every pixel, (H, W) float32, for ``pose``.
 
-        Vertical surfaces: mx = A(alpha), my = B(alpha) - C(alpha) tan(el), with A = x offset
-        + U t, B = y offset + (H - h) t and C = D t tabulated per world azimuth: A and C
-        interpolated linearly, B (constant per surface) taken nearest. Next to a surface edge
-        (B is NaN there) the pixel takes the nearest entry of all three, so no pixel blends
-        two surfaces. Floor and ceiling: r = k / tan(el) is fixed per pixel, so their
-        coordinates are base + pose offset + (P c - Q s, P s + Q c). Pixels covering more
-        than 1.5 texels are sent to the half-resolution level beside the atlas.
+        The ray cast runs at world azimuths theta + 2 pi k / K, so table entry k is mirror
+        azimuth 2 pi k / K for every pose. Vertical surfaces: mx = A(k), my = B(k) - C(k)
+        tan(el), with A = x offset + U t, B = y offset + (H - h) t and C = D t, read from
+        tables oversampled between the cast's rays (linear within a surface, nearest across
+        a surface's edge, so no pixel blends two surfaces). Floor and ceiling: r = k / tan(el)
+        is fixed per pixel, so their coordinates are base + pose offset + (P c - Q s, P s + Q c).
+        Pixels covering more than 1.5 texels read the low-passed copy beside the atlas.
         """
         check_pose_in_hall(self.scene, pose)
         x0, y0, th = (float(v) for v in pose)
         sa, sc = self.scene, self.scene.scene
-        t, ft, h, K = sc.texels_per_m, sc.floor_texels_per_m, self.height, self.K
-        D, S, U = cast_vertical(sa, x0, y0, self._alpha, self._cs)
+        t, ft, h = sc.texels_per_m, sc.floor_texels_per_m, self.height
+        c, s = math.cos(th), math.sin(th)
+        c0, s0 = self._cs
+        cs = (c0 * c - s0 * s, s0 * c + c0 * s)
+        D, S, U = cast_vertical(sa, x0, y0, self._alpha, cs, circle_from=th)
         off = sa.vertical_offsets[S]
         a_k = off[:, 0] + U * t
         b_k = off[:, 1] + (sc.height - h) * t
-        Sn, Un = np.roll(S, -1), np.roll(U, -1)
-        edge = (S != Sn) | (np.abs(Un - U) > 0.5)  # a discontinuity after entry k
-        b_flag = np.where(edge | np.roll(edge, 1), np.nan, b_k)
-        for T, v in ((self._TA, a_k), (self._TB, b_flag), (self._TC, D * t)):
-            T[0, :K] = v
-            T[0, K : 2 * K] = v
-            T[0, 2 * K] = v[0]
-        f = self._f_az + np.float32(np.mod(th, 2 * math.pi) * K / (2 * math.pi))
-        A = cv2.remap(self._TA, f, self._zero, cv2.INTER_LINEAR)
-        B = cv2.remap(self._TB, f, self._zero, cv2.INTER_NEAREST)
-        C = cv2.remap(self._TC, f, self._zero, cv2.INTER_LINEAR)
-        e = np.flatnonzero(np.isnan(B))
-        if len(e):  # next to an edge: the nearest entry of every table
-            k = np.rint(f.ravel()[e]).astype(np.int64) % K
-            A.ravel()[e] = a_k[k]
-            B.ravel()[e] = b_k[k]
-            C.ravel()[e] = D[k] * t
-        dz = C * self._f_tan  # D t tan(el): the hit height's offset in texels
+        c_k = D * t
+        # a discontinuity between entries k and k + 1: nearest, not linear, in between
+        ks = np.flatnonzero((S != np.roll(S, -1)) | (np.abs(np.roll(U, -1) - U) > 0.5))
+        half = TABLE_OVERSAMPLING // 2
+        A, B, C = (self._table(T, v, ks, half) for T, v in zip(self._tables, (a_k, b_k, c_k)))
+        dz = cv2.multiply(C, self._f_tan)  # D t tan(el): the hit height's offset in texels
         vertical = cv2.inRange(dz, self._f_lo, self._f_hi)
-        c, s = math.cos(th), math.sin(th)
         mx = cv2.addWeighted(self._f_P, c, self._f_Q, -s, x0 * ft)
-        mx += self._f_bx
+        cv2.add(mx, self._f_bx, dst=mx)
         my = cv2.addWeighted(self._f_P, s, self._f_Q, c, y0 * ft)
-        my += self._f_by
+        cv2.add(my, self._f_by, dst=my)
         cv2.copyTo(A, vertical, mx)
-        B -= dz
+        cv2.subtract(B, dz, dst=B)
         cv2.copyTo(B, vertical, my)
         far = cv2.compare(C, self._f_thr, cv2.CMP_GT)
         cv2.bitwise_and(far, vertical, dst=far)
-        cv2.bitwise_or(far, cv2.bitwise_and(self._far_fc, cv2.bitwise_not(vertical)), dst=far)
-        # level 1 (pyrDown): texel i of it is centred on level 0's 2i + 0.5
-        hx = mx * np.float32(0.5)
-        hx += self._lvl1_x - np.float32(0.25)
-        cv2.copyTo(hx, far, mx)
-        hy = my * np.float32(0.5)
-        hy -= np.float32(0.25)
-        cv2.copyTo(hy, far, my)
+        cv2.add(mx, self._low_x, dst=mx, mask=far)
         return mx, my
+
+    def _table(self, T: np.ndarray, v: np.ndarray, ks: np.ndarray, half: int) -> np.ndarray:
+        """Fill the oversampled table ``T`` from the (K,) entries ``v`` and look every pixel
+        up in it: (H, W) float32. Row k of ``T`` seen as (K, M) is v_k + (v_k+1 - v_k) i / M,
+        one small matrix product; rows across an edge take the nearest entry instead."""
+        X = self._vd
+        X[:, 0] = v
+        X[:, 1] = np.roll(v, -1)
+        X[:, 1] -= X[:, 0]
+        t2 = T.reshape(self.K, -1)
+        np.matmul(X, self._w, out=t2)
+        t2[ks, :half] = v[ks, None]
+        t2[ks, half:] = v[(ks + 1) % self.K, None]
+        return cv2.remap(T, self._lookup, None, cv2.INTER_NEAREST)
 
     # ------------------------------------------------------------------ public
     def render(self, pose) -> np.ndarray:
