@@ -97,6 +97,7 @@ class TrackerNode(Node):
     def status(self) -> dict:
         return {
             "has_desired": self.tracker is not None,
+            "redetection": dict(self.tracker.totals) if self.tracker else {},
             **self.calibration.status(),
             **self.times.status(),
         }

@@ -160,6 +160,89 @@ def test_tracking_keeps_pairs_precise_over_motion(world, tracker, paper):
     assert np.mean(err < 2.0) >= 0.9 and np.median(err) < 0.8
 
 
+def _truth(rend, cam, goal, pose, desired_px):
+    """Where the world points seen at ``desired_px`` from the goal appear from ``pose``."""
+    W = rend.world_points(goal, desired_px)
+    return cam.project(world_to_mirror(W, tuple(pose), rend.height))
+
+
+def _occluded(img, cam, frac=0.2, az_deg=30.0):
+    """The image with a dark sector covering ``frac`` of the ring (a person close by)."""
+    out = img.copy()
+    half = 180.0 * frac
+    centre = (int(round(cam.cx)), int(round(cam.cy)))
+    cv2.ellipse(out, centre, (700, 700), 0, az_deg - half, az_deg + half, 20, -1)
+    return out
+
+
+def _in_sector(px, cam, frac=0.2, az_deg=30.0):
+    """(N,) True for pixels inside the sector that ``_occluded`` darkens."""
+    az = np.degrees(np.arctan2(px[:, 1] - cam.cy, px[:, 0] - cam.cx))
+    return np.abs((az - az_deg + 180.0) % 360.0 - 180.0) < 180.0 * frac
+
+
+def _occlusion_run(rend, cam, paper, cfg, occlude: bool):
+    """45 frames moving at about 0.3 m/s; frames 10-29 with a fifth of the view hidden when
+    ``occlude``. Returns the pairs inside that fifth per frame, the last Matches and the
+    share of its pairs within 2 px of the ground truth."""
+    trk = PanoramicTracker(cam, rend.render(paper.goal), cfg)
+    pose = np.array([6.0, -3.0, 0.4])
+    step = np.array([-0.01, 0.005, -0.003])
+    there = []
+    for k in range(45):
+        img = rend.render(tuple(pose))
+        m = trk.step(_occluded(img, cam) if occlude and 10 <= k < 30 else img)
+        there.append(int(_in_sector(m.current_px, cam).sum()))
+        last, pose = pose, pose + step
+    err = np.linalg.norm(_truth(rend, cam, paper.goal, last, m.desired_px) - m.current_px, axis=1)
+    return there, m, float(np.mean(err < 2.0))
+
+
+@pytest.mark.parametrize("redetect", [True, False])
+def test_tracker_redetects_features_after_an_occlusion(world, paper, redetect):
+    """A fifth of the view hidden for 20 frames: the tracks there are lost; once it clears,
+    re-detection finds features there again within 15 frames (without it that part of the
+    view stays empty), and what it finds is as true as the pairs of the same run with no
+    occlusion."""
+    cam, _, rend = world
+    from episervo.tracking import TrackerConfig
+
+    cfg = TrackerConfig() if redetect else TrackerConfig(redetect_tries=0, refresh_every=0)
+    there, m, good = _occlusion_run(rend, cam, paper, cfg, occlude=True)
+    before, hidden, after = there[9], min(there[10:30]), there[44]
+    assert before > 50 and hidden < 0.1 * before, there  # the occlusion took them away
+    if redetect:
+        assert after >= 0.7 * before, there
+        # frame-to-frame tracks drift (the refresh, every 90 frames, corrects that): the
+        # re-detected pairs must not make it worse than the same frames without occlusion
+        _, _, good_clear = _occlusion_run(rend, cam, paper, cfg, occlude=False)
+        assert good >= good_clear - 0.03, (good, good_clear)
+    else:
+        assert after < 0.3 * before, there
+
+
+def test_tracker_moves_drifted_tracks_back_onto_their_features(world, paper):
+    """Tracks pushed 3 px off their features (what frame-to-frame tracking accumulates) are
+    found again by the refresh against the desired image: afterwards every pair is within
+    1 px of the ground truth, and the corrections were counted."""
+    cam, _, rend = world
+    from episervo.tracking import TrackerConfig
+
+    trk = PanoramicTracker(cam, rend.render(paper.goal), TrackerConfig(refresh_every=5))
+    pose = np.array([6.0, -3.0, 0.4])
+    step = np.array([-0.01, 0.005, -0.003])
+    trk.step(rend.render(tuple(pose)))
+    trk._cur[::3] += np.array([3.0, 0.0])  # a third of the tracks drifted
+    corrected = 0
+    for _ in range(6):
+        pose = pose + step
+        m = trk.step(rend.render(tuple(pose)))
+        corrected += m.counts.get("drift_corrected", 0)
+    assert corrected > 0
+    err = np.linalg.norm(_truth(rend, cam, paper.goal, pose, m.desired_px) - m.current_px, axis=1)
+    assert np.mean(err < 1.0) >= 0.95, np.sort(err)[-10:]
+
+
 @pytest.mark.parametrize(
     "frame,why",
     [

@@ -11,7 +11,15 @@ Pipeline per frame (all pixel coordinates in the catadioptric image):
    last position), which removes the drift that frame-to-frame tracking accumulates: at the
    goal the pairs coincide to LK's precision.
 3. Every frame the pairs are re-verified against one planar E; outliers are dropped.
-4. Fewer than ``replenish_below`` pairs: re-match against the desired features not tracked.
+4. Re-detection, by matching the current image against the desired image again:
+   - fewer than ``replenish_below`` pairs: the desired features not tracked are added;
+   - tracks lost suddenly (an occlusion: a person walking by): fewer than
+     ``redetect_share`` of the most pairs of the last ``redetect_window`` frames; then every
+     ``redetect_every`` frames, up to ``redetect_tries`` times, until 95 % of the pairs are
+     back (a slow loss as the view changes is left to the rule above);
+   - every ``refresh_every`` frames while tracking frame to frame (where tracks drift): a
+     track whose fresh match lies between ``drift_px`` and ``drift_max_px`` from it is moved
+     to the match (``drift_corrected``).
 
 States: OK, DEGRADED (fewer than ``wanted`` pairs), LOST (fewer than 8). A frame never raises:
 bad images (wrong size, wrong type, blank) give LOST with a reason.
@@ -19,6 +27,7 @@ bad images (wrong size, wrong type, blank) give LOST with a reason.
 
 from __future__ import annotations
 
+import collections
 import enum
 from dataclasses import dataclass, field
 
@@ -27,6 +36,14 @@ import numpy as np
 
 from ..camera import Camera
 from ..epipolar import ransac_essential
+
+
+REDETECTION_COUNTS = (
+    "rematch_few_pairs",
+    "rematch_tracks_lost",
+    "rematch_refresh",
+    "drift_corrected",
+)
 
 
 class TrackerStatus(str, enum.Enum):
@@ -47,7 +64,9 @@ class TrackerConfig:
     position (the motion of one frame: a few pixels). fb_max_px: forward-backward tolerance.
     anchor_px: switch to desired-anchored tracking below this median displacement.
     ring_margin_px: detect this far inside the rim; inner_radius_px: and outside this radius
-    (the blurred floor below the robot)."""
+    (the blurred floor below the robot). redetect_share, redetect_window, redetect_every,
+    redetect_tries, refresh_every, drift_px, drift_max_px: re-detection (the module
+    docstring, step 4); refresh_every 0 turns the drift refresh off."""
 
     max_features: int = 800
     initial_features: int = 2400
@@ -63,6 +82,13 @@ class TrackerConfig:
     anchor_px: float = 12.0
     ring_margin_px: float = 6.0
     inner_radius_px: float = 120.0
+    redetect_share: float = 0.75
+    redetect_window: int = 15
+    redetect_every: int = 10
+    redetect_tries: int = 6
+    refresh_every: int = 90
+    drift_px: float = 1.5
+    drift_max_px: float = 8.0
 
 
 @dataclass
@@ -124,6 +150,13 @@ class PanoramicTracker:
         self._prev: np.ndarray | None = None
         self.frames = 0
         self.rematches = 0
+        # re-detections by reason (rematch_few_pairs, ...) and drift_corrected, since reset
+        self.totals: collections.Counter[str] = collections.Counter()
+        self._recent: collections.deque[int] = collections.deque(
+            maxlen=self.config.redetect_window
+        )  # pairs of the last frames
+        self._matched_at = 0  # the frame of the last matching against the desired image
+        self._lost_level, self._lost_tries = 0, 0  # after a sudden loss: its level, tries left
 
     # ------------------------------------------------------------------ helpers
     def _ring_mask(self) -> np.ndarray:
@@ -169,7 +202,8 @@ class PanoramicTracker:
         self, gray: np.ndarray, exclude: np.ndarray, initial: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         """Descriptor matches (desired index, current pixel) for desired features not in
-        ``exclude``: ratio test and mutual best. initial: detect the denser feature set."""
+        ``exclude`` (every one when it is empty): ratio test and mutual best. initial: detect
+        the denser feature set."""
         sift = self._sift_initial if initial else self._sift
         kp, des = sift.detectAndCompute(gray, self.mask)
         if des is None or len(kp) < 2 or len(self.desired_des) < 2:
@@ -226,6 +260,26 @@ class PanoramicTracker:
         ok = (st.ravel() == 1) & (stb.ravel() == 1) & (fb < cfg.fb_max_px)
         return p1.reshape(-1, 2).astype(np.float64), ok, fb
 
+    def _rematch_reason(self, anchored: bool) -> str:
+        """Why this frame matches against the desired image again: "few_pairs",
+        "tracks_lost", "refresh", or "" for not."""
+        cfg, n = self.config, len(self._ids)
+        since = self.frames - self._matched_at
+        if n < cfg.replenish_below:
+            return "few_pairs"
+        top = max(self._recent, default=0)
+        if not self._lost_tries and n < cfg.redetect_share * top:
+            # a sudden loss: something hides part of the view (a person walking by)
+            self._lost_level, self._lost_tries = top, cfg.redetect_tries
+        elif n >= 0.95 * self._lost_level:  # all back
+            self._lost_level, self._lost_tries = 0, 0
+        if self._lost_tries and since >= cfg.redetect_every:
+            self._lost_tries -= 1
+            return "tracks_lost"
+        if cfg.refresh_every and since >= cfg.refresh_every and not anchored:
+            return "refresh"
+        return ""
+
     # ------------------------------------------------------------------ the frame
     def step(self, image) -> Matches:
         """Track into a new current image; never raises for a bad frame."""
@@ -233,9 +287,11 @@ class PanoramicTracker:
         if gray is None:
             return _empty(TrackerStatus.LOST, f"bad frame: {why}")
         self.frames += 1
+        self.corrections: list[tuple[int, np.ndarray, np.ndarray]] = []
         cfg = self.config
         counts = {"dropped_lk": 0, "dropped_geometry": 0, "added": 0}
         quality = np.ones(len(self._ids))
+        disp = np.inf
         if len(self._ids) and self._prev is not None:
             md = self.desired_kp[self._ids]
             disp = np.median(np.linalg.norm(self._cur - md, axis=1))
@@ -253,10 +309,31 @@ class PanoramicTracker:
             counts["dropped_lk"] = int(np.count_nonzero(~ok))
             self._ids, self._cur = self._ids[ok], p1[ok]
             quality = 1.0 / (1.0 + fb[ok])
-        if len(self._ids) < cfg.replenish_below:
-            di, cur = self._match(gray, self._ids, initial=len(self._ids) < 8)
+        anchored = bool(len(self._ids)) and self._prev is not None and disp < cfg.anchor_px
+        why = self._rematch_reason(anchored)
+        if why:
+            counts["rematch_" + why] = 1
+            refresh = why == "refresh"
+            # looking for the features lost or drifted: the denser detector, as at the start
+            di, cur = self._match(
+                gray,
+                np.zeros(0, np.int64) if refresh else self._ids,
+                initial=why != "few_pairs" or len(self._ids) < 8,
+            )
+            if refresh and len(di):  # tracked features: correct the ones that drifted
+                pos = {int(i): k for k, i in enumerate(self._ids)}
+                fresh = np.array([int(i) not in pos for i in di], bool)
+                for i, c in zip(di[~fresh], cur[~fresh]):
+                    k = pos[int(i)]
+                    if cfg.drift_px < float(np.linalg.norm(c - self._cur[k])) < cfg.drift_max_px:
+                        self.corrections.append((int(i), self._cur[k].copy(), c.copy()))
+                        self._cur[k] = c
+                        quality[k] = 0.5
+                counts["drift_corrected"] = len(self.corrections)
+                di, cur = di[fresh], cur[fresh]
+            self.rematches += 1
+            self._matched_at = self.frames
             if len(di):
-                self.rematches += 1
                 counts["added"] = len(di)
                 self._ids = np.concatenate([self._ids, di])
                 self._cur = np.concatenate([self._cur, cur])
@@ -265,6 +342,8 @@ class PanoramicTracker:
             keep = self._verify(self.desired_kp[self._ids], self._cur)
             counts["dropped_geometry"] = int(np.count_nonzero(~keep))
             self._ids, self._cur, quality = self._ids[keep], self._cur[keep], quality[keep]
+        self._recent.append(len(self._ids))
+        self.totals.update({k: v for k, v in counts.items() if k in REDETECTION_COUNTS})
         self._prev = gray
         n = len(self._ids)
         if n < 8:
