@@ -36,7 +36,7 @@ def wait_for(pred, timeout: float, poll: float = 0.02) -> bool:
 
 
 def free_endpoint() -> str:
-    """A loopback endpoint on a port the OS has just given out (bound, then released)."""
+    """A loopback endpoint on a port free now (below the ephemeral range: free_port)."""
     from episervo.launch.isolation import free_port
 
     return f"tcp/127.0.0.1:{free_port()}"

@@ -208,6 +208,40 @@ def test_detach_logs_and_stop(tmp_path, monkeypatch):
     assert r.returncode == 2 and "no background launch is running" in r.stderr
 
 
+def test_stop_by_run_folder_ends_a_foreground_launch_and_says_when_none_runs(tmp_path):
+    """`stop --run DIR` for a launch started in another terminal: the run folder's
+    launch.json names the launcher, which gets SIGTERM. A folder whose launch has ended is
+    reported as such, not as stopped."""
+    import os
+
+    from conftest import wait_for
+
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "launch.json").write_text(json.dumps({"pid": sleeper.pid, "connect": "x"}))
+    env = dict(os.environ, XDG_STATE_HOME=str(tmp_path / "state"))
+
+    def cli(*a):
+        return subprocess.run(
+            [sys.executable, "-m", "episervo.cli", *a],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=env,
+        )
+
+    try:
+        r = cli("stop", "--run", str(run))
+        assert r.returncode == 0 and f"stopped: pid {sleeper.pid}" in r.stdout, r.stdout
+        assert wait_for(lambda: sleeper.poll() is not None, 20)
+        r = cli("stop", "--run", str(run))
+        assert r.returncode == 0 and "nothing to stop" in r.stdout, r.stdout
+    finally:
+        sleeper.kill()
+        sleeper.wait(10)
+
+
 def test_a_run_folder_in_use_by_a_live_launch_is_refused(tmp_path):
     """Two `make demo` at once share runs/demo: the second must not clobber the first's logs
     and metrics."""

@@ -8,10 +8,26 @@ import argparse
 import sys
 
 from ..errors import EpiservoError
-from . import calib_cmds, deploy_cmds, protocol_cmds, recording_cmds, robot_cmds, sim_cmds
+from . import (
+    calib_cmds,
+    deploy_cmds,
+    live_cmds,
+    protocol_cmds,
+    recording_cmds,
+    robot_cmds,
+    sim_cmds,
+)
 from .args import join_pose_values
 
-COMMAND_MODULES = (sim_cmds, robot_cmds, recording_cmds, protocol_cmds, deploy_cmds, calib_cmds)
+COMMAND_MODULES = (
+    sim_cmds,
+    robot_cmds,
+    live_cmds,
+    recording_cmds,
+    protocol_cmds,
+    deploy_cmds,
+    calib_cmds,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

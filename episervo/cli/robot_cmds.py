@@ -133,6 +133,9 @@ def cmd_stop(args) -> int:
     recs = launches() if args.all else [find(args.run)]
     rc = 0
     for rec in recs:
+        if rec.get("pid") is None:
+            print(f"nothing to stop: no live launch uses the run folder {rec['run']}")
+            continue
         ok = stop(rec, args.timeout)
         print(f"{'stopped' if ok else 'STILL RUNNING'}: pid {rec.get('pid')}, run {rec['run']}")
         rc |= 0 if ok else 1

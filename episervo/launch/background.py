@@ -28,13 +28,19 @@ def state_dir() -> Path:
 
 
 def alive(pid: int) -> bool:
+    """The process exists and has not exited (an exited one its parent has not reaped yet,
+    a zombie, counts as gone)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True  # no /proc here: the signal test is all there is
+    return stat.rpartition(")")[2].split()[0] != "Z"
 
 
 def detach(file: str, out: str | None, record: str | None) -> dict:
@@ -84,7 +90,14 @@ def find(run: str | None) -> dict:
         for rec in launches():
             if Path(rec["run"]) == p:
                 return rec
-        return {"pid": None, "run": str(p), "file": None, "started": None}
+        # a launch in the foreground (another terminal): its run folder names its pid
+        try:
+            own = json.loads((p / "launch.json").read_text())
+            pid = int(own["pid"])
+        except (OSError, ValueError, KeyError, TypeError):
+            pid = None
+        live = pid if pid is not None and alive(pid) else None
+        return {"pid": live, "run": str(p), "file": None, "started": None}
     recs = launches()
     if not recs:
         raise ConfigError(

@@ -1,0 +1,140 @@
+"""Commands that look at the live wire: topics, echo, hz."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from .args import positive_arg
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if n < 1024 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} GB"
+
+
+def cmd_topics(args) -> int:
+    from episervo.runtime import zenoh_options
+    from services.inspect import topics
+
+    opt = zenoh_options(args)
+    robot = "*" if args.all_robots else opt.robot
+    found = topics(opt, args.duration, robot)
+    if args.json:
+        print(json.dumps(found, indent=2))
+        return 0 if found else 1
+    if not found:
+        print(
+            f"nothing published under episervo/{robot}/ within {args.duration:g} s "
+            f"(connect: {', '.join(opt.connect) or opt.config})"
+        )
+        return 1
+    w = max(len(k) for k in found)
+    print(f"{'key':<{w}}  {'type':<28} {'rate':>10} {'bandwidth':>12} {'messages':>9}")
+    for k, st in found.items():
+        rate = f"{st['rate_hz']:.1f} Hz" if st["rate_hz"] else "-"
+        print(
+            f"{k:<{w}}  {st['schema']:<28} {rate:>10} {_size(st['bytes_per_s']) + '/s':>12} "
+            f"{st['count']:>9}"
+        )
+    print(
+        f"(over {args.duration:g} s; keys served only by query, e.g. tracker/desired, "
+        "show when they are published)"
+    )
+    return 0
+
+
+def cmd_echo(args) -> int:
+    from episervo.messages import Message
+    from episervo.runtime import zenoh_options
+    from services.inspect import echo, readable
+
+    def show(key: str, m) -> None:
+        if isinstance(m, Message):
+            d = readable(m)
+            if args.json:
+                print(json.dumps({"key": key, **d}, default=str), flush=True)
+                return
+            print(f"--- {key}  {d.pop('schema')}")
+            for k, v in d.items():
+                print(f"{k}: {v}")
+        else:
+            print(f"--- {key}  {m}")
+        sys.stdout.flush()
+
+    count = 1 if args.once else args.count
+    n = echo(zenoh_options(args), args.key, count=count, timeout=args.timeout, on_message=show)
+    if n == 0:
+        print(
+            f"no message on {args.key} within {args.timeout:g} s" if args.timeout else "",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+def cmd_hz(args) -> int:
+    from episervo.runtime import zenoh_options
+    from services.inspect import full_key, hz
+
+    opt = zenoh_options(args)
+    key = full_key(opt.robot, args.key)
+
+    def show(st: dict) -> None:
+        if st["rate_hz"] is None:
+            print(f"{key}: no messages yet ({st['count']} received)", flush=True)
+            return
+        iv = st["interval_ms"]
+        print(
+            f"{key}: {st['rate_hz']:.2f} Hz  interval mean {iv['mean']:.1f} ms, min "
+            f"{iv['min']:.1f}, max {iv['max']:.1f}, std {iv['std']:.1f}  "
+            f"(last {st['window']} of {st['count']})",
+            flush=True,
+        )
+
+    st = hz(opt, args.key, window=args.window, duration_s=args.duration, on_stats=show)
+    return 0 if st["count"] else 1
+
+
+def register(sub) -> None:
+    from ..runtime import add_zenoh_args
+
+    tp = sub.add_parser(
+        "topics",
+        help="the live keys of a robot: type, rate, bandwidth",
+        description=(
+            "Listens to episervo/<robot>/** for --duration seconds and lists every key "
+            "that published, with its message type, rate and bandwidth."
+        ),
+    )
+    add_zenoh_args(tp)
+    tp.add_argument("--duration", type=positive_arg, default=2.0, metavar="S")
+    tp.add_argument("--all-robots", action="store_true", help="every robot on the network")
+    tp.add_argument("--json", action="store_true")
+    tp.set_defaults(func=cmd_topics)
+
+    ec = sub.add_parser(
+        "echo",
+        help="print the messages on a key, decoded",
+        description=(
+            "KEY is relative to the robot (base/odom) or a full key (episervo/r2/base/odom). "
+            "Images and arrays are shown by their size and first values."
+        ),
+    )
+    add_zenoh_args(ec)
+    ec.add_argument("key", metavar="KEY")
+    ec.add_argument("--once", action="store_true", help="the first message, then exit")
+    ec.add_argument("--count", type=int, default=None, metavar="N", help="N messages, then exit")
+    ec.add_argument("--timeout", type=positive_arg, default=None, metavar="S")
+    ec.add_argument("--json", action="store_true", help="one JSON object per message")
+    ec.set_defaults(func=cmd_echo)
+
+    h = sub.add_parser("hz", help="the rate of a key, printed every second")
+    add_zenoh_args(h)
+    h.add_argument("key", metavar="KEY")
+    h.add_argument("--window", type=int, default=300, help="messages the rate is taken over")
+    h.add_argument("--duration", type=positive_arg, default=None, metavar="S")
+    h.set_defaults(func=cmd_hz)

@@ -1,0 +1,190 @@
+"""What is on the wire, for people: ``episervo topics``, ``echo`` and ``hz``.
+
+Tool nodes (no liveliness token) that subscribe raw and decode only what they show. Rates
+come from the receive times of the messages themselves (:class:`KeyRate`), so they hold
+whatever the clock of the publishing host says.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from episervo.messages import Message, MessageError, decode_any, peek_schema
+from episervo.runtime import Node, ZenohOptions, as_tool
+
+
+def full_key(robot: str, key: str) -> str:
+    """``base/odom`` -> ``episervo/<robot>/base/odom``; a key that starts with ``episervo/``
+    is taken as it is (another robot's, or a wildcard)."""
+    key = key.strip().strip("/")
+    if not key:
+        raise ValueError("empty key")
+    return key if key.startswith("episervo/") else f"episervo/{robot}/{key}"
+
+
+@dataclass
+class KeyRate:
+    """Receive times (seconds) and sizes of one key's messages, the last ``window`` kept."""
+
+    window: int = 300
+    schema: str = ""
+    count: int = 0
+    nbytes: int = 0
+    times: list[float] = field(default_factory=list)
+
+    def add(self, t: float, size: int) -> None:
+        self.count += 1
+        self.nbytes += size
+        self.times.append(t)
+        if len(self.times) > self.window:
+            del self.times[: len(self.times) - self.window]
+
+    def stats(self) -> dict:
+        """rate_hz over the window (None below two messages), and the intervals' mean, min,
+        max and standard deviation in ms."""
+        t = np.asarray(self.times)
+        out: dict = {"count": self.count, "bytes": self.nbytes, "schema": self.schema}
+        if len(t) < 2 or t[-1] <= t[0]:
+            return {**out, "rate_hz": None}
+        d = np.diff(t) * 1e3
+        return {
+            **out,
+            "rate_hz": (len(t) - 1) / (t[-1] - t[0]),
+            "interval_ms": {
+                "mean": float(d.mean()),
+                "min": float(d.min()),
+                "max": float(d.max()),
+                "std": float(d.std()),
+            },
+            "window": len(t),
+        }
+
+
+def topics(opt: ZenohOptions, duration_s: float = 2.0, robot: str | None = None) -> dict:
+    """Every key that published within ``duration_s``: {key: KeyRate.stats() plus
+    bytes_per_s}. robot: the namespace (default the options' robot; "*" for every robot)."""
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise ValueError(f"duration must be > 0 s, got {duration_s!r}")
+    rates: dict[str, KeyRate] = {}
+    lock = threading.Lock()
+
+    def on_sample(key: str, payload: bytes, t_ns: int) -> None:
+        with lock:
+            r = rates.get(key)
+            if r is None:
+                r = rates[key] = KeyRate()
+                try:
+                    r.schema = peek_schema(payload)[0]
+                except MessageError:
+                    r.schema = "(not an episervo message)"
+            r.add(t_ns / 1e9, len(payload))
+
+    with Node("topics", as_tool(opt), liveliness=False) as node:
+        node.subscribe_bytes(f"episervo/{robot or opt.robot}/**", on_sample)
+        node.wait_router(min(2.0, duration_s))
+        node.stop.wait(duration_s)
+    with lock:
+        out = {}
+        for k, r in sorted(rates.items()):
+            st = r.stats()
+            st["bytes_per_s"] = r.nbytes / duration_s
+            out[k] = st
+        return out
+
+
+def readable(msg: Message) -> dict:
+    """A message's fields for a person: bytes as their length, arrays as their shape and
+    dtype with the first rows."""
+    out: dict = {"schema": f"{msg.SCHEMA} v{msg.VERSION}"}
+    for f in msg.FIELDS:
+        v = getattr(msg, f.name)
+        if isinstance(v, (bytes, bytearray, memoryview)):
+            v = f"<{len(v)} bytes>"
+        elif isinstance(v, np.ndarray):
+            head = np.array2string(v[:3], precision=4, separator=", ", threshold=12)
+            v = f"array {tuple(v.shape)} {v.dtype}" + (f" {head}" if v.size else "")
+            if len(v) and v.count("\n"):
+                v = " ".join(v.split())
+        out[f.name] = v
+    return out
+
+
+def echo(
+    opt: ZenohOptions,
+    key: str,
+    count: int | None = None,
+    timeout: float | None = None,
+    on_message=None,
+    stop: threading.Event | None = None,
+) -> int:
+    """Decode the messages on ``key`` and hand each to ``on_message(key, msg or error)`` until
+    ``count`` arrived, ``timeout`` passed or ``stop`` is set; returns how many arrived."""
+    k = full_key(opt.robot, key)
+    done = stop or threading.Event()
+    n = [0]
+    lock = threading.Lock()
+
+    def on_sample(skey: str, payload: bytes, t_ns: int) -> None:
+        with lock:
+            if done.is_set():
+                return
+            try:
+                m: Message | str = decode_any(payload)
+            except MessageError as exc:
+                m = f"undecodable ({len(payload)} bytes): {exc}"
+            n[0] += 1
+            if on_message is not None:
+                on_message(skey, m)
+            if count is not None and n[0] >= count:
+                done.set()
+
+    with Node("echo", as_tool(opt), liveliness=False) as node:
+        node.subscribe_bytes(k, on_sample)
+        end = None if timeout is None else time.monotonic() + timeout
+        while not done.is_set() and not node.stop.is_set():
+            left = None if end is None else end - time.monotonic()
+            if left is not None and left <= 0:
+                break
+            done.wait(0.2 if left is None else min(0.2, left))
+        done.set()
+    return n[0]
+
+
+def hz(
+    opt: ZenohOptions,
+    key: str,
+    window: int = 300,
+    period_s: float = 1.0,
+    duration_s: float | None = None,
+    on_stats=None,
+    stop: threading.Event | None = None,
+) -> dict:
+    """Measure the rate of ``key``: ``on_stats(stats)`` every ``period_s``, until
+    ``duration_s`` passed or ``stop`` is set; returns the last stats."""
+    k = full_key(opt.robot, key)
+    rate = KeyRate(window=window)
+    lock = threading.Lock()
+    stop = stop or threading.Event()
+
+    def on_sample(skey: str, payload: bytes, t_ns: int) -> None:
+        with lock:
+            rate.add(t_ns / 1e9, len(payload))
+
+    with Node("hz", as_tool(opt), liveliness=False) as node:
+        node.subscribe_bytes(k, on_sample)
+        end = None if duration_s is None else time.monotonic() + duration_s
+        while not stop.is_set() and not node.stop.is_set():
+            left = None if end is None else end - time.monotonic()
+            if left is not None and left <= 0:
+                break
+            stop.wait(period_s if left is None else min(period_s, left))
+            if on_stats is not None:
+                with lock:
+                    on_stats(rate.stats())
+    with lock:
+        return rate.stats()
