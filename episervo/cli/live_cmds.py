@@ -18,7 +18,7 @@ def _size(n: float) -> str:
 
 def cmd_topics(args) -> int:
     from episervo.runtime import zenoh_options
-    from services.inspect import topics
+    from services.live import topics
 
     opt = zenoh_options(args)
     robot = "*" if args.all_robots else opt.robot
@@ -50,7 +50,7 @@ def cmd_topics(args) -> int:
 def cmd_echo(args) -> int:
     from episervo.messages import Message
     from episervo.runtime import zenoh_options
-    from services.inspect import echo, readable
+    from services.live import echo, readable
 
     def show(key: str, m) -> None:
         if isinstance(m, Message):
@@ -78,7 +78,7 @@ def cmd_echo(args) -> int:
 
 def cmd_hz(args) -> int:
     from episervo.runtime import zenoh_options
-    from services.inspect import full_key, hz
+    from services.live import full_key, hz
 
     opt = zenoh_options(args)
     key = full_key(opt.robot, args.key)
