@@ -17,11 +17,12 @@ import json
 import math
 import os
 import threading
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Schema
+from mcap.records import Channel, Chunk, MessageIndex, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
@@ -303,8 +304,107 @@ def recover_recording(src: str | Path, dst: str | Path) -> dict:
     }
 
 
-def recording_info(path: str | Path) -> dict:
-    """channels (key -> schema, count, rate Hz), duration, size, completeness."""
+def _message_index(f, offset: int) -> list[tuple[int, int]]:
+    """The (log_time, offset) entries of the MessageIndex record at ``offset``."""
+    f.seek(offset)
+    head = f.read(9)
+    if len(head) < 9:
+        return []
+    length = int.from_bytes(head[1:9], "little")
+    raw = head + f.read(length)
+    for r in StreamReader(io.BytesIO(raw), skip_magic=True).records:
+        if isinstance(r, MessageIndex):
+            return list(r.records)
+    return []
+
+
+def _summary_checks(f, size: int) -> bool:
+    """The footer's CRC of the summary section matches (a writer that gives none: True)."""
+    if size < 8 + 37:
+        return False
+    f.seek(size - 37)
+    tail = f.read(37)
+    if tail[0] != 0x02 or tail[-8:] != b"\x89MCAP0\r\n":  # the Footer, then the magic
+        return False
+    start = int.from_bytes(tail[9:17], "little")
+    crc = int.from_bytes(tail[25:29], "little")
+    if crc == 0:
+        return True
+    if not 8 <= start <= size - 37:
+        return False
+    f.seek(start)
+    body = f.read(size - 37 - start) + tail[:25]
+    return zlib.crc32(body) == crc
+
+
+def _summary_info(path: Path) -> dict | None:
+    """What the summary section says (no chunk is read): None without a usable one (none,
+    or one whose CRC fails). Each channel's rate comes from its first and last message
+    times, read from the message indexes of the first and last chunk that hold it."""
+    with open(path, "rb") as f:
+        if not _summary_checks(f, path.stat().st_size):
+            return None
+        f.seek(0)
+        try:
+            summary = make_reader(f).get_summary()
+        except Exception:
+            return None
+        if summary is None or summary.statistics is None:
+            return None
+        st = summary.statistics
+        chunks = sorted(summary.chunk_indexes, key=lambda c: c.message_start_time)
+        chans: dict[str, dict] = {}
+        for cid, ch in summary.channels.items():
+            n = st.channel_message_counts.get(cid, 0)
+            sc = summary.schemas.get(ch.schema_id)
+            c = chans.setdefault(ch.topic, {"schema": "", "count": 0, "first": None, "last": None})
+            c["count"] += n
+            if sc is not None and not c["schema"]:
+                c["schema"] = sc.name
+            holding = [k for k in chunks if cid in k.message_index_offsets]
+            if not holding:
+                continue
+            first = _message_index(f, holding[0].message_index_offsets[cid])
+            last = _message_index(f, holding[-1].message_index_offsets[cid])
+            if first and last:
+                t0, t1 = min(t for t, _ in first), max(t for t, _ in last)
+                c["first"] = t0 if c["first"] is None else min(c["first"], t0)
+                c["last"] = t1 if c["last"] is None else max(c["last"], t1)
+        names = {s.name for s in summary.schemas.values()}
+    for c in chans.values():
+        t0, t1 = c.pop("first"), c.pop("last")
+        span = (t1 - t0) / 1e9 if t0 is not None and t1 is not None else 0.0
+        c["rate_hz"] = (c["count"] - 1) / span if span > 0 else 0.0
+    return {
+        "messages": st.message_count,
+        "duration_s": (st.message_end_time - st.message_start_time) / 1e9
+        if st.message_count
+        else 0.0,
+        "complete": True,
+        "verified": False,
+        "truncated": "",
+        "damaged_chunks": [],
+        "unknown_schemas": sorted(n for n in names if n and n not in BY_SCHEMA),
+        "channels": chans,
+    }
+
+
+def recording_info(path: str | Path, verify: bool = False) -> dict:
+    """channels (key -> schema, count, rate Hz), duration, size, completeness.
+
+    A file that was closed cleanly is described from its summary section alone (well under
+    a second for a gigabyte): ``complete`` then means that, and ``verified`` is False.
+    ``verify`` (and any file without a usable summary: a killed writer's) reads every
+    chunk and checks its CRC, listing the damaged ones."""
+    p = Path(path)
+    info = None if verify else _summary_info(p) if p.is_file() else None
+    if info is None:
+        info = _read_info(p)
+    return {"path": str(path), "size_bytes": os.path.getsize(path), **info}
+
+
+def _read_info(path: Path) -> dict:
+    """:func:`recording_info` by reading every message (and checking every chunk)."""
     r = read_recording(path)
     chans: dict[str, dict] = {}
     t_min = min((m[2] for m in r.messages), default=0)
@@ -320,11 +420,10 @@ def recording_info(path: str | Path) -> dict:
         c["rate_hz"] = (c["count"] - 1) / span if span > 0 else 0.0
     unknown = sorted({s for _, s, *_ in r.messages if s and s not in BY_SCHEMA})
     return {
-        "path": str(path),
-        "size_bytes": os.path.getsize(path),
         "messages": len(r.messages),
         "duration_s": (t_max - t_min) / 1e9,
         "complete": r.complete,
+        "verified": True,
         "truncated": r.truncated_reason,
         "damaged_chunks": r.damaged_chunks,
         "unknown_schemas": unknown,

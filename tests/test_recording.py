@@ -452,3 +452,27 @@ def test_damaged_recordings_give_one_line_and_verify_names_the_damaged_chunks(tm
         timeout=60,
     )
     assert cp.returncode == 1 and "is a directory" in cp.stderr and "Traceback" not in cp.stderr
+
+
+def test_info_from_the_summary_agrees_with_reading_every_message(tmp_path):
+    """A cleanly closed file is described from its summary (verified False) with the same
+    counts, rates and duration as a full read; a damaged summary is not trusted."""
+    p = tmp_path / "s.mcap"
+    write_session(p, n=80)
+    quick, full = recording_info(p), recording_info(p, verify=True)
+    assert quick["verified"] is False and full["verified"] is True
+    for k in ("messages", "duration_s", "complete", "unknown_schemas"):
+        assert quick[k] == pytest.approx(full[k]) if k == "duration_s" else quick[k] == full[k]
+    assert quick["channels"].keys() == full["channels"].keys()
+    for key, c in full["channels"].items():
+        q = quick["channels"][key]
+        assert q["schema"] == c["schema"] and q["count"] == c["count"], key
+        assert q["rate_hz"] == pytest.approx(c["rate_hz"]), key
+    data = bytearray(p.read_bytes())
+    for k in range(len(data) - 300, len(data) - 250):  # inside the summary section
+        data[k] ^= 0x5A
+    bad = tmp_path / "bad-summary.mcap"
+    bad.write_bytes(bytes(data))
+    info = recording_info(bad)
+    assert info["verified"] is True  # the summary failed its CRC: every chunk was read
+    assert info["messages"] == full["messages"]

@@ -26,7 +26,7 @@ def cmd_recover(args) -> int:
 def cmd_info(args) -> int:
     from ..recording import recording_info
 
-    info = recording_info(args.file)
+    info = recording_info(args.file, verify=args.verify)
     bad = info["damaged_chunks"]
     if args.json:
         print(json.dumps(info, indent=2))
@@ -35,6 +35,7 @@ def cmd_info(args) -> int:
         f"{info['path']}: {info['size_bytes'] / 1e6:.2f} MB, {info['messages']} messages, "
         f"{info['duration_s']:.2f} s"
         + ("" if info["complete"] else f"  [INCOMPLETE: {info['truncated']}]")
+        + ("" if info["verified"] else "  (from its summary; chunks not checked: --verify)")
     )
     for key, c in sorted(info["channels"].items()):
         print(
