@@ -382,6 +382,49 @@ class ImageMsg(Message, frozen=True):
         )
 
 
+@wire("episervo.CompressedImage", 1)
+class CompressedImageMsg(Message, frozen=True):
+    """A camera frame compressed as PNG (lossless) or JPEG: how a recording may keep
+    images (``episervo record --images``); readers give it back as an ``episervo.Image``."""
+
+    MAX_BYTES: ClassVar[int] = 64 * 1024 * 1024
+
+    stamp: Stamp
+    seq: Seq
+    width: Annotated[int, meta(unit="px")]
+    height: Annotated[int, meta(unit="px")]
+    encoding: Annotated[Literal["mono8", "bgr8"], meta("pixel format once decoded")]
+    format: Annotated[Literal["png", "jpeg"], meta("compression")]
+    data: Annotated[bytes, meta("the compressed image file")]
+
+    @classmethod
+    def from_image(cls, img: ImageMsg, fmt: str = "jpeg", quality: int = 80):
+        """Compress an image (``quality``: JPEG 1-100)."""
+        import cv2
+
+        if fmt == "png":
+            ok, buf = cv2.imencode(".png", img.to_array(), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        elif fmt == "jpeg":
+            ok, buf = cv2.imencode(".jpg", img.to_array(), [cv2.IMWRITE_JPEG_QUALITY, quality])
+        else:
+            raise ValueError(f"image format must be 'png' or 'jpeg', got {fmt!r}")
+        if not ok:
+            raise ValueError(f"OpenCV could not compress a {img.width}x{img.height} image")
+        return cls(img.stamp, img.seq, img.width, img.height, img.encoding, fmt, buf.tobytes())
+
+    def to_image(self) -> ImageMsg:
+        """The decoded frame; MessageError when the data does not decode to its size."""
+        import cv2
+
+        flag = cv2.IMREAD_GRAYSCALE if self.encoding == "mono8" else cv2.IMREAD_COLOR
+        a = cv2.imdecode(np.frombuffer(self.data, np.uint8), flag)
+        if a is None or a.shape[:2] != (self.height, self.width):
+            raise MessageError(
+                f"{self.format} data does not decode to a {self.width}x{self.height} image"
+            )
+        return ImageMsg.from_array(a, self.stamp, self.seq)
+
+
 @wire("episervo.Calibration", 2)
 class CalibrationMsg(Message, frozen=True):
     """The camera calibration (see docs/camera.md): a hyperbolic mirror (a, b) and a pinhole,
@@ -585,6 +628,7 @@ class TeachMsg(Message, frozen=True):
 
 ALL_MESSAGES: tuple[type[Message], ...] = (
     ImageMsg,
+    CompressedImageMsg,
     CalibrationMsg,
     MatchesMsg,
     TwistMsg,

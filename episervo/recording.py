@@ -28,7 +28,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from .errors import EpiservoError
-from .messages import BY_SCHEMA, MessageError, peek_header
+from .messages import BY_SCHEMA, CompressedImageMsg, ImageMsg, MessageError, peek_header
 
 CHUNK_BYTES = 256 * 1024
 
@@ -41,11 +41,64 @@ class RecordingError(EpiservoError):
         super().__init__(f"{path}: {message}" if path else message)
 
 
-class McapRecorder:
-    """Thread-safe MCAP writer: ``write(key, payload, receive_time_ns)``; ``close()``."""
+IMAGE_FORMATS = ("raw", "png", "jpeg")
 
-    def __init__(self, path: str | Path, compression: str = "zstd", chunk_bytes: int = CHUNK_BYTES):
+
+class ImagePolicy:
+    """How a recorder keeps camera images. fmt: "raw" (as on the wire; MCAP's zstd chunks
+    compress them losslessly), "png" (lossless) or "jpeg" at ``quality``. max_rate_hz:
+    keep at most that many ``camera/image`` frames per second of receive time (None: all);
+    the desired image is always kept."""
+
+    def __init__(self, fmt: str = "raw", quality: int = 80, max_rate_hz: float | None = None):
+        if fmt not in IMAGE_FORMATS:
+            raise ValueError(f"image format must be one of {IMAGE_FORMATS}, got {fmt!r}")
+        if not 1 <= int(quality) <= 100:
+            raise ValueError(f"JPEG quality must be 1-100, got {quality!r}")
+        if max_rate_hz is not None and not (math.isfinite(max_rate_hz) and max_rate_hz > 0):
+            raise ValueError(f"image rate must be > 0 Hz, got {max_rate_hz!r}")
+        self.fmt, self.quality = fmt, int(quality)
+        self.min_gap_ns = int(1e9 / max_rate_hz) if max_rate_hz else 0
+        self._next_ns: int | None = None  # when the next camera frame is due
+        self.skipped = 0
+
+    def apply(self, key: str, payload: bytes, receive_ns: int) -> bytes | None:
+        """The payload to record (compressed when asked), or None for a frame left out."""
+        if self.fmt == "raw" and not self.min_gap_ns:
+            return payload
+        try:
+            if peek_header(payload)[0] != ImageMsg.SCHEMA:
+                return payload
+            camera = key.endswith("/camera/image")
+            if camera and self.min_gap_ns:
+                # a frame is due every gap (a tenth of it early still counts: frames jitter)
+                due = self._next_ns
+                if due is not None and receive_ns < due - self.min_gap_ns // 10:
+                    self.skipped += 1
+                    return None
+                late = due is None or receive_ns > due + self.min_gap_ns
+                self._next_ns = (receive_ns if late else due) + self.min_gap_ns
+            if self.fmt == "raw":
+                return payload
+            img = ImageMsg.decode(payload)
+            return CompressedImageMsg.from_image(img, self.fmt, self.quality).encode()
+        except (MessageError, ValueError):
+            return payload  # kept as it came
+
+
+class McapRecorder:
+    """Thread-safe MCAP writer: ``write(key, payload, receive_time_ns)``; ``close()``.
+    images: how camera images are kept (:class:`ImagePolicy`; default as they came)."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        compression: str = "zstd",
+        chunk_bytes: int = CHUNK_BYTES,
+        images: ImagePolicy | None = None,
+    ):
         self.path = Path(path)
+        self.images = images
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f = open(self.path, "wb")
         comp = {
@@ -69,7 +122,17 @@ class McapRecorder:
             self._schemas[name] = self._w.register_schema(name, "jsonschema", data)
         return self._schemas[name]
 
+    @property
+    def file_bytes(self) -> int:
+        """Bytes handed to the file so far (the open chunk not included)."""
+        return self._f.tell() if not self._f.closed else self.path.stat().st_size
+
     def write(self, key: str, payload: bytes, receive_ns: int) -> None:
+        if self.images is not None:
+            kept = self.images.apply(key, payload, receive_ns)
+            if kept is None:
+                return
+            payload = kept
         try:
             name, _, t = peek_header(payload)
             stamp = int(t * 1e9) if t is not None and t >= 0 else None
@@ -105,27 +168,38 @@ class McapRecorder:
 
 
 def split_name(base: str | Path, i: int) -> Path:
-    """Part ``i`` of a split recording: ``session.mcap`` -> ``session_000.mcap``, ..."""
+    """Part ``i`` of a split recording: part 0 is ``session.mcap`` itself (a short run is
+    one file of the name asked for), then ``session_001.mcap``, ``session_002.mcap``, ..."""
     base = Path(base)
-    return base.with_name(f"{base.stem}_{i:03d}{base.suffix or '.mcap'}")
+    return base if i == 0 else base.with_name(f"{base.stem}_{i:03d}{base.suffix or '.mcap'}")
 
 
 class SplitRecorder:
     """A recorder that starts a new file every ``split_s`` seconds of receive time (the first
-    message of a part opens its window); each part is a complete MCAP file on its own.
-    ``paths``: the parts so far; ``counts``: messages per key over all parts."""
+    message of a part opens its window) and/or once a part holds ``split_bytes`` bytes;
+    each part is a complete MCAP file on its own. ``paths``: the parts so far; ``counts``:
+    messages per key over all parts."""
 
     def __init__(
         self,
         base: str | Path,
-        split_s: float,
+        split_s: float | None = None,
         compression: str = "zstd",
         chunk_bytes: int = CHUNK_BYTES,
+        split_bytes: int | None = None,
+        images: ImagePolicy | None = None,
     ):
-        if not (math.isfinite(split_s) and split_s > 0):
+        if split_s is not None and not (math.isfinite(split_s) and split_s > 0):
             raise ValueError(f"split duration must be > 0 s, got {split_s!r}")
-        self.base, self.split_ns = Path(base), int(split_s * 1e9)
+        if split_bytes is not None and not split_bytes > 0:
+            raise ValueError(f"split size must be > 0 bytes, got {split_bytes!r}")
+        if split_s is None and split_bytes is None:
+            raise ValueError("give a split duration, a split size, or both")
+        self.base = Path(base)
+        self.split_ns = int(split_s * 1e9) if split_s else None
+        self.split_bytes = split_bytes
         self._args = (compression, chunk_bytes)
+        self.images = images
         self.paths: list[Path] = []
         self._done: dict[str, int] = {}
         self._rec = self._next()
@@ -134,12 +208,14 @@ class SplitRecorder:
 
     def _next(self) -> McapRecorder:
         self.paths.append(split_name(self.base, len(self.paths)))
-        return McapRecorder(self.paths[-1], *self._args)
+        return McapRecorder(self.paths[-1], *self._args, images=self.images)
 
     def write(self, key: str, payload: bytes, receive_ns: int) -> None:
         if self._t0 is None:
             self._t0 = receive_ns
-        elif receive_ns - self._t0 >= self.split_ns:
+        elif (self.split_ns is not None and receive_ns - self._t0 >= self.split_ns) or (
+            self.split_bytes is not None and self._rec.file_bytes >= self.split_bytes
+        ):
             for k, n in self._rec.counts.items():
                 self._done[k] = self._done.get(k, 0) + n
             self._rec.close()
@@ -169,6 +245,8 @@ class ReadResult:
     complete: bool = True
     truncated_reason: str = ""
     damaged_chunks: list[dict] = field(default_factory=list)
+    decode_images: bool = True  # compressed images come back as episervo.Image
+    undecodable_images: int = 0
 
 
 def _chunk_records(chunk: Chunk, index: int, res: ReadResult) -> list:
@@ -189,6 +267,7 @@ def _chunk_records(chunk: Chunk, index: int, res: ReadResult) -> list:
 
 
 def _collect(records, schemas: dict, channels: dict, res: ReadResult) -> None:
+    decode_images = res.decode_images
     for r in records:
         if isinstance(r, Schema):
             schemas[r.id] = r
@@ -199,9 +278,15 @@ def _collect(records, schemas: dict, channels: dict, res: ReadResult) -> None:
             if ch is None:
                 continue
             sc = schemas.get(ch.schema_id)
-            res.messages.append(
-                (ch.topic, sc.name if sc else "", r.log_time, r.publish_time, bytes(r.data))
-            )
+            name, data = (sc.name if sc else ""), bytes(r.data)
+            if decode_images and name == CompressedImageMsg.SCHEMA:
+                try:  # readers see the camera's Image, as it was on the wire
+                    data = CompressedImageMsg.decode(data).to_image().encode()
+                    name = ImageMsg.SCHEMA
+                except MessageError:
+                    res.undecodable_images += 1
+                    continue
+            res.messages.append((ch.topic, name, r.log_time, r.publish_time, data))
 
 
 def _read_indexed(f, res: ReadResult) -> bool:
@@ -255,10 +340,11 @@ def _read_stream(f, res: ReadResult) -> None:
         )
 
 
-def read_recording(path: str | Path) -> ReadResult:
+def read_recording(path: str | Path, decode_images: bool = True) -> ReadResult:
     """Read every intact message of a complete, truncated (writer killed) or damaged file.
     Damaged chunks are skipped and listed. Raises RecordingError for a missing, empty,
-    directory or non-MCAP path."""
+    directory or non-MCAP path. decode_images: a recording's compressed images come back
+    as ``episervo.Image`` payloads (False: as stored)."""
     p = Path(path)
     if p.is_dir():
         raise RecordingError("is a directory, not an MCAP recording", str(p))
@@ -272,10 +358,10 @@ def read_recording(path: str | Path) -> ReadResult:
         with open(p, "rb") as f:
             if f.read(8) != b"\x89MCAP0\r\n":
                 raise RecordingError("not an MCAP file (bad magic)", str(p))
-            res = ReadResult()
+            res = ReadResult(decode_images=decode_images)
             f.seek(0)
             if not _read_indexed(f, res):
-                res = ReadResult(complete=False)
+                res = ReadResult(complete=False, decode_images=decode_images)
                 f.seek(0)
                 _read_stream(f, res)
     except OSError as exc:
@@ -291,7 +377,7 @@ def recover_recording(src: str | Path, dst: str | Path) -> dict:
     """Copy every intact message of ``src`` into a new, complete recording ``dst``."""
     if Path(dst).exists():
         raise RecordingError("exists; recover writes a new file", str(dst))
-    res = read_recording(src)
+    res = read_recording(src, decode_images=False)
     out = McapRecorder(dst)
     for key, _, t_log, _, data in res.messages:
         out.write(key, data, t_log)
@@ -405,7 +491,7 @@ def recording_info(path: str | Path, verify: bool = False) -> dict:
 
 def _read_info(path: Path) -> dict:
     """:func:`recording_info` by reading every message (and checking every chunk)."""
-    r = read_recording(path)
+    r = read_recording(path, decode_images=False)
     chans: dict[str, dict] = {}
     t_min = min((m[2] for m in r.messages), default=0)
     t_max = max((m[2] for m in r.messages), default=0)

@@ -10,10 +10,16 @@ import queue
 import resource
 import threading
 import time
-from pathlib import Path
 
+from episervo.cli.args import positive_arg
 from episervo.errors import ConfigError, RouterUnreachable
-from episervo.recording import McapRecorder, SplitRecorder, split_name
+from episervo.recording import (
+    IMAGE_FORMATS,
+    ImagePolicy,
+    McapRecorder,
+    SplitRecorder,
+    split_name,
+)
 from episervo.runtime import Node, node_parser, run_node
 
 log = logging.getLogger("episervo")
@@ -32,6 +38,8 @@ class RecorderNode(Node):
         output: str = "session.mcap",
         keys: tuple[str, ...] = (),
         split_duration_s: float | None = None,
+        split_mb: float | None = None,
+        images: ImagePolicy | None = None,
         compression: str = "zstd",
         name: str = "recorder",
         force: bool = False,
@@ -39,7 +47,9 @@ class RecorderNode(Node):
     ):
         super().__init__(name, opt, stop)
         self.output, self.compression, self.split = output, compression, split_duration_s
-        first = split_name(output, 0) if split_duration_s else Path(output)
+        self.split_bytes = int(split_mb * 1e6) if split_mb else None
+        self.images = images
+        first = split_name(output, 0)
         if first.exists() and not force:
             raise ConfigError(f"{first} exists; give another -o, or --force to overwrite it")
         if first.is_dir():
@@ -84,9 +94,15 @@ class RecorderNode(Node):
                 self.opt.connect, f"no router within {self.router_timeout_s:g} s"
             )
         self.rec = (
-            SplitRecorder(self.output, self.split, self.compression)
-            if self.split
-            else McapRecorder(self.output, self.compression)
+            SplitRecorder(
+                self.output,
+                self.split,
+                self.compression,
+                split_bytes=self.split_bytes,
+                images=self.images,
+            )
+            if self.split or self.split_bytes
+            else McapRecorder(self.output, self.compression, images=self.images)
         )
         self.writer = threading.Thread(target=self._write, name="mcap-writer", daemon=True)
         self.writer.start()
@@ -124,6 +140,10 @@ class RecorderNode(Node):
             "cpu_s": round(cpu, 3),
             "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
             "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None,
+            "images_left_out": self.images.skipped if self.images else 0,
+            "files": [str(p) for p in getattr(self.rec, "paths", [self.output])]
+            if self.writer is not None
+            else [],
         }
 
     def __exit__(self, *exc) -> None:
@@ -161,7 +181,29 @@ def parser() -> argparse.ArgumentParser:
         type=_positive_seconds,
         default=None,
         metavar="S",
-        help="start a new file every S seconds (FILE_000.mcap, FILE_001.mcap, ...)",
+        help="start a new file every S seconds (FILE.mcap, then FILE_001.mcap, ...)",
+    )
+    p.add_argument(
+        "--split-size",
+        type=positive_arg,
+        default=None,
+        metavar="MB",
+        help="start a new file once one holds MB megabytes",
+    )
+    p.add_argument(
+        "--images",
+        choices=IMAGE_FORMATS,
+        default="raw",
+        help="camera images as on the wire (raw: zstd chunks keep them lossless), png "
+        "(lossless, about as small as raw and zstd, twice the CPU) or jpeg",
+    )
+    p.add_argument("--jpeg-quality", type=int, default=80, metavar="Q", help="1-100")
+    p.add_argument(
+        "--image-rate",
+        type=positive_arg,
+        default=None,
+        metavar="HZ",
+        help="keep at most HZ camera images a second (every other message is kept)",
     )
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
@@ -173,6 +215,15 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _image_policy(a) -> ImagePolicy | None:
+    if a.images == "raw" and a.image_rate is None:
+        return None
+    try:
+        return ImagePolicy(a.images, a.jpeg_quality, a.image_rate)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
     return run_node(
         lambda a, opt, stop: RecorderNode(
@@ -181,6 +232,8 @@ def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
             output=a.output,
             keys=tuple(a.keys or ()),
             split_duration_s=a.split_duration,
+            split_mb=a.split_size,
+            images=_image_policy(a),
             compression=a.compression,
             name=a.name,
             force=a.force,

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import time
 
+import cv2
 import msgpack
 import numpy as np
 import pytest
@@ -224,7 +225,7 @@ def test_split_recording_starts_a_new_complete_file_each_period(tmp_path):
             t0 + i * 10_000_000,
         )
     rec.close()
-    assert [p.name for p in rec.paths] == [f"s_{i:03d}.mcap" for i in range(4)]
+    assert [p.name for p in rec.paths] == ["s.mcap", "s_001.mcap", "s_002.mcap", "s_003.mcap"]
     assert rec.counts == {"episervo/s/base/cmd_vel": n}
     seqs = []
     for p in rec.paths:
@@ -476,3 +477,48 @@ def test_info_from_the_summary_agrees_with_reading_every_message(tmp_path):
     info = recording_info(bad)
     assert info["verified"] is True  # the summary failed its CRC: every chunk was read
     assert info["messages"] == full["messages"]
+
+
+def test_images_kept_as_png_or_jpeg_and_at_most_a_rate(tmp_path):
+    """PNG gives the images back exactly, JPEG closely; readers see episervo.Image again;
+    --image-rate keeps at most that many camera frames a second and every desired image;
+    recover copies the compressed frames as they are."""
+    from episervo.messages import CompressedImageMsg
+    from episervo.recording import ImagePolicy, recover_recording
+
+    rng = np.random.default_rng(3)
+    base = cv2.GaussianBlur(rng.integers(0, 256, (96, 128), dtype=np.uint8), (0, 0), 2)
+    frames = [np.roll(base, k, axis=1) for k in range(20)]
+    for fmt in ("png", "jpeg"):
+        p = tmp_path / f"{fmt}.mcap"
+        r = McapRecorder(p, images=ImagePolicy(fmt, 90))
+        for i, f in enumerate(frames):  # 20 frames at 30 Hz
+            t = 1_000_000_000 + i * 33_333_333
+            r.write("episervo/t/camera/image", ImageMsg.from_array(f, i / 30, i).encode(), t)
+            r.write("episervo/t/base/cmd_vel", TwistMsg(i / 30, i, 0.1, 0, 0).encode(), t + 1)
+        r.close()
+        stored = read_recording(p, decode_images=False)
+        assert {m[1] for m in stored.messages} == {CompressedImageMsg.SCHEMA, "episervo.Twist"}
+        res = read_recording(p)
+        imgs = [ImageMsg.decode(m[4]) for m in res.messages if m[1] == "episervo.Image"]
+        assert [m.seq for m in imgs] == list(range(20))
+        err = max(np.abs(m.to_array().astype(int) - f).max() for m, f in zip(imgs, frames))
+        assert err == 0 if fmt == "png" else 0 < err < 40, (fmt, err)
+        assert recording_info(p)["channels"]["episervo/t/camera/image"]["count"] == 20
+        back = tmp_path / f"{fmt}.recovered.mcap"
+        recover_recording(p, back)
+        assert read_recording(back, decode_images=False).messages == stored.messages
+    p = tmp_path / "rate.mcap"
+    pol = ImagePolicy("raw", max_rate_hz=10.0)
+    r = McapRecorder(p, images=pol)
+    for i, f in enumerate(frames):
+        t = 1_000_000_000 + i * 33_333_333
+        r.write("episervo/t/camera/image", ImageMsg.from_array(f, i / 30, i).encode(), t)
+        r.write("episervo/t/tracker/desired", ImageMsg.from_array(f, 0.0, -1).encode(), t + 1)
+    r.close()
+    res = read_recording(p)
+    kept = [ImageMsg.decode(m[4]).seq for m in res.messages if m[0].endswith("camera/image")]
+    assert kept == [0, 3, 6, 9, 12, 15, 18] and pol.skipped == 13  # 100 ms apart at most
+    assert sum(m[0].endswith("tracker/desired") for m in res.messages) == 20
+    with pytest.raises(ValueError, match="image format"):
+        ImagePolicy("gif")

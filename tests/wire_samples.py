@@ -10,6 +10,7 @@ import numpy as np
 from episervo.camera import UnifiedCamera, default_camera
 from episervo.messages import (
     CalibrationMsg,
+    CompressedImageMsg,
     ControllerStateMsg,
     EstopMsg,
     ImageMsg,
@@ -71,6 +72,8 @@ def wire_samples() -> list:
             1.0,
             0.8,
         ),
+        # the compressed bytes as given: the wire format, not an encoder's output, is golden
+        CompressedImageMsg(4.5, 9, 24, 16, "mono8", "png", b"\x89PNG\r\n\x1a\n" + bytes(range(24))),
     ]
 
 

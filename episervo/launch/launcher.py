@@ -32,6 +32,8 @@ from .monitor import MonitorNode, ProgressLine
 from .spec import LaunchSpec, ProcessSpec, Role, load_launch, script_path, zenoh_config_of
 
 EXIT_REFUSED, EXIT_ABORTED, EXIT_WALL = 4, 5, 3
+#: ``launch --record FILE``: a new file every 30 minutes or 1000 MB (FILE.mcap, FILE_001.mcap...)
+RECORD_SPLIT = ("--split-duration", "1800", "--split-size", "1000")
 
 
 class LaunchRefused(ConfigError):
@@ -70,7 +72,7 @@ class Launch:
             # a recording inside this launch's own run folder is replaced, as its logs and
             # metrics are; anywhere else an existing file is kept (the recorder refuses)
             own = Path(record).resolve().is_relative_to(run.resolve())
-            args = ["-o", record] + (["--force"] if own else [])
+            args = ["-o", record, *RECORD_SPLIT] + (["--force"] if own else [])
             spec.processes.insert(
                 0, ProcessSpec("recorder", Role.RECORDER, "services.recorder", args=args)
             )
