@@ -171,6 +171,7 @@ class _Header(msgspec.Struct, kw_only=True):
     schema: Any = None
     v: Any = None
     stamp: Any = None
+    seq: Any = None
 
 
 _PEEK = msgspec.msgpack.Decoder(_Header)
@@ -193,6 +194,15 @@ def peek_header(payload: bytes) -> tuple[str, int, float | None]:
         raise MessageError("missing 'schema' (str) or 'v' (int)")
     ok = isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)
     return s, v, float(t) if ok else None
+
+
+def peek_seq(payload: bytes) -> int | None:
+    """The payload's ``seq`` (an int >= 0), or None when it has none (or is not msgpack)."""
+    try:
+        q = _PEEK.decode(_as_bytes(payload)).seq
+    except (msgspec.DecodeError, msgspec.ValidationError, MessageError):
+        return None
+    return q if isinstance(q, int) and not isinstance(q, bool) and q >= 0 else None
 
 
 def peek_schema(payload: bytes) -> tuple[str, int]:

@@ -28,7 +28,14 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from .errors import EpiservoError
-from .messages import BY_SCHEMA, CompressedImageMsg, ImageMsg, MessageError, peek_header
+from .messages import (
+    BY_SCHEMA,
+    CompressedImageMsg,
+    ImageMsg,
+    MessageError,
+    peek_header,
+    peek_seq,
+)
 
 CHUNK_BYTES = 256 * 1024
 
@@ -84,6 +91,25 @@ class ImagePolicy:
             return CompressedImageMsg.from_image(img, self.fmt, self.quality).encode()
         except (MessageError, ValueError):
             return payload  # kept as it came
+
+
+class SeqGaps:
+    """Messages missing by key, from the gaps in their ``seq``: a receiver that saw seq 4
+    then 7 on a key missed two (lost on the way, or dropped under congestion). A seq that
+    goes back (a publisher restarted, a lockstep retry) starts counting from there again."""
+
+    def __init__(self):
+        self.last: dict[str, int] = {}
+        self.missed: dict[str, int] = {}
+
+    def add(self, key: str, payload: bytes) -> None:
+        seq = peek_seq(payload)
+        if seq is None:
+            return
+        last = self.last.get(key)
+        if last is not None and seq > last + 1:
+            self.missed[key] = self.missed.get(key, 0) + seq - last - 1
+        self.last[key] = seq
 
 
 class McapRecorder:

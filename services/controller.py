@@ -87,9 +87,11 @@ class ControllerNode(Node):
 
     def status(self) -> dict:
         st = self.ctrl.state if self.ctrl else None
+        a = st.arrival if st else None
         return {
             "phase": st.phase.value if st else None,
             "reason": st.reason if st else "",
+            "distance_m": float(a.distance_m) if a is not None else None,
             **(self.calibration.status() if self.ctrl else {}),
             **self.times.status(),
         }

@@ -17,6 +17,7 @@ from episervo.recording import (
     IMAGE_FORMATS,
     ImagePolicy,
     McapRecorder,
+    SeqGaps,
     SplitRecorder,
     split_name,
 )
@@ -61,6 +62,7 @@ class RecorderNode(Node):
         self.t_start = time.monotonic()
         self.writer: threading.Thread | None = None
         self.desired_seen: set[int] = set()
+        self.gaps = SeqGaps()
         self.tracker_seen = threading.Event()
 
     def _write(self) -> None:
@@ -82,6 +84,7 @@ class RecorderNode(Node):
                 self.desired_seen.add(hash(data))
         self.counters.inc("received")
         with self.counters.lock:
+            self.gaps.add(key, data)
             self.bytes += len(data)
             self.queued_bytes += len(data)
         self.q.put((key, data, t_ns))
@@ -116,10 +119,9 @@ class RecorderNode(Node):
 
     def _ask_desired(self) -> None:
         self._query_desired()
-        while not self.tracker_seen.wait(0.5):
-            if self.stop.is_set():
-                return
-        if not self.desired_seen:
+        while not self.tracker_seen.wait(0.5) and not self.stop.is_set():
+            pass
+        if not self.desired_seen and not self.stop.is_set():
             self._query_desired()
 
     def _query_desired(self) -> None:
@@ -141,9 +143,8 @@ class RecorderNode(Node):
             "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
             "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None,
             "images_left_out": self.images.skipped if self.images else 0,
-            "files": [str(p) for p in getattr(self.rec, "paths", [self.output])]
-            if self.writer is not None
-            else [],
+            "missed": dict(self.gaps.missed),
+            "files": [str(p) for p in getattr(self.rec, "paths", [self.output])],
         }
 
     def __exit__(self, *exc) -> None:

@@ -25,6 +25,35 @@ def status(
         return node_status(node, timeout, expect)
 
 
+def fleet_status(opt: ZenohOptions, timeout: float = 2.0) -> dict[str, dict[str, dict]]:
+    """Every robot on the network: {robot: {node: status}}, from the liveliness tokens
+    ``episervo/*/alive/*`` and one status query per node (all at once). A node alive but
+    silent within ``timeout`` gets a ``status_error``."""
+    out: dict[str, dict[str, dict]] = {}
+    with Node("status", as_tool(opt), liveliness=False) as node:
+        node.wait_router(min(2.0, timeout))
+        for key, _ in node.liveliness_query("episervo/*/alive/*", timeout):
+            parts = key.split("/")
+            if len(parts) == 4:
+                out.setdefault(parts[1], {})[parts[3]] = {"alive": True}
+        pending = {
+            (robot, name): node.session.get(f"episervo/{robot}/{name}/status", timeout=timeout)
+            for robot, nodes in out.items()
+            for name in nodes
+        }
+        for (robot, name), replies in pending.items():
+            d = out[robot][name]
+            for rep in replies:
+                if rep.ok is not None:
+                    try:
+                        d.update(json.loads(rep.ok.payload.to_bytes()))
+                    except ValueError:
+                        d["status_error"] = "unreadable status reply"
+            if "service" not in d and "status_error" not in d:
+                d["status_error"] = f"alive, but no status reply within {timeout:g} s"
+    return out
+
+
 def node_status(node: Node, timeout: float = 2.0, expect: tuple[str, ...] = ()) -> dict:
     """:func:`status` over an open node's session (the launcher's own, at the end of a run)."""
     out: dict[str, dict] = {}

@@ -8,10 +8,66 @@ import sys
 from ..errors import EpiservoError
 
 
+def fleet_rows(fleet: dict[str, dict[str, dict]]) -> list[dict]:
+    """One row per robot of :func:`services.tools.fleet_status`: phase, distance, rates, and
+    which nodes are alive and which are silent (alive, no status reply)."""
+
+    def rate(d: dict) -> float | None:
+        return d.get("frames_per_s") if "status_error" not in d else None
+
+    rows = []
+    for robot, nodes in sorted(fleet.items()):
+        ctrl, cam, trk = (nodes.get(n, {}) for n in ("controller", "camera", "tracker"))
+        rows.append(
+            {
+                "robot": robot,
+                "phase": ctrl.get("phase"),
+                "distance_m": ctrl.get("distance_m"),
+                "camera_hz": rate(cam),
+                "tracker_hz": rate(trk),
+                "controller_hz": rate(ctrl),
+                "alive": sorted(n for n, d in nodes.items() if "status_error" not in d),
+                "silent": sorted(n for n, d in nodes.items() if "status_error" in d),
+            }
+        )
+    return rows
+
+
+def _fleet(args) -> int:
+    from episervo.runtime import zenoh_options
+    from services.tools import fleet_status
+
+    rows = fleet_rows(fleet_status(zenoh_options(args), timeout=args.timeout))
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0 if rows else 1
+    if not rows:
+        print("no episervo robot alive on the network")
+        return 1
+
+    def num(v, fmt):
+        return "-" if v is None else format(v, fmt)
+
+    print(
+        f"{'robot':<12} {'phase':<10} {'distance':>9} {'camera':>8} {'tracker':>8} "
+        f"{'control':>8}  nodes"
+    )
+    for r in rows:
+        silent = f"; SILENT: {', '.join(r['silent'])}" if r["silent"] else ""
+        print(
+            f"{r['robot']:<12} {r['phase'] or '-':<10} {num(r['distance_m'], '.3f') + ' m':>9} "
+            f"{num(r['camera_hz'], '.1f'):>6} Hz {num(r['tracker_hz'], '.1f'):>5} Hz "
+            f"{num(r['controller_hz'], '.1f'):>5} Hz  {', '.join(r['alive'])}{silent}"
+        )
+    return 0
+
+
 def cmd_status(args) -> int:
     from episervo.runtime import zenoh_options
     from services.tools import status
 
+    if args.all_robots:
+        return _fleet(args)
     st = status(zenoh_options(args), timeout=args.timeout)
     if args.json:
         print(json.dumps(st, indent=2))
@@ -87,7 +143,9 @@ def cmd_launch(args) -> int:
     if args.detach:
         from ..launch.background import detach
 
-        rec = detach(args.file, args.out, args.record)
+        extra = [*(["--robot", args.robot] if args.robot else [])]
+        extra += ["--connect", args.connect] if args.connect else []
+        rec = detach(args.file, args.out, args.record, extra)
         print(
             f"launched in the background (pid {rec['pid']}), run folder {rec['run']}\n"
             f"  follow it:  episervo logs -f        stop it:  episervo stop"
@@ -97,7 +155,15 @@ def cmd_launch(args) -> int:
     # Ctrl-C / SIGTERM: stop every child cleanly, however long that takes (each child has
     # its own bounded stop); a second Ctrl-C exits at once
     install_signal_handlers(stop, grace_s=None)
-    return launch(args.file, out=args.out, quiet=args.quiet, stop=stop, record=args.record)
+    return launch(
+        args.file,
+        out=args.out,
+        quiet=args.quiet,
+        stop=stop,
+        record=args.record,
+        robot=args.robot,
+        connect=args.connect,
+    )
 
 
 def cmd_logs(args) -> int:
@@ -163,6 +229,15 @@ def register(sub) -> None:
         metavar="FILE.mcap",
         help="record every message of the run to MCAP",
     )
+    la.add_argument(
+        "--robot", default=None, metavar="NAME", help="the robot's name instead of the file's"
+    )
+    la.add_argument(
+        "--connect",
+        default=None,
+        metavar="ENDPOINT",
+        help="join this router instead of starting the file's own (one router, many robots)",
+    )
     la.add_argument("--quiet", action="store_true")
     la.add_argument(
         "--detach",
@@ -200,6 +275,11 @@ def register(sub) -> None:
     add_zenoh_args(stt)
     stt.add_argument("--json", action="store_true")
     stt.add_argument("--timeout", type=float, default=2.0)
+    stt.add_argument(
+        "--all-robots",
+        action="store_true",
+        help="every robot on the network, one row each: phase, distance, rates, nodes",
+    )
     stt.set_defaults(func=cmd_status)
 
     te = sub.add_parser("teach", help="make the next camera image the desired image")

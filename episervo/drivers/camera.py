@@ -12,6 +12,7 @@ Clocks:
 from __future__ import annotations
 
 import abc
+import collections
 import threading
 import time
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..messages import CalibrationMsg, ImageMsg, PoseMsg
-from ..runtime import ZenohOptions
+from ..runtime import FrameTimes, ZenohOptions
 from .device import DeviceNode
 from .delay import DelayLine
 
@@ -84,6 +85,7 @@ class CameraNode(DeviceNode):
         self.calib = CalibrationMsg.from_camera(driver.calibration, 0.0, driver.mount_height)
         self._pose: PoseMsg | None = None
         self._cond = threading.Condition()
+        self._published: collections.deque[float] = collections.deque(maxlen=61)
 
     def setup(self) -> None:
         calib = self.calib.encode()
@@ -113,7 +115,8 @@ class CameraNode(DeviceNode):
     def status(self) -> dict:
         c = self.driver.calibration
         extra = self.driver.status()
-        return {"clock": self.clock, "size": [c.width, c.height], **extra}
+        rate = FrameTimes.rate(list(self._published))
+        return {"clock": self.clock, "size": [c.width, c.height], "frames_per_s": rate, **extra}
 
     def _frame(self, stamp: float | None, seq: int) -> bool:
         """Grab one frame and publish it (stamp None: the driver's ``last_stamp``); False
@@ -138,6 +141,7 @@ class CameraNode(DeviceNode):
             self.delay.put(t_capture, msg)
         else:
             self.pub_img.put(msg)
+        self._published.append(time.monotonic())
         return True
 
     def _release(self) -> None:

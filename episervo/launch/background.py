@@ -15,6 +15,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import ConfigError
@@ -43,13 +44,15 @@ def alive(pid: int) -> bool:
     return stat.rpartition(")")[2].split()[0] != "Z"
 
 
-def detach(file: str, out: str | None, record: str | None) -> dict:
-    """Start ``episervo launch file`` in the background; returns its record."""
+def detach(file: str, out: str | None, record: str | None, extra: Sequence[str] = ()) -> dict:
+    """Start ``episervo launch file`` in the background (``extra``: more arguments of it);
+    returns its record."""
     run = Path(out) if out else Path(tempfile.mkdtemp(prefix="episervo-run-"))
     run.mkdir(parents=True, exist_ok=True)
     argv = [sys.executable, "-m", "episervo.cli", "launch", str(file), "--out", str(run)]
     if record:
         argv += ["--record", record]
+    argv += list(extra)
     with open(run / "launch.log", "ab") as log:
         proc = subprocess.Popen(
             argv,

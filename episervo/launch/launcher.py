@@ -27,6 +27,7 @@ from pathlib import Path
 from ..errors import ConfigError
 from ..runtime import RUN_DIR_ENV, ZenohOptions, read_counters
 from .children import Child
+from ..runtime.keys import check_robot_name
 from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
 from .monitor import MonitorNode, ProgressLine
 from .spec import LaunchSpec, ProcessSpec, Role, load_launch, script_path, zenoh_config_of
@@ -283,11 +284,22 @@ def launch(
     quiet: bool = False,
     stop: threading.Event | None = None,
     record: str | None = None,
+    robot: str | None = None,
+    connect: str | None = None,
 ) -> int:
-    """Run a launch file; returns the exit status (see the module docstring)."""
+    """Run a launch file; returns the exit status (see the module docstring). robot: the
+    key namespace instead of the file's; connect: join that router instead of starting the
+    file's own (a fleet: one router, one launch per robot)."""
     from services.tools import node_status
 
     spec = load_launch(path)
+    if robot is not None:
+        check_robot_name(robot)
+        spec.robot = robot
+    if connect is not None:
+        tcp_host_port(connect)  # a clear error for a malformed endpoint
+        spec.connect = connect
+        spec.processes = [p for p in spec.processes if p.role != Role.ROUTER]
     stop = stop or threading.Event()
     run = Path(out) if out else Path(tempfile.mkdtemp(prefix="episervo-run-"))
     run.mkdir(parents=True, exist_ok=True)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..runtime.keys import check_robot_name
 
 
 class Role(str, enum.Enum):
@@ -126,6 +127,10 @@ def load_launch(path: str | Path) -> LaunchSpec:
             f"unknown [launch] key(s) {bad}; known {sorted(LAUNCH_KEYS)} (docs/launch.md)", str(p)
         )
     spec = LaunchSpec(**top, source=str(p))
+    try:
+        check_robot_name(spec.robot)
+    except ConfigError as exc:
+        raise ConfigError(f"[launch] {exc}", str(p)) from None
     procs = d.get("process", [])
     if not procs:
         raise ConfigError("no [[process]] entries", str(p))

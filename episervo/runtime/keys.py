@@ -2,6 +2,23 @@
 
 from __future__ import annotations
 
+import re
+
+from ..errors import ConfigError
+
+_ROBOT = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,62}")
+
+
+def check_robot_name(name: str) -> str:
+    """A robot name is one key chunk: letters, digits, '_', '-', '.' (no '/', no wildcard),
+    1-63 characters; ConfigError otherwise."""
+    if not isinstance(name, str) or not _ROBOT.fullmatch(name):
+        raise ConfigError(
+            f"robot name {name!r}: expected 1-63 letters, digits, '_', '-' or '.', "
+            "starting with a letter or digit (it is a part of every key)"
+        )
+    return name
+
 
 class Keys:
     """``episervo/<robot>/...`` for every topic, the liveliness prefix and status keys."""

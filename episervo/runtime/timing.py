@@ -18,6 +18,7 @@ class FrameTimes:
         self._step: deque[float] = deque(maxlen=n)
         self._io: deque[float] = deque(maxlen=n)
         self._age: deque[float] = deque(maxlen=n)
+        self._done: deque[float] = deque(maxlen=61)  # monotonic times of the last answers
 
     def step(self, ms: float) -> None:
         self._step.append(ms)
@@ -29,13 +30,28 @@ class FrameTimes:
     def answered(self, step_ms: float) -> None:
         """Call once the frame's answer is published (``step_ms``: its step)."""
         self._io.append((time.perf_counter() - self.received_at()) * 1e3 - step_ms)
+        self._done.append(time.monotonic())
+
+    @staticmethod
+    def rate(done: list[float]) -> float | None:
+        """Frames a second over the last answers, 0 when the last one is older than two of
+        their intervals or 2 s (the node went quiet), None below two answers."""
+        if len(done) < 2:
+            return None
+        span = done[-1] - done[0]
+        if span <= 0:
+            return None
+        r = (len(done) - 1) / span
+        quiet = time.monotonic() - done[-1]
+        return 0.0 if quiet > max(2.0 / r, 2.0) else r
 
     def status(self) -> dict:
         # list() copies atomically: the status queryable runs on another thread
-        step, io, age = list(self._step), list(self._io), sorted(self._age)
+        step, io, age, done = list(self._step), list(self._io), sorted(self._age), list(self._done)
         out = {
             "step_ms_p50": statistics.median(step) if step else None,
             "io_ms_p50": statistics.median(io) if io else None,
+            "frames_per_s": self.rate(done),
         }
         if age:
             out.update(
