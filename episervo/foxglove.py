@@ -37,15 +37,27 @@ RAW_IMAGE_SCHEMA = {
 
 
 def _json_schema(cls) -> dict:
+    """The JSON Schema of the exported objects of ``cls``: its fields (no ``schema``/``v``:
+    the channel's schema names them), arrays as lists of numbers, and ``null`` allowed
+    wherever the export writes one (optional fields, NaN and infinite numbers)."""
     js = cls.json_schema()
+    js["properties"].pop("schema", None)
+    js["properties"].pop("v", None)
+    js["required"] = [r for r in js["required"] if r not in ("schema", "v")]
     for f in cls.FIELDS:
+        p = js["properties"][f.name]
         if f.kind == "array":
-            item = {"type": "number"}
-            js["properties"][f.name] = {
-                "type": "array",
+            item: dict = {"type": "number"}
+            if f.dtype.startswith("float"):
+                item = {"type": ["number", "null"]}
+            p = {
+                "type": ["array", "null"] if f.optional else "array",
                 "items": {"type": "array", "items": item} if f.cols else item,
                 "description": f.doc,
             }
+        elif f.kind == "float" or f.optional:
+            p = {**p, "type": [p["type"], "null"]}
+        js["properties"][f.name] = p
     return js
 
 
@@ -113,6 +125,6 @@ def export_foxglove(src: str | Path, dst: str | Path) -> dict:
     return {
         "messages": sum(counts.values()),
         "channels": counts,
-        "skipped": skipped,
+        "skipped": skipped + rec.undecodable_images,
         "source_complete": rec.complete,
     }

@@ -392,10 +392,16 @@ def read_recording(path: str | Path, decode_images: bool = True) -> ReadResult:
                 _read_stream(f, res)
     except OSError as exc:
         raise RecordingError(f"cannot read: {exc.strerror or exc}", str(p)) from None
+    notes = []
     if res.damaged_chunks:
         res.complete = False
-        note = f"{len(res.damaged_chunks)} damaged chunk(s) skipped"
-        res.truncated_reason = f"{res.truncated_reason}; {note}" if res.truncated_reason else note
+        notes.append(f"{len(res.damaged_chunks)} damaged chunk(s) skipped")
+    if res.undecodable_images:
+        notes.append(f"{res.undecodable_images} compressed image(s) that do not decode left out")
+    if notes:
+        res.truncated_reason = "; ".join(
+            ([res.truncated_reason] if res.truncated_reason else []) + notes
+        )
     return res
 
 

@@ -212,6 +212,42 @@ def test_foxglove_export_is_json_with_schemas(tmp_path):
     assert seen["episervo.Twist"]["vx"] == 0.1
 
 
+def test_every_exported_message_is_valid_against_its_channel_schema(tmp_path):
+    """Every message type (wire samples: NaN, optional fields left out, arrays, images),
+    exported, validates against the JSON Schema its channel carries."""
+    import json
+
+    import jsonschema
+    from mcap.reader import make_reader
+
+    from episervo.foxglove import export_foxglove
+    from wire_samples import wire_samples
+
+    from episervo.messages import CompressedImageMsg
+
+    p = tmp_path / "all.mcap"
+    r = McapRecorder(p)
+    # a compressed image that decodes (the golden sample's bytes are not a real PNG)
+    samples = [m for m in wire_samples() if not isinstance(m, CompressedImageMsg)]
+    samples.append(CompressedImageMsg.from_image(samples[0], "png"))
+    for i, m in enumerate(samples):
+        r.write(f"episervo/t/{m.NAME.lower()}/{i}", m.encode(), 1_000 + i)
+    r.close()
+    out = export_foxglove(p, tmp_path / "fox.mcap")
+    assert out["skipped"] == 0 and out["messages"] == len(samples)
+    checked = set()
+    with open(tmp_path / "fox.mcap", "rb") as f:
+        for schema, _, msg in make_reader(f).iter_messages():
+            js = json.loads(schema.data)
+            jsonschema.Draft202012Validator.check_schema(js)
+            jsonschema.validate(json.loads(msg.data), js, jsonschema.Draft202012Validator)
+            checked.add(schema.name)
+    # images (raw and compressed) export as foxglove.RawImage
+    assert checked == {"foxglove.RawImage"} | {
+        m.SCHEMA for m in samples if not isinstance(m, (ImageMsg, CompressedImageMsg))
+    }
+
+
 def test_split_recording_starts_a_new_complete_file_each_period(tmp_path):
     from episervo.recording import SplitRecorder, recording_info
 
