@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, MessageIndex, Schema
+from mcap.records import Channel, Chunk, MessageIndex, Metadata, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
@@ -49,6 +49,27 @@ class RecordingError(EpiservoError):
 
 
 IMAGE_FORMATS = ("raw", "png", "jpeg")
+
+#: a stamp below this (about three years after the epoch) is simulated time, which starts at 0
+SIMULATED_BELOW_S = 1e8
+#: the MCAP metadata record in which a recorder states each key's clock
+CLOCKS_METADATA = "episervo.clocks"
+
+
+def clock_of(stamp_s: float | None) -> str:
+    """ "simulated" (lockstep time from 0), "epoch" (a host's wall clock) or "none"."""
+    if stamp_s is None:
+        return "none"
+    return "simulated" if stamp_s < SIMULATED_BELOW_S else "epoch"
+
+
+def clocks_summary(clocks: dict[str, str]) -> str:
+    """One line: "epoch" or "simulated" when every stamped key agrees, else what each uses."""
+    kinds = {c for c in clocks.values() if c != "none"}
+    if len(kinds) <= 1:
+        return kinds.pop() if kinds else "none"
+    by = {k: sorted(key.split("/", 2)[-1] for key, c in clocks.items() if c == k) for k in kinds}
+    return "mixed: " + "; ".join(f"{k} on {', '.join(v)}" for k, v in sorted(by.items()))
 
 
 class ImagePolicy:
@@ -138,6 +159,7 @@ class McapRecorder:
         self._channels: dict[tuple[str, str], int] = {}
         self._lock = threading.Lock()
         self.counts: dict[str, int] = {}
+        self.clocks: dict[str, str] = {}  # key -> the clock of its stamps (clock_of)
         self.bytes_in = 0
         self.closed = False
 
@@ -172,6 +194,9 @@ class McapRecorder:
                 sid = self._schema_id(name) if name else 0
                 ch = self._w.register_channel(key, "msgpack", sid)
                 self._channels[(key, name)] = ch
+            c = clock_of(t if name else None)
+            seen = self.clocks.get(key)
+            self.clocks[key] = c if seen in (None, c) else "mixed"
             self._w.add_message(
                 ch,
                 log_time=receive_ns,
@@ -189,6 +214,9 @@ class McapRecorder:
         with self._lock:
             if not self.closed:
                 self.closed = True
+                # each key's clock, in the summary: lockstep stamps are simulated time, a
+                # host's are its wall clock; a reader is told which without reading a message
+                self._w.add_metadata(CLOCKS_METADATA, dict(self.clocks))
                 self._w.finish()
                 self._f.close()
 
@@ -422,6 +450,14 @@ def recover_recording(src: str | Path, dst: str | Path) -> dict:
     }
 
 
+def _first_record(raw: bytes):
+    """The record ``raw`` begins with, or None when it does not parse."""
+    try:
+        return next(iter(StreamReader(io.BytesIO(raw), skip_magic=True).records), None)
+    except Exception:
+        return None
+
+
 def _message_index(f, offset: int) -> list[tuple[int, int]]:
     """The (log_time, offset) entries of the MessageIndex record at ``offset``."""
     f.seek(offset)
@@ -429,11 +465,8 @@ def _message_index(f, offset: int) -> list[tuple[int, int]]:
     if len(head) < 9:
         return []
     length = int.from_bytes(head[1:9], "little")
-    raw = head + f.read(length)
-    for r in StreamReader(io.BytesIO(raw), skip_magic=True).records:
-        if isinstance(r, MessageIndex):
-            return list(r.records)
-    return []
+    r = _first_record(head + f.read(length))
+    return list(r.records) if isinstance(r, MessageIndex) else []
 
 
 def _summary_checks(f, size: int) -> bool:
@@ -489,6 +522,15 @@ def _summary_info(path: Path) -> dict | None:
                 c["first"] = t0 if c["first"] is None else min(c["first"], t0)
                 c["last"] = t1 if c["last"] is None else max(c["last"], t1)
         names = {s.name for s in summary.schemas.values()}
+        clocks: dict[str, str] = {}
+        for mi in summary.metadata_indexes:
+            if mi.name == CLOCKS_METADATA:
+                f.seek(mi.offset)
+                rec = _first_record(f.read(mi.length))
+                if isinstance(rec, Metadata):
+                    clocks = dict(rec.metadata)
+    for key, c in chans.items():
+        c["clock"] = clocks.get(key, "unknown")
     for c in chans.values():
         t0, t1 = c.pop("first"), c.pop("last")
         span = (t1 - t0) / 1e9 if t0 is not None and t1 is not None else 0.0
@@ -503,6 +545,7 @@ def _summary_info(path: Path) -> dict | None:
         "truncated": "",
         "damaged_chunks": [],
         "unknown_schemas": sorted(n for n in names if n and n not in BY_SCHEMA),
+        "clocks": clocks_summary(clocks) if clocks else "not stated (an older recorder)",
         "channels": chans,
     }
 
@@ -527,12 +570,20 @@ def _read_info(path: Path) -> dict:
     chans: dict[str, dict] = {}
     t_min = min((m[2] for m in r.messages), default=0)
     t_max = max((m[2] for m in r.messages), default=0)
-    for key, schema, t, _, _ in r.messages:
+    clocks: dict[str, str] = {}
+    for key, schema, t, t_pub, data in r.messages:
         c = chans.setdefault(key, {"schema": schema, "count": 0, "first": t, "last": t})
         c["count"] += 1
         c["last"] = t
         if schema and not c["schema"]:
             c["schema"] = schema
+        try:  # publish time is the stamp, unless the message had none
+            k = clock_of(peek_header(data)[2])
+        except MessageError:
+            k = "none"
+        clocks[key] = k if clocks.get(key) in (None, k) else "mixed"
+    for key, c in chans.items():
+        c["clock"] = clocks.get(key, "none")
     for c in chans.values():
         span = (c.pop("last") - c.pop("first")) / 1e9
         c["rate_hz"] = (c["count"] - 1) / span if span > 0 else 0.0
@@ -545,5 +596,6 @@ def _read_info(path: Path) -> dict:
         "truncated": r.truncated_reason,
         "damaged_chunks": r.damaged_chunks,
         "unknown_schemas": unknown,
+        "clocks": clocks_summary(clocks),
         "channels": chans,
     }

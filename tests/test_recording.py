@@ -558,3 +558,24 @@ def test_images_kept_as_png_or_jpeg_and_at_most_a_rate(tmp_path):
     assert sum(m[0].endswith("tracker/desired") for m in res.messages) == 20
     with pytest.raises(ValueError, match="image format"):
         ImagePolicy("gif")
+
+
+def test_info_states_each_keys_clock(tmp_path):
+    """Lockstep stamps are simulated time, a host's are its wall clock: the recording says
+    which key uses which, from its summary and from a full read alike."""
+    p = tmp_path / "c.mcap"
+    r = McapRecorder(p)
+    for i in range(5):
+        r.write("episervo/t/base/odom", TwistMsg(i / 30, i, 0, 0, 0).encode(), 10 + i)
+        r.write("episervo/t/tracker/desired", TwistMsg(1.8e9 + i, i, 0, 0, 0).encode(), 20 + i)
+    r.close()
+    for info in (recording_info(p), recording_info(p, verify=True)):
+        ch = info["channels"]
+        assert ch["episervo/t/base/odom"]["clock"] == "simulated"
+        assert ch["episervo/t/tracker/desired"]["clock"] == "epoch"
+        assert info["clocks"].startswith("mixed: ") and "simulated on base/odom" in info["clocks"]
+    one = tmp_path / "one.mcap"
+    r = McapRecorder(one)
+    r.write("episervo/t/base/odom", TwistMsg(1.8e9, 0, 0, 0, 0).encode(), 10)
+    r.close()
+    assert recording_info(one)["clocks"] == "epoch"

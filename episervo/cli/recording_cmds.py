@@ -37,10 +37,11 @@ def cmd_info(args) -> int:
         + ("" if info["complete"] else f"  [INCOMPLETE: {info['truncated']}]")
         + ("" if info["verified"] else "  (from its summary; chunks not checked: --verify)")
     )
+    print(f"  clocks: {info['clocks']}")
     for key, c in sorted(info["channels"].items()):
         print(
             f"  {key:<40} {c['schema'] or '(no schema)':<26} {c['count']:>7}  "
-            f"{c['rate_hz']:7.2f} Hz"
+            f"{c['rate_hz']:7.2f} Hz  {c.get('clock', '')}"
         )
     if info["unknown_schemas"]:
         print(
