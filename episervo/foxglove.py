@@ -16,7 +16,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from .messages import BY_SCHEMA, ImageMsg, MessageError, decode
-from .recording import read_recording
+from .recording import ReadResult, iter_recording
 
 RAW_IMAGE_SCHEMA = {
     "title": "foxglove.RawImage",
@@ -76,7 +76,10 @@ def _clean(v):
 
 
 def export_foxglove(src: str | Path, dst: str | Path) -> dict:
-    rec = read_recording(src)
+    """Rewrite ``src`` as ``dst``, one message at a time (memory does not grow with the
+    file); returns the counts and whether the source was complete."""
+    rec = ReadResult()
+    messages = iter_recording(src, status=rec)
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
     counts: dict[str, int] = {}
@@ -86,7 +89,7 @@ def export_foxglove(src: str | Path, dst: str | Path) -> dict:
         w.start(profile="", library="episervo")
         schema_ids: dict[str, int] = {}
         channels: dict[str, int] = {}
-        for key, schema, log_t, pub_t, data in rec.messages:
+        for key, schema, log_t, pub_t, data in messages:
             cls = BY_SCHEMA.get(schema)
             if cls is None:
                 skipped += 1

@@ -19,6 +19,7 @@ import os
 import threading
 import zlib
 from dataclasses import dataclass, field
+from collections.abc import Iterator
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -320,7 +321,8 @@ def _chunk_records(chunk: Chunk, index: int, res: ReadResult) -> list:
         return []
 
 
-def _collect(records, schemas: dict, channels: dict, res: ReadResult) -> None:
+def _collect(records, schemas: dict, channels: dict, res: ReadResult) -> Iterator[tuple]:
+    """The messages among ``records`` (schemas and channels noted on the way)."""
     decode_images = res.decode_images
     for r in records:
         if isinstance(r, Schema):
@@ -340,18 +342,21 @@ def _collect(records, schemas: dict, channels: dict, res: ReadResult) -> None:
                 except MessageError:
                     res.undecodable_images += 1
                     continue
-            res.messages.append((ch.topic, name, r.log_time, r.publish_time, data))
+            yield (ch.topic, name, r.log_time, r.publish_time, data)
 
 
-def _read_indexed(f, res: ReadResult) -> bool:
-    """Through the summary: every chunk read at its own offset, so one damaged chunk costs
-    only its own messages. False if the summary cannot be read."""
+def _summary_of(f):
+    """The summary section, or None when it cannot be read or indexes no chunk."""
     try:
         summary = make_reader(f).get_summary()
     except Exception:
-        return False
-    if summary is None or not summary.chunk_indexes:
-        return False
+        return None
+    return summary if summary is not None and summary.chunk_indexes else None
+
+
+def _read_indexed(f, summary, res: ReadResult) -> Iterator[tuple]:
+    """Through the summary: every chunk read at its own offset, so one damaged chunk costs
+    only its own messages."""
     schemas, channels = dict(summary.schemas), dict(summary.channels)
     for k, idx in enumerate(summary.chunk_indexes):
         try:
@@ -370,56 +375,77 @@ def _read_indexed(f, res: ReadResult) -> bool:
                 }
             )
             continue
-        _collect(_chunk_records(chunk, k, res), schemas, channels, res)
-    return True
+        yield from _collect(_chunk_records(chunk, k, res), schemas, channels, res)
 
 
-def _read_stream(f, res: ReadResult) -> None:
+def _read_stream(f, res: ReadResult) -> Iterator[tuple]:
     """Front to back (no summary: the writer was killed): up to the first record whose
     framing is broken; a chunk with bad data is skipped and named."""
     schemas: dict = {}
     channels: dict = {}
-    k = 0
+    k = n = 0
     try:
         for r in StreamReader(f, emit_chunks=True).records:
             if isinstance(r, Chunk):
-                _collect(_chunk_records(r, k, res), schemas, channels, res)
+                for m in _collect(_chunk_records(r, k, res), schemas, channels, res):
+                    n += 1
+                    yield m
                 k += 1
             else:
-                _collect([r], schemas, channels, res)
+                for m in _collect([r], schemas, channels, res):
+                    n += 1
+                    yield m
         res.truncated_reason = "no summary section (written without a clean close)"
     except Exception as exc:  # the truncated or garbled tail: keep what was read before it
-        res.truncated_reason = (
-            f"truncated after {len(res.messages)} messages ({k} chunks): {type(exc).__name__}"
-        )
+        res.truncated_reason = f"truncated after {n} messages ({k} chunks): {type(exc).__name__}"
 
 
-def read_recording(path: str | Path, decode_images: bool = True) -> ReadResult:
-    """Read every intact message of a complete, truncated (writer killed) or damaged file.
-    Damaged chunks are skipped and listed. Raises RecordingError for a missing, empty,
-    directory or non-MCAP path. decode_images: a recording's compressed images come back
-    as ``episervo.Image`` payloads (False: as stored)."""
+def iter_recording(
+    path: str | Path, decode_images: bool = True, status: ReadResult | None = None
+) -> Iterator[tuple[str, str, int, int, bytes]]:
+    """The intact messages of a recording, one at a time, in file order: (key, schema name,
+    log_time_ns, publish_time_ns, payload); memory stays that of one chunk whatever the
+    file's size. ``status`` (a ReadResult) is filled as the file is read: completeness,
+    damaged chunks, images that did not decode. Opening problems (missing, empty,
+    directory, not MCAP) raise RecordingError at once."""
     p = Path(path)
     if p.is_dir():
         raise RecordingError("is a directory, not an MCAP recording", str(p))
     try:
         size = p.stat().st_size
+        f = open(p, "rb")
     except OSError as exc:
         raise RecordingError(f"cannot open: {exc.strerror}", str(p)) from None
     if size == 0:
+        f.close()
         raise RecordingError("empty file (0 bytes): not an MCAP recording", str(p))
     try:
-        with open(p, "rb") as f:
-            if f.read(8) != b"\x89MCAP0\r\n":
-                raise RecordingError("not an MCAP file (bad magic)", str(p))
-            res = ReadResult(decode_images=decode_images)
+        magic = f.read(8)
+    except OSError as exc:
+        f.close()
+        raise RecordingError(f"cannot read: {exc.strerror or exc}", str(p)) from None
+    if magic != b"\x89MCAP0\r\n":
+        f.close()
+        raise RecordingError("not an MCAP file (bad magic)", str(p))
+    res = status if status is not None else ReadResult()
+    res.decode_images = decode_images
+    return _iterate(f, p, res)
+
+
+def _iterate(f, p: Path, res: ReadResult) -> Iterator[tuple]:
+    try:
+        f.seek(0)
+        summary = _summary_of(f)
+        if summary is not None:
+            yield from _read_indexed(f, summary, res)
+        else:
+            res.complete = False
             f.seek(0)
-            if not _read_indexed(f, res):
-                res = ReadResult(complete=False, decode_images=decode_images)
-                f.seek(0)
-                _read_stream(f, res)
+            yield from _read_stream(f, res)
     except OSError as exc:
         raise RecordingError(f"cannot read: {exc.strerror or exc}", str(p)) from None
+    finally:
+        f.close()
     notes = []
     if res.damaged_chunks:
         res.complete = False
@@ -430,6 +456,16 @@ def read_recording(path: str | Path, decode_images: bool = True) -> ReadResult:
         res.truncated_reason = "; ".join(
             ([res.truncated_reason] if res.truncated_reason else []) + notes
         )
+
+
+def read_recording(path: str | Path, decode_images: bool = True) -> ReadResult:
+    """Read every intact message of a complete, truncated (writer killed) or damaged file
+    into memory (:func:`iter_recording` reads one at a time). Damaged chunks are skipped
+    and listed. Raises RecordingError for a missing, empty, directory or non-MCAP path.
+    decode_images: a recording's compressed images come back as ``episervo.Image``
+    payloads (False: as stored)."""
+    res = ReadResult()
+    res.messages = list(iter_recording(path, decode_images, res))
     return res
 
 
@@ -437,13 +473,16 @@ def recover_recording(src: str | Path, dst: str | Path) -> dict:
     """Copy every intact message of ``src`` into a new, complete recording ``dst``."""
     if Path(dst).exists():
         raise RecordingError("exists; recover writes a new file", str(dst))
-    res = read_recording(src, decode_images=False)
+    res = ReadResult()
+    messages = iter_recording(src, decode_images=False, status=res)  # opening errors first
     out = McapRecorder(dst)
-    for key, _, t_log, _, data in res.messages:
+    n = 0
+    for key, _, t_log, _, data in messages:
         out.write(key, data, t_log)
+        n += 1
     out.close()
     return {
-        "messages": len(res.messages),
+        "messages": n,
         "damaged_chunks": res.damaged_chunks,
         "source_complete": res.complete,
         "source_problem": res.truncated_reason,
