@@ -22,18 +22,30 @@ from .messages import (
     TwistMsg,
     decode,
 )
-from .recording import read_recording
+from .recording import ReadResult, iter_recording
 
 
-def _decode_all(messages, cls):
-    out = []
-    for key, schema, log_t, pub_t, data in messages:
-        if schema == cls.SCHEMA:
-            try:
-                out.append(decode(data, cls))
-            except MessageError:
-                pass
-    return out
+_FRAME_KINDS = {
+    ImageMsg.SCHEMA: ("img", ImageMsg),
+    MatchesMsg.SCHEMA: ("match", MatchesMsg),
+    TwistMsg.SCHEMA: ("cmd", TwistMsg),
+    ControllerStateMsg.SCHEMA: ("state", ControllerStateMsg),
+}
+
+
+def frame_event(key: str, schema: str, log_t: int, data: bytes) -> tuple | None:
+    """(kind, seq, log_t, compute_ms) of a camera image, matches, command or controller state
+    of a frame (seq >= 0); None for anything else. Small: a stream keeps these, not images."""
+    kind = _FRAME_KINDS.get(schema)
+    if kind is None or (kind[0] == "img" and not key.endswith("/camera/image")):
+        return None
+    try:
+        m = decode(data, kind[1])
+    except MessageError:
+        return None
+    if m.seq < 0:
+        return None
+    return kind[0], m.seq, log_t, getattr(m, "compute_ms", None)
 
 
 def frame_latencies(messages) -> dict[str, np.ndarray]:
@@ -41,30 +53,22 @@ def frame_latencies(messages) -> dict[str, np.ndarray]:
     latencies in ms from the recorder's receive times (one clock, so valid across hosts and in
     lockstep), and the compute each service reported (``compute_ms``; NaN when absent).
 
+    messages: (key, schema, log_time, publish_time, payload) records.
     Keys: seq, t (s from the first frame), tracker_ms (image -> matches), controller_ms
     (matches -> command), total_ms, tracker_compute_ms, controller_compute_ms."""
+    events = (frame_event(k, s, t, d) for k, s, t, _, d in messages)
+    return latencies_of(e for e in events if e is not None)
+
+
+def latencies_of(events) -> dict[str, np.ndarray]:
+    """:func:`frame_latencies` from :func:`frame_event` tuples."""
     first: dict[str, dict[int, float]] = {"img": {}, "match": {}, "cmd": {}}
     compute: dict[str, dict[int, float]] = {"match": {}, "state": {}}
-    kinds = {
-        ImageMsg.SCHEMA: ("img", ImageMsg),
-        MatchesMsg.SCHEMA: ("match", MatchesMsg),
-        TwistMsg.SCHEMA: ("cmd", TwistMsg),
-        ControllerStateMsg.SCHEMA: ("state", ControllerStateMsg),
-    }
-    for key, schema, log_t, _, data in messages:
-        kind = kinds.get(schema)
-        if kind is None or (kind[0] == "img" and not key.endswith("/camera/image")):
-            continue
-        try:
-            m = decode(data, kind[1])
-        except MessageError:
-            continue
-        if m.seq < 0:
-            continue
-        if kind[0] in first:
-            first[kind[0]].setdefault(m.seq, log_t / 1e6)  # a lockstep retry: keep the first
-        if kind[0] in compute and m.compute_ms is not None:
-            compute[kind[0]].setdefault(m.seq, m.compute_ms)
+    for kind, seq, log_t, cm in events:
+        if kind in first:
+            first[kind].setdefault(seq, log_t / 1e6)  # a lockstep retry: keep the first
+        if kind in compute and cm is not None:
+            compute[kind].setdefault(seq, cm)
     seqs = sorted(set(first["img"]) & set(first["match"]) & set(first["cmd"]))
     img = np.array([first["img"][k] for k in seqs])
     mat = np.array([first["match"][k] for k in seqs])
@@ -90,22 +94,50 @@ def _percentiles(a: np.ndarray) -> dict:
 
 
 def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
-    """Write figures (PNG), summary.json and summary.md to ``out``; returns the summary."""
+    """Write figures (PNG), summary.json and summary.md to ``out``; returns the summary.
+
+    The recording is read as a stream, twice: once for the states, poses, calibration and
+    timings, once more for the pairs and images of the two frames drawn, so memory does not
+    grow with the file."""
     from . import plots
 
-    rec = read_recording(path)
+    rec = ReadResult()
+    states, poses, calib = [], [], []
+    n_messages, unknown = 0, set()
+    events = []  # the frames' timings, small (no images)
+    first_match: int | None = None
+    for key, schema, log_t, pub_t, data in iter_recording(path, status=rec):
+        n_messages += 1
+        if schema and schema not in BY_SCHEMA:
+            unknown.add(schema)
+        ev = frame_event(key, schema, log_t, data)
+        if ev is not None:
+            events.append(ev)
+            if ev[0] == "match":
+                first_match = ev[1] if first_match is None else min(first_match, ev[1])
+        cls = {
+            ControllerStateMsg.SCHEMA: ControllerStateMsg,
+            PoseMsg.SCHEMA: PoseMsg,
+            CalibrationMsg.SCHEMA: CalibrationMsg,
+        }.get(schema)
+        if cls is None:
+            continue
+        try:
+            m = decode(data, cls)
+        except MessageError:
+            continue
+        (states if cls is ControllerStateMsg else poses if cls is PoseMsg else calib).append(m)
+    states.sort(key=lambda m: m.stamp)
+    poses.sort(key=lambda m: m.stamp)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    states = sorted(_decode_all(rec.messages, ControllerStateMsg), key=lambda m: m.stamp)
-    poses = sorted(_decode_all(rec.messages, PoseMsg), key=lambda m: m.stamp)
-    calib = _decode_all(rec.messages, CalibrationMsg)
     files = []
     summary: dict = {
         "recording": str(path),
         "complete_file": rec.complete,
         "truncated": rec.truncated_reason,
-        "messages": len(rec.messages),
-        "unknown_schemas": sorted({m[1] for m in rec.messages if m[1] and m[1] not in BY_SCHEMA}),
+        "messages": n_messages,
+        "unknown_schemas": sorted(unknown),
     }
     t0 = states[0].stamp if states else (poses[0].stamp if poses else 0.0)
     if states:
@@ -181,14 +213,28 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
         )
     if calib:
         cam = calib[-1].to_camera()
-        matches = {m.seq: m for m in _decode_all(rec.messages, MatchesMsg)}
-        images = {m.seq: m for m in _decode_all(rec.messages, ImageMsg)}
         frames = []
-        if matches:
-            frames.append(("start", min(matches)))
+        if first_match is not None:
+            frames.append(("start", first_match))
         aligned = next((s.seq for s in states if s.phase == "DISAMBIGUATE"), None)
-        if aligned is not None and aligned in matches:
+        if aligned is not None:
             frames.append(("aligned", aligned))
+        wanted = {q for _, q in frames}
+        matches: dict[int, MatchesMsg] = {}
+        images: dict[int, ImageMsg] = {}
+        for key, schema, _, _, data in iter_recording(path) if wanted else ():
+            try:
+                if schema == MatchesMsg.SCHEMA:
+                    m = decode(data, MatchesMsg)
+                    if m.seq in wanted:
+                        matches.setdefault(m.seq, m)
+                elif schema == ImageMsg.SCHEMA and key.endswith("/camera/image"):
+                    i = decode(data, ImageMsg)
+                    if i.seq in wanted:
+                        images.setdefault(i.seq, i)
+            except MessageError:
+                continue
+        frames = [(label, q) for label, q in frames if q in matches]
         for label, seq in frames:
             m = matches[seq]
             if len(m.ids) < 3:
@@ -211,7 +257,7 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
                     title=f"{label} (frame {seq}): {len(m.ids)} pairs",
                 )
             )
-    lat = frame_latencies(rec.messages)
+    lat = latencies_of(events)
     if len(lat["seq"]):
         summary["latency_ms"] = {
             k[:-3]: _percentiles(lat[k]) | {"frames": int(len(lat["seq"]))}
