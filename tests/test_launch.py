@@ -135,16 +135,20 @@ def test_a_taken_endpoint_is_refused(tmp_path):
 
 
 def test_a_robot_name_with_live_nodes_is_refused(tmp_path):
+    """The same node of the same robot twice is refused; the robot's other nodes (its
+    other host's) are not in the way."""
     from conftest import client
 
     ep = free_endpoint()
     with router(ep), client(ep, robot="busy") as other:
-        other.declare_token("episervo/busy/alive/base")  # another launch's base
+        other.declare_token("episervo/busy/alive/tracker")  # another launch's tracker
+        other.declare_token("episervo/busy/alive/base")
         p = write(
             tmp_path, 'module = "services.tracker"', robot="busy", connect=ep, with_router=False
         )
         rc, err, _ = cli_launch(p, tmp_path / "r")
-    assert rc == 4 and "already has live nodes" in err and "base" in err, err
+    assert rc == 4 and "already has live nodes" in err and "tracker" in err, err
+    assert "base" not in err.split("already has live nodes")[1].split("(")[0], err
 
 
 def test_no_router_and_no_endpoint_is_a_config_error(tmp_path):

@@ -120,11 +120,15 @@ class Launch:
         return self.monitor
 
     def check_robot_free(self) -> None:
+        """Refuse when a node of this launch's already lives under the robot's name (the
+        same launch twice); other nodes of the robot (its other host's) are welcome."""
         live = self.open_monitor().alive("*", timeout=1.0)
-        if live:
+        ours = {c.name for c in self.children if c.spec.role != Role.ROUTER}
+        clash = sorted(set(live) & ours)
+        if clash:
             raise LaunchRefused(
                 f"robot {self.spec.robot!r} already has live nodes at "
-                f"{self.connect}: {', '.join(live)} (another launch?); give "
+                f"{self.connect}: {', '.join(clash)} (another launch?); give "
                 "this one another robot name"
             )
 

@@ -100,7 +100,7 @@ def zenoh_config(opt: ZenohOptions) -> zenoh.Config:
     mode = effective_mode(opt)
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    if opt.connect and mode != "router":
+    if opt.connect:  # a router's: the other routers it links to
         conf.insert_json5("connect/endpoints", json.dumps(list(opt.connect)))
     if mode == "peer" and not opt.listen and not opt.config:
         conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
