@@ -96,3 +96,135 @@ def test_the_paper_run_across_two_hosts_converges(tmp_path, hosts):
         if robot.poll() is None:
             robot.kill()
             robot.wait(10)
+
+
+PROBE = r"""
+import json, sys, time, zenoh
+from episervo.messages import OdometryMsg
+ep, out, stop = sys.argv[1], sys.argv[2], sys.argv[3]
+conf = zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("connect/endpoints", json.dumps([ep]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+f = open(out, "w", buffering=1)
+def on(s):
+    m = OdometryMsg.decode(s.payload.to_bytes())
+    f.write(json.dumps([time.time(), m.stamp, m.vx, m.vy, m.omega, m.timed_out]) + "\n")
+with zenoh.open(conf) as z:
+    sub = z.declare_subscriber("episervo/sim/base/odom", on)
+    end = time.monotonic() + 600
+    import os
+    while not os.path.exists(stop) and time.monotonic() < end:
+        time.sleep(0.05)
+"""
+
+
+def realtime(tmp_path: Path, name: str) -> Path:
+    """The realtime variant of a two-host launch file (camera 30 Hz, base at its own rate)."""
+    text = (ROOT / "deploy" / "two-hosts" / name).read_text()
+    text = text.replace('"--clock", "lockstep", "--rate", "30",', '"--clock", "realtime",')
+    text = text.replace('"--clock", "lockstep"]', '"--clock", "realtime", "--rate", "30"]')
+    text = text.replace(', "--dt", "0.03333333333333333"', "")
+    assert "lockstep" not in text and "--dt" not in text, text
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.slow
+def test_a_cut_link_stops_the_base_by_its_deadman_and_the_run_resumes(tmp_path, hosts):
+    """Realtime. The link is cut for 2 s while the robot translates: the robot's base, which
+    no longer hears the station's controller, outputs zero within its deadman time (0.5 s)
+    plus one period (seen in its odometry on the robot host). The link restored, the run
+    resumes and converges."""
+    import threading
+    import time
+
+    from conftest import wait_for
+
+    def start(host, name, out):
+        return subprocess.Popen(
+            [
+                "ip",
+                "netns",
+                "exec",
+                host,
+                sys.executable,
+                "-m",
+                "episervo.cli",
+                "launch",
+                str(realtime(tmp_path, name)),
+                "--out",
+                str(out),
+                "--quiet",
+            ],
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+
+    robot = start(f"{hosts}-robot", "robot.toml", tmp_path / "robot")
+    procs = [robot]
+    stop_file, log = tmp_path / "stop-probe", tmp_path / "odom.jsonl"
+    try:
+        launch_json = tmp_path / "robot" / "launch.json"
+        assert wait_for(launch_json.exists, 60)
+        ep = json.loads(launch_json.read_text())["connect"]
+        probe = subprocess.Popen(
+            [
+                "ip",
+                "netns",
+                "exec",
+                f"{hosts}-robot",
+                sys.executable,
+                "-c",
+                PROBE,
+                ep,
+                str(log),
+                str(stop_file),
+            ],
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        )
+        procs.append(probe)
+        station = start(f"{hosts}-station", "station.toml", tmp_path / "station")
+        procs.append(station)
+
+        def rows():
+            try:
+                return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+            except (OSError, ValueError):
+                return []
+
+        def translating():  # the last 10 odometry messages all with a linear speed
+            r = rows()[-10:]
+            return len(r) == 10 and all(abs(x[2]) + abs(x[3]) > 0.05 for x in r)
+
+        assert wait_for(translating, 300), rows()[-5:]
+        t_cut = time.time()
+        subprocess.run(["sh", str(NETNS), "cut", hosts], check=True)
+        threading.Event().wait(2.0)  # the link stays down for 2 s (the scenario, not a sync)
+        subprocess.run(["sh", str(NETNS), "restore", hosts], check=True)
+        out, _ = station.communicate(timeout=600)
+        assert station.returncode == 0, out[-3000:]
+        m = json.loads((tmp_path / "station" / "metrics.json").read_text())
+        assert m["converged"] and not m["false_done"], m["reason"]
+        zero = next((x for x in rows() if x[0] > t_cut and x[2] == x[3] == x[4] == 0.0), None)
+        assert zero is not None, "the base never stopped"
+        # when the first zero was seen on the robot host (the base's own stamps are its
+        # simulated clock): at most the deadman, one integration period (100 Hz) and one
+        # odometry period (30 Hz) after the last command, which came before the cut
+        took = zero[0] - t_cut
+        bound = 0.5 + 0.01 + 1.0 / 30 + 0.02  # + delivery on the host
+        assert took <= bound, f"the base reported zero {took:.3f} s after the cut"
+        (tmp_path / "cut.json").write_text(json.dumps({"time_to_zero_s": took}))
+        print(f"time to zero after the cut: {took:.3f} s (bound {bound:.3f} s)")
+    finally:
+        stop_file.write_text("")
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
