@@ -20,9 +20,9 @@ ROOT = Path(__file__).resolve().parents[1]
 #: each robot its own goal and start in the paper hall: a command that reached another
 #: robot would move it away from its own goal
 FLEET = {
-    "r1": ((0.0, 0.0, 0.0), (10.0, 7.0, math.radians(45))),
-    "r2": ((4.0, -3.0, 0.6), (-5.0, 2.0, -0.4)),
-    "r3": ((-6.0, 5.0, -1.2), (2.0, -6.0, 1.0)),
+    "r1": ((0.0, 0.0, 0.0), (3.0, 2.0, math.radians(30))),
+    "r2": ((4.0, -3.0, 0.6), (1.0, -0.5, -0.2)),
+    "r3": ((-6.0, 5.0, -1.2), (-3.0, 2.5, 0.3)),
 }
 
 
