@@ -120,8 +120,17 @@ with zenoh.open(conf) as z:
 
 
 def realtime(tmp_path: Path, name: str) -> Path:
-    """The realtime variant of a two-host launch file (camera 30 Hz, base at its own rate)."""
+    """The realtime variant of a two-host launch file (camera 30 Hz, base at its own rate),
+    from a start 6 m from the goal (half the paper's: a shorter run, still seconds of
+    translation)."""
+    scen = tmp_path / "near.toml"
+    if not scen.exists():
+        sc = (ROOT / "sim" / "scenarios" / "paper.toml").read_text()
+        near = sc.replace("pose = [10.0, 7.0, 0.7853981633974483]", "pose = [5.0, 3.5, 0.5]")
+        assert near != sc
+        scen.write_text(near)
     text = (ROOT / "deploy" / "two-hosts" / name).read_text()
+    text = text.replace('"paper"', json.dumps(str(scen)))
     text = text.replace('"--clock", "lockstep", "--rate", "30",', '"--clock", "realtime",')
     text = text.replace('"--clock", "lockstep"]', '"--clock", "realtime", "--rate", "30"]')
     text = text.replace(', "--dt", "0.03333333333333333"', "")
@@ -219,6 +228,97 @@ def test_a_cut_link_stops_the_base_by_its_deadman_and_the_run_resumes(tmp_path, 
         assert took <= bound, f"the base reported zero {took:.3f} s after the cut"
         (tmp_path / "cut.json").write_text(json.dumps({"time_to_zero_s": took}))
         print(f"time to zero after the cut: {took:.3f} s (bound {bound:.3f} s)")
+    finally:
+        stop_file.write_text("")
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("side", ["robot", "station"])
+def test_a_router_restart_is_survived(tmp_path, hosts, side):
+    """Realtime. One side's router is killed (SIGKILL) while the robot translates; its
+    launch restarts it. Meanwhile the robot's base outputs zero by its deadman, and then
+    the run resumes over the new router and converges."""
+    import signal
+    import time
+
+    from conftest import wait_for
+
+    def start(host, name, out):
+        return subprocess.Popen(
+            [
+                "ip",
+                "netns",
+                "exec",
+                host,
+                sys.executable,
+                "-m",
+                "episervo.cli",
+                "launch",
+                str(realtime(tmp_path, name)),
+                "--out",
+                str(out),
+                "--quiet",
+            ],
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+
+    robot = start(f"{hosts}-robot", "robot.toml", tmp_path / "robot")
+    procs = [robot]
+    stop_file, log = tmp_path / "stop-probe", tmp_path / "odom.jsonl"
+    try:
+        launch_json = tmp_path / "robot" / "launch.json"
+        assert wait_for(launch_json.exists, 60)
+        ep = json.loads(launch_json.read_text())["connect"]
+        probe = subprocess.Popen(
+            [
+                "ip",
+                "netns",
+                "exec",
+                f"{hosts}-robot",
+                sys.executable,
+                "-c",
+                PROBE,
+                ep,
+                str(log),
+                str(stop_file),
+            ],
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        )
+        procs.append(probe)
+        station = start(f"{hosts}-station", "station.toml", tmp_path / "station")
+        procs.append(station)
+
+        def rows():
+            try:
+                return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+            except (OSError, ValueError):
+                return []
+
+        def translating():
+            r = rows()[-10:]
+            return len(r) == 10 and all(abs(x[2]) + abs(x[3]) > 0.05 for x in r)
+
+        assert wait_for(translating, 300), rows()[-5:]
+        pids = json.loads((tmp_path / side / "pids.json").read_text())
+        t_kill = time.time()
+        os.kill(pids["router"], signal.SIGKILL)
+        out, _ = station.communicate(timeout=600)
+        assert station.returncode == 0, out[-3000:]
+        m = json.loads((tmp_path / "station" / "metrics.json").read_text())
+        assert m["converged"] and not m["false_done"], m["reason"]
+        if side == "station":  # the robot's own router lives on: its odometry shows the stop
+            zero = next((x for x in rows() if x[0] > t_kill and x[2] == x[3] == x[4] == 0.0), None)
+            assert zero is not None and zero[0] - t_kill <= 0.5 + 0.01 + 1.0 / 30 + 0.02
     finally:
         stop_file.write_text("")
         for p in procs:
