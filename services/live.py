@@ -145,14 +145,22 @@ def echo(
 
     with Node("echo", as_tool(opt), liveliness=False) as node:
         node.subscribe_bytes(k, on_sample)
-        end = None if timeout is None else time.monotonic() + timeout
-        while not done.is_set() and not node.stop.is_set():
-            left = None if end is None else end - time.monotonic()
-            if left is not None and left <= 0:
-                break
-            done.wait(0.2 if left is None else min(0.2, left))
+        for _ in _ticks(done, node.stop, timeout, 0.2):
+            pass
         done.set()
     return n[0]
+
+
+def _ticks(stop: threading.Event, node_stop: threading.Event, duration: float | None, period):
+    """Yield every ``period`` s until ``stop`` or ``node_stop`` is set or ``duration`` passed
+    (None: no limit); each wait ends early when ``stop`` is set."""
+    end = None if duration is None else time.monotonic() + duration
+    while not stop.is_set() and not node_stop.is_set():
+        left = None if end is None else end - time.monotonic()
+        if left is not None and left <= 0:
+            return
+        stop.wait(period if left is None else min(period, left))
+        yield
 
 
 def hz(
@@ -177,12 +185,7 @@ def hz(
 
     with Node("hz", as_tool(opt), liveliness=False) as node:
         node.subscribe_bytes(k, on_sample)
-        end = None if duration_s is None else time.monotonic() + duration_s
-        while not stop.is_set() and not node.stop.is_set():
-            left = None if end is None else end - time.monotonic()
-            if left is not None and left <= 0:
-                break
-            stop.wait(period_s if left is None else min(period_s, left))
+        for _ in _ticks(stop, node.stop, duration_s, period_s):
             if on_stats is not None:
                 with lock:
                     on_stats(rate.stats())

@@ -56,6 +56,19 @@ def write(
     return p
 
 
+def episervo_cli(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
+    """`episervo ARGS` with its background-launch registry in ``tmp_path/state``."""
+    import os
+
+    return subprocess.run(
+        [sys.executable, "-m", "episervo.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, XDG_STATE_HOME=str(tmp_path / "state")),
+    )
+
+
 def cli_launch(path: Path, out: Path, timeout: float = 60.0):
     t0 = time.monotonic()
     r = subprocess.run(
@@ -186,13 +199,7 @@ def test_detach_logs_and_stop(tmp_path, monkeypatch):
     run = tmp_path / "run"
 
     def cli(*a):
-        return subprocess.run(
-            [sys.executable, "-m", "episervo.cli", *a],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            env=dict(os.environ, XDG_STATE_HOME=str(tmp_path / "state")),
-        )
+        return episervo_cli(tmp_path, *a)
 
     r = cli("launch", str(lf), "--out", str(run), "--detach")
     assert r.returncode == 0 and "background" in r.stdout, r.stderr
@@ -216,7 +223,6 @@ def test_stop_by_run_folder_ends_a_foreground_launch_and_says_when_none_runs(tmp
     """`stop --run DIR` for a launch started in another terminal: the run folder's
     launch.json names the launcher, which gets SIGTERM. A folder whose launch has ended is
     reported as such, not as stopped."""
-    import os
 
     from conftest import wait_for
 
@@ -224,16 +230,9 @@ def test_stop_by_run_folder_ends_a_foreground_launch_and_says_when_none_runs(tmp
     run = tmp_path / "run"
     run.mkdir()
     (run / "launch.json").write_text(json.dumps({"pid": sleeper.pid, "connect": "x"}))
-    env = dict(os.environ, XDG_STATE_HOME=str(tmp_path / "state"))
 
     def cli(*a):
-        return subprocess.run(
-            [sys.executable, "-m", "episervo.cli", *a],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            env=env,
-        )
+        return episervo_cli(tmp_path, *a)
 
     try:
         r = cli("stop", "--run", str(run))

@@ -140,6 +140,118 @@ def realtime(tmp_path: Path, name: str) -> Path:
     return p
 
 
+class RealtimeRun:
+    """The realtime two-host run: the robot's launch, a probe on the robot host that logs
+    every odometry message it receives ((receive time, stamp, vx, vy, omega, timed_out) per
+    line), then the station's launch. Everything is stopped on exit."""
+
+    def __init__(self, tmp_path: Path, prefix: str):
+        self.tmp, self.prefix = tmp_path, prefix
+        self.log, self.stop_file = tmp_path / "odom.jsonl", tmp_path / "stop-probe"
+        self.procs: list[subprocess.Popen] = []
+
+    def _launch(self, host: str, name: str) -> subprocess.Popen:
+        p = subprocess.Popen(
+            [
+                "ip",
+                "netns",
+                "exec",
+                f"{self.prefix}-{host}",
+                sys.executable,
+                "-m",
+                "episervo.cli",
+                "launch",
+                str(realtime(self.tmp, name)),
+                "--out",
+                str(self.tmp / host),
+                "--quiet",
+            ],
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        self.procs.append(p)
+        return p
+
+    def __enter__(self):
+        from conftest import wait_for
+
+        self.robot = self._launch("robot", "robot.toml")
+        launch_json = self.tmp / "robot" / "launch.json"
+        assert wait_for(launch_json.exists, 60)
+        ep = json.loads(launch_json.read_text())["connect"]
+        self.procs.append(
+            subprocess.Popen(
+                [
+                    "ip",
+                    "netns",
+                    "exec",
+                    f"{self.prefix}-robot",
+                    sys.executable,
+                    "-c",
+                    PROBE,
+                    ep,
+                    str(self.log),
+                    str(self.stop_file),
+                ],
+                env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            )
+        )
+        self.station = self._launch("station", "station.toml")
+        return self
+
+    def rows(self) -> list:
+        try:
+            return [json.loads(x) for x in self.log.read_text().splitlines() if x.strip()]
+        except (OSError, ValueError):
+            return []
+
+    def wait_translating(self) -> None:
+        """Until the last 10 odometry messages all show a linear speed."""
+        from conftest import wait_for
+
+        def translating():
+            r = self.rows()[-10:]
+            return len(r) == 10 and all(abs(x[2]) + abs(x[3]) > 0.05 for x in r)
+
+        assert wait_for(translating, 300), self.rows()[-5:]
+
+    def converged(self) -> dict:
+        """The station's launch ended with the run converged: its metrics."""
+        out, _ = self.station.communicate(timeout=600)
+        assert self.station.returncode == 0, out[-3000:]
+        m = json.loads((self.tmp / "station" / "metrics.json").read_text())
+        assert m["converged"] and not m["false_done"], m["reason"]
+        return m
+
+    def first_zero_after(self, t: float) -> float:
+        """Seconds from ``t`` (epoch) to the first zero command the base reported, as seen on
+        the robot host (the base's own stamps are its simulated clock)."""
+        zero = next((x for x in self.rows() if x[0] > t and x[2] == x[3] == x[4] == 0.0), None)
+        assert zero is not None, "the base never stopped"
+        return zero[0] - t
+
+    def base_counters(self) -> dict:
+        self.robot.communicate(timeout=120)  # it saw the verdict and stopped its nodes
+        return json.loads((self.tmp / "robot" / "base.counters.json").read_text())
+
+    def __exit__(self, *exc):
+        self.stop_file.write_text("")
+        for p in self.procs:
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+
+
+#: when the base must have reported zero: its deadman, one integration period (100 Hz), one
+#: odometry period (30 Hz), and delivery on the host
+ZERO_BOUND_S = 0.5 + 0.01 + 1.0 / 30 + 0.02
+
+
 @pytest.mark.slow
 def test_a_cut_link_stops_the_base_by_its_deadman_and_the_run_resumes(tmp_path, hosts):
     """Realtime. The link is cut for 2 s while the robot translates: the robot's base, which
@@ -149,94 +261,18 @@ def test_a_cut_link_stops_the_base_by_its_deadman_and_the_run_resumes(tmp_path, 
     import threading
     import time
 
-    from conftest import wait_for
-
-    def start(host, name, out):
-        return subprocess.Popen(
-            [
-                "ip",
-                "netns",
-                "exec",
-                host,
-                sys.executable,
-                "-m",
-                "episervo.cli",
-                "launch",
-                str(realtime(tmp_path, name)),
-                "--out",
-                str(out),
-                "--quiet",
-            ],
-            env=dict(os.environ, PYTHONPATH=str(ROOT)),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-
-    robot = start(f"{hosts}-robot", "robot.toml", tmp_path / "robot")
-    procs = [robot]
-    stop_file, log = tmp_path / "stop-probe", tmp_path / "odom.jsonl"
-    try:
-        launch_json = tmp_path / "robot" / "launch.json"
-        assert wait_for(launch_json.exists, 60)
-        ep = json.loads(launch_json.read_text())["connect"]
-        probe = subprocess.Popen(
-            [
-                "ip",
-                "netns",
-                "exec",
-                f"{hosts}-robot",
-                sys.executable,
-                "-c",
-                PROBE,
-                ep,
-                str(log),
-                str(stop_file),
-            ],
-            env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        )
-        procs.append(probe)
-        station = start(f"{hosts}-station", "station.toml", tmp_path / "station")
-        procs.append(station)
-
-        def rows():
-            try:
-                return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
-            except (OSError, ValueError):
-                return []
-
-        def translating():  # the last 10 odometry messages all with a linear speed
-            r = rows()[-10:]
-            return len(r) == 10 and all(abs(x[2]) + abs(x[3]) > 0.05 for x in r)
-
-        assert wait_for(translating, 300), rows()[-5:]
+    with RealtimeRun(tmp_path, hosts) as run:
+        run.wait_translating()
         t_cut = time.time()
         subprocess.run(["sh", str(NETNS), "cut", hosts], check=True)
         threading.Event().wait(2.0)  # the link stays down for 2 s (the scenario, not a sync)
         subprocess.run(["sh", str(NETNS), "restore", hosts], check=True)
-        out, _ = station.communicate(timeout=600)
-        assert station.returncode == 0, out[-3000:]
-        m = json.loads((tmp_path / "station" / "metrics.json").read_text())
-        assert m["converged"] and not m["false_done"], m["reason"]
-        zero = next((x for x in rows() if x[0] > t_cut and x[2] == x[3] == x[4] == 0.0), None)
-        assert zero is not None, "the base never stopped"
-        # when the first zero was seen on the robot host (the base's own stamps are its
-        # simulated clock): at most the deadman, one integration period (100 Hz) and one
-        # odometry period (30 Hz) after the last command, which came before the cut
-        took = zero[0] - t_cut
-        bound = 0.5 + 0.01 + 1.0 / 30 + 0.02  # + delivery on the host
-        assert took <= bound, f"the base reported zero {took:.3f} s after the cut"
+        run.converged()
+        took = run.first_zero_after(t_cut)
+        assert took <= ZERO_BOUND_S, f"the base reported zero {took:.3f} s after the cut"
+        assert run.base_counters()["safety"]["timeouts"] >= 1
         (tmp_path / "cut.json").write_text(json.dumps({"time_to_zero_s": took}))
-        print(f"time to zero after the cut: {took:.3f} s (bound {bound:.3f} s)")
-    finally:
-        stop_file.write_text("")
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+        print(f"time to zero after the cut: {took:.3f} s (bound {ZERO_BOUND_S:.3f} s)")
 
 
 @pytest.mark.slow
@@ -248,83 +284,13 @@ def test_a_router_restart_is_survived(tmp_path, hosts, side):
     import signal
     import time
 
-    from conftest import wait_for
-
-    def start(host, name, out):
-        return subprocess.Popen(
-            [
-                "ip",
-                "netns",
-                "exec",
-                host,
-                sys.executable,
-                "-m",
-                "episervo.cli",
-                "launch",
-                str(realtime(tmp_path, name)),
-                "--out",
-                str(out),
-                "--quiet",
-            ],
-            env=dict(os.environ, PYTHONPATH=str(ROOT)),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-
-    robot = start(f"{hosts}-robot", "robot.toml", tmp_path / "robot")
-    procs = [robot]
-    stop_file, log = tmp_path / "stop-probe", tmp_path / "odom.jsonl"
-    try:
-        launch_json = tmp_path / "robot" / "launch.json"
-        assert wait_for(launch_json.exists, 60)
-        ep = json.loads(launch_json.read_text())["connect"]
-        probe = subprocess.Popen(
-            [
-                "ip",
-                "netns",
-                "exec",
-                f"{hosts}-robot",
-                sys.executable,
-                "-c",
-                PROBE,
-                ep,
-                str(log),
-                str(stop_file),
-            ],
-            env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        )
-        procs.append(probe)
-        station = start(f"{hosts}-station", "station.toml", tmp_path / "station")
-        procs.append(station)
-
-        def rows():
-            try:
-                return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
-            except (OSError, ValueError):
-                return []
-
-        def translating():
-            r = rows()[-10:]
-            return len(r) == 10 and all(abs(x[2]) + abs(x[3]) > 0.05 for x in r)
-
-        assert wait_for(translating, 300), rows()[-5:]
+    with RealtimeRun(tmp_path, hosts) as run:
+        run.wait_translating()
         pids = json.loads((tmp_path / side / "pids.json").read_text())
         t_kill = time.time()
         os.kill(pids["router"], signal.SIGKILL)
-        out, _ = station.communicate(timeout=600)
-        assert station.returncode == 0, out[-3000:]
-        m = json.loads((tmp_path / "station" / "metrics.json").read_text())
-        assert m["converged"] and not m["false_done"], m["reason"]
+        run.converged()
         if side == "station":  # the robot's own router lives on: its odometry shows the stop
-            zero = next((x for x in rows() if x[0] > t_kill and x[2] == x[3] == x[4] == 0.0), None)
-            assert zero is not None and zero[0] - t_kill <= 0.5 + 0.01 + 1.0 / 30 + 0.02
-    finally:
-        stop_file.write_text("")
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(30)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            assert run.first_zero_after(t_kill) <= ZERO_BOUND_S
+        # the robot's base heard nothing for its deadman time: it stopped by itself
+        assert run.base_counters()["safety"]["timeouts"] >= 1
