@@ -106,6 +106,10 @@ conf = zenoh.Config()
 conf.insert_json5("mode", '"client"')
 conf.insert_json5("connect/endpoints", json.dumps([ep]))
 conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("connect/timeout_ms", "30000")  # the router may still be starting
+conf.insert_json5(
+    "connect/retry", '{"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}'
+)
 f = open(out, "w", buffering=1)
 def on(s):
     m = OdometryMsg.decode(s.payload.to_bytes())
@@ -178,8 +182,9 @@ class RealtimeRun:
         from conftest import wait_for
 
         self.robot = self._launch("robot", "robot.toml")
-        launch_json = self.tmp / "robot" / "launch.json"
-        assert wait_for(launch_json.exists, 60)
+        launch_json, pids = self.tmp / "robot" / "launch.json", self.tmp / "robot" / "pids.json"
+        # the nodes start once the router listens: then the probe can join it
+        assert wait_for(lambda: pids.exists() and "camera" in pids.read_text(), 60)
         ep = json.loads(launch_json.read_text())["connect"]
         self.procs.append(
             subprocess.Popen(
