@@ -137,3 +137,35 @@ def test_a_negative_pose_needs_no_equals_sign(tmp_path):
     with pytest.raises(SystemExit) as e:  # two numbers: a usage error
         main(["simulate", "--start", "-3,2", "--out", str(tmp_path)])
     assert e.value.code == 2
+
+
+def test_status_of_the_fleet_prints_one_row_per_robot(monkeypatch, capsys):
+    """`status --all-robots`: phase, distance and rates per robot; a node alive but not
+    answering is listed as SILENT."""
+    import services.tools
+    from episervo.cli.main import main
+
+    fleet = {
+        "r1": {
+            "controller": {
+                "service": "controller",
+                "phase": "TRANSLATE",
+                "distance_m": 1.234,
+                "frames_per_s": 29.5,
+            },
+            "camera": {"service": "camera", "frames_per_s": 30.0},
+            "tracker": {"service": "tracker", "frames_per_s": 29.6},
+            "base": {"service": "base"},
+        },
+        "r2": {"base": {"service": "base"}, "tracker": {"alive": True, "status_error": "x"}},
+    }
+    monkeypatch.setattr(services.tools, "fleet_status", lambda opt, timeout=2.0: fleet)
+    assert main(["status", "--all-robots"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    r1 = next(ln for ln in out if ln.startswith("r1"))
+    r2 = next(ln for ln in out if ln.startswith("r2"))
+    assert "TRANSLATE" in r1 and "1.234 m" in r1 and "30.0 Hz" in r1 and "29.6 Hz" in r1
+    assert "SILENT: tracker" in r2 and r2.split()[1] == "-"
+    monkeypatch.setattr(services.tools, "fleet_status", lambda opt, timeout=2.0: {})
+    assert main(["status", "--all-robots"]) == 1
+    assert "no episervo robot alive" in capsys.readouterr().out
