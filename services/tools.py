@@ -36,22 +36,33 @@ def fleet_status(opt: ZenohOptions, timeout: float = 2.0) -> dict[str, dict[str,
             parts = key.split("/")
             if len(parts) == 4:
                 out.setdefault(parts[1], {})[parts[3]] = {"alive": True}
-        pending = {
-            (robot, name): node.session.get(f"episervo/{robot}/{name}/status", timeout=timeout)
-            for robot, nodes in out.items()
-            for name in nodes
-        }
-        for (robot, name), replies in pending.items():
-            d = out[robot][name]
-            for rep in replies:
-                if rep.ok is not None:
-                    try:
-                        d.update(json.loads(rep.ok.payload.to_bytes()))
-                    except ValueError:
-                        d["status_error"] = "unreadable status reply"
-            if "service" not in d and "status_error" not in d:
-                d["status_error"] = f"alive, but no status reply within {timeout:g} s"
+        _ask_statuses(
+            node,
+            {
+                f"episervo/{robot}/{name}/status": d
+                for robot, nodes in out.items()
+                for name, d in nodes.items()
+            },
+            timeout,
+        )
     return out
+
+
+def _ask_statuses(node: Node, into: dict[str, dict], timeout: float) -> None:
+    """Query every status key of ``into`` at once (one busy node does not delay the
+    others) and merge each JSON reply into its dict; a node that gives none, or an
+    unreadable one, gets a ``status_error``."""
+    pending = {key: node.session.get(key, timeout=timeout) for key in into}
+    for key, replies in pending.items():
+        d = into[key]
+        for rep in replies:
+            if rep.ok is not None:
+                try:
+                    d.update(json.loads(rep.ok.payload.to_bytes()))
+                except ValueError:
+                    d["status_error"] = "unreadable status reply"
+        if "service" not in d and "status_error" not in d:
+            d["status_error"] = f"alive, but no status reply within {timeout:.1f} s"
 
 
 def node_status(node: Node, timeout: float = 2.0, expect: tuple[str, ...] = ()) -> dict:
@@ -66,18 +77,8 @@ def node_status(node: Node, timeout: float = 2.0, expect: tuple[str, ...] = ()) 
         if all(n in out for n in expect) if expect else out:
             break
         time.sleep(0.1)
-    # all status queries in flight together: one busy node does not delay the others
     wait = max(0.5, end - time.monotonic())
-    pending = {name: node.session.get(node.keys.status(name), timeout=wait) for name in out}
-    for name, replies in pending.items():
-        for rep in replies:
-            if rep.ok is not None:
-                try:
-                    out[name].update(json.loads(rep.ok.payload.to_bytes()))
-                except ValueError:
-                    out[name]["status_error"] = "unreadable status reply"
-        if "service" not in out[name] and "status_error" not in out[name]:
-            out[name]["status_error"] = f"alive, but no status reply within {wait:.1f} s"
+    _ask_statuses(node, {node.keys.status(name): d for name, d in out.items()}, wait)
     for name in expect:
         out.setdefault(
             name, {"alive": False, "status_error": f"no liveliness token within {timeout:g} s"}

@@ -226,7 +226,8 @@ def test_stop_by_run_folder_ends_a_foreground_launch_and_says_when_none_runs(tmp
 
     from conftest import wait_for
 
-    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    # a stand-in launcher: it waits for a signal (SIGTERM ends it)
+    sleeper = subprocess.Popen([sys.executable, "-c", "import signal; signal.pause()"])
     run = tmp_path / "run"
     run.mkdir()
     (run / "launch.json").write_text(json.dumps({"pid": sleeper.pid, "connect": "x"}))

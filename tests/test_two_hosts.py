@@ -43,29 +43,19 @@ def hosts():
         subprocess.run(["sh", str(NETNS), "down", prefix], check=False)
 
 
-def launch_on(host: str, file: str, out: Path, **kw) -> subprocess.Popen:
-    """`episervo launch FILE` on a host (in its namespace)."""
+def on_host(host: str, *argv: str, **kw) -> subprocess.Popen:
+    """``python ARGV`` on a host (in its namespace), output captured unless ``kw`` says."""
+    kw = {"stdout": subprocess.PIPE, "stderr": subprocess.STDOUT, "text": True, **kw}
     return subprocess.Popen(
-        [
-            "ip",
-            "netns",
-            "exec",
-            host,
-            sys.executable,
-            "-m",
-            "episervo.cli",
-            "launch",
-            str(ROOT / "deploy" / "two-hosts" / file),
-            "--out",
-            str(out),
-            "--quiet",
-        ],
+        ["ip", "netns", "exec", host, sys.executable, *argv],
         env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
         **kw,
     )
+
+
+def launch_on(host: str, file: Path, out: Path) -> subprocess.Popen:
+    """`episervo launch FILE` on a host."""
+    return on_host(host, "-m", "episervo.cli", "launch", str(file), "--out", str(out), "--quiet")
 
 
 @pytest.mark.slow
@@ -74,9 +64,11 @@ def test_the_paper_run_across_two_hosts_converges(tmp_path, hosts):
     (linked to the robot's over the veth pair), the tracker, the controller and the judge.
     Lockstep, every image crosses the link: the run converges within 1 cm and 0.1 deg, and
     the robot's launch ends by itself with the controller's verdict."""
-    robot = launch_on(f"{hosts}-robot", "robot.toml", tmp_path / "robot")
+    robot = launch_on(f"{hosts}-robot", ROOT / "deploy/two-hosts/robot.toml", tmp_path / "robot")
     try:
-        station = launch_on(f"{hosts}-station", "station.toml", tmp_path / "station")
+        station = launch_on(
+            f"{hosts}-station", ROOT / "deploy/two-hosts/station.toml", tmp_path / "station"
+        )
         try:
             out, _ = station.communicate(timeout=600)
         finally:
@@ -101,7 +93,7 @@ def test_the_paper_run_across_two_hosts_converges(tmp_path, hosts):
 PROBE = r"""
 import json, sys, time, zenoh
 from episervo.messages import OdometryMsg
-ep, out, stop = sys.argv[1], sys.argv[2], sys.argv[3]
+ep, out = sys.argv[1], sys.argv[2]
 conf = zenoh.Config()
 conf.insert_json5("mode", '"client"')
 conf.insert_json5("connect/endpoints", json.dumps([ep]))
@@ -116,10 +108,10 @@ def on(s):
     f.write(json.dumps([time.time(), m.stamp, m.vx, m.vy, m.omega, m.timed_out]) + "\n")
 with zenoh.open(conf) as z:
     sub = z.declare_subscriber("episervo/sim/base/odom", on)
-    end = time.monotonic() + 600
-    import os
-    while not os.path.exists(stop) and time.monotonic() < end:
-        time.sleep(0.05)
+    import threading
+    done = threading.Thread(target=sys.stdin.read, daemon=True)  # until the test closes it
+    done.start()
+    done.join(600)
 """
 
 
@@ -151,30 +143,12 @@ class RealtimeRun:
 
     def __init__(self, tmp_path: Path, prefix: str):
         self.tmp, self.prefix = tmp_path, prefix
-        self.log, self.stop_file = tmp_path / "odom.jsonl", tmp_path / "stop-probe"
+        self.log = tmp_path / "odom.jsonl"
+        self.probe: subprocess.Popen | None = None
         self.procs: list[subprocess.Popen] = []
 
     def _launch(self, host: str, name: str) -> subprocess.Popen:
-        p = subprocess.Popen(
-            [
-                "ip",
-                "netns",
-                "exec",
-                f"{self.prefix}-{host}",
-                sys.executable,
-                "-m",
-                "episervo.cli",
-                "launch",
-                str(realtime(self.tmp, name)),
-                "--out",
-                str(self.tmp / host),
-                "--quiet",
-            ],
-            env=dict(os.environ, PYTHONPATH=str(ROOT)),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
+        p = launch_on(f"{self.prefix}-{host}", realtime(self.tmp, name), self.tmp / host)
         self.procs.append(p)
         return p
 
@@ -186,23 +160,18 @@ class RealtimeRun:
         # the nodes start once the router listens: then the probe can join it
         assert wait_for(lambda: pids.exists() and "camera" in pids.read_text(), 60)
         ep = json.loads(launch_json.read_text())["connect"]
-        self.procs.append(
-            subprocess.Popen(
-                [
-                    "ip",
-                    "netns",
-                    "exec",
-                    f"{self.prefix}-robot",
-                    sys.executable,
-                    "-c",
-                    PROBE,
-                    ep,
-                    str(self.log),
-                    str(self.stop_file),
-                ],
-                env=dict(os.environ, PYTHONPATH=str(ROOT)),
-            )
+        # the probe runs until its stdin closes (or 600 s)
+        self.probe = on_host(
+            f"{self.prefix}-robot",
+            "-c",
+            PROBE,
+            ep,
+            str(self.log),
+            stdin=subprocess.PIPE,
+            stdout=None,
+            stderr=None,
         )
+        self.procs.append(self.probe)
         self.station = self._launch("station", "station.toml")
         return self
 
@@ -242,7 +211,8 @@ class RealtimeRun:
         return json.loads((self.tmp / "robot" / "base.counters.json").read_text())
 
     def __exit__(self, *exc):
-        self.stop_file.write_text("")
+        if self.probe is not None and self.probe.stdin:
+            self.probe.stdin.close()  # the probe's signal to end
         for p in self.procs:
             if p.poll() is None:
                 p.terminate()
