@@ -135,4 +135,8 @@ def test_three_robots_on_one_router_converge_with_no_cross_talk(tmp_path):
             ("tracker/matches", "tracker", "published_Matches"),
         ):
             k = f"episervo/{robot}/{key}"
-            assert ch[k]["count"] + missed.get(k, 0) == fc[node][counter], (k, missed)
+            # a lockstep retry republishes a frame under the same seq: one lost copy of it
+            # leaves no gap to count
+            retries = fc["base"].get("lockstep_retries", 0) if key == "camera/image" else 0
+            got = ch[k]["count"] + missed.get(k, 0)
+            assert fc[node][counter] - retries <= got <= fc[node][counter], (k, missed, retries)
