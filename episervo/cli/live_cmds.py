@@ -132,6 +132,12 @@ def register(sub) -> None:
     ec.add_argument("--json", action="store_true", help="one JSON object per message")
     ec.set_defaults(func=cmd_echo)
 
+    sub.add_parser(
+        "view",
+        help="serve the robot live to Foxglove (ws://127.0.0.1:8765); "
+        "'episervo view --help' for its options",
+    )
+
     h = sub.add_parser("hz", help="the rate of a key, printed every second")
     add_zenoh_args(h)
     h.add_argument("key", metavar="KEY")

@@ -54,6 +54,12 @@ def main(argv: list[str] | None = None) -> int:
         p = recorder.parser()
         p.prog = "episervo record"
         return recorder.entry_with(p, argv[1:])
+    if argv[:1] == ["view"]:  # so does the viewer
+        from services import viewer
+
+        p = viewer.parser()
+        p.prog = "episervo view"
+        return viewer.run_node(viewer.make, p, argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

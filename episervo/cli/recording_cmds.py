@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import sys
 
-from ..errors import EpiservoError
+from pathlib import Path
+
+from ..errors import ConfigError, EpiservoError
 from .args import (
     pose_arg,
 )
@@ -130,11 +132,17 @@ def cmd_report(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from ..foxglove import export_foxglove
+    from ..foxglove import ViewOptions, export_foxglove
 
-    r = export_foxglove(args.file, args.output)
+    try:
+        opts = ViewOptions(image_format=args.images, jpeg_quality=args.jpeg_quality)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if Path(args.output).exists() and not args.force:
+        raise ConfigError(f"{args.output} exists; give another name, or --force to overwrite it")
+    r = export_foxglove(args.file, args.output, opts, force=args.force)
     print(
-        f"wrote {args.output}: {r['messages']} JSON messages on {len(r['channels'])} "
+        f"wrote {args.output}: {r['messages']} messages on {len(r['channels'])} "
         f"channels"
         + (f", {r['skipped']} skipped (unknown schema or undecodable)" if r["skipped"] else "")
     )
@@ -224,6 +232,14 @@ def register(sub) -> None:
     ex.add_argument("format", choices=("foxglove",))
     ex.add_argument("file")
     ex.add_argument("output", metavar="OUT.mcap")
+    ex.add_argument(
+        "--images",
+        choices=("jpeg", "png"),
+        default="jpeg",
+        help="how raw recorded images are compressed (compressed ones pass through)",
+    )
+    ex.add_argument("--jpeg-quality", type=int, default=90, metavar="Q", help="1-100")
+    ex.add_argument("--force", action="store_true", help="overwrite OUT.mcap")
     ex.set_defaults(func=cmd_export)
 
     rn = sub.add_parser(

@@ -32,7 +32,10 @@ class Latest:
         node = self.node
         newest = None
         while newest is None and not node.stop.is_set():
-            sample = self.sub.recv()
+            try:
+                sample = self.sub.recv()
+            except zenoh.ZError:  # the subscriber was undeclared: the node is closing
+                return None
             while sample is not None and not node.stop.is_set():
                 t = time.perf_counter()
                 msg = node.decode(
