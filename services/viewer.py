@@ -59,6 +59,45 @@ def _is_loopback(host: str) -> bool:
         return host == "localhost"
 
 
+def check_serving(host: str, tls_cert: bytes | None, tls_key: bytes | None) -> None:
+    """Both TLS files or neither; a warning when serving beyond loopback without TLS."""
+    if (tls_cert is None) != (tls_key is None):
+        raise ConfigError("give both --tls-cert and --tls-key, or neither")
+    if not _is_loopback(host) and tls_cert is None:
+        log.warning(
+            "viewer: serving %s without TLS: anyone who reaches it sees the robot's "
+            "images (give --tls-cert/--tls-key)",
+            host,
+        )
+
+
+def serve_view(scene: SceneBuilder, host: str, port: int, listener, tls):
+    """The view's channels (declared at once, so clients see them before data flows) in a
+    new SDK context, and its WebSocket server (a taken port is a ConfigError)."""
+    ctx = foxglove.Context()
+    sink = ChannelSink(ctx, lambda topic: PLOT_SCHEMAS[topic.rsplit("/", 1)[-1]])
+    for name, cls in TYPED.items():
+        sink.declare(scene.topic(name), cls)
+    for name in PLOT_SCHEMAS:
+        sink.declare(scene.topic(name), dict)
+    try:
+        server = foxglove.start_server(
+            name=f"episervo {scene.robot}",
+            host=host,
+            port=port,
+            context=ctx,
+            server_listener=listener,
+            tls_cert=tls[0],
+            tls_key=tls[1],
+        )
+    except Exception as exc:  # the SDK raises its own error type for a taken port
+        raise ConfigError(
+            f"cannot serve Foxglove on {host}:{port}: {exc} "
+            "(another viewer? give --port 0 for any free port)"
+        ) from None
+    return sink, server
+
+
 class _Clients(ServerListener):
     """Counts subscriptions per topic, so the view encodes images only while someone looks."""
 
@@ -98,14 +137,7 @@ class ViewerNode(Node):
         tls_key: bytes | None = None,
     ):
         super().__init__(name, opt, stop)
-        if (tls_cert is None) != (tls_key is None):
-            raise ConfigError("give both --tls-cert and --tls-key, or neither")
-        if not _is_loopback(host) and tls_cert is None:
-            log.warning(
-                "viewer: serving %s without TLS: anyone who reaches it sees the robot's "
-                "images (give --tls-cert/--tls-key)",
-                host,
-            )
+        check_serving(host, tls_cert, tls_key)
         self.host, self.port, self.period = host, port, 1.0 / rate_hz
         self.tls = (tls_cert, tls_key)
         self.scene = SceneBuilder(opt.robot, options or ViewOptions(jpeg_quality=75))
@@ -113,30 +145,14 @@ class ViewerNode(Node):
         self.clients = _Clients()
         self.server = None
         self.t_scene = 0.0
+        self.topic_image = self.scene.topic("camera/image")
+        self.topic_annotations = self.scene.topic("camera/annotations")
 
     # ---------------------------------------------------------------- setup
     def setup(self) -> None:
-        ctx = foxglove.Context()
-        self.sink = ChannelSink(ctx, lambda topic: PLOT_SCHEMAS[topic.rsplit("/", 1)[-1]])
-        for name, cls in TYPED.items():
-            self.sink.declare(self.scene.topic(name), cls)
-        for name in PLOT_SCHEMAS:
-            self.sink.declare(self.scene.topic(name), dict)
-        try:
-            self.server = foxglove.start_server(
-                name=f"episervo {self.opt.robot}",
-                host=self.host,
-                port=self.port,
-                context=ctx,
-                server_listener=self.clients,
-                tls_cert=self.tls[0],
-                tls_key=self.tls[1],
-            )
-        except Exception as exc:  # the SDK raises its own error type for a taken port
-            raise ConfigError(
-                f"cannot serve Foxglove on {self.host}:{self.port}: {exc} "
-                "(another viewer? give --port 0 for any free port)"
-            ) from None
+        self.sink, self.server = serve_view(
+            self.scene, self.host, self.port, self.clients, self.tls
+        )
         self.port = self.server.port
         k = self.keys
         self.subscribe(k.calibration, CalibrationMsg, self._locked(self.scene.calibration))
@@ -152,7 +168,7 @@ class ViewerNode(Node):
         self._thread(self._frames, "frames")
         scheme = "wss" if self.tls[0] else "ws"
         self.url = f"{scheme}://{self.host}:{self.port}"
-        log.info("viewer: Foxglove WebSocket on %s (open it in Foxglove: Open connection)", self.url)
+        log.info("viewer: Foxglove WebSocket on %s (in Foxglove: Open connection)", self.url)
 
     def _locked(self, fn):
         def handler(msg) -> None:
@@ -165,14 +181,11 @@ class ViewerNode(Node):
     def _ask_once(self) -> None:
         """The calibration and the desired image were published before the view started:
         ask for them (both answer queries)."""
-        for key, cls, handler in (
-            (self.keys.calibration, CalibrationMsg, self._locked(self.scene.calibration)),
-            (self.keys.desired, ImageMsg, self._on_desired),
-        ):
-            for _k, data in self.query(key, 2.0):
-                msg = self.decode(data, key, cls, self.malformed_counter(key), ImageMsg.MAX_BYTES)
-                if msg is not None:
-                    handler(msg)
+        k = self.keys
+        if (cal := self.query_message(k.calibration, CalibrationMsg, 2.0)) is not None:
+            self._locked(self.scene.calibration)(cal)
+        if (desired := self.query_message(k.desired, ImageMsg, 2.0)) is not None:
+            self._on_desired(desired)
 
     def _on_desired(self, msg: ImageMsg) -> None:
         with self.lock:
@@ -198,9 +211,8 @@ class ViewerNode(Node):
                 self.counters.inc("images_passed_over")
                 continue
             t_next = now + self.period
-            if not self.clients.watched(self.scene.topic("camera/image")) and not self.clients.watched(
-                self.scene.topic("camera/annotations")
-            ):
+            watched = self.clients.watched
+            if not watched(self.topic_image) and not watched(self.topic_annotations):
                 self.counters.inc("images_unwatched")
                 continue
             with self.lock:

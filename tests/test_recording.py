@@ -189,40 +189,130 @@ def test_replay_as_fast_as_possible_drops_nothing(tmp_path):
     assert res["messages"] == 2000 and len(got) == 2000
 
 
-def test_foxglove_export_is_json_with_schemas(tmp_path):
-    import base64
+def robot_session(path, frames: int = 6, robot: str = "t"):
+    """A small recording with every key the view draws, for robot ``robot``: calibration,
+    desired image, images with their tracker frames (real pixels of one camera, the pairs a
+    pure translation apart), controller states reaching TRANSLATE, commands, odometry, the
+    true pose."""
+    from episervo.camera import default_camera
+    from episervo.messages import (
+        CalibrationMsg,
+        ControllerStateMsg,
+        MatchesMsg,
+        OdometryMsg,
+        PoseMsg,
+    )
+
+    cam = default_camera(160, 160)
+    rng = np.random.default_rng(3)
+    ang = rng.uniform(-np.pi, np.pi, 40)
+    P = np.stack([4 * np.cos(ang), 4 * np.sin(ang), rng.uniform(-0.5, 1.0, 40)], 1)
+    r = McapRecorder(path)
+    k = f"episervo/{robot}"
+    t0 = 1_000_000_000
+    r.write(f"{k}/camera/calibration", CalibrationMsg.from_camera(cam, 0.0, 0.3).encode(), t0)
+    img = rng.integers(0, 255, (160, 160), dtype=np.uint8)
+    r.write(f"{k}/tracker/desired", ImageMsg.from_array(img, 0.0, -1).encode(), t0)
+    for i in range(frames):
+        t, st = t0 + (i + 1) * 400_000_000, 0.4 * (i + 1)
+        shift = np.array([0.3 - 0.05 * i, 0.2, 0.0])
+        ok = np.isfinite(cam.project(P)).all(1) & np.isfinite(cam.project(P - shift)).all(1)
+        d, c = cam.project(P[ok]), cam.project(P[ok] - shift)
+        ids = np.arange(len(d), dtype=np.int64)
+        phase = "ROTATE" if i < 2 else "TRANSLATE"
+        msgs = [
+            ("camera/image", ImageMsg.from_array(img, st, i)),
+            (
+                "tracker/matches",
+                MatchesMsg(st, i, "OK", "", ids, d, c, np.ones(len(d), np.float32), 3.0),
+            ),
+            (
+                "controller/state",
+                ControllerStateMsg(st, i, phase, "", 1e-4, 20.0, len(d), 0.1, 0.0, 0.0),
+            ),
+            ("base/cmd_vel", TwistMsg(st, i, 0.1, 0.0, 0.0)),
+            ("base/odom", OdometryMsg(st, i, -shift[0], -shift[1], 0.0, 0.1, 0, 0, False, False)),
+            ("sim/pose", PoseMsg(st, i, -shift[0], -shift[1], 0.0)),
+        ]
+        for n, (key, m) in enumerate(msgs):
+            r.write(f"{k}/{key}", m.encode(), t + n)
+    r.close()
+
+
+def check_foxglove_file(path) -> dict[str, int]:
+    """Every message of an exported file valid against its channel's schema: a Foxglove
+    schema is byte-for-byte the one the SDK ships and every message parses with it (protobuf,
+    decoded by google.protobuf, not the SDK); a JSON channel's messages validate against its
+    JSON Schema. Returns the messages checked per schema name."""
     import json
 
+    import jsonschema
+    from foxglove import messages as fgm
+    from mcap.reader import make_reader
+
+    from foxglove_client import protobuf_class
+
+    checked: dict[str, int] = {}
+    classes: dict[str, object] = {}
+    with open(path, "rb") as f:
+        for schema, ch, msg in make_reader(f).iter_messages():
+            if schema.encoding == "protobuf":
+                assert ch.message_encoding == "protobuf"
+                shipped = getattr(fgm, schema.name.split(".", 1)[1]).get_schema()
+                assert schema.data == shipped.data, schema.name
+                if schema.name not in classes:
+                    classes[schema.name] = protobuf_class(schema.name, schema.data)
+                m = classes[schema.name].FromString(msg.data)
+                assert m.ListFields(), schema.name
+            else:
+                assert (schema.encoding, ch.message_encoding) == ("jsonschema", "json")
+                js = json.loads(schema.data)
+                jsonschema.Draft202012Validator.check_schema(js)
+                jsonschema.validate(json.loads(msg.data), js, jsonschema.Draft202012Validator)
+            checked[schema.name] = checked.get(schema.name, 0) + 1
+    return checked
+
+
+def test_foxglove_export_has_the_live_views_channels_valid_against_the_sdks_schemas(tmp_path):
+    from foxglove_client import protobuf_class
     from mcap.reader import make_reader
 
     from episervo.foxglove import export_foxglove
 
     p = tmp_path / "s.mcap"
-    write_session(p, n=5)
+    robot_session(p)
     r = export_foxglove(p, tmp_path / "fox.mcap")
-    assert r["messages"] == 10 and r["skipped"] == 0
+    assert r["skipped"] == 0 and r["source_complete"]
+    checked = check_foxglove_file(tmp_path / "fox.mcap")
+    assert checked["foxglove.CompressedImage"] == 6 + 1  # the images and the desired one
+    assert checked["foxglove.ImageAnnotations"] == 6
+    assert checked["foxglove.FrameTransforms"] == 6
+    assert checked["foxglove.SceneUpdate"] >= 2  # once a second of recording, and at the end
+    for name in ("Controller", "Tracker", "Command", "Odometry"):
+        assert checked[f"episervo.view.{name}"] == 6
+    assert r["channels"]["/t/camera/image"] == 6
+    # what the annotations hold: features, pair lines and bi-conics always; the epipoles
+    # (two circles) once the controller has said TRANSLATE (frame 2's state comes after
+    # frame 2's matches, so frame 3 is the first drawn with them)
     with open(tmp_path / "fox.mcap", "rb") as f:
-        seen = {}
-        for schema, ch, msg in make_reader(f).iter_messages():
-            assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
-            seen[schema.name] = json.loads(msg.data)
-    img = seen["foxglove.RawImage"]
-    assert img["width"] == 64 and img["encoding"] == "mono8"
-    assert len(base64.b64decode(img["data"])) == 64 * 64
-    assert seen["episervo.Twist"]["vx"] == 0.1
+        ann = [
+            (s.data, m.data)
+            for s, c, m in make_reader(f).iter_messages(topics=["/t/camera/annotations"])
+        ]
+    cls = protobuf_class("foxglove.ImageAnnotations", ann[0][0])
+    circles = [len(cls.FromString(d).circles) for _, d in ann]
+    assert circles == [0, 0, 0, 2, 2, 2]
+    first = cls.FromString(ann[0][1])
+    assert len(first.points) >= 3 + 10  # points, lines and at least ten bi-conic pieces
 
 
 def test_every_exported_message_is_valid_against_its_channel_schema(tmp_path):
-    """Every message type (wire samples: NaN, optional fields left out, arrays, images),
-    exported, validates against the JSON Schema its channel carries."""
-    import json
-
-    import jsonschema
-    from mcap.reader import make_reader
-
-    from episervo.foxglove import export_foxglove
+    """Every episervo message type (wire samples: NaN, optional fields left out, arrays,
+    images), exported as JSON on its key, validates against the JSON Schema its channel
+    carries; images become foxglove.CompressedImage."""
     from wire_samples import wire_samples
 
+    from episervo.foxglove import export_foxglove
     from episervo.messages import CompressedImageMsg
 
     p = tmp_path / "all.mcap"
@@ -234,18 +324,25 @@ def test_every_exported_message_is_valid_against_its_channel_schema(tmp_path):
         r.write(f"episervo/t/{m.NAME.lower()}/{i}", m.encode(), 1_000 + i)
     r.close()
     out = export_foxglove(p, tmp_path / "fox.mcap")
-    assert out["skipped"] == 0 and out["messages"] == len(samples)
-    checked = set()
-    with open(tmp_path / "fox.mcap", "rb") as f:
-        for schema, _, msg in make_reader(f).iter_messages():
-            js = json.loads(schema.data)
-            jsonschema.Draft202012Validator.check_schema(js)
-            jsonschema.validate(json.loads(msg.data), js, jsonschema.Draft202012Validator)
-            checked.add(schema.name)
-    # images (raw and compressed) export as foxglove.RawImage
-    assert checked == {"foxglove.RawImage"} | {
-        m.SCHEMA for m in samples if not isinstance(m, (ImageMsg, CompressedImageMsg))
-    }
+    assert out["skipped"] == 0
+    checked = check_foxglove_file(tmp_path / "fox.mcap")
+    images = [m for m in samples if isinstance(m, (ImageMsg, CompressedImageMsg))]
+    assert checked.pop("foxglove.CompressedImage") == len(images)
+    own = {n for n in checked if n.startswith("episervo.") and ".view." not in n}
+    assert own == {m.SCHEMA for m in samples if m not in images}
+
+
+def test_export_refuses_to_overwrite_without_force(tmp_path, capsys):
+    from episervo.cli.main import main
+
+    p = tmp_path / "s.mcap"
+    write_session(p, n=3)
+    out = tmp_path / "fox.mcap"
+    out.write_bytes(b"keep me")
+    assert main(["export", "foxglove", str(p), str(out)]) == 2
+    assert "exists" in capsys.readouterr().err and out.read_bytes() == b"keep me"
+    assert main(["export", "foxglove", str(p), str(out), "--force", "--images", "png"]) == 0
+    assert check_foxglove_file(out)["foxglove.CompressedImage"] == 3
 
 
 def test_split_recording_starts_a_new_complete_file_each_period(tmp_path):

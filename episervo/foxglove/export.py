@@ -16,7 +16,6 @@ Foxglove messages are encoded by the SDK as protobuf with the schemas it ships.
 from __future__ import annotations
 
 import base64
-import json
 import math
 from pathlib import Path
 
@@ -42,6 +41,8 @@ from .sink import ChannelSink
 
 #: the exported scene (robot and path) is refreshed at most this often, in recording time
 SCENE_PERIOD_NS = 1_000_000_000
+
+
 def _json_schema(cls) -> dict:
     """The JSON Schema of the exported objects of ``cls``: its fields (no ``schema``/``v``:
     the channel's schema names them), arrays as lists of numbers, and ``null`` allowed
@@ -104,9 +105,9 @@ class _Exporter:
             return self.json_schemas[topic]
         return PLOT_SCHEMAS[topic.rsplit("/", 1)[-1]]
 
-    def add(self, key: str, msg, t: int, raw: tuple[bytes, str] | None) -> None:
+    def add(self, key: str, msg, t: int) -> None:
         robot = robot_of(key)
-        if not isinstance(msg, ImageMsg):
+        if not isinstance(msg, (ImageMsg, CompressedImageMsg)):
             self.json_schemas.setdefault(key, _json_schema(type(msg)))
             self.sink.log([(key, json_object(msg))], t)
         if robot is None:
@@ -117,9 +118,8 @@ class _Exporter:
             self.scene_due[robot] = t
         out: list = []
         suffix = key[len(f"episervo/{robot}/") :]
-        if isinstance(msg, ImageMsg):
-            name = "camera/image" if suffix == "camera/image" else suffix
-            out += b.image(msg, *(raw or (None, None)), name=name)
+        if isinstance(msg, (ImageMsg, CompressedImageMsg)):
+            out += b.image(msg, name=suffix)
         elif isinstance(msg, CalibrationMsg):
             b.calibration(msg)
         elif isinstance(msg, MatchesMsg):
@@ -170,11 +170,7 @@ def export_foxglove(
             except MessageError:
                 skipped += 1
                 continue
-            raw = None
-            if isinstance(msg, CompressedImageMsg):
-                raw = (msg.data, msg.format)
-                msg = ImageMsg(msg.stamp, msg.seq, msg.width, msg.height, msg.encoding, b"")
-            ex.add(key, msg, log_t, raw)
+            ex.add(key, msg, log_t)
             last_t = max(last_t, log_t)
         ex.finish(last_t)
     finally:

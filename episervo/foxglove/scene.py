@@ -43,6 +43,7 @@ from foxglove import messages as fg
 from ..biconic import auto_epipolar, biconic_polyline, epipole_pixels
 from ..messages import (
     CalibrationMsg,
+    CompressedImageMsg,
     ControllerStateMsg,
     ImageMsg,
     MatchesMsg,
@@ -372,14 +373,15 @@ class SceneBuilder:
                 )
         return [(self.topic("scene"), fg.SceneUpdate(entities=ents))]
 
-    def image(
-        self, msg: ImageMsg, data: bytes | None = None, fmt: str | None = None, name="camera/image"
-    ) -> list:
-        """The image, compressed (``data``/``fmt``: already compressed bytes, passed through)."""
-        if data is None:
+    def image(self, msg: ImageMsg | CompressedImageMsg, name: str = "camera/image") -> list:
+        """The image, compressed (a compressed one passes through as it is)."""
+        if isinstance(msg, CompressedImageMsg):
+            data, fmt = bytes(msg.data), msg.format
+        else:
             arr = msg.to_array()
             if self.opt.image_format == "jpeg":
-                ok, buf = cv2.imencode(".jpg", arr, [cv2.IMWRITE_JPEG_QUALITY, self.opt.jpeg_quality])
+                q = [cv2.IMWRITE_JPEG_QUALITY, self.opt.jpeg_quality]
+                ok, buf = cv2.imencode(".jpg", arr, q)
             else:
                 ok, buf = cv2.imencode(".png", arr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
             if not ok:  # pragma: no cover - OpenCV encodes any mono8/bgr8 array
@@ -431,7 +433,8 @@ class SceneBuilder:
             ud = self.camera.back_project(m.desired_px)
             ua = self.camera.back_project(m.current_px)
             order = np.argsort(m.ids)
-            pick = order[np.linspace(0, len(order) - 1, min(self.opt.max_conics, len(order))).astype(int)]
+            n = min(self.opt.max_conics, len(order))
+            pick = order[np.linspace(0, len(order) - 1, n).astype(int)]
             for i in pick:
                 if np.linalg.norm(np.cross(ud[i], ua[i])) < 1e-9:
                     continue  # the pair already matches: no plane, no conic
