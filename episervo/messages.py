@@ -435,6 +435,28 @@ class CompressedImageMsg(Message, frozen=True):
         return ImageMsg.from_array(a, self.stamp, self.seq)
 
 
+@wire("episervo.CompressedVideo", 1)
+class CompressedVideoMsg(Message, frozen=True):
+    """One camera frame of an H.264 stream (Annex B, one frame per message, no B-frames, the
+    SPS and PPS with every keyframe: what Foxglove's CompressedVideo takes): how a recording
+    may keep a camera's images (``episervo record --images h264``). ``frame`` counts the
+    frames of the stream from its first keyframe; a reader decodes from a keyframe on, and a
+    frame whose predecessor is missing waits for the next keyframe. Readers give it back as
+    an ``episervo.Image`` (see :mod:`episervo.video`)."""
+
+    MAX_BYTES: ClassVar[int] = 64 * 1024 * 1024
+
+    stamp: Stamp
+    seq: Seq
+    width: Annotated[int, meta(unit="px")]
+    height: Annotated[int, meta(unit="px")]
+    encoding: Annotated[Literal["mono8", "bgr8"], meta("pixel format once decoded")]
+    format: Annotated[Literal["h264"], meta("video codec")]
+    keyframe: Annotated[bool, meta("an IDR frame: decoding can start here")]
+    frame: Annotated[int, meta("position in the stream, from 0")]
+    data: Annotated[bytes, meta("the frame's NAL units, Annex B")]
+
+
 @wire("episervo.Calibration", 2)
 class CalibrationMsg(Message, frozen=True):
     """The camera calibration (see docs/camera.md): a hyperbolic mirror (a, b) and a pinhole,
@@ -639,6 +661,7 @@ class TeachMsg(Message, frozen=True):
 ALL_MESSAGES: tuple[type[Message], ...] = (
     ImageMsg,
     CompressedImageMsg,
+    CompressedVideoMsg,
     CalibrationMsg,
     MatchesMsg,
     TwistMsg,

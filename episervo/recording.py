@@ -32,6 +32,7 @@ from .errors import EpiservoError
 from .messages import (
     BY_SCHEMA,
     CompressedImageMsg,
+    CompressedVideoMsg,
     ImageMsg,
     MessageError,
     peek_header,
@@ -49,7 +50,7 @@ class RecordingError(EpiservoError):
         super().__init__(f"{path}: {message}" if path else message)
 
 
-IMAGE_FORMATS = ("raw", "png", "jpeg")
+IMAGE_FORMATS = ("raw", "png", "jpeg", "h264")
 
 #: a stamp below this (about three years after the epoch) is simulated time, which starts at 0
 SIMULATED_BELOW_S = 1e8
@@ -75,11 +76,19 @@ def clocks_summary(clocks: dict[str, str]) -> str:
 
 class ImagePolicy:
     """How a recorder keeps camera images. fmt: "raw" (as on the wire; MCAP's zstd chunks
-    compress them losslessly), "png" (lossless) or "jpeg" at ``quality``. max_rate_hz:
-    keep at most that many ``camera/image`` frames per second of receive time (None: all);
-    the desired image is always kept."""
+    compress them losslessly), "png" (lossless), "jpeg" at ``quality``, or "h264": each
+    camera's ``camera/image`` frames as one H.264 stream at ``crf`` (:mod:`episervo.video`;
+    other images, such as the desired one, as PNG). max_rate_hz: keep at most that many
+    ``camera/image`` frames per second of receive time (None: all); the desired image is
+    always kept."""
 
-    def __init__(self, fmt: str = "raw", quality: int = 80, max_rate_hz: float | None = None):
+    def __init__(
+        self,
+        fmt: str = "raw",
+        quality: int = 80,
+        max_rate_hz: float | None = None,
+        crf: int = 25,
+    ):
         if fmt not in IMAGE_FORMATS:
             raise ValueError(f"image format must be one of {IMAGE_FORMATS}, got {fmt!r}")
         if not 1 <= int(quality) <= 100:
@@ -87,6 +96,12 @@ class ImagePolicy:
         if max_rate_hz is not None and not (math.isfinite(max_rate_hz) and max_rate_hz > 0):
             raise ValueError(f"image rate must be > 0 Hz, got {max_rate_hz!r}")
         self.fmt, self.quality = fmt, int(quality)
+        self.crf = crf
+        self.encoders: dict = {}  # key -> VideoEncoder (h264)
+        if fmt == "h264":
+            from .video import VideoEncoder
+
+            VideoEncoder(crf)  # the settings are checked now, not at the first frame
         self.min_gap_ns = int(1e9 / max_rate_hz) if max_rate_hz else 0
         self._next_ns: int | None = None  # when the next camera frame is due
         self.skipped = 0
@@ -110,9 +125,26 @@ class ImagePolicy:
             if self.fmt == "raw":
                 return payload
             img = ImageMsg.decode(payload)
+            if self.fmt == "h264":
+                if camera:
+                    return self._video(key, img).encode()
+                return CompressedImageMsg.from_image(img, "png").encode()
             return CompressedImageMsg.from_image(img, self.fmt, self.quality).encode()
         except (MessageError, ValueError):
             return payload  # kept as it came
+
+    def _video(self, key: str, img: ImageMsg):
+        from .video import VideoEncoder
+
+        enc = self.encoders.get(key)
+        if enc is None or enc._shape != (img.width, img.height, img.encoding):
+            enc = self.encoders[key] = VideoEncoder(self.crf)  # a new size: a new stream
+        return enc.encode(img)
+
+    def restart(self) -> None:
+        """A new file begins: each video stream starts again at a keyframe."""
+        for enc in self.encoders.values():
+            enc.restart()
 
 
 class SeqGaps:
@@ -262,6 +294,8 @@ class SplitRecorder:
         self.closed = False
 
     def _next(self) -> McapRecorder:
+        if self.images is not None:
+            self.images.restart()  # each part decodes alone
         self.paths.append(split_name(self.base, len(self.paths)))
         return McapRecorder(self.paths[-1], *self._args, images=self.images)
 
@@ -302,6 +336,7 @@ class ReadResult:
     damaged_chunks: list[dict] = field(default_factory=list)
     decode_images: bool = True  # compressed images come back as episervo.Image
     undecodable_images: int = 0
+    video_decoders: dict = field(default_factory=dict, repr=False)  # key -> VideoDecoder
 
 
 def _chunk_records(chunk: Chunk, index: int, res: ReadResult) -> list:
@@ -321,6 +356,15 @@ def _chunk_records(chunk: Chunk, index: int, res: ReadResult) -> list:
         return []
 
 
+def _video_frame(res: ReadResult, key: str, data: bytes) -> ImageMsg:
+    from .video import VideoDecoder
+
+    dec = res.video_decoders.get(key)
+    if dec is None:
+        dec = res.video_decoders[key] = VideoDecoder()
+    return dec.decode(CompressedVideoMsg.decode(data))
+
+
 def _collect(records, schemas: dict, channels: dict, res: ReadResult) -> Iterator[tuple]:
     """The messages among ``records`` (schemas and channels noted on the way)."""
     decode_images = res.decode_images
@@ -338,6 +382,13 @@ def _collect(records, schemas: dict, channels: dict, res: ReadResult) -> Iterato
             if decode_images and name == CompressedImageMsg.SCHEMA:
                 try:  # readers see the camera's Image, as it was on the wire
                     data = CompressedImageMsg.decode(data).to_image().encode()
+                    name = ImageMsg.SCHEMA
+                except MessageError:
+                    res.undecodable_images += 1
+                    continue
+            elif decode_images and name == CompressedVideoMsg.SCHEMA:
+                try:
+                    data = _video_frame(res, ch.topic, data).encode()
                     name = ImageMsg.SCHEMA
                 except MessageError:
                     res.undecodable_images += 1

@@ -196,7 +196,15 @@ def parser() -> argparse.ArgumentParser:
         choices=IMAGE_FORMATS,
         default="raw",
         help="camera images as on the wire (raw: zstd chunks keep them lossless), png "
-        "(lossless, about as small as raw and zstd, twice the CPU) or jpeg",
+        "(lossless, about as small as raw and zstd, twice the CPU), jpeg, or h264 (each "
+        "camera one video stream, about a tenth of JPEG's size; lossy)",
+    )
+    p.add_argument(
+        "--h264-crf",
+        type=int,
+        default=25,
+        metavar="CRF",
+        help="H.264 quality, 0-51, lower is better and larger (default 25)",
     )
     p.add_argument("--jpeg-quality", type=int, default=80, metavar="Q", help="1-100")
     p.add_argument(
@@ -220,7 +228,7 @@ def _image_policy(a) -> ImagePolicy | None:
     if a.images == "raw" and a.image_rate is None:
         return None
     try:
-        return ImagePolicy(a.images, a.jpeg_quality, a.image_rate)
+        return ImagePolicy(a.images, a.jpeg_quality, a.image_rate, crf=a.h264_crf)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 

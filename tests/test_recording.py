@@ -309,11 +309,11 @@ def test_foxglove_export_has_the_live_views_channels_valid_against_the_sdks_sche
 def test_every_exported_message_is_valid_against_its_channel_schema(tmp_path):
     """Every episervo message type (wire samples: NaN, optional fields left out, arrays,
     images), exported as JSON on its key, validates against the JSON Schema its channel
-    carries; images become foxglove.CompressedImage."""
+    carries; images become foxglove.CompressedImage, video frames foxglove.CompressedVideo."""
     from wire_samples import wire_samples
 
     from episervo.foxglove import export_foxglove
-    from episervo.messages import CompressedImageMsg
+    from episervo.messages import CompressedImageMsg, CompressedVideoMsg
 
     p = tmp_path / "all.mcap"
     r = McapRecorder(p)
@@ -327,9 +327,11 @@ def test_every_exported_message_is_valid_against_its_channel_schema(tmp_path):
     assert out["skipped"] == 0
     checked = check_foxglove_file(tmp_path / "fox.mcap")
     images = [m for m in samples if isinstance(m, (ImageMsg, CompressedImageMsg))]
+    videos = [m for m in samples if isinstance(m, CompressedVideoMsg)]
     assert checked.pop("foxglove.CompressedImage") == len(images)
+    assert checked.pop("foxglove.CompressedVideo") == len(videos) == 1  # passed through
     own = {n for n in checked if n.startswith("episervo.") and ".view." not in n}
-    assert own == {m.SCHEMA for m in samples if m not in images}
+    assert own == {m.SCHEMA for m in samples if m not in images + videos}
 
 
 def test_export_refuses_to_overwrite_without_force(tmp_path, capsys):
@@ -676,3 +678,76 @@ def test_info_states_each_keys_clock(tmp_path):
     r.write("episervo/t/base/odom", TwistMsg(1.8e9, 0, 0, 0, 0).encode(), 10)
     r.close()
     assert recording_info(one)["clocks"] == "epoch"
+
+
+def moving_frames(n: int, size: int = 128):
+    """Frames of a textured scene panning one pixel a frame (what a turning camera sees)."""
+    import cv2
+
+    rng = np.random.default_rng(7)
+    base = cv2.GaussianBlur(rng.integers(0, 255, (size, 2 * size), dtype=np.uint8), (5, 5), 1.5)
+    return [
+        ImageMsg.from_array(np.ascontiguousarray(base[:, i : i + size]), i / 30, i)
+        for i in range(n)
+    ]
+
+
+def test_h264_recording_reads_back_every_frame_close_to_the_camera_and_small(tmp_path):
+    from episervo.recording import ImagePolicy
+
+    frames = moving_frames(75)
+    sizes = {}
+    for fmt in ("jpeg", "h264"):
+        p = tmp_path / f"{fmt}.mcap"
+        r = McapRecorder(p, images=ImagePolicy(fmt, quality=80))
+        for i, f in enumerate(frames):
+            r.write("episervo/t/camera/image", f.encode(), 1_000 + i)
+        r.write("episervo/t/tracker/desired", frames[0].encode(), 5_000)
+        r.close()
+        sizes[fmt] = p.stat().st_size
+    res = read_recording(tmp_path / "h264.mcap")
+    assert res.complete and res.undecodable_images == 0
+    got = [ImageMsg.decode(d) for k, s, *_, d in res.messages if k.endswith("camera/image")]
+    assert [g.seq for g in got] == list(range(75))
+    err = [np.abs(g.to_array().astype(int) - f.to_array()).mean() for g, f in zip(got, frames)]
+    assert max(err) < 4.0, max(err)  # grey levels, of 255
+    # the desired image is kept losslessly (PNG), not in the video stream
+    (desired,) = [ImageMsg.decode(d) for k, s, *_, d in res.messages if k.endswith("desired")]
+    assert np.array_equal(desired.to_array(), frames[0].to_array())
+    assert sizes["h264"] < sizes["jpeg"] / 3, sizes
+
+
+def test_each_split_part_of_an_h264_recording_decodes_alone(tmp_path):
+    from episervo.recording import ImagePolicy, SplitRecorder
+
+    frames = moving_frames(90)
+    rec = SplitRecorder(tmp_path / "v.mcap", split_s=1.0, images=ImagePolicy("h264"))
+    for i, f in enumerate(frames):  # 20 frames a second: parts of 20 frames
+        rec.write("episervo/t/camera/image", f.encode(), 1_000_000_000 + i * 50_000_000)
+    rec.close()
+    assert len(rec.paths) >= 4
+    seqs = []
+    for part in rec.paths:
+        res = read_recording(part)
+        assert res.undecodable_images == 0, part
+        seqs += [ImageMsg.decode(d).seq for *_, d in res.messages]
+    assert seqs == list(range(90))
+
+
+def test_a_video_frame_without_its_predecessors_is_counted_not_shown(tmp_path):
+    """A lost frame (a damaged chunk) stops decoding until the next keyframe: the frames in
+    between are counted as undecodable, not given as corrupted images."""
+    from episervo.messages import CompressedVideoMsg
+    from episervo.video import VideoEncoder
+
+    enc = VideoEncoder(keyframe_every=10)
+    msgs = [enc.encode(f) for f in moving_frames(25)]
+    p = tmp_path / "gap.mcap"
+    r = McapRecorder(p)
+    for m in msgs[:3] + msgs[4:]:  # frame 3 lost
+        r.write("episervo/t/camera/image", m.encode(), 1_000 + m.seq)
+    r.close()
+    res = read_recording(p)
+    assert [ImageMsg.decode(d).seq for *_, d in res.messages] == [0, 1, 2, *range(10, 25)]
+    assert res.undecodable_images == 6  # frames 4-9, until the keyframe at 10
+    assert all(isinstance(m, CompressedVideoMsg) for m in msgs) and msgs[10].keyframe

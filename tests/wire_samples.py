@@ -11,6 +11,7 @@ from episervo.camera import UnifiedCamera, default_camera
 from episervo.messages import (
     CalibrationMsg,
     CompressedImageMsg,
+    CompressedVideoMsg,
     ControllerStateMsg,
     EstopMsg,
     ImageMsg,
@@ -74,6 +75,9 @@ def wire_samples() -> list:
         ),
         # the compressed bytes as given: the wire format, not an encoder's output, is golden
         CompressedImageMsg(4.5, 9, 24, 16, "mono8", "png", b"\x89PNG\r\n\x1a\n" + bytes(range(24))),
+        CompressedVideoMsg(
+            4.6, 10, 24, 16, "mono8", "h264", True, 0, b"\x00\x00\x00\x01\x67" + bytes(8)
+        ),
     ]
 
 

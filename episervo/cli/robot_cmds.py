@@ -6,6 +6,7 @@ import json
 import sys
 
 from ..errors import EpiservoError
+from ..recording import IMAGE_FORMATS
 
 
 def fleet_rows(fleet: dict[str, dict[str, dict]]) -> list[dict]:
@@ -145,6 +146,7 @@ def cmd_launch(args) -> int:
 
         extra = [*(["--robot", args.robot] if args.robot else [])]
         extra += ["--connect", args.connect] if args.connect else []
+        extra += ["--record-images", args.record_images] if args.record_images else []
         rec = detach(args.file, args.out, args.record, extra)
         print(
             f"launched in the background (pid {rec['pid']}), run folder {rec['run']}\n"
@@ -163,6 +165,7 @@ def cmd_launch(args) -> int:
         record=args.record,
         robot=args.robot,
         connect=args.connect,
+        record_images=args.record_images,
     )
 
 
@@ -228,6 +231,13 @@ def register(sub) -> None:
         default=None,
         metavar="FILE.mcap",
         help="record every message of the run to MCAP",
+    )
+    la.add_argument(
+        "--record-images",
+        choices=IMAGE_FORMATS,
+        default=None,
+        help="how the recording keeps camera images: raw (default, lossless), png, jpeg, or "
+        "h264 (a video stream: under 1 GB an hour at 30 Hz, docs/recording.md)",
     )
     la.add_argument(
         "--robot", default=None, metavar="NAME", help="the robot's name instead of the file's"

@@ -26,6 +26,7 @@ from ..messages import (
     BY_SCHEMA,
     CalibrationMsg,
     CompressedImageMsg,
+    CompressedVideoMsg,
     ControllerStateMsg,
     ImageMsg,
     MatchesMsg,
@@ -38,6 +39,8 @@ from ..messages import (
 from ..recording import ReadResult, iter_recording
 from .scene import PLOT_SCHEMAS, SceneBuilder, ViewOptions
 from .sink import ChannelSink
+
+IMAGE_TYPES = (ImageMsg, CompressedImageMsg, CompressedVideoMsg)
 
 #: the exported scene (robot and path) is refreshed at most this often, in recording time
 SCENE_PERIOD_NS = 1_000_000_000
@@ -107,7 +110,7 @@ class _Exporter:
 
     def add(self, key: str, msg, t: int) -> None:
         robot = robot_of(key)
-        if not isinstance(msg, (ImageMsg, CompressedImageMsg)):
+        if not isinstance(msg, IMAGE_TYPES):
             self.json_schemas.setdefault(key, _json_schema(type(msg)))
             self.sink.log([(key, json_object(msg))], t)
         if robot is None:
@@ -118,7 +121,7 @@ class _Exporter:
             self.scene_due[robot] = t
         out: list = []
         suffix = key[len(f"episervo/{robot}/") :]
-        if isinstance(msg, (ImageMsg, CompressedImageMsg)):
+        if isinstance(msg, IMAGE_TYPES):
             out += b.image(msg, name=suffix)
         elif isinstance(msg, CalibrationMsg):
             b.calibration(msg)

@@ -44,6 +44,7 @@ from ..biconic import auto_epipolar, biconic_polyline, epipole_pixels
 from ..messages import (
     CalibrationMsg,
     CompressedImageMsg,
+    CompressedVideoMsg,
     ControllerStateMsg,
     ImageMsg,
     MatchesMsg,
@@ -373,8 +374,23 @@ class SceneBuilder:
                 )
         return [(self.topic("scene"), fg.SceneUpdate(entities=ents))]
 
-    def image(self, msg: ImageMsg | CompressedImageMsg, name: str = "camera/image") -> list:
-        """The image, compressed (a compressed one passes through as it is)."""
+    def image(
+        self, msg: ImageMsg | CompressedImageMsg | CompressedVideoMsg, name: str = "camera/image"
+    ) -> list:
+        """The image, compressed (a compressed one passes through as it is; a video frame
+        becomes a ``foxglove.CompressedVideo``, which Foxglove plays)."""
+        if isinstance(msg, CompressedVideoMsg):
+            return [
+                (
+                    self.topic(name),
+                    fg.CompressedVideo(
+                        timestamp=_stamp(msg.stamp),
+                        frame_id=f"{self.robot}/camera",
+                        data=bytes(msg.data),
+                        format=msg.format,
+                    ),
+                )
+            ]
         if isinstance(msg, CompressedImageMsg):
             data, fmt = bytes(msg.data), msg.format
         else:

@@ -65,7 +65,13 @@ class Launch:
     """One launch: its children, its run folder, its console."""
 
     def __init__(
-        self, spec: LaunchSpec, run: Path, quiet: bool, stop: threading.Event, record: str | None
+        self,
+        spec: LaunchSpec,
+        run: Path,
+        quiet: bool,
+        stop: threading.Event,
+        record: str | None,
+        record_images: str | None = None,
     ):
         self.spec, self.run, self.stop = spec, run, stop
         self.out = ProgressLine(quiet)
@@ -74,6 +80,7 @@ class Launch:
             # metrics are; anywhere else an existing file is kept (the recorder refuses)
             own = Path(record).resolve().is_relative_to(run.resolve())
             args = ["-o", record, *RECORD_SPLIT] + (["--force"] if own else [])
+            args += ["--images", record_images] if record_images else []
             spec.processes.insert(
                 0, ProcessSpec("recorder", Role.RECORDER, "services.recorder", args=args)
             )
@@ -290,10 +297,12 @@ def launch(
     record: str | None = None,
     robot: str | None = None,
     connect: str | None = None,
+    record_images: str | None = None,
 ) -> int:
     """Run a launch file; returns the exit status (see the module docstring). robot: the
     key namespace instead of the file's; connect: join that router instead of starting the
-    file's own (a fleet: one router, one launch per robot)."""
+    file's own (a fleet: one router, one launch per robot). record_images: how the
+    recording keeps camera images (the recorder's ``--images``)."""
     from services.tools import node_status
 
     spec = load_launch(path)
@@ -319,7 +328,7 @@ def launch(
     # launches is kept outside the run folder)
     for old in [*run.glob("*.counters.json"), *run.glob("*.state.json")]:
         old.unlink()
-    la = Launch(spec, run, quiet, stop, record)
+    la = Launch(spec, run, quiet, stop, record, record_images)
     try:
         la.check_isolation()
     except LaunchRefused as exc:
