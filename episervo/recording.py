@@ -87,7 +87,7 @@ class ImagePolicy:
         fmt: str = "raw",
         quality: int = 80,
         max_rate_hz: float | None = None,
-        crf: int = 25,
+        crf: int = 28,
     ):
         if fmt not in IMAGE_FORMATS:
             raise ValueError(f"image format must be one of {IMAGE_FORMATS}, got {fmt!r}")

@@ -37,7 +37,7 @@ class VideoEncoder:
     :data:`PRESETS`. keyframe_every: frames between keyframes. A frame of another size or
     encoding than the first is an error (a new calibration: start a new encoder)."""
 
-    def __init__(self, crf: int = 25, preset: str = "veryfast", keyframe_every: int = 30):
+    def __init__(self, crf: int = 28, preset: str = "veryfast", keyframe_every: int = 30):
         if not 0 <= int(crf) <= 51:
             raise ValueError(f"H.264 crf must be 0-51, got {crf!r}")
         if preset not in PRESETS:

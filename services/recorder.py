@@ -202,9 +202,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--h264-crf",
         type=int,
-        default=25,
+        default=28,
         metavar="CRF",
-        help="H.264 quality, 0-51, lower is better and larger (default 25)",
+        help="H.264 quality, 0-51, lower is better and larger (default 28: about 4.5 KB and "
+        "32 dB PSNR a 640 x 640 frame of the paper run)",
     )
     p.add_argument("--jpeg-quality", type=int, default=80, metavar="Q", help="1-100")
     p.add_argument(
