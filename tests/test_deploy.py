@@ -8,6 +8,7 @@ import sys
 import threading
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import as_role, listening, make_deployment, status_of, wait_for
@@ -303,3 +304,82 @@ def test_docs_list_every_role_with_its_rights():
     for r in ROLES:
         assert keys(rows[r.name][1]) == r.put, (r.name, rows[r.name][1])
         assert keys(rows[r.name][2]) == r.serve, (r.name, rows[r.name][2])
+
+
+def test_linked_routers_each_check_their_own_clients(tmp_path):
+    """The two-host layout on one machine (`deploy init --two-hosts`): the station router
+    dials the robot's over mutual TLS. A controller certificate on the station drives the
+    base on the robot; a viewer certificate on the station does not (refused by the station
+    router, though the link itself may carry every role's traffic), and the images of the
+    camera on the robot reach a tracker certificate on the station."""
+    from episervo.deploy.layout import client_config
+    from episervo.launch.isolation import tcp_host_port, wait_listening
+    from episervo.messages import ImageMsg, TwistMsg
+
+    dep = make_deployment(tmp_path, two_hosts=True)
+    station_ep = tcp_host_port(
+        json.loads(
+            "\n".join(
+                ln
+                for ln in (dep.root / "station-zenoh" / "router.json5").read_text().splitlines()
+                if not ln.startswith("//")
+            )
+        )["listen"]["endpoints"][0]
+    )
+    for f in ("robot.toml", "station.toml", "certs/station.pem", "station-zenoh/controller.json5"):
+        assert (dep.root / f).is_file(), f
+    viewer_conf = tmp_path / "station-viewer.json5"
+    viewer_conf.write_text(
+        json.dumps(client_config(dep.root, "viewer", [f"tls/127.0.0.1:{station_ep[1]}"]))
+    )
+    host, port = tcp_host_port(dep.endpoints[0])
+    with Processes(dep, tmp_path / "run") as ps:
+        robot_router = ps.start("router", "services.router")
+        assert wait_listening(host, port, 30, lambda: robot_router.poll() is None)
+        station = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "services.router",
+                "--config",
+                str(dep.root / "station-zenoh" / "router.json5"),
+            ],
+            env=dict(os.environ, PYTHONPATH=str(ROOT)),
+            stdout=open(tmp_path / "station-router.log", "wb"),
+            stderr=subprocess.STDOUT,
+        )
+        try:
+            assert wait_listening(*station_ep, 30, lambda: station.poll() is None)
+            got: dict[int, int] = {}
+            images: list = []
+            lock = threading.Lock()
+
+            def on_twist(m):
+                with lock:
+                    got[m.seq] = got.get(m.seq, 0) + 1
+
+            with (
+                as_role(dep, dep.node_config("base"), "base-role") as base,
+                as_role(dep, dep.root / "station-zenoh" / "controller.json5", "ctl") as ctl,
+                as_role(dep, viewer_conf, "station-viewer") as viewer,
+                as_role(dep, dep.node_config("camera"), "camera-role") as cam,
+                as_role(dep, dep.root / "station-zenoh" / "tracker.json5", "trk") as trk,
+            ):
+                base.subscribe(base.keys.cmd_vel, TwistMsg, on_twist)
+                trk.subscribe(trk.keys.image, ImageMsg, lambda m: images.append(m.seq))
+                good = ctl.publisher(ctl.keys.cmd_vel, block=True)
+                assert ctl.wait_matched([good], 30), "no route from the station to the base"
+                cam_pub = cam.publisher(cam.keys.image, block=True)
+                assert cam.wait_matched([cam_pub], 30), "no route from the robot to the station"
+                bad = viewer.publisher(viewer.keys.cmd_vel, block=True)
+                for i in range(20):
+                    bad.put(TwistMsg(0.0, 1000 + i, 0.5, 0.0, 0.0))
+                    good.put(TwistMsg(0.0, i, 0.1, 0.0, 0.0))
+                    cam_pub.put(ImageMsg.from_array(np.zeros((8, 8), np.uint8), 0.0, i))
+                assert wait_for(lambda: len(got) >= 20 and len(images) >= 20, 30), (got, images)
+                # the viewer's were sent in between: had any passed, it would be here by now
+                with lock:
+                    assert sorted(got) == list(range(20)), got
+        finally:
+            station.terminate()
+            station.wait(15)

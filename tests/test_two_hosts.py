@@ -59,16 +59,21 @@ def launch_on(host: str, file: Path, out: Path) -> subprocess.Popen:
 
 
 @pytest.mark.slow
-def test_the_paper_run_across_two_hosts_converges(tmp_path, hosts):
-    """The robot host runs its router, the base and the camera; the station its router
-    (linked to the robot's over the veth pair), the tracker, the controller and the judge.
-    Lockstep, every image crosses the link: the run converges within 1 cm and 0.1 deg, and
-    the robot's launch ends by itself with the controller's verdict."""
-    robot = launch_on(f"{hosts}-robot", ROOT / "deploy/two-hosts/robot.toml", tmp_path / "robot")
+def test_the_secure_paper_run_across_two_hosts_converges(tmp_path, hosts):
+    """`episervo deploy init --two-hosts --host 10.77.0.1 --sim`: the robot host runs its
+    router, the base and the camera; the station its router (linked to the robot's over the
+    veth pair by mutual TLS, access control on both), the tracker, the controller and the
+    judge, every node a TLS client with its role's certificate. Lockstep, every image
+    crosses the link: the run converges within 1 cm and 0.1 deg, and the robot's launch
+    ends by itself with the controller's verdict."""
+    from episervo.deploy import init_deployment
+
+    dep = init_deployment(
+        tmp_path / "deploy", "sim", sim=True, hosts=("10.77.0.1",), two_hosts=True
+    )
+    robot = launch_on(f"{hosts}-robot", dep.root / "robot.toml", tmp_path / "robot")
     try:
-        station = launch_on(
-            f"{hosts}-station", ROOT / "deploy/two-hosts/station.toml", tmp_path / "station"
-        )
+        station = launch_on(f"{hosts}-station", dep.root / "station.toml", tmp_path / "station")
         try:
             out, _ = station.communicate(timeout=600)
         finally:

@@ -16,6 +16,7 @@ def cmd_deploy_init(args) -> int:
         port=args.port,
         force=args.force,
         scenario=args.scenario,
+        two_hosts=args.two_hosts,
     )
     print(f"deployment of robot {d.robot!r} in {d.root} ({len(d.files)} files)")
     print(f"  router endpoints: {', '.join(d.endpoints)} (TLS, mutual authentication)")
@@ -24,6 +25,10 @@ def cmd_deploy_init(args) -> int:
             print(f"  {r.name:<10} {r.does}")
     print("run it:")
     print(f"  episervo launch {d.launch_file} --out runs/{d.robot}")
+    if args.two_hosts:
+        print("or on two hosts (copy DIR to both; the station dials the robot's router):")
+        print(f"  robot:    episervo launch {d.root / 'robot.toml'} --out runs/robot")
+        print(f"  station:  episervo launch {d.root / 'station.toml'} --out runs/station")
     print("people and tools:")
     print(f"  episervo status --config {d.client('viewer')} --robot {d.robot}")
     print(f"  episervo estop release --config {d.client('operator')} --robot {d.robot}")
@@ -55,4 +60,11 @@ def register(sub) -> None:
     init.add_argument("--port", type=int, default=7447, help="the router's TLS port")
     init.add_argument("--scenario", default="paper", help="the --sim scenario (default paper)")
     init.add_argument("--force", action="store_true", help="replace a deployment in DIR")
+    init.add_argument(
+        "--two-hosts",
+        action="store_true",
+        help="also robot.toml and station.toml: the robot host (router, base, camera) and a "
+        "station (a router linked over TLS to the robot's first --host, tracker, "
+        "controller); with --sim, lockstep",
+    )
     init.set_defaults(func=cmd_deploy_init)

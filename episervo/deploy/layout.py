@@ -81,7 +81,7 @@ def client_config(root: Path, role: str, endpoints: list[str]) -> dict:
     }
 
 
-def router_config(root: Path, robot: str, listen: list[str]) -> dict:
+def router_config(root: Path, robot: str, listen: list[str], linked: tuple[str, ...] = ()) -> dict:
     certs = root / "certs"
     return {
         "mode": "router",
@@ -97,7 +97,7 @@ def router_config(root: Path, robot: str, listen: list[str]) -> dict:
                 }
             }
         },
-        "access_control": access_control(robot),
+        "access_control": access_control(robot, linked=linked),
     }
 
 
@@ -198,12 +198,15 @@ def init_deployment(
     port: int = DEFAULT_PORT,
     force: bool = False,
     scenario: str = "paper",
+    two_hosts: bool = False,
 ) -> Deployment:
     """Write a deployment for ``robot`` into ``root`` (see the module docstring).
 
     hosts: addresses (IP or DNS name) other hosts reach the router at, besides loopback; the
     router listens there too and its certificate names them. An existing non-empty folder is
-    refused unless ``force`` (it would replace a CA whose certificates are in use)."""
+    refused unless ``force`` (it would replace a CA whose certificates are in use).
+    two_hosts: also the robot/station layout (:mod:`.two_hosts`); the station dials the
+    first of ``hosts`` and its router listens on its loopback at ``port + 1``."""
     root = Path(root).expanduser().resolve()
     if not robot or "/" in robot or "*" in robot or "$" in robot:
         raise ConfigError(f"a robot name is one key chunk without / * $, got {robot!r}")
@@ -216,7 +219,7 @@ def init_deployment(
                 "(its CA and certificates are replaced too)",
                 str(root),
             )
-        for sub in ("ca", "certs", "zenoh", "clients"):
+        for sub in ("ca", "certs", "zenoh", "clients", "station-zenoh"):
             shutil.rmtree(root / sub, ignore_errors=True)
     addrs = ["127.0.0.1", *hosts]
     endpoints = [f"tls/{h if ':' not in h else f'[{h}]'}:{port}" for h in addrs]
@@ -238,7 +241,9 @@ def init_deployment(
         d.node_config("router"),
         f"Router of robot {robot!r}: TLS with mutual authentication, access control by role.\n"
         f"python -m services.router --config {d.node_config('router')}  (or zenohd -c ...)",
-        router_config(root, robot, endpoints),
+        router_config(
+            root, robot, endpoints, (common_name(robot, "station"),) if two_hosts else ()
+        ),
     )
     # a client on another host dials the router's other addresses first, then loopback
     dial = endpoints[1:] + endpoints[:1]
@@ -263,5 +268,9 @@ def init_deployment(
             client_config(root, who, dial),
         )
     d.launch_file.write_text(_launch_toml(d, sim, scenario))
+    if two_hosts:
+        from .two_hosts import write_two_hosts
+
+        write_two_hosts(d, ca, sim, scenario, port + 1, _json5, client_config)
     d.files = sorted(p for p in root.rglob("*") if p.is_file())
     return d

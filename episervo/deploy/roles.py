@@ -88,8 +88,14 @@ def _rule(rid: str, flow: str, messages, keys) -> dict:
     }
 
 
-def access_control(robot: str, roles: tuple[RoleRights, ...] = ROLES) -> dict:
-    """The router's ``access_control`` section (default deny) for ``robot``'s roles."""
+def access_control(
+    robot: str, roles: tuple[RoleRights, ...] = ROLES, linked: tuple[str, ...] = ()
+) -> dict:
+    """The router's ``access_control`` section (default deny) for ``robot``'s roles.
+
+    linked: common names of linked routers (the two-host layout). A linked router carries
+    the traffic of the clients on its side, which it has already checked against the same
+    rules: it gets every role's rights, and nothing beyond them."""
     root = f"episervo/{robot}"
     rules = [
         _rule("observe", "ingress", _RECEIVE, [f"{root}/**"]),
@@ -97,7 +103,10 @@ def access_control(robot: str, roles: tuple[RoleRights, ...] = ROLES) -> dict:
         _rule("engage-estop", "ingress", ["put"], [f"{root}/{k}" for k in EVERYONE_PUT]),
     ]
     subjects = [
-        {"id": "everyone", "cert_common_names": [common_name(robot, r.name) for r in roles]}
+        {
+            "id": "everyone",
+            "cert_common_names": [common_name(robot, r.name) for r in roles] + list(linked),
+        }
     ]
     policies = [{"rules": ["observe", "deliver", "engage-estop"], "subjects": ["everyone"]}]
     for r in roles:
@@ -115,7 +124,8 @@ def access_control(robot: str, roles: tuple[RoleRights, ...] = ROLES) -> dict:
                 _rule(own[-1], "ingress", ["liveliness_token"], [f"{root}/alive/{r.name}"])
             )
         if own:
-            subjects.append({"id": r.name, "cert_common_names": [common_name(robot, r.name)]})
+            cns = [common_name(robot, r.name), *linked]
+            subjects.append({"id": r.name, "cert_common_names": cns})
             policies.append({"rules": own, "subjects": [r.name]})
     return {
         "enabled": True,
