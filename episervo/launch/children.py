@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -22,15 +25,28 @@ FATAL_MARKS = (
 )
 
 
-def _die_with_parent() -> None:
-    """In the child, before exec: get SIGTERM when the launcher dies, however it dies (Linux
-    prctl PR_SET_PDEATHSIG), so no node outlives its launcher."""
-    try:
-        import ctypes
+#: run before the program, in its own process: ask Linux for SIGTERM when the launcher dies
+#: (prctl PR_SET_PDEATHSIG, kept across exec), give up if it already has, then exec the
+#: program. The child runs no Python code of the launcher's between fork and exec (a
+#: preexec_fn can deadlock a child of a process with threads, e.g. in a library's cleanup).
+DIE_WITH_PARENT = (
+    "import ctypes, os, signal, sys\n"
+    "try:\n"
+    "    ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)\n"
+    "except (OSError, AttributeError):\n"
+    "    pass\n"
+    "if os.getppid() != int(sys.argv[1]):\n"
+    "    sys.exit('launcher gone before start')\n"
+    "os.execv(sys.argv[2], sys.argv[2:])\n"
+)
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
+
+def with_parent_guard(argv: list[str]) -> list[str]:
+    """``argv`` started through :data:`DIE_WITH_PARENT` (Linux; elsewhere as it is)."""
+    if not sys.platform.startswith("linux"):
+        return argv
+    exe = shutil.which(argv[0]) or argv[0]
+    return [sys.executable, "-S", "-c", DIE_WITH_PARENT, str(os.getpid()), exe, *argv[1:]]
 
 
 class Child:
@@ -55,12 +71,11 @@ class Child:
     def start(self) -> None:
         with open(self.log_path, "ab") as log:
             self.proc = subprocess.Popen(
-                self.argv,
+                with_parent_guard(self.argv),
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 env=self.env,
                 start_new_session=True,
-                preexec_fn=_die_with_parent,
             )
         self.started = time.monotonic()
         self.reported = self.exit_seen = False
