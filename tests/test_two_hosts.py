@@ -1,5 +1,7 @@
 """Robot and station on two hosts: two network namespaces joined by a veth pair
-(deploy/two-hosts/netns.sh), a router on each, linked over the pair."""
+(deploy/two-hosts/netns.sh), a router on each, linked over the pair, in the secure
+two-host layout of `episervo deploy init --two-hosts` (mutual TLS, access control, every
+node a client with its role's certificate)."""
 
 import json
 import os
@@ -66,11 +68,7 @@ def test_the_secure_paper_run_across_two_hosts_converges(tmp_path, hosts):
     judge, every node a TLS client with its role's certificate. Lockstep, every image
     crosses the link: the run converges within 1 cm and 0.1 deg, and the robot's launch
     ends by itself with the controller's verdict."""
-    from episervo.deploy import init_deployment
-
-    dep = init_deployment(
-        tmp_path / "deploy", "sim", sim=True, hosts=("10.77.0.1",), two_hosts=True
-    )
+    dep = deployment(tmp_path)
     robot = launch_on(f"{hosts}-robot", dep.root / "robot.toml", tmp_path / "robot")
     try:
         station = launch_on(f"{hosts}-station", dep.root / "station.toml", tmp_path / "station")
@@ -98,11 +96,8 @@ def test_the_secure_paper_run_across_two_hosts_converges(tmp_path, hosts):
 PROBE = r"""
 import json, sys, time, zenoh
 from episervo.messages import OdometryMsg
-ep, out = sys.argv[1], sys.argv[2]
-conf = zenoh.Config()
-conf.insert_json5("mode", '"client"')
-conf.insert_json5("connect/endpoints", json.dumps([ep]))
-conf.insert_json5("scouting/multicast/enabled", "false")
+config, out = sys.argv[1], sys.argv[2]
+conf = zenoh.Config.from_file(config)  # the deployment's: TLS, the viewer's certificate
 conf.insert_json5("connect/timeout_ms", "30000")  # the router may still be starting
 conf.insert_json5(
     "connect/retry", '{"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}'
@@ -120,19 +115,31 @@ with zenoh.open(conf) as z:
 """
 
 
+def deployment(tmp_path: Path):
+    """`episervo deploy init --two-hosts --host 10.77.0.1 --sim` into tmp_path/deploy."""
+    from episervo.deploy import init_deployment
+
+    return init_deployment(
+        tmp_path / "deploy", "sim", sim=True, hosts=("10.77.0.1",), two_hosts=True
+    )
+
+
 def realtime(tmp_path: Path, name: str) -> Path:
-    """The realtime variant of a two-host launch file (camera 30 Hz, base at its own rate),
-    from a start 6 m from the goal (half the paper's: a shorter run, still seconds of
-    translation)."""
+    """The realtime variant of a secure two-host launch file (camera 30 Hz, base at its own
+    rate), from a start 6 m from the goal (half the paper's: a shorter run, still seconds
+    of translation)."""
     scen = tmp_path / "near.toml"
     if not scen.exists():
         sc = (ROOT / "sim" / "scenarios" / "paper.toml").read_text()
         near = sc.replace("pose = [10.0, 7.0, 0.7853981633974483]", "pose = [5.0, 3.5, 0.5]")
         assert near != sc
         scen.write_text(near)
-    text = (ROOT / "deploy" / "two-hosts" / name).read_text()
+    dep = tmp_path / "deploy"
+    if not dep.exists():
+        deployment(tmp_path)
+    text = (dep / name).read_text()
     text = text.replace('"paper"', json.dumps(str(scen)))
-    text = text.replace('"--clock", "lockstep", "--rate", "30",', '"--clock", "realtime",')
+    text = text.replace('"--clock", "lockstep", "--rate", "30"]', '"--clock", "realtime"]')
     text = text.replace('"--clock", "lockstep"]', '"--clock", "realtime", "--rate", "30"]')
     text = text.replace(', "--dt", "0.03333333333333333"', "")
     assert "lockstep" not in text and "--dt" not in text, text
@@ -164,13 +171,13 @@ class RealtimeRun:
         launch_json, pids = self.tmp / "robot" / "launch.json", self.tmp / "robot" / "pids.json"
         # the nodes start once the router listens: then the probe can join it
         assert wait_for(lambda: pids.exists() and "camera" in pids.read_text(), 60)
-        ep = json.loads(launch_json.read_text())["connect"]
-        # the probe runs until its stdin closes (or 600 s)
+        assert launch_json.exists()
+        # the probe runs until its stdin closes (or 600 s), on the robot host's loopback
         self.probe = on_host(
             f"{self.prefix}-robot",
             "-c",
             PROBE,
-            ep,
+            str(self.tmp / "deploy" / "zenoh" / "launch.json5"),
             str(self.log),
             stdin=subprocess.PIPE,
             stdout=None,
