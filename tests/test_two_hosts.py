@@ -55,9 +55,11 @@ def on_host(host: str, *argv: str, **kw) -> subprocess.Popen:
     )
 
 
-def launch_on(host: str, file: Path, out: Path) -> subprocess.Popen:
-    """`episervo launch FILE` on a host."""
-    return on_host(host, "-m", "episervo.cli", "launch", str(file), "--out", str(out), "--quiet")
+def launch_on(host: str, file: Path, out: Path, *extra: str) -> subprocess.Popen:
+    """`episervo launch FILE` on a host (``extra``: more of its arguments)."""
+    return on_host(
+        host, "-m", "episervo.cli", "launch", str(file), "--out", str(out), "--quiet", *extra
+    )
 
 
 @pytest.mark.slow
@@ -67,11 +69,20 @@ def test_the_secure_paper_run_across_two_hosts_converges(tmp_path, hosts):
     veth pair by mutual TLS, access control on both), the tracker, the controller and the
     judge, every node a TLS client with its role's certificate. Lockstep, every image
     crosses the link: the run converges within 1 cm and 0.1 deg, and the robot's launch
-    ends by itself with the controller's verdict."""
+    ends by itself with the controller's verdict. The station's recorder (recorder role)
+    records the robot's images across the link: recorded + missed (counted from the gaps in
+    seq) is what the camera published."""
     dep = deployment(tmp_path)
     robot = launch_on(f"{hosts}-robot", dep.root / "robot.toml", tmp_path / "robot")
     try:
-        station = launch_on(f"{hosts}-station", dep.root / "station.toml", tmp_path / "station")
+        rec = tmp_path / "station" / "run.mcap"
+        station = launch_on(
+            f"{hosts}-station",
+            dep.root / "station.toml",
+            tmp_path / "station",
+            "--record",
+            str(rec),
+        )
         try:
             out, _ = station.communicate(timeout=600)
         finally:
@@ -87,6 +98,16 @@ def test_the_secure_paper_run_across_two_hosts_converges(tmp_path, hosts):
         robot_side = json.loads((tmp_path / "robot" / "base.counters.json").read_text())
         # every command the controller published on the station reached the robot's base
         assert robot_side["counters"]["received_Twist"] == fc["controller"]["published_Twist"]
+        from episervo.recording import recording_info
+
+        info = recording_info(rec)
+        missed = json.loads((tmp_path / "station" / "recorder.counters.json").read_text())
+        camera = json.loads((tmp_path / "robot" / "camera.counters.json").read_text())
+        key = "episervo/sim/camera/image"
+        got = info["channels"][key]["count"] + missed["missed"].get(key, 0)
+        retries = robot_side["counters"].get("lockstep_retries", 0)
+        published = camera["counters"]["published_Image"]
+        assert published - retries <= got <= published, (info["channels"][key], missed, retries)
     finally:
         if robot.poll() is None:
             robot.kill()

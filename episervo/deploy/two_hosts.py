@@ -86,7 +86,7 @@ def launch_files(
         "station",
         station_connect,
         "station-zenoh",
-        f"episervo launch {root / 'station.toml'} --out runs/station",
+        f"episervo launch {root / 'station.toml'} --out runs/station [--record run.mcap]",
     )
     if sim:
         sc = ["--scenario", scenario]
