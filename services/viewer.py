@@ -5,13 +5,14 @@ Serves Foxglove's WebSocket protocol (through the Foxglove SDK) with the channel
 the robot's transforms, path and scene, and plot channels for xi, s, the phase, the command
 and the tracker. Open Foxglove, "Open connection", ``ws://HOST:PORT``.
 
-Cost on the robot's computer: plots and transforms go out as they arrive; images, their
-annotations and the scene at most ``--rate`` times a second (JPEG encoding and the bi-conics
-are the expensive part), and nothing is encoded while no client is subscribed to images.
+Cost on the robot's computer: plots and transforms go out as they arrive; images, each with
+the annotations of its own tracker frame, at most ``--rate`` times a second (JPEG encoding and
+the bi-conics are the expensive part), and nothing is encoded while no client is subscribed
+to images; the scene once a second while watched.
 
-The server listens on loopback by default. Foxglove's protocol has no authentication: to
-serve another host, give ``--host`` with ``--tls-cert``/``--tls-key`` (a deployment's
-certificates) or reach it through an SSH tunnel.
+The server listens on loopback by default. Foxglove's protocol authenticates no client:
+another host is served only with ``--allow-remote`` (and ``--tls-cert``/``--tls-key`` to
+encrypt); an SSH tunnel is the better way.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import ipaddress
 import logging
 import threading
 import time
+from collections import OrderedDict
 
 import foxglove
 from foxglove.websocket import ServerListener
@@ -27,20 +29,22 @@ from foxglove import messages as fg
 
 from episervo.cli.args import positive_arg
 from episervo.errors import ConfigError
-from episervo.foxglove.scene import PLOT_SCHEMAS, SceneBuilder, ViewOptions
-from episervo.foxglove.sink import ChannelSink
-from episervo.messages import (
-    CalibrationMsg,
-    ControllerStateMsg,
-    ImageMsg,
-    MatchesMsg,
-    OdometryMsg,
-    PoseMsg,
-    TwistMsg,
+from episervo.foxglove.scene import (
+    FEEDS,
+    PLOT_SCHEMAS,
+    SCENE_PERIOD_S,
+    SceneBuilder,
+    ViewOptions,
+    plot_schema,
 )
+from episervo.foxglove.sink import ChannelSink
+from episervo.messages import CalibrationMsg, ImageMsg, MatchesMsg
 from episervo.runtime import Node, node_parser, run_node
 
 log = logging.getLogger("episervo")
+
+#: images kept while their tracker frame is awaited (the tracker answers within a few)
+RECENT_IMAGES = 30
 
 #: the typed channels the view declares at start (clients see them before data flows)
 TYPED = {
@@ -59,23 +63,34 @@ def _is_loopback(host: str) -> bool:
         return host == "localhost"
 
 
-def check_serving(host: str, tls_cert: bytes | None, tls_key: bytes | None) -> None:
-    """Both TLS files or neither; a warning when serving beyond loopback without TLS."""
+def check_serving(
+    host: str, tls_cert: bytes | None, tls_key: bytes | None, allow_remote: bool
+) -> None:
+    """Both TLS files or neither. Beyond loopback only with ``allow_remote``, and then a
+    warning: Foxglove's protocol authenticates no client (TLS encrypts, and checks no client
+    certificate), so whoever reaches the port sees the robot's images."""
     if (tls_cert is None) != (tls_key is None):
         raise ConfigError("give both --tls-cert and --tls-key, or neither")
-    if not _is_loopback(host) and tls_cert is None:
-        log.warning(
-            "viewer: serving %s without TLS: anyone who reaches it sees the robot's "
-            "images (give --tls-cert/--tls-key)",
-            host,
+    if _is_loopback(host):
+        return
+    if not allow_remote:
+        raise ConfigError(
+            f"--host {host} serves the robot's images to anyone who reaches it: Foxglove's "
+            "protocol authenticates no client. Use an SSH tunnel (ssh -L 8765:127.0.0.1:8765), "
+            "or give --allow-remote"
         )
+    log.warning(
+        "viewer: serving %s to any client that reaches it (no authentication%s)",
+        host,
+        "; TLS encrypts" if tls_cert else ", no encryption: give --tls-cert/--tls-key",
+    )
 
 
 def serve_view(scene: SceneBuilder, host: str, port: int, listener, tls):
     """The view's channels (declared at once, so clients see them before data flows) in a
     new SDK context, and its WebSocket server (a taken port is a ConfigError)."""
     ctx = foxglove.Context()
-    sink = ChannelSink(ctx, lambda topic: PLOT_SCHEMAS[topic.rsplit("/", 1)[-1]])
+    sink = ChannelSink(ctx, plot_schema)
     for name, cls in TYPED.items():
         sink.declare(scene.topic(name), cls)
     for name in PLOT_SCHEMAS:
@@ -98,30 +113,62 @@ def serve_view(scene: SceneBuilder, host: str, port: int, listener, tls):
     return sink, server
 
 
+class Pairing:
+    """Images wait (the last :data:`RECENT_IMAGES`) for the tracker frame of the same
+    ``seq``, so the annotations are drawn on the image they were measured in."""
+
+    def __init__(self):
+        self.recent: OrderedDict[int, ImageMsg] = OrderedDict()
+
+    def choose(self, img: ImageMsg, m: MatchesMsg | None, matches_age_s: float):
+        """(image, its tracker frame) to show; (newest image, None) without a tracker (no
+        frame for a second); None while the pair is not complete yet."""
+        self.recent[img.seq] = img
+        while len(self.recent) > RECENT_IMAGES:
+            self.recent.popitem(last=False)
+        if m is None or matches_age_s >= 1.0:
+            return img, None
+        if m.seq in self.recent:
+            return self.recent[m.seq], m
+        return None
+
+
 class _Clients(ServerListener):
-    """Counts subscriptions per topic, so the view encodes images only while someone looks."""
+    """Counts subscriptions per topic, so the view encodes images only while someone looks,
+    and notes new subscribers (who get the desired image again)."""
 
     def __init__(self):
         self.lock = threading.Lock()
         self.by_topic: dict[str, int] = {}
-        self.connected = 0
+        self.new: set[str] = set()
 
     def on_subscribe(self, client, channel) -> None:
         with self.lock:
             self.by_topic[channel.topic] = self.by_topic.get(channel.topic, 0) + 1
+            self.new.add(channel.topic)
+
+    def status(self) -> dict:
+        with self.lock:
+            return {"subscriptions": {t: n for t, n in self.by_topic.items() if n}}
+
+    def take_new_subscriber(self, topic: str) -> bool:
+        with self.lock:
+            if topic in self.new:
+                self.new.discard(topic)
+                return True
+            return False
 
     def on_unsubscribe(self, client, channel) -> None:
         with self.lock:
             self.by_topic[channel.topic] = max(0, self.by_topic.get(channel.topic, 0) - 1)
 
-    def watched(self, topic: str) -> bool:
+    def watched(self, *topics: str) -> bool:
         with self.lock:
-            return self.by_topic.get(topic, 0) > 0
+            return any(self.by_topic.get(t, 0) > 0 for t in topics)
 
 
 class ViewerNode(Node):
-    """host/port: where the WebSocket server listens (port 0: any free port; a taken port is
-    an error). rate_hz: images, annotations and scene per second at most."""
+    """host/port: where to serve (port 0: any free one; a taken one is an error)."""
 
     def __init__(
         self,
@@ -135,45 +182,44 @@ class ViewerNode(Node):
         name: str = "viewer",
         tls_cert: bytes | None = None,
         tls_key: bytes | None = None,
+        allow_remote: bool = False,
     ):
         super().__init__(name, opt, stop)
-        check_serving(host, tls_cert, tls_key)
+        check_serving(host, tls_cert, tls_key, allow_remote)
         self.host, self.port, self.period = host, port, 1.0 / rate_hz
         self.tls = (tls_cert, tls_key)
         self.scene = SceneBuilder(opt.robot, options or ViewOptions(jpeg_quality=75))
-        self.lock = threading.Lock()  # around the scene builder and the sink
+        self.lock = threading.Lock()  # around the scene builder's state and the sink
         self.clients = _Clients()
-        self.server = None
-        self.t_scene = 0.0
-        self.topic_image = self.scene.topic("camera/image")
-        self.topic_annotations = self.scene.topic("camera/annotations")
+        self.server, self.desired = None, None
+        self.matches: MatchesMsg | None = None
+        self.t_matches = 0.0  # monotonic time of the last tracker frame
+        self.topic_image, self.topic_annotations, self.topic_desired = (
+            self.scene.topic(t) for t in ("camera/image", "camera/annotations", "tracker/desired")
+        )
 
-    # ---------------------------------------------------------------- setup
     def setup(self) -> None:
         self.sink, self.server = serve_view(
             self.scene, self.host, self.port, self.clients, self.tls
         )
         self.port = self.server.port
-        k = self.keys
-        self.subscribe(k.calibration, CalibrationMsg, self._locked(self.scene.calibration))
-        self.subscribe(k.matches, MatchesMsg, self._on_matches)
-        self.subscribe(k.state, ControllerStateMsg, self._locked(self.scene.state))
-        self.subscribe(k.cmd_vel, TwistMsg, self._locked(self.scene.command))
-        self.subscribe(k.odom, OdometryMsg, self._locked(self.scene.odometry))
-        self.subscribe(k.pose, PoseMsg, self._locked(self.scene.true_pose))
-        self.subscribe(k.desired, ImageMsg, self._on_desired, max_bytes=ImageMsg.MAX_BYTES)
-        self.images = self.latest(k.image, ImageMsg)
-        self.matches: MatchesMsg | None = None
+        for suffix, cls in FEEDS.items():
+            self.subscribe(f"{self.keys.root}/{suffix}", cls, self._feeder(suffix))
+        self.subscribe(self.keys.desired, ImageMsg, self._on_desired, max_bytes=ImageMsg.MAX_BYTES)
+        self.images = self.latest(self.keys.image, ImageMsg)
         self._thread(self._ask_once, "ask-calibration")
         self._thread(self._frames, "frames")
+        self.timer(SCENE_PERIOD_S, self._scene_tick, "scene")
         scheme = "wss" if self.tls[0] else "ws"
         self.url = f"{scheme}://{self.host}:{self.port}"
         log.info("viewer: Foxglove WebSocket on %s (in Foxglove: Open connection)", self.url)
 
-    def _locked(self, fn):
+    def _feeder(self, suffix: str):
         def handler(msg) -> None:
             with self.lock:
-                self.sink.log(fn(msg), time.time_ns())
+                self.sink.log(self.scene.feed(suffix, msg), time.time_ns())
+                if isinstance(msg, MatchesMsg):
+                    self.matches, self.t_matches = msg, time.monotonic()
             self.counters.inc("sent_plots")
 
         return handler
@@ -183,52 +229,61 @@ class ViewerNode(Node):
         ask for them (both answer queries)."""
         k = self.keys
         if (cal := self.query_message(k.calibration, CalibrationMsg, 2.0)) is not None:
-            self._locked(self.scene.calibration)(cal)
+            self._feeder("camera/calibration")(cal)
         if (desired := self.query_message(k.desired, ImageMsg, 2.0)) is not None:
             self._on_desired(desired)
 
-    def _on_desired(self, msg: ImageMsg) -> None:
-        with self.lock:
-            self.sink.log(self.scene.image(msg, name="tracker/desired"), time.time_ns())
-        self.counters.inc("sent_desired")
+    def _on_desired(self, msg: ImageMsg | None) -> None:
+        """A new desired image (None: send the one known again)."""
+        msg = self.desired = msg or self.desired
+        if msg is not None:
+            out = self.scene.image(msg, name="tracker/desired")
+            with self.lock:
+                self.sink.log(out, time.time_ns())
+            self.counters.inc("sent_desired")
 
-    def _on_matches(self, msg: MatchesMsg) -> None:
-        with self.lock:
-            self.sink.log(self.scene.matches_msg(msg), time.time_ns())
-            self.matches = msg
+    def _scene_tick(self) -> None:
+        """Once a second: the scene, while someone watches it; the desired image again for
+        a client that subscribed since (the server keeps no message for late clients)."""
+        if self.clients.take_new_subscriber(self.topic_desired):
+            self._on_desired(None)
+        if self.clients.watched(self.scene.topic("scene")) and self.scene.odom is not None:
+            with self.lock:
+                self.sink.log(self.scene.scene(self.scene.odom.stamp), time.time_ns())
 
-    # ---------------------------------------------------------------- images
     def _frames(self) -> None:
         """Images at most ``rate`` a second, each with the annotations of its own tracker
-        frame when they have come (else the newest), and the scene once a second."""
-        t_next = 0.0
-        while not self.stop.is_set():
-            img = self.images.recv()
-            if img is None:
-                return
+        frame (the image waits in a short queue for them); without a tracker (no frame
+        for a second) the images alone. Errors are counted and the view goes on."""
+        pairs = Pairing()
+        t_next, last_sent = 0.0, None
+        while (img := self.images.recv()) is not None:
             now = time.monotonic()
-            if now < t_next:
+            chosen = pairs.choose(img, self.matches, now - self.t_matches)
+            if chosen is None:
+                continue  # this image's tracker frame has not come yet
+            pick, ann = chosen
+            if pick.seq == last_sent or now < t_next:
                 self.counters.inc("images_passed_over")
                 continue
-            t_next = now + self.period
-            watched = self.clients.watched
-            if not watched(self.topic_image) and not watched(self.topic_annotations):
+            if not (
+                self.clients.watched(self.topic_image)
+                or self.clients.watched(self.topic_annotations)
+            ):
                 self.counters.inc("images_unwatched")
                 continue
-            with self.lock:
-                out = self.scene.image(img)
-                if self.matches is not None:
-                    out += self.scene.annotations(self.matches)
-                if now - self.t_scene >= 1.0 and self.scene.odom is not None:
-                    out += self.scene.scene(self.scene.odom.stamp)
-                    self.t_scene = now
-                self.sink.log(out, time.time_ns())
+            t_next, last_sent = now + self.period, pick.seq
+            try:  # the encoding and the bi-conics outside the lock: handlers go on meanwhile
+                out = self.scene.image(pick) + (self.scene.annotations(ann) if ann else [])
+                with self.lock:
+                    self.sink.log(out, time.time_ns())
+            except Exception as exc:
+                self.warn_counted("frame_errors", "cannot show frame %d: %s", pick.seq, exc)
+                continue
             self.counters.inc("sent_images")
 
     def status(self) -> dict:
-        with self.clients.lock:
-            watched = {t: n for t, n in self.clients.by_topic.items() if n}
-        return {"url": getattr(self, "url", None), "port": self.port, "subscriptions": watched}
+        return {"url": getattr(self, "url", None), "port": self.port, **self.clients.status()}
 
     def __exit__(self, *exc) -> None:
         try:
@@ -250,12 +305,17 @@ def parser():
         type=positive_arg,
         default=10.0,
         metavar="HZ",
-        help="images, annotations and scene per second at most (default 10)",
+        help="images (each with its annotations) per second at most (default 10)",
     )
     p.add_argument("--jpeg-quality", type=int, default=75, metavar="Q", help="1-100")
     p.add_argument("--conics", type=int, default=24, metavar="N", help="bi-conics drawn")
     p.add_argument("--tls-cert", default=None, metavar="PEM", help="serve wss:// with this")
     p.add_argument("--tls-key", default=None, metavar="PEM")
+    p.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="serve a --host beyond loopback (no client is authenticated: prefer a tunnel)",
+    )
     p.add_argument("--name", default="viewer", help="node name (status key)")
     return p
 
@@ -287,6 +347,7 @@ def make(a, opt, stop) -> ViewerNode:
         name=a.name,
         tls_cert=_read(a.tls_cert, "--tls-cert"),
         tls_key=_read(a.tls_key, "--tls-key"),
+        allow_remote=a.allow_remote,
     )
 
 

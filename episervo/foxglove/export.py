@@ -24,26 +24,21 @@ import numpy as np
 
 from ..messages import (
     BY_SCHEMA,
-    CalibrationMsg,
     CompressedImageMsg,
     CompressedVideoMsg,
-    ControllerStateMsg,
     ImageMsg,
     MatchesMsg,
     MessageError,
-    OdometryMsg,
-    PoseMsg,
-    TwistMsg,
     decode,
 )
-from ..recording import ReadResult, iter_recording
-from .scene import PLOT_SCHEMAS, SceneBuilder, ViewOptions
+from ..recording import ReadResult, RecordingError, iter_recording
+from .scene import SCENE_PERIOD_S, SceneBuilder, ViewOptions, plot_schema
 from .sink import ChannelSink
 
 IMAGE_TYPES = (ImageMsg, CompressedImageMsg, CompressedVideoMsg)
 
 #: the exported scene (robot and path) is refreshed at most this often, in recording time
-SCENE_PERIOD_NS = 1_000_000_000
+SCENE_PERIOD_NS = int(SCENE_PERIOD_S * 1e9)
 
 
 def _json_schema(cls) -> dict:
@@ -106,7 +101,7 @@ class _Exporter:
     def schema(self, topic: str) -> dict:
         if topic in self.json_schemas:
             return self.json_schemas[topic]
-        return PLOT_SCHEMAS[topic.rsplit("/", 1)[-1]]
+        return plot_schema(topic)
 
     def add(self, key: str, msg, t: int) -> None:
         robot = robot_of(key)
@@ -119,22 +114,13 @@ class _Exporter:
         if b is None:
             b = self.scenes[robot] = SceneBuilder(robot, self.options)
             self.scene_due[robot] = t
-        out: list = []
         suffix = key[len(f"episervo/{robot}/") :]
         if isinstance(msg, IMAGE_TYPES):
-            out += b.image(msg, name=suffix)
-        elif isinstance(msg, CalibrationMsg):
-            b.calibration(msg)
-        elif isinstance(msg, MatchesMsg):
-            out += b.matches_msg(msg) + b.annotations(msg)
-        elif isinstance(msg, ControllerStateMsg):
-            out += b.state(msg)
-        elif isinstance(msg, TwistMsg) and suffix == "base/cmd_vel":
-            out += b.command(msg)
-        elif isinstance(msg, OdometryMsg):
-            out += b.odometry(msg)
-        elif isinstance(msg, PoseMsg):
-            b.true_pose(msg)
+            out = b.image(msg, name=suffix)
+        else:
+            out = b.feed(suffix, msg)
+            if isinstance(msg, MatchesMsg):
+                out += b.annotations(msg)
         if t >= self.scene_due[robot] and b.odom is not None:
             out += b.scene(b.odom.stamp)
             self.scene_due[robot] = t + SCENE_PERIOD_NS
@@ -160,7 +146,10 @@ def export_foxglove(
     ex: _Exporter
     sink = ChannelSink(ctx, lambda topic: ex.schema(topic))
     ex = _Exporter(sink, options or ViewOptions())
+    if dst.resolve() == Path(src).resolve():
+        raise RecordingError("the output is the recording itself", str(dst))
     skipped, last_t = 0, 0
+    errors: dict[str, int] = {}
     writer = foxglove.open_mcap(dst, allow_overwrite=force, context=ctx)
     try:
         for key, schema, log_t, _pub_t, data in messages:
@@ -170,10 +159,14 @@ def export_foxglove(
                 continue
             try:
                 msg = decode(data, cls)
+                ex.add(key, msg, log_t)
             except MessageError:
                 skipped += 1
                 continue
-            ex.add(key, msg, log_t)
+            except (ValueError, TypeError) as exc:  # e.g. a second message type on a topic
+                skipped += 1
+                errors[f"{key}: {type(exc).__name__}: {exc}"[:200]] = 1
+                continue
             last_t = max(last_t, log_t)
         ex.finish(last_t)
     finally:
@@ -183,5 +176,6 @@ def export_foxglove(
         "messages": sum(sink.counts.values()),
         "channels": dict(sink.counts),
         "skipped": skipped + rec.undecodable_images,
+        "errors": list(errors)[:10],
         "source_complete": rec.complete,
     }

@@ -33,6 +33,7 @@ top-left corner of the top-left pixel at (0, 0), so annotations are shifted by h
 from __future__ import annotations
 
 import math
+import typing
 from collections import deque
 from dataclasses import dataclass
 
@@ -53,8 +54,8 @@ from ..messages import (
     TwistMsg,
 )
 
-PHASES = ("ALIGN", "ROTATE", "DISAMBIGUATE", "TRANSLATE", "DONE", "STALLED", "FAILED")
-TRACKER_STATES = ("OK", "DEGRADED", "LOST")
+PHASES: tuple[str, ...] = typing.get_args(typing.get_type_hints(ControllerStateMsg)["phase"])
+TRACKER_STATES: tuple[str, ...] = typing.get_args(typing.get_type_hints(MatchesMsg)["status"])
 #: phases in which the views differ by a translation, so the epipoles mean something
 ALIGNED_PHASES = ("TRANSLATE", "DONE")
 
@@ -171,10 +172,29 @@ def _finite_runs(poly: np.ndarray) -> list[np.ndarray]:
     return runs
 
 
+#: the message type of each key suffix :meth:`SceneBuilder.feed` takes
+FEEDS: dict[str, type] = {
+    "camera/calibration": CalibrationMsg,
+    "tracker/matches": MatchesMsg,
+    "controller/state": ControllerStateMsg,
+    "base/cmd_vel": TwistMsg,
+    "base/odom": OdometryMsg,
+    "sim/pose": PoseMsg,
+}
+
+#: the scene (robot and path) is sent at most this often, s
+SCENE_PERIOD_S = 1.0
+
+
+def plot_schema(topic: str) -> dict:
+    """The JSON Schema of a plot topic (``/<robot>/controller``, ...)."""
+    return PLOT_SCHEMAS[topic.rsplit("/", 1)[-1]]
+
+
 @dataclass
 class ViewOptions:
     """image_format: jpeg or png for images that arrive raw. jpeg_quality: 1-100.
-    max_conics: bi-conics drawn (evenly chosen by track id; each costs 181 projections).
+    max_conics: bi-conics drawn (evenly chosen by track id; each costs 121 projections).
     path_points: poses kept for the path (older ones thinned out)."""
 
     image_format: str = "jpeg"
@@ -187,6 +207,10 @@ class ViewOptions:
             raise ValueError(f"image_format must be jpeg or png, got {self.image_format!r}")
         if not 1 <= int(self.jpeg_quality) <= 100:
             raise ValueError(f"jpeg_quality must be 1-100, got {self.jpeg_quality}")
+        if int(self.max_conics) < 0:
+            raise ValueError(f"the number of bi-conics must be >= 0, got {self.max_conics}")
+        if int(self.path_points) < 2:
+            raise ValueError(f"path_points must be >= 2, got {self.path_points}")
 
 
 class _Path:
@@ -224,6 +248,22 @@ class SceneBuilder:
 
     def topic(self, name: str) -> str:
         return f"/{self.robot}/{name}"
+
+    def feed(self, suffix: str, msg) -> list:
+        """Any message of the robot by its key's suffix (``base/odom``, ...): what it shows,
+        images and annotations excepted (:meth:`image`, :meth:`annotations`: the caller
+        decides when they are worth their cost)."""
+        handler = {
+            "camera/calibration": self.calibration,
+            "tracker/matches": self.matches_msg,
+            "controller/state": self.state,
+            "base/cmd_vel": self.command,
+            "base/odom": self.odometry,
+            "sim/pose": self.true_pose,
+        }.get(suffix)
+        if handler is None or not isinstance(msg, FEEDS[suffix]):
+            return []
+        return handler(msg)
 
     @property
     def base_frame(self) -> str:
@@ -444,11 +484,14 @@ class SceneBuilder:
                         thickness=4.0,
                     )
                 )
-        circles, texts = [], []
+        circles: list = []
+        texts: list = []
         if self.camera is not None and len(m.ids) >= 2:
             ud = self.camera.back_project(m.desired_px)
             ua = self.camera.back_project(m.current_px)
-            order = np.argsort(m.ids)
+            ok = np.isfinite(ud).all(axis=1) & np.isfinite(ua).all(axis=1)  # outside the rim
+            ud, ua, ids = ud[ok], ua[ok], m.ids[ok]
+            order = np.argsort(ids)
             n = min(self.opt.max_conics, len(order))
             pick = order[np.linspace(0, len(order) - 1, n).astype(int)]
             for i in pick:
@@ -464,7 +507,7 @@ class SceneBuilder:
                             thickness=1.0,
                         )
                     )
-            if self.phase in ALIGNED_PHASES and len(m.ids) >= 3:
+            if self.phase in ALIGNED_PHASES and len(ids) >= 3:
                 ae = auto_epipolar(ud, ua)
                 for k, (u, v) in enumerate(epipole_pixels(self.camera, ae.l)):
                     if not (np.isfinite(u) and np.isfinite(v)):

@@ -21,12 +21,14 @@ class ChannelSink:
         self._schema = json_schemas if callable(json_schemas) else json_schemas.__getitem__
         self.channels: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
+        self.kinds: dict[str, type] = {}
 
     def declare(self, topic: str, kind) -> None:
         """Make a topic's channel before its first message (clients see it at once): ``kind``
         is a Foxglove message class, or ``dict`` for a JSON channel."""
         if topic not in self.channels:
             self.channels[topic] = self._make(topic, kind)
+            self.kinds[topic] = kind
 
     def _make(self, topic: str, kind):
         if kind is dict:
@@ -34,10 +36,15 @@ class ChannelSink:
         return getattr(fgc, kind.__name__ + "Channel")(topic, context=self.context)
 
     def _channel(self, topic: str, msg):
+        kind = dict if isinstance(msg, dict) else type(msg)
         ch = self.channels.get(topic)
         if ch is None:
-            kind = dict if isinstance(msg, dict) else type(msg)
             ch = self.channels[topic] = self._make(topic, kind)
+            self.kinds[topic] = kind
+        elif self.kinds.get(topic, kind) is not kind:
+            raise TypeError(
+                f"a {kind.__name__} on {topic}, a channel of {self.kinds[topic].__name__}"
+            )
         return ch
 
     def log(self, pairs, log_time_ns: int) -> None:
