@@ -98,6 +98,8 @@ class ImagePolicy:
         self.fmt, self.quality = fmt, int(quality)
         self.crf = crf
         self.encoders: dict = {}  # key -> VideoEncoder (h264)
+        self.no_video: dict[str, str] = {}  # key -> why its frames are kept as PNG instead
+        self.not_encoded = 0
         if fmt == "h264":
             from .video import VideoEncoder
 
@@ -126,20 +128,28 @@ class ImagePolicy:
                 return payload
             img = ImageMsg.decode(payload)
             if self.fmt == "h264":
-                if camera:
-                    return self._video(key, img).encode()
+                if camera and key not in self.no_video:
+                    return self._video(key, img)
                 return CompressedImageMsg.from_image(img, "png").encode()
             return CompressedImageMsg.from_image(img, self.fmt, self.quality).encode()
         except (MessageError, ValueError):
             return payload  # kept as it came
 
-    def _video(self, key: str, img: ImageMsg):
+    def _video(self, key: str, img: ImageMsg) -> bytes:
+        """The frame in its camera's stream; a camera whose frames cannot be encoded (an odd
+        size, an encoder error) is kept as PNG from then on (``not_encoded``), so that one
+        key never mixes the two."""
         from .video import VideoEncoder
 
         enc = self.encoders.get(key)
-        if enc is None or enc._shape != (img.width, img.height, img.encoding):
-            enc = self.encoders[key] = VideoEncoder(self.crf)  # a new size: a new stream
-        return enc.encode(img)
+        try:
+            if enc is None or enc._shape != (img.width, img.height, img.encoding):
+                enc = self.encoders[key] = VideoEncoder(self.crf)  # a new size: a new stream
+            return enc.encode(img).encode()
+        except Exception as exc:
+            self.no_video[key] = f"{type(exc).__name__}: {exc}"
+            self.not_encoded += 1
+            return CompressedImageMsg.from_image(img, "png").encode()
 
     def restart(self) -> None:
         """A new file begins: each video stream starts again at a keyframe."""
@@ -209,19 +219,19 @@ class McapRecorder:
         return self._f.tell() if not self._f.closed else self.path.stat().st_size
 
     def write(self, key: str, payload: bytes, receive_ns: int) -> None:
-        if self.images is not None:
-            kept = self.images.apply(key, payload, receive_ns)
-            if kept is None:
-                return
-            payload = kept
-        try:
-            name, _, t = peek_header(payload)
-            stamp = int(t * 1e9) if t is not None and t >= 0 else None
-        except MessageError:
-            name, stamp = "", receive_ns  # recorded as it came, without a schema
-        with self._lock:
+        with self._lock:  # the image policy too: its video streams hold state
             if self.closed:
                 return
+            if self.images is not None:
+                kept = self.images.apply(key, payload, receive_ns)
+                if kept is None:
+                    return
+                payload = kept
+            try:
+                name, _, t = peek_header(payload)
+                stamp = int(t * 1e9) if t is not None and t >= 0 else None
+            except MessageError:
+                name, stamp = "", receive_ns  # recorded as it came, without a schema
             ch = self._channels.get((key, name))
             if ch is None:
                 sid = self._schema_id(name) if name else 0

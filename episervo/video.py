@@ -1,14 +1,14 @@
 """H.264 for recordings: a camera's frames as a video stream, and back (PyAV's FFmpeg).
 
 A recording at 30 Hz keeps one image every 33 ms; consecutive frames differ little, and a
-video codec keeps only the difference: about 7 KB a 640 x 640 frame of the paper run against
-about 80 KB as JPEG (benchmarks/bench_recording.py, docs/recording.md). The stream is made for
+video codec keeps only the difference: about 4.5 KB a 640 x 640 frame of the paper run at the
+default crf 28 against about 75 KB as JPEG 80 (docs/recording.md). The stream is made for
 Foxglove's ``CompressedVideo`` as it is: Annex B, one frame per message, no B-frames, the SPS
 and PPS repeated with every keyframe, a keyframe every ``keyframe_every`` frames (a reader or
 a damaged file recovers at the next one).
 
-Lossy, like JPEG: replay and re-run see the decoded frames (PSNR about 35 dB on the paper
-run), not the camera's.
+Lossy, like JPEG: replay and re-run see the decoded frames (PSNR about 32 dB on the paper
+run at crf 28, 34 dB at crf 25), not the camera's.
 """
 
 from __future__ import annotations
@@ -56,6 +56,10 @@ class VideoEncoder:
 
     def _open(self, img: ImageMsg):
         av = _av()
+        if img.width % 2 or img.height % 2:
+            raise ValueError(
+                f"H.264 (yuv420p) needs an even image size, got {img.width}x{img.height}"
+            )
         cc = av.CodecContext.create("libx264", "w")
         cc.width, cc.height = img.width, img.height
         cc.pix_fmt = "yuv420p"
@@ -86,7 +90,10 @@ class VideoEncoder:
         if self._force:
             frame.pict_type = av.video.frame.PictureType.I
             self._force = False
-        packets = self._cc.encode(frame)
+        try:
+            packets = self._cc.encode(frame)
+        except av.error.FFmpegError as exc:
+            raise ValueError(f"x264 cannot encode frame {self.frames}: {exc}") from None
         if len(packets) != 1:  # pragma: no cover - zerolatency gives one packet per frame
             raise RuntimeError(f"x264 gave {len(packets)} packets for one frame")
         p = packets[0]

@@ -67,7 +67,10 @@ class RecorderNode(Node):
 
     def _write(self) -> None:
         while (item := self.q.get()) is not None:
-            self.rec.write(*item)
+            try:
+                self.rec.write(*item)
+            except Exception as exc:  # one bad message must not end the recording
+                self.warn_counted("write_errors", "cannot record a message on %s: %s", item[0], exc)
             with self.counters.lock:
                 self.queued_bytes -= len(item[1])
         self.rec.close()
@@ -143,6 +146,8 @@ class RecorderNode(Node):
             "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
             "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None,
             "images_left_out": self.images.skipped if self.images else 0,
+            "images_not_encoded": self.images.not_encoded if self.images else 0,
+            "not_encoded_why": dict(self.images.no_video) if self.images else {},
             "missed": dict(self.gaps.missed),
             "files": [str(p) for p in getattr(self.rec, "paths", [self.output])],
         }
