@@ -265,9 +265,9 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
             fake = msgspec.structs.replace(good, fx=2 * good.fx, cx=1.0, width=64, height=64)
             viewer.queryable(viewer.keys.calibration, lambda: fake.encode())
             viewer.publisher(viewer.keys.calibration, block=True).put(fake)
-            replies = [
-                CalibrationMsg.decode(p) for _, p in viewer.query(viewer.keys.calibration, 3)
-            ]
+            # asked by another session (the viewer's own queries may be answered by its own
+            # queryable inside its session, which no router sees)
+            replies = [CalibrationMsg.decode(p) for _, p in ctl.query(ctl.keys.calibration, 3)]
             assert replies and all(r.fx == good.fx for r in replies), replies
             cal0 = status_of(viewer, "tracker")["counters"]["received_Calibration"]
             assert wait_for(
@@ -306,44 +306,44 @@ def test_docs_list_every_role_with_its_rights():
         assert keys(rows[r.name][2]) == r.serve, (r.name, rows[r.name][2])
 
 
-def test_linked_routers_each_check_their_own_clients(tmp_path):
+@pytest.mark.parametrize("station_acl", [True, False], ids=["station-acl", "station-acl-off"])
+def test_linked_routers_each_check_their_own_clients(tmp_path, station_acl):
     """The two-host layout on one machine (`deploy init --two-hosts`): the station router
     dials the robot's over mutual TLS. A controller certificate on the station drives the
-    base on the robot; a viewer certificate on the station does not (refused by the station
-    router, though the link itself may carry every role's traffic), and the images of the
-    camera on the robot reach a tracker certificate on the station."""
+    base on the robot; a viewer certificate on the station does not: its station router
+    drops the Twists (with that router's access control off, they arrive: the check can
+    fail). The camera's images on the robot reach a tracker certificate on the station. The
+    station router's own certificate, straight on the robot's router, cannot release the
+    e-stop (an operator's can)."""
     from episervo.deploy.layout import client_config
     from episervo.launch.isolation import tcp_host_port, wait_listening
-    from episervo.messages import ImageMsg, TwistMsg
+    from episervo.messages import EstopMsg, ImageMsg, TwistMsg
 
-    dep = make_deployment(tmp_path, two_hosts=True)
-    station_ep = tcp_host_port(
-        json.loads(
-            "\n".join(
-                ln
-                for ln in (dep.root / "station-zenoh" / "router.json5").read_text().splitlines()
-                if not ln.startswith("//")
-            )
-        )["listen"]["endpoints"][0]
+    # the robot's "other address" is a second loopback address: the station dials it
+    dep = make_deployment(tmp_path, two_hosts=True, hosts=("127.0.0.2",))
+    conf_path = dep.root / "station-zenoh" / "router.json5"
+    station_conf = json.loads(
+        "\n".join(ln for ln in conf_path.read_text().splitlines() if not ln.startswith("//"))
     )
+    if not station_acl:
+        station_conf["access_control"] = {"enabled": False}
+        conf_path = tmp_path / "station-router-open.json5"
+        conf_path.write_text(json.dumps(station_conf))
+    station_ep = tcp_host_port(station_conf["listen"]["endpoints"][0])
     for f in ("robot.toml", "station.toml", "certs/station.pem", "station-zenoh/controller.json5"):
         assert (dep.root / f).is_file(), f
-    viewer_conf = tmp_path / "station-viewer.json5"
-    viewer_conf.write_text(
-        json.dumps(client_config(dep.root, "viewer", [f"tls/127.0.0.1:{station_ep[1]}"]))
-    )
+    confs = {
+        "viewer": client_config(dep.root, "viewer", [f"tls/127.0.0.1:{station_ep[1]}"]),
+        "station-cert": client_config(dep.root, "station", dep.endpoints[:1]),
+    }
+    for name, c in confs.items():
+        (tmp_path / f"{name}.json5").write_text(json.dumps(c))
     host, port = tcp_host_port(dep.endpoints[0])
     with Processes(dep, tmp_path / "run") as ps:
         robot_router = ps.start("router", "services.router")
         assert wait_listening(host, port, 30, lambda: robot_router.poll() is None)
         station = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "services.router",
-                "--config",
-                str(dep.root / "station-zenoh" / "router.json5"),
-            ],
+            [sys.executable, "-m", "services.router", "--config", str(conf_path)],
             env=dict(os.environ, PYTHONPATH=str(ROOT)),
             stdout=open(tmp_path / "station-router.log", "wb"),
             stderr=subprocess.STDOUT,
@@ -352,6 +352,7 @@ def test_linked_routers_each_check_their_own_clients(tmp_path):
             assert wait_listening(*station_ep, 30, lambda: station.poll() is None)
             got: dict[int, int] = {}
             images: list = []
+            releases: list = []
             lock = threading.Lock()
 
             def on_twist(m):
@@ -361,25 +362,45 @@ def test_linked_routers_each_check_their_own_clients(tmp_path):
             with (
                 as_role(dep, dep.node_config("base"), "base-role") as base,
                 as_role(dep, dep.root / "station-zenoh" / "controller.json5", "ctl") as ctl,
-                as_role(dep, viewer_conf, "station-viewer") as viewer,
+                as_role(dep, tmp_path / "viewer.json5", "station-viewer") as viewer,
                 as_role(dep, dep.node_config("camera"), "camera-role") as cam,
                 as_role(dep, dep.root / "station-zenoh" / "tracker.json5", "trk") as trk,
+                as_role(dep, tmp_path / "station-cert.json5", "station-key") as stn,
+                as_role(dep, dep.client("operator"), "operator") as op,
             ):
                 base.subscribe(base.keys.cmd_vel, TwistMsg, on_twist)
+                base.subscribe(base.keys.estop_release, EstopMsg, lambda m: releases.append(m))
                 trk.subscribe(trk.keys.image, ImageMsg, lambda m: images.append(m.seq))
                 good = ctl.publisher(ctl.keys.cmd_vel, block=True)
                 assert ctl.wait_matched([good], 30), "no route from the station to the base"
                 cam_pub = cam.publisher(cam.keys.image, block=True)
                 assert cam.wait_matched([cam_pub], 30), "no route from the robot to the station"
                 bad = viewer.publisher(viewer.keys.cmd_vel, block=True)
+                forged = stn.publisher(stn.keys.estop_release, block=True)
+                release = op.publisher(op.keys.estop_release, block=True)
+                assert op.wait_matched([release], 30)
                 for i in range(20):
                     bad.put(TwistMsg(0.0, 1000 + i, 0.5, 0.0, 0.0))
+                    forged.put(EstopMsg(0.0, False, "forged with the station's key"))
                     good.put(TwistMsg(0.0, i, 0.1, 0.0, 0.0))
                     cam_pub.put(ImageMsg.from_array(np.zeros((8, 8), np.uint8), 0.0, i))
-                assert wait_for(lambda: len(got) >= 20 and len(images) >= 20, 30), (got, images)
-                # the viewer's were sent in between: had any passed, it would be here by now
+                release.put(EstopMsg(0.0, False, "operator"))  # sent last, on the same host
+                expect = 20 if station_acl else 40
+
+                def all_in() -> bool:
+                    with lock:
+                        return len(got) >= expect and len(images) >= 20 and len(releases) >= 1
+
+                assert wait_for(all_in, 30), (got, len(images), releases)
                 with lock:
-                    assert sorted(got) == list(range(20)), got
+                    rogue = sorted(k for k in got if k >= 1000)
+                    assert sorted(k for k in got if k < 1000) == list(range(20)), got
+                if station_acl:
+                    assert rogue == [], rogue
+                else:
+                    assert rogue == list(range(1000, 1020)), rogue
+                # the operator's release (sent after the 20 forged ones) is the only one
+                assert [m.reason for m in releases] == ["operator"], releases
         finally:
             station.terminate()
             station.wait(15)

@@ -4,10 +4,16 @@ from __future__ import annotations
 
 import sys
 
+from ..errors import ConfigError
+
 
 def cmd_deploy_init(args) -> int:
     from ..deploy import ROLES, init_deployment
 
+    if args.two_hosts and not args.host:
+        raise ConfigError(
+            "--two-hosts needs --host ADDR: the robot's address, which the station dials"
+        )
     d = init_deployment(
         args.dir,
         args.robot,
@@ -26,7 +32,7 @@ def cmd_deploy_init(args) -> int:
     print("run it:")
     print(f"  episervo launch {d.launch_file} --out runs/{d.robot}")
     if args.two_hosts:
-        print("or on two hosts (copy DIR to both; the station dials the robot's router):")
+        print("or on two hosts (docs/security.md says which files each host needs):")
         print(f"  robot:    episervo launch {d.root / 'robot.toml'} --out runs/robot")
         print(f"  station:  episervo launch {d.root / 'station.toml'} --out runs/station")
     print("people and tools:")

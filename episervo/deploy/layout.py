@@ -81,7 +81,15 @@ def client_config(root: Path, role: str, endpoints: list[str]) -> dict:
     }
 
 
-def router_config(root: Path, robot: str, listen: list[str], linked: tuple[str, ...] = ()) -> dict:
+def _station_link(robot: str) -> dict[str, tuple[str, ...]]:
+    from .two_hosts import STATION_CARRIES
+
+    return {common_name(robot, "station"): STATION_CARRIES}
+
+
+def router_config(
+    root: Path, robot: str, listen: list[str], linked: dict[str, tuple[str, ...]] | None = None
+) -> dict:
     certs = root / "certs"
     return {
         "mode": "router",
@@ -210,8 +218,8 @@ def init_deployment(
     root = Path(root).expanduser().resolve()
     if not robot or "/" in robot or "*" in robot or "$" in robot:
         raise ConfigError(f"a robot name is one key chunk without / * $, got {robot!r}")
-    if not 0 < port < 65536:
-        raise ConfigError(f"port must be 1-65535, got {port}")
+    if not 0 < port < (65535 if two_hosts else 65536):
+        raise ConfigError(f"port must be 1-65535 (1-65534 with two hosts), got {port}")
     if root.exists() and (not root.is_dir() or any(root.iterdir())):
         if not force:
             raise ConfigError(
@@ -241,9 +249,7 @@ def init_deployment(
         d.node_config("router"),
         f"Router of robot {robot!r}: TLS with mutual authentication, access control by role.\n"
         f"python -m services.router --config {d.node_config('router')}  (or zenohd -c ...)",
-        router_config(
-            root, robot, endpoints, (common_name(robot, "station"),) if two_hosts else ()
-        ),
+        router_config(root, robot, endpoints, _station_link(robot) if two_hosts else None),
     )
     # a client on another host dials the router's other addresses first, then loopback
     dial = endpoints[1:] + endpoints[:1]

@@ -89,13 +89,16 @@ def _rule(rid: str, flow: str, messages, keys) -> dict:
 
 
 def access_control(
-    robot: str, roles: tuple[RoleRights, ...] = ROLES, linked: tuple[str, ...] = ()
+    robot: str,
+    roles: tuple[RoleRights, ...] = ROLES,
+    linked: dict[str, tuple[str, ...]] | None = None,
 ) -> dict:
     """The router's ``access_control`` section (default deny) for ``robot``'s roles.
 
-    linked: common names of linked routers (the two-host layout). A linked router carries
-    the traffic of the clients on its side, which it has already checked against the same
-    rules: it gets every role's rights, and nothing beyond them."""
+    linked: ``common name -> role names`` of linked routers (the two-host layout). A linked
+    router carries the traffic of the roles whose clients it serves, which it has already
+    checked against the same rules: it gets those roles' rights, and nothing beyond them."""
+    linked = linked or {}
     root = f"episervo/{robot}"
     rules = [
         _rule("observe", "ingress", _RECEIVE, [f"{root}/**"]),
@@ -124,7 +127,8 @@ def access_control(
                 _rule(own[-1], "ingress", ["liveliness_token"], [f"{root}/alive/{r.name}"])
             )
         if own:
-            cns = [common_name(robot, r.name), *linked]
+            cns = [common_name(robot, r.name)]
+            cns += [cn for cn, carried in linked.items() if r.name in carried]
             subjects.append({"id": r.name, "cert_common_names": cns})
             policies.append({"rules": own, "subjects": [r.name]})
     return {

@@ -11,10 +11,11 @@
                                    one client config per station node
 
 Each router checks its own clients against the roles' rights; over the link, each grants
-the other router every role's rights and nothing more (``access_control(linked=...)``): a
-controller certificate on the station may drive the base, a viewer certificate on the
-station may not. The link is mutual TLS with the deployment's CA; a certificate from
-another deployment is refused at the handshake.
+the other router the rights of the roles on its side and nothing more (``linked`` of
+``access_control``; :data:`STATION_CARRIES`, :data:`ROBOT_CARRIES`): a controller
+certificate on the station may drive the base, a viewer certificate on the station may not,
+and the station router's own key cannot release the e-stop. The link is mutual TLS with the
+deployment's CA; a certificate from another deployment is refused at the handshake.
 """
 
 from __future__ import annotations
@@ -27,6 +28,11 @@ from .roles import ROLES, access_control, common_name
 
 ROBOT_NODES = ("base", "camera")
 STATION_NODES = ("tracker", "controller", "recorder", "judge")
+#: the roles whose traffic each router carries over the link: the station's nodes (and a
+#: viewer there) one way; the robot's nodes and the people and tools that connect to the
+#: robot's router (clients/*.json5) the other. The station's key cannot release the e-stop.
+STATION_CARRIES = (*STATION_NODES, "viewer")
+ROBOT_CARRIES = (*ROBOT_NODES, "operator", "recorder", "viewer")
 
 
 def station_router_config(root: Path, robot: str, listen: list[str], robot_router: str) -> dict:
@@ -53,7 +59,9 @@ def station_router_config(root: Path, robot: str, listen: list[str], robot_route
                 }
             }
         },
-        "access_control": access_control(robot, linked=(common_name(robot, "router"),)),
+        "access_control": access_control(
+            robot, linked={common_name(robot, "router"): ROBOT_CARRIES}
+        ),
     }
 
 
