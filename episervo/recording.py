@@ -151,6 +151,14 @@ class ImagePolicy:
             self.not_encoded += 1
             return CompressedImageMsg.from_image(img, "png").encode()
 
+    def status(self) -> dict:
+        """What the recorder's status says of its images."""
+        return {
+            "images_left_out": self.skipped,
+            "images_not_encoded": self.not_encoded,
+            "not_encoded_why": dict(self.no_video),
+        }
+
     def restart(self) -> None:
         """A new file begins: each video stream starts again at a keyframe."""
         for enc in self.encoders.values():

@@ -30,6 +30,15 @@ log = logging.getLogger("episervo")
 RECORDER_GRACE_S = 60.0
 
 
+def check_output(output: str, force: bool) -> None:
+    """An existing first file is kept unless ``force``; a directory is never written."""
+    first = split_name(output, 0)
+    if first.exists() and not force:
+        raise ConfigError(f"{first} exists; give another -o, or --force to overwrite it")
+    if first.is_dir():
+        raise ConfigError(f"{first} is a directory")
+
+
 class RecorderNode(Node):
     def __init__(
         self,
@@ -50,11 +59,7 @@ class RecorderNode(Node):
         self.output, self.compression, self.split = output, compression, split_duration_s
         self.split_bytes = int(split_mb * 1e6) if split_mb else None
         self.images = images
-        first = split_name(output, 0)
-        if first.exists() and not force:
-            raise ConfigError(f"{first} exists; give another -o, or --force to overwrite it")
-        if first.is_dir():
-            raise ConfigError(f"{first} is a directory")
+        check_output(output, force)
         self.router_timeout_s = router_timeout_s
         self.key_exprs = keys or (f"{self.keys.root}/**",)
         self.q: queue.SimpleQueue = queue.SimpleQueue()
@@ -67,10 +72,10 @@ class RecorderNode(Node):
 
     def _write(self) -> None:
         while (item := self.q.get()) is not None:
-            try:
+            try:  # one bad message must not end the recording
                 self.rec.write(*item)
-            except Exception as exc:  # one bad message must not end the recording
-                self.warn_counted("write_errors", "cannot record a message on %s: %s", item[0], exc)
+            except Exception as exc:
+                self.warn_counted("write_errors", "cannot record on %s: %s", item[0], exc)
             with self.counters.lock:
                 self.queued_bytes -= len(item[1])
         self.rec.close()
@@ -145,9 +150,7 @@ class RecorderNode(Node):
             "cpu_s": round(cpu, 3),
             "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
             "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None,
-            "images_left_out": self.images.skipped if self.images else 0,
-            "images_not_encoded": self.images.not_encoded if self.images else 0,
-            "not_encoded_why": dict(self.images.no_video) if self.images else {},
+            **(self.images or ImagePolicy()).status(),
             "missed": dict(self.gaps.missed),
             "files": [str(p) for p in getattr(self.rec, "paths", [self.output])],
         }

@@ -17,6 +17,11 @@ ROOT = Path(__file__).resolve().parents[1]
 PLOTS = ("controller", "tracker", "command", "odometry")
 
 
+def paired_of(got: dict) -> list:
+    """The annotations that hold features (a tracker frame with pairs)."""
+    return [a for a in got["/sim/camera/annotations"] if a.points]
+
+
 @pytest.mark.slow
 def test_a_protocol_client_receives_and_decodes_every_live_channel(tmp_path):
     ep = free_endpoint()
@@ -55,6 +60,15 @@ def test_a_protocol_client_receives_and_decodes_every_live_channel(tmp_path):
                     ok = wait_for(epipoles_drawn, 240, poll=0.2)
                     got = client.snapshot()
                     assert ok, (sorted(got), client.errors)
+                    # a client that comes late still gets the desired image (sent again to
+                    # new subscribers) and the scene (once a second)
+                    with FoxgloveClient(f"ws://127.0.0.1:{view.port}") as late:
+
+                        def late_has_all() -> bool:
+                            g = late.snapshot()
+                            return "/sim/tracker/desired" in g and "/sim/scene" in g
+
+                        assert wait_for(late_has_all, 30, poll=0.2), sorted(late.snapshot())
                 finally:
                     stop.set()
                     run.join(120)
@@ -81,7 +95,12 @@ def test_a_protocol_client_receives_and_decodes_every_live_channel(tmp_path):
     c = got["/sim/controller"][-1]
     assert c["phase"] in ("ROTATE", "DISAMBIGUATE", "TRANSLATE", "DONE") and c["xi"] is not None
     assert got["/sim/tracker"][-1]["status"] in ("OK", "DEGRADED")
-    # the view encodes images only while they are watched, and at most at its rate
+    # each image went out with the annotations of its own tracker frame (same stamp)
+    # (the client keeps the last 50 of each: compare within the images it still has)
+    stamps = {(i.timestamp.seconds, i.timestamp.nanos) for i in got["/sim/camera/image"]}
+    ann = [(a.points[0].timestamp.seconds, a.points[0].timestamp.nanos) for a in paired_of(got)]
+    ann = [t for t in ann if t >= min(stamps)]
+    assert ann and all(t in stamps for t in ann), (sorted(ann)[:3], sorted(stamps)[:3])
     assert view.counters.snapshot().get("sent_images", 0) > 0
 
 
