@@ -158,6 +158,18 @@ def _points(px: np.ndarray) -> list:
     return [fg.Point2(x=float(u) + 0.5, y=float(v) + 0.5) for u, v in px]
 
 
+def _stroke(ts, kind, px: np.ndarray, color, thickness: float, fill: bool = False):
+    """A points annotation of (N, 2) episervo pixels: points, lines or a line strip."""
+    return fg.PointsAnnotation(
+        timestamp=ts,
+        type=kind,
+        points=_points(px),
+        outline_color=color,
+        fill_color=color if fill else None,
+        thickness=thickness,
+    )
+
+
 def _finite_runs(poly: np.ndarray) -> list[np.ndarray]:
     """The pieces of a (K, 2) polyline between its NaN rows, each at least 2 points."""
     ok = np.isfinite(poly).all(axis=1)
@@ -464,26 +476,10 @@ class SceneBuilder:
         ts = _stamp(m.stamp)
         pts = []
         if len(m.ids):
-            pts.append(
-                fg.PointsAnnotation(
-                    timestamp=ts,
-                    type=fg.PointsAnnotationType.LineList,
-                    points=_points(np.stack([m.desired_px, m.current_px], 1).reshape(-1, 2)),
-                    outline_color=GREY,
-                    thickness=1.0,
-                )
-            )
+            pairs = np.stack([m.desired_px, m.current_px], 1).reshape(-1, 2)
+            pts.append(_stroke(ts, fg.PointsAnnotationType.LineList, pairs, GREY, 1.0))
             for px, color in ((m.desired_px, RED), (m.current_px, GREEN)):
-                pts.append(
-                    fg.PointsAnnotation(
-                        timestamp=ts,
-                        type=fg.PointsAnnotationType.Points,
-                        points=_points(px),
-                        outline_color=color,
-                        fill_color=color,
-                        thickness=4.0,
-                    )
-                )
+                pts.append(_stroke(ts, fg.PointsAnnotationType.Points, px, color, 4.0, fill=True))
         circles: list = []
         texts: list = []
         if self.camera is not None and len(m.ids) >= 2:
@@ -498,15 +494,7 @@ class SceneBuilder:
                 if np.linalg.norm(np.cross(ud[i], ua[i])) < 1e-9:
                     continue  # the pair already matches: no plane, no conic
                 for run in _finite_runs(biconic_polyline(self.camera, ud[i], ua[i], 121)):
-                    pts.append(
-                        fg.PointsAnnotation(
-                            timestamp=ts,
-                            type=fg.PointsAnnotationType.LineStrip,
-                            points=_points(run),
-                            outline_color=BLUE,
-                            thickness=1.0,
-                        )
-                    )
+                    pts.append(_stroke(ts, fg.PointsAnnotationType.LineStrip, run, BLUE, 1.0))
             if self.phase in ALIGNED_PHASES and len(ids) >= 3:
                 ae = auto_epipolar(ud, ua)
                 for k, (u, v) in enumerate(epipole_pixels(self.camera, ae.l)):
