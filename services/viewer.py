@@ -113,6 +113,14 @@ def serve_view(scene: SceneBuilder, host: str, port: int, listener, tls):
     return sink, server
 
 
+def announce(node) -> None:
+    """Where the view is served, and a warning while no router answers (it fills later)."""
+    log.info("viewer: Foxglove WebSocket on %s (in Foxglove: Open connection)", node.url)
+    if not node.wait_router(2.0):
+        where = ", ".join(node.opt.connect) or node.opt.config
+        log.warning("viewer: no router at %s yet; the view fills once it comes", where)
+
+
 class Pairing:
     """Images wait (the last :data:`RECENT_IMAGES`) for the tracker frame of the same
     ``seq``, so the annotations are drawn on the image they were measured in."""
@@ -210,9 +218,8 @@ class ViewerNode(Node):
         self._thread(self._ask_once, "ask-calibration")
         self._thread(self._frames, "frames")
         self.timer(SCENE_PERIOD_S, self._scene_tick, "scene")
-        scheme = "wss" if self.tls[0] else "ws"
-        self.url = f"{scheme}://{self.host}:{self.port}"
-        log.info("viewer: Foxglove WebSocket on %s (in Foxglove: Open connection)", self.url)
+        self.url = f"{'wss' if self.tls[0] else 'ws'}://{self.host}:{self.port}"
+        announce(self)
 
     def _feeder(self, suffix: str):
         def handler(msg) -> None:
