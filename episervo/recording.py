@@ -165,14 +165,23 @@ class ImagePolicy:
             enc.restart()
 
 
+#: keys whose publisher numbers every message it sends (seq + 1 each time): a gap on them
+#: is a message lost on the way
+NUMBERED_KEYS = ("camera/image", "base/odom", "sim/pose")
+
+
 class SeqGaps:
     """Messages missing by key, from the gaps in their ``seq``: a receiver that saw seq 4
-    then 7 on a key missed two (lost on the way, or dropped under congestion). A seq that
-    goes back (a publisher restarted, a lockstep retry) starts counting from there again."""
+    then 7 on a key missed two. On :data:`NUMBERED_KEYS` that is a loss (on the way, or
+    under congestion): ``missed``. Other keys answer camera frames with the frame's seq
+    (tracker/matches, base/cmd_vel, controller/state), so a gap there is also a frame the
+    tracker passed over while busy: ``answer_gaps``, not a loss by itself. A seq that goes
+    back (a publisher restarted, a lockstep retry) starts counting from there again."""
 
     def __init__(self):
         self.last: dict[str, int] = {}
         self.missed: dict[str, int] = {}
+        self.answer_gaps: dict[str, int] = {}
 
     def add(self, key: str, payload: bytes) -> None:
         seq = peek_seq(payload)
@@ -180,7 +189,8 @@ class SeqGaps:
             return
         last = self.last.get(key)
         if last is not None and seq > last + 1:
-            self.missed[key] = self.missed.get(key, 0) + seq - last - 1
+            into = self.missed if key.endswith(NUMBERED_KEYS) else self.answer_gaps
+            into[key] = into.get(key, 0) + seq - last - 1
         self.last[key] = seq
 
 

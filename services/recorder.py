@@ -152,6 +152,7 @@ class RecorderNode(Node):
             "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None,
             **(self.images or ImagePolicy()).status(),
             "missed": dict(self.gaps.missed),
+            "answer_gaps": dict(self.gaps.answer_gaps),
             "files": [str(p) for p in getattr(self.rec, "paths", [self.output])],
         }
 

@@ -119,7 +119,8 @@ def test_three_robots_on_one_router_converge_with_no_cross_talk(tmp_path):
     assert info["complete"]
     # what the recorder missed on the way (a frame dropped under congestion), by key, from
     # the gaps in seq: recorded + missed is what was published
-    missed = json.loads((tmp_path / "fleet-recorder.counters.json").read_text())["missed"]
+    counted = json.loads((tmp_path / "fleet-recorder.counters.json").read_text())
+    missed = {**counted["missed"], **counted["answer_gaps"]}
     for robot, (goal, _) in FLEET.items():
         out = tmp_path / robot
         m = json.loads((out / "metrics.json").read_text())

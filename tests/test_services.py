@@ -310,7 +310,8 @@ def test_recorded_run_holds_every_published_message(tmp_path):
     fc = m["final_counters"]
     # what the recorder missed on the way (an image dropped under congestion on a loaded
     # machine), by key from the gaps in seq: recorded + missed is what was published
-    missed = json.loads((out / "recorder.counters.json").read_text())["missed"]
+    counted = json.loads((out / "recorder.counters.json").read_text())
+    missed = {**counted["missed"], **counted["answer_gaps"]}
 
     def tail(k):
         return k.rsplit("/", 2)[-2] + "/" + k.rsplit("/", 1)[-1]

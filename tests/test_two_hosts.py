@@ -160,7 +160,7 @@ def realtime(tmp_path: Path, name: str) -> Path:
         deployment(tmp_path)
     text = (dep / name).read_text()
     text = text.replace('"paper"', json.dumps(str(scen)))
-    text = text.replace('"--clock", "lockstep", "--rate", "30"]', '"--clock", "realtime"]')
+    text = text.replace('"--clock", "lockstep", "--rate", "30", ', '"--clock", "realtime", ')
     text = text.replace('"--clock", "lockstep"]', '"--clock", "realtime", "--rate", "30"]')
     text = text.replace(', "--dt", "0.03333333333333333"', "")
     assert "lockstep" not in text and "--dt" not in text, text

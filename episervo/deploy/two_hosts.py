@@ -8,7 +8,8 @@
     DIR/certs/station.pem, .key    the station router's certificate (server and client)
     DIR/station-zenoh/<node>.json5 the station's configs: its router (listens on the
                                    station's loopback, dials the robot's router over TLS) and
-                                   one client config per station node
+                                   one client config per station node, and viewer.json5
+                                   for the live view there (episervo view --config ...)
 
 Each router checks its own clients against the roles' rights; over the link, each grants
 the other router the rights of the roles on its side and nothing more (``linked`` of
@@ -99,7 +100,10 @@ def launch_files(
     if sim:
         sc = ["--scenario", scenario]
         robot_text += _process(
-            "base", "base", "services.base", [*sc, "--clock", "lockstep", "--rate", "30"]
+            "base",
+            "base",
+            "services.base",
+            [*sc, "--clock", "lockstep", "--rate", "30", "--state", "{run}/base.state.json"],
         )
         robot_text += _process("camera", "camera", "services.camera", [*sc, "--clock", "lockstep"])
         station_text += _process(
@@ -159,7 +163,7 @@ def write_two_hosts(
         station_router_config(root, robot, [station_ep], robot_router),
     )
     names = {r.name for r in ROLES}
-    for name in (*STATION_NODES, "launch"):
+    for name in (*STATION_NODES, "launch", "viewer"):
         as_role = name if name in names else "viewer"
         if name == "judge" and not sim:
             continue
