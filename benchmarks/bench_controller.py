@@ -10,11 +10,8 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import math
-import platform
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -22,6 +19,7 @@ from episervo.control import ControllerConfig, EpipolarController, Phase
 from sim.ideal_camera import IdealCamera
 from sim.scenario import load_scenario
 from sim.world import hall_points
+from _results import write_results  # noqa: E402
 
 
 def pairs(eye, goal, pose, n, rng):
@@ -92,20 +90,14 @@ def main() -> None:
         f"while the heading is beyond {math.degrees(ControllerConfig().align_tolerance_rad):.0f}"
         f" deg"
     )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     doc = {
-        "benchmark": "controller_step",
         "pairs": args.pairs,
         "repeats": args.repeats,
-        "machine": platform.machine(),
-        "python": platform.python_version(),
         "numpy": np.__version__,
         "results": results,
         "worst_steady_median_us": worst,
     }
-    (out / "controller_step.json").write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {out / 'controller_step.json'}")
+    write_results(args.out, "controller_step.json", "controller_step", doc)
 
 
 if __name__ == "__main__":

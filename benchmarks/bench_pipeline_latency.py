@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import socket
 import subprocess
 import sys
@@ -49,6 +48,7 @@ from episervo.messages import (
 )
 from episervo.tracking import PanoramicTracker  # noqa: E402
 from episervo.runtime import Keys, ZenohOptions, zenoh_config  # noqa: E402
+from _results import write_results  # noqa: E402
 
 
 def free_port() -> int:
@@ -385,11 +385,7 @@ def main() -> None:
             f"lockstep paper run: {ls['sim_time_s']:.1f} s simulated in {ls['wall_time_s']:.1f}"
             f" s wall ({ls['wall_per_sim']:.2f} wall s per simulated s)"
         )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    doc = {"benchmark": "pipeline_latency", "machine": platform.machine(), "results": res}
-    (out / "pipeline_latency.json").write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {out / 'pipeline_latency.json'}")
+    write_results(args.out, "pipeline_latency.json", "pipeline_latency", {"results": res})
 
 
 if __name__ == "__main__":

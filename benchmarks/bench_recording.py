@@ -13,8 +13,6 @@ cannot shrink, with odometry between them, as a 30 Hz run would), then measures:
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import subprocess
 import sys
 import tempfile
@@ -28,6 +26,7 @@ import numpy as np  # noqa: E402
 
 from episervo.messages import ImageMsg, OdometryMsg  # noqa: E402
 from episervo.recording import McapRecorder, recording_info  # noqa: E402
+from _results import write_results  # noqa: E402
 
 
 def child_peak_mb(code: str) -> tuple[float, float]:
@@ -92,11 +91,7 @@ def main() -> None:
     )
     for p in (src, dst):
         p.unlink(missing_ok=True)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    doc = {"benchmark": "recording", "machine": platform.machine(), "results": res}
-    (out / "recording.json").write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {out / 'recording.json'}")
+    write_results(args.out, "recording.json", "recording", {"results": res})
 
 
 if __name__ == "__main__":

@@ -12,11 +12,8 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import math
-import platform
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -26,6 +23,7 @@ from sim.render import CatadioptricRenderer, build_scene
 from sim.runner import run_scenario
 from sim.scenario import load_scenario
 from sim.world import hall_scene
+from _results import write_results  # noqa: E402
 
 
 def median_ms(fn, repeats: int) -> tuple[float, float]:
@@ -144,16 +142,7 @@ def main() -> None:
         f"in-process loop: rendered {res['rendered_loop_fps']:.1f} frames/s, "
         f"ideal {res['ideal_loop_fps']:.0f} frames/s (simulated rate 30 Hz)"
     )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    doc = {
-        "benchmark": "render_track",
-        "machine": platform.machine(),
-        "python": platform.python_version(),
-        "results": res,
-    }
-    (out / "render_track.json").write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {out / 'render_track.json'}")
+    write_results(args.out, "render_track.json", "render_track", {"results": res})
 
 
 if __name__ == "__main__":

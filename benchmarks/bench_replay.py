@@ -10,7 +10,6 @@ the error of every received gap against the recorded one (p50, p99; target p99 <
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from pathlib import Path
@@ -21,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from test_recording import gap_file, replay_into_subscriber  # noqa: E402
+from _results import write_results  # noqa: E402
 
 
 def main() -> None:
@@ -47,10 +47,7 @@ def main() -> None:
         f"{out['gap_error_ms']['p50']:.3f} ms, p99 {out['gap_error_ms']['p99']:.3f} ms "
         f"(target p99 <= 2 ms)"
     )
-    d = Path(args.out)
-    d.mkdir(parents=True, exist_ok=True)
-    (d / "replay.json").write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {d / 'replay.json'}")
+    write_results(args.out, "replay.json", "replay", out)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 from episervo.deploy import init_deployment  # noqa: E402
 from episervo.launch.isolation import free_port, tcp_host_port, wait_listening  # noqa: E402
 from episervo.runtime import Node, ZenohOptions, install_signal_handlers  # noqa: E402
+from _results import write_results  # noqa: E402
 
 
 def echo_main(config: str | None, connect: str, robot: str) -> int:
@@ -201,16 +202,13 @@ def main() -> int:
             f"{t.get('image_age_ms_p50')}/{t.get('image_age_ms_p95')} ms"
         )
     doc = {
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+        "platform": platform.platform(),
         "when": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "rounds": rounds,
         "round_trip": summary,
         "paper_runs": runs,
     }
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "secure_vs_plain.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
-    print(f"wrote {out / 'secure_vs_plain.json'}")
+    write_results(a.out, "secure_vs_plain.json", "secure_vs_plain", doc)
     return 0
 
 
