@@ -143,7 +143,7 @@ class ImagePolicy:
 
         enc = self.encoders.get(key)
         try:
-            if enc is None or enc._shape != (img.width, img.height, img.encoding):
+            if enc is None or not enc.takes(img):
                 enc = self.encoders[key] = VideoEncoder(self.crf)  # a new size: a new stream
             return enc.encode(img).encode()
         except Exception as exc:

@@ -50,6 +50,10 @@ class VideoEncoder:
         self.frames = 0
         self._force = False
 
+    def takes(self, img: ImageMsg) -> bool:
+        """True when ``img`` fits this stream (no frame yet, or the same size and encoding)."""
+        return self._shape is None or self._shape == (img.width, img.height, img.encoding)
+
     def restart(self) -> None:
         """The next frame is a keyframe (a new file starts: it must decode alone)."""
         self._force = True
@@ -79,7 +83,7 @@ class VideoEncoder:
         av = _av()
         if self._cc is None:
             self._open(img)
-        elif (img.width, img.height, img.encoding) != self._shape:
+        elif not self.takes(img):
             raise ValueError(
                 f"a {img.width}x{img.height} {img.encoding} frame in a stream of "
                 f"{self._shape[0]}x{self._shape[1]} {self._shape[2]} frames"

@@ -257,6 +257,14 @@ class SceneBuilder:
         self.phase = "ALIGN"
         self.path, self.truth = _Path(self.opt.path_points), _Path(self.opt.path_points)
         self.odom: OdometryMsg | None = None
+        self._handlers = {
+            "camera/calibration": self.calibration,
+            "tracker/matches": self.matches_msg,
+            "controller/state": self.state,
+            "base/cmd_vel": self.command,
+            "base/odom": self.odometry,
+            "sim/pose": self.true_pose,
+        }
 
     def topic(self, name: str) -> str:
         return f"/{self.robot}/{name}"
@@ -265,14 +273,7 @@ class SceneBuilder:
         """Any message of the robot by its key's suffix (``base/odom``, ...): what it shows,
         images and annotations excepted (:meth:`image`, :meth:`annotations`: the caller
         decides when they are worth their cost)."""
-        handler = {
-            "camera/calibration": self.calibration,
-            "tracker/matches": self.matches_msg,
-            "controller/state": self.state,
-            "base/cmd_vel": self.command,
-            "base/odom": self.odometry,
-            "sim/pose": self.true_pose,
-        }.get(suffix)
+        handler = self._handlers.get(suffix)
         if handler is None or not isinstance(msg, FEEDS[suffix]):
             return []
         return handler(msg)
