@@ -286,6 +286,67 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
         assert listening(router.pid) == [f"127.0.0.1:{port}"]
 
 
+def test_replay_into_a_deployment_publishes_no_command_by_default(tmp_path):
+    """Over the deployment's own router, replaying with the operator's certificate (which may
+    engage and release the e-stop and teach): by default no command message goes out. With
+    ``--allow-commands --force`` the same file's e-stop and teach messages arrive, so the
+    count could fail; its Twists still do not, the router's access control drops them."""
+    import threading
+
+    from episervo.launch.isolation import tcp_host_port, wait_listening
+    from episervo.messages import EstopMsg, OdometryMsg, TeachMsg, TwistMsg
+    from episervo.recording import McapRecorder
+    from episervo.runtime import ZenohOptions
+    from services.replay import replay
+
+    dep = make_deployment(tmp_path)
+    root = f"episervo/{dep.robot}"
+    path = tmp_path / "cmds.mcap"
+    rec = McapRecorder(path)
+    for i in range(20):
+        t = (i + 1) * 10_000_000
+        rec.write(f"{root}/base/cmd_vel", TwistMsg(t / 1e9, i, 0.5, 0.0, 0.0).encode(), t)
+        tail = "release" if i % 2 else "engage"
+        rec.write(f"{root}/base/estop/{tail}", EstopMsg(t / 1e9, False, None).encode(), t + 1)
+        rec.write(f"{root}/tracker/teach", TeachMsg(t / 1e9).encode(), t + 2)
+        odo = OdometryMsg(t / 1e9, i, 0, 0, 0, 0, 0, 0, False, False)
+        rec.write(f"{root}/base/odom", odo.encode(), t + 3)
+    rec.close()
+    got: dict[str, int] = {}
+    lock = threading.Lock()
+    op = ZenohOptions(connect=(), config=str(dep.client("operator")), robot=dep.robot)
+    host, port = tcp_host_port(dep.endpoints[0])
+    with Processes(dep, tmp_path / "run") as ps:
+        router = ps.start("router", "services.router")
+        assert wait_listening(host, port, 30, lambda: router.poll() is None), ps.log("router")
+        with as_role(dep, dep.client("viewer"), "viewer") as sub:
+            for k, cls in (
+                ("base/cmd_vel", TwistMsg),
+                ("base/estop/*", EstopMsg),
+                ("tracker/teach", TeachMsg),
+            ):
+
+                def count(m, k=k):
+                    with lock:
+                        got[k] = got.get(k, 0) + 1
+
+                sub.subscribe(f"{root}/{k}", cls, count)
+            res = replay(str(path), op, rate=0)
+            assert res["withheld_commands"] == 60 and res["messages"] == 20, res
+            # the forced replay's messages come after the default one's, on the same route:
+            # once they are counted, anything the default replay sent would have been too
+            with lock:
+                default = dict(got)
+            forced = replay(str(path), op, rate=0, allow_commands=True, force=True)
+            assert forced["withheld_commands"] == 0, forced
+            assert wait_for(
+                lambda: got.get("base/estop/*", 0) == 20 and got.get("tracker/teach", 0) == 20,
+                15,
+            ), got
+    assert sum(default.values()) == 0, default
+    assert "base/cmd_vel" not in got, got  # the operator may not drive, whatever it replays
+
+
 def test_docs_list_every_role_with_its_rights():
     """docs/security.md's table says what ROLES grants, role by role."""
     from episervo.deploy import ROLES
