@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 
 from .render import CatadioptricRenderer, build_scene
@@ -67,22 +68,24 @@ class VirtualCamera:
         self.frames = 0
         self._last_pose: tuple[float, float, float] | None = None
 
-    def _blurred(self, renderer, pose) -> np.ndarray:
-        """The frame, averaged over the exposure when the motion since the last frame moves
-        the image by more than half a pixel during it."""
+    def _blurred(self, renderer, pose) -> tuple[np.ndarray, float]:
+        """The frame over the exposure, and the length (px) of a motion blur left to the
+        sensor. The image moves by ``blur_px`` during the exposure: from 1 px on, sub-frames
+        are rendered along the motion (at most 1 px apart, up to 4) and averaged; a shorter
+        blur is returned for the sensor to add as a Gaussian of the same variance."""
         img = renderer.render(pose)
         r, last = self.realism, self._last_pose
         if r.exposure_s <= 0 or last is None:
-            return img
+            return img, 0.0
         frac = r.exposure_s * self.rate_hz  # the exposure as a fraction of the frame interval
         dx, dy = pose[0] - last[0], pose[1] - last[1]
         dth = math.remainder(pose[2] - last[2], 2 * math.pi)
         rim = self.camera.rim_px if math.isfinite(self.camera.rim_px) else 300.0
         blur_px = frac * rim * (abs(dth) + math.hypot(dx, dy) / 2.0)
-        if blur_px <= 0.5:
-            return img
-        n = min(4, 1 + int(blur_px))
-        acc = img.astype(np.float32)
+        if blur_px < 1.0:
+            return img, blur_px
+        n = min(4, 1 + math.ceil(blur_px))
+        acc = img.astype(np.uint16)
         for k in range(1, n):
             a = frac * k / (n - 1)
             p = (pose[0] - a * dx, pose[1] - a * dy, pose[2] - a * dth)
@@ -91,9 +94,11 @@ class VirtualCamera:
             except Exception:  # a sub-frame inside a pillar: keep what we have
                 n = k
                 break
-        return (acc / n).astype(np.uint8)
+        return cv2.convertScaleAbs(acc, alpha=1.0 / n), 0.0
 
-    def _finish(self, img: np.ndarray, pose, t: float, sensor, people: bool) -> np.ndarray:
+    def _finish(
+        self, img: np.ndarray, pose, t: float, sensor, people: bool, motion_px: float = 0.0
+    ) -> np.ndarray:
         copied = False
         if people and self.people is not None:
             img, copied = img.copy(), True
@@ -104,7 +109,7 @@ class VirtualCamera:
             # the dark underside of the body, the mast
             np.copyto(img, 8, where=self._fit(self.hidden, img))
         img = self.optics.apply(img)
-        return sensor.apply(img, t) if sensor is not None else img
+        return sensor.apply(img, t, motion_px) if sensor is not None else img
 
     @staticmethod
     def _fit(mask: np.ndarray, img: np.ndarray) -> np.ndarray:
@@ -118,10 +123,10 @@ class VirtualCamera:
         t = self.frames / self.rate_hz
         if still:
             self._last_pose = None
-        img = self._blurred(self.run_renderer, pose)
+        img, motion_px = self._blurred(self.run_renderer, pose)
         self.frames += 1
         self._last_pose = pose
-        return self._finish(img, pose, t, self.sensor, people=True)
+        return self._finish(img, pose, t, self.sensor, True, motion_px)
 
     def desired_image(self, pose_world_robot) -> np.ndarray:
         """The image taught at the goal: the taught lighting, nobody walking, no motion."""

@@ -107,3 +107,68 @@ def test_presets_scenario_tables_and_bad_values():
     d["realism"] = {"preset": "harsh", "fog": 1}
     with pytest.raises(ConfigError, match="fog"):
         scenario_from_dict(d)
+
+
+def test_motion_blur_sets_in_at_a_pixel(paper):
+    """The image moving 1.5 px during the exposure is visibly smoother (sub-frames along the
+    motion); moving 0.7 px it is all but the sharp frame (a box that short has a variance of
+    0.04 px^2, added to the defocus as a Gaussian)."""
+    import cv2
+
+    sc = paper.with_realism(Realism(exposure_s=0.004))
+    frac = 0.004 * sc.run.rate_hz
+
+    def sharpness(img):
+        return float(np.abs(cv2.Laplacian(img.astype(np.float32), cv2.CV_32F)).mean())
+
+    got = {}
+    for blur_px in (0.7, 1.5):
+        v = VirtualCamera(sc)
+        dth = blur_px / (frac * v.camera.rim_px)
+        still = v.image(POSE, still=True)
+        np.testing.assert_array_equal(still, v.renderer.render(POSE))
+        pose = (POSE[0], POSE[1], POSE[2] + dth)
+        got[blur_px] = (v.image(pose), v.renderer.render(pose))
+    short, sharp = got[0.7]
+    assert np.abs(short.astype(float) - sharp).mean() < 0.5
+    assert sharpness(got[1.5][0]) < 0.97 * sharpness(got[1.5][1])
+
+
+def test_noise_fields_are_standard_normal_and_never_a_nearby_shift_of_the_last():
+    """The sensor's N(0, 1) fields: zero mean, unit variance, repeatable from the seed, and
+    no field correlates with the previous one at any shift within a tracker's reach."""
+    import cv2
+
+    from sim.render.noise import NoiseSource
+
+    a = NoiseSource((480, 640), np.random.default_rng(5))
+    b = NoiseSource((480, 640), np.random.default_rng(5))
+    reach = 30
+    prev = a.next().copy()
+    np.testing.assert_array_equal(prev, b.next())
+    for _ in range(40):
+        f = a.next().copy()
+        np.testing.assert_array_equal(f, b.next())
+        assert abs(float(f.mean())) < 0.01 and abs(float(f.std()) - 1.0) < 0.01
+        patch = f[140:340, 220:420]
+        area = prev[140 - reach : 340 + reach, 220 - reach : 420 + reach]
+        ncc = cv2.matchTemplate(area, patch, cv2.TM_CCOEFF_NORMED)
+        assert ncc.shape == (2 * reach + 1, 2 * reach + 1)
+        assert float(np.abs(ncc).max()) < 0.05, float(np.abs(ncc).max())
+        prev = f
+
+
+@pytest.mark.parametrize("shape", [(640, 640), (720, 720), (481, 643), (100, 60), (480, 640, 3)])
+def test_jpeg_in_two_bands_equals_the_whole_image(paper, shape):
+    import cv2
+
+    from sim.render.jpeg import jpeg_roundtrip
+
+    img = VirtualCamera(paper).renderer.render(POSE)
+    img = cv2.resize(img, shape[1::-1])
+    img = cv2.merge([img, img // 2, 255 - img]) if len(shape) == 3 else img
+    rng = np.random.default_rng(1)
+    img = cv2.add(img, rng.integers(0, 8, img.shape, dtype=np.uint8))  # noise, as the sensor's
+    whole = jpeg_roundtrip(img, 90, split=False)
+    assert whole.shape == img.shape and 0 < np.abs(whole.astype(int) - img).mean() < 10
+    np.testing.assert_array_equal(jpeg_roundtrip(img, 90), whole)

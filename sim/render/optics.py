@@ -11,7 +11,7 @@ import numpy as np
 
 from episervo.camera import Camera
 
-from .noise import add_noise_u8
+from .noise import NoiseSource, add_noise_u8
 
 
 class CameraOptics:
@@ -33,6 +33,7 @@ class CameraOptics:
         self.noise = float(read_noise)
         self.rng = rng or np.random.default_rng(0)
         self._mask = None
+        self._noise: NoiseSource | None = None
         if self.body_radius_px > 0:
             mask = np.zeros((camera.height, camera.width), np.uint8)
             cv2.circle(
@@ -67,7 +68,10 @@ class CameraOptics:
         if self.blur > 0:
             out = cv2.GaussianBlur(out, (0, 0), self.blur)
         if self.noise > 0:
-            out = add_noise_u8(out.astype(np.float32), self.noise, self.rng)
+            f = out.astype(np.float32)
+            if self._noise is None or self._noise.shape != f.shape:
+                self._noise = NoiseSource(f.shape, self.rng)
+            out = add_noise_u8(f, self.noise, self._noise)
         return out
 
 

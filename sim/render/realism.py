@@ -29,7 +29,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .noise import add_noise_u8
+from .jpeg import jpeg_roundtrip
+from .noise import NoiseSource, add_noise_u8
 
 from episervo.errors import ConfigError
 
@@ -209,7 +210,10 @@ class People:
 
 # ---------------------------------------------------------------------- optics and sensor
 class Sensor:
-    """Vignetting, exposure (drift, auto-exposure), noise and JPEG over a rendered frame."""
+    """Vignetting, exposure (drift, auto-exposure), noise and JPEG over a rendered frame.
+
+    Each pass works on the frame's own type where it can: the blur on uint8, one multiply
+    into float32 for exposure and vignetting, one add back to uint8 with the noise."""
 
     def __init__(self, realism: Realism, camera, rng: np.random.Generator):
         self.r, self.rng = realism, rng
@@ -221,31 +225,35 @@ class Sensor:
         self.gain = 1.0
         self.t_last: float | None = None
         self._vig3 = np.ascontiguousarray(np.repeat(self.vig[..., None], 3, axis=2))
-        self.noise = np.empty((H, W), np.float32)
+        self._noise: dict[tuple[int, ...], tuple[NoiseSource, np.ndarray]] = {}
 
-    def apply(self, img: np.ndarray, t: float) -> np.ndarray:
+    def apply(self, img: np.ndarray, t: float, motion_px: float = 0.0) -> np.ndarray:
+        """The frame as the camera delivers it. img: (H, W) or (H, W, 3) uint8. t: s.
+        motion_px: a motion blur too short to render as sub-frames (under 1 px): its length
+        joins the defocus as a Gaussian of the same variance (length^2 / 12)."""
         r = self.r
-        f = img.astype(np.float32)
-        if r.defocus_px > 0:
-            f = cv2.GaussianBlur(f, (0, 0), r.defocus_px)
+        sigma = math.sqrt(r.defocus_px**2 + motion_px**2 / 12.0)
+        if sigma >= 0.1:
+            img = cv2.GaussianBlur(img, (0, 0), sigma)
         drift = 1.0 + r.gain_drift * math.sin(2 * math.pi * t / 23.0) if r.gain_drift else 1.0
         if r.auto_exposure:
             dt = 0.0 if self.t_last is None else max(0.0, t - self.t_last)
-            mean = float(cv2.mean(f)[0]) * self.gain * drift
+            mean = float(cv2.mean(img)[0]) * self.gain * drift
             want = self.gain * (110.0 / max(mean, 1.0))
             k = 1.0 - math.exp(-dt / 0.5) if self.t_last is not None else 1.0
             self.gain = float(np.clip(self.gain + k * (want - self.gain), 0.25, 4.0))
         self.t_last = t
-        scale = self.gain * drift
-        vig = self.vig if f.ndim == 2 else self._vig3
-        f = cv2.multiply(f, vig, scale=scale)
+        vig = self.vig if img.ndim == 2 else self._vig3
+        f = cv2.multiply(img, vig, scale=self.gain * drift, dtype=cv2.CV_32F)
         if r.shot_noise > 0 or r.read_noise > 0:
+            if f.shape not in self._noise:
+                self._noise[f.shape] = (NoiseSource(f.shape, self.rng), np.empty_like(f))
+            source, buf = self._noise[f.shape]
             # variance: shot_noise x signal + read_noise^2 (grey levels^2)
             std = cv2.sqrt(cv2.addWeighted(f, float(r.shot_noise), f, 0.0, float(r.read_noise**2)))
-            out = add_noise_u8(f, std, self.rng, self.noise)
+            out = add_noise_u8(f, std, source, buf)
         else:
             out = cv2.convertScaleAbs(f)  # f >= 0: rounded, saturated
         if r.jpeg_quality:
-            ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(r.jpeg_quality)])
-            out = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+            out = jpeg_roundtrip(out, r.jpeg_quality)
         return out
