@@ -141,6 +141,29 @@ def test_initial_matching_at_the_paper_start(world, tracker, paper):
     assert s.n_pairs >= 40 and s.within_2px >= 0.95, s
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_mutual_ratio_matches_equal_opencvs_brute_force_matcher(seed):
+    """The tracker's matcher (one distance matrix for both directions) against OpenCV's
+    BFMatcher run both ways: the same pairs on SIFT-like descriptors, half of them noisy
+    copies of the other set (so the ratio and mutual tests both accept and refuse)."""
+    from episervo.tracking.tracker import mutual_ratio_matches
+
+    rng = np.random.default_rng(seed)
+    a = rng.integers(0, 120, (700, 128)).astype(np.float32)
+    b = np.concatenate([a[:300] + rng.normal(0, 30, (300, 128)), rng.integers(0, 120, (500, 128))])
+    b = b[rng.permutation(len(b))].astype(np.float32)
+    m = cv2.BFMatcher(cv2.NORM_L2)
+    best = {x.queryIdx: x.trainIdx for x in m.match(b, a)}
+    want = [
+        (p.queryIdx, p.trainIdx)
+        for p, p2 in m.knnMatch(a, b, k=2)
+        if p.distance < 0.8 * p2.distance and best[p.trainIdx] == p.queryIdx
+    ]
+    i, j = mutual_ratio_matches(a, b, 0.8)
+    assert 50 < len(want) < 290, len(want)
+    assert list(zip(i.tolist(), j.tolist())) == want
+
+
 def test_tracking_keeps_pairs_precise_over_motion(world, tracker, paper):
     cam, _, rend = world
     tracker.reset()

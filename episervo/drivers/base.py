@@ -207,7 +207,6 @@ class BaseNode(DeviceNode):
         if self.pub_pose is not None:
             gx, gy, gth = self.driver.ground_truth()
             self.pub_pose.put(PoseMsg(self.t, self.seq, gx, gy, gth))
-        self.save_state(sync=False)
         self.pub_odom.put(
             OdometryMsg(
                 self.t,
@@ -222,6 +221,9 @@ class BaseNode(DeviceNode):
                 self.guard.timed_out(self.now()),
             )
         )
+        # after the messages, so the file write is not on the path to the next frame (a
+        # crash in between resumes from the step before, which was published too)
+        self.save_state(sync=False)
 
     def _release(self) -> None:
         self.driver.apply(Twist(), self.dt)
