@@ -1,6 +1,7 @@
 """Benchmark: rendering, tracking and the in-process rendered loop. Prints, writes JSON.
 
-    python benchmarks/bench_render_track.py [--repeats 30] [--blocks 5] [--out DIR]
+    python benchmarks/bench_render_track.py [--scenario paper] [--repeats 30] [--blocks 5]
+                                            [--out DIR]
 
 Figures: rendering one 640 x 640 mono frame, as a ratio to one bare ``cv2.remap`` of the same
 size from the same atlas measured in the same run (target 3x); one tracking step (LK on 200
@@ -40,15 +41,18 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=30, help="frames per block")
     ap.add_argument("--blocks", type=int, default=5, help="alternating measurement blocks")
     ap.add_argument("--loop-time", type=float, default=10.0, help="simulated seconds of loop")
+    ap.add_argument("--scenario", default="paper", help="the world and camera (e.g. warehouse)")
     ap.add_argument("--out", default="benchmarks/results")
     args = ap.parse_args()
-    sc = load_scenario("paper")
+    sc = load_scenario(args.scenario)
     cam = sc.camera.build()
     scene = build_scene(hall_scene(sc.world))
     rend = CatadioptricRenderer(cam, scene, sc.camera.height)
     res = {}
     n = args.repeats * args.blocks
-    poses = [(10.0 - 0.01 * i, 7.0 - 0.007 * i, 0.7 - 0.01 * i) for i in range(n)]
+    # a robot moving from near the start (paper: 10, 7, 0.7 as before)
+    x0, y0, th0 = (10.0, 7.0, 0.7) if args.scenario == "paper" else sc.start
+    poses = [(x0 - 0.01 * i, y0 - 0.007 * i, th0 - 0.01 * i) for i in range(n)]
     # the yardstick: one bare remap of the same size from the same atlas (random coordinates)
     rng = np.random.default_rng(0)
     h, w = scene.atlas_gray.shape
@@ -88,7 +92,13 @@ def main() -> None:
 
     desired = rend.render(sc.goal)
     trk = PanoramicTracker(cam, desired)
-    a, b = rend.render((6.0, -3.0, 0.4)), rend.render((5.97, -2.985, 0.39))
+    # two frames half way to the goal (paper: 6, -3, 0.4 as before), 3 cm and 0.01 rad apart
+    if args.scenario == "paper":
+        pa = (6.0, -3.0, 0.4)
+    else:
+        pa = tuple(0.5 * (s + g) for s, g in zip(sc.start, sc.goal))
+    a = rend.render(pa)
+    b = rend.render((pa[0] - 0.03, pa[1] + 0.015, pa[2] - 0.01))
     m = trk.step(a)
     # 200 features: the verified pairs, padded to 200 with copies shifted by a third of a pixel
     reps = int(math.ceil(200 / max(1, m.n)))
@@ -142,7 +152,9 @@ def main() -> None:
         f"in-process loop: rendered {res['rendered_loop_fps']:.1f} frames/s, "
         f"ideal {res['ideal_loop_fps']:.0f} frames/s (simulated rate 30 Hz)"
     )
-    write_results(args.out, "render_track.json", "render_track", {"results": res})
+    name = "render_track.json" if args.scenario == "paper" else f"render_track-{args.scenario}.json"
+    res["scenario"] = args.scenario
+    write_results(args.out, name, "render_track", {"results": res})
 
 
 if __name__ == "__main__":

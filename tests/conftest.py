@@ -101,3 +101,42 @@ def paper_rendered_metrics():
     from sim.scenario import load_scenario
 
     return run_scenario(load_scenario("paper").with_run(features="rendered")).metrics
+
+
+def write_command_recording(path, robot: str, n: int = 20) -> None:
+    """An MCAP file of ``n`` steps, each a Twist, an e-stop (engage and release in turn), a
+    Teach and an Odometry under ``episervo/<robot>/``: what a replay must not send back."""
+    from episervo.messages import EstopMsg, OdometryMsg, TeachMsg, TwistMsg
+    from episervo.recording import McapRecorder
+
+    root = f"episervo/{robot}"
+    rec = McapRecorder(path)
+    for i in range(n):
+        t = (i + 1) * 10_000_000
+        rec.write(f"{root}/base/cmd_vel", TwistMsg(t / 1e9, i, 0.5, 0.0, 0.0).encode(), t)
+        tail = "release" if i % 2 else "engage"
+        rec.write(f"{root}/base/estop/{tail}", EstopMsg(t / 1e9, False, None).encode(), t + 1)
+        rec.write(f"{root}/tracker/teach", TeachMsg(t / 1e9).encode(), t + 2)
+        odo = OdometryMsg(t / 1e9, i, 0, 0, 0, 0, 0, 0, False, False)
+        rec.write(f"{root}/base/odom", odo.encode(), t + 3)
+    rec.close()
+
+
+def count_commands(node, robot: str, odometry: bool = True) -> dict:
+    """Subscribe ``node`` to ``robot``'s command keys (and odometry): a dict of counts by key
+    tail (``base/cmd_vel``, ``base/estop/*``, ``tracker/teach``, ``base/odom``), kept up to date."""
+    import threading
+
+    from episervo.messages import EstopMsg, OdometryMsg, TeachMsg, TwistMsg
+
+    got: dict[str, int] = {}
+    lock = threading.Lock()
+    keys = [("base/cmd_vel", TwistMsg), ("base/estop/*", EstopMsg), ("tracker/teach", TeachMsg)]
+    for k, cls in keys + ([("base/odom", OdometryMsg)] if odometry else []):
+
+        def count(m, k=k):
+            with lock:
+                got[k] = got.get(k, 0) + 1
+
+        node.subscribe(f"episervo/{robot}/{k}", cls, count)
+    return got

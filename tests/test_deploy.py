@@ -291,59 +291,32 @@ def test_replay_into_a_deployment_publishes_no_command_by_default(tmp_path):
     engage and release the e-stop and teach): by default no command message goes out. With
     ``--allow-commands --force`` the same file's e-stop and teach messages arrive, so the
     count could fail; its Twists still do not, the router's access control drops them."""
-    import threading
-
+    from conftest import count_commands, write_command_recording
     from episervo.launch.isolation import tcp_host_port, wait_listening
-    from episervo.messages import EstopMsg, OdometryMsg, TeachMsg, TwistMsg
-    from episervo.recording import McapRecorder
     from episervo.runtime import ZenohOptions
     from services.replay import replay
 
     dep = make_deployment(tmp_path)
-    root = f"episervo/{dep.robot}"
     path = tmp_path / "cmds.mcap"
-    rec = McapRecorder(path)
-    for i in range(20):
-        t = (i + 1) * 10_000_000
-        rec.write(f"{root}/base/cmd_vel", TwistMsg(t / 1e9, i, 0.5, 0.0, 0.0).encode(), t)
-        tail = "release" if i % 2 else "engage"
-        rec.write(f"{root}/base/estop/{tail}", EstopMsg(t / 1e9, False, None).encode(), t + 1)
-        rec.write(f"{root}/tracker/teach", TeachMsg(t / 1e9).encode(), t + 2)
-        odo = OdometryMsg(t / 1e9, i, 0, 0, 0, 0, 0, 0, False, False)
-        rec.write(f"{root}/base/odom", odo.encode(), t + 3)
-    rec.close()
-    got: dict[str, int] = {}
-    lock = threading.Lock()
+    write_command_recording(path, dep.robot)
     op = ZenohOptions(connect=(), config=str(dep.client("operator")), robot=dep.robot)
     host, port = tcp_host_port(dep.endpoints[0])
     with Processes(dep, tmp_path / "run") as ps:
         router = ps.start("router", "services.router")
         assert wait_listening(host, port, 30, lambda: router.poll() is None), ps.log("router")
         with as_role(dep, dep.client("viewer"), "viewer") as sub:
-            for k, cls in (
-                ("base/cmd_vel", TwistMsg),
-                ("base/estop/*", EstopMsg),
-                ("tracker/teach", TeachMsg),
-            ):
-
-                def count(m, k=k):
-                    with lock:
-                        got[k] = got.get(k, 0) + 1
-
-                sub.subscribe(f"{root}/{k}", cls, count)
+            got = count_commands(sub, dep.robot, odometry=False)
             res = replay(str(path), op, rate=0)
             assert res["withheld_commands"] == 60 and res["messages"] == 20, res
-            # the forced replay's messages come after the default one's, on the same route:
-            # once they are counted, anything the default replay sent would have been too
-            with lock:
-                default = dict(got)
+            # the default replay's session closed before the forced one opened, so anything it
+            # sent reached the router first: exactly the forced 20 + 20 means none came
             forced = replay(str(path), op, rate=0, allow_commands=True, force=True)
             assert forced["withheld_commands"] == 0, forced
             assert wait_for(
-                lambda: got.get("base/estop/*", 0) == 20 and got.get("tracker/teach", 0) == 20,
+                lambda: got.get("base/estop/*", 0) >= 20 and got.get("tracker/teach", 0) >= 20,
                 15,
             ), got
-    assert sum(default.values()) == 0, default
+    assert got.get("base/estop/*") == 20 and got.get("tracker/teach") == 20, got
     assert "base/cmd_vel" not in got, got  # the operator may not drive, whatever it replays
 
 

@@ -449,40 +449,15 @@ def test_frame_latencies_from_receive_times():
 def test_replay_withholds_command_keys_unless_allowed(tmp_path):
     """A replay into a live system must not drive the robot: base/cmd_vel, base/estop and
     tracker/teach are not published by default (a subscriber counts them)."""
-    import threading
-
-    from conftest import client, free_endpoint, router
-    from episervo.messages import EstopMsg, OdometryMsg, TeachMsg
+    from conftest import client, count_commands, free_endpoint, router, write_command_recording
     from episervo.runtime import Node, ZenohOptions
     from services.replay import ReplayRefused, replay
 
     p = tmp_path / "cmds.mcap"
-    r = McapRecorder(p)
-    for i in range(20):
-        t = (i + 1) * 10_000_000
-        r.write("episervo/rp/base/cmd_vel", TwistMsg(t / 1e9, i, 0.5, 0.0, 0.0).encode(), t)
-        tail = "release" if i % 2 else "engage"
-        r.write(f"episervo/rp/base/estop/{tail}", EstopMsg(t / 1e9, False, None).encode(), t + 1)
-        r.write("episervo/rp/tracker/teach", TeachMsg(t / 1e9).encode(), t + 2)
-        odo = OdometryMsg(t / 1e9, i, 0, 0, 0, 0, 0, 0, False, False)
-        r.write("episervo/rp/base/odom", odo.encode(), t + 3)
-    r.close()
+    write_command_recording(p, "rp")
     ep = free_endpoint()
-    got: dict[str, int] = {}
-    lock = threading.Lock()
     with router(ep), client(ep, robot="rp") as sub:
-        for k, cls in (
-            ("base/cmd_vel", TwistMsg),
-            ("base/estop/*", EstopMsg),
-            ("tracker/teach", TeachMsg),
-            ("base/odom", OdometryMsg),
-        ):
-
-            def count(m, k=k):
-                with lock:
-                    got[k] = got.get(k, 0) + 1
-
-            sub.subscribe(f"episervo/rp/{k}", cls, count)
+        got = count_commands(sub, "rp")
         res = replay(str(p), ZenohOptions(connect=(ep,), robot="rp"), rate=0)
         assert wait_for(lambda: got.get("base/odom", 0) == 20, 10), got
         assert res["withheld_commands"] == 60 and res["messages"] == 20
