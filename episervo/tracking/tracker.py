@@ -109,7 +109,9 @@ class Matches:
         return len(self.ids)
 
 
-def mutual_ratio_matches(a: np.ndarray, b: np.ndarray, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+def mutual_ratio_matches(
+    a: np.ndarray, b: np.ndarray, ratio: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Descriptor pairs (i, j) where b[j] is a[i]'s nearest neighbour, nearer than ``ratio``
     times the second nearest (Lowe's test), and a[i] is b[j]'s nearest too (mutual best).
 
