@@ -128,7 +128,7 @@ def mutual_ratio_matches(
     rows = np.arange(len(a))
     back = np.argmin(d, axis=0)  # each b's nearest a
     j1 = np.argmin(d, axis=1)
-    d1 = d[rows, j1].copy()
+    d1 = d[rows, j1]  # a copy (fancy indexing)
     d[rows, j1] = np.inf
     d2 = d.min(axis=1)
     ok = (np.maximum(d1, 0.0) < (ratio * ratio) * d2) & (back[j1] == rows)

@@ -54,16 +54,29 @@ class NoiseSource:
         return self.bank[self._oy : self._oy + H, self._ox : self._ox + W]
 
 
-def add_noise_u8(signal: np.ndarray, std, noise: NoiseSource, buf: np.ndarray | None = None):
-    """uint8 image = round(signal + N(0, std^2)), saturated to 0..255.
+class PixelNoise:
+    """Adds Gaussian noise to images and quantises them to uint8, for one seeded generator.
 
-    signal: float32 image, grey levels. std: a number or a float32 image of the same shape.
-    noise: the source of the N(0, 1) fields (of signal's shape). buf: a float32 scratch array
-    of that shape (allocated when None)."""
-    field = noise.next()
-    n = buf if buf is not None and buf.shape == signal.shape else np.empty_like(signal)
-    if isinstance(std, np.ndarray):
-        cv2.multiply(field, std, dst=n)
-    else:
-        np.multiply(field, np.float32(std), out=n)
-    return cv2.add(signal, n, dtype=cv2.CV_8U)
+    Keeps a :class:`NoiseSource` and a scratch buffer per image shape, made at the first
+    image of that shape (a camera's frames all have one)."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self._by_shape: dict[tuple[int, ...], tuple[NoiseSource, np.ndarray]] = {}
+
+    def add_u8(self, signal: np.ndarray, std) -> np.ndarray:
+        """uint8 image = round(signal + N(0, std^2)), saturated to 0..255.
+
+        signal: float32 image, grey levels. std: a number or a float32 image of its shape."""
+        if signal.shape not in self._by_shape:
+            self._by_shape[signal.shape] = (
+                NoiseSource(signal.shape, self.rng),
+                np.empty_like(signal),
+            )
+        source, n = self._by_shape[signal.shape]
+        field = source.next()
+        if isinstance(std, np.ndarray):
+            cv2.multiply(field, std, dst=n)
+        else:
+            np.multiply(field, np.float32(std), out=n)
+        return cv2.add(signal, n, dtype=cv2.CV_8U)

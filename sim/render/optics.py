@@ -11,7 +11,7 @@ import numpy as np
 
 from episervo.camera import Camera
 
-from .noise import NoiseSource, add_noise_u8
+from .noise import PixelNoise
 
 
 class CameraOptics:
@@ -33,7 +33,7 @@ class CameraOptics:
         self.noise = float(read_noise)
         self.rng = rng or np.random.default_rng(0)
         self._mask = None
-        self._noise: NoiseSource | None = None
+        self._pixel_noise = PixelNoise(self.rng)
         if self.body_radius_px > 0:
             mask = np.zeros((camera.height, camera.width), np.uint8)
             cv2.circle(
@@ -68,10 +68,7 @@ class CameraOptics:
         if self.blur > 0:
             out = cv2.GaussianBlur(out, (0, 0), self.blur)
         if self.noise > 0:
-            f = out.astype(np.float32)
-            if self._noise is None or self._noise.shape != f.shape:
-                self._noise = NoiseSource(f.shape, self.rng)
-            out = add_noise_u8(f, self.noise, self._noise)
+            out = self._pixel_noise.add_u8(out.astype(np.float32), self.noise)
         return out
 
 

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from .jpeg import jpeg_roundtrip
-from .noise import NoiseSource, add_noise_u8
+from .noise import PixelNoise
 
 from episervo.errors import ConfigError
 
@@ -225,7 +225,7 @@ class Sensor:
         self.gain = 1.0
         self.t_last: float | None = None
         self._vig3 = np.ascontiguousarray(np.repeat(self.vig[..., None], 3, axis=2))
-        self._noise: dict[tuple[int, ...], tuple[NoiseSource, np.ndarray]] = {}
+        self._pixel_noise = PixelNoise(rng)
 
     def apply(self, img: np.ndarray, t: float, motion_px: float = 0.0) -> np.ndarray:
         """The frame as the camera delivers it. img: (H, W) or (H, W, 3) uint8. t: s.
@@ -246,12 +246,9 @@ class Sensor:
         vig = self.vig if img.ndim == 2 else self._vig3
         f = cv2.multiply(img, vig, scale=self.gain * drift, dtype=cv2.CV_32F)
         if r.shot_noise > 0 or r.read_noise > 0:
-            if f.shape not in self._noise:
-                self._noise[f.shape] = (NoiseSource(f.shape, self.rng), np.empty_like(f))
-            source, buf = self._noise[f.shape]
             # variance: shot_noise x signal + read_noise^2 (grey levels^2)
             std = cv2.sqrt(cv2.addWeighted(f, float(r.shot_noise), f, 0.0, float(r.read_noise**2)))
-            out = add_noise_u8(f, std, source, buf)
+            out = self._pixel_noise.add_u8(f, std)
         else:
             out = cv2.convertScaleAbs(f)  # f >= 0: rounded, saturated
         if r.jpeg_quality:
