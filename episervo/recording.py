@@ -175,23 +175,56 @@ class SeqGaps:
     then 7 on a key missed two. On :data:`NUMBERED_KEYS` that is a loss (on the way, or
     under congestion): ``missed``. Other keys answer camera frames with the frame's seq
     (tracker/matches, base/cmd_vel, controller/state), so a gap there is also a frame the
-    tracker passed over while busy: ``answer_gaps``, not a loss by itself. A seq that goes
-    back (a publisher restarted, a lockstep retry) starts counting from there again."""
+    tracker passed over while busy: ``answer_gaps``, not a loss by itself.
+
+    A seq at most ``RETRY_SPAN`` behind the newest is a frame again (a pipelined lockstep
+    base asks again for a frame before the newest): it fills its gap if it left one, and is
+    no new start. One further back is a publisher that restarted: counting starts from there
+    again. A gap still open ``RETRY_SPAN`` frames later is counted for good."""
+
+    RETRY_SPAN = 8
 
     def __init__(self):
-        self.last: dict[str, int] = {}
-        self.missed: dict[str, int] = {}
-        self.answer_gaps: dict[str, int] = {}
+        self.top: dict[str, int] = {}  # the newest seq by key
+        self.holes: dict[str, set[int]] = {}  # recent seqs not seen (yet), by key
+        self.closed: dict[str, int] = {}  # gaps counted for good, by key
 
     def add(self, key: str, payload: bytes) -> None:
         seq = peek_seq(payload)
         if seq is None:
             return
-        last = self.last.get(key)
-        if last is not None and seq > last + 1:
-            into = self.missed if key.endswith(NUMBERED_KEYS) else self.answer_gaps
-            into[key] = into.get(key, 0) + seq - last - 1
-        self.last[key] = seq
+        top = self.top.get(key)
+        holes = self.holes.setdefault(key, set())
+        if top is not None and top - self.RETRY_SPAN <= seq <= top:
+            holes.discard(seq)  # a frame again, or late: its gap is filled
+            return
+        if top is not None and seq > top + 1:
+            holes.update(range(top + 1, seq))
+        self.top[key] = seq
+        old = [h for h in holes if h < seq - self.RETRY_SPAN]
+        if old:
+            holes.difference_update(old)
+            self.closed[key] = self.closed.get(key, 0) + len(old)
+
+    def _count(self, numbered: bool) -> dict[str, int]:
+        out = {}
+        for key in set(self.holes) | set(self.closed):
+            if key.endswith(NUMBERED_KEYS) != numbered:
+                continue
+            n = self.closed.get(key, 0) + len(self.holes.get(key, ()))
+            if n:
+                out[key] = n
+        return out
+
+    @property
+    def missed(self) -> dict[str, int]:
+        """Lost messages by numbered key (see the class docstring)."""
+        return self._count(True)
+
+    @property
+    def answer_gaps(self) -> dict[str, int]:
+        """Frames without an answer by answering key (passed over or lost)."""
+        return self._count(False)
 
 
 class McapRecorder:

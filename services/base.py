@@ -2,7 +2,8 @@
 driver SDK's base node (docs/protocol.md). It publishes odometry and, as simulation ground
 truth, its pose on ``sim/pose``.
 
-lockstep: the base owns simulated time (one step per camera frame at ``--rate``).
+lockstep: the base owns simulated time (one step per camera frame at ``--rate``); with
+``--delay-frames 1`` each command is applied one frame late, so the stages work in parallel.
 realtime: integrates at ``--integrate-rate`` (100 Hz) and publishes at about ``--rate``.
 """
 
@@ -20,7 +21,11 @@ def make(args, opt, stop) -> BaseNode:
 
     start = args.start if args.start is not None else load_scenario(args.scenario).start
     if args.clock == "lockstep":
-        timing = {"rate_hz": args.rate, "max_steps": args.max_steps}
+        timing = {
+            "rate_hz": args.rate,
+            "max_steps": args.max_steps,
+            "delay_frames": args.delay_frames,
+        }
     else:  # integrate fast, publish at about --rate
         every = max(1, round(args.integrate_rate / args.rate))
         timing = {"rate_hz": args.integrate_rate, "publish_every": every}
@@ -66,6 +71,14 @@ def parser():
         help="restart state: the e-stop latch and the last pose survive a restart",
     )
     p.add_argument("--max-steps", type=int, default=0, help="lockstep: stop after this many")
+    p.add_argument(
+        "--delay-frames",
+        type=int,
+        default=0,
+        metavar="D",
+        help="lockstep: apply the command of frame k - D at step k (D = 1: pipelined, the "
+        "camera renders the next frame while the tracker works on this one; default 0)",
+    )
     return p
 
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from episervo.control import ControllerConfig, EpipolarController, Twist
 from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
-from episervo.runtime import FrameTimes, Node, node_parser, run_node
+from episervo.runtime import Answers, FrameTimes, Node, node_parser, run_node
 from episervo.runtime.calibration import follow_calibration
 
 
@@ -68,6 +68,7 @@ class ControllerNode(Node):
         self.calibration_timeout_s = calibration_timeout_s
         self.lock = threading.Lock()
         self.last_seq, self.last_cmd = -1, None
+        self.cmds: Answers[tuple[float, Twist]] = Answers()  # (stamp, command) by frame seq
         self.estop = False
         self.times = FrameTimes(self.received_at)
         self.clock = FrameClock(stale_s)
@@ -125,8 +126,11 @@ class ControllerNode(Node):
             if self.dt_s is None:
                 self.times.age(m.stamp)
             dt = self.dt_s if self.dt_s is not None else self.clock.dt(m.stamp)
-            if repeat and self.last_cmd is not None:
-                cmd, step = self.last_cmd, None  # same frame: same answer
+            again = self.cmds.get(m.seq) if repeat else None
+            if again is not None and again[0] == m.stamp:
+                cmd, step = again[1], None  # a frame answered before: the same answer
+            elif repeat and self.last_cmd is not None:
+                cmd, step = self.last_cmd, None  # a frame from before a restart: the last
             else:
                 order = np.argsort(m.ids, kind="stable")
                 t0 = time.perf_counter()
@@ -134,6 +138,7 @@ class ControllerNode(Node):
                 step = (time.perf_counter() - t0) * 1e3
                 self.times.step(step)
                 self.last_cmd = cmd
+                self.cmds.put(m.seq, (m.stamp, cmd))
             self._seen(m)
             st = self.ctrl.state
         self.answer(m, cmd, st, st.reason, step)

@@ -138,6 +138,8 @@ class RecorderNode(Node):
                 self.counters.inc("desired_by_query")
 
     def status(self) -> dict:
+        with self.counters.lock:  # the gaps change under it
+            missed, answer_gaps = self.gaps.missed, self.gaps.answer_gaps
         ru = resource.getrusage(resource.RUSAGE_SELF)
         wall = time.monotonic() - self.t_start
         cpu = ru.ru_utime + ru.ru_stime
@@ -151,8 +153,8 @@ class RecorderNode(Node):
             "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
             "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None,
             **(self.images or ImagePolicy()).status(),
-            "missed": dict(self.gaps.missed),
-            "answer_gaps": dict(self.gaps.answer_gaps),
+            "missed": missed,
+            "answer_gaps": answer_gaps,
             "files": [str(p) for p in getattr(self.rec, "paths", [self.output])],
         }
 

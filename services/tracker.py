@@ -3,7 +3,8 @@
 The desired image comes from a file (``--desired``) or is taught: a message on
 ``.../tracker/teach`` makes the next camera image the desired one (``episervo teach``).
 Images arrive through a newest-message receiver: when tracking is slower than the camera,
-the older queued frames are passed over and counted from the gaps in ``seq``.
+the older queued frames are passed over and counted from the gaps in ``seq``. In lockstep
+(``--every-frame``) every frame is tracked, in order: a pipelined base has two in flight.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from episervo.errors import ConfigError
 from episervo.messages import ImageMsg, MatchesMsg, TeachMsg
-from episervo.runtime import FrameTimes, Node, node_parser, run_node
+from episervo.runtime import Answers, FrameTimes, Node, node_parser, run_node
 from episervo.runtime.calibration import follow_calibration
 from episervo.tracking import PanoramicTracker
 
@@ -34,11 +35,13 @@ class TrackerNode(Node):
         seed: int = 0,
         calibration_timeout_s: float = 30.0,
         image_timeout_s: float = 0.0,
+        every_frame: bool = False,
     ):
         super().__init__("tracker", opt, stop)
         self.seed, self.calibration_timeout_s = seed, calibration_timeout_s
         # realtime: with no image for this long the tracker says LOST (0: never, for lockstep)
         self.image_timeout_s = image_timeout_s
+        self.every_frame = every_frame  # lockstep: every frame in order, none passed over
         self.last_image_at = time.monotonic()
         self.busy = False  # working on a frame: a slow frame is not a silent camera
         self.desired_img = None
@@ -55,7 +58,7 @@ class TrackerNode(Node):
         self.camera = self.calibration.camera
         # an image of the calibrated size, as bgr8 at most, plus its header
         size = self.camera.width * self.camera.height * 3 + 4096
-        self.frames = self.latest(self.keys.image, ImageMsg, max_bytes=size)
+        self.frames = self.latest(self.keys.image, ImageMsg, max_bytes=size, every=self.every_frame)
         self.subscribe(self.keys.teach, TeachMsg, lambda m: self.teach.set())
         self.pub = self.publisher(self.keys.matches)
         self.pub_desired = self.publisher(self.keys.desired)
@@ -103,30 +106,31 @@ class TrackerNode(Node):
         }
 
     def run(self) -> int:
-        last_out: MatchesMsg | None = None
+        answers: Answers[MatchesMsg] = Answers()  # by frame seq, for lockstep retries
         last_seq = None
         while (m := self.frames.recv()) is not None:
+            self.last_image_at = time.monotonic()
+            again = answers.get(m.seq)
+            if again is not None and again.stamp == m.stamp and not self.teach.is_set():
+                # a frame seen before (a lockstep retry, the same seq and stamp): answer as
+                # before, so every frame changes the tracker's state exactly once
+                self.counters.inc("duplicate_frames")
+                self.pub.put(again)
+                continue
             if last_seq is not None and m.seq > last_seq + 1:
                 # newer frames replaced these while the tracker was busy (or they were lost)
                 self.counters.inc("frames_skipped", m.seq - last_seq - 1)
             last_seq = m.seq
-            self.last_image_at = time.monotonic()
             frame = m.to_array()
             if self.teach.is_set():
                 self.teach.clear()
                 self.busy = True
                 self.set_desired(frame)
                 self.busy, self.last_image_at = False, time.monotonic()
-                last_out = None
+                answers.clear()
                 continue
             if self.tracker is None:
                 self.counters.inc("frames_without_desired")
-                continue
-            if last_out is not None and m.seq == last_out.seq and m.seq >= 0:
-                # the same frame again (a lockstep retry): answer as before, so every frame
-                # changes the tracker's state exactly once
-                self.counters.inc("duplicate_frames")
-                self.pub.put(last_out)
                 continue
             t0 = time.perf_counter()
             self.busy = True
@@ -134,7 +138,7 @@ class TrackerNode(Node):
             self.busy, self.last_image_at = False, time.monotonic()
             step = (time.perf_counter() - t0) * 1e3
             self.times.step(step)
-            last_out = MatchesMsg(
+            out = MatchesMsg(
                 m.stamp,
                 m.seq,
                 r.status.value,
@@ -145,7 +149,8 @@ class TrackerNode(Node):
                 r.quality.astype(np.float32),
                 compute_ms=step,
             )
-            self.pub.put(last_out)
+            answers.put(m.seq, out)
+            self.pub.put(out)
             self.times.answered(step)
         return 0
 
@@ -161,13 +166,24 @@ def parser():
         metavar="S",
         help="realtime: say LOST after S seconds without a camera image (default 0: never)",
     )
+    p.add_argument(
+        "--every-frame",
+        action="store_true",
+        help="lockstep: track every frame in order (default: the newest, passing over the "
+        "frames that came while tracking)",
+    )
     return p
 
 
 def entry(argv=None) -> int:
     return run_node(
         lambda a, opt, stop: TrackerNode(
-            opt, stop, desired=a.desired, seed=a.seed, image_timeout_s=a.image_timeout
+            opt,
+            stop,
+            desired=a.desired,
+            seed=a.seed,
+            image_timeout_s=a.image_timeout,
+            every_frame=a.every_frame,
         ),
         parser(),
         argv,

@@ -3,7 +3,9 @@
 
 It writes once, at the controller's first terminal phase (then exits), or when stopped
 before (verdict TIMEOUT). Times are seconds since the first controller state; start_pose is
-the first pose the base published."""
+the first pose the base published. The final pose is, as in the in-process runner, the one
+``delay_frames`` steps after the terminal frame (the commands the base still had to apply;
+lockstep), or the newest if it does not come within 2 s (``final_pose_seq`` says which)."""
 
 from __future__ import annotations
 
@@ -24,8 +26,11 @@ TERMINAL = ("DONE", "STALLED", "FAILED")
 
 
 class JudgeNode(Node):
-    def __init__(self, opt, stop=None, *, scenario: Scenario, out: Path):
+    def __init__(self, opt, stop=None, *, scenario: Scenario, out: Path, delay_frames: int = 0):
         super().__init__("judge", opt, stop)
+        self.delay_frames = delay_frames
+        self.poses: dict[int, PoseMsg] = {}  # the last poses by seq
+        self.got_final = threading.Event()
         self.scenario, self.out = scenario, Path(out)
         self.lock = threading.Lock()
         self.final: ControllerStateMsg | None = None
@@ -47,22 +52,38 @@ class JudgeNode(Node):
             self.final = m
             if m.phase in TERMINAL:
                 self.done.set()
+                if self._final_pose() is not None:
+                    self.got_final.set()
 
     def _on_pose(self, m: PoseMsg) -> None:
         with self.lock:
             self.pose = m
             self.first_pose = self.first_pose or m
+            self.poses[m.seq] = m
+            self.poses.pop(m.seq - 64, None)
+            if self._final_pose() is not None:
+                self.got_final.set()
+
+    def _final_pose(self) -> PoseMsg | None:
+        """The pose the run ended at: ``delay_frames`` steps after the terminal frame (under
+        the lock)."""
+        if self.final is None or self.final.phase not in TERMINAL:
+            return None
+        return self.poses.get(self.final.seq + self.delay_frames)
 
     def run(self) -> int:
         while not self.done.wait(0.1) and not self.stop.is_set():
             pass
+        if self.done.is_set():
+            self.got_final.wait(2.0)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.out.write_text(json.dumps(self.metrics(), indent=2, default=float) + "\n")
         return 0
 
     def metrics(self) -> dict:
         with self.lock:
-            st, pose, first, changes = self.final, self.pose, self.first_pose, list(self.changes)
+            st, first, changes = self.final, self.first_pose, list(self.changes)
+            pose = self._final_pose() or self.pose
         sc, run = self.scenario, self.scenario.run
         terminal = st is not None and st.phase in TERMINAL
         t_first = changes[0][0] if changes else 0.0
@@ -89,6 +110,7 @@ class JudgeNode(Node):
             "distance_estimate_m": st.distance_estimate if st else None,
             "noise_estimate_px": st.noise_px if st else None,
             "final_pose": fp,
+            "final_pose_seq": pose.seq if pose else None,
             "start_pose": start,
             "goal_pose": list(sc.goal),
             "start_distance_m": math.hypot(start[0] - gx, start[1] - gy),
@@ -108,13 +130,24 @@ def parser():
     p = node_parser("episervo-judge", "Simulation judge: verdict vs ground truth -> metrics.")
     p.add_argument("--scenario", default="paper", help="built-in scenario name or .toml path")
     p.add_argument("--out", required=True, help="metrics.json to write")
+    p.add_argument(
+        "--delay-frames",
+        type=int,
+        default=0,
+        metavar="D",
+        help="the base's --delay-frames: the final pose is D steps after the terminal frame",
+    )
     return p
 
 
 def entry(argv=None) -> int:
     return run_node(
         lambda a, opt, stop: JudgeNode(
-            opt, stop, scenario=load_scenario(a.scenario), out=Path(a.out)
+            opt,
+            stop,
+            scenario=load_scenario(a.scenario),
+            out=Path(a.out),
+            delay_frames=a.delay_frames,
         ),
         parser(),
         argv,

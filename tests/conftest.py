@@ -95,12 +95,14 @@ def status_of(node, name: str, timeout: float = 5.0) -> dict:
 
 @pytest.fixture(scope="session")
 def paper_rendered_metrics():
-    """metrics of the in-process paper run on rendered images (run once per session: the
+    """metrics of the in-process paper run on rendered images, each command applied one
+    frame late as deploy/sim.toml's pipelined base does (run once per session: the
     rendered-loop test checks it, the Zenoh lockstep test compares with it)."""
     from sim.runner import run_scenario
     from sim.scenario import load_scenario
 
-    return run_scenario(load_scenario("paper").with_run(features="rendered")).metrics
+    sc = load_scenario("paper").with_run(features="rendered", delay_frames=1)
+    return run_scenario(sc).metrics
 
 
 def write_command_recording(path, robot: str, n: int = 20) -> None:

@@ -136,6 +136,61 @@ def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth
 
 
 @pytest.mark.parametrize("impl", sorted(BASES))
+def test_pipelined_base_applies_each_frames_command_one_step_late_and_asks_again(impl):
+    """delay_frames=1: step k applies the command of frame k - 1, whatever came since (a
+    newer frame's command arriving first is not taken); step 0 applies nothing, once frame 0
+    is answered (the frames enter the pipeline in order); a lost command makes the base send
+    frame k - 1's pose message again (same seq, stamp and pose), not step k's; a frame it no
+    longer knows is skipped, counted."""
+    from episervo.drivers import BaseNode
+
+    ep = free_endpoint()
+    odom, poses = [], []
+    with router(ep), client(ep) as c:
+        c.subscribe(c.keys.odom, OdometryMsg, odom.append)
+        c.subscribe(c.keys.pose, PoseMsg, poses.append)
+        cmd = c.publisher(c.keys.cmd_vel)
+        stop = threading.Event()
+        node = BaseNode(
+            BASES[impl]((1.0, 2.0, 0.0)),
+            ZenohOptions(connect=(ep,)),
+            clock="lockstep",
+            rate_hz=10.0,
+            retry_s=0.3,
+            delay_frames=1,
+            stop=stop,
+        )
+        th = threading.Thread(target=lambda: node.__enter__().run(), daemon=True)
+        th.start()
+        try:
+            assert wait_for(lambda: len(odom) >= 1 and len(poses) >= 1, 20), "no step 0"
+            assert c.wait_matched([cmd], 10)
+            # frame 1's command comes first, then frame 0's: step 1 applies frame 0's (+x)
+            cmd.put(TwistMsg(0.1, 1, 0.0, 0.5, 0.0))
+            cmd.put(TwistMsg(0.0, 0, 0.5, 0.0, 0.0))
+            assert wait_for(lambda: len(odom) >= 4, 10), "no steps 2 and 3"
+            # step 3 needs frame 2's command: none comes, so frame 2 is asked for again
+            assert wait_for(lambda: sum(m.seq == 2 for m in poses) >= 2, 10), "no retry"
+            again = [m for m in poses if m.seq == 2]
+            cmd.put(TwistMsg(0.2, 2, 0.0, 0.0, 0.0))
+            assert wait_for(lambda: len(odom) >= 5, 10), "no step 4"
+            # the base forgets frame 3's pose message (as after a restart): skipped
+            node._sent.clear()
+            assert wait_for(lambda: node.counters.get("lockstep_skipped") == 1, 10)
+            assert wait_for(lambda: len(odom) >= 6, 10), "no step 5"
+        finally:
+            stop.set()
+            th.join(10)
+            node.__exit__(None, None, None)
+    assert [m.seq for m in odom[:6]] == [0, 1, 2, 3, 4, 5]
+    assert odom[1].x == 1.0 and odom[1].y == 2.0  # step 0: no command yet, still
+    assert odom[2].x > 1.0 and odom[2].y == 2.0  # step 1: frame 0's +x, not frame 1's +y
+    assert odom[3].y > 2.0  # step 2: frame 1's +y
+    assert all(m.stamp == again[0].stamp and m.x == again[0].x for m in again)
+    assert node.counters.get("lockstep_retries") >= 2
+
+
+@pytest.mark.parametrize("impl", sorted(BASES))
 def test_base_node_in_realtime_stops_by_itself_when_commands_stop(impl):
     from episervo.drivers import BaseNode, SafetyConfig
 
@@ -218,3 +273,21 @@ def test_base_state_restores_the_latch_and_refuses_a_corrupt_file(tmp_path):
     p.write_text("{not json")
     with pytest.raises(ConfigError, match="unreadable base state"):
         BaseNode(BASES["simulated"]((0, 0, 0)), ZenohOptions(), state_path=str(p))
+
+
+def test_lockstep_answers_are_kept_by_frame_for_the_last_frames_only():
+    """What the tracker and the controller answer a frame seen again with: its own answer
+    while it is among the last ``size``, nothing for older ones or seq < 0 (realtime)."""
+    from episervo.runtime import Answers
+
+    a: Answers[str] = Answers(size=3)
+    for k in range(5):
+        a.put(k, f"answer {k}")
+    a.put(-1, "realtime")
+    a.put(3, "answer 3")  # the same frame again: kept once
+    assert [a.get(k) for k in range(5)] == [None, None, "answer 2", "answer 3", "answer 4"]
+    assert a.get(-1) is None and len(a) == 3
+    a.clear()
+    assert a.get(4) is None and len(a) == 0
+    with pytest.raises(ValueError, match="size >= 1"):
+        Answers(size=0)

@@ -730,17 +730,21 @@ def test_a_video_frame_without_its_predecessors_is_counted_not_shown(tmp_path):
 
 def test_seq_gaps_are_losses_only_on_keys_that_number_every_message():
     """A gap in the camera's seq is a lost image; a gap in the tracker's (it answers frames
-    with their seq) may be a frame it passed over: counted apart."""
+    with their seq) may be a frame it passed over: counted apart. A frame again shortly
+    behind the newest (a pipelined lockstep retry) is neither a gap nor a new start; one far
+    behind is a restarted publisher, counted from there."""
     from episervo.messages import MatchesMsg
     from episervo.recording import SeqGaps
 
     g = SeqGaps()
     img = np.zeros((4, 4), np.uint8)
-    for seq in (1, 2, 5, 6, 3):  # 3 and 4 lost, then a restart from 3
+    # 3 and 4 lost; 5 again (a retry); 9 skipped and sent later (a pipelined retry fills
+    # its gap); a restart from 2 after 13, then 4 lost
+    for seq in (1, 2, 5, 6, 5, 7, 8, 10, 9, 11, 12, 13, 2, 3, 5):
         g.add("episervo/r/camera/image", ImageMsg.from_array(img, 0.0, seq).encode())
     e = np.zeros((0, 2))
     for seq in (1, 4):
         m = MatchesMsg(0.0, seq, "OK", "", np.zeros(0, np.int64), e, e, np.zeros(0, np.float32))
         g.add("episervo/r/tracker/matches", m.encode())
-    assert g.missed == {"episervo/r/camera/image": 2}
+    assert g.missed == {"episervo/r/camera/image": 3}
     assert g.answer_gaps == {"episervo/r/tracker/matches": 2}

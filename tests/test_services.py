@@ -50,9 +50,10 @@ def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
     tmp_path, paper_rendered_metrics
 ):
     """As a new user would: the same launch file twice at the same time. Each launch picks
-    its own port, so the runs cannot merge: both reproduce the in-process run (the same steps,
-    the same final pose to 1e-12 m), and each base received exactly the commands its own
-    controller published."""
+    its own port, so the runs cannot merge: both reproduce the in-process run with one
+    frame of actuation delay, as the pipelined lockstep is (the same steps, the same final
+    pose to 1e-12 m), and each base received exactly the commands its own controller
+    published. No frame is passed over and no step asked again."""
     path = launch_file(tmp_path, "sim.toml")
     runs = [tmp_path / "a", tmp_path / "b"]
     with Background(path, runs[0]) as a, Background(path, runs[1]) as b:
@@ -82,6 +83,8 @@ def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
         # and the base retries that step: never more received than published (no cross-talk)
         lost = fc["camera"]["published_Image"] - fc["tracker"]["received_Image"]
         assert 0 <= lost <= fc["base"].get("lockstep_retries", 0), fc
+        assert "frames_skipped" not in fc["tracker"] and "lockstep_skipped" not in fc["base"]
+        assert m["final_pose_seq"] == m["steps"]  # one step after the terminal frame
 
 
 def pids_of(run: Path) -> dict:

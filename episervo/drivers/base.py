@@ -13,6 +13,12 @@ Clocks:
   k (seq == k), applies it for one period ``1 / rate_hz`` and publishes step k + 1. If the
   command does not come within ``retry_s`` of wall time it publishes step k again, so a
   restarted pipeline picks the run up where it was.
+  With ``delay_frames`` D > 0 (pipelined), step k applies the command of frame k - D (zero
+  for the first D steps, each once its own frame is answered, so the frames enter the
+  pipeline in order), as a real robot does: the camera renders frame k + 1 while the
+  tracker and the controller work on frame k. A retry asks again for frame k - D (its pose
+  message again); a frame the base no longer knows (it was restarted) is skipped with a
+  zero command and counted (``lockstep_skipped``).
 """
 
 from __future__ import annotations
@@ -117,6 +123,7 @@ class BaseNode(DeviceNode):
         safety: SafetyConfig | None = None,
         retry_s: float = 0.5,
         max_steps: int = 0,
+        delay_frames: int = 0,
         stop: threading.Event | None = None,
         name: str = "base",
         state_path: str | None = None,
@@ -126,8 +133,13 @@ class BaseNode(DeviceNode):
                 f"base rate must be > 0 Hz and publish_every >= 1, got {rate_hz} "
                 f"Hz and {publish_every}"
             )
+        if not (isinstance(delay_frames, int) and delay_frames >= 0):
+            raise ValueError(f"delay_frames must be a whole number >= 0, got {delay_frames!r}")
         super().__init__(name, opt, clock, stop)
         self.driver, self.dt = driver, 1.0 / rate_hz
+        self.delay_frames = delay_frames
+        # the ground-truth pose messages of the last steps: what a pipelined retry re-sends
+        self._sent: dict[int, PoseMsg] = {}
         self.publish_every, self.retry_s, self.max_steps = publish_every, retry_s, max_steps
         self.guard = BaseSafety(safety)
         self.lock = threading.Condition()
@@ -206,7 +218,11 @@ class BaseNode(DeviceNode):
         x, y, th = self.odometry()
         if self.pub_pose is not None:
             gx, gy, gth = self.driver.ground_truth()
-            self.pub_pose.put(PoseMsg(self.t, self.seq, gx, gy, gth))
+            pm = PoseMsg(self.t, self.seq, gx, gy, gth)
+            self.pub_pose.put(pm)
+            if self.delay_frames:
+                self._sent[self.seq] = pm
+                self._sent.pop(self.seq - self.delay_frames - 1, None)
         self.pub_odom.put(
             OdometryMsg(
                 self.t,
@@ -233,19 +249,41 @@ class BaseNode(DeviceNode):
         self._publish(Twist())
         while not self.stop.is_set():
             k = self.seq
+            need = k - self.delay_frames  # the frame whose command this step applies
+            # the first D steps apply nothing, but wait for their own frame's command: the
+            # pipeline fills one frame at a time, so every stage sees the frames in order
+            ready = need if need >= 0 else k
             with self.lock:
-                ok = self.lock.wait_for(lambda: k in self.cmds or self.stop.is_set(), self.retry_s)
-                cmd = self.cmds.pop(k, None)
-                for old in [s for s in self.cmds if s < k]:
+                ok = self.lock.wait_for(
+                    lambda: ready in self.cmds or self.stop.is_set(), self.retry_s
+                )
+                cmd = self.cmds.pop(need, None) if need >= 0 else None
+                for old in [s for s in self.cmds if s < need]:
                     del self.cmds[old]
                 if self.stop.is_set():
                     break
-                if ok and cmd is not None:
+                if ok and need < 0:
+                    out = Twist()  # before the first command applies: stand still
+                elif ok and cmd is not None:
+                    self.guard.take(Twist(cmd.vx, cmd.vy, cmd.omega))  # this frame's, in order
                     out = self.guard.output(self.t, self.dt)
-            if not ok or cmd is None:
-                self.counters.inc("lockstep_retries")
-                self._publish(Twist())  # ask again for step k
-                continue
+            if not ok or (need >= 0 and cmd is None):
+                self.warn_counted(
+                    "lockstep_retries",
+                    "step %d: no command for frame %d within %.1f s, asking again",
+                    k,
+                    ready,
+                    self.retry_s,
+                )
+                if ready == k:
+                    self._publish(Twist())  # ask again for step k
+                    continue
+                if ready in self._sent and self.pub_pose is not None:
+                    self.pub_pose.put(self._sent[ready])  # ask again for frame k - D
+                    continue
+                # a frame from before a restart: nobody can answer it any more
+                self.counters.inc("lockstep_skipped")
+                out = Twist()
             self._apply(out)
             self.seq = k + 1
             self.t = self.seq * self.dt

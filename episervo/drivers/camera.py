@@ -4,8 +4,9 @@
 Clocks:
 - realtime: ``grab()`` at up to ``rate_hz``; each image stamped with its capture time (epoch
   seconds, taken before ``grab``) and a frame counter.
-- lockstep: one image per ground-truth pose message (``sim/pose``), with that message's stamp
-  and seq, so a simulation is repeatable bit for bit. Any driver can take part: set
+- lockstep: one image per ground-truth pose message (``sim/pose``), in the order they came
+  (a pipelined base sends two at the start), with that message's stamp and seq, so a
+  simulation is repeatable bit for bit. Any driver can take part: set
   ``wants_pose`` and take the pose in ``set_pose``.
 """
 
@@ -84,6 +85,9 @@ class CameraNode(DeviceNode):
         self.driver, self.rate_hz, self.latency_s = driver, rate_hz, latency_s
         self.calib = CalibrationMsg.from_camera(driver.calibration, 0.0, driver.mount_height)
         self._pose: PoseMsg | None = None
+        # lockstep: the poses not rendered yet, oldest first (more than a few: a base gone
+        # mad; the oldest go, counted)
+        self._todo: collections.deque[PoseMsg] = collections.deque()
         self._cond = threading.Condition()
         self._published: collections.deque[float] = collections.deque(maxlen=61)
 
@@ -110,6 +114,11 @@ class CameraNode(DeviceNode):
     def _on_pose(self, m: PoseMsg) -> None:
         with self._cond:
             self._pose = m
+            if self.clock == "lockstep":
+                if len(self._todo) >= 8:
+                    self._todo.popleft()
+                    self.counters.inc("lockstep_poses_dropped")
+                self._todo.append(m)
             self._cond.notify_all()
 
     def status(self) -> dict:
@@ -148,19 +157,14 @@ class CameraNode(DeviceNode):
         self.driver.close()
 
     def _run_lockstep(self) -> None:
-        last = None
+        # a frame nobody receives costs the base a retry: wait (bounded) for a tracker
+        self.wait_matched([self.pub_img], 10.0)
         while not self.stop.is_set():
             with self._cond:
-                self._cond.wait_for(
-                    lambda: (
-                        self.stop.is_set() or (self._pose is not None and self._pose is not last)
-                    ),
-                    0.2,
-                )
-                m = self._pose
-            if m is None or m is last or self.stop.is_set():
-                continue
-            last = m  # one image per pose message
+                self._cond.wait_for(lambda: self.stop.is_set() or bool(self._todo), 0.2)
+                if self.stop.is_set() or not self._todo:
+                    continue
+                m = self._todo.popleft()  # one image per pose message
             self.driver.set_pose((m.x, m.y, m.theta))
             self._frame(m.stamp, m.seq)
 

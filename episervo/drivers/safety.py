@@ -65,6 +65,13 @@ class BaseSafety:
         self.counters["accepted"] += 1
         return True, "ok"
 
+    def take(self, cmd: Twist) -> None:
+        """Lockstep: drive with this command, one :meth:`command` accepted earlier (zero for
+        one it rejected), rather than the newest: a pipelined base applies the command of an
+        older frame while newer ones arrive. No effect while the e-stop is latched."""
+        if not self.estopped:
+            self._cmd = cmd
+
     def engage_estop(self, reason: str = "") -> None:
         self.estopped, self.estop_reason = True, reason or "engaged"
         self._cmd = ZERO_TWIST

@@ -5,6 +5,7 @@ Application layer: the pure core (camera, geometry, control) never imports this 
 from .counters import Counters, read_counters, write_counters
 from .entry import EXIT_USAGE, install_signal_handlers, node_parser, run_node, setup_logging
 from .keys import Keys
+from .lockstep import Answers
 from .node import Node, Publisher
 from .options import (
     DEFAULT_ROUTER,
@@ -19,6 +20,7 @@ from .receivers import Latest
 from .timing import FrameTimes
 
 __all__ = [
+    "Answers",
     "as_tool",
     "Counters",
     "DEFAULT_ROUTER",

@@ -316,9 +316,12 @@ class Node:
         in a ``subscribe`` handler, or after ``Latest.recv()`` returned."""
         return getattr(self._rx, "t", time.perf_counter())
 
-    def latest(self, key: str, cls: type[Message], max_bytes: int | None = None) -> Latest:
-        """A receiver for a loop slower than its input (see :class:`Latest`)."""
-        r = Latest(self, key, cls, max_bytes)
+    def latest(
+        self, key: str, cls: type[Message], max_bytes: int | None = None, every: bool = False
+    ) -> Latest:
+        """A receiver for a loop slower than its input (see :class:`Latest`; ``every``: one
+        that passes nothing over, for lockstep)."""
+        r = Latest(self, key, cls, max_bytes, every)
         self._latest.append(r)
         self._decls.append(r.sub)
         if len(self._latest) == 1:

@@ -59,9 +59,12 @@ class TrackerConfig:
     far from the goal, or after a loss: most candidate pairs are wrong then).
     wanted: pairs for OK. replenish_below: re-match when fewer. ratio: Lowe ratio.
     ransac_threshold_rad: epipolar tolerance (about 1.3 px at the horizon of the default
-    camera). lk_window, lk_levels: Lucas-Kanade window and pyramid levels; anchored_levels:
-    pyramid levels when tracking from the desired image, whose initial guess is the last
-    position (the motion of one frame: a few pixels). fb_max_px: forward-backward tolerance.
+    camera). lk_window, lk_levels: Lucas-Kanade window and most pyramid levels. Frame to
+    frame, the levels are only as many as the last frame's motion needs (its largest track
+    displacement times ``lk_motion_margin``, within half a window at the top level); points
+    that fail are tracked again with all ``lk_levels``. anchored_levels: pyramid levels when
+    tracking from the desired image, whose initial guess is the last position (the motion of
+    one frame: a few pixels). fb_max_px: forward-backward tolerance.
     anchor_px: switch to desired-anchored tracking below this median displacement.
     ring_margin_px: detect this far inside the rim; inner_radius_px: and outside this radius
     (the blurred floor below the robot). redetect_share, redetect_window, redetect_every,
@@ -77,6 +80,7 @@ class TrackerConfig:
     ransac_iterations: int = 2000
     lk_window: int = 21
     lk_levels: int = 3
+    lk_motion_margin: float = 3.0
     anchored_levels: int = 1
     fb_max_px: float = 0.5
     anchor_px: float = 12.0
@@ -181,6 +185,7 @@ class PanoramicTracker:
             maxlen=self.config.redetect_window
         )  # pairs of the last frames
         self._matched_at = 0  # the frame of the last matching against the desired image
+        self._motion_px = np.inf  # the largest track displacement of the last frame (inf: unknown)
         self._lost_level, self._lost_tries = 0, 0  # after a sudden loss: its level, tries left
 
     # ------------------------------------------------------------------ helpers
@@ -272,6 +277,29 @@ class PanoramicTracker:
         ok = (st.ravel() == 1) & (stb.ravel() == 1) & (fb < cfg.fb_max_px)
         return p1.reshape(-1, 2).astype(np.float64), ok, fb
 
+    def _levels_for_motion(self) -> int:
+        """Pyramid levels frame to frame: the fewest whose top level's half window covers
+        ``lk_motion_margin`` times the last frame's largest displacement (plus 2 px); all
+        ``lk_levels`` when it is unknown (after a reset or a re-match)."""
+        cfg = self.config
+        need = cfg.lk_motion_margin * self._motion_px + 2.0
+        for lv in range(cfg.lk_levels):
+            if (cfg.lk_window // 2) * 2**lv >= need:
+                return lv
+        return cfg.lk_levels
+
+    def _track(self, prev: np.ndarray, gray: np.ndarray, p0: np.ndarray):
+        """Frame-to-frame LK with the levels the motion needs; the points that fail are
+        tracked again with every level (a jump the last frame did not foresee)."""
+        cfg = self.config
+        lv = self._levels_for_motion()
+        p1, ok, fb = self._lk(prev, gray, p0, None, lv)
+        if lv < cfg.lk_levels and not ok.all():
+            bad = np.flatnonzero(~ok)
+            q1, qok, qfb = self._lk(prev, gray, p0[bad], None, cfg.lk_levels)
+            p1[bad], ok[bad], fb[bad] = q1, qok, qfb
+        return p1, ok, fb
+
     def _rematch_reason(self, anchored: bool) -> str:
         """Why this frame matches against the desired image again: "few_pairs",
         "tracks_lost", "refresh", or "" for not."""
@@ -297,6 +325,7 @@ class PanoramicTracker:
         """Track into a new current image; never raises for a bad frame."""
         gray, why = self._to_gray(image)
         if gray is None:
+            self._motion_px = np.inf  # the next frame is two frames' motion away
             return _empty(TrackerStatus.LOST, f"bad frame: {why}")
         self.frames += 1
         self.corrections: list[tuple[int, np.ndarray, np.ndarray]] = []
@@ -304,7 +333,9 @@ class PanoramicTracker:
         counts = {"dropped_lk": 0, "dropped_geometry": 0, "added": 0}
         quality = np.ones(len(self._ids))
         disp = np.inf
-        if len(self._ids) and self._prev is not None:
+        if not (len(self._ids) and self._prev is not None):
+            self._motion_px = np.inf
+        else:
             md = self.desired_kp[self._ids]
             disp = np.median(np.linalg.norm(self._cur - md, axis=1))
             if disp < cfg.anchor_px:
@@ -317,7 +348,9 @@ class PanoramicTracker:
                 counts["dropped_displacement"] = int(np.count_nonzero(far & ok))
                 ok &= ~far
             else:
-                p1, ok, fb = self._lk(self._prev, gray, self._cur, None)
+                p1, ok, fb = self._track(self._prev, gray, self._cur)
+            moved = np.linalg.norm(p1[ok] - self._cur[ok], axis=1)
+            self._motion_px = float(moved.max()) if len(moved) else np.inf
             counts["dropped_lk"] = int(np.count_nonzero(~ok))
             self._ids, self._cur = self._ids[ok], p1[ok]
             quality = 1.0 / (1.0 + fb[ok])
