@@ -31,6 +31,8 @@ class JudgeNode(Node):
         self.delay_frames = delay_frames
         self.poses: dict[int, PoseMsg] = {}  # the last poses by seq
         self.got_final = threading.Event()
+        self.t_first_pose: float | None = None  # monotonic s: the loop's first step
+        self.t_done: float | None = None  # monotonic s: the terminal state
         self.scenario, self.out = scenario, Path(out)
         self.lock = threading.Lock()
         self.final: ControllerStateMsg | None = None
@@ -51,6 +53,7 @@ class JudgeNode(Node):
                 self.changes.append((m.stamp, m.phase, m.reason))
             self.final = m
             if m.phase in TERMINAL:
+                self.t_done = time.monotonic()
                 self.done.set()
                 if self._final_pose() is not None:
                     self.got_final.set()
@@ -58,7 +61,8 @@ class JudgeNode(Node):
     def _on_pose(self, m: PoseMsg) -> None:
         with self.lock:
             self.pose = m
-            self.first_pose = self.first_pose or m
+            if self.first_pose is None:
+                self.first_pose, self.t_first_pose = m, time.monotonic()
             self.poses[m.seq] = m
             self.poses.pop(m.seq - 64, None)
             if self._final_pose() is not None:
@@ -90,6 +94,8 @@ class JudgeNode(Node):
         t_end = st.stamp if st else t_first
         phases = phase_durations(changes, t_end)
         fp = [pose.x, pose.y, pose.theta] if pose else [math.nan] * 3
+        t1 = self.t_done if self.t_done is not None else time.monotonic()
+        loop_wall = t1 - self.t_first_pose if self.t_first_pose is not None else None
         start = [first.x, first.y, first.theta] if first else list(sc.start)
         err = pose_errors(sc.goal, fp)
         converged = (
@@ -117,6 +123,9 @@ class JudgeNode(Node):
             "steps": st.seq + 1 if st else 0,
             "sim_time_s": t_end - t_first,
             "wall_time_s": time.monotonic() - self.t0,
+            # the loop alone: from the first step to the terminal state, without start-up
+            "loop_wall_s": loop_wall,
+            "loop_speed_x": (t_end - t_first) / loop_wall if loop_wall else None,
             "phases": phases,
             "features": "rendered",
             "transport": "zenoh",

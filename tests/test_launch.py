@@ -267,6 +267,35 @@ def test_a_run_folder_in_use_by_a_live_launch_is_refused(tmp_path):
     assert not (run / "pids.json").exists() and os.listdir(run) == ["launch.json"]
 
 
+def test_sigterm_landing_on_another_thread_still_stops_a_node_waiting_forever():
+    """Linux hands a process's SIGTERM to any of its threads. The main thread here blocks
+    it and waits with no timeout (as a node's run() does, or a thread inside Zenoh): the
+    stop event must still be set (a router once outlived its killed launcher so)."""
+    import signal
+    import subprocess
+    import sys
+
+    code = (
+        "import signal, threading\n"
+        "from episervo.runtime.entry import install_signal_handlers\n"
+        "stop = threading.Event()\n"
+        "install_signal_handlers(stop)\n"
+        "signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # never this thread\n"
+        "print('ready', flush=True)\n"
+        "stop.wait()\n"
+        "print('stopped', flush=True)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "ready"
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(30) == 0
+        assert p.stdout.read().strip() == "stopped"
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
 def test_a_node_whose_close_hangs_still_exits_after_sigterm(tmp_path):
     """SIGTERM sets the stop event; a process that then hangs (a session close that never
     returns) exits by itself after the grace time, with status 124, so no node outlives its

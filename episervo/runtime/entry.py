@@ -39,13 +39,21 @@ def install_signal_handlers(stop: threading.Event, grace_s: float | None = STOP_
     """SIGINT and SIGTERM set ``stop``; the node then leaves its ``with`` block, which
     undeclares everything and closes the session. Bounded: if the process is still there
     ``grace_s`` after the first signal, or gets a second one, it exits at once (status 124).
-    grace_s None: no time limit (the launcher, which stops its children one by one)."""
-    received: list[int] = []
+    grace_s None: no time limit (the launcher, which stops its children one by one).
 
-    def handler(signum, frame):
-        received.append(signum)
+    Call it from the main thread. The signals are taken by a watcher thread, through
+    Python's wakeup fd: Linux hands a process's signal to any of its threads (Zenoh's, the
+    BLAS pool's), and a Python handler only runs once the main thread runs Python code again,
+    which a main thread blocked in a wait or in Zenoh may never do."""
+    received: list[int] = []
+    lock = threading.Lock()
+
+    def on_signal(signum: int) -> None:
+        with lock:
+            received.append(signum)
+            n = len(received)
         name = signal.Signals(signum).name
-        if len(received) > 1:
+        if n > 1:
             _exit_hard(f"second signal ({name})")
         stop.set()
         if grace_s is not None:
@@ -53,8 +61,25 @@ def install_signal_handlers(stop: threading.Event, grace_s: float | None = STOP_
             t.daemon = True
             t.start()
 
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    # the C-level handler writes each signal's number to w, in whichever thread it landed;
+    # the Python handlers are no-ops (the watcher does the work, once per signal)
+    signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: None)
+
+    def watch() -> None:
+        while True:
+            try:
+                data = os.read(r, 64)
+            except OSError:
+                return
+            for b in data:
+                if b in (signal.SIGINT, signal.SIGTERM):
+                    on_signal(b)
+
+    threading.Thread(target=watch, name="signals", daemon=True).start()
 
 
 def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
@@ -62,7 +87,25 @@ def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description=description)
     add_zenoh_args(p)
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    p.add_argument(
+        "--cv-threads",
+        type=int,
+        default=0,
+        metavar="N",
+        help="OpenCV worker threads (default 0: OpenCV's own, one per core); 1 when several "
+        "image nodes share few cores, as in the pipelined lockstep simulation",
+    )
     return p
+
+
+def set_cv_threads(n: int) -> None:
+    """OpenCV's worker threads for this process (0: leave OpenCV's default)."""
+    if n < 0:
+        raise ValueError(f"--cv-threads must be >= 0, got {n}")
+    if n:
+        import cv2
+
+        cv2.setNumThreads(n)
 
 
 def setup_logging(level: str) -> None:
@@ -86,6 +129,7 @@ def run_node(
     stop = threading.Event()
     install_signal_handlers(stop, grace_s)
     try:
+        set_cv_threads(getattr(args, "cv_threads", 0))
         node = make(args, zenoh_options(args), stop)
     except (EpiservoError, ValueError, OSError) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)

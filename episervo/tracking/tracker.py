@@ -12,11 +12,12 @@ Pipeline per frame (all pixel coordinates in the catadioptric image):
    goal the pairs coincide to LK's precision.
 3. Every frame the pairs are re-verified against one planar E; outliers are dropped.
 4. Re-detection, by matching the current image against the desired image again:
-   - fewer than ``replenish_below`` pairs: the desired features not tracked are added;
+   - fewer than ``replenish_below`` pairs: the desired features not tracked are added (at
+     most every ``replenish_every`` frames while there are 8 pairs or more);
    - tracks lost suddenly (an occlusion: a person walking by): fewer than
      ``redetect_share`` of the most pairs of the last ``redetect_window`` frames; then every
-     ``redetect_every`` frames, up to ``redetect_tries`` times, until 95 % of the pairs are
-     back (a slow loss as the view changes is left to the rule above);
+     ``redetect_every`` frames, up to ``redetect_tries`` times, until half of the features
+     lost are tracked again (a slow loss as the view changes is left to the rule above);
    - every ``refresh_every`` frames while tracking frame to frame (where tracks drift): a
      track whose fresh match lies between ``drift_px`` and ``drift_max_px`` from it is moved
      to the match (``drift_corrected``).
@@ -57,7 +58,9 @@ class TrackerConfig:
     """max_features: SIFT features per current image when replenishing; initial_features: in
     the desired image, and in the current image while there are fewer than 8 tracks (a start
     far from the goal, or after a loss: most candidate pairs are wrong then).
-    wanted: pairs for OK. replenish_below: re-match when fewer. ratio: Lowe ratio.
+    wanted: pairs for OK. replenish_below: re-match when fewer, every ``replenish_every``
+    frames (every frame below 8 pairs: a matching that adds little is not redone each
+    frame, where each costs a SIFT detection). ratio: Lowe ratio.
     ransac_threshold_rad: epipolar tolerance (about 1.3 px at the horizon of the default
     camera). lk_window, lk_levels: Lucas-Kanade window and most pyramid levels. Frame to
     frame, the levels are only as many as the last frame's motion needs (its largest track
@@ -75,12 +78,14 @@ class TrackerConfig:
     initial_features: int = 2400
     wanted: int = 60
     replenish_below: int = 80
+    replenish_every: int = 5
     ratio: float = 0.8
     ransac_threshold_rad: float = 4e-3
     ransac_iterations: int = 2000
     lk_window: int = 21
     lk_levels: int = 3
     lk_motion_margin: float = 3.0
+    lk_min_levels: int = 1
     anchored_levels: int = 1
     fb_max_px: float = 0.5
     anchor_px: float = 12.0
@@ -181,12 +186,13 @@ class PanoramicTracker:
         self.rematches = 0
         # re-detections by reason (rematch_few_pairs, ...) and drift_corrected, since reset
         self.totals: collections.Counter[str] = collections.Counter()
-        self._recent: collections.deque[int] = collections.deque(
+        self._recent: collections.deque[np.ndarray] = collections.deque(
             maxlen=self.config.redetect_window
         )  # pairs of the last frames
         self._matched_at = 0  # the frame of the last matching against the desired image
         self._motion_px = np.inf  # the largest track displacement of the last frame (inf: unknown)
-        self._lost_level, self._lost_tries = 0, 0  # after a sudden loss: its level, tries left
+        # after a sudden loss: the desired features it took, and the tries left
+        self._lost_ids, self._lost_tries = np.zeros(0, np.int64), 0
 
     # ------------------------------------------------------------------ helpers
     def _ring_mask(self) -> np.ndarray:
@@ -283,7 +289,7 @@ class PanoramicTracker:
         ``lk_levels`` when it is unknown (after a reset or a re-match)."""
         cfg = self.config
         need = cfg.lk_motion_margin * self._motion_px + 2.0
-        for lv in range(cfg.lk_levels):
+        for lv in range(cfg.lk_min_levels, cfg.lk_levels):
             if (cfg.lk_window // 2) * 2**lv >= need:
                 return lv
         return cfg.lk_levels
@@ -305,14 +311,17 @@ class PanoramicTracker:
         "tracks_lost", "refresh", or "" for not."""
         cfg, n = self.config, len(self._ids)
         since = self.frames - self._matched_at
-        if n < cfg.replenish_below:
+        if n < 8 or (n < cfg.replenish_below and since >= cfg.replenish_every):
             return "few_pairs"
-        top = max(self._recent, default=0)
-        if not self._lost_tries and n < cfg.redetect_share * top:
+        top = max(self._recent, key=len, default=np.zeros(0, np.int64))  # the most pairs
+        if not self._lost_tries and n < cfg.redetect_share * len(top):
             # a sudden loss: something hides part of the view (a person walking by)
-            self._lost_level, self._lost_tries = top, cfg.redetect_tries
-        elif n >= 0.95 * self._lost_level:  # all back
-            self._lost_level, self._lost_tries = 0, 0
+            self._lost_ids = np.setdiff1d(top, self._ids)
+            self._lost_tries = cfg.redetect_tries
+        elif self._lost_tries and np.isin(self._lost_ids, self._ids).mean() >= 0.5:
+            # back: half the features it took are tracked again (not merely as many pairs
+            # found elsewhere while the hidden part stays hidden)
+            self._lost_ids, self._lost_tries = np.zeros(0, np.int64), 0
         if self._lost_tries and since >= cfg.redetect_every:
             self._lost_tries -= 1
             return "tracks_lost"
@@ -387,7 +396,7 @@ class PanoramicTracker:
             keep = self._verify(self.desired_kp[self._ids], self._cur)
             counts["dropped_geometry"] = int(np.count_nonzero(~keep))
             self._ids, self._cur, quality = self._ids[keep], self._cur[keep], quality[keep]
-        self._recent.append(len(self._ids))
+        self._recent.append(self._ids.copy())
         self.totals.update({k: v for k, v in counts.items() if k in REDETECTION_COUNTS})
         self._prev = gray
         n = len(self._ids)
