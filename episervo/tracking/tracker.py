@@ -62,10 +62,13 @@ class TrackerConfig:
     frames (every frame below 8 pairs: a matching that adds little is not redone each
     frame, where each costs a SIFT detection). ratio: Lowe ratio.
     ransac_threshold_rad: epipolar tolerance (about 1.3 px at the horizon of the default
-    camera). lk_window, lk_levels: Lucas-Kanade window and most pyramid levels. Frame to
-    frame, the levels are only as many as the last frame's motion needs (its largest track
-    displacement times ``lk_motion_margin``, within half a window at the top level); points
-    that fail are tracked again with all ``lk_levels``. anchored_levels: pyramid levels when
+    camera). lk_window, lk_levels: Lucas-Kanade window and pyramid levels. lk_min_levels <
+    lk_levels: frame to frame, only as many levels as the last frame's motion needs (its
+    largest track displacement times ``lk_motion_margin``, within half a window at the top
+    level, at least lk_min_levels), and the points that fail tracked again with all; a third
+    of LK's cost on clean images, but off by default: with harsh imperfections coarse levels
+    keep tracks true (the harsh warehouse sweep gave 13/20 with lk_min_levels 1, against
+    18/20 with all levels). anchored_levels: pyramid levels when
     tracking from the desired image, whose initial guess is the last position (the motion of
     one frame: a few pixels). fb_max_px: forward-backward tolerance.
     anchor_px: switch to desired-anchored tracking below this median displacement.
@@ -85,7 +88,7 @@ class TrackerConfig:
     lk_window: int = 21
     lk_levels: int = 3
     lk_motion_margin: float = 3.0
-    lk_min_levels: int = 1
+    lk_min_levels: int = 3
     anchored_levels: int = 1
     fb_max_px: float = 0.5
     anchor_px: float = 12.0
