@@ -216,6 +216,12 @@ class SeqGaps:
                 out[key] = n
         return out
 
+    def status(self, lock) -> dict:
+        """{"missed": ..., "answer_gaps": ...}, read under ``lock`` (the one add() runs
+        under)."""
+        with lock:
+            return {"missed": self.missed, "answer_gaps": self.answer_gaps}
+
     @property
     def missed(self) -> dict[str, int]:
         """Lost messages by numbered key (see the class docstring)."""

@@ -138,8 +138,6 @@ class RecorderNode(Node):
                 self.counters.inc("desired_by_query")
 
     def status(self) -> dict:
-        with self.counters.lock:  # the gaps change under it
-            missed, answer_gaps = self.gaps.missed, self.gaps.answer_gaps
         ru = resource.getrusage(resource.RUSAGE_SELF)
         wall = time.monotonic() - self.t_start
         cpu = ru.ru_utime + ru.ru_stime
@@ -153,8 +151,7 @@ class RecorderNode(Node):
             "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
             "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None,
             **(self.images or ImagePolicy()).status(),
-            "missed": missed,
-            "answer_gaps": answer_gaps,
+            **self.gaps.status(self.counters.lock),
             "files": [str(p) for p in getattr(self.rec, "paths", [self.output])],
         }
 

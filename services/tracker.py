@@ -138,21 +138,26 @@ class TrackerNode(Node):
             self.busy, self.last_image_at = False, time.monotonic()
             step = (time.perf_counter() - t0) * 1e3
             self.times.step(step)
-            out = MatchesMsg(
-                m.stamp,
-                m.seq,
-                r.status.value,
-                r.reason,
-                r.ids.astype(np.int64),
-                r.desired_px,
-                r.current_px,
-                r.quality.astype(np.float32),
-                compute_ms=step,
-            )
+            out = matches_msg(m, r, step)
             answers.put(m.seq, out)
             self.pub.put(out)
             self.times.answered(step)
         return 0
+
+
+def matches_msg(frame: ImageMsg, r, compute_ms: float) -> MatchesMsg:
+    """The wire message of the tracker's result ``r`` for ``frame``."""
+    return MatchesMsg(
+        frame.stamp,
+        frame.seq,
+        r.status.value,
+        r.reason,
+        r.ids.astype(np.int64),
+        r.desired_px,
+        r.current_px,
+        r.quality.astype(np.float32),
+        compute_ms=compute_ms,
+    )
 
 
 def parser():
