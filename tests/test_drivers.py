@@ -1,6 +1,7 @@
 """The driver SDK's nodes, over the simulated devices and the example driver alike: the
 same checks for every implementation, plus the camera's delay line."""
 
+import contextlib
 import importlib.util
 import threading
 import time
@@ -93,10 +94,10 @@ def test_camera_latency_needs_the_realtime_clock():
     assert CameraNode(cam, ZenohOptions(), clock="realtime", latency_s=0.1).latency_s == 0.1
 
 
-@pytest.mark.parametrize("impl", sorted(BASES))
-def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth(impl):
-    """Lockstep is the SDK's: any driver steps exactly once per command of the current seq,
-    and a command for another step is not applied."""
+@contextlib.contextmanager
+def lockstep_base(impl: str, **kw):
+    """A lockstep BaseNode of driver ``impl`` at (1, 2, 0) on its own router, run on a thread;
+    yields (node, odometry list, pose list, command publisher); stopped at exit."""
     from episervo.drivers import BaseNode
 
     ep = free_endpoint()
@@ -106,27 +107,29 @@ def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth
         c.subscribe(c.keys.pose, PoseMsg, poses.append)
         cmd = c.publisher(c.keys.cmd_vel)
         stop = threading.Event()
-        node = BaseNode(
-            BASES[impl]((1.0, 2.0, 0.0)),
-            ZenohOptions(connect=(ep,)),
-            clock="lockstep",
-            rate_hz=10.0,
-            retry_s=5.0,
-            stop=stop,
-        )
+        opt = ZenohOptions(connect=(ep,))
+        node = BaseNode(BASES[impl]((1.0, 2.0, 0.0)), opt, clock="lockstep", stop=stop, **kw)
         th = threading.Thread(target=lambda: node.__enter__().run(), daemon=True)
         th.start()
         try:
-            assert wait_for(lambda: len(odom) >= 1, 20), "no first odometry"
+            assert wait_for(lambda: len(odom) >= 1 and len(poses) >= 1, 20), "no step 0"
             assert c.wait_matched([cmd], 10)
-            for k in range(3):
-                cmd.put(TwistMsg(float(k), k + 50, 0.5, 0.0, 0.0))  # not this step: ignored
-                cmd.put(TwistMsg(float(k), k, 0.5, 0.0, 0.0))
-                assert wait_for(lambda: len(odom) >= k + 2, 10), f"no step {k + 1}"
+            yield node, odom, poses, cmd
         finally:
             stop.set()
             th.join(10)
             node.__exit__(None, None, None)
+
+
+@pytest.mark.parametrize("impl", sorted(BASES))
+def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth(impl):
+    """Lockstep is the SDK's: any driver steps exactly once per command of the current seq,
+    and a command for another step is not applied."""
+    with lockstep_base(impl, rate_hz=10.0, retry_s=5.0) as (node, odom, poses, cmd):
+        for k in range(3):
+            cmd.put(TwistMsg(float(k), k + 50, 0.5, 0.0, 0.0))  # not this step: ignored
+            cmd.put(TwistMsg(float(k), k, 0.5, 0.0, 0.0))
+            assert wait_for(lambda: len(odom) >= k + 2, 10), f"no step {k + 1}"
     assert [m.seq for m in odom[:4]] == [0, 1, 2, 3]
     assert [m.seq for m in poses[:4]] == [0, 1, 2, 3]  # ground truth with each step
     # acceleration-limited from rest, then 3 periods of 0.1 s: it moved forward, a little
@@ -142,46 +145,21 @@ def test_pipelined_base_applies_each_frames_command_one_step_late_and_asks_again
     is answered (the frames enter the pipeline in order); a lost command makes the base send
     frame k - 1's pose message again (same seq, stamp and pose), not step k's; a frame it no
     longer knows is skipped, counted."""
-    from episervo.drivers import BaseNode
-
-    ep = free_endpoint()
-    odom, poses = [], []
-    with router(ep), client(ep) as c:
-        c.subscribe(c.keys.odom, OdometryMsg, odom.append)
-        c.subscribe(c.keys.pose, PoseMsg, poses.append)
-        cmd = c.publisher(c.keys.cmd_vel)
-        stop = threading.Event()
-        node = BaseNode(
-            BASES[impl]((1.0, 2.0, 0.0)),
-            ZenohOptions(connect=(ep,)),
-            clock="lockstep",
-            rate_hz=10.0,
-            retry_s=0.3,
-            delay_frames=1,
-            stop=stop,
-        )
-        th = threading.Thread(target=lambda: node.__enter__().run(), daemon=True)
-        th.start()
-        try:
-            assert wait_for(lambda: len(odom) >= 1 and len(poses) >= 1, 20), "no step 0"
-            assert c.wait_matched([cmd], 10)
-            # frame 1's command comes first, then frame 0's: step 1 applies frame 0's (+x)
-            cmd.put(TwistMsg(0.1, 1, 0.0, 0.5, 0.0))
-            cmd.put(TwistMsg(0.0, 0, 0.5, 0.0, 0.0))
-            assert wait_for(lambda: len(odom) >= 4, 10), "no steps 2 and 3"
-            # step 3 needs frame 2's command: none comes, so frame 2 is asked for again
-            assert wait_for(lambda: sum(m.seq == 2 for m in poses) >= 2, 10), "no retry"
-            again = [m for m in poses if m.seq == 2]
-            cmd.put(TwistMsg(0.2, 2, 0.0, 0.0, 0.0))
-            assert wait_for(lambda: len(odom) >= 5, 10), "no step 4"
-            # the base forgets frame 3's pose message (as after a restart): skipped
-            node._sent.clear()
-            assert wait_for(lambda: node.counters.get("lockstep_skipped") == 1, 10)
-            assert wait_for(lambda: len(odom) >= 6, 10), "no step 5"
-        finally:
-            stop.set()
-            th.join(10)
-            node.__exit__(None, None, None)
+    kw = dict(rate_hz=10.0, retry_s=0.3, delay_frames=1)
+    with lockstep_base(impl, **kw) as (node, odom, poses, cmd):
+        # frame 1's command comes first, then frame 0's: step 1 applies frame 0's (+x)
+        cmd.put(TwistMsg(0.1, 1, 0.0, 0.5, 0.0))
+        cmd.put(TwistMsg(0.0, 0, 0.5, 0.0, 0.0))
+        assert wait_for(lambda: len(odom) >= 4, 10), "no steps 2 and 3"
+        # step 3 needs frame 2's command: none comes, so frame 2 is asked for again
+        assert wait_for(lambda: sum(m.seq == 2 for m in poses) >= 2, 10), "no retry"
+        again = [m for m in poses if m.seq == 2]
+        cmd.put(TwistMsg(0.2, 2, 0.0, 0.0, 0.0))
+        assert wait_for(lambda: len(odom) >= 5, 10), "no step 4"
+        # the base forgets frame 3's pose message (as after a restart): skipped
+        node._sent.clear()
+        assert wait_for(lambda: node.counters.get("lockstep_skipped") == 1, 10)
+        assert wait_for(lambda: len(odom) >= 6, 10), "no step 5"
     assert [m.seq for m in odom[:6]] == [0, 1, 2, 3, 4, 5]
     assert odom[1].x == 1.0 and odom[1].y == 2.0  # step 0: no command yet, still
     assert odom[2].x > 1.0 and odom[2].y == 2.0  # step 1: frame 0's +x, not frame 1's +y
