@@ -289,7 +289,8 @@ class PanoramicTracker:
     def _levels_for_motion(self) -> int:
         """Pyramid levels frame to frame: the fewest whose top level's half window covers
         ``lk_motion_margin`` times the last frame's largest displacement (plus 2 px); all
-        ``lk_levels`` when it is unknown (after a reset or a re-match)."""
+        ``lk_levels`` when it is unknown (after a reset, a bad frame or a frame
+        without tracks)."""
         cfg = self.config
         need = cfg.lk_motion_margin * self._motion_px + 2.0
         for lv in range(cfg.lk_min_levels, cfg.lk_levels):
