@@ -3,12 +3,13 @@
     python benchmarks/bench_lockstep.py [--rounds 3] [--out DIR]
 
 Each round, alternating on the same machine:
-1. pipelined: ``deploy/sim.toml`` as it is (the base applies each frame's command one step
+1. pipelined: ``deploy/sim.toml`` as it is (the base applies each frame's command D steps
    late, so the camera renders while the tracker tracks; two image nodes on one OpenCV
    thread each);
-2. strict: the same file without ``--delay-frames 1`` and ``--every-frame`` (the paper's
+2. strict: the same file without ``--delay-frames D`` and ``--every-frame`` (the paper's
    lockstep: each stage waits for the one before);
-3. the in-process rendered loop of the same run (one process, no Zenoh), for reference.
+3. the in-process rendered loop of the same run, commands D frames late (one process, no
+   Zenoh), for reference.
 
 Figures per run: simulated time over the loop's wall time (``loop_speed_x``: from the first
 step to the terminal state, start-up left out), and over the judge's whole wall time
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import sys
 import tempfile
@@ -33,14 +35,23 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._results import write_results  # noqa: E402
 
-STRICT = (('"--delay-frames", "1", ', ""), ('"--every-frame", ', ""))
+SIM_TOML = ROOT / "deploy" / "sim.toml"
+STRICT = (r'"--delay-frames", "\d+", ', r'"--every-frame", ')
+
+
+def delay_frames() -> int:
+    """The pipeline depth of deploy/sim.toml: its base's --delay-frames."""
+    from episervo.launch import Role, load_launch
+
+    (base,) = load_launch(SIM_TOML).with_role(Role.BASE)
+    return int(base.option("--delay-frames", "0"))
 
 
 def strict_launch_file(tmp: Path) -> Path:
-    text = (ROOT / "deploy" / "sim.toml").read_text()
-    for a, b in STRICT:
-        assert a in text, f"deploy/sim.toml no longer has {a}"
-        text = text.replace(a, b)
+    text = SIM_TOML.read_text()
+    for pattern in STRICT:
+        text, n = re.subn(pattern, "", text)
+        assert n, f"deploy/sim.toml no longer matches {pattern}"
     path = tmp / "strict.toml"
     path.write_text(text)
     return path
@@ -103,7 +114,7 @@ def in_process() -> dict:
     from sim.runner import run_scenario
     from sim.scenario import load_scenario
 
-    sc = load_scenario("paper").with_run(features="rendered", delay_frames=1)
+    sc = load_scenario("paper").with_run(features="rendered", delay_frames=delay_frames())
     t0 = time.perf_counter()
     r = run_scenario(sc)
     wall = time.perf_counter() - t0

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -93,15 +95,23 @@ def status_of(node, name: str, timeout: float = 5.0) -> dict:
     return {}
 
 
+def sim_delay_frames() -> int:
+    """The pipeline depth of deploy/sim.toml: its base's --delay-frames."""
+    from episervo.launch import Role, load_launch
+
+    (base,) = load_launch(Path(__file__).parents[1] / "deploy" / "sim.toml").with_role(Role.BASE)
+    return int(base.option("--delay-frames", "0"))
+
+
 @pytest.fixture(scope="session")
 def paper_rendered_metrics():
-    """metrics of the in-process paper run on rendered images, each command applied one
-    frame late as deploy/sim.toml's pipelined base does (run once per session: the
+    """metrics of the in-process paper run on rendered images, each command applied as many
+    frames late as deploy/sim.toml's pipelined base does (run once per session: the
     rendered-loop test checks it, the Zenoh lockstep test compares with it)."""
     from sim.runner import run_scenario
     from sim.scenario import load_scenario
 
-    sc = load_scenario("paper").with_run(features="rendered", delay_frames=1)
+    sc = load_scenario("paper").with_run(features="rendered", delay_frames=sim_delay_frames())
     return run_scenario(sc).metrics
 
 

@@ -164,6 +164,63 @@ def test_mutual_ratio_matches_equal_opencvs_brute_force_matcher(seed):
     assert list(zip(i.tolist(), j.tolist())) == want
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_spread_pick_fills_the_emptiest_sectors_first(seed):
+    """Water filling: at most ``room`` distinct candidates, and no pick could move to a
+    sector that ends with fewer pairs and still has candidates left (checked against the
+    final counts, not the function's own levels); in a sector, candidates in order."""
+    from episervo.tracking.tracker import spread_pick
+
+    rng = np.random.default_rng(seed)
+    nb, n = 12, int(rng.integers(1, 80))
+    bins = rng.integers(0, nb, n)
+    taken = rng.integers(0, 6, nb)
+    room = int(rng.integers(0, n + 3))
+    pick = spread_pick(bins, taken, room)
+    assert len(pick) == min(room, n) and len(set(pick.tolist())) == len(pick)
+    picked = np.bincount(bins[pick], minlength=nb)
+    left = np.bincount(bins, minlength=nb) - picked
+    final = taken + picked
+    for a in np.flatnonzero(picked):
+        for b in np.flatnonzero(left):
+            assert final[a] - 1 <= final[b], (a, b, final)
+    for s in range(nb):  # within a sector the first candidates win
+        mine = np.flatnonzero(bins == s)
+        assert set(pick.tolist()) & set(mine.tolist()) == set(mine[: picked[s]].tolist())
+
+
+def test_tracker_caps_its_pairs_and_spreads_them_over_the_view(world, paper):
+    """max_pairs: a matching adds only as many pairs as fit, spread around the mirror like
+    the uncapped set; tracked pairs are never dropped for the cap, only not added."""
+    from episervo.tracking import TrackerConfig
+
+    cam, _, rend = world
+    img = rend.render(paper.start)
+    free = PanoramicTracker(cam, rend.render(paper.goal), TrackerConfig(max_pairs=0))
+    # 60 pairs are below replenish_below: with replenish_every 1 every frame matches again
+    cfg = TrackerConfig(max_pairs=60, replenish_every=1)
+    capped = PanoramicTracker(cam, rend.render(paper.goal), cfg)
+    everything, m = free.step(img), capped.step(img)
+    assert everything.n > 150 and m.n == 60 and m.counts["capped"] > 0
+
+    def sectors(px):
+        az = np.arctan2(px[:, 1] - cam.cy, px[:, 0] - cam.cx)
+        return set(np.floor((az + np.pi) / (2 * np.pi) * 12).astype(int).tolist())
+
+    assert sectors(m.current_px) == sectors(everything.current_px)
+    pose, bit = np.array(paper.start), 0
+    for _ in range(5):
+        pose = pose + np.array([-0.01, -0.01, 0.0])
+        before = set(capped._ids.tolist())
+        m = capped.step(rend.render(tuple(pose)))
+        assert m.n <= 60
+        if "capped" in m.counts:  # the cap bit this frame's new pairs only
+            bit += 1
+            lost_otherwise = m.counts["dropped_lk"] + m.counts["dropped_geometry"]
+            assert len(before - set(m.ids.tolist())) <= lost_otherwise
+    assert bit >= 3
+
+
 def test_tracking_keeps_pairs_precise_over_motion(world, tracker, paper):
     cam, _, rend = world
     tracker.reset()

@@ -16,6 +16,7 @@ from conftest import (
     listening,
     make_deployment,
     router,
+    sim_delay_frames,
     wait_for,
 )
 from episervo.launch import launch
@@ -84,7 +85,8 @@ def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
         lost = fc["camera"]["published_Image"] - fc["tracker"]["received_Image"]
         assert 0 <= lost <= fc["base"].get("lockstep_retries", 0), fc
         assert "frames_skipped" not in fc["tracker"] and "lockstep_skipped" not in fc["base"]
-        assert m["final_pose_seq"] == m["steps"]  # one step after the terminal frame
+        # the pose D steps after the terminal frame (seq steps - 1)
+        assert m["final_pose_seq"] == m["steps"] - 1 + sim_delay_frames()
 
 
 def pids_of(run: Path) -> dict:

@@ -82,6 +82,16 @@ class ProcessSpec:
     restart_delay_s: float = 1.0
     connect_args: bool = True
 
+    def option(self, flag: str, default: str | None = None) -> str | None:
+        """The value after ``flag`` in ``args`` (``--flag V`` or ``--flag=V``), else
+        ``default``."""
+        for i, a in enumerate(self.args):
+            if a == flag and i + 1 < len(self.args):
+                return self.args[i + 1]
+            if a.startswith(flag + "="):
+                return a[len(flag) + 1 :]
+        return default
+
 
 @dataclass
 class LaunchSpec:

@@ -70,12 +70,19 @@ class TrackerConfig:
     keep tracks true (the harsh warehouse sweep gave 13/20 with lk_min_levels 1, against
     18/20 with all levels). anchored_levels: pyramid levels when
     tracking from the desired image, whose initial guess is the last position (the motion of
-    one frame: a few pixels). fb_max_px: forward-backward tolerance.
+    one frame: a few pixels). fb_max_px: forward-backward tolerance; fb_levels: pyramid levels
+    of the backward pass, which starts at the point it must return to.
     anchor_px: switch to desired-anchored tracking below this median displacement.
     ring_margin_px: detect this far inside the rim; inner_radius_px: and outside this radius
     (the blurred floor below the robot). redetect_share, redetect_window, redetect_every,
     redetect_tries, refresh_every, drift_px, drift_max_px: re-detection (the module
-    docstring, step 4); refresh_every 0 turns the drift refresh off."""
+    docstring, step 4); refresh_every 0 turns the drift refresh off.
+    max_pairs: pairs kept at most (0: all). A matching adds only as many as fit, those
+    filling the emptiest of ``spread_bins`` azimuth sectors first; tracked pairs are never
+    dropped for it. LK, the verification and the controller cost in proportion to the
+    pairs, while the error of a mean over N pairs falls only as 1/sqrt(N): in the paper
+    world a start matches 600-800 pairs, and 250 make the in-process loop 30 % faster with
+    the same final error."""
 
     max_features: int = 800
     initial_features: int = 2400
@@ -91,6 +98,7 @@ class TrackerConfig:
     lk_min_levels: int = 3
     anchored_levels: int = 1
     fb_max_px: float = 0.5
+    fb_levels: int = 1
     anchor_px: float = 12.0
     ring_margin_px: float = 6.0
     inner_radius_px: float = 120.0
@@ -101,6 +109,8 @@ class TrackerConfig:
     refresh_every: int = 90
     drift_px: float = 1.5
     drift_max_px: float = 8.0
+    max_pairs: int = 250
+    spread_bins: int = 36
 
 
 @dataclass
@@ -145,6 +155,21 @@ def mutual_ratio_matches(
     d2 = d.min(axis=1)
     ok = (np.maximum(d1, 0.0) < (ratio * ratio) * d2) & (back[j1] == rows)
     return rows[ok], j1[ok]
+
+
+def spread_pick(bins: np.ndarray, taken: np.ndarray, room: int) -> np.ndarray:
+    """Indexes of at most ``room`` candidates, filling the emptiest sectors first.
+
+    bins: (N,) int sector of each candidate; taken: (S,) int pairs each sector already
+    holds. A candidate's level is its rank among its sector's candidates (in their order)
+    plus the sector's taken count; the lowest levels win, ties in candidate order (water
+    filling: the sectors end as even as the candidates allow)."""
+    order = np.lexsort((np.arange(len(bins)), bins))
+    sb = bins[order]
+    first = np.searchsorted(sb, sb)  # each one's sector's first place in the sorted order
+    level = np.empty(len(bins), np.int64)
+    level[order] = np.arange(len(bins)) - first + taken[sb]
+    return np.sort(np.argsort(level, kind="stable")[:room])
 
 
 def _empty(status: TrackerStatus, reason: str) -> Matches:
@@ -279,6 +304,9 @@ class PanoramicTracker:
             )
         else:
             p1, st, _ = cv2.calcOpticalFlowPyrLK(src, dst, p0f, None, **kw)
+        # back from p1, starting at p0: a true track returns within fb_max_px, which the
+        # finest levels find (the coarse ones only widen a search that starts at the answer)
+        kw["maxLevel"] = min(lv, cfg.fb_levels)
         pb, stb, _ = cv2.calcOpticalFlowPyrLK(
             dst, src, p1, p0f.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw
         )
@@ -309,6 +337,35 @@ class PanoramicTracker:
             q1, qok, qfb = self._lk(prev, gray, p0[bad], None, cfg.lk_levels)
             p1[bad], ok[bad], fb[bad] = q1, qok, qfb
         return p1, ok, fb
+
+    def _spread_keep(self, added: np.ndarray) -> np.ndarray:
+        """(N,) bool: the pairs kept under ``max_pairs``: every tracked one, and of the
+        ``added`` ones (just matched) those that fill the emptiest azimuth sectors first.
+        After a sudden loss, the features it took come back first, and room stays kept for
+        those still hidden (at most down to ``wanted`` pairs), so that features found
+        elsewhere meanwhile do not fill the cap and shut them out."""
+        cfg, c = self.config, self.camera
+        az = np.arctan2(self._cur[:, 1] - c.cy, self._cur[:, 0] - c.cx)
+        nb = cfg.spread_bins
+        b = np.minimum(((az + np.pi) * (nb / (2 * np.pi))).astype(np.int64), nb - 1)
+        keep = ~added
+        room = cfg.max_pairs - int(np.count_nonzero(keep))
+        new = np.flatnonzero(added)
+        lost = np.isin(self._ids[new], self._lost_ids) if self._lost_tries else new < 0
+        reserve = len(np.setdiff1d(self._lost_ids, self._ids[keep])) if self._lost_tries else 0
+
+        def take(group: np.ndarray, room: int) -> int:
+            if room > 0 and len(group):
+                pick = group[spread_pick(b[group], np.bincount(b[keep], minlength=nb), room)]
+                keep[pick] = True
+                return len(pick)
+            return 0
+
+        back = take(new[lost], room)
+        # the others: the room left, but what the still-hidden ones keep
+        n = int(np.count_nonzero(keep))
+        take(new[~lost], max(room - back - max(reserve - back, 0), cfg.wanted - n, 0))
+        return keep
 
     def _rematch_reason(self, anchored: bool) -> str:
         """Why this frame matches against the desired image again: "few_pairs",
@@ -369,6 +426,7 @@ class PanoramicTracker:
             quality = 1.0 / (1.0 + fb[ok])
         anchored = bool(len(self._ids)) and self._prev is not None and disp < cfg.anchor_px
         why = self._rematch_reason(anchored)
+        added = np.zeros(len(self._ids), bool)  # the pairs this frame's matching adds
         if why:
             counts["rematch_" + why] = 1
             refresh = why == "refresh"
@@ -391,6 +449,7 @@ class PanoramicTracker:
                 di, cur = di[fresh], cur[fresh]
             self.rematches += 1
             self._matched_at = self.frames
+            added = np.arange(len(self._ids) + len(di)) >= len(self._ids)
             if len(di):
                 counts["added"] = len(di)
                 self._ids = np.concatenate([self._ids, di])
@@ -400,6 +459,11 @@ class PanoramicTracker:
             keep = self._verify(self.desired_kp[self._ids], self._cur)
             counts["dropped_geometry"] = int(np.count_nonzero(~keep))
             self._ids, self._cur, quality = self._ids[keep], self._cur[keep], quality[keep]
+            added = added[keep]
+            if cfg.max_pairs and len(self._ids) > cfg.max_pairs:
+                keep = self._spread_keep(added)
+                counts["capped"] = int(np.count_nonzero(~keep))
+                self._ids, self._cur, quality = self._ids[keep], self._cur[keep], quality[keep]
         self._recent.append(self._ids.copy())
         self.totals.update({k: v for k, v in counts.items() if k in REDETECTION_COUNTS})
         self._prev = gray
