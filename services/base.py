@@ -3,7 +3,7 @@ driver SDK's base node (docs/protocol.md). It publishes odometry and, as simulat
 truth, its pose on ``sim/pose``.
 
 lockstep: the base owns simulated time (one step per camera frame at ``--rate``); with
-``--delay-frames 1`` each command is applied one frame late, so the stages work in parallel.
+``--delay-frames D`` each command is applied D frames late, so the stages work in parallel.
 realtime: integrates at ``--integrate-rate`` (100 Hz) and publishes at about ``--rate``.
 """
 

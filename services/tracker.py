@@ -20,7 +20,7 @@ from episervo.errors import ConfigError
 from episervo.messages import ImageMsg, MatchesMsg, TeachMsg
 from episervo.runtime import Answers, FrameTimes, Node, node_parser, run_node
 from episervo.runtime.calibration import follow_calibration
-from episervo.tracking import PanoramicTracker
+from episervo.tracking import PanoramicTracker, TrackerConfig
 
 log = logging.getLogger("episervo")
 
@@ -36,8 +36,10 @@ class TrackerNode(Node):
         calibration_timeout_s: float = 30.0,
         image_timeout_s: float = 0.0,
         every_frame: bool = False,
+        config: TrackerConfig | None = None,
     ):
         super().__init__("tracker", opt, stop)
+        self.config = config
         self.seed, self.calibration_timeout_s = seed, calibration_timeout_s
         # realtime: with no image for this long the tracker says LOST (0: never, for lockstep)
         self.image_timeout_s = image_timeout_s
@@ -89,7 +91,7 @@ class TrackerNode(Node):
             self.pub_desired.put_bytes(self.desired_bytes, "published_Image")
 
     def set_desired(self, img: np.ndarray, announce: bool = True) -> None:
-        self.tracker = PanoramicTracker(self.camera, img, seed=self.seed)
+        self.tracker = PanoramicTracker(self.camera, img, self.config, seed=self.seed)
         # the desired image goes on the wire too, so a recording can be re-run offline
         self.desired_bytes = ImageMsg.from_array(self.tracker.desired, time.time(), -1).encode()
         if announce:
@@ -160,6 +162,12 @@ def matches_msg(frame: ImageMsg, r, compute_ms: float) -> MatchesMsg:
     )
 
 
+def tracker_config(max_pairs: int) -> TrackerConfig:
+    if max_pairs < 0:
+        raise ValueError(f"--max-pairs must be >= 0 (0: all), got {max_pairs}")
+    return TrackerConfig(max_pairs=max_pairs)
+
+
 def parser():
     p = node_parser("episervo-tracker", "Feature tracker: images -> matched pairs.")
     p.add_argument("--desired", default=None, help="desired image file (else: teach)")
@@ -170,6 +178,14 @@ def parser():
         default=0.0,
         metavar="S",
         help="realtime: say LOST after S seconds without a camera image (default 0: never)",
+    )
+    p.add_argument(
+        "--max-pairs",
+        type=int,
+        default=TrackerConfig.max_pairs,
+        metavar="N",
+        help="pairs tracked at most (0: all; default %(default)s): tracking and control cost "
+        "in proportion to them, the error falls only as 1/sqrt(N)",
     )
     p.add_argument(
         "--every-frame",
@@ -189,6 +205,7 @@ def entry(argv=None) -> int:
             seed=a.seed,
             image_timeout_s=a.image_timeout,
             every_frame=a.every_frame,
+            config=tracker_config(a.max_pairs),
         ),
         parser(),
         argv,

@@ -169,6 +169,23 @@ def test_pipelined_base_applies_each_frames_command_one_step_late_and_asks_again
 
 
 @pytest.mark.parametrize("impl", sorted(BASES))
+def test_a_base_two_frames_deep_applies_each_command_two_steps_late(impl):
+    """delay_frames=2 (deploy/sim.toml): steps 0 and 1 apply nothing, each once its own
+    frame is answered; step k then applies frame k - 2's command, and waits for no other."""
+    with lockstep_base(impl, rate_hz=10.0, retry_s=5.0, delay_frames=2) as (node, odom, _, cmd):
+        cmd.put(TwistMsg(0.0, 0, 0.5, 0.0, 0.0))  # frame 0: +x
+        cmd.put(TwistMsg(0.1, 1, 0.0, 0.5, 0.0))  # frame 1: +y
+        assert wait_for(lambda: len(odom) >= 5, 10), "no steps 0-3"
+        cmd.put(TwistMsg(0.2, 2, 0.0, 0.0, 0.0))
+        assert wait_for(lambda: len(odom) >= 6, 10), "no step 4"
+    assert [m.seq for m in odom[:6]] == [0, 1, 2, 3, 4, 5]
+    assert all((m.x, m.y) == (1.0, 2.0) for m in odom[:3])  # steps 0 and 1: still
+    assert odom[3].x > 1.0 and odom[3].y == 2.0  # step 2: frame 0's +x
+    assert odom[4].y > 2.0  # step 3: frame 1's +y
+    assert not node.counters.get("lockstep_retries")
+
+
+@pytest.mark.parametrize("impl", sorted(BASES))
 def test_base_node_in_realtime_stops_by_itself_when_commands_stop(impl):
     from episervo.drivers import BaseNode, SafetyConfig
 

@@ -221,6 +221,15 @@ def test_tracker_caps_its_pairs_and_spreads_them_over_the_view(world, paper):
     assert bit >= 3
 
 
+def test_the_tracker_service_takes_the_cap_from_its_command_line():
+    from services.tracker import parser, tracker_config
+
+    assert tracker_config(parser().parse_args(["--max-pairs", "120"]).max_pairs).max_pairs == 120
+    assert parser().parse_args([]).max_pairs == 250
+    with pytest.raises(ValueError, match="--max-pairs must be >= 0"):
+        tracker_config(-1)
+
+
 def test_tracking_keeps_pairs_precise_over_motion(world, tracker, paper):
     cam, _, rend = world
     tracker.reset()

@@ -1,7 +1,7 @@
 """Lockstep answers: a stage of the simulated pipeline answers each frame exactly once.
 
 In lockstep the base asks again for a step whose command did not come (a lost message, a
-restarted node). With a pipelined base (``--delay-frames 1``) the frame asked again is one
+restarted node). With a pipelined base (``--delay-frames D``) the frame asked again is one
 the stages have already passed. :class:`Answers` keeps each stage's last answers by frame
 ``seq``, so a frame seen again gets the same answer and no stage's state changes twice."""
 
