@@ -83,6 +83,9 @@ def rerun(
         "controller": controller,
         "frames": len(rows),
         "compared": int(both.sum()),
+        # frames with no recorded command (a pipelined run's last frames, rendered while
+        # the launch stopped; a lost command): their seqs, the first 50
+        "not_compared": [int(rows[i][0]) for i in np.flatnonzero(~both)[:50]],
         "identical": int(np.count_nonzero(np.all(diff == 0, axis=1))),
         "max_abs_diff": float(diff.max()) if diff.size else 0.0,
         "final_phase": rows[-1][7] if rows else None,

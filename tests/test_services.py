@@ -349,8 +349,10 @@ def test_recorded_run_holds_every_published_message(tmp_path):
     from episervo.rerun import rerun
 
     r = rerun(out / "session.mcap", out=tmp_path / "rerun")
-    # every recorded frame but the first (which has no previous command) is compared
-    assert r["frames"] > 300 and r["compared"] >= r["frames"] - 2, r
+    # every frame up to the terminal one (seq steps - 1) has its recorded command; after it
+    # a pipelined run renders a few more frames while the launch stops, answered or not
+    assert r["frames"] > 300 and r["compared"] >= m["steps"], r
+    assert all(s >= m["steps"] for s in r["not_compared"]), (r["not_compared"], m["steps"])
     assert r["identical"] == r["compared"], r
 
 
