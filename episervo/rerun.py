@@ -18,7 +18,7 @@ from .control import ControllerConfig, EpipolarController
 from .errors import EpiservoError
 from .messages import CalibrationMsg, ImageMsg, MessageError, TwistMsg, decode
 from .recording import read_recording
-from .tracking import PanoramicTracker
+from .tracking import PanoramicTracker, TrackerConfig
 
 
 def _by_key_suffix(messages, suffix: str, cls):
@@ -38,7 +38,9 @@ def rerun(
     dt: float = 1 / 30,
     seed: int = 0,
     out: str | Path | None = None,
+    max_pairs: int = TrackerConfig.max_pairs,
 ) -> dict:
+    """max_pairs: the tracker's cap, as the recorded run's tracker had it (``--max-pairs``)."""
     rec = read_recording(path)
     cal = _by_key_suffix(rec.messages, "/camera/calibration", CalibrationMsg)
     desired = _by_key_suffix(rec.messages, "/tracker/desired", ImageMsg)
@@ -51,7 +53,9 @@ def rerun(
                 f"needs calibration, desired image and camera images"
             )
     cam = cal[0].to_camera()
-    trk = PanoramicTracker(cam, desired[0].to_array(), seed=seed)
+    trk = PanoramicTracker(
+        cam, desired[0].to_array(), TrackerConfig(max_pairs=max_pairs), seed=seed
+    )
     ctrl = EpipolarController(cam, ControllerConfig.preset(controller))
     recorded: dict[int, TwistMsg] = {}
     for c in cmds:

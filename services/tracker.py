@@ -165,7 +165,10 @@ def matches_msg(frame: ImageMsg, r, compute_ms: float) -> MatchesMsg:
 def tracker_config(max_pairs: int) -> TrackerConfig:
     if max_pairs < 0:
         raise ValueError(f"--max-pairs must be >= 0 (0: all), got {max_pairs}")
-    return TrackerConfig(max_pairs=max_pairs)
+    try:
+        return TrackerConfig(max_pairs=max_pairs)
+    except ValueError as exc:
+        raise ValueError(f"--max-pairs: {exc}") from None
 
 
 def parser():

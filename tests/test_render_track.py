@@ -197,11 +197,11 @@ def test_tracker_caps_its_pairs_and_spreads_them_over_the_view(world, paper):
     cam, _, rend = world
     img = rend.render(paper.start)
     free = PanoramicTracker(cam, rend.render(paper.goal), TrackerConfig(max_pairs=0))
-    # 60 pairs are below replenish_below: with replenish_every 1 every frame matches again
-    cfg = TrackerConfig(max_pairs=60, replenish_every=1)
+    # a refresh on every frame: a matching each frame, whose new pairs the cap must bite
+    cfg = TrackerConfig(max_pairs=80, refresh_every=1)
     capped = PanoramicTracker(cam, rend.render(paper.goal), cfg)
     everything, m = free.step(img), capped.step(img)
-    assert everything.n > 150 and m.n == 60 and m.counts["capped"] > 0
+    assert everything.n > 150 and m.n == 80 and m.counts["capped"] > 0
 
     def sectors(px):
         az = np.arctan2(px[:, 1] - cam.cy, px[:, 0] - cam.cx)
@@ -213,7 +213,7 @@ def test_tracker_caps_its_pairs_and_spreads_them_over_the_view(world, paper):
         pose = pose + np.array([-0.01, -0.01, 0.0])
         before = set(capped._ids.tolist())
         m = capped.step(rend.render(tuple(pose)))
-        assert m.n <= 60
+        assert m.n <= 80
         if "capped" in m.counts:  # the cap bit this frame's new pairs only
             bit += 1
             lost_otherwise = m.counts["dropped_lk"] + m.counts["dropped_geometry"]
@@ -225,9 +225,41 @@ def test_the_tracker_service_takes_the_cap_from_its_command_line():
     from services.tracker import parser, tracker_config
 
     assert tracker_config(parser().parse_args(["--max-pairs", "120"]).max_pairs).max_pairs == 120
-    assert parser().parse_args([]).max_pairs == 250
+    assert parser().parse_args([]).max_pairs == 250 and tracker_config(0).max_pairs == 0
     with pytest.raises(ValueError, match="--max-pairs must be >= 0"):
         tracker_config(-1)
+    # below the re-matching threshold the tracker would match again forever
+    with pytest.raises(ValueError, match="at least replenish_below"):
+        tracker_config(10)
+
+
+@pytest.mark.parametrize("tries_left", [3, 0])
+def test_the_cap_keeps_room_for_the_features_a_sudden_loss_hid(world, paper, tries_left):
+    """During a recovery (its last try too, when no tries are left): the lost features
+    matched again come back first, features found elsewhere get only the room the still
+    hidden ones do not keep, and no tracked pair is dropped."""
+    from episervo.tracking import TrackerConfig
+
+    cam, _, rend = world
+    trk = PanoramicTracker(cam, rend.render(paper.goal), TrackerConfig(max_pairs=100))
+    n_old, n_new = 60, 80
+    ids = np.arange(n_old + n_new)
+    trk._ids = ids
+    rng = np.random.default_rng(0)
+    az = rng.uniform(-np.pi, np.pi, len(ids))
+    trk._cur = np.column_stack([cam.cx + 200 * np.cos(az), cam.cy + 200 * np.sin(az)])
+    added = ids >= n_old
+    trk._lost_ids = np.arange(n_old, n_old + 30)  # 30 lost: 20 matched again, 10 still hidden
+    trk._lost_ids[20:] += 1000
+    trk._lost_tries = tries_left
+    keep = trk._spread_keep(added, recovering=True)
+    assert keep[~added].all()  # tracked pairs stay
+    assert keep[n_old : n_old + 20].all()  # the lost ones matched again: all back
+    # the rest: 100 - 60 - 20 = 20 of room, 10 of it kept for the hidden ones
+    assert np.count_nonzero(keep[n_old + 20 :]) == 10
+    # not recovering: the others take the whole room
+    free = trk._spread_keep(added, recovering=False)
+    assert free[~added].all() and np.count_nonzero(free) == 100
 
 
 def test_tracking_keeps_pairs_precise_over_motion(world, tracker, paper):

@@ -152,7 +152,9 @@ def cmd_export(args) -> int:
 def cmd_rerun(args) -> int:
     from ..rerun import rerun
 
-    r = rerun(args.file, controller=args.controller, dt=args.dt, out=args.out)
+    r = rerun(
+        args.file, controller=args.controller, dt=args.dt, out=args.out, max_pairs=args.max_pairs
+    )
     same = r["identical"] == r["compared"]
     print(
         f"re-ran {r['frames']} recorded frames ({args.controller} controller): "
@@ -250,4 +252,11 @@ def register(sub) -> None:
     rn.add_argument("--controller", choices=("default", "paper"), default="default")
     rn.add_argument("--dt", type=float, default=1 / 30, help="control period, s")
     rn.add_argument("--out", default=None, metavar="DIR")
+    rn.add_argument(
+        "--max-pairs",
+        type=int,
+        default=250,
+        metavar="N",
+        help="the tracker's cap, as the recorded run had it (services.tracker --max-pairs)",
+    )
     rn.set_defaults(func=cmd_rerun)

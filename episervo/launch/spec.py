@@ -83,14 +83,15 @@ class ProcessSpec:
     connect_args: bool = True
 
     def option(self, flag: str, default: str | None = None) -> str | None:
-        """The value after ``flag`` in ``args`` (``--flag V`` or ``--flag=V``), else
-        ``default``."""
+        """The value after ``flag`` in ``args`` (``--flag V`` or ``--flag=V``; the last one
+        given, as argparse takes it; the flag spelt in full), else ``default``."""
+        found = default
         for i, a in enumerate(self.args):
             if a == flag and i + 1 < len(self.args):
-                return self.args[i + 1]
-            if a.startswith(flag + "="):
-                return a[len(flag) + 1 :]
-        return default
+                found = self.args[i + 1]
+            elif a.startswith(flag + "="):
+                found = a[len(flag) + 1 :]
+        return found
 
 
 @dataclass

@@ -112,6 +112,13 @@ class TrackerConfig:
     max_pairs: int = 250
     spread_bins: int = 36
 
+    def __post_init__(self):
+        if self.max_pairs and self.max_pairs < self.replenish_below:
+            raise ValueError(
+                f"max_pairs must be 0 (all) or at least replenish_below ({self.replenish_below}):"
+                f" below it the tracker would match again forever; got {self.max_pairs}"
+            )
+
 
 @dataclass
 class Matches:
@@ -338,12 +345,13 @@ class PanoramicTracker:
             p1[bad], ok[bad], fb[bad] = q1, qok, qfb
         return p1, ok, fb
 
-    def _spread_keep(self, added: np.ndarray) -> np.ndarray:
+    def _spread_keep(self, added: np.ndarray, recovering: bool) -> np.ndarray:
         """(N,) bool: the pairs kept under ``max_pairs``: every tracked one, and of the
         ``added`` ones (just matched) those that fill the emptiest azimuth sectors first.
         After a sudden loss, the features it took come back first, and room stays kept for
         those still hidden (at most down to ``wanted`` pairs), so that features found
-        elsewhere meanwhile do not fill the cap and shut them out."""
+        elsewhere meanwhile do not fill the cap and shut them out. recovering: a sudden
+        loss is being recovered (its last try included, when no tries are left)."""
         cfg, c = self.config, self.camera
         az = np.arctan2(self._cur[:, 1] - c.cy, self._cur[:, 0] - c.cx)
         nb = cfg.spread_bins
@@ -351,8 +359,8 @@ class PanoramicTracker:
         keep = ~added
         room = cfg.max_pairs - int(np.count_nonzero(keep))
         new = np.flatnonzero(added)
-        lost = np.isin(self._ids[new], self._lost_ids) if self._lost_tries else new < 0
-        reserve = len(np.setdiff1d(self._lost_ids, self._ids[keep])) if self._lost_tries else 0
+        lost = np.isin(self._ids[new], self._lost_ids) if recovering else new < 0
+        reserve = len(np.setdiff1d(self._lost_ids, self._ids[keep])) if recovering else 0
 
         def take(group: np.ndarray, room: int) -> int:
             if room > 0 and len(group):
@@ -364,7 +372,8 @@ class PanoramicTracker:
         back = take(new[lost], room)
         # the others: the room left, but what the still-hidden ones keep
         n = int(np.count_nonzero(keep))
-        take(new[~lost], max(room - back - max(reserve - back, 0), cfg.wanted - n, 0))
+        floor = min(cfg.wanted, cfg.max_pairs) - n
+        take(new[~lost], max(room - back - max(reserve - back, 0), floor, 0))
         return keep
 
     def _rematch_reason(self, anchored: bool) -> str:
@@ -461,7 +470,7 @@ class PanoramicTracker:
             self._ids, self._cur, quality = self._ids[keep], self._cur[keep], quality[keep]
             added = added[keep]
             if cfg.max_pairs and len(self._ids) > cfg.max_pairs:
-                keep = self._spread_keep(added)
+                keep = self._spread_keep(added, why == "tracks_lost" or self._lost_tries > 0)
                 counts["capped"] = int(np.count_nonzero(~keep))
                 self._ids, self._cur, quality = self._ids[keep], self._cur[keep], quality[keep]
         self._recent.append(self._ids.copy())
