@@ -41,10 +41,9 @@ STRICT = (r'"--delay-frames", "\d+", ', r'"--every-frame", ')
 
 def delay_frames() -> int:
     """The pipeline depth of deploy/sim.toml: its base's --delay-frames."""
-    from episervo.launch import Role, load_launch
+    from episervo.launch import load_launch
 
-    (base,) = load_launch(SIM_TOML).with_role(Role.BASE)
-    return int(base.option("--delay-frames", "0"))
+    return load_launch(SIM_TOML).pipeline_depth()
 
 
 def strict_launch_file(tmp: Path) -> Path:

@@ -38,9 +38,10 @@ def rerun(
     dt: float = 1 / 30,
     seed: int = 0,
     out: str | Path | None = None,
-    max_pairs: int = TrackerConfig.max_pairs,
+    max_pairs: int | None = None,
 ) -> dict:
-    """max_pairs: the tracker's cap, as the recorded run's tracker had it (``--max-pairs``)."""
+    """max_pairs: the tracker's cap, as the recorded run's tracker had it (``--max-pairs``;
+    None: the default)."""
     rec = read_recording(path)
     cal = _by_key_suffix(rec.messages, "/camera/calibration", CalibrationMsg)
     desired = _by_key_suffix(rec.messages, "/tracker/desired", ImageMsg)
@@ -54,7 +55,10 @@ def rerun(
             )
     cam = cal[0].to_camera()
     trk = PanoramicTracker(
-        cam, desired[0].to_array(), TrackerConfig(max_pairs=max_pairs), seed=seed
+        cam,
+        desired[0].to_array(),
+        TrackerConfig() if max_pairs is None else TrackerConfig(max_pairs=max_pairs),
+        seed=seed,
     )
     ctrl = EpipolarController(cam, ControllerConfig.preset(controller))
     recorded: dict[int, TwistMsg] = {}

@@ -97,10 +97,9 @@ def status_of(node, name: str, timeout: float = 5.0) -> dict:
 
 def sim_delay_frames() -> int:
     """The pipeline depth of deploy/sim.toml: its base's --delay-frames."""
-    from episervo.launch import Role, load_launch
+    from episervo.launch import load_launch
 
-    (base,) = load_launch(Path(__file__).parents[1] / "deploy" / "sim.toml").with_role(Role.BASE)
-    return int(base.option("--delay-frames", "0"))
+    return load_launch(Path(__file__).parents[1] / "deploy" / "sim.toml").pipeline_depth()
 
 
 @pytest.fixture(scope="session")

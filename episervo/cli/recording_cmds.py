@@ -255,8 +255,9 @@ def register(sub) -> None:
     rn.add_argument(
         "--max-pairs",
         type=int,
-        default=250,
+        default=None,
         metavar="N",
-        help="the tracker's cap, as the recorded run had it (services.tracker --max-pairs)",
+        help="the tracker's cap, as the recorded run had it (services.tracker --max-pairs; "
+        "default: the tracker's default)",
     )
     rn.set_defaults(func=cmd_rerun)

@@ -108,6 +108,12 @@ class LaunchSpec:
     def with_role(self, role: Role) -> list[ProcessSpec]:
         return [p for p in self.processes if p.role == role]
 
+    def pipeline_depth(self) -> int:
+        """A lockstep launch's pipeline depth: its base's ``--delay-frames`` (0 without)."""
+        return max(
+            (int(p.option("--delay-frames", "0")) for p in self.with_role(Role.BASE)), default=0
+        )
+
 
 def _enum(cls, value, what: str, source: str):
     try:

@@ -359,7 +359,7 @@ class PanoramicTracker:
         keep = ~added
         room = cfg.max_pairs - int(np.count_nonzero(keep))
         new = np.flatnonzero(added)
-        lost = np.isin(self._ids[new], self._lost_ids) if recovering else new < 0
+        lost = np.isin(self._ids[new], self._lost_ids) if recovering else np.zeros(len(new), bool)
         reserve = len(np.setdiff1d(self._lost_ids, self._ids[keep])) if recovering else 0
 
         def take(group: np.ndarray, room: int) -> int:
