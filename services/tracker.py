@@ -37,9 +37,10 @@ class TrackerNode(Node):
         image_timeout_s: float = 0.0,
         every_frame: bool = False,
         config: TrackerConfig | None = None,
+        match_threads: int = 0,
     ):
         super().__init__("tracker", opt, stop)
-        self.config = config
+        self.config, self.match_threads = config, match_threads
         self.seed, self.calibration_timeout_s = seed, calibration_timeout_s
         # realtime: with no image for this long the tracker says LOST (0: never, for lockstep)
         self.image_timeout_s = image_timeout_s
@@ -91,7 +92,9 @@ class TrackerNode(Node):
             self.pub_desired.put_bytes(self.desired_bytes, "published_Image")
 
     def set_desired(self, img: np.ndarray, announce: bool = True) -> None:
-        self.tracker = PanoramicTracker(self.camera, img, self.config, seed=self.seed)
+        self.tracker = PanoramicTracker(
+            self.camera, img, self.config, seed=self.seed, match_threads=self.match_threads
+        )
         # the desired image goes on the wire too, so a recording can be re-run offline
         self.desired_bytes = ImageMsg.from_array(self.tracker.desired, time.time(), -1).encode()
         if announce:
@@ -191,6 +194,15 @@ def parser():
         "in proportion to them, the error falls only as 1/sqrt(N)",
     )
     p.add_argument(
+        "--match-threads",
+        type=int,
+        default=0,
+        metavar="N",
+        help="OpenCV threads for a SIFT matching against the desired image (default 0: as "
+        "--cv-threads). The matching is the one long step: with --cv-threads 1, 2 here "
+        "halves the wait of a lockstep pipeline, whose other nodes are idle meanwhile",
+    )
+    p.add_argument(
         "--every-frame",
         action="store_true",
         help="lockstep: track every frame in order (default: the newest, passing over the "
@@ -209,6 +221,7 @@ def entry(argv=None) -> int:
             image_timeout_s=a.image_timeout,
             every_frame=a.every_frame,
             config=tracker_config(a.max_pairs),
+            match_threads=a.match_threads,
         ),
         parser(),
         argv,

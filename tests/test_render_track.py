@@ -164,6 +164,52 @@ def test_mutual_ratio_matches_equal_opencvs_brute_force_matcher(seed):
     assert list(zip(i.tolist(), j.tolist())) == want
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_mutual_ratio_matches_break_exact_ties_as_an_argmin_each_way(seed):
+    """Exact ties (the same descriptor twice in a, and b holding exact copies): the pairs of
+    an argmin along each direction of the distance matrix, where the first of equals wins."""
+    from episervo.tracking.tracker import mutual_ratio_matches
+
+    rng = np.random.default_rng(seed)
+    a = rng.integers(0, 120, (400, 128)).astype(np.float32)
+    a[200:260] = a[:60]  # 60 descriptors twice
+    b = np.concatenate([a[rng.integers(0, 400, 150)], rng.integers(0, 120, (150, 128))])
+    b = b[rng.permutation(len(b))].astype(np.float32)
+    d = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
+    j1 = np.argmin(d, axis=1)
+    back = np.argmin(d, axis=0)
+    srt = np.sort(d, axis=1)
+    want = [
+        (i, int(j1[i])) for i in range(len(a)) if srt[i, 0] < 0.64 * srt[i, 1] and back[j1[i]] == i
+    ]
+    i, j = mutual_ratio_matches(a, b, 0.8)
+    assert len(want) > 40, len(want)
+    assert any(k < 60 for k, _ in want) and not any(200 <= k < 260 for k, _ in want)
+    assert list(zip(i.tolist(), j.tolist())) == want
+
+
+def test_a_matching_on_more_threads_finds_the_same_features(world, paper):
+    """match_threads changes how fast a SIFT matching runs, not what it finds, and gives
+    the process its OpenCV thread count back."""
+    cam, _, rend = world
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        one = PanoramicTracker(cam, rend.render(paper.goal))
+        two = PanoramicTracker(cam, rend.render(paper.goal), match_threads=2)
+        assert cv2.getNumThreads() == 1
+        np.testing.assert_array_equal(one.desired_kp, two.desired_kp)
+        img = rend.render(paper.start)
+        a, b = one.step(img), two.step(img)
+        assert a.n >= 40 and cv2.getNumThreads() == 1
+        np.testing.assert_array_equal(a.ids, b.ids)
+        np.testing.assert_array_equal(a.current_px, b.current_px)
+    finally:
+        cv2.setNumThreads(before)
+    with pytest.raises(ValueError, match="match_threads must be >= 0"):
+        PanoramicTracker(cam, rend.render(paper.goal), match_threads=-1)
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_spread_pick_fills_the_emptiest_sectors_first(seed):
     """Water filling: at most ``room`` distinct candidates, and no pick could move to a

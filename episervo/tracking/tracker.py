@@ -146,8 +146,11 @@ def mutual_ratio_matches(
 
     a: (N, D), b: (M, D) float32 descriptors, M >= 2. Returns ((K,) indexes into a, (K,)
     into b), in a's order. All squared L2 distances come from one matrix product (both
-    directions share it): about a third of the time of OpenCV's brute-force matcher run
-    once each way, and the same pairs up to float32 rounding of near ties."""
+    directions share it): about a sixth of the time of OpenCV's brute-force matcher run
+    once each way, and the same pairs up to float32 rounding of near ties. b's nearest a is
+    read from its column's least distance (an argmin down the columns of a row-major matrix
+    costs twenty times a min); of several a at exactly that distance, the first counts, as
+    with an argmin."""
     a = np.asarray(a, np.float32)
     b = np.asarray(b, np.float32)
     d = a @ b.T
@@ -155,13 +158,16 @@ def mutual_ratio_matches(
     d += np.einsum("ij,ij->i", a, a)[:, None]
     d += np.einsum("ij,ij->i", b, b)[None, :]
     rows = np.arange(len(a))
-    back = np.argmin(d, axis=0)  # each b's nearest a
+    nearest_a = d.min(axis=0)  # each b's distance to its nearest a
     j1 = np.argmin(d, axis=1)
     d1 = d[rows, j1]  # a copy (fancy indexing)
     d[rows, j1] = np.inf
     d2 = d.min(axis=1)
-    ok = (np.maximum(d1, 0.0) < (ratio * ratio) * d2) & (back[j1] == rows)
-    return rows[ok], j1[ok]
+    ok = (np.maximum(d1, 0.0) < (ratio * ratio) * d2) & (d1 <= nearest_a[j1])
+    i = rows[ok]
+    _, first = np.unique(j1[i], return_index=True)  # exact ties: the first a, in a's order
+    i = np.sort(i[first])
+    return i, j1[i]
 
 
 def spread_pick(bins: np.ndarray, taken: np.ndarray, room: int) -> np.ndarray:
@@ -189,6 +195,9 @@ class PanoramicTracker:
 
     camera: calibration (for the mirror mask and the geometric verification).
     desired: the target image, (H, W) uint8 mono or (H, W, 3) BGR, of the camera's size.
+    match_threads: OpenCV threads for a SIFT detection (0: the process's setting). The
+    detection is the one long step, while which the other nodes of a lockstep pipeline wait:
+    two threads halve it where every other frame runs on one; the features are the same.
     """
 
     def __init__(
@@ -197,7 +206,11 @@ class PanoramicTracker:
         desired: np.ndarray,
         config: TrackerConfig | None = None,
         seed: int = 0,
+        match_threads: int = 0,
     ):
+        if match_threads < 0:
+            raise ValueError(f"match_threads must be >= 0 (0: the process's), got {match_threads}")
+        self.match_threads = match_threads
         self.camera = camera
         self.config = config or TrackerConfig()
         self._rng = np.random.default_rng(seed)
@@ -208,7 +221,7 @@ class PanoramicTracker:
         self.desired = gray
         self._sift = cv2.SIFT_create(nfeatures=self.config.max_features)
         self._sift_initial = cv2.SIFT_create(nfeatures=self.config.initial_features)
-        kp, des = self._sift_initial.detectAndCompute(gray, self.mask)
+        kp, des = self._detect(self._sift_initial, gray)
         self.desired_kp = np.array([k.pt for k in kp], np.float64).reshape(-1, 2)
         self.desired_des = des if des is not None else np.zeros((0, 128), np.float32)
         self.reset()
@@ -269,14 +282,24 @@ class PanoramicTracker:
         keep[np.flatnonzero(ok)[inl]] = True
         return keep
 
+    def _detect(self, sift, gray: np.ndarray):
+        """SIFT keypoints and descriptors inside the mask, on ``match_threads`` threads."""
+        if not self.match_threads:
+            return sift.detectAndCompute(gray, self.mask)
+        before = cv2.getNumThreads()
+        cv2.setNumThreads(self.match_threads)
+        try:
+            return sift.detectAndCompute(gray, self.mask)
+        finally:
+            cv2.setNumThreads(before)
+
     def _match(
         self, gray: np.ndarray, exclude: np.ndarray, initial: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         """Descriptor matches (desired index, current pixel) for desired features not in
         ``exclude`` (every one when it is empty): ratio test and mutual best. initial: detect
         the denser feature set."""
-        sift = self._sift_initial if initial else self._sift
-        kp, des = sift.detectAndCompute(gray, self.mask)
+        kp, des = self._detect(self._sift_initial if initial else self._sift, gray)
         if des is None or len(kp) < 2 or len(self.desired_des) < 2:
             return np.zeros(0, np.int64), np.zeros((0, 2))
         di, dj = mutual_ratio_matches(self.desired_des, des, self.config.ratio)
