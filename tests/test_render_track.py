@@ -121,6 +121,32 @@ def test_render_is_deterministic_and_masked(world):
     assert rend.render((1.0, 2.0, 0.5001)).tobytes() != a.tobytes()
 
 
+@pytest.mark.parametrize("name, colour", [("paper", False), ("warehouse", False), ("paper", True)])
+def test_the_compiled_pass_renders_what_the_opencv_passes_render(name, colour):
+    """The renderer's compiled coordinate pass against its reference, the OpenCV passes over
+    full-image maps, at poses over the hall: the same image but for float rounding of a
+    coordinate, which moves a pixel by one grey level at most, and rarely."""
+    sc = load_scenario(name)
+    cam = sc.camera.build()
+    rend = CatadioptricRenderer(
+        cam, build_scene(hall_scene(sc.world)), sc.camera.height, colour=colour
+    )
+    rng = np.random.default_rng(5)
+    poses = [sc.goal, sc.start] + [
+        (sc.goal[0] + dx, sc.goal[1] + dy, th)
+        for dx, dy, th in zip(rng.uniform(-3, 3, 4), rng.uniform(-3, 3, 4), rng.uniform(-3, 3, 4))
+    ]
+    differ = 0
+    for pose in poses:
+        a, b = rend.render(pose), rend.render_passes(pose)
+        assert a.shape == b.shape and a.dtype == b.dtype == np.uint8
+        d = np.abs(a.astype(np.int16) - b)
+        assert d.max() <= 1, (pose, int(d.max()))
+        differ += int(np.count_nonzero(d))
+        assert np.count_nonzero(a) > 0.5 * a.size  # the image circle is drawn
+    assert differ <= 1e-3 * a.size * len(poses), differ
+
+
 def test_colour_and_pillars(paper):
     cam = paper.camera.build()
     scene = build_scene(HallScene(pillars=(Pillar(2.0, 0.0, 0.5),), seed=3))

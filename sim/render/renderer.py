@@ -29,6 +29,7 @@ import numpy as np
 from episervo.camera import Camera
 
 from .hall import SceneAtlas, cast_vertical, check_pose_in_hall
+from .kernel import BX, BY, N_CONSTS, P, Q, TAN, THR, atlas_coords
 
 
 TABLE_OVERSAMPLING = 8  # table entries per ray of the cast
@@ -84,6 +85,7 @@ class CatadioptricRenderer:
         # the atlas and, beside it, its low-passed copy (mip level 1 at full resolution)
         low = cv2.pyrUp(cv2.pyrDown(src), dstsize=(src.shape[1], src.shape[0]))
         self._atlas = np.ascontiguousarray(np.concatenate([src, low], axis=1))
+        self._atlas3 = self._atlas.reshape(self._atlas.shape[0], self._atlas.shape[1], -1)
         self._shape = (H, W)
 
     # ------------------------------------------------------------------ geometry
@@ -170,6 +172,23 @@ class CatadioptricRenderer:
         self._f_by = full(base[:, 1] + sc.half_y * ft, -1e7)
         self._f_thr = full(1.5 / np.maximum(q, 1e-12), 1e30)
         self._f_lo, self._f_hi = -h * t, (sc.height - h) * t
+        # the compiled pass: the same constants, of the pixels inside the rim only, packed
+        # row by row (:mod:`.kernel`)
+        cols = [None] * N_CONSTS
+        for k, a in (
+            (TAN, self._f_tan),
+            (P, self._f_P),
+            (Q, self._f_Q),
+            (BX, self._f_bx),
+            (BY, self._f_by),
+            (THR, self._f_thr),
+        ):
+            cols[k] = a.reshape(-1)[self.index]
+        self._k_consts = np.ascontiguousarray(np.column_stack(cols), np.float32)
+        self._k_lookup = idx.reshape(-1)[self.index].astype(np.int32)
+        self._band = (self._f_lo, self._f_hi, self._low_x)
+        # its output maps: off the atlas (black) outside the rim, written inside every frame
+        self._k_maps = (np.full((H, W), -1e7, np.float32), np.full((H, W), -1e7, np.float32))
 
     def _maps(self, pose) -> tuple[np.ndarray, np.ndarray]:
         """Atlas coordinates (mx, my) of every pixel, (H, W) float32, for ``pose``.
@@ -182,22 +201,12 @@ class CatadioptricRenderer:
         is fixed per pixel, so their coordinates are base + pose offset + (P c - Q s, P s + Q c).
         Pixels covering more than 1.5 texels read the low-passed copy beside the atlas.
         """
-        check_pose_in_hall(self.scene, pose)
         x0, y0, th = (float(v) for v in pose)
-        sa, sc = self.scene, self.scene.scene
-        t, ft, h = sc.texels_per_m, sc.floor_texels_per_m, self.height
+        ft = self.scene.scene.floor_texels_per_m
         c, s = math.cos(th), math.sin(th)
-        c0, s0 = self._cs
-        cs = (c0 * c - s0 * s, s0 * c + c0 * s)
-        D, S, U = cast_vertical(sa, x0, y0, self._alpha, cs, circle_from=th)
-        off = sa.vertical_offsets[S]
-        a_k = off[:, 0] + U * t
-        b_k = off[:, 1] + (sc.height - h) * t
-        c_k = D * t
-        # a discontinuity between entries k and k + 1: nearest, not linear, in between
-        ks = np.flatnonzero((S != np.roll(S, -1)) | (np.abs(np.roll(U, -1) - U) > 0.5))
-        half = TABLE_OVERSAMPLING // 2
-        A, B, C = (self._table(T, v, ks, half) for T, v in zip(self._tables, (a_k, b_k, c_k)))
+        A, B, C = (
+            cv2.remap(T, self._lookup, None, cv2.INTER_NEAREST) for T in self._fill_tables(pose)
+        )
         dz = cv2.multiply(C, self._f_tan)  # D t tan(el): the hit height's offset in texels
         vertical = cv2.inRange(dz, self._f_lo, self._f_hi)
         mx = cv2.addWeighted(self._f_P, c, self._f_Q, -s, x0 * ft)
@@ -212,25 +221,64 @@ class CatadioptricRenderer:
         cv2.add(mx, self._low_x, dst=mx, mask=far)
         return mx, my
 
-    def _table(self, T: np.ndarray, v: np.ndarray, ks: np.ndarray, half: int) -> np.ndarray:
-        """Fill the oversampled table ``T`` from the (K,) entries ``v`` and look every pixel
-        up in it: (H, W) float32. Row k of ``T`` seen as (K, M) is v_k + (v_k+1 - v_k) i / M,
+    def _fill_tables(self, pose) -> list[np.ndarray]:
+        """The ray cast at ``pose`` and the three oversampled tables filled from it (the x and
+        y atlas offsets of the vertical surfaces and C = D t), each (K M / TABLE_COLS,
+        TABLE_COLS) float32. Row k of a table seen as (K, M) is v_k + (v_k+1 - v_k) i / M,
         one small matrix product; rows across an edge take the nearest entry instead."""
+        check_pose_in_hall(self.scene, pose)
+        x0, y0, th = (float(v) for v in pose)
+        sa, sc = self.scene, self.scene.scene
+        t, h = sc.texels_per_m, self.height
+        c, s = math.cos(th), math.sin(th)
+        c0, s0 = self._cs
+        cs = (c0 * c - s0 * s, s0 * c + c0 * s)
+        D, S, U = cast_vertical(sa, x0, y0, self._alpha, cs, circle_from=th)
+        off = sa.vertical_offsets[S]
+        # a discontinuity between entries k and k + 1: nearest, not linear, in between
+        ks = np.flatnonzero((S != np.roll(S, -1)) | (np.abs(np.roll(U, -1) - U) > 0.5))
+        half = TABLE_OVERSAMPLING // 2
         X = self._vd
-        X[:, 0] = v
-        X[:, 1] = np.roll(v, -1)
-        X[:, 1] -= X[:, 0]
-        t2 = T.reshape(self.K, -1)
-        np.matmul(X, self._w, out=t2)
-        t2[ks, :half] = v[ks, None]
-        t2[ks, half:] = v[(ks + 1) % self.K, None]
-        return cv2.remap(T, self._lookup, None, cv2.INTER_NEAREST)
+        for T, v in zip(self._tables, (off[:, 0] + U * t, off[:, 1] + (sc.height - h) * t, D * t)):
+            X[:, 0] = v
+            X[:, 1] = np.roll(v, -1)
+            X[:, 1] -= X[:, 0]
+            t2 = T.reshape(self.K, -1)
+            np.matmul(X, self._w, out=t2)
+            t2[ks, :half] = v[ks, None]
+            t2[ks, half:] = v[(ks + 1) % self.K, None]
+        return self._tables
 
     # ------------------------------------------------------------------ public
     def render(self, pose) -> np.ndarray:
         """The image at ``pose_world_robot`` (x m, y m, theta rad): (H, W) uint8, or (H, W, 3)
-        BGR when ``colour``. Pixels outside the mirror rim are 0. One ``cv2.remap`` of the
-        atlas (both mip levels side by side) per frame."""
+        BGR when ``colour``. Pixels outside the mirror rim are 0. One compiled pass computes
+        the atlas coordinates of the pixels inside the rim (:mod:`.kernel`), one
+        ``cv2.remap`` samples the atlas (both mip levels side by side)."""
+        ta, tb, tc = (T.reshape(-1) for T in self._fill_tables(pose))
+        th = float(pose[2])
+        ft = self.scene.scene.floor_texels_per_m
+        terms = np.array(
+            [math.cos(th), math.sin(th), float(pose[0]) * ft, float(pose[1]) * ft, *self._band],
+            np.float32,
+        )
+        mx, my = self._k_maps
+        atlas_coords(
+            self.index,
+            self._k_lookup,
+            self._k_consts,
+            ta,
+            tb,
+            tc,
+            terms,
+            mx.reshape(-1),
+            my.reshape(-1),
+        )
+        return cv2.remap(self._atlas, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+    def render_passes(self, pose) -> np.ndarray:
+        """The same image through OpenCV passes over full-image maps and one ``cv2.remap``:
+        the reference the compiled pass is tested against, pixel for pixel."""
         mx, my = self._maps(pose)
         return cv2.remap(self._atlas, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
