@@ -174,8 +174,8 @@ class CatadioptricRenderer:
         self._f_lo, self._f_hi = -h * t, (sc.height - h) * t
         # the compiled pass: the same constants, of the pixels inside the rim only, packed
         # row by row (:mod:`.kernel`)
-        cols = [None] * N_CONSTS
-        for k, a in (
+        self._k_consts = np.empty((len(self.index), N_CONSTS), np.float32)
+        for k, v in (
             (TAN, self._f_tan),
             (P, self._f_P),
             (Q, self._f_Q),
@@ -183,8 +183,7 @@ class CatadioptricRenderer:
             (BY, self._f_by),
             (THR, self._f_thr),
         ):
-            cols[k] = a.reshape(-1)[self.index]
-        self._k_consts = np.ascontiguousarray(np.column_stack(cols), np.float32)
+            self._k_consts[:, k] = v.reshape(-1)[self.index]
         self._k_lookup = idx.reshape(-1)[self.index].astype(np.int32)
         self._band = (self._f_lo, self._f_hi, self._low_x)
         # its output maps: off the atlas (black) outside the rim, written inside every frame
