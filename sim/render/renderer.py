@@ -188,6 +188,20 @@ class CatadioptricRenderer:
         self._band = (self._f_lo, self._f_hi, self._low_x)
         # its output maps: off the atlas (black) outside the rim, written inside every frame
         self._k_maps = (np.full((H, W), -1e7, np.float32), np.full((H, W), -1e7, np.float32))
+        # load (or compile) the kernel now, with no pixel: a process's start-up, not its
+        # first frame, pays for it
+        e = np.zeros(0, np.float32)
+        atlas_coords(
+            self.index[:0],
+            self._k_lookup[:0],
+            self._k_consts[:0],
+            e,
+            e,
+            e,
+            np.zeros(7, np.float32),
+            self._k_maps[0].reshape(-1)[:0],
+            e,
+        )
 
     def _maps(self, pose) -> tuple[np.ndarray, np.ndarray]:
         """Atlas coordinates (mx, my) of every pixel, (H, W) float32, for ``pose``.
