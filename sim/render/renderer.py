@@ -85,7 +85,6 @@ class CatadioptricRenderer:
         # the atlas and, beside it, its low-passed copy (mip level 1 at full resolution)
         low = cv2.pyrUp(cv2.pyrDown(src), dstsize=(src.shape[1], src.shape[0]))
         self._atlas = np.ascontiguousarray(np.concatenate([src, low], axis=1))
-        self._atlas3 = self._atlas.reshape(self._atlas.shape[0], self._atlas.shape[1], -1)
         self._shape = (H, W)
 
     # ------------------------------------------------------------------ geometry
