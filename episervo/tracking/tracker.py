@@ -71,7 +71,8 @@ class TrackerConfig:
     18/20 with all levels). anchored_levels: pyramid levels when
     tracking from the desired image, whose initial guess is the last position (the motion of
     one frame: a few pixels). fb_max_px: forward-backward tolerance; fb_levels: pyramid levels
-    of the backward pass, which starts at the point it must return to.
+    above the image for the backward pass, which starts at the point it must return to (0:
+    the image alone, whose window still reaches 10 px from that point).
     anchor_px: switch to desired-anchored tracking below this median displacement.
     ring_margin_px: detect this far inside the rim; inner_radius_px: and outside this radius
     (the blurred floor below the robot). redetect_share, redetect_window, redetect_every,
@@ -98,7 +99,7 @@ class TrackerConfig:
     lk_min_levels: int = 3
     anchored_levels: int = 1
     fb_max_px: float = 0.5
-    fb_levels: int = 1
+    fb_levels: int = 0
     anchor_px: float = 12.0
     ring_margin_px: float = 6.0
     inner_radius_px: float = 120.0
