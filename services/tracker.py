@@ -174,6 +174,12 @@ def tracker_config(max_pairs: int) -> TrackerConfig:
         raise ValueError(f"--max-pairs: {exc}") from None
 
 
+def match_threads(n: int) -> int:
+    if n < 0:
+        raise ValueError(f"--match-threads must be >= 0 (0: as --cv-threads), got {n}")
+    return n
+
+
 def parser():
     p = node_parser("episervo-tracker", "Feature tracker: images -> matched pairs.")
     p.add_argument("--desired", default=None, help="desired image file (else: teach)")
@@ -221,7 +227,7 @@ def entry(argv=None) -> int:
             image_timeout_s=a.image_timeout,
             every_frame=a.every_frame,
             config=tracker_config(a.max_pairs),
-            match_threads=a.match_threads,
+            match_threads=match_threads(a.match_threads),
         ),
         parser(),
         argv,

@@ -305,6 +305,15 @@ def test_the_tracker_service_takes_the_cap_from_its_command_line():
         tracker_config(10)
 
 
+def test_the_tracker_service_takes_its_matching_threads_from_its_command_line():
+    from services.tracker import match_threads, parser
+
+    assert parser().parse_args(["--match-threads", "2"]).match_threads == 2
+    assert parser().parse_args([]).match_threads == 0
+    with pytest.raises(ValueError, match="--match-threads must be >= 0"):
+        match_threads(-1)
+
+
 @pytest.mark.parametrize("tries_left", [3, 0])
 def test_the_cap_keeps_room_for_the_features_a_sudden_loss_hid(world, paper, tries_left):
     """During a recovery (its last try too, when no tries are left): the lost features
