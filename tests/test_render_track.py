@@ -147,6 +147,31 @@ def test_the_compiled_pass_renders_what_the_opencv_passes_render(name, colour):
     assert differ <= 1e-3 * a.size * len(poses), differ
 
 
+def test_the_compiled_pass_compiles_without_a_writable_cache(monkeypatch):
+    """Where numba finds no writable cache directory (a read-only install and home) it
+    refuses ``cache=True`` at decoration; the kernel then compiles in the process."""
+    from numba import njit
+
+    from sim.render import kernel
+
+    asked = []
+
+    def no_cache(*args, cache=False, **kw):
+        asked.append(cache)
+        if cache:
+            raise RuntimeError("cannot cache function: no locator available")
+        return njit(*args, **kw)
+
+    monkeypatch.setattr(kernel, "njit", no_cache)
+
+    def twice(x):
+        return 2 * x
+
+    f = kernel._compiled(twice)
+    assert asked == [True, False]
+    assert f(21) == 42 and f.py_func is twice  # compiled, not the Python function
+
+
 def test_colour_and_pillars(paper):
     cam = paper.camera.build()
     scene = build_scene(HallScene(pillars=(Pillar(2.0, 0.0, 0.5),), seed=3))
@@ -192,26 +217,42 @@ def test_mutual_ratio_matches_equal_opencvs_brute_force_matcher(seed):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_mutual_ratio_matches_break_exact_ties_as_an_argmin_each_way(seed):
-    """Exact ties (the same descriptor twice in a, and b holding exact copies): the pairs of
-    an argmin along each direction of the distance matrix, where the first of equals wins."""
+    """Exact ties: the same descriptor twice in a, b holding exact copies, and small integer
+    descriptors, where distinct a lie at exactly the same distance from one b. The pairs are
+    those of an argmin along each direction of the distance matrix, where the first of
+    equals wins (also when that first one fails the ratio test)."""
     from episervo.tracking.tracker import mutual_ratio_matches
+
+    def reference(a, b, ratio):
+        d = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
+        j1, back, srt = np.argmin(d, axis=1), np.argmin(d, axis=0), np.sort(d, axis=1)
+        ok = [i for i in range(len(a)) if srt[i, 0] < ratio**2 * srt[i, 1] and back[j1[i]] == i]
+        return [(i, int(j1[i])) for i in ok]
 
     rng = np.random.default_rng(seed)
     a = rng.integers(0, 120, (400, 128)).astype(np.float32)
     a[200:260] = a[:60]  # 60 descriptors twice
     b = np.concatenate([a[rng.integers(0, 400, 150)], rng.integers(0, 120, (150, 128))])
     b = b[rng.permutation(len(b))].astype(np.float32)
-    d = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
-    j1 = np.argmin(d, axis=1)
-    back = np.argmin(d, axis=0)
-    srt = np.sort(d, axis=1)
-    want = [
-        (i, int(j1[i])) for i in range(len(a)) if srt[i, 0] < 0.64 * srt[i, 1] and back[j1[i]] == i
-    ]
+    want = reference(a, b, 0.8)
     i, j = mutual_ratio_matches(a, b, 0.8)
     assert len(want) > 40, len(want)
     assert any(k < 60 for k, _ in want) and not any(200 <= k < 260 for k, _ in want)
     assert list(zip(i.tolist(), j.tolist())) == want
+    # distinct descriptors at equal distances: the first a of a tie fails the ratio test
+    a = np.array([[1, 0], [0, 1]], np.float32)
+    b = np.array([[0, 0], [2, 0], [-100, -100]], np.float32)
+    assert reference(a, b, 0.8) == [] and len(mutual_ratio_matches(a, b, 0.8)[0]) == 0
+    tied = 0
+    for _ in range(20):
+        a = rng.integers(0, 4, (60, 3)).astype(np.float32)
+        b = rng.integers(0, 4, (50, 3)).astype(np.float32)
+        want = reference(a, b, 0.9)
+        i, j = mutual_ratio_matches(a, b, 0.9)
+        assert list(zip(i.tolist(), j.tolist())) == want
+        d = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
+        tied += int(np.count_nonzero((d == d.min(axis=0)).sum(axis=0) > 1))
+    assert tied > 100  # the case was there to be got wrong
 
 
 def test_a_matching_on_more_threads_finds_the_same_features(world, paper):

@@ -148,10 +148,10 @@ def mutual_ratio_matches(
     a: (N, D), b: (M, D) float32 descriptors, M >= 2. Returns ((K,) indexes into a, (K,)
     into b), in a's order. All squared L2 distances come from one matrix product (both
     directions share it): about a sixth of the time of OpenCV's brute-force matcher run
-    once each way, and the same pairs up to float32 rounding of near ties. b's nearest a is
-    read from its column's least distance (an argmin down the columns of a row-major matrix
-    costs twenty times a min); of several a at exactly that distance, the first counts, as
-    with an argmin."""
+    once each way, and the same pairs up to float32 rounding of near ties. b's nearest a
+    is read with an argmin down only the columns some a reaches at their least distance (an
+    argmin down every column of a row-major matrix costs twenty times a min): the same
+    answer, the first of exactly equal a included."""
     a = np.asarray(a, np.float32)
     b = np.asarray(b, np.float32)
     d = a @ b.T
@@ -159,16 +159,18 @@ def mutual_ratio_matches(
     d += np.einsum("ij,ij->i", a, a)[:, None]
     d += np.einsum("ij,ij->i", b, b)[None, :]
     rows = np.arange(len(a))
-    nearest_a = d.min(axis=0)  # each b's distance to its nearest a
     j1 = np.argmin(d, axis=1)
     d1 = d[rows, j1]  # a copy (fancy indexing)
+    # a[i] can be b[j1]'s nearest only at that column's least distance; of those columns,
+    # the argmin down each (the first a of equals) decides
+    reach = d1 <= d.min(axis=0)[j1]
+    cols = np.unique(j1[reach])
+    back = np.full(len(b), -1)
+    back[cols] = np.argmin(d[:, cols], axis=0)
     d[rows, j1] = np.inf
     d2 = d.min(axis=1)
-    ok = (np.maximum(d1, 0.0) < (ratio * ratio) * d2) & (d1 <= nearest_a[j1])
-    i = rows[ok]
-    _, first = np.unique(j1[i], return_index=True)  # exact ties: the first a, in a's order
-    i = np.sort(i[first])
-    return i, j1[i]
+    ok = (np.maximum(d1, 0.0) < (ratio * ratio) * d2) & (back[j1] == rows)
+    return rows[ok], j1[ok]
 
 
 def spread_pick(bins: np.ndarray, taken: np.ndarray, room: int) -> np.ndarray:

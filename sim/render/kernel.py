@@ -6,8 +6,11 @@ pixel inside the rim is read once and its coordinates computed in registers, fro
 constants packed row by row so that the pass reads memory in order. Sampling the atlas
 stays one ``cv2.remap`` (vectorised, faster than a compiled scalar loop).
 
-Compiled on first use and cached beside this file (``__pycache__``), so a process pays the
-compilation once per installation, not once per start.
+Compiled once and cached beside this file (``__pycache__``; where that is read-only,
+numba's user-wide cache or ``NUMBA_CACHE_DIR``), so a process pays the compilation once per
+installation, not once per start; where no cache directory is writable at all (a read-only
+install and home), every process compiles it (about 1 s). The renderer loads it when it is
+built.
 """
 
 from __future__ import annotations
@@ -15,12 +18,22 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+
+def _compiled(fn):
+    """``fn`` compiled (no bounds checks, the GIL released), cached on disk where possible."""
+    opts = dict(nogil=True, boundscheck=False)
+    try:
+        return njit(cache=True, **opts)(fn)
+    except RuntimeError:  # numba finds no writable cache directory: compile in each process
+        return njit(cache=False, **opts)(fn)
+
+
 # the packed per-pixel constants: float32 columns of ``consts``
 TAN, P, Q, BX, BY, THR = range(6)
 N_CONSTS = 6
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+@_compiled
 def atlas_coords(
     index: np.ndarray,
     lookup: np.ndarray,

@@ -14,9 +14,9 @@ place in the tables is fixed by the calibration.
 Anti-aliasing: beside the atlas lies a low-passed copy of it at full resolution (its half-
 resolution level, brought back up); pixels whose footprint covers more than 1.5 texels read
 that copy, a constant offset away, so distant walls do not shimmer as the robot moves. Per
-frame that is one ray cast over the azimuth table, a few passes of OpenCV over precomputed
-per-pixel images, and one ``cv2.remap`` (benchmarks/bench_render_track.py gives the time as a
-ratio to a bare remap).
+frame that is one ray cast over the azimuth table, one compiled pass over the pixels inside
+the rim (:mod:`.kernel`) and one ``cv2.remap`` (benchmarks/bench_render_track.py gives the
+time as a ratio to a bare remap).
 """
 
 from __future__ import annotations
@@ -41,6 +41,8 @@ class CatadioptricRenderer:
 
     camera: the true calibration. scene: a built :class:`SceneAtlas`. height: mirror focus
     above the floor, metres. azimuth_samples: resolution of the per-frame horizontal ray cast.
+    A renderer reuses its per-frame buffers: one thread renders with it at a time (each
+    returned image is new).
     """
 
     def __init__(
@@ -120,9 +122,10 @@ class CatadioptricRenderer:
         return out
 
     def _prepare_maps(self, camera: Camera) -> None:
-        """Per-pixel constants of the fast path, as full (H, W) float32 images so that every
-        per-frame step is one OpenCV or numpy pass over contiguous memory (no scatter).
-        Pixels outside the rim get constants that send them off the atlas (black)."""
+        """Per-pixel constants of the frame's arithmetic: as full (H, W) float32 images for
+        the OpenCV passes of :meth:`render_passes` (pixels outside the rim get constants
+        that send them off the atlas: black), and packed, the rim's inside only, for the
+        compiled pass of :meth:`render`."""
         sc, sa = self.scene.scene, self.scene
         h, ft, t = self.height, sc.floor_texels_per_m, sc.texels_per_m
         H, W = camera.height, camera.width
