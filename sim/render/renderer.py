@@ -289,12 +289,15 @@ class CatadioptricRenderer:
             mx.reshape(-1),
             my.reshape(-1),
         )
-        return cv2.remap(self._atlas, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        return self._sample(mx, my)
 
     def render_passes(self, pose) -> np.ndarray:
         """The same image through OpenCV passes over full-image maps and one ``cv2.remap``:
         the reference the compiled pass is tested against, pixel for pixel."""
-        mx, my = self._maps(pose)
+        return self._sample(*self._maps(pose))
+
+    def _sample(self, mx: np.ndarray, my: np.ndarray) -> np.ndarray:
+        """The atlas at (H, W) float32 coordinates: bilinear, black off the atlas."""
         return cv2.remap(self._atlas, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
     def ground_truth(self, pose) -> np.ndarray:
