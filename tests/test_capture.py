@@ -104,7 +104,7 @@ def test_a_launch_servos_from_a_video_file_and_stops_when_it_is_pulled_away(tmp_
     from conftest import status_of
     from test_services import Background, connect_of
 
-    n = 150  # 5 s of video
+    n = 300  # 10 s of video: loaded, the realtime pipeline took over 5 s to move the base
     video, cal, desired = rendered_video(tmp_path, n)
     port = free_port()
     launch = tmp_path / "video.toml"
