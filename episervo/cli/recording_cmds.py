@@ -30,9 +30,11 @@ def cmd_info(args) -> int:
 
     info = recording_info(args.file, verify=args.verify)
     bad = info["damaged_chunks"]
+    # --verify: 0 intact, 1 incomplete or damaged (an unreadable file is 1 too, from main)
+    status = 1 if args.verify and (bad or not info["complete"]) else 0
     if args.json:
         print(json.dumps(info, indent=2))
-        return 1 if args.verify and bad else 0
+        return status
     print(
         f"{info['path']}: {info['size_bytes'] / 1e6:.2f} MB, {info['messages']} messages, "
         f"{info['duration_s']:.2f} s"
@@ -56,13 +58,13 @@ def cmd_info(args) -> int:
                 f"  DAMAGED chunk {d['chunk']}: messages {d['start_ns'] / 1e9:.3f}-"
                 f"{d['end_ns'] / 1e9:.3f} s, {d['bytes']} bytes: {d['reason']}"
             )
-        print(
-            f"  verify: {len(bad)} damaged chunk(s)"
-            if bad
-            else "  verify: every chunk's CRC checks"
-        )
-        return 1 if bad else 0
-    return 0
+        if bad:
+            print(f"  verify: {len(bad)} damaged chunk(s)")
+        elif not info["complete"]:
+            print(f"  verify: INCOMPLETE ({info['truncated']})")
+        else:
+            print("  verify: every chunk's CRC checks")
+    return status
 
 
 def cmd_replay(args) -> int:
@@ -179,7 +181,8 @@ def register(sub) -> None:
     inf.add_argument(
         "--verify",
         action="store_true",
-        help="check every chunk's CRC, name the damaged ones (exit 1 if any)",
+        help="read and check every chunk, name the damaged ones; exit status 0 intact, "
+        "1 incomplete, damaged or unreadable, 2 bad arguments",
     )
     inf.set_defaults(func=cmd_info)
 
