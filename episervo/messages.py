@@ -183,12 +183,27 @@ def _as_bytes(payload) -> bytes:
     return payload
 
 
+#: what msgspec raises beyond its own errors on hostile input: RecursionError for maps or
+#: arrays nested deeper than the interpreter's recursion limit (about 1000 levels; a
+#: message is one map deep), MemoryError for a length it cannot allocate. Both mean "not a
+#: message": every decoder here turns them into MessageError, so a receiver counts them.
+_HOSTILE = (RecursionError, MemoryError)
+
+
+def _hostile_reason(exc: BaseException) -> str:
+    if isinstance(exc, RecursionError):
+        return "not a message: msgpack nested too deep"
+    return "not a message: msgpack too large to decode"
+
+
 def peek_header(payload: bytes) -> tuple[str, int, float | None]:
     """(schema, version, stamp or None) of a payload, without validating the other fields."""
     try:
         h = _PEEK.decode(_as_bytes(payload))
     except (msgspec.DecodeError, msgspec.ValidationError) as exc:
         raise MessageError(_reason(exc)) from None
+    except _HOSTILE as exc:
+        raise MessageError(_hostile_reason(exc)) from None
     s, v, t = h.schema, h.v, h.stamp
     if not isinstance(s, str) or not isinstance(v, int) or isinstance(v, bool):
         raise MessageError("missing 'schema' (str) or 'v' (int)")
@@ -200,7 +215,7 @@ def peek_seq(payload: bytes) -> int | None:
     """The payload's ``seq`` (an int >= 0), or None when it has none (or is not msgpack)."""
     try:
         q = _PEEK.decode(_as_bytes(payload)).seq
-    except (msgspec.DecodeError, msgspec.ValidationError, MessageError):
+    except (msgspec.DecodeError, msgspec.ValidationError, MessageError, *_HOSTILE):
         return None
     return q if isinstance(q, int) and not isinstance(q, bool) and q >= 0 else None
 
@@ -239,6 +254,8 @@ def decode(payload: bytes, cls: type[Message]):
     (schema and version, finite numbers, array sizes) follow."""
     try:
         w = cls._WIRE.decode(_as_bytes(payload))
+    except _HOSTILE as exc:
+        raise MessageError(_hostile_reason(exc), cls.SCHEMA) from None
     except (msgspec.DecodeError, msgspec.ValidationError) as exc:
         try:  # a wrong schema or version says so first, whatever the fields
             s, v = peek_schema(payload)

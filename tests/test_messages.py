@@ -162,6 +162,27 @@ def test_random_bytes_never_escape_as_other_errors(data):
             pass
 
 
+@pytest.mark.parametrize("msg", samples(), ids=lambda m: m.SCHEMA)
+def test_hostile_payloads_are_malformed_never_another_error(msg):
+    """Nested 100 000 deep (a RecursionError inside msgspec), claiming 4 GB, a few MB of
+    nils, truncated, random: each decoder says MessageError; a header peek gives a header
+    (the header can be fine while the rest is not) or MessageError, never another error."""
+    from episervo.messages import peek_header, peek_seq
+    from hostile import hostile_payloads
+
+    for name, data in hostile_payloads(msg.encode(), msg.SCHEMA, np.random.default_rng(3)):
+        for decode in (type(msg).decode, decode_any):
+            with pytest.raises(MessageError):
+                decode(data)
+        try:
+            peek_header(data)
+        except MessageError:
+            pass
+        peek_seq(data)  # None or a seq, nothing raised
+    with pytest.raises(MessageError, match="nested too deep"):
+        TwistMsg.decode(b"\x81\xa1a" * 100_000 + b"\xc0")
+
+
 def test_protocol_doc_holds_the_generated_payload_reference():
     from pathlib import Path
 

@@ -253,6 +253,11 @@ class Node:
         except MessageError as exc:
             self.warn_counted(counter, "malformed message on %s: %s", key, exc)
             return None
+        except Exception as exc:  # whatever a hostile payload makes a decoder raise: counted
+            self.warn_counted(
+                counter, "malformed message on %s: %s: %s", key, type(exc).__name__, exc
+            )
+            return None
         self.counters.inc("received_" + cls.NAME)
         return msg
 
