@@ -41,6 +41,7 @@ def entry(argv=None) -> int:
         metavar="ENDPOINT",
         help="another router to connect to (repeatable), e.g. the robot host's",
     )
+    p.set_defaults(discover=False)  # a router listens; it never joins a launch by itself
     return run_node(lambda a, opt, stop: RouterNode(opt, stop, tuple(a.link)), p, argv)
 
 

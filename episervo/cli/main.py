@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..errors import EpiservoError
 from . import (
     calib_cmds,
     deploy_cmds,
@@ -15,12 +14,16 @@ from . import (
     protocol_cmds,
     recording_cmds,
     robot_cmds,
+    run_cmds,
     sim_cmds,
 )
 from .args import join_pose_values
+from .exits import guarded
+from .parser import Parser
 
 COMMAND_MODULES = (
     sim_cmds,
+    run_cmds,
     robot_cmds,
     live_cmds,
     recording_cmds,
@@ -31,7 +34,7 @@ COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="episervo",
         description="Epipolar visual servoing with "
         "panoramic cameras: simulation, services and tools.",
@@ -47,6 +50,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; returns its exit status. Every error ends in one line on stderr
+    (:mod:`.exits`: the statuses, and EPISERVO_DEBUG=1 for tracebacks)."""
+    return guarded("episervo", lambda: _dispatch(argv))
+
+
+def _dispatch(argv: list[str] | None) -> int:
     argv = join_pose_values(list(sys.argv[1:] if argv is None else argv))
     if argv[:1] == ["record"]:  # the recorder service owns its arguments
         from services import recorder
@@ -61,16 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         p.prog = "episervo view"
         return viewer.run_node(viewer.make, p, argv[1:])
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except EpiservoError as exc:
-        from ..recording import RecordingError
-
-        print(f"episervo {args.command}: error: {exc}", file=sys.stderr)
-        return 1 if isinstance(exc, RecordingError) else 2
-    except KeyboardInterrupt:
-        print(f"\nepiservo {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return guarded(f"episervo {args.command}", lambda: args.func(args))
 
 
 def entry() -> None:

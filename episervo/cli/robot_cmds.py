@@ -1,4 +1,4 @@
-"""Commands for a running robot: launch, status, teach, estop."""
+"""Commands for a running robot: status, teach, estop (launch, ps, logs, stop: run_cmds)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import json
 import sys
 
 from ..errors import EpiservoError
-from ..recording import IMAGE_FORMATS
 
 
 def fleet_rows(fleet: dict[str, dict[str, dict]]) -> list[dict]:
@@ -69,14 +68,15 @@ def cmd_status(args) -> int:
 
     if args.all_robots:
         return _fleet(args)
-    st = status(zenoh_options(args), timeout=args.timeout)
+    opt = zenoh_options(args)
+    st = status(opt, timeout=args.timeout)
     if args.json:
         print(json.dumps(st, indent=2))
         return 0 if st else 1
     if not st:
         print(
-            f"no episervo services alive under episervo/{args.robot} "
-            f"(connect: {', '.join(args.connect or ['tcp/127.0.0.1:7447'])})"
+            f"no episervo services alive under episervo/{opt.robot} "
+            f"(connect: {', '.join(opt.connect) or opt.config})"
         )
         return 1
     for name, d in sorted(st.items()):
@@ -135,151 +135,8 @@ def cmd_estop(args) -> int:
     return 0
 
 
-def cmd_launch(args) -> int:
-    import threading
-
-    from ..launch import launch
-    from ..runtime import install_signal_handlers
-
-    if args.detach:
-        from ..launch.background import detach
-
-        extra = [*(["--robot", args.robot] if args.robot else [])]
-        extra += ["--connect", args.connect] if args.connect else []
-        extra += ["--record-images", args.record_images] if args.record_images else []
-        rec = detach(args.file, args.out, args.record, extra)
-        print(
-            f"launched in the background (pid {rec['pid']}), run folder {rec['run']}\n"
-            f"  follow it:  episervo logs -f        stop it:  episervo stop"
-        )
-        return 0
-    stop = threading.Event()
-    # Ctrl-C / SIGTERM: stop every child cleanly, however long that takes (each child has
-    # its own bounded stop); a second Ctrl-C exits at once
-    install_signal_handlers(stop, grace_s=None)
-    return launch(
-        args.file,
-        out=args.out,
-        quiet=args.quiet,
-        stop=stop,
-        record=args.record,
-        robot=args.robot,
-        connect=args.connect,
-        record_images=args.record_images,
-    )
-
-
-def cmd_logs(args) -> int:
-    from ..launch.background import alive, find, log_path
-
-    rec = find(args.run)
-    path = log_path(rec, args.name)
-    with open(path, errors="replace") as f:
-        for ln in f.readlines()[-args.lines :]:
-            sys.stdout.write(ln)
-        sys.stdout.flush()
-        if not args.follow:
-            return 0
-        import time
-
-        try:  # until the launch ends (or Ctrl-C)
-            while rec.get("pid") and alive(rec["pid"]):
-                ln = f.readline()
-                if ln:
-                    sys.stdout.write(ln)
-                    sys.stdout.flush()
-                else:
-                    time.sleep(0.2)
-            sys.stdout.write(f.read())
-        except KeyboardInterrupt:
-            pass
-    return 0
-
-
-def cmd_stop(args) -> int:
-    from ..launch.background import find, launches, stop
-
-    recs = launches() if args.all else [find(args.run)]
-    rc = 0
-    for rec in recs:
-        if rec.get("pid") is None:
-            print(f"nothing to stop: no live launch uses the run folder {rec['run']}")
-            continue
-        ok = stop(rec, args.timeout)
-        print(f"{'stopped' if ok else 'STILL RUNNING'}: pid {rec.get('pid')}, run {rec['run']}")
-        rc |= 0 if ok else 1
-    if not recs:
-        print("no background launch is running")
-    return rc
-
-
 def register(sub) -> None:
     from ..runtime import add_zenoh_args
-
-    la = sub.add_parser(
-        "launch",
-        help="run the services of a launch file",
-        description="Starts each [[process]] of the launch file as a child "
-        "process, restarts crashed ones by their policy, stops all "
-        "on Ctrl-C/SIGTERM, and ends at the controller's terminal phase "
-        "(docs/launch.md).",
-    )
-    la.add_argument("file", help="launch file, e.g. deploy/sim.toml")
-    la.add_argument("--out", default=None, metavar="DIR", help="run folder (logs, metrics)")
-    la.add_argument(
-        "--record",
-        default=None,
-        metavar="FILE.mcap",
-        help="record every message of the run to MCAP",
-    )
-    la.add_argument(
-        "--record-images",
-        choices=IMAGE_FORMATS,
-        default=None,
-        help="how the recording keeps camera images: raw (default, lossless), png, jpeg, or "
-        "h264 (a video stream: under 1 GB an hour at 30 Hz, docs/recording.md)",
-    )
-    la.add_argument(
-        "--robot", default=None, metavar="NAME", help="the robot's name instead of the file's"
-    )
-    la.add_argument(
-        "--connect",
-        default=None,
-        metavar="ENDPOINT",
-        help="join this router instead of starting the file's own (one router, many robots)",
-    )
-    la.add_argument("--quiet", action="store_true")
-    la.add_argument(
-        "--detach",
-        action="store_true",
-        help="run in the background (console to DIR/launch.log); see logs, stop",
-    )
-    la.set_defaults(func=cmd_launch)
-
-    lg = sub.add_parser("logs", help="the log of a background launch or of one of its nodes")
-    lg.add_argument(
-        "name", nargs="?", default=None, help="process name (default: the launcher's own console)"
-    )
-    lg.add_argument(
-        "--run",
-        default=None,
-        metavar="DIR",
-        help="the launch's run folder (default: the newest background launch)",
-    )
-    lg.add_argument("-n", "--lines", type=int, default=40)
-    lg.add_argument("-f", "--follow", action="store_true", help="until the launch ends")
-    lg.set_defaults(func=cmd_logs)
-
-    sp = sub.add_parser("stop", help="stop a background launch (all its processes)")
-    sp.add_argument(
-        "--run",
-        default=None,
-        metavar="DIR",
-        help="the launch's run folder (default: the newest background launch)",
-    )
-    sp.add_argument("--all", action="store_true", help="every background launch")
-    sp.add_argument("--timeout", type=float, default=30.0)
-    sp.set_defaults(func=cmd_stop)
 
     stt = sub.add_parser("status", help="list the services alive and their counters")
     add_zenoh_args(stt)
@@ -293,7 +150,7 @@ def register(sub) -> None:
     stt.set_defaults(func=cmd_status)
 
     te = sub.add_parser("teach", help="make the next camera image the desired image")
-    add_zenoh_args(te)
+    add_zenoh_args(te, identity="operator")
     te.add_argument("--save", metavar="FILE", help="also write the taught image to FILE (.png)")
     te.add_argument(
         "--timeout",
@@ -304,7 +161,7 @@ def register(sub) -> None:
     te.set_defaults(func=cmd_teach)
 
     es = sub.add_parser("estop", help="engage or release the base's latched e-stop")
-    add_zenoh_args(es)
+    add_zenoh_args(es, identity="operator")
     es.add_argument("action", choices=("engage", "release"))
     es.add_argument("--reason", default="")
     es.add_argument(

@@ -1,58 +1,41 @@
 """Launches in the background, in the manner of dora: ``episervo launch --detach``,
-``episervo logs [NAME]`` and ``episervo stop``.
+``episervo logs [NAME]``, ``episervo stop`` and ``episervo ps``.
 
 A detached launch is the same ``episervo launch`` in its own session, its console going to
-``{run}/launch.log``. Each one leaves a record in the state folder
-(``$XDG_STATE_HOME/episervo/launches``, default ``~/.local/state/episervo/launches``), so
-``logs`` and ``stop`` find the newest live launch without being told."""
+``{run}/launch.log``. Every launch, detached or not, keeps its record in this checkout's run
+list (:mod:`episervo.runtime.runs`): ``ps`` lists them, ``logs`` and ``stop`` find the newest
+one, or the one named by its run id, run folder or robot, running or ended."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..runtime.runs import alive, records, runs_dir
+from .launcher import default_run_dir
+
+#: how long ``--detach`` waits for the launch to take its endpoint (it says so if it waits
+#: in vain; the launch goes on)
+DETACH_WAIT_S = 60.0
 
 
-def state_dir() -> Path:
-    base = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
-    d = Path(base) / "episervo" / "launches"
-    d.mkdir(parents=True, exist_ok=True)
-    return d
-
-
-def alive(pid: int) -> bool:
-    """The process exists and has not exited (an exited one its parent has not reaped yet,
-    a zombie, counts as gone)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return True  # no /proc here: the signal test is all there is
-    return stat.rpartition(")")[2].split()[0] != "Z"
-
-
-def detach(file: str, out: str | None, record: str | None, extra: Sequence[str] = ()) -> dict:
+def detach(
+    file: str, out: str | None, record: str | None, extra: Sequence[str] = ()
+) -> tuple[subprocess.Popen, Path]:
     """Start ``episervo launch file`` in the background (``extra``: more arguments of it);
-    returns its record."""
-    run = Path(out) if out else Path(tempfile.mkdtemp(prefix="episervo-run-"))
+    returns the process and its run folder."""
+    run = Path(out) if out else default_run_dir(file)
     run.mkdir(parents=True, exist_ok=True)
     argv = [sys.executable, "-m", "episervo.cli", "launch", str(file), "--out", str(run)]
     if record:
         argv += ["--record", record]
-    argv += list(extra)
+    argv += [*extra, "--detached-child"]
     with open(run / "launch.log", "ab") as log:
         proc = subprocess.Popen(
             argv,
@@ -61,53 +44,45 @@ def detach(file: str, out: str | None, record: str | None, extra: Sequence[str] 
             stdin=subprocess.DEVNULL,
             start_new_session=True,
         )
-    rec = {
-        "pid": proc.pid,
-        "run": str(run.resolve()),
-        "file": str(Path(file).resolve()),
-        "started": time.time(),
-    }
-    (state_dir() / f"{proc.pid}.json").write_text(json.dumps(rec) + "\n")
-    return rec
+    return proc, run.resolve()
 
 
-def launches(live_only: bool = True) -> list[dict]:
-    """Records of the background launches, newest first (dead ones are forgotten)."""
-    out = []
-    for f in state_dir().glob("*.json"):
-        try:
-            rec = json.loads(f.read_text())
-        except (OSError, ValueError):
-            continue
-        if alive(int(rec["pid"])):
-            out.append(rec)
-        elif live_only:
-            f.unlink(missing_ok=True)
-    return sorted(out, key=lambda r: r["started"], reverse=True)
-
-
-def find(run: str | None) -> dict:
-    """The launch of run folder ``run``, or the newest live one."""
-    if run is not None:
-        p = Path(run).resolve()
-        for rec in launches():
-            if Path(rec["run"]) == p:
+def wait_started(proc: subprocess.Popen, run: Path, timeout: float = DETACH_WAIT_S) -> dict | None:
+    """The record of the detached launch once it has taken its endpoint, or None if it
+    exited first (or did not within ``timeout``)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and proc.poll() is None:
+        for rec in records():
+            if Path(rec["run"]) == run and rec.get("pid") == proc.pid:
                 return rec
-        # a launch in the foreground (another terminal): its run folder names its pid
-        try:
-            own = json.loads((p / "launch.json").read_text())
-            pid = int(own["pid"])
-        except (OSError, ValueError, KeyError, TypeError):
-            pid = None
-        live = pid if pid is not None and alive(pid) else None
-        return {"pid": live, "run": str(p), "file": None, "started": None}
-    recs = launches()
-    if not recs:
+        time.sleep(0.1)
+    return None
+
+
+def find(name: str | None, live_only: bool = False) -> dict:
+    """The run named by ``name`` (its id, run folder or robot), else the newest (the newest
+    live one when ``live_only``). ConfigError names what there is."""
+    recs = records()
+    if name is not None:
+        p = Path(name).resolve()
+        hits = [r for r in recs if r["id"] == name or Path(r["run"]) == p or r.get("robot") == name]
+        hits.sort(key=lambda r: (r["state"] == "running", r["started"]), reverse=True)
+        if hits:
+            return hits[0]
+        if (p / "launch.json").is_file():  # a run of another checkout, or from before the list
+            return {"id": p.name, "run": str(p), "pid": None, "state": "ended", "robot": None}
         raise ConfigError(
-            "no background launch is running (start one with "
-            "`episervo launch FILE --detach`, or give --run DIR)"
+            f"no run {name!r} in this checkout's run list; `episervo ps` lists them "
+            f"({len(recs)} runs)"
         )
-    return recs[0]
+    pool = [r for r in recs if r["state"] == "running"] if live_only else recs
+    if not pool:
+        raise ConfigError(
+            ("no launch is running" if live_only else "no runs yet in this checkout")
+            + " (start one with `episervo launch deploy/sim.toml --detach`; `episervo ps -a` "
+            "lists the runs)"
+        )
+    return pool[0]
 
 
 def log_path(rec: dict, name: str | None) -> Path:
@@ -128,7 +103,11 @@ def stop(rec: dict, timeout: float = 30.0) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if not alive(pid):
-            (state_dir() / f"{pid}.json").unlink(missing_ok=True)
             return True
         time.sleep(0.1)
     return False
+
+
+def list_dir() -> Path:
+    """Where this checkout's run list is kept (for ``ps``'s footer)."""
+    return runs_dir()

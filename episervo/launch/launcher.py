@@ -19,13 +19,13 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
 
 from ..errors import ConfigError
 from ..runtime import RUN_DIR_ENV, ZenohOptions, read_counters
+from ..runtime.runs import new_record, update_record, write_record
 from .children import Child
 from ..runtime.keys import check_robot_name
 from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
@@ -72,8 +72,9 @@ class Launch:
         stop: threading.Event,
         record: str | None,
         record_images: str | None = None,
+        keep_alive: bool = False,
     ):
-        self.spec, self.run, self.stop = spec, run, stop
+        self.spec, self.run, self.stop, self.keep_alive = spec, run, stop, keep_alive
         self.out = ProgressLine(quiet)
         if record:
             # a recording inside this launch's own run folder is replaced, as its logs and
@@ -207,22 +208,34 @@ class Launch:
         """Until the run ends: None when it ended by its controller, else an exit status."""
         t0 = time.monotonic()
         judges = [c for c in self.children if c.spec.role == Role.JUDGE]
+        serving = False  # --keep-alive, after the verdict
         while not self.stop.is_set():
-            if monitor.terminal.is_set():
+            if monitor.terminal.is_set() and not serving:
                 end = time.monotonic() + 30.0
                 while any(j.alive for j in judges) and time.monotonic() < end:
                     self.stop.wait(0.05)
-                return None
-            if time.monotonic() - t0 > self.spec.max_wall_s:
+                if not self.keep_alive:
+                    return None
+                serving = True
+                try:  # `episervo ps` shows the verdict while the run serves on
+                    update_record(self.run, verdict=monitor.final.phase if monitor.final else None)
+                except OSError:
+                    pass
+                self.out.say(
+                    f"verdict {monitor.final.phase if monitor.final else '?'}; --keep-alive: "
+                    "still serving (teach, estop, view) until `episervo stop` or Ctrl-C"
+                )
+            if not serving and time.monotonic() - t0 > self.spec.max_wall_s:
                 self.out.say(f"giving up after {self.spec.max_wall_s:g} s (max_wall_s)")
                 return EXIT_WALL
             for c in self.children:
                 code = c.poll()
                 if code is not None:
                     self.check_exit(c, code)
-            self.out.update(monitor.progress())
+            if not serving:
+                self.out.update(monitor.progress())
             self.stop.wait(0.1)
-        return 0
+        return None if serving else 0
 
     # ------------------------------------------------------------------ stop
     def stop_all(self) -> None:
@@ -280,7 +293,7 @@ def timing_summary(m: dict) -> dict:
 
 def _run_owner(run: Path) -> int | None:
     """The pid of a live launch that uses ``run`` (its launch.json), else None."""
-    from .background import alive
+    from ..runtime.runs import alive
 
     try:
         pid = int(json.loads((run / "launch.json").read_text())["pid"])
@@ -298,11 +311,85 @@ def launch(
     robot: str | None = None,
     connect: str | None = None,
     record_images: str | None = None,
+    keep_alive: bool = False,
+    insecure: bool = True,
+    detached: bool = False,
 ) -> int:
-    """Run a launch file; returns the exit status (see the module docstring). robot: the
-    key namespace instead of the file's; connect: join that router instead of starting the
-    file's own (a fleet: one router, one launch per robot). record_images: how the
-    recording keeps camera images (the recorder's ``--images``)."""
+    """Run a launch file; returns the exit status (see the module docstring). out: the run
+    folder (default :func:`default_run_dir`). robot: the key namespace instead of the
+    file's; connect: join that router instead of starting the file's own (a fleet: one
+    router, one launch per robot). record_images: how the recording keeps camera images
+    (the recorder's ``--images``). keep_alive: after the verdict, keep serving until
+    stopped. insecure: the plain loopback setup instead of a deployment made for this run
+    (:mod:`episervo.deploy.run_deployment`). Every launch leaves its record in this
+    checkout's run list (:mod:`episervo.runtime.runs`), updated when it ends."""
+    run = Path(out) if out else default_run_dir(path)
+    rc = EXIT_REFUSED
+    try:
+        rc = _launch(
+            path,
+            run,
+            quiet,
+            stop,
+            record,
+            robot,
+            connect,
+            record_images,
+            keep_alive,
+            insecure,
+            detached,
+        )
+        return rc
+    finally:
+        _record_end(run, rc)
+
+
+def default_run_dir(path: str | Path, now: float | None = None) -> Path:
+    """``runs/<local time>-<launch file's name>/`` under the working folder (a second
+    launch in the same second gets ``-2``, ``-3``...)."""
+    stamp = time.strftime("%Y-%m-%dT%H-%M-%S", time.localtime(now))
+    base = Path("runs") / f"{stamp}-{Path(path).stem}"
+    run, n = base, 1
+    while run.exists():
+        n += 1
+        run = base.with_name(f"{base.name}-{n}")
+    return run
+
+
+def _record_end(run: Path, rc: int | None) -> None:
+    """The run's record says how it ended (its verdict from summary.json or metrics.json)."""
+    verdict = None
+    for name in ("metrics.json", "summary.json"):
+        try:
+            verdict = json.loads((run / name).read_text()).get("verdict")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if verdict:
+            break
+    try:
+        update_record(run, state="ended", ended=time.time(), verdict=verdict, rc=rc)
+    except OSError as exc:
+        print(f"could not update the run list for {run}: {exc}", file=sys.stderr)
+
+
+def _secure(spec: LaunchSpec, run: Path) -> str:
+    """Secure ``spec`` by a deployment made for this run (``{run}/secure``): its router
+    listens on TLS, every process gets the client config of its role. Returns the clients
+    folder."""
+    from ..deploy.run_deployment import secure_run
+
+    host, port = ("127.0.0.1", free_port()) if not spec.connect else tcp_host_port(spec.connect)
+    procs = [(p.name, p.role.value) for p in spec.processes if p.connect_args]
+    procs.append(("recorder", "recorder"))
+    d = secure_run(run / "secure", spec.robot, port, procs)
+    spec.zenoh_configs = str(d.root / "zenoh")
+    spec.connect = f"tls/{host}:{port}"
+    return str(d.root / "clients")
+
+
+def _launch(
+    path, run, quiet, stop, record, robot, connect, record_images, keep_alive, insecure, detached
+) -> int:
     from services.tools import node_status
 
     spec = load_launch(path)
@@ -314,7 +401,6 @@ def launch(
         spec.connect = connect
         spec.processes = [p for p in spec.processes if p.role != Role.ROUTER]
     stop = stop or threading.Event()
-    run = Path(out) if out else Path(tempfile.mkdtemp(prefix="episervo-run-"))
     run.mkdir(parents=True, exist_ok=True)
     owner = _run_owner(run)
     if owner is not None:
@@ -328,12 +414,19 @@ def launch(
     # launches is kept outside the run folder)
     for old in [*run.glob("*.counters.json"), *run.glob("*.state.json")]:
         old.unlink()
-    la = Launch(spec, run, quiet, stop, record, record_images)
+    secure = not insecure and spec.zenoh_configs is None and bool(spec.with_role(Role.ROUTER))
+    clients = _secure(spec, run) if secure else None
+    la = Launch(spec, run, quiet, stop, record, record_images, keep_alive)
     try:
         la.check_isolation()
     except LaunchRefused as exc:
         la.out.say(f"refused: {exc}")
         return EXIT_REFUSED
+    if clients is None and spec.zenoh_configs is not None:
+        # a deployment's launch file (`deploy init`): its people's configs sit beside zenoh/
+        near = Path(zenoh_config_of(spec, "launch") or ".").parent.parent / "clients"
+        clients = str(near) if near.is_dir() else None
+    write_record(new_record(run, path, spec.robot, la.connect, clients, detached, keep_alive))
     (run / "launch.json").write_text(
         json.dumps(
             {
@@ -345,7 +438,11 @@ def launch(
         )
         + "\n"
     )
-    la.out.say(f"robot {spec.robot!r} on {la.connect}; run folder {run}")
+    la.out.say(
+        f"robot {spec.robot!r} on {la.connect}"
+        + (" (secure: TLS, a certificate per role)" if clients else " (plain, --insecure)")
+        + f"; run folder {run}"
+    )
     rc, services = 0, {}
     try:
         la.start_all()

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import zenoh
 
+from .zenoh_errors import read_config
+
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 #: environment variable the launcher sets for its children: the run folder, where each node
 #: writes ``<name>.counters.json`` when it exits
@@ -37,7 +39,18 @@ class ZenohOptions:
     run_dir: str | None = None
 
 
-def add_zenoh_args(p: argparse.ArgumentParser) -> None:
+#: node programs whose identity in a secure launch is not their name without "episervo-"
+_IDENTITY_OF_PROG = {"episervo-view": "viewer", "episervo-record": "recorder"}
+
+
+def add_zenoh_args(p: argparse.ArgumentParser, identity: str | None = None) -> None:
+    """The Zenoh flags. With none of --connect, --config, --listen given, the node or tool
+    joins the live launch of this checkout (:mod:`.discovery`; --run, --robot name one) as
+    ``identity`` (``--as``; default: a node's own name, taken from its program name)."""
+    if identity is None:  # a tool (``episervo status``...) watches; a node is itself
+        prog = p.prog.split()[0]
+        tool = " " in p.prog.strip()
+        identity = "viewer" if tool else _IDENTITY_OF_PROG.get(prog, prog.removeprefix("episervo-"))
     g = p.add_argument_group("zenoh")
     g.add_argument(
         "--connect",
@@ -61,7 +74,28 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
         default=None,
         help="default: the config file's mode, else peer",
     )
-    g.add_argument("--robot", default="sim", help="robot namespace (default: sim)")
+    g.add_argument(
+        "--robot",
+        default=None,
+        metavar="NAME",
+        help="robot namespace; with no endpoint given, the live launch of that robot "
+        "(default: the newest live launch's robot, else sim)",
+    )
+    g.add_argument(
+        "--run",
+        default=None,
+        metavar="DIR",
+        help="with no endpoint given: join the live launch of this run folder "
+        "(default: the newest; `episervo ps` lists them)",
+    )
+    g.add_argument(
+        "--as",
+        dest="identity",
+        default=identity,
+        metavar="ROLE",
+        help="in a secure launch, the identity to join as: operator or viewer for people and "
+        f"tools, a node's name for a node (default: {identity})",
+    )
     g.add_argument(
         "--run-dir",
         default=None,
@@ -71,15 +105,55 @@ def add_zenoh_args(p: argparse.ArgumentParser) -> None:
 
 
 def zenoh_options(args) -> ZenohOptions:
-    default = () if args.config else (DEFAULT_ROUTER,)
+    """The options of parsed ``args``. Given no endpoint and no config (and not a router), a
+    node or tool joins the live launch that :func:`.discovery.discover` finds; with none
+    running, a router on the default endpoint (a systemd install) if one listens there, else
+    :class:`.discovery.NoLaunchFound` (one line: how to start or name a launch)."""
+    connect = tuple(args.connect or ())
+    config, robot = args.config, args.robot
+    named_run = getattr(args, "run", None)
+    wants_discovery = getattr(args, "discover", True) and args.mode != "router"
+    if not connect and not config and not args.listen and wants_discovery:
+        found = _discover(named_run, robot, getattr(args, "identity", None) or "viewer")
+        if found is not None:
+            connect, config, robot = (found.connect,), found.config, found.robot
+            if config is not None:
+                connect = ()  # the client config names the endpoint (and its TLS)
+        else:
+            connect = (DEFAULT_ROUTER,)
+    elif not connect and not config:
+        connect = (DEFAULT_ROUTER,)
     return ZenohOptions(
-        connect=tuple(args.connect) if args.connect else default,
+        connect=connect,
         listen=tuple(args.listen or ()),
-        config=args.config,
+        config=config,
         mode=args.mode,
-        robot=args.robot,
+        robot=robot or "sim",
         run_dir=getattr(args, "run_dir", None) or os.environ.get(RUN_DIR_ENV),
     )
+
+
+def _discover(run: str | None, robot: str | None, identity: str):
+    """The live launch to join, or None to fall back on a router listening at the default
+    endpoint (only when no launch was named)."""
+    from .discovery import NoLaunchFound, discover
+
+    try:
+        return discover(run, robot, identity)
+    except NoLaunchFound:
+        if run is None and robot is None and _default_router_listens():
+            return None
+        raise
+
+
+def _default_router_listens() -> bool:
+    import socket
+
+    try:
+        with socket.create_connection(("127.0.0.1", 7447), timeout=0.3):
+            return True
+    except OSError:
+        return False
 
 
 def effective_mode(opt: ZenohOptions) -> str:
@@ -87,7 +161,7 @@ def effective_mode(opt: ZenohOptions) -> str:
     if opt.mode is not None:
         return opt.mode
     if opt.config:
-        mode = json.loads(zenoh.Config.from_file(opt.config).get_json("mode"))
+        mode = json.loads(read_config(opt.config).get_json("mode"))
         return mode or "peer"
     return "peer"
 
@@ -96,7 +170,7 @@ def zenoh_config(opt: ZenohOptions) -> zenoh.Config:
     """Loopback-friendly defaults: explicit endpoints, multicast scouting off, a peer's
     listener on loopback. A config file, when given, is the base and the flags are applied on
     top."""
-    conf = zenoh.Config.from_file(opt.config) if opt.config else zenoh.Config()
+    conf = read_config(opt.config) if opt.config else zenoh.Config()
     mode = effective_mode(opt)
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
