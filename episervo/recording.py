@@ -19,7 +19,7 @@ import os
 import threading
 import zlib
 from dataclasses import dataclass, field
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -44,6 +44,8 @@ CHUNK_BYTES = 256 * 1024
 
 class RecordingError(EpiservoError):
     """A recording cannot be opened or read; ``path`` names it."""
+
+    exit_status = 1  # documented: an unreadable recording exits 1 (docs/recording.md)
 
     def __init__(self, message: str, path: str | None = None):
         self.path = path
@@ -519,14 +521,30 @@ def _read_stream(f, res: ReadResult) -> Iterator[tuple]:
 
 
 def iter_recording(
-    path: str | Path, decode_images: bool = True, status: ReadResult | None = None
+    path: str | Path | Sequence[str | Path],
+    decode_images: bool = True,
+    status: ReadResult | None = None,
 ) -> Iterator[tuple[str, str, int, int, bytes]]:
     """The intact messages of a recording, one at a time, in file order: (key, schema name,
     log_time_ns, publish_time_ns, payload); memory stays that of one chunk whatever the
     file's size. ``status`` (a ReadResult) is filled as the file is read: completeness,
     damaged chunks, images that did not decode. Opening problems (missing, empty,
-    directory, not MCAP) raise RecordingError at once."""
+    directory, not MCAP) raise RecordingError at once. A list of paths is the parts of
+    one split recording, read in that order (:mod:`episervo.recording_set`)."""
+    if isinstance(path, (list, tuple)):
+        from .recording_set import iter_parts
+
+        return iter_parts(path, decode_images, status)
     p = Path(path)
+    f = open_checked(p)
+    res = status if status is not None else ReadResult()
+    res.decode_images = decode_images
+    return _iterate(f, p, res)
+
+
+def open_checked(p: Path):
+    """``p`` opened for reading, past its MCAP magic; RecordingError (one line) for a
+    directory, a missing, unreadable or empty file, or one that is not MCAP."""
     if p.is_dir():
         raise RecordingError("is a directory, not an MCAP recording", str(p))
     try:
@@ -545,9 +563,7 @@ def iter_recording(
     if magic != b"\x89MCAP0\r\n":
         f.close()
         raise RecordingError("not an MCAP file (bad magic)", str(p))
-    res = status if status is not None else ReadResult()
-    res.decode_images = decode_images
-    return _iterate(f, p, res)
+    return f
 
 
 def _iterate(f, p: Path, res: ReadResult) -> Iterator[tuple]:
@@ -576,7 +592,9 @@ def _iterate(f, p: Path, res: ReadResult) -> Iterator[tuple]:
         )
 
 
-def read_recording(path: str | Path, decode_images: bool = True) -> ReadResult:
+def read_recording(
+    path: str | Path | Sequence[str | Path], decode_images: bool = True
+) -> ReadResult:
     """Read every intact message of a complete, truncated (writer killed) or damaged file
     into memory (:func:`iter_recording` reads one at a time). Damaged chunks are skipped
     and listed. Raises RecordingError for a missing, empty, directory or non-MCAP path.
@@ -692,11 +710,14 @@ def _summary_info(path: Path) -> dict | None:
         t0, t1 = c.pop("first"), c.pop("last")
         span = (t1 - t0) / 1e9 if t0 is not None and t1 is not None else 0.0
         c["rate_hz"] = (c["count"] - 1) / span if span > 0 else 0.0
+        c["first_ns"], c["last_ns"] = t0, t1
     return {
         "messages": st.message_count,
         "duration_s": (st.message_end_time - st.message_start_time) / 1e9
         if st.message_count
         else 0.0,
+        "start_ns": st.message_start_time if st.message_count else None,
+        "end_ns": st.message_end_time if st.message_count else None,
         "complete": True,
         "verified": False,
         "truncated": "",
@@ -742,12 +763,15 @@ def _read_info(path: Path) -> dict:
     for key, c in chans.items():
         c["clock"] = clocks.get(key, "none")
     for c in chans.values():
-        span = (c.pop("last") - c.pop("first")) / 1e9
+        c["first_ns"], c["last_ns"] = c.pop("first"), c.pop("last")
+        span = (c["last_ns"] - c["first_ns"]) / 1e9
         c["rate_hz"] = (c["count"] - 1) / span if span > 0 else 0.0
     unknown = sorted({s for _, s, *_ in r.messages if s and s not in BY_SCHEMA})
     return {
         "messages": len(r.messages),
         "duration_s": (t_max - t_min) / 1e9,
+        "start_ns": t_min if r.messages else None,
+        "end_ns": t_max if r.messages else None,
         "complete": r.complete,
         "verified": True,
         "truncated": r.truncated_reason,

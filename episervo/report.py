@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ from .messages import (
     decode,
 )
 from .recording import ReadResult, iter_recording
+from .recording_set import set_name
 
 
 _FRAME_KINDS = {
@@ -93,7 +95,7 @@ def _percentiles(a: np.ndarray) -> dict:
     )
 
 
-def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
+def report(path: str | Path | Sequence[str | Path], out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
     """Write figures (PNG), summary.json and summary.md to ``out``; returns the summary.
 
     The recording is read as a stream, twice: once for the states, poses, calibration and
@@ -133,7 +135,7 @@ def report(path: str | Path, out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     files = []
     summary: dict = {
-        "recording": str(path),
+        "recording": set_name(path),
         "complete_file": rec.complete,
         "truncated": rec.truncated_reason,
         "messages": n_messages,

@@ -10,6 +10,7 @@ plotted side by side.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from .control import ControllerConfig, EpipolarController
 from .errors import EpiservoError
 from .messages import CalibrationMsg, ImageMsg, MessageError, TwistMsg, decode
 from .recording import read_recording
+from .recording_set import set_name
 from .tracking import PanoramicTracker, TrackerConfig
 
 
@@ -33,7 +35,7 @@ def _by_key_suffix(messages, suffix: str, cls):
 
 
 def rerun(
-    path: str | Path,
+    path: str | Path | Sequence[str | Path],
     controller: str = "default",
     dt: float = 1 / 30,
     seed: int = 0,
@@ -50,7 +52,7 @@ def rerun(
     for what, lst in (("calibration", cal), ("tracker/desired", desired), ("camera/image", images)):
         if not lst:
             raise EpiservoError(
-                f"{path}: the recording has no {what} messages; a re-run "
+                f"{set_name(path)}: the recording has no {what} messages; a re-run "
                 f"needs calibration, desired image and camera images"
             )
     cam = cal[0].to_camera()
@@ -87,7 +89,7 @@ def rerun(
     both = np.isfinite(a[:, 3])
     diff = np.abs(a[both, :3] - a[both, 3:6])
     res = {
-        "recording": str(path),
+        "recording": set_name(path),
         "controller": controller,
         "frames": len(rows),
         "compared": int(both.sum()),

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Callable
 
 import zenoh
@@ -81,7 +83,7 @@ def _wait_until(target: float, stop: threading.Event) -> None:
 
 
 def replay(
-    path: str,
+    path: str | Path | Sequence[str | Path],
     opt: ZenohOptions,
     rate: float = 1.0,
     loop: bool = False,

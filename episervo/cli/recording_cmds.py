@@ -26,9 +26,9 @@ def cmd_recover(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from ..recording import recording_info
+    from ..recording_set import recording_parts, set_info
 
-    info = recording_info(args.file, verify=args.verify)
+    info = set_info(recording_parts(args.file), verify=args.verify)
     bad = info["damaged_chunks"]
     # --verify: 0 intact, 1 incomplete or damaged (an unreadable file is 1 too, from main)
     status = 1 if args.verify and (bad or not info["complete"]) else 0
@@ -41,6 +41,9 @@ def cmd_info(args) -> int:
         + ("" if info["complete"] else f"  [INCOMPLETE: {info['truncated']}]")
         + ("" if info["verified"] else "  (from its summary; chunks not checked: --verify)")
     )
+    if len(info["parts"]) > 1:
+        names = [Path(q).name for q in info["parts"]]
+        print(f"  {len(names)} parts: {names[0]} ... {names[-1]}")
     print(f"  clocks: {info['clocks']}")
     for key, c in sorted(info["channels"].items()):
         print(
@@ -55,7 +58,9 @@ def cmd_info(args) -> int:
     if args.verify:
         for d in bad:
             print(
-                f"  DAMAGED chunk {d['chunk']}: messages {d['start_ns'] / 1e9:.3f}-"
+                f"  DAMAGED chunk {d['chunk']}"
+                + (f" of {d['part']}" if "part" in d else "")
+                + f": messages {d['start_ns'] / 1e9:.3f}-"
                 f"{d['end_ns'] / 1e9:.3f} s, {d['bytes']} bytes: {d['reason']}"
             )
         if bad:
@@ -72,6 +77,7 @@ def cmd_replay(args) -> int:
 
     from services.replay import replay
 
+    from ..recording_set import recording_parts
     from ..runtime import install_signal_handlers, zenoh_options
 
     stop = threading.Event()
@@ -87,7 +93,7 @@ def cmd_replay(args) -> int:
             print(f"\rreplayed {k}/{n}", end="", file=sys.stderr, flush=True)
 
     res = replay(
-        args.file,
+        recording_parts(args.file),
         zenoh_options(args),
         rate=args.rate,
         loop=args.loop,
@@ -112,13 +118,15 @@ def cmd_replay(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from ..recording_set import recording_parts
     from ..report import report
 
-    s = report(args.file, args.out, goal=args.goal)
+    parts = recording_parts(args.file)
+    s = report(parts if len(parts) > 1 else parts[0], args.out, goal=args.goal)
     if not s.get("complete_file", True):
         print(
-            f"note: {args.file} is incomplete ({s.get('truncated')}): the report covers the "
-            "messages that could be read",
+            f"note: {s.get('recording')} is incomplete ({s.get('truncated')}): the report "
+            "covers the messages that could be read",
             file=sys.stderr,
         )
     print(
@@ -135,6 +143,7 @@ def cmd_report(args) -> int:
 
 def cmd_export(args) -> int:
     from ..foxglove import ViewOptions, export_foxglove
+    from ..recording_set import recording_parts
 
     try:
         opts = ViewOptions(image_format=args.images, jpeg_quality=args.jpeg_quality)
@@ -142,7 +151,7 @@ def cmd_export(args) -> int:
         raise ConfigError(str(exc)) from None
     if Path(args.output).exists() and not args.force:
         raise ConfigError(f"{args.output} exists; give another name, or --force to overwrite it")
-    r = export_foxglove(args.file, args.output, opts, force=args.force)
+    r = export_foxglove(recording_parts(args.file), args.output, opts, force=args.force)
     print(
         f"wrote {args.output}: {r['messages']} messages on {len(r['channels'])} "
         f"channels"
@@ -152,10 +161,16 @@ def cmd_export(args) -> int:
 
 
 def cmd_rerun(args) -> int:
+    from ..recording_set import recording_parts
     from ..rerun import rerun
 
+    parts = recording_parts(args.file)
     r = rerun(
-        args.file, controller=args.controller, dt=args.dt, out=args.out, max_pairs=args.max_pairs
+        parts if len(parts) > 1 else parts[0],
+        controller=args.controller,
+        dt=args.dt,
+        out=args.out,
+        max_pairs=args.max_pairs,
     )
     same = r["identical"] == r["compared"]
     print(
@@ -167,6 +182,13 @@ def cmd_rerun(args) -> int:
     return 0 if same or args.controller != "default" else 1
 
 
+#: what a reading command's FILE may be (episervo.recording_set.recording_parts)
+RECORDING_HELP = (
+    "the recording: a file (with its later split parts, FILE_001.mcap ..., when it is the "
+    "first), the folder holding one split set, or several parts of one set"
+)
+
+
 def register(sub) -> None:
     from ..runtime import add_zenoh_args
 
@@ -176,7 +198,7 @@ def register(sub) -> None:
     )
 
     inf = sub.add_parser("info", help="channels, counts, rates and duration of a recording")
-    inf.add_argument("file")
+    inf.add_argument("file", nargs="+", help=RECORDING_HELP)
     inf.add_argument("--json", action="store_true")
     inf.add_argument(
         "--verify",
@@ -193,7 +215,7 @@ def register(sub) -> None:
 
     rp = sub.add_parser("replay", help="republish a recording with its original timing")
     add_zenoh_args(rp)
-    rp.add_argument("file")
+    rp.add_argument("file", nargs="+", help=RECORDING_HELP)
     rp.add_argument(
         "--rate",
         type=float,
@@ -222,7 +244,7 @@ def register(sub) -> None:
     rp.set_defaults(func=cmd_replay)
 
     rr = sub.add_parser("report", help="paper-style figures and a summary from a recording")
-    rr.add_argument("file")
+    rr.add_argument("file", nargs="+", help=RECORDING_HELP)
     rr.add_argument("-o", "--out", required=True, metavar="DIR")
     rr.add_argument(
         "--goal",
@@ -235,7 +257,7 @@ def register(sub) -> None:
 
     ex = sub.add_parser("export", help="convert a recording for other tools")
     ex.add_argument("format", choices=("foxglove",))
-    ex.add_argument("file")
+    ex.add_argument("file", nargs="+", help=RECORDING_HELP)
     ex.add_argument("output", metavar="OUT.mcap")
     ex.add_argument(
         "--images",
@@ -251,7 +273,7 @@ def register(sub) -> None:
         "rerun",
         help="re-run tracker and controller on a recording's images and compare the commands",
     )
-    rn.add_argument("file")
+    rn.add_argument("file", nargs="+", help=RECORDING_HELP)
     rn.add_argument("--controller", choices=("default", "paper"), default="default")
     rn.add_argument("--dt", type=float, default=1 / 30, help="control period, s")
     rn.add_argument("--out", default=None, metavar="DIR")

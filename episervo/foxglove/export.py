@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import base64
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import foxglove
@@ -133,7 +134,10 @@ class _Exporter:
 
 
 def export_foxglove(
-    src: str | Path, dst: str | Path, options: ViewOptions | None = None, force: bool = False
+    src: str | Path | Sequence[str | Path],
+    dst: str | Path,
+    options: ViewOptions | None = None,
+    force: bool = False,
 ) -> dict:
     """Rewrite ``src`` as ``dst`` (see the module docstring), one message at a time; returns
     the counts per channel and whether the source was complete. ``dst`` is not overwritten
@@ -146,7 +150,8 @@ def export_foxglove(
     ex: _Exporter
     sink = ChannelSink(ctx, lambda topic: ex.schema(topic))
     ex = _Exporter(sink, options or ViewOptions())
-    if dst.resolve() == Path(src).resolve():
+    sources = list(src) if isinstance(src, (list, tuple)) else [src]
+    if dst.resolve() in {Path(q).resolve() for q in sources}:
         raise RecordingError("the output is the recording itself", str(dst))
     skipped, last_t = 0, 0
     errors: dict[str, int] = {}

@@ -1,0 +1,144 @@
+"""Split recordings read as one: info, replay, report and export take the folder, the first
+part or several parts (episervo.recording_set)."""
+
+import json
+import threading
+
+import numpy as np
+import pytest
+
+from conftest import client, free_endpoint, router, wait_for
+from episervo.cli.main import main
+from episervo.messages import ImageMsg, PoseMsg, TwistMsg
+from episervo.recording import McapRecorder, RecordingError, SplitRecorder, read_recording
+from episervo.recording_set import iter_parts, recording_parts, set_info
+
+N = 12  # images of 640 x 640 noise: 410 KB each, a chunk each, about 3 to a 1 MB part
+
+
+def record_split(tmp_path, ep: str):
+    """A real split recording: the recorder node (--split-size 1 MB) writing what a
+    publisher sends through a router; returns the recorder's parts."""
+    from episervo.runtime import ZenohOptions
+    from services.recorder import RecorderNode
+
+    out = tmp_path / "run" / "session.mcap"
+    rng = np.random.default_rng(1)
+    rec = RecorderNode(
+        ZenohOptions(connect=(ep,), robot="t"), threading.Event(), output=str(out), split_mb=1.0
+    )
+    with rec:
+        with client(ep, robot="t", name="publisher") as pub_node:
+            img = pub_node.publisher("episervo/t/camera/image", block=True)
+            pose = pub_node.publisher("episervo/t/sim/pose", block=True)
+            assert pub_node.wait_matched([img, pose], 20.0)
+            for i in range(N):
+                frame = rng.integers(0, 256, (640, 640), dtype=np.uint8)
+                img.put(ImageMsg.from_array(frame, i * 0.1, i))
+                pose.put(PoseMsg(i * 0.1, i, 0.1 * i, 0.0, 0.0))
+        assert wait_for(lambda: rec.counters.get("received") >= 2 * N, 60.0)
+    return list(rec.rec.paths)
+
+
+def test_a_real_split_recording_is_one_recording_for_info_and_replay(tmp_path, capsys):
+    ep = free_endpoint()
+    with router(ep):
+        parts = record_split(tmp_path, ep)
+        assert len(parts) >= 3, parts
+        folder = parts[0].parent
+        # the folder, the first part, the parts in any order: the same ordered parts
+        assert recording_parts(folder) == parts
+        assert recording_parts(parts[0]) == parts
+        assert recording_parts([str(p) for p in reversed(parts)]) == [p.resolve() for p in parts]
+        assert recording_parts(parts[1]) == [parts[1]]  # a later part alone is itself
+
+        msgs = read_recording(parts).messages
+        assert len(msgs) == 2 * N
+        for key, cls in (("episervo/t/camera/image", ImageMsg), ("episervo/t/sim/pose", PoseMsg)):
+            seqs = [cls.decode(d).seq for k, _, _, _, d in msgs if k == key]
+            assert seqs == list(range(N)), key  # in order across the parts, none twice
+
+        assert main(["info", "--json", str(folder)]) == 0
+        info = json.loads(capsys.readouterr().out)
+        assert info["parts"] == [str(p) for p in parts]
+        assert info["messages"] == 2 * N and info["complete"]
+        assert info["channels"]["episervo/t/camera/image"]["count"] == N
+        times = [m[2] for m in msgs]
+        assert info["duration_s"] == pytest.approx((max(times) - min(times)) / 1e9)
+        assert main(["info", "--verify", str(parts[0])]) == 0
+        out = capsys.readouterr().out
+        assert f"{2 * N} messages" in out and f"{len(parts)} parts" in out
+
+        got: list[str] = []
+        done = threading.Event()
+
+        def on(sample):
+            got.append(str(sample.key_expr))
+            if len(got) >= 2 * N:
+                done.set()
+
+        with client(ep, robot="t", name="listener") as sub:
+            sub.session.declare_subscriber("episervo/t/**", on)
+            args = ["replay", *map(str, parts), "--connect", ep, "--rate", "0", "--quiet"]
+            assert main(args) == 0
+            assert done.wait(30.0)
+        assert "replayed 24 messages" in capsys.readouterr().out
+        assert got.count("episervo/t/camera/image") == N
+
+
+def session_messages(tmp_path):
+    from test_recording import robot_session
+
+    one = tmp_path / "one.mcap"
+    robot_session(one, frames=12)
+    return one, read_recording(one, decode_images=False).messages
+
+
+def test_report_and_export_of_a_split_set_equal_those_of_the_whole_file(tmp_path, capsys):
+    one, msgs = session_messages(tmp_path)
+    split = SplitRecorder(tmp_path / "set" / "s.mcap", split_s=1.0)
+    for key, _, t, _, data in msgs:
+        split.write(key, data, t)
+    split.close()
+    assert len(split.paths) >= 4
+    assert main(["report", str(one), "-o", str(tmp_path / "r1")]) == 0
+    assert main(["report", str(tmp_path / "set"), "-o", str(tmp_path / "r2")]) == 0
+    a = json.loads((tmp_path / "r1" / "summary.json").read_text())
+    b = json.loads((tmp_path / "r2" / "summary.json").read_text())
+    assert b.pop("recording").endswith(f"(+{len(split.paths) - 1} parts)")
+    a.pop("recording")
+    assert a == b
+    assert main(["export", "foxglove", str(one), str(tmp_path / "f1.mcap")]) == 0
+    assert main(["export", "foxglove", *map(str, split.paths), str(tmp_path / "f2.mcap")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    exported = [ln for ln in lines if ln.startswith("wrote ") and ".mcap:" in ln]
+    assert exported[0].split(":", 1)[1] == exported[1].split(":", 1)[1]
+    whole, parts = set_info([one]), set_info(split.paths)
+    assert parts["messages"] == whole["messages"] and parts["duration_s"] == whole["duration_s"]
+    for key, c in whole["channels"].items():
+        assert parts["channels"][key]["count"] == c["count"], key
+        assert parts["channels"][key]["rate_hz"] == pytest.approx(c["rate_hz"]), key
+
+
+def test_sets_that_are_not_one_recording_are_named(tmp_path):
+    d = tmp_path / "d"
+    for name in ("a.mcap", "a_001.mcap", "a_003.mcap", "b.mcap"):
+        r = McapRecorder(d / name)
+        r.write("episervo/t/base/cmd_vel", TwistMsg(0.0, 0, 0.0, 0.0, 0.0).encode(), 1)
+        r.close()
+    with pytest.raises(RecordingError, match="holds 2 recordings"):
+        recording_parts(d)
+    with pytest.raises(RecordingError, match="a_002.mcap is missing"):
+        recording_parts(d / "a.mcap")
+    with pytest.raises(RecordingError, match="not the parts of one"):
+        recording_parts([d / "a.mcap", d / "b.mcap"])
+    assert recording_parts([d / "a_003.mcap", d / "a.mcap"]) == [
+        (d / "a.mcap").resolve(),
+        (d / "a_003.mcap").resolve(),
+    ]
+    (d / "a_001.mcap").write_bytes(b"not mcap")
+    with pytest.raises(RecordingError, match="not an MCAP file"):
+        iter_parts([d / "a.mcap", d / "a_001.mcap"])  # every part is checked at once
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(RecordingError, match="is a directory holding no .mcap"):
+        recording_parts(tmp_path / "empty")
