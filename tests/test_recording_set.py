@@ -142,3 +142,51 @@ def test_sets_that_are_not_one_recording_are_named(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(RecordingError, match="is a directory holding no .mcap"):
         recording_parts(tmp_path / "empty")
+
+
+def test_replay_with_router_starts_its_own_router_and_prints_its_endpoint(tmp_path):
+    """No router running: ``replay --with-router`` starts one on a free loopback port, says
+    where, waits for a subscriber and delivers every message to it."""
+    import subprocess
+    import sys
+
+    from test_recording import gap_file
+
+    p, _ = gap_file(tmp_path, n=40)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "episervo.cli", "replay", str(p), "--with-router", "--rate", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        first = proc.stdout.readline()
+        assert first.startswith("router: tcp/127.0.0.1:"), (first, proc.stderr.read())
+        ep = first.split()[1]
+        got: list[str] = []
+        done = threading.Event()
+
+        def on(sample):
+            got.append(str(sample.key_expr))
+            if len(got) == 40:
+                done.set()
+
+        with client(ep, robot="g", name="listener") as sub:
+            sub.session.declare_subscriber("episervo/g/**", on)
+            assert done.wait(60.0)
+            out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0, err
+        assert "replayed 40 messages" in out and "Traceback" not in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_replay_with_router_refuses_an_endpoint_too(tmp_path, capsys):
+    from test_recording import gap_file
+
+    p, _ = gap_file(tmp_path, n=3)
+    args = ["replay", str(p), "--with-router", "--connect", "tcp/127.0.0.1:1"]
+    assert main(args) == 2
+    assert "leave out --connect" in capsys.readouterr().err

@@ -72,7 +72,12 @@ def cmd_info(args) -> int:
     return status
 
 
+#: ``replay --with-router``: how long the replay waits for subscribers on its new router
+WITH_ROUTER_WAIT_S = 60.0
+
+
 def cmd_replay(args) -> int:
+    import contextlib
     import threading
 
     from services.replay import replay
@@ -80,6 +85,7 @@ def cmd_replay(args) -> int:
     from ..recording_set import recording_parts
     from ..runtime import install_signal_handlers, zenoh_options
 
+    parts = recording_parts(args.file)
     stop = threading.Event()
     install_signal_handlers(stop)
     remap = []
@@ -92,19 +98,32 @@ def cmd_replay(args) -> int:
         if not args.quiet:
             print(f"\rreplayed {k}/{n}", end="", file=sys.stderr, flush=True)
 
-    res = replay(
-        recording_parts(args.file),
-        zenoh_options(args),
-        rate=args.rate,
-        loop=args.loop,
-        keys=tuple(args.keys or ()),
-        start_offset_s=args.start_offset,
-        remap=tuple(remap),
-        stop=stop,
-        progress=prog,
-        allow_commands=args.allow_commands,
-        force=args.force,
-    )
+    router = contextlib.nullcontext()
+    if args.with_router:
+        router, opt = _own_router(args, stop)
+    else:
+        opt = zenoh_options(args)
+    with router:
+        if args.with_router:
+            print(
+                f"router: {opt.connect[0]} (connect the tools with --connect {opt.connect[0]}); "
+                f"the replay waits up to {WITH_ROUTER_WAIT_S:g} s for subscribers",
+                flush=True,
+            )
+        res = replay(
+            parts,
+            opt,
+            rate=args.rate,
+            loop=args.loop,
+            keys=tuple(args.keys or ()),
+            start_offset_s=args.start_offset,
+            remap=tuple(remap),
+            stop=stop,
+            progress=prog,
+            allow_commands=args.allow_commands,
+            force=args.force,
+            match_timeout_s=WITH_ROUTER_WAIT_S if args.with_router else 2.0,
+        )
     if not args.quiet:
         print(file=sys.stderr)
     note = "" if res["complete_file"] else f" (file incomplete: {res['truncated']})"
@@ -115,6 +134,23 @@ def cmd_replay(args) -> int:
             "tracker/teach); --allow-commands publishes them"
         )
     return 0
+
+
+def _own_router(args, stop):
+    """``--with-router``: a router of services.router on a free loopback port, and the
+    options that connect the replay to it."""
+    from services.router import RouterNode
+
+    from ..launch.isolation import free_port
+    from ..runtime import ZenohOptions
+
+    if args.connect or args.config or args.listen:
+        raise ConfigError(
+            "--with-router starts its own router; leave out --connect, --config and --listen"
+        )
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = RouterNode(ZenohOptions(connect=(), listen=(endpoint,)), stop)
+    return router, ZenohOptions(connect=(endpoint,), robot=args.robot or "sim")
 
 
 def cmd_report(args) -> int:
@@ -239,6 +275,12 @@ def register(sub) -> None:
     )
     rp.add_argument(
         "--force", action="store_true", help="with --allow-commands: even if a base is live"
+    )
+    rp.add_argument(
+        "--with-router",
+        action="store_true",
+        help="start a router for the replay on a free loopback port and print its endpoint "
+        f"(the replay waits up to {WITH_ROUTER_WAIT_S:g} s for subscribers)",
     )
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=cmd_replay)
