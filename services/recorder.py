@@ -12,7 +12,8 @@ import threading
 import time
 
 from episervo.cli.args import positive_arg
-from episervo.errors import ConfigError, RouterUnreachable
+from episervo.errors import ConfigError, MessageError, RouterUnreachable
+from episervo.messages import decode_any
 from episervo.recording import (
     IMAGE_FORMATS,
     ImagePolicy,
@@ -91,6 +92,12 @@ class RecorderNode(Node):
                     return False
                 self.desired_seen.add(hash(data))
         self.counters.inc("received")
+        try:  # recorded as it came all the same: the recording keeps what travelled
+            decode_any(data)
+        except MessageError as exc:
+            self.warn_counted(
+                self.malformed_counter(key), "malformed message on %s: %s (recorded)", key, exc
+            )
         with self.counters.lock:
             self.gaps.add(key, data)
             self.bytes += len(data)
