@@ -6,6 +6,14 @@ import pytest
 from episervo.camera import default_camera
 
 
+@pytest.fixture(autouse=True)
+def own_state_folder(tmp_path_factory, monkeypatch):
+    """Every test has its own per-user state folder (the run list that tools discover
+    launches by, and what else episervo keeps there): no test finds another's launch, and
+    none touches the user's own."""
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state")))
+
+
 @pytest.fixture(scope="session")
 def camera():
     return default_camera()

@@ -202,7 +202,7 @@ def test_detach_logs_and_stop(tmp_path, monkeypatch):
         return episervo_cli(tmp_path, *a)
 
     r = cli("launch", str(lf), "--out", str(run), "--detach")
-    assert r.returncode == 0 and "background" in r.stdout, r.stderr
+    assert r.returncode == 0 and "launched robot 'sim' on tls/127.0.0.1:" in r.stdout, r.stderr
     pids = run / "pids.json"
     assert wait_for(lambda: pids.exists() and "idle" in pids.read_text(), 30)
     children = json.loads(pids.read_text())
@@ -216,7 +216,11 @@ def test_detach_logs_and_stop(tmp_path, monkeypatch):
     assert wait_for(gone, 10), children
     assert "all processes stopped" in (run / "launch.log").read_text()
     r = cli("stop")
-    assert r.returncode == 2 and "no background launch is running" in r.stderr
+    assert r.returncode == 2 and "no launch is running" in r.stderr
+    # the ended run stays listed, and its logs stay readable by its id
+    r = cli("ps")
+    assert r.returncode == 0 and "ended" in r.stdout and run.name in r.stdout, r.stdout
+    assert "started idle" in cli("logs", "--run", run.name).stdout
 
 
 def test_stop_by_run_folder_ends_a_foreground_launch_and_says_when_none_runs(tmp_path):
@@ -237,7 +241,8 @@ def test_stop_by_run_folder_ends_a_foreground_launch_and_says_when_none_runs(tmp
 
     try:
         r = cli("stop", "--run", str(run))
-        assert r.returncode == 0 and f"stopped: pid {sleeper.pid}" in r.stdout, r.stdout
+        assert r.returncode == 0 and f"(pid {sleeper.pid})" in r.stdout, r.stdout
+        assert r.stdout.startswith("stopped:"), r.stdout
         assert wait_for(lambda: sleeper.poll() is not None, 20)
         r = cli("stop", "--run", str(run))
         assert r.returncode == 0 and "nothing to stop" in r.stdout, r.stdout

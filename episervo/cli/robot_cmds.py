@@ -79,14 +79,52 @@ def cmd_status(args) -> int:
             f"(connect: {', '.join(opt.connect) or opt.config})"
         )
         return 1
-    for name, d in sorted(st.items()):
-        counters = d.get("counters", {})
-        bad = {k: v for k, v in counters.items() if k.startswith("malformed")}
-        extra = {k: v for k, v in d.items() if k not in ("alive", "service", "counters")}
-        print(f"{name:<11} alive  " + "  ".join(f"{k}={v}" for k, v in extra.items()))
-        if bad:
-            print(f"{'':<11} malformed: " + ", ".join(f"{k[10:]}={v}" for k, v in bad.items()))
+    print_status_table(st)
     return 0
+
+
+def _state_of(d: dict) -> str:
+    """The one word that says how a node is: the controller's phase, the camera's state,
+    the base's e-stop."""
+    if "phase" in d:
+        return str(d["phase"])
+    if "estop" in d:
+        return "E-STOP" if d["estop"] else "driving"
+    if "state" in d:
+        return str(d["state"])
+    if "has_desired" in d:
+        return "tracking" if d["has_desired"] else "no goal"
+    return "alive"
+
+
+def _detail_of(d: dict) -> str:
+    if d.get("reason"):
+        return str(d["reason"])
+    if d.get("estop_reason"):
+        return str(d["estop_reason"])
+    if isinstance(d.get("pose"), list):
+        x, y, th = d["pose"]
+        return f"pose {x:.3f} m, {y:.3f} m, {th:.3f} rad"
+    return ""
+
+
+def print_status_table(st: dict[str, dict]) -> None:
+    """One row per node: pid, rate, step time, state, malformed messages, detail (the
+    controller's reason, the base's pose); ``--json`` has every field."""
+    print(
+        f"{'node':<11} {'pid':>7} {'rate':>9} {'step p50':>9} {'state':<10} {'malformed':>9}  "
+        "detail"
+    )
+    for name, d in sorted(st.items()):
+        bad = sum(v for k, v in d.get("counters", {}).items() if k.startswith("malformed"))
+        rate = d.get("frames_per_s")
+        step = d.get("step_ms_p50")
+        print(
+            f"{name:<11} {d.get('pid', '-'):>7} "
+            f"{(f'{rate:.1f} Hz' if isinstance(rate, (int, float)) else '-'):>9} "
+            f"{(f'{step:.1f} ms' if isinstance(step, (int, float)) else '-'):>9} "
+            f"{_state_of(d):<10} {bad:>9}  {_detail_of(d)}"
+        )
 
 
 def cmd_teach(args) -> int:
@@ -167,7 +205,7 @@ def register(sub) -> None:
     es.add_argument(
         "--timeout",
         type=float,
-        default=2.0,
-        help="seconds to wait for the base's odometry to confirm",
+        default=5.0,
+        help="seconds to wait for the base's odometry to confirm (default 5)",
     )
     es.set_defaults(func=cmd_estop)

@@ -28,6 +28,7 @@ def cmd_launch(args) -> int:
         extra += ["--record-images", args.record_images] if args.record_images else []
         extra += ["--keep-alive"] if args.keep_alive else []
         extra += ["--insecure"] if args.insecure else []
+        extra += [f"--set={v}" for v in args.set or ()]
         proc, run = detach(args.file, args.out, args.record, extra)
         rec = wait_started(proc, run)
         if rec is None:
@@ -67,6 +68,7 @@ def cmd_launch(args) -> int:
         keep_alive=args.keep_alive,
         insecure=args.insecure,
         detached=args.detached_child,
+        sets=tuple(args.set or ()),
     )
 
 
@@ -100,7 +102,7 @@ def cmd_ps(args) -> int:
         (
             str(r.get("robot") or "-"),
             Path(r.get("file") or "-").name,
-            str(r.get("connect") or "-") + (" (tls)" if r.get("clients") else ""),
+            str(r.get("connect") or "-"),
             _ago(r.get("started")),
             str(r["state"])
             + (" (kept alive)" if r.get("keep_alive") and r["state"] == "running" else ""),
@@ -264,6 +266,14 @@ def register(sub) -> None:
         action="store_true",
         help="the plain loopback setup (no TLS, no access control: any local user can move "
         "the robot) instead of a deployment made for this run",
+    )
+    la.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="NAME.KEY=VALUE",
+        help="a parameter of process NAME, over the file's [process.params] (repeatable; "
+        "e.g. controller.alpha=2, tracker.max_pairs=300; docs/parameters.md)",
     )
     la.add_argument("--detached-child", action="store_true", help=argparse.SUPPRESS)
     la.set_defaults(func=cmd_launch)

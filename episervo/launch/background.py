@@ -70,7 +70,7 @@ def find(name: str | None, live_only: bool = False) -> dict:
         if hits:
             return hits[0]
         if (p / "launch.json").is_file():  # a run of another checkout, or from before the list
-            return {"id": p.name, "run": str(p), "pid": None, "state": "ended", "robot": None}
+            return _from_run_folder(p)
         raise ConfigError(
             f"no run {name!r} in this checkout's run list; `episervo ps` lists them "
             f"({len(recs)} runs)"
@@ -83,6 +83,26 @@ def find(name: str | None, live_only: bool = False) -> dict:
             "lists the runs)"
         )
     return pool[0]
+
+
+def _from_run_folder(p: Path) -> dict:
+    """A record made from a run folder's own launch.json (its launcher's pid)."""
+    import json
+
+    try:
+        own = json.loads((p / "launch.json").read_text())
+        pid = int(own["pid"])
+    except (OSError, ValueError, KeyError, TypeError):
+        own, pid = {}, None
+    live = pid is not None and alive(pid)
+    return {
+        "id": p.name,
+        "run": str(p),
+        "pid": pid if live else None,
+        "state": "running" if live else "ended",
+        "robot": own.get("robot"),
+        "verdict": None,
+    }
 
 
 def log_path(rec: dict, name: str | None) -> Path:

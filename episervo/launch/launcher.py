@@ -25,11 +25,13 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from ..runtime import RUN_DIR_ENV, ZenohOptions, read_counters
+from ..runtime.params import param_args
 from ..runtime.runs import new_record, update_record, write_record
 from .children import Child
 from ..runtime.keys import check_robot_name
 from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
 from .monitor import MonitorNode, ProgressLine
+from .params import apply_sets
 from .spec import LaunchSpec, ProcessSpec, Role, load_launch, script_path, zenoh_config_of
 
 EXIT_REFUSED, EXIT_ABORTED, EXIT_WALL = 4, 5, 3
@@ -58,7 +60,8 @@ def _argv(spec: LaunchSpec, ps: ProcessSpec, subst: dict) -> list[str]:
     )
     tail = ["--connect", subst["connect"], "--robot", spec.robot] if ps.connect_args else []
     config = zenoh_config_of(spec, ps.name)
-    return head + args + tail + (["--config", config] if config else [])
+    params = param_args(ps.params)  # [process.params] and --set
+    return head + args + params + tail + (["--config", config] if config else [])
 
 
 class Launch:
@@ -314,14 +317,16 @@ def launch(
     keep_alive: bool = False,
     insecure: bool = True,
     detached: bool = False,
+    sets: tuple[str, ...] = (),
 ) -> int:
     """Run a launch file; returns the exit status (see the module docstring). out: the run
     folder (default :func:`default_run_dir`). robot: the key namespace instead of the
     file's; connect: join that router instead of starting the file's own (a fleet: one
     router, one launch per robot). record_images: how the recording keeps camera images
     (the recorder's ``--images``). keep_alive: after the verdict, keep serving until
-    stopped. insecure: the plain loopback setup instead of a deployment made for this run
-    (:mod:`episervo.deploy.run_deployment`). Every launch leaves its record in this
+    stopped. sets: ``NAME.KEY=VALUE`` parameters over the file's ``[process.params]``
+    (docs/parameters.md). insecure: the plain loopback setup instead of a deployment made
+    for this run (:mod:`episervo.deploy.run_deployment`). Every launch leaves its record in this
     checkout's run list (:mod:`episervo.runtime.runs`), updated when it ends."""
     run = Path(out) if out else default_run_dir(path)
     rc = EXIT_REFUSED
@@ -338,6 +343,7 @@ def launch(
             keep_alive,
             insecure,
             detached,
+            sets,
         )
         return rc
     finally:
@@ -388,11 +394,23 @@ def _secure(spec: LaunchSpec, run: Path) -> str:
 
 
 def _launch(
-    path, run, quiet, stop, record, robot, connect, record_images, keep_alive, insecure, detached
+    path,
+    run,
+    quiet,
+    stop,
+    record,
+    robot,
+    connect,
+    record_images,
+    keep_alive,
+    insecure,
+    detached,
+    sets=(),
 ) -> int:
     from services.tools import node_status
 
     spec = load_launch(path)
+    apply_sets(spec, sets)  # --set NAME.KEY=VALUE, over the file's [process.params]
     if robot is not None:
         check_robot_name(robot)
         spec.robot = robot
