@@ -90,7 +90,7 @@ def launched(path: Path, run: Path) -> dict:
     from episervo.launch import launch
 
     sampler = CpuSampler(run)
-    rc = launch(str(path), out=str(run), quiet=True)
+    rc = launch(str(path), out=str(run), quiet=True, insecure=True)  # as in earlier rounds
     cpu = sampler.close()
     m = json.loads((run / "metrics.json").read_text())
     steps = max(1, m["steps"])

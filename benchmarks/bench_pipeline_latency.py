@@ -305,7 +305,7 @@ def lockstep_run(tmp: Path) -> dict:
     """Step 4: the paper scenario of deploy/sim.toml in lockstep, on a free port."""
     from episervo.launch import launch
 
-    launch(str(ROOT / "deploy" / "sim.toml"), out=str(tmp / "lockstep"), quiet=True)
+    launch(str(ROOT / "deploy" / "sim.toml"), out=str(tmp / "lockstep"), quiet=True, insecure=True)
     m = json.loads((tmp / "lockstep" / "metrics.json").read_text())
     return {
         "converged": m["converged"],

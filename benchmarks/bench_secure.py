@@ -134,7 +134,7 @@ def paper_run(kind: str, tmp: Path) -> dict:
         path = ROOT / "deploy" / "sim-realtime.toml"
     run = tmp / f"run-{kind}"
     t0 = time.monotonic()
-    rc = launch(str(path), out=str(run), quiet=True)
+    rc = launch(str(path), out=str(run), quiet=True, insecure=kind != "secure")
     wall = time.monotonic() - t0
     m = json.loads((run / "metrics.json").read_text()) if (run / "metrics.json").exists() else {}
     return {

@@ -78,7 +78,7 @@ def one_run(world: str, start, condition: str, out: Path, max_wall_s: float) -> 
             h.start()
     t0 = time.monotonic()
     try:
-        rc = launch(str(lf), out=str(out), quiet=True)
+        rc = launch(str(lf), out=str(out), quiet=True, insecure=True)
     finally:
         for h in hogs:
             h.terminate()

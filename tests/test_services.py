@@ -111,8 +111,15 @@ class Background:
 
     def _run(self, path):
         try:
+            # the plain setup, named: the tests join the launch's router with their own
+            # clients (the secure default is tested in test_daily_loop.py)
             self.rc = launch(
-                str(path), out=str(self.out), quiet=True, stop=self.stop_event, record=self.record
+                str(path),
+                out=str(self.out),
+                quiet=True,
+                stop=self.stop_event,
+                record=self.record,
+                insecure=True,
             )
         except BaseException as exc:  # the test sees it as the launch's result
             self.rc = exc

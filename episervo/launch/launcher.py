@@ -315,7 +315,7 @@ def launch(
     connect: str | None = None,
     record_images: str | None = None,
     keep_alive: bool = False,
-    insecure: bool = True,
+    insecure: bool = False,
     detached: bool = False,
     sets: tuple[str, ...] = (),
 ) -> int:
