@@ -155,3 +155,36 @@ def test_a_client_with_no_certificate_cannot_move_the_secure_robot(tmp_path):
     finally:
         user.run(["episervo", "stop", "--all"])
     assert os.path.isdir(tmp_path / "runs")
+
+
+def test_replay_finds_an_episervo_router_by_itself(tmp_path):
+    """`episervo router --detach` is listed by ps as a run of its own; `episervo replay F`
+    and `episervo echo` given no endpoint both join it (replay prefers a router alone)."""
+    from conftest import write_command_recording
+
+    user = User(tmp_path)
+    rec = tmp_path / "cmds.mcap"
+    write_command_recording(rec, "sim", n=40)
+    out = user.ok(["episervo", "router", "--detach"])
+    endpoint = re.search(r"on (tcp/127\.0\.0\.1:\d+)", out).group(1)
+    echo = subprocess.Popen(
+        user.argv(["episervo", "echo", "base/odom", "--once", "--timeout", "120"]),
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        ps = user.ok(["episervo", "ps"])
+        assert endpoint in ps and "router.toml" in ps, ps
+        # echo has joined once its subscriber matches: replay waits for subscribers itself
+        r = user.ok(["episervo", "replay", str(rec), "--rate", "20"])
+        assert "replayed" in r, r
+        got, err = echo.communicate(timeout=120)
+        assert echo.returncode == 0 and "episervo.Odometry" in got, (got, err)
+    finally:
+        if echo.poll() is None:
+            echo.kill()
+            echo.wait(10)
+        user.run(["episervo", "stop", "--all"])
+    assert "ended" in user.ok(["episervo", "ps"])

@@ -26,6 +26,7 @@ def cmd_recover(args) -> int:
 
 
 def cmd_info(args) -> int:
+    from ..recording_loss import missed_line
     from ..recording_set import recording_parts, set_info
 
     info = set_info(recording_parts(args.file), verify=args.verify)
@@ -45,6 +46,16 @@ def cmd_info(args) -> int:
         names = [Path(q).name for q in info["parts"]]
         print(f"  {len(names)} parts: {names[0]} ... {names[-1]}")
     print(f"  clocks: {info['clocks']}")
+    print(f"  missed: {missed_line(info['missed'])}")
+    for node, values in sorted((info.get("params") or {}).items()):  # what each ran with
+        import textwrap
+
+        text = ", ".join(f"{k}={json.dumps(v)}" for k, v in values.items())
+        print(
+            textwrap.fill(
+                text, 92, initial_indent=f"  params of {node}: ", subsequent_indent="    "
+            )
+        )
     for key, c in sorted(info["channels"].items()):
         print(
             f"  {key:<40} {c['schema'] or '(no schema)':<26} {c['count']:>7}  "
@@ -251,6 +262,7 @@ def register(sub) -> None:
 
     rp = sub.add_parser("replay", help="republish a recording with its original timing")
     add_zenoh_args(rp)
+    rp.set_defaults(prefer_kind="router")  # with no endpoint: an `episervo router` first
     rp.add_argument("file", nargs="+", help=RECORDING_HELP)
     rp.add_argument(
         "--rate",

@@ -207,6 +207,7 @@ def cmd_router(args) -> int:
     (run / "router.toml").write_text(ROUTER_TOML.format(robot=robot))
     args.file, args.insecure, args.keep_alive = str(run / "router.toml"), True, False
     args.out, args.record, args.record_images, args.connect = str(run), None, None, None
+    args.set = []
     return cmd_launch(args)
 
 

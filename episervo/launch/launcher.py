@@ -444,7 +444,13 @@ def _launch(
         # a deployment's launch file (`deploy init`): its people's configs sit beside zenoh/
         near = Path(zenoh_config_of(spec, "launch") or ".").parent.parent / "clients"
         clients = str(near) if near.is_dir() else None
-    write_record(new_record(run, path, spec.robot, la.connect, clients, detached, keep_alive))
+    alone = all(p.role == Role.ROUTER for p in spec.processes)
+    kind = "router" if alone else "launch"
+    rec = new_record(run, path, spec.robot, la.connect, clients, detached, keep_alive, kind)
+    try:
+        write_record(rec)
+    except OSError as exc:  # the run list is a convenience: the run goes on without it
+        la.out.say(f"could not add this run to the run list (ps, the tools' discovery): {exc}")
     (run / "launch.json").write_text(
         json.dumps(
             {

@@ -37,10 +37,15 @@ def _describe(recs: list[dict]) -> str:
     return ", ".join(f"{r['robot']} ({r['id']})" for r in recs[:5])
 
 
-def find_launch(run: str | None = None, robot: str | None = None) -> dict:
+def find_launch(
+    run: str | None = None, robot: str | None = None, prefer: str | None = None
+) -> dict:
     """The record of the live launch named by ``run`` (its folder) or ``robot``, else the
-    newest live one. NoLaunchFound says what is running instead and how to start one."""
+    newest live one (of kind ``prefer`` if there is one: ``router`` for a router alone).
+    NoLaunchFound says what is running instead and how to start one."""
     live = live_records()
+    if prefer is not None:
+        live.sort(key=lambda r: r.get("kind") == prefer, reverse=True)  # stable: newest first
     if run is not None:
         want = Path(run).resolve()
         hit = [r for r in live if Path(r["run"]) == want]
@@ -85,8 +90,8 @@ def client_config(rec: dict, role: str) -> str | None:
     )
 
 
-def discover(run: str | None, robot: str | None, role: str) -> Found:
-    rec = find_launch(run, robot)
+def discover(run: str | None, robot: str | None, role: str, prefer: str | None = None) -> Found:
+    rec = find_launch(run, robot, prefer)
     return Found(
         connect=rec["connect"],
         robot=rec["robot"],

@@ -114,7 +114,12 @@ def zenoh_options(args) -> ZenohOptions:
     named_run = getattr(args, "run", None)
     wants_discovery = getattr(args, "discover", True) and args.mode != "router"
     if not connect and not config and not args.listen and wants_discovery:
-        found = _discover(named_run, robot, getattr(args, "identity", None) or "viewer")
+        found = _discover(
+            named_run,
+            robot,
+            getattr(args, "identity", None) or "viewer",
+            getattr(args, "prefer_kind", None),
+        )
         if found is not None:
             connect, config, robot = (found.connect,), found.config, found.robot
             if config is not None:
@@ -133,13 +138,14 @@ def zenoh_options(args) -> ZenohOptions:
     )
 
 
-def _discover(run: str | None, robot: str | None, identity: str):
+def _discover(run: str | None, robot: str | None, identity: str, prefer: str | None = None):
     """The live launch to join, or None to fall back on a router listening at the default
-    endpoint (only when no launch was named)."""
+    endpoint (only when no launch was named). prefer: a kind of run to take first (replay
+    takes an ``episervo router`` before a robot's launch)."""
     from .discovery import NoLaunchFound, discover
 
     try:
-        return discover(run, robot, identity)
+        return discover(run, robot, identity, prefer)
     except NoLaunchFound:
         if run is None and robot is None and _default_router_listens():
             return None

@@ -15,6 +15,7 @@ A record, as JSON::
     connect   the router's endpoint           clients   the secure run's clients/ folder, or null
     pid       the launcher's pid              started   epoch seconds
     detached  launched with --detach          keep_alive  serving after its verdict
+    kind      launch, or router (a router alone: `episervo router`)
     state     running | ended | died          ended     epoch seconds, or null
     verdict   the controller's terminal phase, or null   rc  the launcher's exit status"""
 
@@ -134,9 +135,12 @@ def new_record(
     clients: str | None = None,
     detached: bool = False,
     keep_alive: bool = False,
+    kind: str = "launch",
 ) -> dict:
-    """The record of a launch starting now in this process."""
+    """The record of a launch starting now in this process. kind: ``launch``, or ``router``
+    for a launch of a router alone (``episervo router``)."""
     return {
+        "kind": kind,
         "id": run.name,
         "run": str(run.resolve()),
         "file": str(Path(file).resolve()),
