@@ -615,6 +615,13 @@ class OdometryMsg(Message, frozen=True):
     omega: Annotated[float, meta(unit="rad/s")]
     estop: Annotated[bool, meta("e-stop latched")]
     timed_out: Annotated[bool, meta("no command within the command timeout")]
+    estop_reason: Annotated[
+        str | None,
+        meta(
+            "why the e-stop is latched (absent when released), e.g. "
+            "'e-stop state cannot be saved: ...'"
+        ),
+    ] = None
 
 
 @wire("episervo.Pose", 1)

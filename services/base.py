@@ -12,6 +12,7 @@ from __future__ import annotations
 from episervo.cli.args import pose_arg
 from episervo.drivers import SafetyConfig
 from episervo.drivers.base import BaseNode
+from episervo.drivers.latch import latch_option
 from episervo.runtime import node_parser, run_node
 
 
@@ -34,6 +35,7 @@ def make(args, opt, stop) -> BaseNode:
         opt,
         clock=args.clock,
         state_path=args.state,
+        latch_path=latch_option(args.latch, opt.robot),
         safety=SafetyConfig(timeout_s=args.timeout),
         stop=stop,
         **timing,
@@ -68,7 +70,14 @@ def parser():
         "--state",
         default=None,
         metavar="FILE",
-        help="restart state: the e-stop latch and the last pose survive a restart",
+        help="restart state: the last pose (and, in lockstep, step and time) survive a restart",
+    )
+    p.add_argument(
+        "--latch",
+        default=None,
+        metavar="FILE",
+        help="the e-stop latch, synced at every change; a base comes up latched if it was "
+        "(default $XDG_STATE_HOME/episervo/latch/<robot>.latch; 'none': in memory only)",
     )
     p.add_argument("--max-steps", type=int, default=0, help="lockstep: stop after this many")
     p.add_argument(

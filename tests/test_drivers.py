@@ -247,27 +247,121 @@ def test_oversized_payloads_are_rejected_before_decoding_and_counted():
     assert len(big.encode()) > MatchesMsg.MAX_BYTES > len(small.encode())
 
 
-def test_base_state_restores_the_latch_and_refuses_a_corrupt_file(tmp_path):
+def test_the_latch_outlives_the_base_and_an_unreadable_one_reads_as_latched(tmp_path):
+    """The latch file: a base restarted while latched comes up latched, with the reason; a
+    damaged file, or one that cannot be made, reads as latched with a reason saying why,
+    never as released; a release rewrites it. The pose state only costs the pose."""
     from episervo.drivers import BaseNode
-    from episervo.drivers.state import BaseState, load_state, save_state
-    from episervo.errors import ConfigError
+    from episervo.drivers.state import RECORD_BYTES
+
+    latch, state = tmp_path / "latch" / "r.latch", tmp_path / "base.state.json"
+
+    def base(**kw):
+        return BaseNode(
+            BASES["simulated"]((1.0, 2.0, 0.5)),
+            ZenohOptions(),
+            clock="lockstep",
+            rate_hz=30.0,
+            latch_path=str(latch),
+            state_path=str(state),
+            **kw,
+        )
+
+    first = base()
+    assert not first.guard.estopped and first.restored is None  # a first start: released
+    assert latch.stat().st_size == RECORD_BYTES  # allocated at once
+    first.guard.engage_estop("operator")
+    first.save_latch()
+    first.seq, first.t = 41, 1.4
+    first.save_state()
+    again = base()
+    assert again.guard.estopped and again.guard.estop_reason == "operator"
+    assert (again.seq, again.t) == (41, 1.4) and again.restored.pose == [1.0, 2.0, 0.5]
+    assert again.guard.output(again.t, 1 / 30) == Twist()  # latched: zero, whatever comes
+    assert again.status()["estop_reason"] == "operator"
+    again.guard.release_estop()
+    again.save_latch()
+    assert not base().guard.estopped  # released, and saved so
+    assert latch.stat().st_size == RECORD_BYTES  # rewritten in place
+
+    latch.write_bytes(b"{not json" + b" " * 100)
+    damaged = base()
+    assert damaged.guard.estopped and "e-stop state unreadable" in damaged.guard.estop_reason
+    damaged.guard.release_estop()
+    damaged.save_latch()  # an operator's release rewrites it
+    assert not base().guard.estopped
+
+    state.write_bytes(b"\x00garbage")  # the pose state is damaged: only the pose is lost
+    lost = base()
+    assert lost.restored is None and not lost.guard.estopped
+    assert lost.counters.get("state_read_errors") == 1
+
+    blocked = tmp_path / "a-file"
+    blocked.write_text("")
+    cannot = BaseNode(
+        BASES["simulated"]((0, 0, 0)), ZenohOptions(), latch_path=str(blocked / "r.latch")
+    )
+    assert cannot.guard.estopped
+    assert cannot.guard.estop_reason.startswith("e-stop state cannot be saved: ")
+    cannot.guard.release_estop()
+    cannot.save_latch()  # cannot be saved: refused, still latched
+    assert cannot.guard.estopped and "cannot be saved" in cannot.guard.estop_reason
+
+
+def test_a_state_file_of_the_earlier_version_keeps_its_latch(tmp_path):
+    import json
+
+    from episervo.drivers import BaseNode
 
     p = tmp_path / "base.state.json"
-    save_state(p, BaseState(True, "operator", [1.0, 2.0, 0.5], 41, 1.4), sync=True)
-    assert load_state(p) == BaseState(True, "operator", [1.0, 2.0, 0.5], 41, 1.4)
-    node = BaseNode(
-        BASES["simulated"]((1.0, 2.0, 0.5)),
-        ZenohOptions(),
-        clock="lockstep",
-        rate_hz=30.0,
-        state_path=str(p),
-    )
+    p.write_text(json.dumps({"estop": True, "estop_reason": "operator", "pose": [1, 2, 0.5]}))
+    node = BaseNode(BASES["simulated"]((0, 0, 0)), ZenohOptions(), state_path=str(p))
     assert node.guard.estopped and node.guard.estop_reason == "operator"
-    assert (node.seq, node.t) == (41, 1.4)  # lockstep time goes on
-    assert node.guard.output(node.t, 1 / 30) == Twist()  # latched: zero, whatever comes
-    p.write_text("{not json")
-    with pytest.raises(ConfigError, match="unreadable base state"):
-        BaseNode(BASES["simulated"]((0, 0, 0)), ZenohOptions(), state_path=str(p))
+    assert node.restored.pose == [1.0, 2.0, 0.5]
+
+
+def test_a_release_that_cannot_be_saved_is_refused_and_said_in_the_odometry(tmp_path, monkeypatch):
+    """Over Zenoh: with the latch file's writes failing (a full disk), an engage holds and
+    a release is refused; the odometry carries the reason, the status too; once the disk
+    takes writes again a release goes through."""
+    import errno
+
+    from episervo.drivers.state import RecordFile
+    from episervo.messages import EstopMsg
+
+    latch = tmp_path / "r.latch"
+    with lockstep_base("simulated", rate_hz=10.0, retry_s=0.2, latch_path=str(latch)) as (
+        node,
+        odom,
+        _,
+        _,
+    ):
+        with client(node.opt.connect[0]) as c:
+            engage = c.publisher(c.keys.estop_engage)
+            release = c.publisher(c.keys.estop_release)
+            assert c.wait_matched([engage, release], 10)
+            real_write = RecordFile.write
+
+            def full(self, record, sync):
+                raise OSError(errno.ENOSPC, "No space left on device")
+
+            monkeypatch.setattr(RecordFile, "write", full)
+            engage.put(EstopMsg(0.0, True, "test"))
+            assert wait_for(lambda: odom[-1].estop, 10)
+            release.put(EstopMsg(0.0, False))
+            assert wait_for(lambda: node.counters.get("estop_release_refused") == 1, 10)
+            n = len(odom)
+            assert wait_for(lambda: len(odom) > n + 1, 10)
+            m = odom[-1]
+            assert m.estop and m.estop_reason.startswith(
+                "e-stop state cannot be saved: No space left on device"
+            ), m
+            st = node.status()
+            assert st["estop"] and st["latch"]["error"].endswith("No space left on device")
+            monkeypatch.setattr(RecordFile, "write", real_write)
+            release.put(EstopMsg(0.0, False))
+            assert wait_for(lambda: not odom[-1].estop, 10)
+            assert odom[-1].estop_reason is None and node.status()["latch"]["error"] is None
 
 
 def test_lockstep_answers_are_kept_by_frame_for_the_last_frames_only():

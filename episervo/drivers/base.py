@@ -24,6 +24,7 @@ Clocks:
 from __future__ import annotations
 
 import abc
+import logging
 import threading
 import time
 from typing import Callable
@@ -33,8 +34,11 @@ from ..frames import integrate_body_twist
 from ..messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
 from ..runtime import Node, ZenohOptions
 from .device import DeviceNode
+from .latch import Latch
 from .safety import BaseSafety, SafetyConfig
-from .state import BaseState, load_state, save_state
+from .state import BaseState, RecordFile
+
+log = logging.getLogger("episervo")
 
 
 class BaseDriver(abc.ABC):
@@ -71,7 +75,8 @@ def subscribe_safety(
     """Feed ``cmd_vel`` and ``estop`` of ``node``'s robot into ``guard`` (under ``lock``, a
     Lock or Condition shared with whatever reads ``guard``); ``now()`` is the guard's clock,
     s. Rejected commands are counted and logged (rate-limited); ``on_command(msg, accepted)``
-    runs under the lock after each command, ``on_estop()`` after each e-stop message."""
+    runs under the lock after each command, ``on_estop()`` after each e-stop message (it may
+    engage ``guard`` again: a release it cannot save is refused, and logged so)."""
 
     def on_cmd(m: TwistMsg) -> None:
         with lock:
@@ -97,6 +102,11 @@ def subscribe_safety(
                 guard.release_estop()
             if on_estop is not None:
                 on_estop()
+            refused = not m.engage and guard.estopped
+            reason = guard.estop_reason
+        if refused:
+            node.warn_counted("estop_release_refused", "e-stop release refused: %s", reason)
+            return
         node.warn_counted(
             "estop_" + ("engaged" if m.engage else "released"),
             "e-stop %s%s",
@@ -127,6 +137,7 @@ class BaseNode(DeviceNode):
         stop: threading.Event | None = None,
         name: str = "base",
         state_path: str | None = None,
+        latch_path: str | None = None,
     ):
         if not rate_hz > 0 or publish_every < 1:
             raise ValueError(
@@ -147,27 +158,72 @@ class BaseNode(DeviceNode):
         self.seq, self.t = 0, 0.0
         self.pose = (0.0, 0.0, 0.0)  # integrated, for a driver without odometry
         self._t0 = time.monotonic()
+        #: the e-stop latch on disk (None: the latch lives in memory only)
+        self.latch = Latch(latch_path) if latch_path else None
+        if self.latch is not None:
+            engaged, why = self.latch.restore()
+            if engaged:  # a base restarted while latched comes up latched
+                self._restore_latch(why or "restored after a restart")
         self.state_path = state_path
+        self._state_file: RecordFile | None = None
         #: the state a restarted base found (None on a first start): its driver may resume from
         #: ``restored.pose``
-        self.restored = saved = load_state(state_path) if state_path else None
-        if saved is not None:
-            if saved.estop:  # a base restarted while latched comes up latched
-                self.guard.engage_estop(saved.estop_reason or "restored after a restart")
-                self.counters.inc("estop_restored")
-            if clock == "lockstep":  # simulated time goes on where it was
-                self.seq, self.t = saved.seq, saved.t
+        self.restored = saved = self._load_state(state_path) if state_path else None
+        if saved is not None and clock == "lockstep":  # simulated time goes on where it was
+            self.seq, self.t = saved.seq, saved.t
 
-    def save_state(self, sync: bool) -> None:
-        """The restart state (see :mod:`episervo.drivers.state`); ``sync`` for the latch."""
+    def _restore_latch(self, why: str) -> None:
+        self.guard.engage_estop(why)
+        self.counters.inc("estop_restored")
+        log.warning(
+            "%s: e-stop latched at start: %s (`episervo estop release` releases it)",
+            self.name,
+            why,
+        )
+
+    def _load_state(self, path: str) -> BaseState | None:
+        """The pose state a restarted base left (None on a first start, or when it cannot
+        be read: that costs the pose only)."""
+        try:
+            self._state_file = RecordFile(path)
+            rec = self._state_file.read()
+            if rec is None:
+                return None
+            if rec.get("estop") is True and not self.guard.estopped:
+                # a state file of an earlier version, which kept the latch too
+                self._restore_latch(rec.get("estop_reason") or "restored after a restart")
+            return BaseState.from_record(rec)
+        except (OSError, ValueError) as exc:
+            self.warn_counted("state_read_errors", "restart state %s ignored: %s", path, exc)
+            return None
+
+    def save_latch(self) -> None:
+        """Write the latch (under ``self.lock``, after every e-stop message). Fail safe: a
+        release that cannot be saved is refused (the base stays latched), an engage that
+        cannot holds all the same; the reason says so."""
+        if self.latch is None:
+            return
+        g = self.guard
+        err = self.latch.save(g.estopped, g.estop_reason)
+        if err is None:
+            return
+        if not g.estopped:
+            g.engage_estop(err)
+        elif err not in g.estop_reason:
+            g.estop_reason = f"{g.estop_reason}; {err}"
+        self.warn_counted("latch_write_errors", "%s (%s)", err, self.latch.path)
+
+    def save_state(self) -> None:
+        """The pose state (see :mod:`episervo.drivers.state`), not synced; a write that fails
+        costs that data only."""
         if not self.state_path:
             return
-        st = BaseState(
-            self.guard.estopped, self.guard.estop_reason, list(self.odometry()), self.seq, self.t
-        )
+        st = BaseState(list(self.odometry()), self.seq, self.t)
         try:
-            save_state(self.state_path, st, sync)
-        except OSError as exc:
+            if self._state_file is None:
+                self._state_file = RecordFile(self.state_path)
+            self._state_file.write(st.record(), sync=False)
+        except (OSError, ValueError) as exc:
             self.warn_counted("state_write_errors", "cannot write %s: %s", self.state_path, exc)
 
     def now(self) -> float:
@@ -181,7 +237,7 @@ class BaseNode(DeviceNode):
             self.lock,
             self.now,
             self._on_command,
-            lambda: self.save_state(sync=True),
+            self.save_latch,
         )
         self.pub_odom = self.publisher(self.keys.odom)
         self.pub_pose = (
@@ -202,6 +258,11 @@ class BaseNode(DeviceNode):
             "t": self.t,
             "pose": list(self.odometry()),
             "estop": self.guard.estopped,
+            "estop_reason": self.guard.estop_reason if self.guard.estopped else None,
+            "latch": {
+                "path": str(self.latch.path) if self.latch else None,
+                "error": self.latch.error if self.latch else None,
+            },
             "safety": dict(self.guard.counters),
         }
 
@@ -235,15 +296,21 @@ class BaseNode(DeviceNode):
                 out.omega,
                 self.guard.estopped,
                 self.guard.timed_out(self.now()),
+                self.guard.estop_reason if self.guard.estopped else None,
             )
         )
         # after the messages, so the file write is not on the path to the next frame (a
         # crash in between resumes from the step before, which was published too)
-        self.save_state(sync=False)
+        self.save_state()
 
     def _release(self) -> None:
-        self.driver.apply(Twist(), self.dt)
-        self.driver.close()
+        try:
+            self.driver.apply(Twist(), self.dt)
+            self.driver.close()
+        finally:
+            for f in (self.latch, self._state_file):
+                if f is not None:
+                    f.close()
 
     def _run_lockstep(self) -> None:
         self._publish(Twist())

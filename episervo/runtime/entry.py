@@ -30,8 +30,11 @@ STOP_GRACE_S = 15.0
 
 
 def _exit_hard(why: str) -> None:
-    sys.stderr.write(f"{why}: exiting without a clean close\n")
-    sys.stderr.flush()
+    try:
+        sys.stderr.write(f"{why}: exiting without a clean close\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):  # a full disk or a closed log: exit all the same
+        pass
     os._exit(EXIT_STOP_TIMEOUT)
 
 
@@ -109,6 +112,10 @@ def set_cv_threads(n: int) -> None:
 
 
 def setup_logging(level: str) -> None:
+    """Log lines to stderr (the node's log file in a launch). A line that cannot be written
+    (a full disk) is dropped without a word: logging never raises, and never writes the
+    standard library's "--- Logging error ---" traceback instead."""
+    logging.raiseExceptions = False
     logging.basicConfig(
         level=getattr(logging, level.upper()),
         format="%(asctime)s %(name)s %(levelname)s %(message)s",
