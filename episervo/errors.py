@@ -7,7 +7,10 @@ from typing import Any
 
 
 class EpiservoError(Exception):
-    """Root of every error raised by episervo on purpose."""
+    """Root of every error raised by episervo on purpose. ``exit_status``: what a program
+    that ends on it exits with (2: bad arguments or input; 1: the work could not be done)."""
+
+    exit_status = 2
 
 
 class InputError(EpiservoError, ValueError):
@@ -42,10 +45,13 @@ class ConfigError(EpiservoError, ValueError):
 class RouterUnreachable(EpiservoError):
     """A node could not open its Zenoh session (no router at its endpoints)."""
 
+    exit_status = 1
+
     def __init__(self, endpoints, detail: str):
         self.endpoints, self.detail = tuple(endpoints), detail
         super().__init__(
-            f"cannot reach a router at {', '.join(self.endpoints) or '(none)'}: {detail}"
+            f"cannot reach a Zenoh router at {', '.join(self.endpoints) or '(no endpoint)'} "
+            f"({detail})"
         )
 
 

@@ -5,10 +5,12 @@ python -m sim.desired --scenario paper --out runs/x/desired.png
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import cv2
+
+from episervo.cli.exits import guarded
+from episervo.cli.parser import Parser
 
 from .scenario import load_scenario
 from .virtual_camera import VirtualCamera
@@ -23,12 +25,16 @@ def render_desired(scenario: str, out: Path) -> Path:
 
 
 def entry(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sim.desired", description=__doc__)
+    p = Parser(prog="python -m sim.desired", description=__doc__)
     p.add_argument("--scenario", default="paper")
     p.add_argument("--out", required=True)
-    a = p.parse_args(argv)
-    print(f"desired image of {a.scenario}: {render_desired(a.scenario, Path(a.out))}")
-    return 0
+
+    def work() -> int:
+        a = p.parse_args(argv)
+        print(f"desired image of {a.scenario}: {render_desired(a.scenario, Path(a.out))}")
+        return 0
+
+    return guarded(p.prog, work)
 
 
 if __name__ == "__main__":

@@ -71,6 +71,11 @@ def calibration_dict(cam: Camera) -> dict:
 
 def camera_from_dict(d: dict, source: str | None = None) -> Camera:
     """Build from the calibration-file mapping; CalibrationError naming a bad key."""
+    if not isinstance(d, dict):
+        raise CalibrationError(
+            f"expected a table of calibration keys (schema, intrinsics, ...), got a {_kind(d)}",
+            source,
+        )
     try:
         if d.get("schema", CALIBRATION_SCHEMA) != CALIBRATION_SCHEMA:
             raise CalibrationError(
@@ -112,8 +117,14 @@ def camera_from_dict(d: dict, source: str | None = None) -> Camera:
         if source and exc.source is None:
             raise CalibrationError(str(exc), source) from None
         raise
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, AttributeError) as exc:  # e.g. a list where a table goes
         raise CalibrationError(f"bad value: {exc}", source) from None
+
+
+def _kind(v: Any) -> str:
+    """What a parsed JSON/TOML value is, for an error: 'list', 'number', ..."""
+    kinds = {list: "list", str: "string", bool: "boolean", int: "number", float: "number"}
+    return kinds.get(type(v), type(v).__name__)
 
 
 def save_calibration(cam: Camera, path: str | Path) -> None:
@@ -121,11 +132,19 @@ def save_calibration(cam: Camera, path: str | Path) -> None:
     path = Path(path)
     d = calibration_dict(cam)
     if path.suffix.lower() == ".json":
-        path.write_text(json.dumps(d, indent=2) + "\n")
+        text = json.dumps(d, indent=2) + "\n"
     else:
         import tomli_w
 
-        path.write_text(tomli_w.dumps(d))
+        text = tomli_w.dumps(d)
+    if not path.parent.is_dir():
+        raise CalibrationError(
+            f"cannot write: the folder {path.parent} does not exist (create it first)", str(path)
+        )
+    try:
+        path.write_text(text)
+    except OSError as exc:
+        raise CalibrationError(f"cannot write: {exc.strerror or exc}", str(path)) from None
 
 
 # ---------------------------------------------------------------------- reading any file

@@ -7,12 +7,16 @@ from __future__ import annotations
 
 import enum
 import importlib.util
+import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Callable
 
 from ..errors import ConfigError
 from ..runtime.keys import check_robot_name
+from ..suggest import close_matches, did_you_mean
 
 
 class Role(str, enum.Enum):
@@ -118,10 +122,117 @@ class LaunchSpec:
 def _enum(cls, value, what: str, source: str):
     try:
         return cls(value)
-    except ValueError:
+    except (ValueError, TypeError):
+        known = [v.value for v in cls]
         raise ConfigError(
-            f"{what} must be one of {[v.value for v in cls]}, got {value!r}", source
+            f"{what} must be one of {known}, got {value!r}"
+            + (did_you_mean(value, known) if isinstance(value, str) else ""),
+            source,
         ) from None
+
+
+#: the longest duration a launch file may give, seconds (about 31 years): larger values
+#: are typing errors, and overflow the waits they end up in
+MAX_SECONDS = 1e9
+#: a process name is a file name in the run folder ({run}/<name>.log): no path, no '.' or
+#: '..', no hidden file
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+#: names a process cannot take: the launcher's own files ({run}/launch.log, launch.json,
+#: <zenoh_configs>/launch.json5)
+RESERVED_NAMES = ("launch",)
+_MODULE = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
+#: what args may substitute
+PLACEHOLDERS = ("run", "robot", "connect")
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _whole(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _args_ok(v: Any) -> bool:
+    if not isinstance(v, list) or not all(isinstance(a, str) for a in v):
+        return False
+    try:
+        for a in v:
+            a.format(**{k: "" for k in PLACEHOLDERS})
+    except (KeyError, IndexError, ValueError):
+        return False
+    return True
+
+
+_SECONDS = "a number of seconds in (0, 1e9]"
+#: key -> (check, what is expected): the value checks of [launch] and [[process]]
+LAUNCH_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "robot": (lambda v: isinstance(v, str), "a string"),
+    "connect": (
+        lambda v: isinstance(v, str) and bool(re.fullmatch(r"(tcp|tls)/\S+:\d+", v)),
+        'an endpoint string like "tcp/127.0.0.1:7447"',
+    ),
+    "max_wall_s": (lambda v: _number(v) and 0 < v <= MAX_SECONDS, _SECONDS),
+    "max_start_failures": (lambda v: _whole(v) and v >= 1, "a whole number >= 1"),
+    "start_window_s": (
+        lambda v: _number(v) and 0 <= v <= MAX_SECONDS,
+        "a number of seconds in [0, 1e9]",
+    ),
+    "zenoh_configs": (lambda v: isinstance(v, str) and bool(v), "a folder (a string)"),
+}
+PROCESS_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "name": (
+        lambda v: isinstance(v, str) and bool(_NAME.fullmatch(v)) and v not in RESERVED_NAMES,
+        "a name safe as a file name: 1-64 letters, digits, '_', '.' or '-', starting with a "
+        f"letter, digit or '_' (not {', '.join(map(repr, RESERVED_NAMES))})",
+    ),
+    "role": (lambda v: isinstance(v, str), "a string (a role)"),
+    "module": (
+        lambda v: isinstance(v, str) and bool(_MODULE.fullmatch(v)),
+        'a dotted module name, e.g. "services.base"',
+    ),
+    "script": (lambda v: isinstance(v, str) and bool(v), "a file path (a string)"),
+    "args": (
+        _args_ok,
+        "a list of strings, with only {run}, {robot} and {connect} in braces ({{ }} for a brace)",
+    ),
+    "restart": (lambda v: isinstance(v, str), "a string (a restart policy)"),
+    "max_restarts": (lambda v: _whole(v) and v >= 0, "a whole number >= 0"),
+    "restart_delay_s": (
+        lambda v: _number(v) and 0 <= v <= MAX_SECONDS,
+        "a number of seconds in [0, 1e9]",
+    ),
+    "connect_args": (lambda v: isinstance(v, bool), "true or false"),
+}
+
+
+def _shown(v: Any) -> str:
+    """An offending value for an error: its TOML-ish repr (cut) and, for text, that it is."""
+    r = repr(v)
+    r = r if len(r) <= 60 else r[:57] + "..."
+    return f"{r} (a string)" if isinstance(v, str) else r
+
+
+def _check_values(
+    table: dict, checks: dict[str, tuple[Callable[[Any], bool], str]], where: str, source: str
+) -> None:
+    for key, value in table.items():
+        if key in checks and not checks[key][0](value):
+            raise ConfigError(
+                f"{where} {key}: expected {checks[key][1]}, got {_shown(value)}", source
+            )
+
+
+def _unknown(bad: list[str], known, lead: str, source: str) -> ConfigError:
+    """The error for unknown keys, a close known key suggested for each."""
+    parts = []
+    for b in bad:
+        m = close_matches(b, known)
+        parts.append(f"{b!r} (did you mean {' or '.join(map(repr, m))}?)" if m else repr(b))
+    return ConfigError(
+        f"{lead} {', '.join(parts)}; known: {', '.join(sorted(known))} (docs/launch.md)",
+        source,
+    )
 
 
 def load_launch(path: str | Path) -> LaunchSpec:
@@ -129,26 +240,40 @@ def load_launch(path: str | Path) -> LaunchSpec:
     imported and scripts that do not exist are errors naming the process."""
     p = Path(path)
     try:
-        d = tomllib.loads(p.read_text())
+        text = p.read_bytes().decode("utf-8")
+        d = tomllib.loads(text)
     except OSError as exc:
         raise ConfigError(f"cannot read launch file: {exc.strerror}", str(p)) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"not a launch file: byte {exc.start} is not UTF-8 text (a binary file?); a launch "
+            "file is TOML text (docs/launch.md)",
+            str(p),
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"not valid TOML: {exc}", str(p)) from None
     bad = sorted(set(d) - {"launch", "process"})
     if bad:
-        raise ConfigError(f"unknown table(s) {bad}; known [launch] and [[process]]", str(p))
+        raise _unknown(bad, ["launch", "process"], "unknown table(s)", str(p))
     top = d.get("launch", {})
+    if not isinstance(top, dict):
+        raise ConfigError(f"launch: expected a [launch] table, got {_shown(top)}", str(p))
     bad = sorted(set(top) - set(LAUNCH_KEYS))
     if bad:
-        raise ConfigError(
-            f"unknown [launch] key(s) {bad}; known {sorted(LAUNCH_KEYS)} (docs/launch.md)", str(p)
-        )
+        raise _unknown(bad, LAUNCH_KEYS, "unknown [launch] key(s)", str(p))
+    _check_values(top, LAUNCH_CHECKS, "[launch]", str(p))
     spec = LaunchSpec(**top, source=str(p))
     try:
         check_robot_name(spec.robot)
     except ConfigError as exc:
         raise ConfigError(f"[launch] {exc}", str(p)) from None
     procs = d.get("process", [])
+    if not isinstance(procs, list) or not all(isinstance(pr, dict) for pr in procs):
+        raise ConfigError(
+            "process: expected [[process]] tables (double brackets, one per process), got "
+            + _shown(procs),
+            str(p),
+        )
     if not procs:
         raise ConfigError("no [[process]] entries", str(p))
     names = set()
@@ -156,12 +281,11 @@ def load_launch(path: str | Path) -> LaunchSpec:
         where = f"[[process]] #{i + 1} ({pr.get('name', '?')})"
         bad = sorted(set(pr) - set(PROCESS_KEYS))
         if bad:
-            raise ConfigError(
-                f"{where}: unknown key(s) {bad}; known {sorted(PROCESS_KEYS)}", str(p)
-            )
+            raise _unknown(bad, PROCESS_KEYS, f"{where}: unknown key(s)", str(p))
         for key in ("name", "role"):
             if key not in pr:
                 raise ConfigError(f"{where}: missing {key!r}", str(p))
+        _check_values(pr, PROCESS_CHECKS, where, str(p))
         ps = ProcessSpec(
             **{
                 **pr,

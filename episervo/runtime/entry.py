@@ -13,13 +13,14 @@ import threading
 from typing import Callable
 
 from ..cli.args import join_pose_values
+from ..cli.exits import EXIT_FAILED, EXIT_USAGE, describe, guarded
+from ..cli.parser import Parser
 from ..errors import EpiservoError
 from .node import Node
 from .options import ZenohOptions, add_zenoh_args, zenoh_options
 
-#: exit status of a node that could not start (bad arguments or configuration): the
-#: launcher aborts the launch at once on it instead of restarting
-EXIT_USAGE = 2
+#: EXIT_USAGE (2), the exit status of a node that could not start (bad arguments or
+#: configuration): the launcher aborts the launch at once on it instead of restarting
 #: the exit status of a process that had to exit without its clean close
 EXIT_STOP_TIMEOUT = 124
 
@@ -87,7 +88,7 @@ def install_signal_handlers(stop: threading.Event, grace_s: float | None = STOP_
 
 def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """A parser with the Zenoh flags and --log-level."""
-    p = argparse.ArgumentParser(prog=prog, description=description)
+    p = Parser(prog=prog, description=description)
     add_zenoh_args(p)
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.add_argument(
@@ -129,8 +130,15 @@ def run_node(
     grace_s: float = STOP_GRACE_S,
 ) -> int:
     """Parse ``argv``, set up logging and signals, build the node with ``make(args, opt,
-    stop)``, run it. A configuration error (EpiservoError, ValueError from a check) exits
-    with :data:`EXIT_USAGE` and one line naming what was wrong."""
+    stop)``, run it. A configuration error (EpiservoError, ValueError from a check, OSError)
+    exits with :data:`EXIT_USAGE` and one line naming what was wrong; an error while
+    running (no router, a full disk) is logged in one line and exits 1; anything else ends
+    in one line too (:func:`episervo.cli.exits.guarded`: no traceback unless EPISERVO_DEBUG=1).
+    """
+    return guarded(parser.prog, lambda: _run_node(make, parser, argv, grace_s))
+
+
+def _run_node(make, parser, argv, grace_s: float) -> int:
     args = parser.parse_args(join_pose_values(list(sys.argv[1:] if argv is None else argv)))
     setup_logging(args.log_level)
     stop = threading.Event()
@@ -139,11 +147,13 @@ def run_node(
         set_cv_threads(getattr(args, "cv_threads", 0))
         node = make(args, zenoh_options(args), stop)
     except (EpiservoError, ValueError, OSError) as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        print(f"{parser.prog}: error: {describe(exc)[0]}", file=sys.stderr)
         return EXIT_USAGE
     try:
         with node:
             return node.run()
-    except (EpiservoError, TimeoutError) as exc:  # e.g. no calibration came
-        logging.getLogger("episervo").error("%s: %s", parser.prog, exc)
-        return 1
+    except (EpiservoError, TimeoutError, ValueError, OSError) as exc:  # e.g. no calibration came
+        if isinstance(exc, BrokenPipeError):
+            raise
+        logging.getLogger("episervo").error("%s: %s", parser.prog, describe(exc)[0])
+        return EXIT_FAILED

@@ -31,12 +31,13 @@ from typing import Any, Callable
 
 import zenoh
 
-from ..errors import MessageError, RouterUnreachable
+from ..errors import MessageError
 from ..messages import Message
 from .counters import Counters, write_counters
 from .keys import Keys
 from .options import ZenohOptions, zenoh_config
 from .receivers import Latest
+from .zenoh_errors import explain
 
 log = logging.getLogger("episervo")
 
@@ -105,8 +106,8 @@ class Node:
     def __enter__(self) -> "Node":
         try:
             self.session = zenoh.open(zenoh_config(self.opt))
-        except zenoh.ZError as exc:
-            raise RouterUnreachable(self.opt.connect, str(exc)) from None
+        except zenoh.ZError as exc:  # one line: the likely cause and the fix
+            raise explain(exc, self.opt.connect, self.opt.config) from None
         try:
             self.setup()
         except BaseException:
