@@ -29,6 +29,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from .errors import EpiservoError
+from .recording_loss import MISSED_METADATA, from_metadata
 from .messages import (
     BY_SCHEMA,
     CompressedImageMsg,
@@ -36,7 +37,6 @@ from .messages import (
     ImageMsg,
     MessageError,
     peek_header,
-    peek_seq,
 )
 
 CHUNK_BYTES = 256 * 1024
@@ -167,74 +167,6 @@ class ImagePolicy:
             enc.restart()
 
 
-#: keys whose publisher numbers every message it sends (seq + 1 each time): a gap on them
-#: is a message lost on the way
-NUMBERED_KEYS = ("camera/image", "base/odom", "sim/pose")
-
-
-class SeqGaps:
-    """Messages missing by key, from the gaps in their ``seq``: a receiver that saw seq 4
-    then 7 on a key missed two. On :data:`NUMBERED_KEYS` that is a loss (on the way, or
-    under congestion): ``missed``. Other keys answer camera frames with the frame's seq
-    (tracker/matches, base/cmd_vel, controller/state), so a gap there is also a frame the
-    tracker passed over while busy: ``answer_gaps``, not a loss by itself.
-
-    A seq at most ``RETRY_SPAN`` behind the newest is a frame again (a pipelined lockstep
-    base asks again for a frame before the newest): it fills its gap if it left one, and is
-    no new start. One further back is a publisher that restarted: counting starts from there
-    again. A gap still open ``RETRY_SPAN`` frames later is counted for good."""
-
-    RETRY_SPAN = 8
-
-    def __init__(self):
-        self.top: dict[str, int] = {}  # the newest seq by key
-        self.holes: dict[str, set[int]] = {}  # recent seqs not seen (yet), by key
-        self.closed: dict[str, int] = {}  # gaps counted for good, by key
-
-    def add(self, key: str, payload: bytes) -> None:
-        seq = peek_seq(payload)
-        if seq is None:
-            return
-        top = self.top.get(key)
-        holes = self.holes.setdefault(key, set())
-        if top is not None and top - self.RETRY_SPAN <= seq <= top:
-            holes.discard(seq)  # a frame again, or late: its gap is filled
-            return
-        if top is not None and seq > top + 1:
-            holes.update(range(top + 1, seq))
-        self.top[key] = seq
-        old = [h for h in holes if h < seq - self.RETRY_SPAN]
-        if old:
-            holes.difference_update(old)
-            self.closed[key] = self.closed.get(key, 0) + len(old)
-
-    def _count(self, numbered: bool) -> dict[str, int]:
-        out = {}
-        for key in set(self.holes) | set(self.closed):
-            if key.endswith(NUMBERED_KEYS) != numbered:
-                continue
-            n = self.closed.get(key, 0) + len(self.holes.get(key, ()))
-            if n:
-                out[key] = n
-        return out
-
-    def status(self, lock) -> dict:
-        """{"missed": ..., "answer_gaps": ...}, read under ``lock`` (the one add() runs
-        under)."""
-        with lock:
-            return {"missed": self.missed, "answer_gaps": self.answer_gaps}
-
-    @property
-    def missed(self) -> dict[str, int]:
-        """Lost messages by numbered key (see the class docstring)."""
-        return self._count(True)
-
-    @property
-    def answer_gaps(self) -> dict[str, int]:
-        """Frames without an answer by answering key (passed over or lost)."""
-        return self._count(False)
-
-
 class McapRecorder:
     """Thread-safe MCAP writer: ``write(key, payload, receive_time_ns)``; ``close()``.
     images: how camera images are kept (:class:`ImagePolicy`; default as they came)."""
@@ -277,14 +209,16 @@ class McapRecorder:
         """Bytes handed to the file so far (the open chunk not included)."""
         return self._f.tell() if not self._f.closed else self.path.stat().st_size
 
-    def write(self, key: str, payload: bytes, receive_ns: int) -> None:
+    def write(self, key: str, payload: bytes, receive_ns: int) -> bool:
+        """Record one message; False when the image policy left it out. RecordingError once
+        the file is closed."""
         with self._lock:  # the image policy too: its video streams hold state
             if self.closed:
-                return
+                raise RecordingError("closed: nothing more can be written", str(self.path))
             if self.images is not None:
                 kept = self.images.apply(key, payload, receive_ns)
                 if kept is None:
-                    return
+                    return False
                 payload = kept
             try:
                 name, _, t = peek_header(payload)
@@ -311,14 +245,19 @@ class McapRecorder:
             # the writer keeps the open chunk in memory; whatever it has handed to the file (a
             # completed chunk) goes to the OS now, so SIGKILL loses at most the open chunk
             self._f.flush()
+            return True
 
-    def close(self) -> None:
+    def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
+        """Finish the file (summary and footer). metadata: more named records for its
+        summary (a recorder's account of what it missed)."""
         with self._lock:
             if not self.closed:
                 self.closed = True
                 # each key's clock, in the summary: lockstep stamps are simulated time, a
                 # host's are its wall clock; a reader is told which without reading a message
                 self._w.add_metadata(CLOCKS_METADATA, dict(self.clocks))
+                for name, record in (metadata or {}).items():
+                    self._w.add_metadata(name, record)
                 self._w.finish()
                 self._f.close()
 
@@ -368,7 +307,7 @@ class SplitRecorder:
         self.paths.append(split_name(self.base, len(self.paths)))
         return McapRecorder(self.paths[-1], *self._args, images=self.images)
 
-    def write(self, key: str, payload: bytes, receive_ns: int) -> None:
+    def write(self, key: str, payload: bytes, receive_ns: int) -> bool:
         if self._t0 is None:
             self._t0 = receive_ns
         elif (self.split_ns is not None and receive_ns - self._t0 >= self.split_ns) or (
@@ -378,7 +317,7 @@ class SplitRecorder:
                 self._done[k] = self._done.get(k, 0) + n
             self._rec.close()
             self._rec, self._t0 = self._next(), receive_ns
-        self._rec.write(key, payload, receive_ns)
+        return self._rec.write(key, payload, receive_ns)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -387,8 +326,9 @@ class SplitRecorder:
             out[k] = out.get(k, 0) + n
         return out
 
-    def close(self) -> None:
-        self._rec.close()
+    def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
+        """Close the last part; ``metadata`` goes into its summary."""
+        self._rec.close(metadata)
         self.closed = True
 
 
@@ -697,13 +637,8 @@ def _summary_info(path: Path) -> dict | None:
                 c["first"] = t0 if c["first"] is None else min(c["first"], t0)
                 c["last"] = t1 if c["last"] is None else max(c["last"], t1)
         names = {s.name for s in summary.schemas.values()}
-        clocks: dict[str, str] = {}
-        for mi in summary.metadata_indexes:
-            if mi.name == CLOCKS_METADATA:
-                f.seek(mi.offset)
-                rec = _first_record(f.read(mi.length))
-                if isinstance(rec, Metadata):
-                    clocks = dict(rec.metadata)
+        meta = _metadata(f, summary)
+        clocks = meta.get(CLOCKS_METADATA, {})
     for key, c in chans.items():
         c["clock"] = clocks.get(key, "unknown")
     for c in chans.values():
@@ -724,8 +659,32 @@ def _summary_info(path: Path) -> dict | None:
         "damaged_chunks": [],
         "unknown_schemas": sorted(n for n in names if n and n not in BY_SCHEMA),
         "clocks": clocks_summary(clocks) if clocks else "not stated (an older recorder)",
+        "missed": from_metadata(meta[MISSED_METADATA]) if MISSED_METADATA in meta else None,
         "channels": chans,
     }
+
+
+def _metadata(f, summary) -> dict[str, dict[str, str]]:
+    """The file's metadata records by name, through its summary's metadata index."""
+    out = {}
+    for mi in summary.metadata_indexes:
+        f.seek(mi.offset)
+        rec = _first_record(f.read(mi.length))
+        if isinstance(rec, Metadata):
+            out[mi.name] = dict(rec.metadata)
+    return out
+
+
+def _stated_missed(path: Path) -> dict | None:
+    """What the recorder stated it missed (:mod:`episervo.recording_loss`), or None: no
+    summary (a killed writer), or no such record."""
+    try:
+        with open(path, "rb") as f:
+            summary = _summary_of(f)
+            meta = _metadata(f, summary) if summary is not None else {}
+    except (OSError, ValueError):
+        return None
+    return from_metadata(meta[MISSED_METADATA]) if MISSED_METADATA in meta else None
 
 
 def recording_info(path: str | Path, verify: bool = False) -> dict:
@@ -734,11 +693,12 @@ def recording_info(path: str | Path, verify: bool = False) -> dict:
     A file that was closed cleanly is described from its summary section alone (well under
     a second for a gigabyte): ``complete`` then means that, and ``verified`` is False.
     ``verify`` (and any file without a usable summary: a killed writer's) reads every
-    chunk and checks its CRC, listing the damaged ones."""
+    chunk and checks its CRC, listing the damaged ones. ``missed``: what the recorder
+    stated it missed at its close, by numbered key (None when the file does not say)."""
     p = Path(path)
     info = None if verify else _summary_info(p) if p.is_file() else None
     if info is None:
-        info = _read_info(p)
+        info = {**_read_info(p), "missed": _stated_missed(p)}
     return {"path": str(path), "size_bytes": os.path.getsize(path), **info}
 
 

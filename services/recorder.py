@@ -1,12 +1,14 @@
 """Recorder node: subscribe under the robot namespace and write every message to MCAP as it
 was on the wire (see episervo.recording). Callbacks only enqueue; a writer thread compresses
-and writes, so a slow disk never stalls Zenoh delivery and nothing is dropped."""
+and writes (episervo.recording_queue), so a slow disk never stalls Zenoh delivery; every
+message on a numbered key that is published and not recorded is counted, by why
+(episervo.recording_loss)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
-import queue
 import resource
 import threading
 import time
@@ -18,11 +20,13 @@ from episervo.recording import (
     IMAGE_FORMATS,
     ImagePolicy,
     McapRecorder,
-    SeqGaps,
     SplitRecorder,
     split_name,
 )
+from episervo.recording_loss import PUBLISHERS
+from episervo.recording_queue import MAX_QUEUE_BYTES, WriteQueue
 from episervo.runtime import Node, node_parser, run_node
+from episervo.runtime.counters import counters_path, read_counters
 
 log = logging.getLogger("episervo")
 
@@ -55,6 +59,7 @@ class RecorderNode(Node):
         name: str = "recorder",
         force: bool = False,
         router_timeout_s: float = 10.0,
+        max_queue_bytes: int = MAX_QUEUE_BYTES,
     ):
         super().__init__(name, opt, stop)
         self.output, self.compression, self.split = output, compression, split_duration_s
@@ -63,23 +68,11 @@ class RecorderNode(Node):
         check_output(output, force)
         self.router_timeout_s = router_timeout_s
         self.key_exprs = keys or (f"{self.keys.root}/**",)
-        self.q: queue.SimpleQueue = queue.SimpleQueue()
-        self.bytes = self.queued_bytes = 0
-        self.t_start = time.monotonic()
-        self.writer: threading.Thread | None = None
+        self.max_queue_bytes = max_queue_bytes
+        self.t_start, self.t_wall_start = time.monotonic(), time.time()
+        self.out: WriteQueue | None = None
         self.desired_seen: set[int] = set()
-        self.gaps = SeqGaps()
         self.tracker_seen = threading.Event()
-
-    def _write(self) -> None:
-        while (item := self.q.get()) is not None:
-            try:  # one bad message must not end the recording
-                self.rec.write(*item)
-            except Exception as exc:
-                self.warn_counted("write_errors", "cannot record on %s: %s", item[0], exc)
-            with self.counters.lock:
-                self.queued_bytes -= len(item[1])
-        self.rec.close()
 
     def _on_message(self, key: str, data: bytes, t_ns: int) -> bool:
         """Queue one message for the writer; False for a desired image already recorded
@@ -98,11 +91,8 @@ class RecorderNode(Node):
             self.warn_counted(
                 self.malformed_counter(key), "malformed message on %s: %s (recorded)", key, exc
             )
-        with self.counters.lock:
-            self.gaps.add(key, data)
-            self.bytes += len(data)
-            self.queued_bytes += len(data)
-        self.q.put((key, data, t_ns))
+        assert self.out is not None  # subscribed once the queue exists
+        self.out.put(key, data, t_ns)
         return True
 
     def setup(self) -> None:
@@ -111,21 +101,14 @@ class RecorderNode(Node):
             raise RouterUnreachable(
                 self.opt.connect, f"no router within {self.router_timeout_s:g} s"
             )
-        self.rec = (
-            SplitRecorder(
-                self.output,
-                self.split,
-                self.compression,
-                split_bytes=self.split_bytes,
-                images=self.images,
-            )
-            if self.split or self.split_bytes
-            else McapRecorder(self.output, self.compression, images=self.images)
+        self.rec = open_output(
+            self.output, self.split, self.split_bytes, self.compression, self.images
         )
-        self.writer = threading.Thread(target=self._write, name="mcap-writer", daemon=True)
-        self.writer.start()
+        self.out = WriteQueue(self.rec, self.counters.lock, self.warn_counted, self.max_queue_bytes)
+        self.out.start()
         for k in self.key_exprs:
             self.subscribe_bytes(k, self._on_message)
+        self._count_published(before=True)  # before the token: before a launch starts them
         if self.key_exprs == (f"{self.keys.root}/**",):
             # the desired image is published once, and a new subscriber's route can miss it:
             # a recorder asks for it at start and again at the tracker's first frame
@@ -150,26 +133,80 @@ class RecorderNode(Node):
         cpu = ru.ru_utime + ru.ru_stime
         return {
             "output": self.output,
-            "bytes": self.bytes,
-            # received but not yet written: what a crash now would lose beyond its chunk
-            "queued_bytes": self.queued_bytes,
+            **(self.out.status(wall) if self.out is not None else {}),
             "wall_s": round(wall, 3),
             "cpu_s": round(cpu, 3),
             "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
-            "write_rate_MBps": round(self.bytes / wall / 1e6, 3) if wall > 0 else None,
             **(self.images or ImagePolicy()).status(),
-            **self.gaps.status(self.counters.lock),
             "files": [str(p) for p in getattr(self.rec, "paths", [self.output])],
         }
 
+    def _count_published(self, before: bool) -> None:
+        """Each publisher's count, at the start (one running already) or the end; only when
+        recording all of the robot (with --keys: seq gaps alone)."""
+        if self.out is None or self.key_exprs != (f"{self.keys.root}/**",):
+            return
+        counts = publisher_counts(self, None if before else self.t_wall_start)
+        with self.counters.lock:
+            (self.out.missed.before if before else self.out.missed.final).update(counts)
+
+    def record(self) -> dict:
+        if self._closed.is_set() and self.out is not None:  # exiting, unsubscribed: the
+            self.out.finish()  # file first, so that the counters file has the final account
+        return super().record()
+
     def __exit__(self, *exc) -> None:
-        # unsubscribe first (the base class), then let the writer finish the file
+        # the publishers' counts while we still listen, then unsubscribe (the base class:
+        # record() then closes the file), and the file is closed whatever failed
         try:
+            self._count_published(before=False)
             super().__exit__(*exc)
         finally:
-            if self.writer is not None:
-                self.q.put(None)
-                self.writer.join()
+            if self.out is not None:
+                self.out.finish()
+
+
+def open_output(
+    output: str,
+    split_s: float | None,
+    split_bytes: int | None,
+    compression: str,
+    images: ImagePolicy | None,
+) -> McapRecorder | SplitRecorder:
+    """The file, or the split set, a recorder writes."""
+    if split_s or split_bytes:
+        return SplitRecorder(output, split_s, compression, split_bytes=split_bytes, images=images)
+    return McapRecorder(output, compression, images=images)
+
+
+def publisher_counts(node: Node, since: float | None) -> dict[str, int]:
+    """By numbered key of ``node``'s robot: the count its publisher put (``PUBLISHERS``),
+    from its counters file in the run folder when written since ``since`` (epoch s: a
+    launch stops its publishers before its recorder), else from its live status (a query
+    that nobody serves ends at once)."""
+    out, records = {}, {}
+    for tail, (name, counter) in PUBLISHERS.items():
+        if name not in records:
+            records[name] = _publisher_record(node, name, since)
+        n = (records[name] or {}).get("counters", {}).get(counter)
+        if isinstance(n, int):
+            out[f"{node.keys.root}/{tail}"] = n
+    return out
+
+
+def _publisher_record(node: Node, name: str, since: float | None) -> dict | None:
+    if since is not None and node.opt.run_dir:
+        try:
+            if counters_path(node.opt.run_dir, name).stat().st_mtime >= since:
+                return read_counters(node.opt.run_dir, name)
+        except OSError:
+            pass
+    for _, data in node.query(node.keys.status(name), 1.0):
+        try:
+            return json.loads(data)
+        except ValueError:
+            continue
+    return None
 
 
 def _positive_seconds(text: str) -> float:
@@ -231,6 +268,14 @@ def parser() -> argparse.ArgumentParser:
         help="keep at most HZ camera images a second (every other message is kept)",
     )
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    p.add_argument(
+        "--max-queue-mb",
+        type=positive_arg,
+        default=MAX_QUEUE_BYTES / 1e6,
+        metavar="MB",
+        help="the most received and not yet written (a slow disk's backlog); a message past "
+        "it is dropped and counted (queue_full) (default %(default)g)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument(
         "--name",
@@ -262,6 +307,7 @@ def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
             compression=a.compression,
             name=a.name,
             force=a.force,
+            max_queue_bytes=int(a.max_queue_mb * 1e6),
         ),
         p,
         argv,

@@ -1,0 +1,224 @@
+"""What a recorder missed: every message on a numbered key (a camera's images, the base's
+odometry and pose) that was published and is not in the recording, counted by why.
+
+- ``seq_gaps``: a ``seq`` missing between two received (lost on the way, or dropped under
+  congestion);
+- ``before_first_or_after_last``: published, by the publisher's own count, but neither
+  received nor in a gap: before the first one received (while the publisher's session
+  learnt the recorder's subscription) or after the last (while it stopped); known once the
+  publisher's count is (at the recorder's end);
+- ``queue_full``: received while the writer's queue held its limit;
+- ``write_error``: the writer could not write it;
+- ``after_close``: received after the writer had finished (a handler that outlived the
+  recorder's stop).
+
+Images left out on purpose (``--image-rate``) are counted apart, as ``left_out``. So, for a
+publisher that numbers every message it publishes and did not restart: published =
+recorded + missed + left_out, exactly.
+"""
+
+from __future__ import annotations
+
+import json
+
+from .messages import peek_seq
+
+#: keys whose publisher numbers every message it sends (seq + 1 each time): a gap on them
+#: is a message lost on the way
+NUMBERED_KEYS = ("camera/image", "base/odom", "sim/pose")
+#: who publishes a numbered key: its node's name and the counter of the messages it put
+PUBLISHERS = {
+    "camera/image": ("camera", "published_Image"),
+    "base/odom": ("base", "published_Odometry"),
+    "sim/pose": ("base", "published_Pose"),
+}
+#: the MCAP metadata record in which a recorder states what it missed, at its close
+MISSED_METADATA = "episervo.missed"
+#: why a received message was not written
+DROPS = ("queue_full", "write_error", "after_close")
+
+
+def numbered_tail(key: str) -> str | None:
+    """ "camera/image" for "episervo/r/camera/image"; None for a key not numbered."""
+    return next((t for t in NUMBERED_KEYS if key.endswith("/" + t) or key == t), None)
+
+
+class SeqGaps:
+    """Messages missing by key, from the gaps in their ``seq``: a receiver that saw seq 4
+    then 7 on a key missed two. On :data:`NUMBERED_KEYS` that is a loss (on the way, or
+    under congestion): ``missed``. Other keys answer camera frames with the frame's seq
+    (tracker/matches, base/cmd_vel, controller/state), so a gap there is also a frame the
+    tracker passed over while busy: ``answer_gaps``, not a loss by itself.
+
+    A seq at most ``RETRY_SPAN`` behind the newest is a frame again (a pipelined lockstep
+    base asks again for a frame before the newest): it fills its gap if it left one, and is
+    no new start. One further back is a publisher that restarted: its earlier gaps stay
+    counted, and counting starts from there again (``restarts``; ``received`` counts the
+    messages since the latest start). A gap still open ``RETRY_SPAN`` frames later is
+    counted for good."""
+
+    RETRY_SPAN = 8
+
+    def __init__(self):
+        self.top: dict[str, int] = {}  # the newest seq by key
+        self.holes: dict[str, set[int]] = {}  # recent seqs not seen (yet), by key
+        self.closed: dict[str, int] = {}  # gaps counted for good, by key
+        self.received: dict[str, int] = {}  # messages with a seq since the latest start
+        self.restarts: dict[str, int] = {}
+        self._closed_at_start: dict[str, int] = {}  # closed[key] at the latest start
+
+    def add(self, key: str, payload: bytes) -> None:
+        seq = peek_seq(payload)
+        if seq is None:
+            return
+        top = self.top.get(key)
+        holes = self.holes.setdefault(key, set())
+        self.received[key] = self.received.get(key, 0) + 1
+        if top is not None and top - self.RETRY_SPAN <= seq <= top:
+            holes.discard(seq)  # a frame again, or late: its gap is filled
+            return
+        if top is not None and seq < top - self.RETRY_SPAN:  # the publisher started again
+            self.closed[key] = self.closed.get(key, 0) + len(holes)
+            holes.clear()
+            self._closed_at_start[key] = self.closed[key]
+            self.restarts[key] = self.restarts.get(key, 0) + 1
+            self.received[key] = 1
+        elif top is not None and seq > top + 1:
+            holes.update(range(top + 1, seq))
+        self.top[key] = seq
+        old = [h for h in holes if h < seq - self.RETRY_SPAN]
+        if old:
+            holes.difference_update(old)
+            self.closed[key] = self.closed.get(key, 0) + len(old)
+
+    def gaps(self, key: str, since_start: bool = False) -> int:
+        """The messages missing on ``key`` (since the publisher's latest start)."""
+        n = self.closed.get(key, 0) + len(self.holes.get(key, ()))
+        return n - self._closed_at_start.get(key, 0) if since_start else n
+
+    def _count(self, numbered: bool) -> dict[str, int]:
+        out = {}
+        for key in set(self.holes) | set(self.closed):
+            if (numbered_tail(key) is not None) != numbered:
+                continue
+            n = self.gaps(key)
+            if n:
+                out[key] = n
+        return out
+
+    @property
+    def missed(self) -> dict[str, int]:
+        """Lost messages by numbered key (see the class docstring)."""
+        return self._count(True)
+
+    @property
+    def answer_gaps(self) -> dict[str, int]:
+        """Frames without an answer by answering key (passed over or lost)."""
+        return self._count(False)
+
+
+class Missed:
+    """What a recorder missed on its numbered keys, by why (see the module docstring).
+
+    The recorder calls :meth:`received` for every message it receives, :meth:`dropped` for
+    one it could not write, :meth:`left_out` for one its image policy left out, and sets
+    each publisher's count by key: ``before`` (when the recorder started, for a publisher
+    already running then) and ``final`` (at the end). Not thread-safe: the recorder holds
+    its lock."""
+
+    def __init__(self):
+        self.seq = SeqGaps()
+        self.drops: dict[str, dict[str, int]] = {}
+        self.skipped: dict[str, int] = {}
+        self.before: dict[str, int] = {}
+        self.final: dict[str, int] = {}
+
+    def received(self, key: str, payload: bytes) -> None:
+        self.seq.add(key, payload)
+
+    def dropped(self, key: str, why: str) -> None:
+        if why not in DROPS:
+            raise ValueError(f"a drop is one of {DROPS}, got {why!r}")
+        d = self.drops.setdefault(key, {})
+        d[why] = d.get(why, 0) + 1
+
+    def left_out(self, key: str) -> None:
+        self.skipped[key] = self.skipped.get(key, 0) + 1
+
+    def keys(self) -> list[str]:
+        """The numbered keys heard of: received, dropped or published."""
+        seen = set(self.seq.received) | set(self.drops) | set(self.final)
+        return sorted(k for k in seen if numbered_tail(k) is not None)
+
+    def summary(self) -> dict[str, dict]:
+        """By numbered key: ``missed`` (every published message not recorded, left-out ones
+        apart), ``why`` (the causes above, each a count; ``before_first_or_after_last`` None
+        while the publisher's count is not known), ``published`` (None: not known),
+        ``received``, ``left_out``, ``restarts``."""
+        out = {}
+        for key in self.keys():
+            restarts = self.seq.restarts.get(key, 0)
+            received = self.seq.received.get(key, 0)
+            gaps_run = self.seq.gaps(key, since_start=True)
+            published = None
+            edges = None
+            if key in self.final:
+                # a publisher that restarted: its count is of its latest start only
+                published = self.final[key] - (0 if restarts else self.before.get(key, 0))
+                edges = max(0, published - received - gaps_run)
+            drops = self.drops.get(key, {})
+            why = {
+                "seq_gaps": self.seq.gaps(key),
+                "before_first_or_after_last": edges,
+                **{d: drops.get(d, 0) for d in DROPS},
+            }
+            out[key] = {
+                "missed": sum(v for v in why.values() if v),
+                "why": why,
+                "published": published,
+                "received": received,
+                "left_out": self.skipped.get(key, 0),
+                "restarts": restarts,
+            }
+        return out
+
+    def metadata(self) -> dict[str, str]:
+        """The summary as an MCAP metadata record's string map (key -> JSON)."""
+        return {k: json.dumps(v, sort_keys=True) for k, v in self.summary().items()}
+
+
+def from_metadata(meta: dict[str, str]) -> dict[str, dict]:
+    """:meth:`Missed.summary` back from its metadata record (entries that do not parse are
+    left out)."""
+    out = {}
+    for k, v in meta.items():
+        try:
+            d = json.loads(v)
+        except ValueError:
+            continue
+        if isinstance(d, dict) and isinstance(d.get("missed"), int):
+            out[k] = d
+    return out
+
+
+def missed_line(summary: dict[str, dict] | None) -> str:
+    """One line for ``info``: how many messages were missed on which key, and why."""
+    if summary is None:
+        return (
+            "not stated (the recorder did not close this file, an older recorder, or a "
+            "split part before the last)"
+        )
+    if not summary:
+        return "nothing on a numbered key"
+    parts = []
+    for key in sorted(summary):
+        s = summary[key]
+        tail = numbered_tail(key) or key
+        pub = "" if s["published"] is None else f" of {s['published']} published"
+        extra = f", {s['left_out']} left out by --image-rate" if s["left_out"] else ""
+        if s["missed"]:
+            why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in s["why"].items() if v)
+            parts.append(f"{tail} {s['missed']}{pub} ({why}){extra}")
+        else:
+            parts.append(f"{tail} 0{pub}{extra}")
+    return "; ".join(parts)
