@@ -30,16 +30,20 @@ from mcap.writer import CompressionType, Writer
 
 from .errors import EpiservoError
 from .recording_loss import MISSED_METADATA, from_metadata
+from .recording_params import PARAMS_METADATA, latest_params, to_metadata
+from .recording_params import from_metadata as params_from_metadata
 from .messages import (
     BY_SCHEMA,
     CompressedImageMsg,
     CompressedVideoMsg,
     ImageMsg,
     MessageError,
+    ParamsMsg,
     peek_header,
 )
 
 CHUNK_BYTES = 256 * 1024
+PARAMS_SCHEMA = ParamsMsg.SCHEMA
 
 
 class RecordingError(EpiservoError):
@@ -194,6 +198,7 @@ class McapRecorder:
         self._lock = threading.Lock()
         self.counts: dict[str, int] = {}
         self.clocks: dict[str, str] = {}  # key -> the clock of its stamps (clock_of)
+        self.params: dict[str, dict] = {}  # node -> the parameters it last published
         self.bytes_in = 0
         self.closed = False
 
@@ -230,6 +235,8 @@ class McapRecorder:
                 sid = self._schema_id(name) if name else 0
                 ch = self._w.register_channel(key, "msgpack", sid)
                 self._channels[(key, name)] = ch
+            if name == PARAMS_SCHEMA:  # what a node runs with: stated again at the close
+                self.params.update(latest_params([(name, payload)]))
             c = clock_of(t if name else None)
             seen = self.clocks.get(key)
             self.clocks[key] = c if seen in (None, c) else "mixed"
@@ -256,6 +263,8 @@ class McapRecorder:
                 # each key's clock, in the summary: lockstep stamps are simulated time, a
                 # host's are its wall clock; a reader is told which without reading a message
                 self._w.add_metadata(CLOCKS_METADATA, dict(self.clocks))
+                if self.params:  # every node's parameters, as last published
+                    self._w.add_metadata(PARAMS_METADATA, to_metadata(self.params))
                 for name, record in (metadata or {}).items():
                     self._w.add_metadata(name, record)
                 self._w.finish()
@@ -305,7 +314,10 @@ class SplitRecorder:
         if self.images is not None:
             self.images.restart()  # each part decodes alone
         self.paths.append(split_name(self.base, len(self.paths)))
-        return McapRecorder(self.paths[-1], *self._args, images=self.images)
+        rec = McapRecorder(self.paths[-1], *self._args, images=self.images)
+        if len(self.paths) > 1:  # each part states the parameters in force
+            rec.params.update(self._rec.params)
+        return rec
 
     def write(self, key: str, payload: bytes, receive_ns: int) -> bool:
         if self._t0 is None:
@@ -660,6 +672,7 @@ def _summary_info(path: Path) -> dict | None:
         "unknown_schemas": sorted(n for n in names if n and n not in BY_SCHEMA),
         "clocks": clocks_summary(clocks) if clocks else "not stated (an older recorder)",
         "missed": from_metadata(meta[MISSED_METADATA]) if MISSED_METADATA in meta else None,
+        "params": params_from_metadata(meta.get(PARAMS_METADATA, {})),
         "channels": chans,
     }
 
@@ -738,5 +751,6 @@ def _read_info(path: Path) -> dict:
         "damaged_chunks": r.damaged_chunks,
         "unknown_schemas": unknown,
         "clocks": clocks_summary(clocks),
+        "params": latest_params((m[1], m[4]) for m in r.messages),
         "channels": chans,
     }

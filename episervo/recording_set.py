@@ -208,6 +208,8 @@ def set_info(parts: Sequence[str | Path], verify: bool = False) -> dict:
         ],
         "unknown_schemas": sorted({s for i in infos for s in i["unknown_schemas"]}),
         "clocks": clocks_summary(stated) if stated else "not stated (an older recorder)",
+        # each node's parameters as the last part states them
+        "params": {n: v for i in infos for n, v in (i.get("params") or {}).items()},
         # a recorder states what it missed, over the whole set, in the last part it closes
         "missed": next((i["missed"] for i in reversed(infos) if i.get("missed") is not None), None),
         "channels": chans,

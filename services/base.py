@@ -14,6 +14,7 @@ from episervo.drivers import SafetyConfig
 from episervo.drivers.base import BaseNode
 from episervo.drivers.latch import latch_option
 from episervo.runtime import node_parser, run_node
+from episervo.runtime.params import configured
 
 
 def make(args, opt, stop) -> BaseNode:
@@ -36,7 +37,7 @@ def make(args, opt, stop) -> BaseNode:
         clock=args.clock,
         state_path=args.state,
         latch_path=latch_option(args.latch, opt.robot),
-        safety=SafetyConfig(timeout_s=args.timeout),
+        safety=configured(SafetyConfig(timeout_s=args.timeout), args.param),
         stop=stop,
         **timing,
     )

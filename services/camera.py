@@ -6,9 +6,10 @@ driver SDK's camera node (docs/protocol.md, deploy/README.md)."""
 from __future__ import annotations
 
 from episervo.cli.args import pair_arg
-from episervo.drivers.camera import CameraNode
+from episervo.drivers.camera import CameraConfig, CameraNode
 from episervo.errors import ConfigError
 from episervo.runtime import node_parser, run_node
+from episervo.runtime.params import configured
 
 
 def make(args, opt, stop) -> CameraNode:
@@ -34,12 +35,13 @@ def make(args, opt, stop) -> CameraNode:
         from sim.scenario import load_scenario
 
         driver = SimCamera(load_scenario(args.scenario), colour=args.colour)
+    cfg = configured(CameraConfig(args.rate, args.latency), args.param)
     return CameraNode(
         driver,
         opt,
         clock=args.clock,
-        rate_hz=args.rate,
-        latency_s=args.latency,
+        rate_hz=cfg.rate_hz,
+        latency_s=cfg.latency_s,
         stop=stop,
     )
 

@@ -23,6 +23,7 @@ from episervo.control import ControllerConfig, EpipolarController, Twist
 from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
 from episervo.runtime import Answers, FrameTimes, Node, node_parser, run_node
 from episervo.runtime.calibration import follow_calibration
+from episervo.runtime.params import configured
 
 
 class FrameClock:
@@ -58,13 +59,15 @@ class ControllerNode(Node):
         opt,
         stop=None,
         *,
-        controller: str = "default",
+        config: ControllerConfig | None = None,
         dt_s: float | None = None,
         stale_s: float = 0.3,
         calibration_timeout_s: float = 30.0,
     ):
         super().__init__("controller", opt, stop)
-        self.preset, self.dt_s = controller, dt_s
+        self.dt_s = dt_s
+        # its parameters, served and changed live (gains, limits) at the next frame
+        self.declare_params(config or ControllerConfig.default(), self._reconfigure)
         self.calibration_timeout_s = calibration_timeout_s
         self.lock = threading.Lock()
         self.last_seq, self.last_cmd = -1, None
@@ -78,13 +81,16 @@ class ControllerNode(Node):
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
         self.pub_state = self.publisher(self.keys.state)
         self.calibration = follow_calibration(self, self.calibration_timeout_s)
-        self.ctrl = EpipolarController(
-            self.calibration.camera, ControllerConfig.preset(self.preset)
-        )
+        self.ctrl = EpipolarController(self.calibration.camera, self.params)
         self.subscribe(self.keys.odom, OdometryMsg, self.on_odom)
         self.subscribe(self.keys.matches, MatchesMsg, self.on_matches)
         if self.dt_s is None:
             self.timer(0.1, self.check_stale, "stale")
+
+    def _reconfigure(self, config: ControllerConfig) -> int | None:
+        with self.lock:  # between frames: the next one runs with it
+            self.ctrl.reconfigure(config)
+            return self.last_seq if self.last_seq >= 0 else None
 
     def status(self) -> dict:
         st = self.ctrl.state if self.ctrl else None
@@ -154,30 +160,38 @@ class ControllerNode(Node):
         self.pub_cmd.put(TwistMsg(m.stamp, m.seq, cmd.vx, cmd.vy, cmd.omega))
         if step is not None:
             self.times.answered(step)
-        a, h = st.arrival, st.heading_estimate
-        self.pub_state.put(
-            ControllerStateMsg(
-                m.stamp,
-                m.seq,
-                st.phase.value,
-                reason,
-                float(st.xi),
-                float(st.s),
-                int(st.n_pairs),
-                cmd.vx,
-                cmd.vy,
-                cmd.omega,
-                None if h is None else float(h),
-                step,
-                None if a is None else float(a.distance_m),
-                None if a is None else float(a.noise_px),
-            )
-        )
+        self.pub_state.put(state_msg(m, cmd, st, reason, step))
+
+
+def state_msg(m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None):
+    """The wire message of the controller's state ``st`` after frame ``m``."""
+    a, h = st.arrival, st.heading_estimate
+    return ControllerStateMsg(
+        m.stamp,
+        m.seq,
+        st.phase.value,
+        reason,
+        float(st.xi),
+        float(st.s),
+        int(st.n_pairs),
+        cmd.vx,
+        cmd.vy,
+        cmd.omega,
+        None if h is None else float(h),
+        step,
+        None if a is None else float(a.distance_m),
+        None if a is None else float(a.noise_px),
+    )
 
 
 def parser():
     p = node_parser("episervo-controller", "Epipolar visual servoing controller.")
-    p.add_argument("--controller", choices=("default", "paper"), default="default")
+    p.add_argument(
+        "--controller",
+        choices=("default", "paper"),
+        default="default",
+        help="the preset; --param KEY=VALUE changes any of its parameters (docs/parameters.md)",
+    )
     p.add_argument("--dt", type=float, default=None, help="fixed control period (lockstep), s")
     p.add_argument("--stale", type=float, default=0.3, help="pairs older than this: zero, s")
     return p
@@ -186,7 +200,11 @@ def parser():
 def entry(argv=None) -> int:
     return run_node(
         lambda a, opt, stop: ControllerNode(
-            opt, stop, controller=a.controller, dt_s=a.dt, stale_s=a.stale
+            opt,
+            stop,
+            config=configured(ControllerConfig.preset(a.controller), a.param),
+            dt_s=a.dt,
+            stale_s=a.stale,
         ),
         parser(),
         argv,

@@ -126,6 +126,8 @@ class RecorderNode(Node):
         for key, data in self.query(self.keys.desired, 2.0):
             if self._on_message(key, data, time.time_ns()):
                 self.counters.inc("desired_by_query")
+        for key, data in self.query(self.keys.params("*"), 2.0):  # nodes started before
+            self._on_message(key, data, time.time_ns())
 
     def status(self) -> dict:
         ru = resource.getrusage(resource.RUSAGE_SELF)

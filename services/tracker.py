@@ -20,6 +20,7 @@ from episervo.errors import ConfigError
 from episervo.messages import ImageMsg, MatchesMsg, TeachMsg
 from episervo.runtime import Answers, FrameTimes, Node, node_parser, run_node
 from episervo.runtime.calibration import follow_calibration
+from episervo.runtime.params import configured
 from episervo.tracking import PanoramicTracker, TrackerConfig
 
 log = logging.getLogger("episervo")
@@ -40,7 +41,8 @@ class TrackerNode(Node):
         match_threads: int = 0,
     ):
         super().__init__("tracker", opt, stop)
-        self.config, self.match_threads = config, match_threads
+        self.declare_params(config or TrackerConfig())  # served; read at start and each teach
+        self.match_threads = match_threads
         self.seed, self.calibration_timeout_s = seed, calibration_timeout_s
         # realtime: with no image for this long the tracker says LOST (0: never, for lockstep)
         self.image_timeout_s = image_timeout_s
@@ -93,7 +95,7 @@ class TrackerNode(Node):
 
     def set_desired(self, img: np.ndarray, announce: bool = True) -> None:
         self.tracker = PanoramicTracker(
-            self.camera, img, self.config, seed=self.seed, match_threads=self.match_threads
+            self.camera, img, self.params, seed=self.seed, match_threads=self.match_threads
         )
         # the desired image goes on the wire too, so a recording can be re-run offline
         self.desired_bytes = ImageMsg.from_array(self.tracker.desired, time.time(), -1).encode()
@@ -226,7 +228,7 @@ def entry(argv=None) -> int:
             seed=a.seed,
             image_timeout_s=a.image_timeout,
             every_frame=a.every_frame,
-            config=tracker_config(a.max_pairs),
+            config=configured(tracker_config(a.max_pairs), a.param),
             match_threads=match_threads(a.match_threads),
         ),
         parser(),

@@ -93,5 +93,7 @@ class RenderedFeatures:
 
 def make_features(scenario: Scenario, camera: Camera, rng: np.random.Generator):
     if scenario.run.features == "rendered":
-        return RenderedFeatures(scenario, camera, rng)
+        from .scenario import tracker_config_for
+
+        return RenderedFeatures(scenario, camera, rng, tracker_config_for(scenario))
     return IdealFeatures(scenario, camera, rng)

@@ -11,13 +11,13 @@ from typing import Callable
 import numpy as np
 
 from episervo.camera import Camera
-from episervo.control import ControllerConfig, EpipolarController, Twist, phase_durations
+from episervo.control import EpipolarController, Twist, phase_durations
 from episervo.errors import EpiservoError
 from episervo.frames import integrate_body_twist, wrap_angle
 
 from .calibration_error import perturb_calibration
 from .features import make_features
-from .scenario import Scenario
+from .scenario import Scenario, controller_config_for
 
 TIMESERIES_COLUMNS = (
     "t",
@@ -63,12 +63,6 @@ class RunResult:
         if name == "phase":
             return np.array([r[i] for r in self.rows])
         return np.array([r[i] for r in self.rows], dtype=np.float64)
-
-
-def controller_config_for(scenario: Scenario) -> ControllerConfig:
-    return ControllerConfig.from_dict(
-        scenario.controller, preset=scenario.run.controller, source=scenario.source
-    )
 
 
 def run_scenario(

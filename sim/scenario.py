@@ -15,6 +15,7 @@ Example (``sim/scenarios/paper.toml``)::
     rate_hz = 30.0
     max_time_s = 180.0
     [controller]       # episervo.control.ControllerConfig fields (optional)
+    [tracker]          # episervo.tracking.TrackerConfig fields (optional, rendered features)
     [realism]          # the virtual camera's imperfections (optional; sim.render.realism)
     preset = "realistic"          # none | realistic | harsh, then any Realism field
     people = 3
@@ -137,6 +138,7 @@ class Scenario:
     run: RunSpec
     controller: dict[str, Any] = field(default_factory=dict)
     realism: Realism = Realism()
+    tracker: dict[str, Any] = field(default_factory=dict)
     description: str = ""
     source: str | None = None
     base_dir: Path | None = None
@@ -146,6 +148,27 @@ class Scenario:
 
     def with_realism(self, realism: Realism) -> "Scenario":
         return dataclasses.replace(self, realism=realism)
+
+    def with_params(self, sets: list[str] | tuple[str, ...]) -> "Scenario":
+        """``NODE.KEY=VALUE`` settings (``simulate --set``) over the ``[controller]`` and
+        ``[tracker]`` tables: the keys, checks and values a launch file's
+        ``[process.params]`` takes (docs/parameters.md)."""
+        from episervo.params import checked_changes, flatten
+        from episervo.runtime.params import config_class, split_setting
+
+        tables = {"controller": flatten(self.controller), "tracker": flatten(self.tracker)}
+        for text in sets:
+            setting, value = split_setting(text, "--set")
+            node, _, key = setting.partition(".")
+            if node not in tables or not key:
+                raise ConfigError(
+                    f"--set {text}: expected controller.KEY=VALUE or tracker.KEY=VALUE (in "
+                    "process the base and camera are the [run] table: rate_hz, deadman_s)"
+                )
+            tables[node].update(checked_changes(config_class(node), {key: value}, "--set"))
+        out = dataclasses.replace(self, controller=tables["controller"], tracker=tables["tracker"])
+        check_params(out)
+        return out
 
 
 def _table(d: dict, key: str, cls, source: str):
@@ -184,6 +207,7 @@ def scenario_from_dict(
         "start",
         "run",
         "controller",
+        "tracker",
         "realism",
     }
     bad = sorted(set(d) - known)
@@ -217,6 +241,9 @@ def scenario_from_dict(
     ctrl = d.get("controller", {})
     if not isinstance(ctrl, dict):
         raise ConfigError("[controller] must be a table", source, "controller")
+    trk = d.get("tracker", {})
+    if not isinstance(trk, dict):
+        raise ConfigError("[tracker] must be a table", source, "tracker")
     real = dict(d.get("realism", {}))
     try:
         realism = realism_from(str(real.pop("preset", "none")), **real)
@@ -229,7 +256,7 @@ def scenario_from_dict(
         p = Path(camera.calibration)
         if not p.is_absolute():
             camera = dataclasses.replace(camera, calibration=str((base_dir / p).resolve()))
-    return Scenario(
+    sc = Scenario(
         name=str(d.get("name", Path(source).stem)),
         world=_table(d, "world", HallSpec, source),
         camera=camera,
@@ -238,10 +265,38 @@ def scenario_from_dict(
         run=run,
         controller=dict(ctrl),
         realism=realism,
+        tracker=dict(trk),
         description=str(d.get("description", "")),
         source=source,
         base_dir=base_dir,
     )
+    check_params(sc)
+    return sc
+
+
+def controller_config_for(scenario: Scenario):
+    """The controller's configuration: the run's preset and the ``[controller]`` table."""
+    from episervo.control import ControllerConfig
+
+    return ControllerConfig.from_dict(
+        scenario.controller, preset=scenario.run.controller, source=scenario.source
+    )
+
+
+def tracker_config_for(scenario: Scenario):
+    """The tracker's configuration: its defaults and the ``[tracker]`` table."""
+    from episervo.params import flatten, with_changes
+    from episervo.tracking import TrackerConfig
+
+    return with_changes(
+        TrackerConfig(), flatten(scenario.tracker), scenario.source or "", "tracker key"
+    )
+
+
+def check_params(scenario: Scenario) -> None:
+    """The ``[controller]`` and ``[tracker]`` tables hold known keys and valid values."""
+    controller_config_for(scenario)
+    tracker_config_for(scenario)
 
 
 def builtin_scenarios() -> list[str]:

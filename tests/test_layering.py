@@ -16,6 +16,7 @@ CORE = [
     "biconic.py",
     "checks.py",
     "errors.py",
+    "params.py",
     "control",
 ]
 FORBIDDEN = {"zenoh", "cv2", "matplotlib", "mcap", "msgpack", "sim", "socket", "os", "subprocess"}

@@ -17,6 +17,7 @@ from episervo.messages import (
     ImageMsg,
     MatchesMsg,
     OdometryMsg,
+    ParamsMsg,
     PoseMsg,
     TeachMsg,
     TwistMsg,
@@ -77,6 +78,16 @@ def wire_samples() -> list:
         CompressedImageMsg(4.5, 9, 24, 16, "mono8", "png", b"\x89PNG\r\n\x1a\n" + bytes(range(24))),
         CompressedVideoMsg(
             4.6, 10, 24, 16, "mono8", "h264", True, 0, b"\x00\x00\x00\x01\x67" + bytes(8)
+        ),
+        ParamsMsg(1700000001.5, "controller", '{"alpha": 3.0, "limits.v_max": 0.8}', '["alpha"]'),
+        ParamsMsg(
+            1700000002.0,
+            "tracker",
+            '{"max_pairs": 250}',
+            "[]",
+            ok=False,
+            reason="tracker.max_pairs is read at start",
+            last_frame=17,
         ),
     ]
 

@@ -9,8 +9,10 @@ import sys
 
 from . import (
     calib_cmds,
+    completion_cmds,
     deploy_cmds,
     live_cmds,
+    param_cmds,
     protocol_cmds,
     recording_cmds,
     robot_cmds,
@@ -26,10 +28,12 @@ COMMAND_MODULES = (
     run_cmds,
     robot_cmds,
     live_cmds,
+    param_cmds,
     recording_cmds,
     protocol_cmds,
     deploy_cmds,
     calib_cmds,
+    completion_cmds,
 )
 
 

@@ -62,6 +62,15 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
         default=None,
         help="default: with initial alignment and the robust laws; paper: the paper's laws exactly",
     )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="NODE.KEY=VALUE",
+        help="a controller or tracker parameter over the scenario's [controller] / [tracker] "
+        "table (repeatable; e.g. controller.alpha=2, tracker.max_pairs=300; the keys of a "
+        "launch file's [process.params], docs/parameters.md)",
+    )
     p.add_argument("--max-time", type=float, default=None, help="simulated seconds allowed")
     p.add_argument(
         "--features",
@@ -140,6 +149,8 @@ def _scenario_from_args(args):
     if tol is not None:
         kw["tol_position_m"], kw["tol_heading_deg"] = tol
     sc = sc.with_run(**kw) if kw else sc
+    if getattr(args, "set", None):
+        sc = sc.with_params(args.set)
     fields = {
         f[0][2:].replace("-", "_"): getattr(args, f[0][2:].replace("-", "_"), None)
         for f in REALISM_FLAGS

@@ -8,12 +8,12 @@ search along the baseline at the end) and :meth:`ControllerConfig.paper`
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from ..errors import ConfigError
+from ..params import check_fields, flatten, nested, param, with_changes
 from .laws import rotation_law_names, translation_law_names
 from .limits import TwistLimits
 
@@ -21,199 +21,232 @@ ROTATION_LAWS = rotation_law_names()
 TRANSLATION_LAWS = translation_law_names()
 
 
+#: why a controller parameter that is not live cannot change while it runs
+_AT_START = "is read at start (the phases' tests and windows are built on it)"
+
+
+def _p(default, doc, unit="", **kw):
+    return param(default, doc, unit, why=kw.pop("why", _AT_START), **kw)
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
-    """All controller parameters. Units: seconds, metres, radians, pixels (px).
+    """All controller parameters (units: seconds, metres, radians, pixels). Each field's
+    meaning, unit and range is declared with it (docs/parameters.md lists them); how they
+    work together:
 
-    Rotation (eq. 7, omega = -alpha * sigma_s * Psi):
-      rotation_law:
-        "xi"     -- the paper: Psi = xi (eq. 5), sigma_s = sign(d xi / d theta) from the change
-                    of xi over the last commanded rotation.
-        "sigma3" -- as "xi" but Psi = sigma_3 of M on unit directions, about 0.85 * |heading
-                    error| at any distance from the goal (xi = sigma_3^2 / sigma_2 grows as
-                    1/sigma_2 near the goal, so one gain cannot serve a whole run).
-        "newton" -- (default) sigma_s and Psi from *virtual* rotations of the current view by
-                    +/- virtual_step_rad: sigma_s = sign(xi(+d) - xi(-d)) and Psi = |xi'/xi''|,
-                    the Newton step to the minimum of xi. Needs no motion to know the sign, so
-                    it does not chatter at xi's noise floor; Psi is in radians.
-      alpha: rad/s per unit of Psi (1/s for "newton" and "sigma3").
-      xi_enter: ROTATE hands over once xi < xi_enter on ``enter_frames`` consecutive frames
-        ("newton" also once |Psi| < heading_enter_rad).
-      xi_exit / heading_exit_rad: during TRANSLATE, xi (resp. |Psi| for "newton") above it on
-        ``enter_frames`` frames sends the robot back to ROTATE (hysteresis) -- only when
-        ``recheck_heading``. heading_exit_rad (2 deg) is loose on purpose: translation reads
-        the derotated view, so a small heading error does not bend the path; tracked features
-        make the estimate wander by tenths of a degree as the robot moves; the final check at the
-        goal (heading_done_rad) sets the heading. After max_drift_rotations such re-rotations
-        the run FAILS ("heading keeps drifting").
-      heading_done_rad: before DONE (any law) the planar fit's heading estimate -- at its most
-        precise at the goal -- must be within max(this, done_z standard errors), else ROTATE
-        again (recheck_heading), at most final_rotations times.
-      rotate_window_frames: ROTATE also hands over when the mean of Psi over a window of this
-        many frames is not 10 % below the window before: xi has reached its noise floor --
-        provided xi < xi_floor_max; a stall above it is a local minimum and FAILS.
-      max_step_fraction: laws whose error is an angle or a distance (the "newton" rotation,
-        ALIGN, the "signed" translation) command at most this fraction of it per frame
-        (gain <= fraction / dt): stable under up to 5 frames of actuation delay at any frame
-        rate.
-      max_rotation_rad: total rotation in one ROTATE phase after which it FAILS ("xi not
-        decreasing").
-    Alignment (default controller): rotate with omega = -align_gain * heading_estimate, the
-      estimate being the virtual rotation of the current view that minimises xi, until
-      |estimate| < align_tolerance_rad.
-    Disambiguation: move probe_distance at probe_speed toward the guessed epipole; keep it if
-      the summed azimuth difference phi fell, else take the other.
-    Translation: translation_law
-        "signed" -- (default) v = -translate_gain * d * c, d the signed distance estimate along
-                    the baseline (episervo.control.arrival), blended with the planar estimate
-                    below planar_blend_m.
-        "s"      -- the paper's eq. (8), v = -k * s_mean * c_d, k in (m/s)/px; proposes
-                    arrival when s_mean < s_stop_px, or when the mean of s_mean over a window
-                    of translate_window_frames is not 2 % below the window before once it is
-                    below stall_fraction of its value at the start of translation (its noise
-                    floor); FAILED if it stalls above that. line_search: once s_mean rises
-                    10 % + s_rise_px + 4 x its frame-to-frame jitter above its lowest value
-                    the robot has passed the minimum along the baseline: reverse and halve the
-                    gain (down to a quarter); after max_reversals reversals, propose arrival.
-    Arrival (both laws; the one test of DONE, episervo.control.arrival.arrival_test): s_mean
-      <= done_floor_factor x the noise floor's s + s_stop_px; the planar distance estimate
-      within max(done_z standard errors, done_distance_m), and with claim_z errors within
-      claim_distance_m; the heading estimate within max(heading_done_rad, done_z errors), and
-      with claim_z errors within claim_heading_rad. Otherwise the run ends STALLED, never DONE.
-      kappa (the features' mean inverse depth, 1/m) converts the image offset to metres:
-      kappa_prior until it is fitted over kappa_window_frames frames spanning
-      kappa_min_travel_m of commanded motion, bounded to [kappa_min, kappa_max].
-    Pairs: fewer than min_pairs usable pairs commands zero; after starvation_frames such frames
-      in a row the controller FAILS.
+    Rotation (eq. 7, omega = -alpha * sigma_s * Psi) by ``rotation_law``: "xi" (the paper:
+    Psi = xi, sigma_s from the change of xi over the last commanded rotation), "sigma3" (Psi
+    = sigma_3 of M on unit directions, about 0.85 |heading error| at any distance, where xi
+    grows as 1/sigma_2 near the goal), "newton" (sigma_s and Psi from virtual rotations of
+    the current view: the Newton step to the minimum of xi, in radians; it needs no motion
+    to know the sign, so it does not chatter at xi's noise floor). ROTATE hands over on
+    ``enter_frames`` frames below its threshold, or once Psi stops falling over a window
+    (its noise floor, if xi < xi_floor_max; above, a local minimum: FAILED). During
+    TRANSLATE the heading is re-checked with hysteresis (xi_exit, heading_exit_rad), and
+    before DONE the heading estimate is checked against heading_done_rad.
+    Alignment (default controller): rotate by the virtual rotation that minimises xi.
+    Disambiguation: a probe toward the guessed epipole; kept if the summed azimuth
+    difference fell, else the other.
+    Translation by ``translation_law``: "signed" (the signed distance estimate along the
+    baseline, episervo.control.arrival) or "s" (the paper's eq. 8 on s_mean, with its stall
+    test and an optional line search that reverses and halves the gain past the minimum).
+    Arrival (both laws; the one test of DONE, episervo.control.arrival.arrival_test): s at
+    its noise floor, the distance and heading estimates consistent with zero (done_*) and
+    bounded (claim_*); otherwise the run ends STALLED, never DONE. kappa (the features' mean
+    inverse depth) converts the image offset to metres.
     Every window and timeout counts processed frames or commanded motion, never seconds.
+    Live parameters (gains and limits) may change while the controller runs
+    (:meth:`EpipolarController.reconfigure`): they are read at every frame.
     """
 
-    initial_alignment: bool = True
-    recheck_heading: bool = True
-    xi_on: str = "unit"
-    rotation_law: str = "newton"
-    alpha: float = 3.0
-    virtual_step_rad: float = 2e-3
-    xi_enter: float = 1e-9
-    xi_exit: float = 1e-8
-    heading_enter_rad: float = 2e-5
-    heading_exit_rad: float = 0.035
-    heading_done_rad: float = 1.7e-4
-    final_rotations: int = 2
-    max_drift_rotations: int = 5
-    enter_frames: int = 3
-    rotate_window_frames: int = 30
-    xi_floor_max: float = 0.2
-    max_rotation_rad: float = 3.0 * math.pi
-    align_gain: float = 1.5
-    align_tolerance_rad: float = math.radians(20.0)
-    scan_steps: int = 90
-    probe_speed: float = 0.1
-    probe_distance: float = 0.05
-    k: float = 0.2
-    s_stop_px: float = 0.005
-    translate_window_frames: int = 30
-    stall_fraction: float = 0.1
-    line_search: bool = True
-    s_rise_px: float = 0.001
-    max_reversals: int = 4
-    min_pairs: int = 8
-    starvation_frames: int = 15
-    translation_law: str = "signed"
-    translate_gain: float = 1.5
-    planar_blend_m: float = 0.5
-    max_step_fraction: float = 0.12
-    done_z: float = 3.0
-    claim_z: float = 4.0
-    done_floor_factor: float = 1.5
-    done_distance_m: float = 1e-3
-    claim_distance_m: float = 0.02
-    claim_heading_rad: float = math.radians(0.2)
-    kappa_prior: float = 0.1
-    kappa_window_frames: int = 30
-    kappa_min_travel_m: float = 0.05
-    kappa_min: float = 0.01
-    kappa_max: float = 2.0
-    limits: TwistLimits = field(default_factory=TwistLimits)
+    initial_alignment: bool = _p(
+        True, "ALIGN first: rotate to the heading estimate before ROTATE (any start heading)"
+    )
+    recheck_heading: bool = _p(
+        True,
+        "during TRANSLATE go back to ROTATE when the heading drifts (xi_exit, heading_exit_rad), "
+        "and check the heading before DONE (heading_done_rad)",
+    )
+    xi_on: str = _p(
+        "unit",
+        "the points xi is measured on: unit directions or mirror points",
+        choices=("unit", "mirror"),
+    )
+    rotation_law: str = _p(
+        "newton",
+        "the rotation law: xi (the paper's eq. 7 on xi), sigma3 (on sigma_3), newton "
+        "(virtual rotations of the current view: sign and Newton step)",
+        choices=ROTATION_LAWS,
+    )
+    alpha: float = _p(
+        3.0,
+        "rotation gain of eq. 7, omega = -alpha * sigma_s * Psi (newton: capped by "
+        "max_step_fraction)",
+        "rad/s per unit of Psi",
+        gt=0,
+        live=True,
+    )
+    virtual_step_rad: float = _p(
+        2e-3, "newton: the virtual rotation of the current view on either side", "rad", gt=0
+    )
+    xi_enter: float = _p(
+        1e-9, "ROTATE hands over once xi is below this on enter_frames frames", gt=0
+    )
+    xi_exit: float = _p(
+        1e-8,
+        "TRANSLATE goes back to ROTATE once xi is above this on enter_frames frames "
+        "(recheck_heading; above xi_enter: hysteresis)",
+        gt=0,
+    )
+    heading_enter_rad: float = _p(
+        2e-5, "newton: ROTATE also hands over once abs(Psi) is below this", "rad", gt=0
+    )
+    heading_exit_rad: float = _p(
+        0.035,
+        "newton: TRANSLATE goes back to ROTATE once abs(Psi) is above this (recheck_heading); "
+        "loose on purpose: translation reads the derotated view",
+        "rad",
+        gt=0,
+    )
+    heading_done_rad: float = _p(
+        1.7e-4,
+        "before DONE the heading estimate must be within max(this, done_z standard errors), "
+        "else ROTATE again (recheck_heading)",
+        "rad",
+        gt=0,
+    )
+    final_rotations: int = _p(2, "re-rotations the check before DONE may ask for", ge=0)
+    max_drift_rotations: int = _p(
+        5, "re-rotations during TRANSLATE after which the run FAILS (heading keeps drifting)", ge=0
+    )
+    enter_frames: int = _p(3, "consecutive frames a threshold must hold", "frames", ge=1)
+    rotate_window_frames: int = _p(
+        30,
+        "ROTATE also hands over when the mean of Psi over this many frames is not 10 % below "
+        "the window before (xi at its noise floor)",
+        "frames",
+        ge=1,
+    )
+    xi_floor_max: float = _p(
+        0.2, "a ROTATE stall with xi above this is a local minimum: FAILED", gt=0
+    )
+    max_rotation_rad: float = _p(
+        3.0 * math.pi, "total rotation in one ROTATE phase after which it FAILS", "rad", gt=0
+    )
+    align_gain: float = _p(
+        1.5,
+        "ALIGN: omega = -align_gain * heading estimate (capped by max_step_fraction)",
+        "1/s",
+        gt=0,
+        live=True,
+    )
+    align_tolerance_rad: float = _p(
+        math.radians(20.0), "ALIGN ends once abs(heading estimate) is below this", "rad", gt=0
+    )
+    scan_steps: int = _p(90, "virtual rotations of a heading scan (ALIGN, re-checks)", ge=8)
+    probe_speed: float = _p(
+        0.1, "DISAMBIGUATE: speed of the probe toward the guessed epipole", "m/s", gt=0, live=True
+    )
+    probe_distance: float = _p(0.05, "DISAMBIGUATE: length of the probe", "m", gt=0)
+    k: float = _p(
+        0.2, "translation law s (eq. 8): v = -k * s_mean * c_d", "(m/s)/px", gt=0, live=True
+    )
+    s_stop_px: float = _p(
+        0.005, "arrival: s_mean below this (law s: arrived); the arrival test's margin", "px", gt=0
+    )
+    translate_window_frames: int = _p(
+        30, "window of the translation's stall and progress tests", "frames", ge=1
+    )
+    stall_fraction: float = _p(
+        0.1,
+        "law s: a stall is the noise floor once s_mean is below this fraction of its value at "
+        "the start of translation (above it: FAILED)",
+        gt=0,
+    )
+    line_search: bool = _p(
+        True,
+        "law s: once s_mean rises past its lowest value, reverse and halve the gain (down to a "
+        "quarter)",
+    )
+    s_rise_px: float = _p(
+        0.001,
+        "line search: the rise above the lowest s_mean (besides 10 % and 4 x its jitter) that "
+        "says the minimum was passed",
+        "px",
+        gt=0,
+    )
+    max_reversals: int = _p(4, "line search: reversals before arrival is proposed", ge=0)
+    min_pairs: int = _p(8, "fewer usable pairs: command zero (eight pairs fix E)", ge=8)
+    starvation_frames: int = _p(
+        15, "frames in a row with fewer than min_pairs after which the run FAILS", "frames", ge=1
+    )
+    translation_law: str = _p(
+        "signed",
+        "the translation law: signed (on the signed distance estimate along the baseline) or s "
+        "(the paper's eq. 8 on s_mean)",
+        choices=TRANSLATION_LAWS,
+    )
+    translate_gain: float = _p(
+        1.5,
+        "law signed: v = -translate_gain * d * c (capped by max_step_fraction)",
+        "1/s",
+        gt=0,
+        live=True,
+    )
+    planar_blend_m: float = _p(
+        0.5, "law signed: blend in the planar estimate below this distance", "m", gt=0
+    )
+    max_step_fraction: float = _p(
+        0.12,
+        "laws on an angle or a distance command at most this fraction of it per frame (gain <= "
+        "fraction / dt): stable under up to 5 frames of actuation delay at any rate",
+        gt=0,
+        live=True,
+    )
+    done_z: float = _p(
+        3.0,
+        "arrival: the distance and heading estimates within this many standard errors of zero",
+        gt=0,
+    )
+    claim_z: float = _p(
+        4.0,
+        "arrival: with this many standard errors within claim_distance_m, claim_heading_rad",
+        gt=0,
+    )
+    done_floor_factor: float = _p(
+        1.5, "arrival: s_mean at most this times the noise floor's s, plus s_stop_px", gt=0
+    )
+    done_distance_m: float = _p(
+        1e-3, "arrival: the distance estimate within max(this, done_z standard errors)", "m", gt=0
+    )
+    claim_distance_m: float = _p(
+        0.02, "arrival: the distance bound with claim_z standard errors", "m", gt=0
+    )
+    claim_heading_rad: float = _p(
+        math.radians(0.2), "arrival: the heading bound with claim_z standard errors", "rad", gt=0
+    )
+    kappa_prior: float = _p(
+        0.1,
+        "the features' mean inverse depth until it is fitted (image offset to metres)",
+        "1/m",
+        gt=0,
+    )
+    kappa_window_frames: int = _p(30, "kappa is fitted over this many frames", "frames", ge=1)
+    kappa_min_travel_m: float = _p(
+        0.05, "kappa is fitted once the window spans this much commanded motion", "m", gt=0
+    )
+    kappa_min: float = _p(0.01, "lowest fitted kappa", "1/m", gt=0)
+    kappa_max: float = _p(2.0, "highest fitted kappa (above kappa_min)", "1/m", gt=0)
+    limits: TwistLimits = nested(TwistLimits)
 
     def __post_init__(self):
-        if self.rotation_law not in ROTATION_LAWS:
-            raise ConfigError(
-                f"must be one of {ROTATION_LAWS}, got {self.rotation_law!r}", key="rotation_law"
-            )
-        if self.translation_law not in TRANSLATION_LAWS:
-            raise ConfigError(
-                f"must be one of {TRANSLATION_LAWS}, got {self.translation_law!r}",
-                key="translation_law",
-            )
-        if self.xi_on not in ("unit", "mirror"):
-            raise ConfigError(f"must be 'unit' or 'mirror', got {self.xi_on!r}", key="xi_on")
-        for name in (
-            "alpha",
-            "xi_enter",
-            "xi_exit",
-            "xi_floor_max",
-            "max_rotation_rad",
-            "align_gain",
-            "align_tolerance_rad",
-            "probe_speed",
-            "probe_distance",
-            "k",
-            "s_stop_px",
-            "virtual_step_rad",
-            "heading_enter_rad",
-            "heading_exit_rad",
-            "heading_done_rad",
-            "s_rise_px",
-            "stall_fraction",
-            "translate_gain",
-            "planar_blend_m",
-            "max_step_fraction",
-            "done_z",
-            "claim_z",
-            "done_floor_factor",
-            "done_distance_m",
-            "claim_distance_m",
-            "claim_heading_rad",
-            "kappa_prior",
-            "kappa_min_travel_m",
-            "kappa_min",
-            "kappa_max",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"must be a finite number > 0, got {v!r}", key=name)
+        check_fields(self)
         if self.xi_exit <= self.xi_enter:
             raise ConfigError(
                 f"xi_exit ({self.xi_exit}) must exceed xi_enter ({self.xi_enter}) for hysteresis",
                 key="xi_exit",
             )
-        if int(self.min_pairs) < 8:
-            raise ConfigError(
-                f"must be >= 8 (eight pairs fix E), got {self.min_pairs}", key="min_pairs"
-            )
-        for name in (
-            "enter_frames",
-            "rotate_window_frames",
-            "translate_window_frames",
-            "starvation_frames",
-            "kappa_window_frames",
-            "final_rotations",
-            "max_reversals",
-            "max_drift_rotations",
-        ):
-            v = getattr(self, name)
-            if not (
-                isinstance(v, int)
-                and not isinstance(v, bool)
-                and v
-                >= (0 if name in ("final_rotations", "max_reversals", "max_drift_rotations") else 1)
-            ):
-                raise ConfigError(
-                    f"must be a whole number of frames >= 1 (counts: >= 0), got {v!r}", key=name
-                )
-        if int(self.scan_steps) < 8:
-            raise ConfigError("scan_steps must be >= 8", key="scan_steps")
         if self.kappa_min >= self.kappa_max:
             raise ConfigError(
                 f"kappa_min ({self.kappa_min}) must be below kappa_max ({self.kappa_max})",
@@ -259,32 +292,10 @@ class ControllerConfig:
     def from_dict(
         cls, d: dict[str, Any], preset: str = "default", source: str | None = None
     ) -> "ControllerConfig":
-        """Build from a mapping (e.g. a scenario's [controller] table); unknown keys are errors.
-
-        A nested ``limits`` table sets :class:`TwistLimits` fields.
-        """
-        d = dict(d)
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names - {"preset"})
-        if unknown:
-            raise ConfigError(
-                f"unknown controller key(s) {unknown}; known: {sorted(names)}", source=source
-            )
-        preset = d.pop("preset", preset)
-        lim = d.pop("limits", None)
-        try:
-            if lim is not None:
-                lnames = {f.name for f in dataclasses.fields(TwistLimits)}
-                bad = sorted(set(lim) - lnames)
-                if bad:
-                    raise ConfigError(
-                        f"unknown limits key(s) {bad}; known: {sorted(lnames)}", source=source
-                    )
-                d["limits"] = TwistLimits(**lim)
-            return cls.preset(preset, **d)
-        except ConfigError as exc:
-            if source and not exc.source:
-                raise ConfigError(str(exc), source=source) from None
-            raise
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(str(exc), source=source) from None
+        """Build from a mapping (e.g. a scenario's [controller] table, a launch file's
+        [process.params]): ``preset`` (or a "preset" key), then these parameters, checked
+        (unknown keys are errors). A nested ``limits`` table, or dotted keys
+        ("limits.v_max"), set :class:`TwistLimits` fields."""
+        flat = flatten(dict(d))
+        preset = flat.pop("preset", preset)
+        return with_changes(cls.preset(preset), flat, source or "", "controller key")

@@ -13,11 +13,14 @@ the command is then limited in velocity and acceleration.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..camera import Camera
 from ..checks import check_pixels, check_positive, check_same_length
-from ..errors import InputError
+from ..errors import ConfigError, InputError
+from ..params import flat_values, specs
 from .config import ControllerConfig
 from .laws import rotation_law
 from .limits import apply_limits
@@ -61,6 +64,28 @@ class EpipolarController:
         )
         self._starved = 0
         self._handlers[self.state.phase].enter(self.ctx, None)
+
+    def reconfigure(self, config: ControllerConfig) -> None:
+        """Run on with ``config`` from the next :meth:`step`, where the run is. Only its
+        live parameters (gains and limits, read at every frame) may differ from the
+        current ones; ConfigError naming the first that may not."""
+        now = flat_values(self.config)
+        fixed = [
+            k
+            for k, v in flat_values(config).items()
+            if v != now[k] and not specs(ControllerConfig)[k].live
+        ]
+        if fixed:
+            raise ConfigError(
+                f"cannot change while the controller runs (only live parameters can): "
+                f"{', '.join(fixed)}",
+                key=fixed[0],
+            )
+        # every object of the machine that reads the configuration holds this one
+        holders: list[Any] = [self, self.ctx, self.ctx.rotation, *self._handlers.values()]
+        holders += [w for h in self._handlers.values() if (w := getattr(h, "law", None))]
+        for h in holders:
+            h.config = config
 
     # ------------------------------------------------------------------ public
     @property

@@ -5,22 +5,23 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..checks import check_positive
+from ..params import check_fields, param
 from .types import Twist
 
 
 @dataclass(frozen=True)
 class TwistLimits:
-    """v_max m/s (norm of (vx, vy)), omega_max rad/s, a_max m/s^2, alpha_max rad/s^2."""
+    """Velocity and acceleration limits (each parameter's meaning is declared with it)."""
 
-    v_max: float = 0.8
-    omega_max: float = 1.0
-    a_max: float = 1.0
-    alpha_max: float = 2.0
+    v_max: float = param(0.8, "speed limit: the norm of (vx, vy)", "m/s", gt=0, live=True)
+    omega_max: float = param(1.0, "rotation rate limit", "rad/s", gt=0, live=True)
+    a_max: float = param(
+        1.0, "acceleration limit (of the vector (vx, vy))", "m/s^2", gt=0, live=True
+    )
+    alpha_max: float = param(2.0, "rotational acceleration limit", "rad/s^2", gt=0, live=True)
 
     def __post_init__(self):
-        for k in ("v_max", "omega_max", "a_max", "alpha_max"):
-            check_positive(getattr(self, k), k)
+        check_fields(self)
 
 
 def clamp_twist(cmd: Twist, limits: TwistLimits) -> Twist:

@@ -3,9 +3,11 @@
 Everyone authenticated may subscribe, query and receive under ``episervo/<robot>/**``, and
 engage the e-stop. Beyond that a role may publish only the keys listed for it, answer
 queries only on the keys it serves, and declare only its own liveliness token
-(``alive/<role>``) and status queryable (``<role>/status``). Everything else is denied at
-the router: a put is dropped where it enters, a declaration is refused whole. Nodes are
-clients of the router, so the router sees every message (docs/security.md)."""
+(``alive/<role>``), status and parameter queryables (``<role>/status``, ``<role>/params``,
+``<role>/params/set``) and publish its parameters (``<role>/params``). Only the operator may
+set a node's parameters (a query on ``<node>/params/set``). Everything else is denied at
+the router: a put or query is dropped where it enters, a declaration is refused whole.
+Nodes are clients of the router, so the router sees every message (docs/security.md)."""
 
 from __future__ import annotations
 
@@ -50,6 +52,9 @@ ROLES: tuple[RoleRights, ...] = (
 )
 #: what every authenticated participant may publish
 EVERYONE_PUT = ("base/estop/engage",)
+#: the roles that may change a node's parameters (a query on ``<node>/params/set``; reading
+#: them, ``<node>/params``, is a query like any other)
+PARAM_SETTERS = ("operator",)
 
 #: message kinds of Zenoh 1.x access control
 _RECEIVE = ("declare_subscriber", "query", "liveliness_query", "declare_liveliness_subscriber")
@@ -100,24 +105,43 @@ def access_control(
     checked against the same rules: it gets those roles' rights, and nothing beyond them."""
     linked = linked or {}
     root = f"episervo/{robot}"
+    param_set = [f"{root}/*/params/set"]
     rules = [
         _rule("observe", "ingress", _RECEIVE, [f"{root}/**"]),
         _rule("deliver", "egress", _ALL, [f"{root}/**"]),
         _rule("engage-estop", "ingress", ["put"], [f"{root}/{k}" for k in EVERYONE_PUT]),
+        # "observe" lets everyone query, and a set of parameters is a query on its own key:
+        # denied to all but the setters (Zenoh merges the rules of every subject naming a
+        # common name, and within them a deny wins); a node takes a set only on exactly
+        # that key, so a wildcard query that reaches it sets nothing
+        {**_rule("no-param-set", "ingress", ["query"], param_set), "permission": "deny"},
     ]
+    everyone = [common_name(robot, r.name) for r in roles] + list(linked)
+    setters = [common_name(robot, n) for n in PARAM_SETTERS]
+    setters += [cn for cn, carried in linked.items() if set(carried) & set(PARAM_SETTERS)]
     subjects = [
-        {
-            "id": "everyone",
-            "cert_common_names": [common_name(robot, r.name) for r in roles] + list(linked),
-        }
+        {"id": "everyone", "cert_common_names": everyone},
+        {"id": "not-param-setters", "cert_common_names": [c for c in everyone if c not in setters]},
     ]
-    policies = [{"rules": ["observe", "deliver", "engage-estop"], "subjects": ["everyone"]}]
+    policies = [
+        {"rules": ["observe", "deliver", "engage-estop"], "subjects": ["everyone"]},
+        {"rules": ["no-param-set"], "subjects": ["not-param-setters"]},
+    ]
     for r in roles:
         own: list[str] = []
         if r.put:
             own.append(f"{r.name}-put")
             rules.append(_rule(own[-1], "ingress", ["put"], [f"{root}/{k}" for k in r.put]))
-        serve = [f"{root}/{k}" for k in r.serve] + ([f"{root}/{r.name}/status"] if r.node else [])
+        if r.node:  # its parameters, published at start and on change
+            own.append(f"{r.name}-params")
+            rules.append(_rule(own[-1], "ingress", ["put"], [f"{root}/{r.name}/params"]))
+        if r.name in PARAM_SETTERS:
+            own.append(f"{r.name}-param-set")
+            rules.append(_rule(own[-1], "ingress", ["query"], param_set))
+        node_keys = ("status", "params", "params/set")
+        serve = [f"{root}/{k}" for k in r.serve] + (
+            [f"{root}/{r.name}/{k}" for k in node_keys] if r.node else []
+        )
         if serve:
             own.append(f"{r.name}-serve")
             rules.append(_rule(own[-1], "ingress", ["declare_queryable", "reply"], serve))

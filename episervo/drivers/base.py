@@ -153,6 +153,7 @@ class BaseNode(DeviceNode):
         self._sent: dict[int, PoseMsg] = {}
         self.publish_every, self.retry_s, self.max_steps = publish_every, retry_s, max_steps
         self.guard = BaseSafety(safety)
+        self.declare_params(self.guard.config)  # served; safety rules are read at start
         self.lock = threading.Condition()
         self.cmds: dict[int, TwistMsg] = {}
         self.seq, self.t = 0, 0.0

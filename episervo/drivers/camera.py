@@ -16,14 +16,40 @@ import abc
 import collections
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..camera import Camera
 from ..messages import CalibrationMsg, ImageMsg, PoseMsg
+from ..params import check_fields, param
 from ..runtime import FrameTimes, ZenohOptions
 from .device import DeviceNode
 from .delay import DelayLine
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The camera node's parameters (each one's meaning is declared with it)."""
+
+    rate_hz: float = param(
+        30.0,
+        "realtime: frames a second the node grabs (a paced device sets its own; lockstep: one "
+        "frame per pose, whatever this says)",
+        "Hz",
+        gt=0,
+        live=True,
+    )
+    latency_s: float = param(
+        0.0,
+        "realtime: publish each image this long after its capture, as a slow link delivers it "
+        "(the stamp stays the capture time); for studies",
+        "s",
+        ge=0,
+    )
+
+    def __post_init__(self):
+        check_fields(self)
 
 
 class CameraDriver(abc.ABC):
@@ -60,8 +86,8 @@ class CameraNode(DeviceNode):
     """Publishes the driver's frames on ``camera/image`` and serves its calibration on
     ``camera/calibration`` (a queryable, and a publication once a second).
 
-    latency_s (realtime): publish each image that long after its capture, as a camera with a
-    slow link delivers it (the stamp stays the capture time); for studies."""
+    rate_hz, latency_s: its parameters (:class:`CameraConfig`); the rate may change while it
+    runs (``episervo param set camera rate_hz 10``)."""
 
     def __init__(
         self,
@@ -74,15 +100,14 @@ class CameraNode(DeviceNode):
         stop: threading.Event | None = None,
         name: str = "camera",
     ):
-        if not rate_hz > 0:
-            raise ValueError(f"camera rate must be > 0 Hz, got {rate_hz}")
-        if latency_s < 0 or (latency_s > 0 and clock != "realtime"):
+        config = CameraConfig(rate_hz, latency_s)  # checked
+        if latency_s > 0 and clock != "realtime":
             raise ValueError(
-                f"camera latency must be >= 0 s and needs the realtime clock "
-                f"(got {latency_s} s with {clock})"
+                f"camera latency needs the realtime clock (got {latency_s} s with {clock})"
             )
         super().__init__(name, opt, clock, stop)
-        self.driver, self.rate_hz, self.latency_s = driver, rate_hz, latency_s
+        self.driver, self.rate_hz, self.latency_s = driver, config.rate_hz, latency_s
+        self.declare_params(config, self._reconfigure)
         self.calib = CalibrationMsg.from_camera(driver.calibration, 0.0, driver.mount_height)
         self._pose: PoseMsg | None = None
         # lockstep: the poses not rendered yet, oldest first (more than a few: a base gone
@@ -110,6 +135,9 @@ class CameraNode(DeviceNode):
             if self.latency_s > 0
             else None
         )
+
+    def _reconfigure(self, config: CameraConfig) -> None:
+        self.rate_hz = config.rate_hz  # realtime: from the next frame on
 
     def _on_pose(self, m: PoseMsg) -> None:
         with self._cond:

@@ -12,20 +12,37 @@ Rules (docs/protocol.md, "Safety"):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from ..control.limits import TwistLimits, apply_limits
 from ..control.types import ZERO_TWIST, Twist
+from ..params import check_fields, nested, param
+
+#: why the base's safety parameters cannot change while it runs
+SAFETY_AT_START = "is a safety rule of the base, read at start (the run records it)"
 
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """timeout_s: deadman. limits: velocity and acceleration limits. reject_factor: commands
-    above this multiple of a velocity limit are rejected rather than clamped."""
+    """The base's safety rules (each parameter's meaning is declared with it)."""
 
-    timeout_s: float = 0.5
-    limits: TwistLimits = field(default_factory=TwistLimits)
-    reject_factor: float = 3.0
+    timeout_s: float = param(
+        0.5,
+        "deadman: with no accepted command for this long the output is zero at once",
+        "s",
+        gt=0,
+        why=SAFETY_AT_START,
+    )
+    limits: TwistLimits = nested(TwistLimits, live=False, why=SAFETY_AT_START)
+    reject_factor: float = param(
+        3.0,
+        "commands beyond this multiple of a velocity limit are rejected, not clamped",
+        ge=1,
+        why=SAFETY_AT_START,
+    )
+
+    def __post_init__(self):
+        check_fields(self)
 
 
 class BaseSafety:

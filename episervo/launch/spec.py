@@ -16,6 +16,7 @@ from typing import Any, Callable
 
 from ..errors import ConfigError
 from ..runtime.keys import check_robot_name
+from .params import process_params
 from ..suggest import close_matches, did_you_mean
 
 
@@ -71,6 +72,8 @@ PROCESS_KEYS = {
     "restart_delay_s": "wait this long before a restart",
     "connect_args": "append --connect <endpoint> --robot <robot> (default true; false for "
     "the router and for programs that do not take them)",
+    "params": "a table of the node's parameters (docs/parameters.md), given to it as --param "
+    "KEY=VALUE; checked against its role's before anything starts",
 }
 
 
@@ -85,6 +88,8 @@ class ProcessSpec:
     max_restarts: int = 5
     restart_delay_s: float = 1.0
     connect_args: bool = True
+    #: the node's parameters, flat (``limits.v_max``) and checked (docs/parameters.md)
+    params: dict = field(default_factory=dict)
 
     def option(self, flag: str, default: str | None = None) -> str | None:
         """The value after ``flag`` in ``args`` (``--flag V`` or ``--flag=V``; the last one
@@ -295,6 +300,7 @@ def load_launch(path: str | Path) -> LaunchSpec:
                 ),
             }
         )
+        ps.params = process_params(ps, pr.get("params", {}), where, str(p))
         if ps.name in names:
             raise ConfigError(f"{where}: the name {ps.name!r} is used twice", str(p))
         names.add(ps.name)

@@ -87,7 +87,7 @@ def install_signal_handlers(stop: threading.Event, grace_s: float | None = STOP_
 
 
 def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """A parser with the Zenoh flags and --log-level."""
+    """A parser with the Zenoh flags, --log-level, --cv-threads and --param."""
     p = Parser(prog=prog, description=description)
     add_zenoh_args(p)
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
@@ -98,6 +98,14 @@ def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
         metavar="N",
         help="OpenCV worker threads (default 0: OpenCV's own, one per core); 1 when several "
         "image nodes share few cores, as in the pipelined lockstep simulation",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        help="a parameter of the node (repeatable; docs/parameters.md): what a launch file's "
+        "[process.params] becomes",
     )
     return p
 

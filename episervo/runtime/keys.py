@@ -47,3 +47,11 @@ class Keys:
 
     def token(self, node: str) -> str:
         return f"{self.alive}/{node}"
+
+    def params(self, node: str) -> str:
+        """A node's parameters: its queryable, and where it publishes them."""
+        return f"{self.root}/{node}/params"
+
+    def params_set(self, node: str) -> str:
+        """Where a node takes changes of its parameters (a query with a ParamsMsg)."""
+        return f"{self.root}/{node}/params/set"

@@ -33,9 +33,11 @@ import zenoh
 
 from ..errors import MessageError
 from ..messages import Message
+from ..params import flat_values
 from .counters import Counters, write_counters
 from .keys import Keys
 from .options import ZenohOptions, zenoh_config
+from .params import ParamServer
 from .receivers import Latest
 from .zenoh_errors import explain
 
@@ -88,6 +90,7 @@ class Node:
         self._rx = threading.local()
         self._inflight = threading.Condition()
         self._running = 0  # subscriber handlers running now
+        self._params: ParamServer | None = None
 
     # ---------------------------------------------------------------- lifecycle
     def setup(self) -> None:
@@ -103,6 +106,20 @@ class Node:
         """Extra fields of the status reply and counters file."""
         return {}
 
+    def declare_params(self, config: Any, apply: Callable[[Any], int | None] | None = None):
+        """This node runs with ``config`` (a configuration of :mod:`episervo.params`): it
+        answers ``<name>/params``, publishes them there at start and on change, and takes
+        changes on ``<name>/params/set`` (:class:`~episervo.runtime.params.ParamServer`):
+        ``apply(new)`` makes a live change take effect and returns the newest frame seq it
+        had processed (None: no frames); without it, nothing changes live. Call it in
+        ``__init__`` or ``setup``."""
+        self._params = ParamServer(self, config, apply)
+
+    @property
+    def params(self) -> Any:
+        """The configuration given to :meth:`declare_params` as it is now (None without)."""
+        return self._params.config if self._params is not None else None
+
     def __enter__(self) -> "Node":
         try:
             self.session = zenoh.open(zenoh_config(self.opt))
@@ -114,6 +131,8 @@ class Node:
             self.__exit__(None, None, None)
             raise
         if self.liveliness:  # alive = set up: its subscriptions exist from now on
+            if self._params is not None:
+                self._params.declare()
             self._decls.append(
                 self.session.declare_queryable(self.keys.status(self.name), self._on_status)
             )
@@ -139,6 +158,8 @@ class Node:
         if self.session is not None:
             self.flush()
         record = self.record()
+        if self._params is not None:  # what it ran with, beside what it counted
+            record["params"] = flat_values(self._params.config)
         log.info("%s final counters %s", self.name, json.dumps(record["counters"]))
         if self.opt.run_dir and self.liveliness:
             try:
@@ -356,10 +377,14 @@ class Node:
         self._decls.append(q)
         return q
 
-    def query(self, key: str, timeout: float) -> list[tuple[str, bytes]]:
-        """(key, payload) of the replies to one query on ``key`` within ``timeout``."""
+    def query(
+        self, key: str, timeout: float, payload: bytes | None = None
+    ) -> list[tuple[str, bytes]]:
+        """(key, payload) of the replies to one query on ``key`` within ``timeout``
+        (``payload``: the query's own, e.g. a parameter change)."""
         out = []
-        for rep in self.session.get(key, timeout=timeout):
+        kw = {} if payload is None else {"payload": payload}
+        for rep in self.session.get(key, timeout=timeout, **kw):
             if rep.ok is not None:
                 out.append((str(rep.ok.key_expr), rep.ok.payload.to_bytes()))
         return out

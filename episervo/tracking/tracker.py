@@ -37,6 +37,8 @@ import numpy as np
 
 from ..camera import Camera
 from ..epipolar import ransac_essential
+from ..errors import ConfigError
+from ..params import check_fields, param
 
 
 REDETECTION_COUNTS = (
@@ -53,71 +55,131 @@ class TrackerStatus(str, enum.Enum):
     LOST = "LOST"
 
 
+#: why a tracker parameter cannot change while it runs
+_AT_START = "is read at start (and at each teach)"
+
+
+def _p(default, doc, unit="", **kw):
+    return param(default, doc, unit, why=_AT_START, **kw)
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
-    """max_features: SIFT features per current image when replenishing; initial_features: in
-    the desired image, and in the current image while there are fewer than 8 tracks (a start
-    far from the goal, or after a loss: most candidate pairs are wrong then).
-    wanted: pairs for OK. replenish_below: re-match when fewer, every ``replenish_every``
-    frames (every frame below 8 pairs: a matching that adds little is not redone each
-    frame, where each costs a SIFT detection). ratio: Lowe ratio.
-    ransac_threshold_rad: epipolar tolerance (about 1.3 px at the horizon of the default
-    camera). lk_window, lk_levels: Lucas-Kanade window and pyramid levels. lk_min_levels <
-    lk_levels: frame to frame, only as many levels as the last frame's motion needs (its
-    largest track displacement times ``lk_motion_margin``, within half a window at the top
-    level, at least lk_min_levels), and the points that fail tracked again with all; a third
-    of LK's cost on clean images, but off by default: with harsh imperfections coarse levels
-    keep tracks true (the harsh warehouse sweep gave 13/20 with lk_min_levels 1, against
-    18/20 with all levels). anchored_levels: pyramid levels when
-    tracking from the desired image, whose initial guess is the last position (the motion of
-    one frame: a few pixels). fb_max_px: forward-backward tolerance; fb_levels: pyramid levels
-    above the image for the backward pass, which starts at the point it must return to (0:
-    the image alone, whose window still reaches 10 px from that point).
-    anchor_px: switch to desired-anchored tracking below this median displacement.
-    ring_margin_px: detect this far inside the rim; inner_radius_px: and outside this radius
-    (the blurred floor below the robot). redetect_share, redetect_window, redetect_every,
-    redetect_tries, refresh_every, drift_px, drift_max_px: re-detection (the module
-    docstring, step 4); refresh_every 0 turns the drift refresh off.
-    max_pairs: pairs kept at most (0: all). A matching adds only as many as fit, those
-    filling the emptiest of ``spread_bins`` azimuth sectors first; tracked pairs are never
-    dropped for it. LK, the verification and the controller cost in proportion to the
-    pairs, while the error of a mean over N pairs falls only as 1/sqrt(N): in the paper
-    world a start matches 600-800 pairs, and 250 make the in-process loop 30 % faster with
-    the same final error."""
+    """The tracker's parameters (the pipeline: the module docstring; each field's meaning,
+    unit and range is declared with it, docs/parameters.md lists them).
 
-    max_features: int = 800
-    initial_features: int = 2400
-    wanted: int = 60
-    replenish_below: int = 80
-    replenish_every: int = 5
-    ratio: float = 0.8
-    ransac_threshold_rad: float = 4e-3
-    ransac_iterations: int = 2000
-    lk_window: int = 21
-    lk_levels: int = 3
-    lk_motion_margin: float = 3.0
-    lk_min_levels: int = 3
-    anchored_levels: int = 1
-    fb_max_px: float = 0.5
-    fb_levels: int = 0
-    anchor_px: float = 12.0
-    ring_margin_px: float = 6.0
-    inner_radius_px: float = 120.0
-    redetect_share: float = 0.75
-    redetect_window: int = 15
-    redetect_every: int = 10
-    redetect_tries: int = 6
-    refresh_every: int = 90
-    drift_px: float = 1.5
-    drift_max_px: float = 8.0
-    max_pairs: int = 250
-    spread_bins: int = 36
+    A few trade-offs behind the defaults: lk_min_levels below lk_levels costs a third of
+    LK's time on clean images but is off by default, since with harsh imperfections coarse
+    levels keep tracks true (the harsh warehouse sweep gave 13/20 with lk_min_levels 1,
+    against 18/20 with all levels). max_pairs: LK, the verification and the controller cost
+    in proportion to the pairs, while the error of a mean over N pairs falls only as
+    1/sqrt(N): in the paper world a start matches 600-800 pairs, and 250 make the
+    in-process loop 30 % faster with the same final error."""
+
+    max_features: int = _p(800, "SIFT features per current image when replenishing", ge=1)
+    initial_features: int = _p(
+        2400,
+        "SIFT features in the desired image, and in the current image while there are fewer "
+        "than 8 tracks (a start far from the goal, or after a loss)",
+        ge=1,
+    )
+    wanted: int = _p(60, "pairs for OK (fewer: DEGRADED)", ge=8)
+    replenish_below: int = _p(
+        80, "match against the desired image again when fewer pairs than this", ge=0
+    )
+    replenish_every: int = _p(
+        5,
+        "with 8 pairs or more, re-match at most every this many frames (each costs a SIFT "
+        "detection)",
+        "frames",
+        ge=1,
+    )
+    ratio: float = _p(0.8, "Lowe's ratio test of the SIFT matching", gt=0, le=1)
+    ransac_threshold_rad: float = _p(
+        4e-3,
+        "epipolar tolerance of the geometric verification (about 1.3 px at the horizon of the "
+        "default camera)",
+        "rad",
+        gt=0,
+    )
+    ransac_iterations: int = _p(2000, "RANSAC iterations of the verification", ge=1)
+    lk_window: int = _p(21, "Lucas-Kanade window", "px", ge=3)
+    lk_levels: int = _p(3, "Lucas-Kanade pyramid levels", ge=0)
+    lk_motion_margin: float = _p(
+        3.0,
+        "lk_min_levels < lk_levels: frame to frame, the levels the last frame's largest "
+        "displacement times this needs",
+        gt=0,
+    )
+    lk_min_levels: int = _p(
+        3,
+        "below lk_levels: frame to frame only as many levels as the motion needs (at least "
+        "this many); the points that fail are tracked again with all",
+        ge=0,
+    )
+    anchored_levels: int = _p(
+        1, "pyramid levels when tracking from the desired image (a few pixels of motion)", ge=0
+    )
+    fb_max_px: float = _p(0.5, "forward-backward tolerance of LK", "px", gt=0)
+    fb_levels: int = _p(
+        0,
+        "pyramid levels above the image for LK's backward pass (0: the image alone, whose "
+        "window still reaches 10 px)",
+        ge=0,
+    )
+    anchor_px: float = _p(
+        12.0,
+        "track from the desired image once the median displacement to it is below this (no "
+        "drift at the goal)",
+        "px",
+        ge=0,
+    )
+    ring_margin_px: float = _p(6.0, "detect this far inside the mirror rim", "px", ge=0)
+    inner_radius_px: float = _p(
+        120.0, "detect outside this radius (the blurred floor below the robot)", "px", ge=0
+    )
+    redetect_share: float = _p(
+        0.75,
+        "tracks lost suddenly (an occlusion): re-match when fewer than this share of the most "
+        "pairs of the last redetect_window frames",
+        gt=0,
+        le=1,
+    )
+    redetect_window: int = _p(15, "window of the sudden-loss test", "frames", ge=1)
+    redetect_every: int = _p(
+        10, "after a sudden loss, re-match every this many frames", "frames", ge=1
+    )
+    redetect_tries: int = _p(
+        6, "re-matches after a sudden loss, until half the features lost are back", ge=0
+    )
+    refresh_every: int = _p(
+        90,
+        "while tracking frame to frame, re-match every this many frames and move drifted "
+        "tracks to their fresh match (0: off)",
+        "frames",
+        ge=0,
+    )
+    drift_px: float = _p(
+        1.5, "refresh: a track this far from its fresh match has drifted", "px", ge=0
+    )
+    drift_max_px: float = _p(
+        8.0, "refresh: farther than this, the fresh match is another feature", "px", gt=0
+    )
+    max_pairs: int = _p(
+        250,
+        "pairs kept at most (0: all; else at least replenish_below); a matching adds those "
+        "filling the emptiest azimuth sectors first, tracked pairs are never dropped for it",
+        ge=0,
+    )
+    spread_bins: int = _p(36, "azimuth sectors of the max_pairs spread", ge=1)
 
     def __post_init__(self):
+        check_fields(self)
         if self.max_pairs and self.max_pairs < self.replenish_below:
-            raise ValueError(
-                f"max_pairs must be 0 (all) or at least replenish_below ({self.replenish_below}):"
-                f" below it the tracker would match again forever; got {self.max_pairs}"
+            raise ConfigError(
+                f"must be 0 (all) or at least replenish_below ({self.replenish_below}): below "
+                f"it the tracker would match again forever; got {self.max_pairs}",
+                key="max_pairs",
             )
 
 

@@ -1,0 +1,250 @@
+"""A node's parameters at run time (docs/parameters.md).
+
+Which configuration each node runs with (:data:`NODE_PARAMS`), how they reach a node
+(``--param KEY=VALUE`` flags, which a launch file's ``[process.params]`` and ``episervo
+launch --set`` become), and :class:`ParamServer`, which every node that declares its
+configuration (:meth:`episervo.runtime.Node.declare_params`) runs:
+
+- ``<node>/params`` (a queryable): a :class:`~episervo.messages.ParamsMsg` with every
+  parameter and its value; the node also publishes it there at its start and after each
+  change, so a recording holds what every node ran with;
+- ``<node>/params/set`` (a queryable taking a ParamsMsg of changes): the changes are
+  checked (key, type, range, the configuration's own rules); those that may change live are
+  handed to the node, which takes them at its next frame; any other is refused with the
+  reason. Only a query on exactly that key sets (a wildcard query that reaches it is
+  refused), so a deployment's access control can tell a set from a get by its key.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import threading
+import time
+from typing import TYPE_CHECKING, Any, Callable
+
+from ..errors import ConfigError, MessageError
+from ..messages import ParamsMsg
+from ..params import (
+    checked_changes,
+    flat_values,
+    markdown_table,
+    parse_value,
+    spec_of,
+    specs,
+    text_of,
+    with_changes,
+)
+
+if TYPE_CHECKING:
+    from .node import Node
+
+#: the configuration class of each node that has parameters, by node (and role) name
+NODE_PARAMS: dict[str, tuple[str, str]] = {
+    "controller": ("episervo.control.config", "ControllerConfig"),
+    "tracker": ("episervo.tracking.tracker", "TrackerConfig"),
+    "base": ("episervo.drivers.safety", "SafetyConfig"),
+    "camera": ("episervo.drivers.camera", "CameraConfig"),
+}
+
+
+def config_class(name: str) -> type | None:
+    """The configuration class of node (or role) ``name``; None for one without."""
+    where = NODE_PARAMS.get(name)
+    return getattr(importlib.import_module(where[0]), where[1]) if where else None
+
+
+def param_args(values: dict[str, Any]) -> list[str]:
+    """``--param KEY=VALUE`` for each parameter (values as :func:`text_of` writes them,
+    which the node reads back exactly)."""
+    out: list[str] = []
+    for k, v in values.items():
+        out += ["--param", f"{k}={text_of(v)}"]
+    return out
+
+
+def split_setting(text: str, what: str = "--param") -> tuple[str, str]:
+    """``"KEY=VALUE"`` -> (KEY, VALUE); ConfigError for anything else."""
+    key, eq, value = text.partition("=")
+    if not eq or not key.strip():
+        raise ConfigError(f"{what}: expected KEY=VALUE, got {text!r}")
+    return key.strip(), value
+
+
+def read_param_args(items: list[str] | None, cls: type, what: str = "--param") -> dict[str, Any]:
+    """The ``--param KEY=VALUE`` flags of a node, checked against ``cls``: {key: value}."""
+    out: dict[str, Any] = {}
+    for text in items or ():
+        key, value = split_setting(text, what)
+        out[key] = parse_value(spec_of(cls, key, what), value, what)
+    return out
+
+
+def configured(base: Any, items: list[str] | None) -> Any:
+    """``base`` (a configuration) with a node's ``--param`` flags applied."""
+    return with_changes(base, read_param_args(items, type(base)), "--param")
+
+
+class ParamServer:
+    """The parameters of one node (see the module docstring). ``config``: what the node runs
+    with; ``apply(new)``: make a live change take effect (under the node's own lock, at its
+    next frame) and return the newest frame seq it had processed, or None. Without
+    ``apply`` nothing changes live."""
+
+    def __init__(self, node: "Node", config: Any, apply: Callable[[Any], int | None] | None):
+        self.node, self.config, self.apply = node, config, apply
+        self.lock = threading.Lock()
+        self.pub = None
+
+    def live_keys(self) -> list[str]:
+        if self.apply is None:
+            return []
+        return [k for k, s in specs(type(self.config)).items() if s.live]
+
+    def message(self, **answer: Any) -> ParamsMsg:
+        with self.lock:
+            values = flat_values(self.config)
+        return ParamsMsg(
+            time.time(),
+            self.node.name,
+            json.dumps(values),
+            json.dumps(self.live_keys()),
+            **answer,
+        )
+
+    def change(self, changes: dict[str, Any]) -> ParamsMsg:
+        """Take ``changes`` (key -> value, typed or text) if every one may change live and
+        the whole is valid; the answer (ok, or the reason it was refused)."""
+        name, cls = self.node.name, type(self.config)
+        try:
+            if not changes:
+                raise ConfigError("no parameter given")
+            ch = checked_changes(cls, changes, name)
+            live = set(self.live_keys())
+            for key in ch:
+                if key not in live:
+                    why = specs(cls)[key].param.why
+                    raise ConfigError(
+                        f"{name}.{key} {why}; set it in the launch file ([process.params], or "
+                        f"episervo launch --set {name}.{key}=VALUE)"
+                    )
+            with self.lock:
+                new = with_changes(self.config, ch, name)
+                last = self.apply(new) if self.apply is not None else None
+                self.config = new
+        except ConfigError as exc:
+            self.node.counters.inc("params_refused")
+            return self.message(ok=False, reason=str(exc))
+        self.node.counters.inc("params_changed")
+        self.node.warn_counted(
+            "params_set", "parameters changed: %s", ", ".join(f"{k}={v}" for k, v in ch.items())
+        )
+        if self.pub is not None:
+            self.pub.put(self.message())
+        return self.message(ok=True, last_frame=last)
+
+    # ------------------------------------------------------------------ over Zenoh
+    def declare(self) -> None:
+        """The queryables and the publisher; the first announcement once someone listens
+        (a recorder: its route can take a moment to reach a new session)."""
+        node, keys = self.node, self.node.keys
+        node.queryable(keys.params(node.name), lambda: self.message().encode())
+        set_key = keys.params_set(node.name)
+        q = node.session.declare_queryable(set_key, node._guarded(set_key, self._on_set))
+        node._decls.append(q)
+        self.pub = node.publisher(keys.params(node.name))
+        node._thread(self._announce, "announce-params")
+
+    def _announce(self) -> None:
+        if self.node.wait_matched([self.pub], 5.0):
+            self.pub.put(self.message())
+
+    def _on_set(self, query) -> None:
+        key = self.node.keys.params_set(self.node.name)
+        if str(query.key_expr) != key:
+            answer = self.message(ok=False, reason=f"a set names one node exactly: {key}")
+        else:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            answer = self.request(payload)
+        query.reply(key, answer.encode())
+
+    def request(self, payload: bytes) -> ParamsMsg:
+        """The answer to a set request's payload (a ParamsMsg whose values are the changes)."""
+        try:
+            req = ParamsMsg.decode(payload)
+            changes = json.loads(req.values)
+            if not isinstance(changes, dict):
+                raise ValueError("values is not a JSON object")
+        except (MessageError, ValueError) as exc:
+            self.node.counters.inc("params_malformed")
+            return self.message(ok=False, reason=f"malformed set request: {exc}")
+        return self.change(changes)
+
+
+#: what each node's table of docs/parameters.md is about
+NODE_TITLES = {
+    "controller": "the epipolar controller (`services.controller`; in process: a scenario's "
+    "`[controller]` table); over its `--controller default|paper` preset",
+    "tracker": "the feature tracker (`services.tracker`; in process: a scenario's `[tracker]` "
+    "table)",
+    "base": "the base's safety rules (every base node of the driver SDK: `services.base` and "
+    "a user's driver; in process the `[run]` table's `deadman_s`)",
+    "camera": "the camera node (`services.camera` and a user's driver; in process the `[run]` "
+    "table's `rate_hz`)",
+}
+
+DOC_HEAD = """# Parameters
+
+<!-- generated from the configuration classes by `episervo param doc -o docs/parameters.md`;
+do not edit (a test checks that this file is what the command writes) -->
+
+Every parameter of the controller, the tracker, the base's safety rules and the camera is
+declared once, beside its configuration class, with its meaning, unit, range, default and
+whether it may change while the node runs (*live*). The same keys and checks apply
+everywhere a parameter can be given:
+
+- **a launch file**: a `[process.params]` table (docs/launch.md), e.g.
+
+      [[process]]
+      name = "controller"
+      role = "controller"
+      module = "services.controller"
+      args = ["--controller", "paper"]
+      [process.params]
+      alpha = 300.0
+      limits.v_max = 0.5
+
+  checked against the process's role before anything starts, and given to the node as
+  `--param KEY=VALUE` flags;
+- **the launch command**: `episervo launch FILE --set controller.alpha=300 --set
+  tracker.max_pairs=120` (the process's name, a dot, the key), over the file's table;
+- **in process**: a scenario's `[controller]` and `[tracker]` tables, or `episervo simulate
+  --set controller.alpha=300` (the same keys: a launch and an in-process run with the same
+  values are the same run, bit for bit in lockstep);
+- **a running node**, over Zenoh: `episervo param list NODE` (every parameter, its value and
+  whether it is live), `episervo param get NODE KEY`, `episervo param set NODE KEY VALUE`. A
+  live parameter (marked *yes* below) takes effect at the node's next frame; any other is
+  refused with the reason (it is read at start: set it in the launch file). In a secure
+  deployment only the operator may set (the router refuses anyone else's `param set`).
+
+A value is checked for its type and range; an error names the key, what was expected and
+what came. Nested keys are dotted (`limits.v_max`; in TOML `limits.v_max = 0.5` or a
+`[process.params.limits]` table). Every node publishes its parameters on
+`episervo/<robot>/<node>/params` at start and after each change, so a recording holds what
+each node ran with (`episervo info` shows them), and writes them to its
+`{run}/<node>.counters.json` at exit (`summary.json`: `final_status`).
+"""
+
+
+def markdown_reference() -> str:
+    """docs/parameters.md: the text above, then one table per node."""
+    parts = [DOC_HEAD]
+    for name, title in NODE_TITLES.items():
+        cls = config_class(name)
+        parts.append(f"## `{name}`\n\n{title}: `{cls.__module__}.{cls.__name__}`.\n")
+        if name == "controller":  # the defaults below are the default preset's
+            base, paper = flat_values(cls.default()), flat_values(cls.paper())
+            diff = ", ".join(f"`{k} = {text_of(v)}`" for k, v in paper.items() if v != base[k])
+            parts.append(f"The defaults are the `default` preset's; `paper` starts from {diff}.\n")
+        parts.append(markdown_table(cls))
+    return "\n".join(parts)
