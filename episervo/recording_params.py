@@ -19,9 +19,9 @@ from .messages import ParamsMsg
 PARAMS_METADATA = "episervo.params"
 
 
-def latest_params(messages: Iterable[tuple[str, bytes]]) -> dict[str, dict]:
+def latest_params(messages: Iterable[tuple[str, bytes]], first: bool = False) -> dict[str, dict]:
     """{node: {key: value}} from (schema, payload) pairs: each node's last Params message
-    (a malformed one is passed over)."""
+    (``first``: its first, what it started with); a malformed one is passed over."""
     out: dict[str, dict] = {}
     for schema, data in messages:
         if schema != ParamsMsg.SCHEMA:
@@ -31,7 +31,7 @@ def latest_params(messages: Iterable[tuple[str, bytes]]) -> dict[str, dict]:
             values = json.loads(m.values)
         except (MessageError, ValueError):
             continue
-        if isinstance(values, dict) and m.ok is not False:
+        if isinstance(values, dict) and m.ok is not False and not (first and m.node in out):
             out[m.node] = values
     return out
 

@@ -2,8 +2,10 @@
 lockstep (one step per recorded frame), and compare their commands with the recorded ones.
 
 Needs the recording's calibration, desired image (``tracker/desired``, published by the
-tracker service) and camera images. With the same code and parameters the commands are
-identical; with others (``--controller paper``, a config) the differences are reported and
+tracker service) and camera images. The tracker and controller start with the parameters
+the recording says they started with (docs/parameters.md; a change made while it ran is not
+replayed), else the defaults. With the same code and parameters the commands are identical;
+with others (``--controller paper``, ``--max-pairs``) the differences are reported and
 plotted side by side.
 """
 
@@ -18,7 +20,9 @@ import numpy as np
 from .control import ControllerConfig, EpipolarController
 from .errors import EpiservoError
 from .messages import CalibrationMsg, ImageMsg, MessageError, TwistMsg, decode
+from .params import with_changes
 from .recording import read_recording
+from .recording_params import latest_params
 from .recording_set import set_name
 from .tracking import PanoramicTracker, TrackerConfig
 
@@ -36,15 +40,17 @@ def _by_key_suffix(messages, suffix: str, cls):
 
 def rerun(
     path: str | Path | Sequence[str | Path],
-    controller: str = "default",
+    controller: str | None = None,
     dt: float = 1 / 30,
     seed: int = 0,
     out: str | Path | None = None,
     max_pairs: int | None = None,
 ) -> dict:
-    """max_pairs: the tracker's cap, as the recorded run's tracker had it (``--max-pairs``;
-    None: the default)."""
+    """controller: a preset ("default", "paper") instead of the recorded parameters (None:
+    those the recording states, else the default preset). max_pairs: the tracker's cap
+    instead of the recorded one (None: as recorded, else the default)."""
     rec = read_recording(path)
+    started = latest_params(((m[1], m[4]) for m in rec.messages), first=True)
     cal = _by_key_suffix(rec.messages, "/camera/calibration", CalibrationMsg)
     desired = _by_key_suffix(rec.messages, "/tracker/desired", ImageMsg)
     images = _by_key_suffix(rec.messages, "/camera/image", ImageMsg)
@@ -56,13 +62,17 @@ def rerun(
                 f"needs calibration, desired image and camera images"
             )
     cam = cal[0].to_camera()
-    trk = PanoramicTracker(
-        cam,
-        desired[0].to_array(),
-        TrackerConfig() if max_pairs is None else TrackerConfig(max_pairs=max_pairs),
-        seed=seed,
-    )
-    ctrl = EpipolarController(cam, ControllerConfig.preset(controller))
+    tcfg = with_changes(TrackerConfig(), started.get("tracker", {}), "the recorded tracker")
+    if max_pairs is not None:
+        tcfg = with_changes(tcfg, {"max_pairs": max_pairs}, "--max-pairs")
+    trk = PanoramicTracker(cam, desired[0].to_array(), tcfg, seed=seed)
+    if controller is None:
+        recorded_ctrl = started.get("controller")
+        controller = "recorded" if recorded_ctrl else "default"
+        ccfg = with_changes(ControllerConfig(), recorded_ctrl or {}, "the recorded controller")
+    else:
+        ccfg = ControllerConfig.preset(controller)
+    ctrl = EpipolarController(cam, ccfg)
     recorded: dict[int, TwistMsg] = {}
     for c in cmds:
         recorded.setdefault(c.seq, c)  # lockstep retries repeat a seq: first wins

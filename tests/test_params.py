@@ -265,7 +265,7 @@ def test_params_in_a_launch_give_the_in_process_run_bit_for_bit_and_the_recordin
     command line give the in-process run with the same values to the last bit (a short
     run: the paper controller's ROTATE fails once it has turned max_rotation_rad); each
     value makes a difference (the run without it differs), and the recording, the counters
-    files and summary.json say what every node ran with."""
+    files and summary.json say what every node ran with (a re-run takes them from there)."""
     from episervo.launch import launch
     from episervo.recording import recording_info
     from sim.runner import run_scenario
@@ -310,6 +310,12 @@ def test_params_in_a_launch_give_the_in_process_run_bit_for_bit_and_the_recordin
     assert counted["params"]["max_rotation_rad"] == 0.3
     summary = json.loads((out / "summary.json").read_text())
     assert summary["final_status"]["tracker"]["params"]["max_pairs"] == 120
+    # a re-run starts with the parameters the recording states: the same commands
+    from episervo.rerun import rerun
+
+    r = rerun(out / "session.mcap")
+    assert r["controller"] == "recorded" and r["compared"] >= m["steps"], r
+    assert r["identical"] == r["compared"], r
 
 
 @pytest.mark.slow

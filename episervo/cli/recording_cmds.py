@@ -221,12 +221,13 @@ def cmd_rerun(args) -> int:
     )
     same = r["identical"] == r["compared"]
     print(
-        f"re-ran {r['frames']} recorded frames ({args.controller} controller): "
+        f"re-ran {r['frames']} recorded frames ({r['controller']} controller): "
         f"{r['identical']}/{r['compared']} commands identical, max difference "
         f"{r['max_abs_diff']:.3g}; final phase {r['final_phase']}"
         + (f"; wrote {args.out}/" if args.out else "")
     )
-    return 0 if same or args.controller != "default" else 1
+    # a controller other than the recorded one is expected to differ
+    return 0 if same or args.controller not in (None, "default") else 1
 
 
 #: what a reading command's FILE may be (episervo.recording_set.recording_parts)
@@ -328,7 +329,13 @@ def register(sub) -> None:
         help="re-run tracker and controller on a recording's images and compare the commands",
     )
     rn.add_argument("file", nargs="+", help=RECORDING_HELP)
-    rn.add_argument("--controller", choices=("default", "paper"), default="default")
+    rn.add_argument(
+        "--controller",
+        choices=("default", "paper"),
+        default=None,
+        help="a preset instead of the parameters the recording says the controller started "
+        "with (default: those, else the default preset)",
+    )
     rn.add_argument("--dt", type=float, default=1 / 30, help="control period, s")
     rn.add_argument("--out", default=None, metavar="DIR")
     rn.add_argument(
@@ -336,7 +343,7 @@ def register(sub) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="the tracker's cap, as the recorded run had it (services.tracker --max-pairs; "
-        "default: the tracker's default)",
+        help="the tracker's cap instead of the recorded one (default: as the recording says "
+        "the tracker started, else the tracker's default)",
     )
     rn.set_defaults(func=cmd_rerun)
