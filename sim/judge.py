@@ -9,7 +9,6 @@ lockstep), or the newest if it does not come within 2 s (``final_pose_seq`` says
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -18,6 +17,7 @@ from pathlib import Path
 from episervo.control import phase_durations
 from episervo.messages import ControllerStateMsg, PoseMsg
 from episervo.runtime import Node, node_parser, run_node
+from episervo.runtime.files import save_json
 
 from .runner import pose_errors
 from .scenario import Scenario, load_scenario
@@ -80,8 +80,11 @@ class JudgeNode(Node):
             pass
         if self.done.is_set():
             self.got_final.wait(2.0)
-        self.out.parent.mkdir(parents=True, exist_ok=True)
-        self.out.write_text(json.dumps(self.metrics(), indent=2, default=float) + "\n")
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            pass  # save_json says why the file cannot be written
+        save_json(self.out, self.metrics())
         return 0
 
     def metrics(self) -> dict:

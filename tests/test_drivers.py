@@ -290,6 +290,11 @@ def test_the_latch_outlives_the_base_and_an_unreadable_one_reads_as_latched(tmp_
     damaged.guard.release_estop()
     damaged.save_latch()  # an operator's release rewrites it
     assert not base().guard.estopped
+    latch.write_bytes(b"")  # emptied: no file of ours is ever empty, so it is damage
+    emptied = base()
+    assert "e-stop state unreadable" in emptied.guard.estop_reason
+    emptied.guard.release_estop()
+    emptied.save_latch()
 
     state.write_bytes(b"\x00garbage")  # the pose state is damaged: only the pose is lost
     lost = base()

@@ -188,7 +188,7 @@ class BaseNode(DeviceNode):
         try:
             self._state_file = RecordFile(path)
             rec = self._state_file.read()
-            if rec is None:
+            if not rec:  # made just now: a first start
                 return None
             if rec.get("estop") is True and not self.guard.estopped:
                 # a state file of an earlier version, which kept the latch too

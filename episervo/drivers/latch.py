@@ -7,8 +7,9 @@ folder, so a recording that fills the run's disk cannot take it, and it outlives
 (the latch belongs to the robot; an operator releases it). The rules:
 
 - a base comes up latched when the file says latched, when the file cannot be read as a
-  latch (damaged) and when it cannot be made (no room, no right): released only when the
-  file says released or holds nothing yet (the robot's first start);
+  latch (damaged, or empty) and when it cannot be made (no room, no right): released only
+  when the file says released, or when there is none yet (the robot's first start: it is
+  made then, whole or not at all, saying released);
 - a change that cannot be saved leaves the base latched: a release that cannot be saved is
   refused; an engage holds in memory all the same. The reason says so
   (``e-stop state cannot be saved: No space left on device``), in the base's status and
@@ -63,7 +64,7 @@ class Latch:
 
     def _open(self) -> RecordFile:
         if self.file is None:
-            self.file = RecordFile(self.path)
+            self.file = RecordFile(self.path, {"estop": False, "reason": ""})
         return self.file
 
     def restore(self) -> tuple[bool, str]:
@@ -76,7 +77,7 @@ class Latch:
         except ValueError as exc:
             return True, f"{UNREADABLE} ({self.path}: {exc})"
         if rec is None:
-            return False, ""
+            return True, f"{UNREADABLE} ({self.path}: empty)"
         engaged, reason = rec.get("estop"), rec.get("reason", "")
         if not isinstance(engaged, bool) or not isinstance(reason, str):
             return True, f"{UNREADABLE} ({self.path}: no estop flag)"

@@ -28,36 +28,50 @@ _PAD = b" "
 class RecordFile:
     """A JSON object in a file of exactly :data:`RECORD_BYTES`, padded with spaces, written
     in place with one ``pwrite`` (a crash leaves the old record or the new one: a record
-    never spans a page). The file and its folder are made on first use (mode 0600) and its
-    blocks allocated at once. Raises OSError when it cannot be made or allocated."""
+    never spans a page). A missing file is made whole or not at all (allocated, holding
+    ``initial``, synced, then linked under its name; its folder made too, mode 0600), so a
+    file under that name always holds a record. Raises OSError when it cannot be made."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, initial: dict | None = None):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CLOEXEC)
+        except FileNotFoundError:
+            fd = self._create(initial or {})
         try:
             size = os.fstat(fd).st_size
-            if size < RECORD_BYTES:
-                self._allocate(fd, size)
+            if size < RECORD_BYTES:  # a shorter file (an older format): pad it in place
+                _allocate(fd)
+                os.pwrite(fd, _PAD * (RECORD_BYTES - size), size)
+                os.fsync(fd)
         except BaseException:
             os.close(fd)
             raise
         self.fd: int | None = fd
 
-    @staticmethod
-    def _allocate(fd: int, size: int) -> None:
-        """The file's blocks, now (the padding written for real: no sparse holes), synced
-        with its directory entry: from here on a write needs no new block."""
+    def _create(self, initial: dict) -> int:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(f".{self.path.name}.new{os.getpid()}")
+        fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o600)
         try:
-            os.posix_fallocate(fd, 0, RECORD_BYTES)
-        except OSError as exc:
-            if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
-                raise
-        if size == 0:
-            os.pwrite(fd, _PAD * RECORD_BYTES, 0)
-        else:  # a shorter file (an older format): keep its bytes, pad the rest
-            os.pwrite(fd, _PAD * (RECORD_BYTES - size), size)
-        os.fsync(fd)
+            try:
+                _allocate(fd)
+                os.pwrite(fd, _record_bytes(initial), 0)
+                os.fsync(fd)
+                os.link(tmp, self.path)  # never over a file another process just made
+                linked = True
+            except FileExistsError:
+                linked = False
+            finally:
+                tmp.unlink()
+            if linked:
+                _sync_dir(self.path.parent)
+                return fd
+        except BaseException:
+            os.close(fd)
+            raise
+        os.close(fd)  # made meanwhile by another process: that one
+        return os.open(self.path, os.O_RDWR | os.O_CLOEXEC)
 
     def read(self) -> dict | None:
         """The record; None when the file holds none yet. ValueError when it holds
@@ -79,10 +93,7 @@ class RecordFile:
         """Replace the record in place; with ``sync``, on the disk before returning.
         ValueError if it does not fit; OSError as the disk says."""
         assert self.fd is not None
-        data = json.dumps(record, allow_nan=False).encode() + b"\n"
-        if len(data) > RECORD_BYTES:
-            raise ValueError(f"record of {len(data)} bytes does not fit in {RECORD_BYTES}")
-        if os.pwrite(self.fd, data.ljust(RECORD_BYTES, _PAD), 0) != RECORD_BYTES:
+        if os.pwrite(self.fd, _record_bytes(record), 0) != RECORD_BYTES:
             raise OSError(errno.EIO, f"short write to {self.path}")
         if sync:
             os.fdatasync(self.fd)
@@ -91,6 +102,31 @@ class RecordFile:
         if self.fd is not None:
             os.close(self.fd)
             self.fd = None
+
+
+def _record_bytes(record: dict) -> bytes:
+    data = json.dumps(record, allow_nan=False).encode() + b"\n"
+    if len(data) > RECORD_BYTES:
+        raise ValueError(f"record of {len(data)} bytes does not fit in {RECORD_BYTES}")
+    return data.ljust(RECORD_BYTES, _PAD)
+
+
+def _allocate(fd: int) -> None:
+    """The file's :data:`RECORD_BYTES` of blocks, now (written for real after this: no
+    sparse holes); from here on a write needs no new block."""
+    try:
+        os.posix_fallocate(fd, 0, RECORD_BYTES)
+    except OSError as exc:
+        if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
+            raise
+
+
+def _sync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 @dataclass

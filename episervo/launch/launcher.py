@@ -25,6 +25,7 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from ..runtime import RUN_DIR_ENV, ZenohOptions, read_counters
+from ..runtime.files import save_json
 from ..runtime.params import param_args
 from ..runtime.runs import new_record, update_record, write_record
 from .children import Child
@@ -79,6 +80,7 @@ class Launch:
     ):
         self.spec, self.run, self.stop, self.keep_alive = spec, run, stop, keep_alive
         self.out = ProgressLine(quiet)
+        self.unwritten: set[str] = set()  # run files that could not be written (said once)
         if record:
             # a recording inside this launch's own run folder is replaced, as its logs and
             # metrics are; anywhere else an existing file is kept (the recorder refuses)
@@ -173,9 +175,22 @@ class Launch:
                 return
         self.out.say(f"{name}: no liveliness token within {timeout:g} s; going on")
 
+    def save(self, name: str, obj, indent: int | None = 2) -> bool:
+        """``{run}/name`` as JSON, whole or not at all; one that cannot be written (a full
+        disk) is said in one line, once, and the launch goes on."""
+
+        def say(line: str) -> None:
+            if name not in self.unwritten:
+                self.unwritten.add(name)
+                self.out.say(line)
+
+        return save_json(self.run / name, obj, say, indent)
+
     def write_pids(self) -> None:
-        (self.run / "pids.json").write_text(
-            json.dumps({c.name: c.proc.pid for c in self.children if c.proc is not None}) + "\n"
+        self.save(
+            "pids.json",
+            {c.name: c.proc.pid for c in self.children if c.proc is not None},
+            indent=None,
         )
 
     # ------------------------------------------------------------------ watch
@@ -430,7 +445,7 @@ def _launch(
     # a re-used run folder: only this launch's counters, and a fresh start for the nodes'
     # restart state (*.state.json lives as long as a launch; a robot's latch that must outlive
     # launches is kept outside the run folder)
-    for old in [*run.glob("*.counters.json"), *run.glob("*.state.json")]:
+    for old in [*run.glob("*.counters.json"), *run.glob("*.state.json"), *run.glob("metrics.json")]:
         old.unlink()
     secure = not insecure and spec.zenoh_configs is None and bool(spec.with_role(Role.ROUTER))
     clients = _secure(spec, run) if secure else None
@@ -451,16 +466,15 @@ def _launch(
         write_record(rec)
     except OSError as exc:  # the run list is a convenience: the run goes on without it
         la.out.say(f"could not add this run to the run list (ps, the tools' discovery): {exc}")
-    (run / "launch.json").write_text(
-        json.dumps(
-            {
-                "file": str(Path(path).resolve()),
-                "robot": spec.robot,
-                "connect": la.connect,
-                "pid": os.getpid(),
-            }
-        )
-        + "\n"
+    la.save(
+        "launch.json",
+        {
+            "file": str(Path(path).resolve()),
+            "robot": spec.robot,
+            "connect": la.connect,
+            "pid": os.getpid(),
+        },
+        indent=None,
     )
     la.out.say(
         f"robot {spec.robot!r} on {la.connect}"
@@ -492,18 +506,18 @@ def _launch(
             la.monitor.__exit__(None, None, None)
         la.stop_all()
     summary = la.summary(la.monitor, services) if la.monitor else {}
-    (run / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    la.save("summary.json", summary)
     mp = run / "metrics.json"
     if rc is None and mp.exists():
-        m = json.loads(mp.read_text())
+        m = json.loads(mp.read_text())  # the judge's: written whole or not at all
         m.update({k: summary[k] for k in ("restarts", "services", "final_counters")})
         m["timing"] = timing_summary(m)
-        mp.write_text(json.dumps(m, indent=2, default=float) + "\n")
+        wrote = la.save("metrics.json", m)  # else the judge's stays, without these
         la.out.say(
             f"verdict {m['verdict']}; ground truth: position error "
             f"{m['position_error_m']:.4f} m, heading error {m['heading_error_deg']:+.4f}"
             f" deg ({'converged' if m['converged'] else 'NOT converged'}"
-            f"{', FALSE DONE' if m['false_done'] else ''}); wrote {mp}"
+            f"{', FALSE DONE' if m['false_done'] else ''})" + (f"; wrote {mp}" if wrote else "")
         )
         return 0 if m["converged"] else 1
     if rc is None:

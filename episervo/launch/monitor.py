@@ -49,7 +49,9 @@ class MonitorNode(Node):
 
 class ProgressLine:
     """A live status line on a terminal (rewritten in place at most ``hz`` times a second),
-    or a plain line every ``every_s`` seconds when stderr is a file or pipe."""
+    or a plain line every ``every_s`` seconds when stderr is a file or pipe. A console that
+    cannot be written (a detached launch's log on a full disk) loses its lines: the launch
+    goes on."""
 
     def __init__(self, quiet: bool, hz: float = 2.0, every_s: float = 5.0):
         self.quiet, self.tty = quiet, sys.stderr.isatty()
@@ -62,18 +64,25 @@ class ProgressLine:
             return
         self.last = time.monotonic()
         if self.tty:
-            sys.stderr.write("\r\033[K[launch] " + text)
+            self._write("\r\033[K[launch] " + text)
             self.shown = True
         else:
-            sys.stderr.write("[launch] " + text + "\n")
-        sys.stderr.flush()
+            self._write("[launch] " + text + "\n")
 
     def say(self, msg: str) -> None:
         """A message on its own line (the live line is redrawn after it)."""
         if self.quiet:
             return
         if self.shown:
-            sys.stderr.write("\r\033[K")
+            self._write("\r\033[K")
             self.shown = False
-        print(f"[launch] {msg}", file=sys.stderr, flush=True)
+        self._write(f"[launch] {msg}\n")
         self.last = 0.0
+
+    @staticmethod
+    def _write(text: str) -> None:
+        try:
+            sys.stderr.write(text)
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import threading
 from pathlib import Path
+
+from .files import write_atomic
 
 log = logging.getLogger("episervo")
 
@@ -47,9 +48,7 @@ def write_counters(run_dir: str | Path, name: str, record: dict) -> Path:
     """Write ``record`` to ``run_dir/<name>.counters.json`` atomically (a reader never sees
     half a file)."""
     p = counters_path(run_dir, name)
-    tmp = p.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(record, indent=1, default=float) + "\n")
-    os.replace(tmp, p)
+    write_atomic(p, json.dumps(record, indent=1, default=float) + "\n")
     return p
 
 
