@@ -93,12 +93,17 @@ class TrackerNode(Node):
         if self.desired_bytes is not None:
             self.pub_desired.put_bytes(self.desired_bytes, "published_Image")
 
-    def set_desired(self, img: np.ndarray, announce: bool = True) -> None:
+    def set_desired(
+        self, img: np.ndarray, announce: bool = True, stamp: float | None = None
+    ) -> None:
+        """The desired image; ``stamp``: the taught frame's (the simulation's judge finds the
+        pose it was taken at by it), else now."""
         self.tracker = PanoramicTracker(
             self.camera, img, self.params, seed=self.seed, match_threads=self.match_threads
         )
         # the desired image goes on the wire too, so a recording can be re-run offline
-        self.desired_bytes = ImageMsg.from_array(self.tracker.desired, time.time(), -1).encode()
+        t = time.time() if stamp is None else stamp
+        self.desired_bytes = ImageMsg.from_array(self.tracker.desired, t, -1).encode()
         if announce:
             self.pub_desired.put_bytes(self.desired_bytes, "published_Image")
         self.counters.inc("desired_images")
@@ -132,7 +137,7 @@ class TrackerNode(Node):
             if self.teach.is_set():
                 self.teach.clear()
                 self.busy = True
-                self.set_desired(frame)
+                self.set_desired(frame, stamp=m.stamp)
                 self.busy, self.last_image_at = False, time.monotonic()
                 answers.clear()
                 continue

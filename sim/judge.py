@@ -5,7 +5,12 @@ It writes once, at the controller's first terminal phase (then exits), or when s
 before (verdict TIMEOUT). Times are seconds since the first controller state; start_pose is
 the first pose the base published. The final pose is, as in the in-process runner, the one
 ``delay_frames`` steps after the terminal frame (the commands the base still had to apply;
-lockstep), or the newest if it does not come within 2 s (``final_pose_seq`` says which)."""
+lockstep), or the newest if it does not come within 2 s (``final_pose_seq`` says which).
+
+After ``episervo teach`` the goal is where the taught image was taken (:mod:`sim.taught`),
+not the scenario's: ``goal`` says which, ``taught`` how it was found. When that pose cannot
+be known (``cannot_judge`` says why), ``converged``, ``false_done`` and the errors are None:
+the judge says it cannot judge rather than score the wrong goal."""
 
 from __future__ import annotations
 
@@ -15,12 +20,13 @@ import time
 from pathlib import Path
 
 from episervo.control import phase_durations
-from episervo.messages import ControllerStateMsg, PoseMsg
+from episervo.messages import ControllerStateMsg, ImageMsg, PoseMsg, TeachMsg
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.files import save_json
 
 from .runner import pose_errors
 from .scenario import Scenario, load_scenario
+from .taught import PoseHistory
 
 TERMINAL = ("DONE", "STALLED", "FAILED")
 
@@ -40,10 +46,33 @@ class JudgeNode(Node):
         self.changes: list[tuple[float, str, str]] = []
         self.done = threading.Event()
         self.t0 = time.monotonic()
+        self.history = PoseHistory()
+        self.teach_seen = False  # a teach asked for, its desired image not announced yet
+        #: after a teach: {"stamp", "pose" (None: not known), "how"}
+        self.taught: dict | None = None
 
     def setup(self) -> None:
         self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
         self.subscribe(self.keys.pose, PoseMsg, self._on_pose)
+        self.subscribe(self.keys.teach, TeachMsg, self._on_teach)
+        self.subscribe(self.keys.desired, ImageMsg, self._on_desired, max_bytes=ImageMsg.MAX_BYTES)
+
+    def _on_teach(self, m: TeachMsg) -> None:
+        with self.lock:
+            self.teach_seen = True
+
+    def _on_desired(self, m: ImageMsg) -> None:
+        """A desired image announced: after a teach (or stamped as a frame of this run),
+        the goal becomes the pose it was taken at."""
+        run = self.scenario.run
+        with self.lock:
+            if self.done.is_set():
+                return
+            if not (self.teach_seen or m.stamp in self.history.by_stamp):
+                return  # the one loaded from a file at the tracker's start
+            self.teach_seen = False
+            pose, how = self.history.frame_pose(m.stamp, run.tol_position_m, run.tol_heading_deg)
+            self.taught = {"stamp": m.stamp, "pose": pose, "how": how}
 
     def _on_state(self, m: ControllerStateMsg) -> None:
         with self.lock:
@@ -65,6 +94,7 @@ class JudgeNode(Node):
                 self.first_pose, self.t_first_pose = m, time.monotonic()
             self.poses[m.seq] = m
             self.poses.pop(m.seq - 64, None)
+            self.history.add(m, time.time())
             if self._final_pose() is not None:
                 self.got_final.set()
 
@@ -91,6 +121,7 @@ class JudgeNode(Node):
         with self.lock:
             st, first, changes = self.final, self.first_pose, list(self.changes)
             pose = self._final_pose() or self.pose
+            taught = dict(self.taught) if self.taught else None
         sc, run = self.scenario, self.scenario.run
         terminal = st is not None and st.phase in TERMINAL
         t_first = changes[0][0] if changes else 0.0
@@ -100,18 +131,28 @@ class JudgeNode(Node):
         t1 = self.t_done if self.t_done is not None else time.monotonic()
         loop_wall = t1 - self.t_first_pose if self.t_first_pose is not None else None
         start = [first.x, first.y, first.theta] if first else list(sc.start)
-        err = pose_errors(sc.goal, fp)
-        converged = (
-            err["position_error_m"] <= run.tol_position_m
-            and abs(err["heading_error_deg"]) <= run.tol_heading_deg
-        )
+        goal = list(sc.goal) if taught is None else taught["pose"]
         verdict = st.phase if terminal else "TIMEOUT"
-        gx, gy, _ = sc.goal
+        if goal is None:  # taught where the ground truth cannot say
+            err: dict = {"position_error_m": None, "heading_error_deg": None}
+            converged = false_done = None
+            start_distance = None
+        else:
+            err = pose_errors(goal, fp)
+            converged = (
+                err["position_error_m"] <= run.tol_position_m
+                and abs(err["heading_error_deg"]) <= run.tol_heading_deg
+            )
+            false_done = verdict == "DONE" and not converged
+            start_distance = math.hypot(start[0] - goal[0], start[1] - goal[1])
         return {
             "scenario": sc.name,
             "verdict": verdict,
             "converged": converged,
-            "false_done": verdict == "DONE" and not converged,
+            "false_done": false_done,
+            "goal": "scenario" if taught is None else "taught",
+            "taught": taught,
+            "cannot_judge": None if goal is not None else f"taught: {taught['how']}",
             "tolerance": {"position_m": run.tol_position_m, "heading_deg": run.tol_heading_deg},
             "final_phase": st.phase if st else None,
             "reason": st.reason if st else "",
@@ -121,8 +162,8 @@ class JudgeNode(Node):
             "final_pose": fp,
             "final_pose_seq": pose.seq if pose else None,
             "start_pose": start,
-            "goal_pose": list(sc.goal),
-            "start_distance_m": math.hypot(start[0] - gx, start[1] - gy),
+            "goal_pose": goal,
+            "start_distance_m": start_distance,
             "steps": st.seq + 1 if st else 0,
             "sim_time_s": t_end - t_first,
             "wall_time_s": time.monotonic() - self.t0,

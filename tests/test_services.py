@@ -626,6 +626,9 @@ def test_teach_over_zenoh_sets_the_desired_image_from_the_camera(tmp_path):
         wall = time.monotonic() - t0
     m = json.loads((run / "metrics.json").read_text())
     assert m["final_phase"] == "DONE", m["reason"]
+    # judged against where it was taught, not the scenario's goal 12.2 m away (a false DONE)
+    assert m["goal"] == "taught" and m["converged"] and not m["false_done"], m["taught"]
+    assert m["goal_pose"] == m["taught"]["pose"] and m["position_error_m"] < 0.01
     moved = math.hypot(
         m["final_pose"][0] - m["start_pose"][0], m["final_pose"][1] - m["start_pose"][1]
     )

@@ -309,6 +309,20 @@ def timing_summary(m: dict) -> dict:
     }
 
 
+def judged_line(m: dict) -> str:
+    """The console line of a judged run's metrics: the verdict and the ground truth, against
+    the scenario's goal or the taught pose, or why the judge cannot say."""
+    if m.get("converged") is None:
+        return f"verdict {m['verdict']}; ground truth: cannot judge ({m.get('cannot_judge')})"
+    goal = " (against the taught pose)" if m.get("goal") == "taught" else ""
+    return (
+        f"verdict {m['verdict']}; ground truth{goal}: position error "
+        f"{m['position_error_m']:.4f} m, heading error {m['heading_error_deg']:+.4f}"
+        f" deg ({'converged' if m['converged'] else 'NOT converged'}"
+        f"{', FALSE DONE' if m['false_done'] else ''})"
+    )
+
+
 def _run_owner(run: Path) -> int | None:
     """The pid of a live launch that uses ``run`` (its launch.json), else None."""
     from ..runtime.runs import alive
@@ -513,12 +527,9 @@ def _launch(
         m.update({k: summary[k] for k in ("restarts", "services", "final_counters")})
         m["timing"] = timing_summary(m)
         wrote = la.save("metrics.json", m)  # else the judge's stays, without these
-        la.out.say(
-            f"verdict {m['verdict']}; ground truth: position error "
-            f"{m['position_error_m']:.4f} m, heading error {m['heading_error_deg']:+.4f}"
-            f" deg ({'converged' if m['converged'] else 'NOT converged'}"
-            f"{', FALSE DONE' if m['false_done'] else ''})" + (f"; wrote {mp}" if wrote else "")
-        )
+        la.out.say(judged_line(m) + (f"; wrote {mp}" if wrote else ""))
+        if m.get("converged") is None:  # the judge cannot say: the controller's verdict
+            return 0 if m["verdict"] == "DONE" else 1
         return 0 if m["converged"] else 1
     if rc is None:
         la.out.say(f"verdict {summary.get('verdict')}: {summary.get('reason')}")
