@@ -49,11 +49,7 @@ class TrackerNode(Node):
         self.every_frame = every_frame  # lockstep: every frame in order, none passed over
         self.last_image_at = time.monotonic()
         self.busy = False  # working on a frame: a slow frame is not a silent camera
-        self.desired_img = None
-        if desired:
-            self.desired_img = cv2.imread(desired, cv2.IMREAD_GRAYSCALE)
-            if self.desired_img is None:
-                raise ConfigError("cannot read the desired image", desired)
+        self.desired_img = read_desired(desired) if desired else None
         self.tracker: PanoramicTracker | None = None
         self.teach = threading.Event()
         self.times = FrameTimes(self.received_at)
@@ -155,6 +151,14 @@ class TrackerNode(Node):
             self.pub.put(out)
             self.times.answered(step)
         return 0
+
+
+def read_desired(path: str) -> np.ndarray:
+    """The desired image file, grey; ConfigError if it cannot be read."""
+    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise ConfigError("cannot read the desired image", path)
+    return img
 
 
 def matches_msg(frame: ImageMsg, r, compute_ms: float) -> MatchesMsg:
