@@ -14,6 +14,7 @@ from episervo.camera import Camera
 from episervo.control import EpipolarController, Twist, phase_durations
 from episervo.errors import EpiservoError
 from episervo.frames import integrate_body_twist, wrap_angle
+from episervo.params import flat_values
 
 from .calibration_error import perturb_calibration
 from .features import make_features
@@ -177,8 +178,11 @@ def run_scenario(
         metrics.update(verdict="FAILED", final_phase="FAILED", reason=stopped_by)
         metrics["false_done"] = False
     metrics["features"] = eye.kind
+    # what the run ran with, by node, as a launch's nodes state it (docs/parameters.md)
+    metrics["params"] = {"controller": flat_values(ctrl.config)}
     if eye.kind == "rendered":
         metrics["tracker_status_frames"] = dict(eye.status_counts)
+        metrics["params"]["tracker"] = flat_values(eye.tracker.config)
     return RunResult(
         scenario,
         rows,

@@ -212,6 +212,49 @@ def test_in_process_set_takes_the_same_keys_and_checks(paper):
         paper.with_params(["base.timeout_s=1"])
 
 
+def test_simulate_set_is_checked_and_the_metrics_say_what_ran(tmp_path, capsys):
+    from episervo.cli.main import main
+
+    args = ["simulate", "--out", str(tmp_path), "--no-figures", "--quiet", "--max-time", "0.5"]
+    assert main([*args, "--set", "controller.alpah=2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "did you mean 'alpha'" in err, err
+    main([*args, "--set", "controller.limits.v_max=0.25", "--controller", "paper"])
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["params"]["controller"]["limits.v_max"] == 0.25
+    assert m["params"]["controller"]["rotation_law"] == "xi"
+
+
+def test_a_recording_states_the_parameters_in_every_part_and_without_its_summary(tmp_path):
+    from episervo.messages import ParamsMsg, TwistMsg
+    from episervo.recording import McapRecorder, SplitRecorder, recording_info
+
+    key = "episervo/sim/controller/params"
+    first = ParamsMsg(1.0, "controller", json.dumps({"alpha": 3.0})).encode()
+    later = ParamsMsg(2.0, "controller", json.dumps({"alpha": 2.0})).encode()
+    rec = SplitRecorder(tmp_path / "s.mcap", split_bytes=2000, chunk_bytes=512)
+    rec.write(key, first, 1)
+    for i in range(300):
+        rec.write("episervo/sim/base/cmd_vel", TwistMsg(i, i, 0.1, 0, 0).encode(), 10 + i)
+    rec.write(key, later, 400)
+    for i in range(300):
+        rec.write("episervo/sim/base/cmd_vel", TwistMsg(i, i, 0.1, 0, 0).encode(), 500 + i)
+    rec.close()
+    assert len(rec.paths) >= 3
+    said = [recording_info(p)["params"]["controller"]["alpha"] for p in rec.paths]
+    # every part says what was in force: before the change (parts with no Params message of
+    # their own too), then after it
+    assert said[:2] == [3.0, 3.0] and said[-1] == 2.0, said
+    assert said == sorted(said, reverse=True), said
+    # a recorder killed before its close: the parameters from the messages themselves
+    killed = McapRecorder(tmp_path / "k.mcap", chunk_bytes=256)
+    killed.write(key, first, 1)
+    for i in range(100):
+        killed.write("episervo/sim/base/cmd_vel", TwistMsg(i, i, 0.1, 0, 0).encode(), 10 + i)
+    info = recording_info(tmp_path / "k.mcap")
+    assert not info["complete"] and info["params"] == {"controller": {"alpha": 3.0}}
+
+
 # ---------------------------------------------------------------------------- the node's side
 class _FakeNode:
     """What a ParamServer needs of its node, without a session."""
