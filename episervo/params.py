@@ -18,12 +18,12 @@ Pure Python (the core may use it): no I/O.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from dataclasses import dataclass
 from typing import Any
 
 from .errors import ConfigError
+from .suggest import did_you_mean
 
 #: the key of a field's metadata that holds its :class:`Param`
 PARAM = "episervo.param"
@@ -168,9 +168,7 @@ def spec_of(cls: type, key: str, where: str = "", what: str = "parameter") -> Sp
 
 
 def unknown_key(cls: type, key: str, where: str = "", what: str = "parameter") -> ConfigError:
-    near = difflib.get_close_matches(key, list(specs(cls)), n=3, cutoff=0.6)
-    alts = " or ".join(repr(k) for k in near)
-    hint = f"; did you mean {alts}?" if near else "; docs/parameters.md lists them"
+    hint = did_you_mean(key, specs(cls)) or "; docs/parameters.md lists them"
     return ConfigError(f"unknown {what} {key!r}{hint}", where or None)
 
 

@@ -5,12 +5,12 @@ KEY=VALUE`` flags."""
 
 from __future__ import annotations
 
-import difflib
 from typing import TYPE_CHECKING, Any
 
 from ..errors import ConfigError
 from ..params import checked_changes, flatten
 from ..runtime.params import NODE_PARAMS, config_class, split_setting
+from ..suggest import did_you_mean
 
 if TYPE_CHECKING:
     from .spec import LaunchSpec, ProcessSpec
@@ -49,10 +49,7 @@ def apply_sets(spec: "LaunchSpec", sets: list[str] | tuple[str, ...]) -> None:
             )
         ps = next((p for p in spec.processes if p.name == name), None)
         if ps is None:
-            near = difflib.get_close_matches(name, names, n=1)
-            hint = (
-                f"; did you mean {near[0]!r}?" if near else f"; its processes: {', '.join(names)}"
-            )
+            hint = did_you_mean(name, names) or f"; its processes: {', '.join(names)}"
             raise ConfigError(f"--set {text}: no process {name!r} in {spec.source}{hint}")
         cls = _config_of(ps, f"--set {text}: process {name!r}", spec.source)
         ps.params.update(checked_changes(cls, {key: value}, f"--set {name}"))
