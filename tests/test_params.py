@@ -264,8 +264,8 @@ class _FakeNode:
 
         self.name, self.counters = name, Counters()
 
-    def warn_counted(self, *a) -> None:
-        pass
+    def warn_counted(self, counter: str, *a) -> None:
+        self.counters.inc(counter)
 
 
 def test_a_set_takes_live_values_only_and_says_why_not():

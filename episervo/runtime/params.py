@@ -135,9 +135,10 @@ class ParamServer:
         except ConfigError as exc:
             self.node.counters.inc("params_refused")
             return self.message(ok=False, reason=str(exc))
-        self.node.counters.inc("params_changed")
-        self.node.warn_counted(
-            "params_set", "parameters changed: %s", ", ".join(f"{k}={v}" for k, v in ch.items())
+        self.node.warn_counted(  # counted and logged (the first few, then every 1000th)
+            "params_changed",
+            "parameters changed: %s",
+            ", ".join(f"{k}={v}" for k, v in ch.items()),
         )
         if self.pub is not None:
             self.pub.put(self.message())
