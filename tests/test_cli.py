@@ -160,12 +160,14 @@ def test_status_of_the_fleet_prints_one_row_per_robot(monkeypatch, capsys):
         "r2": {"base": {"service": "base"}, "tracker": {"alive": True, "status_error": "x"}},
     }
     monkeypatch.setattr(services.tools, "fleet_status", lambda opt, timeout=2.0: fleet)
-    assert main(["status", "--all-robots"]) == 0
+    # an endpoint named: the fake fleet needs no launch to be discovered
+    here = ["--connect", "tcp/127.0.0.1:7447"]
+    assert main(["status", "--all-robots", *here]) == 0
     out = capsys.readouterr().out.splitlines()
     r1 = next(ln for ln in out if ln.startswith("r1"))
     r2 = next(ln for ln in out if ln.startswith("r2"))
     assert "TRANSLATE" in r1 and "1.234 m" in r1 and "30.0 Hz" in r1 and "29.6 Hz" in r1
     assert "SILENT: tracker" in r2 and r2.split()[1] == "-"
     monkeypatch.setattr(services.tools, "fleet_status", lambda opt, timeout=2.0: {})
-    assert main(["status", "--all-robots"]) == 1
+    assert main(["status", "--all-robots", *here]) == 1
     assert "no episervo robot alive" in capsys.readouterr().out
