@@ -128,6 +128,10 @@ def test_the_newcomer_sequence_of_deploy_readme_runs_as_written(tmp_path, how):
                 assert "as the desired one" in text, text
             elif cmd == "estop":
                 assert f"estop={'true' if words[2] == 'engage' else 'false'}" in text, text
+            elif cmd == "param" and words[2] == "list":
+                assert "limits.v_max" in text, text
+            elif cmd == "param" and words[2] == "set":
+                assert "0.3" in text, text
             elif cmd == "logs":
                 assert "started controller" in text, text
             elif cmd == "stop":
