@@ -96,7 +96,6 @@ def cmd_replay(args) -> int:
     from ..recording_set import recording_parts
     from ..runtime import install_signal_handlers, zenoh_options
 
-    parts = recording_parts(args.file)
     stop = threading.Event()
     install_signal_handlers(stop)
     remap = []
@@ -114,6 +113,7 @@ def cmd_replay(args) -> int:
         router, opt = _own_router(args, stop)
     else:
         opt = zenoh_options(args)
+    parts = recording_parts(args.file)  # after the options: a bad --config is named first
     with router:
         if args.with_router:
             print(
