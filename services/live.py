@@ -16,6 +16,7 @@ import numpy as np
 
 from episervo.messages import Message, MessageError, decode_any, peek_schema
 from episervo.runtime import Node, ZenohOptions, as_tool
+from episervo.suggest import close_matches
 
 
 def full_key(robot: str, key: str) -> str:
@@ -121,12 +122,16 @@ def echo(
     timeout: float | None = None,
     on_message=None,
     stop: threading.Event | None = None,
+    first_within: float | None = None,
 ) -> int:
     """Decode the messages on ``key`` and hand each to ``on_message(key, msg or error)`` until
-    ``count`` arrived, ``timeout`` passed or ``stop`` is set; returns how many arrived."""
+    ``count`` arrived, ``timeout`` passed, ``stop`` is set, or no message came within
+    ``first_within`` seconds (None: no limit); returns how many arrived. An exception of
+    ``on_message`` (stdout closed) ends the echo and is raised here."""
     k = full_key(opt.robot, key)
     done = stop or threading.Event()
     n = [0]
+    failed: list[BaseException] = []
     lock = threading.Lock()
 
     def on_sample(skey: str, payload: bytes, t_ns: int) -> None:
@@ -138,29 +143,73 @@ def echo(
             except MessageError as exc:
                 m = f"undecodable ({len(payload)} bytes): {exc}"
             n[0] += 1
-            if on_message is not None:
-                on_message(skey, m)
+            try:
+                if on_message is not None:
+                    on_message(skey, m)
+            except Exception as exc:  # raised in the caller's thread, not Zenoh's
+                failed.append(exc)
+                done.set()
             if count is not None and n[0] >= count:
                 done.set()
 
     with Node("echo", as_tool(opt), liveliness=False) as node:
         node.subscribe_bytes(k, on_sample)
-        for _ in _ticks(done, node.stop, timeout, 0.2):
+        for _ in _ticks(done, node.stop, timeout, 0.2, first_within, lambda: n[0]):
             pass
         done.set()
+    if failed:
+        raise failed[0]
     return n[0]
 
 
-def _ticks(stop: threading.Event, node_stop: threading.Event, duration: float | None, period):
-    """Yield every ``period`` s until ``stop`` or ``node_stop`` is set or ``duration`` passed
-    (None: no limit); each wait ends early when ``stop`` is set."""
-    end = None if duration is None else time.monotonic() + duration
+def _ticks(
+    stop: threading.Event,
+    node_stop: threading.Event,
+    duration: float | None,
+    period,
+    first_within: float | None = None,
+    arrived=lambda: 1,
+):
+    """Yield every ``period`` s until ``stop`` or ``node_stop`` is set, ``duration`` passed
+    (None: no limit), or ``arrived()`` is still 0 ``first_within`` s after the start (None:
+    no limit); each wait ends early when ``stop`` is set."""
+    t0 = time.monotonic()
+    ends = [t0 + d for d in (duration,) if d is not None]
     while not stop.is_set() and not node_stop.is_set():
-        left = None if end is None else end - time.monotonic()
+        now = time.monotonic()
+        end = min(
+            ends + ([t0 + first_within] if first_within and not arrived() else []), default=None
+        )
+        left = None if end is None else end - now
         if left is not None and left <= 0:
             return
         stop.wait(period if left is None else min(period, left))
         yield
+
+
+def missing_key_hint(opt: ZenohOptions, key: str, listen_s: float = 1.0) -> str:
+    """What to say when nothing arrived on ``key``: the live keys close to it ("did you mean
+    base/odom?"), else the live keys of the robot, else that nothing is published. Listens
+    ``listen_s`` seconds (:func:`topics`). Keys are shown as they were asked: relative to the
+    robot (``base/odom``) unless asked in full."""
+    k = full_key(opt.robot, key)
+    relative = not key.strip().strip("/").startswith("episervo/")
+    robot = opt.robot if relative else (k.split("/")[1] if k.count("/") >= 2 else "*")
+    prefix = f"episervo/{opt.robot}/"
+    live = [
+        lk[len(prefix) :] if relative and lk.startswith(prefix) else lk
+        for lk in topics(opt, listen_s, robot)
+    ]
+    asked = k[len(prefix) :] if relative and k.startswith(prefix) else k
+    if not live:
+        return (
+            f"nothing is published under episervo/{robot}/ (is the robot running? episervo status)"
+        )
+    near = close_matches(asked, live)
+    if near:
+        return f"did you mean {' or '.join(near)}?"
+    shown = ", ".join(live[:8]) + (f" and {len(live) - 8} more" if len(live) > 8 else "")
+    return f"live keys: {shown}"
 
 
 def hz(
@@ -171,9 +220,11 @@ def hz(
     duration_s: float | None = None,
     on_stats=None,
     stop: threading.Event | None = None,
+    first_within: float | None = None,
 ) -> dict:
     """Measure the rate of ``key``: ``on_stats(stats)`` every ``period_s``, until
-    ``duration_s`` passed or ``stop`` is set; returns the last stats."""
+    ``duration_s`` passed, ``stop`` is set, or no message came within ``first_within``
+    seconds (None: no limit); returns the last stats."""
     k = full_key(opt.robot, key)
     rate = KeyRate(window=window)
     lock = threading.Lock()
@@ -185,7 +236,7 @@ def hz(
 
     with Node("hz", as_tool(opt), liveliness=False) as node:
         node.subscribe_bytes(k, on_sample)
-        for _ in _ticks(stop, node.stop, duration_s, period_s):
+        for _ in _ticks(stop, node.stop, duration_s, period_s, first_within, lambda: rate.count):
             if on_stats is not None:
                 with lock:
                     on_stats(rate.stats())

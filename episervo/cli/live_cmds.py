@@ -5,7 +5,10 @@ from __future__ import annotations
 import json
 import sys
 
-from .args import positive_arg
+from .args import nonneg_arg, positive_arg
+
+#: echo and hz: how long to wait for a first message before giving up (--timeout)
+WAIT_FIRST_S = 10.0
 
 
 def _size(n: float) -> str:
@@ -66,14 +69,23 @@ def cmd_echo(args) -> int:
         sys.stdout.flush()
 
     count = 1 if args.once else args.count
-    n = echo(zenoh_options(args), args.key, count=count, timeout=args.timeout, on_message=show)
+    opt = zenoh_options(args)
+    n = echo(opt, args.key, count=count, on_message=show, first_within=args.timeout or None)
     if n == 0:
-        print(
-            f"no message on {args.key} within {args.timeout:g} s" if args.timeout else "",
-            file=sys.stderr,
-        )
-        return 1
+        return _nothing_on("echo", opt, args.key, args.timeout)
     return 0
+
+
+def _nothing_on(command: str, opt, key: str, waited_s: float) -> int:
+    """No message came on ``key``: say so in one line with the live keys close to it."""
+    from services.live import full_key, missing_key_hint
+
+    print(
+        f"episervo {command}: no message on {full_key(opt.robot, key)} within {waited_s:g} s; "
+        f"{missing_key_hint(opt, key)}",
+        file=sys.stderr,
+    )
+    return 1
 
 
 def cmd_hz(args) -> int:
@@ -95,8 +107,17 @@ def cmd_hz(args) -> int:
             flush=True,
         )
 
-    st = hz(opt, args.key, window=args.window, duration_s=args.duration, on_stats=show)
-    return 0 if st["count"] else 1
+    st = hz(
+        opt,
+        args.key,
+        window=args.window,
+        duration_s=args.duration,
+        on_stats=show,
+        first_within=args.timeout or None,
+    )
+    if not st["count"]:
+        return _nothing_on("hz", opt, args.key, min(t for t in (args.timeout, args.duration) if t))
+    return 0
 
 
 def register(sub) -> None:
@@ -128,7 +149,14 @@ def register(sub) -> None:
     ec.add_argument("key", metavar="KEY")
     ec.add_argument("--once", action="store_true", help="the first message, then exit")
     ec.add_argument("--count", type=int, default=None, metavar="N", help="N messages, then exit")
-    ec.add_argument("--timeout", type=positive_arg, default=None, metavar="S")
+    ec.add_argument(
+        "--timeout",
+        type=nonneg_arg,
+        default=WAIT_FIRST_S,
+        metavar="S",
+        help=f"give up when no message came within S seconds, naming the live keys close to "
+        f"KEY (default {WAIT_FIRST_S:g}; 0: wait for ever)",
+    )
     ec.add_argument("--json", action="store_true", help="one JSON object per message")
     ec.set_defaults(func=cmd_echo)
 
@@ -143,4 +171,12 @@ def register(sub) -> None:
     h.add_argument("key", metavar="KEY")
     h.add_argument("--window", type=int, default=300, help="messages the rate is taken over")
     h.add_argument("--duration", type=positive_arg, default=None, metavar="S")
+    h.add_argument(
+        "--timeout",
+        type=nonneg_arg,
+        default=WAIT_FIRST_S,
+        metavar="S",
+        help=f"give up when no message came within S seconds, naming the live keys close to "
+        f"KEY (default {WAIT_FIRST_S:g}; 0: wait for ever)",
+    )
     h.set_defaults(func=cmd_hz)

@@ -140,7 +140,8 @@ def run_node(
     """Parse ``argv``, set up logging and signals, build the node with ``make(args, opt,
     stop)``, run it. A configuration error (EpiservoError, ValueError from a check, OSError)
     exits with :data:`EXIT_USAGE` and one line naming what was wrong; an error while
-    running (no router, a full disk) is logged in one line and exits 1; anything else ends
+    running is logged in one line and exits 1 (no router, a full disk) or 2 (a
+    ConfigError: the launcher aborts the launch rather than restart it); anything else ends
     in one line too (:func:`episervo.cli.exits.guarded`: no traceback unless EPISERVO_DEBUG=1).
     """
     return guarded(parser.prog, lambda: _run_node(make, parser, argv, grace_s))
@@ -164,4 +165,5 @@ def _run_node(make, parser, argv, grace_s: float) -> int:
         if isinstance(exc, BrokenPipeError):
             raise
         logging.getLogger("episervo").error("%s: %s", parser.prog, describe(exc)[0])
-        return EXIT_FAILED
+        # a bad configuration (its Zenoh file, say) is a usage error: the launcher aborts
+        return exc.exit_status if isinstance(exc, EpiservoError) else EXIT_FAILED

@@ -83,7 +83,11 @@ def read_config(path: str) -> zenoh.Config:
     try:
         return zenoh.Config.from_file(path)
     except zenoh.ZError as exc:
-        raise ConfigError(_config_problem(str(exc)), path) from None
+        text = str(exc)
+        problem = (
+            "not UTF-8 text (a binary file?)" if "valid UTF-8" in text else _config_problem(text)
+        )
+        raise ConfigError(f"bad Zenoh configuration: {problem}", path) from None
 
 
 def config_endpoints(config: str | None) -> tuple[str, ...]:
