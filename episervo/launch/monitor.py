@@ -7,7 +7,7 @@ import sys
 import threading
 import time
 
-from ..messages import ControllerStateMsg
+from ..messages import ControllerStateMsg, OdometryMsg
 from ..runtime import Node, ZenohOptions, as_tool
 
 TERMINAL = ("DONE", "STALLED", "FAILED")
@@ -23,9 +23,16 @@ class MonitorNode(Node):
         self.final: ControllerStateMsg | None = None
         self.terminal = threading.Event()
         self.t0 = time.monotonic()
+        #: the base's e-stop as its odometry last said: None (no odometry yet) or the reason
+        #: ("" when released)
+        self.estop: str | None = None
 
     def setup(self) -> None:
         self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
+        self.subscribe(self.keys.odom, OdometryMsg, self._on_odom)
+
+    def _on_odom(self, m: OdometryMsg) -> None:
+        self.estop = (m.estop_reason or "engaged") if m.estop else ""
 
     def _on_state(self, m: ControllerStateMsg) -> None:
         self.state = m
@@ -37,6 +44,11 @@ class MonitorNode(Node):
         """One line: phase, distance estimate, xi, s, pairs, elapsed wall time."""
         m = self.state
         t = time.monotonic() - self.t0
+        if self.estop:  # a latch from an earlier run outlives it: say so, and the way out
+            return (
+                f"E-STOP latched ({self.estop}): the base will not move; "
+                f"`episervo estop release` to drive  {t:5.0f} s"
+            )
         if m is None:
             return f"waiting for the controller's state ({t:.0f} s)"
         d = f"{m.distance_estimate:.3f} m" if m.distance_estimate is not None else "-"
