@@ -8,11 +8,11 @@ the test reads.
 
     python tests/forked_cli.py JOBS.json RESULTS.json
 
-JOBS: a list of {"argv": [...], "module": null or "services.x", "stdout": "file" or
-"closed", "env": {...}, "cwd": "...", "timeout": seconds}. RESULTS: the same list with
-"rc" (None: killed at its timeout), "stdout", "stderr" and "elapsed_s" added. At most
-``EPISERVO_TEST_FORKS`` (default 6) children run at once; the driver waits for them on
-pidfds, never by sleeping."""
+JOBS: a list of {"argv": [...], "module": null or "services.x", "stdout": "file",
+"closed" or "full" (/dev/full), "env": {...}, "cwd": "...", "timeout": seconds}. RESULTS:
+the same list with "rc" (None: killed at its timeout), "stdout", "stderr" and "elapsed_s"
+added. At most ``EPISERVO_TEST_FORKS`` (default 6) children run at once; the driver waits
+for them on pidfds, never by sleeping."""
 
 from __future__ import annotations
 
@@ -36,6 +36,8 @@ def child(job: dict, out_path: str, err_path: str) -> None:
         r, w = os.pipe()
         os.close(r)  # every write to stdout is now EPIPE
         out = w
+    elif job.get("stdout") == "full":
+        out = os.open("/dev/full", os.O_WRONLY)  # every write is ENOSPC: a full disk
     else:
         out = os.open(out_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
     os.dup2(out, 1)

@@ -136,6 +136,7 @@ def results(tmp_path_factory):
         ["schemas", "--out", str(tmp / "schemas"), "--doc", ""],
     ):
         j.add("output to a closed stdout", argv, stdout="closed")
+        j.add("output to a full disk", argv, stdout="full")
     for m in node_modules():
         j.add("bad flag", ["--bogus-flag"], module=m)
         j.add("help to a closed stdout", ["--help"], module=m, stdout="closed")
@@ -229,6 +230,130 @@ def test_a_closed_stdout_ends_quietly(results):
         return None
 
     assert check(results, ("help to a closed stdout", "output to a closed stdout"), test) >= 45
+
+
+def test_output_to_a_full_disk_is_one_line(results):
+    def test(r):
+        lines = problem_lines(r["stderr"])
+        if r["rc"] != 1:
+            return f"exit status {r['rc']}, expected 1"
+        if len(lines) != 1 or "No space left on device (the disk is full" not in lines[0]:
+            return "not one line saying the disk is full"
+        return None
+
+    assert check(results, ("output to a full disk",), test) >= 5
+
+
+# ---------------------------------------------------------------- the handler, the parser
+def test_the_handler_of_every_entry_point(monkeypatch, capsys):
+    import errno
+
+    from episervo.cli.exits import EXIT_INTERNAL, EXIT_INTERRUPTED, guarded
+    from episervo.errors import ConfigError
+
+    def raises(exc):
+        def work():
+            raise exc
+
+        return work
+
+    monkeypatch.delenv("EPISERVO_DEBUG", raising=False)
+    assert guarded("p", lambda: 3) == 3
+    assert guarded("p", raises(ConfigError("bad value", "f.toml", "k"))) == 2
+    assert guarded("p", raises(FileNotFoundError(errno.ENOENT, "No such file", "x/y"))) == 1
+    assert guarded("p", raises(OSError(errno.ENOSPC, "No space left on device", "o"))) == 1
+    assert guarded("p", lambda: b"\xff".decode()) == 2
+    assert guarded("p", raises(KeyboardInterrupt())) == EXIT_INTERRUPTED
+    assert guarded("p", lambda: {}["nope"]) == EXIT_INTERNAL
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        "p: error: f.toml:k: bad value",
+        "p: error: x/y: No such file",
+        "p: error: o: No space left on device (the disk is full: free some space, or write "
+        "elsewhere)",
+        "p: error: the input is not UTF-8 text (a binary file?): invalid start byte at byte 0",
+        "",
+        "p: interrupted",
+        "p: error: internal error: KeyError: 'nope' (run with EPISERVO_DEBUG=1 for the traceback)",
+    ], err
+    monkeypatch.setenv("EPISERVO_DEBUG", "1")  # the traceback, for a bug
+    with pytest.raises(KeyError):
+        guarded("p", lambda: {}["nope"])
+
+
+def test_a_thread_that_fails_says_so_in_one_line(monkeypatch, capsys):
+    from episervo.cli.exits import guarded
+
+    monkeypatch.delenv("EPISERVO_DEBUG", raising=False)
+    saved = threading.excepthook
+    monkeypatch.setattr(threading, "excepthook", saved)  # restored after the test
+
+    def work() -> int:
+        th = threading.Thread(target=lambda: 1 / 0, name="worker")
+        th.start()
+        th.join()
+        return 0
+
+    assert guarded("p", work) == 0
+    assert capsys.readouterr().err.splitlines() == [
+        "p (thread worker): error: internal error: ZeroDivisionError: division by zero (run "
+        "with EPISERVO_DEBUG=1 for the traceback)"
+    ]
+
+
+@pytest.mark.parametrize(
+    "argv, expect",
+    [
+        (
+            ["lanch"],
+            "episervo: error: argument COMMAND: invalid choice: 'lanch'; did you mean "
+            "'launch'? (try 'episervo --help')",
+        ),
+        (
+            ["launch", "x.toml", "--detatch"],
+            "episervo launch: error: unrecognized arguments: "
+            "--detatch (did you mean '--detach'?) (try 'episervo launch --help')",
+        ),
+        (["estop", "engag"], "did you mean 'engage'?"),
+        (
+            ["calib", "shw"],
+            "episervo calib: error: argument ACTION: invalid choice: 'shw'; did "
+            "you mean 'show'? (try 'episervo calib --help')",
+        ),
+        (
+            ["launch"],
+            "episervo launch: error: the following arguments are required: file (try "
+            "'episervo launch --help')",
+        ),
+        (["info", "f.mcap", "--zzz"], "unrecognized arguments: --zzz (try 'episervo info --help')"),
+    ],
+)
+def test_an_argument_error_is_one_line_with_a_close_match(capsys, argv, expect):
+    from episervo.cli.main import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == EXIT_USAGE and len(err.splitlines()) == 1 and expect in err, err
+
+
+def test_the_cases_users_reported(tmp_path, capsys):
+    """calib convert into a missing folder, calib show of a JSON list: one line each."""
+    from episervo.cli.main import main
+
+    cal = str(ROOT / "sim" / "scenarios" / "calibrations" / "omnidir-distorted.yaml")
+    out = tmp_path / "missing" / "dir" / "x.toml"
+    assert main(["calib", "convert", cal, "--size", "640x640", "-o", str(out)]) == 2
+    listed = tmp_path / "l.json"
+    listed.write_text("[1, 2]")
+    assert main(["calib", "show", str(listed)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        f"episervo calib: error: {out}: cannot write: the folder {out.parent} does not exist "
+        "(create it first)",
+        f"episervo calib: error: {listed}: expected a table of calibration keys (schema, "
+        "intrinsics, ...), got a list",
+    ], err
 
 
 # ---------------------------------------------------------------- launch files
