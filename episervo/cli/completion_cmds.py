@@ -68,7 +68,7 @@ def mark_paths(p: argparse.ArgumentParser) -> None:
         for a in leaf._actions:
             kind = path_kind(a)
             if kind is not None:
-                a.complete = shtab.DIRECTORY if kind == "dir" else shtab.FILE  # type: ignore[attr-defined]
+                a.complete = shtab.DIRECTORY if kind == "dir" else shtab.FILE
 
 
 def cmd_completion(args) -> int:

@@ -142,8 +142,9 @@ def _thread_hook(prog: str):
 def guarded(prog: str, work: Callable[[], int]) -> int:
     """Run ``work()`` and return its exit status; any exception ends in one line on stderr
     and the exit status of :func:`describe` (the module docstring). Exceptions in other
-    threads are reported in one line too. SystemExit goes through (argparse's own exits)."""
-    threading.excepthook = _thread_hook(prog)
+    threads while ``work`` runs are reported in one line too. SystemExit goes through
+    (argparse's own exits)."""
+    previous, threading.excepthook = threading.excepthook, _thread_hook(prog)
     try:
         return work()
     except SystemExit:
@@ -167,3 +168,5 @@ def guarded(prog: str, work: Callable[[], int]) -> int:
         line, status = describe(exc)
         say(prog, line)
         return status
+    finally:
+        threading.excepthook = previous

@@ -40,13 +40,13 @@ class Parser(argparse.ArgumentParser):
             )
             raise argparse.ArgumentError(action, f"invalid choice: {value!r}{tail}")
 
-    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+    def parse_known_args(self, args=None, namespace=None):
         ns, extras = super().parse_known_args(args, namespace)
         if extras and getattr(_owner, "parser", None) is None:
             _owner.parser = self  # the deepest subparser returns first
         return ns, extras
 
-    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+    def parse_args(self, args=None, namespace=None):
         _owner.parser = None
         ns, extras = self.parse_known_args(args, namespace)
         owner = getattr(_owner, "parser", None) or self
