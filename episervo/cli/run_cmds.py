@@ -22,6 +22,9 @@ def cmd_launch(args) -> int:
 
     if args.detach:
         from ..launch.background import detach, wait_started
+        from ..launch.spec import load_launch
+
+        load_launch(args.file)  # a bad file is said here, before any run folder is made
 
         extra = [*(["--robot", args.robot] if args.robot else [])]
         extra += ["--connect", args.connect] if args.connect else []
