@@ -176,7 +176,7 @@ def test_replay_with_router_starts_its_own_router_and_prints_its_endpoint(tmp_pa
             assert done.wait(60.0)
             out, err = proc.communicate(timeout=60)
         assert proc.returncode == 0, err
-        assert "replayed 40 messages" in out and "Traceback" not in err
+        assert "replayed 40 messages" in out and "Traceback" not in err, err
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -60,7 +60,12 @@ class Publisher:
 
     @property
     def matched(self) -> bool:
-        return bool(self.zpub.matching_status.matching)
+        """A subscriber matches now; False once the publisher is undeclared (a matching
+        listener's call that comes while the node closes)."""
+        try:
+            return bool(self.zpub.matching_status.matching)
+        except zenoh.ZError:
+            return False
 
 
 class Node:
