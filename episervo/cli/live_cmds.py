@@ -120,6 +120,18 @@ def cmd_hz(args) -> int:
     return 0
 
 
+def _add_wait_first(p) -> None:
+    """echo's and hz's --timeout: how long to wait for the first message."""
+    p.add_argument(
+        "--timeout",
+        type=nonneg_arg,
+        default=WAIT_FIRST_S,
+        metavar="S",
+        help=f"give up when no message came within S seconds, naming the live keys close to "
+        f"KEY (default {WAIT_FIRST_S:g}; 0: wait for ever)",
+    )
+
+
 def register(sub) -> None:
     from ..runtime import add_zenoh_args
 
@@ -149,14 +161,7 @@ def register(sub) -> None:
     ec.add_argument("key", metavar="KEY")
     ec.add_argument("--once", action="store_true", help="the first message, then exit")
     ec.add_argument("--count", type=int, default=None, metavar="N", help="N messages, then exit")
-    ec.add_argument(
-        "--timeout",
-        type=nonneg_arg,
-        default=WAIT_FIRST_S,
-        metavar="S",
-        help=f"give up when no message came within S seconds, naming the live keys close to "
-        f"KEY (default {WAIT_FIRST_S:g}; 0: wait for ever)",
-    )
+    _add_wait_first(ec)
     ec.add_argument("--json", action="store_true", help="one JSON object per message")
     ec.set_defaults(func=cmd_echo)
 
@@ -171,12 +176,5 @@ def register(sub) -> None:
     h.add_argument("key", metavar="KEY")
     h.add_argument("--window", type=int, default=300, help="messages the rate is taken over")
     h.add_argument("--duration", type=positive_arg, default=None, metavar="S")
-    h.add_argument(
-        "--timeout",
-        type=nonneg_arg,
-        default=WAIT_FIRST_S,
-        metavar="S",
-        help=f"give up when no message came within S seconds, naming the live keys close to "
-        f"KEY (default {WAIT_FIRST_S:g}; 0: wait for ever)",
-    )
+    _add_wait_first(h)
     h.set_defaults(func=cmd_hz)

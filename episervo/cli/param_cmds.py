@@ -61,14 +61,21 @@ def _missing(opt, name: str, timeout: float) -> str:
     )
 
 
+def _fetch_or_say(node, opt, name: str, timeout: float) -> dict:
+    """:func:`fetch`, saying on stderr in one line which node did not answer (empty then)."""
+    found = fetch(node, name, timeout)
+    if not found:
+        print(f"episervo param: {_missing(opt, name, timeout)}", file=sys.stderr)
+    return found
+
+
 def cmd_param_list(args) -> int:
     from episervo.runtime import zenoh_options
 
     opt = zenoh_options(args)
     with _node(opt) as node:
-        found = fetch(node, args.node or "*", args.timeout)
+        found = _fetch_or_say(node, opt, args.node or "*", args.timeout)
     if not found:
-        print(f"episervo param: {_missing(opt, args.node or '*', args.timeout)}", file=sys.stderr)
         return 1
     if args.json:
         print(
@@ -95,9 +102,8 @@ def cmd_param_get(args) -> int:
 
     opt = zenoh_options(args)
     with _node(opt) as node:
-        found = fetch(node, args.node, args.timeout)
+        found = _fetch_or_say(node, opt, args.node, args.timeout)
     if not found:
-        print(f"episervo param: {_missing(opt, args.node, args.timeout)}", file=sys.stderr)
         return 1
     values = json.loads(found[args.node].values)
     if args.key not in values:
@@ -118,9 +124,8 @@ def cmd_param_set(args) -> int:
 
     opt = zenoh_options(args)
     with _node(opt) as node:
-        found = fetch(node, args.node, args.timeout)
+        found = _fetch_or_say(node, opt, args.node, args.timeout)
         if not found:
-            print(f"episervo param: {_missing(opt, args.node, args.timeout)}", file=sys.stderr)
             return 1
         before = json.loads(found[args.node].values)
         answer = send_set(node, args.node, {args.key: args.value}, args.timeout)

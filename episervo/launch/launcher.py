@@ -21,6 +21,7 @@ import os
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import ConfigError
@@ -334,46 +335,39 @@ def _run_owner(run: Path) -> int | None:
     return pid if pid != os.getpid() and alive(pid) else None
 
 
-def launch(
-    path: str,
-    out: str | None = None,
-    quiet: bool = False,
-    stop: threading.Event | None = None,
-    record: str | None = None,
-    robot: str | None = None,
-    connect: str | None = None,
-    record_images: str | None = None,
-    keep_alive: bool = False,
-    insecure: bool = False,
-    detached: bool = False,
-    sets: tuple[str, ...] = (),
-) -> int:
+@dataclass(frozen=True)
+class LaunchOptions:
+    """How :func:`launch` runs a file. robot: the key namespace instead of the file's;
+    connect: join that router instead of starting the file's own (a fleet: one router, one
+    launch per robot). record: record every message to this MCAP file; record_images: how
+    the recording keeps camera images (the recorder's ``--images``). keep_alive: after the
+    verdict, keep serving until stopped. insecure: the plain loopback setup instead of a
+    deployment made for this run (:mod:`episervo.deploy.run_deployment`). detached: started
+    by ``--detach`` (for the run list). sets: ``NAME.KEY=VALUE`` parameters over the file's
+    ``[process.params]`` (docs/parameters.md). stop: set it to end the launch."""
+
+    quiet: bool = False
+    stop: threading.Event | None = None
+    record: str | None = None
+    robot: str | None = None
+    connect: str | None = None
+    record_images: str | None = None
+    keep_alive: bool = False
+    insecure: bool = False
+    detached: bool = False
+    sets: tuple[str, ...] = ()
+
+
+def launch(path: str, out: str | None = None, **options) -> int:
     """Run a launch file; returns the exit status (see the module docstring). out: the run
-    folder (default :func:`default_run_dir`). robot: the key namespace instead of the
-    file's; connect: join that router instead of starting the file's own (a fleet: one
-    router, one launch per robot). record_images: how the recording keeps camera images
-    (the recorder's ``--images``). keep_alive: after the verdict, keep serving until
-    stopped. sets: ``NAME.KEY=VALUE`` parameters over the file's ``[process.params]``
-    (docs/parameters.md). insecure: the plain loopback setup instead of a deployment made
-    for this run (:mod:`episervo.deploy.run_deployment`). Every launch leaves its record in this
-    checkout's run list (:mod:`episervo.runtime.runs`), updated when it ends."""
+    folder (default :func:`default_run_dir`); options: the fields of :class:`LaunchOptions`
+    (an unknown one is a TypeError). Every launch leaves its record in this checkout's run
+    list (:mod:`episervo.runtime.runs`), updated when it ends."""
+    o = LaunchOptions(**options)
     run = Path(out) if out else default_run_dir(path)
     rc = EXIT_REFUSED
     try:
-        rc = _launch(
-            path,
-            run,
-            quiet,
-            stop,
-            record,
-            robot,
-            connect,
-            record_images,
-            keep_alive,
-            insecure,
-            detached,
-            sets,
-        )
+        rc = _launch(path, run, o)
         return rc
     finally:
         _record_end(run, rc)
@@ -422,36 +416,23 @@ def _secure(spec: LaunchSpec, run: Path) -> str:
     return str(d.root / "clients")
 
 
-def _launch(
-    path,
-    run,
-    quiet,
-    stop,
-    record,
-    robot,
-    connect,
-    record_images,
-    keep_alive,
-    insecure,
-    detached,
-    sets=(),
-) -> int:
+def _launch(path: str, run: Path, o: LaunchOptions) -> int:
     from services.tools import node_status
 
     spec = load_launch(path)
-    apply_sets(spec, sets)  # --set NAME.KEY=VALUE, over the file's [process.params]
-    if robot is not None:
-        check_robot_name(robot)
-        spec.robot = robot
-    if connect is not None:
-        tcp_host_port(connect)  # a clear error for a malformed endpoint
-        spec.connect = connect
+    apply_sets(spec, o.sets)  # --set NAME.KEY=VALUE, over the file's [process.params]
+    if o.robot is not None:
+        check_robot_name(o.robot)
+        spec.robot = o.robot
+    if o.connect is not None:
+        tcp_host_port(o.connect)  # a clear error for a malformed endpoint
+        spec.connect = o.connect
         spec.processes = [p for p in spec.processes if p.role != Role.ROUTER]
-    stop = stop or threading.Event()
+    stop = o.stop or threading.Event()
     run.mkdir(parents=True, exist_ok=True)
     owner = _run_owner(run)
     if owner is not None:
-        ProgressLine(quiet).say(
+        ProgressLine(o.quiet).say(
             f"refused: the run folder {run} belongs to a launch that is "
             f"still running (pid {owner}); give another --out"
         )
@@ -461,9 +442,9 @@ def _launch(
     # launches is kept outside the run folder)
     for old in [*run.glob("*.counters.json"), *run.glob("*.state.json"), *run.glob("metrics.json")]:
         old.unlink()
-    secure = not insecure and spec.zenoh_configs is None and bool(spec.with_role(Role.ROUTER))
+    secure = not o.insecure and spec.zenoh_configs is None and bool(spec.with_role(Role.ROUTER))
     clients = _secure(spec, run) if secure else None
-    la = Launch(spec, run, quiet, stop, record, record_images, keep_alive)
+    la = Launch(spec, run, o.quiet, stop, o.record, o.record_images, o.keep_alive)
     try:
         la.check_isolation()
     except LaunchRefused as exc:
@@ -475,7 +456,7 @@ def _launch(
         clients = str(near) if near.is_dir() else None
     alone = all(p.role == Role.ROUTER for p in spec.processes)
     kind = "router" if alone else "launch"
-    rec = new_record(run, path, spec.robot, la.connect, clients, detached, keep_alive, kind)
+    rec = new_record(run, path, spec.robot, la.connect, clients, o.detached, o.keep_alive, kind)
     try:
         write_record(rec)
     except OSError as exc:  # the run list is a convenience: the run goes on without it
