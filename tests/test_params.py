@@ -51,7 +51,7 @@ def test_the_parameters_doc_is_what_the_command_writes(tmp_path):
         (ControllerConfig, {"line_search": 1}, "line_search", "true or false"),
         (TrackerConfig, {"ratio": 1.5}, "ratio", "> 0 and <= 1"),
         (TrackerConfig, {"max_pairs": "250"}, "max_pairs", "a whole number >= 0"),
-        (SafetyConfig, {"timeout_s": math.inf}, "timeout_s", "a finite number > 0 (s)"),
+        (SafetyConfig, {"timeout_s": math.inf}, "timeout_s", "a finite number > 0 and <= 5 (s)"),
         (CameraConfig, {"rate_hz": 0}, "rate_hz", "> 0 (Hz)"),
     ],
 )
@@ -183,6 +183,49 @@ def test_launch_file_params_are_checked_before_anything_starts(tmp_path):
     (tmp_path / "judge.toml").write_text(judge)
     with pytest.raises(ConfigError, match="a judge has no parameters"):
         load_launch(tmp_path / "judge.toml")
+
+
+@pytest.mark.parametrize(
+    "key, value, bound",
+    [
+        ("timeout_s", "1e9", "<= 5 (s)"),  # a deadman that never fires is none
+        ("reject_factor", "1e9", "<= 10"),
+        ("limits.v_max", "1e9", "<= 5 (m/s)"),
+        ("limits.omega_max", "7", f"<= {2 * math.pi!r} (rad/s)"),
+        ("limits.a_max", "21", "<= 20 (m/s^2)"),
+        ("limits.alpha_max", "1e300", "<= 20 (rad/s^2)"),
+    ],
+)
+def test_the_bases_safety_rules_have_an_upper_bound_everywhere_they_are_given(
+    tmp_path, key, value, bound
+):
+    """A huge deadman timeout or limit, from a launch file's [process.params], ``--set`` or
+    the configuration itself, is refused in one line naming the bound (and the bound is in
+    docs/parameters.md)."""
+    from episervo.launch.params import apply_sets
+    from episervo.launch.spec import load_launch
+    from episervo.params import check_value
+
+    spec = spec_of(SafetyConfig, key)
+    with pytest.raises(ConfigError) as e:
+        parse_value(spec, value)
+    assert f"{key}: expected a finite number" in str(e.value) and bound in str(e.value), e.value
+    assert check_value(spec, spec.param.le) == spec.param.le  # the bound itself is allowed
+    with pytest.raises(ConfigError, match=re.escape(bound)):
+        apply_sets(load_launch(ROOT / "deploy" / "sim.toml"), [f"base.{key}={value}"])
+    text = (ROOT / "deploy" / "sim.toml").read_text()
+    old = '"--delay-frames", "2", "--state", "{run}/base.state.json"]\n'
+    assert old in text
+    p = tmp_path / "huge.toml"
+    p.write_text(text.replace(old, old + f"[process.params]\n{key} = {value}\n"))
+    with pytest.raises(ConfigError, match=re.escape(bound)):
+        load_launch(p)
+    if key.startswith("limits."):  # the controller's limits are the same class
+        with pytest.raises(ConfigError, match=re.escape(bound)):
+            parse_value(spec_of(ControllerConfig, key), value)
+    doc = (ROOT / "docs" / "parameters.md").read_text()
+    row = next(ln for ln in doc.splitlines() if ln.startswith(f"| `{key}` | `{spec.default}`"))
+    assert f"| {spec.range_text()} |" in row and "<=" in row and "at most" in row, row
 
 
 def test_a_node_takes_its_param_flags_and_refuses_a_bad_one():

@@ -8,17 +8,51 @@ from dataclasses import dataclass
 from ..params import check_fields, param
 from .types import Twist
 
+#: the highest limits a configuration may give: beyond what a mobile base can plausibly do,
+#: so a typo or a huge value (``--set base.limits.v_max=1e9``) cannot turn a limit off
+V_MAX_BOUND = 5.0  # m/s
+OMEGA_MAX_BOUND = 2 * math.pi  # rad/s
+A_MAX_BOUND = 20.0  # m/s^2
+ALPHA_MAX_BOUND = 20.0  # rad/s^2
+
 
 @dataclass(frozen=True)
 class TwistLimits:
     """Velocity and acceleration limits (each parameter's meaning is declared with it)."""
 
-    v_max: float = param(0.8, "speed limit: the norm of (vx, vy)", "m/s", gt=0, live=True)
-    omega_max: float = param(1.0, "rotation rate limit", "rad/s", gt=0, live=True)
-    a_max: float = param(
-        1.0, "acceleration limit (of the vector (vx, vy))", "m/s^2", gt=0, live=True
+    v_max: float = param(
+        0.8,
+        f"speed limit: the norm of (vx, vy); at most {V_MAX_BOUND:g} m/s, more than a mobile "
+        "base does",
+        "m/s",
+        gt=0,
+        le=V_MAX_BOUND,
+        live=True,
     )
-    alpha_max: float = param(2.0, "rotational acceleration limit", "rad/s^2", gt=0, live=True)
+    omega_max: float = param(
+        1.0,
+        "rotation rate limit; at most 2*pi rad/s (a turn a second)",
+        "rad/s",
+        gt=0,
+        le=OMEGA_MAX_BOUND,
+        live=True,
+    )
+    a_max: float = param(
+        1.0,
+        f"acceleration limit (of the vector (vx, vy)); at most {A_MAX_BOUND:g} m/s^2",
+        "m/s^2",
+        gt=0,
+        le=A_MAX_BOUND,
+        live=True,
+    )
+    alpha_max: float = param(
+        2.0,
+        f"rotational acceleration limit; at most {ALPHA_MAX_BOUND:g} rad/s^2",
+        "rad/s^2",
+        gt=0,
+        le=ALPHA_MAX_BOUND,
+        live=True,
+    )
 
     def __post_init__(self):
         check_fields(self)

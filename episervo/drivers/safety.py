@@ -20,6 +20,10 @@ from ..params import check_fields, nested, param
 
 #: why the base's safety parameters cannot change while it runs
 SAFETY_AT_START = "is a safety rule of the base, read at start (the run records it)"
+#: the longest deadman timeout a configuration may give, seconds
+DEADMAN_BOUND_S = 5.0
+#: the highest reject_factor a configuration may give
+REJECT_FACTOR_BOUND = 10.0
 
 
 @dataclass(frozen=True)
@@ -28,16 +32,20 @@ class SafetyConfig:
 
     timeout_s: float = param(
         0.5,
-        "deadman: with no accepted command for this long the output is zero at once",
+        f"deadman: with no accepted command for this long the output is zero at once; at "
+        f"most {DEADMAN_BOUND_S:g} s (a longer one is no deadman)",
         "s",
         gt=0,
+        le=DEADMAN_BOUND_S,
         why=SAFETY_AT_START,
     )
     limits: TwistLimits = nested(TwistLimits, live=False, why=SAFETY_AT_START)
     reject_factor: float = param(
         3.0,
-        "commands beyond this multiple of a velocity limit are rejected, not clamped",
+        f"commands beyond this multiple of a velocity limit are rejected, not clamped; at "
+        f"most {REJECT_FACTOR_BOUND:g} (a higher one rejects nothing)",
         ge=1,
+        le=REJECT_FACTOR_BOUND,
         why=SAFETY_AT_START,
     )
 
