@@ -42,20 +42,32 @@ def _later_parts(first: Path) -> list[tuple[int, Path]]:
 
 def _set_of(first: Path) -> list[Path]:
     """``first`` and its later parts, in order; RecordingError for a part missing between
-    two that exist (the fix: name the parts to read)."""
+    two that exist (the parts on either side of it can be read apart, never as one)."""
     parts, i = [first], 1
     while split_name(first, i).is_file():
         parts.append(split_name(first, i))
         i += 1
     beyond = [p for k, p in _later_parts(first) if k > i]
     if beyond:
-        raise RecordingError(
-            f"{split_name(first, i).name} is missing between {parts[-1].name} and "
-            f"{beyond[0].name}; name the parts to read as one (e.g. "
-            f"{first.name} ... {beyond[-1].name})",
-            str(first),
-        )
+        raise _gap(split_name(first, i), parts, beyond[0], str(first))
     return parts
+
+
+def _gap(missing: Path, before: list[Path], after: Path, path: str | None) -> RecordingError:
+    """The refusal of a set with part ``missing`` absent between ``before`` (the parts up to
+    it) and ``after``: the parts on either side of it can be read, never as one."""
+    if len(before) > 1:
+        fix = (
+            f"name {before[0].name} ... {before[-1].name} to read the parts before it as "
+            "one, and the later ones apart"
+        )
+    elif _LATER.match(before[0].stem):  # a later part named alone is read alone
+        fix = "read the parts on either side of it apart"
+    else:  # a first part named alone brings its later parts
+        fix = f"read the later parts apart ({before[0].name} alone once they are moved aside)"
+    return RecordingError(
+        f"{missing.name} is missing between {before[-1].name} and {after.name}; {fix}", path
+    )
 
 
 def _is_later_part(p: Path, names: set[str]) -> bool:
@@ -69,7 +81,8 @@ def recording_parts(spec: str | Path | Sequence[str | Path]) -> list[Path]:
     - a folder: the one split set in it (RecordingError if it holds none or several);
     - a file: that file and, when it is a set's first part, its later parts;
     - several files: those parts, ordered by their part number when they are parts of one
-      set (else RecordingError: several recordings are not one).
+      set and their numbers follow on (else RecordingError: several recordings are not
+      one, and a part not named, or missing, between two named ones is named).
 
     Opening problems of a part (missing, a directory, not MCAP) raise RecordingError."""
     specs = [spec] if isinstance(spec, (str, Path)) else list(spec)
@@ -121,7 +134,25 @@ def _ordered(paths: list[Path]) -> list[Path]:
             f"{', '.join(p.name for p in unique)} are not the parts of one split recording "
             "(NAME.mcap, NAME_001.mcap, ...); read them one at a time"
         )
-    return [p for _, _, p in sorted(keyed, key=lambda k: k[1])]
+    keyed.sort(key=lambda k: k[1])
+    (parent, stem, suffix), _, _ = keyed[0]
+    first = parent / f"{stem}{suffix}"
+    for (_, i, p), (_, j, q) in zip(keyed, keyed[1:]):
+        if j == i + 1:
+            continue
+        # parts with a gap would be read, counted and spanned as one recording, complete:
+        # refused, as a folder with a part missing is
+        absent = [split_name(first, k) for k in range(i + 1, j)]
+        lost = next((n for n, a in enumerate(absent) if not a.is_file()), None)
+        if lost is not None:  # the parts before it: those named and those beside them
+            before = [r for _, k, r in keyed if k <= i] + absent[:lost]
+            after = next((a for a in absent[lost + 1 :] if a.is_file()), q)
+            raise _gap(absent[lost], before, after, None)
+        raise RecordingError(
+            f"{absent[0].name} is not named between {p.name} and {q.name}; name every part "
+            f"from {keyed[0][2].name} to {keyed[-1][2].name} to read them as one"
+        )
+    return [p for _, _, p in keyed]
 
 
 def set_name(spec: str | Path | Sequence[str | Path]) -> str:

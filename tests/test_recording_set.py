@@ -132,10 +132,19 @@ def test_sets_that_are_not_one_recording_are_named(tmp_path):
         recording_parts(d / "a.mcap")
     with pytest.raises(RecordingError, match="not the parts of one"):
         recording_parts([d / "a.mcap", d / "b.mcap"])
-    assert recording_parts([d / "a_003.mcap", d / "a.mcap"]) == [
+    # named parts with a gap are refused as the folder is: never summed as one, complete
+    with pytest.raises(
+        RecordingError,
+        match=r"a_002.mcap is missing between a_001.mcap and a_003.mcap; name a.mcap \.\.\. "
+        "a_001.mcap to read the parts before it as one",
+    ):
+        recording_parts([d / "a_003.mcap", d / "a.mcap"])
+    with pytest.raises(RecordingError, match="a_002.mcap is missing between a_001.mcap and"):
+        recording_parts([d / "a_001.mcap", d / "a_003.mcap"])
+    assert recording_parts([d / "a_001.mcap", d / "a.mcap"]) == [
         (d / "a.mcap").resolve(),
-        (d / "a_003.mcap").resolve(),
-    ]
+        (d / "a_001.mcap").resolve(),
+    ]  # the parts before the gap, named, read as one
     (d / "a_001.mcap").write_bytes(b"not mcap")
     with pytest.raises(RecordingError, match="not an MCAP file"):
         iter_parts([d / "a.mcap", d / "a_001.mcap"])  # every part is checked at once
@@ -190,3 +199,21 @@ def test_replay_with_router_refuses_an_endpoint_too(tmp_path, capsys):
     args = ["replay", str(p), "--with-router", "--connect", "tcp/127.0.0.1:1"]
     assert main(args) == 2
     assert "leave out --connect" in capsys.readouterr().err
+
+
+def test_info_of_named_parts_with_a_gap_is_refused_in_one_line(tmp_path, capsys):
+    d = tmp_path / "d"
+    for i, name in enumerate(("a.mcap", "a_001.mcap", "a_002.mcap")):
+        r = McapRecorder(d / name)
+        r.write("episervo/t/base/cmd_vel", TwistMsg(0.0, i, 0.0, 0.0, 0.0).encode(), i + 1)
+        r.close()
+    assert main(["info", str(d / "a.mcap"), str(d / "a_002.mcap")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "a_001.mcap is not named between a.mcap and a_002.mcap" in err[0]
+    (d / "a_001.mcap").unlink()  # a middle part lost
+    assert main(["info", str(d / "a.mcap"), str(d / "a_002.mcap")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "a_001.mcap is missing between a.mcap and a_002.mcap" in err[0]
+    assert main(["info", str(d)]) == 1  # the folder: the same refusal
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "a_001.mcap is missing between a.mcap and a_002.mcap" in err[0]
