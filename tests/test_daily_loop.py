@@ -108,6 +108,16 @@ def test_the_newcomer_sequence_of_deploy_readme_runs_as_written(tmp_path, how):
         assert wait_for(
             lambda: {"base", "camera", "tracker", "controller"} <= set(user.status()), 180, poll=1.0
         ), user.status()
+        # a node started by hand finds the launch too, but not as a second controller
+        r = subprocess.run(
+            [sys.executable, "-m", "services.controller"],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert r.returncode == 2 and "already has a live controller" in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr
         for i, words in enumerate(lines[1:], start=1):
             cmd = words[1]
             if cmd == "view":

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..runtime.runs import alive, records, runs_dir
+from ..runtime.runs import alive, records, runs_dir, same_process
 from .launcher import default_run_dir
 
 #: how long ``--detach`` waits for the launch to take its endpoint (it says so if it waits
@@ -94,11 +94,12 @@ def _from_run_folder(p: Path) -> dict:
         pid = int(own["pid"])
     except (OSError, ValueError, KeyError, TypeError):
         own, pid = {}, None
-    live = pid is not None and alive(pid)
+    live = pid is not None and same_process(pid, own.get("pid_id"))
     return {
         "id": p.name,
         "run": str(p),
         "pid": pid if live else None,
+        "pid_id": own.get("pid_id"),
         "state": "running" if live else "ended",
         "robot": own.get("robot"),
         "verdict": None,
@@ -117,8 +118,8 @@ def log_path(rec: dict, name: str | None) -> Path:
 def stop(rec: dict, timeout: float = 30.0) -> bool:
     """SIGTERM to the launcher (it stops its children), then wait; True once it is gone."""
     pid = rec.get("pid")
-    if not pid or not alive(pid):
-        return True
+    if not same_process(pid, rec.get("pid_id")):
+        return True  # gone, or its pid now names another process: never signal that one
     os.kill(pid, signal.SIGTERM)
     end = time.monotonic() + timeout
     while time.monotonic() < end:

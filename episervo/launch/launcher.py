@@ -28,7 +28,7 @@ from ..errors import ConfigError
 from ..runtime import RUN_DIR_ENV, ZenohOptions, read_counters
 from ..runtime.files import save_json
 from ..runtime.params import param_args
-from ..runtime.runs import new_record, update_record, write_record
+from ..runtime.runs import new_record, process_identity, update_record, write_record
 from .children import Child
 from ..runtime.keys import check_robot_name
 from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
@@ -326,13 +326,14 @@ def judged_line(m: dict) -> str:
 
 def _run_owner(run: Path) -> int | None:
     """The pid of a live launch that uses ``run`` (its launch.json), else None."""
-    from ..runtime.runs import alive
+    from ..runtime.runs import same_process
 
     try:
-        pid = int(json.loads((run / "launch.json").read_text())["pid"])
+        own = json.loads((run / "launch.json").read_text())
+        pid = int(own["pid"])
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    return pid if pid != os.getpid() and alive(pid) else None
+    return pid if pid != os.getpid() and same_process(pid, own.get("pid_id")) else None
 
 
 @dataclass(frozen=True)
@@ -395,8 +396,10 @@ def _record_end(run: Path, rc: int | None) -> None:
             continue
         if verdict:
             break
-    try:
-        update_record(run, state="ended", ended=time.time(), verdict=verdict, rc=rc)
+    try:  # only the record this launcher wrote (a refused launch must not end another's)
+        update_record(
+            run, only_pid=os.getpid(), state="ended", ended=time.time(), verdict=verdict, rc=rc
+        )
     except OSError as exc:
         print(f"could not update the run list for {run}: {exc}", file=sys.stderr)
 
@@ -468,6 +471,7 @@ def _launch(path: str, run: Path, o: LaunchOptions) -> int:
             "robot": spec.robot,
             "connect": la.connect,
             "pid": os.getpid(),
+            "pid_id": process_identity(os.getpid()),
         },
         indent=None,
     )

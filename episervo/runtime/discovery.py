@@ -41,11 +41,21 @@ def find_launch(
     run: str | None = None, robot: str | None = None, prefer: str | None = None
 ) -> dict:
     """The record of the live launch named by ``run`` (its folder) or ``robot``, else the
-    newest live one (of kind ``prefer`` if there is one: ``router`` for a router alone).
+    newest live one: a robot's launch before a router alone (``episervo router``), so that
+    e-stop, teach, param and stop reach the robot. ``prefer="router"`` (replay) takes only a
+    router alone unless one is named: a replay into a live robot would feed its controller.
     NoLaunchFound says what is running instead and how to start one."""
     live = live_records()
-    if prefer is not None:
-        live.sort(key=lambda r: r.get("kind") == prefer, reverse=True)  # stable: newest first
+    live.sort(key=lambda r: r.get("kind", "launch") == "launch", reverse=True)  # stable
+    if prefer == "router" and run is None and robot is None:
+        routers = [r for r in live if r.get("kind") == "router"]
+        if not routers:
+            raise NoLaunchFound(
+                "no `episervo router` is running for the replay (start one with `episervo "
+                "router --detach`, or use `replay --with-router`; a replay into a live robot "
+                "needs --run RUN or --connect ENDPOINT)"
+            )
+        return routers[0]
     if run is not None:
         want = Path(run).resolve()
         hit = [r for r in live if Path(r["run"]) == want]

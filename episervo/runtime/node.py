@@ -31,7 +31,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from ..errors import MessageError
+from ..errors import ConfigError, MessageError
 from ..messages import Message
 from ..params import flat_values
 from .counters import Counters, write_counters
@@ -66,6 +66,10 @@ class Publisher:
             return bool(self.zpub.matching_status.matching)
         except zenoh.ZError:
             return False
+
+
+#: nodes a robot has one of: a second one, started by hand into a found launch, is refused
+UNIQUE_NODES = ("base", "camera", "tracker", "controller")
 
 
 class Node:
@@ -131,6 +135,7 @@ class Node:
         except zenoh.ZError as exc:  # one line: the likely cause and the fix
             raise explain(exc, self.opt.connect, self.opt.config) from None
         try:
+            self._refuse_a_second(self.name)
             self.setup()
         except BaseException:
             self.__exit__(None, None, None)
@@ -143,6 +148,19 @@ class Node:
             )
             self._decls.append(self.session.liveliness().declare_token(self.keys.token(self.name)))
         return self
+
+    def _refuse_a_second(self, name: str) -> None:
+        """A node started by hand that found the launch by itself (no endpoint given) does
+        not join as a second base, camera, tracker or controller of a robot that has one: it
+        would drive the same base twice."""
+        if not (self.opt.joined and self.liveliness and name in UNIQUE_NODES):
+            return
+        if name in self.alive(name, timeout=1.0):
+            raise ConfigError(
+                f"robot {self.opt.robot!r} (the launch in {self.opt.joined}) already has a "
+                f"live {name}; stop that one first, or give --robot NAME / --connect ENDPOINT "
+                "to join another robot"
+            )
 
     def __exit__(self, *exc) -> None:
         self.stop.set()

@@ -37,6 +37,9 @@ class ZenohOptions:
     mode: str | None = None  # None: the config file's mode, else peer
     robot: str = "sim"
     run_dir: str | None = None
+    #: the run folder of the live launch this node or tool found by itself (no endpoint
+    #: given), else None
+    joined: str | None = None
 
 
 #: node programs whose identity in a secure launch is not their name without "episervo-"
@@ -110,7 +113,7 @@ def zenoh_options(args) -> ZenohOptions:
     running, a router on the default endpoint (a systemd install) if one listens there, else
     :class:`.discovery.NoLaunchFound` (one line: how to start or name a launch)."""
     connect = tuple(args.connect or ())
-    config, robot = args.config, args.robot
+    config, robot, joined, mode = args.config, args.robot, None, args.mode
     named_run = getattr(args, "run", None)
     wants_discovery = getattr(args, "discover", True) and args.mode != "router"
     if not connect and not config and not args.listen and wants_discovery:
@@ -122,6 +125,10 @@ def zenoh_options(args) -> ZenohOptions:
         )
         if found is not None:
             connect, config, robot = (found.connect,), found.config, found.robot
+            joined = found.run
+            # a client of the launch's router, as a deployment's nodes are: it sees every
+            # token the router knows at once (a peer would race the mesh it joins)
+            mode = mode or "client"
             if config is not None:
                 connect = ()  # the client config names the endpoint (and its TLS)
         else:
@@ -132,9 +139,10 @@ def zenoh_options(args) -> ZenohOptions:
         connect=connect,
         listen=tuple(args.listen or ()),
         config=config,
-        mode=args.mode,
+        mode=mode,
         robot=robot or "sim",
         run_dir=getattr(args, "run_dir", None) or os.environ.get(RUN_DIR_ENV),
+        joined=joined,
     )
 
 
@@ -147,7 +155,15 @@ def _discover(run: str | None, robot: str | None, identity: str, prefer: str | N
     try:
         return discover(run, robot, identity, prefer)
     except NoLaunchFound:
-        if run is None and robot is None and _default_router_listens():
+        if run is None and robot is None and prefer is None and _default_router_listens():
+            import sys
+
+            print(
+                f"(no launch of this checkout is running: joining the router at "
+                f"{DEFAULT_ROUTER}, plain, as robot sim unless --robot; `episervo ps` lists "
+                "the runs)",
+                file=sys.stderr,
+            )
             return None
         raise
 

@@ -14,6 +14,7 @@ A record, as JSON::
     file      the launch file (absolute)      robot     the robot's name
     connect   the router's endpoint           clients   the secure run's clients/ folder, or null
     pid       the launcher's pid              started   epoch seconds
+    pid_id    the boot and start time of that pid (a reused pid is not taken for it)
     detached  launched with --detach          keep_alive  serving after its verdict
     kind      launch, or router (a router alone: `episervo router`)
     state     running | ended | died          ended     epoch seconds, or null
@@ -68,6 +69,29 @@ def alive(pid: int) -> bool:
     return stat.rpartition(")")[2].split()[0] != "Z"
 
 
+def process_identity(pid: int) -> str | None:
+    """What tells this process from a later one that reuses its pid: the boot and the
+    process's start time (``/proc/PID/stat`` field 22); None where /proc cannot say."""
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return f"{boot}:{stat.rpartition(')')[2].split()[19]}"
+    except (OSError, IndexError):
+        return None
+
+
+def same_process(pid: int | None, identity: str | None) -> bool:
+    """``pid`` is alive and, when ``identity`` was recorded, still the process it was (not a
+    later one that reuses the number, after a crash or a reboot)."""
+    if not pid or not alive(int(pid)):
+        return False
+    return identity is None or process_identity(int(pid)) in (identity, None)
+
+
+#: the fields every record has (a record without them is damage and is forgotten)
+REQUIRED = ("id", "run", "robot", "connect", "pid", "started", "state")
+
+
 def _path(run: str | Path) -> Path:
     key = hashlib.sha1(str(Path(run).resolve()).encode()).hexdigest()[:16]
     return runs_dir() / f"{key}.json"
@@ -83,12 +107,15 @@ def write_record(rec: dict) -> None:
     os.replace(tmp, p)
 
 
-def update_record(run: str | Path, **changes) -> dict | None:
-    """Merge ``changes`` into the record of ``run``; None if it has none."""
+def update_record(run: str | Path, only_pid: int | None = None, **changes) -> dict | None:
+    """Merge ``changes`` into the record of ``run``; None if it has none (or, with
+    ``only_pid``, if it is the record of another launcher)."""
     p = _path(run)
     try:
         rec = json.loads(p.read_text())
     except (OSError, ValueError):
+        return None
+    if only_pid is not None and rec.get("pid") != only_pid:
         return None
     rec.update(changes)
     write_record(rec)
@@ -96,7 +123,7 @@ def update_record(run: str | Path, **changes) -> dict | None:
 
 
 def _state(rec: dict) -> str:
-    if rec.get("state") == "running" and not (rec.get("pid") and alive(int(rec["pid"]))):
+    if rec.get("state") == "running" and not same_process(rec.get("pid"), rec.get("pid_id")):
         return "died"
     return str(rec.get("state") or "died")
 
@@ -109,18 +136,23 @@ def records() -> list[dict]:
     for f in runs_dir().glob("*.json"):
         try:
             rec = json.loads(f.read_text())
+            if not isinstance(rec, dict) or any(k not in rec for k in REQUIRED):
+                raise ValueError("not a run record")
             rec["state"] = _state(rec)
             rec["started"] = float(rec.get("started") or 0.0)
         except (OSError, ValueError, TypeError):
+            f.unlink(missing_ok=True)  # damaged: it can name no run
             continue
         if not Path(rec.get("run", "")).is_dir() and rec["state"] != "running":
             f.unlink(missing_ok=True)
             continue
         out.append(rec)
     out.sort(key=lambda r: r["started"], reverse=True)
-    for old in out[KEEP:]:
+    ended = [r for r in out if r["state"] != "running"]
+    for old in ended[KEEP:]:  # a running launch is never forgotten, however old
         _path(old["run"]).unlink(missing_ok=True)
-    return out[:KEEP]
+    forgotten = {r["run"] for r in ended[KEEP:]}
+    return [r for r in out if r["run"] not in forgotten]
 
 
 def live_records() -> list[dict]:
@@ -148,6 +180,7 @@ def new_record(
         "connect": connect,
         "clients": clients,
         "pid": os.getpid(),
+        "pid_id": process_identity(os.getpid()),
         "started": time.time(),
         "detached": detached,
         "keep_alive": keep_alive,
