@@ -1,11 +1,11 @@
 """The newcomer's daily loop of deploy/README.md, run as written: launch in the background,
 look, teach, e-stop, view, logs, stop, ps, with no endpoint or config typed, on the secure
-launch (the default) and on the plain one (``--insecure``)."""
+launch (the default: a client without the run's certificate cannot release its e-stop) and
+on the plain one (``--insecure``)."""
 
 from __future__ import annotations
 
 import json
-import os
 import re
 import shlex
 import signal
@@ -138,6 +138,8 @@ def test_the_newcomer_sequence_of_deploy_readme_runs_as_written(tmp_path, how):
                 assert "as the desired one" in text, text
             elif cmd == "estop":
                 assert f"estop={'true' if words[2] == 'engage' else 'false'}" in text, text
+                if how == "secure" and words[2] == "engage":
+                    no_certificate_cannot_release(user, endpoint)
             elif cmd == "param" and words[2] == "list":
                 assert "limits.v_max" in text, text
             elif cmd == "param" and words[2] == "set":
@@ -152,23 +154,15 @@ def test_the_newcomer_sequence_of_deploy_readme_runs_as_written(tmp_path, how):
         user.run(["episervo", "stop", "--all"])
 
 
-def test_a_client_with_no_certificate_cannot_move_the_secure_robot(tmp_path):
-    """The default launch is secure: a local client that dials the router without a
-    certificate of the run's CA cannot release an engaged e-stop (nor publish anything)."""
-    user = User(tmp_path)
-    out = user.ok(["episervo", "launch", "deploy/sim.toml", "--detach", "--keep-alive"])
-    port = re.search(r"on tls/127\.0\.0\.1:(\d+)", out).group(1)
-    try:
-        assert wait_for(lambda: "base" in user.status(), 180, poll=1.0)
-        user.ok(["episervo", "estop", "engage", "--reason", "test"])
-        for endpoint in (f"tcp/127.0.0.1:{port}", f"tls/127.0.0.1:{port}"):
-            r = user.run(["episervo", "estop", "release", "--connect", endpoint, "--timeout", "3"])
-            assert r.returncode != 0, (endpoint, r.stdout, r.stderr)
-        st = user.status()
-        assert st["base"]["estop"] is True, st["base"]
-    finally:
-        user.run(["episervo", "stop", "--all"])
-    assert os.path.isdir(tmp_path / "runs")
+def no_certificate_cannot_release(user: User, endpoint: str) -> None:
+    """The default launch is secure: a local client that dials its router without a
+    certificate of the run's CA (plain TCP, or TLS with no client certificate) cannot
+    release the engaged e-stop, nor publish anything."""
+    port = endpoint.rpartition(":")[2]
+    for ep in (f"tcp/127.0.0.1:{port}", f"tls/127.0.0.1:{port}"):
+        r = user.run(["episervo", "estop", "release", "--connect", ep, "--timeout", "3"])
+        assert r.returncode != 0, (ep, r.stdout, r.stderr)
+    assert user.status()["base"]["estop"] is True
 
 
 def test_replay_finds_an_episervo_router_by_itself(tmp_path):
