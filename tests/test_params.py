@@ -52,7 +52,7 @@ def test_the_parameters_doc_is_what_the_command_writes(tmp_path):
         (TrackerConfig, {"ratio": 1.5}, "ratio", "> 0 and <= 1"),
         (TrackerConfig, {"max_pairs": "250"}, "max_pairs", "a whole number >= 0"),
         (SafetyConfig, {"timeout_s": math.inf}, "timeout_s", "a finite number > 0 and <= 5 (s)"),
-        (CameraConfig, {"rate_hz": 0}, "rate_hz", "> 0 (Hz)"),
+        (CameraConfig, {"rate_hz": 0}, "rate_hz", ">= 0.5 and <= 1000 (Hz)"),
     ],
 )
 def test_a_bad_value_is_one_line_naming_the_key_what_was_expected_and_what_came(
@@ -340,6 +340,66 @@ def test_a_set_takes_live_values_only_and_says_why_not():
     r = fixed.change({"max_pairs": 100})
     assert r.ok is False and r.reason.startswith("tracker.max_pairs is read at start")
     assert json.loads(fixed.message().live) == []
+
+
+class _StretchedWaits(threading.Event):
+    """The camera's pacing event, whose waits ignore their timeout while ``stretch`` is set:
+    only a set() ends them (a wait as long as any rate could make it, without a clock)."""
+
+    def __init__(self):
+        super().__init__()
+        self.stretch, self.stretched = True, threading.Event()
+
+    def wait(self, timeout=None):
+        if not self.stretch:
+            return super().wait(timeout)
+        self.stretched.set()
+        return super().wait(60.0)
+
+
+def test_a_camera_rate_change_wakes_the_wait_for_the_next_frame_and_is_bounded():
+    """A live rate_hz change takes effect during the wait for the next frame (a slow rate
+    cannot park the loop), stop ends that wait too, and the range refuses a rate whose
+    period would be a wait of hours (or overflow the wait's timeout)."""
+    import queue
+
+    import numpy as np
+
+    from episervo.drivers.camera import CameraDriver, CameraNode
+    from episervo.runtime import ZenohOptions
+    from sim.devices import SimCamera
+    from sim.scenario import load_scenario
+
+    class Still(CameraDriver):  # no pose needed: each grab is a frame
+        calibration = SimCamera(load_scenario("paper")).calibration
+
+        def grab(self):
+            return np.zeros((4, 4), np.uint8)
+
+    node = CameraNode(Still(), ZenohOptions(), clock="realtime", rate_hz=0.5)
+    frames: queue.Queue[int] = queue.Queue()
+    node._frame = lambda stamp, seq: frames.put(seq) or True  # no session: count the frames
+    node._pacing = waits = _StretchedWaits()
+    loop = threading.Thread(target=node._run_realtime, daemon=True)
+    loop.start()
+    assert waits.stretched.wait(30), "the loop never waited for its first frame"
+    assert frames.empty()
+    waits.stretch = False
+    answer = node._params.change({"rate_hz": "1000"})
+    assert answer.ok, answer.reason
+    assert [frames.get(timeout=30) for _ in range(3)] == [1, 2, 3]  # the wait ended at once
+    for bad in ("0.001", "1e-300", "1e9", "0"):
+        no = node._params.change({"rate_hz": bad})
+        assert no.ok is False and "rate_hz: expected a finite number >= 0.5 and <= 1000" in (
+            no.reason
+        ), no.reason
+    assert node.rate_hz == 1000.0
+    waits.stretched.clear()
+    waits.stretch = True
+    assert waits.stretched.wait(30)
+    node.stop.set()  # ends a wait, however long
+    loop.join(30)
+    assert not loop.is_alive(), "stop did not end the wait for the next frame"
 
 
 # ---------------------------------------------------------------------------- runs

@@ -34,10 +34,12 @@ class CameraConfig:
 
     rate_hz: float = param(
         30.0,
-        "realtime: frames a second the node grabs (a paced device sets its own; lockstep: one "
+        "realtime: frames a second the node grabs, from 0.5 to 1000 (a change takes effect at "
+        "once, also during a slow rate's wait; a paced device sets its own; lockstep: one "
         "frame per pose, whatever this says)",
         "Hz",
-        gt=0,
+        ge=0.5,
+        le=1000,
         live=True,
     )
     latency_s: float = param(
@@ -115,6 +117,8 @@ class CameraNode(DeviceNode):
         self._todo: collections.deque[PoseMsg] = collections.deque()
         self._cond = threading.Condition()
         self._published: collections.deque[float] = collections.deque(maxlen=61)
+        # realtime: set by a rate change (and at stop) to end the wait for the next frame
+        self._pacing = threading.Event()
 
     def setup(self) -> None:
         calib = self.calib.encode()
@@ -137,7 +141,27 @@ class CameraNode(DeviceNode):
         )
 
     def _reconfigure(self, config: CameraConfig) -> None:
-        self.rate_hz = config.rate_hz  # realtime: from the next frame on
+        self.rate_hz = config.rate_hz  # realtime: the wait for the next frame counts anew
+        self._pacing.set()
+
+    def _wake_pacing_on_stop(self) -> None:
+        self.stop.wait()
+        self._pacing.set()
+
+    def _next_frame_time(self, last: float) -> float:
+        """Wait until 1 / rate_hz after ``last`` (monotonic s), the rate as it is while
+        waiting: a change ends the wait and the deadline is counted again from ``last`` at
+        the new rate. A deadline more than a period behind (slow grabs, a rate raised
+        during a long wait) restarts from now: the missed frames are skipped, not taken in
+        a burst. Returns the deadline (``last`` of the next call); at once when stopped."""
+        while not self.stop.is_set():
+            self._pacing.clear()  # before the rate is read: a change from now on wakes
+            period = 1.0 / self.rate_hz
+            deadline, now = last + period, time.monotonic()
+            if now >= deadline:
+                return now if now > deadline + period else deadline
+            self._pacing.wait(deadline - now)
+        return last
 
     def _on_pose(self, m: PoseMsg) -> None:
         with self._cond:
@@ -203,9 +227,11 @@ class CameraNode(DeviceNode):
                 if self._frame(None, seq + 1):
                     seq += 1
             return
+        self._thread(self._wake_pacing_on_stop, "pacing-stop")
         while not self.stop.is_set():
-            nxt += 1.0 / self.rate_hz
-            self.stop.wait(max(0.0, nxt - time.monotonic()))
+            nxt = self._next_frame_time(nxt)
+            if self.stop.is_set():
+                break
             if self.driver.wants_pose:
                 m = self._pose
                 if m is None:
