@@ -180,7 +180,8 @@ def check_value(spec: Spec, value: Any, where: str = "", given: Any = None) -> A
     given = value if given is None else given
 
     def bad() -> ConfigError:
-        return ConfigError(f"expected {spec.expected()}, got {given!r}", where or None, spec.key)
+        got = _shown(given)
+        return ConfigError(f"expected {spec.expected()}, got {got}", where or None, spec.key)
 
     if k is bool:
         if not isinstance(value, bool):
@@ -196,7 +197,10 @@ def check_value(spec: Spec, value: Any, where: str = "", given: Any = None) -> A
         if not isinstance(value, int):
             raise bad()
     else:
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond any float (JSON or TOML with 400 digits)
+            raise bad() from None
         if not math.isfinite(value):
             raise bad()
     p = spec.param
@@ -208,6 +212,16 @@ def check_value(spec: Spec, value: Any, where: str = "", given: Any = None) -> A
     ):
         raise bad()
     return value
+
+
+def _shown(value: Any) -> str:
+    """``value`` as an error message shows it: its repr, a huge integer by its size."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        digits = int(value.bit_length() * math.log10(2)) + 1  # one too many, or exact
+        digits -= 10 ** (digits - 1) > abs(value)
+        return f"an integer of {digits} digits"
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 _TRUE, _FALSE = ("true", "yes", "on", "1"), ("false", "no", "off", "0")

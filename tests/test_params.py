@@ -14,7 +14,7 @@ from episervo.control import ControllerConfig, EpipolarController
 from episervo.drivers.camera import CameraConfig
 from episervo.drivers.safety import SafetyConfig
 from episervo.errors import ConfigError
-from episervo.params import parse_value, spec_of, specs
+from episervo.params import check_value, parse_value, spec_of, specs
 from episervo.tracking import TrackerConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -204,7 +204,6 @@ def test_the_bases_safety_rules_have_an_upper_bound_everywhere_they_are_given(
     docs/parameters.md)."""
     from episervo.launch.params import apply_sets
     from episervo.launch.spec import load_launch
-    from episervo.params import check_value
 
     spec = spec_of(SafetyConfig, key)
     with pytest.raises(ConfigError) as e:
@@ -340,6 +339,45 @@ def test_a_set_takes_live_values_only_and_says_why_not():
     r = fixed.change({"max_pairs": 100})
     assert r.ok is False and r.reason.startswith("tracker.max_pairs is read at start")
     assert json.loads(fixed.message().live) == []
+
+
+def test_a_huge_integer_or_deeply_nested_set_is_refused_not_a_traceback(tmp_path, capsys):
+    """A JSON or TOML integer beyond any float and JSON nested past Python's recursion limit
+    are refused in one line (a set: an answer, counted), never an exception that skips the
+    reply (and, in a launch file, an exit 2, not an internal error)."""
+    from episervo.cli.main import main
+    from episervo.launch.spec import load_launch
+    from episervo.messages import ParamsMsg
+    from episervo.runtime.params import ParamServer
+
+    huge = "9" * 400
+    with pytest.raises(ConfigError) as e:
+        check_value(spec_of(SafetyConfig, "timeout_s"), int(huge), "base")
+    msg = str(e.value)
+    assert msg.startswith("base:timeout_s: expected a finite number > 0") and "\n" not in msg
+    assert "an integer of 400 digits" in msg and len(msg) < 200, msg
+
+    srv = ParamServer(_FakeNode("controller"), ControllerConfig(), lambda c: 1)
+    big = srv.request(ParamsMsg(0.0, "controller", f'{{"alpha": {huge}}}').encode())
+    assert big.ok is False and "alpha: expected a finite number > 0" in big.reason, big.reason
+    deep = srv.request(ParamsMsg(0.0, "controller", "[" * 100_000 + "]" * 100_000).encode())
+    assert deep.ok is False and deep.reason.startswith("malformed set request"), deep.reason
+    nested = '{"alpha": ' + "[" * 100_000 + "]" * 100_000 + "}"
+    assert srv.request(ParamsMsg(0.0, "controller", nested).encode()).ok is False
+    assert srv.node.counters.get("params_refused") == 1
+    assert srv.node.counters.get("params_malformed") == 2
+    assert srv.config.alpha == ControllerConfig().alpha
+
+    text = (ROOT / "deploy" / "sim.toml").read_text()
+    old = '"--delay-frames", "2", "--state", "{run}/base.state.json"]\n'
+    f = tmp_path / "huge.toml"
+    f.write_text(text.replace(old, old + f"[process.params]\ntimeout_s = {huge}\n"))
+    with pytest.raises(ConfigError, match="timeout_s: expected a finite number"):
+        load_launch(f)
+    capsys.readouterr()
+    assert main(["launch", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "timeout_s: expected" in err and "internal" not in err, err
 
 
 class _StretchedWaits(threading.Event):

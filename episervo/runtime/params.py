@@ -179,6 +179,9 @@ class ParamServer:
         except (MessageError, ValueError) as exc:
             self.node.counters.inc("params_malformed")
             return self.message(ok=False, reason=f"malformed set request: {exc}")
+        except (RecursionError, MemoryError):  # JSON nested thousands deep, or too big
+            self.node.counters.inc("params_malformed")
+            return self.message(ok=False, reason="malformed set request: values too deep or big")
         return self.change(changes)
 
 
