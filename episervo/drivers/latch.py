@@ -10,8 +10,13 @@ folder, so a recording that fills the run's disk cannot take it, and it outlives
   latch (damaged, or empty) and when it cannot be made (no room, no right): released only
   when the file says released, or when there is none yet (the robot's first start: it is
   made then, whole or not at all, saying released);
+- a file made later (by a save, when it could not be made at start) is made holding the
+  record being saved, never "released" first;
+- the reason is cut, by its encoded size, so that the record always fits: ``estop`` is
+  always written, whatever the reason;
 - a change that cannot be saved leaves the base latched: a release that cannot be saved is
-  refused; an engage holds in memory all the same. The reason says so
+  refused (and the latched record is written back in place at once, so the page cache
+  never keeps "released"); an engage holds in memory all the same. The reason says so
   (``e-stop state cannot be saved: No space left on device``), in the base's status and
   odometry.
 """
@@ -21,14 +26,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .state import RecordFile
+from .state import RECORD_BYTES, RecordFile, fits
 
 #: the reason's first words when a latch change cannot be saved
 CANNOT_SAVE = "e-stop state cannot be saved"
 #: the reason's first words when the latch file holds something unreadable
 UNREADABLE = "e-stop state unreadable"
-#: a reason longer than this is cut (the record has a fixed size)
-MAX_REASON = 1000
 
 
 def user_state_home() -> Path:
@@ -49,28 +52,45 @@ def latch_option(arg: str | None, robot: str) -> str | None:
     return None if arg == "none" else arg
 
 
+def latch_record(engaged: bool, reason: str) -> dict:
+    """The record saved: the reason cut (by its encoded size: JSON escapes of non-ASCII and
+    control characters included) to the longest start that fits a record file."""
+    reason = reason[:RECORD_BYTES]  # a character is at least one byte
+    if fits({"estop": engaged, "reason": reason}):
+        return {"estop": engaged, "reason": reason}
+    lo, hi = 0, len(reason)  # reason[:lo] fits, reason[:hi] does not
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if fits({"estop": engaged, "reason": reason[:mid]}) else (lo, mid)
+    return {"estop": engaged, "reason": reason[:lo]}
+
+
 def _why(exc: BaseException) -> str:
     return (exc.strerror if isinstance(exc, OSError) and exc.strerror else None) or str(exc)
 
 
 class Latch:
     """The latch file of one base. :meth:`restore` once at start, :meth:`save` at every
-    change; ``error`` is the last save's failure (None once one succeeds)."""
+    change; ``error`` is the last save's failure (None once one succeeds); ``saved`` the
+    (engaged, reason) the file holds as far as this base knows (None: unknown, after a
+    failed save or an unreadable file)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.file: RecordFile | None = None
         self.error: str | None = None
+        self.saved: tuple[bool, str] | None = None
 
-    def _open(self) -> RecordFile:
+    def _open(self, initial: dict) -> RecordFile:
+        """The file, open (made holding ``initial`` if there is none)."""
         if self.file is None:
-            self.file = RecordFile(self.path, {"estop": False, "reason": ""})
+            self.file = RecordFile(self.path, initial)
         return self.file
 
     def restore(self) -> tuple[bool, str]:
         """(engaged, reason) at start, by the rules in the module docstring."""
         try:
-            rec = self._open().read()
+            rec = self._open(latch_record(False, "")).read()
         except OSError as exc:
             self.error = f"{CANNOT_SAVE}: {_why(exc)}"
             return True, f"{self.error} ({self.path})"
@@ -81,17 +101,47 @@ class Latch:
         engaged, reason = rec.get("estop"), rec.get("reason", "")
         if not isinstance(engaged, bool) or not isinstance(reason, str):
             return True, f"{UNREADABLE} ({self.path}: no estop flag)"
+        self.saved = (engaged, reason)
         return engaged, reason
 
-    def save(self, engaged: bool, reason: str) -> str | None:
-        """Write the latch, synced; None when saved, else the reason it was not."""
+    def holds(self, engaged: bool, reason: str) -> bool:
+        """The file already holds this (saving it again would change nothing)."""
+        rec = latch_record(engaged, reason)
+        return self.saved == (rec["estop"], rec["reason"])
+
+    def save(self, engaged: bool, reason: str, held: str | None = None) -> str | None:
+        """Write the latch, synced; None when saved, else the reason it was not. A release
+        (``engaged`` False) that fails is undone in place at once: the latched record
+        (reason ``held``; default the one saved before) written back over it, same block."""
+        rec = latch_record(engaged, reason)
+        before, self.saved = self.saved, None
         try:
-            self._open().write({"estop": engaged, "reason": reason[:MAX_REASON]}, sync=True)
+            fresh = self.file is None
+            f = self._open(rec)
+            if not (fresh and f.created):  # made just now holding rec, synced
+                f.write(rec, sync=True)
         except (OSError, ValueError) as exc:
             self.error = f"{CANNOT_SAVE}: {_why(exc)}"
+            if not engaged:
+                self._relatch(held if held is not None else self._held(before))
             return self.error
         self.error = None
+        self.saved = (rec["estop"], rec["reason"])
         return None
+
+    def _held(self, before: tuple[bool, str] | None) -> str:
+        return before[1] if before is not None and before[0] else str(self.error)
+
+    def _relatch(self, reason: str) -> None:
+        """After a release that failed: "released" may sit in the page cache (a failed
+        fdatasync leaves it there, marked clean): write the latched record over it."""
+        if self.file is None or self.file.fd is None:
+            return  # never opened: nothing of it was written
+        try:
+            self.file.write(latch_record(True, reason), sync=False)
+            os.fdatasync(self.file.fd)
+        except (OSError, ValueError):
+            pass  # the write is in the cache (or the disk refuses all): nothing more to do
 
     def close(self) -> None:
         if self.file is not None:

@@ -30,10 +30,12 @@ class RecordFile:
     in place with one ``pwrite`` (a crash leaves the old record or the new one: a record
     never spans a page). A missing file is made whole or not at all (allocated, holding
     ``initial``, synced, then linked under its name; its folder made too, mode 0600), so a
-    file under that name always holds a record. Raises OSError when it cannot be made."""
+    file under that name always holds a record; ``created`` says this one made it. Raises
+    OSError when it cannot be made."""
 
     def __init__(self, path: str | Path, initial: dict | None = None):
         self.path = Path(path)
+        self.created = False
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CLOEXEC)
         except FileNotFoundError:
@@ -66,6 +68,7 @@ class RecordFile:
                 tmp.unlink()
             if linked:
                 _sync_dir(self.path.parent)
+                self.created = True
                 return fd
         except BaseException:
             os.close(fd)
@@ -104,8 +107,17 @@ class RecordFile:
             self.fd = None
 
 
+def _encoded(record: dict) -> bytes:
+    return json.dumps(record, allow_nan=False).encode() + b"\n"
+
+
+def fits(record: dict) -> bool:
+    """``record`` fits in a record file (encoded, escapes and all)."""
+    return len(_encoded(record)) <= RECORD_BYTES
+
+
 def _record_bytes(record: dict) -> bytes:
-    data = json.dumps(record, allow_nan=False).encode() + b"\n"
+    data = _encoded(record)
     if len(data) > RECORD_BYTES:
         raise ValueError(f"record of {len(data)} bytes does not fit in {RECORD_BYTES}")
     return data.ljust(RECORD_BYTES, _PAD)
