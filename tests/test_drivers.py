@@ -267,37 +267,42 @@ def test_the_latch_outlives_the_base_and_an_unreadable_one_reads_as_latched(tmp_
             **kw,
         )
 
+    def restarted():  # a base that reads the files at start, then gives them up
+        b = base()
+        b.close_files()
+        return b
+
     first = base()
     assert not first.guard.estopped and first.restored is None  # a first start: released
     assert latch.stat().st_size == RECORD_BYTES  # allocated at once
-    first.guard.engage_estop("operator")
-    first.save_latch()
+    first.estop.engage("operator")
     first.seq, first.t = 41, 1.4
     first.save_state()
+    first.close_files()
     again = base()
     assert again.guard.estopped and again.guard.estop_reason == "operator"
     assert (again.seq, again.t) == (41, 1.4) and again.restored.pose == [1.0, 2.0, 0.5]
     assert again.guard.output(again.t, 1 / 30) == Twist()  # latched: zero, whatever comes
     assert again.status()["estop_reason"] == "operator"
-    again.guard.release_estop()
-    again.save_latch()
-    assert not base().guard.estopped  # released, and saved so
+    assert again.estop.release() is None
+    again.close_files()
+    assert not restarted().guard.estopped  # released, and saved so
     assert latch.stat().st_size == RECORD_BYTES  # rewritten in place
 
     latch.write_bytes(b"{not json" + b" " * 100)
     damaged = base()
     assert damaged.guard.estopped and "e-stop state unreadable" in damaged.guard.estop_reason
-    damaged.guard.release_estop()
-    damaged.save_latch()  # an operator's release rewrites it
-    assert not base().guard.estopped
+    assert damaged.estop.release() is None  # an operator's release rewrites it
+    damaged.close_files()
+    assert not restarted().guard.estopped
     latch.write_bytes(b"")  # emptied: no file of ours is ever empty, so it is damage
     emptied = base()
     assert "e-stop state unreadable" in emptied.guard.estop_reason
-    emptied.guard.release_estop()
-    emptied.save_latch()
+    assert emptied.estop.release() is None
+    emptied.close_files()
 
     state.write_bytes(b"\x00garbage")  # the pose state is damaged: only the pose is lost
-    lost = base()
+    lost = restarted()
     assert lost.restored is None and not lost.guard.estopped
     assert lost.counters.get("state_read_errors") == 1
 
@@ -308,8 +313,8 @@ def test_the_latch_outlives_the_base_and_an_unreadable_one_reads_as_latched(tmp_
     )
     assert cannot.guard.estopped
     assert cannot.guard.estop_reason.startswith("e-stop state cannot be saved: ")
-    cannot.guard.release_estop()
-    cannot.save_latch()  # cannot be saved: refused, still latched
+    refused = cannot.estop.release()  # cannot be saved: refused, still latched
+    assert refused is not None and refused.startswith("e-stop state cannot be saved: ")
     assert cannot.guard.estopped and "cannot be saved" in cannot.guard.estop_reason
 
 
@@ -323,6 +328,7 @@ def test_a_state_file_of_the_earlier_version_keeps_its_latch(tmp_path):
     node = BaseNode(BASES["simulated"]((0, 0, 0)), ZenohOptions(), state_path=str(p))
     assert node.guard.estopped and node.guard.estop_reason == "operator"
     assert node.restored.pose == [1.0, 2.0, 0.5]
+    node.close_files()
 
 
 def test_a_release_that_cannot_be_saved_is_refused_and_said_in_the_odometry(tmp_path, monkeypatch):

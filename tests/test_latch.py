@@ -1,11 +1,28 @@
-"""The base's e-stop latch on disk (episervo/drivers/latch.py): any reason fits, a release
-that fails leaves "latched" behind, and a file made late holds the record being saved."""
+"""The base's e-stop latch on disk (episervo/drivers/latch.py): any reason fits, a slow disk
+never stalls the control loop, a release that fails leaves "latched" behind, and a file
+made late holds the record being saved."""
 
 import errno
 import json
 import os
+import threading
 
 import pytest
+
+from conftest import client, free_endpoint, router, wait_for
+from episervo.control import Twist
+from episervo.drivers import BaseDriver
+from episervo.runtime import ZenohOptions
+
+
+class Counting(BaseDriver):
+    """Counts the commands the base's loop applies."""
+
+    def __init__(self):
+        self.applied = 0
+
+    def apply(self, twist: Twist, dt: float) -> None:
+        self.applied += 1
 
 
 @pytest.mark.parametrize(
@@ -76,3 +93,78 @@ def test_a_file_made_by_a_save_holds_that_record_from_the_start(tmp_path, monkey
     again = Latch(blocked / "r.latch")
     assert again.restore() == (True, "operator")
     again.close()
+
+
+def test_a_slow_disk_never_stalls_the_control_loop(tmp_path, monkeypatch):
+    """The latch's sync (and the pose state's write) held up by the disk: the realtime loop
+    goes on applying. An engage is in force at once, a release only once saved; repeats
+    that change nothing save nothing."""
+    from episervo.drivers import BaseNode
+    from episervo.drivers.state import RecordFile
+    from episervo.messages import EstopMsg, OdometryMsg
+
+    gate, syncing = threading.Event(), threading.Event()
+    syncs: list[int] = []
+    real_sync, real_write = os.fdatasync, RecordFile.write
+    state = tmp_path / "base.state.json"
+
+    def slow_sync(fd):
+        syncs.append(fd)
+        syncing.set()
+        gate.wait(60)  # bounded: the finally below lets it go
+        real_sync(fd)
+
+    def slow_write(self, record, sync):
+        if self.path == state:
+            gate.wait(60)
+        real_write(self, record, sync)
+
+    ep = free_endpoint()
+    driver, odom = Counting(), []
+    with router(ep), client(ep) as c:
+        c.subscribe(c.keys.odom, OdometryMsg, odom.append)
+        engage, release = c.publisher(c.keys.estop_engage), c.publisher(c.keys.estop_release)
+        node = BaseNode(
+            driver,
+            ZenohOptions(connect=(ep,)),
+            rate_hz=100.0,
+            latch_path=str(tmp_path / "r.latch"),
+            state_path=str(state),
+        )
+        th = threading.Thread(target=lambda: node.__enter__().run(), daemon=True)
+        try:
+            monkeypatch.setattr(RecordFile, "write", slow_write)
+            monkeypatch.setattr(os, "fdatasync", slow_sync)
+            th.start()
+            assert c.wait_matched([engage, release], 10)
+
+            def goes_on() -> bool:
+                n = driver.applied
+                return wait_for(lambda: driver.applied > n + 20, 20)
+
+            engage.put(EstopMsg(0.0, True, "slow disk"))
+            assert syncing.wait(20), "the engage was never saved"
+            assert node.guard.estopped  # in force at once, the save still under way
+            assert goes_on(), "the control loop stalled on the latch's sync"
+            assert wait_for(lambda: bool(odom) and odom[-1].estop, 10)
+            for _ in range(3):
+                engage.put(EstopMsg(0.0, True, "slow disk"))  # as `episervo estop` resends
+            gate.set()
+            assert wait_for(lambda: node.counters.get("estop_engaged") == 4, 10)
+            gate.clear()
+            syncing.clear()
+            release.put(EstopMsg(0.0, False))
+            assert syncing.wait(20), "the release was never saved"
+            assert goes_on(), "the control loop stalled on the latch's sync"
+            assert node.guard.estopped and odom[-1].estop  # released only once saved
+            gate.set()
+            assert wait_for(lambda: not odom[-1].estop, 10)
+            release.put(EstopMsg(0.0, False))  # released already: nothing to save
+            n = len(odom)
+            assert wait_for(lambda: len(odom) > n + 5, 10)
+            assert len(syncs) == 2, syncs  # the engage and the release, once each
+        finally:
+            gate.set()
+            node.stop.set()
+            th.join(10)
+            node.__exit__(None, None, None)

@@ -34,9 +34,9 @@ from ..frames import integrate_body_twist
 from ..messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
 from ..runtime import Node, ZenohOptions
 from .device import DeviceNode
-from .latch import Latch
+from .latch import Estop, Latch
 from .safety import BaseSafety, SafetyConfig
-from .state import BaseState, RecordFile
+from .state import BaseState, LatestWriter, RecordFile
 
 log = logging.getLogger("episervo")
 
@@ -70,13 +70,15 @@ def subscribe_safety(
     lock,
     now: Callable[[], float],
     on_command: Callable[[TwistMsg, bool], None] | None = None,
-    on_estop: Callable[[], None] | None = None,
+    on_estop: Callable[[bool, str], str | None] | None = None,
 ) -> None:
     """Feed ``cmd_vel`` and ``estop`` of ``node``'s robot into ``guard`` (under ``lock``, a
     Lock or Condition shared with whatever reads ``guard``); ``now()`` is the guard's clock,
     s. Rejected commands are counted and logged (rate-limited); ``on_command(msg, accepted)``
-    runs under the lock after each command, ``on_estop()`` after each e-stop message (it may
-    engage ``guard`` again: a release it cannot save is refused, and logged so)."""
+    runs under the lock after each command. ``on_estop(engage, reason)``, if given, handles
+    each e-stop message instead (taking ``lock`` itself, e.g. :meth:`Estop.set
+    <episervo.drivers.latch.Estop.set>`): it returns None, or why a release was refused
+    (logged so)."""
 
     def on_cmd(m: TwistMsg) -> None:
         with lock:
@@ -95,17 +97,17 @@ def subscribe_safety(
                 node.keys.estop_engage if key_engages else node.keys.estop_release,
             )
             return
-        with lock:
-            if m.engage:
-                guard.engage_estop(m.reason or "")
-            else:
-                guard.release_estop()
-            if on_estop is not None:
-                on_estop()
-            refused = not m.engage and guard.estopped
-            reason = guard.estop_reason
-        if refused:
-            node.warn_counted("estop_release_refused", "e-stop release refused: %s", reason)
+        refused: str | None = None
+        if on_estop is not None:
+            refused = on_estop(m.engage, m.reason or "")
+        else:
+            with lock:
+                if m.engage:
+                    guard.engage_estop(m.reason or "")
+                else:
+                    guard.release_estop()
+        if refused is not None:
+            node.warn_counted("estop_release_refused", "e-stop release refused: %s", refused)
             return
         node.warn_counted(
             "estop_" + ("engaged" if m.engage else "released"),
@@ -154,19 +156,27 @@ class BaseNode(DeviceNode):
         self.publish_every, self.retry_s, self.max_steps = publish_every, retry_s, max_steps
         self.guard = BaseSafety(safety)
         self.declare_params(self.guard.config)  # served; safety rules are read at start
-        self.lock = threading.Condition()
+        self.lock = threading.Condition()  # the control loop's: never held for a disk write
         self.cmds: dict[int, TwistMsg] = {}
         self.seq, self.t = 0, 0.0
         self.pose = (0.0, 0.0, 0.0)  # integrated, for a driver without odometry
         self._t0 = time.monotonic()
         #: the e-stop latch on disk (None: the latch lives in memory only)
         self.latch = Latch(latch_path) if latch_path else None
+        #: the e-stop: engage/release (saved without holding ``self.lock``)
+        self.estop = Estop(self.guard, self.lock, self.latch, self.warn_counted)
         if self.latch is not None:
             engaged, why = self.latch.restore()
             if engaged:  # a base restarted while latched comes up latched
                 self._restore_latch(why or "restored after a restart")
         self.state_path = state_path
         self._state_file: RecordFile | None = None
+        # realtime: the pose state written on a thread of its own (the loop never waits)
+        self._state_writer = (
+            LatestWriter(self._write_state, f"{name}-state")
+            if state_path and clock == "realtime"
+            else None
+        )
         #: the state a restarted base found (None on a first start): its driver may resume from
         #: ``restored.pose``
         self.restored = saved = self._load_state(state_path) if state_path else None
@@ -174,7 +184,7 @@ class BaseNode(DeviceNode):
             self.seq, self.t = saved.seq, saved.t
 
     def _restore_latch(self, why: str) -> None:
-        self.guard.engage_estop(why)
+        self.estop.latched_at_start(why)
         self.counters.inc("estop_restored")
         log.warning(
             "%s: e-stop latched at start: %s (`episervo estop release` releases it)",
@@ -198,34 +208,42 @@ class BaseNode(DeviceNode):
             self.warn_counted("state_read_errors", "restart state %s ignored: %s", path, exc)
             return None
 
-    def save_latch(self) -> None:
-        """Write the latch (under ``self.lock``, after every e-stop message). Fail safe: a
-        release that cannot be saved is refused (the base stays latched), an engage that
-        cannot holds all the same; the reason says so."""
-        if self.latch is None:
-            return
-        g = self.guard
-        err = self.latch.save(g.estopped, g.estop_reason)
-        if err is None:
-            return
-        if not g.estopped:
-            g.engage_estop(err)
-        elif err not in g.estop_reason:
-            g.estop_reason = f"{g.estop_reason}; {err}"
-        self.warn_counted("latch_write_errors", "%s (%s)", err, self.latch.path)
-
     def save_state(self) -> None:
-        """The pose state (see :mod:`episervo.drivers.state`), not synced; a write that fails
-        costs that data only."""
+        """The pose state (see :mod:`episervo.drivers.state`), not synced (realtime: on the
+        state writer's thread); a write that fails costs that data only."""
         if not self.state_path:
             return
-        st = BaseState(list(self.odometry()), self.seq, self.t)
+        rec = BaseState(list(self.odometry()), self.seq, self.t).record()
+        if self._state_writer is not None:
+            self._state_writer.put(rec)
+        else:
+            self._write_state(rec)
+
+    def _write_state(self, rec: dict) -> None:
+        assert self.state_path
         try:
             if self._state_file is None:
                 self._state_file = RecordFile(self.state_path)
-            self._state_file.write(st.record(), sync=False)
+            self._state_file.write(rec, sync=False)
         except (OSError, ValueError) as exc:
             self.warn_counted("state_write_errors", "cannot write %s: %s", self.state_path, exc)
+
+    def close_files(self) -> None:
+        """Close the latch and the pose state (the last one written first); ``run`` and
+        leaving the ``with`` block do it."""
+        if self._state_writer is not None:
+            self._state_writer.close()
+            self._state_writer = None
+        self.estop.close()
+        if self._state_file is not None:
+            self._state_file.close()
+            self._state_file = None
+
+    def __exit__(self, *exc) -> None:
+        try:
+            super().__exit__(*exc)
+        finally:
+            self.close_files()
 
     def now(self) -> float:
         """The safety rules' clock: simulated time in lockstep, wall time otherwise, s."""
@@ -238,7 +256,7 @@ class BaseNode(DeviceNode):
             self.lock,
             self.now,
             self._on_command,
-            self.save_latch,
+            self.estop.set,
         )
         self.pub_odom = self.publisher(self.keys.odom)
         self.pub_pose = (
@@ -309,9 +327,7 @@ class BaseNode(DeviceNode):
             self.driver.apply(Twist(), self.dt)
             self.driver.close()
         finally:
-            for f in (self.latch, self._state_file):
-                if f is not None:
-                    f.close()
+            self.close_files()
 
     def _run_lockstep(self) -> None:
         self._publish(Twist())

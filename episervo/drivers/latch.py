@@ -1,4 +1,4 @@
-"""The base's e-stop latch on disk, fail safe.
+"""The base's e-stop latch on disk, fail safe, and the e-stop that keeps it.
 
 The latch is kept in its own small file (a :class:`~episervo.drivers.state.RecordFile`:
 allocated once, rewritten in place and synced at every change), by default
@@ -19,13 +19,19 @@ folder, so a recording that fills the run's disk cannot take it, and it outlives
   never keeps "released"); an engage holds in memory all the same. The reason says so
   (``e-stop state cannot be saved: No space left on device``), in the base's status and
   odometry.
+
+:class:`Estop` applies these to a base's :class:`~episervo.drivers.safety.BaseSafety`
+without making its control loop wait for the disk.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 from pathlib import Path
+from typing import Callable
 
+from .safety import BaseSafety
 from .state import RECORD_BYTES, RecordFile, fits
 
 #: the reason's first words when a latch change cannot be saved
@@ -147,3 +153,93 @@ class Latch:
         if self.file is not None:
             self.file.close()
             self.file = None
+
+
+class Estop:
+    """The e-stop of one base: ``guard``'s latch (changed under ``lock``, the lock the
+    control loop takes for ``guard.output()``) and its file ``latch`` (None: in memory
+    only). Saves are serialised under a lock of their own, never under ``lock``, so a slow
+    disk never stalls the loop: an engage is in force at once and saved after; a release is
+    saved first and in force only once saved (an engage meanwhile wins). A repeat that
+    changes nothing (``episervo estop`` resends every 0.1 s) saves nothing. ``warn(counter,
+    fmt, *args)`` counts and logs a save that failed."""
+
+    def __init__(
+        self,
+        guard: BaseSafety,
+        lock,
+        latch: Latch | None,
+        warn: Callable[..., None],
+    ):
+        self.guard, self.lock, self.latch, self.warn = guard, lock, latch, warn
+        self.save_lock = threading.Lock()
+        self.cause = ""  # the reason of the engage in force (the guard's may add why not saved)
+        self._engages = 0  # engages so far: a release saved meanwhile does not undo one
+
+    def latched_at_start(self, reason: str) -> None:
+        """Latch without saving (what the file said, or why it could not say)."""
+        with self.lock:
+            self.guard.engage_estop(reason)
+            self.cause = self.guard.estop_reason
+
+    def set(self, engage: bool, reason: str = "") -> str | None:
+        """Engage (with ``reason``) or release; None when in force, else why a release was
+        refused (the base stays latched)."""
+        if engage:
+            self.engage(reason)
+            return None
+        return self.release()
+
+    def engage(self, reason: str = "") -> None:
+        """Latch at once; then save (an engage that cannot be saved holds all the same, its
+        reason extended by why)."""
+        g = self.guard
+        with self.lock:
+            self._engages += 1
+            if not (g.estopped and self.cause == (reason or "engaged")):
+                g.engage_estop(reason)
+                self.cause = g.estop_reason
+        if self.latch is None:
+            return
+        with self.save_lock:
+            with self.lock:
+                if not g.estopped:
+                    return  # released since (and saved so)
+                cause = self.cause
+            if self.latch.holds(True, cause):
+                return
+            err = self.latch.save(True, cause)
+            with self.lock:
+                if g.estopped and self.cause == cause:
+                    g.estop_reason = cause if err is None else f"{cause}; {err}"
+        if err is not None:
+            self.warn("latch_write_errors", "%s (%s)", err, self.latch.path)
+
+    def release(self) -> str | None:
+        """Save "released", then release; None when released, else why not (the latch
+        holds: the reason says so)."""
+        g = self.guard
+        with self.save_lock:
+            with self.lock:
+                if not g.estopped:
+                    return None  # nothing to change
+                engages, cause = self._engages, self.cause
+            err = None if self.latch is None else self.latch.save(False, "", held=cause)
+            with self.lock:
+                if err is not None:
+                    g.estop_reason = err
+                elif self._engages != engages:
+                    return f"engaged again meanwhile: {g.estop_reason}"
+                else:
+                    g.release_estop()
+                    self.cause = ""
+                    return None
+        assert self.latch is not None
+        self.warn("latch_write_errors", "%s (%s)", err, self.latch.path)
+        return err
+
+    def close(self) -> None:
+        """Close the file (and give up its lock); a save waiting or running ends first."""
+        if self.latch is not None:
+            with self.save_lock:
+                self.latch.close()

@@ -9,7 +9,8 @@ copy-on-write file system it can, and the caller's fail-safe rule applies). Two 
   run folder;
 - :class:`BaseState`, the last pose, step and time, so a simulated base restarted within a
   launch resumes where it was (``services.base --state FILE``; written after every
-  publication, not synced: losing it costs that data only).
+  publication, not synced: losing it costs that data only; a realtime base writes it on a
+  thread of its own, :class:`LatestWriter`, so a slow disk never stalls its control loop).
 """
 
 from __future__ import annotations
@@ -17,8 +18,10 @@ from __future__ import annotations
 import errno
 import json
 import os
+import threading
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import Callable
 
 #: the size of a record file, bytes: room for any latch reason and pose
 RECORD_BYTES = 4096
@@ -139,6 +142,41 @@ def _sync_dir(folder: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+class LatestWriter:
+    """Calls ``write(record)`` on a thread of its own with the newest record :meth:`put`
+    gave it (older ones not yet written are skipped), so the caller never waits for the
+    disk. :meth:`close` writes the last one and ends the thread (waits at most
+    ``timeout_s``)."""
+
+    def __init__(self, write: Callable[[dict], None], name: str = "state-writer"):
+        self._write = write
+        self._cv = threading.Condition()
+        self._next: dict | None = None
+        self._closing = False
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def put(self, record: dict) -> None:
+        with self._cv:
+            self._next = record
+            self._cv.notify()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cv:
+                self._cv.wait_for(lambda: self._next is not None or self._closing)
+                rec, self._next = self._next, None
+                if rec is None:
+                    return  # closing, nothing left
+            self._write(rec)
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        with self._cv:
+            self._closing = True
+            self._cv.notify()
+        self._thread.join(timeout_s)
 
 
 @dataclass
