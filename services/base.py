@@ -78,7 +78,8 @@ def parser():
         default=None,
         metavar="FILE",
         help="the e-stop latch, synced at every change; a base comes up latched if it was "
-        "(default $XDG_STATE_HOME/episervo/latch/<robot>.latch; 'none': in memory only)",
+        "(default <robot>.latch in this checkout's state folder, "
+        "$XDG_STATE_HOME/episervo/<checkout>/latch/; 'none': in memory only)",
     )
     p.add_argument("--max-steps", type=int, default=0, help="lockstep: stop after this many")
     p.add_argument(

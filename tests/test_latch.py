@@ -1,11 +1,14 @@
 """The base's e-stop latch on disk (episervo/drivers/latch.py): any reason fits, a slow disk
-never stalls the control loop, a release that fails leaves "latched" behind, and a file
-made late holds the record being saved."""
+never stalls the control loop, a release that fails leaves "latched" behind, one base per
+robot and checkout holds it, and a file made late holds the record being saved."""
 
 import errno
 import json
 import os
+import subprocess
+import sys
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -13,6 +16,9 @@ from conftest import client, free_endpoint, router, wait_for
 from episervo.control import Twist
 from episervo.drivers import BaseDriver
 from episervo.runtime import ZenohOptions
+
+ROOT = Path(__file__).resolve().parents[1]
+EP = "tcp/127.0.0.1:1"  # never dialled: the nodes here are built, not entered
 
 
 class Counting(BaseDriver):
@@ -93,6 +99,44 @@ def test_a_file_made_by_a_save_holds_that_record_from_the_start(tmp_path, monkey
     again = Latch(blocked / "r.latch")
     assert again.restore() == (True, "operator")
     again.close()
+
+
+def test_a_second_base_of_the_robot_refuses_to_start_naming_the_file_and_holder(tmp_path):
+    """One base per robot and checkout holds the latch file (flock, for its lifetime): a
+    second one, in this process or another, refuses in one line naming the file and the
+    holder's pid; once the first ends, a base starts again."""
+    from episervo.drivers import BaseNode
+    from episervo.drivers.latch import default_latch_path
+    from episervo.errors import ConfigError
+    from episervo.runtime.runs import state_root
+
+    path = default_latch_path("sim")
+    assert path == state_root() / "latch" / "sim.latch"  # this checkout's, not every one's
+
+    def base():
+        return BaseNode(Counting(), ZenohOptions(robot="sim"), latch_path=path)
+
+    first = base()
+    try:
+        with pytest.raises(ConfigError) as refused:
+            base()
+        msg = str(refused.value)
+        assert str(path) in msg and "\n" not in msg, msg
+        assert "pid" not in msg or f"pid {os.getpid()}" in msg, msg
+        other = subprocess.run(  # the simulated base, its latch by default
+            [sys.executable, "-m", "services.base", "--robot", "sim", "--connect", EP],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=120,
+        )
+        lines = other.stderr.strip().splitlines()
+        assert other.returncode == 2 and len(lines) == 1, other.stderr
+        assert str(path) in lines[0] and "held by another base" in lines[0], lines
+        assert "pid" not in lines[0] or f"pid {os.getpid()}" in lines[0], lines
+    finally:
+        first.close_files()
+    base().close_files()  # free again
 
 
 def test_a_slow_disk_never_stalls_the_control_loop(tmp_path, monkeypatch):

@@ -2,9 +2,12 @@
 
 The latch is kept in its own small file (a :class:`~episervo.drivers.state.RecordFile`:
 allocated once, rewritten in place and synced at every change), by default
-``$XDG_STATE_HOME/episervo/latch/<robot>.latch`` (``~/.local/state/...``): outside any run
-folder, so a recording that fills the run's disk cannot take it, and it outlives launches
-(the latch belongs to the robot; an operator releases it). The rules:
+``<state folder>/latch/<robot>.latch``, this checkout's state folder
+(:func:`episervo.runtime.runs.state_root`: ``$XDG_STATE_HOME/episervo/<checkout>/``,
+``~/.local/state/...``): outside any run folder, so a recording that fills the run's disk
+cannot take it, and it outlives launches (the latch belongs to the robot; an operator
+releases it). One base at a time holds it (an exclusive ``flock`` for the base's lifetime):
+a second base of the same robot in the same checkout refuses to start. The rules:
 
 - a base comes up latched when the file says latched, when the file cannot be read as a
   latch (damaged, or empty) and when it cannot be made (no room, no right): released only
@@ -31,31 +34,32 @@ import threading
 from pathlib import Path
 from typing import Callable
 
+from ..errors import ConfigError
+from ..runtime.runs import state_root
 from .safety import BaseSafety
-from .state import RECORD_BYTES, RecordFile, fits
+from .state import RECORD_BYTES, RecordFile, fits, lock_holder
 
 #: the reason's first words when a latch change cannot be saved
 CANNOT_SAVE = "e-stop state cannot be saved"
 #: the reason's first words when the latch file holds something unreadable
 UNREADABLE = "e-stop state unreadable"
-
-
-def user_state_home() -> Path:
-    """``$XDG_STATE_HOME``, default ``~/.local/state``."""
-    return Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state")
+#: the ``--latch`` value that keeps the latch in memory only
+NO_LATCH = "none"
 
 
 def default_latch_path(robot: str) -> Path:
-    """Where robot ``robot`` keeps its latch unless told otherwise (``--latch``)."""
-    return user_state_home() / "episervo" / "latch" / f"{robot}.latch"
+    """Where robot ``robot`` keeps its latch unless told otherwise (``--latch``): in this
+    checkout's state folder."""
+    return state_root() / "latch" / f"{robot}.latch"
 
 
-def latch_option(arg: str | None, robot: str) -> str | None:
-    """The latch file a ``--latch`` option names: None (not given) the robot's default one,
-    ``none`` no file (the latch in memory only), else that file."""
+def latch_option(arg: str | Path | None, robot: str) -> Path | None:
+    """The latch file a ``--latch`` option (or ``BaseNode(latch_path=...)``) names: None
+    (not given) the robot's default one, ``none`` no file (the latch in memory only), else
+    that file."""
     if arg is None:
-        return str(default_latch_path(robot))
-    return None if arg == "none" else arg
+        return default_latch_path(robot)
+    return None if str(arg) == NO_LATCH else Path(arg)
 
 
 def latch_record(engaged: bool, reason: str) -> dict:
@@ -88,15 +92,27 @@ class Latch:
         self.saved: tuple[bool, str] | None = None
 
     def _open(self, initial: dict) -> RecordFile:
-        """The file, open (made holding ``initial`` if there is none)."""
+        """The file, open and locked (made holding ``initial`` if there is none). ConfigError
+        when another base holds it."""
         if self.file is None:
-            self.file = RecordFile(self.path, initial)
+            try:
+                self.file = RecordFile(self.path, initial, exclusive=True)
+            except BlockingIOError:
+                pid = lock_holder(self.path)
+                raise ConfigError(
+                    f"the e-stop latch {self.path} is held by another base of this robot"
+                    f"{f' (pid {pid})' if pid else ''}; stop that one first, or give "
+                    "--robot NAME (or --latch FILE)"
+                ) from None
         return self.file
 
     def restore(self) -> tuple[bool, str]:
-        """(engaged, reason) at start, by the rules in the module docstring."""
+        """(engaged, reason) at start, by the rules in the module docstring. ConfigError
+        when another base holds the file."""
         try:
             rec = self._open(latch_record(False, "")).read()
+        except ConfigError:  # held by another base (a ValueError too: not "unreadable")
+            raise
         except OSError as exc:
             self.error = f"{CANNOT_SAVE}: {_why(exc)}"
             return True, f"{self.error} ({self.path})"
@@ -126,7 +142,7 @@ class Latch:
             f = self._open(rec)
             if not (fresh and f.created):  # made just now holding rec, synced
                 f.write(rec, sync=True)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, ConfigError) as exc:
             self.error = f"{CANNOT_SAVE}: {_why(exc)}"
             if not engaged:
                 self._relatch(held if held is not None else self._held(before))

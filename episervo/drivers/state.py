@@ -16,6 +16,7 @@ copy-on-write file system it can, and the caller's fail-safe rule applies). Two 
 from __future__ import annotations
 
 import errno
+import fcntl
 import json
 import os
 import threading
@@ -33,10 +34,12 @@ class RecordFile:
     in place with one ``pwrite`` (a crash leaves the old record or the new one: a record
     never spans a page). A missing file is made whole or not at all (allocated, holding
     ``initial``, synced, then linked under its name; its folder made too, mode 0600), so a
-    file under that name always holds a record; ``created`` says this one made it. Raises
-    OSError when it cannot be made."""
+    file under that name always holds a record; ``created`` says this one made it. With
+    ``exclusive`` it takes an exclusive ``flock`` on the file until :meth:`close`, before it
+    writes anything (BlockingIOError when another open file holds it; :func:`lock_holder`
+    names that process). Raises OSError when it cannot be made."""
 
-    def __init__(self, path: str | Path, initial: dict | None = None):
+    def __init__(self, path: str | Path, initial: dict | None = None, exclusive: bool = False):
         self.path = Path(path)
         self.created = False
         try:
@@ -44,6 +47,8 @@ class RecordFile:
         except FileNotFoundError:
             fd = self._create(initial or {})
         try:
+            if exclusive:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             size = os.fstat(fd).st_size
             if size < RECORD_BYTES:  # a shorter file (an older format): pad it in place
                 _allocate(fd)
@@ -124,6 +129,23 @@ def _record_bytes(record: dict) -> bytes:
     if len(data) > RECORD_BYTES:
         raise ValueError(f"record of {len(data)} bytes does not fit in {RECORD_BYTES}")
     return data.ljust(RECORD_BYTES, _PAD)
+
+
+def lock_holder(path: str | Path) -> int | None:
+    """The pid of the process holding a ``flock`` on ``path`` (read from ``/proc/locks``),
+    None when it cannot be told."""
+    try:
+        st = os.stat(path)
+        want = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+        lines = Path("/proc/locks").read_text().splitlines()
+    except OSError:
+        return None
+    for line in lines:  # "1: FLOCK  ADVISORY  WRITE 1234 fd:01:5678 0 EOF"
+        parts = line.split()
+        if "FLOCK" in parts and "->" not in parts and want in parts:
+            pid = parts[parts.index(want) - 1]
+            return int(pid) if pid.isdigit() else None
+    return None
 
 
 def _allocate(fd: int) -> None:
