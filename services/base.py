@@ -12,9 +12,7 @@ from __future__ import annotations
 from episervo.cli.args import pose_arg
 from episervo.drivers import SafetyConfig
 from episervo.drivers.base import BaseNode
-from episervo.drivers.latch import latch_option
 from episervo.runtime import node_parser, run_node
-from episervo.runtime.params import configured
 
 
 def make(args, opt, stop) -> BaseNode:
@@ -36,8 +34,9 @@ def make(args, opt, stop) -> BaseNode:
         opt,
         clock=args.clock,
         state_path=args.state,
-        latch_path=latch_option(args.latch, opt.robot),
-        safety=configured(SafetyConfig(timeout_s=args.timeout), args.param),
+        latch_path=args.latch,
+        safety=SafetyConfig(timeout_s=args.timeout),
+        params=args.param,
         stop=stop,
         **timing,
     )

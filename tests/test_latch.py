@@ -1,6 +1,7 @@
 """The base's e-stop latch on disk (episervo/drivers/latch.py): any reason fits, a slow disk
-never stalls the control loop, a release that fails leaves "latched" behind, one base per
-robot and checkout holds it, and a file made late holds the record being saved."""
+never stalls the control loop, a release that fails leaves "latched" behind, the SDK keeps
+the latch in the robot's file by default (the example driver too, with its --param), one
+base per robot and checkout holds it, and a file made late holds the record being saved."""
 
 import errno
 import json
@@ -18,6 +19,7 @@ from episervo.drivers import BaseDriver
 from episervo.runtime import ZenohOptions
 
 ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "deploy" / "examples" / "kinematic_base_driver.py"
 EP = "tcp/127.0.0.1:1"  # never dialled: the nodes here are built, not entered
 
 
@@ -29,6 +31,15 @@ class Counting(BaseDriver):
 
     def apply(self, twist: Twist, dt: float) -> None:
         self.applied += 1
+
+
+def example_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("kinematic_base_driver", EXAMPLE)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 @pytest.mark.parametrize(
@@ -99,6 +110,37 @@ def test_a_file_made_by_a_save_holds_that_record_from_the_start(tmp_path, monkey
     again = Latch(blocked / "r.latch")
     assert again.restore() == (True, "operator")
     again.close()
+
+
+def test_the_sdk_keeps_the_latch_in_the_robots_file_by_default(tmp_path):
+    """BaseNode without latch_path (a real driver's way) keeps the latch in the robot's
+    file in this checkout's state folder, and a restarted base comes up latched; "none"
+    keeps it in memory only. The example driver does so too and applies --param."""
+    from episervo.drivers import BaseNode
+    from episervo.drivers.latch import default_latch_path
+    from episervo.errors import ConfigError
+    from episervo.runtime.options import zenoh_options
+    from episervo.runtime.runs import state_root
+
+    assert default_latch_path("r1") == state_root() / "latch" / "r1.latch"
+    node = BaseNode(Counting(), ZenohOptions(robot="r1"))
+    assert node.latch is not None and node.latch.path == default_latch_path("r1")
+    node.estop.engage("operator")
+    node.close_files()
+    assert BaseNode(Counting(), ZenohOptions(robot="r1"), latch_path="none").latch is None
+
+    mod = example_module()
+    args = mod.parser().parse_args(["--robot", "r1", "--connect", EP, "--param", "timeout_s=2.5"])
+    base = mod.make(args, zenoh_options(args), threading.Event())
+    try:
+        assert base.guard.config.timeout_s == 2.5  # the launch file's [process.params]
+        assert base.latch is not None and base.latch.path == default_latch_path("r1")
+        assert base.guard.estopped and base.guard.estop_reason == "operator"  # restarted
+    finally:
+        base.close_files()
+    bad = mod.parser().parse_args(["--robot", "r1", "--connect", EP, "--param", "timeout=2.5"])
+    with pytest.raises(ConfigError, match="timeout"):
+        mod.make(bad, zenoh_options(bad), threading.Event())
 
 
 def test_a_second_base_of_the_robot_refuses_to_start_naming_the_file_and_holder(tmp_path):

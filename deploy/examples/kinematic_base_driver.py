@@ -9,8 +9,10 @@ reports that pose as the simulation's ground truth.
         --start 10,7,45deg
 
 Everything else -- the Zenoh session, the deadman, NaN/out-of-range rejection, clamping,
-acceleration limits, the latched e-stop, odometry, status and counters -- comes from the
-SDK's :class:`episervo.drivers.BaseNode`, the same node the simulated base runs in.
+acceleration limits, the latched e-stop (kept on disk, in the robot's latch file, so a
+restarted base comes up latched), the ``--param`` safety parameters, odometry, status and
+counters -- comes from the SDK's :class:`episervo.drivers.BaseNode`, the same node the
+simulated base runs in.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ class KinematicBase(BaseDriver):
         return self.pose  # simulation only: a real driver leaves this out
 
 
-def main(argv=None) -> int:
+def parser():
     p = node_parser("kinematic_base_driver", __doc__.splitlines()[0])
     p.add_argument(
         "--start",
@@ -46,11 +48,29 @@ def main(argv=None) -> int:
         help="x,y,theta (m, m, rad or e.g. 45deg)",
     )
     p.add_argument("--rate", type=float, default=50.0, help="control rate, Hz")
-    return run_node(
-        lambda a, opt, stop: BaseNode(KinematicBase(a.start), opt, rate_hz=a.rate, stop=stop),
-        p,
-        argv,
+    p.add_argument(
+        "--latch",
+        default=None,
+        metavar="FILE",
+        help="the e-stop latch file (default: the robot's, in this checkout's state folder)",
     )
+    return p
+
+
+def make(a, opt, stop) -> BaseNode:
+    # the SDK applies --param (the safety rules) and keeps the latch in the robot's file
+    return BaseNode(
+        KinematicBase(a.start),
+        opt,
+        rate_hz=a.rate,
+        stop=stop,
+        params=a.param,
+        latch_path=a.latch,
+    )
+
+
+def main(argv=None) -> int:
+    return run_node(make, parser(), argv)
 
 
 if __name__ == "__main__":

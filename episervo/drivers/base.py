@@ -27,14 +27,16 @@ import abc
 import logging
 import threading
 import time
+from pathlib import Path
 from typing import Callable
 
 from ..control.types import Twist
 from ..frames import integrate_body_twist
 from ..messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
 from ..runtime import Node, ZenohOptions
+from ..runtime.params import configured
 from .device import DeviceNode
-from .latch import Estop, Latch
+from .latch import Estop, Latch, latch_option
 from .safety import BaseSafety, SafetyConfig
 from .state import BaseState, LatestWriter, RecordFile
 
@@ -122,7 +124,14 @@ def subscribe_safety(
 
 
 class BaseNode(DeviceNode):
-    """Runs a :class:`BaseDriver` behind the safety rules (see the module docstring)."""
+    """Runs a :class:`BaseDriver` behind the safety rules (see the module docstring).
+
+    safety: the rules (default :class:`SafetyConfig`), with ``params`` (a node's ``--param
+    KEY=VALUE`` flags, what a launch file's ``[process.params]`` becomes) applied over them.
+    latch_path: the e-stop latch file (:mod:`episervo.drivers.latch`); None: the robot's
+    default one in this checkout's state folder, ``"none"``: in memory only. The base holds
+    the file for its lifetime (ConfigError at once when another base holds it).
+    state_path: the pose state a restarted simulated base resumes from."""
 
     def __init__(
         self,
@@ -139,7 +148,8 @@ class BaseNode(DeviceNode):
         stop: threading.Event | None = None,
         name: str = "base",
         state_path: str | None = None,
-        latch_path: str | None = None,
+        latch_path: str | Path | None = None,
+        params: list[str] | None = None,
     ):
         if not rate_hz > 0 or publish_every < 1:
             raise ValueError(
@@ -154,15 +164,16 @@ class BaseNode(DeviceNode):
         # the ground-truth pose messages of the last steps: what a pipelined retry re-sends
         self._sent: dict[int, PoseMsg] = {}
         self.publish_every, self.retry_s, self.max_steps = publish_every, retry_s, max_steps
-        self.guard = BaseSafety(safety)
+        self.guard = BaseSafety(configured(safety or SafetyConfig(), params))
         self.declare_params(self.guard.config)  # served; safety rules are read at start
         self.lock = threading.Condition()  # the control loop's: never held for a disk write
         self.cmds: dict[int, TwistMsg] = {}
         self.seq, self.t = 0, 0.0
         self.pose = (0.0, 0.0, 0.0)  # integrated, for a driver without odometry
         self._t0 = time.monotonic()
+        path = latch_option(latch_path, opt.robot)
         #: the e-stop latch on disk (None: the latch lives in memory only)
-        self.latch = Latch(latch_path) if latch_path else None
+        self.latch = Latch(path) if path is not None else None
         #: the e-stop: engage/release (saved without holding ``self.lock``)
         self.estop = Estop(self.guard, self.lock, self.latch, self.warn_counted)
         if self.latch is not None:
@@ -229,8 +240,8 @@ class BaseNode(DeviceNode):
             self.warn_counted("state_write_errors", "cannot write %s: %s", self.state_path, exc)
 
     def close_files(self) -> None:
-        """Close the latch and the pose state (the last one written first); ``run`` and
-        leaving the ``with`` block do it."""
+        """Close the latch (giving up its lock) and the pose state, the last one written
+        first; ``run`` and leaving the ``with`` block do it."""
         if self._state_writer is not None:
             self._state_writer.close()
             self._state_writer = None
@@ -399,8 +410,11 @@ def run_base(
     clock: str = "realtime",
     publish_every: int = 1,
     name: str = "base",
+    latch_path: str | Path | None = None,
+    params: list[str] | None = None,
 ) -> int:
-    """Run ``driver`` as the robot's base until ``stop`` is set."""
+    """Run ``driver`` as the robot's base until ``stop`` is set (``latch_path`` and
+    ``params`` as for :class:`BaseNode`: by default the robot's latch file)."""
     with BaseNode(
         driver,
         opt,
@@ -410,5 +424,7 @@ def run_base(
         safety=safety,
         stop=stop,
         name=name,
+        latch_path=latch_path,
+        params=params,
     ) as node:
         return node.run()
