@@ -34,7 +34,9 @@ class CalibrationError(EpiservoError, ValueError):
 
 
 class ConfigError(EpiservoError, ValueError):
-    """A configuration or scenario file is missing, unreadable or holds a bad value."""
+    """A configuration -- a file, a scenario, a command's or a node's options -- is missing,
+    unreadable or holds a bad value. What a check of a configured value raises: a program
+    exits 2 on it (a bare ValueError is a bug's: exit 70)."""
 
     def __init__(self, message: str, source: str | None = None, key: str | None = None):
         self.source, self.key = source, key

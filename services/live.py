@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from episervo.errors import InputError
 from episervo.messages import Message, MessageError, decode_any, peek_schema
 from episervo.runtime import Node, ZenohOptions, as_tool
 from episervo.suggest import close_matches
@@ -24,7 +25,7 @@ def full_key(robot: str, key: str) -> str:
     is taken as it is (another robot's, or a wildcard)."""
     key = key.strip().strip("/")
     if not key:
-        raise ValueError("empty key")
+        raise InputError("KEY", "a key such as base/odom", "an empty one")
     return key if key.startswith("episervo/") else f"episervo/{robot}/{key}"
 
 
@@ -70,7 +71,7 @@ def topics(opt: ZenohOptions, duration_s: float = 2.0, robot: str | None = None)
     """Every key that published within ``duration_s``: {key: KeyRate.stats() plus
     bytes_per_s}. robot: the namespace (default the options' robot; "*" for every robot)."""
     if not (math.isfinite(duration_s) and duration_s > 0):
-        raise ValueError(f"duration must be > 0 s, got {duration_s!r}")
+        raise InputError("duration", "a finite number > 0 (s)", duration_s)
     rates: dict[str, KeyRate] = {}
     lock = threading.Lock()
 

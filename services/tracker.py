@@ -178,16 +178,16 @@ def matches_msg(frame: ImageMsg, r, compute_ms: float) -> MatchesMsg:
 
 def tracker_config(max_pairs: int) -> TrackerConfig:
     if max_pairs < 0:
-        raise ValueError(f"--max-pairs must be >= 0 (0: all), got {max_pairs}")
+        raise ConfigError(f"--max-pairs must be >= 0 (0: all), got {max_pairs}")
     try:
         return TrackerConfig(max_pairs=max_pairs)
     except ValueError as exc:
-        raise ValueError(f"--max-pairs: {exc}") from None
+        raise ConfigError(f"--max-pairs: {exc}") from None
 
 
 def match_threads(n: int) -> int:
     if n < 0:
-        raise ValueError(f"--match-threads must be >= 0 (0: as --cv-threads), got {n}")
+        raise ConfigError(f"--match-threads must be >= 0 (0: as --cv-threads), got {n}")
     return n
 
 

@@ -281,6 +281,68 @@ def test_the_handler_of_every_entry_point(monkeypatch, capsys):
         guarded("p", lambda: {}["nope"])
 
 
+def test_a_bare_value_error_is_a_bug_and_only_a_check_is_a_usage_error(monkeypatch, capsys):
+    """Exit 2 is for an EpiservoError that says the input or configuration is bad (what the
+    checks raise) and for an ill-formed input file; a bare ValueError is a bug's: exit 70
+    and the EPISERVO_DEBUG hint. A node's make(): a check's error exits 2 (the launcher
+    aborts), an OSError 1 (the launcher may restart it: a device not there yet), a bug 70."""
+    import errno
+    import json as json_mod
+
+    from episervo.cli.exits import EXIT_INTERNAL, guarded
+    from episervo.errors import ConfigError, InputError
+    from episervo.runtime import entry as entry_mod
+
+    def raises(exc):
+        def work(*_):
+            raise exc
+
+        return work
+
+    monkeypatch.delenv("EPISERVO_DEBUG", raising=False)
+    assert guarded("p", raises(ValueError("math domain error"))) == EXIT_INTERNAL
+    assert guarded("p", raises(InputError("KEY", "a key", "an empty one"))) == EXIT_USAGE
+    assert guarded("p", lambda: json_mod.loads("{")) == EXIT_USAGE  # an ill-formed input file
+    assert capsys.readouterr().err.splitlines() == [
+        "p: error: internal error: ValueError: math domain error (run with EPISERVO_DEBUG=1 "
+        "for the traceback)",
+        "p: error: KEY: expected a key, got an empty one",
+        "p: error: Expecting property name enclosed in double quotes: line 1 column 2 (char 1)",
+    ]
+
+    monkeypatch.setattr(entry_mod, "install_signal_handlers", lambda *a: None)
+    parser = entry_mod.node_parser("episervo-x", "a node")
+    nowhere = ["--connect", "tcp/127.0.0.1:1"]  # no launch to look for; nothing connects
+    made = [
+        (ConfigError("--rate must be > 0, got 0"), 2, "episervo-x: error: --rate must be > 0"),
+        (ValueError("a bug"), EXIT_INTERNAL, "internal error: ValueError: a bug (run with"),
+        (OSError(errno.ENODEV, "No such device", "/dev/video7"), 1, "/dev/video7: No such dev"),
+    ]
+    for exc, status, line in made:
+        assert entry_mod.run_node(raises(exc), parser, nowhere) == status, exc
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and line in err, err
+
+    # the checks of the node programs' own options: usage errors, exit 2 in one line
+    from services import base, camera, tracker
+
+    for entry, argv, said in [
+        (tracker.entry, ["--match-threads", "-1"], "--match-threads must be >= 0"),
+        (tracker.entry, ["--max-pairs", "-1"], "--max-pairs must be >= 0"),
+        (tracker.entry, ["--cv-threads", "-1"], "--cv-threads must be >= 0"),
+        (camera.entry, ["--clock", "lockstep", "--latency", "0.1"], "needs the realtime clock"),
+        (base.entry, ["--delay-frames", "-1"], "delay_frames must be a whole number >= 0"),
+        (base.entry, ["--rate", "0"], "base rate must be > 0 Hz"),
+    ]:
+        assert entry([*argv, *nowhere]) == EXIT_USAGE, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and said in err and "internal" not in err, err
+    from episervo.cli.main import main
+
+    assert main(["echo", " ", *nowhere]) == EXIT_USAGE
+    assert "KEY: expected a key such as base/odom, got an empty one" in capsys.readouterr().err
+
+
 def test_a_thread_that_fails_says_so_in_one_line(monkeypatch, capsys):
     from episervo.cli.exits import guarded
 

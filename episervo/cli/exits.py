@@ -17,9 +17,11 @@ disk); 2 a usage error (a bad argument, a bad or unreadable input file or config
 from __future__ import annotations
 
 import errno
+import json
 import os
 import sys
 import threading
+import tomllib
 from collections.abc import Callable
 
 from ..errors import EpiservoError
@@ -95,8 +97,10 @@ def describe(exc: BaseException) -> tuple[str, int]:
 
         mapped = explain(exc)
         return one_line(mapped), getattr(mapped, "exit_status", EXIT_FAILED)
-    if isinstance(exc, ValueError):  # a check of an input's value
-        return one_line(exc) or type(exc).__name__, EXIT_USAGE
+    if isinstance(exc, (json.JSONDecodeError, tomllib.TOMLDecodeError)):  # an ill-formed input
+        return one_line(exc), EXIT_USAGE
+    # any other ValueError is a bug's (a check of an input raises an EpiservoError: ConfigError,
+    # InputError, ...): an internal error, not a usage error
     text = one_line(exc)
     return (
         f"internal error: {type(exc).__name__}{': ' + text if text else ''} "

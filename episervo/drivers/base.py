@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..control.types import Twist
+from ..errors import ConfigError
 from ..frames import integrate_body_twist
 from ..messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
 from ..runtime import Node, ZenohOptions
@@ -152,12 +153,12 @@ class BaseNode(DeviceNode):
         params: list[str] | None = None,
     ):
         if not rate_hz > 0 or publish_every < 1:
-            raise ValueError(
+            raise ConfigError(
                 f"base rate must be > 0 Hz and publish_every >= 1, got {rate_hz} "
                 f"Hz and {publish_every}"
             )
         if not (isinstance(delay_frames, int) and delay_frames >= 0):
-            raise ValueError(f"delay_frames must be a whole number >= 0, got {delay_frames!r}")
+            raise ConfigError(f"delay_frames must be a whole number >= 0, got {delay_frames!r}")
         super().__init__(name, opt, clock, stop)
         self.driver, self.dt = driver, 1.0 / rate_hz
         self.delay_frames = delay_frames

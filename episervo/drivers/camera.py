@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera
+from ..errors import ConfigError
 from ..messages import CalibrationMsg, ImageMsg, PoseMsg
 from ..params import check_fields, param
 from ..runtime import FrameTimes, ZenohOptions
@@ -104,7 +105,7 @@ class CameraNode(DeviceNode):
     ):
         config = CameraConfig(rate_hz, latency_s)  # checked
         if latency_s > 0 and clock != "realtime":
-            raise ValueError(
+            raise ConfigError(
                 f"camera latency needs the realtime clock (got {latency_s} s with {clock})"
             )
         super().__init__(name, opt, clock, stop)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 
+from ..errors import ConfigError
 from ..runtime import Node, ZenohOptions
 
 CLOCKS = ("realtime", "lockstep")
@@ -18,7 +19,7 @@ class DeviceNode(Node):
         self, name: str, opt: ZenohOptions, clock: str, stop: threading.Event | None = None
     ):
         if clock not in CLOCKS:
-            raise ValueError(f"{name} clock must be one of {CLOCKS}, got {clock!r}")
+            raise ConfigError(f"{name} clock must be one of {CLOCKS}, got {clock!r}")
         super().__init__(name, opt, stop)
         self.clock = clock
 

@@ -13,9 +13,10 @@ import threading
 from typing import Callable
 
 from ..cli.args import join_pose_values
-from ..cli.exits import EXIT_FAILED, EXIT_USAGE, describe, guarded
+from ..cli.exits import EXIT_USAGE  # noqa: F401 (episervo.runtime exports it)
+from ..cli.exits import EXIT_FAILED, describe, guarded
 from ..cli.parser import Parser
-from ..errors import EpiservoError
+from ..errors import ConfigError, EpiservoError
 from .node import Node
 from .options import ZenohOptions, add_zenoh_args, zenoh_options
 
@@ -113,7 +114,7 @@ def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
 def set_cv_threads(n: int) -> None:
     """OpenCV's worker threads for this process (0: leave OpenCV's default)."""
     if n < 0:
-        raise ValueError(f"--cv-threads must be >= 0, got {n}")
+        raise ConfigError(f"--cv-threads must be >= 0, got {n}")
     if n:
         import cv2
 
@@ -138,12 +139,15 @@ def run_node(
     grace_s: float = STOP_GRACE_S,
 ) -> int:
     """Parse ``argv``, set up logging and signals, build the node with ``make(args, opt,
-    stop)``, run it. A configuration error (EpiservoError, ValueError from a check, OSError)
-    exits with :data:`EXIT_USAGE` and one line naming what was wrong; an error while
-    running is logged in one line and exits 1 (no router, a full disk) or 2 (a
-    ConfigError: the launcher aborts the launch rather than restart it); anything else ends
-    in one line too (:func:`episervo.cli.exits.guarded`: no traceback unless EPISERVO_DEBUG=1).
-    """
+    stop)``, run it. While it is built: a bad configuration or argument (an EpiservoError
+    such as ConfigError or InputError: what every check raises) exits with its status, 2
+    (:data:`EXIT_USAGE`: the launcher aborts the launch rather than restart it), and one
+    line naming what was wrong; an OSError (a device or file not there yet, a full disk)
+    exits 1, which the launcher may restart; anything else -- a bare ValueError included: a
+    bug's -- ends in one line with exit status 70 (:func:`episervo.cli.exits.guarded`: no
+    traceback unless EPISERVO_DEBUG=1). An error while running (an EpiservoError, OSError,
+    TimeoutError or ValueError) is logged in one line and exits 1 (no router, a full disk)
+    or the EpiservoError's status; anything else ends as above."""
     return guarded(parser.prog, lambda: _run_node(make, parser, argv, grace_s))
 
 
@@ -155,9 +159,12 @@ def _run_node(make, parser, argv, grace_s: float) -> int:
     try:
         set_cv_threads(getattr(args, "cv_threads", 0))
         node = make(args, zenoh_options(args), stop)
-    except (EpiservoError, ValueError, OSError) as exc:
-        print(f"{parser.prog}: error: {describe(exc)[0]}", file=sys.stderr)
-        return EXIT_USAGE
+    except (EpiservoError, OSError) as exc:
+        if isinstance(exc, BrokenPipeError):
+            raise
+        line, status = describe(exc)  # EpiservoError: its own (2 for a check); OSError: 1
+        print(f"{parser.prog}: error: {line}", file=sys.stderr)
+        return status
     try:
         with node:
             return node.run()

@@ -274,7 +274,7 @@ class PanoramicTracker:
         match_threads: int = 0,
     ):
         if match_threads < 0:
-            raise ValueError(f"match_threads must be >= 0 (0: the process's), got {match_threads}")
+            raise ConfigError(f"match_threads must be >= 0 (0: the process's), got {match_threads}")
         self.match_threads = match_threads
         self.camera = camera
         self.config = config or TrackerConfig()
@@ -282,7 +282,7 @@ class PanoramicTracker:
         self.mask = self._ring_mask()
         gray, why = self._to_gray(desired)
         if gray is None:
-            raise ValueError(f"desired image: {why}")
+            raise ConfigError(f"desired image: {why}")
         self.desired = gray
         self._sift = cv2.SIFT_create(nfeatures=self.config.max_features)
         self._sift_initial = cv2.SIFT_create(nfeatures=self.config.initial_features)
