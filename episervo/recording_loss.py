@@ -13,13 +13,17 @@ odometry and pose) that was published and is not in the recording, counted by wh
   recorder's stop).
 
 Images left out on purpose (``--image-rate``) are counted apart, as ``left_out``. So, for a
-publisher that numbers every message it publishes and did not restart: published =
-recorded + missed + left_out, exactly.
+publisher that numbers every message it publishes: published = recorded + missed +
+left_out, exactly. A publisher's processes (lives) are told apart by pid: published is the
+sum, over every life, of what it published while recorded, and is stated only when every
+life's count is known; else it is None and ``unknown_why`` says why (a life killed before
+it wrote its counters), never a wrong exact number.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 from .messages import peek_seq
 
@@ -53,9 +57,8 @@ class SeqGaps:
     A seq at most ``RETRY_SPAN`` behind the newest is a frame again (a pipelined lockstep
     base asks again for a frame before the newest): it fills its gap if it left one, and is
     no new start. One further back is a publisher that restarted: its earlier gaps stay
-    counted, and counting starts from there again (``restarts``; ``received`` counts the
-    messages since the latest start). A gap still open ``RETRY_SPAN`` frames later is
-    counted for good."""
+    counted, and counting starts from there again (``restarts``). ``received`` counts every
+    message with a seq. A gap still open ``RETRY_SPAN`` frames later is counted for good."""
 
     RETRY_SPAN = 8
 
@@ -63,9 +66,8 @@ class SeqGaps:
         self.top: dict[str, int] = {}  # the newest seq by key
         self.holes: dict[str, set[int]] = {}  # recent seqs not seen (yet), by key
         self.closed: dict[str, int] = {}  # gaps counted for good, by key
-        self.received: dict[str, int] = {}  # messages with a seq since the latest start
+        self.received: dict[str, int] = {}  # messages with a seq, by key
         self.restarts: dict[str, int] = {}
-        self._closed_at_start: dict[str, int] = {}  # closed[key] at the latest start
 
     def add(self, key: str, payload: bytes) -> None:
         seq = peek_seq(payload)
@@ -80,9 +82,7 @@ class SeqGaps:
         if top is not None and seq < top - self.RETRY_SPAN:  # the publisher started again
             self.closed[key] = self.closed.get(key, 0) + len(holes)
             holes.clear()
-            self._closed_at_start[key] = self.closed[key]
             self.restarts[key] = self.restarts.get(key, 0) + 1
-            self.received[key] = 1
         elif top is not None and seq > top + 1:
             holes.update(range(top + 1, seq))
         self.top[key] = seq
@@ -91,10 +91,9 @@ class SeqGaps:
             holes.difference_update(old)
             self.closed[key] = self.closed.get(key, 0) + len(old)
 
-    def gaps(self, key: str, since_start: bool = False) -> int:
-        """The messages missing on ``key`` (since the publisher's latest start)."""
-        n = self.closed.get(key, 0) + len(self.holes.get(key, ()))
-        return n - self._closed_at_start.get(key, 0) if since_start else n
+    def gaps(self, key: str) -> int:
+        """The messages missing on ``key``."""
+        return self.closed.get(key, 0) + len(self.holes.get(key, ()))
 
     def _count(self, numbered: bool) -> dict[str, int]:
         out = {}
@@ -117,21 +116,34 @@ class SeqGaps:
         return self._count(False)
 
 
+@dataclass
+class Life:
+    """One process of a publisher: ``start``, its count when the recorder began (0 for one
+    begun since: all it published came while recorded); ``end``, its count at its end, or at
+    the recorder's (None: not known yet, or never: killed before it wrote its counters)."""
+
+    start: int = 0
+    end: int | None = None
+
+
 class Missed:
     """What a recorder missed on its numbered keys, by why (see the module docstring).
 
     The recorder calls :meth:`received` for every message it receives, :meth:`dropped` for
-    one it could not write, :meth:`left_out` for one its image policy left out, and sets
-    each publisher's count by key: ``before`` (when the recorder started, for a publisher
-    already running then) and ``final`` (at the end). Not thread-safe: the recorder holds
-    its lock."""
+    one it could not write, :meth:`left_out` for one its image policy left out, and tells
+    each key's publisher's lives, by pid: :meth:`began` (running when it began, with its
+    count then, or begun since), :meth:`ended` (a life's count at its end, or at the
+    recorder's), :meth:`not_known` (a life whose pid or count cannot be learnt), and
+    :meth:`end_counted` once the counts at its end are taken. Not thread-safe: the recorder
+    holds its lock."""
 
     def __init__(self):
         self.seq = SeqGaps()
         self.drops: dict[str, dict[str, int]] = {}
         self.skipped: dict[str, int] = {}
-        self.before: dict[str, int] = {}
-        self.final: dict[str, int] = {}
+        self.lives: dict[str, dict[int, Life]] = {}  # by key, by pid, in the order seen
+        self.unknown: dict[str, str] = {}  # by key: why its published count cannot be known
+        self.at_end = False
 
     def received(self, key: str, payload: bytes) -> None:
         self.seq.add(key, payload)
@@ -145,40 +157,96 @@ class Missed:
     def left_out(self, key: str) -> None:
         self.skipped[key] = self.skipped.get(key, 0) + 1
 
+    def began(self, key: str, pid: int, count_before: int | None = None) -> None:
+        """Life ``pid`` of ``key``'s publisher: running when the recorder began, having put
+        ``count_before`` then (what it put before is no loss), or begun since (None)."""
+        lives = self.lives.setdefault(key, {})
+        if count_before is not None:
+            lives.setdefault(pid, Life()).start = count_before
+        else:
+            lives.setdefault(pid, Life())
+
+    def ended(self, key: str, pid: int, count: int) -> None:
+        """Life ``pid``'s count at its end (its counters file), or at the recorder's end
+        (its status, taken once nothing more is received)."""
+        self.lives.setdefault(key, {}).setdefault(pid, Life()).end = count
+
+    def not_known(self, key: str, why: str) -> None:
+        """``key``'s published count cannot be known (the first reason is kept)."""
+        self.unknown.setdefault(key, why)
+
+    def end_counted(self) -> None:
+        """The counts at the recorder's end are taken: a life still without one has none."""
+        self.at_end = True
+
     def keys(self) -> list[str]:
         """The numbered keys heard of: received, dropped or published."""
-        seen = set(self.seq.received) | set(self.drops) | set(self.final)
+        published = {k for k, ls in self.lives.items() if any(x.end for x in ls.values())}
+        seen = set(self.seq.received) | set(self.drops) | published
         return sorted(k for k in seen if numbered_tail(k) is not None)
+
+    def published(self, key: str) -> tuple[int | None, str | None]:
+        """What ``key``'s publisher put while recorded, summed over its lives, and None with
+        why when it cannot be known."""
+        if key in self.unknown:
+            return None, self.unknown[key]
+        lives = self.lives.get(key)
+        if not lives:
+            return None, "no count from its publisher (not an episervo node, or --keys)"
+        pids = list(lives)
+        unended = [p for p in pids if lives[p].end is None]
+        many = f"its publisher restarted (pids {', '.join(map(str, pids))}): " if pids[1:] else ""
+        if unended[:1] == pids[-1:] and not self.at_end:
+            return None, many + "its count is taken at the recorder's end"
+        if unended:
+            return None, many + (
+                f"pid {unended[0]} left no count (killed before it wrote its counters?)"
+            )
+        return sum(x.end - x.start for x in lives.values() if x.end is not None), None
 
     def summary(self) -> dict[str, dict]:
         """By numbered key: ``missed`` (every published message not recorded, left-out ones
-        apart), ``why`` (the causes above, each a count; ``before_first_or_after_last`` None
-        while the publisher's count is not known), ``published`` (None: not known),
-        ``received``, ``left_out``, ``restarts``."""
+        apart: published - received + dropped when published is known, else the seq gaps
+        and drops, a lower bound), ``why`` (the causes above, each a count;
+        ``before_first_or_after_last`` None while not known), ``published`` (None: not
+        known) and ``unknown_why`` (why not, or why the causes do not add up), ``received``,
+        ``left_out``, ``restarts`` (seq going far back), ``lives`` (the publisher's pids)."""
         out = {}
         for key in self.keys():
-            restarts = self.seq.restarts.get(key, 0)
             received = self.seq.received.get(key, 0)
-            gaps_run = self.seq.gaps(key, since_start=True)
-            published = None
-            edges = None
-            if key in self.final:
-                # a publisher that restarted: its count is of its latest start only
-                published = self.final[key] - (0 if restarts else self.before.get(key, 0))
-                edges = max(0, published - received - gaps_run)
+            gaps = self.seq.gaps(key)
             drops = self.drops.get(key, {})
+            dropped = sum(drops.values())
+            published, unknown = self.published(key)
+            edges = None
+            if published is not None and received - dropped > published:
+                unknown = (
+                    f"{received - dropped} received and not dropped, more than the "
+                    f"{published} its publisher counted: the counts do not match"
+                )
+                published = None
+            elif published is not None:
+                edges = published - received - gaps
+                if edges < 0:  # numbers in the gaps it never put (a frame it could not grab)
+                    unknown = (
+                        f"{-edges} more received or in seq gaps than published: the gaps "
+                        "hold numbers never published, so losses outside them are not known"
+                    )
+                    edges = None
             why = {
-                "seq_gaps": self.seq.gaps(key),
+                "seq_gaps": gaps,
                 "before_first_or_after_last": edges,
                 **{d: drops.get(d, 0) for d in DROPS},
             }
             out[key] = {
-                "missed": sum(v for v in why.values() if v),
+                "missed": gaps + dropped if published is None else published - received + dropped,
                 "why": why,
                 "published": published,
+                "unknown_why": unknown,
                 "received": received,
                 "left_out": self.skipped.get(key, 0),
-                "restarts": restarts,
+                "restarts": self.seq.restarts.get(key, 0),
+                "lives": list(self.lives.get(key, {})),
             }
         return out
 
@@ -216,9 +284,13 @@ def missed_line(summary: dict[str, dict] | None) -> str:
         tail = numbered_tail(key) or key
         pub = "" if s["published"] is None else f" of {s['published']} published"
         extra = f", {s['left_out']} left out by --image-rate" if s["left_out"] else ""
+        if s.get("unknown_why"):  # an older recorder's summary has none
+            what = "published not known" if s["published"] is None else "causes not known"
+            extra += f" ({what}: {s['unknown_why']})"
+        least = "at least " if s["published"] is None and s.get("unknown_why") else ""
         if s["missed"]:
             why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in s["why"].items() if v)
-            parts.append(f"{tail} {s['missed']}{pub} ({why}){extra}")
+            parts.append(f"{tail} {least}{s['missed']}{pub} ({why}){extra}")
         else:
-            parts.append(f"{tail} 0{pub}{extra}")
+            parts.append(f"{tail} {least}0{pub}{extra}")
     return "; ".join(parts)

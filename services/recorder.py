@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import queue
 import resource
 import threading
 import time
@@ -23,7 +24,7 @@ from episervo.recording import (
     SplitRecorder,
     split_name,
 )
-from episervo.recording_loss import PUBLISHERS
+from episervo.recording_loss import PUBLISHERS, Missed
 from episervo.recording_queue import MAX_QUEUE_BYTES, WriteQueue
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.counters import counters_path, read_counters
@@ -73,6 +74,8 @@ class RecorderNode(Node):
         self.out: WriteQueue | None = None
         self.desired_seen: set[int] = set()
         self.tracker_seen = threading.Event()
+        self.lives: PublisherLives | None = None
+        self.subs: list = []
 
     def _on_message(self, key: str, data: bytes, t_ns: int) -> bool:
         """Queue one message for the writer; False for a desired image already recorded
@@ -106,9 +109,12 @@ class RecorderNode(Node):
         )
         self.out = WriteQueue(self.rec, self.counters.lock, self.warn_counted, self.max_queue_bytes)
         self.out.start()
-        for k in self.key_exprs:
-            self.subscribe_bytes(k, self._on_message)
-        self._count_published(before=True)  # before the token: before a launch starts them
+        if self.key_exprs == (f"{self.keys.root}/**",):  # every publisher's count is known
+            # before subscribing (all received is then published since) and before the
+            # token (a launch starts the publishers once it sees it)
+            self.lives = PublisherLives(self, self.out.missed, self.t_wall_start)
+            self.lives.start()
+        self.subs = [self.subscribe_bytes(k, self._on_message) for k in self.key_exprs]
         if self.key_exprs == (f"{self.keys.root}/**",):
             # the desired image is published once, and a new subscriber's route can miss it:
             # a recorder asks for it at start and again at the tracker's first frame
@@ -143,26 +149,21 @@ class RecorderNode(Node):
             "files": [str(p) for p in getattr(self.rec, "paths", [self.output])],
         }
 
-    def _count_published(self, before: bool) -> None:
-        """Each publisher's count, at the start (one running already) or the end; only when
-        recording all of the robot (with --keys: seq gaps alone)."""
-        if self.out is None or self.key_exprs != (f"{self.keys.root}/**",):
-            return
-        counts = publisher_counts(self, None if before else self.t_wall_start)
-        with self.counters.lock:
-            (self.out.missed.before if before else self.out.missed.final).update(counts)
-
     def record(self) -> dict:
         if self._closed.is_set() and self.out is not None:  # exiting, unsubscribed: the
             self.out.finish()  # file first, so that the counters file has the final account
         return super().record()
 
     def __exit__(self, *exc) -> None:
-        # the publishers' counts while we still listen, then unsubscribe (the base class:
-        # record() then closes the file), and the file is closed whatever failed
+        # unsubscribed, the publishers' counts at the end (what they put after the last one
+        # received is missed, not counted twice), then the base class (record() closes the
+        # file), and the file is closed whatever failed
         try:
-            self._count_published(before=False)
-            super().__exit__(*exc)
+            try:
+                if self.lives is not None:
+                    self.lives.finish(self.subs)
+            finally:
+                super().__exit__(*exc)
         finally:
             if self.out is not None:
                 self.out.finish()
@@ -181,29 +182,107 @@ def open_output(
     return McapRecorder(output, compression, images=images)
 
 
-def publisher_counts(node: Node, since: float | None) -> dict[str, int]:
-    """By numbered key of ``node``'s robot: the count its publisher put (``PUBLISHERS``),
-    from its counters file in the run folder when written since ``since`` (epoch s: a
-    launch stops its publishers before its recorder), else from its live status (a query
-    that nobody serves ends at once)."""
-    out, records = {}, {}
-    for tail, (name, counter) in PUBLISHERS.items():
-        if name not in records:
-            records[name] = _publisher_record(node, name, since)
-        n = (records[name] or {}).get("counters", {}).get(counter)
-        if isinstance(n, int):
-            out[f"{node.keys.root}/{tail}"] = n
-    return out
+class PublisherLives:
+    """The recorded robot's publishers (``PUBLISHERS``), each process (life) told apart by
+    pid, for ``missed`` (:class:`episervo.recording_loss.Missed`): their counts before the
+    recorder subscribes (what they put before is no loss); each life begun since, by its
+    pid, as its liveliness token appears (a watch declared before those counts, so none is
+    missed), with the count of the life before it if that one wrote its counters file (the
+    launcher restarts a child once it has exited); at the end, once the recorder no longer
+    receives, the counters files written since ``since`` (epoch s; a launch stops its
+    publishers before its recorder) and the live statuses. A life whose pid or count cannot
+    be learnt (killed) leaves its key's published count unknown, said as such."""
 
+    def __init__(self, node: RecorderNode, missed: Missed, since: float):
+        self.node, self.missed, self.since = node, missed, since
+        self.names = sorted({name for name, _ in PUBLISHERS.values()})
+        self._events: queue.SimpleQueue = queue.SimpleQueue()
+        self._worker: threading.Thread | None = None
 
-def _publisher_record(node: Node, name: str, since: float | None) -> dict | None:
-    if since is not None and node.opt.run_dir:
+    def start(self) -> None:
+        self.node.watch_alive("*", self._on_token)
+        for name in self.names:
+            rec = _status(self.node, name)
+            if rec is not None:
+                self._apply(name, rec, "before")
+            elif name in self.node.alive(name, timeout=1.0):
+                self._not_known(name, f"{name} ran at the recorder's start, its count unknown")
+        self._worker = self.node._thread(self._work, "publisher-lives")
+
+    def finish(self, subs) -> None:
+        """The counts at the end, once ``subs`` (the recorder's subscriptions) are gone."""
+        for sub in subs:
+            try:
+                sub.undeclare()
+            except Exception:  # a session already closing: gone with it
+                pass
+        if self._worker is not None:
+            self._events.put(None)
+            self._worker.join(10.0)
+        for name in self.names:
+            self._from_file(name)
+            rec = _status(self.node, name)
+            if rec is not None:
+                self._apply(name, rec, "end")
+        with self.node.counters.lock:
+            self.missed.end_counted()
+
+    def _on_token(self, name: str, alive: bool) -> None:
+        if name in self.names:  # queries wait: not on Zenoh's thread
+            self._events.put((name, alive))
+
+    def _work(self) -> None:
+        while (event := self._events.get()) is not None:
+            name, alive = event
+            self._from_file(name)  # the life that went, if it wrote its counters
+            if alive:
+                rec = _status(self.node, name, 2.0)
+                if rec is None:
+                    self._not_known(name, f"a {name} started and did not tell its pid")
+                else:
+                    self._apply(name, rec, "began")
+
+    def _from_file(self, name: str) -> None:
+        run_dir = self.node.opt.run_dir
+        if not run_dir:
+            return
         try:
-            if counters_path(node.opt.run_dir, name).stat().st_mtime >= since:
-                return read_counters(node.opt.run_dir, name)
+            fresh = counters_path(run_dir, name).stat().st_mtime >= self.since
         except OSError:
-            pass
-    for _, data in node.query(node.keys.status(name), 1.0):
+            return
+        rec = read_counters(run_dir, name) if fresh else None
+        if rec is not None:
+            self._apply(name, rec, "end")
+
+    def _apply(self, name: str, rec: dict, what: str) -> None:
+        """A record (status or counters file) of life ``rec["pid"]`` of ``name``: its count
+        ``before`` the recording, a life that ``began`` since, or its count at its ``end``."""
+        pid, counts = rec.get("pid"), rec.get("counters")
+        if not isinstance(pid, int) or not isinstance(counts, dict):
+            self._not_known(name, f"{name}'s status names no pid and counters")
+            return
+        with self.node.counters.lock:
+            for tail, (who, counter) in PUBLISHERS.items():
+                key, n = f"{self.node.keys.root}/{tail}", counts.get(counter, 0)
+                if who != name or not isinstance(n, int):
+                    continue
+                if what == "before":
+                    self.missed.began(key, pid, n)
+                elif what == "began":
+                    self.missed.began(key, pid)
+                else:
+                    self.missed.ended(key, pid, n)
+
+    def _not_known(self, name: str, why: str) -> None:
+        with self.node.counters.lock:
+            for tail, (who, _) in PUBLISHERS.items():
+                if who == name:
+                    self.missed.not_known(f"{self.node.keys.root}/{tail}", why)
+
+
+def _status(node: Node, name: str, timeout: float = 1.0) -> dict | None:
+    """``name``'s live status (a query that nobody serves ends at once)."""
+    for _, data in node.query(node.keys.status(name), timeout):
         try:
             return json.loads(data)
         except ValueError:

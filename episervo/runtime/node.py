@@ -444,6 +444,20 @@ class Node:
         found = self.liveliness_query(self.keys.token(pattern), timeout)
         return sorted({k.rsplit("/", 1)[-1] for k, _ in found})
 
+    def watch_alive(self, pattern: str, handler: Callable[[str, bool], None]):
+        """``handler(name, alive)`` on Zenoh's thread whenever the token of a node of this
+        robot matching ``pattern`` appears (True) or goes (False), from now on. Two live
+        nodes of one name hold one token: it goes when the last one does."""
+
+        def work(sample) -> None:
+            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            handler(name, sample.kind == zenoh.SampleKind.PUT)
+
+        key = self.keys.token(pattern)
+        sub = self.session.liveliness().declare_subscriber(key, self._guarded(key, work))
+        self._decls.append(sub)
+        return sub
+
     # ---------------------------------------------------------------- timers
     def _thread(self, target: Callable[[], None], what: str) -> threading.Thread:
         th = threading.Thread(target=target, name=f"{self.name}-{what}", daemon=True)
