@@ -579,13 +579,19 @@ def test_param_set_changes_the_next_frame_refuses_the_rest_and_a_viewers(tmp_pat
             assert main(["param", "set", "controller", "max_rotation_rad", "1", *cli]) == 1
             assert "controller.max_rotation_rad is read at start" in capsys.readouterr().err
 
-            # the operator's live changes: the rate limits out of the way, then the limits
-            for key, value in (("limits.alpha_max", "1000"), ("limits.a_max", "1000")):
+            # the operator's live changes: the rate limits at their bounds (20 per s^2: 0.67 a
+            # frame at 30 Hz), the limits to 0.5 (within a frame's change of 0.01), then 0.01
+            for key, value in (("limits.alpha_max", "20"), ("limits.a_max", "20")):
                 assert main(["param", "set", "controller", key, value, *cli]) == 0
+            for key in ("limits.v_max", "limits.omega_max"):
+                assert main(["param", "set", "controller", key, "0.5", *cli]) == 0
+            said = capsys.readouterr().out.strip().splitlines()[-1]
+            halved = int(re.search(r"the frames after (\d+) run with it", said).group(1))
+            assert wait_for(lambda: any(s.seq > halved for s in states), 300)
             assert main(["param", "set", "controller", "limits.v_max", "0.01", *cli]) == 0
             assert main(["param", "set", "controller", "limits.omega_max", "0.01", *cli]) == 0
             said = capsys.readouterr().out.strip().splitlines()[-1]
-            assert said.startswith("controller.limits.omega_max = 0.01 (was 1.0)"), said
+            assert said.startswith("controller.limits.omega_max = 0.01 (was 0.5)"), said
             last = int(re.search(r"the frames after (\d+) run with it", said).group(1))
             assert wait_for(lambda: sum(s.seq > last for s in states) >= 10, 300)
             with lock:
