@@ -163,7 +163,7 @@ def test_a_full_run_folder_keeps_the_latch_and_the_pose_and_says_what_it_could_n
             assert new["estop"] and new["estop_reason"] == reason, new
             assert new["seq"] >= last.seq - 1, (new["seq"], last.seq)  # lockstep goes on
             assert new["counters"].get("estop_restored") == 1, new["counters"]
-        assert json.loads(default_latch_path(robot).read_text())["estop"] is True
+        assert json.loads(default_latch_path(robot, connect).read_text())["estop"] is True
     finally:
         if launcher.poll() is None:
             launcher.send_signal(signal.SIGTERM)

@@ -123,18 +123,21 @@ def test_the_sdk_keeps_the_latch_in_the_robots_file_by_default(tmp_path):
     from episervo.runtime.runs import state_root
 
     assert default_latch_path("r1") == state_root() / "latch" / "r1.latch"
-    node = BaseNode(Counting(), ZenohOptions(robot="r1"))
-    assert node.latch is not None and node.latch.path == default_latch_path("r1")
+    # the robot on its router: the same name on another router is another robot
+    assert default_latch_path("r1", EP) == state_root() / "latch" / "r1@127.0.0.1-1.latch"
+    node = BaseNode(Counting(), ZenohOptions(connect=(EP,), robot="r1"))
+    assert node.latch is not None and node.latch.path == default_latch_path("r1", EP)
     node.estop.engage("operator")
     node.close_files()
-    assert BaseNode(Counting(), ZenohOptions(robot="r1"), latch_path="none").latch is None
+    none = BaseNode(Counting(), ZenohOptions(connect=(EP,), robot="r1"), latch_path="none")
+    assert none.latch is None
 
     mod = example_module()
     args = mod.parser().parse_args(["--robot", "r1", "--connect", EP, "--param", "timeout_s=2.5"])
     base = mod.make(args, zenoh_options(args), threading.Event())
     try:
         assert base.guard.config.timeout_s == 2.5  # the launch file's [process.params]
-        assert base.latch is not None and base.latch.path == default_latch_path("r1")
+        assert base.latch is not None and base.latch.path == default_latch_path("r1", EP)
         assert base.guard.estopped and base.guard.estop_reason == "operator"  # restarted
     finally:
         base.close_files()
@@ -144,19 +147,19 @@ def test_the_sdk_keeps_the_latch_in_the_robots_file_by_default(tmp_path):
 
 
 def test_a_second_base_of_the_robot_refuses_to_start_naming_the_file_and_holder(tmp_path):
-    """One base per robot and checkout holds the latch file (flock, for its lifetime): a
-    second one, in this process or another, refuses in one line naming the file and the
-    holder's pid; once the first ends, a base starts again."""
+    """One base per robot (on its router) and checkout holds the latch file (flock, for its
+    lifetime): a second one, in this process or another, refuses in one line naming the file
+    and the holder's pid; once the first ends, a base starts again."""
     from episervo.drivers import BaseNode
     from episervo.drivers.latch import default_latch_path
     from episervo.errors import ConfigError
     from episervo.runtime.runs import state_root
 
-    path = default_latch_path("sim")
-    assert path == state_root() / "latch" / "sim.latch"  # this checkout's, not every one's
+    path = default_latch_path("sim", EP)
+    assert path.parent == state_root() / "latch"  # this checkout's, not every one's
 
     def base():
-        return BaseNode(Counting(), ZenohOptions(robot="sim"), latch_path=path)
+        return BaseNode(Counting(), ZenohOptions(connect=(EP,), robot="sim"))
 
     first = base()
     try:

@@ -50,16 +50,15 @@ def connect_of(run: Path, timeout: float = 60.0) -> str:
 def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
     tmp_path, paper_rendered_metrics
 ):
-    """As a new user would: the same launch file twice at the same time (the second for
-    another robot: one base per robot and checkout holds the robot's e-stop latch). Each
-    launch picks its own port, so the runs cannot merge: both reproduce the in-process run
-    with one frame of actuation delay, as the pipelined lockstep is (the same steps, the
-    same final pose to 1e-12 m), and each base received exactly the commands its own
-    controller published. No frame is passed over and no step asked again."""
+    """As a new user would: the same launch file twice at the same time. Each launch picks
+    its own port, so the runs cannot merge (nor their e-stop latches: a robot is its name on
+    its router): both reproduce the in-process run with one frame of actuation delay, as the
+    pipelined lockstep is (the same steps, the same final pose to 1e-12 m), and each base
+    received exactly the commands its own controller published. No frame is passed over and
+    no step asked again."""
     path = launch_file(tmp_path, "sim.toml")
-    other = launch_file(tmp_path, "sim2.toml", **{'robot = "sim"': 'robot = "sim2"'})
     runs = [tmp_path / "a", tmp_path / "b"]
-    with Background(path, runs[0]) as a, Background(other, runs[1]) as b:
+    with Background(path, runs[0]) as a, Background(path, runs[1]) as b:
         assert a.join(600) and b.join(600), "the runs did not finish"
     assert (a.rc, b.rc) == (0, 0), (
         f"exit statuses {a.rc}, {b.rc} (4 = refused, 5 = aborted, 3 = wall limit)"

@@ -172,7 +172,7 @@ class BaseNode(DeviceNode):
         self.seq, self.t = 0, 0.0
         self.pose = (0.0, 0.0, 0.0)  # integrated, for a driver without odometry
         self._t0 = time.monotonic()
-        path = latch_option(latch_path, opt.robot)
+        path = latch_option(latch_path, opt.robot, opt.connect[0] if opt.connect else None)
         #: the e-stop latch on disk (None: the latch lives in memory only)
         self.latch = Latch(path) if path is not None else None
         #: the e-stop: engage/release (saved without holding ``self.lock``)

@@ -47,18 +47,25 @@ UNREADABLE = "e-stop state unreadable"
 NO_LATCH = "none"
 
 
-def default_latch_path(robot: str) -> Path:
+def default_latch_path(robot: str, endpoint: str | None = None) -> Path:
     """Where robot ``robot`` keeps its latch unless told otherwise (``--latch``): in this
-    checkout's state folder."""
-    return state_root() / "latch" / f"{robot}.latch"
+    checkout's state folder, named for the robot on its router. A robot is its name on a
+    router: a real robot's router keeps its endpoint from one launch to the next, and so its
+    latch; two simulations named ``sim`` on two routers (each launch takes a free port) are
+    two robots with two latches. endpoint: the router the base connects to (None: a base
+    given only a Zenoh config, named for the robot alone)."""
+    if not endpoint:
+        return state_root() / "latch" / f"{robot}.latch"
+    where = "".join(c if c.isalnum() or c in ".-" else "-" for c in endpoint.split("/", 1)[-1])
+    return state_root() / "latch" / f"{robot}@{where}.latch"
 
 
-def latch_option(arg: str | Path | None, robot: str) -> Path | None:
+def latch_option(arg: str | Path | None, robot: str, endpoint: str | None = None) -> Path | None:
     """The latch file a ``--latch`` option (or ``BaseNode(latch_path=...)``) names: None
-    (not given) the robot's default one, ``none`` no file (the latch in memory only), else
-    that file."""
+    (not given) the robot's default one on ``endpoint``, ``none`` no file (the latch in
+    memory only), else that file."""
     if arg is None:
-        return default_latch_path(robot)
+        return default_latch_path(robot, endpoint)
     return None if str(arg) == NO_LATCH else Path(arg)
 
 
