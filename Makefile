@@ -25,8 +25,10 @@ demo: $(STAMP)
 demo-inprocess: $(STAMP)
 	$(BIN)/episervo simulate --scenario paper --features rendered --out $(OUT)-inprocess
 
+# both cores: two pytest workers, each test file on one worker (a file's multi-process tests
+# run one after another, as their network namespaces and fixtures expect)
 test: $(STAMP) lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
