@@ -228,12 +228,15 @@ class PublisherLives:
             self.missed.end_counted()
 
     def _on_token(self, name: str, alive: bool) -> None:
-        if name in self.names:  # queries wait: not on Zenoh's thread
-            self._events.put((name, alive))
+        self._events.put((name, alive))  # queries wait: not on Zenoh's thread
 
     def _work(self) -> None:
         while (event := self._events.get()) is not None:
             name, alive = event
+            if alive:  # its parameters, should its own announcement miss this recorder's
+                self._ask_params(name)  # route (a loaded machine): the same bytes again
+            if name not in self.names:
+                continue
             self._from_file(name)  # the life that went, if it wrote its counters
             if alive:
                 rec = _status(self.node, name, 2.0)
@@ -241,6 +244,12 @@ class PublisherLives:
                     self._not_known(name, f"a {name} started and did not tell its pid")
                 else:
                     self._apply(name, rec, "began")
+
+    def _ask_params(self, name: str) -> None:
+        node = self.node
+        for key, data in node.query(node.keys.params(name), 2.0):
+            if node._on_message(key, data, time.time_ns()):
+                node.counters.inc("params_by_query")
 
     def _from_file(self, name: str) -> None:
         run_dir = self.node.opt.run_dir

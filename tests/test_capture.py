@@ -168,7 +168,17 @@ module = "services.controller"
         os.remove(video)  # the cable is pulled
         t_pull = time.monotonic()
         assert wait_for(lambda: status_of(c, "camera").get("state") == "disconnected", 10)
-        assert wait_for(lambda: bool(lost), 10), "the tracker did not say LOST"
+        # the LOST that follows the pull (a loaded machine may have lost track before it,
+        # "0 verified pairs": that one is not what this test is about)
+
+        def lost_after_pull():
+            with lock:
+                return [(t, m) for t, m in lost if t > t_pull and "no camera image" in m.reason]
+
+        assert wait_for(lambda: bool(lost_after_pull()), 10), (
+            "the tracker did not say LOST (no camera image) after the pull",
+            [m.reason for _, m in lost],
+        )
 
         def still_since():
             with lock:
@@ -181,7 +191,8 @@ module = "services.controller"
         bg.stop()
     assert cam["state"] == "disconnected" and "gone" in cam["reason"], cam
     assert cam["frames"] > 0 and cam["frames"] + cam["dropped"] <= n, cam
-    assert "no camera image" in lost[0][1].reason
+    after_pull = lost_after_pull()
+    assert after_pull and "no camera image" in after_pull[0][1].reason
     with lock:
         moved = [m for _, m in odom if math.hypot(m.vx, m.vy) + abs(m.omega) > 0]
     assert moved, "the controller never commanded motion"
@@ -189,5 +200,5 @@ module = "services.controller"
     assert summary["robot"] == "vid"
     print(
         f"camera: {cam['frames']} frames, {cam['dropped']} dropped; tracker LOST "
-        f"{lost[0][0] - t_pull:.2f} s after the pull"
+        f"{after_pull[0][0] - t_pull:.2f} s after the pull"
     )

@@ -140,8 +140,9 @@ class ParamServer:
             "parameters changed: %s",
             ", ".join(f"{k}={v}" for k, v in ch.items()),
         )
+        self._current = self.message()
         if self.pub is not None:
-            self.pub.put(self.message())
+            self.pub.put(self._current)
         return self.message(ok=True, last_frame=last)
 
     # ------------------------------------------------------------------ over Zenoh
@@ -149,7 +150,10 @@ class ParamServer:
         """The queryables and the publisher; the first announcement once someone listens
         (a recorder: its route can take a moment to reach a new session)."""
         node, keys = self.node, self.node.keys
-        node.queryable(keys.params(node.name), lambda: self.message().encode())
+        #: the parameters as announced (published and answered: the same bytes, stamped
+        #: when they took effect, so a recording holds one message whichever way it came)
+        self._current = self.message()
+        node.queryable(keys.params(node.name), lambda: self._current.encode())
         set_key = keys.params_set(node.name)
         q = node.session.declare_queryable(set_key, node._guarded(set_key, self._on_set))
         node._decls.append(q)
@@ -158,7 +162,7 @@ class ParamServer:
 
     def _announce(self) -> None:
         if self.node.wait_matched([self.pub], 5.0):
-            self.pub.put(self.message())
+            self.pub.put(self._current)
 
     def _on_set(self, query) -> None:
         key = self.node.keys.params_set(self.node.name)
