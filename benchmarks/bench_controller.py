@@ -16,9 +16,9 @@ import time
 import numpy as np
 
 from episervo.control import ControllerConfig, EpipolarController, Phase
-from sim.ideal_camera import IdealCamera
-from sim.scenario import load_scenario
-from sim.world import hall_points
+from episervo_sim.ideal_camera import IdealCamera
+from episervo_sim.scenario import load_scenario
+from episervo_sim.world import hall_points
 from _results import write_results  # noqa: E402
 
 

@@ -110,8 +110,8 @@ def launched(path: Path, run: Path) -> dict:
 
 
 def in_process() -> dict:
-    from sim.runner import run_scenario
-    from sim.scenario import load_scenario
+    from episervo_sim.runner import run_scenario
+    from episervo_sim.scenario import load_scenario
 
     sc = load_scenario("paper").with_run(features="rendered", delay_frames=delay_frames())
     t0 = time.perf_counter()

@@ -77,7 +77,7 @@ def wait_alive(session, pattern: str, n: int, procs, timeout: float = 30.0) -> N
 def wait_calibrated(ep: str, procs, timeout: float = 30.0) -> None:
     """Until the tracker and the controller have fetched the calibration (their status then
     carries their own fields)."""
-    from services.tools import status
+    from episervo_services.tools import status
 
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -99,10 +99,10 @@ def stats(ms: list[float]) -> dict:
 
 
 def paper_images(n: int):
-    from sim.render import CatadioptricRenderer, build_scene
-    from sim.runner import run_scenario
-    from sim.scenario import load_scenario
-    from sim.world import hall_scene
+    from episervo_sim.render import CatadioptricRenderer, build_scene
+    from episervo_sim.runner import run_scenario
+    from episervo_sim.scenario import load_scenario
+    from episervo_sim.world import hall_scene
 
     sc = load_scenario("paper")
     cam = sc.camera.build()
@@ -136,14 +136,16 @@ def measure_pipeline(cam, desired, images, tmp: Path) -> dict:
                 [
                     sys.executable,
                     "-m",
-                    "services.tracker",
+                    "episervo_services.tracker",
                     "--desired",
                     str(tmp / "desired.png"),
                     *common,
                 ],
                 env=env,
             ),
-            subprocess.Popen([sys.executable, "-m", "services.controller", *common], env=env),
+            subprocess.Popen(
+                [sys.executable, "-m", "episervo_services.controller", *common], env=env
+            ),
         ]
         for hop, a, b, pad in (
             ("hop1", "bare/img", "bare/matches", 4000),
@@ -257,7 +259,7 @@ def measure_pipeline(cam, desired, images, tmp: Path) -> dict:
         # where the overhead goes: the services' own time outside their steps (decoding,
         # validation, encoding, publishing; p50 per frame from their status) and the rest,
         # the Zenoh hops themselves
-        from services.tools import status
+        from episervo_services.tools import status
 
         st = status(ZenohOptions(connect=(ep,), robot="bench"))
         io = {n: st.get(n, {}).get("io_ms_p50") for n in ("tracker", "controller")}

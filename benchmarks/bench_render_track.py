@@ -20,10 +20,10 @@ import cv2
 import numpy as np
 
 from episervo.tracking import PanoramicTracker
-from sim.render import CatadioptricRenderer, build_scene
-from sim.runner import run_scenario
-from sim.scenario import load_scenario
-from sim.world import hall_scene
+from episervo_sim.render import CatadioptricRenderer, build_scene
+from episervo_sim.runner import run_scenario
+from episervo_sim.scenario import load_scenario
+from episervo_sim.world import hall_scene
 from _results import write_results  # noqa: E402
 
 
@@ -60,8 +60,8 @@ def main() -> None:
     my = (rng.random((cam.height, cam.width)) * (h - 1)).astype(np.float32)
     # the same with the realistic imperfections (noise, exposure, vignetting, defocus, motion
     # blur, JPEG, the run's lighting, people, body and mast), a frame of a moving robot
-    from sim.render.realism import PRESETS
-    from sim.virtual_camera import VirtualCamera
+    from episervo_sim.render.realism import PRESETS
+    from episervo_sim.virtual_camera import VirtualCamera
 
     vcam = VirtualCamera(sc.with_realism(PRESETS["realistic"]))
     # a shared machine drifts: the three are measured in alternating blocks, each block's

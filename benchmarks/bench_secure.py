@@ -100,7 +100,7 @@ def measure_round(kind: str, tmp: Path, sizes: dict) -> dict:
         router_cmd = [
             sys.executable,
             "-m",
-            "services.router",
+            "episervo_services.router",
             "--config",
             str(dep.node_config("router")),
         ]
@@ -109,7 +109,7 @@ def measure_round(kind: str, tmp: Path, sizes: dict) -> dict:
         echo_cfg = ["--config", str(dep.node_config("tracker"))]
     else:
         ep = f"tcp/127.0.0.1:{port}"
-        router_cmd = [sys.executable, "-m", "services.router", "--listen", ep]
+        router_cmd = [sys.executable, "-m", "episervo_services.router", "--listen", ep]
         me = ZenohOptions(connect=(ep,), robot="bench", mode="client")
         echo_cfg = []
     router = subprocess.Popen(router_cmd, env=env)

@@ -9,7 +9,7 @@ in one of the conditions:
 
 - ``hogs``: four CPU hogs (twice this machine's cores), busy loops bounded by the run;
 - ``latency``: every image reaches the tracker 100 ms after its capture
-  (``services.camera --latency 0.1``);
+  (``episervo_services.camera --latency 0.1``);
 - ``plain``: neither (a reference).
 
 For each run it reports the controller's verdict next to the ground truth (within 2 cm and
@@ -115,10 +115,10 @@ def one_run(world: str, start, condition: str, out: Path, max_wall_s: float) -> 
 
 
 def starts_for(world: str, n: int, seed: int) -> list:
-    from sim.render.hall import SceneAtlas
-    from sim.scenario import load_scenario
-    from sim.track_eval import random_clear_starts
-    from sim.world import hall_scene
+    from episervo_sim.render.hall import SceneAtlas
+    from episervo_sim.scenario import load_scenario
+    from episervo_sim.track_eval import random_clear_starts
+    from episervo_sim.world import hall_scene
 
     sc = load_scenario(world)
     geo = SceneAtlas(

@@ -16,8 +16,8 @@ from episervo.runtime import node_parser, run_node
 
 
 def make(args, opt, stop) -> BaseNode:
-    from sim.devices import SimBase
-    from sim.scenario import load_scenario
+    from episervo_sim.devices import SimBase
+    from episervo_sim.scenario import load_scenario
 
     start = args.start if args.start is not None else load_scenario(args.scenario).start
     if args.clock == "lockstep":

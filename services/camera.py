@@ -31,8 +31,8 @@ def make(args, opt, stop) -> CameraNode:
             loop=args.loop,
         )
     else:
-        from sim.devices import SimCamera
-        from sim.scenario import load_scenario
+        from episervo_sim.devices import SimCamera
+        from episervo_sim.scenario import load_scenario
 
         driver = SimCamera(load_scenario(args.scenario), colour=args.colour)
     cfg = configured(CameraConfig(args.rate, args.latency), args.param)

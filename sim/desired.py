@@ -1,6 +1,6 @@
 """Render a scenario's goal view as the desired image (a launch's setup step)::
 
-python -m sim.desired --scenario paper --out runs/x/desired.png
+python -m episervo_sim.desired --scenario paper --out runs/x/desired.png
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def render_desired(scenario: str, out: Path) -> Path:
 
 
 def entry(argv=None) -> int:
-    p = Parser(prog="python -m sim.desired", description=__doc__)
+    p = Parser(prog="python -m episervo_sim.desired", description=__doc__)
     p.add_argument("--scenario", default="paper")
     p.add_argument("--out", required=True)
 

@@ -7,7 +7,7 @@ the first pose the base published. The final pose is, as in the in-process runne
 ``delay_frames`` steps after the terminal frame (the commands the base still had to apply;
 lockstep), or the newest if it does not come within 2 s (``final_pose_seq`` says which).
 
-After ``episervo teach`` the goal is where the taught image was taken (:mod:`sim.taught`),
+After ``episervo teach`` the goal is where the taught image was taken (:mod:`episervo_sim.taught`),
 not the scenario's: ``goal`` says which, ``taught`` how it was found. When that pose cannot
 be known (``cannot_judge`` says why), ``converged``, ``false_done`` and the errors are None:
 the judge says it cannot judge rather than score the wrong goal."""

@@ -3,9 +3,9 @@
 Example (``sim/scenarios/paper.toml``)::
 
     name = "paper"
-    [world]            # a hall with features on its walls (sim.world.HallSpec fields)
+    [world]            # a hall with features on its walls (episervo_sim.world.HallSpec fields)
     half_x = 20.0
-    [camera]           # sim.scenario.CameraSpec fields, or calibration = "file.toml"
+    [camera]           # episervo_sim.scenario.CameraSpec fields, or calibration = "file.toml"
     height = 1.0
     [goal]
     pose = [0.0, 0.0, 0.0]      # x m, y m, theta rad (world frame)
@@ -16,7 +16,7 @@ Example (``sim/scenarios/paper.toml``)::
     max_time_s = 180.0
     [controller]       # episervo.control.ControllerConfig fields (optional)
     [tracker]          # episervo.tracking.TrackerConfig fields (optional, rendered features)
-    [realism]          # the virtual camera's imperfections (optional; sim.render.realism)
+    [realism]          # the virtual camera's imperfections (optional; episervo_sim.render.realism)
     preset = "realistic"          # none | realistic | harsh, then any Realism field
     people = 3
 """
@@ -46,8 +46,8 @@ class CameraSpec:
     metres. rim_elevation_deg: elevation of the rays at the mirror rim. aspect: fy / fx.
     principal_offset_px: (du, dv) of the principal point from the image centre. rim_px: the
     mirror rim radius, px (for a calibration file that carries none, e.g. OpenCV's).
-    Imperfections of the virtual camera (sim.render.optics): body_radius_px, a camera body or
-    mast hiding the image within this radius of the principal point (the nadir);
+    Imperfections of the virtual camera (episervo_sim.render.optics): body_radius_px, a camera
+    body or mast hiding the image within this radius of the principal point (the nadir);
     blur_sigma_px, optical blur; read_noise, sensor noise, grey levels (standard deviation).
     """
 
@@ -108,8 +108,8 @@ class RunSpec:
     seed: noise and calibration-error seed. controller: "default" or "paper".
     features: "ideal" (projected scene points) or "rendered" (images + OpenCV tracker); with
     rendered features noise_px adds image noise of 4 * noise_px grey levels.
-    Frame timing (sim.runner.run_scenario): dt_jitter, each frame interval jittered by up to
-    +/- this fraction; drop, the probability that a frame is lost; delay_frames, frames of
+    Frame timing (episervo_sim.runner.run_scenario): dt_jitter, each frame interval jittered by
+    up to +/- this fraction; drop, the probability that a frame is lost; delay_frames, frames of
     actuation delay; deadman_s, a base without commands for this long stops.
     tol_position_m, tol_heading_deg: the ground-truth tolerance of ``converged``."""
 
@@ -300,7 +300,7 @@ def check_params(scenario: Scenario) -> None:
 
 
 def builtin_scenarios() -> list[str]:
-    root = resources.files("sim") / "scenarios"
+    root = resources.files("episervo_sim") / "scenarios"
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
@@ -310,7 +310,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     Raises ConfigError naming the file and the problem (missing, not TOML, bad keys)."""
     p = Path(name_or_path)
     if not p.suffix and not p.exists():
-        builtin = resources.files("sim") / "scenarios" / f"{name_or_path}.toml"
+        builtin = resources.files("episervo_sim") / "scenarios" / f"{name_or_path}.toml"
         if not builtin.is_file():
             raise ConfigError(
                 f"no such scenario; built-in ones: {builtin_scenarios()}, or give "

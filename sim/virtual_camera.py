@@ -1,5 +1,5 @@
 """The rendering virtual camera of a scenario: the renderer, the camera's optics and its
-imperfections (sim.render.realism), built once."""
+imperfections (episervo_sim.render.realism), built once."""
 
 from __future__ import annotations
 

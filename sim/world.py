@@ -15,7 +15,7 @@ class HallSpec:
     points_per_wall: features per wall. z_min, z_max: feature heights above the floor, metres.
     seed: the feature layout is a pure function of the spec. pillars: (x, y, radius) metres,
     obstacles of the rendered hall. texels_per_m ... light_falloff: the rendered hall's
-    textures and lighting (sim.render.hall.HallScene).
+    textures and lighting (episervo_sim.render.hall.HallScene).
     """
 
     half_x: float = 20.0

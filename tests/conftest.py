@@ -55,7 +55,7 @@ def free_endpoint() -> str:
 def router(endpoint: str):
     """A router node listening on ``endpoint`` (a context manager)."""
     from episervo.runtime import ZenohOptions
-    from services.router import RouterNode
+    from episervo_services.router import RouterNode
 
     return RouterNode(ZenohOptions(connect=(), listen=(endpoint,)))
 
@@ -115,8 +115,8 @@ def paper_rendered_metrics():
     """metrics of the in-process paper run on rendered images, each command applied as many
     frames late as deploy/sim.toml's pipelined base does (run once per session: the
     rendered-loop test checks it, the Zenoh lockstep test compares with it)."""
-    from sim.runner import run_scenario
-    from sim.scenario import load_scenario
+    from episervo_sim.runner import run_scenario
+    from episervo_sim.scenario import load_scenario
 
     sc = load_scenario("paper").with_run(features="rendered", delay_frames=sim_delay_frames())
     return run_scenario(sc).metrics

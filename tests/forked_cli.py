@@ -8,7 +8,7 @@ the test reads.
 
     python tests/forked_cli.py JOBS.json RESULTS.json
 
-JOBS: a list of {"argv": [...], "module": null or "services.x", "stdout": "file",
+JOBS: a list of {"argv": [...], "module": null or "episervo_services.x", "stdout": "file",
 "closed" or "full" (/dev/full), "env": {...}, "cwd": "...", "timeout": seconds}. RESULTS:
 the same list with "rc" (None: killed at its timeout), "stdout", "stderr" and "elapsed_s"
 added. At most ``EPISERVO_TEST_FORKS`` (default 6) children run at once; the driver waits

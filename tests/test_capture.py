@@ -24,9 +24,9 @@ def rendered_video(tmp_path: Path, n: int, size_offset: int = 0) -> tuple[Path, 
     start of its ideal run, lossless (FFV1), at FPS; frames ``size_offset`` px larger than
     the calibration on each side (a sensor bigger than the calibrated window)."""
     from episervo.camera import save_calibration
-    from sim.runner import run_scenario
-    from sim.scenario import load_scenario
-    from sim.virtual_camera import VirtualCamera
+    from episervo_sim.runner import run_scenario
+    from episervo_sim.scenario import load_scenario
+    from episervo_sim.virtual_camera import VirtualCamera
 
     sc = load_scenario("paper")
     run = run_scenario(sc.with_run(max_time_s=n / FPS + 1))
@@ -95,7 +95,7 @@ def test_a_missing_source_is_disconnected_and_retried_with_backoff(tmp_path):
 
 @pytest.mark.slow
 def test_a_launch_servos_from_a_video_file_and_stops_when_it_is_pulled_away(tmp_path):
-    """services.camera --source FILE in place of the virtual camera: the controller servos
+    """episervo_services.camera --source FILE in place of the virtual camera: the controller servos
     from the file's frames; pulling the file away mid-run disconnects the camera (its status
     says so), the tracker says LOST, and the base stops."""
     from conftest import client
@@ -117,31 +117,31 @@ max_wall_s = 120
 [[process]]
 name = "router"
 role = "router"
-module = "services.router"
+module = "episervo_services.router"
 args = ["--listen", "{{connect}}"]
 
 [[process]]
 name = "base"
 role = "base"
-module = "services.base"
+module = "episervo_services.base"
 args = ["--scenario", "paper", "--clock", "realtime"]
 
 [[process]]
 name = "camera"
 role = "camera"
-module = "services.camera"
+module = "episervo_services.camera"
 args = ["--clock", "realtime", "--source", "{video}", "--calibration", "{cal}"]
 
 [[process]]
 name = "tracker"
 role = "tracker"
-module = "services.tracker"
+module = "episervo_services.tracker"
 args = ["--desired", "{desired}", "--image-timeout", "1.0"]
 
 [[process]]
 name = "controller"
 role = "controller"
-module = "services.controller"
+module = "episervo_services.controller"
 """)
     run = tmp_path / "run"
     odom, states, lost = [], [], []

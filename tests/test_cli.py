@@ -142,7 +142,7 @@ def test_a_negative_pose_needs_no_equals_sign(tmp_path):
 def test_status_of_the_fleet_prints_one_row_per_robot(monkeypatch, capsys):
     """`status --all-robots`: phase, distance and rates per robot; a node alive but not
     answering is listed as SILENT."""
-    import services.tools
+    import episervo_services.tools
     from episervo.cli.main import main
 
     fleet = {
@@ -159,7 +159,7 @@ def test_status_of_the_fleet_prints_one_row_per_robot(monkeypatch, capsys):
         },
         "r2": {"base": {"service": "base"}, "tracker": {"alive": True, "status_error": "x"}},
     }
-    monkeypatch.setattr(services.tools, "fleet_status", lambda opt, timeout=2.0: fleet)
+    monkeypatch.setattr(episervo_services.tools, "fleet_status", lambda opt, timeout=2.0: fleet)
     # an endpoint named: the fake fleet needs no launch to be discovered
     here = ["--connect", "tcp/127.0.0.1:7447"]
     assert main(["status", "--all-robots", *here]) == 0
@@ -168,6 +168,6 @@ def test_status_of_the_fleet_prints_one_row_per_robot(monkeypatch, capsys):
     r2 = next(ln for ln in out if ln.startswith("r2"))
     assert "TRANSLATE" in r1 and "1.234 m" in r1 and "30.0 Hz" in r1 and "29.6 Hz" in r1
     assert "SILENT: tracker" in r2 and r2.split()[1] == "-"
-    monkeypatch.setattr(services.tools, "fleet_status", lambda opt, timeout=2.0: {})
+    monkeypatch.setattr(episervo_services.tools, "fleet_status", lambda opt, timeout=2.0: {})
     assert main(["status", "--all-robots", *here]) == 1
     assert "no episervo robot alive" in capsys.readouterr().out

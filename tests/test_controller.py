@@ -15,8 +15,8 @@ from episervo.control import (
     apply_limits,
 )
 from episervo.errors import ConfigError, InputError
-from sim.runner import run_scenario
-from sim.scenario import load_scenario
+from episervo_sim.runner import run_scenario
+from episervo_sim.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -25,8 +25,8 @@ def paper():
 
 
 def pairs_at(scenario, pose):
-    from sim.ideal_camera import IdealCamera
-    from sim.world import hall_points
+    from episervo_sim.ideal_camera import IdealCamera
+    from episervo_sim.world import hall_points
 
     cam = scenario.camera.build()
     eye = IdealCamera(cam, hall_points(scenario.world), scenario.camera.height)
@@ -179,8 +179,8 @@ def test_translation_the_wrong_way_along_the_baseline_is_reversed(paper, law, de
     from collections import deque
 
     from episervo.frames import integrate_body_twist
-    from sim.features import make_features
-    from sim.runner import controller_config_for
+    from episervo_sim.features import make_features
+    from episervo_sim.runner import controller_config_for
 
     cam = paper.camera.build()
     eye = make_features(paper, cam, np.random.default_rng(0))

@@ -16,8 +16,8 @@ from episervo.control.phases import handler_classes
 from episervo.control.transitions import generated_doc_block, lookup, table
 from episervo.errors import ConfigError
 from episervo.frames import rot_z
-from sim.runner import run_scenario
-from sim.scenario import load_scenario
+from episervo_sim.runner import run_scenario
+from episervo_sim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -223,7 +223,7 @@ def test_loop_converges_at_any_rate_delay_and_drop(world, rate, delay, drop):
 
 
 def test_frame_conditions_are_checked(paper):
-    from sim.scenario import scenario_from_dict
+    from episervo_sim.scenario import scenario_from_dict
 
     with pytest.raises(ConfigError, match="run.drop"):
         scenario_from_dict(
@@ -240,7 +240,7 @@ def test_frame_conditions_are_checked(paper):
 def test_noisy_runs_never_say_done_away_from_the_goal(world):
     """1 px of noise from 6 starts, then 3 px: DONE only when it is true (ground truth
     within the run's tolerance); otherwise STALLED with the remaining distance estimated."""
-    from sim.sweep import SweepSpec, random_starts
+    from episervo_sim.sweep import SweepSpec, random_starts
 
     sc = load_scenario(world)
     starts = random_starts(SweepSpec(starts=6, seed=3), sc.goal, sc)
@@ -281,8 +281,8 @@ def test_timeout_is_not_a_verdict_of_the_controller(paper):
 
 
 def test_stalled_state_reports_distance_through_the_controller_api(paper):
-    from sim.features import make_features
-    from sim.runner import controller_config_for
+    from episervo_sim.features import make_features
+    from episervo_sim.runner import controller_config_for
 
     cam = paper.camera.build()
     eye = make_features(paper.with_run(noise_px=4.0, seed=2), cam, np.random.default_rng(2))
@@ -304,8 +304,8 @@ def test_stalled_state_reports_distance_through_the_controller_api(paper):
 
 def test_a_non_finite_command_fails_before_the_clamp_can_hide_it(paper):
     """max(-lim, min(lim, nan)) is lim: a NaN rotation rate must be caught before limiting."""
-    from sim.features import make_features
-    from sim.runner import controller_config_for
+    from episervo_sim.features import make_features
+    from episervo_sim.runner import controller_config_for
 
     cam = paper.camera.build()
     eye = make_features(paper, cam, np.random.default_rng(0))

@@ -110,7 +110,7 @@ def test_the_newcomer_sequence_of_deploy_readme_runs_as_written(tmp_path, how):
         ), user.status()
         # a node started by hand finds the launch too, but not as a second controller
         r = subprocess.run(
-            [sys.executable, "-m", "services.controller"],
+            [sys.executable, "-m", "episervo_services.controller"],
             cwd=tmp_path,
             capture_output=True,
             text=True,

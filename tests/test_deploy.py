@@ -135,7 +135,7 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
         TwistMsg,
     )
     from episervo.runtime import ZenohOptions
-    from services.tools import estop, teach
+    from episervo_services.tools import estop, teach
 
     dep = make_deployment(tmp_path)
     other = make_deployment(tmp_path, robot="other")  # a CA this router does not trust
@@ -143,11 +143,11 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
     viewer_opt = ZenohOptions(connect=(), config=str(dep.client("viewer")), robot=dep.robot)
     host, port = tcp_host_port(dep.endpoints[0])
     with Processes(dep, tmp_path / "run") as ps:
-        router = ps.start("router", "services.router")
+        router = ps.start("router", "episervo_services.router")
         assert wait_listening(host, port, 30, lambda: router.poll() is None), ps.log("router")
-        ps.start("base", "services.base", "--clock", "realtime", "--scenario", "paper")
-        ps.start("camera", "services.camera", "--clock", "realtime", "--rate", "10")
-        ps.start("tracker", "services.tracker")  # no desired image: waits to be taught
+        ps.start("base", "episervo_services.base", "--clock", "realtime", "--scenario", "paper")
+        ps.start("camera", "episervo_services.camera", "--clock", "realtime", "--rate", "10")
+        ps.start("tracker", "episervo_services.tracker")  # no desired image: waits to be taught
 
         # -- no certificate, or one of another CA: the router refuses the connection
         nocert = tmp_path / "nocert.json5"
@@ -294,7 +294,7 @@ def test_replay_into_a_deployment_publishes_no_command_by_default(tmp_path):
     from conftest import count_commands, write_command_recording
     from episervo.launch.isolation import tcp_host_port, wait_listening
     from episervo.runtime import ZenohOptions
-    from services.replay import replay
+    from episervo_services.replay import replay
 
     dep = make_deployment(tmp_path)
     path = tmp_path / "cmds.mcap"
@@ -302,7 +302,7 @@ def test_replay_into_a_deployment_publishes_no_command_by_default(tmp_path):
     op = ZenohOptions(connect=(), config=str(dep.client("operator")), robot=dep.robot)
     host, port = tcp_host_port(dep.endpoints[0])
     with Processes(dep, tmp_path / "run") as ps:
-        router = ps.start("router", "services.router")
+        router = ps.start("router", "episervo_services.router")
         assert wait_listening(host, port, 30, lambda: router.poll() is None), ps.log("router")
         with as_role(dep, dep.client("viewer"), "viewer") as sub:
             got = count_commands(sub, dep.robot, odometry=False)
@@ -374,10 +374,10 @@ def test_linked_routers_each_check_their_own_clients(tmp_path, station_acl):
         (tmp_path / f"{name}.json5").write_text(json.dumps(c))
     host, port = tcp_host_port(dep.endpoints[0])
     with Processes(dep, tmp_path / "run") as ps:
-        robot_router = ps.start("router", "services.router")
+        robot_router = ps.start("router", "episervo_services.router")
         assert wait_listening(host, port, 30, lambda: robot_router.poll() is None)
         station = subprocess.Popen(
-            [sys.executable, "-m", "services.router", "--config", str(conf_path)],
+            [sys.executable, "-m", "episervo_services.router", "--config", str(conf_path)],
             env=dict(os.environ, PYTHONPATH=str(ROOT)),
             stdout=open(tmp_path / "station-router.log", "wb"),
             stderr=subprocess.STDOUT,

@@ -29,7 +29,7 @@ def example_driver_class():
 
 
 def sim_base(start):
-    from sim.devices import SimBase
+    from episervo_sim.devices import SimBase
 
     return SimBase(start)
 
@@ -85,8 +85,8 @@ def test_delay_line_is_bounded_and_counts_what_it_drops():
 
 def test_camera_latency_needs_the_realtime_clock():
     from episervo.drivers.camera import CameraNode
-    from sim.devices import SimCamera
-    from sim.scenario import load_scenario
+    from episervo_sim.devices import SimCamera
+    from episervo_sim.scenario import load_scenario
 
     cam = SimCamera(load_scenario("paper"))
     with pytest.raises(ValueError, match="needs the realtime clock"):

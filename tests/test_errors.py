@@ -1,8 +1,8 @@
 """Errors in one line, never a traceback: every command of ``episervo`` (enumerated from its
 parser, so a new command is covered without touching this file) with a bad flag, a missing
 file, a folder, a binary file, its stdout closed, and -- for a command that talks to a robot
--- no router at its endpoint; every node program (``python -m services.X``); the launch-file
-value checks; Zenoh's errors; ``echo`` of a misspelt key.
+-- no router at its endpoint; every node program (``python -m episervo_services.X``); the
+launch-file value checks; Zenoh's errors; ``echo`` of a misspelt key.
 
 The command lines run in ``tests/forked_cli.py`` (the project imported once, one forked
 process per command line), several at once, each bounded in time."""
@@ -39,10 +39,10 @@ _LOG_LINE = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d+ \S+ (DEBUG|INFO|WAR
 def node_modules() -> list[str]:
     """Every node program: a module of services/ or sim/ that runs ``entry()`` as __main__."""
     out = []
-    for folder in ("services", "sim"):
+    for folder, package in (("services", "episervo_services"), ("sim", "episervo_sim")):
         for f in sorted((ROOT / folder).glob("*.py")):
             if "raise SystemExit(entry())" in f.read_text():
-                out.append(f"{folder}.{f.stem}")
+                out.append(f"{package}.{f.stem}")
     return out
 
 
@@ -324,7 +324,7 @@ def test_a_bare_value_error_is_a_bug_and_only_a_check_is_a_usage_error(monkeypat
         assert "\n" not in err and line in err, err
 
     # the checks of the node programs' own options: usage errors, exit 2 in one line
-    from services import base, camera, tracker
+    from episervo_services import base, camera, tracker
 
     for entry, argv, said in [
         (tracker.entry, ["--match-threads", "-1"], "--match-threads must be >= 0"),
@@ -425,7 +425,7 @@ LAUNCH = """
 [[process]]
 name = "router"
 role = "router"
-module = "services.router"
+module = "episervo_services.router"
 {process}
 """
 

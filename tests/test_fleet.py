@@ -49,7 +49,7 @@ def test_three_robots_on_one_router_converge_with_no_cross_talk(tmp_path):
     recording holds every robot's images as their cameras counted them."""
     from episervo.cli.robot_cmds import fleet_rows
     from episervo.recording import recording_info
-    from services.tools import fleet_status
+    from episervo_services.tools import fleet_status
 
     ep = free_endpoint()
     rec_path = tmp_path / "fleet.mcap"
@@ -60,7 +60,7 @@ def test_three_robots_on_one_router_converge_with_no_cross_talk(tmp_path):
             [
                 sys.executable,
                 "-m",
-                "services.recorder",
+                "episervo_services.recorder",
                 "-o",
                 str(rec_path),
                 "--keys",

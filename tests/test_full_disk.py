@@ -109,7 +109,7 @@ def test_a_full_run_folder_keeps_the_latch_and_the_pose_and_says_what_it_could_n
     from episervo.drivers.latch import default_latch_path
     from episervo.messages import OdometryMsg
     from episervo.runtime import ZenohOptions
-    from services.tools import estop
+    from episervo_services.tools import estop
 
     path = launch_file(tmp_path, "full.toml")
     run = small_fs

@@ -80,7 +80,7 @@ def test_every_subscribed_key_of_every_node_counts_hostile_payloads(tmp_path):
         **{
             '"--desired", "{run}/desired.png", ': "",
             'restart = "never"': 'restart = "never"\n\n[[process]]\nname = "viewer"\n'
-            'role = "other"\nmodule = "services.viewer"\nargs = ["--port", "0"]',
+            'role = "other"\nmodule = "episervo_services.viewer"\nargs = ["--port", "0"]',
         },
     )
     run = tmp_path / "fuzz"

@@ -22,8 +22,8 @@ class Judged:
         self.ep = free_endpoint()
 
     def __enter__(self):
-        from sim.judge import JudgeNode
-        from sim.scenario import load_scenario
+        from episervo_sim.judge import JudgeNode
+        from episervo_sim.scenario import load_scenario
 
         self._router = router(self.ep).__enter__()
         self.c = client(self.ep).__enter__()

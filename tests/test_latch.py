@@ -169,7 +169,7 @@ def test_a_second_base_of_the_robot_refuses_to_start_naming_the_file_and_holder(
         assert str(path) in msg and "\n" not in msg, msg
         assert "pid" not in msg or f"pid {os.getpid()}" in msg, msg
         other = subprocess.run(  # the simulated base, its latch by default
-            [sys.executable, "-m", "services.base", "--robot", "sim", "--connect", EP],
+            [sys.executable, "-m", "episervo_services.base", "--robot", "sim", "--connect", EP],
             capture_output=True,
             text=True,
             cwd=ROOT,

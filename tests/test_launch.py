@@ -30,7 +30,7 @@ role = "tracker"
 ROUTER = """[[process]]
 name = "router"
 role = "router"
-module = "services.router"
+module = "episervo_services.router"
 args = ["--listen", "{connect}"]
 """
 
@@ -97,11 +97,14 @@ def test_deploy_files_declare_roles_and_load(tmp_path):
 @pytest.mark.parametrize(
     "what,expect",
     [
-        ('module = "services.tracker"\nrole2 = "x"', "unknown key"),
-        ('module = "services.tracker"\nrestart = "sometimes"', "restart must be one of"),
-        ('module = "services.trackr"', "No module named 'services.trackr'"),
+        ('module = "episervo_services.tracker"\nrole2 = "x"', "unknown key"),
+        ('module = "episervo_services.tracker"\nrestart = "sometimes"', "restart must be one of"),
+        ('module = "episervo_services.trackr"', "No module named 'episervo_services.trackr'"),
         ('script = "nowhere.py"', "no script"),
-        ('module = "services.tracker"\nscript = "x.py"', "exactly one of module or script"),
+        (
+            'module = "episervo_services.tracker"\nscript = "x.py"',
+            "exactly one of module or script",
+        ),
     ],
 )
 def test_bad_process_entries_are_refused_naming_the_process(tmp_path, what, expect):
@@ -111,8 +114,10 @@ def test_bad_process_entries_are_refused_naming_the_process(tmp_path, what, expe
 
 
 def test_a_misspelt_module_exits_at_once_with_the_import_error_on_the_console(tmp_path):
-    rc, err, wall = cli_launch(write(tmp_path, 'module = "services.trackr"'), tmp_path / "r")
-    assert rc != 0 and "No module named 'services.trackr'" in err, err
+    rc, err, wall = cli_launch(
+        write(tmp_path, 'module = "episervo_services.trackr"'), tmp_path / "r"
+    )
+    assert rc != 0 and "No module named 'episervo_services.trackr'" in err, err
     assert wall < 30, wall
 
 
@@ -142,7 +147,7 @@ def test_a_taken_endpoint_is_refused(tmp_path):
         s.listen()
         ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
         rc, err, _ = cli_launch(
-            write(tmp_path, 'module = "services.tracker"', connect=ep), tmp_path / "r"
+            write(tmp_path, 'module = "episervo_services.tracker"', connect=ep), tmp_path / "r"
         )
     assert rc == 4 and "is taken" in err, err
 
@@ -157,7 +162,11 @@ def test_a_robot_name_with_live_nodes_is_refused(tmp_path):
         other.declare_token("episervo/busy/alive/tracker")  # another launch's tracker
         other.declare_token("episervo/busy/alive/base")
         p = write(
-            tmp_path, 'module = "services.tracker"', robot="busy", connect=ep, with_router=False
+            tmp_path,
+            'module = "episervo_services.tracker"',
+            robot="busy",
+            connect=ep,
+            with_router=False,
         )
         rc, err, _ = cli_launch(p, tmp_path / "r")
     assert rc == 4 and "already has live nodes" in err and "tracker" in err, err
@@ -166,7 +175,7 @@ def test_a_robot_name_with_live_nodes_is_refused(tmp_path):
 
 def test_no_router_and_no_endpoint_is_a_config_error(tmp_path):
     rc, err, _ = cli_launch(
-        write(tmp_path, 'module = "services.tracker"', with_router=False), tmp_path / "r"
+        write(tmp_path, 'module = "episervo_services.tracker"', with_router=False), tmp_path / "r"
     )
     assert rc == 2 and "give [launch] connect" in err, err
 
@@ -264,7 +273,7 @@ def test_a_run_folder_in_use_by_a_live_launch_is_refused(tmp_path):
     )
     try:
         (run / "launch.json").write_text(json.dumps({"pid": holder.pid}))
-        rc, err, _ = cli_launch(write(tmp_path, 'module = "services.tracker"'), run)
+        rc, err, _ = cli_launch(write(tmp_path, 'module = "episervo_services.tracker"'), run)
     finally:
         holder.kill()
         holder.wait()

@@ -84,7 +84,7 @@ def test_every_service_is_a_small_node_class():
             continue  # tools, replay and live are functions over tool nodes
         tree = ast.parse(f.read_text())
         classes = [n for n in tree.body if isinstance(n, ast.ClassDef)]
-        mod = importlib.import_module(f"services.{f.stem}")
+        mod = importlib.import_module(f"episervo_services.{f.stem}")
         nodes = [c for c in classes if issubclass(getattr(mod, c.name), Node)]
         if f.stem in ("base", "camera"):
             # the simulated devices run through the driver SDK's nodes

@@ -12,7 +12,7 @@ import pytest
 from conftest import client, free_endpoint, router
 from episervo.messages import ImageMsg, MatchesMsg, OdometryMsg
 from episervo.runtime import ZenohOptions
-from services.live import KeyRate, echo, full_key, hz, readable, topics
+from episervo_services.live import KeyRate, echo, full_key, hz, readable, topics
 
 
 def test_rate_of_receive_times():

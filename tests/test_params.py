@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def paper():
-    from sim.scenario import load_scenario
+    from episervo_sim.scenario import load_scenario
 
     return load_scenario("paper")
 
@@ -93,7 +93,7 @@ def test_reconfigure_reaches_every_part_of_the_machine_and_refuses_what_is_not_l
     import numpy as np
 
     from episervo.params import with_changes
-    from sim.runner import controller_config_for
+    from episervo_sim.runner import controller_config_for
 
     cam = paper.camera.build()
     ctrl = EpipolarController(cam, controller_config_for(paper))
@@ -229,7 +229,7 @@ def test_the_bases_safety_rules_have_an_upper_bound_everywhere_they_are_given(
 
 def test_a_node_takes_its_param_flags_and_refuses_a_bad_one():
     from episervo.runtime.params import configured
-    from services.controller import parser
+    from episervo_services.controller import parser
 
     a = parser().parse_args(["--controller", "paper", "--param", "alpha=5", "--param", "k=0.3"])
     c = configured(ControllerConfig.preset(a.controller), a.param)
@@ -241,7 +241,7 @@ def test_a_node_takes_its_param_flags_and_refuses_a_bad_one():
 
 
 def test_in_process_set_takes_the_same_keys_and_checks(paper):
-    from sim.scenario import controller_config_for, tracker_config_for
+    from episervo_sim.scenario import controller_config_for, tracker_config_for
 
     sc = paper.with_params(
         ["controller.alpha=5", "tracker.max_pairs=120", "controller.limits.v_max=0.5"]
@@ -405,8 +405,8 @@ def test_a_camera_rate_change_wakes_the_wait_for_the_next_frame_and_is_bounded()
 
     from episervo.drivers.camera import CameraDriver, CameraNode
     from episervo.runtime import ZenohOptions
-    from sim.devices import SimCamera
-    from sim.scenario import load_scenario
+    from episervo_sim.devices import SimCamera
+    from episervo_sim.scenario import load_scenario
 
     class Still(CameraDriver):  # no pose needed: each grab is a frame
         calibration = SimCamera(load_scenario("paper")).calibration
@@ -452,8 +452,8 @@ def test_params_in_a_launch_give_the_in_process_run_bit_for_bit_and_the_recordin
     files and summary.json say what every node ran with (a re-run takes them from there)."""
     from episervo.launch import launch
     from episervo.recording import recording_info
-    from sim.runner import run_scenario
-    from sim.scenario import load_scenario
+    from episervo_sim.runner import run_scenario
+    from episervo_sim.scenario import load_scenario
 
     out = tmp_path / "run"
     rc = launch(

@@ -1,4 +1,4 @@
-"""The virtual camera's imperfections (sim.render.realism): each one does what it says, is
+"""The virtual camera's imperfections (episervo_sim.render.realism): each one does what it says, is
 off at zero, and runs are repeatable."""
 
 import dataclasses
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from episervo.errors import ConfigError
-from sim.render.realism import PRESETS, Realism, realism_from
-from sim.scenario import load_scenario, scenario_from_dict
-from sim.virtual_camera import VirtualCamera
+from episervo_sim.render.realism import PRESETS, Realism, realism_from
+from episervo_sim.scenario import load_scenario, scenario_from_dict
+from episervo_sim.virtual_camera import VirtualCamera
 
 POSE = (5.0, 3.0, 0.4)
 
@@ -139,7 +139,7 @@ def test_noise_fields_are_standard_normal_and_never_a_nearby_shift_of_the_last()
     no field correlates with the previous one at any shift within a tracker's reach."""
     import cv2
 
-    from sim.render.noise import NoiseSource
+    from episervo_sim.render.noise import NoiseSource
 
     a = NoiseSource((480, 640), np.random.default_rng(5))
     b = NoiseSource((480, 640), np.random.default_rng(5))
@@ -162,7 +162,7 @@ def test_noise_fields_are_standard_normal_and_never_a_nearby_shift_of_the_last()
 def test_jpeg_in_two_bands_equals_the_whole_image(paper, shape):
     import cv2
 
-    from sim.render.jpeg import jpeg_roundtrip
+    from episervo_sim.render.jpeg import jpeg_roundtrip
 
     img = VirtualCamera(paper).renderer.render(POSE)
     img = cv2.resize(img, shape[1::-1])

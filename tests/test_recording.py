@@ -135,7 +135,7 @@ def replay_into_subscriber(path, n, rate):
 
     from conftest import client, free_endpoint, router
     from episervo.runtime import ZenohOptions
-    from services.replay import replay
+    from episervo_services.replay import replay
 
     ep = free_endpoint()
     got, done = [], threading.Event()
@@ -375,7 +375,7 @@ def test_split_recording_starts_a_new_complete_file_each_period(tmp_path):
 
 
 def test_recorder_rejects_a_bad_split_duration(capsys):
-    from services.recorder import parser
+    from episervo_services.recorder import parser
 
     for bad in ("0", "-1", "nan", "soon"):
         with pytest.raises(SystemExit):
@@ -451,7 +451,7 @@ def test_replay_withholds_command_keys_unless_allowed(tmp_path):
     tracker/teach are not published by default (a subscriber counts them)."""
     from conftest import client, count_commands, free_endpoint, router, write_command_recording
     from episervo.runtime import Node, ZenohOptions
-    from services.replay import ReplayRefused, replay
+    from episervo_services.replay import ReplayRefused, replay
 
     p = tmp_path / "cmds.mcap"
     write_command_recording(p, "rp")
@@ -473,7 +473,7 @@ def test_replay_withholds_command_keys_unless_allowed(tmp_path):
 def test_record_keeps_an_existing_file_and_needs_a_router(tmp_path):
     from episervo.errors import ConfigError, RouterUnreachable
     from episervo.runtime import ZenohOptions
-    from services.recorder import RecorderNode
+    from episervo_services.recorder import RecorderNode
 
     p = tmp_path / "session.mcap"
     p.write_bytes(b"precious")

@@ -81,7 +81,7 @@ def test_every_published_image_is_recorded_or_counted_as_missed(tmp_path):
     exactly, each cause counted, in the file, in the status and in its counters file."""
     from episervo.recording import recording_info
     from episervo.runtime import ZenohOptions
-    from services.recorder import RecorderNode
+    from episervo_services.recorder import RecorderNode
 
     run = tmp_path / "run"
     run.mkdir()
@@ -130,7 +130,7 @@ def test_a_camera_running_before_the_recorder_is_counted_from_the_recorders_star
     lost since, nothing is missed."""
     from episervo.recording import recording_info
     from episervo.runtime import ZenohOptions
-    from services.recorder import RecorderNode
+    from episervo_services.recorder import RecorderNode
 
     ep = free_endpoint()
     with router(ep), camera_node(ep) as cam:

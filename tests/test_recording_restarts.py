@@ -2,7 +2,7 @@
 (a lockstep base restores its seq from its state file, and its camera numbers frames by
 pose seq): its lives are told apart by pid, published is summed over them, or stated as
 not known, never a wrong exact number; and images published while the recorder starts
-are counted once (episervo.recording_loss, services.recorder)."""
+are counted once (episervo.recording_loss, episervo_services.recorder)."""
 
 import json
 import os
@@ -42,7 +42,7 @@ class Camera(Node):
 
 
 def recorder(ep: str, run, name="s.mcap"):
-    from services.recorder import RecorderNode
+    from episervo_services.recorder import RecorderNode
 
     opt = ZenohOptions(connect=(ep,), robot="m", run_dir=str(run))
     return RecorderNode(opt, threading.Event(), output=str(run / name))

@@ -20,7 +20,7 @@ def record_split(tmp_path, ep: str):
     """A real split recording: the recorder node (--split-size 1 MB) writing what a
     publisher sends through a router; returns the recorder's parts."""
     from episervo.runtime import ZenohOptions
-    from services.recorder import RecorderNode
+    from episervo_services.recorder import RecorderNode
 
     out = tmp_path / "run" / "session.mcap"
     rng = np.random.default_rng(1)

@@ -11,11 +11,11 @@ from episervo.control import ControllerConfig, EpipolarController, Phase
 from episervo.errors import ConfigError
 from episervo.frames import world_to_mirror
 from episervo.tracking import PanoramicTracker, TrackerStatus
-from sim.render import CatadioptricRenderer, build_scene
-from sim.render.hall import HallScene, Pillar
-from sim.scenario import load_scenario
-from sim.track_eval import score_initial_match
-from sim.world import hall_scene
+from episervo_sim.render import CatadioptricRenderer, build_scene
+from episervo_sim.render.hall import HallScene, Pillar
+from episervo_sim.scenario import load_scenario
+from episervo_sim.track_eval import score_initial_match
+from episervo_sim.world import hall_scene
 
 
 @pytest.fixture(scope="module")
@@ -152,7 +152,7 @@ def test_the_compiled_pass_compiles_without_a_writable_cache(monkeypatch):
     refuses ``cache=True`` at decoration; the kernel then compiles in the process."""
     from numba import njit
 
-    from sim.render import kernel
+    from episervo_sim.render import kernel
 
     asked = []
 
@@ -335,7 +335,7 @@ def test_tracker_caps_its_pairs_and_spreads_them_over_the_view(world, paper):
 
 
 def test_the_tracker_service_takes_the_cap_from_its_command_line():
-    from services.tracker import parser, tracker_config
+    from episervo_services.tracker import parser, tracker_config
 
     assert tracker_config(parser().parse_args(["--max-pairs", "120"]).max_pairs).max_pairs == 120
     assert parser().parse_args([]).max_pairs == 250 and tracker_config(0).max_pairs == 0
@@ -347,7 +347,7 @@ def test_the_tracker_service_takes_the_cap_from_its_command_line():
 
 
 def test_the_tracker_service_takes_its_matching_threads_from_its_command_line():
-    from services.tracker import match_threads, parser
+    from episervo_services.tracker import match_threads, parser
 
     assert parser().parse_args(["--match-threads", "2"]).match_threads == 2
     assert parser().parse_args([]).match_threads == 0
@@ -559,7 +559,7 @@ def test_closed_loop_through_a_distorted_camera_from_an_opencv_calibration():
     -0.2, p1 0.001, skew): within 1 cm and 0.1 deg, and the world point seen at a pixel
     lands back on that pixel through the distortion."""
     from episervo.camera import UnifiedCamera
-    from sim.runner import run_scenario
+    from episervo_sim.runner import run_scenario
 
     sc = load_scenario("paper-distorted")
     cam = sc.camera.build(sc.base_dir)

@@ -55,7 +55,7 @@ def test_a_refused_launch_leaves_the_running_launchs_record_alone(tmp_path, slee
     lf = tmp_path / "x.toml"
     lf.write_text(
         '[launch]\nrobot = "sim"\n[[process]]\nname = "router"\nrole = "router"\n'
-        'module = "services.router"\nargs = ["--listen", "{connect}"]\n'
+        'module = "episervo_services.router"\nargs = ["--listen", "{connect}"]\n'
     )
     assert launch(str(lf), out=str(tmp_path / "busy"), quiet=True, insecure=True) == 4
     (got,) = [r for r in runs.records() if r["id"] == "busy"]

@@ -150,7 +150,7 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
 
     from episervo.messages import OdometryMsg
     from episervo.runtime import ZenohOptions
-    from services.tools import status
+    from episervo_services.tools import status
 
     path = realtime_launch_file(tmp_path, "rt.toml")
     odom = []
@@ -449,7 +449,7 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
         )
         try:
             from episervo.runtime import ZenohOptions
-            from services.tools import status
+            from episervo_services.tools import status
 
             assert wait_for(lambda: killed.exists() and killed.stat().st_size > 5_000_000, 120)
             # what it has received but not yet written (a loaded machine's backlog), just
@@ -492,7 +492,7 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
     from episervo.control import ControllerConfig
     from episervo.messages import ControllerStateMsg, OdometryMsg, TwistMsg
     from episervo.runtime import ZenohOptions
-    from services.tools import estop
+    from episervo_services.tools import estop
 
     dep = make_deployment(tmp_path, "secure")
     path = dep.launch_file
@@ -595,7 +595,7 @@ def test_teach_over_zenoh_sets_the_desired_image_from_the_camera(tmp_path):
 
     from episervo.cli.main import main as cli
     from episervo.runtime import ZenohOptions
-    from services.tools import status
+    from episervo_services.tools import status
 
     text = (ROOT / "deploy" / "sim-realtime.toml").read_text()
     setup = text[
@@ -654,7 +654,7 @@ def test_estop_and_teach_report_failure_when_nobody_answers(tmp_path, capsys):
 
 def test_status_names_silent_and_missing_services():
     from episervo.runtime import Node, ZenohOptions
-    from services.tools import status
+    from episervo_services.tools import status
 
     connect = free_endpoint()
     opt = ZenohOptions(connect=(connect,), robot="st")
@@ -679,8 +679,8 @@ def test_a_calibration_that_changes_mid_run_is_rejected_and_counted(which):
     from episervo.camera import default_camera
     from episervo.messages import CalibrationMsg
     from episervo.runtime import ZenohOptions
-    from services.controller import ControllerNode
-    from services.tracker import TrackerNode
+    from episervo_services.controller import ControllerNode
+    from episervo_services.tracker import TrackerNode
 
     cam = default_camera()
     good = CalibrationMsg.from_camera(cam, 0.0, 0.5)

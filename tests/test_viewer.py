@@ -11,7 +11,7 @@ from episervo.errors import ConfigError
 from episervo.launch import launch
 from episervo.runtime import ZenohOptions
 from foxglove_client import FoxgloveClient
-from services.viewer import TYPED, ViewerNode
+from episervo_services.viewer import TYPED, ViewerNode
 
 ROOT = Path(__file__).resolve().parents[1]
 PLOTS = ("controller", "tracker", "command", "odometry")

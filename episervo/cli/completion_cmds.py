@@ -47,7 +47,7 @@ def _shells() -> tuple[str, ...]:
 def full_parser() -> argparse.ArgumentParser:
     """The ``episervo`` parser with the real options of ``record`` and ``view`` (they
     parse their own arguments, so the main parser only names them)."""
-    from services import recorder, viewer
+    from episervo_services import recorder, viewer
 
     from .main import build_parser
 

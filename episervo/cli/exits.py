@@ -1,6 +1,6 @@
 """Exit statuses of every entry point, and the handler that ends each one with one line.
 
-Every entry point -- the ``episervo`` command, each ``python -m services.X`` node, the
+Every entry point -- the ``episervo`` command, each ``python -m episervo_services.X`` node, the
 launcher (``episervo launch``) -- runs its work in :func:`guarded`: a bad input, a full disk,
 a closed pipe or a missing folder ends the program with one line on stderr,
 ``PROG: error: WHAT``, never a traceback. An exception nobody expected (a bug) prints

@@ -21,7 +21,7 @@ def _size(n: float) -> str:
 
 def cmd_topics(args) -> int:
     from episervo.runtime import zenoh_options
-    from services.live import topics
+    from episervo_services.live import topics
 
     opt = zenoh_options(args)
     robot = "*" if args.all_robots else opt.robot
@@ -53,7 +53,7 @@ def cmd_topics(args) -> int:
 def cmd_echo(args) -> int:
     from episervo.messages import Message
     from episervo.runtime import zenoh_options
-    from services.live import echo, readable
+    from episervo_services.live import echo, readable
 
     def show(key: str, m) -> None:
         if isinstance(m, Message):
@@ -78,7 +78,7 @@ def cmd_echo(args) -> int:
 
 def _nothing_on(command: str, opt, key: str, waited_s: float) -> int:
     """No message came on ``key``: say so in one line with the live keys close to it."""
-    from services.live import full_key, missing_key_hint
+    from episervo_services.live import full_key, missing_key_hint
 
     print(
         f"episervo {command}: no message on {full_key(opt.robot, key)} within {waited_s:g} s; "
@@ -90,7 +90,7 @@ def _nothing_on(command: str, opt, key: str, waited_s: float) -> int:
 
 def cmd_hz(args) -> int:
     from episervo.runtime import zenoh_options
-    from services.live import full_key, hz
+    from episervo_services.live import full_key, hz
 
     opt = zenoh_options(args)
     key = full_key(opt.robot, args.key)

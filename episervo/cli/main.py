@@ -62,13 +62,13 @@ def main(argv: list[str] | None = None) -> int:
 def _dispatch(argv: list[str] | None) -> int:
     argv = join_pose_values(list(sys.argv[1:] if argv is None else argv))
     if argv[:1] == ["record"]:  # the recorder service owns its arguments
-        from services import recorder
+        from episervo_services import recorder
 
         p = recorder.parser()
         p.prog = "episervo record"
         return recorder.entry_with(p, argv[1:])
     if argv[:1] == ["view"]:  # so does the viewer
-        from services import viewer
+        from episervo_services import viewer
 
         p = viewer.parser()
         p.prog = "episervo view"

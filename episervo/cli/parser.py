@@ -24,11 +24,13 @@ class Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (try '{self.command()} --help')\n")
 
     def command(self) -> str:
-        """How the user runs this program: ``prog``, or ``python -m services.X`` for a node
+        """How the user runs this program: ``prog``, or ``python -m episervo_services.X`` for a node
         program (prog ``episervo-X``) started as a module."""
         spec = getattr(sys.modules.get("__main__"), "__spec__", None)
         name = getattr(spec, "name", "") or ""
-        if self.prog.startswith("episervo-") and name.startswith(("services.", "sim.")):
+        if self.prog.startswith("episervo-") and name.startswith(
+            ("episervo_services.", "episervo_sim.")
+        ):
             return f"python -m {name}"
         return self.prog
 

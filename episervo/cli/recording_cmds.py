@@ -91,7 +91,7 @@ def cmd_replay(args) -> int:
     import contextlib
     import threading
 
-    from services.replay import replay
+    from episervo_services.replay import replay
 
     from ..recording_set import recording_parts
     from ..runtime import install_signal_handlers, zenoh_options
@@ -148,9 +148,9 @@ def cmd_replay(args) -> int:
 
 
 def _own_router(args, stop):
-    """``--with-router``: a router of services.router on a free loopback port, and the
+    """``--with-router``: a router of episervo_services.router on a free loopback port, and the
     options that connect the replay to it."""
-    from services.router import RouterNode
+    from episervo_services.router import RouterNode
 
     from ..launch.isolation import free_port
     from ..runtime import ZenohOptions

@@ -9,8 +9,8 @@ from ..errors import EpiservoError
 
 
 def fleet_rows(fleet: dict[str, dict[str, dict]]) -> list[dict]:
-    """One row per robot of :func:`services.tools.fleet_status`: phase, distance, rates, and
-    which nodes are alive and which are silent (alive, no status reply)."""
+    """One row per robot of :func:`episervo_services.tools.fleet_status`: phase, distance,
+    rates, and which nodes are alive and which are silent (alive, no status reply)."""
 
     def rate(d: dict) -> float | None:
         return d.get("frames_per_s") if "status_error" not in d else None
@@ -35,7 +35,7 @@ def fleet_rows(fleet: dict[str, dict[str, dict]]) -> list[dict]:
 
 def _fleet(args) -> int:
     from episervo.runtime import zenoh_options
-    from services.tools import fleet_status
+    from episervo_services.tools import fleet_status
 
     rows = fleet_rows(fleet_status(zenoh_options(args), timeout=args.timeout))
     if args.json:
@@ -64,7 +64,7 @@ def _fleet(args) -> int:
 
 def cmd_status(args) -> int:
     from episervo.runtime import zenoh_options
-    from services.tools import status
+    from episervo_services.tools import status
 
     if args.all_robots:
         return _fleet(args)
@@ -129,7 +129,7 @@ def print_status_table(st: dict[str, dict]) -> None:
 
 def cmd_teach(args) -> int:
     from episervo.runtime import zenoh_options
-    from services.tools import teach
+    from episervo_services.tools import teach
 
     opt = zenoh_options(args)
     img, dt = teach(opt, args.timeout)
@@ -153,7 +153,7 @@ def cmd_teach(args) -> int:
 
 def cmd_estop(args) -> int:
     from episervo.runtime import zenoh_options
-    from services.tools import estop
+    from episervo_services.tools import estop
 
     opt = zenoh_options(args)
     engage = args.action == "engage"

@@ -190,7 +190,7 @@ max_wall_s = 31536000
 [[process]]
 name = "router"
 role = "router"
-module = "services.router"
+module = "episervo_services.router"
 args = ["--listen", "{{connect}}"]
 restart = "always"
 """

@@ -126,7 +126,7 @@ def _add_sim_args(p: argparse.ArgumentParser) -> None:
 
 
 def _scenario_from_args(args):
-    from sim.scenario import load_scenario
+    from episervo_sim.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     kw = {}
@@ -158,7 +158,7 @@ def _scenario_from_args(args):
     if getattr(args, "realism", None) is not None or any(v is not None for v in fields.values()):
         import dataclasses
 
-        from sim.render.realism import realism_from
+        from episervo_sim.render.realism import realism_from
 
         base = args.realism
         if base is None:  # flags on top of the scenario's own realism
@@ -175,8 +175,8 @@ def _scenario_from_args(args):
 def cmd_simulate(args) -> int:
     from dataclasses import replace
 
-    from sim.outputs import write_run
-    from sim.runner import run_scenario
+    from episervo_sim.outputs import write_run
+    from episervo_sim.runner import run_scenario
 
     sc = _scenario_from_args(args)
     if args.start is not None:
@@ -206,7 +206,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from sim.sweep import SweepSpec, format_table, run_sweep
+    from episervo_sim.sweep import SweepSpec, format_table, run_sweep
 
     sc = _scenario_from_args(args)
     spec = SweepSpec(
@@ -248,7 +248,7 @@ def _study(args, run, fmt, name: str, status) -> int:
 
 
 def cmd_matrix(args) -> int:
-    from sim.studies import MatrixSpec, condition_matrix, format_matrix
+    from episervo_sim.studies import MatrixSpec, condition_matrix, format_matrix
 
     sc = _scenario_from_args(args)
     spec = MatrixSpec(
@@ -274,7 +274,7 @@ def cmd_render(args) -> int:
     import cv2
     import numpy as np
 
-    from sim.virtual_camera import VirtualCamera
+    from episervo_sim.virtual_camera import VirtualCamera
 
     sc = _scenario_from_args(args)
     vcam = VirtualCamera(sc, colour=args.colour)
@@ -292,7 +292,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_track_eval(args) -> int:
-    from sim.track_eval import evaluate, evaluate_each_imperfection
+    from episervo_sim.track_eval import evaluate, evaluate_each_imperfection
 
     sc = _scenario_from_args(args)
     if args.each_imperfection:

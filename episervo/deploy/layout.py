@@ -124,7 +124,7 @@ max_wall_s = 600
 [[process]]
 name = "router"
 role = "router"
-module = "services.router"
+module = "episervo_services.router"
 connect_args = false
 restart = "always"
 """
@@ -133,38 +133,38 @@ restart = "always"
 [[process]]
 name = "desired"
 role = "setup"
-module = "sim.desired"
+module = "episervo_sim.desired"
 args = ["--scenario", "{scenario}", "--out", "{{run}}/desired.png"]
 connect_args = false
 
 [[process]]
 name = "base"
 role = "base"
-module = "services.base"
+module = "episervo_services.base"
 args = ["--scenario", "{scenario}", "--clock", "realtime", "--state", "{{run}}/base.state.json"]
 
 [[process]]
 name = "camera"
 role = "camera"
-module = "services.camera"
+module = "episervo_services.camera"
 args = ["--scenario", "{scenario}", "--clock", "realtime", "--rate", "30"]
 
 [[process]]
 name = "tracker"
 role = "tracker"
-module = "services.tracker"
+module = "episervo_services.tracker"
 args = ["--desired", "{{run}}/desired.png"]
 
 [[process]]
 name = "controller"
 role = "controller"
-module = "services.controller"
+module = "episervo_services.controller"
 restart = "always"
 
 [[process]]
 name = "judge"
 role = "judge"
-module = "sim.judge"
+module = "episervo_sim.judge"
 args = ["--scenario", "{scenario}", "--out", "{{run}}/metrics.json"]
 restart = "never"
 """
@@ -185,14 +185,14 @@ restart = "never"
 [[process]]
 name = "tracker"
 role = "tracker"
-module = "services.tracker"
+module = "episervo_services.tracker"
 # no --desired: teach the goal with
 #   episervo teach --config {d.client("operator")} --robot {d.robot}
 
 [[process]]
 name = "controller"
 role = "controller"
-module = "services.controller"
+module = "episervo_services.controller"
 restart = "always"
 """
     return head + body
@@ -248,7 +248,8 @@ def init_deployment(
     _json5(
         d.node_config("router"),
         f"Router of robot {robot!r}: TLS with mutual authentication, access control by role.\n"
-        f"python -m services.router --config {d.node_config('router')}  (or zenohd -c ...)",
+        f"python -m episervo_services.router --config {d.node_config('router')}"
+        "  (or zenohd -c ...)",
         router_config(root, robot, endpoints, _station_link(robot) if two_hosts else None),
     )
     # a client on another host dials the router's other addresses first, then loopback

@@ -84,7 +84,7 @@ def launch_files(
             f"\n#   {how}\n"
             f'[launch]\nrobot = "{robot}"\nconnect = "{connect}"\n'
             f'zenoh_configs = "{root / zenoh}"\nmax_wall_s = 900\n'
-            '\n[[process]]\nname = "router"\nrole = "router"\nmodule = "services.router"\n'
+            '\n[[process]]\nname = "router"\nrole = "router"\nmodule = "episervo_services.router"\n'
             'connect_args = false\nrestart = "always"\n'
         )
 
@@ -102,31 +102,33 @@ def launch_files(
         robot_text += _process(
             "base",
             "base",
-            "services.base",
+            "episervo_services.base",
             [*sc, "--clock", "lockstep", "--rate", "30", "--state", "{run}/base.state.json"],
         )
-        robot_text += _process("camera", "camera", "services.camera", [*sc, "--clock", "lockstep"])
+        robot_text += _process(
+            "camera", "camera", "episervo_services.camera", [*sc, "--clock", "lockstep"]
+        )
         station_text += _process(
             "desired",
             "setup",
-            "sim.desired",
+            "episervo_sim.desired",
             [*sc, "--out", "{run}/desired.png"],
             "connect_args = false\n",
         )
         station_text += _process(
-            "tracker", "tracker", "services.tracker", ["--desired", "{run}/desired.png"]
+            "tracker", "tracker", "episervo_services.tracker", ["--desired", "{run}/desired.png"]
         )
         station_text += _process(
             "controller",
             "controller",
-            "services.controller",
+            "episervo_services.controller",
             ["--controller", "default", "--dt", str(1 / 30)],
             'restart = "always"\n',
         )
         station_text += _process(
             "judge",
             "judge",
-            "sim.judge",
+            "episervo_sim.judge",
             [*sc, "--out", "{run}/metrics.json"],
             'restart = "never"\n',
         )
@@ -135,9 +137,9 @@ def launch_files(
             "\n# your base and camera drivers (each gets --config zenoh/<name>.json5):\n"
             '# [[process]]\n# name = "base"\n# role = "base"\n# script = "/path/to/driver.py"\n'
         )
-        station_text += _process("tracker", "tracker", "services.tracker", [])
+        station_text += _process("tracker", "tracker", "episervo_services.tracker", [])
         station_text += _process(
-            "controller", "controller", "services.controller", [], 'restart = "always"\n'
+            "controller", "controller", "episervo_services.controller", [], 'restart = "always"\n'
         )
     return robot_text, station_text
 

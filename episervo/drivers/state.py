@@ -8,7 +8,7 @@ copy-on-write file system it can, and the caller's fail-safe rule applies). Two 
 - the e-stop latch (:mod:`episervo.drivers.latch`), synced at every change, kept outside the
   run folder;
 - :class:`BaseState`, the last pose, step and time, so a simulated base restarted within a
-  launch resumes where it was (``services.base --state FILE``; written after every
+  launch resumes where it was (``episervo_services.base --state FILE``; written after every
   publication, not synced: losing it costs that data only; a realtime base writes it on a
   thread of its own, :class:`LatestWriter`, so a slow disk never stalls its control loop).
 """

@@ -89,7 +89,7 @@ class Launch:
             args = ["-o", record, *RECORD_SPLIT] + (["--force"] if own else [])
             args += ["--images", record_images] if record_images else []
             spec.processes.insert(
-                0, ProcessSpec("recorder", Role.RECORDER, "services.recorder", args=args)
+                0, ProcessSpec("recorder", Role.RECORDER, "episervo_services.recorder", args=args)
             )
         self.connect = spec.connect or f"tcp/127.0.0.1:{free_port()}"
         subst = {"run": str(run), "robot": spec.robot, "connect": self.connect}
@@ -420,7 +420,7 @@ def _secure(spec: LaunchSpec, run: Path) -> str:
 
 
 def _launch(path: str, run: Path, o: LaunchOptions) -> int:
-    from services.tools import node_status
+    from episervo_services.tools import node_status
 
     spec = load_launch(path)
     apply_sets(spec, o.sets)  # --set NAME.KEY=VALUE, over the file's [process.params]

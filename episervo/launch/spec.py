@@ -194,7 +194,7 @@ PROCESS_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "role": (lambda v: isinstance(v, str), "a string (a role)"),
     "module": (
         lambda v: isinstance(v, str) and bool(_MODULE.fullmatch(v)),
-        'a dotted module name, e.g. "services.base"',
+        'a dotted module name, e.g. "episervo_services.base"',
     ),
     "script": (lambda v: isinstance(v, str) and bool(v), "a file path (a string)"),
     "args": (
@@ -238,6 +238,11 @@ def _unknown(bad: list[str], known, lead: str, source: str) -> ConfigError:
         f"{lead} {', '.join(parts)}; known: {', '.join(sorted(known))} (docs/launch.md)",
         source,
     )
+
+
+#: the packages' names before they installed under the project's own (a launch file that
+#: still spells the old one is refused with the new one)
+RENAMED = {"services": "episervo_services", "sim": "episervo_sim"}
 
 
 def load_launch(path: str | Path) -> LaunchSpec:
@@ -307,6 +312,14 @@ def load_launch(path: str | Path) -> LaunchSpec:
         if (ps.module is None) == (ps.script is None):
             raise ConfigError(f"{where}: give exactly one of module or script", str(p))
         if ps.module is not None:
+            old = ps.module.split(".")[0]
+            if old in RENAMED:
+                new = f"{RENAMED[old]}{ps.module[len(old) :]}"
+                raise ConfigError(
+                    f"{where}: module {ps.module!r} is {new!r} now "
+                    f"(write module = {new!r}; sim/ and services/ install under episervo's name)",
+                    str(p),
+                )
             try:
                 found = importlib.util.find_spec(ps.module) is not None
             except (ImportError, ValueError):

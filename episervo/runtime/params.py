@@ -191,14 +191,14 @@ class ParamServer:
 
 #: what each node's table of docs/parameters.md is about
 NODE_TITLES = {
-    "controller": "the epipolar controller (`services.controller`; in process: a scenario's "
-    "`[controller]` table); over its `--controller default|paper` preset",
-    "tracker": "the feature tracker (`services.tracker`; in process: a scenario's `[tracker]` "
-    "table)",
-    "base": "the base's safety rules (every base node of the driver SDK: `services.base` and "
-    "a user's driver; in process the `[run]` table's `deadman_s`)",
-    "camera": "the camera node (`services.camera` and a user's driver; in process the `[run]` "
-    "table's `rate_hz`)",
+    "controller": "the epipolar controller (`episervo_services.controller`; in process: a "
+    "scenario's `[controller]` table); over its `--controller default|paper` preset",
+    "tracker": "the feature tracker (`episervo_services.tracker`; in process: a scenario's "
+    "`[tracker]` table)",
+    "base": "the base's safety rules (every base node of the driver SDK: "
+    "`episervo_services.base` and a user's driver; in process the `[run]` table's `deadman_s`)",
+    "camera": "the camera node (`episervo_services.camera` and a user's driver; in process the "
+    "`[run]` table's `rate_hz`)",
 }
 
 DOC_HEAD = """# Parameters
@@ -216,7 +216,7 @@ everywhere a parameter can be given:
       [[process]]
       name = "controller"
       role = "controller"
-      module = "services.controller"
+      module = "episervo_services.controller"
       args = ["--controller", "paper"]
       [process.params]
       alpha = 300.0
