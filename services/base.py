@@ -9,7 +9,7 @@ realtime: integrates at ``--integrate-rate`` (100 Hz) and publishes at about ``-
 
 from __future__ import annotations
 
-from episervo.cli.args import pose_arg
+from episervo.argtypes import pose_arg
 from episervo.drivers import SafetyConfig
 from episervo.drivers.base import BaseNode
 from episervo.runtime import node_parser, run_node

@@ -5,7 +5,7 @@ driver SDK's camera node (docs/protocol.md, deploy/README.md)."""
 
 from __future__ import annotations
 
-from episervo.cli.args import pair_arg
+from episervo.argtypes import pair_arg
 from episervo.drivers.camera import CameraConfig, CameraNode
 from episervo.errors import ConfigError
 from episervo.runtime import node_parser, run_node

@@ -14,7 +14,7 @@ import resource
 import threading
 import time
 
-from episervo.cli.args import positive_arg
+from episervo.argtypes import positive_arg
 from episervo.errors import ConfigError, MessageError, RouterUnreachable
 from episervo.messages import decode_any
 from episervo.recording import (

@@ -27,7 +27,7 @@ import foxglove
 from foxglove.websocket import ServerListener
 from foxglove import messages as fg
 
-from episervo.cli.args import positive_arg
+from episervo.argtypes import positive_arg
 from episervo.errors import ConfigError
 from episervo.foxglove.scene import (
     FEEDS,

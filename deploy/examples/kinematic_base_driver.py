@@ -17,7 +17,7 @@ simulated base runs in.
 
 from __future__ import annotations
 
-from episervo.cli.args import pose_arg
+from episervo.argtypes import pose_arg
 from episervo.control import Twist
 from episervo.drivers import BaseDriver, BaseNode
 from episervo.frames import integrate_body_twist

@@ -7,7 +7,7 @@ import argparse
 import json
 from pathlib import Path
 
-from .args import pair_arg
+from ..argtypes import pair_arg
 
 
 def _size(text: str) -> tuple[int, int]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from .args import nonneg_arg, positive_arg
+from ..argtypes import nonneg_arg, positive_arg
 
 #: echo and hz: how long to wait for a first message before giving up (--timeout)
 WAIT_FIRST_S = 10.0

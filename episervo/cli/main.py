@@ -19,7 +19,7 @@ from . import (
     run_cmds,
     sim_cmds,
 )
-from .args import join_pose_values
+from ..argtypes import join_pose_values
 from .exits import guarded
 from .parser import Parser
 

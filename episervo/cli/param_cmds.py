@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from .args import positive_arg
+from ..argtypes import positive_arg
 
 #: what a command prints when the router dropped a set (a secure launch, not the operator)
 REFUSED_BY_ACCESS = (

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError, EpiservoError
-from .args import (
+from ..argtypes import (
     pose_arg,
 )
 

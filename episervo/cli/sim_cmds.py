@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import EpiservoError
-from .args import (
+from ..argtypes import (
     floats_arg,
     fraction_arg,
     frames_arg,

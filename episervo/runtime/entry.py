@@ -12,7 +12,7 @@ import sys
 import threading
 from typing import Callable
 
-from ..cli.args import join_pose_values
+from ..argtypes import join_pose_values
 from ..cli.exits import EXIT_USAGE  # noqa: F401 (episervo.runtime exports it)
 from ..cli.exits import EXIT_FAILED, describe, guarded
 from ..cli.parser import Parser

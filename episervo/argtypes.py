@@ -1,12 +1,14 @@
-"""Argument types shared by the command line and the node entry points."""
+"""argparse argument types shared by the command line, the node entry points and a user's
+driver program (poses, numbers, fractions, frames, pairs). Any layer above the core may
+import it: it imports only :mod:`episervo.errors` and :mod:`episervo.frames`."""
 
 from __future__ import annotations
 
 import argparse
 import math
 
-from ..errors import InputError
-from ..frames import parse_pose
+from .errors import InputError
+from .frames import parse_pose
 
 #: options whose value is a pose (may start with a minus sign: ``--start -3,2,45deg``)
 POSE_OPTIONS = ("--start", "--goal", "--pose")
