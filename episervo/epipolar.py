@@ -35,26 +35,6 @@ def epipoles(E) -> tuple[np.ndarray, np.ndarray]:
     return U[:, 2].copy(), Vt[2].copy()
 
 
-def epipolar_plane_normals(E, xd=None, xa=None):
-    """Epipolar plane normals: ``n_d = E xa`` (desired frame) and/or ``n_a = E^T xd`` (actual).
-
-    xd, xa: (N, 3) mirror points. Returns (N, 3) arrays (``None`` for an argument not given).
-    """
-    E = check_matrix(E, "E", (3, 3))
-    nd = None if xa is None else check_points3(xa, "xa") @ E.T
-    na = None if xd is None else check_points3(xd, "xd") @ E
-    return nd, na
-
-
-def epipolar_residuals(E: np.ndarray, xd: np.ndarray, xa: np.ndarray) -> np.ndarray:
-    """(N,) angular epipolar residuals, radians: the angle between each unit ``xd`` and the
-    epipolar plane ``E xa`` it should lie on. Rows of xd, xa are (N, 3) mirror points."""
-    nd = xa @ E.T
-    nn = np.linalg.norm(nd, axis=1) * np.linalg.norm(xd, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.abs(np.arcsin(np.clip(np.einsum("ij,ij->i", xd, nd) / nn, -1.0, 1.0)))
-
-
 def estimate_essential(xd, xa, *, planar: bool = False) -> np.ndarray:
     """Linear estimate of E from (N, 3) corresponding mirror points.
 
