@@ -19,7 +19,7 @@ import threading
 import time
 from pathlib import Path
 
-from episervo.control import phase_durations
+from episervo.control import TERMINAL_PHASE_NAMES, phase_durations
 from episervo.messages import ControllerStateMsg, ImageMsg, PoseMsg, TeachMsg
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.files import save_json
@@ -28,7 +28,8 @@ from .runner import pose_errors
 from .scenario import Scenario, load_scenario
 from .taught import PoseHistory
 
-TERMINAL = ("DONE", "STALLED", "FAILED")
+#: the controller's terminal phases, by name (declared in episervo.control.types)
+TERMINAL = TERMINAL_PHASE_NAMES
 
 
 class JudgeNode(Node):

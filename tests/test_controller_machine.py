@@ -79,6 +79,28 @@ def test_laws_and_phases_are_found_by_module():
         ControllerConfig(rotate_window_frames=1.5)
 
 
+# ---------------------------------------------------------------- the phase vocabulary
+def test_the_phase_vocabulary_is_declared_once_and_every_list_of_it_agrees():
+    """control.types declares the phases and the terminal ones; the wire's Literal, the
+    launcher's and the judge's terminal sets are the same names."""
+    import typing
+
+    from episervo.control.types import PHASE_NAMES, PHASES, TERMINAL_PHASE_NAMES, TERMINAL_PHASES
+    from episervo.launch import monitor
+    from episervo.messages import ControllerStateMsg
+    from episervo_sim import judge
+
+    assert PHASES == tuple(Phase) and PHASE_NAMES == tuple(p.value for p in Phase)
+    assert {p for p in Phase if p.terminal} == TERMINAL_PHASES
+    assert TERMINAL_PHASE_NAMES == ("DONE", "STALLED", "FAILED")
+    hint = typing.get_type_hints(ControllerStateMsg, include_extras=True)["phase"]
+    if typing.get_origin(hint) is typing.Annotated:
+        hint = typing.get_args(hint)[0]
+    assert typing.get_origin(hint) is typing.Literal
+    assert set(typing.get_args(hint)) == set(PHASE_NAMES)
+    assert monitor.TERMINAL == TERMINAL_PHASE_NAMES and judge.TERMINAL == TERMINAL_PHASE_NAMES
+
+
 # ---------------------------------------------------------------- the paper, unchanged
 def test_paper_controller_reproduces_its_run_from_before_the_phase_machine(paper):
     """Final pose and step count of ``--controller paper`` on the paper scenario, recorded

@@ -3,7 +3,17 @@
 from .config import ControllerConfig
 from .controller import EpipolarController
 from .limits import TwistLimits, apply_limits, clamp_twist, limit_rate
-from .types import ZERO_TWIST, ControllerState, Phase, Twist, phase_durations
+from .types import (
+    PHASE_NAMES,
+    PHASES,
+    TERMINAL_PHASE_NAMES,
+    TERMINAL_PHASES,
+    ZERO_TWIST,
+    ControllerState,
+    Phase,
+    Twist,
+    phase_durations,
+)
 
 __all__ = [
     "ControllerConfig",
@@ -15,6 +25,10 @@ __all__ = [
     "limit_rate",
     "ControllerState",
     "Phase",
+    "PHASES",
+    "PHASE_NAMES",
+    "TERMINAL_PHASES",
+    "TERMINAL_PHASE_NAMES",
     "Twist",
     "ZERO_TWIST",
 ]

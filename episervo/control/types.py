@@ -33,7 +33,16 @@ class Phase(str, enum.Enum):
 
     @property
     def terminal(self) -> bool:
-        return self in (Phase.DONE, Phase.STALLED, Phase.FAILED)
+        return self in TERMINAL_PHASES
+
+
+#: the phase vocabulary, declared once: every phase, in run order, and the terminal ones (the
+#: run ends there). The wire's ControllerState.phase, the launcher's and the judge's terminal
+#: sets are these names (tests/test_controller_machine.py ties them).
+PHASES: tuple[Phase, ...] = tuple(Phase)
+TERMINAL_PHASES: frozenset[Phase] = frozenset({Phase.DONE, Phase.STALLED, Phase.FAILED})
+PHASE_NAMES: tuple[str, ...] = tuple(p.value for p in PHASES)
+TERMINAL_PHASE_NAMES: tuple[str, ...] = tuple(p.value for p in PHASES if p in TERMINAL_PHASES)
 
 
 @dataclass(frozen=True)

@@ -7,10 +7,12 @@ import sys
 import threading
 import time
 
+from ..control.types import TERMINAL_PHASE_NAMES
 from ..messages import ControllerStateMsg, OdometryMsg
 from ..runtime import Node, ZenohOptions, as_tool
 
-TERMINAL = ("DONE", "STALLED", "FAILED")
+#: the controller's terminal phases, by name (declared in episervo.control.types)
+TERMINAL = TERMINAL_PHASE_NAMES
 
 
 class MonitorNode(Node):
