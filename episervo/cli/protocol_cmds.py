@@ -8,7 +8,7 @@ from pathlib import Path
 from ..errors import ConfigError
 
 DOC_BEGIN = (
-    "<!-- payload reference: generated from episervo/messages.py by `episervo schemas`; "
+    "<!-- payload reference: generated from episervo/messages/ by `episervo schemas`; "
     "do not edit -->\n"
 )
 DOC_END = "<!-- end of payload reference -->\n"

@@ -1,0 +1,38 @@
+"""The controller's message: its phase and measures, per frame."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from .schema import ComputeMs, Message, Seq, Stamp, meta, wire
+
+
+@wire("episervo.ControllerState", 2)
+class ControllerStateMsg(Message, frozen=True):
+    """The controller's phase and measures, per frame. v2: the terminal phase STALLED
+    (stopped before the image could confirm arrival) and the arrival estimate
+    (distance_estimate, noise_px)."""
+
+    stamp: Stamp
+    seq: Seq
+    phase: Literal["ALIGN", "ROTATE", "DISAMBIGUATE", "TRANSLATE", "DONE", "STALLED", "FAILED"]
+    reason: str
+    xi: Annotated[float, meta("auto-epipolar measure", finite=False)]
+    s: Annotated[float, meta("summed bi-conic arc lengths", "px", finite=False)]
+    n_pairs: int
+    vx: Annotated[float, meta(unit="m/s")]
+    vy: Annotated[float, meta(unit="m/s")]
+    omega: Annotated[float, meta(unit="rad/s")]
+    heading_estimate: Annotated[float | None, meta(unit="rad", finite=False)] = None
+    compute_ms: ComputeMs = None
+    distance_estimate: Annotated[
+        float | None,
+        meta(
+            "the controller's estimate of the distance to the goal, from the image (TRANSLATE on)",
+            "m",
+            finite=False,
+        ),
+    ] = None
+    noise_px: Annotated[
+        float | None, meta("its estimate of the per-pair measurement noise", "px", finite=False)
+    ] = None
