@@ -2,7 +2,7 @@
 verdict."""
 
 import math
-import re
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -12,8 +12,17 @@ import pytest
 from episervo.control import ControllerConfig, EpipolarController, Phase
 from episervo.control.arrival import ArrivalEstimator, FloorAverage, arrival_test, planar_motion
 from episervo.control.laws import rotation_law_names, translation_law_names
-from episervo.control.phases import handler_classes
-from episervo.control.transitions import generated_doc_block, lookup, table
+from episervo.control import controller as controller_module
+from episervo.control import transitions
+from episervo.control.phases import PHASE_HANDLERS, Outcome, handler_classes
+from episervo.control.transitions import (
+    MACHINE_TRANSITIONS,
+    Transition,
+    generated_doc_block,
+    lookup,
+    table,
+)
+from episervo.control.types import Twist
 from episervo.errors import ConfigError
 from episervo.frames import rot_z
 from episervo_sim.runner import run_scenario
@@ -43,36 +52,81 @@ def test_docs_show_the_transition_table_the_code_has():
     )
 
 
-def test_every_transition_a_phase_takes_is_in_the_table():
-    """Scan each phase module for the transition names it returns; each must be declared by
-    that phase (or be the machine's own), and each declared one must be taken somewhere."""
-    declared = {(t.source, t.name) for t in table()}
-    taken = set()
-    for phase, cls in handler_classes().items():
-        src = Path(__import__(cls.__module__, fromlist=["x"]).__file__).read_text()
-        for name in re.findall(r'Outcome\(\s*Twist\([^)]*\)\s*,\s*"([^"]+)"', src):
-            assert (phase, name) in declared, f"{phase.value} returns undeclared {name!r}"
-            taken.add((phase, name))
+def _transitions_named_by(module) -> set[int]:
+    """ids of the Transition objects a module names (its globals: what its code can return)."""
+    return {id(v) for v in vars(module).values() if isinstance(v, Transition)}
+
+
+def test_every_transition_a_phase_can_return_is_a_row_of_its_own():
+    """A phase can return only the Transition objects its module names: each is a row of the
+    table out of that phase. The machine names its own two, and no phase does."""
+    rows = {id(t): t for t in table()}
+    for cls in PHASE_HANDLERS:
+        named = _transitions_named_by(sys.modules[cls.__module__])
+        assert named, f"{cls.__name__} names no transition"
+        for i in named:
+            assert i in rows, f"{cls.__name__} names a transition that is not in the table"
+            assert rows[i].source is cls.phase, f"{cls.__name__} names {rows[i]}"
+        assert {id(t) for t in cls.transitions()} == named
+    assert _transitions_named_by(controller_module) == {id(t) for t in MACHINE_TRANSITIONS}
+    assert all(t.source is None for t in MACHINE_TRANSITIONS)
+
+
+def test_every_row_of_the_table_is_reachable():
+    """Each row is named by the module that can take it (its phase's, or the machine's for
+    the rows out of any running phase), and its source phase is reachable from a start."""
+    named = set().union(
+        *(_transitions_named_by(sys.modules[c.__module__]) for c in PHASE_HANDLERS),
+        _transitions_named_by(controller_module),
+    )
     for t in table():
-        if t.source is not None:
-            assert (t.source, t.name) in taken, f"declared but never taken: {t}"
-    machine = (ROOT / "episervo" / "control" / "controller.py").read_text()
-    for t in table():
-        if t.source is None:
-            assert f'"{t.name}"' in machine
+        assert id(t) in named, f"declared but no phase can take it: {t}"
+    seen, todo = set(), [Phase.ALIGN, Phase.ROTATE]  # the default and the paper controller
+    while todo:
+        p = todo.pop()
+        if p not in seen:
+            seen.add(p)
+            todo += [t.target for t in table() if t.source is p]
+    assert seen == set(Phase)
+    assert len({(t.source, t.name) for t in table()}) == len(table())  # names are unique
+
+
+def test_the_machine_refuses_a_transition_the_table_does_not_hold(paper):
+    from episervo_sim.features import make_features
+    from episervo_sim.runner import controller_config_for
+
+    assert lookup(Phase.TRANSLATE, "arrived") is transitions.ARRIVED
+    assert lookup(Phase.ROTATE, "starved") is transitions.STARVED
     with pytest.raises(KeyError, match="no transition 'arrived' out of ROTATE"):
         lookup(Phase.ROTATE, "arrived")
+    cam = paper.camera.build()
+    eye = make_features(paper, cam, np.random.default_rng(0))
+    ctrl = EpipolarController(cam, replace(controller_config_for(paper), initial_alignment=False))
+    rogue = replace(transitions.ARRIVED, source=Phase.ROTATE)  # equal fields, not a row
+    ctrl._handlers[Phase.ROTATE].step = lambda ctx, m: Outcome(Twist(), rogue, "rogue")
+    ma = eye.observe(paper.start)
+    seen = np.isfinite(eye.desired_px[:, 0]) & np.isfinite(ma[:, 0])
+    with pytest.raises(KeyError, match="no transition 'arrived' out of ROTATE"):
+        ctrl.step(eye.desired_px[seen], ma[seen], 1 / 30)
+    ctrl._handlers[Phase.ROTATE].step = lambda ctx, m: Outcome(Twist(), transitions.ARRIVED, "")
+    with pytest.raises(KeyError, match="no transition 'arrived' out of ROTATE"):
+        ctrl.step(eye.desired_px[seen], ma[seen], 1 / 30)
 
 
-def test_laws_and_phases_are_found_by_module():
+def test_laws_and_phases_are_listed_in_their_registries():
+    from episervo.control.laws import ROTATION_LAW_CLASSES, TRANSLATION_LAW_CLASSES
+
+    assert [c.name for c in ROTATION_LAW_CLASSES] == ["newton", "sigma3", "xi"]
+    assert [c.name for c in TRANSLATION_LAW_CLASSES] == ["s", "signed"]
     assert set(rotation_law_names()) == {"newton", "sigma3", "xi"}
     assert set(translation_law_names()) == {"s", "signed"}
-    assert set(handler_classes()) == {
+    assert [c.phase for c in PHASE_HANDLERS] == [
         Phase.ALIGN,
         Phase.ROTATE,
         Phase.DISAMBIGUATE,
         Phase.TRANSLATE,
-    }
+    ]
+    assert handler_classes() == {c.phase: c for c in PHASE_HANDLERS}
     with pytest.raises(ConfigError, match="translation_law"):
         ControllerConfig(translation_law="teleport")
     with pytest.raises(ConfigError, match="rotate_window_frames"):

@@ -6,8 +6,9 @@ caller's ``dt`` is the only notion of time, so the same object runs in a simulat
 or a service. Every window and timeout counts frames or commanded motion.
 
 Each frame: one :class:`Measurement` of the pairs; the running phase (one module each in
-:mod:`episervo.control.phases`) returns the twist it wants and, where it applies, a named
-transition, which the table (:mod:`episervo.control.transitions`) maps to the next phase;
+:mod:`episervo.control.phases`) returns the twist it wants and, where it applies, one of the
+declared transitions of the table (:mod:`episervo.control.transitions`), whose target is the
+next phase;
 the command is then limited in velocity and acceleration.
 """
 
@@ -25,8 +26,8 @@ from .config import ControllerConfig
 from .laws import rotation_law
 from .limits import apply_limits
 from .measurement import Measurement
-from .phases import Context, Outcome, PhaseHandler, RunMemory, handler_classes
-from .transitions import lookup
+from .phases import PHASE_HANDLERS, Context, Outcome, PhaseHandler, RunMemory
+from .transitions import NON_FINITE_COMMAND, STARVED, Transition, check_taken
 from .types import ZERO_TWIST, ControllerState, Phase, Twist
 
 
@@ -49,9 +50,7 @@ class EpipolarController:
     def reset(self) -> None:
         """Forget the run: back to the first phase, zero command."""
         cfg = self.config
-        self._handlers: dict[Phase, PhaseHandler] = {
-            p: cls(cfg) for p, cls in handler_classes().items()
-        }
+        self._handlers: dict[Phase, PhaseHandler] = {cls.phase: cls(cfg) for cls in PHASE_HANDLERS}
         self.state = ControllerState(
             phase=Phase.ALIGN if cfg.initial_alignment else Phase.ROTATE, reason="starting"
         )
@@ -123,10 +122,10 @@ class EpipolarController:
         if not phase.terminal:
             self._handlers[phase].enter(self.ctx, m)
 
-    def _take(self, name: str, reason: str, m: Measurement) -> Outcome:
-        """Follow transition ``name`` out of the current phase; step the target phase on this
-        frame if the transition is immediate."""
-        t = lookup(self.state.phase, name)
+    def _take(self, t: Transition, reason: str, m: Measurement) -> Outcome:
+        """Follow transition ``t`` out of the current phase (KeyError if the table has no such
+        row out of it); step the target phase on this frame if the transition is immediate."""
+        check_taken(self.state.phase, t)
         self._enter(t.target, reason, m)
         if t.immediate:
             return self._handlers[t.target].step(self.ctx, m)
@@ -151,7 +150,7 @@ class EpipolarController:
             self._starved += 1
             if self._starved >= cfg.starvation_frames:
                 self._take(
-                    "starved",
+                    STARVED,
                     f"only {m.n} usable pairs (need >= {cfg.min_pairs}) for {self._starved} frames",
                     m,
                 )
@@ -171,7 +170,7 @@ class EpipolarController:
             cmd = ZERO_TWIST
         elif not np.all(np.isfinite(out.twist.as_array())):  # before the clamp hides it
             self._take(
-                "non-finite command",
+                NON_FINITE_COMMAND,
                 f"internal: non-finite command {out.twist} (xi={m.xi}, s={st.s})",
                 m,
             )

@@ -2,41 +2,27 @@
 
 Rotation laws (eq. 7 and its variants) give the rotation error Psi, the sign sigma_s and, where
 they can, an estimate of the heading error; translation laws (eq. 8 and its variants) give the
-velocity along the baseline. A module that defines a subclass of :class:`RotationLaw` or
-:class:`TranslationLaw` with a ``name`` is found here by itself: adding a law is adding a file.
+velocity along the baseline. :data:`ROTATION_LAW_CLASSES` and :data:`TRANSLATION_LAW_CLASSES`
+list every law's class: adding a law is adding its module and its class there; the
+configuration's choices (``rotation_law``, ``translation_law``) are their ``name``s.
 """
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
 from .base import RotationLaw, TranslationLaw
+from .eq8 import Eq8Law
+from .newton import NewtonLaw
+from .sigma3 import Sigma3Law
+from .signed import SignedLaw
+from .xi import XiLaw
 
-_ROTATION: dict[str, type[RotationLaw]] = {}
-_TRANSLATION: dict[str, type[TranslationLaw]] = {}
+#: every rotation law's class (eq. 7 and its variants)
+ROTATION_LAW_CLASSES: tuple[type[RotationLaw], ...] = (NewtonLaw, Sigma3Law, XiLaw)
+#: every translation law's class (eq. 8 and its variants)
+TRANSLATION_LAW_CLASSES: tuple[type[TranslationLaw], ...] = (Eq8Law, SignedLaw)
 
-
-def _discover() -> None:
-    for info in pkgutil.iter_modules(__path__):
-        if info.name != "base":
-            importlib.import_module(f"{__name__}.{info.name}")
-    for cls in _subclasses(RotationLaw):
-        if getattr(cls, "name", None):
-            _ROTATION[getattr(cls, "name")] = cls
-    for cls in _subclasses(TranslationLaw):
-        if getattr(cls, "name", None):
-            _TRANSLATION[getattr(cls, "name")] = cls
-
-
-def _subclasses(root: type) -> list[type]:
-    out: list[type] = []
-    todo: list[type] = list(root.__subclasses__())
-    while todo:
-        c = todo.pop()
-        out.append(c)
-        todo.extend(c.__subclasses__())
-    return out
+_ROTATION: dict[str, type[RotationLaw]] = {cls.name: cls for cls in ROTATION_LAW_CLASSES}
+_TRANSLATION: dict[str, type[TranslationLaw]] = {cls.name: cls for cls in TRANSLATION_LAW_CLASSES}
 
 
 def rotation_law(name: str) -> type[RotationLaw]:
@@ -57,9 +43,9 @@ def translation_law_names() -> tuple[str, ...]:
     return tuple(sorted(_TRANSLATION))
 
 
-_discover()
-
 __all__ = [
+    "ROTATION_LAW_CLASSES",
+    "TRANSLATION_LAW_CLASSES",
     "RotationLaw",
     "TranslationLaw",
     "rotation_law",

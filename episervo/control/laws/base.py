@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -78,6 +78,10 @@ class CommandedSignLaw(RotationLaw):
         return RotationError(psi, self.sigma_s)
 
 
+#: what a translation law may propose (the TRANSLATE phase maps it to a transition)
+Verdict = Literal["arrived", "stalled", "diverging"]
+
+
 @dataclass(frozen=True)
 class TranslationStep:
     """What a translation law decides on one frame.
@@ -91,7 +95,7 @@ class TranslationStep:
     """
 
     velocity: np.ndarray
-    verdict: str | None
+    verdict: Verdict | None
     reason: str
     omega: float = 0.0
 

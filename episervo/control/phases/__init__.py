@@ -1,28 +1,36 @@
 """The phases of the controller, one module each (ALIGN, ROTATE, DISAMBIGUATE, TRANSLATE).
 
-A module that defines a :class:`PhaseHandler` subclass with a ``phase`` is found here by
-itself; its ``transitions`` join the machine's table (:mod:`episervo.control.transitions`).
+:data:`PHASE_HANDLERS` lists every phase's class: adding a phase is adding its module, its
+name in :class:`~episervo.control.types.Phase`, its transitions in
+:mod:`episervo.control.transitions` and its class here.
 """
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
 from ..types import Phase
+from .align import Align
 from .base import Context, Outcome, PhaseHandler, RunMemory, Transition
+from .disambiguate import Disambiguate
+from .rotate import Rotate
+from .translate import Translate
+
+#: every phase handler class, in run order
+PHASE_HANDLERS: tuple[type[PhaseHandler], ...] = (Align, Rotate, Disambiguate, Translate)
+
+_BY_PHASE: dict[Phase, type[PhaseHandler]] = {cls.phase: cls for cls in PHASE_HANDLERS}
 
 
 def handler_classes() -> dict[Phase, type[PhaseHandler]]:
     """Every phase handler class, by the phase it runs."""
-    for info in pkgutil.iter_modules(__path__):
-        if info.name != "base":
-            importlib.import_module(f"{__name__}.{info.name}")
-    out: dict[Phase, type[PhaseHandler]] = {}
-    for cls in PhaseHandler.__subclasses__():
-        if getattr(cls, "phase", None) is not None:
-            out[cls.phase] = cls
-    return out
+    return dict(_BY_PHASE)
 
 
-__all__ = ["Context", "Outcome", "PhaseHandler", "RunMemory", "Transition", "handler_classes"]
+__all__ = [
+    "PHASE_HANDLERS",
+    "Context",
+    "Outcome",
+    "PhaseHandler",
+    "RunMemory",
+    "Transition",
+    "handler_classes",
+]

@@ -7,7 +7,8 @@ import math
 from ...biconic import heading_from_rotation_scan
 from ..laws.base import capped_gain
 from ..types import Phase, Twist
-from .base import Outcome, PhaseHandler, Transition
+from ..transitions import ALIGNED
+from .base import Outcome, PhaseHandler
 
 
 class Align(PhaseHandler):
@@ -16,15 +17,6 @@ class Align(PhaseHandler):
     descend into). Default controller only."""
 
     phase = Phase.ALIGN
-    transitions = (
-        Transition(
-            "aligned",
-            Phase.ALIGN,
-            Phase.ROTATE,
-            "abs(heading estimate of the full-circle scan) < align_tolerance_rad",
-            immediate=True,
-        ),
-    )
 
     def step(self, ctx, m) -> Outcome:
         cfg, st = self.config, ctx.state
@@ -34,7 +26,7 @@ class Align(PhaseHandler):
         if abs(est) < cfg.align_tolerance_rad:
             st.sigma_s = 1.0 if est >= 0 else -1.0
             return Outcome(
-                Twist(), "aligned", f"aligned: heading estimate {math.degrees(est):.1f} deg"
+                Twist(), ALIGNED, f"aligned: heading estimate {math.degrees(est):.1f} deg"
             )
         st.reason = f"aligning: heading estimate {math.degrees(est):.1f} deg"
         gain = capped_gain(cfg.align_gain, cfg.max_step_fraction, ctx.dt)

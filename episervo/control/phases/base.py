@@ -1,4 +1,4 @@
-"""What every phase shares: the transition declaration, a step's outcome, the run's memory."""
+"""What every phase shares: a step's outcome, the run's memory, the handler interface."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from ..transitions import Transition, out_of
 from ..types import Phase, Twist
 
 if TYPE_CHECKING:
@@ -20,28 +21,12 @@ if TYPE_CHECKING:
 
 
 @dataclass(frozen=True)
-class Transition:
-    """One edge of the phase machine.
-
-    name: what the phase returns to take it. source, target: phases (source None: any running
-    phase, a transition of the machine itself). when: its condition, for
-    people (docs/controller.md draws the table from these). immediate: the target phase also
-    steps on the frame of the transition (else that frame's command is zero).
-    """
-
-    name: str
-    source: Phase | None
-    target: Phase
-    when: str
-    immediate: bool = False
-
-
-@dataclass(frozen=True)
 class Outcome:
-    """A phase's answer to one frame: the twist it wants and, optionally, a transition."""
+    """A phase's answer to one frame: the twist it wants and, optionally, the transition it
+    takes (a constant of :mod:`episervo.control.transitions`, never its name)."""
 
     twist: Twist
-    transition: str | None = None
+    transition: Transition | None = None
     reason: str = ""
 
 
@@ -91,12 +76,17 @@ class Context:
 class PhaseHandler:
     """One phase of the machine (one module of this package each).
 
-    phase: the Phase it runs. transitions: its outgoing edges. :meth:`enter` is called on every
-    entry (fresh per-visit trackers); :meth:`step` once per frame.
+    phase: the Phase it runs; its outgoing edges are the table's rows out of it
+    (:meth:`transitions`). :meth:`enter` is called on every entry (fresh per-visit trackers);
+    :meth:`step` once per frame.
     """
 
     phase: ClassVar[Phase]
-    transitions: ClassVar[tuple[Transition, ...]] = ()
+
+    @classmethod
+    def transitions(cls) -> tuple[Transition, ...]:
+        """The transitions this phase may return: the table's rows out of it."""
+        return out_of(cls.phase)
 
     def __init__(self, config: "ControllerConfig"):
         self.config = config

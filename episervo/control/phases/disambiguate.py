@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..types import Phase, Twist
-from .base import Outcome, PhaseHandler, Transition, horizontal
+from ..transitions import EPIPOLE_CHOSEN
+from .base import Outcome, PhaseHandler, horizontal
 
 
 class Disambiguate(PhaseHandler):
@@ -14,15 +15,6 @@ class Disambiguate(PhaseHandler):
     other."""
 
     phase = Phase.DISAMBIGUATE
-    transitions = (
-        Transition(
-            "epipole chosen",
-            Phase.DISAMBIGUATE,
-            Phase.TRANSLATE,
-            "commanded travel >= probe_distance: keep the guess if phi fell, else flip it",
-            immediate=True,
-        ),
-    )
 
     def enter(self, ctx, m) -> None:
         l = horizontal(m.l)
@@ -42,7 +34,7 @@ class Disambiguate(PhaseHandler):
             ctx.run.c = self.guess if keep else -self.guess
             return Outcome(
                 Twist(),
-                "epipole chosen",
+                EPIPOLE_CHOSEN,
                 f"epipole chosen: phi changed by {dphi:+.3g} rad, "
                 f"{'kept' if keep else 'flipped'} the guess",
             )

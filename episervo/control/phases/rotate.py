@@ -7,7 +7,8 @@ import math
 from ...biconic import heading_from_rotation_scan
 from ..progress import ProgressMonitor
 from ..types import Phase, Twist
-from .base import Outcome, PhaseHandler, Transition
+from ..transitions import AUTO_EPIPOLAR, RE_ALIGNED, XI_NOT_DECREASING
+from .base import Outcome, PhaseHandler
 
 
 class Rotate(PhaseHandler):
@@ -16,33 +17,6 @@ class Rotate(PhaseHandler):
     once Psi stops falling over two windows of rotate_window_frames (its noise floor)."""
 
     phase = Phase.ROTATE
-    transitions = (
-        Transition(
-            "auto-epipolar",
-            Phase.ROTATE,
-            Phase.DISAMBIGUATE,
-            "no epipole chosen yet, and xi < xi_enter (radian laws: abs(heading) < "
-            "heading_enter_rad) on enter_frames frames, or Psi at its noise floor "
-            "(window mean not 10 % below the last) with xi <= xi_floor_max",
-            immediate=True,
-        ),
-        Transition(
-            "re-aligned",
-            Phase.ROTATE,
-            Phase.TRANSLATE,
-            "as auto-epipolar, once an epipole has been chosen (after a re-rotation)",
-            immediate=True,
-        ),
-        Transition(
-            "xi not decreasing",
-            Phase.ROTATE,
-            Phase.FAILED,
-            "rotated more than max_rotation_rad in this phase, or it would hand over "
-            "at a local minimum of xi (xi > xi_floor_max; radian laws without ALIGN, on "
-            "the first rotation: the full-circle scan puts the minimum beyond "
-            "align_tolerance_rad)",
-        ),
-    )
 
     def enter(self, ctx, m) -> None:
         self.count = 0
@@ -64,7 +38,7 @@ class Rotate(PhaseHandler):
         if self.rotated > cfg.max_rotation_rad:
             return Outcome(
                 Twist(),
-                "xi not decreasing",
+                XI_NOT_DECREASING,
                 f"xi not decreasing: rotated {math.degrees(self.rotated):.0f} deg, xi={m.xi:.3g}",
             )
         close = m.xi < cfg.xi_enter or (law.radians and psi < cfg.heading_enter_rad)
@@ -104,14 +78,14 @@ class Rotate(PhaseHandler):
             if local:
                 return Outcome(
                     Twist(),
-                    "xi not decreasing",
+                    XI_NOT_DECREASING,
                     f"xi not decreasing: {what}, a local minimum (heading outside "
                     f"the basin of eq. 7)",
                 )
         if handover is not None:
             if run.c is None:
-                return Outcome(Twist(), "auto-epipolar", handover + "; probing the guessed epipole")
-            return Outcome(Twist(), "re-aligned", handover + "; translating")
+                return Outcome(Twist(), AUTO_EPIPOLAR, handover + "; probing the guessed epipole")
+            return Outcome(Twist(), RE_ALIGNED, handover + "; translating")
         st.reason = f"rotating: xi={m.xi:.3g}"
         # Before any rotation the commanded-sign laws guess sigma_s; the next frame's change of
         # Psi corrects it.

@@ -17,7 +17,15 @@ from ...biconic import arc_lengths_px, biconic_normals, measure_normals, rotate_
 from ..arrival import ArrivalEstimate, ArrivalEstimator, ArrivalVerdict, arrival_test
 from ..laws import rotation_law, translation_law
 from ..types import Phase, Twist
-from .base import Outcome, PhaseHandler, Transition, horizontal
+from ..transitions import (
+    ARRIVED,
+    DIVERGING,
+    FINAL_HEADING_CHECK,
+    HEADING_DRIFTED,
+    HEADING_KEEPS_DRIFTING,
+    STOPPED_SHORT,
+)
+from .base import Outcome, PhaseHandler, horizontal
 
 
 @dataclass
@@ -40,50 +48,6 @@ class TranslationView:
 
 class Translate(PhaseHandler):
     phase = Phase.TRANSLATE
-    transitions = (
-        Transition(
-            "arrived",
-            Phase.TRANSLATE,
-            Phase.DONE,
-            "the law proposes arrival (or stalls at the floor) and the arrival test "
-            "passes: s_mean within its noise floor, the distance estimate consistent "
-            "with zero and its bound within claim_distance_m, the heading estimate "
-            "and its bound within theirs",
-        ),
-        Transition(
-            "final heading check",
-            Phase.TRANSLATE,
-            Phase.ROTATE,
-            "as arrived, the position passes but the heading does not, recheck_heading "
-            "and fewer than final_rotations checks done",
-        ),
-        Transition(
-            "stopped short",
-            Phase.TRANSLATE,
-            Phase.STALLED,
-            "the law proposes arrival or stalls, and the arrival test fails (reason, "
-            "residual px and distance estimate in the reason)",
-        ),
-        Transition(
-            "diverging",
-            Phase.TRANSLATE,
-            Phase.FAILED,
-            "the law sees no progress far from the floor",
-        ),
-        Transition(
-            "heading drifted",
-            Phase.TRANSLATE,
-            Phase.ROTATE,
-            "recheck_heading and abs(heading) > heading_exit (xi > xi_exit for laws not "
-            "in radians) on enter_frames frames, fewer than max_drift_rotations times",
-        ),
-        Transition(
-            "heading keeps drifting",
-            Phase.TRANSLATE,
-            Phase.FAILED,
-            "as heading drifted, once max_drift_rotations re-rotations are spent",
-        ),
-    )
 
     def needs_common_line(self) -> bool:
         # a radian law derotates the view and reads l from that matrix instead
@@ -158,12 +122,12 @@ class Translate(PhaseHandler):
                 if run.drift_rotations >= cfg.max_drift_rotations:
                     return Outcome(
                         Twist(),
-                        "heading keeps drifting",
+                        HEADING_KEEPS_DRIFTING,
                         f"heading keeps drifting: {what} after {run.drift_rotations} re-rotations",
                     )
                 run.drift_rotations += 1
                 st.sigma_s = 1.0
-                return Outcome(Twist(), "heading drifted", f"heading drifted: {what}")
+                return Outcome(Twist(), HEADING_DRIFTED, f"heading drifted: {what}")
         # the heading as the planar fit sees it: what the view was derotated by, plus its residual
         fine = derotated + est.dheading_rad if math.isfinite(est.dheading_rad) else heading
         view = TranslationView(c, st.s_mean, s_track, est, fine)
@@ -179,7 +143,7 @@ class Translate(PhaseHandler):
                 v = np.array([cs * v[0] + sn * v[1], -sn * v[0] + cs * v[1]])
             return Outcome(Twist(float(v[0]), float(v[1]), out.omega))
         if out.verdict == "diverging":
-            return Outcome(Twist(), "diverging", out.reason)
+            return Outcome(Twist(), DIVERGING, out.reason)
         if view.verdict_inputs is not None:
             est, fine = view.verdict_inputs
             st.arrival = est
@@ -189,19 +153,19 @@ class Translate(PhaseHandler):
             view.verdict if view.verdict is not None else arrival_test(est, st.s_mean, heading, cfg)
         )
         if verdict.ok:
-            return Outcome(Twist(), "arrived", f"{out.reason}; {verdict.reason}")
+            return Outcome(Twist(), ARRIVED, f"{out.reason}; {verdict.reason}")
         recheck = cfg.recheck_heading and run.final_rotations < cfg.final_rotations
         if verdict.position_ok and recheck:
             run.final_rotations += 1
             st.sigma_s = 1.0
             return Outcome(
                 Twist(),
-                "final heading check",
+                FINAL_HEADING_CHECK,
                 f"final heading check: estimate {math.degrees(heading or 0.0):+.4f} deg",
             )
         return Outcome(
             Twist(),
-            "stopped short",
+            STOPPED_SHORT,
             f"stopped short of the goal ({out.reason}): {verdict.reason}; residual "
             f"s_mean {st.s_mean:.3g} px, distance estimate "
             f"{abs(est.distance_m) * 100:.1f} +/- {est.distance_se_m * 100:.1f} cm",
