@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from episervo.tracking import PanoramicTracker
+from episervo.tracking.flow import lk
 from episervo_sim.render import CatadioptricRenderer, build_scene
 from episervo_sim.runner import run_scenario
 from episervo_sim.scenario import load_scenario
@@ -102,18 +103,18 @@ def main() -> None:
     m = trk.step(a)
     # 200 features: the verified pairs, padded to 200 with copies shifted by a third of a pixel
     reps = int(math.ceil(200 / max(1, m.n)))
-    pts = np.concatenate([trk._cur + 0.33 * k for k in range(reps)])[:200]
-    md = np.concatenate([trk.desired_kp[trk._ids]] * reps)[:200]
+    pts = np.concatenate([trk.tracks.px + 0.33 * k for k in range(reps)])[:200]
+    md = np.concatenate([trk.desired_kp[trk.tracks.ids]] * reps)[:200]
 
     def lk_step():
-        p1, ok, _ = trk._lk(a, b, pts, None)
+        p1, ok, _ = lk(trk.config, a, b, pts, None)
         trk._verify(md[ok], p1[ok])
 
     res["lk200_fb_verify_ms"] = median_ms(lk_step, args.repeats)
 
     def tracker_step():
         t2 = copy.copy(trk)
-        t2._ids, t2._cur, t2._prev = trk._ids.copy(), trk._cur.copy(), a
+        t2.tracks, t2._prev = trk.tracks.copy(), a
         t2.step(b)
 
     res["tracker_step_ms"] = median_ms(tracker_step, args.repeats)

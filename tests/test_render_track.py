@@ -197,7 +197,7 @@ def test_mutual_ratio_matches_equal_opencvs_brute_force_matcher(seed):
     """The tracker's matcher (one distance matrix for both directions) against OpenCV's
     BFMatcher run both ways: the same pairs on SIFT-like descriptors, half of them noisy
     copies of the other set (so the ratio and mutual tests both accept and refuse)."""
-    from episervo.tracking.tracker import mutual_ratio_matches
+    from episervo.tracking.matching import mutual_ratio_matches
 
     rng = np.random.default_rng(seed)
     a = rng.integers(0, 120, (700, 128)).astype(np.float32)
@@ -221,7 +221,7 @@ def test_mutual_ratio_matches_break_exact_ties_as_an_argmin_each_way(seed):
     descriptors, where distinct a lie at exactly the same distance from one b. The pairs are
     those of an argmin along each direction of the distance matrix, where the first of
     equals wins (also when that first one fails the ratio test)."""
-    from episervo.tracking.tracker import mutual_ratio_matches
+    from episervo.tracking.matching import mutual_ratio_matches
 
     def reference(a, b, ratio):
         d = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
@@ -282,7 +282,7 @@ def test_spread_pick_fills_the_emptiest_sectors_first(seed):
     """Water filling: at most ``room`` distinct candidates, and no pick could move to a
     sector that ends with fewer pairs and still has candidates left (checked against the
     final counts, not the function's own levels); in a sector, candidates in order."""
-    from episervo.tracking.tracker import spread_pick
+    from episervo.tracking.spread import spread_pick
 
     rng = np.random.default_rng(seed)
     nb, n = 12, int(rng.integers(1, 80))
@@ -324,7 +324,7 @@ def test_tracker_caps_its_pairs_and_spreads_them_over_the_view(world, paper):
     pose, bit = np.array(paper.start), 0
     for _ in range(5):
         pose = pose + np.array([-0.01, -0.01, 0.0])
-        before = set(capped._ids.tolist())
+        before = set(capped.tracks.ids.tolist())
         m = capped.step(rend.render(tuple(pose)))
         assert m.n <= 80
         if "capped" in m.counts:  # the cap bit this frame's new pairs only
@@ -360,27 +360,31 @@ def test_the_cap_keeps_room_for_the_features_a_sudden_loss_hid(world, paper, tri
     """During a recovery (its last try too, when no tries are left): the lost features
     matched again come back first, features found elsewhere get only the room the still
     hidden ones do not keep, and no tracked pair is dropped."""
-    from episervo.tracking import TrackerConfig
+    from episervo.tracking import TrackerConfig, Tracks
+    from episervo.tracking.redetection import Redetection
+    from episervo.tracking.spread import spread_keep
 
-    cam, _, rend = world
-    trk = PanoramicTracker(cam, rend.render(paper.goal), TrackerConfig(max_pairs=100))
+    cam = world[0]
+    cfg = TrackerConfig(max_pairs=100)
     n_old, n_new = 60, 80
     ids = np.arange(n_old + n_new)
-    trk._ids = ids
     rng = np.random.default_rng(0)
     az = rng.uniform(-np.pi, np.pi, len(ids))
-    trk._cur = np.column_stack([cam.cx + 200 * np.cos(az), cam.cy + 200 * np.sin(az)])
+    px = np.column_stack([cam.cx + 200 * np.cos(az), cam.cy + 200 * np.sin(az)])
     added = ids >= n_old
-    trk._lost_ids = np.arange(n_old, n_old + 30)  # 30 lost: 20 matched again, 10 still hidden
-    trk._lost_ids[20:] += 1000
-    trk._lost_tries = tries_left
-    keep = trk._spread_keep(added, recovering=True)
+    tracks = Tracks(ids, px, np.ones(len(ids)), added)
+    lost_ids = np.arange(n_old, n_old + 30)  # 30 lost: 20 matched again, 10 still hidden
+    lost_ids[20:] += 1000
+    rd = Redetection(cfg)
+    rd.lost_ids, rd.lost_tries = lost_ids, tries_left
+    assert rd.recovering("tracks_lost") and rd.recovering("") == (tries_left > 0)
+    keep = spread_keep(tracks, cam, cfg, lost_ids, recovering=True)
     assert keep[~added].all()  # tracked pairs stay
     assert keep[n_old : n_old + 20].all()  # the lost ones matched again: all back
     # the rest: 100 - 60 - 20 = 20 of room, 10 of it kept for the hidden ones
     assert np.count_nonzero(keep[n_old + 20 :]) == 10
     # not recovering: the others take the whole room
-    free = trk._spread_keep(added, recovering=False)
+    free = spread_keep(tracks, cam, cfg, lost_ids, recovering=False)
     assert free[~added].all() and np.count_nonzero(free) == 100
 
 
@@ -475,7 +479,7 @@ def test_tracker_moves_drifted_tracks_back_onto_their_features(world, paper):
     pose = np.array([6.0, -3.0, 0.4])
     step = np.array([-0.01, 0.005, -0.003])
     trk.step(rend.render(tuple(pose)))
-    trk._cur[::3] += np.array([3.0, 0.0])  # a third of the tracks drifted
+    trk.tracks.px[::3] += np.array([3.0, 0.0])  # a third of the tracks drifted
     corrected = 0
     for _ in range(6):
         pose = pose + step

@@ -3,6 +3,7 @@
 Part of the library but not of its pure core: this package imports OpenCV.
 """
 
-from .tracker import Matches, PanoramicTracker, TrackerConfig, TrackerStatus
+from .tracker import PanoramicTracker, TrackerConfig
+from .tracks import Matches, Tracks, TrackerStatus
 
-__all__ = ["Matches", "PanoramicTracker", "TrackerConfig", "TrackerStatus"]
+__all__ = ["Matches", "PanoramicTracker", "TrackerConfig", "TrackerStatus", "Tracks"]

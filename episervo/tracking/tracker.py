@@ -29,16 +29,20 @@ bad images (wrong size, wrong type, blank) give LOST with a reason.
 from __future__ import annotations
 
 import collections
-import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from ..camera import Camera
-from ..epipolar import ransac_essential
 from ..errors import ConfigError
 from ..params import check_fields, param
+from .flow import lk, track_frame
+from .matching import detect, match_desired, ring_mask
+from .redetection import Redetection
+from .spread import spread_keep
+from .tracks import MATCHED_QUALITY, Matches, Tracks, TrackerStatus
+from .verification import verify
 
 
 REDETECTION_COUNTS = (
@@ -47,12 +51,6 @@ REDETECTION_COUNTS = (
     "rematch_refresh",
     "drift_corrected",
 )
-
-
-class TrackerStatus(str, enum.Enum):
-    OK = "OK"
-    DEGRADED = "DEGRADED"
-    LOST = "LOST"
 
 
 #: why a tracker parameter cannot change while it runs
@@ -183,78 +181,6 @@ class TrackerConfig:
             )
 
 
-@dataclass
-class Matches:
-    """One frame's output. ids (N,) int track ids; desired_px, current_px (N, 2) pixels;
-    quality (N,) in (0, 1] (1 = forward-backward error 0); status and a reason."""
-
-    ids: np.ndarray
-    desired_px: np.ndarray
-    current_px: np.ndarray
-    quality: np.ndarray
-    status: TrackerStatus
-    reason: str = ""
-    counts: dict = field(default_factory=dict)
-
-    @property
-    def n(self) -> int:
-        return len(self.ids)
-
-
-def mutual_ratio_matches(
-    a: np.ndarray, b: np.ndarray, ratio: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Descriptor pairs (i, j) where b[j] is a[i]'s nearest neighbour, nearer than ``ratio``
-    times the second nearest (Lowe's test), and a[i] is b[j]'s nearest too (mutual best).
-
-    a: (N, D), b: (M, D) float32 descriptors, M >= 2. Returns ((K,) indexes into a, (K,)
-    into b), in a's order. All squared L2 distances come from one matrix product (both
-    directions share it): about a sixth of the time of OpenCV's brute-force matcher run
-    once each way, and the same pairs up to float32 rounding of near ties. b's nearest a
-    is read with an argmin down only the columns some a reaches at their least distance (an
-    argmin down every column of a row-major matrix costs twenty times a min): the same
-    answer, the first of exactly equal a included."""
-    a = np.asarray(a, np.float32)
-    b = np.asarray(b, np.float32)
-    d = a @ b.T
-    d *= -2.0
-    d += np.einsum("ij,ij->i", a, a)[:, None]
-    d += np.einsum("ij,ij->i", b, b)[None, :]
-    rows = np.arange(len(a))
-    j1 = np.argmin(d, axis=1)
-    d1 = d[rows, j1]  # a copy (fancy indexing)
-    # a[i] can be b[j1]'s nearest only at that column's least distance; of those columns,
-    # the argmin down each (the first a of equals) decides
-    reach = d1 <= d.min(axis=0)[j1]
-    cols = np.unique(j1[reach])
-    back = np.full(len(b), -1)
-    back[cols] = np.argmin(d[:, cols], axis=0)
-    d[rows, j1] = np.inf
-    d2 = d.min(axis=1)
-    ok = (np.maximum(d1, 0.0) < (ratio * ratio) * d2) & (back[j1] == rows)
-    return rows[ok], j1[ok]
-
-
-def spread_pick(bins: np.ndarray, taken: np.ndarray, room: int) -> np.ndarray:
-    """Indexes of at most ``room`` candidates, filling the emptiest sectors first.
-
-    bins: (N,) int sector of each candidate; taken: (S,) int pairs each sector already
-    holds. A candidate's level is its rank among its sector's candidates (in their order)
-    plus the sector's taken count; the lowest levels win, ties in candidate order (water
-    filling: the sectors end as even as the candidates allow)."""
-    order = np.lexsort((np.arange(len(bins)), bins))
-    sb = bins[order]
-    first = np.searchsorted(sb, sb)  # each one's sector's first place in the sorted order
-    level = np.empty(len(bins), np.int64)
-    level[order] = np.arange(len(bins)) - first + taken[sb]
-    return np.sort(np.argsort(level, kind="stable")[:room])
-
-
-def _empty(status: TrackerStatus, reason: str) -> Matches:
-    z = np.zeros((0, 2))
-    return Matches(np.zeros(0, np.int64), z, z.copy(), np.zeros(0), status, reason)
-
-
 class PanoramicTracker:
     """Tracks the desired image's features through a stream of current images.
 
@@ -263,6 +189,10 @@ class PanoramicTracker:
     match_threads: OpenCV threads for a SIFT detection (0: the process's setting). The
     detection is the one long step, while which the other nodes of a lockstep pipeline wait:
     two threads halve it where every other frame runs on one; the features are the same.
+
+    State between frames: ``tracks`` (:class:`~episervo.tracking.tracks.Tracks`, the
+    pairs), the last image, the last frame's largest motion and the re-matching rules'
+    memory (:class:`~episervo.tracking.redetection.Redetection`).
     """
 
     def __init__(
@@ -277,46 +207,33 @@ class PanoramicTracker:
             raise ConfigError(f"match_threads must be >= 0 (0: the process's), got {match_threads}")
         self.match_threads = match_threads
         self.camera = camera
-        self.config = config or TrackerConfig()
+        self.config = cfg = config or TrackerConfig()
         self._rng = np.random.default_rng(seed)
-        self.mask = self._ring_mask()
+        self.mask = ring_mask(camera, cfg.ring_margin_px, cfg.inner_radius_px)
         gray, why = self._to_gray(desired)
         if gray is None:
             raise ConfigError(f"desired image: {why}")
         self.desired = gray
-        self._sift = cv2.SIFT_create(nfeatures=self.config.max_features)
-        self._sift_initial = cv2.SIFT_create(nfeatures=self.config.initial_features)
-        kp, des = self._detect(self._sift_initial, gray)
+        self._sift = cv2.SIFT_create(nfeatures=cfg.max_features)
+        self._sift_initial = cv2.SIFT_create(nfeatures=cfg.initial_features)
+        kp, des = detect(self._sift_initial, gray, self.mask, match_threads)
         self.desired_kp = np.array([k.pt for k in kp], np.float64).reshape(-1, 2)
         self.desired_des = des if des is not None else np.zeros((0, 128), np.float32)
         self.reset()
 
     def reset(self) -> None:
-        self._ids = np.zeros(0, np.int64)  # index into desired_kp
-        self._cur = np.zeros((0, 2))
+        self.tracks = Tracks.empty()
         self._prev: np.ndarray | None = None
         self.frames = 0
         self.rematches = 0
         # re-detections by reason (rematch_few_pairs, ...) and drift_corrected, since reset
         self.totals: collections.Counter[str] = collections.Counter()
-        self._recent: collections.deque[np.ndarray] = collections.deque(
-            maxlen=self.config.redetect_window
-        )  # pairs of the last frames
-        self._matched_at = 0  # the frame of the last matching against the desired image
+        self.redetection = Redetection(self.config)
         self._motion_px = np.inf  # the largest track displacement of the last frame (inf: unknown)
-        # after a sudden loss: the desired features it took, and the tries left
-        self._lost_ids, self._lost_tries = np.zeros(0, np.int64), 0
+        #: this frame's drift corrections: (desired id, (2,) old px, (2,) new px)
+        self.corrections: list[tuple[int, np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ helpers
-    def _ring_mask(self) -> np.ndarray:
-        c = self.camera
-        vv, uu = np.mgrid[0 : c.height, 0 : c.width]
-        r = np.hypot((uu - c.cx) * c.f_mean / c.fx, (vv - c.cy) * c.f_mean / c.fy)
-        rim = c.rim_px if np.isfinite(c.rim_px) else 0.5 * min(c.width, c.height)
-        m = (r < rim - self.config.ring_margin_px) & (r > self.config.inner_radius_px)
-        m &= c.mask_image() > 0  # the calibration's dead zone and hidden sectors
-        return (m * 255).astype(np.uint8)
-
     def _to_gray(self, img) -> tuple[np.ndarray | None, str]:
         if not isinstance(img, np.ndarray):
             return None, f"expected a numpy image, got {type(img).__name__}"
@@ -331,32 +248,15 @@ class PanoramicTracker:
 
     def _verify(self, md: np.ndarray, ma: np.ndarray) -> np.ndarray:
         """(N,) bool: pairs consistent with one planar essential matrix (and inside the rim)."""
-        xd = self.camera.back_project(md)
-        xa = self.camera.back_project(ma)
-        ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
-        keep = np.zeros(len(md), bool)
-        if ok.sum() < 8:
-            return keep
-        _, inl = ransac_essential(
-            xd[ok],
-            xa[ok],
-            threshold_rad=self.config.ransac_threshold_rad,
-            iterations=self.config.ransac_iterations,
+        cfg = self.config
+        return verify(
+            self.camera,
+            md,
+            ma,
+            threshold_rad=cfg.ransac_threshold_rad,
+            iterations=cfg.ransac_iterations,
             rng=self._rng,
         )
-        keep[np.flatnonzero(ok)[inl]] = True
-        return keep
-
-    def _detect(self, sift, gray: np.ndarray):
-        """SIFT keypoints and descriptors inside the mask, on ``match_threads`` threads."""
-        if not self.match_threads:
-            return sift.detectAndCompute(gray, self.mask)
-        before = cv2.getNumThreads()
-        cv2.setNumThreads(self.match_threads)
-        try:
-            return sift.detectAndCompute(gray, self.mask)
-        finally:
-            cv2.setNumThreads(before)
 
     def _match(
         self, gray: np.ndarray, exclude: np.ndarray, initial: bool = False
@@ -364,219 +264,131 @@ class PanoramicTracker:
         """Descriptor matches (desired index, current pixel) for desired features not in
         ``exclude`` (every one when it is empty): ratio test and mutual best. initial: detect
         the denser feature set."""
-        kp, des = self._detect(self._sift_initial if initial else self._sift, gray)
-        if des is None or len(kp) < 2 or len(self.desired_des) < 2:
-            return np.zeros(0, np.int64), np.zeros((0, 2))
-        di, dj = mutual_ratio_matches(self.desired_des, des, self.config.ratio)
-        keep = ~np.isin(di, exclude)
-        di, dj = di[keep], dj[keep]
-        pts = np.array([k.pt for k in kp], np.float64).reshape(-1, 2)
-        return di.astype(np.int64), pts[dj]
-
-    def _lk(
-        self,
-        src: np.ndarray,
-        dst: np.ndarray,
-        p0: np.ndarray,
-        init: np.ndarray | None,
-        levels: int | None = None,
-    ):
-        """LK from src to dst with a forward-backward check -> (points (N, 2), ok, fb error).
-        levels: pyramid levels above the image (default ``lk_levels``)."""
-        cfg = self.config
-        crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
-        lv = cfg.lk_levels if levels is None else levels
-        kw = dict(winSize=(cfg.lk_window, cfg.lk_window), maxLevel=lv, criteria=crit)
-        p0f = p0.astype(np.float32).reshape(-1, 1, 2)
-        if init is not None:
-            p1, st, _ = cv2.calcOpticalFlowPyrLK(
-                src,
-                dst,
-                p0f,
-                init.astype(np.float32).reshape(-1, 1, 2).copy(),
-                flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
-                **kw,
-            )
-        else:
-            p1, st, _ = cv2.calcOpticalFlowPyrLK(src, dst, p0f, None, **kw)
-        # back from p1, starting at p0: a true track returns within fb_max_px, which the
-        # finest levels find (the coarse ones only widen a search that starts at the answer)
-        kw["maxLevel"] = min(lv, cfg.fb_levels)
-        pb, stb, _ = cv2.calcOpticalFlowPyrLK(
-            dst, src, p1, p0f.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw
-        )
-        fb = np.linalg.norm(pb.reshape(-1, 2) - p0, axis=1)
-        ok = (st.ravel() == 1) & (stb.ravel() == 1) & (fb < cfg.fb_max_px)
-        return p1.reshape(-1, 2).astype(np.float64), ok, fb
-
-    def _levels_for_motion(self) -> int:
-        """Pyramid levels frame to frame: the fewest whose top level's half window covers
-        ``lk_motion_margin`` times the last frame's largest displacement (plus 2 px); all
-        ``lk_levels`` when it is unknown (after a reset, a bad frame or a frame
-        without tracks)."""
-        cfg = self.config
-        need = cfg.lk_motion_margin * self._motion_px + 2.0
-        for lv in range(cfg.lk_min_levels, cfg.lk_levels):
-            if (cfg.lk_window // 2) * 2**lv >= need:
-                return lv
-        return cfg.lk_levels
-
-    def _track(self, prev: np.ndarray, gray: np.ndarray, p0: np.ndarray):
-        """Frame-to-frame LK with the levels the motion needs; the points that fail are
-        tracked again with every level (a jump the last frame did not foresee)."""
-        cfg = self.config
-        lv = self._levels_for_motion()
-        p1, ok, fb = self._lk(prev, gray, p0, None, lv)
-        if lv < cfg.lk_levels and not ok.all():
-            bad = np.flatnonzero(~ok)
-            q1, qok, qfb = self._lk(prev, gray, p0[bad], None, cfg.lk_levels)
-            p1[bad], ok[bad], fb[bad] = q1, qok, qfb
-        return p1, ok, fb
-
-    def _spread_keep(self, added: np.ndarray, recovering: bool) -> np.ndarray:
-        """(N,) bool: the pairs kept under ``max_pairs``: every tracked one, and of the
-        ``added`` ones (just matched) those that fill the emptiest azimuth sectors first.
-        After a sudden loss, the features it took come back first, and room stays kept for
-        those still hidden (at most down to ``wanted`` pairs), so that features found
-        elsewhere meanwhile do not fill the cap and shut them out. recovering: a sudden
-        loss is being recovered (its last try included, when no tries are left)."""
-        cfg, c = self.config, self.camera
-        az = np.arctan2(self._cur[:, 1] - c.cy, self._cur[:, 0] - c.cx)
-        nb = cfg.spread_bins
-        b = np.minimum(((az + np.pi) * (nb / (2 * np.pi))).astype(np.int64), nb - 1)
-        keep = ~added
-        room = cfg.max_pairs - int(np.count_nonzero(keep))
-        new = np.flatnonzero(added)
-        lost = np.isin(self._ids[new], self._lost_ids) if recovering else np.zeros(len(new), bool)
-        reserve = len(np.setdiff1d(self._lost_ids, self._ids[keep])) if recovering else 0
-
-        def take(group: np.ndarray, room: int) -> int:
-            if room > 0 and len(group):
-                pick = group[spread_pick(b[group], np.bincount(b[keep], minlength=nb), room)]
-                keep[pick] = True
-                return len(pick)
-            return 0
-
-        back = take(new[lost], room)
-        # the others: the room left, but what the still-hidden ones keep
-        n = int(np.count_nonzero(keep))
-        floor = min(cfg.wanted, cfg.max_pairs) - n
-        take(new[~lost], max(room - back - max(reserve - back, 0), floor, 0))
-        return keep
-
-    def _rematch_reason(self, anchored: bool) -> str:
-        """Why this frame matches against the desired image again: "few_pairs",
-        "tracks_lost", "refresh", or "" for not."""
-        cfg, n = self.config, len(self._ids)
-        since = self.frames - self._matched_at
-        if n < 8 or (n < cfg.replenish_below and since >= cfg.replenish_every):
-            return "few_pairs"
-        top = max(self._recent, key=len, default=np.zeros(0, np.int64))  # the most pairs
-        if not self._lost_tries and n < cfg.redetect_share * len(top):
-            # a sudden loss: something hides part of the view (a person walking by)
-            self._lost_ids = np.setdiff1d(top, self._ids)
-            self._lost_tries = cfg.redetect_tries
-        elif self._lost_tries and np.isin(self._lost_ids, self._ids).mean() >= 0.5:
-            # back: half the features it took are tracked again (not merely as many pairs
-            # found elsewhere while the hidden part stays hidden)
-            self._lost_ids, self._lost_tries = np.zeros(0, np.int64), 0
-        if self._lost_tries and since >= cfg.redetect_every:
-            self._lost_tries -= 1
-            return "tracks_lost"
-        if cfg.refresh_every and since >= cfg.refresh_every and not anchored:
-            return "refresh"
-        return ""
+        sift = self._sift_initial if initial else self._sift
+        kp, des = detect(sift, gray, self.mask, self.match_threads)
+        return match_desired(self.desired_des, kp, des, exclude, self.config.ratio)
 
     # ------------------------------------------------------------------ the frame
     def step(self, image) -> Matches:
-        """Track into a new current image; never raises for a bad frame."""
+        """Track into a new current image; never raises for a bad frame. Stages: follow
+        the tracks (LK), match against the desired image again when the rules say so,
+        verify the geometry and cap the pairs."""
         gray, why = self._to_gray(image)
         if gray is None:
             self._motion_px = np.inf  # the next frame is two frames' motion away
-            return _empty(TrackerStatus.LOST, f"bad frame: {why}")
+            return Matches.empty(TrackerStatus.LOST, f"bad frame: {why}")
         self.frames += 1
-        self.corrections: list[tuple[int, np.ndarray, np.ndarray]] = []
-        cfg = self.config
+        self.corrections = []
         counts = {"dropped_lk": 0, "dropped_geometry": 0, "added": 0}
-        quality = np.ones(len(self._ids))
-        disp = np.inf
-        if not (len(self._ids) and self._prev is not None):
-            self._motion_px = np.inf
-        else:
-            md = self.desired_kp[self._ids]
-            disp = np.median(np.linalg.norm(self._cur - md, axis=1))
-            if disp < cfg.anchor_px:
-                # from the last positions: the motion since the last frame is small
-                p1, ok, fb = self._lk(self.desired, gray, md, self._cur, cfg.anchored_levels)
-                # views alike: every true pair is displaced about as little as the median;
-                # a pair far beyond it is a wrong match that slipped through verification
-                d = np.linalg.norm(p1 - md, axis=1)
-                far = d > 3.0 * max(disp, 1.0) + 5.0
-                counts["dropped_displacement"] = int(np.count_nonzero(far & ok))
-                ok &= ~far
-            else:
-                p1, ok, fb = self._track(self._prev, gray, self._cur)
-            moved = np.linalg.norm(p1[ok] - self._cur[ok], axis=1)
-            self._motion_px = float(moved.max()) if len(moved) else np.inf
-            counts["dropped_lk"] = int(np.count_nonzero(~ok))
-            self._ids, self._cur = self._ids[ok], p1[ok]
-            quality = 1.0 / (1.0 + fb[ok])
-        anchored = bool(len(self._ids)) and self._prev is not None and disp < cfg.anchor_px
-        why = self._rematch_reason(anchored)
-        added = np.zeros(len(self._ids), bool)  # the pairs this frame's matching adds
+        anchored = self._follow(gray, counts)
+        why = self.redetection.reason(self.tracks.ids, self.frames, anchored)
         if why:
-            counts["rematch_" + why] = 1
-            refresh = why == "refresh"
-            # looking for the features lost or drifted: the denser detector, as at the start
-            di, cur = self._match(
-                gray,
-                np.zeros(0, np.int64) if refresh else self._ids,
-                initial=why != "few_pairs" or len(self._ids) < 8,
-            )
-            if refresh and len(di):  # tracked features: correct the ones that drifted
-                pos = {int(i): k for k, i in enumerate(self._ids)}
-                fresh = np.array([int(i) not in pos for i in di], bool)
-                for i, c in zip(di[~fresh], cur[~fresh]):
-                    k = pos[int(i)]
-                    if cfg.drift_px < float(np.linalg.norm(c - self._cur[k])) < cfg.drift_max_px:
-                        self.corrections.append((int(i), self._cur[k].copy(), c.copy()))
-                        self._cur[k] = c
-                        quality[k] = 0.5
-                counts["drift_corrected"] = len(self.corrections)
-                di, cur = di[fresh], cur[fresh]
-            self.rematches += 1
-            self._matched_at = self.frames
-            added = np.arange(len(self._ids) + len(di)) >= len(self._ids)
-            if len(di):
-                counts["added"] = len(di)
-                self._ids = np.concatenate([self._ids, di])
-                self._cur = np.concatenate([self._cur, cur])
-                quality = np.concatenate([quality, np.full(len(di), 0.5)])
-        if len(self._ids):
-            keep = self._verify(self.desired_kp[self._ids], self._cur)
-            counts["dropped_geometry"] = int(np.count_nonzero(~keep))
-            self._ids, self._cur, quality = self._ids[keep], self._cur[keep], quality[keep]
-            added = added[keep]
-            if cfg.max_pairs and len(self._ids) > cfg.max_pairs:
-                keep = self._spread_keep(added, why == "tracks_lost" or self._lost_tries > 0)
-                counts["capped"] = int(np.count_nonzero(~keep))
-                self._ids, self._cur, quality = self._ids[keep], self._cur[keep], quality[keep]
-        self._recent.append(self._ids.copy())
+            self._rematch(gray, why, counts)
+        self._keep_verified(why, counts)
+        self.redetection.recent.append(self.tracks.ids.copy())
         self.totals.update({k: v for k, v in counts.items() if k in REDETECTION_COUNTS})
         self._prev = gray
-        n = len(self._ids)
+        return self._matches(counts)
+
+    def _follow(self, gray: np.ndarray, counts: dict) -> bool:
+        """LK stage: the tracks into ``gray``, from the desired image once the views look
+        alike (median displacement below ``anchor_px``), else from the last image; the
+        tracks LK loses are dropped. Returns whether they were followed from the desired
+        image (anchored)."""
+        cfg = self.config
+        t = self.tracks = self.tracks.next_frame()
+        if not (len(t) and self._prev is not None):
+            self._motion_px = np.inf
+            return False
+        md = self.desired_kp[t.ids]
+        disp = np.median(np.linalg.norm(t.px - md, axis=1))
+        if disp < cfg.anchor_px:
+            # from the last positions: the motion since the last frame is small
+            p1, ok, fb = lk(cfg, self.desired, gray, md, t.px, cfg.anchored_levels)
+            # views alike: every true pair is displaced about as little as the median;
+            # a pair far beyond it is a wrong match that slipped through verification
+            d = np.linalg.norm(p1 - md, axis=1)
+            far = d > 3.0 * max(disp, 1.0) + 5.0
+            counts["dropped_displacement"] = int(np.count_nonzero(far & ok))
+            ok &= ~far
+        else:
+            p1, ok, fb = track_frame(cfg, self._prev, gray, t.px, self._motion_px)
+        moved = np.linalg.norm(p1[ok] - t.px[ok], axis=1)
+        self._motion_px = float(moved.max()) if len(moved) else np.inf
+        counts["dropped_lk"] = int(np.count_nonzero(~ok))
+        self.tracks = t.select(ok).moved(p1[ok], 1.0 / (1.0 + fb[ok]))
+        return bool(len(self.tracks)) and bool(disp < cfg.anchor_px)
+
+    def _rematch(self, gray: np.ndarray, why: str, counts: dict) -> None:
+        """Matching stage: the desired features matched in ``gray`` join the tracks (not
+        those tracked already); on a refresh, tracked ones that drifted move to their match."""
+        counts["rematch_" + why] = 1
+        refresh = why == "refresh"
+        t = self.tracks
+        # looking for the features lost or drifted: the denser detector, as at the start
+        di, cur = self._match(
+            gray,
+            np.zeros(0, np.int64) if refresh else t.ids,
+            initial=why != "few_pairs" or len(t) < 8,
+        )
+        if refresh and len(di):  # tracked features: correct the ones that drifted
+            fresh = self._correct_drift(di, cur)
+            counts["drift_corrected"] = len(self.corrections)
+            di, cur = di[fresh], cur[fresh]
+        self.rematches += 1
+        self.redetection.matched_at = self.frames
+        if len(di):
+            counts["added"] = len(di)
+            self.tracks = t.append(Tracks.matched(di, cur))
+
+    def _correct_drift(self, di: np.ndarray, cur: np.ndarray) -> np.ndarray:
+        """Moves each track whose fresh match (desired ids ``di``, (K, 2) pixels ``cur``)
+        lies between ``drift_px`` and ``drift_max_px`` from it onto the match, in place,
+        noting it in ``corrections``. Returns (K,) bool: the matches of untracked features."""
+        cfg, t = self.config, self.tracks
+        pos = {int(i): k for k, i in enumerate(t.ids)}
+        fresh = np.array([int(i) not in pos for i in di], bool)
+        for i, c in zip(di[~fresh], cur[~fresh]):
+            k = pos[int(i)]
+            if cfg.drift_px < float(np.linalg.norm(c - t.px[k])) < cfg.drift_max_px:
+                self.corrections.append((int(i), t.px[k].copy(), c.copy()))
+                t.px[k] = c
+                t.quality[k] = MATCHED_QUALITY
+        return fresh
+
+    def _keep_verified(self, why: str, counts: dict) -> None:
+        """Verification stage: the pairs that agree with one planar E, then at most
+        ``max_pairs`` of them (the tracked ones first, the new ones spread over the view)."""
+        cfg, t = self.config, self.tracks
+        if not len(t):
+            return
+        keep = self._verify(self.desired_kp[t.ids], t.px)
+        counts["dropped_geometry"] = int(np.count_nonzero(~keep))
+        t = t.select(keep)
+        if cfg.max_pairs and len(t) > cfg.max_pairs:
+            rd = self.redetection
+            keep = spread_keep(t, self.camera, cfg, rd.lost_ids, rd.recovering(why))
+            counts["capped"] = int(np.count_nonzero(~keep))
+            t = t.select(keep)
+        self.tracks = t
+
+    def _matches(self, counts: dict) -> Matches:
+        """The frame's output from the tracks, with its status (LOST below 8 pairs, DEGRADED
+        below ``wanted``)."""
+        t, wanted = self.tracks, self.config.wanted
+        n = len(t)
         if n < 8:
             status, reason = TrackerStatus.LOST, f"{n} verified pairs (< 8)"
-        elif n < cfg.wanted:
-            status, reason = TrackerStatus.DEGRADED, f"{n} verified pairs (< {cfg.wanted})"
+        elif n < wanted:
+            status, reason = TrackerStatus.DEGRADED, f"{n} verified pairs (< {wanted})"
         else:
             status, reason = TrackerStatus.OK, f"{n} verified pairs"
         return Matches(
-            self._ids.copy(),
-            self.desired_kp[self._ids],
-            self._cur.copy(),
-            quality,
-            status,
-            reason,
-            counts,
+            ids=t.ids.copy(),
+            desired_px=self.desired_kp[t.ids],
+            current_px=t.px.copy(),
+            quality=t.quality,
+            status=status,
+            reason=reason,
+            counts=counts,
         )
