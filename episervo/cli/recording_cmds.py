@@ -238,13 +238,19 @@ RECORDING_HELP = (
 
 
 def register(sub) -> None:
-    from ..runtime import add_zenoh_args
-
     sub.add_parser(
         "record",
         help="record messages to MCAP (Ctrl-C to stop); 'episervo record --help' for its options",
     )
+    _add_info(sub)
+    _add_recover(sub)
+    _add_replay(sub)
+    _add_report(sub)
+    _add_export(sub)
+    _add_rerun(sub)
 
+
+def _add_info(sub) -> None:
     inf = sub.add_parser("info", help="channels, counts, rates and duration of a recording")
     inf.add_argument("file", nargs="+", help=RECORDING_HELP)
     inf.add_argument("--json", action="store_true")
@@ -256,10 +262,16 @@ def register(sub) -> None:
     )
     inf.set_defaults(func=cmd_info)
 
+
+def _add_recover(sub) -> None:
     rc_ = sub.add_parser("recover", help="copy every intact message into a new recording")
     rc_.add_argument("file")
     rc_.add_argument("output", metavar="OUT.mcap")
     rc_.set_defaults(func=cmd_recover)
+
+
+def _add_replay(sub) -> None:
+    from ..runtime import add_zenoh_args
 
     rp = sub.add_parser("replay", help="republish a recording with its original timing")
     add_zenoh_args(rp)
@@ -298,6 +310,8 @@ def register(sub) -> None:
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=cmd_replay)
 
+
+def _add_report(sub) -> None:
     rr = sub.add_parser("report", help="paper-style figures and a summary from a recording")
     rr.add_argument("file", nargs="+", help=RECORDING_HELP)
     rr.add_argument("-o", "--out", required=True, metavar="DIR")
@@ -310,6 +324,8 @@ def register(sub) -> None:
     )
     rr.set_defaults(func=cmd_report)
 
+
+def _add_export(sub) -> None:
     ex = sub.add_parser("export", help="convert a recording for other tools")
     ex.add_argument("format", choices=("foxglove",))
     ex.add_argument("file", nargs="+", help=RECORDING_HELP)
@@ -324,6 +340,8 @@ def register(sub) -> None:
     ex.add_argument("--force", action="store_true", help="overwrite OUT.mcap")
     ex.set_defaults(func=cmd_export)
 
+
+def _add_rerun(sub) -> None:
     rn = sub.add_parser(
         "rerun",
         help="re-run tracker and controller on a recording's images and compare the commands",

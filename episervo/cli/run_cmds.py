@@ -215,6 +215,14 @@ def cmd_router(args) -> int:
 
 
 def register(sub) -> None:
+    _add_launch(sub)
+    _add_ps(sub)
+    _add_logs(sub)
+    _add_stop(sub)
+    _add_router(sub)
+
+
+def _add_launch(sub) -> None:
     la = sub.add_parser(
         "launch",
         help="run the services of a launch file",
@@ -282,11 +290,15 @@ def register(sub) -> None:
     la.add_argument("--detached-child", action="store_true", help=argparse.SUPPRESS)
     la.set_defaults(func=cmd_launch)
 
+
+def _add_ps(sub) -> None:
     ps = sub.add_parser("ps", help="the running and recent runs of this checkout")
     ps.add_argument("-a", "--all", action="store_true", help="every run the list keeps")
     ps.add_argument("--json", action="store_true")
     ps.set_defaults(func=cmd_ps)
 
+
+def _add_logs(sub) -> None:
     lg = sub.add_parser("logs", help="the log of a run or of one of its nodes")
     lg.add_argument(
         "name", nargs="?", default=None, help="process name (default: the launcher's own console)"
@@ -302,6 +314,8 @@ def register(sub) -> None:
     lg.add_argument("-f", "--follow", action="store_true", help="until the launch ends")
     lg.set_defaults(func=cmd_logs)
 
+
+def _add_stop(sub) -> None:
     sp = sub.add_parser("stop", help="stop a launch (all its processes)")
     sp.add_argument(
         "--run",
@@ -314,6 +328,8 @@ def register(sub) -> None:
     sp.add_argument("--timeout", type=float, default=30.0)
     sp.set_defaults(func=cmd_stop)
 
+
+def _add_router(sub) -> None:
     ro = sub.add_parser(
         "router",
         help="a loopback router on a free port, for replays and tools (found by them)",

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -11,165 +10,9 @@ from ..errors import EpiservoError
 from ..argtypes import (
     floats_arg,
     fraction_arg,
-    frames_arg,
-    nonneg_arg,
     pose_arg,
-    positive_arg,
-    tolerance_arg,
 )
-
-
-#: one flag per imperfection: (flag, type, metavar, help); the field is the flag's name
-REALISM_FLAGS = (
-    ("--shot-noise", nonneg_arg, "K", "signal-dependent noise: variance = K x grey level"),
-    ("--read-noise", nonneg_arg, "GREY", "sensor read noise, grey levels (std)"),
-    ("--gain-drift", fraction_arg, "FRAC", "slow exposure/gain drift amplitude"),
-    ("--auto-exposure", bool, None, "the camera's gain tracks mid-grey"),
-    ("--vignetting", fraction_arg, "FRAC", "brightness lost at the rim"),
-    ("--defocus-px", nonneg_arg, "PX", "defocus blur sigma"),
-    ("--exposure-s", nonneg_arg, "S", "exposure time: motion blur from the robot's motion"),
-    ("--jpeg-quality", int, "Q", "JPEG compression at this quality (1-100)"),
-    ("--lighting-change", bool, None, "run lights dimmed 40 %%, one lamp off"),
-    ("--people", int, "N", "people walking through the hall"),
-    ("--body-radius-px", nonneg_arg, "PX", "camera body hiding the image centre"),
-    ("--mast-deg", nonneg_arg, "DEG", "a mast hiding this wide a sector"),
-)
-
-
-def _add_sim_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--scenario",
-        default="paper",
-        help="built-in scenario name (see sim/scenarios/) or a .toml path (default: paper)",
-    )
-    p.add_argument("--seed", type=int, default=None, help="noise / calibration-error seed")
-    p.add_argument(
-        "--noise-px",
-        type=nonneg_arg,
-        default=None,
-        help="Gaussian pixel noise, standard deviation in pixels",
-    )
-    p.add_argument(
-        "--calib-error",
-        type=nonneg_arg,
-        default=None,
-        metavar="PCT",
-        help="calibration error handed to the controller, percent",
-    )
-    p.add_argument(
-        "--controller",
-        choices=("default", "paper"),
-        default=None,
-        help="default: with initial alignment and the robust laws; paper: the paper's laws exactly",
-    )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=None,
-        metavar="NODE.KEY=VALUE",
-        help="a controller or tracker parameter over the scenario's [controller] / [tracker] "
-        "table (repeatable; e.g. controller.alpha=2, tracker.max_pairs=300; the keys of a "
-        "launch file's [process.params], docs/parameters.md)",
-    )
-    p.add_argument("--max-time", type=float, default=None, help="simulated seconds allowed")
-    p.add_argument(
-        "--features",
-        choices=("ideal", "rendered"),
-        default=None,
-        help="ideal: projected scene points; rendered: rendered images through the OpenCV tracker",
-    )
-    p.add_argument(
-        "--frame-rate",
-        type=positive_arg,
-        default=None,
-        metavar="HZ",
-        help="camera frame rate (default: the scenario's, 30)",
-    )
-    p.add_argument(
-        "--dt-jitter",
-        type=fraction_arg,
-        default=None,
-        metavar="FRAC",
-        help="jitter every frame interval by up to +/- this fraction (e.g. 0.5)",
-    )
-    p.add_argument(
-        "--drop",
-        type=fraction_arg,
-        default=None,
-        metavar="FRAC",
-        help="lose this fraction of frames at random (e.g. 0.2)",
-    )
-    p.add_argument(
-        "--delay",
-        type=frames_arg,
-        default=None,
-        metavar="FRAMES",
-        help="apply every command this many frames late (actuation delay)",
-    )
-    p.add_argument(
-        "--tolerance",
-        type=tolerance_arg,
-        default=None,
-        metavar="M,DEG",
-        help="ground-truth tolerance of 'converged' (default 0.02,0.2)",
-    )
-    g = p.add_argument_group(
-        "realism (rendered features): the virtual camera's imperfections, a preset and any "
-        "field on top (sim/render/realism.py)"
-    )
-    g.add_argument("--realism", choices=("none", "realistic", "harsh"), default=None)
-    for flag, typ, metavar, what in REALISM_FLAGS:
-        if typ is bool:
-            g.add_argument(flag, action="store_true", default=None, help=what)
-        else:
-            g.add_argument(flag, type=typ, default=None, metavar=metavar, help=what)
-
-
-def _scenario_from_args(args):
-    from episervo_sim.scenario import load_scenario
-
-    sc = load_scenario(args.scenario)
-    kw = {}
-    for a, k in (
-        ("seed", "seed"),
-        ("noise_px", "noise_px"),
-        ("calib_error", "calib_error_pct"),
-        ("controller", "controller"),
-        ("max_time", "max_time_s"),
-        ("features", "features"),
-        ("frame_rate", "rate_hz"),
-        ("dt_jitter", "dt_jitter"),
-        ("drop", "drop"),
-        ("delay", "delay_frames"),
-    ):
-        v = getattr(args, a, None)
-        if v is not None:
-            kw[k] = v
-    tol = getattr(args, "tolerance", None)
-    if tol is not None:
-        kw["tol_position_m"], kw["tol_heading_deg"] = tol
-    sc = sc.with_run(**kw) if kw else sc
-    if getattr(args, "set", None):
-        sc = sc.with_params(args.set)
-    fields = {
-        f[0][2:].replace("-", "_"): getattr(args, f[0][2:].replace("-", "_"), None)
-        for f in REALISM_FLAGS
-    }
-    if getattr(args, "realism", None) is not None or any(v is not None for v in fields.values()):
-        import dataclasses
-
-        from episervo_sim.render.realism import realism_from
-
-        base = args.realism
-        if base is None:  # flags on top of the scenario's own realism
-            sc = sc.with_realism(
-                dataclasses.replace(
-                    sc.realism, **{k: v for k, v in fields.items() if v is not None}
-                )
-            )
-        else:
-            sc = sc.with_realism(realism_from(base, **fields))
-    return sc
+from .sim_args import add_sim_args, scenario_from_args
 
 
 def cmd_simulate(args) -> int:
@@ -178,7 +21,7 @@ def cmd_simulate(args) -> int:
     from episervo_sim.outputs import write_run
     from episervo_sim.runner import run_scenario
 
-    sc = _scenario_from_args(args)
+    sc = scenario_from_args(args)
     if args.start is not None:
         sc = replace(sc, start=args.start)
     prog = None if args.quiet else (lambda s: print("\r" + s, end="", file=sys.stderr, flush=True))
@@ -208,7 +51,7 @@ def cmd_simulate(args) -> int:
 def cmd_sweep(args) -> int:
     from episervo_sim.sweep import SweepSpec, format_table, run_sweep
 
-    sc = _scenario_from_args(args)
+    sc = scenario_from_args(args)
     spec = SweepSpec(
         starts=args.starts,
         half_extent=args.half_extent,
@@ -250,7 +93,7 @@ def _study(args, run, fmt, name: str, status) -> int:
 def cmd_matrix(args) -> int:
     from episervo_sim.studies import MatrixSpec, condition_matrix, format_matrix
 
-    sc = _scenario_from_args(args)
+    sc = scenario_from_args(args)
     spec = MatrixSpec(
         rates_hz=args.rates,
         delays=tuple(int(d) for d in args.delays),
@@ -276,7 +119,7 @@ def cmd_render(args) -> int:
 
     from episervo_sim.virtual_camera import VirtualCamera
 
-    sc = _scenario_from_args(args)
+    sc = scenario_from_args(args)
     vcam = VirtualCamera(sc, colour=args.colour)
     rend = vcam.renderer
     img = vcam.image(args.pose)
@@ -294,7 +137,7 @@ def cmd_render(args) -> int:
 def cmd_track_eval(args) -> int:
     from episervo_sim.track_eval import evaluate, evaluate_each_imperfection
 
-    sc = _scenario_from_args(args)
+    sc = scenario_from_args(args)
     if args.each_imperfection:
         preset = args.realism or "realistic"
 
@@ -350,6 +193,14 @@ def cmd_track_eval(args) -> int:
 
 
 def register(sub) -> None:
+    _add_simulate(sub)
+    _add_sweep(sub)
+    _add_matrix(sub)
+    _add_render(sub)
+    _add_track_eval(sub)
+
+
+def _add_simulate(sub) -> None:
     s = sub.add_parser(
         "simulate",
         help="run one closed-loop simulation (ideal features)",
@@ -360,7 +211,7 @@ def register(sub) -> None:
         "ground truth. Exit status 1 when the run does not converge "
         "(ground truth outside --tolerance).",
     )
-    _add_sim_args(s)
+    add_sim_args(s)
     s.add_argument(
         "--start",
         type=pose_arg,
@@ -374,6 +225,8 @@ def register(sub) -> None:
     s.add_argument("--quiet", action="store_true", help="no progress line")
     s.set_defaults(func=cmd_simulate)
 
+
+def _add_sweep(sub) -> None:
     w = sub.add_parser(
         "sweep",
         help="many random starts: convergence rate and errors",
@@ -381,7 +234,7 @@ def register(sub) -> None:
         "any heading) at each noise level and calibration error; "
         "prints a table and writes DIR/sweep.json.",
     )
-    _add_sim_args(w)
+    add_sim_args(w)
     w.add_argument("--starts", type=int, default=200)
     w.add_argument("--half-extent", type=float, default=10.0, help="metres (default 10)")
     w.add_argument("--sweep-seed", type=int, default=1, help="seed of the start layout")
@@ -399,6 +252,8 @@ def register(sub) -> None:
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
 
+
+def _add_matrix(sub) -> None:
     mx = sub.add_parser(
         "matrix",
         help="the frame-rate x delay x drop study of the loop",
@@ -407,7 +262,7 @@ def register(sub) -> None:
         "a table and writes DIR/matrix.json. Exit status 1 if a "
         "cell fails.",
     )
-    _add_sim_args(mx)
+    add_sim_args(mx)
     mx.add_argument("--rates", type=floats_arg, default=(5.0, 10.0, 30.0, 60.0), metavar="HZ,...")
     mx.add_argument("--delays", type=floats_arg, default=(0, 2, 5), metavar="FRAMES,...")
     mx.add_argument("--drops", type=floats_arg, default=(0.0, 0.2), metavar="FRAC,...")
@@ -420,13 +275,15 @@ def register(sub) -> None:
     mx.add_argument("--quiet", action="store_true")
     mx.set_defaults(func=cmd_matrix)
 
+
+def _add_render(sub) -> None:
     r = sub.add_parser(
         "render",
         help="render the catadioptric image at a pose",
         description="Renders the scenario's textured hall through the camera "
         "model from one robot pose.",
     )
-    _add_sim_args(r)
+    add_sim_args(r)
     r.add_argument(
         "--pose",
         type=pose_arg,
@@ -441,6 +298,8 @@ def register(sub) -> None:
     )
     r.set_defaults(func=cmd_render)
 
+
+def _add_track_eval(sub) -> None:
     e = sub.add_parser(
         "track-eval",
         help="score the tracker's initial matching against ground truth",
@@ -448,7 +307,7 @@ def register(sub) -> None:
         "scenario start and at random starts, and scores every pair "
         "against the renderer's ground truth.",
     )
-    _add_sim_args(e)
+    add_sim_args(e)
     e.add_argument("--poses", type=int, default=50)
     e.add_argument(
         "--each-imperfection",
