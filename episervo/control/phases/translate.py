@@ -16,6 +16,7 @@ import numpy as np
 from ...biconic import arc_lengths_px, biconic_normals, measure_normals, rotate_about_axis
 from ..arrival import ArrivalEstimate, ArrivalEstimator, ArrivalVerdict, arrival_test
 from ..laws import rotation_law, translation_law
+from ..laws.base import TranslationStep
 from ..types import Phase, Twist
 from ..transitions import (
     ARRIVED,
@@ -71,12 +72,32 @@ class Translate(PhaseHandler):
             run.carry["displacement"] = 0.0
 
     def step(self, ctx, m) -> Outcome:
-        cfg, st, run = self.config, ctx.state, ctx.run
+        """One frame, in named steps: derotate the view, measure it (epipole, arrival
+        estimate, s), re-check the heading, let the law decide, then turn its proposal
+        into a command or a verdict."""
+        rot = self._derotate(ctx, m)
+        view = self._measure(ctx, m, rot)
+        drifted = self._recheck_heading(ctx, m, rot.heading)
+        if drifted is not None:
+            return drifted
+        out = self.law.step(ctx, m, view)
+        st, run = ctx.state, ctx.run
+        st.epipole = run.c
+        st.epipole_px = ctx.camera.pixel_from_direction(run.c)
+        if out.verdict is None:
+            st.reason = out.reason
+            return Outcome(_robot_twist(out, rot.derotated))
+        if out.verdict == "diverging":
+            return Outcome(Twist(), DIVERGING, out.reason)
+        return self._judge(ctx, out, view)
+
+    def _derotate(self, ctx, m) -> _Derotation:
+        """Radian laws: take the residual heading error out of the current view before reading
+        the baseline and s (near the goal a residual of a few hundredths of a degree is as
+        large as the parallax and would tilt the common line: derotation, not motion)."""
+        cfg, st = self.config, ctx.state
         ua, l_raw, heading, derotated = m.ua, None, None, 0.0
         if ctx.rotation.radians:
-            # Take the residual heading error out of the current view before reading the
-            # baseline and s: near the goal a residual of a few hundredths of a degree is as
-            # large as the parallax and would tilt the common line (derotation, not motion).
             sign, step = m.newton_heading(cfg.virtual_step_rad)
             heading = sign * step
             st.heading_estimate = heading
@@ -86,19 +107,25 @@ class Translate(PhaseHandler):
                 l_raw = measure_normals(biconic_normals(m.ud, ua)).l
         if l_raw is None:
             l_raw = m.l
-        st.l = l_raw
-        l = horizontal(l_raw)
+        return _Derotation(ua, l_raw, heading, derotated)
+
+    def _measure(self, ctx, m, rot: _Derotation) -> TranslationView:
+        """The epipole (its sign kept continuous), the arrival estimate, s and the tracked s."""
+        st, run = ctx.state, ctx.run
+        st.l = rot.l_raw
+        l = horizontal(rot.l_raw)
         c = l if float(l @ run.c) >= 0 else -l
         run.c = c
         carry = run.carry
         c_ref = carry["c_ref"]
         p = ctx.prev_cmd
         carry["displacement"] += (p.vx * c_ref[0] + p.vy * c_ref[1]) * ctx.dt
+        ua = rot.ua
         est = run.arrival.update(
             m.ud, ua, m.md, c, carry["displacement"], 1.0 if float(c @ c_ref) >= 0 else -1.0
         )
         st.arrival = est
-        if derotated and math.isfinite(est.dheading_rad):
+        if rot.derotated and math.isfinite(est.dheading_rad):
             # s on the view derotated by the planar fit's finer heading: near the goal the
             # virtual-rotation estimate wanders by tenths of a degree under noise, which alone
             # moves a feature at the horizon by pixels
@@ -107,47 +134,47 @@ class Translate(PhaseHandler):
         st.s = float(np.sum(si))
         st.s_mean = st.s / m.n
         s_track = self.tracked.update(ctx.ids, m, si, st.s_mean)
-        if cfg.recheck_heading:
-            if heading is not None:
-                drifted = abs(heading) > run.heading_exit
-                what = (
-                    f"heading estimate {math.degrees(abs(heading)):.3f} deg > "
-                    f"{math.degrees(run.heading_exit):.3f}"
-                )
-            else:
-                drifted = m.xi > run.xi_exit
-                what = f"xi={m.xi:.3g} > {run.xi_exit:.3g}"
-            self.count = self.count + 1 if drifted else 0
-            if self.count >= cfg.enter_frames:
-                if run.drift_rotations >= cfg.max_drift_rotations:
-                    return Outcome(
-                        Twist(),
-                        HEADING_KEEPS_DRIFTING,
-                        f"heading keeps drifting: {what} after {run.drift_rotations} re-rotations",
-                    )
-                run.drift_rotations += 1
-                st.sigma_s = 1.0
-                return Outcome(Twist(), HEADING_DRIFTED, f"heading drifted: {what}")
         # the heading as the planar fit sees it: what the view was derotated by, plus its residual
-        fine = derotated + est.dheading_rad if math.isfinite(est.dheading_rad) else heading
-        view = TranslationView(c, st.s_mean, s_track, est, fine)
-        out = self.law.step(ctx, m, view)
-        st.epipole = run.c
-        st.epipole_px = ctx.camera.pixel_from_direction(run.c)
-        if out.verdict is None:
-            st.reason = out.reason
-            # the law read the derotated view (the goal's axes): back to the robot frame
-            v = out.velocity
-            if derotated:
-                cs, sn = math.cos(derotated), math.sin(derotated)
-                v = np.array([cs * v[0] + sn * v[1], -sn * v[0] + cs * v[1]])
-            return Outcome(Twist(float(v[0]), float(v[1]), out.omega))
-        if out.verdict == "diverging":
-            return Outcome(Twist(), DIVERGING, out.reason)
+        finite = math.isfinite(est.dheading_rad)
+        fine = rot.derotated + est.dheading_rad if finite else rot.heading
+        return TranslationView(c, st.s_mean, s_track, est, fine)
+
+    def _recheck_heading(self, ctx, m, heading: float | None) -> Outcome | None:
+        """Back to ROTATE if the heading drifted beyond its exit threshold on enter_frames
+        frames (FAILED once max_drift_rotations re-rotations are spent); None otherwise."""
+        cfg, st, run = self.config, ctx.state, ctx.run
+        if not cfg.recheck_heading:
+            return None
+        if heading is not None:
+            drifted = abs(heading) > run.heading_exit
+            what = (
+                f"heading estimate {math.degrees(abs(heading)):.3f} deg > "
+                f"{math.degrees(run.heading_exit):.3f}"
+            )
+        else:
+            drifted = m.xi > run.xi_exit
+            what = f"xi={m.xi:.3g} > {run.xi_exit:.3g}"
+        self.count = self.count + 1 if drifted else 0
+        if self.count < cfg.enter_frames:
+            return None
+        if run.drift_rotations >= cfg.max_drift_rotations:
+            return Outcome(
+                Twist(),
+                HEADING_KEEPS_DRIFTING,
+                f"heading keeps drifting: {what} after {run.drift_rotations} re-rotations",
+            )
+        run.drift_rotations += 1
+        st.sigma_s = 1.0
+        return Outcome(Twist(), HEADING_DRIFTED, f"heading drifted: {what}")
+
+    def _judge(self, ctx, out: TranslationStep, view: TranslationView) -> Outcome:
+        """The law proposed arrival or stalled: the arrival test decides DONE, a final heading
+        check, or STALLED (on the law's average of the estimate, if it kept one)."""
+        cfg, st, run = self.config, ctx.state, ctx.run
+        est, heading = view.arrival, view.heading
         if view.verdict_inputs is not None:
-            est, fine = view.verdict_inputs
+            est, heading = view.verdict_inputs
             st.arrival = est
-        heading = fine
         st.heading_estimate = heading
         verdict = (
             view.verdict if view.verdict is not None else arrival_test(est, st.s_mean, heading, cfg)
@@ -170,6 +197,29 @@ class Translate(PhaseHandler):
             f"s_mean {st.s_mean:.3g} px, distance estimate "
             f"{abs(est.distance_m) * 100:.1f} +/- {est.distance_se_m * 100:.1f} cm",
         )
+
+
+@dataclass(frozen=True)
+class _Derotation:
+    """The current view as TRANSLATE reads it. ua: (n, 3) current directions, derotated by
+    ``derotated`` radians (0: as measured); l_raw: (3,) the common line of that view;
+    heading: the virtual rotations' heading estimate, radians (None for laws not in
+    radians)."""
+
+    ua: np.ndarray
+    l_raw: np.ndarray
+    heading: float | None
+    derotated: float
+
+
+def _robot_twist(out: TranslationStep, derotated: float) -> Twist:
+    """The law read the derotated view (the goal's axes): its velocity back in the robot
+    frame."""
+    v = out.velocity
+    if derotated:
+        cs, sn = math.cos(derotated), math.sin(derotated)
+        v = np.array([cs * v[0] + sn * v[1], -sn * v[0] + cs * v[1]])
+    return Twist(float(v[0]), float(v[1]), out.omega)
 
 
 class TrackedS:
