@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import Camera
+from .camera.model import Camera
 from .checks import check_points3, check_same_length
 from .errors import InputError
 from .frames import rot_z, wrap_angle

@@ -11,6 +11,7 @@ CORE = [
     "camera/hyperbolic.py",
     "camera/unified.py",
     "camera/mask.py",
+    "camera/model.py",
     "frames.py",
     "epipolar.py",
     "biconic.py",

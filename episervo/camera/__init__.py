@@ -5,6 +5,7 @@
 - :class:`UnifiedCamera` (:mod:`.unified`): the unified (Mei) model with radial-tangential
   distortion, what OpenCV omnidir, Kalibr and camodocal calibrate. The hyperbolic camera is
   its exact special case (:meth:`HyperbolicCamera.to_unified`);
+- :mod:`.model`: :data:`Camera`, either of them (what the core imports);
 - :mod:`.mask`: the image area that sees the scene (rim, dead zone, hidden sectors);
 - :mod:`.files`: :func:`load_calibration` for the project's files and the standard tools'.
 
@@ -16,7 +17,6 @@ hyperbolic camera, unit rays for the unified one), NaN rows where there is no im
 from .files import (
     CALIBRATION_SCHEMA,
     CALIBRATION_VERSION,
-    Camera,
     calibration_dict,
     camera_from_dict,
     load_calibration,
@@ -24,6 +24,7 @@ from .files import (
 )
 from .hyperbolic import HyperbolicCamera, default_camera
 from .mask import ImageArea
+from .model import Camera
 from .unified import UnifiedCamera
 
 __all__ = [

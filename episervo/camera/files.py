@@ -31,12 +31,11 @@ from typing import Any
 
 from ..errors import CalibrationError
 from .hyperbolic import HyperbolicCamera
+from .model import Camera
 from .unified import UnifiedCamera
 
 CALIBRATION_SCHEMA = "episervo.calibration"
 CALIBRATION_VERSION = 2
-
-Camera = HyperbolicCamera | UnifiedCamera
 
 
 # ---------------------------------------------------------------------- episervo's own files
@@ -223,81 +222,88 @@ def _load_filestorage(p: Path, size: tuple[int, int] | None, src: str) -> Unifie
         raise CalibrationError(f"OpenCV cannot parse it: {exc.msg.strip()}", src) from None
     try:
         root = fs.root()
-
-        def real(node, name: str) -> float:
-            n = node.getNode(name)
-            if n.empty():
-                raise CalibrationError(f"missing key {name!r}", src)
-            if n.isReal() or n.isInt():
-                return float(n.real())
-            m = n.mat()
-            if m is None or m.size != 1:
-                raise CalibrationError(f"{name}: expected one number", src)
-            return float(m.ravel()[0])
-
-        def wh() -> tuple[int, int]:
-            if not root.getNode("image_width").empty():
-                return int(real(root, "image_width")), int(real(root, "image_height"))
-            if size is None:
-                raise CalibrationError(
-                    "an OpenCV calibration carries no image size: give size=(width, height) "
-                    "(--size WIDTHxHEIGHT on the command line)",
-                    src,
-                )
-            return int(size[0]), int(size[1])
-
-        model = root.getNode("model_type")
-        if not model.empty():
-            if model.string().upper() != "MEI":
-                raise CalibrationError(
-                    f"camodocal model_type {model.string()!r}: only MEI is the unified model",
-                    src,
-                )
-            mir = root.getNode("mirror_parameters")
-            dist = root.getNode("distortion_parameters")
-            proj = root.getNode("projection_parameters")
-            w, h = wh()
-            return _unified(
-                src,
-                xi=real(mir, "xi"),
-                fx=real(proj, "gamma1"),
-                fy=real(proj, "gamma2"),
-                cx=real(proj, "u0"),
-                cy=real(proj, "v0"),
-                k1=real(dist, "k1"),
-                k2=real(dist, "k2"),
-                p1=real(dist, "p1"),
-                p2=real(dist, "p2"),
-                width=w,
-                height=h,
-            )
-        K = root.getNode("camera_matrix").mat()
-        if K is None or K.shape != (3, 3):
-            raise CalibrationError("camera_matrix: expected a 3x3 matrix", src)
-        D = root.getNode("distortion_coefficients").mat()
-        if D is None or D.size != 4:
-            raise CalibrationError(
-                "distortion_coefficients: expected 4 values (k1, k2, p1, p2)", src
-            )
-        d = [float(v) for v in D.ravel()]
-        w, h = wh()
-        return _unified(
-            src,
-            xi=real(root, "xi"),
-            fx=float(K[0, 0]),
-            fy=float(K[1, 1]),
-            cx=float(K[0, 2]),
-            cy=float(K[1, 2]),
-            skew=float(K[0, 1]),
-            k1=d[0],
-            k2=d[1],
-            p1=d[2],
-            p2=d[3],
-            width=w,
-            height=h,
-        )
+        if not root.getNode("model_type").empty():
+            return _camodocal_mei(root, size, src)
+        return _opencv_omnidir(root, size, src)
     finally:
         fs.release()
+
+
+def _fs_real(node, name: str, src: str) -> float:
+    """The number ``name`` of a FileStorage node: a scalar, or a 1x1 matrix."""
+    n = node.getNode(name)
+    if n.empty():
+        raise CalibrationError(f"missing key {name!r}", src)
+    if n.isReal() or n.isInt():
+        return float(n.real())
+    m = n.mat()
+    if m is None or m.size != 1:
+        raise CalibrationError(f"{name}: expected one number", src)
+    return float(m.ravel()[0])
+
+
+def _fs_size(root, size: tuple[int, int] | None, src: str) -> tuple[int, int]:
+    """(width, height) px: the file's image_width and image_height, else ``size``."""
+    if not root.getNode("image_width").empty():
+        return int(_fs_real(root, "image_width", src)), int(_fs_real(root, "image_height", src))
+    if size is None:
+        raise CalibrationError(
+            "an OpenCV calibration carries no image size: give size=(width, height) "
+            "(--size WIDTHxHEIGHT on the command line)",
+            src,
+        )
+    return int(size[0]), int(size[1])
+
+
+def _camodocal_mei(root, size: tuple[int, int] | None, src: str) -> UnifiedCamera:
+    """camodocal's ``model_type: MEI`` (mirror, distortion and projection parameters)."""
+    model = root.getNode("model_type")
+    if model.string().upper() != "MEI":
+        raise CalibrationError(
+            f"camodocal model_type {model.string()!r}: only MEI is the unified model", src
+        )
+    mir = root.getNode("mirror_parameters")
+    dist = root.getNode("distortion_parameters")
+    proj = root.getNode("projection_parameters")
+    w, h = _fs_size(root, size, src)
+    return _unified(
+        src,
+        xi=_fs_real(mir, "xi", src),
+        fx=_fs_real(proj, "gamma1", src),
+        fy=_fs_real(proj, "gamma2", src),
+        cx=_fs_real(proj, "u0", src),
+        cy=_fs_real(proj, "v0", src),
+        **{k: _fs_real(dist, k, src) for k in ("k1", "k2", "p1", "p2")},
+        width=w,
+        height=h,
+    )
+
+
+def _opencv_omnidir(root, size: tuple[int, int] | None, src: str) -> UnifiedCamera:
+    """OpenCV omnidir's camera_matrix (skew at [0][1]), distortion_coefficients and xi."""
+    K = root.getNode("camera_matrix").mat()
+    if K is None or K.shape != (3, 3):
+        raise CalibrationError("camera_matrix: expected a 3x3 matrix", src)
+    D = root.getNode("distortion_coefficients").mat()
+    if D is None or D.size != 4:
+        raise CalibrationError("distortion_coefficients: expected 4 values (k1, k2, p1, p2)", src)
+    d = [float(v) for v in D.ravel()]
+    w, h = _fs_size(root, size, src)
+    return _unified(
+        src,
+        xi=_fs_real(root, "xi", src),
+        fx=float(K[0, 0]),
+        fy=float(K[1, 1]),
+        cx=float(K[0, 2]),
+        cy=float(K[1, 2]),
+        skew=float(K[0, 1]),
+        k1=d[0],
+        k2=d[1],
+        p1=d[2],
+        p2=d[3],
+        width=w,
+        height=h,
+    )
 
 
 def _load_kalibr(text: str, camera: str | None, src: str) -> UnifiedCamera:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..biconic import baseline_components, rotate_about_axis
-from ..camera import Camera
+from ..camera.model import Camera
 
 #: E|d| of a 2-D Gaussian offset whose per-axis deviation is 1: sqrt(pi / 2)
 RAYLEIGH_MEAN = math.sqrt(math.pi / 2.0)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..camera import Camera
+from ..camera.model import Camera
 from ..checks import check_pixels, check_positive, check_same_length
 from ..errors import ConfigError, InputError
 from ..params import flat_values, specs

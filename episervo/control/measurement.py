@@ -20,7 +20,7 @@ from ..biconic import (
     unit,
     xi_from_singular_values,
 )
-from ..camera import Camera
+from ..camera.model import Camera
 
 
 class Measurement:

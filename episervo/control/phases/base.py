@@ -12,7 +12,7 @@ from ..transitions import Transition, out_of
 from ..types import Phase, Twist
 
 if TYPE_CHECKING:
-    from ...camera import Camera
+    from ...camera.model import Camera
     from ..arrival import ArrivalEstimator
     from ..config import ControllerConfig
     from ..laws import RotationLaw
