@@ -188,6 +188,10 @@ def test_bad_files_name_what_is_wrong(tmp_path):
         load_calibration(odd)
     with pytest.raises(CalibrationError, match="inner_px"):
         load_calibration(p, size=(W, H), rim_px=100, inner_px=200)
+    garbled = tmp_path / "garbled.yaml"  # OpenCV's own parser refuses it
+    garbled.write_text("%YAML:1.0\n---\n: : [\n")
+    with pytest.raises(CalibrationError, match="garbled.yaml.*OpenCV cannot parse it"):
+        load_calibration(garbled, size=(W, H))
 
 
 def test_the_mask_hides_the_dead_zone_and_the_sectors():

@@ -218,8 +218,12 @@ def _load_filestorage(p: Path, size: tuple[int, int] | None, src: str) -> Unifie
 
     try:
         fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        raise CalibrationError(f"OpenCV cannot parse it: {exc.msg.strip()}", src) from None
+    except (cv2.error, SystemError) as exc:
+        # OpenCV's Python binding raises a parse error as a SystemError caused by it
+        err = exc if isinstance(exc, cv2.error) else exc.__cause__
+        if not isinstance(err, cv2.error):
+            raise
+        raise CalibrationError(f"OpenCV cannot parse it: {err.msg.strip()}", src) from None
     try:
         root = fs.root()
         if not root.getNode("model_type").empty():
