@@ -36,7 +36,7 @@ RAYLEIGH_MEAN = math.sqrt(math.pi / 2.0)
 MAD_TO_SIGMA = 1.4826
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ArrivalEstimate:
     """One frame's estimate of where the goal is, from the image alone.
 
@@ -157,79 +157,73 @@ class ArrivalEstimator:
 
         Within ``near_m`` of the goal the planar fit's residual heading is taken out of ua
         first, so the across-circle residuals (the noise floor) hold noise, not heading."""
-        dpsi0 = 0.0
-        ok = np.isfinite(ua[:, 0]) & np.isfinite(ud[:, 0])
-        if int(ok.sum()) >= 3:
-            d0, tau0, _ = planar_motion(ud[ok], ua[ok])
-            if math.isfinite(d0) and float(np.hypot(*tau0)) / self.kappa < self.near_m:
-                dpsi0 = d0
-                ua = rotate_about_axis(ua, dpsi0)
+        ua, dpsi0 = self._near_derotation(ud, ua)
         along, across, sin = baseline_components(ud, ua, c)
         good = np.isfinite(along) & np.isfinite(across) & (sin > 1e-3)
         along, across, sin = along[good], across[good], sin[good]
         n = int(along.size)
         if n < 3:
-            return ArrivalEstimate(
-                math.nan,
-                math.nan,
-                math.nan,
-                math.nan,
-                math.nan,
-                _NAN2,
-                math.nan,
-                self.kappa,
-                self.measured,
-                math.nan,
-                math.nan,
-                math.nan,
-                _NAN2,
-                math.nan,
-                math.nan,
-                n,
-            )
-        noise = MAD_TO_SIGMA * float(np.median(np.abs(across)))
-        w = float(np.dot(sin, sin))
-        offset = -float(np.dot(along, sin)) / w
-        # outliers (mismatched tracks) would drag the means: refit without pairs whose along
-        # residual exceeds 5 noise deviations plus the depth spread of the model
-        resid = along + offset * sin
-        scale = max(noise, MAD_TO_SIGMA * float(np.median(np.abs(resid))))
-        keep = np.abs(resid) <= 5.0 * scale + 1e-12
-        kept = int(keep.sum())
-        if 3 <= kept < n:
-            sk = sin[keep]
-            w = float(np.dot(sk, sk))
-            offset = -float(np.dot(along[keep], sk)) / w
-        se = noise / math.sqrt(w) if w > 0 else math.inf
+            return self._no_estimate(n)
+        fit = _fit_along_baseline(along, across, sin)
         udg, uag = ud[good], ua[good]
-        if 3 <= kept < n:
-            udg, uag = udg[keep], uag[keep]
+        if fit.keep is not None:
+            udg, uag = udg[fit.keep], uag[fit.keep]
         dpsi, tau, cov = planar_motion(udg, uag)
-        dpsi += dpsi0
-        tau_se = noise * math.sqrt(float(np.max(np.linalg.eigvalsh(cov[1:, 1:]))))
+        tau_se = fit.noise * math.sqrt(float(np.max(np.linalg.eigvalsh(cov[1:, 1:]))))
         px_per_rad = self._px_per_rad(ud[good], md[good])
-        if abs(offset) > self.learn_above * se:
-            self._learn_kappa(displacement_m, sign_ref * offset)
-        heading_se = noise * math.sqrt(float(cov[0, 0]))
+        if abs(fit.offset) > self.learn_above * fit.se:
+            self._learn_kappa(displacement_m, sign_ref * fit.offset)
+        noise, k = fit.noise, self.kappa
         noise_px = noise * px_per_rad
-        k = self.kappa
         return ArrivalEstimate(
-            noise,
-            noise_px,
-            RAYLEIGH_MEAN * noise_px,
-            offset,
-            se,
-            tau,
-            tau_se,
-            k,
-            self.measured,
-            offset / k,
-            float(np.hypot(tau[0], tau[1])) / k,
-            tau_se / k,
-            noise**2 * np.diag(cov)[1:] / k**2,
-            dpsi,
-            heading_se,
-            n,
+            noise_rad=noise,
+            noise_px=noise_px,
+            s_floor_px=RAYLEIGH_MEAN * noise_px,
+            offset_rad=fit.offset,
+            offset_se_rad=fit.se,
+            planar_rad=tau,
+            planar_se_rad=tau_se,
+            kappa=k,
+            kappa_measured=self.measured,
+            along_m=fit.offset / k,
+            distance_m=float(np.hypot(tau[0], tau[1])) / k,
+            distance_se_m=tau_se / k,
+            planar_var_m2=noise**2 * np.diag(cov)[1:] / k**2,
+            dheading_rad=dpsi + dpsi0,
+            heading_se_rad=noise * math.sqrt(float(cov[0, 0])),
+            n=n,
+        )
+
+    def _near_derotation(self, ud: np.ndarray, ua: np.ndarray) -> tuple[np.ndarray, float]:
+        """(ua, dpsi0): within ``near_m`` of the goal (by the planar fit of all finite pairs)
+        ua rotated by that fit's residual heading dpsi0, radians; else ua as given and 0."""
+        ok = np.isfinite(ua[:, 0]) & np.isfinite(ud[:, 0])
+        if int(ok.sum()) >= 3:
+            d0, tau0, _ = planar_motion(ud[ok], ua[ok])
+            if math.isfinite(d0) and float(np.hypot(*tau0)) / self.kappa < self.near_m:
+                return rotate_about_axis(ua, d0), d0
+        return ua, 0.0
+
+    def _no_estimate(self, n: int) -> ArrivalEstimate:
+        """The estimate of a frame with fewer than 3 usable pairs: NaN but kappa and n."""
+        nan = math.nan
+        return ArrivalEstimate(
+            noise_rad=nan,
+            noise_px=nan,
+            s_floor_px=nan,
+            offset_rad=nan,
+            offset_se_rad=nan,
+            planar_rad=_NAN2,
+            planar_se_rad=nan,
+            kappa=self.kappa,
+            kappa_measured=self.measured,
+            along_m=nan,
+            distance_m=nan,
+            distance_se_m=nan,
+            planar_var_m2=_NAN2,
+            dheading_rad=nan,
+            heading_se_rad=nan,
+            n=n,
         )
 
     def _px_per_rad(self, ud: np.ndarray, md: np.ndarray) -> float:
@@ -276,6 +270,40 @@ class ArrivalEstimator:
         k = min(max(best[1], self.bounds[0]), self.bounds[1])
         self.kappa = k if not self.measured else 0.8 * self.kappa + 0.2 * k
         self.measured = True
+
+
+@dataclass(frozen=True)
+class _BaselineFit:
+    """The fit along the baseline of one frame's pairs. noise: per-pair noise, radians (robust
+    deviation across the circles); offset, se: Lambda and its standard error, radians;
+    keep: (n,) the pairs the offset was refitted on, or None if it kept them all."""
+
+    noise: float
+    offset: float
+    se: float
+    keep: np.ndarray | None
+
+
+def _fit_along_baseline(along: np.ndarray, across: np.ndarray, sin: np.ndarray) -> _BaselineFit:
+    """Noise floor and signed offset Lambda = -sum(along sin) / sum(sin^2) of (n,) finite
+    components (:func:`~episervo.biconic.baseline_components`), refitted without outliers."""
+    n = int(along.size)
+    noise = MAD_TO_SIGMA * float(np.median(np.abs(across)))
+    w = float(np.dot(sin, sin))
+    offset = -float(np.dot(along, sin)) / w
+    # outliers (mismatched tracks) would drag the means: refit without pairs whose along
+    # residual exceeds 5 noise deviations plus the depth spread of the model
+    resid = along + offset * sin
+    scale = max(noise, MAD_TO_SIGMA * float(np.median(np.abs(resid))))
+    keep = np.abs(resid) <= 5.0 * scale + 1e-12
+    kept = int(keep.sum())
+    refit = 3 <= kept < n
+    if refit:
+        sk = sin[keep]
+        w = float(np.dot(sk, sk))
+        offset = -float(np.dot(along[keep], sk)) / w
+    se = noise / math.sqrt(w) if w > 0 else math.inf
+    return _BaselineFit(noise, offset, se, keep if refit else None)
 
 
 class FloorAverage:
