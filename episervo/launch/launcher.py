@@ -16,7 +16,6 @@ Exit status: 0 converged (with a judge) or DONE; 1 not; 3 max_wall_s; 4 refused 
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import threading
@@ -33,7 +32,10 @@ from .children import Child
 from ..runtime.keys import check_robot_name
 from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
 from .monitor import MonitorNode, ProgressLine
+from .outcome import finish
 from .params import apply_sets
+from .run_folder import clear_previous, default_run_dir, record_end, run_owner
+from .secure import deployment_clients, secure_spec, wants_deployment
 from .spec import LaunchSpec, ProcessSpec, Role, load_launch, script_path, zenoh_config_of
 
 EXIT_REFUSED, EXIT_ABORTED, EXIT_WALL = 4, 5, 3
@@ -287,55 +289,6 @@ class Launch:
         }
 
 
-def timing_summary(m: dict) -> dict:
-    """The run's frame timing from the nodes' status at the end: the camera's effective rate
-    (images published over the run's duration), the image age at the controller and the
-    frames the tracker skipped (None where a node did not answer)."""
-    sv = m.get("services", {})
-
-    def get(name, *keys):
-        d = sv.get(name, {})
-        for k in keys:
-            d = d.get(k) if isinstance(d, dict) else None
-        return d
-
-    images = get("camera", "counters", "published_Image")
-    dur = m.get("sim_time_s") or 0.0
-    return {
-        "camera_rate_hz": images / dur if images and dur > 0 else None,
-        "image_age_ms_p50": get("controller", "image_age_ms_p50"),
-        "image_age_ms_p95": get("controller", "image_age_ms_p95"),
-        "tracker_frames_skipped": get("tracker", "counters", "frames_skipped") or 0,
-        "tracker_frames": get("tracker", "counters", "published_Matches"),
-    }
-
-
-def judged_line(m: dict) -> str:
-    """The console line of a judged run's metrics: the verdict and the ground truth, against
-    the scenario's goal or the taught pose, or why the judge cannot say."""
-    if m.get("converged") is None:
-        return f"verdict {m['verdict']}; ground truth: cannot judge ({m.get('cannot_judge')})"
-    goal = " (against the taught pose)" if m.get("goal") == "taught" else ""
-    return (
-        f"verdict {m['verdict']}; ground truth{goal}: position error "
-        f"{m['position_error_m']:.4f} m, heading error {m['heading_error_deg']:+.4f}"
-        f" deg ({'converged' if m['converged'] else 'NOT converged'}"
-        f"{', FALSE DONE' if m['false_done'] else ''})"
-    )
-
-
-def _run_owner(run: Path) -> int | None:
-    """The pid of a live launch that uses ``run`` (its launch.json), else None."""
-    from ..runtime.runs import same_process
-
-    try:
-        own = json.loads((run / "launch.json").read_text())
-        pid = int(own["pid"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    return pid if pid != os.getpid() and same_process(pid, own.get("pid_id")) else None
-
-
 @dataclass(frozen=True)
 class LaunchOptions:
     """How :func:`launch` runs a file. robot: the key namespace instead of the file's;
@@ -371,57 +324,41 @@ def launch(path: str, out: str | None = None, **options) -> int:
         rc = _launch(path, run, o)
         return rc
     finally:
-        _record_end(run, rc)
-
-
-def default_run_dir(path: str | Path, now: float | None = None) -> Path:
-    """``runs/<local time>-<launch file's name>/`` under the working folder (a second
-    launch in the same second gets ``-2``, ``-3``...)."""
-    stamp = time.strftime("%Y-%m-%dT%H-%M-%S", time.localtime(now))
-    base = Path("runs") / f"{stamp}-{Path(path).stem}"
-    run, n = base, 1
-    while run.exists():
-        n += 1
-        run = base.with_name(f"{base.name}-{n}")
-    return run
-
-
-def _record_end(run: Path, rc: int | None) -> None:
-    """The run's record says how it ended (its verdict from summary.json or metrics.json)."""
-    verdict = None
-    for name in ("metrics.json", "summary.json"):
-        try:
-            verdict = json.loads((run / name).read_text()).get("verdict")
-        except (OSError, ValueError, AttributeError):
-            continue
-        if verdict:
-            break
-    try:  # only the record this launcher wrote (a refused launch must not end another's)
-        update_record(
-            run, only_pid=os.getpid(), state="ended", ended=time.time(), verdict=verdict, rc=rc
-        )
-    except OSError as exc:
-        print(f"could not update the run list for {run}: {exc}", file=sys.stderr)
-
-
-def _secure(spec: LaunchSpec, run: Path) -> str:
-    """Secure ``spec`` by a deployment made for this run (``{run}/secure``): its router
-    listens on TLS, every process gets the client config of its role. Returns the clients
-    folder."""
-    from ..deploy.run_deployment import secure_run
-
-    host, port = ("127.0.0.1", free_port()) if not spec.connect else tcp_host_port(spec.connect)
-    procs = [(p.name, p.role.value) for p in spec.processes if p.connect_args]
-    procs.append(("recorder", "recorder"))
-    d = secure_run(run / "secure", spec.robot, port, procs)
-    spec.zenoh_configs = str(d.root / "zenoh")
-    spec.connect = f"tls/{host}:{port}"
-    return str(d.root / "clients")
+        record_end(run, rc)
 
 
 def _launch(path: str, run: Path, o: LaunchOptions) -> int:
-    from episervo_services.tools import node_status
+    """The stages of one launch: the file with the command's overrides, the run folder,
+    the secure deployment, the isolation checks, the run's record, the run itself and its
+    outcome (:mod:`.outcome`)."""
+    spec = _load_spec(path, o)
+    stop = o.stop or threading.Event()
+    run.mkdir(parents=True, exist_ok=True)
+    owner = run_owner(run)
+    if owner is not None:
+        ProgressLine(o.quiet).say(
+            f"refused: the run folder {run} belongs to a launch that is "
+            f"still running (pid {owner}); give another --out"
+        )
+        return EXIT_REFUSED
+    clear_previous(run)
+    clients = secure_spec(spec, run) if wants_deployment(spec, o.insecure) else None
+    la = Launch(spec, run, o.quiet, stop, o.record, o.record_images, o.keep_alive)
+    try:
+        la.check_isolation()
+    except LaunchRefused as exc:
+        la.out.say(f"refused: {exc}")
+        return EXIT_REFUSED
+    if clients is None:
+        clients = deployment_clients(spec)
+    _announce(la, path, clients, o)
+    rc, services = _run(la)
+    return finish(la, rc, services)
 
+
+def _load_spec(path: str, o: LaunchOptions) -> LaunchSpec:
+    """The launch file with the command's ``--set``, ``--robot`` and ``--connect`` (which
+    drops the file's own router)."""
     spec = load_launch(path)
     apply_sets(spec, o.sets)  # --set NAME.KEY=VALUE, over the file's [process.params]
     if o.robot is not None:
@@ -431,32 +368,13 @@ def _launch(path: str, run: Path, o: LaunchOptions) -> int:
         tcp_host_port(o.connect)  # a clear error for a malformed endpoint
         spec.connect = o.connect
         spec.processes = [p for p in spec.processes if p.role != Role.ROUTER]
-    stop = o.stop or threading.Event()
-    run.mkdir(parents=True, exist_ok=True)
-    owner = _run_owner(run)
-    if owner is not None:
-        ProgressLine(o.quiet).say(
-            f"refused: the run folder {run} belongs to a launch that is "
-            f"still running (pid {owner}); give another --out"
-        )
-        return EXIT_REFUSED
-    # a re-used run folder: only this launch's counters, and a fresh start for the nodes'
-    # restart state (*.state.json lives as long as a launch; a robot's latch that must outlive
-    # launches is kept outside the run folder)
-    for old in [*run.glob("*.counters.json"), *run.glob("*.state.json"), *run.glob("metrics.json")]:
-        old.unlink()
-    secure = not o.insecure and spec.zenoh_configs is None and bool(spec.with_role(Role.ROUTER))
-    clients = _secure(spec, run) if secure else None
-    la = Launch(spec, run, o.quiet, stop, o.record, o.record_images, o.keep_alive)
-    try:
-        la.check_isolation()
-    except LaunchRefused as exc:
-        la.out.say(f"refused: {exc}")
-        return EXIT_REFUSED
-    if clients is None and spec.zenoh_configs is not None:
-        # a deployment's launch file (`deploy init`): its people's configs sit beside zenoh/
-        near = Path(zenoh_config_of(spec, "launch") or ".").parent.parent / "clients"
-        clients = str(near) if near.is_dir() else None
+    return spec
+
+
+def _announce(la: Launch, path: str, clients: str | None, o: LaunchOptions) -> None:
+    """The run's record in the run list, ``{run}/launch.json`` (whose launch owns the
+    folder) and the console's first line."""
+    spec, run = la.spec, la.run
     alone = all(p.role == Role.ROUTER for p in spec.processes)
     kind = "router" if alone else "launch"
     rec = new_record(run, path, spec.robot, la.connect, clients, o.detached, o.keep_alive, kind)
@@ -480,6 +398,14 @@ def _launch(path: str, run: Path, o: LaunchOptions) -> int:
         + (" (secure: TLS, a certificate per role)" if clients else " (plain, --insecure)")
         + f"; run folder {run}"
     )
+
+
+def _run(la: Launch) -> tuple[int | None, dict]:
+    """Start every child, watch until the run ends, stop them all: (:meth:`Launch.watch`'s
+    status, or the refusal or abort status; the nodes' status at the end, when the run
+    ended by its controller)."""
+    from episervo_services.tools import node_status
+
     rc, services = 0, {}
     try:
         la.start_all()
@@ -504,19 +430,4 @@ def _launch(path: str, run: Path, o: LaunchOptions) -> int:
         if la.monitor is not None:
             la.monitor.__exit__(None, None, None)
         la.stop_all()
-    summary = la.summary(la.monitor, services) if la.monitor else {}
-    la.save("summary.json", summary)
-    mp = run / "metrics.json"
-    if rc is None and mp.exists():
-        m = json.loads(mp.read_text())  # the judge's: written whole or not at all
-        m.update({k: summary[k] for k in ("restarts", "services", "final_counters")})
-        m["timing"] = timing_summary(m)
-        wrote = la.save("metrics.json", m)  # else the judge's stays, without these
-        la.out.say(judged_line(m) + (f"; wrote {mp}" if wrote else ""))
-        if m.get("converged") is None:  # the judge cannot say: the controller's verdict
-            return 0 if m["verdict"] == "DONE" else 1
-        return 0 if m["converged"] else 1
-    if rc is None:
-        la.out.say(f"verdict {summary.get('verdict')}: {summary.get('reason')}")
-        return 0 if summary.get("verdict") == "DONE" else 1
-    return rc
+    return rc, services

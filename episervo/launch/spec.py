@@ -249,87 +249,19 @@ def load_launch(path: str | Path) -> LaunchSpec:
     """Read and check a launch file: unknown keys, missing roles, modules that cannot be
     imported and scripts that do not exist are errors naming the process."""
     p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-        d = tomllib.loads(text)
-    except OSError as exc:
-        raise ConfigError(f"cannot read launch file: {exc.strerror}", str(p)) from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"not a launch file: byte {exc.start} is not UTF-8 text (a binary file?); a launch "
-            "file is TOML text (docs/launch.md)",
-            str(p),
-        ) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", str(p)) from None
+    d = _read_toml(p)
     bad = sorted(set(d) - {"launch", "process"})
     if bad:
         raise _unknown(bad, ["launch", "process"], "unknown table(s)", str(p))
-    top = d.get("launch", {})
-    if not isinstance(top, dict):
-        raise ConfigError(f"launch: expected a [launch] table, got {_shown(top)}", str(p))
-    bad = sorted(set(top) - set(LAUNCH_KEYS))
-    if bad:
-        raise _unknown(bad, LAUNCH_KEYS, "unknown [launch] key(s)", str(p))
-    _check_values(top, LAUNCH_CHECKS, "[launch]", str(p))
-    spec = LaunchSpec(**top, source=str(p))
-    try:
-        check_robot_name(spec.robot)
-    except ConfigError as exc:
-        raise ConfigError(f"[launch] {exc}", str(p)) from None
-    procs = d.get("process", [])
-    if not isinstance(procs, list) or not all(isinstance(pr, dict) for pr in procs):
-        raise ConfigError(
-            "process: expected [[process]] tables (double brackets, one per process), got "
-            + _shown(procs),
-            str(p),
-        )
-    if not procs:
-        raise ConfigError("no [[process]] entries", str(p))
+    spec = _launch_table(d.get("launch", {}), str(p))
     names = set()
-    for i, pr in enumerate(procs):
+    for i, pr in enumerate(_process_tables(d.get("process", []), str(p))):
         where = f"[[process]] #{i + 1} ({pr.get('name', '?')})"
-        bad = sorted(set(pr) - set(PROCESS_KEYS))
-        if bad:
-            raise _unknown(bad, PROCESS_KEYS, f"{where}: unknown key(s)", str(p))
-        for key in ("name", "role"):
-            if key not in pr:
-                raise ConfigError(f"{where}: missing {key!r}", str(p))
-        _check_values(pr, PROCESS_CHECKS, where, str(p))
-        ps = ProcessSpec(
-            **{
-                **pr,
-                "role": _enum(Role, pr["role"], f"{where} role", str(p)),
-                "restart": _enum(
-                    Restart, pr.get("restart", "on-failure"), f"{where} restart", str(p)
-                ),
-            }
-        )
-        ps.params = process_params(ps, pr.get("params", {}), where, str(p))
+        ps = _process(pr, where, str(p))
         if ps.name in names:
             raise ConfigError(f"{where}: the name {ps.name!r} is used twice", str(p))
         names.add(ps.name)
-        if (ps.module is None) == (ps.script is None):
-            raise ConfigError(f"{where}: give exactly one of module or script", str(p))
-        if ps.module is not None:
-            old = ps.module.split(".")[0]
-            if old in RENAMED:
-                new = f"{RENAMED[old]}{ps.module[len(old) :]}"
-                raise ConfigError(
-                    f"{where}: module {ps.module!r} is {new!r} now "
-                    f"(write module = {new!r}; sim/ and services/ install under episervo's name)",
-                    str(p),
-                )
-            try:
-                found = importlib.util.find_spec(ps.module) is not None
-            except (ImportError, ValueError):
-                found = False
-            if not found:
-                raise ConfigError(f"{where}: No module named {ps.module!r}", str(p))
-        else:
-            script = script_path(spec, ps)
-            if not script.is_file():
-                raise ConfigError(f"{where}: no script {script}", str(p))
+        _check_program(spec, ps, where)
         if ps.role == Role.ROUTER:
             ps.connect_args = pr.get("connect_args", False)
         spec.processes.append(ps)
@@ -342,6 +274,100 @@ def load_launch(path: str | Path) -> LaunchSpec:
             str(p),
         )
     return spec
+
+
+def _read_toml(p: Path) -> dict:
+    """The launch file's TOML (an unreadable, binary or invalid file is a ConfigError)."""
+    try:
+        text = p.read_bytes().decode("utf-8")
+        return tomllib.loads(text)
+    except OSError as exc:
+        raise ConfigError(f"cannot read launch file: {exc.strerror}", str(p)) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"not a launch file: byte {exc.start} is not UTF-8 text (a binary file?); a launch "
+            "file is TOML text (docs/launch.md)",
+            str(p),
+        ) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", str(p)) from None
+
+
+def _launch_table(top: Any, source: str) -> LaunchSpec:
+    """The checked ``[launch]`` table, as a spec with no processes yet."""
+    if not isinstance(top, dict):
+        raise ConfigError(f"launch: expected a [launch] table, got {_shown(top)}", source)
+    bad = sorted(set(top) - set(LAUNCH_KEYS))
+    if bad:
+        raise _unknown(bad, LAUNCH_KEYS, "unknown [launch] key(s)", source)
+    _check_values(top, LAUNCH_CHECKS, "[launch]", source)
+    spec = LaunchSpec(**top, source=source)
+    try:
+        check_robot_name(spec.robot)
+    except ConfigError as exc:
+        raise ConfigError(f"[launch] {exc}", source) from None
+    return spec
+
+
+def _process_tables(procs: Any, source: str) -> list[dict]:
+    """The ``[[process]]`` tables: a non-empty list of tables."""
+    if not isinstance(procs, list) or not all(isinstance(pr, dict) for pr in procs):
+        raise ConfigError(
+            "process: expected [[process]] tables (double brackets, one per process), got "
+            + _shown(procs),
+            source,
+        )
+    if not procs:
+        raise ConfigError("no [[process]] entries", source)
+    return procs
+
+
+def _process(pr: dict, where: str, source: str) -> ProcessSpec:
+    """One checked ``[[process]]`` table (``where`` names it in errors): its keys, values,
+    role, restart policy and parameters."""
+    bad = sorted(set(pr) - set(PROCESS_KEYS))
+    if bad:
+        raise _unknown(bad, PROCESS_KEYS, f"{where}: unknown key(s)", source)
+    for key in ("name", "role"):
+        if key not in pr:
+            raise ConfigError(f"{where}: missing {key!r}", source)
+    _check_values(pr, PROCESS_CHECKS, where, source)
+    ps = ProcessSpec(
+        **{
+            **pr,
+            "role": _enum(Role, pr["role"], f"{where} role", source),
+            "restart": _enum(Restart, pr.get("restart", "on-failure"), f"{where} restart", source),
+        }
+    )
+    ps.params = process_params(ps, pr.get("params", {}), where, source)
+    return ps
+
+
+def _check_program(spec: LaunchSpec, ps: ProcessSpec, where: str) -> None:
+    """Exactly one of module (importable, not spelt by its old package name) or script (an
+    existing file)."""
+    source = spec.source
+    if (ps.module is None) == (ps.script is None):
+        raise ConfigError(f"{where}: give exactly one of module or script", source)
+    if ps.module is not None:
+        old = ps.module.split(".")[0]
+        if old in RENAMED:
+            new = f"{RENAMED[old]}{ps.module[len(old) :]}"
+            raise ConfigError(
+                f"{where}: module {ps.module!r} is {new!r} now "
+                f"(write module = {new!r}; sim/ and services/ install under episervo's name)",
+                source,
+            )
+        try:
+            found = importlib.util.find_spec(ps.module) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            raise ConfigError(f"{where}: No module named {ps.module!r}", source)
+    else:
+        script = script_path(spec, ps)
+        if not script.is_file():
+            raise ConfigError(f"{where}: no script {script}", source)
 
 
 def zenoh_config_of(spec: LaunchSpec, name: str) -> str | None:
