@@ -23,7 +23,7 @@ from pathlib import Path
 from ..errors import ConfigError
 from ..runtime.options import CLIENT_CONNECT_TIMEOUT_MS
 from . import pki
-from .roles import ROLES, access_control, common_name
+from .roles import ROLES, RoleRights, access_control, common_name
 
 DEFAULT_PORT = 7447
 #: the node processes of a launch and the roles whose certificates they use
@@ -110,8 +110,14 @@ def router_config(
 
 
 def _launch_toml(d: Deployment, sim: bool, scenario: str) -> str:
+    """DIR/launch.toml: the router and, with ``sim``, the simulated robot of ``scenario``;
+    else the tracker and controller, with the user's drivers to add."""
+    return _launch_head(d) + (_sim_processes(scenario) if sim else _own_processes(d))
+
+
+def _launch_head(d: Deployment) -> str:
     connect = d.endpoints[0]
-    head = f"""# The robot {d.robot!r} in its secure deployment (written by `episervo deploy init`).
+    return f"""# The robot {d.robot!r} in its secure deployment (written by `episervo deploy init`).
 #   episervo launch {d.launch_file} --out runs/{d.robot}
 # Every node is a TLS client of the router (mutual authentication, access control by role);
 # the launcher gives each process the config zenoh/<name>.json5 (docs/security.md).
@@ -128,8 +134,10 @@ module = "episervo_services.router"
 connect_args = false
 restart = "always"
 """
-    if sim:
-        body = f"""
+
+
+def _sim_processes(scenario: str) -> str:
+    return f"""
 [[process]]
 name = "desired"
 role = "setup"
@@ -168,8 +176,10 @@ module = "episervo_sim.judge"
 args = ["--scenario", "{scenario}", "--out", "{{run}}/metrics.json"]
 restart = "never"
 """
-    else:
-        body = f"""
+
+
+def _own_processes(d: Deployment) -> str:
+    return f"""
 # Your base and camera drivers: each runs with --config {d.root / "zenoh"}/<name>.json5,
 # which the launcher adds for a process named base or camera.
 # [[process]]
@@ -195,7 +205,6 @@ role = "controller"
 module = "episervo_services.controller"
 restart = "always"
 """
-    return head + body
 
 
 def init_deployment(
@@ -216,6 +225,28 @@ def init_deployment(
     two_hosts: also the robot/station layout (:mod:`.two_hosts`); the station dials the
     first of ``hosts`` and its router listens on its loopback at ``port + 1``."""
     root = Path(root).expanduser().resolve()
+    _check_target(root, robot, port, force, two_hosts)
+    addrs = ["127.0.0.1", *hosts]
+    endpoints = [f"tls/{h if ':' not in h else f'[{h}]'}:{port}" for h in addrs]
+    d = Deployment(root, robot, endpoints)
+    for sub in ("ca", "certs", "zenoh", "clients"):
+        (root / sub).mkdir(parents=True, exist_ok=True)
+    (root / "ca").chmod(0o700)
+    roles = [r for r in ROLES if sim or r.name != "judge"]
+    ca = _write_pki(d, addrs, roles)
+    _write_configs(d, roles, two_hosts)
+    d.launch_file.write_text(_launch_toml(d, sim, scenario))
+    if two_hosts:
+        from .two_hosts import write_two_hosts
+
+        write_two_hosts(d, ca, sim, scenario, port + 1, _json5, client_config)
+    d.files = sorted(p for p in root.rglob("*") if p.is_file())
+    return d
+
+
+def _check_target(root: Path, robot: str, port: int, force: bool, two_hosts: bool) -> None:
+    """Refuse a bad robot name or port, or a non-empty folder without ``force`` (with it,
+    the folder's old deployment is removed)."""
     if not robot or "/" in robot or "*" in robot or "$" in robot:
         raise ConfigError(f"a robot name is one key chunk without / * $, got {robot!r}")
     if not 0 < port < (65535 if two_hosts else 65536):
@@ -229,22 +260,28 @@ def init_deployment(
             )
         for sub in ("ca", "certs", "zenoh", "clients", "station-zenoh"):
             shutil.rmtree(root / sub, ignore_errors=True)
-    addrs = ["127.0.0.1", *hosts]
-    endpoints = [f"tls/{h if ':' not in h else f'[{h}]'}:{port}" for h in addrs]
-    d = Deployment(root, robot, endpoints)
-    for sub in ("ca", "certs", "zenoh", "clients"):
-        (root / sub).mkdir(parents=True, exist_ok=True)
-    (root / "ca").chmod(0o700)
+
+
+def _write_pki(d: Deployment, addrs: list[str], roles: list[RoleRights]) -> pki.Issued:
+    """The CA (DIR/ca), the router's certificate for ``addrs`` and one per role (DIR/certs);
+    returns the CA."""
+    root, robot = d.root, d.robot
     ca = pki.make_ca(f"episervo deployment CA ({robot})")
     ca.write(root / "ca" / "ca.key", root / "ca" / "ca.pem")
     router = pki.issue(ca, common_name(robot, "router"), ["localhost", "::1", *addrs], True)
     router.write(root / "certs" / "router.key", root / "certs" / "router.pem")
-    roles = [r for r in ROLES if sim or r.name != "judge"]
     for r in roles:
         cn = common_name(robot, r.name)
         pki.issue(ca, cn, [cn], False).write(
             root / "certs" / f"{r.name}.key", root / "certs" / f"{r.name}.pem"
         )
+    return ca
+
+
+def _write_configs(d: Deployment, roles: list[RoleRights], two_hosts: bool) -> None:
+    """The Zenoh configs: the router's, one per node and the launcher's (DIR/zenoh), and the
+    people's (DIR/clients)."""
+    root, robot, endpoints = d.root, d.robot, d.endpoints
     _json5(
         d.node_config("router"),
         f"Router of robot {robot!r}: TLS with mutual authentication, access control by role.\n"
@@ -274,10 +311,3 @@ def init_deployment(
             f"episervo status --config {d.client(who)} --robot {robot}",
             client_config(root, who, dial),
         )
-    d.launch_file.write_text(_launch_toml(d, sim, scenario))
-    if two_hosts:
-        from .two_hosts import write_two_hosts
-
-        write_two_hosts(d, ca, sim, scenario, port + 1, _json5, client_config)
-    d.files = sorted(p for p in root.rglob("*") if p.is_file())
-    return d
