@@ -6,7 +6,7 @@ from .counters import Counters, read_counters, write_counters
 from .entry import EXIT_USAGE, install_signal_handlers, node_parser, run_node, setup_logging
 from .keys import Keys
 from .lockstep import Answers
-from .node import Node, Publisher
+from .node import Node
 from .options import (
     DEFAULT_ROUTER,
     RUN_DIR_ENV,
@@ -16,6 +16,7 @@ from .options import (
     zenoh_config,
     zenoh_options,
 )
+from .publishers import Publisher
 from .receivers import Latest
 from .timing import FrameTimes
 

@@ -6,9 +6,9 @@ owns its session and everything declared on it, and gives:
 - typed subscriptions that decode and validate every payload, count what arrived, and log
   and count (never raise) what was malformed; raw subscriptions for the recorder;
 - newest-message receivers (:meth:`Node.latest`) for loops slower than their input;
-- publishers that count what they sent; waiting for subscribers with Zenoh's matching
-  listener, not by polling;
-- queryables, queries and liveliness queries;
+- publishers that count what they sent (:mod:`.publishers`); waiting for subscribers with
+  Zenoh's matching listener, not by polling;
+- queryables, queries and liveliness queries (:mod:`.queries`);
 - timers paced by the runtime on monotonic deadlines;
 - its liveliness token ``episervo/<robot>/alive/<name>`` and status queryable
   ``episervo/<robot>/<name>/status`` (JSON: name, pid, counters and ``status()``);
@@ -38,41 +38,19 @@ from .counters import Counters, write_counters
 from .keys import Keys
 from .options import ZenohOptions, zenoh_config
 from .params import ParamServer
+from .publishers import Publisher
+from .queries import Queries
 from .receivers import Latest
 from .zenoh_errors import explain
 
 log = logging.getLogger("episervo")
 
 
-class Publisher:
-    """A declared publisher; :meth:`put` encodes and counts ``published_<Message>``."""
-
-    def __init__(self, node: "Node", key: str, pub):
-        self.node, self.key, self.zpub = node, key, pub
-
-    def put(self, msg: Message, counter: str | None = None) -> None:
-        self.zpub.put(msg.encode())
-        self.node.counters.inc(counter or "published_" + msg.NAME)
-
-    def put_bytes(self, data: bytes, counter: str = "published_bytes") -> None:
-        self.zpub.put(data)
-        self.node.counters.inc(counter)
-
-    @property
-    def matched(self) -> bool:
-        """A subscriber matches now; False once the publisher is undeclared (a matching
-        listener's call that comes while the node closes)."""
-        try:
-            return bool(self.zpub.matching_status.matching)
-        except zenoh.ZError:
-            return False
-
-
 #: nodes a robot has one of: a second one, started by hand into a found launch, is refused
 UNIQUE_NODES = ("base", "camera", "tracker", "controller")
 
 
-class Node:
+class Node(Queries):
     """One participant on the robot's Zenoh network (see the module docstring).
 
     name: the node's name (token, status key, counters file). opt: where to connect.
@@ -386,77 +364,6 @@ class Node:
             for r in self._latest:
                 r.wake()
             self._closed.wait(0.2)
-
-    # ---------------------------------------------------------------- queries
-    def queryable(self, key: str, reply: Callable[[], bytes | None]):
-        """Serve ``reply()`` to every query on ``key`` (no reply while it returns None)."""
-
-        def on_query(query) -> None:
-            data = reply()
-            if data is not None:
-                query.reply(key, data)
-
-        q = self.session.declare_queryable(key, on_query)
-        self._decls.append(q)
-        return q
-
-    def query(
-        self, key: str, timeout: float, payload: bytes | None = None
-    ) -> list[tuple[str, bytes]]:
-        """(key, payload) of the replies to one query on ``key`` within ``timeout``
-        (``payload``: the query's own, e.g. a parameter change)."""
-        out = []
-        kw = {} if payload is None else {"payload": payload}
-        for rep in self.session.get(key, timeout=timeout, **kw):
-            if rep.ok is not None:
-                out.append((str(rep.ok.key_expr), rep.ok.payload.to_bytes()))
-        return out
-
-    def query_message(self, key: str, cls: type[Message], timeout: float):
-        """Ask ``key`` until a valid ``cls`` answers (every 0.2 s, up to ``timeout`` or stop);
-        malformed replies are counted (``malformed_reply_<key tail>``) and skipped."""
-        end = time.monotonic() + timeout
-        counter = "malformed_reply_" + key.rsplit("/", 1)[-1]
-        while not self.stop.is_set() and time.monotonic() < end:
-            for k, data in self.query(key, min(1.0, max(0.05, end - time.monotonic()))):
-                msg = self.decode(data, k, cls, counter)
-                if msg is not None:
-                    return msg
-            self.stop.wait(0.2)
-        return None
-
-    def declare_token(self, key: str):
-        """An extra liveliness token on ``key`` (undeclared when the node exits)."""
-        tok = self.session.liveliness().declare_token(key)
-        self._decls.append(tok)
-        return tok
-
-    def liveliness_query(self, key: str, timeout: float = 0.5) -> list[tuple[str, bytes]]:
-        """(key, b"") of every live token matching ``key``."""
-        return [
-            (str(r.ok.key_expr), b"")
-            for r in self.session.liveliness().get(key, timeout=timeout)
-            if r.ok is not None
-        ]
-
-    def alive(self, pattern: str = "*", timeout: float = 0.5) -> list[str]:
-        """Names of the live nodes of this robot matching ``pattern``."""
-        found = self.liveliness_query(self.keys.token(pattern), timeout)
-        return sorted({k.rsplit("/", 1)[-1] for k, _ in found})
-
-    def watch_alive(self, pattern: str, handler: Callable[[str, bool], None]):
-        """``handler(name, alive)`` on Zenoh's thread whenever the token of a node of this
-        robot matching ``pattern`` appears (True) or goes (False), from now on. Two live
-        nodes of one name hold one token: it goes when the last one does."""
-
-        def work(sample) -> None:
-            name = str(sample.key_expr).rsplit("/", 1)[-1]
-            handler(name, sample.kind == zenoh.SampleKind.PUT)
-
-        key = self.keys.token(pattern)
-        sub = self.session.liveliness().declare_subscriber(key, self._guarded(key, work))
-        self._decls.append(sub)
-        return sub
 
     # ---------------------------------------------------------------- timers
     def _thread(self, target: Callable[[], None], what: str) -> threading.Thread:
