@@ -3,6 +3,7 @@
 Not part of the core: it imports the Foxglove SDK and OpenCV's image codecs."""
 
 from .export import export_foxglove
-from .scene import PLOT_SCHEMAS, SceneBuilder, ViewOptions
+from .plots import PLOT_SCHEMAS
+from .scene import SceneBuilder, ViewOptions
 
 __all__ = ["PLOT_SCHEMAS", "SceneBuilder", "ViewOptions", "export_foxglove"]

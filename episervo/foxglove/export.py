@@ -33,7 +33,8 @@ from ..messages import (
     decode,
 )
 from ..recording import ReadResult, RecordingError, iter_recording
-from .scene import SCENE_PERIOD_S, SceneBuilder, ViewOptions, plot_schema
+from .plots import plot_schema
+from .scene import SCENE_PERIOD_S, SceneBuilder, ViewOptions
 from .sink import ChannelSink
 
 IMAGE_TYPES = (ImageMsg, CompressedImageMsg, CompressedVideoMsg)

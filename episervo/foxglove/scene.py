@@ -26,22 +26,18 @@ topic                       schema                     what
 ``odometry``                JSON                       pose, velocity, e-stop, timed out
 ==========================  =========================  ======================================
 
-Pixel coordinates: episervo puts pixel centres on integers (OpenCV); Foxglove puts the
-top-left corner of the top-left pixel at (0, 0), so annotations are shifted by half a pixel.
+The plot channels' rows and schemas are in :mod:`.plots`, the image annotations (and their
+half-pixel shift) in :mod:`.annotations`.
 """
 
 from __future__ import annotations
 
-import math
-import typing
 from collections import deque
 from dataclasses import dataclass
 
 import cv2
-import numpy as np
 from foxglove import messages as fg
 
-from ..biconic import auto_epipolar, biconic_polyline, epipole_pixels
 from ..messages import (
     CalibrationMsg,
     CompressedImageMsg,
@@ -53,136 +49,13 @@ from ..messages import (
     PoseMsg,
     TwistMsg,
 )
+from .annotations import image_annotations
+from .plots import PLOT_SCHEMAS, command_row, controller_row, odometry_row, plot_schema, tracker_row
+from .primitives import GREY, PATH, TRUTH
+from .primitives import quat_z as _quat_z
+from .primitives import stamp as _stamp
 
-PHASES: tuple[str, ...] = typing.get_args(typing.get_type_hints(ControllerStateMsg)["phase"])
-TRACKER_STATES: tuple[str, ...] = typing.get_args(typing.get_type_hints(MatchesMsg)["status"])
-#: phases in which the views differ by a translation, so the epipoles mean something
-ALIGNED_PHASES = ("TRANSLATE", "DONE")
-
-RED = fg.Color(r=0.95, g=0.2, b=0.2, a=1.0)
-GREEN = fg.Color(r=0.2, g=0.9, b=0.3, a=1.0)
-BLUE = fg.Color(r=0.3, g=0.6, b=1.0, a=0.55)
-GREY = fg.Color(r=0.8, g=0.8, b=0.8, a=0.6)
-YELLOW = fg.Color(r=1.0, g=0.85, b=0.1, a=1.0)
-PATH = fg.Color(r=0.2, g=0.7, b=1.0, a=1.0)
-TRUTH = fg.Color(r=1.0, g=0.6, b=0.1, a=0.8)
-
-
-def _n(x) -> float | None:
-    """A JSON number (None for NaN and infinities, which JSON cannot hold)."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _num(desc: str, unit: str = "") -> dict:
-    return {"type": ["number", "null"], "description": desc + (f" [{unit}]" if unit else "")}
-
-
-#: JSON Schemas of the plot channels (the export and the live view declare these)
-PLOT_SCHEMAS: dict[str, dict] = {
-    "controller": {
-        "title": "episervo.view.Controller",
-        "type": "object",
-        "properties": {
-            "phase": {"type": "string", "enum": list(PHASES)},
-            "phase_index": {"type": "integer", "description": "index in " + ", ".join(PHASES)},
-            "reason": {"type": "string"},
-            "xi": _num("auto-epipolar measure sigma_3^2/sigma_2"),
-            "log10_xi": _num("log10 of xi (plots better)"),
-            "s": _num("summed bi-conic arc lengths", "px"),
-            "n_pairs": {"type": "integer"},
-            "vx": _num("commanded forward speed", "m/s"),
-            "vy": _num("commanded left speed", "m/s"),
-            "omega": _num("commanded turn rate", "rad/s"),
-            "heading_estimate_deg": _num("estimated heading error", "deg"),
-            "distance_estimate": _num("estimated distance to the goal", "m"),
-            "compute_ms": _num("controller step time", "ms"),
-        },
-        "required": ["phase", "phase_index", "reason", "n_pairs"],
-    },
-    "tracker": {
-        "title": "episervo.view.Tracker",
-        "type": "object",
-        "properties": {
-            "status": {"type": "string", "enum": list(TRACKER_STATES)},
-            "status_index": {"type": "integer", "description": "0 OK, 1 DEGRADED, 2 LOST"},
-            "reason": {"type": "string"},
-            "n_pairs": {"type": "integer"},
-            "median_displacement_px": _num("median distance desired -> current", "px"),
-            "compute_ms": _num("tracker step time", "ms"),
-        },
-        "required": ["status", "status_index", "reason", "n_pairs"],
-    },
-    "command": {
-        "title": "episervo.view.Command",
-        "type": "object",
-        "properties": {
-            "vx": _num("forward", "m/s"),
-            "vy": _num("left", "m/s"),
-            "omega": _num("counter-clockwise", "rad/s"),
-            "speed": _num("linear speed", "m/s"),
-        },
-        "required": ["vx", "vy", "omega", "speed"],
-    },
-    "odometry": {
-        "title": "episervo.view.Odometry",
-        "type": "object",
-        "properties": {
-            "x": _num("", "m"),
-            "y": _num("", "m"),
-            "theta_deg": _num("heading", "deg"),
-            "vx": _num("", "m/s"),
-            "vy": _num("", "m/s"),
-            "omega": _num("", "rad/s"),
-            "estop": {"type": "boolean"},
-            "timed_out": {"type": "boolean"},
-        },
-        "required": ["x", "y", "theta_deg", "estop", "timed_out"],
-    },
-}
-
-
-def _stamp(t: float) -> fg.Timestamp:
-    sec = int(math.floor(t))
-    return fg.Timestamp(sec, min(int((t - sec) * 1e9), 999_999_999))
-
-
-def _quat_z(theta: float) -> fg.Quaternion:
-    return fg.Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2), w=math.cos(theta / 2))
-
-
-def _points(px: np.ndarray) -> list:
-    """(N, 2) episervo pixels -> Foxglove points (half a pixel shifted, see the module doc)."""
-    return [fg.Point2(x=float(u) + 0.5, y=float(v) + 0.5) for u, v in px]
-
-
-def _stroke(ts, kind, px: np.ndarray, color, thickness: float, fill: bool = False):
-    """A points annotation of (N, 2) episervo pixels: points, lines or a line strip."""
-    return fg.PointsAnnotation(
-        timestamp=ts,
-        type=kind,
-        points=_points(px),
-        outline_color=color,
-        fill_color=color if fill else None,
-        thickness=thickness,
-    )
-
-
-def _finite_runs(poly: np.ndarray) -> list[np.ndarray]:
-    """The pieces of a (K, 2) polyline between its NaN rows, each at least 2 points."""
-    ok = np.isfinite(poly).all(axis=1)
-    runs, start = [], None
-    for i, good in enumerate(np.append(ok, False)):
-        if good and start is None:
-            start = i
-        elif not good and start is not None:
-            if i - start >= 2:
-                runs.append(poly[start:i])
-            start = None
-    return runs
-
+__all__ = ["FEEDS", "PLOT_SCHEMAS", "SCENE_PERIOD_S", "SceneBuilder", "ViewOptions", "plot_schema"]
 
 #: the message type of each key suffix :meth:`SceneBuilder.feed` takes
 FEEDS: dict[str, type] = {
@@ -196,11 +69,6 @@ FEEDS: dict[str, type] = {
 
 #: the scene (robot and path) is sent at most this often, s
 SCENE_PERIOD_S = 1.0
-
-
-def plot_schema(topic: str) -> dict:
-    """The JSON Schema of a plot topic (``/<robot>/controller``, ...)."""
-    return PLOT_SCHEMAS[topic.rsplit("/", 1)[-1]]
 
 
 @dataclass
@@ -290,57 +158,14 @@ class SceneBuilder:
 
     def matches_msg(self, msg: MatchesMsg) -> list:
         self.matches = msg
-        d = np.linalg.norm(msg.current_px - msg.desired_px, axis=1) if len(msg.ids) else []
-        return [
-            (
-                self.topic("tracker"),
-                {
-                    "status": msg.status,
-                    "status_index": TRACKER_STATES.index(msg.status),
-                    "reason": msg.reason,
-                    "n_pairs": len(msg.ids),
-                    "median_displacement_px": _n(np.median(d)) if len(d) else None,
-                    "compute_ms": _n(msg.compute_ms),
-                },
-            )
-        ]
+        return [(self.topic("tracker"), tracker_row(msg))]
 
     def state(self, msg: ControllerStateMsg) -> list:
         self.phase = msg.phase
-        he = msg.heading_estimate
-        return [
-            (
-                self.topic("controller"),
-                {
-                    "phase": msg.phase,
-                    "phase_index": PHASES.index(msg.phase),
-                    "reason": msg.reason,
-                    "xi": _n(msg.xi),
-                    "log10_xi": _n(math.log10(msg.xi)) if msg.xi > 0 else None,
-                    "s": _n(msg.s),
-                    "n_pairs": msg.n_pairs,
-                    "vx": _n(msg.vx),
-                    "vy": _n(msg.vy),
-                    "omega": _n(msg.omega),
-                    "heading_estimate_deg": _n(math.degrees(he)) if he is not None else None,
-                    "distance_estimate": _n(msg.distance_estimate),
-                    "compute_ms": _n(msg.compute_ms),
-                },
-            )
-        ]
+        return [(self.topic("controller"), controller_row(msg))]
 
     def command(self, msg: TwistMsg) -> list:
-        return [
-            (
-                self.topic("command"),
-                {
-                    "vx": _n(msg.vx),
-                    "vy": _n(msg.vy),
-                    "omega": _n(msg.omega),
-                    "speed": _n(math.hypot(msg.vx, msg.vy)),
-                },
-            )
-        ]
+        return [(self.topic("command"), command_row(msg))]
 
     def odometry(self, msg: OdometryMsg) -> list:
         self.odom = msg
@@ -363,17 +188,7 @@ class SceneBuilder:
                 ),
             ]
         )
-        js = {
-            "x": _n(msg.x),
-            "y": _n(msg.y),
-            "theta_deg": _n(math.degrees(msg.theta)),
-            "vx": _n(msg.vx),
-            "vy": _n(msg.vy),
-            "omega": _n(msg.omega),
-            "estop": msg.estop,
-            "timed_out": msg.timed_out,
-        }
-        return [(self.topic("tf"), tf), (self.topic("odometry"), js)]
+        return [(self.topic("tf"), tf), (self.topic("odometry"), odometry_row(msg))]
 
     def true_pose(self, msg: PoseMsg) -> list:
         self.truth.add(msg.x, msg.y)
@@ -471,53 +286,5 @@ class SceneBuilder:
     def annotations(self, m: MatchesMsg) -> list:
         """The annotations of one tracker frame, stamped as its image (the tracker copies the
         image's stamp), so that Foxglove draws them on that image."""
-        return [(self.topic("camera/annotations"), self._annotations(m))]
-
-    def _annotations(self, m: MatchesMsg) -> fg.ImageAnnotations:
-        ts = _stamp(m.stamp)
-        pts = []
-        if len(m.ids):
-            pairs = np.stack([m.desired_px, m.current_px], 1).reshape(-1, 2)
-            pts.append(_stroke(ts, fg.PointsAnnotationType.LineList, pairs, GREY, 1.0))
-            for px, color in ((m.desired_px, RED), (m.current_px, GREEN)):
-                pts.append(_stroke(ts, fg.PointsAnnotationType.Points, px, color, 4.0, fill=True))
-        circles: list = []
-        texts: list = []
-        if self.camera is not None and len(m.ids) >= 2:
-            ud = self.camera.back_project(m.desired_px)
-            ua = self.camera.back_project(m.current_px)
-            ok = np.isfinite(ud).all(axis=1) & np.isfinite(ua).all(axis=1)  # outside the rim
-            ud, ua, ids = ud[ok], ua[ok], m.ids[ok]
-            order = np.argsort(ids)
-            n = min(self.opt.max_conics, len(order))
-            pick = order[np.linspace(0, len(order) - 1, n).astype(int)]
-            for i in pick:
-                if np.linalg.norm(np.cross(ud[i], ua[i])) < 1e-9:
-                    continue  # the pair already matches: no plane, no conic
-                for run in _finite_runs(biconic_polyline(self.camera, ud[i], ua[i], 121)):
-                    pts.append(_stroke(ts, fg.PointsAnnotationType.LineStrip, run, BLUE, 1.0))
-            if self.phase in ALIGNED_PHASES and len(ids) >= 3:
-                ae = auto_epipolar(ud, ua)
-                for k, (u, v) in enumerate(epipole_pixels(self.camera, ae.l)):
-                    if not (np.isfinite(u) and np.isfinite(v)):
-                        continue
-                    cu, cv = float(u) + 0.5, float(v) + 0.5
-                    circles.append(
-                        fg.CircleAnnotation(
-                            timestamp=ts,
-                            position=fg.Point2(x=cu, y=cv),
-                            diameter=18.0,
-                            thickness=3.0,
-                            outline_color=YELLOW,
-                        )
-                    )
-                    texts.append(
-                        fg.TextAnnotation(
-                            timestamp=ts,
-                            position=fg.Point2(x=cu + 12, y=cv - 12),
-                            text="e+" if k == 0 else "e-",
-                            font_size=14.0,
-                            text_color=YELLOW,
-                        )
-                    )
-        return fg.ImageAnnotations(points=pts, circles=circles, texts=texts)
+        ann = image_annotations(self.camera, m, self.phase, self.opt.max_conics)
+        return [(self.topic("camera/annotations"), ann)]
