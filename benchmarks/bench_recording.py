@@ -59,7 +59,18 @@ def main() -> None:
         )
         r.write(
             "episervo/b/base/odom",
-            OdometryMsg(t / 1e9, i, 0, 0, 0, 0, 0, 0, False, False).encode(),
+            OdometryMsg(
+                stamp=t / 1e9,
+                seq=i,
+                x=0,
+                y=0,
+                theta=0,
+                vx=0,
+                vy=0,
+                omega=0,
+                estop=False,
+                timed_out=False,
+            ).encode(),
             t + 1,
         )
         if i % 500 == 0:

@@ -102,15 +102,15 @@ class VideoEncoder:
             raise RuntimeError(f"x264 gave {len(packets)} packets for one frame")
         p = packets[0]
         msg = CompressedVideoMsg(
-            img.stamp,
-            img.seq,
-            img.width,
-            img.height,
-            img.encoding,
-            "h264",
-            bool(p.is_keyframe),
-            self.frames,
-            bytes(p),
+            stamp=img.stamp,
+            seq=img.seq,
+            width=img.width,
+            height=img.height,
+            encoding=img.encoding,
+            format="h264",
+            keyframe=bool(p.is_keyframe),
+            frame=self.frames,
+            data=bytes(p),
         )
         self.frames += 1
         return msg

@@ -167,20 +167,20 @@ def state_msg(m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None):
     """The wire message of the controller's state ``st`` after frame ``m``."""
     a, h = st.arrival, st.heading_estimate
     return ControllerStateMsg(
-        m.stamp,
-        m.seq,
-        st.phase.value,
-        reason,
-        float(st.xi),
-        float(st.s),
-        int(st.n_pairs),
-        cmd.vx,
-        cmd.vy,
-        cmd.omega,
-        None if h is None else float(h),
-        step,
-        None if a is None else float(a.distance_m),
-        None if a is None else float(a.noise_px),
+        stamp=m.stamp,
+        seq=m.seq,
+        phase=st.phase.value,
+        reason=reason,
+        xi=float(st.xi),
+        s=float(st.s),
+        n_pairs=int(st.n_pairs),
+        vx=cmd.vx,
+        vy=cmd.vy,
+        omega=cmd.omega,
+        heading_estimate=None if h is None else float(h),
+        compute_ms=step,
+        distance_estimate=None if a is None else float(a.distance_m),
+        noise_px=None if a is None else float(a.noise_px),
     )
 
 

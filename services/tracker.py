@@ -164,14 +164,14 @@ def read_desired(path: str) -> np.ndarray:
 def matches_msg(frame: ImageMsg, r, compute_ms: float) -> MatchesMsg:
     """The wire message of the tracker's result ``r`` for ``frame``."""
     return MatchesMsg(
-        frame.stamp,
-        frame.seq,
-        r.status.value,
-        r.reason,
-        r.ids.astype(np.int64),
-        r.desired_px,
-        r.current_px,
-        r.quality.astype(np.float32),
+        stamp=frame.stamp,
+        seq=frame.seq,
+        status=r.status.value,
+        reason=r.reason,
+        ids=r.ids.astype(np.int64),
+        desired_px=r.desired_px,
+        current_px=r.current_px,
+        quality=r.quality.astype(np.float32),
         compute_ms=compute_ms,
     )
 

@@ -136,7 +136,18 @@ def write_command_recording(path, robot: str, n: int = 20) -> None:
         tail = "release" if i % 2 else "engage"
         rec.write(f"{root}/base/estop/{tail}", EstopMsg(t / 1e9, False, None).encode(), t + 1)
         rec.write(f"{root}/tracker/teach", TeachMsg(t / 1e9).encode(), t + 2)
-        odo = OdometryMsg(t / 1e9, i, 0, 0, 0, 0, 0, 0, False, False)
+        odo = OdometryMsg(
+            stamp=t / 1e9,
+            seq=i,
+            x=0,
+            y=0,
+            theta=0,
+            vx=0,
+            vy=0,
+            omega=0,
+            estop=False,
+            timed_out=False,
+        )
         rec.write(f"{root}/base/odom", odo.encode(), t + 3)
     rec.close()
 

@@ -230,10 +230,24 @@ def test_oversized_payloads_are_rejected_before_decoding_and_counted():
     got = []
     n = 50_000
     big = MatchesMsg(
-        0.0, 1, "OK", "", np.arange(n), np.zeros((n, 2)), np.zeros((n, 2)), np.ones(n, np.float32)
+        stamp=0.0,
+        seq=1,
+        status="OK",
+        reason="",
+        ids=np.arange(n),
+        desired_px=np.zeros((n, 2)),
+        current_px=np.zeros((n, 2)),
+        quality=np.ones(n, np.float32),
     )
     small = MatchesMsg(
-        0.0, 2, "OK", "", np.arange(3), np.zeros((3, 2)), np.zeros((3, 2)), np.ones(3, np.float32)
+        stamp=0.0,
+        seq=2,
+        status="OK",
+        reason="",
+        ids=np.arange(3),
+        desired_px=np.zeros((3, 2)),
+        current_px=np.zeros((3, 2)),
+        quality=np.ones(3, np.float32),
     )
     with router(ep), client(ep) as c, Node("controller", ZenohOptions(connect=(ep,))) as node:
         node.subscribe(node.keys.matches, MatchesMsg, got.append)

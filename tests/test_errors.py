@@ -573,7 +573,20 @@ def test_echo_of_a_misspelt_key_gives_up_and_names_the_live_key():
             def publish() -> None:
                 i = 0
                 while not stop.is_set():
-                    pub.put(OdometryMsg(float(i), i, 0, 0, 0, 0, 0, 0, False, False))
+                    pub.put(
+                        OdometryMsg(
+                            stamp=float(i),
+                            seq=i,
+                            x=0,
+                            y=0,
+                            theta=0,
+                            vx=0,
+                            vy=0,
+                            omega=0,
+                            estop=False,
+                            timed_out=False,
+                        )
+                    )
                     i += 1
                     stop.wait(0.02)
 

@@ -60,7 +60,18 @@ class Judged:
         assert wait_for(lambda: self.node.taught is not None, 10)
 
     def done(self, seq: int, stamp: float) -> dict:
-        st = ControllerStateMsg(stamp, seq, "DONE", "arrived", 0.0, 0.1, 100, 0, 0, 0.01)
+        st = ControllerStateMsg(
+            stamp=stamp,
+            seq=seq,
+            phase="DONE",
+            reason="arrived",
+            xi=0.0,
+            s=0.1,
+            n_pairs=100,
+            vx=0,
+            vy=0,
+            omega=0.01,
+        )
         self.pubs["state"].put(st)
         self.th.join(20)
         assert not self.th.is_alive(), "the judge did not finish"

@@ -35,7 +35,14 @@ def test_keys_and_readable_fields():
     img = readable(ImageMsg.from_array(np.zeros((4, 6), np.uint8), 1.0, 3))
     assert img["schema"] == "episervo.Image v1" and img["data"] == "<24 bytes>"
     m = MatchesMsg(
-        1.0, 2, "OK", "", np.arange(5), np.ones((5, 2)), np.ones((5, 2)), np.ones(5, np.float32)
+        stamp=1.0,
+        seq=2,
+        status="OK",
+        reason="",
+        ids=np.arange(5),
+        desired_px=np.ones((5, 2)),
+        current_px=np.ones((5, 2)),
+        quality=np.ones(5, np.float32),
     )
     assert readable(m)["desired_px"].startswith("array (5, 2) float64")
 
@@ -53,7 +60,20 @@ class Odometry:
         for i in range(3000):
             if self.stop.is_set():
                 return
-            pub.put(OdometryMsg(float(i), i, 0.1 * i, 0, 0, 0, 0, 0, False, False))
+            pub.put(
+                OdometryMsg(
+                    stamp=float(i),
+                    seq=i,
+                    x=0.1 * i,
+                    y=0,
+                    theta=0,
+                    vx=0,
+                    vy=0,
+                    omega=0,
+                    estop=False,
+                    timed_out=False,
+                )
+            )
             self.sent += 1
             self.stop.wait(self.period)
 

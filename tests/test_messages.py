@@ -1,5 +1,6 @@
 """Wire messages: round trips, JSON Schemas, and every kind of malformed payload."""
 
+import inspect
 import json
 import math
 
@@ -29,16 +30,27 @@ def samples():
         ImageMsg.from_array(img, 2.0, 9),
         CalibrationMsg.from_camera(default_camera(), 0.0, 1.0),
         MatchesMsg(
-            3.0,
-            4,
-            "OK",
-            "fine",
-            np.arange(5),
-            np.random.rand(5, 2) * 600,
-            np.random.rand(5, 2) * 600,
-            np.ones(5, np.float32),
+            stamp=3.0,
+            seq=4,
+            status="OK",
+            reason="fine",
+            ids=np.arange(5),
+            desired_px=np.random.rand(5, 2) * 600,
+            current_px=np.random.rand(5, 2) * 600,
+            quality=np.ones(5, np.float32),
         ),
-        ControllerStateMsg(1.0, 2, "ROTATE", "rotating", math.nan, math.nan, 12, 0, 0, 0.1),
+        ControllerStateMsg(
+            stamp=1.0,
+            seq=2,
+            phase="ROTATE",
+            reason="rotating",
+            xi=math.nan,
+            s=math.nan,
+            n_pairs=12,
+            vx=0,
+            vy=0,
+            omega=0.1,
+        ),
     ]
 
 
@@ -216,3 +228,15 @@ def test_wire_bytes_match_the_golden_files():
         assert m.encode() == golden, golden_name(i, m)
         back = type(m).decode(golden)
         assert back.encode() == golden  # and they decode to the same
+
+
+def test_a_message_of_more_than_five_fields_is_built_by_keyword():
+    """Wide records are keyword-only (``kw_only=True``): ``OdometryMsg(t, i, 0, 0, ...)``
+    cannot silently swap two fields. The narrow ones (Twist, Pose, Estop, Teach) stay
+    positional. The wire is a map by field name, so neither changes a byte (golden files)."""
+    for cls in ALL_MESSAGES:
+        kinds = {p.kind for p in inspect.signature(cls).parameters.values()}
+        wide = len(cls.FIELDS) > 5
+        assert (kinds == {inspect.Parameter.KEYWORD_ONLY}) is wide, cls.__name__
+    with pytest.raises(TypeError):
+        ControllerStateMsg(1.0, 2, "ROTATE", "rotating", 0.0, 0.0, 12, 0.0, 0.0, 0.1)

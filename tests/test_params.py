@@ -272,8 +272,8 @@ def test_a_recording_states_the_parameters_in_every_part_and_without_its_summary
     from episervo.recording import McapRecorder, SplitRecorder, recording_info
 
     key = "episervo/sim/controller/params"
-    first = ParamsMsg(1.0, "controller", json.dumps({"alpha": 3.0})).encode()
-    later = ParamsMsg(2.0, "controller", json.dumps({"alpha": 2.0})).encode()
+    first = ParamsMsg(stamp=1.0, node="controller", values=json.dumps({"alpha": 3.0})).encode()
+    later = ParamsMsg(stamp=2.0, node="controller", values=json.dumps({"alpha": 2.0})).encode()
     rec = SplitRecorder(tmp_path / "s.mcap", split_bytes=2000, chunk_bytes=512)
     rec.write(key, first, 1)
     for i in range(300):
@@ -328,7 +328,7 @@ def test_a_set_takes_live_values_only_and_says_why_not():
     assert "expected a finite number > 0" in srv.change({"alpha": "-1"}).reason
     bad = srv.request(b"\x93\x01")
     assert bad.ok is False and "malformed set request" in bad.reason
-    assert srv.request(ParamsMsg(0.0, "controller", "[1]").encode()).ok is False
+    assert srv.request(ParamsMsg(stamp=0.0, node="controller", values="[1]").encode()).ok is False
     assert (
         srv.node.counters.get("params_changed") == 1
         and srv.node.counters.get("params_refused") == 3
@@ -358,12 +358,24 @@ def test_a_huge_integer_or_deeply_nested_set_is_refused_not_a_traceback(tmp_path
     assert "an integer of 400 digits" in msg and len(msg) < 200, msg
 
     srv = ParamServer(_FakeNode("controller"), ControllerConfig(), lambda c: 1)
-    big = srv.request(ParamsMsg(0.0, "controller", f'{{"alpha": {huge}}}').encode())
+    big = srv.request(
+        ParamsMsg(
+            stamp=0.0,
+            node="controller",
+            values=f'{{"alpha": {huge}}}',
+        ).encode()
+    )
     assert big.ok is False and "alpha: expected a finite number > 0" in big.reason, big.reason
-    deep = srv.request(ParamsMsg(0.0, "controller", "[" * 100_000 + "]" * 100_000).encode())
+    deep = srv.request(
+        ParamsMsg(
+            stamp=0.0,
+            node="controller",
+            values="[" * 100_000 + "]" * 100_000,
+        ).encode()
+    )
     assert deep.ok is False and deep.reason.startswith("malformed set request"), deep.reason
     nested = '{"alpha": ' + "[" * 100_000 + "]" * 100_000 + "}"
-    assert srv.request(ParamsMsg(0.0, "controller", nested).encode()).ok is False
+    assert srv.request(ParamsMsg(stamp=0.0, node="controller", values=nested).encode()).ok is False
     assert srv.node.counters.get("params_refused") == 1
     assert srv.node.counters.get("params_malformed") == 2
     assert srv.config.alpha == ControllerConfig().alpha
@@ -565,7 +577,11 @@ def test_param_set_changes_the_next_frame_refuses_the_rest_and_a_viewers(tmp_pat
             )
             err = capsys.readouterr().err.strip()
             assert "\n" not in err and "only the operator may set parameters" in err, err
-            req = ParamsMsg(0.0, "controller", json.dumps({"limits.omega_max": 0.5})).encode()
+            req = ParamsMsg(
+                stamp=0.0,
+                node="controller",
+                values=json.dumps({"limits.omega_max": 0.5}),
+            ).encode()
             got = [
                 ParamsMsg.decode(d)
                 for _, d in viewer.query(viewer.keys.params("controller") + "/*", 10, payload=req)

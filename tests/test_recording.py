@@ -224,14 +224,49 @@ def robot_session(path, frames: int = 6, robot: str = "t"):
             ("camera/image", ImageMsg.from_array(img, st, i)),
             (
                 "tracker/matches",
-                MatchesMsg(st, i, "OK", "", ids, d, c, np.ones(len(d), np.float32), 3.0),
+                MatchesMsg(
+                    stamp=st,
+                    seq=i,
+                    status="OK",
+                    reason="",
+                    ids=ids,
+                    desired_px=d,
+                    current_px=c,
+                    quality=np.ones(len(d), np.float32),
+                    compute_ms=3.0,
+                ),
             ),
             (
                 "controller/state",
-                ControllerStateMsg(st, i, phase, "", 1e-4, 20.0, len(d), 0.1, 0.0, 0.0),
+                ControllerStateMsg(
+                    stamp=st,
+                    seq=i,
+                    phase=phase,
+                    reason="",
+                    xi=1e-4,
+                    s=20.0,
+                    n_pairs=len(d),
+                    vx=0.1,
+                    vy=0.0,
+                    omega=0.0,
+                ),
             ),
             ("base/cmd_vel", TwistMsg(st, i, 0.1, 0.0, 0.0)),
-            ("base/odom", OdometryMsg(st, i, -shift[0], -shift[1], 0.0, 0.1, 0, 0, False, False)),
+            (
+                "base/odom",
+                OdometryMsg(
+                    stamp=st,
+                    seq=i,
+                    x=-shift[0],
+                    y=-shift[1],
+                    theta=0.0,
+                    vx=0.1,
+                    vy=0,
+                    omega=0,
+                    estop=False,
+                    timed_out=False,
+                ),
+            ),
             ("sim/pose", PoseMsg(st, i, -shift[0], -shift[1], 0.0)),
         ]
         for n, (key, m) in enumerate(msgs):
@@ -391,20 +426,37 @@ def test_frame_latencies_from_receive_times():
     msgs = []
     for seq in range(5):
         t = 1_000_000_000 + seq * 33_000_000  # ns
-        im = ImageMsg(0.0, seq, 4, 4, "mono8", img.data).encode()
+        im = ImageMsg(
+            stamp=0.0,
+            seq=seq,
+            width=4,
+            height=4,
+            encoding="mono8",
+            data=img.data,
+        ).encode()
         ma = MatchesMsg(
-            0.0,
-            seq,
-            "OK",
-            "",
-            np.arange(3),
-            np.ones((3, 2)),
-            np.ones((3, 2)),
-            np.ones(3, np.float32),
+            stamp=0.0,
+            seq=seq,
+            status="OK",
+            reason="",
+            ids=np.arange(3),
+            desired_px=np.ones((3, 2)),
+            current_px=np.ones((3, 2)),
+            quality=np.ones(3, np.float32),
             compute_ms=4.0,
         ).encode()
         st = ControllerStateMsg(
-            0.0, seq, "ROTATE", "", 0.1, 1.0, 3, 0, 0, 0.1, compute_ms=0.5
+            stamp=0.0,
+            seq=seq,
+            phase="ROTATE",
+            reason="",
+            xi=0.1,
+            s=1.0,
+            n_pairs=3,
+            vx=0,
+            vy=0,
+            omega=0.1,
+            compute_ms=0.5,
         ).encode()
         msgs += [
             ("episervo/r/camera/image", ImageMsg.SCHEMA, t, 0, im),
@@ -425,7 +477,14 @@ def test_frame_latencies_from_receive_times():
             ImageMsg.SCHEMA,
             0,
             0,
-            ImageMsg(0.0, -1, 4, 4, "mono8", img.data).encode(),
+            ImageMsg(
+                stamp=0.0,
+                seq=-1,
+                width=4,
+                height=4,
+                encoding="mono8",
+                data=img.data,
+            ).encode(),
         )
     )
     msgs.append(
@@ -744,7 +803,16 @@ def test_seq_gaps_are_losses_only_on_keys_that_number_every_message():
         g.add("episervo/r/camera/image", ImageMsg.from_array(img, 0.0, seq).encode())
     e = np.zeros((0, 2))
     for seq in (1, 4):
-        m = MatchesMsg(0.0, seq, "OK", "", np.zeros(0, np.int64), e, e, np.zeros(0, np.float32))
+        m = MatchesMsg(
+            stamp=0.0,
+            seq=seq,
+            status="OK",
+            reason="",
+            ids=np.zeros(0, np.int64),
+            desired_px=e,
+            current_px=e,
+            quality=np.zeros(0, np.float32),
+        )
         g.add("episervo/r/tracker/matches", m.encode())
     assert g.missed == {"episervo/r/camera/image": 3}
     assert g.answer_gaps == {"episervo/r/tracker/matches": 2}

@@ -43,7 +43,7 @@ def send_set(node, name: str, changes: dict, timeout: float):
     """The answer (a ParamsMsg) of node ``name`` to ``changes``, or None if none came."""
     from episervo.messages import ParamsMsg
 
-    req = ParamsMsg(time.time(), name, json.dumps(changes)).encode()
+    req = ParamsMsg(stamp=time.time(), node=name, values=json.dumps(changes)).encode()
     for key, data in node.query(node.keys.params_set(name), timeout, payload=req):
         m = node.decode(data, key, ParamsMsg, "malformed_reply_params_set")
         if m is not None:

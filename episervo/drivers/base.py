@@ -317,17 +317,17 @@ class BaseNode(DeviceNode):
                 self._sent.pop(self.seq - self.delay_frames - 1, None)
         self.pub_odom.put(
             OdometryMsg(
-                self.t,
-                self.seq,
-                x,
-                y,
-                th,
-                out.vx,
-                out.vy,
-                out.omega,
-                self.guard.estopped,
-                self.guard.timed_out(self.now()),
-                self.guard.estop_reason if self.guard.estopped else None,
+                stamp=self.t,
+                seq=self.seq,
+                x=x,
+                y=y,
+                theta=th,
+                vx=out.vx,
+                vy=out.vy,
+                omega=out.omega,
+                estop=self.guard.estopped,
+                timed_out=self.guard.timed_out(self.now()),
+                estop_reason=self.guard.estop_reason if self.guard.estopped else None,
             )
         )
         # after the messages, so the file write is not on the path to the next frame (a

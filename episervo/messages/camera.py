@@ -13,7 +13,7 @@ from .schema import Array, Message, Seq, Stamp, meta, wire
 
 
 @wire("episervo.Image", 1)
-class ImageMsg(Message, frozen=True):
+class ImageMsg(Message, frozen=True, kw_only=True):
     """A camera frame."""
 
     MAX_BYTES: ClassVar[int] = 64 * 1024 * 1024  # receivers narrow it to the calibrated size
@@ -36,7 +36,14 @@ class ImageMsg(Message, frozen=True):
     @classmethod
     def from_array(cls, img: np.ndarray, stamp: float, seq: int) -> "ImageMsg":
         enc = "mono8" if img.ndim == 2 else "bgr8"
-        return cls(stamp, seq, img.shape[1], img.shape[0], enc, np.ascontiguousarray(img).tobytes())
+        return cls(
+            stamp=stamp,
+            seq=seq,
+            width=img.shape[1],
+            height=img.shape[0],
+            encoding=enc,
+            data=np.ascontiguousarray(img).tobytes(),
+        )
 
     def to_array(self) -> np.ndarray:
         a = np.frombuffer(self.data, np.uint8)
@@ -48,7 +55,7 @@ class ImageMsg(Message, frozen=True):
 
 
 @wire("episervo.CompressedImage", 1)
-class CompressedImageMsg(Message, frozen=True):
+class CompressedImageMsg(Message, frozen=True, kw_only=True):
     """A camera frame compressed as PNG (lossless) or JPEG: how a recording may keep
     images (``episervo record --images``); readers give it back as an ``episervo.Image``."""
 
@@ -75,7 +82,15 @@ class CompressedImageMsg(Message, frozen=True):
             raise ValueError(f"image format must be 'png' or 'jpeg', got {fmt!r}")
         if not ok:
             raise ValueError(f"OpenCV could not compress a {img.width}x{img.height} image")
-        return cls(img.stamp, img.seq, img.width, img.height, img.encoding, fmt, buf.tobytes())
+        return cls(
+            stamp=img.stamp,
+            seq=img.seq,
+            width=img.width,
+            height=img.height,
+            encoding=img.encoding,
+            format=fmt,
+            data=buf.tobytes(),
+        )
 
     def to_image(self) -> ImageMsg:
         """The decoded frame; MessageError when the data does not decode to its size."""
@@ -91,7 +106,7 @@ class CompressedImageMsg(Message, frozen=True):
 
 
 @wire("episervo.CompressedVideo", 1)
-class CompressedVideoMsg(Message, frozen=True):
+class CompressedVideoMsg(Message, frozen=True, kw_only=True):
     """One camera frame of an H.264 stream (Annex B, one frame per message, no B-frames, the
     SPS and PPS with every keyframe: what Foxglove's CompressedVideo takes): how a recording
     may keep a camera's images (``episervo record --images h264``). ``frame`` counts the
@@ -113,7 +128,7 @@ class CompressedVideoMsg(Message, frozen=True):
 
 
 @wire("episervo.Calibration", 2)
-class CalibrationMsg(Message, frozen=True):
+class CalibrationMsg(Message, frozen=True, kw_only=True):
     """The camera calibration (see docs/camera.md): a hyperbolic mirror (a, b) and a pinhole,
     or the unified model (xi) with radial-tangential distortion; the image size and the
     area that sees the scene (rim, dead zone)."""
@@ -174,9 +189,9 @@ class CalibrationMsg(Message, frozen=True):
             else None,
         )
         if cam.model == "hyperbolic":
-            return cls(stamp, "hyperbolic", a=cam.a, b=cam.b, **common)
+            return cls(stamp=stamp, model="hyperbolic", a=cam.a, b=cam.b, **common)
         dist = {n: getattr(cam, n) or None for n in ("skew", "k1", "k2", "p1", "p2")}
-        return cls(stamp, "unified", xi=cam.xi, **dist, **common)
+        return cls(stamp=stamp, model="unified", xi=cam.xi, **dist, **common)
 
     def to_camera(self):
         """The camera (CalibrationError for values no camera can have)."""

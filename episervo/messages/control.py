@@ -8,7 +8,7 @@ from .schema import ComputeMs, Message, Seq, Stamp, meta, wire
 
 
 @wire("episervo.ControllerState", 2)
-class ControllerStateMsg(Message, frozen=True):
+class ControllerStateMsg(Message, frozen=True, kw_only=True):
     """The controller's phase and measures, per frame. v2: the terminal phase STALLED
     (stopped before the image could confirm arrival) and the arrival estimate
     (distance_estimate, noise_px)."""

@@ -20,7 +20,7 @@ class TwistMsg(Message, frozen=True):
 
 
 @wire("episervo.Odometry", 1)
-class OdometryMsg(Message, frozen=True):
+class OdometryMsg(Message, frozen=True, kw_only=True):
     """The base's integrated pose and velocity (odometry frame)."""
 
     stamp: Stamp

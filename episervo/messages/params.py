@@ -8,7 +8,7 @@ from .schema import Message, Stamp, meta, wire
 
 
 @wire("episervo.Params", 1)
-class ParamsMsg(Message, frozen=True):
+class ParamsMsg(Message, frozen=True, kw_only=True):
     """A node's parameters (docs/parameters.md): its answer on ``<node>/params``, also
     published there at its start and after each change, so a recording holds them. As the
     payload of a query on ``<node>/params/set``: the changes asked for (values typed, or as

@@ -95,7 +95,8 @@ def _field_of(name: str, hint) -> Field:
 class Message(msgspec.Struct, frozen=True):
     """Base of wire messages. A subclass is declared with :func:`wire` (schema and version),
     its fields in wire order, each annotated with :func:`meta`; its docstring is the
-    message's description."""
+    message's description. A message of more than five fields is declared ``kw_only=True``
+    and built by keyword (the wire is a map by name, so this changes no byte)."""
 
     SCHEMA: ClassVar[str]
     NAME: ClassVar[str]  # the schema without its namespace: "Twist"

@@ -10,7 +10,7 @@ from .schema import Array, ComputeMs, Message, Seq, Stamp, meta, wire
 
 
 @wire("episervo.Matches", 1)
-class MatchesMsg(Message, frozen=True):
+class MatchesMsg(Message, frozen=True, kw_only=True):
     """Matched feature pairs of one frame, desired <-> current."""
 
     MAX_PAIRS: ClassVar[int] = 20_000
@@ -30,7 +30,16 @@ class MatchesMsg(Message, frozen=True):
     def empty(cls, stamp: float, seq: int, status: str, reason: str) -> "MatchesMsg":
         """No pairs, with a status and its reason (e.g. LOST: no camera image)."""
         e = np.zeros((0, 2))
-        return cls(stamp, seq, status, reason, np.zeros(0, np.int64), e, e, np.zeros(0, np.float32))
+        return cls(
+            stamp=stamp,
+            seq=seq,
+            status=status,
+            reason=reason,
+            ids=np.zeros(0, np.int64),
+            desired_px=e,
+            current_px=e,
+            quality=np.zeros(0, np.float32),
+        )
 
 
 @wire("episervo.Teach", 1)

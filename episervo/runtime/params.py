@@ -105,10 +105,10 @@ class ParamServer:
         with self.lock:
             values = flat_values(self.config)
         return ParamsMsg(
-            time.time(),
-            self.node.name,
-            json.dumps(values),
-            json.dumps(self.live_keys()),
+            stamp=time.time(),
+            node=self.node.name,
+            values=json.dumps(values),
+            live=json.dumps(self.live_keys()),
             **answer,
         )
 
