@@ -80,122 +80,171 @@ def run_scenario(
     """
     t0 = time.perf_counter()
     run = scenario.run
-    cam = scenario.camera.build(scenario.base_dir)
-    rng = np.random.default_rng(run.seed)
-    eye = make_features(scenario, cam, rng)
-    ctrl_cam = perturb_calibration(cam, run.calib_error_pct, np.random.default_rng(run.seed + 7))
-    ctrl = EpipolarController(ctrl_cam, controller_config_for(scenario))
-    cond = np.random.default_rng(run.seed + 11)  # jitter and drops: their own stream
-    dt = 1.0 / run.rate_hz
-    md_all = eye.desired_px
-    pose = tuple(float(c) for c in scenario.start)
-    rows, snaps, changes, keyframes = [], [], [], []
-    last_phase = ctrl.phase.value
-    changes.append((0.0, last_phase, ctrl.state.reason))
-    last_print = 0.0
-    t = 0.0
-    since = dt  # time since the controller's last processed frame
-    cmd = applied = Twist()
-    pending: deque[Twist | None] = deque([None] * run.delay_frames)
-    t_cmd = 0.0  # when the base last received a command
-    stopped_by = None
-    ma_all = np.full_like(md_all, np.nan)
-    processed = 0
-    while t < run.max_time_s:
-        dropped = processed > 0 and run.drop > 0 and cond.random() < run.drop
-        if not dropped:
-            try:
-                ma_all = eye.observe(pose)
-            except EpiservoError as exc:  # e.g. the robot drove into a pillar
-                stopped_by = f"simulation stopped: {exc}"
-                break
-            seen = np.isfinite(md_all[:, 0]) & np.isfinite(ma_all[:, 0])
-            cmd = ctrl.step(md_all[seen], ma_all[seen], since, ids=np.flatnonzero(seen))
-            since = 0.0
-            st = ctrl.state
-            if processed == 0:
-                keyframes.append(_keyframe("start", t, eye, ma_all, st))
-            if st.phase.value != last_phase:
-                last_phase = st.phase.value
-                changes.append((t, last_phase, st.entered_because))
-                if last_phase == "DISAMBIGUATE" and not any(
-                    f["label"] == "aligned" for f in keyframes
-                ):
-                    keyframes.append(_keyframe("aligned", t, eye, ma_all, st))
-            rows.append(
-                (
-                    t,
-                    pose[0],
-                    pose[1],
-                    pose[2],
-                    st.xi,
-                    st.s,
-                    st.s_mean,
-                    cmd.omega,
-                    cmd.vx,
-                    cmd.vy,
-                    st.phase.value,
-                    st.n_pairs,
-                )
-            )
-            if processed % snapshot_every == 0:
-                snaps.append((t, ma_all.copy()))
-            processed += 1
-            if progress is not None and (
-                time.perf_counter() - last_print > 0.5 or st.phase.terminal
-            ):
-                last_print = time.perf_counter()
-                d = math.hypot(pose[0] - scenario.goal[0], pose[1] - scenario.goal[1])
-                progress(
-                    f"t={t:6.2f}s {st.phase.value:<12} dist={d:7.3f} m "
-                    f"heading={math.degrees(wrap_angle(pose[2] - scenario.goal[2])):+8.3f}"
-                    f" deg xi={st.xi:.2e} pairs={st.n_pairs}"
-                )
-            if st.phase.terminal:
-                break
-        pending.append(None if dropped else cmd)
-        arrived = pending.popleft()
-        if arrived is not None:
-            applied, t_cmd = arrived, t
-        elif t - t_cmd > run.deadman_s:
-            applied = Twist()
-        step = (
-            dt if run.dt_jitter == 0 else dt * (1.0 + cond.uniform(-run.dt_jitter, run.dt_jitter))
+    loop = _Loop(scenario, progress, snapshot_every)
+    while loop.t < run.max_time_s:
+        dropped = loop.processed > 0 and run.drop > 0 and loop.cond.random() < run.drop
+        if not dropped and loop.frame():
+            break
+        loop.drive(dropped)
+    return loop.result(t0)
+
+
+class _Loop:
+    """One run's closed loop: the world's features, the controller, the base's commands in
+    flight, the clock, and what is recorded (rows, snapshots, phase changes, keyframes).
+
+    Time t and since (the time since the controller's last processed frame) in seconds;
+    pose (x m, y m, theta rad) in the world frame; ``pending``: the commands sent and not
+    yet applied, None for a frame dropped (``delay_frames`` of them)."""
+
+    def __init__(
+        self, scenario: Scenario, progress: Callable[[str], None] | None, snapshot_every: int
+    ):
+        self.scenario, self.progress, self.snapshot_every = scenario, progress, snapshot_every
+        run = scenario.run
+        self.cam = scenario.camera.build(scenario.base_dir)
+        rng = np.random.default_rng(run.seed)
+        self.eye = make_features(scenario, self.cam, rng)
+        self.ctrl_cam = perturb_calibration(
+            self.cam, run.calib_error_pct, np.random.default_rng(run.seed + 7)
         )
-        pose = integrate_body_twist(pose, applied.vx, applied.vy, applied.omega, step)
-        t += step
-        since += step
-    # the base still executes what it was sent before the end (actuation delay)
-    for late in pending:
-        if late is None:
-            continue
-        pose = integrate_body_twist(pose, late.vx, late.vy, late.omega, dt)
-        t += dt
-    if stopped_by is None:
-        snaps.append((t, ma_all.copy()))
-    metrics = summarise(scenario, ctrl, pose, rows, changes, t, time.perf_counter() - t0)
-    if stopped_by is not None:
-        metrics.update(verdict="FAILED", final_phase="FAILED", reason=stopped_by)
-        metrics["false_done"] = False
-    metrics["features"] = eye.kind
-    # what the run ran with, by node, as a launch's nodes state it (docs/parameters.md)
-    metrics["params"] = {"controller": flat_values(ctrl.config)}
-    if eye.kind == "rendered":
-        metrics["tracker_status_frames"] = dict(eye.status_counts)
-        metrics["params"]["tracker"] = flat_values(eye.tracker.config)
-    return RunResult(
-        scenario,
-        rows,
-        metrics,
-        md_all,
-        snaps,
-        cam,
-        ctrl_cam,
-        eye.points_world,
-        changes,
-        features=eye,
-        keyframes=keyframes,
-    )
+        self.ctrl = EpipolarController(self.ctrl_cam, controller_config_for(scenario))
+        self.cond = np.random.default_rng(run.seed + 11)  # jitter and drops: their own stream
+        self.dt = 1.0 / run.rate_hz
+        self.md_all = self.eye.desired_px
+        self.pose = tuple(float(c) for c in scenario.start)
+        self.rows: list[tuple] = []
+        self.snaps: list[tuple[float, np.ndarray]] = []
+        self.keyframes: list[dict] = []
+        self.last_phase = self.ctrl.phase.value
+        self.changes = [(0.0, self.last_phase, self.ctrl.state.reason)]
+        self.last_print = 0.0
+        self.t = 0.0
+        self.since = self.dt  # time since the controller's last processed frame
+        self.cmd = self.applied = Twist()
+        self.pending: deque[Twist | None] = deque([None] * run.delay_frames)
+        self.t_cmd = 0.0  # when the base last received a command
+        self.stopped_by: str | None = None
+        self.ma_all = np.full_like(self.md_all, np.nan)
+        self.processed = 0
+
+    def frame(self) -> bool:
+        """One frame the tracker and controller see: observe, control, record. True when
+        the run ends with it (the simulation stopped, or the controller ended)."""
+        try:
+            self.ma_all = self.eye.observe(self.pose)
+        except EpiservoError as exc:  # e.g. the robot drove into a pillar
+            self.stopped_by = f"simulation stopped: {exc}"
+            return True
+        md_all, ma_all = self.md_all, self.ma_all
+        seen = np.isfinite(md_all[:, 0]) & np.isfinite(ma_all[:, 0])
+        self.cmd = self.ctrl.step(md_all[seen], ma_all[seen], self.since, ids=np.flatnonzero(seen))
+        self.since = 0.0
+        st = self.ctrl.state
+        self._record(st)
+        self.processed += 1
+        self._report(st)
+        return bool(st.phase.terminal)
+
+    def _record(self, st) -> None:
+        """The frame's row, phase change, keyframes and snapshot."""
+        t, cmd, pose = self.t, self.cmd, self.pose
+        if self.processed == 0:
+            self.keyframes.append(_keyframe("start", t, self.eye, self.ma_all, st))
+        if st.phase.value != self.last_phase:
+            self.last_phase = st.phase.value
+            self.changes.append((t, self.last_phase, st.entered_because))
+            if self.last_phase == "DISAMBIGUATE" and not any(
+                f["label"] == "aligned" for f in self.keyframes
+            ):
+                self.keyframes.append(_keyframe("aligned", t, self.eye, self.ma_all, st))
+        x, y, theta = pose
+        self.rows.append(
+            (
+                t,
+                x,
+                y,
+                theta,
+                st.xi,
+                st.s,
+                st.s_mean,
+                cmd.omega,
+                cmd.vx,
+                cmd.vy,
+                st.phase.value,
+                st.n_pairs,
+            )
+        )
+        if self.processed % self.snapshot_every == 0:
+            self.snaps.append((t, self.ma_all.copy()))
+
+    def _report(self, st) -> None:
+        """The progress line, at most every 0.5 s of wall time, and at the end."""
+        if self.progress is None:
+            return
+        if time.perf_counter() - self.last_print > 0.5 or st.phase.terminal:
+            self.last_print = time.perf_counter()
+            pose, goal = self.pose, self.scenario.goal
+            d = math.hypot(pose[0] - goal[0], pose[1] - goal[1])
+            self.progress(
+                f"t={self.t:6.2f}s {st.phase.value:<12} dist={d:7.3f} m "
+                f"heading={math.degrees(wrap_angle(pose[2] - goal[2])):+8.3f}"
+                f" deg xi={st.xi:.2e} pairs={st.n_pairs}"
+            )
+
+    def drive(self, dropped: bool) -> None:
+        """The base until the next frame: the command due now (``delay_frames`` late), the
+        deadman, one jittered frame interval of motion."""
+        run = self.scenario.run
+        self.pending.append(None if dropped else self.cmd)
+        arrived = self.pending.popleft()
+        if arrived is not None:
+            self.applied, self.t_cmd = arrived, self.t
+        elif self.t - self.t_cmd > run.deadman_s:
+            self.applied = Twist()
+        dt, jitter = self.dt, run.dt_jitter
+        step = dt if jitter == 0 else dt * (1.0 + self.cond.uniform(-jitter, jitter))
+        a = self.applied
+        self.pose = integrate_body_twist(self.pose, a.vx, a.vy, a.omega, step)
+        self.t += step
+        self.since += step
+
+    def result(self, t0: float) -> RunResult:
+        """The end: the commands still in flight executed, metrics, the RunResult. t0: the
+        run's start, perf_counter seconds (for its wall time)."""
+        # the base still executes what it was sent before the end (actuation delay)
+        for late in self.pending:
+            if late is None:
+                continue
+            self.pose = integrate_body_twist(self.pose, late.vx, late.vy, late.omega, self.dt)
+            self.t += self.dt
+        if self.stopped_by is None:
+            self.snaps.append((self.t, self.ma_all.copy()))
+        sc, ctrl, eye = self.scenario, self.ctrl, self.eye
+        wall = time.perf_counter() - t0
+        metrics = summarise(sc, ctrl, self.pose, self.rows, self.changes, self.t, wall)
+        if self.stopped_by is not None:
+            metrics.update(verdict="FAILED", final_phase="FAILED", reason=self.stopped_by)
+            metrics["false_done"] = False
+        metrics["features"] = eye.kind
+        # what the run ran with, by node, as a launch's nodes state it (docs/parameters.md)
+        metrics["params"] = {"controller": flat_values(ctrl.config)}
+        if eye.kind == "rendered":
+            metrics["tracker_status_frames"] = dict(eye.status_counts)
+            metrics["params"]["tracker"] = flat_values(eye.tracker.config)
+        return RunResult(
+            scenario=sc,
+            rows=self.rows,
+            metrics=metrics,
+            desired_px=self.md_all,
+            snapshots=self.snaps,
+            camera=self.cam,
+            controller_camera=self.ctrl_cam,
+            points_world=eye.points_world,
+            phase_changes=self.changes,
+            features=eye,
+            keyframes=self.keyframes,
+        )
 
 
 def _keyframe(label: str, t: float, eye, current_all: np.ndarray, st) -> dict:

@@ -137,24 +137,7 @@ class CatadioptricRenderer:
             return a.reshape(H, W)
 
         te = self.tan_el
-        K = self.K
-        # the tables are oversampled M times (linear between the ray cast's entries, nearest
-        # across a surface's edge), so a pixel reads its entry nearest: one fixed-point lookup
-        # per table, laid out as (K M / TABLE_COLS, TABLE_COLS) for OpenCV's size limit
-        M = TABLE_OVERSAMPLING
-        f = np.mod(self.az, 2 * math.pi) * (K / (2 * math.pi))
-        idx = np.zeros(n, np.int64)
-        idx[self.index] = np.rint(f * M).astype(np.int64) % (K * M)
-        idx = idx.reshape(H, W)
-        self._lookup, _ = cv2.convertMaps(
-            (idx % TABLE_COLS).astype(np.float32),
-            (idx // TABLE_COLS).astype(np.float32),
-            cv2.CV_16SC2,
-            nninterpolation=True,
-        )
-        self._w = np.vstack([np.ones(M), np.arange(M) / M]).astype(np.float32)
-        self._vd = np.empty((K, 2), np.float32)
-        self._tables = [np.empty((K * M // TABLE_COLS, TABLE_COLS), np.float32) for _ in "ABC"]
+        idx = self._prepare_tables(H, W)
         self._f_tan = full(te, 1e6)  # outside the rim: never a wall's hit height
         below = te < 0
         with np.errstate(divide="ignore"):
@@ -174,6 +157,34 @@ class CatadioptricRenderer:
         self._f_by = full(base[:, 1] + sc.half_y * ft, -1e7)
         self._f_thr = full(1.5 / np.maximum(q, 1e-12), 1e30)
         self._f_lo, self._f_hi = -h * t, (sc.height - h) * t
+        self._pack_kernel(idx, H, W)
+
+    def _prepare_tables(self, H: int, W: int) -> np.ndarray:
+        """The per-frame tables' buffers and each pixel's place in them: (H, W) int64 entry
+        of every pixel (0 outside the rim), also as ``_lookup``, OpenCV's fixed-point map.
+
+        The tables are oversampled M times (linear between the ray cast's entries, nearest
+        across a surface's edge), so a pixel reads its entry nearest: one fixed-point lookup
+        per table, laid out as (K M / TABLE_COLS, TABLE_COLS) for OpenCV's size limit."""
+        K, M = self.K, TABLE_OVERSAMPLING
+        f = np.mod(self.az, 2 * math.pi) * (K / (2 * math.pi))
+        idx = np.zeros(H * W, np.int64)
+        idx[self.index] = np.rint(f * M).astype(np.int64) % (K * M)
+        idx = idx.reshape(H, W)
+        self._lookup, _ = cv2.convertMaps(
+            (idx % TABLE_COLS).astype(np.float32),
+            (idx // TABLE_COLS).astype(np.float32),
+            cv2.CV_16SC2,
+            nninterpolation=True,
+        )
+        self._w = np.vstack([np.ones(M), np.arange(M) / M]).astype(np.float32)
+        self._vd = np.empty((K, 2), np.float32)
+        self._tables = [np.empty((K * M // TABLE_COLS, TABLE_COLS), np.float32) for _ in "ABC"]
+        return idx
+
+    def _pack_kernel(self, idx: np.ndarray, H: int, W: int) -> None:
+        """The compiled pass's inputs from the full-image constants and the (H, W) table
+        entries ``idx``; loads (or compiles) the kernel."""
         # the compiled pass: the same constants, of the pixels inside the rim only, packed
         # row by row (:mod:`.kernel`)
         self._k_consts = np.empty((len(self.index), N_CONSTS), np.float32)
