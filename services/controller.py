@@ -16,13 +16,13 @@ import statistics
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from episervo.control import ControllerConfig, EpipolarController, Twist
 from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
-from episervo.runtime import Answers, FrameTimes, Node, node_parser, run_node
-from episervo.runtime.calibration import follow_calibration
+from episervo.runtime import AnswerCache, Stage, node_parser, run_node
 from episervo.runtime.params import configured
 
 
@@ -53,54 +53,58 @@ class FrameClock:
         return time.monotonic() - self.last_wall > after
 
 
-class ControllerNode(Node):
-    def __init__(
-        self,
-        opt,
-        stop=None,
-        *,
-        config: ControllerConfig | None = None,
-        dt_s: float | None = None,
-        stale_s: float = 0.3,
-        calibration_timeout_s: float = 30.0,
-    ):
-        super().__init__("controller", opt, stop)
-        self.dt_s = dt_s
+@dataclass(frozen=True, kw_only=True)
+class ControllerOptions:
+    """What a controller runs with (its entry function builds it from the command line).
+
+    config: the controller's parameters (default: the default preset). dt_s: a fixed control
+    period, s (lockstep; None: from the frames' stamps). stale_s: pairs older than this, s,
+    and the controller commands zero (realtime)."""
+
+    config: ControllerConfig = field(default_factory=ControllerConfig.default)
+    dt_s: float | None = None
+    stale_s: float = 0.3
+    calibration_timeout_s: float = 30.0
+
+
+class ControllerNode(Stage):
+    """Pairs to commands and state (the module docstring); ``options``, or its fields by
+    name."""
+
+    def __init__(self, opt, stop=None, options: ControllerOptions | None = None, **fields):
+        o = self.options = options or ControllerOptions(**fields)
+        super().__init__("controller", opt, stop, calibration_timeout_s=o.calibration_timeout_s)
+        self.lockstep = o.dt_s is not None
+        # a retry answered as before, a frame from before a restart with the last command
+        self.answers = AnswerCache(self.counters, retries=self.lockstep, reuse_last=self.lockstep)
         # its parameters, served and changed live (gains, limits) at the next frame
-        self.declare_params(config or ControllerConfig.default(), self._reconfigure)
-        self.calibration_timeout_s = calibration_timeout_s
+        self.declare_params(o.config, self._reconfigure)
         self.lock = threading.Lock()
-        self.last_seq, self.last_cmd = -1, None
-        self.cmds: Answers[tuple[float, Twist]] = Answers()  # (stamp, command) by frame seq
         self.estop = False
-        self.times = FrameTimes(self.received_at)
-        self.clock = FrameClock(stale_s)
+        self.clock = FrameClock(o.stale_s)
         self.ctrl: EpipolarController | None = None
 
     def setup(self) -> None:
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
         self.pub_state = self.publisher(self.keys.state)
-        self.calibration = follow_calibration(self, self.calibration_timeout_s)
-        self.ctrl = EpipolarController(self.calibration.camera, self.params)
+        self.ctrl = EpipolarController(self.follow_calibration(), self.params)
         self.subscribe(self.keys.odom, OdometryMsg, self.on_odom)
         self.subscribe(self.keys.matches, MatchesMsg, self.on_matches)
-        if self.dt_s is None:
+        if not self.lockstep:
             self.timer(0.1, self.check_stale, "stale")
 
     def _reconfigure(self, config: ControllerConfig) -> int | None:
         with self.lock:  # between frames: the next one runs with it
             self.ctrl.reconfigure(config)
-            return self.last_seq if self.last_seq >= 0 else None
+            return self.answers.newest if self.answers.newest >= 0 else None
 
-    def status(self) -> dict:
+    def stage_status(self) -> dict:
         st = self.ctrl.state if self.ctrl else None
         a = st.arrival if st else None
         return {
             "phase": st.phase.value if st else None,
             "reason": st.reason if st else "",
             "distance_m": float(a.distance_m) if a is not None else None,
-            **(self.calibration.status() if self.ctrl else {}),
-            **self.times.status(),
         }
 
     def check_stale(self) -> None:
@@ -123,43 +127,34 @@ class ControllerNode(Node):
                 self._seen(m)
                 st = self.ctrl.state
             self.counters.inc("paused_frames")
-            self.answer(m, Twist(), st, "paused: base e-stop engaged", None)
+            self._publish(m, Twist(), st, "paused: base e-stop engaged", None)
             return
-        with self.lock:
-            repeat = self.dt_s is not None and m.seq <= self.last_seq
-            if repeat:
-                self.counters.inc("duplicate_frames")  # a lockstep retry: answer again
-            if self.dt_s is None:
+        with self.lock:  # a lockstep retry is answered as before
+            if not self.lockstep:
                 self.times.age(m.stamp)
-            dt = self.dt_s if self.dt_s is not None else self.clock.dt(m.stamp)
-            again = self.cmds.get(m.seq) if repeat else None
-            if again is not None and again[0] == m.stamp:
-                cmd, step = again[1], None  # a frame answered before: the same answer
-            elif repeat and self.last_cmd is not None:
-                cmd, step = self.last_cmd, None  # a frame from before a restart: the last
-            else:
-                order = np.argsort(m.ids, kind="stable")
-                t0 = time.perf_counter()
-                cmd = self.ctrl.step(m.desired_px[order], m.current_px[order], dt, ids=m.ids[order])
-                step = (time.perf_counter() - t0) * 1e3
-                self.times.step(step)
-                self.last_cmd = cmd
-                self.cmds.put(m.seq, (m.stamp, cmd))
-            self._seen(m)
-            st = self.ctrl.state
-        self.answer(m, cmd, st, st.reason, step)
+            self.answer(m.seq, m.stamp, lambda: self._step(m), lambda c, s: self._answer(m, c, s))
+
+    def _step(self, m: MatchesMsg) -> Twist:
+        """The command for a frame not seen before (pairs in track id order)."""
+        dt = self.options.dt_s if self.lockstep else self.clock.dt(m.stamp)
+        order = np.argsort(m.ids, kind="stable")
+        desired, current, ids = m.desired_px[order], m.current_px[order], m.ids[order]
+        return self.timed(self.ctrl.step, desired, current, dt, ids=ids)[0]
+
+    def _answer(self, m: MatchesMsg, cmd: Twist, step: float | None) -> None:
+        self._seen(m)
+        st = self.ctrl.state
+        self._publish(m, cmd, st, st.reason, step)
         if st.phase.terminal:
             self.counters.inc("terminal_" + st.phase.value)
 
     def _seen(self, m: MatchesMsg) -> None:
         self.clock.seen(m.stamp)
-        self.last_seq = max(m.seq, self.last_seq)
+        self.answers.seen(m.seq)
 
-    def answer(self, m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None) -> None:
+    def _publish(self, m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None) -> None:
         """Publish the command for frame ``m``, then the state (``step``: compute, ms)."""
         self.pub_cmd.put(TwistMsg(m.stamp, m.seq, cmd.vx, cmd.vy, cmd.omega))
-        if step is not None:
-            self.times.answered(step)
         self.pub_state.put(state_msg(m, cmd, st, reason, step))
 
 
@@ -197,18 +192,14 @@ def parser():
     return p
 
 
+def options(a) -> ControllerOptions:
+    """The controller's options from its parsed command line."""
+    config = configured(ControllerConfig.preset(a.controller), a.param)
+    return ControllerOptions(config=config, dt_s=a.dt, stale_s=a.stale)
+
+
 def entry(argv=None) -> int:
-    return run_node(
-        lambda a, opt, stop: ControllerNode(
-            opt,
-            stop,
-            config=configured(ControllerConfig.preset(a.controller), a.param),
-            dt_s=a.dt,
-            stale_s=a.stale,
-        ),
-        parser(),
-        argv,
-    )
+    return run_node(lambda a, opt, stop: ControllerNode(opt, stop, options(a)), parser(), argv)
 
 
 if __name__ == "__main__":

@@ -12,145 +12,134 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from episervo.errors import ConfigError
 from episervo.messages import ImageMsg, MatchesMsg, TeachMsg
-from episervo.runtime import Answers, FrameTimes, Node, node_parser, run_node
-from episervo.runtime.calibration import follow_calibration
+from episervo.runtime import Stage, node_parser, run_node
+from episervo.runtime.watch import InputWatch
 from episervo.runtime.params import configured
 from episervo.tracking import PanoramicTracker, TrackerConfig
 
 log = logging.getLogger("episervo")
 
 
-class TrackerNode(Node):
-    def __init__(
-        self,
-        opt,
-        stop=None,
-        *,
-        desired: str | None = None,
-        seed: int = 0,
-        calibration_timeout_s: float = 30.0,
-        image_timeout_s: float = 0.0,
-        every_frame: bool = False,
-        config: TrackerConfig | None = None,
-        match_threads: int = 0,
-    ):
-        super().__init__("tracker", opt, stop)
-        self.declare_params(config or TrackerConfig())  # served; read at start and each teach
-        self.match_threads = match_threads
-        self.seed, self.calibration_timeout_s = seed, calibration_timeout_s
-        # realtime: with no image for this long the tracker says LOST (0: never, for lockstep)
-        self.image_timeout_s = image_timeout_s
-        self.every_frame = every_frame  # lockstep: every frame in order, none passed over
-        self.last_image_at = time.monotonic()
-        self.busy = False  # working on a frame: a slow frame is not a silent camera
-        self.desired_img = read_desired(desired) if desired else None
+@dataclass(frozen=True, kw_only=True)
+class TrackerOptions:
+    """What a tracker runs with (its entry function builds it from the command line).
+
+    desired: the desired image file (None: taught). seed: the RANSAC seed. image_timeout_s:
+    realtime, LOST after this long without a camera image (0: never, for lockstep).
+    every_frame: lockstep, every frame in order, none passed over. match_threads: OpenCV
+    threads of a matching against the desired image (0: as --cv-threads)."""
+
+    desired: str | None = None
+    seed: int = 0
+    calibration_timeout_s: float = 30.0
+    image_timeout_s: float = 0.0
+    every_frame: bool = False
+    config: TrackerConfig = field(default_factory=TrackerConfig)
+    match_threads: int = 0
+
+
+class TrackerNode(Stage):
+    """Images to matched pairs (the module docstring); ``options``, or its fields by name."""
+
+    def __init__(self, opt, stop=None, options: TrackerOptions | None = None, **fields):
+        o = self.options = options or TrackerOptions(**fields)
+        super().__init__("tracker", opt, stop, calibration_timeout_s=o.calibration_timeout_s)
+        self.declare_params(o.config)  # served; read at start and each teach
+        self.images = InputWatch(o.image_timeout_s)  # realtime: LOST when the camera is silent
+        self.desired_img = read_desired(o.desired) if o.desired else None
         self.tracker: PanoramicTracker | None = None
         self.teach = threading.Event()
-        self.times = FrameTimes(self.received_at)
+        self.last_seq: int | None = None  # of the last frame tracked or taught
 
     def setup(self) -> None:
-        self.calibration = follow_calibration(self, self.calibration_timeout_s)
-        self.camera = self.calibration.camera
+        self.camera = self.follow_calibration()
         # an image of the calibrated size, as bgr8 at most, plus its header
         size = self.camera.width * self.camera.height * 3 + 4096
-        self.frames = self.latest(self.keys.image, ImageMsg, max_bytes=size, every=self.every_frame)
+        every = self.options.every_frame
+        self.frames = self.latest(self.keys.image, ImageMsg, max_bytes=size, every=every)
         self.subscribe(self.keys.teach, TeachMsg, lambda m: self.teach.set())
         self.pub = self.publisher(self.keys.matches)
-        self.pub_desired = self.publisher(self.keys.desired)
         # the desired image, also for whoever asks later (a recorder started mid-run)
-        self.desired_bytes: bytes | None = None
-        self.queryable(self.keys.desired, lambda: self.desired_bytes)
-        if self.image_timeout_s > 0:
-            self.timer(self.image_timeout_s / 2, self._check_images, "image-timeout")
+        self.desired = self.latched(self.keys.desired, "published_Image")
+        self.images.watch(self, self._no_image, "image-timeout")
         if self.desired_img is not None:
             self.set_desired(self.desired_img, announce=False)
             # announced once a subscriber is known (a recorder's route can take a moment to
             # reach a new session), without holding up the first frames
-            self._thread(self._announce_desired, "announce-desired")
+            self.desired.announce()
 
-    def _check_images(self) -> None:
+    def _no_image(self, silent: float) -> None:
         """No camera image for image_timeout_s: LOST, not an old image's pairs (a camera that
         stalled or was disconnected); the controller then answers with zero."""
-        silent = time.monotonic() - self.last_image_at
-        if self.tracker is None or self.busy or silent < self.image_timeout_s:
+        if self.tracker is None:
             return
         self.counters.inc("lost_no_image")
         why = f"no camera image for {silent:.1f} s (camera stalled or disconnected)"
         self.pub.put(MatchesMsg.empty(time.time(), -1, "LOST", why))
-
-    def _announce_desired(self) -> None:
-        self.wait_matched([self.pub_desired], 5.0)
-        if self.desired_bytes is not None:
-            self.pub_desired.put_bytes(self.desired_bytes, "published_Image")
 
     def set_desired(
         self, img: np.ndarray, announce: bool = True, stamp: float | None = None
     ) -> None:
         """The desired image; ``stamp``: the taught frame's (the simulation's judge finds the
         pose it was taken at by it), else now."""
+        o = self.options
         self.tracker = PanoramicTracker(
-            self.camera, img, self.params, seed=self.seed, match_threads=self.match_threads
+            self.camera, img, self.params, seed=o.seed, match_threads=o.match_threads
         )
         # the desired image goes on the wire too, so a recording can be re-run offline
         t = time.time() if stamp is None else stamp
-        self.desired_bytes = ImageMsg.from_array(self.tracker.desired, t, -1).encode()
-        if announce:
-            self.pub_desired.put_bytes(self.desired_bytes, "published_Image")
+        self.desired.set(ImageMsg.from_array(self.tracker.desired, t, -1).encode(), announce)
         self.counters.inc("desired_images")
         log.info("tracker: desired image set (%d features)", len(self.tracker.desired_kp))
 
-    def status(self) -> dict:
+    def stage_status(self) -> dict:
         return {
             "has_desired": self.tracker is not None,
             "redetection": dict(self.tracker.totals) if self.tracker else {},
-            **self.calibration.status(),
-            **self.times.status(),
         }
 
     def run(self) -> int:
-        answers: Answers[MatchesMsg] = Answers()  # by frame seq, for lockstep retries
-        last_seq = None
         while (m := self.frames.recv()) is not None:
-            self.last_image_at = time.monotonic()
-            again = answers.get(m.seq)
-            if again is not None and again.stamp == m.stamp and not self.teach.is_set():
-                # a frame seen before (a lockstep retry, the same seq and stamp): answer as
-                # before, so every frame changes the tracker's state exactly once
-                self.counters.inc("duplicate_frames")
-                self.pub.put(again)
-                continue
-            if last_seq is not None and m.seq > last_seq + 1:
-                # newer frames replaced these while the tracker was busy (or they were lost)
-                self.counters.inc("frames_skipped", m.seq - last_seq - 1)
-            last_seq = m.seq
-            frame = m.to_array()
-            if self.teach.is_set():
-                self.teach.clear()
-                self.busy = True
-                self.set_desired(frame, stamp=m.stamp)
-                self.busy, self.last_image_at = False, time.monotonic()
-                answers.clear()
-                continue
-            if self.tracker is None:
-                self.counters.inc("frames_without_desired")
-                continue
-            t0 = time.perf_counter()
-            self.busy = True
-            r = self.tracker.step(frame)
-            self.busy, self.last_image_at = False, time.monotonic()
-            step = (time.perf_counter() - t0) * 1e3
-            self.times.step(step)
-            out = matches_msg(m, r, step)
-            answers.put(m.seq, out)
-            self.pub.put(out)
-            self.times.answered(step)
+            self.images.heard()
+            if self.teach.is_set():  # this frame is the desired image (a retry included)
+                self._teach(m)
+            else:  # a frame seen before (a lockstep retry) is answered as before
+                self.answer(
+                    m.seq, m.stamp, lambda: self._track(m), lambda out, _: self.pub.put(out)
+                )
         return 0
+
+    def _teach(self, m: ImageMsg) -> None:
+        self._count_skipped(m)
+        frame = m.to_array()
+        self.teach.clear()
+        with self.images.busy():
+            self.set_desired(frame, stamp=m.stamp)
+        self.answers.clear()
+
+    def _track(self, m: ImageMsg) -> MatchesMsg | None:
+        """The matched pairs of a frame not seen before (None without a desired image)."""
+        self._count_skipped(m)
+        frame = m.to_array()
+        if self.tracker is None:
+            self.counters.inc("frames_without_desired")
+            return None
+        with self.images.busy():
+            r, step = self.timed(self.tracker.step, frame)
+        return matches_msg(m, r, step)
+
+    def _count_skipped(self, m: ImageMsg) -> None:
+        if self.last_seq is not None and m.seq > self.last_seq + 1:
+            # newer frames replaced these while the tracker was busy (or they were lost)
+            self.counters.inc("frames_skipped", m.seq - self.last_seq - 1)
+        self.last_seq = m.seq
 
 
 def read_desired(path: str) -> np.ndarray:
@@ -228,21 +217,20 @@ def parser():
     return p
 
 
-def entry(argv=None) -> int:
-    return run_node(
-        lambda a, opt, stop: TrackerNode(
-            opt,
-            stop,
-            desired=a.desired,
-            seed=a.seed,
-            image_timeout_s=a.image_timeout,
-            every_frame=a.every_frame,
-            config=configured(tracker_config(a.max_pairs), a.param),
-            match_threads=match_threads(a.match_threads),
-        ),
-        parser(),
-        argv,
+def options(a) -> TrackerOptions:
+    """The tracker's options from its parsed command line."""
+    return TrackerOptions(
+        desired=a.desired,
+        seed=a.seed,
+        image_timeout_s=a.image_timeout,
+        every_frame=a.every_frame,
+        config=configured(tracker_config(a.max_pairs), a.param),
+        match_threads=match_threads(a.match_threads),
     )
+
+
+def entry(argv=None) -> int:
+    return run_node(lambda a, opt, stop: TrackerNode(opt, stop, options(a)), parser(), argv)
 
 
 if __name__ == "__main__":

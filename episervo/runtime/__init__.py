@@ -5,7 +5,8 @@ Application layer: the pure core (camera, geometry, control) never imports this 
 from .counters import Counters, read_counters, write_counters
 from .entry import EXIT_USAGE, install_signal_handlers, node_parser, run_node, setup_logging
 from .keys import Keys
-from .lockstep import Answers
+from .latched import Latched
+from .lockstep import AnswerCache, Answers
 from .node import Node
 from .options import (
     DEFAULT_ROUTER,
@@ -18,9 +19,11 @@ from .options import (
 )
 from .publishers import Publisher
 from .receivers import Latest
+from .stage import Stage
 from .timing import FrameTimes
 
 __all__ = [
+    "AnswerCache",
     "Answers",
     "as_tool",
     "Counters",
@@ -28,10 +31,12 @@ __all__ = [
     "EXIT_USAGE",
     "FrameTimes",
     "Keys",
+    "Latched",
     "Latest",
     "Node",
     "Publisher",
     "RUN_DIR_ENV",
+    "Stage",
     "ZenohOptions",
     "add_zenoh_args",
     "install_signal_handlers",

@@ -2,13 +2,17 @@
 
 In lockstep the base asks again for a step whose command did not come (a lost message, a
 restarted node). With a pipelined base (``--delay-frames D``) the frame asked again is one
-the stages have already passed. :class:`Answers` keeps each stage's last answers by frame
-``seq``, so a frame seen again gets the same answer and no stage's state changes twice."""
+the stages have already passed. :class:`Answers` keeps a stage's last answers by frame
+``seq``; :class:`AnswerCache`, what the tracker and the controller answer through
+(:meth:`episervo.runtime.stage.Stage.answer`), gives a frame seen again the same answer, so
+no stage's state changes twice."""
 
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Generic, TypeVar
+from typing import Callable, Generic, TypeVar
+
+from .counters import Counters
 
 T = TypeVar("T")
 
@@ -41,3 +45,60 @@ class Answers(Generic[T]):
 
     def __len__(self) -> int:
         return len(self._by_seq)
+
+
+class AnswerCache(Generic[T]):
+    """A stage's answers to its last ``size`` frames, by seq and stamp. A frame seen again
+    (the same seq and stamp: a lockstep retry) gets the answer it got, counted in
+    ``duplicate_frames``; any other frame is computed and its answer kept.
+
+    retries: False for a realtime stage that looks nothing up (every frame is computed).
+    reuse_last: a frame no newer than the newest seen and not kept (older than the cache
+    holds, or with another stamp: from before a restart) gets the newest answer, counted the
+    same way, instead of being computed (the controller in lockstep: its state must not step
+    on an old frame); computed when no answer was given yet. Without it such a frame is
+    computed as a new one (the tracker).
+    ``newest``: the newest frame seq seen (-1: none), also through :meth:`seen`."""
+
+    def __init__(
+        self, counters: Counters, size: int = 8, *, retries: bool = True, reuse_last: bool = False
+    ):
+        self.counters, self.retries, self.reuse_last = counters, retries, reuse_last
+        self._kept: Answers[tuple[float, T]] = Answers(size)
+        self._last: T | None = None
+        self.newest = -1
+
+    def seen(self, seq: int) -> None:
+        """Frame ``seq`` was handled outside the cache (the controller paused by an e-stop)."""
+        self.newest = max(self.newest, seq)
+
+    def answer(
+        self, seq: int, stamp: float, compute: Callable[[], T | None]
+    ) -> tuple[T | None, bool]:
+        """(answer, fresh) for frame ``seq`` stamped ``stamp``: the answer given before to a
+        retry (fresh False), or ``compute()``'s (fresh True), kept unless None (no answer:
+        nothing kept, the frame is computed again should it come again)."""
+        older = seq <= self.newest
+        self.seen(seq)
+        if self.retries:
+            kept = self._kept.get(seq)
+            if kept is not None and kept[0] == stamp:
+                self.counters.inc("duplicate_frames")
+                return kept[1], False
+            if self.reuse_last and older:
+                self.counters.inc("duplicate_frames")
+                if self._last is not None:
+                    return self._last, False
+        out = compute()
+        if out is not None:
+            self._kept.put(seq, (stamp, out))
+            self._last = out
+        return out, True
+
+    def clear(self) -> None:
+        """Forget every answer (a new desired image: old answers no longer hold)."""
+        self._kept.clear()
+        self._last = None
+
+    def __len__(self) -> int:
+        return len(self._kept)

@@ -8,7 +8,7 @@ owns its session and everything declared on it, and gives:
 - newest-message receivers (:meth:`Node.latest`) for loops slower than their input;
 - publishers that count what they sent (:mod:`.publishers`); waiting for subscribers with
   Zenoh's matching listener, not by polling;
-- queryables, queries and liveliness queries (:mod:`.queries`);
+- queryables, queries, latched values and liveliness queries (:mod:`.queries`);
 - timers paced by the runtime on monotonic deadlines;
 - its liveliness token ``episervo/<robot>/alive/<name>`` and status queryable
   ``episervo/<robot>/<name>/status`` (JSON: name, pid, counters and ``status()``);

@@ -13,11 +13,12 @@ import zenoh
 
 from ..messages import Message
 from .keys import Keys
+from .latched import Latched
 
 
 class Queries:
-    """Queryables and queries (one reply, or a typed message asked until it answers),
-    liveliness tokens and queries, and a watch on who comes and goes."""
+    """Queryables and queries (one reply, or a typed message asked until it answers), a
+    latched value, liveliness tokens and queries, and a watch on who comes and goes."""
 
     session: Any  # zenoh.Session once the node is entered
     keys: Keys
@@ -37,6 +38,11 @@ class Queries:
         q = self.session.declare_queryable(key, on_query)
         self._decls.append(q)
         return q
+
+    def latched(self, key: str, counter: str) -> Latched:
+        """A value on ``key`` published when set and answered to every query on it (see
+        :class:`~episervo.runtime.latched.Latched`; ``counter``: what a publication counts)."""
+        return Latched(self, key, counter)  # type: ignore[arg-type]
 
     def query(
         self, key: str, timeout: float, payload: bytes | None = None
