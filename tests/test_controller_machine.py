@@ -203,6 +203,35 @@ def test_planar_fit_recovers_a_small_offset_and_heading():
         assert np.all(np.linalg.eigvalsh(cov) > 0)
 
 
+def test_the_desired_views_planar_fit_is_kept_and_gives_a_fresh_fits_numbers():
+    """What depends on the desired directions alone is built once per set of them (found
+    again by their bytes) and solves each frame to the same bits as a fit built afresh."""
+    from episervo.control.arrival import _median
+    from episervo.control.planar_fit import PlanarFits
+
+    rng = np.random.default_rng(7)
+    P = _directions(rng, 120)
+    ud = P / np.linalg.norm(P, axis=1, keepdims=True)
+    fits = PlanarFits(2)
+    first = fits.of(ud)
+    assert fits.of(ud.copy()) is first
+    for _ in range(3):
+        ua = ud + rng.normal(0, 1e-3, ud.shape)
+        dpsi, tau = first.solve(ua)
+        d0, t0, cov = planar_motion(ud, ua)
+        assert (dpsi, tau.tobytes(), first.cov.tobytes()) == (d0, t0.tobytes(), cov.tobytes())
+        assert first.tau_var_max == float(np.max(np.linalg.eigvalsh(cov[1:, 1:])))
+    other = ud.copy()
+    other[5, 0] = np.nextafter(other[5, 0], 1.0)  # one bit of one pair: another set
+    second = fits.of(other)
+    assert second is not first and fits.of(other) is second and fits.of(ud) is first
+    fits.of(ud[:60])  # a third set: the least recently used (other) goes
+    assert fits.of(ud) is first and fits.of(other) is not second
+    for n in range(1, 40):  # the median without np.median's overhead: the same bits
+        x = np.abs(rng.normal(size=n))
+        assert _median(x) == float(np.median(x))
+
+
 def test_signed_offset_has_the_sign_of_the_side_and_noise_gives_its_floor(camera):
     rng = np.random.default_rng(4)
     P = _directions(rng)

@@ -29,6 +29,8 @@ import numpy as np
 
 from ..biconic import baseline_components, rotate_about_axis
 from ..camera.model import Camera
+from .planar_fit import PlanarFit, PlanarFits
+from .planar_fit import planar_motion as planar_motion  # its home before planar_fit.py
 
 #: E|d| of a 2-D Gaussian offset whose per-axis deviation is 1: sqrt(pi / 2)
 RAYLEIGH_MEAN = math.sqrt(math.pi / 2.0)
@@ -81,35 +83,6 @@ _NAN2 = np.full(2, np.nan)
 _NAN2.setflags(write=False)
 
 
-def planar_motion(ud: np.ndarray, ua: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Least-squares small planar motion between the views: (dpsi, tau, cov).
-
-    ud, ua: (n, 3) unit directions (ua derotated by the heading estimate in use). Near the
-    goal a residual rotation dpsi about the axis and a planar translation t move direction i
-    by about -dpsi (z x u_i) - (I - u_i u_i^T) t / rho_i. With one common inverse depth kappa
-    the model is linear in (dpsi, tau = kappa t): three unknowns for all pairs, no epipole,
-    so it still holds where the common line is lost in the noise, and tau is zero only at the
-    goal. dpsi: radians, to add to the heading estimate; tau: (2,) radians, robot-frame x, y;
-    cov: (3, 3) covariance of (dpsi, tau) per unit noise variance (multiply by noise^2).
-    """
-    dv = ua - ud
-    proj = dv - np.einsum("ij,ij->i", ud, dv)[:, None] * ud  # tangent part
-    n = len(ud)
-    J = np.empty((n, 3, 3))
-    J[:, :, 0] = np.column_stack([-ud[:, 1], ud[:, 0], np.zeros(n)])  # z x u (tangent)
-    ex = np.zeros((n, 3))
-    ex[:, 0] = 1.0
-    ey = np.zeros((n, 3))
-    ey[:, 1] = 1.0
-    J[:, :, 1] = ex - ud[:, [0]] * ud
-    J[:, :, 2] = ey - ud[:, [1]] * ud
-    N = np.einsum("nki,nkj->ij", J, J)
-    rhs = np.einsum("nki,nk->i", J, proj)
-    cov = np.linalg.pinv(N)  # degenerate geometry (all pairs on one circle): no raise
-    p = cov @ rhs
-    return -float(p[0]), -p[1:], cov
-
-
 class ArrivalEstimator:
     """Keeps kappa from the commanded motion and gives an :class:`ArrivalEstimate` per frame.
 
@@ -140,6 +113,10 @@ class ArrivalEstimator:
         # epipole (hence the direction of the fit) is lost in the noise
         self.learn_above = 50.0
         self.near_m = 0.1  # m; farther, a translation with uneven depths biases the fit
+        # what depends on the desired view alone, kept from frame to frame (found again by
+        # the exact bytes of the desired pairs)
+        self._fits = PlanarFits(2)
+        self._px_scale: tuple[tuple[bytes, bytes], float] | None = None
 
     def update(
         self,
@@ -157,20 +134,24 @@ class ArrivalEstimator:
 
         Within ``near_m`` of the goal the planar fit's residual heading is taken out of ua
         first, so the across-circle residuals (the noise floor) hold noise, not heading."""
-        ua, dpsi0 = self._near_derotation(ud, ua)
+        ua, dpsi0, first = self._near_derotation(ud, ua)
         along, across, sin = baseline_components(ud, ua, c)
         good = np.isfinite(along) & np.isfinite(across) & (sin > 1e-3)
-        along, across, sin = along[good], across[good], sin[good]
-        n = int(along.size)
+        n = int(np.count_nonzero(good))
+        if n < len(good):
+            along, across, sin = along[good], across[good], sin[good]
+            ud, ua, md = ud[good], ua[good], md[good]
         if n < 3:
             return self._no_estimate(n)
         fit = _fit_along_baseline(along, across, sin)
-        udg, uag = ud[good], ua[good]
-        if fit.keep is not None:
-            udg, uag = udg[fit.keep], uag[fit.keep]
-        dpsi, tau, cov = planar_motion(udg, uag)
-        tau_se = fit.noise * math.sqrt(float(np.max(np.linalg.eigvalsh(cov[1:, 1:]))))
-        px_per_rad = self._px_per_rad(ud[good], md[good])
+        if fit.keep is None and first is not None and first[0] == n:
+            _, dpsi, tau, pf = first  # the same pairs and view as the near test solved
+        else:
+            udk, uak = (ud, ua) if fit.keep is None else (ud[fit.keep], ua[fit.keep])
+            pf = self._fits.of(udk)
+            dpsi, tau = pf.solve(uak)
+        tau_se = fit.noise * math.sqrt(pf.tau_var_max)
+        px_per_rad = self._px_per_rad(ud, md)
         if abs(fit.offset) > self.learn_above * fit.se:
             self._learn_kappa(displacement_m, sign_ref * fit.offset)
         noise, k = fit.noise, self.kappa
@@ -188,21 +169,29 @@ class ArrivalEstimator:
             along_m=fit.offset / k,
             distance_m=float(np.hypot(tau[0], tau[1])) / k,
             distance_se_m=tau_se / k,
-            planar_var_m2=noise**2 * np.diag(cov)[1:] / k**2,
+            planar_var_m2=noise**2 * pf.var[1:] / k**2,
             dheading_rad=dpsi + dpsi0,
-            heading_se_rad=noise * math.sqrt(float(cov[0, 0])),
+            heading_se_rad=noise * math.sqrt(float(pf.var[0])),
             n=n,
         )
 
-    def _near_derotation(self, ud: np.ndarray, ua: np.ndarray) -> tuple[np.ndarray, float]:
-        """(ua, dpsi0): within ``near_m`` of the goal (by the planar fit of all finite pairs)
-        ua rotated by that fit's residual heading dpsi0, radians; else ua as given and 0."""
+    def _near_derotation(
+        self, ud: np.ndarray, ua: np.ndarray
+    ) -> tuple[np.ndarray, float, tuple[int, float, np.ndarray, PlanarFit] | None]:
+        """(ua, dpsi0, first): within ``near_m`` of the goal (by the planar fit of all finite
+        pairs) ua rotated by that fit's residual heading dpsi0, radians, and first None; else
+        ua as given, 0 and first = (pairs, dpsi, tau, fit) of that fit, which update reuses
+        when it fits the same pairs."""
         ok = np.isfinite(ua[:, 0]) & np.isfinite(ud[:, 0])
-        if int(ok.sum()) >= 3:
-            d0, tau0, _ = planar_motion(ud[ok], ua[ok])
-            if math.isfinite(d0) and float(np.hypot(*tau0)) / self.kappa < self.near_m:
-                return rotate_about_axis(ua, d0), d0
-        return ua, 0.0
+        n = int(np.count_nonzero(ok))
+        if n < 3:
+            return ua, 0.0, None
+        udo, uao = (ud, ua) if n == len(ok) else (ud[ok], ua[ok])
+        pf = self._fits.of(udo)
+        d0, tau0 = pf.solve(uao)
+        if math.isfinite(d0) and float(np.hypot(*tau0)) / self.kappa < self.near_m:
+            return rotate_about_axis(ua, d0), d0, None
+        return ua, 0.0, (n, d0, tau0, pf)
 
     def _no_estimate(self, n: int) -> ArrivalEstimate:
         """The estimate of a frame with fewer than 3 usable pairs: NaN but kappa and n."""
@@ -227,17 +216,24 @@ class ArrivalEstimator:
         )
 
     def _px_per_rad(self, ud: np.ndarray, md: np.ndarray) -> float:
-        """Median image scale of the features, pixels per radian (along elevation)."""
+        """Median image scale of the features, pixels per radian (along elevation), from the
+        first 64 pairs; kept for the next frame (the desired view does not change, so the
+        same desired pairs give the same bytes and the same scale)."""
         k = min(len(ud), 64)
-        u = ud[:k]
+        u, m = ud[:k], md[:k]
+        key = (np.ascontiguousarray(u).tobytes(), np.ascontiguousarray(m).tobytes())
+        if self._px_scale is not None and self._px_scale[0] == key:
+            return self._px_scale[1]
         t = np.column_stack([-u[:, 0] * u[:, 2], -u[:, 1] * u[:, 2], u[:, 0] ** 2 + u[:, 1] ** 2])
         eps = 1e-3
         p = self.camera.pixel_from_direction(
             u + eps * t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
         )
-        d = np.hypot(p[:, 0] - md[:k, 0], p[:, 1] - md[:k, 1]) / eps
+        d = np.hypot(p[:, 0] - m[:, 0], p[:, 1] - m[:, 1]) / eps
         d = d[np.isfinite(d)]
-        return float(np.median(d)) if d.size else self.camera.f_mean
+        scale = _median(d) if d.size else self.camera.f_mean
+        self._px_scale = (key, scale)
+        return scale
 
     def _learn_kappa(self, displacement_m: float, offset: float) -> None:
         """kappa = d Lambda / d displacement along c, fitted over the last frames once they
@@ -288,13 +284,13 @@ def _fit_along_baseline(along: np.ndarray, across: np.ndarray, sin: np.ndarray) 
     """Noise floor and signed offset Lambda = -sum(along sin) / sum(sin^2) of (n,) finite
     components (:func:`~episervo.biconic.baseline_components`), refitted without outliers."""
     n = int(along.size)
-    noise = MAD_TO_SIGMA * float(np.median(np.abs(across)))
+    noise = MAD_TO_SIGMA * _median(np.abs(across))
     w = float(np.dot(sin, sin))
     offset = -float(np.dot(along, sin)) / w
     # outliers (mismatched tracks) would drag the means: refit without pairs whose along
     # residual exceeds 5 noise deviations plus the depth spread of the model
     resid = along + offset * sin
-    scale = max(noise, MAD_TO_SIGMA * float(np.median(np.abs(resid))))
+    scale = max(noise, MAD_TO_SIGMA * _median(np.abs(resid)))
     keep = np.abs(resid) <= 5.0 * scale + 1e-12
     kept = int(keep.sum())
     refit = 3 <= kept < n
@@ -304,6 +300,17 @@ def _fit_along_baseline(along: np.ndarray, across: np.ndarray, sin: np.ndarray) 
         offset = -float(np.dot(along[keep], sk)) / w
     se = noise / math.sqrt(w) if w > 0 else math.inf
     return _BaselineFit(noise, offset, se, keep if refit else None)
+
+
+def _median(x: np.ndarray) -> float:
+    """``float(np.median(x))`` of a finite (n,) array, n >= 1, without np.median's overhead:
+    the same order statistics and the same mean of the middle two."""
+    n = x.size
+    k = n // 2
+    if n % 2:
+        return float(np.partition(x, k)[k])
+    p = np.partition(x, (k - 1, k))
+    return float((p[k - 1] + p[k]) / 2.0)
 
 
 class FloorAverage:
