@@ -10,12 +10,12 @@ import argparse
 import json
 import logging
 import queue
-import resource
 import threading
 import time
+from dataclasses import dataclass
 
 from episervo.argtypes import positive_arg
-from episervo.errors import ConfigError, MessageError, RouterUnreachable
+from episervo.errors import ConfigError, MessageError
 from episervo.messages import decode_any
 from episervo.recording import (
     IMAGE_FORMATS,
@@ -28,6 +28,7 @@ from episervo.recording_loss import PUBLISHERS, Missed
 from episervo.recording_queue import MAX_QUEUE_BYTES, WriteQueue
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.counters import counters_path, read_counters
+from episervo.runtime.timing import process_usage
 
 log = logging.getLogger("episervo")
 
@@ -45,31 +46,36 @@ def check_output(output: str, force: bool) -> None:
         raise ConfigError(f"{first} is a directory")
 
 
+@dataclass(frozen=True, kw_only=True)
+class RecorderOptions:
+    """What a recorder runs with (its entry function builds it from the command line).
+
+    output: the file (a split set's first). keys: the key expressions (empty: everything
+    under the robot's namespace). split_duration_s, split_mb: a new file every so many
+    seconds or megabytes (None: never). images: what becomes of camera images (None: kept as
+    on the wire). force: overwrite an existing output. router_timeout_s: how long to wait for
+    a router at start. max_queue_bytes: received and not yet written at most."""
+
+    output: str = "session.mcap"
+    keys: tuple[str, ...] = ()
+    split_duration_s: float | None = None
+    split_mb: float | None = None
+    images: ImagePolicy | None = None
+    compression: str = "zstd"
+    name: str = "recorder"
+    force: bool = False
+    router_timeout_s: float = 10.0
+    max_queue_bytes: int = MAX_QUEUE_BYTES
+
+
 class RecorderNode(Node):
-    def __init__(
-        self,
-        opt,
-        stop=None,
-        *,
-        output: str = "session.mcap",
-        keys: tuple[str, ...] = (),
-        split_duration_s: float | None = None,
-        split_mb: float | None = None,
-        images: ImagePolicy | None = None,
-        compression: str = "zstd",
-        name: str = "recorder",
-        force: bool = False,
-        router_timeout_s: float = 10.0,
-        max_queue_bytes: int = MAX_QUEUE_BYTES,
-    ):
-        super().__init__(name, opt, stop)
-        self.output, self.compression, self.split = output, compression, split_duration_s
-        self.split_bytes = int(split_mb * 1e6) if split_mb else None
-        self.images = images
-        check_output(output, force)
-        self.router_timeout_s = router_timeout_s
-        self.key_exprs = keys or (f"{self.keys.root}/**",)
-        self.max_queue_bytes = max_queue_bytes
+    """Every message to MCAP (the module docstring); ``options``, or its fields by name."""
+
+    def __init__(self, opt, stop=None, options: RecorderOptions | None = None, **fields):
+        o = self.options = options or RecorderOptions(**fields)
+        super().__init__(o.name, opt, stop)
+        check_output(o.output, o.force)
+        self.key_exprs = o.keys or (f"{self.keys.root}/**",)
         self.t_start, self.t_wall_start = time.monotonic(), time.time()
         self.out: WriteQueue | None = None
         self.desired_seen: set[int] = set()
@@ -100,14 +106,11 @@ class RecorderNode(Node):
 
     def setup(self) -> None:
         # nothing to record without a router: say so instead of writing an empty file
-        if not self.wait_router(self.router_timeout_s):
-            raise RouterUnreachable(
-                self.opt.connect, f"no router within {self.router_timeout_s:g} s"
-            )
-        self.rec = open_output(
-            self.output, self.split, self.split_bytes, self.compression, self.images
-        )
-        self.out = WriteQueue(self.rec, self.counters.lock, self.warn_counted, self.max_queue_bytes)
+        self.need_router(self.options.router_timeout_s)
+        self.rec = open_output(self.options)
+        limit = self.options.max_queue_bytes
+        self.out = WriteQueue(self.rec, self.counters.lock, self.warn_counted, limit)
+        self.at_exit(self.out.finish)  # the file is closed whatever failed
         self.out.start()
         if self.key_exprs == (f"{self.keys.root}/**",):  # every publisher's count is known
             # before subscribing (all received is then published since) and before the
@@ -119,7 +122,7 @@ class RecorderNode(Node):
             # the desired image is published once, and a new subscriber's route can miss it:
             # a recorder asks for it at start and again at the tracker's first frame
             self._thread(self._ask_desired, "ask-desired")
-        log.info("recorder: %s -> %s", ", ".join(self.key_exprs), self.output)
+        log.info("recorder: %s -> %s", ", ".join(self.key_exprs), self.options.output)
 
     def _ask_desired(self) -> None:
         self._query_desired()
@@ -136,17 +139,13 @@ class RecorderNode(Node):
             self._on_message(key, data, time.time_ns())
 
     def status(self) -> dict:
-        ru = resource.getrusage(resource.RUSAGE_SELF)
         wall = time.monotonic() - self.t_start
-        cpu = ru.ru_utime + ru.ru_stime
         return {
-            "output": self.output,
+            "output": self.options.output,
             **(self.out.status(wall) if self.out is not None else {}),
-            "wall_s": round(wall, 3),
-            "cpu_s": round(cpu, 3),
-            "cpu_share": round(cpu / wall, 4) if wall > 0 else None,
-            **(self.images or ImagePolicy()).status(),
-            "files": [str(p) for p in getattr(self.rec, "paths", [self.output])],
+            **process_usage(wall),
+            **(self.options.images or ImagePolicy()).status(),
+            "files": [str(p) for p in getattr(self.rec, "paths", [self.options.output])],
         }
 
     def record(self) -> dict:
@@ -157,29 +156,22 @@ class RecorderNode(Node):
     def __exit__(self, *exc) -> None:
         # unsubscribed, the publishers' counts at the end (what they put after the last one
         # received is missed, not counted twice), then the base class (record() closes the
-        # file), and the file is closed whatever failed
+        # file; at_exit, whatever failed)
         try:
-            try:
-                if self.lives is not None:
-                    self.lives.finish(self.subs)
-            finally:
-                super().__exit__(*exc)
+            if self.lives is not None:
+                self.lives.finish(self.subs)
         finally:
-            if self.out is not None:
-                self.out.finish()
+            super().__exit__(*exc)
 
 
-def open_output(
-    output: str,
-    split_s: float | None,
-    split_bytes: int | None,
-    compression: str,
-    images: ImagePolicy | None,
-) -> McapRecorder | SplitRecorder:
+def open_output(o: RecorderOptions) -> McapRecorder | SplitRecorder:
     """The file, or the split set, a recorder writes."""
+    split_s, split_bytes = o.split_duration_s, int(o.split_mb * 1e6) if o.split_mb else None
     if split_s or split_bytes:
-        return SplitRecorder(output, split_s, compression, split_bytes=split_bytes, images=images)
-    return McapRecorder(output, compression, images=images)
+        return SplitRecorder(
+            o.output, split_s, o.compression, split_bytes=split_bytes, images=o.images
+        )
+    return McapRecorder(o.output, o.compression, images=o.images)
 
 
 class PublisherLives:
@@ -384,25 +376,26 @@ def _image_policy(a) -> ImagePolicy | None:
         raise ConfigError(str(exc)) from None
 
 
-def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
-    return run_node(
-        lambda a, opt, stop: RecorderNode(
-            opt,
-            stop,
-            output=a.output,
-            keys=tuple(a.keys or ()),
-            split_duration_s=a.split_duration,
-            split_mb=a.split_size,
-            images=_image_policy(a),
-            compression=a.compression,
-            name=a.name,
-            force=a.force,
-            max_queue_bytes=int(a.max_queue_mb * 1e6),
-        ),
-        p,
-        argv,
-        grace_s=RECORDER_GRACE_S,
+def options(a) -> RecorderOptions:
+    """The recorder's options from its parsed command line."""
+    return RecorderOptions(
+        output=a.output,
+        keys=tuple(a.keys or ()),
+        split_duration_s=a.split_duration,
+        split_mb=a.split_size,
+        images=_image_policy(a),
+        compression=a.compression,
+        name=a.name,
+        force=a.force,
+        max_queue_bytes=int(a.max_queue_mb * 1e6),
     )
+
+
+def entry_with(p: argparse.ArgumentParser, argv=None) -> int:
+    def make(a, opt, stop) -> RecorderNode:
+        return RecorderNode(opt, stop, options(a))
+
+    return run_node(make, p, argv, grace_s=RECORDER_GRACE_S)
 
 
 def entry(argv=None) -> int:

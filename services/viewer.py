@@ -22,6 +22,7 @@ import logging
 import threading
 import time
 from collections import OrderedDict
+from dataclasses import dataclass, field
 
 import foxglove
 from foxglove.websocket import ServerListener
@@ -86,9 +87,10 @@ def check_serving(
     )
 
 
-def serve_view(scene: SceneBuilder, host: str, port: int, listener, tls):
+def serve_view(scene: SceneBuilder, o: "ViewerOptions", listener):
     """The view's channels (declared at once, so clients see them before data flows) in a
-    new SDK context, and its WebSocket server (a taken port is a ConfigError)."""
+    new SDK context, and its WebSocket server on ``o.host``, ``o.port`` (a taken port is a
+    ConfigError)."""
     ctx = foxglove.Context()
     sink = ChannelSink(ctx, plot_schema)
     for name, cls in TYPED.items():
@@ -98,16 +100,16 @@ def serve_view(scene: SceneBuilder, host: str, port: int, listener, tls):
     try:
         server = foxglove.start_server(
             name=f"episervo {scene.robot}",
-            host=host,
-            port=port,
+            host=o.host,
+            port=o.port,
             context=ctx,
             server_listener=listener,
-            tls_cert=tls[0],
-            tls_key=tls[1],
+            tls_cert=o.tls_cert,
+            tls_key=o.tls_key,
         )
     except Exception as exc:  # the SDK raises its own error type for a taken port
         raise ConfigError(
-            f"cannot serve Foxglove on {host}:{port}: {exc} "
+            f"cannot serve Foxglove on {o.host}:{o.port}: {exc} "
             "(another viewer? give --port 0 for any free port)"
         ) from None
     return sink, server
@@ -175,41 +177,46 @@ class _Clients(ServerListener):
             return any(self.by_topic.get(t, 0) > 0 for t in topics)
 
 
-class ViewerNode(Node):
-    """host/port: where to serve (port 0: any free one; a taken one is an error)."""
+@dataclass(frozen=True, kw_only=True)
+class ViewerOptions:
+    """What a viewer runs with (its entry function builds it from the command line).
 
-    def __init__(
-        self,
-        opt,
-        stop=None,
-        *,
-        host: str = "127.0.0.1",
-        port: int = 8765,
-        rate_hz: float = 10.0,
-        options: ViewOptions | None = None,
-        name: str = "viewer",
-        tls_cert: bytes | None = None,
-        tls_key: bytes | None = None,
-        allow_remote: bool = False,
-    ):
-        super().__init__(name, opt, stop)
-        check_serving(host, tls_cert, tls_key, allow_remote)
-        self.host, self.port, self.period = host, port, 1.0 / rate_hz
-        self.tls = (tls_cert, tls_key)
-        self.scene = SceneBuilder(opt.robot, options or ViewOptions(jpeg_quality=75))
+    host, port: where to serve (port 0: any free one; a taken one is an error). rate_hz:
+    images a second at most. view: what the scene shows and how images are encoded.
+    tls_cert, tls_key: PEM contents, to serve wss://. allow_remote: serve a host beyond
+    loopback (see :func:`check_serving`)."""
+
+    host: str = "127.0.0.1"
+    port: int = 8765
+    rate_hz: float = 10.0
+    view: ViewOptions = field(default_factory=lambda: ViewOptions(jpeg_quality=75))
+    name: str = "viewer"
+    tls_cert: bytes | None = None
+    tls_key: bytes | None = None
+    allow_remote: bool = False
+
+    def __post_init__(self) -> None:
+        check_serving(self.host, self.tls_cert, self.tls_key, self.allow_remote)
+
+
+class ViewerNode(Node):
+    """The robot live in Foxglove (the module docstring); ``options``, or its fields by
+    name."""
+
+    def __init__(self, opt, stop=None, options: ViewerOptions | None = None, **fields):
+        o = self.options = options or ViewerOptions(**fields)
+        super().__init__(o.name, opt, stop)
+        self.port, self.period = o.port, 1.0 / o.rate_hz
+        self.scene = SceneBuilder(opt.robot, o.view)
         self.lock = threading.Lock()  # around the scene builder's state and the sink
         self.clients = _Clients()
         self.server, self.desired = None, None
         self.matches: MatchesMsg | None = None
         self.t_matches = 0.0  # monotonic time of the last tracker frame
-        self.topic_image, self.topic_annotations, self.topic_desired = (
-            self.scene.topic(t) for t in ("camera/image", "camera/annotations", "tracker/desired")
-        )
 
     def setup(self) -> None:
-        self.sink, self.server = serve_view(
-            self.scene, self.host, self.port, self.clients, self.tls
-        )
+        self.sink, self.server = serve_view(self.scene, self.options, self.clients)
+        self.at_exit(self.server.stop)
         self.port = self.server.port
         for suffix, cls in FEEDS.items():
             self.subscribe(f"{self.keys.root}/{suffix}", cls, self._feeder(suffix))
@@ -218,7 +225,8 @@ class ViewerNode(Node):
         self._thread(self._ask_once, "ask-calibration")
         self._thread(self._frames, "frames")
         self.timer(SCENE_PERIOD_S, self._scene_tick, "scene")
-        self.url = f"{'wss' if self.tls[0] else 'ws'}://{self.host}:{self.port}"
+        o = self.options
+        self.url = f"{'wss' if o.tls_cert else 'ws'}://{o.host}:{self.port}"
         announce(self)
 
     def _feeder(self, suffix: str):
@@ -234,11 +242,8 @@ class ViewerNode(Node):
     def _ask_once(self) -> None:
         """The calibration and the desired image were published before the view started:
         ask for them (both answer queries)."""
-        k = self.keys
-        if (cal := self.query_message(k.calibration, CalibrationMsg, 2.0)) is not None:
-            self._feeder("camera/calibration")(cal)
-        if (desired := self.query_message(k.desired, ImageMsg, 2.0)) is not None:
-            self._on_desired(desired)
+        self.ask(self.keys.calibration, CalibrationMsg, self._feeder("camera/calibration"), 2.0)
+        self.ask(self.keys.desired, ImageMsg, self._on_desired, 2.0)
 
     def _on_desired(self, msg: ImageMsg | None) -> None:
         """A new desired image (None: send the one known again)."""
@@ -252,7 +257,7 @@ class ViewerNode(Node):
     def _scene_tick(self) -> None:
         """Once a second: the scene, while someone watches it; the desired image again for
         a client that subscribed since (the server keeps no message for late clients)."""
-        if self.clients.take_new_subscriber(self.topic_desired):
+        if self.clients.take_new_subscriber(self.scene.topic("tracker/desired")):
             self._on_desired(None)
         if self.clients.watched(self.scene.topic("scene")) and self.scene.odom is not None:
             with self.lock:
@@ -263,6 +268,7 @@ class ViewerNode(Node):
         frame (the image waits in a short queue for them); without a tracker (no frame
         for a second) the images alone. Errors are counted and the view goes on."""
         pairs = Pairing()
+        topics = (self.scene.topic("camera/image"), self.scene.topic("camera/annotations"))
         t_next, last_sent = 0.0, None
         while (img := self.images.recv()) is not None:
             now = time.monotonic()
@@ -273,10 +279,7 @@ class ViewerNode(Node):
             if pick.seq == last_sent or now < t_next:
                 self.counters.inc("images_passed_over")
                 continue
-            if not (
-                self.clients.watched(self.topic_image)
-                or self.clients.watched(self.topic_annotations)
-            ):
+            if not self.clients.watched(*topics):
                 self.counters.inc("images_unwatched")
                 continue
             t_next, last_sent = now + self.period, pick.seq
@@ -291,14 +294,6 @@ class ViewerNode(Node):
 
     def status(self) -> dict:
         return {"url": getattr(self, "url", None), "port": self.port, **self.clients.status()}
-
-    def __exit__(self, *exc) -> None:
-        try:
-            super().__exit__(*exc)
-        finally:
-            if self.server is not None:
-                self.server.stop()
-                self.server = None
 
 
 def parser():
@@ -341,21 +336,20 @@ def make(a, opt, stop) -> ViewerNode:
     if not 0 <= a.port <= 65535:
         raise ConfigError(f"--port must be 0-65535, got {a.port}")
     try:
-        options = ViewOptions(jpeg_quality=a.jpeg_quality, max_conics=a.conics)
+        view = ViewOptions(jpeg_quality=a.jpeg_quality, max_conics=a.conics)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    return ViewerNode(
-        opt,
-        stop,
+    options = ViewerOptions(
         host=a.host,
         port=a.port,
         rate_hz=a.rate,
-        options=options,
+        view=view,
         name=a.name,
         tls_cert=_read(a.tls_cert, "--tls-cert"),
         tls_key=_read(a.tls_key, "--tls-key"),
         allow_remote=a.allow_remote,
     )
+    return ViewerNode(opt, stop, options)
 
 
 def entry(argv=None) -> int:

@@ -93,7 +93,7 @@ def test_every_service_is_a_small_node_class():
             continue
         assert len(nodes) == 1, f"{f.name}: {[c.name for c in classes]}"
         length = nodes[0].end_lineno - nodes[0].lineno + 1
-        assert length <= 125, f"{f.name}: {nodes[0].name} is {length} lines"
+        assert length <= 100, f"{f.name}: {nodes[0].name} is {length} lines"
 
 
 def test_architecture_doc_names_every_module():

@@ -31,7 +31,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from ..errors import ConfigError, MessageError
+from ..errors import ConfigError, MessageError, RouterUnreachable
 from ..messages import Message
 from ..params import flat_values
 from .counters import Counters, write_counters
@@ -78,6 +78,7 @@ class Node(Queries):
         self._inflight = threading.Condition()
         self._running = 0  # subscriber handlers running now
         self._params: ParamServer | None = None
+        self._at_exit: list[Callable[[], None]] = []
 
     # ---------------------------------------------------------------- lifecycle
     def setup(self) -> None:
@@ -140,7 +141,20 @@ class Node(Queries):
                 "to join another robot"
             )
 
+    def at_exit(self, release: Callable[[], None]) -> None:
+        """Call ``release()`` once the node has closed (its session too), whatever failed:
+        a resource of its own, as the recorder's file or the viewer's server. Last given,
+        first called."""
+        self._at_exit.append(release)
+
     def __exit__(self, *exc) -> None:
+        try:
+            self._close()
+        finally:
+            for release in reversed(self._at_exit):
+                release()
+
+    def _close(self) -> None:
         self.stop.set()
         self._closed.set()
         for th in self._threads:
@@ -230,6 +244,12 @@ class Node(Queries):
                 return False
             self.stop.wait(0.02)
         return False
+
+    def need_router(self, timeout: float) -> None:
+        """:meth:`wait_router`, or RouterUnreachable naming where it looked (a node that is
+        nothing without a router: a recorder would write an empty file)."""
+        if not self.wait_router(timeout):
+            raise RouterUnreachable(self.opt.connect, f"no router within {timeout:g} s")
 
     def flush(self, timeout: float = 1.0) -> bool:
         """Barrier: a query on a key nobody serves travels behind everything this session has

@@ -17,8 +17,9 @@ from .latched import Latched
 
 
 class Queries:
-    """Queryables and queries (one reply, or a typed message asked until it answers), a
-    latched value, liveliness tokens and queries, and a watch on who comes and goes."""
+    """Queryables and queries (one reply, or a typed message asked until it answers, or
+    handed on), a latched value, liveliness tokens and queries, and a watch on who comes and
+    goes."""
 
     session: Any  # zenoh.Session once the node is entered
     keys: Keys
@@ -68,6 +69,15 @@ class Queries:
                     return msg
             self.stop.wait(0.2)
         return None
+
+    def ask(self, key: str, cls: type[Message], handler: Callable[[Any], None], timeout: float):
+        """``handler(msg)`` with what ``key`` answers (:meth:`query_message`), if a valid
+        ``cls`` does within ``timeout``: a latched value published before this node joined.
+        Returns the message, or None."""
+        msg = self.query_message(key, cls, timeout)
+        if msg is not None:
+            handler(msg)
+        return msg
 
     def declare_token(self, key: str):
         """An extra liveliness token on ``key`` (undeclared when the node exits)."""

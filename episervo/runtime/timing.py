@@ -1,7 +1,8 @@
-"""Per-frame timings of a node, for its status."""
+"""Per-frame timings of a node, and the process's CPU use, for its status."""
 
 from __future__ import annotations
 
+import resource
 import statistics
 import time
 from collections import deque
@@ -59,3 +60,15 @@ class FrameTimes:
                 image_age_ms_p95=age[min(len(age) - 1, int(0.95 * len(age)))],
             )
         return out
+
+
+def process_usage(wall_s: float) -> dict:
+    """This process's CPU time (user and system, s) over ``wall_s`` seconds of running:
+    ``wall_s``, ``cpu_s`` and ``cpu_share`` (None before any wall time), for a status."""
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = ru.ru_utime + ru.ru_stime
+    return {
+        "wall_s": round(wall_s, 3),
+        "cpu_s": round(cpu, 3),
+        "cpu_share": round(cpu / wall_s, 4) if wall_s > 0 else None,
+    }
