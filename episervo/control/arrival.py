@@ -248,16 +248,21 @@ class ArrivalEstimator:
             return
         x_all = np.array([p[0] for p in self.window])
         y_all = np.array([p[1] for p in self.window])
+        # the travel of each lag's displacements (a prefix of the window): running max - min
+        travel = np.maximum.accumulate(x_all) - np.minimum.accumulate(x_all)
         best = None
         for lag in range(0, min(self.MAX_LAG, n - 8) + 1):
-            x = x_all[: n - lag]
-            y = y_all[lag:]
-            xc = x - x.mean()
-            sxx = float(np.dot(xc, xc))
-            if float(x.max() - x.min()) < self.min_travel or sxx <= 0:
+            if float(travel[n - lag - 1]) < self.min_travel:
                 continue
-            slope = float(np.dot(xc, y - y.mean()) / sxx)
-            r = y - y.mean() - slope * xc
+            x = x_all[: n - lag]
+            xc = x - _mean(x)
+            sxx = float(np.dot(xc, xc))
+            if sxx <= 0:
+                continue
+            y = y_all[lag:]
+            yc = y - _mean(y)
+            slope = float(np.dot(xc, yc) / sxx)
+            r = yc - slope * xc
             sse = float(np.dot(r, r)) / len(y)
             if best is None or sse < best[0]:
                 best = (sse, slope)
@@ -300,6 +305,12 @@ def _fit_along_baseline(along: np.ndarray, across: np.ndarray, sin: np.ndarray) 
         offset = -float(np.dot(along[keep], sk)) / w
     se = noise / math.sqrt(w) if w > 0 else math.inf
     return _BaselineFit(noise, offset, se, keep if refit else None)
+
+
+def _mean(x: np.ndarray) -> np.float64:
+    """``x.mean()`` of a (n,) float array, n >= 1, by np.mean's own arithmetic (the pairwise
+    sum over the count) without its overhead."""
+    return np.add.reduce(x) / x.size
 
 
 def _median(x: np.ndarray) -> float:

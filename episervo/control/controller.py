@@ -14,6 +14,7 @@ the command is then limited in velocity and acceleration.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -168,7 +169,7 @@ class EpipolarController:
             out = self._take(out.transition, out.reason, m)
         if st.phase.terminal:
             cmd = ZERO_TWIST
-        elif not np.all(np.isfinite(out.twist.as_array())):  # before the clamp hides it
+        elif not _finite(out.twist):  # before the clamp hides it
             self._take(
                 NON_FINITE_COMMAND,
                 f"internal: non-finite command {out.twist} (xi={m.xi}, s={st.s})",
@@ -179,3 +180,8 @@ class EpipolarController:
             cmd = apply_limits(out.twist, ctx.prev_cmd, cfg.limits, dt)
         ctx.prev_cmd = cmd
         return cmd
+
+
+def _finite(t: Twist) -> bool:
+    """Whether every component of the command is finite (np.isfinite of its array)."""
+    return math.isfinite(t.vx) and math.isfinite(t.vy) and math.isfinite(t.omega)

@@ -239,7 +239,7 @@ class TrackedS:
         track = s_mean
         if self.prev is not None:
             p_ids, p_si, p_track = self.prev
-            if len(ids) == len(p_ids) and np.array_equal(ids, p_ids):
+            if len(ids) == len(p_ids) and bool((ids == p_ids).all()):
                 den = float(np.sum(p_si))  # the usual frame: the same pairs
                 track = p_track * float(np.sum(si)) / den if den > 0 else s_mean
             else:
