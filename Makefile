@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs/demo
 
-.PHONY: demo demo-inprocess test lint venv bench sweep clean
+.PHONY: demo demo-inprocess test test-fast lint venv bench sweep clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -30,10 +30,16 @@ demo-inprocess: $(STAMP)
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
+# the fast tier: the tests that run in this process alone (unit, property, in-process
+# scenario runs), no child process and no Zenoh session (tests/conftest.py holds the line)
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 -m "not multiprocess and not slow"
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+	$(BIN)/lint-imports --no-cache
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_controller.py --out benchmarks/results

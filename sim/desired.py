@@ -9,8 +9,8 @@ from pathlib import Path
 
 import cv2
 
-from episervo.cli.exits import guarded
-from episervo.cli.parser import Parser
+from episervo.program.exits import guarded
+from episervo.program.parser import Parser
 
 from .scenario import load_scenario
 from .virtual_camera import VirtualCamera

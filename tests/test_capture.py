@@ -94,6 +94,7 @@ def test_a_missing_source_is_disconnected_and_retried_with_backoff(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.multiprocess
 def test_a_launch_servos_from_a_video_file_and_stops_when_it_is_pulled_away(tmp_path):
     """episervo_services.camera --source FILE in place of the virtual camera: the controller servos
     from the file's frames; pulling the file away mid-run disconnects the camera (its status

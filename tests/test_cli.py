@@ -80,6 +80,7 @@ def test_start_override_and_degrees(tmp_path):
         ("[goal]\npose=[0,0,0]\n[start]\npose=[1,2]\n", "start.pose"),
     ],
 )
+@pytest.mark.multiprocess
 def test_bad_scenario_file_gives_clear_error(tmp_path, content, needle):
     p = tmp_path / "bad.toml"
     p.write_text(content)
@@ -88,6 +89,7 @@ def test_bad_scenario_file_gives_clear_error(tmp_path, content, needle):
     assert needle in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.multiprocess
 def test_missing_scenario_file(tmp_path):
     r = run_cli("simulate", "--scenario", str(tmp_path / "nope.toml"), "--out", str(tmp_path))
     assert r.returncode == 2 and "cannot read scenario file" in r.stderr
@@ -95,6 +97,7 @@ def test_missing_scenario_file(tmp_path):
 
 
 @pytest.mark.parametrize("sub", ["simulate", "sweep"])
+@pytest.mark.multiprocess
 def test_help(sub):
     r = run_cli(sub, "--help")
     assert r.returncode == 0 and "usage: episervo " + sub in r.stdout

@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 from conftest import wait_for
 
+pytestmark = pytest.mark.multiprocess
+
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "deploy" / "README.md"
 

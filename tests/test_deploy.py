@@ -117,6 +117,7 @@ class Processes:
 
 
 @pytest.mark.slow
+@pytest.mark.multiprocess
 def test_each_role_may_do_only_what_it_is_for(tmp_path):
     """Over the deployment's own router: no certificate, no connection; a viewer's and a
     tracker's Twists move the robot 0 mm and never reach the base; a viewer cannot release
@@ -286,6 +287,7 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
         assert listening(router.pid) == [f"127.0.0.1:{port}"]
 
 
+@pytest.mark.multiprocess
 def test_replay_into_a_deployment_publishes_no_command_by_default(tmp_path):
     """Over the deployment's own router, replaying with the operator's certificate (which may
     engage and release the e-stop and teach): by default no command message goes out. With
@@ -341,6 +343,7 @@ def test_docs_list_every_role_with_its_rights():
 
 
 @pytest.mark.parametrize("station_acl", [True, False], ids=["station-acl", "station-acl-off"])
+@pytest.mark.multiprocess
 def test_linked_routers_each_check_their_own_clients(tmp_path, station_acl):
     """The two-host layout on one machine (`deploy init --two-hosts`): the station router
     dials the robot's over mutual TLS. A controller certificate on the station drives the

@@ -122,6 +122,7 @@ def lockstep_base(impl: str, **kw):
 
 
 @pytest.mark.parametrize("impl", sorted(BASES))
+@pytest.mark.multiprocess
 def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth(impl):
     """Lockstep is the SDK's: any driver steps exactly once per command of the current seq,
     and a command for another step is not applied."""
@@ -139,6 +140,7 @@ def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth
 
 
 @pytest.mark.parametrize("impl", sorted(BASES))
+@pytest.mark.multiprocess
 def test_pipelined_base_applies_each_frames_command_one_step_late_and_asks_again(impl):
     """delay_frames=1: step k applies the command of frame k - 1, whatever came since (a
     newer frame's command arriving first is not taken); step 0 applies nothing, once frame 0
@@ -169,6 +171,7 @@ def test_pipelined_base_applies_each_frames_command_one_step_late_and_asks_again
 
 
 @pytest.mark.parametrize("impl", sorted(BASES))
+@pytest.mark.multiprocess
 def test_a_base_two_frames_deep_applies_each_command_two_steps_late(impl):
     """delay_frames=2 (deploy/sim.toml): steps 0 and 1 apply nothing, each once its own
     frame is answered; step k then applies frame k - 2's command, and waits for no other."""
@@ -186,6 +189,7 @@ def test_a_base_two_frames_deep_applies_each_command_two_steps_late(impl):
 
 
 @pytest.mark.parametrize("impl", sorted(BASES))
+@pytest.mark.multiprocess
 def test_base_node_in_realtime_stops_by_itself_when_commands_stop(impl):
     from episervo.drivers import BaseNode, SafetyConfig
 
@@ -220,6 +224,7 @@ def test_base_node_in_realtime_stops_by_itself_when_commands_stop(impl):
     assert odom[-1][1].timed_out
 
 
+@pytest.mark.multiprocess
 def test_oversized_payloads_are_rejected_before_decoding_and_counted():
     """One Matches of 50 000 pairs (2.2 MB) must not reach the controller's handler; the
     node counts it and keeps serving the next, normal one."""
@@ -345,6 +350,7 @@ def test_a_state_file_of_the_earlier_version_keeps_its_latch(tmp_path):
     node.close_files()
 
 
+@pytest.mark.multiprocess
 def test_a_release_that_cannot_be_saved_is_refused_and_said_in_the_odometry(tmp_path, monkeypatch):
     """Over Zenoh: with the latch file's writes failing (a full disk), an engage holds and
     a release is refused; the odometry carries the reason, the status too; once the disk

@@ -21,7 +21,9 @@ import pytest
 
 from conftest import free_endpoint, router, write_command_recording
 from episervo.cli.completion_cmds import full_parser, leaf_parsers, path_kind
-from episervo.cli.exits import EXIT_BROKEN_PIPE, EXIT_USAGE
+from episervo.program.exits import EXIT_BROKEN_PIPE, EXIT_USAGE
+
+pytestmark = pytest.mark.multiprocess
 
 ROOT = Path(__file__).resolve().parents[1]
 #: what a bad input may exit with (README, "Exit status"): 2 a bad argument or input file,
@@ -248,7 +250,7 @@ def test_output_to_a_full_disk_is_one_line(results):
 def test_the_handler_of_every_entry_point(monkeypatch, capsys):
     import errno
 
-    from episervo.cli.exits import EXIT_INTERNAL, EXIT_INTERRUPTED, guarded
+    from episervo.program.exits import EXIT_INTERNAL, EXIT_INTERRUPTED, guarded
     from episervo.errors import ConfigError
 
     def raises(exc):
@@ -289,7 +291,7 @@ def test_a_bare_value_error_is_a_bug_and_only_a_check_is_a_usage_error(monkeypat
     import errno
     import json as json_mod
 
-    from episervo.cli.exits import EXIT_INTERNAL, guarded
+    from episervo.program.exits import EXIT_INTERNAL, guarded
     from episervo.errors import ConfigError, InputError
     from episervo.runtime import entry as entry_mod
 
@@ -344,7 +346,7 @@ def test_a_bare_value_error_is_a_bug_and_only_a_check_is_a_usage_error(monkeypat
 
 
 def test_a_thread_that_fails_says_so_in_one_line(monkeypatch, capsys):
-    from episervo.cli.exits import guarded
+    from episervo.program.exits import guarded
 
     monkeypatch.delenv("EPISERVO_DEBUG", raising=False)
     saved = threading.excepthook

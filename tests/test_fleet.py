@@ -15,6 +15,8 @@ from conftest import free_endpoint, router, wait_for
 from episervo.launch import launch
 from episervo.runtime import ZenohOptions
 
+pytestmark = pytest.mark.multiprocess
+
 ROOT = Path(__file__).resolve().parents[1]
 
 #: each robot its own goal and start in the paper hall: a command that reached another

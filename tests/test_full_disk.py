@@ -18,6 +18,8 @@ import pytest
 from conftest import client, status_of, wait_for
 from test_services import connect_of, launch_file
 
+pytestmark = pytest.mark.multiprocess
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -7,10 +7,13 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from conftest import client, free_endpoint, router, wait_for
 from episervo.messages import ControllerStateMsg, ImageMsg, PoseMsg, TeachMsg
 from episervo.runtime import ZenohOptions
+
+pytestmark = pytest.mark.multiprocess
 
 
 class Judged:

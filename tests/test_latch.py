@@ -146,6 +146,7 @@ def test_the_sdk_keeps_the_latch_in_the_robots_file_by_default(tmp_path):
         mod.make(bad, zenoh_options(bad), threading.Event())
 
 
+@pytest.mark.multiprocess
 def test_a_second_base_of_the_robot_refuses_to_start_naming_the_file_and_holder(tmp_path):
     """One base per robot (on its router) and checkout holds the latch file (flock, for its
     lifetime): a second one, in this process or another, refuses in one line naming the file
@@ -184,6 +185,7 @@ def test_a_second_base_of_the_robot_refuses_to_start_naming_the_file_and_holder(
     base().close_files()  # free again
 
 
+@pytest.mark.multiprocess
 def test_a_slow_disk_never_stalls_the_control_loop(tmp_path, monkeypatch):
     """The latch's sync (and the pose state's write) held up by the disk: the realtime loop
     goes on applying. An engage is in force at once, a release only once saved; repeats

@@ -14,6 +14,8 @@ from episervo.errors import ConfigError
 from episervo.launch import load_launch
 from episervo.launch.spec import LAUNCH_KEYS, PROCESS_KEYS, Restart, Role
 
+pytestmark = pytest.mark.multiprocess
+
 ROOT = Path(__file__).resolve().parents[1]
 TRIVIAL = """
 [launch]

@@ -4,7 +4,13 @@
 application layer and are not checked here."""
 
 import ast
+import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 # the camera models are core; their file readers (camera/files.py: OpenCV, YAML) are not
 CORE = [
@@ -110,3 +116,60 @@ def test_architecture_doc_names_every_module():
             if rel not in doc and not in_pkg:
                 missing.append(rel)
     assert not missing, f"docs/architecture.md does not name {missing}"
+
+
+def _lint_imports(root: Path) -> subprocess.CompletedProcess:
+    """Run import-linter over the tree at ``root`` (episervo/, sim/ and services/ as the
+    packages they install as), with the contracts of pyproject.toml."""
+    lint = Path(sys.executable).with_name("lint-imports")
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    return subprocess.run(
+        [str(lint), "--no-cache", str(root / "pyproject.toml")],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def _copy_tree(dst: Path) -> Path:
+    shutil.copy(PROJECT / "pyproject.toml", dst / "pyproject.toml")
+    ignore = shutil.ignore_patterns("__pycache__")
+    for folder, package in (("episervo", "episervo"), ("sim", "episervo_sim")):
+        shutil.copytree(PROJECT / folder, dst / package, ignore=ignore)
+    shutil.copytree(PROJECT / "services", dst / "episervo_services", ignore=ignore)
+    return dst
+
+
+@pytest.mark.multiprocess
+def test_the_import_contract_holds_and_catches_a_core_module_importing_the_runtime(tmp_path):
+    """The layers of docs/architecture.md are a contract in pyproject.toml (``make lint`` runs
+    it): the tree keeps it, and one relative import of the runtime from the core breaks it."""
+    tree = _copy_tree(tmp_path)
+    kept = _lint_imports(tree)
+    assert kept.returncode == 0, kept.stdout[-3000:] + kept.stderr[-2000:]
+    law = tree / "episervo" / "control" / "progress.py"
+    law.write_text(law.read_text() + "\nfrom ..runtime import Node  # noqa\n")
+    broken = _lint_imports(tree)
+    assert broken.returncode != 0, broken.stdout[-2000:]
+    assert "episervo.control is not allowed to import episervo.runtime" in broken.stdout, (
+        broken.stdout[-3000:]
+    )
+
+
+def test_every_package_folder_is_installed():
+    """pyproject.toml lists the packages (sim/ and services/ install under other names): a
+    package folder missing from the list would be left out of a wheel."""
+    import tomllib
+
+    listed = set(
+        tomllib.loads((PROJECT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    names = {"episervo": "episervo", "sim": "episervo_sim", "services": "episervo_services"}
+    found = set()
+    for folder, package in names.items():
+        for init in (PROJECT / folder).rglob("__init__.py"):
+            rel = init.parent.relative_to(PROJECT / folder).parts
+            found.add(".".join((package, *rel)))
+    assert found == listed, (sorted(found - listed), sorted(listed - found))

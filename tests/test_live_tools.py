@@ -91,6 +91,7 @@ class Odometry:
         self.node.__exit__(*exc)
 
 
+@pytest.mark.multiprocess
 def test_topics_echo_and_hz_over_a_router():
     ep = free_endpoint()
     opt = ZenohOptions(connect=(ep,), robot="r1")
@@ -115,6 +116,7 @@ def test_topics_echo_and_hz_over_a_router():
         assert reports and last["count"] > 0 and last["count"] >= reports[0]["count"]
 
 
+@pytest.mark.multiprocess
 def test_echo_counts_what_it_cannot_decode():
     ep = free_endpoint()
     opt = ZenohOptions(connect=(ep,), robot="r1")
@@ -134,6 +136,7 @@ def test_echo_counts_what_it_cannot_decode():
         assert len(got) == 1 and isinstance(got[0], str) and "undecodable" in got[0]
 
 
+@pytest.mark.multiprocess
 def test_the_commands_as_a_user_types_them():
     ep = free_endpoint()
     env = dict(os.environ, PYTHONUNBUFFERED="1")

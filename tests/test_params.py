@@ -454,6 +454,7 @@ def test_a_camera_rate_change_wakes_the_wait_for_the_next_frame_and_is_bounded()
 
 # ---------------------------------------------------------------------------- runs
 @pytest.mark.slow
+@pytest.mark.multiprocess
 def test_params_in_a_launch_give_the_in_process_run_bit_for_bit_and_the_recording_holds_them(
     tmp_path,
 ):
@@ -515,6 +516,7 @@ def test_params_in_a_launch_give_the_in_process_run_bit_for_bit_and_the_recordin
 
 
 @pytest.mark.slow
+@pytest.mark.multiprocess
 def test_param_set_changes_the_next_frame_refuses_the_rest_and_a_viewers(tmp_path, capsys):
     """Over a running (secure) lockstep launch: the operator's `param set` of a live limit
     bounds every command from the next frame on (seen in ControllerState); a start-only

@@ -5,6 +5,7 @@ import json
 import threading
 
 import numpy as np
+import pytest
 
 from conftest import free_endpoint, router, wait_for
 from episervo.cli.main import main
@@ -74,6 +75,7 @@ def publish(cam, pub, seqs, lost=()):
     return sent
 
 
+@pytest.mark.multiprocess
 def test_every_published_image_is_recorded_or_counted_as_missed(tmp_path):
     """40 images numbered 1-40: 1-3 lost before the first received, 10, 11 and 20 in
     between, 39 and 40 after the last; the writer is held up while they come, so its queue
@@ -125,6 +127,7 @@ def test_every_published_image_is_recorded_or_counted_as_missed(tmp_path):
     assert main(["info", str(run / "s.mcap")]) == 0
 
 
+@pytest.mark.multiprocess
 def test_a_camera_running_before_the_recorder_is_counted_from_the_recorders_start(tmp_path, capsys):
     """What a running camera published before the recorder started is no loss: with none
     lost since, nothing is missed."""
@@ -156,7 +159,7 @@ def test_a_camera_running_before_the_recorder_is_counted_from_the_recorders_star
 
 def test_the_queue_counts_what_comes_after_it_finished(tmp_path):
     from episervo.recording import McapRecorder, read_recording
-    from episervo.recording_queue import WriteQueue
+    from episervo.recording.queue_writer import WriteQueue
 
     warned = []
     q = WriteQueue(

@@ -15,6 +15,8 @@ from episervo.launch.background import stop
 from episervo.runtime import runs
 from episervo.runtime.discovery import NoLaunchFound, find_launch
 
+pytestmark = pytest.mark.multiprocess
+
 
 def record(tmp_path, name: str, **kw) -> dict:
     run = tmp_path / name

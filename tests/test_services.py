@@ -21,6 +21,8 @@ from conftest import (
 )
 from episervo.launch import launch
 
+pytestmark = pytest.mark.multiprocess
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -13,6 +13,8 @@ from episervo.runtime import ZenohOptions
 from foxglove_client import FoxgloveClient
 from episervo_services.viewer import TYPED, ViewerNode
 
+pytestmark = pytest.mark.multiprocess
+
 ROOT = Path(__file__).resolve().parents[1]
 PLOTS = ("controller", "tracker", "command", "odometry")
 

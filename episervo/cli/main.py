@@ -20,8 +20,8 @@ from . import (
     sim_cmds,
 )
 from ..argtypes import join_pose_values
-from .exits import guarded
-from .parser import Parser
+from ..program.exits import guarded
+from ..program.parser import Parser
 
 COMMAND_MODULES = (
     sim_cmds,

@@ -13,9 +13,9 @@ import threading
 from typing import Callable
 
 from ..argtypes import join_pose_values
-from ..cli.exits import EXIT_USAGE  # noqa: F401 (episervo.runtime exports it)
-from ..cli.exits import EXIT_FAILED, describe, guarded
-from ..cli.parser import Parser
+from ..program.exits import EXIT_USAGE  # noqa: F401 (episervo.runtime exports it)
+from ..program.exits import EXIT_FAILED, describe, guarded
+from ..program.parser import Parser
 from ..errors import ConfigError, EpiservoError
 from .node import Node
 from .options import ZenohOptions, add_zenoh_args, zenoh_options
@@ -144,7 +144,7 @@ def run_node(
     (:data:`EXIT_USAGE`: the launcher aborts the launch rather than restart it), and one
     line naming what was wrong; an OSError (a device or file not there yet, a full disk)
     exits 1, which the launcher may restart; anything else -- a bare ValueError included: a
-    bug's -- ends in one line with exit status 70 (:func:`episervo.cli.exits.guarded`: no
+    bug's -- ends in one line with exit status 70 (:func:`episervo.program.exits.guarded`: no
     traceback unless EPISERVO_DEBUG=1). An error while running (an EpiservoError, OSError,
     TimeoutError or ValueError) is logged in one line and exits 1 (no router, a full disk)
     or the EpiservoError's status; anything else ends as above."""

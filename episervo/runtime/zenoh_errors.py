@@ -20,6 +20,7 @@ from pathlib import Path
 import zenoh
 
 from ..errors import ConfigError, EpiservoError, RouterUnreachable
+from ..program.exits import EXPLAINERS
 from ..suggest import did_you_mean
 
 #: a Rust error's "at /path/file.rs:123." tail
@@ -170,3 +171,12 @@ def explain(
     if "JSON error" in text or "Json5Err" in text or "-->" in text:
         return ConfigError(f"bad Zenoh configuration: {_config_problem(text)}", config or None)
     return ZenohFailure(f"Zenoh: {clean(text)}")
+
+
+def explain_zenoh_error(exc: BaseException) -> EpiservoError | None:
+    """The one line of a Zenoh error for the entry points' handler (episervo.program.exits),
+    None for any other exception."""
+    return explain(exc) if isinstance(exc, zenoh.ZError) else None
+
+
+EXPLAINERS.append(explain_zenoh_error)

@@ -80,6 +80,13 @@ def os_error_text(exc: OSError) -> str:
     return f"{where}: {what}"
 
 
+#: layers above that know an error of their own register how to say it in one line: a
+#: function of an exception giving an EpiservoError, or None for an exception not its own
+#: (the runtime registers Zenoh's errors, episervo.runtime.zenoh_errors); this module stays
+#: below them
+EXPLAINERS: list[Callable[[BaseException], EpiservoError | None]] = []
+
+
 def describe(exc: BaseException) -> tuple[str, int]:
     """The one line (without the program's name) and the exit status for ``exc``."""
     if isinstance(exc, EpiservoError):
@@ -91,12 +98,10 @@ def describe(exc: BaseException) -> tuple[str, int]:
         )
     if isinstance(exc, OSError):
         return os_error_text(exc), EXIT_FAILED
-    zenoh = sys.modules.get("zenoh")
-    if zenoh is not None and isinstance(exc, zenoh.ZError):
-        from ..runtime.zenoh_errors import explain
-
+    for explain in EXPLAINERS:
         mapped = explain(exc)
-        return one_line(mapped), getattr(mapped, "exit_status", EXIT_FAILED)
+        if mapped is not None:
+            return one_line(mapped), getattr(mapped, "exit_status", EXIT_FAILED)
     if isinstance(exc, (json.JSONDecodeError, tomllib.TOMLDecodeError)):  # an ill-formed input
         return one_line(exc), EXIT_USAGE
     # any other ValueError is a bug's (a check of an input raises an EpiservoError: ConfigError,
