@@ -145,18 +145,17 @@ class Translate(PhaseHandler):
         cfg, st, run = self.config, ctx.state, ctx.run
         if not cfg.recheck_heading:
             return None
+        drifted = abs(heading) > run.heading_exit if heading is not None else m.xi > run.xi_exit
+        self.count = self.count + 1 if drifted else 0
+        if self.count < cfg.enter_frames:
+            return None
         if heading is not None:
-            drifted = abs(heading) > run.heading_exit
             what = (
                 f"heading estimate {math.degrees(abs(heading)):.3f} deg > "
                 f"{math.degrees(run.heading_exit):.3f}"
             )
         else:
-            drifted = m.xi > run.xi_exit
             what = f"xi={m.xi:.3g} > {run.xi_exit:.3g}"
-        self.count = self.count + 1 if drifted else 0
-        if self.count < cfg.enter_frames:
-            return None
         if run.drift_rotations >= cfg.max_drift_rotations:
             return Outcome(
                 Twist(),
@@ -216,10 +215,10 @@ def _robot_twist(out: TranslationStep, derotated: float) -> Twist:
     """The law read the derotated view (the goal's axes): its velocity back in the robot
     frame."""
     v = out.velocity
-    if derotated:
-        cs, sn = math.cos(derotated), math.sin(derotated)
-        v = np.array([cs * v[0] + sn * v[1], -sn * v[0] + cs * v[1]])
-    return Twist(float(v[0]), float(v[1]), out.omega)
+    if not derotated:
+        return Twist(float(v[0]), float(v[1]), out.omega)
+    cs, sn = math.cos(derotated), math.sin(derotated)
+    return Twist(float(cs * v[0] + sn * v[1]), float(-sn * v[0] + cs * v[1]), out.omega)
 
 
 class TrackedS:
