@@ -2,8 +2,11 @@
 
     python benchmarks/bench_controller.py [--pairs 100] [--repeats 2000] [--out DIR]
 
-Target (issue 2): a step with 100 pairs costs <= 200 microseconds. The figures are medians of
-``repeats`` steps on a copy of a controller that is in the phase being measured.
+Targets: a step with 100 pairs costs <= 200 microseconds (issue 2); TRANSLATE with 100 pairs
+<= 300 us on the machine that measured 1095 us before the arrival estimate's desired-view part
+was kept from frame to frame (issue 25). The figures are medians of ``repeats`` steps on a
+copy of a controller that is in the phase being measured; the machine is shared, so compare
+figures of one run (or alternate two trees) rather than across days.
 """
 
 from __future__ import annotations
