@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from episervo.control import ControllerConfig, EpipolarController, Phase
-from episervo.control.arrival import ArrivalEstimator, FloorAverage, arrival_test, planar_motion
+from episervo.control.arrival import ArrivalEstimator, arrival_test, planar_motion
+from episervo.control.floor_average import FloorAverage
 from episervo.control.laws import rotation_law_names, translation_law_names
 from episervo.control import controller as controller_module
 from episervo.control import transitions

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..arrival import FloorAverage, arrival_test
+from ..arrival import arrival_test
+from ..floor_average import FloorAverage
 from .base import TranslationLaw, TranslationStep, capped_gain
 
 
