@@ -24,7 +24,7 @@ from .messages import (
     decode,
 )
 from .recording import ReadResult, iter_recording
-from .recording_set import set_name
+from .recording.parts import set_name
 
 
 _FRAME_KINDS = {

@@ -22,8 +22,8 @@ from .errors import EpiservoError
 from .messages import CalibrationMsg, ImageMsg, MessageError, TwistMsg, decode
 from .params import with_changes
 from .recording import read_recording
-from .recording_params import latest_params
-from .recording_set import set_name
+from .recording.params import latest_params
+from .recording.parts import set_name
 from .tracking import PanoramicTracker, TrackerConfig
 
 

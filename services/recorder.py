@@ -1,8 +1,8 @@
 """Recorder node: subscribe under the robot namespace and write every message to MCAP as it
 was on the wire (see episervo.recording). Callbacks only enqueue; a writer thread compresses
-and writes (episervo.recording_queue), so a slow disk never stalls Zenoh delivery; every
+and writes (episervo.recording.queue_writer), so a slow disk never stalls Zenoh delivery; every
 message on a numbered key that is published and not recorded is counted, by why
-(episervo.recording_loss)."""
+(episervo.recording.loss)."""
 
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ from episervo.recording import (
     SplitRecorder,
     split_name,
 )
-from episervo.recording_loss import PUBLISHERS, Missed
-from episervo.recording_queue import MAX_QUEUE_BYTES, WriteQueue
+from episervo.recording.loss import PUBLISHERS, Missed
+from episervo.recording.queue_writer import MAX_QUEUE_BYTES, WriteQueue
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.counters import counters_path, read_counters
 from episervo.runtime.timing import process_usage
@@ -176,7 +176,7 @@ def open_output(o: RecorderOptions) -> McapRecorder | SplitRecorder:
 
 class PublisherLives:
     """The recorded robot's publishers (``PUBLISHERS``), each process (life) told apart by
-    pid, for ``missed`` (:class:`episervo.recording_loss.Missed`): their counts before the
+    pid, for ``missed`` (:class:`episervo.recording.loss.Missed`): their counts before the
     recorder subscribes (what they put before is no loss); each life begun since, by its
     pid, as its liveliness token appears (a watch declared before those counts, so none is
     missed), with the count of the life before it if that one wrote its counters file (the

@@ -793,7 +793,7 @@ def test_seq_gaps_are_losses_only_on_keys_that_number_every_message():
     behind the newest (a pipelined lockstep retry) is neither a gap nor a new start; one far
     behind is a restarted publisher, counted from there."""
     from episervo.messages import MatchesMsg
-    from episervo.recording_loss import SeqGaps
+    from episervo.recording.gaps import SeqGaps
 
     g = SeqGaps()
     img = np.zeros((4, 4), np.uint8)

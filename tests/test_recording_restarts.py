@@ -2,7 +2,7 @@
 (a lockstep base restores its seq from its state file, and its camera numbers frames by
 pose seq): its lives are told apart by pid, published is summed over them, or stated as
 not known, never a wrong exact number; and images published while the recorder starts
-are counted once (episervo.recording_loss, episervo_services.recorder)."""
+are counted once (episervo.recording.loss, episervo_services.recorder)."""
 
 import json
 import os
@@ -180,7 +180,7 @@ def test_gaps_holding_numbers_never_published_are_said_not_clamped():
     """A lockstep camera numbers frames by pose seq: a pose its base never got to it is a
     number no image had. With the count exact, missed is still exact (published -
     recorded), and the causes outside the gaps are said to be unknown, not 0."""
-    from episervo.recording_loss import Missed, missed_line
+    from episervo.recording.loss import Missed, missed_line
 
     m = Missed()
     m.began(KEY, 7, 2)  # running at the start, 2 published before

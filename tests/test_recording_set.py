@@ -1,5 +1,5 @@
 """Split recordings read as one: info, replay, report and export take the folder, the first
-part or several parts (episervo.recording_set)."""
+part or several parts (episervo.recording.parts)."""
 
 import json
 import threading
@@ -11,7 +11,7 @@ from conftest import client, free_endpoint, router, wait_for
 from episervo.cli.main import main
 from episervo.messages import ImageMsg, PoseMsg, TwistMsg
 from episervo.recording import McapRecorder, RecordingError, SplitRecorder, read_recording
-from episervo.recording_set import iter_parts, recording_parts, set_info
+from episervo.recording.parts import iter_parts, recording_parts, set_info
 
 N = 12  # images of 640 x 640 noise: 410 KB each, a chunk each, about 3 to a 1 MB part
 

@@ -26,8 +26,8 @@ def cmd_recover(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from ..recording_loss import missed_line
-    from ..recording_set import recording_parts, set_info
+    from ..recording.loss import missed_line
+    from ..recording.parts import recording_parts, set_info
 
     info = set_info(recording_parts(args.file), verify=args.verify)
     bad = info["damaged_chunks"]
@@ -93,7 +93,7 @@ def cmd_replay(args) -> int:
 
     from episervo_services.replay import replay
 
-    from ..recording_set import recording_parts
+    from ..recording.parts import recording_parts
     from ..runtime import install_signal_handlers, zenoh_options
 
     stop = threading.Event()
@@ -165,7 +165,7 @@ def _own_router(args, stop):
 
 
 def cmd_report(args) -> int:
-    from ..recording_set import recording_parts
+    from ..recording.parts import recording_parts
     from ..report import report
 
     parts = recording_parts(args.file)
@@ -190,7 +190,7 @@ def cmd_report(args) -> int:
 
 def cmd_export(args) -> int:
     from ..foxglove import ViewOptions, export_foxglove
-    from ..recording_set import recording_parts
+    from ..recording.parts import recording_parts
 
     try:
         opts = ViewOptions(image_format=args.images, jpeg_quality=args.jpeg_quality)
@@ -208,7 +208,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_rerun(args) -> int:
-    from ..recording_set import recording_parts
+    from ..recording.parts import recording_parts
     from ..rerun import rerun
 
     parts = recording_parts(args.file)
@@ -230,7 +230,7 @@ def cmd_rerun(args) -> int:
     return 0 if same or args.controller not in (None, "default") else 1
 
 
-#: what a reading command's FILE may be (episervo.recording_set.recording_parts)
+#: what a reading command's FILE may be (episervo.recording.parts.recording_parts)
 RECORDING_HELP = (
     "the recording: a file (with its later split parts, FILE_001.mcap ..., when it is the "
     "first), the folder holding one split set, or several parts of one set"

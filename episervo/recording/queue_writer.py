@@ -1,6 +1,6 @@
 """A recorder's queue and writer thread: Zenoh callbacks only :meth:`WriteQueue.put`, one
 thread compresses and writes, and every message that is not written is counted, by why
-(:class:`episervo.recording_loss.Missed`): the queue at its limit, a write that failed, one
+(:class:`episervo.recording.loss.Missed`): the queue at its limit, a write that failed, one
 left out by the image policy, one that came after the writer finished."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import queue
 import threading
 from typing import Callable
 
-from .recording import McapRecorder, SplitRecorder
-from .recording_loss import MISSED_METADATA, Missed
+from .loss import MISSED_METADATA, Missed
+from .writer import McapRecorder, SplitRecorder
 
 #: the default limit of the bytes received and not yet written (a slow disk's backlog)
 MAX_QUEUE_BYTES = 1024 * 10**6

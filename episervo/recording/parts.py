@@ -14,15 +14,11 @@ import re
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from .recording import (
-    ReadResult,
-    RecordingError,
-    clocks_summary,
-    iter_recording,
-    open_checked,
-    recording_info,
-    split_name,
-)
+from .clocks import clocks_summary
+from .errors import RecordingError
+from .info import recording_info
+from .reader import ReadResult, RecordedMessage, iter_recording, open_checked
+from .writer import split_name
 
 #: a key's clock when a part does not say it
 _UNSTATED = ("unknown", "none")
@@ -166,7 +162,7 @@ def set_name(spec: str | Path | Sequence[str | Path]) -> str:
 
 def iter_parts(
     parts: Sequence[str | Path], decode_images: bool = True, status: ReadResult | None = None
-) -> Iterator[tuple[str, str, int, int, bytes]]:
+) -> Iterator[RecordedMessage]:
     """The messages of every part, one part after the other (:func:`iter_recording` of
     each); ``status`` holds the whole set's: complete only if every part is, each damaged
     chunk and truncation named with its part. Every part is checked to open now."""
@@ -178,7 +174,7 @@ def iter_parts(
     return _chain(paths, decode_images, res)
 
 
-def _chain(paths: list[Path], decode_images: bool, res: ReadResult) -> Iterator[tuple]:
+def _chain(paths: list[Path], decode_images: bool, res: ReadResult) -> Iterator[RecordedMessage]:
     notes = []
     for p in paths:
         r = ReadResult()

@@ -12,8 +12,8 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable
 
-from .errors import MessageError
-from .messages import ParamsMsg
+from ..errors import MessageError
+from ..messages import ParamsMsg
 
 #: the MCAP metadata record of the parameters: node name -> JSON object of its values
 PARAMS_METADATA = "episervo.params"
