@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -95,186 +96,296 @@ def _percentiles(a: np.ndarray) -> dict:
     )
 
 
-def report(path: str | Path | Sequence[str | Path], out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
-    """Write figures (PNG), summary.json and summary.md to ``out``; returns the summary.
+@dataclass
+class RunSeries:
+    """What the first pass over a recording keeps (no images): the controller's states and
+    the ground-truth poses (sorted by stamp), the calibrations, each frame's timing events
+    (:func:`frame_event` tuples), the first frame with matches, the message count, the
+    schemas not known, and the reader's status (completeness, why not)."""
 
-    The recording is read as a stream, twice: once for the states, poses, calibration and
-    timings, once more for the pairs and images of the two frames drawn, so memory does not
-    grow with the file."""
-    from . import plots
-
-    rec = ReadResult()
-    states, poses, calib = [], [], []
-    n_messages, unknown = 0, set()
-    events = []  # the frames' timings, small (no images)
+    states: list[ControllerStateMsg] = field(default_factory=list)
+    poses: list[PoseMsg] = field(default_factory=list)
+    calib: list[CalibrationMsg] = field(default_factory=list)
+    events: list[tuple] = field(default_factory=list)
     first_match: int | None = None
-    for key, schema, log_t, pub_t, data in iter_recording(path, status=rec):
-        n_messages += 1
+    messages: int = 0
+    unknown: set[str] = field(default_factory=set)
+    status: ReadResult = field(default_factory=ReadResult)
+
+
+#: the messages the first pass decodes, by schema name
+_SERIES_KINDS = {
+    ControllerStateMsg.SCHEMA: ControllerStateMsg,
+    PoseMsg.SCHEMA: PoseMsg,
+    CalibrationMsg.SCHEMA: CalibrationMsg,
+}
+
+
+def read_series(path: str | Path | Sequence[str | Path]) -> RunSeries:
+    """The first pass: the recording read as a stream into its per-topic series."""
+    run = RunSeries()
+    lists = {ControllerStateMsg: run.states, PoseMsg: run.poses, CalibrationMsg: run.calib}
+    for key, schema, log_t, _, data in iter_recording(path, status=run.status):
+        run.messages += 1
         if schema and schema not in BY_SCHEMA:
-            unknown.add(schema)
+            run.unknown.add(schema)
         ev = frame_event(key, schema, log_t, data)
         if ev is not None:
-            events.append(ev)
+            run.events.append(ev)
             if ev[0] == "match":
-                first_match = ev[1] if first_match is None else min(first_match, ev[1])
-        cls = {
-            ControllerStateMsg.SCHEMA: ControllerStateMsg,
-            PoseMsg.SCHEMA: PoseMsg,
-            CalibrationMsg.SCHEMA: CalibrationMsg,
-        }.get(schema)
+                run.first_match = ev[1] if run.first_match is None else min(run.first_match, ev[1])
+        cls = _SERIES_KINDS.get(schema)
         if cls is None:
             continue
         try:
             m = decode(data, cls)
         except MessageError:
             continue
-        (states if cls is ControllerStateMsg else poses if cls is PoseMsg else calib).append(m)
-    states.sort(key=lambda m: m.stamp)
-    poses.sort(key=lambda m: m.stamp)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
+        lists[cls].append(m)
+    run.states.sort(key=lambda m: m.stamp)
+    run.poses.sort(key=lambda m: m.stamp)
+    return run
+
+
+@dataclass
+class StateCurves:
+    """The controller's states as curves over t (s from the first state): phase, the
+    commands (omega rad/s, vx, vy m/s), the measures xi and s (px), the ground-truth heading
+    error (deg; None without poses) and distance to the goal (m; None without poses), and
+    the phase changes (t, phase, reason)."""
+
+    t: np.ndarray
+    phase: np.ndarray
+    omega: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    xi: np.ndarray
+    s: np.ndarray
+    heading_deg: np.ndarray | None
+    distance_m: np.ndarray | None
+    changes: list[tuple]
+
+
+def state_curves(run: RunSeries, goal) -> StateCurves | None:
+    """The states' curves, the poses interpolated at their times; None without states."""
+    states, poses = run.states, run.poses
+    if not states:
+        return None
+    t0 = states[0].stamp
+    t = np.array([s.stamp - t0 for s in states])
+    phase = np.array([s.phase for s in states])
+    changes = [(t[0], phase[0], states[0].reason)]
+    for i in range(1, len(states)):
+        if phase[i] != phase[i - 1]:
+            changes.append((t[i], phase[i], states[i].reason))
+    heading = dist = None
+    if poses:
+        pt = np.array([p.stamp - t0 for p in poses])
+        th = np.interp(t, pt, np.unwrap([p.theta for p in poses]))
+        heading = np.degrees(wrap_angle(th - goal[2]))
+        px_, py_ = (
+            np.interp(t, pt, [p.x for p in poses]),
+            np.interp(t, pt, [p.y for p in poses]),
+        )
+        dist = np.hypot(px_ - goal[0], py_ - goal[1])
+    return StateCurves(
+        t=t,
+        phase=phase,
+        omega=np.array([s.omega for s in states]),
+        vx=np.array([s.vx for s in states]),
+        vy=np.array([s.vy for s in states]),
+        xi=np.array([s.xi for s in states]),
+        s=np.array([s.s for s in states]),
+        heading_deg=heading,
+        distance_m=dist,
+        changes=changes,
+    )
+
+
+def pose_phases(run: RunSeries) -> np.ndarray:
+    """The controller's phase at each pose (the first state at or after it; "?" without
+    states)."""
+    states, poses = run.states, run.poses
+    if not states:
+        return np.array(["?"] * len(poses))
+    st_t = np.array([s.stamp for s in states])
+    idx = np.clip(np.searchsorted(st_t, [p.stamp for p in poses]), 0, len(states) - 1)
+    return np.array([states[i].phase for i in idx])
+
+
+#: the latency series the summary gives percentiles of
+_LATENCY_KEYS = (
+    "total_ms",
+    "tracker_ms",
+    "controller_ms",
+    "tracker_compute_ms",
+    "controller_compute_ms",
+)
+
+
+def summarise(path, run: RunSeries, curves: StateCurves | None, lat: dict, goal) -> dict:
+    """The run summary (without its list of figures): the recording, the result and each
+    phase's duration, the ground-truth final error, the latency percentiles."""
     summary: dict = {
         "recording": set_name(path),
-        "complete_file": rec.complete,
-        "truncated": rec.truncated_reason,
-        "messages": n_messages,
-        "unknown_schemas": sorted(unknown),
+        "complete_file": run.status.complete,
+        "truncated": run.status.truncated_reason,
+        "messages": run.messages,
+        "unknown_schemas": sorted(run.unknown),
     }
-    t0 = states[0].stamp if states else (poses[0].stamp if poses else 0.0)
-    if states:
-        t = np.array([s.stamp - t0 for s in states])
-        phase = np.array([s.phase for s in states])
-        changes = [(t[0], phase[0], states[0].reason)]
-        for i in range(1, len(states)):
-            if phase[i] != phase[i - 1]:
-                changes.append((t[i], phase[i], states[i].reason))
-        durations = phase_durations(changes, t[-1], ndigits=4)
+    if curves is not None:
         summary.update(
-            final_phase=str(phase[-1]),
-            final_reason=states[-1].reason,
-            phases=durations,
+            final_phase=str(curves.phase[-1]),
+            final_reason=run.states[-1].reason,
+            phases=phase_durations(curves.changes, curves.t[-1], ndigits=4),
             phase_changes=[
-                {"t": round(float(a), 4), "phase": str(b), "reason": c} for a, b, c in changes
+                {"t": round(float(a), 4), "phase": str(b), "reason": c}
+                for a, b, c in curves.changes
             ],
         )
-        heading = None
-        if poses:
-            pt = np.array([p.stamp - t0 for p in poses])
-            th = np.interp(t, pt, np.unwrap([p.theta for p in poses]))
-            heading = np.degrees(wrap_angle(th - goal[2]))
-        files.append(
-            plots.plot_rotation(
-                t,
-                np.array([s.omega for s in states]),
-                np.array([s.xi for s in states]),
-                heading if heading is not None else np.zeros_like(t),
-                phase,
-                out / "fig7_rotation.png",
-            )
-        )
-        dist = None
-        if poses:
-            px_, py_ = (
-                np.interp(t, pt, [p.x for p in poses]),
-                np.interp(t, pt, [p.y for p in poses]),
-            )
-            dist = np.hypot(px_ - goal[0], py_ - goal[1])
-        files.append(
-            plots.plot_translation(
-                t,
-                np.array([s.vx for s in states]),
-                np.array([s.vy for s in states]),
-                np.array([s.s for s in states]),
-                dist,
-                phase,
-                out / "fig8_translation.png",
-            )
-        )
-    if poses:
-        x = np.array([p.x for p in poses])
-        y = np.array([p.y for p in poses])
-        th = np.array([p.theta for p in poses])
-        if states:
-            st_t = np.array([s.stamp for s in states])
-            idx = np.clip(np.searchsorted(st_t, [p.stamp for p in poses]), 0, len(states) - 1)
-            ph = np.array([states[i].phase for i in idx])
-        else:
-            ph = np.array(["?"] * len(poses))
-        final = poses[-1]
+    if run.poses:
+        final = run.poses[-1]
         summary.update(
             final_pose=[final.x, final.y, final.theta],
             goal_pose=list(goal),
             position_error_m=math.hypot(final.x - goal[0], final.y - goal[1]),
             heading_error_deg=math.degrees(wrap_angle(final.theta - goal[2])),
         )
-        files.append(
-            plots.plot_trajectory(
-                x, y, th, ph, goal, out / "trajectory.png", title="trajectory (ground truth)"
-            )
-        )
-    if calib:
-        cam = calib[-1].to_camera()
-        frames = []
-        if first_match is not None:
-            frames.append(("start", first_match))
-        aligned = next((s.seq for s in states if s.phase == "DISAMBIGUATE"), None)
-        if aligned is not None:
-            frames.append(("aligned", aligned))
-        wanted = {q for _, q in frames}
-        matches: dict[int, MatchesMsg] = {}
-        images: dict[int, ImageMsg] = {}
-        for key, schema, _, _, data in iter_recording(path) if wanted else ():
-            try:
-                if schema == MatchesMsg.SCHEMA:
-                    m = decode(data, MatchesMsg)
-                    if m.seq in wanted:
-                        matches.setdefault(m.seq, m)
-                elif schema == ImageMsg.SCHEMA and key.endswith("/camera/image"):
-                    i = decode(data, ImageMsg)
-                    if i.seq in wanted:
-                        images.setdefault(i.seq, i)
-            except MessageError:
-                continue
-        frames = [(label, q) for label, q in frames if q in matches]
-        for label, seq in frames:
-            m = matches[seq]
-            if len(m.ids) < 3:
-                continue
-            img = images[seq].to_array() if seq in images else None
-            l = None
-            if label == "aligned":
-                xd, xa = cam.back_project(m.desired_px), cam.back_project(m.current_px)
-                ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
-                if ok.sum() >= 3:
-                    l = auto_epipolar(xd[ok], xa[ok]).l
-            files.append(
-                plots.plot_image_features(
-                    cam,
-                    m.desired_px,
-                    [m.current_px],
-                    out / f"fig4_{label}.png",
-                    l=l,
-                    image=img,
-                    title=f"{label} (frame {seq}): {len(m.ids)} pairs",
-                )
-            )
-    lat = latencies_of(events)
     if len(lat["seq"]):
         summary["latency_ms"] = {
-            k[:-3]: _percentiles(lat[k]) | {"frames": int(len(lat["seq"]))}
-            for k in (
-                "total_ms",
-                "tracker_ms",
-                "controller_ms",
-                "tracker_compute_ms",
-                "controller_compute_ms",
-            )
+            k[:-3]: _percentiles(lat[k]) | {"frames": int(len(lat["seq"]))} for k in _LATENCY_KEYS
         }
+    return summary
+
+
+def drawn_frames(run: RunSeries) -> list[tuple[str, int]]:
+    """The frames whose pairs are drawn: ("start", the first with matches) and ("aligned",
+    the first the controller disambiguated at), when the recording has them."""
+    frames = []
+    if run.first_match is not None:
+        frames.append(("start", run.first_match))
+    aligned = next((s.seq for s in run.states if s.phase == "DISAMBIGUATE"), None)
+    if aligned is not None:
+        frames.append(("aligned", aligned))
+    return frames
+
+
+def read_frames(path, wanted: set[int]) -> tuple[dict[int, MatchesMsg], dict[int, ImageMsg]]:
+    """The second pass: the matches and camera images of the frames ``wanted`` (by seq; the
+    first of each, a lockstep retry passed over)."""
+    matches: dict[int, MatchesMsg] = {}
+    images: dict[int, ImageMsg] = {}
+    for key, schema, _, _, data in iter_recording(path) if wanted else ():
+        try:
+            if schema == MatchesMsg.SCHEMA:
+                m = decode(data, MatchesMsg)
+                if m.seq in wanted:
+                    matches.setdefault(m.seq, m)
+            elif schema == ImageMsg.SCHEMA and key.endswith("/camera/image"):
+                i = decode(data, ImageMsg)
+                if i.seq in wanted:
+                    images.setdefault(i.seq, i)
+        except MessageError:
+            continue
+    return matches, images
+
+
+def _plot_states(plots, curves: StateCurves, out: Path) -> list[Path]:
+    """Figures 7 (rotation) and 8 (translation) of the paper."""
+    heading = curves.heading_deg if curves.heading_deg is not None else np.zeros_like(curves.t)
+    return [
+        plots.plot_rotation(
+            curves.t, curves.omega, curves.xi, heading, curves.phase, out / "fig7_rotation.png"
+        ),
+        plots.plot_translation(
+            curves.t,
+            curves.vx,
+            curves.vy,
+            curves.s,
+            curves.distance_m,
+            curves.phase,
+            out / "fig8_translation.png",
+        ),
+    ]
+
+
+def _plot_trajectory(plots, run: RunSeries, goal, out: Path) -> Path:
+    x = np.array([p.x for p in run.poses])
+    y = np.array([p.y for p in run.poses])
+    th = np.array([p.theta for p in run.poses])
+    return plots.plot_trajectory(
+        x, y, th, pose_phases(run), goal, out / "trajectory.png", title="trajectory (ground truth)"
+    )
+
+
+def _plot_frames(plots, path, run: RunSeries, out: Path) -> list[Path]:
+    """Figure 4 of the paper for each drawn frame: its pairs over its image, and for the
+    aligned frame the common epipolar line."""
+    cam = run.calib[-1].to_camera()
+    frames = drawn_frames(run)
+    matches, images = read_frames(path, {q for _, q in frames})
+    files = []
+    for label, seq in [(label, q) for label, q in frames if q in matches]:
+        m = matches[seq]
+        if len(m.ids) < 3:
+            continue
+        img = images[seq].to_array() if seq in images else None
+        l = None
+        if label == "aligned":
+            xd, xa = cam.back_project(m.desired_px), cam.back_project(m.current_px)
+            ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
+            if ok.sum() >= 3:
+                l = auto_epipolar(xd[ok], xa[ok]).l
+        files.append(
+            plots.plot_image_features(
+                cam,
+                m.desired_px,
+                [m.current_px],
+                out / f"fig4_{label}.png",
+                l=l,
+                image=img,
+                title=f"{label} (frame {seq}): {len(m.ids)} pairs",
+            )
+        )
+    return files
+
+
+def draw_figures(path, run: RunSeries, curves, lat: dict, goal, out: Path) -> list[Path]:
+    """Every figure the recording has the messages for, in the summary's order."""
+    from . import plots
+
+    files = []
+    if curves is not None:
+        files += _plot_states(plots, curves, out)
+    if run.poses:
+        files.append(_plot_trajectory(plots, run, goal, out))
+    if run.calib:
+        files += _plot_frames(plots, path, run, out)
+    if len(lat["seq"]):
         files.append(plots.plot_latency(lat, out / "latency.png"))
-    summary["figures"] = [p.name for p in files]
+    return files
+
+
+def write_summary(summary: dict, out: Path) -> None:
+    """summary.json and summary.md in ``out``."""
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     (out / "summary.md").write_text(_markdown(summary))
+
+
+def report(path: str | Path | Sequence[str | Path], out: str | Path, goal=(0.0, 0.0, 0.0)) -> dict:
+    """Write figures (PNG), summary.json and summary.md to ``out``; returns the summary.
+
+    The recording is read as a stream, twice: once for the states, poses, calibration and
+    timings (:func:`read_series`), once more for the pairs and images of the two frames
+    drawn (:func:`read_frames`), so memory does not grow with the file."""
+    run = read_series(path)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    curves = state_curves(run, goal)
+    lat = latencies_of(run.events)
+    summary = summarise(path, run, curves, lat, goal)
+    summary["figures"] = [p.name for p in draw_figures(path, run, curves, lat, goal, out)]
+    write_summary(summary, out)
     return summary
 
 
