@@ -106,6 +106,7 @@ while True:
 """
 
 
+@pytest.mark.multiprocess
 def test_sigkill_loses_at_most_the_open_chunk(tmp_path):
     p, side = tmp_path / "k.mcap", tmp_path / "written.txt"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(p), str(side)])
@@ -171,6 +172,7 @@ def gap_file(tmp_path, n=150):
     return p, t / 1e9
 
 
+@pytest.mark.multiprocess
 def test_replay_delivers_everything_in_order_with_the_original_pacing(tmp_path):
     p, span = gap_file(tmp_path)
     res, got, elapsed = replay_into_subscriber(p, 150, rate=1.0)
@@ -183,6 +185,7 @@ def test_replay_delivers_everything_in_order_with_the_original_pacing(tmp_path):
     assert elapsed >= (span - first) * 0.999
 
 
+@pytest.mark.multiprocess
 def test_replay_as_fast_as_possible_drops_nothing(tmp_path):
     p, _ = gap_file(tmp_path, n=2000)
     res, got, _ = replay_into_subscriber(p, 2000, rate=0.0)
@@ -505,6 +508,7 @@ def test_frame_latencies_from_receive_times():
     np.testing.assert_allclose(lat["t"], np.arange(5) * 0.033)
 
 
+@pytest.mark.multiprocess
 def test_replay_withholds_command_keys_unless_allowed(tmp_path):
     """A replay into a live system must not drive the robot: base/cmd_vel, base/estop and
     tracker/teach are not published by default (a subscriber counts them)."""
@@ -529,6 +533,7 @@ def test_replay_withholds_command_keys_unless_allowed(tmp_path):
         assert sum(v for k, v in got.items() if k != "base/odom") == 0, got
 
 
+@pytest.mark.multiprocess
 def test_record_keeps_an_existing_file_and_needs_a_router(tmp_path):
     from episervo.errors import ConfigError, RouterUnreachable
     from episervo.runtime import ZenohOptions
@@ -546,6 +551,7 @@ def test_record_keeps_an_existing_file_and_needs_a_router(tmp_path):
     assert not (tmp_path / "new.mcap").exists()  # no empty file left behind
 
 
+@pytest.mark.multiprocess
 def test_damaged_recordings_give_one_line_and_verify_names_the_damaged_chunks(tmp_path):
     """Ten kinds of damage: no traceback from any reader command; --verify names every
     damaged chunk; recover keeps every message of the intact chunks."""

@@ -12,12 +12,15 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import free_endpoint, router, wait_for
 from episervo.cli.main import main
 from episervo.messages import ImageMsg
 from episervo.runtime import Node, ZenohOptions
 from test_recording_integrity import KEY, camera_node, publish
+
+pytestmark = pytest.mark.multiprocess
 
 ROOT = Path(__file__).resolve().parents[1]
 

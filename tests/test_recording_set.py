@@ -40,6 +40,7 @@ def record_split(tmp_path, ep: str):
     return list(rec.rec.paths)
 
 
+@pytest.mark.multiprocess
 def test_a_real_split_recording_is_one_recording_for_info_and_replay(tmp_path, capsys):
     ep = free_endpoint()
     with router(ep):
@@ -153,6 +154,7 @@ def test_sets_that_are_not_one_recording_are_named(tmp_path):
         recording_parts(tmp_path / "empty")
 
 
+@pytest.mark.multiprocess
 def test_replay_with_router_starts_its_own_router_and_prints_its_endpoint(tmp_path):
     """No router running: ``replay --with-router`` starts one on a free loopback port, says
     where, waits for a subscriber and delivers every message to it."""
