@@ -100,6 +100,7 @@ def rejected(counters: dict, key: str) -> int:
 
 
 @pytest.mark.slow
+@pytest.mark.multiprocess
 def test_every_subscribed_key_of_every_node_counts_hostile_payloads(tmp_path):
     """Nested 100 000 deep, claiming 4 GB, a few MB, truncated and random payloads on each
     key a node subscribes to, each node as its own process (a lockstep launch whose tracker
