@@ -20,6 +20,7 @@ the rows of M does not change its rank), so the auto-epipolar condition is the s
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,9 +54,11 @@ def unit(v: np.ndarray) -> np.ndarray:
         return v / np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
 
 
-def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of two (N, 3) arrays (np.cross costs ~10x more on small N)."""
-    out = np.empty_like(a)
+def cross_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Row-wise cross product of two (N, 3) arrays (np.cross costs ~10x more on small N);
+    written into ``out`` (N, 3) if given."""
+    if out is None:
+        out = np.empty_like(a)
     a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
     b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
     out[:, 0] = a1 * b2 - a2 * b1
@@ -189,9 +192,10 @@ def heading_from_rotation_scan(
 def rotate_about_axis(a: np.ndarray, psi: float) -> np.ndarray:
     """(N, 3) directions rotated by ``psi`` radians about the mirror axis (+z)."""
     c, s = np.cos(psi), np.sin(psi)
+    a0, a1 = a[:, 0], a[:, 1]
     out = np.empty_like(a)
-    out[:, 0] = c * a[:, 0] - s * a[:, 1]
-    out[:, 1] = s * a[:, 0] + c * a[:, 1]
+    out[:, 0] = c * a0 - s * a1
+    out[:, 1] = s * a0 + c * a1
     out[:, 2] = a[:, 2]
     return out
 
@@ -214,7 +218,10 @@ def newton_heading(
     |theta - theta_min|. Where xi is not locally convex at this scale (noise, or far from the
     minimum) the minimum of a local :func:`heading_from_rotation_scan` is taken instead.
     """
-    M2 = np.stack([biconic_normals(d, a @ rot_z(-step).T), biconic_normals(d, a @ rot_z(step).T)])
+    back, ahead = _virtual_rotations(step)
+    M2 = np.empty((2, *a.shape))
+    cross_rows(d, a @ back, out=M2[0])
+    cross_rows(d, a @ ahead, out=M2[1])
     S2 = np.linalg.svd(M2, compute_uv=False)  # (2, 3), one batched call
     f_plus = xi_from_singular_values(S2[0])
     f_minus = xi_from_singular_values(S2[1])
@@ -224,6 +231,15 @@ def newton_heading(
         return (1.0 if d1 >= 0 else -1.0), abs(d1) / d2
     h = heading_from_rotation_scan(unit(d), unit(a), scan_steps, window=scan_window)
     return (1.0 if h >= 0 else -1.0), abs(h)
+
+
+@functools.lru_cache(maxsize=8)
+def _virtual_rotations(step: float) -> tuple[np.ndarray, np.ndarray]:
+    """(rot_z(-step).T, rot_z(step).T), read-only: a row of ``a @ R`` is that row rotated
+    by -step and +step about the mirror axis (the same matrices every frame)."""
+    back, ahead = rot_z(-step).T, rot_z(step).T
+    back.flags.writeable = ahead.flags.writeable = False
+    return back, ahead
 
 
 def baseline_components(
@@ -242,9 +258,15 @@ def baseline_components(
     across_i = 0 but for noise. So ``across`` measures the noise floor, and ``along`` the signed
     distance to the goal, with no absolute value to bias it.
     """
-    g = c[None, :] - (ud @ c)[:, None] * ud
+    g = c - (ud @ c)[:, None] * ud
     sin = np.sqrt(np.einsum("ij,ij->i", g, g))
-    h = cross_rows(ud, np.broadcast_to(c, ud.shape))
+    # h = ud x c, with c's components as scalars (no broadcast copy of c)
+    c0, c1, c2 = c[0], c[1], c[2]
+    u0, u1, u2 = ud[:, 0], ud[:, 1], ud[:, 2]
+    h = np.empty_like(ud)
+    h[:, 0] = u1 * c2 - u2 * c1
+    h[:, 1] = u2 * c0 - u0 * c2
+    h[:, 2] = u0 * c1 - u1 * c0
     dv = ua - ud
     with np.errstate(invalid="ignore", divide="ignore"):
         along = np.einsum("ij,ij->i", dv, g) / sin
@@ -288,7 +310,10 @@ def biconic_polyline(camera: Camera, xd, xa, samples: int = 181) -> np.ndarray:
 
 @functools.lru_cache(maxsize=8)
 def _chord_steps(segments: int) -> np.ndarray:
-    return np.linspace(0.0, 1.0, segments + 1)[None, :, None]
+    """(segments + 1, 1) fractions from 0 to 1 along a chord, read-only."""
+    t = np.linspace(0.0, 1.0, segments + 1)[:, None]
+    t.flags.writeable = False
+    return t
 
 
 def arc_lengths_px(camera: Camera, ud: np.ndarray, ua: np.ndarray, segments: int = 4) -> np.ndarray:
@@ -308,21 +333,28 @@ def arc_lengths_px(camera: Camera, ud: np.ndarray, ua: np.ndarray, segments: int
     t = _chord_steps(segments)
     # Points of the chord from ud to ua, seen from the focus, sweep the same great-circle arc
     # (pixel_from_direction takes any norm), at a speed that varies by less than 2x for arcs
-    # below 90 degrees: no trigonometry needed.
-    d = ud[:, None, :] + t * (ua - ud)[:, None, :]  # (N, K + 1, 3)
-    px = camera.pixel_from_direction(d)  # (N, K + 1, 2)
-    dp = px[:, 1:] - px[:, :-1]
-    seg = np.sqrt(dp[..., 0] ** 2 + dp[..., 1] ** 2)  # (N, K)
+    # below 90 degrees: no trigonometry needed. Component by component, (K + 1, N) each.
+    dv = ua - ud
+    x = ud[:, 0] + t * dv[:, 0]
+    y = ud[:, 1] + t * dv[:, 1]
+    z = ud[:, 2] + t * dv[:, 2]
+    u, v = camera._pixel_components(x, y, z)
+    du, dw = u[1:] - u[:-1], v[1:] - v[:-1]
+    seg = np.ascontiguousarray(np.sqrt(du * du + dw * dw).T)  # (N, K)
+    out = np.add.reduce(seg, axis=1)
+    # the segments are >= 0 or NaN: all are finite exactly when their total is
+    if math.isfinite(np.add.reduce(out)):
+        return out
     bad = ~np.isfinite(seg)
-    if bad.any():
-        # The arc passes above the mirror's asymptote (no image there) or is a half turn:
-        # measure those segments by their angle at the median pixels-per-radian of the rest.
-        dn = d / np.linalg.norm(d, axis=2, keepdims=True)
-        seg_ang = np.arccos(np.clip(np.einsum("nki,nki->nk", dn[:, 1:], dn[:, :-1]), -1, 1))
-        seg_ang = np.where(np.isfinite(seg_ang), seg_ang, np.pi / segments)
-        good = ~bad & (seg_ang > 0)
-        scale = float(np.median(seg[good] / seg_ang[good])) if good.any() else camera.f_mean
-        seg = np.where(bad, seg_ang * scale, seg)
+    # The arc passes above the mirror's asymptote (no image there) or is a half turn:
+    # measure those segments by their angle at the median pixels-per-radian of the rest.
+    d = np.stack([x.T, y.T, z.T], axis=2)  # (N, K + 1, 3)
+    dn = d / np.linalg.norm(d, axis=2, keepdims=True)
+    seg_ang = np.arccos(np.clip(np.einsum("nki,nki->nk", dn[:, 1:], dn[:, :-1]), -1, 1))
+    seg_ang = np.where(np.isfinite(seg_ang), seg_ang, np.pi / segments)
+    good = ~bad & (seg_ang > 0)
+    scale = float(np.median(seg[good] / seg_ang[good])) if good.any() else camera.f_mean
+    seg = np.where(bad, seg_ang * scale, seg)
     return np.sum(seg, axis=1)
 
 

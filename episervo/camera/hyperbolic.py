@@ -198,6 +198,9 @@ class HyperbolicCamera:
         x[:, 2] = s - 2.0 * e
         return x
 
+    #: each row of :meth:`_back_project` is computed on its own (closed form)
+    _rowwise_back_project: ClassVar[bool] = True
+
     def mirror_from_direction(self, d: np.ndarray) -> np.ndarray:
         """(N, 3) directions from the focus (any norm > 0) -> (N, 3) mirror points; no rim test."""
         a, b, e = self.a, self.b, self.e
@@ -221,14 +224,21 @@ class HyperbolicCamera:
                 return np.array([math.nan, math.nan])
             k = (b * b) / ((2.0 * a * e) * n - (a * a + e * e) * z)
             return np.array([self.cx + self.fx * k * x, self.cy + self.fy * k * y])
-        dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+        out = np.empty(d.shape[:-1] + (2,))
+        out[..., 0], out[..., 1] = self._pixel_components(d[..., 0], d[..., 1], d[..., 2])
+        return out
+
+    def _pixel_components(
+        self, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) pixels of the directions whose components are dx, dy, dz (arrays of one
+        shape): :meth:`pixel_from_direction`'s arithmetic, on components (contiguous ones
+        are the fastest to take)."""
+        a, b, e = self.a, self.b, self.e
         n = np.sqrt(dx * dx + dy * dy + dz * dz)
         den = (2.0 * a * e) * n - (a * a + e * e) * dz
         kv = np.where(a * n - e * dz > 0, (b * b) / den, np.nan)
-        out = np.empty(d.shape[:-1] + (2,))
-        out[..., 0] = self.cx + self.fx * kv * dx
-        out[..., 1] = self.cy + self.fy * kv * dy
-        return out
+        return self.cx + self.fx * kv * dx, self.cy + self.fy * kv * dy
 
     # ------------------------------------------------------------------ field of view
     def _inside_rim_pixels(self, m: np.ndarray) -> np.ndarray:

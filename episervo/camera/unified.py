@@ -93,6 +93,13 @@ class UnifiedCamera:
         return any((self.k1, self.k2, self.p1, self.p2))
 
     @property
+    def _rowwise_back_project(self) -> bool:
+        """Whether each row of :meth:`_back_project` is computed on its own: not with
+        distortion, whose Newton steps run until the whole batch has converged (so a row's
+        last bits depend on the rows back-projected with it)."""
+        return not self.distorted
+
+    @property
     def area(self) -> ImageArea:
         """The image area that sees the scene: rim, dead zone and hidden sectors."""
         f = self.f_mean
@@ -155,17 +162,22 @@ class UnifiedCamera:
         """(..., 3) directions from the viewpoint, mirror frame (any norm > 0) -> (..., 2)
         pixels; no rim test; NaN where the direction has no image (z_s + xi <= 0)."""
         d = np.asarray(d, dtype=np.float64)
-        dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+        out = np.empty(d.shape[:-1] + (2,))
+        out[..., 0], out[..., 1] = self._pixel_components(d[..., 0], d[..., 1], d[..., 2])
+        return out
+
+    def _pixel_components(
+        self, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) pixels of the directions whose components are dx, dy, dz (float arrays of
+        one shape): :meth:`pixel_from_direction`'s arithmetic, on components."""
         n = np.sqrt(dx * dx + dy * dy + dz * dz)
         den = self.xi * n - dz  # (z_s + xi) |d| with z_s = -dz / |d|
         with np.errstate(divide="ignore", invalid="ignore"):
             ok = den > 1e-12 * n
             inv = np.where(ok, 1.0 / np.where(ok, den, 1.0), np.nan)
         xd, yd = self._distort(dx * inv, dy * inv)
-        out = np.empty(d.shape[:-1] + (2,))
-        out[..., 0] = self.fx * xd + self.skew * yd + self.cx
-        out[..., 1] = self.fy * yd + self.cy
-        return out
+        return self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy
 
     def project(self, P) -> np.ndarray:
         """(N, 3) scene points in the mirror frame, metres -> (N, 2) pixels; NaN where no image

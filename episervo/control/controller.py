@@ -26,7 +26,7 @@ from ..params import flat_values, specs
 from .config import ControllerConfig
 from .laws import rotation_law
 from .limits import apply_limits
-from .measurement import Measurement
+from .measurement import DesiredView, Measurement
 from .phases import PHASE_HANDLERS, Context, Outcome, PhaseHandler, RunMemory
 from .transitions import NON_FINITE_COMMAND, STARVED, Transition, check_taken
 from .types import ZERO_TWIST, ControllerState, Phase, Twist
@@ -63,6 +63,7 @@ class EpipolarController:
             rotation_law(cfg.rotation_law)(cfg),
         )
         self._starved = 0
+        self._desired = DesiredView()  # the desired half of the back-projection, kept
         self._handlers[self.state.phase].enter(self.ctx, None)
 
     def reconfigure(self, config: ControllerConfig) -> None:
@@ -145,7 +146,14 @@ class EpipolarController:
             ctx.prev_cmd = ZERO_TWIST
             return ZERO_TWIST
         handler = self._handlers[st.phase]
-        m = Measurement(self.camera, md, ma, cfg.xi_on, need_l=handler.needs_common_line())
+        m = Measurement(
+            self.camera,
+            md,
+            ma,
+            cfg.xi_on,
+            need_l=handler.needs_common_line(),
+            desired=self._desired,
+        )
         st.n_pairs, st.n_rejected = m.n, m.n_rejected
         if m.n < cfg.min_pairs:
             self._starved += 1

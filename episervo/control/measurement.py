@@ -2,7 +2,9 @@
 
 Built once per controller step from already-checked (N, 2) pixel arrays; every phase and law
 reads the same object, and the costly parts (the common line, the virtual rotations, sigma_3 on
-unit directions) are computed on first use and cached.
+unit directions) are computed on first use and cached. The desired view's half of the
+back-projection depends on the desired pixels alone, which stay the same from frame to frame:
+:class:`DesiredView` keeps it, found again by the pixels' exact bytes.
 """
 
 from __future__ import annotations
@@ -21,6 +23,36 @@ from ..biconic import (
     xi_from_singular_values,
 )
 from ..camera.model import Camera
+
+
+class DesiredView:
+    """The back-projection of the last desired pixels seen, kept from frame to frame.
+
+    :meth:`of` gives, for (N, 2) desired pixels md, (x, u, ok): (N, 3) mirror points, their
+    (N, 3) unit directions and (N,) whether each is finite -- the rows that back-projecting
+    the pixels afresh gives, for a camera whose back-projection computes each row on its own
+    (``_rowwise_back_project``; so it does not matter which other rows were back-projected
+    with it). The arrays are read-only: they serve every frame with the same desired pixels.
+    """
+
+    __slots__ = ("_camera", "_key", "_value")
+
+    def __init__(self) -> None:
+        self._camera: Camera | None = None
+        self._key = b""
+        self._value: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def of(self, camera: Camera, md: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        key = md.tobytes()
+        if self._value is not None and self._camera is camera and self._key == key:
+            return self._value
+        x = camera._back_project(md)
+        u = unit(x)
+        ok = np.isfinite(x[:, 0])
+        for a in (x, u, ok):
+            a.flags.writeable = False
+        self._camera, self._key, self._value = camera, key, (x, u, ok)
+        return self._value
 
 
 class Measurement:
@@ -58,21 +90,29 @@ class Measurement:
         ma: np.ndarray,
         xi_on: str,
         need_l: bool = True,
+        desired: DesiredView | None = None,
     ):
         N = len(md)
-        x = camera._back_project(np.concatenate([md, ma]))  # one pass for both views
-        ok = np.isfinite(x[:N, 0]) & np.isfinite(x[N:, 0])
+        if camera._rowwise_back_project:
+            xd, ud, okd = (desired or DesiredView()).of(camera, md)
+            xa = camera._back_project(ma)
+            ua = unit(xa)
+        else:  # one pass for both views, as the rows' last bits depend on the batch
+            x = camera._back_project(np.concatenate([md, ma]))
+            u = unit(x)
+            xd, xa, ud, ua = x[:N], x[N:], u[:N], u[N:]
+            okd = np.isfinite(xd[:, 0])
+        ok = okd & np.isfinite(xa[:, 0])
         self.n = int(np.count_nonzero(ok))
         self.n_rejected = N - self.n
         self.ok = ok
         if self.n < N:
-            x = np.concatenate([x[:N][ok], x[N:][ok]])
+            xd, xa, ud, ua = xd[ok], xa[ok], ud[ok], ua[ok]
             md, ma = md[ok], ma[ok]
         self.md, self.ma = md, ma
         n = self.n
-        u = unit(x)
-        self.xd, self.xa = x[:n], x[n:]
-        self.ud, self.ua = u[:n], u[n:]
+        self.xd, self.xa = xd, xa
+        self.ud, self.ua = ud, ua
         self.xi_on = xi_on
         self._newton: tuple[float, float] | None = None
         self._phi: float | None = None
