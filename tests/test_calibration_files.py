@@ -196,7 +196,15 @@ def test_bad_files_name_what_is_wrong(tmp_path):
 
 def test_the_mask_hides_the_dead_zone_and_the_sectors():
     cam = HyperbolicCamera(
-        0.04, 0.02, 300, 300, 319.5, 319.5, rim_px=300, inner_px=50, sectors_deg=((80, 100),)
+        a=0.04,
+        b=0.02,
+        fx=300,
+        fy=300,
+        cx=319.5,
+        cy=319.5,
+        rim_px=300,
+        inner_px=50,
+        sectors_deg=((80, 100),),
     )
     mask = cam.mask_image()
     assert mask[319, 319] == 0  # the camera body

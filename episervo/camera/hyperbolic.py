@@ -30,7 +30,7 @@ from .mask import ImageArea, check_mask_fields
 from .unified import UnifiedCamera
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class HyperbolicCamera:
     """Calibration of a hyperbolic catadioptric camera.
 
@@ -103,11 +103,11 @@ class HyperbolicCamera:
         projections; back-projection gives unit rays instead of mirror points)."""
         gx, gy = self.unified_gamma
         return UnifiedCamera(
-            self.unified_xi,
-            gx,
-            gy,
-            self.cx,
-            self.cy,
+            xi=self.unified_xi,
+            fx=gx,
+            fy=gy,
+            cx=self.cx,
+            cy=self.cy,
             width=self.width,
             height=self.height,
             rim_px=self.rim_px,
@@ -120,7 +120,13 @@ class HyperbolicCamera:
         """The image area that sees the scene: rim, dead zone and hidden sectors."""
         f = self.f_mean
         return ImageArea(
-            self.cx, self.cy, f / self.fx, f / self.fy, self.rim_px, self.inner_px, self.sectors_deg
+            cx=self.cx,
+            cy=self.cy,
+            sx=f / self.fx,
+            sy=f / self.fy,
+            rim_px=self.rim_px,
+            inner_px=self.inner_px,
+            sectors_deg=self.sectors_deg,
         )
 
     def mask_image(self) -> np.ndarray:

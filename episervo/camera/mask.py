@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import CalibrationError
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ImageArea:
     """The seeing part of the image. cx, cy: principal point, px; sx, sy: f_mean / fx and
     f_mean / fy (pixels to the isotropic radius); rim_px, inner_px: radii, px (rim inf: no

@@ -36,7 +36,7 @@ UNDISTORT_STEPS = 20
 UNDISTORT_TOL = 1e-14
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class UnifiedCamera:
     """Calibration of a central camera in the unified model with radtan distortion.
 
@@ -104,7 +104,13 @@ class UnifiedCamera:
         """The image area that sees the scene: rim, dead zone and hidden sectors."""
         f = self.f_mean
         return ImageArea(
-            self.cx, self.cy, f / self.fx, f / self.fy, self.rim_px, self.inner_px, self.sectors_deg
+            cx=self.cx,
+            cy=self.cy,
+            sx=f / self.fx,
+            sy=f / self.fy,
+            rim_px=self.rim_px,
+            inner_px=self.inner_px,
+            sectors_deg=self.sectors_deg,
         )
 
     @property
@@ -112,7 +118,7 @@ class UnifiedCamera:
         """The rim alone: the geometry (projection, back-projection) ends there; the dead
         zone and the sectors only hide features (:meth:`mask_image`)."""
         f = self.f_mean
-        return ImageArea(self.cx, self.cy, f / self.fx, f / self.fy, self.rim_px)
+        return ImageArea(cx=self.cx, cy=self.cy, sx=f / self.fx, sy=f / self.fy, rim_px=self.rim_px)
 
     def with_changes(self, **kw) -> "UnifiedCamera":
         return dataclasses.replace(self, **kw)
