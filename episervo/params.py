@@ -35,7 +35,7 @@ READ_AT_START = "is read at start"
 _KINDS = {"bool": bool, "int": int, "float": float, "str": str}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Param:
     """One parameter's declaration. doc: its meaning. unit: e.g. "m/s" ("" for none).
     gt/ge/lt/le: the range (a number must be > gt, >= ge, < lt, <= le). choices: the
@@ -67,7 +67,9 @@ def param(
     why: str = READ_AT_START,
 ) -> Any:
     """A dataclass field that is a parameter (see :class:`Param`)."""
-    p = Param(doc, unit, gt, ge, lt, le, tuple(choices), live, why)
+    p = Param(
+        doc=doc, unit=unit, gt=gt, ge=ge, lt=lt, le=le, choices=tuple(choices), live=live, why=why
+    )
     return dataclasses.field(default=default, metadata={PARAM: p})
 
 

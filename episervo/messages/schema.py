@@ -28,7 +28,7 @@ from ..errors import MessageError
 _ENCODER = msgspec.msgpack.Encoder()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Field:
     """One message field, as derived from its declaration. kind: float | int | str | bool |
     bytes | array. unit: text for docs. finite: floats must be finite. dtype/cols: array
@@ -80,15 +80,15 @@ def _field_of(name: str, hint) -> Field:
         choices, hint = tuple(typing.get_args(hint)), str
     kind = _KINDS[hint]
     return Field(
-        name,
-        kind,
-        doc,
-        extra.get("unit", ""),
-        extra.get("finite", True),
-        extra.get("dtype", "float64"),
-        extra.get("cols", 0),
-        optional,
-        choices,
+        name=name,
+        kind=kind,
+        doc=doc,
+        unit=extra.get("unit", ""),
+        finite=extra.get("finite", True),
+        dtype=extra.get("dtype", "float64"),
+        cols=extra.get("cols", 0),
+        optional=optional,
+        choices=choices,
     )
 
 
