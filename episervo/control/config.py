@@ -29,7 +29,7 @@ def _p(default, doc, unit="", **kw):
     return param(default, doc, unit, why=kw.pop("why", _AT_START), **kw)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ControllerConfig:
     """All controller parameters (units: seconds, metres, radians, pixels). Each field's
     meaning, unit and range is declared with it (docs/parameters.md lists them); how they

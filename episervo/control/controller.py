@@ -56,11 +56,11 @@ class EpipolarController:
             phase=Phase.ALIGN if cfg.initial_alignment else Phase.ROTATE, reason="starting"
         )
         self.ctx = Context(
-            cfg,
-            self.camera,
-            self.state,
-            RunMemory(xi_exit=cfg.xi_exit, heading_exit=cfg.heading_exit_rad),
-            rotation_law(cfg.rotation_law)(cfg),
+            config=cfg,
+            camera=self.camera,
+            state=self.state,
+            run=RunMemory(xi_exit=cfg.xi_exit, heading_exit=cfg.heading_exit_rad),
+            rotation=rotation_law(cfg.rotation_law)(cfg),
         )
         self._starved = 0
         self._desired = DesiredView()  # the desired half of the back-projection, kept

@@ -64,7 +64,7 @@ class Twist:
 ZERO_TWIST = Twist()
 
 
-@dataclass
+@dataclass(kw_only=True)
 class ControllerState:
     """What the controller saw and decided at its last step.
 

@@ -12,7 +12,7 @@ from ..floor_average import FloorAverage
 from .base import TranslationLaw, TranslationStep, capped_gain
 
 
-@dataclass
+@dataclass(kw_only=True)
 class _Progress:
     """What the law keeps across re-rotations (in the run's carry): window sums of |offset|
     (radians) and commanded travel (m), the last window's mean, the windows without progress,

@@ -30,7 +30,7 @@ class Outcome:
     reason: str = ""
 
 
-@dataclass
+@dataclass(kw_only=True)
 class RunMemory:
     """What survives phase changes within one run.
 
@@ -51,7 +51,7 @@ class RunMemory:
     arrival: "ArrivalEstimator | None" = None
 
 
-@dataclass
+@dataclass(kw_only=True)
 class Context:
     """Everything a phase reads besides the frame's measurement.
 

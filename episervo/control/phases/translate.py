@@ -29,7 +29,7 @@ from ..transitions import (
 from .base import Outcome, PhaseHandler, horizontal
 
 
-@dataclass
+@dataclass(kw_only=True)
 class TranslationView:
     """What the translation law reads of one frame. c: (3,) epipole in use, robot frame.
     s_mean: s / n, px; s_track: s_mean followed through pair-set changes; arrival: the
@@ -137,7 +137,7 @@ class Translate(PhaseHandler):
         # the heading as the planar fit sees it: what the view was derotated by, plus its residual
         finite = math.isfinite(est.dheading_rad)
         fine = rot.derotated + est.dheading_rad if finite else rot.heading
-        return TranslationView(c, st.s_mean, s_track, est, fine)
+        return TranslationView(c=c, s_mean=st.s_mean, s_track=s_track, arrival=est, heading=fine)
 
     def _recheck_heading(self, ctx, m, heading: float | None) -> Outcome | None:
         """Back to ROTATE if the heading drifted beyond its exit threshold on enter_frames
