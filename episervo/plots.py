@@ -16,14 +16,19 @@ import numpy as np  # noqa: E402
 
 from .biconic import biconic_polyline, epipole_pixels  # noqa: E402
 from .camera import Camera  # noqa: E402
+from .control.types import Phase  # noqa: E402
 
-PHASE_COLOURS = {
-    "ALIGN": "tab:purple",
-    "ROTATE": "tab:orange",
-    "DISAMBIGUATE": "tab:red",
-    "TRANSLATE": "tab:blue",
-    "DONE": "tab:green",
-    "FAILED": "black",
+#: the colour of each phase, by name, in run order (the trajectory's legend order): every
+#: phase of control.types.PHASES has one (tests/test_controller_machine.py checks); a name
+#: that is no phase (a pose before the first state, "?") is shaded grey
+PHASE_COLOURS: dict[str, str] = {
+    Phase.ALIGN.value: "tab:purple",
+    Phase.ROTATE.value: "tab:orange",
+    Phase.DISAMBIGUATE.value: "tab:red",
+    Phase.TRANSLATE.value: "tab:blue",
+    Phase.DONE.value: "tab:green",
+    Phase.STALLED.value: "tab:olive",
+    Phase.FAILED.value: "black",
 }
 
 

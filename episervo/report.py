@@ -12,7 +12,7 @@ import numpy as np
 
 from .biconic import auto_epipolar
 from .frames import wrap_angle
-from .control import phase_durations
+from .control import Phase, phase_durations
 from .messages import (
     BY_SCHEMA,
     CalibrationMsg,
@@ -264,7 +264,7 @@ def drawn_frames(run: RunSeries) -> list[tuple[str, int]]:
     frames = []
     if run.first_match is not None:
         frames.append(("start", run.first_match))
-    aligned = next((s.seq for s in run.states if s.phase == "DISAMBIGUATE"), None)
+    aligned = next((s.seq for s in run.states if s.phase == Phase.DISAMBIGUATE.value), None)
     if aligned is not None:
         frames.append(("aligned", aligned))
     return frames

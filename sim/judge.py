@@ -19,7 +19,7 @@ import threading
 import time
 from pathlib import Path
 
-from episervo.control import TERMINAL_PHASE_NAMES, phase_durations
+from episervo.control import TERMINAL_PHASE_NAMES, Phase, phase_durations
 from episervo.messages import ControllerStateMsg, ImageMsg, PoseMsg, TeachMsg
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.files import save_json
@@ -144,7 +144,7 @@ class JudgeNode(Node):
                 err["position_error_m"] <= run.tol_position_m
                 and abs(err["heading_error_deg"]) <= run.tol_heading_deg
             )
-            false_done = verdict == "DONE" and not converged
+            false_done = verdict == Phase.DONE.value and not converged
             start_distance = math.hypot(start[0] - goal[0], start[1] - goal[1])
         return {
             "scenario": sc.name,

@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 
 from episervo.camera import Camera
-from episervo.control import EpipolarController, Twist, phase_durations
+from episervo.control import EpipolarController, Phase, Twist, phase_durations
 from episervo.errors import EpiservoError
 from episervo.frames import integrate_body_twist, wrap_angle
 from episervo.params import flat_values
@@ -154,7 +154,7 @@ class _Loop:
         if st.phase.value != self.last_phase:
             self.last_phase = st.phase.value
             self.changes.append((t, self.last_phase, st.entered_because))
-            if self.last_phase == "DISAMBIGUATE" and not any(
+            if self.last_phase == Phase.DISAMBIGUATE.value and not any(
                 f["label"] == "aligned" for f in self.keyframes
             ):
                 self.keyframes.append(_keyframe("aligned", t, self.eye, self.ma_all, st))
@@ -224,7 +224,8 @@ class _Loop:
         wall = time.perf_counter() - t0
         metrics = summarise(sc, ctrl, self.pose, self.rows, self.changes, self.t, wall)
         if self.stopped_by is not None:
-            metrics.update(verdict="FAILED", final_phase="FAILED", reason=self.stopped_by)
+            failed = Phase.FAILED.value
+            metrics.update(verdict=failed, final_phase=failed, reason=self.stopped_by)
             metrics["false_done"] = False
         metrics["features"] = eye.kind
         # what the run ran with, by node, as a launch's nodes state it (docs/parameters.md)
@@ -284,7 +285,7 @@ def summarise(
         "controller": run.controller,
         "verdict": verdict,
         "converged": converged,
-        "false_done": verdict == "DONE" and not converged,
+        "false_done": verdict == Phase.DONE.value and not converged,
         "tolerance": {"position_m": run.tol_position_m, "heading_deg": run.tol_heading_deg},
         "final_phase": st.phase.value,
         "reason": st.reason,

@@ -10,6 +10,8 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from episervo.control import Phase
+
 from .runner import run_scenario
 from .scenario import Scenario
 
@@ -144,8 +146,8 @@ def summarise_condition(rs: list[dict], noise: float, calib: float, spec: SweepS
         "calib_error_pct": calib,
         "runs": len(rs),
         "verdicts": verdicts,
-        "done": verdicts.get("DONE", 0),
-        "done_rate": verdicts.get("DONE", 0) / n,
+        "done": verdicts.get(Phase.DONE.value, 0),
+        "done_rate": verdicts.get(Phase.DONE.value, 0) / n,
         "converged": sum(r["converged"] for r in rs),
         "converged_rate": sum(r["converged"] for r in rs) / n,
         "false_done": sum(r["false_done"] for r in rs),
@@ -208,7 +210,7 @@ def format_table(summary: dict) -> str:
             f"{c['heading_error_deg']['median']:8.4f} "
             f"{c['heading_error_deg']['p95']:8.4f}"
         )
-        others = {k: v for k, v in c["verdicts"].items() if k != "DONE"}
+        others = {k: v for k, v in c["verdicts"].items() if k != Phase.DONE.value}
         if others:
             lines.append(
                 " " * 9 + "other verdicts: " + ", ".join(f"{k} {v}" for k, v in others.items())

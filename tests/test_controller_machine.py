@@ -1,6 +1,7 @@
 """The controller's phase machine, its table and docs, the arrival estimate and the honest
 verdict."""
 
+import ast
 import math
 import sys
 from dataclasses import replace
@@ -23,7 +24,7 @@ from episervo.control.transitions import (
     lookup,
     table,
 )
-from episervo.control.types import Twist
+from episervo.control.types import PHASE_NAMES, Twist
 from episervo.errors import ConfigError
 from episervo.frames import rot_z
 from episervo_sim.runner import run_scenario
@@ -154,6 +155,59 @@ def test_the_phase_vocabulary_is_declared_once_and_every_list_of_it_agrees():
     assert typing.get_origin(hint) is typing.Literal
     assert set(typing.get_args(hint)) == set(PHASE_NAMES)
     assert monitor.TERMINAL == TERMINAL_PHASE_NAMES and judge.TERMINAL == TERMINAL_PHASE_NAMES
+
+
+def test_every_table_by_phase_has_every_phase():
+    """The figures' colours (a phase without one was shaded grey and left out of the legend),
+    the Foxglove phase channel's enum and index, the phases the viewer draws epipoles in."""
+    from episervo.foxglove.annotations import ALIGNED_PHASES
+    from episervo.foxglove.plots import PHASES as PLOT_PHASES
+    from episervo.plots import PHASE_COLOURS
+
+    assert tuple(PHASE_COLOURS) == PHASE_NAMES  # every phase, in run order (the legend's)
+    assert len(set(PHASE_COLOURS.values())) == len(PHASE_COLOURS)
+    assert PLOT_PHASES == PHASE_NAMES
+    assert set(ALIGNED_PHASES) <= set(PHASE_NAMES)
+
+
+#: files that may write a phase name as a string literal, and why (control/types.py declares
+#: the vocabulary; everywhere else a name compared or keyed is Phase.X.value or a constant)
+PHASE_LITERALS_ALLOWED = {
+    "episervo/control/types.py": "declares the vocabulary",
+    "episervo/messages/control.py": "the wire's ControllerState.phase Literal: a type spells "
+    "its values (test_the_phase_vocabulary_is_declared_once... ties them to PHASE_NAMES)",
+}
+
+
+def _phase_literals(path: Path) -> list[tuple[int, str]]:
+    """(line, name) of every string constant of ``path`` that is a phase name, but for
+    docstrings and other bare string statements (text for people)."""
+    tree = ast.parse(path.read_text(), str(path))
+    text = {
+        id(n.value)
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant)
+    }
+    return [
+        (n.lineno, n.value)
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Constant) and n.value in PHASE_NAMES and id(n) not in text
+    ]
+
+
+def test_no_phase_name_is_written_as_a_string_outside_its_declaration():
+    """A phase name compared or keyed in the code comes from control.types (Phase.DONE.value,
+    PHASE_NAMES, TERMINAL_PHASE_NAMES): grep finds every use from the declaration, and a
+    renamed or added phase cannot leave a stale copy. Docstrings may say the word."""
+    found: dict[str, list[tuple[int, str]]] = {}
+    for top in ("episervo", "sim", "services"):
+        for f in sorted((ROOT / top).rglob("*.py")):
+            if hits := _phase_literals(f):
+                found[f.relative_to(ROOT).as_posix()] = hits
+    stray = {k: v for k, v in found.items() if k not in PHASE_LITERALS_ALLOWED}
+    assert not stray, f"phase names written as strings (use Phase.X.value): {stray}"
+    assert set(found) == set(PHASE_LITERALS_ALLOWED), "an allowed file no longer needs it"
+    assert {name for _, name in found["episervo/control/types.py"]} == set(PHASE_NAMES)
 
 
 # ---------------------------------------------------------------- the paper, unchanged

@@ -13,11 +13,12 @@ import numpy as np
 from foxglove import messages as fg
 
 from ..biconic import auto_epipolar, biconic_polyline, epipole_pixels
+from ..control.types import Phase
 from ..messages import MatchesMsg
 from .primitives import BLUE, GREEN, GREY, RED, YELLOW, stamp
 
 #: phases in which the views differ by a translation, so the epipoles mean something
-ALIGNED_PHASES = ("TRANSLATE", "DONE")
+ALIGNED_PHASES = (Phase.TRANSLATE.value, Phase.DONE.value)
 
 
 def _points(px: np.ndarray) -> list:

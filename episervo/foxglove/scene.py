@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import cv2
 from foxglove import messages as fg
 
+from ..control.types import Phase
 from ..messages import (
     CalibrationMsg,
     CompressedImageMsg,
@@ -122,7 +123,7 @@ class SceneBuilder:
         self.camera = None
         self.mount_height = 0.0
         self.matches: MatchesMsg | None = None
-        self.phase = "ALIGN"
+        self.phase = Phase.ALIGN.value
         self.path, self.truth = _Path(self.opt.path_points), _Path(self.opt.path_points)
         self.odom: OdometryMsg | None = None
         self._handlers = {

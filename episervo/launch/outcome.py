@@ -8,6 +8,8 @@ from __future__ import annotations
 import json
 from typing import TYPE_CHECKING
 
+from ..control.types import Phase
+
 if TYPE_CHECKING:
     from .launcher import Launch
 
@@ -26,11 +28,11 @@ def finish(la: Launch, rc: int | None, services: dict) -> int:
         wrote = la.save("metrics.json", m)  # else the judge's stays, without these
         la.out.say(judged_line(m) + (f"; wrote {mp}" if wrote else ""))
         if m.get("converged") is None:  # the judge cannot say: the controller's verdict
-            return 0 if m["verdict"] == "DONE" else 1
+            return 0 if m["verdict"] == Phase.DONE.value else 1
         return 0 if m["converged"] else 1
     if rc is None:
         la.out.say(f"verdict {summary.get('verdict')}: {summary.get('reason')}")
-        return 0 if summary.get("verdict") == "DONE" else 1
+        return 0 if summary.get("verdict") == Phase.DONE.value else 1
     return rc
 
 
