@@ -346,7 +346,9 @@ def test_a_process_option_is_read_as_argparse_reads_it():
     from episervo.launch import ProcessSpec, Role
 
     p = ProcessSpec(
-        "base", Role.BASE, args=["--delay-frames", "1", "--rate=30", "--delay-frames", "2"]
+        name="base",
+        role=Role.BASE,
+        args=["--delay-frames", "1", "--rate=30", "--delay-frames", "2"],
     )
     assert p.option("--delay-frames") == "2"  # the last one given wins
     assert p.option("--rate") == "30" and p.option("--state", "none") == "none"

@@ -90,9 +90,10 @@ class Launch:
             own = Path(record).resolve().is_relative_to(run.resolve())
             args = ["-o", record, *RECORD_SPLIT] + (["--force"] if own else [])
             args += ["--images", record_images] if record_images else []
-            spec.processes.insert(
-                0, ProcessSpec("recorder", Role.RECORDER, "episervo_services.recorder", args=args)
+            recorder = ProcessSpec(
+                name="recorder", role=Role.RECORDER, module="episervo_services.recorder", args=args
             )
+            spec.processes.insert(0, recorder)
         self.connect = spec.connect or f"tcp/127.0.0.1:{free_port()}"
         subst = {"run": str(run), "robot": spec.robot, "connect": self.connect}
         env = dict(os.environ, PYTHONUNBUFFERED="1", **{RUN_DIR_ENV: str(run)})
@@ -289,7 +290,7 @@ class Launch:
         }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LaunchOptions:
     """How :func:`launch` runs a file. robot: the key namespace instead of the file's;
     connect: join that router instead of starting the file's own (a fleet: one router, one

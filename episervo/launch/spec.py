@@ -77,7 +77,7 @@ PROCESS_KEYS = {
 }
 
 
-@dataclass
+@dataclass(kw_only=True)
 class ProcessSpec:
     name: str
     role: Role
@@ -103,7 +103,7 @@ class ProcessSpec:
         return found
 
 
-@dataclass
+@dataclass(kw_only=True)
 class LaunchSpec:
     robot: str = "sim"
     connect: str | None = None
