@@ -2,6 +2,8 @@
 verdict."""
 
 import ast
+import importlib
+import inspect
 import math
 import sys
 from dataclasses import replace
@@ -16,12 +18,12 @@ from episervo.control.floor_average import FloorAverage
 from episervo.control.laws import rotation_law_names, translation_law_names
 from episervo.control import controller as controller_module
 from episervo.control import transitions
-from episervo.control.phases import PHASE_HANDLERS, Outcome, handler_classes
+from episervo.control.phases import PHASE_HANDLERS, Outcome, PhaseHandler
 from episervo.control.transitions import (
     MACHINE_TRANSITIONS,
     Transition,
+    check_taken,
     generated_doc_block,
-    lookup,
     table,
 )
 from episervo.control.types import PHASE_NAMES, Twist
@@ -97,10 +99,10 @@ def test_the_machine_refuses_a_transition_the_table_does_not_hold(paper):
     from episervo_sim.features import make_features
     from episervo_sim.runner import controller_config_for
 
-    assert lookup(Phase.TRANSLATE, "arrived") is transitions.ARRIVED
-    assert lookup(Phase.ROTATE, "starved") is transitions.STARVED
+    assert check_taken(Phase.TRANSLATE, transitions.ARRIVED) is transitions.ARRIVED
+    assert check_taken(Phase.ROTATE, transitions.STARVED) is transitions.STARVED  # the machine's
     with pytest.raises(KeyError, match="no transition 'arrived' out of ROTATE"):
-        lookup(Phase.ROTATE, "arrived")
+        check_taken(Phase.ROTATE, transitions.ARRIVED)
     cam = paper.camera.build()
     eye = make_features(paper, cam, np.random.default_rng(0))
     ctrl = EpipolarController(cam, replace(controller_config_for(paper), initial_alignment=False))
@@ -115,20 +117,49 @@ def test_the_machine_refuses_a_transition_the_table_does_not_hold(paper):
         ctrl.step(eye.desired_px[seen], ma[seen], 1 / 30)
 
 
-def test_laws_and_phases_are_listed_in_their_registries():
-    from episervo.control.laws import ROTATION_LAW_CLASSES, TRANSLATION_LAW_CLASSES
+def _classes_on_disk(package: str, base: type | tuple[type, ...]) -> dict[str, set[type]]:
+    """The subclasses of ``base`` each module of ``package`` defines, by module name: every
+    ``*.py`` file in its folder but ``__init__`` and ``base``, imported by name (a file the
+    package's __init__ does not import is found too)."""
+    folder = ROOT / Path(*package.split("."))
+    found = {}
+    for f in sorted(folder.glob("*.py")):
+        if f.stem not in ("__init__", "base"):
+            mod = importlib.import_module(f"{package}.{f.stem}")
+            found[f.stem] = {
+                c
+                for _, c in inspect.getmembers(mod, inspect.isclass)
+                if c.__module__ == mod.__name__ and issubclass(c, base)
+            }
+    return found
 
-    assert [c.name for c in ROTATION_LAW_CLASSES] == ["newton", "sigma3", "xi"]
-    assert [c.name for c in TRANSLATION_LAW_CLASSES] == ["s", "signed"]
-    assert set(rotation_law_names()) == {"newton", "sigma3", "xi"}
-    assert set(translation_law_names()) == {"s", "signed"}
-    assert [c.phase for c in PHASE_HANDLERS] == [
-        Phase.ALIGN,
-        Phase.ROTATE,
-        Phase.DISAMBIGUATE,
-        Phase.TRANSLATE,
-    ]
-    assert handler_classes() == {c.phase: c for c in PHASE_HANDLERS}
+
+def test_laws_and_phases_are_listed_in_their_registries():
+    """Every law and phase module on disk holds a class of its registry, and the registries
+    hold exactly the classes those modules define: a law or phase file left out of its
+    registry fails here."""
+    from episervo.control.laws import (
+        ROTATION_LAW_CLASSES,
+        TRANSLATION_LAW_CLASSES,
+        RotationLaw,
+        TranslationLaw,
+    )
+
+    laws = _classes_on_disk("episervo.control.laws", (RotationLaw, TranslationLaw))
+    assert all(laws.values()), f"a law module holds no law: {laws}"
+    law_classes = set().union(*laws.values())
+    assert law_classes == set(ROTATION_LAW_CLASSES) | set(TRANSLATION_LAW_CLASSES)
+    assert all(issubclass(c, RotationLaw) for c in ROTATION_LAW_CLASSES)
+    assert all(issubclass(c, TranslationLaw) for c in TRANSLATION_LAW_CLASSES)
+    assert rotation_law_names() == tuple(sorted(c.name for c in ROTATION_LAW_CLASSES))
+    assert translation_law_names() == tuple(sorted(c.name for c in TRANSLATION_LAW_CLASSES))
+    assert len(set(rotation_law_names()) | set(translation_law_names())) == len(law_classes)
+
+    phases = _classes_on_disk("episervo.control.phases", PhaseHandler)
+    assert all(len(cs) == 1 for cs in phases.values()), f"one phase per module: {phases}"
+    assert set().union(*phases.values()) == set(PHASE_HANDLERS)
+    # one handler per running phase, in run order
+    assert [c.phase for c in PHASE_HANDLERS] == [p for p in Phase if not p.terminal]
     with pytest.raises(ConfigError, match="translation_law"):
         ControllerConfig(translation_law="teleport")
     with pytest.raises(ConfigError, match="rotate_window_frames"):

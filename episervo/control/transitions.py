@@ -155,7 +155,6 @@ TABLE: tuple[Transition, ...] = (
     *MACHINE_TRANSITIONS,
 )
 
-_BY_NAME: dict[tuple[Phase | None, str], Transition] = {(t.source, t.name): t for t in TABLE}
 _IDS = frozenset(id(t) for t in TABLE)
 
 
@@ -174,14 +173,6 @@ def check_taken(source: Phase, t: Transition) -> Transition:
     else KeyError naming both: a phase returned a transition the table does not hold."""
     if id(t) not in _IDS or (t.source is not None and t.source is not source):
         raise KeyError(f"no transition {t.name!r} out of {source.value}")
-    return t
-
-
-def lookup(source: Phase, name: str) -> Transition:
-    """The transition called ``name`` out of ``source`` (KeyError naming both if none)."""
-    t = _BY_NAME.get((source, name)) or _BY_NAME.get((None, name))
-    if t is None:
-        raise KeyError(f"no transition {name!r} out of {source.value}")
     return t
 
 

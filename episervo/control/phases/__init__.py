@@ -7,7 +7,6 @@ name in :class:`~episervo.control.types.Phase`, its transitions in
 
 from __future__ import annotations
 
-from ..types import Phase
 from .align import Align
 from .base import Context, Outcome, PhaseHandler, RunMemory, Transition
 from .disambiguate import Disambiguate
@@ -17,14 +16,6 @@ from .translate import Translate
 #: every phase handler class, in run order
 PHASE_HANDLERS: tuple[type[PhaseHandler], ...] = (Align, Rotate, Disambiguate, Translate)
 
-_BY_PHASE: dict[Phase, type[PhaseHandler]] = {cls.phase: cls for cls in PHASE_HANDLERS}
-
-
-def handler_classes() -> dict[Phase, type[PhaseHandler]]:
-    """Every phase handler class, by the phase it runs."""
-    return dict(_BY_PHASE)
-
-
 __all__ = [
     "PHASE_HANDLERS",
     "Context",
@@ -32,5 +23,4 @@ __all__ = [
     "PhaseHandler",
     "RunMemory",
     "Transition",
-    "handler_classes",
 ]
