@@ -55,15 +55,15 @@ def unit(v: np.ndarray) -> np.ndarray:
 
 
 def cross_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Row-wise cross product of two (N, 3) arrays (np.cross costs ~10x more on small N);
-    written into ``out`` (N, 3) if given."""
+    """Row-wise cross product of two (..., 3) arrays that broadcast (np.cross costs ~10x more
+    on small N); written into ``out`` if given."""
     if out is None:
-        out = np.empty_like(a)
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    out[:, 0] = a1 * b2 - a2 * b1
-    out[:, 1] = a2 * b0 - a0 * b2
-    out[:, 2] = a0 * b1 - a1 * b0
+        out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
     return out
 
 
@@ -208,6 +208,8 @@ def newton_heading(
     convex_ratio: float = 0.35,
     scan_steps: int = 141,
     scan_window: float = 0.35,
+    *,
+    xi_virtual: tuple[float, float] | None = None,
 ) -> tuple[float, float]:
     """(sign of d xi / d theta, |Newton step| to the minimum of xi), from virtual rotations.
 
@@ -217,20 +219,32 @@ def newton_heading(
     xi(theta + s) = xi of (d, Rz(-s) a). The Newton step |xi'/xi''| (radians) estimates
     |theta - theta_min|. Where xi is not locally convex at this scale (noise, or far from the
     minimum) the minimum of a local :func:`heading_from_rotation_scan` is taken instead.
+    xi_virtual: (xi(theta + s), xi(theta - s)) if the caller has them already (the singular
+    values of :func:`virtual_normals`).
     """
-    back, ahead = _virtual_rotations(step)
-    M2 = np.empty((2, *a.shape))
-    cross_rows(d, a @ back, out=M2[0])
-    cross_rows(d, a @ ahead, out=M2[1])
-    S2 = np.linalg.svd(M2, compute_uv=False)  # (2, 3), one batched call
-    f_plus = xi_from_singular_values(S2[0])
-    f_minus = xi_from_singular_values(S2[1])
+    if xi_virtual is None:
+        S2 = np.linalg.svd(virtual_normals(d, a, step), compute_uv=False)  # (2, 3), one call
+        xi_virtual = xi_from_singular_values(S2[0]), xi_from_singular_values(S2[1])
+    f_plus, f_minus = xi_virtual
     d1 = (f_plus - f_minus) / (2.0 * step)
     d2 = (f_plus - 2.0 * xi0 + f_minus) / (step * step)
     if d2 > 0 and abs(d1) / d2 < convex_ratio:
         return (1.0 if d1 >= 0 else -1.0), abs(d1) / d2
     h = heading_from_rotation_scan(unit(d), unit(a), scan_steps, window=scan_window)
     return (1.0 if h >= 0 else -1.0), abs(h)
+
+
+def virtual_normals(
+    d: np.ndarray, a: np.ndarray, step: float, out: np.ndarray | None = None
+) -> np.ndarray:
+    """(2, N, 3) normals of the pairs (d, Rz(-step) a) and (d, Rz(+step) a): M of the views
+    as a rotation of the robot by +step and by -step would make them (see
+    :func:`newton_heading`); written into ``out`` if given."""
+    back, ahead = _virtual_rotations(step)
+    rotated = np.empty((2, *a.shape))
+    rotated[0] = a @ back
+    rotated[1] = a @ ahead
+    return cross_rows(d, rotated, out=out)
 
 
 @functools.lru_cache(maxsize=8)

@@ -153,6 +153,7 @@ class EpipolarController:
             cfg.xi_on,
             need_l=handler.needs_common_line(),
             desired=self._desired,
+            virtual_step=handler.virtual_step(),
         )
         st.n_pairs, st.n_rejected = m.n, m.n_rejected
         if m.n < cfg.min_pairs:

@@ -15,11 +15,13 @@ import numpy as np
 
 from ..biconic import (
     biconic_normals,
+    cross_rows,
     measure_normals,
     newton_heading,
     singular_values,
     summed_azimuth_difference,
     unit,
+    virtual_normals,
     xi_from_singular_values,
 )
 from ..camera.model import Camera
@@ -62,6 +64,9 @@ class Measurement:
     mirror dropped; ``ok`` (N,) marks the kept input rows). xd, xa: (n, 3) mirror points,
     metres; ud, ua: (n, 3) unit directions, mirror frame. xi, sigma: eq. (5) and the (3,)
     singular values of M, on unit directions or mirror points (``xi_on``). l: (3,) common line.
+    need_l: whether the phase reads l (else M's singular values alone are computed);
+    virtual_step: the virtual rotation, radians, at which the phase will ask
+    :meth:`newton_heading` (its normals are then decomposed with M's, in one call), or None.
     """
 
     __slots__ = (
@@ -80,6 +85,7 @@ class Measurement:
         "_l",
         "_sigma3_unit",
         "_newton",
+        "_xi_virtual",
         "_phi",
     )
 
@@ -91,6 +97,7 @@ class Measurement:
         xi_on: str,
         need_l: bool = True,
         desired: DesiredView | None = None,
+        virtual_step: float | None = None,
     ):
         N = len(md)
         if camera._rowwise_back_project:
@@ -115,6 +122,7 @@ class Measurement:
         self.ud, self.ua = ud, ua
         self.xi_on = xi_on
         self._newton: tuple[float, float] | None = None
+        self._xi_virtual: tuple[float, float, float] | None = None
         self._phi: float | None = None
         self._l: np.ndarray | None = None
         self._sigma3_unit: float | None = None
@@ -123,12 +131,20 @@ class Measurement:
             self._l = np.full(3, np.nan)
             self._sigma3_unit = math.nan
             return
-        M = self._M()
         if need_l:
-            ae = measure_normals(M)
+            ae = measure_normals(self._M())
             self.sigma, self._l = ae.sigma, ae.l
+        elif virtual_step is not None:  # values only, with the virtual rotations': one call
+            d, a = self.d, self.a
+            M3 = np.empty((3, n, 3))
+            cross_rows(d, a, out=M3[0])
+            virtual_normals(d, a, virtual_step, out=M3[1:])
+            S3 = np.linalg.svd(M3, compute_uv=False)
+            self.sigma = S3[0]
+            xi_plus, xi_minus = xi_from_singular_values(S3[1]), xi_from_singular_values(S3[2])
+            self._xi_virtual = (virtual_step, xi_plus, xi_minus)
         else:  # the caller reads l from another matrix: values only
-            self.sigma = singular_values(M)
+            self.sigma = singular_values(self._M())
         self.xi = xi_from_singular_values(self.sigma)
         if xi_on == "unit":
             self._sigma3_unit = float(self.sigma[2])
@@ -163,7 +179,9 @@ class Measurement:
         """(sign of d xi / d theta, Newton step to the minimum of xi, radians), from virtual
         rotations of the current view (:func:`episervo.biconic.newton_heading`); cached."""
         if self._newton is None:
-            self._newton = newton_heading(self.d, self.a, self.xi, step)
+            v = self._xi_virtual
+            xi_virtual = (v[1], v[2]) if v is not None and v[0] == step else None
+            self._newton = newton_heading(self.d, self.a, self.xi, step, xi_virtual=xi_virtual)
         return self._newton
 
     def phi(self, camera: Camera) -> float:

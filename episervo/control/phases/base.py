@@ -95,6 +95,12 @@ class PhaseHandler:
         """Whether this phase reads the frame's common line l (else only xi is computed)."""
         return True
 
+    def virtual_step(self) -> float | None:
+        """The virtual rotation, radians, at which this phase reads the frame's
+        :meth:`~episervo.control.measurement.Measurement.newton_heading` when it does not read
+        l (the measurement then computes both in one call), else None."""
+        return None
+
     def enter(self, ctx: Context, m: "Measurement | None") -> None:
         pass
 

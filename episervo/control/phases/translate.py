@@ -54,6 +54,10 @@ class Translate(PhaseHandler):
         # a radian law derotates the view and reads l from that matrix instead
         return not rotation_law(self.config.rotation_law).radians
 
+    def virtual_step(self) -> float | None:
+        # a radian law reads the virtual rotations first (_derotate)
+        return None if self.needs_common_line() else self.config.virtual_step_rad
+
     def enter(self, ctx, m) -> None:
         run = ctx.run
         self.count = 0
