@@ -96,7 +96,7 @@ def _percentiles(a: np.ndarray) -> dict:
     )
 
 
-@dataclass
+@dataclass(kw_only=True)
 class RunSeries:
     """What the first pass over a recording keeps (no images): the controller's states and
     the ground-truth poses (sorted by stamp), the calibrations, each frame's timing events
@@ -147,7 +147,7 @@ def read_series(path: str | Path | Sequence[str | Path]) -> RunSeries:
     return run
 
 
-@dataclass
+@dataclass(kw_only=True)
 class StateCurves:
     """The controller's states as curves over t (s from the first state): phase, the
     commands (omega rad/s, vx, vy m/s), the measures xi and s (px), the ground-truth heading

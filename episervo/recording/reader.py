@@ -38,7 +38,7 @@ class RecordedMessage(NamedTuple):
     payload: bytes
 
 
-@dataclass
+@dataclass(kw_only=True)
 class ReadResult:
     """messages: the :class:`RecordedMessage` records in file order.
     complete: the file had its summary and no damaged chunk; truncated_reason: why not.

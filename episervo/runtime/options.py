@@ -24,7 +24,7 @@ RUN_DIR_ENV = "EPISERVO_RUN_DIR"
 CLIENT_CONNECT_TIMEOUT_MS = 10000
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ZenohOptions:
     """connect / listen: endpoints (e.g. tcp/127.0.0.1:7447). config: a Zenoh JSON5 file
     (for a robot install: TLS, users, access control); mode: peer, client or router.

@@ -61,7 +61,7 @@ def _p(default, doc, unit="", **kw):
     return param(default, doc, unit, why=_AT_START, **kw)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TrackerConfig:
     """The tracker's parameters (the pipeline: the module docstring; each field's meaning,
     unit and range is declared with it, docs/parameters.md lists them).
