@@ -122,13 +122,13 @@ def starts_for(world: str, n: int, seed: int) -> list:
 
     sc = load_scenario(world)
     geo = SceneAtlas(
-        hall_scene(sc.world),
-        None,
-        None,
-        None,
-        (0, 0),
-        (0, 0),
-        np.array(sc.world.pillars, dtype=float).reshape(-1, 3),
+        scene=hall_scene(sc.world),
+        atlas_bgr=None,
+        atlas_gray=None,
+        vertical_offsets=None,
+        floor_offset=(0, 0),
+        ceiling_offset=(0, 0),
+        pillar_xyr=np.array(sc.world.pillars, dtype=float).reshape(-1, 3),
     )
     half = min(8.0, sc.world.half_x - 2, sc.world.half_y - 2)
     starts = random_clear_starts(geo, sc.goal, n, half, np.random.default_rng(seed))

@@ -36,7 +36,7 @@ TIMESERIES_COLUMNS = (
 )
 
 
-@dataclass
+@dataclass(kw_only=True)
 class RunResult:
     """What one simulated run produced.
 

@@ -38,7 +38,7 @@ from .render.realism import Realism, realism_from
 from .world import HallSpec
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CameraSpec:
     """The simulated camera: a calibration file, or a default camera built from these fields.
 
@@ -101,7 +101,7 @@ class CameraSpec:
         return cam.with_changes(rim_px=self.rim_px) if self.rim_px else cam
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RunSpec:
     """rate_hz: camera/controller rate. max_time_s: give up after this much simulated time.
     noise_px: Gaussian pixel noise. calib_error_pct: calibration error handed to the controller.
@@ -128,7 +128,7 @@ class RunSpec:
     tol_heading_deg: float = 0.2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Scenario:
     name: str
     world: HallSpec

@@ -20,7 +20,7 @@ from .scenario import Scenario
 from .sweep import SweepSpec, random_starts
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MatrixSpec:
     """rates_hz, delays (frames), drops (fractions): the axes. dt_jitter: +/- fraction of
     every frame interval in every cell. starts: runs per cell (the scenario's start first,

@@ -16,7 +16,7 @@ from .runner import run_scenario
 from .scenario import Scenario
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SweepSpec:
     """starts: number of random starts. half_extent: starts uniform in a square of this half
     side around the goal, metres; headings uniform in (-pi, pi]. seed: start layout seed.
@@ -44,13 +44,13 @@ def random_starts(spec: SweepSpec, goal, scenario: Scenario | None = None) -> np
         from .world import hall_scene
 
         geo = SceneAtlas(
-            hall_scene(scenario.world),
-            None,
-            None,
-            None,
-            (0, 0),
-            (0, 0),
-            np.array(scenario.world.pillars, dtype=float).reshape(-1, 3),
+            scene=hall_scene(scenario.world),
+            atlas_bgr=None,
+            atlas_gray=None,
+            vertical_offsets=None,
+            floor_offset=(0, 0),
+            ceiling_offset=(0, 0),
+            pillar_xyr=np.array(scenario.world.pillars, dtype=float).reshape(-1, 3),
         )
         return random_clear_starts(geo, goal, spec.starts, spec.half_extent, rng)
     xy = rng.uniform(-spec.half_extent, spec.half_extent, (spec.starts, 2))

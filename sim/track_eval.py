@@ -48,7 +48,7 @@ def random_clear_starts(
     return np.array(out).reshape(-1, 3)
 
 
-@dataclass
+@dataclass(kw_only=True)
 class PairScore:
     pose: tuple
     n_pairs: int
@@ -72,18 +72,25 @@ def score_initial_match(
     tracker.reset()
     m = tracker.step(renderer.render(pose) if image is None else image)
     if m.n == 0:
-        return PairScore(tuple(pose), 0, 0.0, math.nan, math.nan, m.status.value)
+        return PairScore(
+            pose=tuple(pose),
+            n_pairs=0,
+            within_2px=0.0,
+            median_px=math.nan,
+            p95_px=math.nan,
+            status=m.status.value,
+        )
     W = renderer.world_points(goal, m.desired_px)
     proj = cam.project(world_to_mirror(W, pose, h))
     err = np.linalg.norm(proj - m.current_px, axis=1)
     err = np.where(np.isfinite(err), err, np.inf)
     return PairScore(
-        tuple(float(v) for v in pose),
-        m.n,
-        float(np.mean(err < 2.0)),
-        float(np.median(err)),
-        float(np.percentile(err, 95)),
-        m.status.value,
+        pose=tuple(float(v) for v in pose),
+        n_pairs=m.n,
+        within_2px=float(np.mean(err < 2.0)),
+        median_px=float(np.median(err)),
+        p95_px=float(np.percentile(err, 95)),
+        status=m.status.value,
     )
 
 

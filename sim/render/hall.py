@@ -29,7 +29,7 @@ class Pillar:
     radius: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class HallScene:
     """half_x, half_y, height: hall extents, metres. pillars: tuple of Pillar.
     texels_per_m: wall and pillar texture resolution; floor_texels_per_m: floor and ceiling.
@@ -56,7 +56,7 @@ class HallScene:
 TEXTURES = ("blobs", "panels")
 
 
-@dataclass
+@dataclass(kw_only=True)
 class SceneAtlas:
     """A built scene: the atlas and where each surface sits in it.
 
@@ -144,13 +144,13 @@ def build_scene(scene: HallScene) -> SceneAtlas:
     gray = cv2.cvtColor(atlas, cv2.COLOR_BGR2GRAY)
     pxyr = np.array([[p.x, p.y, p.radius] for p in scene.pillars], dtype=np.float64)
     return SceneAtlas(
-        scene,
-        atlas,
-        gray,
-        np.array(offsets, dtype=np.float64),
-        floor_xy,
-        ceil_xy,
-        pxyr.reshape(-1, 3),
+        scene=scene,
+        atlas_bgr=atlas,
+        atlas_gray=gray,
+        vertical_offsets=np.array(offsets, dtype=np.float64),
+        floor_offset=floor_xy,
+        ceiling_offset=ceil_xy,
+        pillar_xyr=pxyr.reshape(-1, 3),
     )
 
 

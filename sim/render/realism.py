@@ -35,7 +35,7 @@ from .noise import PixelNoise
 from episervo.errors import ConfigError
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Realism:
     """shot_noise: signal-dependent noise, variance = shot_noise x grey level. read_noise:
     grey levels (std). gain_drift: amplitude of a slow gain drift (fraction). auto_exposure:
