@@ -154,7 +154,8 @@ class Scenario:
         ``[tracker]`` tables: the keys, checks and values a launch file's
         ``[process.params]`` takes (docs/parameters.md)."""
         from episervo.params import checked_changes, flatten
-        from episervo.runtime.params import config_class, split_setting
+        from episervo.node_params import config_class
+        from episervo.runtime.params import split_setting
 
         tables = {"controller": flatten(self.controller), "tracker": flatten(self.tracker)}
         for text in sets:

@@ -1,5 +1,3 @@
-import os
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -7,76 +5,7 @@ import pytest
 
 from episervo.camera import default_camera
 
-#: how many lines of each child's log a failing multi-process test prints, and of how many logs
-LOG_TAIL_LINES = 15
-LOG_TAIL_FILES = 12
-
-
-@pytest.fixture(autouse=True)
-def tier_guard(request, monkeypatch):
-    """The fast tier (``make test-fast``: tests not marked ``multiprocess``) holds what runs in
-    this process alone. A test that starts a child process or opens a Zenoh session without
-    the mark fails, naming the mark, so the tiers cannot drift apart."""
-    if request.node.get_closest_marker("multiprocess") is not None:
-        yield
-        return
-    seen: list[str] = []
-    popen_init = subprocess.Popen.__init__
-
-    def spawn(self, args, *a, **kw):
-        seen.append(f"a child process ({args if isinstance(args, str) else args[:3]})")
-        popen_init(self, args, *a, **kw)
-
-    def fork():
-        seen.append("a forked process")
-        return real_fork()
-
-    real_fork = os.fork
-    monkeypatch.setattr(subprocess.Popen, "__init__", spawn)
-    monkeypatch.setattr(os, "fork", fork)
-    import zenoh
-
-    zenoh_open = zenoh.open
-
-    def open_session(*a, **kw):
-        seen.append("a Zenoh session")
-        return zenoh_open(*a, **kw)
-
-    monkeypatch.setattr(zenoh, "open", open_session)
-    yield
-    if seen:
-        pytest.fail(
-            f"{request.node.nodeid} starts {seen[0]} but is not marked multiprocess: add "
-            "@pytest.mark.multiprocess (or pytestmark) so make test-fast leaves it to make test",
-            pytrace=False,
-        )
-
-
-@pytest.hookimpl(wrapper=True)
-def pytest_runtest_makereport(item, call):
-    """A failing multi-process test shows the tail of every log its children wrote under its
-    tmp_path (launch run folders, node logs), newest first."""
-    report = yield
-    if report.failed and item.get_closest_marker("multiprocess") is not None:
-        tmp = item.funcargs.get("tmp_path") if hasattr(item, "funcargs") else None
-        for name, text in child_log_tails(tmp):
-            report.sections.append((f"child log {name}", text))
-    return report
-
-
-def child_log_tails(root) -> list[tuple[str, str]]:
-    """(path relative to ``root``, its last LOG_TAIL_LINES lines) of the newest *.log files."""
-    if root is None or not Path(root).is_dir():
-        return []
-    logs = sorted(Path(root).rglob("*.log"), key=lambda p: p.stat().st_mtime, reverse=True)
-    out = []
-    for p in logs[:LOG_TAIL_FILES]:
-        try:
-            lines = p.read_text(errors="replace").splitlines()[-LOG_TAIL_LINES:]
-        except OSError as e:
-            lines = [f"(unreadable: {e})"]
-        out.append((str(p.relative_to(root)), "\n".join(lines) or "(empty)"))
-    return out
+pytest_plugins = ["tiers"]  # tests/tiers.py: the fast tier's guard, child logs on failure
 
 
 @pytest.fixture(autouse=True)

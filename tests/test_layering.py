@@ -26,7 +26,17 @@ CORE = [
     "params.py",
     "control",
 ]
-FORBIDDEN = {"zenoh", "cv2", "matplotlib", "mcap", "msgpack", "sim", "socket", "os", "subprocess"}
+FORBIDDEN = {
+    "zenoh",
+    "cv2",
+    "matplotlib",
+    "mcap",
+    "msgpack",
+    "episervo_sim",
+    "socket",
+    "os",
+    "subprocess",
+}
 ROOT = Path(__file__).resolve().parents[1] / "episervo"
 
 
@@ -173,3 +183,15 @@ def test_every_package_folder_is_installed():
             rel = init.parent.relative_to(PROJECT / folder).parts
             found.add(".".join((package, *rel)))
     assert found == listed, (sorted(found - listed), sorted(listed - found))
+
+
+def test_the_architecture_doc_lists_the_contracts_layers():
+    import re
+    import tomllib
+
+    py = tomllib.loads((PROJECT / "pyproject.toml").read_text())
+    layers = py["tool"]["importlinter"]["contracts"][0]["layers"]
+    doc = (PROJECT / "docs" / "architecture.md").read_text()
+    m = re.search(r"<!-- layers:begin -->\n```\n(.*?)\n```\n<!-- layers:end -->", doc, re.S)
+    assert m, "docs/architecture.md has no layers block"
+    assert m.group(1).splitlines() == layers, "copy pyproject.toml's layers into the doc"

@@ -30,7 +30,7 @@ def paper():
 # ---------------------------------------------------------------------------- declarations
 def test_the_parameters_doc_is_what_the_command_writes(tmp_path):
     from episervo.cli.main import main
-    from episervo.runtime.params import NODE_PARAMS, config_class, markdown_reference
+    from episervo.node_params import NODE_PARAMS, config_class, markdown_reference
 
     doc = (ROOT / "docs" / "parameters.md").read_text()
     assert doc == markdown_reference(), "run `episervo param doc -o docs/parameters.md`"

@@ -52,7 +52,7 @@ def send_set(node, name: str, changes: dict, timeout: float):
 
 
 def _missing(opt, name: str, timeout: float) -> str:
-    from episervo.runtime.params import NODE_PARAMS
+    from episervo.node_params import NODE_PARAMS
 
     return (
         f"no node {name!r} of robot {opt.robot!r} answered its parameters within {timeout:g} s "
@@ -153,7 +153,7 @@ def cmd_param_set(args) -> int:
 
 
 def cmd_param_doc(args) -> int:
-    from episervo.runtime.params import markdown_reference
+    from episervo.node_params import markdown_reference
 
     text = markdown_reference()
     if args.output in (None, "-"):

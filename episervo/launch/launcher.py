@@ -97,8 +97,6 @@ class Launch:
         self.connect = spec.connect or f"tcp/127.0.0.1:{free_port()}"
         subst = {"run": str(run), "robot": spec.robot, "connect": self.connect}
         env = dict(os.environ, PYTHONUNBUFFERED="1", **{RUN_DIR_ENV: str(run)})
-        root = str(Path(__file__).resolve().parents[2])
-        env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
         order = [Role.ROUTER, Role.SETUP, Role.RECORDER]
         procs = sorted(
             spec.processes, key=lambda p: order.index(p.role) if p.role in order else len(order)

@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import ConfigError
 from ..params import checked_changes, flatten
-from ..runtime.params import NODE_PARAMS, config_class, split_setting
+from ..node_params import NODE_PARAMS, config_class
+from ..runtime.params import split_setting
 from ..suggest import did_you_mean
 
 if TYPE_CHECKING:

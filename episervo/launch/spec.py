@@ -241,8 +241,18 @@ def _unknown(bad: list[str], known, lead: str, source: str) -> ConfigError:
 
 
 #: the packages' names before they installed under the project's own (a launch file that
-#: still spells the old one is refused with the new one)
+#: still spells one of ours the old way is refused with the new name; a user's own package
+#: of the old name is theirs and runs)
 RENAMED = {"services": "episervo_services", "sim": "episervo_sim"}
+
+
+def _module_exists(name: str) -> bool:
+    """Whether ``python -m name`` finds a module (a user's own ``sim`` package included;
+    this checkout's ``sim/`` folder, imported by that name, refuses and is not one)."""
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def load_launch(path: str | Path) -> LaunchSpec:
@@ -350,19 +360,15 @@ def _check_program(spec: LaunchSpec, ps: ProcessSpec, where: str) -> None:
     if (ps.module is None) == (ps.script is None):
         raise ConfigError(f"{where}: give exactly one of module or script", source)
     if ps.module is not None:
-        old = ps.module.split(".")[0]
-        if old in RENAMED:
-            new = f"{RENAMED[old]}{ps.module[len(old) :]}"
-            raise ConfigError(
-                f"{where}: module {ps.module!r} is {new!r} now "
-                f"(write module = {new!r}; sim/ and services/ install under episervo's name)",
-                source,
-            )
-        try:
-            found = importlib.util.find_spec(ps.module) is not None
-        except (ImportError, ValueError):
-            found = False
-        if not found:
+        if not _module_exists(ps.module):
+            old = ps.module.split(".")[0]
+            new = f"{RENAMED.get(old, old)}{ps.module[len(old) :]}"
+            if old in RENAMED and _module_exists(new):  # an old spelling of one of ours
+                raise ConfigError(
+                    f"{where}: module {ps.module!r} is {new!r} now (write module = {new!r}; "
+                    "sim/ and services/ install under episervo's name)",
+                    source,
+                )
             raise ConfigError(f"{where}: No module named {ps.module!r}", source)
     else:
         script = script_path(spec, ps)

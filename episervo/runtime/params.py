@@ -1,6 +1,7 @@
 """A node's parameters at run time (docs/parameters.md).
 
-Which configuration each node runs with (:data:`NODE_PARAMS`), how they reach a node
+How a node's configuration reaches it (which one each node runs with is
+:mod:`episervo.node_params`'s table)
 (``--param KEY=VALUE`` flags, which a launch file's ``[process.params]`` and ``episervo
 launch --set`` become), and :class:`ParamServer`, which every node that declares its
 configuration (:meth:`episervo.runtime.Node.declare_params`) runs:
@@ -17,7 +18,6 @@ configuration (:meth:`episervo.runtime.Node.declare_params`) runs:
 
 from __future__ import annotations
 
-import importlib
 import json
 import threading
 import time
@@ -28,7 +28,6 @@ from ..messages import ParamsMsg
 from ..params import (
     checked_changes,
     flat_values,
-    markdown_table,
     parse_value,
     spec_of,
     specs,
@@ -38,21 +37,6 @@ from ..params import (
 
 if TYPE_CHECKING:
     from .node import Node
-
-#: the configuration class of each node that has parameters, by node (and role) name
-NODE_PARAMS: dict[str, tuple[str, str]] = {
-    "controller": ("episervo.control.config", "ControllerConfig"),
-    "tracker": ("episervo.tracking.tracker", "TrackerConfig"),
-    "base": ("episervo.drivers.safety", "SafetyConfig"),
-    "camera": ("episervo.drivers.camera", "CameraConfig"),
-}
-
-
-def config_class(name: str) -> type | None:
-    """The configuration class of node (or role) ``name``; None for one without."""
-    where = NODE_PARAMS.get(name)
-    return getattr(importlib.import_module(where[0]), where[1]) if where else None
-
 
 def param_args(values: dict[str, Any]) -> list[str]:
     """``--param KEY=VALUE`` for each parameter (values as :func:`text_of` writes them,
@@ -187,72 +171,3 @@ class ParamServer:
             self.node.counters.inc("params_malformed")
             return self.message(ok=False, reason="malformed set request: values too deep or big")
         return self.change(changes)
-
-
-#: what each node's table of docs/parameters.md is about
-NODE_TITLES = {
-    "controller": "the epipolar controller (`episervo_services.controller`; in process: a "
-    "scenario's `[controller]` table); over its `--controller default|paper` preset",
-    "tracker": "the feature tracker (`episervo_services.tracker`; in process: a scenario's "
-    "`[tracker]` table)",
-    "base": "the base's safety rules (every base node of the driver SDK: "
-    "`episervo_services.base` and a user's driver; in process the `[run]` table's `deadman_s`)",
-    "camera": "the camera node (`episervo_services.camera` and a user's driver; in process the "
-    "`[run]` table's `rate_hz`)",
-}
-
-DOC_HEAD = """# Parameters
-
-<!-- generated from the configuration classes by `episervo param doc -o docs/parameters.md`;
-do not edit (a test checks that this file is what the command writes) -->
-
-Every parameter of the controller, the tracker, the base's safety rules and the camera is
-declared once, beside its configuration class, with its meaning, unit, range, default and
-whether it may change while the node runs (*live*). The same keys and checks apply
-everywhere a parameter can be given:
-
-- **a launch file**: a `[process.params]` table (docs/launch.md), e.g.
-
-      [[process]]
-      name = "controller"
-      role = "controller"
-      module = "episervo_services.controller"
-      args = ["--controller", "paper"]
-      [process.params]
-      alpha = 300.0
-      limits.v_max = 0.5
-
-  checked against the process's role before anything starts, and given to the node as
-  `--param KEY=VALUE` flags;
-- **the launch command**: `episervo launch FILE --set controller.alpha=300 --set
-  tracker.max_pairs=120` (the process's name, a dot, the key), over the file's table;
-- **in process**: a scenario's `[controller]` and `[tracker]` tables, or `episervo simulate
-  --set controller.alpha=300` (the same keys: a launch and an in-process run with the same
-  values are the same run, bit for bit in lockstep);
-- **a running node**, over Zenoh: `episervo param list NODE` (every parameter, its value and
-  whether it is live), `episervo param get NODE KEY`, `episervo param set NODE KEY VALUE`. A
-  live parameter (marked *yes* below) takes effect at the node's next frame; any other is
-  refused with the reason (it is read at start: set it in the launch file). In a secure
-  deployment only the operator may set (the router refuses anyone else's `param set`).
-
-A value is checked for its type and range; an error names the key, what was expected and
-what came. Nested keys are dotted (`limits.v_max`; in TOML `limits.v_max = 0.5` or a
-`[process.params.limits]` table). Every node publishes its parameters on
-`episervo/<robot>/<node>/params` at start and after each change, so a recording holds what
-each node ran with (`episervo info` shows them), and writes them to its
-`{run}/<node>.counters.json` at exit (`summary.json`: `final_status`).
-"""
-
-
-def markdown_reference() -> str:
-    """docs/parameters.md: the text above, then one table per node."""
-    parts = [DOC_HEAD]
-    for name, title in NODE_TITLES.items():
-        cls = config_class(name)
-        parts.append(f"## `{name}`\n\n{title}: `{cls.__module__}.{cls.__name__}`.\n")
-        if name == "controller":  # the defaults below are the default preset's
-            base, paper = flat_values(cls.default()), flat_values(cls.paper())
-            diff = ", ".join(f"`{k} = {text_of(v)}`" for k, v in paper.items() if v != base[k])
-            parts.append(f"The defaults are the `default` preset's; `paper` starts from {diff}.\n")
-        parts.append(markdown_table(cls))
-    return "\n".join(parts)
