@@ -38,6 +38,7 @@ from ..params import (
 if TYPE_CHECKING:
     from .node import Node
 
+
 def param_args(values: dict[str, Any]) -> list[str]:
     """``--param KEY=VALUE`` for each parameter (values as :func:`text_of` writes them,
     which the node reads back exactly)."""
