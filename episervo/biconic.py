@@ -88,6 +88,12 @@ def measure_normals(M: np.ndarray) -> AutoEpipolar:
     return AutoEpipolar(xi=xi_from_singular_values(S), sigma=S, l=Vt[2].copy(), n=M.shape[0])
 
 
+def common_line(M: np.ndarray) -> np.ndarray:
+    """(3,) the common line of a finite (N, 3) matrix M, N >= 3: :func:`measure_normals`'s l
+    without the rest of the measure."""
+    return np.linalg.svd(M, full_matrices=False)[2][2].copy()
+
+
 def auto_epipolar(xd, xa, *, on: str = "unit") -> AutoEpipolar:
     """Auto-epipolar measure of (N, 3) desired and current mirror points (N >= 3).
 

@@ -20,6 +20,7 @@ The controller never sees ground truth. What it can measure at each frame of the
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -135,7 +136,9 @@ class ArrivalEstimator:
         first, so the across-circle residuals (the noise floor) hold noise, not heading."""
         ua, dpsi0, first = self._near_derotation(ud, ua)
         along, across, sin = baseline_components(ud, ua, c)
-        good = np.isfinite(along) & np.isfinite(across) & (sin > 1e-3)
+        # where finite, along and across are at most |ua - ud| <= 2: their sum is finite
+        # exactly when both are
+        good = np.isfinite(along + across) & (sin > 1e-3)
         n = int(np.count_nonzero(good))
         if n < len(good):
             along, across, sin = along[good], across[good], sin[good]
@@ -188,7 +191,7 @@ class ArrivalEstimator:
         udo, uao = (ud, ua) if n == len(ok) else (ud[ok], ua[ok])
         pf = self._fits.of(udo)
         d0, tau0 = pf.solve(uao)
-        if math.isfinite(d0) and float(np.hypot(*tau0)) / self.kappa < self.near_m:
+        if math.isfinite(d0) and float(np.hypot(tau0[0], tau0[1])) / self.kappa < self.near_m:
             return rotate_about_axis(ua, d0), d0, None
         return ua, 0.0, (n, d0, tau0, pf)
 
@@ -230,7 +233,7 @@ class ArrivalEstimator:
         )
         d = np.hypot(p[:, 0] - m[:, 0], p[:, 1] - m[:, 1]) / eps
         d = d[np.isfinite(d)]
-        scale = _median(d) if d.size else self.camera.f_mean
+        scale = _median(d, own=True) if d.size else self.camera.f_mean
         self._px_scale = (key, scale)
         return scale
 
@@ -245,31 +248,65 @@ class ArrivalEstimator:
         n = len(self.window)
         if n < self.window_len:
             return
-        x_all = np.array([p[0] for p in self.window])
-        y_all = np.array([p[1] for p in self.window])
+        x_all, y_all = np.array(self.window).T.copy()  # (n,) each, contiguous
         # the travel of each lag's displacements (a prefix of the window): running max - min
-        travel = np.maximum.accumulate(x_all) - np.minimum.accumulate(x_all)
-        best = None
-        for lag in range(0, min(self.MAX_LAG, n - 8) + 1):
-            if float(travel[n - lag - 1]) < self.min_travel:
-                continue
-            x = x_all[: n - lag]
-            xc = x - _mean(x)
-            sxx = float(np.dot(xc, xc))
-            if sxx <= 0:
-                continue
-            y = y_all[lag:]
-            yc = y - _mean(y)
-            slope = float(np.dot(xc, yc) / sxx)
-            r = yc - slope * xc
-            sse = float(np.dot(r, r)) / len(y)
-            if best is None or sse < best[0]:
-                best = (sse, slope)
+        travel = (np.maximum.accumulate(x_all) - np.minimum.accumulate(x_all)).tolist()
+        lags = [
+            lag
+            for lag in range(0, min(self.MAX_LAG, n - 8) + 1)
+            if not travel[n - lag - 1] < self.min_travel
+        ]
+        best = _best_lag(x_all, y_all, lags)
         if best is None or not math.isfinite(best[1]) or best[1] <= 0:
             return
         k = min(max(best[1], self.bounds[0]), self.bounds[1])
         self.kappa = k if not self.measured else 0.8 * self.kappa + 0.2 * k
         self.measured = True
+
+
+@functools.lru_cache(maxsize=4)
+def _shifts(n: int, lags: tuple[int, ...]) -> np.ndarray:
+    """(len(lags), n) indices lag + j of a window of n (clipped at its end), read-only."""
+    shift = np.minimum(np.array(lags)[:, None] + np.arange(n), n - 1)
+    shift.flags.writeable = False
+    return shift
+
+
+def _best_lag(x_all: np.ndarray, y_all: np.ndarray, lags: list[int]) -> tuple[float, float] | None:
+    """(mean squared residual, slope) of the least-squares line of y_all[lag:] on
+    x_all[:n - lag] for the lag that fits best (the first of equals), None if no lag has
+    spread in x. x_all, y_all: (n,) contiguous; lags: the lags to try, ascending.
+
+    Each lag's numbers are those of fitting it alone (the same sums, dot products and
+    divisions, element by element); the lags' centred values and residuals are formed
+    together, as rows of (len(lags), n) arrays of which each lag reads its first n - lag."""
+    if not lags:
+        return None
+    n = x_all.size
+    m = [n - lag for lag in lags]  # each lag's number of pairs
+    add = np.add.reduce  # each mean as _mean takes it
+    X = x_all - np.array([add(x_all[:k]) / k for k in m])[:, None]  # x - mean(x), per lag
+    Y = y_all[_shifts(n, tuple(lags))] - np.array([add(y_all[-k:]) / k for k in m])[:, None]
+    fits = []  # (row, pairs, slope) of the lags with spread in x
+    for i, k in enumerate(m):
+        xc = X[i, :k]
+        sxx = float(np.dot(xc, xc))
+        if sxx <= 0:
+            continue
+        fits.append((i, k, float(np.dot(xc, Y[i, :k]) / sxx)))
+    if not fits:
+        return None
+    slopes = np.zeros(len(lags))
+    for i, _, slope in fits:
+        slopes[i] = slope
+    R = Y - slopes[:, None] * X  # residuals y - slope x, per lag
+    best = None
+    for i, k, slope in fits:
+        r = R[i, :k]
+        sse = float(np.dot(r, r)) / k
+        if best is None or sse < best[0]:
+            best = (sse, slope)
+    return best
 
 
 @dataclass(frozen=True)
@@ -288,15 +325,15 @@ def _fit_along_baseline(along: np.ndarray, across: np.ndarray, sin: np.ndarray) 
     """Noise floor and signed offset Lambda = -sum(along sin) / sum(sin^2) of (n,) finite
     components (:func:`~episervo.biconic.baseline_components`), refitted without outliers."""
     n = int(along.size)
-    noise = MAD_TO_SIGMA * _median(np.abs(across))
+    noise = MAD_TO_SIGMA * _median(np.abs(across), own=True)
     w = float(np.dot(sin, sin))
     offset = -float(np.dot(along, sin)) / w
     # outliers (mismatched tracks) would drag the means: refit without pairs whose along
     # residual exceeds 5 noise deviations plus the depth spread of the model
-    resid = along + offset * sin
-    scale = max(noise, MAD_TO_SIGMA * _median(np.abs(resid)))
-    keep = np.abs(resid) <= 5.0 * scale + 1e-12
-    kept = int(keep.sum())
+    size = np.abs(along + offset * sin)  # |residual|
+    scale = max(noise, MAD_TO_SIGMA * _median(size))
+    keep = size <= 5.0 * scale + 1e-12
+    kept = int(np.count_nonzero(keep))
     refit = 3 <= kept < n
     if refit:
         sk = sin[keep]
@@ -312,14 +349,17 @@ def _mean(x: np.ndarray) -> np.float64:
     return np.add.reduce(x) / x.size
 
 
-def _median(x: np.ndarray) -> float:
+def _median(x: np.ndarray, own: bool = False) -> float:
     """``float(np.median(x))`` of a finite (n,) array, n >= 1, without np.median's overhead:
-    the same order statistics and the same mean of the middle two."""
+    the same order statistics and the same mean of the middle two (np.partition's own
+    partition, on a copy; in place when the caller gives up ``x``: ``own``)."""
     n = x.size
     k = n // 2
+    p = x if own else x.copy()
     if n % 2:
-        return float(np.partition(x, k)[k])
-    p = np.partition(x, (k - 1, k))
+        p.partition(k)
+        return float(p[k])
+    p.partition((k - 1, k))
     return float((p[k - 1] + p[k]) / 2.0)
 
 

@@ -63,6 +63,8 @@ def clamp_twist(cmd: Twist, limits: TwistLimits) -> Twist:
     v = math.hypot(cmd.vx, cmd.vy)
     k = limits.v_max / v if v > limits.v_max else 1.0
     w = max(-limits.omega_max, min(limits.omega_max, cmd.omega))
+    if k == 1.0 and w == cmd.omega:
+        return cmd  # within the limits: the same floats
     return Twist(cmd.vx * k, cmd.vy * k, w)
 
 
@@ -75,6 +77,8 @@ def limit_rate(cmd: Twist, prev: Twist, limits: TwistLimits, dt: float) -> Twist
     dw_max = limits.alpha_max * dt
     # a command already within the limits passes bit for bit (a base applying the same limits
     # to a controller's output must not change it)
+    if dv <= dv_max and abs(dw) <= dw_max:
+        return cmd
     vx, vy = (
         (cmd.vx, cmd.vy)
         if dv <= dv_max

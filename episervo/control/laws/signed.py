@@ -91,11 +91,13 @@ class SignedLaw(TranslationLaw):
         if step is not None:
             return step
         g = capped_gain(cfg.translate_gain, cfg.max_step_fraction, ctx.dt)
-        c_ = view.c[:2]
         # along the baseline (eq. 8's direction) by the signed offset; near the goal, where the
-        # common line is lost in the noise, by the planar fit, blended in below planar_blend_m
+        # common line is lost in the noise, by the planar fit, blended in below planar_blend_m:
+        # v = -g ((1 - w) along c + w planar_m), on each axis's floats
         w = min(max(1.0 - abs(est.along_m) / cfg.planar_blend_m, 0.0), 1.0)
-        v = -g * ((1.0 - w) * est.along_m * c_ + w * est.planar_m)
+        a, k = (1.0 - w) * est.along_m, est.kappa
+        (cx, cy), (px, py) = view.c[:2].tolist(), est.planar_rad.tolist()
+        v = np.array([-g * (a * cx + w * (px / k)), -g * (a * cy + w * (py / k))])
         omega = -g * w * view.heading
         return TranslationStep(v, None, "translating: " + text, omega)
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...biconic import arc_lengths_px, biconic_normals, measure_normals, rotate_about_axis
+from ...biconic import arc_lengths_px, biconic_normals, common_line, rotate_about_axis
 from ..arrival import ArrivalEstimate, ArrivalEstimator, ArrivalVerdict, arrival_test
 from ..laws import rotation_law, translation_law
 from ..laws.base import TranslationStep
@@ -108,7 +108,7 @@ class Translate(PhaseHandler):
             if step < cfg.align_tolerance_rad:
                 derotated = heading
                 ua = rotate_about_axis(m.ua, heading)
-                l_raw = measure_normals(biconic_normals(m.ud, ua)).l
+                l_raw = common_line(biconic_normals(m.ud, ua))
         if l_raw is None:
             l_raw = m.l
         return _Derotation(ua, l_raw, heading, derotated)
@@ -135,9 +135,9 @@ class Translate(PhaseHandler):
             # moves a feature at the horizon by pixels
             ua = rotate_about_axis(ua, est.dheading_rad)
         si = arc_lengths_px(ctx.camera, m.ud, ua)
-        st.s = float(np.sum(si))
+        st.s = float(np.add.reduce(si))
         st.s_mean = st.s / m.n
-        s_track = self.tracked.update(ctx.ids, m, si, st.s_mean)
+        s_track = self.tracked.update(ctx.ids, m, si, st.s_mean, st.s)
         # the heading as the planar fit sees it: what the view was derotated by, plus its residual
         finite = math.isfinite(est.dheading_rad)
         fine = rot.derotated + est.dheading_rad if finite else rot.heading
@@ -232,25 +232,32 @@ class TrackedS:
 
     def __init__(self, min_pairs: int):
         self.min_pairs = min_pairs
-        self.prev: tuple[np.ndarray, np.ndarray, float] | None = None
+        self.prev: tuple[np.ndarray, np.ndarray, float, float] | None = None
 
-    def update(self, ids: np.ndarray | None, m, si: np.ndarray, s_mean: float) -> float:
+    def update(
+        self, ids: np.ndarray | None, m, si: np.ndarray, s_mean: float, s: float | None = None
+    ) -> float:
+        """The tracked s_mean of this frame: ids (N,) the track ids of the frame's pairs (or
+        None), si (n,) the arcs of its usable pairs, px, s_mean their mean and s their sum
+        (``float(np.sum(si))``, if the caller has it)."""
         if ids is None:
             return s_mean
         if m.n_rejected:
             ids = ids[m.ok]
+        if s is None:
+            s = float(np.add.reduce(si))
         track = s_mean
         if self.prev is not None:
-            p_ids, p_si, p_track = self.prev
+            p_ids, p_si, p_track, p_s = self.prev
             if len(ids) == len(p_ids) and bool((ids == p_ids).all()):
-                den = float(np.sum(p_si))  # the usual frame: the same pairs
-                track = p_track * float(np.sum(si)) / den if den > 0 else s_mean
+                den = p_s  # the usual frame: the same pairs
+                track = p_track * s / den if den > 0 else s_mean
             else:
                 a, b = common_rows(ids, p_ids)
                 den = float(np.sum(p_si[b]))
                 if len(a) >= self.min_pairs and den > 0:
                     track = p_track * float(np.sum(si[a])) / den
-        self.prev = (ids, si, track)
+        self.prev = (ids, si, track, s)
         return track
 
 
