@@ -241,16 +241,19 @@ def newton_heading(
 
 
 def virtual_normals(
-    d: np.ndarray, a: np.ndarray, step: float, out: np.ndarray | None = None
+    d: np.ndarray, a: np.ndarray, step: float, *, with_view: bool = False
 ) -> np.ndarray:
     """(2, N, 3) normals of the pairs (d, Rz(-step) a) and (d, Rz(+step) a): M of the views
     as a rotation of the robot by +step and by -step would make them (see
-    :func:`newton_heading`); written into ``out`` if given."""
+    :func:`newton_heading`); ``with_view``: (3, N, 3), M of (d, a) itself first."""
     back, ahead = _virtual_rotations(step)
-    rotated = np.empty((2, *a.shape))
-    rotated[0] = a @ back
-    rotated[1] = a @ ahead
-    return cross_rows(d, rotated, out=out)
+    k = 1 if with_view else 0
+    rotated = np.empty((2 + k, *a.shape))
+    if with_view:
+        rotated[0] = a
+    rotated[k] = a @ back
+    rotated[k + 1] = a @ ahead
+    return cross_rows(d, rotated)
 
 
 @functools.lru_cache(maxsize=8)

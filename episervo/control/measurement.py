@@ -15,7 +15,6 @@ import numpy as np
 
 from ..biconic import (
     biconic_normals,
-    cross_rows,
     measure_normals,
     newton_heading,
     singular_values,
@@ -135,10 +134,7 @@ class Measurement:
             ae = measure_normals(self._M())
             self.sigma, self._l = ae.sigma, ae.l
         elif virtual_step is not None:  # values only, with the virtual rotations': one call
-            d, a = self.d, self.a
-            M3 = np.empty((3, n, 3))
-            cross_rows(d, a, out=M3[0])
-            virtual_normals(d, a, virtual_step, out=M3[1:])
+            M3 = virtual_normals(self.d, self.a, virtual_step, with_view=True)
             S3 = np.linalg.svd(M3, compute_uv=False)
             self.sigma = S3[0]
             xi_plus, xi_minus = xi_from_singular_values(S3[1]), xi_from_singular_values(S3[2])

@@ -85,7 +85,7 @@ class SignedLaw(TranslationLaw):
                 return TranslationStep(
                     zero, "stalled", f"at the image's floor for {self.floor.k} frames"
                 )
-        else:
+        elif self.floor.k:  # (an average with no frame in it is already reset)
             self.floor.reset()
         step = self._progress(ctx, est, consistent, text)
         if step is not None:

@@ -249,7 +249,7 @@ class TrackedS:
         track = s_mean
         if self.prev is not None:
             p_ids, p_si, p_track, p_s = self.prev
-            if len(ids) == len(p_ids) and bool((ids == p_ids).all()):
+            if len(ids) == len(p_ids) and _same_ids(ids, p_ids):
                 den = p_s  # the usual frame: the same pairs
                 track = p_track * s / den if den > 0 else s_mean
             else:
@@ -259,6 +259,14 @@ class TrackedS:
                     track = p_track * float(np.sum(si[a])) / den
         self.prev = (ids, si, track, s)
         return track
+
+
+def _same_ids(ids: np.ndarray, prev: np.ndarray) -> bool:
+    """Whether two (n,) integer id arrays of one length hold the same ids in the same order
+    (of one dtype, integers are equal exactly when their bytes are)."""
+    if ids.dtype == prev.dtype:
+        return ids.tobytes() == prev.tobytes()
+    return bool((ids == prev).all())
 
 
 def common_rows(ids: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
