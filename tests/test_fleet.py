@@ -142,4 +142,25 @@ def test_three_robots_on_one_router_converge_with_no_cross_talk(tmp_path):
             # leaves no gap to count
             retries = fc["base"].get("lockstep_retries", 0) if key == "camera/image" else 0
             got = ch[k]["count"] + missed.get(k, 0)
+            why = counted["missed_why"].get(k)
+            if why is not None and why["published"] is None:
+                # the fleet's recorder cannot ask another robot's camera for its count, and
+                # says so: what it missed is exact between the first and the last frame it
+                # received (each seq recorded or in a gap; a lockstep camera may skip a
+                # number, so the window is not the count), and what came before or after that
+                # window is not claimed either way
+                assert why["unknown_why"], why
+                seqs = seqs_of(rec_path, k)
+                window = max(seqs) - min(seqs) + 1
+                assert len(seqs) + why["why"]["seq_gaps"] == window, (k, why, window)
+                assert ch[k]["count"] <= fc[node][counter], (k, ch[k]["count"], fc[node][counter])
+                continue
             assert fc[node][counter] - retries <= got <= fc[node][counter], (k, missed, retries)
+
+
+def seqs_of(path: Path, key: str) -> set[int]:
+    """The distinct seq numbers of ``key``'s messages in the recording at ``path``."""
+    from episervo.messages import decode_any
+    from episervo.recording import read_recording
+
+    return {decode_any(m.payload).seq for m in read_recording(path).messages if m.key == key}

@@ -480,8 +480,13 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
     # between that status and the kill, plus a frame in flight
     backlog = st["queued_bytes"]
     late = sum(len(m[4]) for m in ref.messages if t_status <= m[2] < t_kill)
-    bound = CHUNK_BYTES + backlog + late + 2 * biggest
-    assert lost_bytes <= bound, (len(lost), lost_bytes, backlog, late)
+    # and what had reached the reference recorder by the status but not yet the killed one
+    # (a loaded machine's receive lag): what it never received is not a crash's loss
+    first = min(m[2] for m in ref.messages if (m[0], m[4]) in got)
+    reached = sum(len(m[4]) for m in ref.messages if first <= m[2] < t_status)
+    lag = max(0, reached - st["bytes"])
+    bound = CHUNK_BYTES + backlog + late + lag + 2 * biggest
+    assert lost_bytes <= bound, (len(lost), lost_bytes, backlog, late, lag)
     print(f"lost {lost_bytes} bytes ({len(lost)} messages); backlog at the kill {backlog} bytes")
 
 
