@@ -58,7 +58,11 @@ def cross_rows(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> n
     """Row-wise cross product of two (..., 3) arrays that broadcast (np.cross costs ~10x more
     on small N); written into ``out`` if given."""
     if out is None:
-        out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+        out = (
+            np.empty_like(a)
+            if a.shape == b.shape
+            else np.empty(np.broadcast_shapes(a.shape, b.shape))
+        )
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     out[..., 0] = a1 * b2 - a2 * b1
@@ -253,7 +257,7 @@ def virtual_normals(
         rotated[0] = a
     rotated[k] = a @ back
     rotated[k + 1] = a @ ahead
-    return cross_rows(d, rotated)
+    return cross_rows(d, rotated, out=np.empty_like(rotated))
 
 
 @functools.lru_cache(maxsize=8)
