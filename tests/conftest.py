@@ -127,7 +127,7 @@ def paper_rendered_metrics():
 def write_command_recording(path, robot: str, n: int = 20) -> None:
     """An MCAP file of ``n`` steps, each a Twist, an e-stop (engage and release in turn), a
     Teach and an Odometry under ``episervo/<robot>/``: what a replay must not send back."""
-    from episervo.messages import EstopMsg, OdometryMsg, TeachMsg, TwistMsg
+    from episervo.messages import EstopMsg, TeachMsg, TwistMsg
     from episervo.recording import McapRecorder
 
     root = f"episervo/{robot}"
@@ -138,18 +138,7 @@ def write_command_recording(path, robot: str, n: int = 20) -> None:
         tail = "release" if i % 2 else "engage"
         rec.write(f"{root}/base/estop/{tail}", EstopMsg(t / 1e9, False, None).encode(), t + 1)
         rec.write(f"{root}/tracker/teach", TeachMsg(t / 1e9).encode(), t + 2)
-        odo = OdometryMsg(
-            stamp=t / 1e9,
-            seq=i,
-            x=0,
-            y=0,
-            theta=0,
-            vx=0,
-            vy=0,
-            omega=0,
-            estop=False,
-            timed_out=False,
-        )
+        odo = odometry(t / 1e9, i)
         rec.write(f"{root}/base/odom", odo.encode(), t + 3)
     rec.close()
 
@@ -172,3 +161,12 @@ def count_commands(node, robot: str, odometry: bool = True) -> dict:
 
         node.subscribe(f"episervo/{robot}/{k}", cls, count)
     return got
+
+
+def odometry(stamp: float, seq: int, **fields):
+    """An OdometryMsg at ``stamp`` (s) numbered ``seq``: at rest at the origin, not stopped,
+    unless ``fields`` (x, y, theta, vx, vy, omega, estop, timed_out, ...) say otherwise."""
+    from episervo.messages import OdometryMsg
+
+    rest = dict(x=0.0, y=0.0, theta=0.0, vx=0.0, vy=0.0, omega=0.0, estop=False, timed_out=False)
+    return OdometryMsg(stamp=stamp, seq=seq, **{**rest, **fields})

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import free_endpoint, router, write_command_recording
+from conftest import free_endpoint, odometry, router, write_command_recording
 from episervo.cli.completion_cmds import full_parser, leaf_parsers, path_kind
 from episervo.program.exits import EXIT_BROKEN_PIPE, EXIT_USAGE
 
@@ -560,7 +560,6 @@ def test_a_router_out_of_reach_is_explained(tmp_path):
 def test_echo_of_a_misspelt_key_gives_up_and_names_the_live_key():
     """`echo base/odomm` gives up after --timeout and says which live key is close; `echo`
     into a closed pipe ends quietly."""
-    from episervo.messages import OdometryMsg
 
     ep = free_endpoint()
     cmd = [sys.executable, "-m", "episervo.cli"]
@@ -575,20 +574,7 @@ def test_echo_of_a_misspelt_key_gives_up_and_names_the_live_key():
             def publish() -> None:
                 i = 0
                 while not stop.is_set():
-                    pub.put(
-                        OdometryMsg(
-                            stamp=float(i),
-                            seq=i,
-                            x=0,
-                            y=0,
-                            theta=0,
-                            vx=0,
-                            vy=0,
-                            omega=0,
-                            estop=False,
-                            timed_out=False,
-                        )
-                    )
+                    pub.put(odometry(float(i), i))
                     i += 1
                     stop.wait(0.02)
 

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import client, status_of, wait_for
+from conftest import client, odometry, status_of, wait_for
 from hostile import hostile_payloads
 from test_services import Background, connect_of, launch_file, pids_of
 
@@ -38,7 +38,6 @@ def valid_samples() -> dict:
         EstopMsg,
         ImageMsg,
         MatchesMsg,
-        OdometryMsg,
         PoseMsg,
         TeachMsg,
         TwistMsg,
@@ -75,18 +74,7 @@ def valid_samples() -> dict:
             omega=0.1,
         ),
         "cmd_vel": TwistMsg(1.0, 1, 0.0, 0.0, 0.0),
-        "odom": OdometryMsg(
-            stamp=1.0,
-            seq=1,
-            x=0,
-            y=0,
-            theta=0,
-            vx=0,
-            vy=0,
-            omega=0,
-            estop=False,
-            timed_out=False,
-        ),
+        "odom": odometry(1.0, 1),
         "estop_engage": EstopMsg(1.0, True),
         "estop_release": EstopMsg(1.0, False),
     }

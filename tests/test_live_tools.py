@@ -9,7 +9,7 @@ import threading
 import numpy as np
 import pytest
 
-from conftest import client, free_endpoint, router
+from conftest import client, free_endpoint, odometry, router
 from episervo.messages import ImageMsg, MatchesMsg, OdometryMsg
 from episervo.runtime import ZenohOptions
 from episervo_services.live import KeyRate, echo, full_key, hz, readable, topics
@@ -60,20 +60,7 @@ class Odometry:
         for i in range(3000):
             if self.stop.is_set():
                 return
-            pub.put(
-                OdometryMsg(
-                    stamp=float(i),
-                    seq=i,
-                    x=0.1 * i,
-                    y=0,
-                    theta=0,
-                    vx=0,
-                    vy=0,
-                    omega=0,
-                    estop=False,
-                    timed_out=False,
-                )
-            )
+            pub.put(odometry(float(i), i, x=0.1 * i))
             self.sent += 1
             self.stop.wait(self.period)
 

@@ -11,7 +11,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from conftest import free_endpoint, wait_for
+from conftest import free_endpoint, odometry, wait_for
 from episervo.messages import ImageMsg, TwistMsg
 from episervo.recording import (
     CHUNK_BYTES,
@@ -202,7 +202,6 @@ def robot_session(path, frames: int = 6, robot: str = "t"):
         CalibrationMsg,
         ControllerStateMsg,
         MatchesMsg,
-        OdometryMsg,
         PoseMsg,
     )
 
@@ -257,18 +256,7 @@ def robot_session(path, frames: int = 6, robot: str = "t"):
             ("base/cmd_vel", TwistMsg(st, i, 0.1, 0.0, 0.0)),
             (
                 "base/odom",
-                OdometryMsg(
-                    stamp=st,
-                    seq=i,
-                    x=-shift[0],
-                    y=-shift[1],
-                    theta=0.0,
-                    vx=0.1,
-                    vy=0,
-                    omega=0,
-                    estop=False,
-                    timed_out=False,
-                ),
+                odometry(st, i, x=-shift[0], y=-shift[1], vx=0.1),
             ),
             ("sim/pose", PoseMsg(st, i, -shift[0], -shift[1], 0.0)),
         ]
