@@ -118,16 +118,7 @@ class HyperbolicCamera:
     @property
     def area(self) -> ImageArea:
         """The image area that sees the scene: rim, dead zone and hidden sectors."""
-        f = self.f_mean
-        return ImageArea(
-            cx=self.cx,
-            cy=self.cy,
-            sx=f / self.fx,
-            sy=f / self.fy,
-            rim_px=self.rim_px,
-            inner_px=self.inner_px,
-            sectors_deg=self.sectors_deg,
-        )
+        return ImageArea.of(self)
 
     def mask_image(self) -> np.ndarray:
         """(height, width) uint8: 255 where a pixel sees the scene (rim, dead zone, mast)."""

@@ -32,6 +32,21 @@ class ImageArea:
     inner_px: float = 0.0
     sectors_deg: tuple[tuple[float, float], ...] = ()
 
+    @classmethod
+    def of(cls, camera) -> ImageArea:
+        """The area of a camera model (its principal point, focal lengths, rim, dead zone and
+        hidden sectors), whichever the model: both have these fields."""
+        f = camera.f_mean
+        return cls(
+            cx=camera.cx,
+            cy=camera.cy,
+            sx=f / camera.fx,
+            sy=f / camera.fy,
+            rim_px=camera.rim_px,
+            inner_px=camera.inner_px,
+            sectors_deg=camera.sectors_deg,
+        )
+
     def contains(self, m: np.ndarray) -> np.ndarray:
         """(N,) bool: pixels (N, 2) that see the scene (NaN rows: False)."""
         du = (m[:, 0] - self.cx) * self.sx

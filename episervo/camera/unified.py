@@ -102,16 +102,7 @@ class UnifiedCamera:
     @property
     def area(self) -> ImageArea:
         """The image area that sees the scene: rim, dead zone and hidden sectors."""
-        f = self.f_mean
-        return ImageArea(
-            cx=self.cx,
-            cy=self.cy,
-            sx=f / self.fx,
-            sy=f / self.fy,
-            rim_px=self.rim_px,
-            inner_px=self.inner_px,
-            sectors_deg=self.sectors_deg,
-        )
+        return ImageArea.of(self)
 
     @property
     def _rim(self) -> ImageArea:
