@@ -5,8 +5,13 @@
 Targets: a step with 100 pairs costs <= 200 microseconds (issue 2); TRANSLATE with 100 pairs
 <= 300 us on the machine that measured 1095 us before the arrival estimate's desired-view part
 was kept from frame to frame (issue 25). The figures are medians of ``repeats`` steps on a
-copy of a controller that is in the phase being measured; the machine is shared, so compare
-figures of one run (or alternate two trees) rather than across days.
+copy of a controller that is in the phase being measured and has stepped at least once (what
+it keeps of the desired view is there, as in a running loop from its second frame). The
+"run" cases are TRANSLATE steps of the paper run itself, 10 frames after the arrival
+estimate's kappa window filled: the kappa fit runs in them, as in most of a run's
+translation, where the still cases (a controller that reached TRANSLATE on fixed pairs) never
+fill it. The machine is shared, so compare figures of one run (or alternate two trees)
+rather than across days.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import time
 import numpy as np
 
 from episervo.control import ControllerConfig, EpipolarController, Phase
+from episervo.frames import integrate_body_twist
 from episervo_sim.ideal_camera import IdealCamera
 from episervo_sim.scenario import load_scenario
 from episervo_sim.world import hall_points
@@ -33,12 +39,37 @@ def pairs(eye, goal, pose, n, rng):
 
 
 def controller_in(phase: Phase, cam, md, ma, cfg) -> EpipolarController:
+    """A controller in ``phase`` that has stepped at least once on these pairs (as in a
+    running loop: what it keeps of the desired view is there, as from the second frame on)."""
     c = EpipolarController(cam, cfg)
     for _ in range(2000):
+        c.step(md, ma, 1 / 30, ids=np.arange(len(md)))
         if c.phase is phase:
             return c
-        c.step(md, ma, 1 / 30, ids=np.arange(len(md)))
     raise RuntimeError(f"controller never reached {phase} (at {c.phase}: {c.state.reason})")
+
+
+def translating(cam, eye, sc, cfg, n, rng, after: int = 10):
+    """(controller, md, ma): a controller ``after`` frames into TRANSLATE with its arrival
+    estimate's kappa window full (as for most of a run's translation), on the paper run from
+    its start with ``n`` features seen at the start and the goal, and the next frame's pairs.
+    """
+    md_all, ma_all = eye.observe(sc.goal), eye.observe(sc.start)
+    ok = np.flatnonzero(np.isfinite(md_all[:, 0]) & np.isfinite(ma_all[:, 0]))
+    pick = np.sort(rng.choice(ok, size=min(n, len(ok)), replace=False))
+    md, ids, dt = md_all[pick], np.arange(len(pick)), 1 / 30
+    c, pose, full = EpipolarController(cam, cfg), tuple(sc.start), 0
+    for _ in range(3000):
+        cmd = c.step(md, eye.observe(pose)[pick], dt, ids=ids)
+        pose = integrate_body_twist(pose, cmd.vx, cmd.vy, cmd.omega, dt)
+        arrival = c.ctx.run.arrival
+        if c.phase is Phase.TRANSLATE and len(arrival.window) == arrival.window_len:
+            full += 1
+            if full > after:
+                return c, md, eye.observe(pose)[pick]
+        if c.phase.terminal:
+            break
+    raise RuntimeError(f"no full kappa window in TRANSLATE (at {c.phase}: {c.state.reason})")
 
 
 def time_steps(c: EpipolarController, md, ma, repeats: int) -> np.ndarray:
@@ -70,12 +101,18 @@ def main() -> None:
         "ROTATE (paper law)": (Phase.ROTATE, (10, 7, math.radians(10)), ControllerConfig.paper()),
         "TRANSLATE (default)": (Phase.TRANSLATE, (10, 7, 0.0), ControllerConfig()),
         "TRANSLATE (paper)": (Phase.TRANSLATE, (10, 7, 0.0), ControllerConfig.paper()),
+        # the paper run's translation: the arrival estimate's kappa window full
+        "TRANSLATE (default, run)": (Phase.TRANSLATE, None, ControllerConfig()),
+        "TRANSLATE (paper, run)": (Phase.TRANSLATE, None, ControllerConfig.paper()),
     }
     results = {}
     print(f"controller step cost, {args.pairs} pairs, median of {args.repeats} steps")
     for name, (phase, pose, cfg) in cases.items():
-        md, ma = pairs(eye, sc.goal, pose, args.pairs, rng)
-        c = controller_in(phase, cam, md, ma, cfg)
+        if pose is None:
+            c, md, ma = translating(cam, eye, sc, cfg, args.pairs, rng)
+        else:
+            md, ma = pairs(eye, sc.goal, pose, args.pairs, rng)
+            c = controller_in(phase, cam, md, ma, cfg)
         us = time_steps(c, md, ma, args.repeats)
         results[name] = {
             "median_us": float(np.median(us)),
@@ -84,14 +121,16 @@ def main() -> None:
             "pairs": int(len(md)),
         }
         print(
-            f"  {name:<24} median {results[name]['median_us']:7.1f} us   "
+            f"  {name:<26} median {results[name]['median_us']:7.1f} us   "
             f"p90 {results[name]['p90_us']:7.1f} us"
         )
-    worst = max(v["median_us"] for k, v in results.items() if not k.startswith("ALIGN"))
+    still = {k: v for k, v in results.items() if not k.endswith(", run)")}
+    worst = max(v["median_us"] for k, v in still.items() if not k.startswith("ALIGN"))
+    worst_run = max(v["median_us"] for k, v in results.items() if k.endswith(", run)"))
     print(
         f"worst steady-phase median: {worst:.1f} us (target <= 200 us); ALIGN runs only "
         f"while the heading is beyond {math.degrees(ControllerConfig().align_tolerance_rad):.0f}"
-        f" deg"
+        f" deg; in the run (kappa window full): {worst_run:.1f} us"
     )
     doc = {
         "pairs": args.pairs,
@@ -99,6 +138,7 @@ def main() -> None:
         "numpy": np.__version__,
         "results": results,
         "worst_steady_median_us": worst,
+        "worst_run_median_us": worst_run,
     }
     write_results(args.out, "controller_step.json", "controller_step", doc)
 
