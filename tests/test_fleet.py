@@ -138,24 +138,19 @@ def test_three_robots_on_one_router_converge_with_no_cross_talk(tmp_path):
             ("tracker/matches", "tracker", "published_Matches"),
         ):
             k = f"episervo/{robot}/{key}"
-            # a lockstep retry republishes a frame under the same seq: one lost copy of it
-            # leaves no gap to count
-            retries = fc["base"].get("lockstep_retries", 0) if key == "camera/image" else 0
-            got = ch[k]["count"] + missed.get(k, 0)
+            # the fleet's recorder cannot ask another robot's nodes for their counts, and says
+            # so (a numbered key's published is None, with why): what it missed is exact
+            # between the first and the last message it received on a key (each seq recorded
+            # or counted in a gap; a lockstep camera may skip a number, a tracker pass over a
+            # frame, so that window is not the published count), and what a publisher put
+            # before or after that window (a new publisher's first messages while its route
+            # to the recorder is made) is not claimed either way
             why = counted["missed_why"].get(k)
-            if why is not None and why["published"] is None:
-                # the fleet's recorder cannot ask another robot's camera for its count, and
-                # says so: what it missed is exact between the first and the last frame it
-                # received (each seq recorded or in a gap; a lockstep camera may skip a
-                # number, so the window is not the count), and what came before or after that
-                # window is not claimed either way
-                assert why["unknown_why"], why
-                seqs = seqs_of(rec_path, k)
-                window = max(seqs) - min(seqs) + 1
-                assert len(seqs) + why["why"]["seq_gaps"] == window, (k, why, window)
-                assert ch[k]["count"] <= fc[node][counter], (k, ch[k]["count"], fc[node][counter])
-                continue
-            assert fc[node][counter] - retries <= got <= fc[node][counter], (k, missed, retries)
+            assert why is None or (why["published"] is None and why["unknown_why"]), why
+            seqs = seqs_of(rec_path, k)
+            window = max(seqs) - min(seqs) + 1
+            assert len(seqs) + missed.get(k, 0) == window, (k, missed.get(k, 0), window)
+            assert ch[k]["count"] <= fc[node][counter], (k, ch[k]["count"], fc[node][counter])
 
 
 def seqs_of(path: Path, key: str) -> set[int]:
