@@ -120,9 +120,10 @@ def test_three_robots_on_one_router_converge_with_no_cross_talk(tmp_path):
     info = recording_info(rec_path)
     assert info["complete"]
     # what the recorder missed on the way (a frame dropped under congestion), by key, from
-    # the gaps in seq: recorded + missed is what was published
+    # the gaps in seq (exact between the first and the last message of each key it received)
     counted = json.loads((tmp_path / "fleet-recorder.counters.json").read_text())
     missed = {**counted["missed"], **counted["answer_gaps"]}
+    recorded_seqs = seqs_by_key(rec_path)
     for robot, (goal, _) in FLEET.items():
         out = tmp_path / robot
         m = json.loads((out / "metrics.json").read_text())
@@ -147,15 +148,21 @@ def test_three_robots_on_one_router_converge_with_no_cross_talk(tmp_path):
             # to the recorder is made) is not claimed either way
             why = counted["missed_why"].get(k)
             assert why is None or (why["published"] is None and why["unknown_why"]), why
-            seqs = seqs_of(rec_path, k)
+            seqs = recorded_seqs[k]
             window = max(seqs) - min(seqs) + 1
             assert len(seqs) + missed.get(k, 0) == window, (k, missed.get(k, 0), window)
             assert ch[k]["count"] <= fc[node][counter], (k, ch[k]["count"], fc[node][counter])
 
 
-def seqs_of(path: Path, key: str) -> set[int]:
-    """The distinct seq numbers of ``key``'s messages in the recording at ``path``."""
-    from episervo.messages import decode_any
+def seqs_by_key(path: Path) -> dict[str, set[int]]:
+    """The distinct seq numbers of each key's messages in the recording at ``path`` (read
+    once, payloads not decoded: the seq is peeked from the header)."""
+    from episervo.messages import peek_seq
     from episervo.recording import read_recording
 
-    return {decode_any(m.payload).seq for m in read_recording(path).messages if m.key == key}
+    out: dict[str, set[int]] = {}
+    for m in read_recording(path, decode_images=False).messages:
+        seq = peek_seq(m.payload)
+        if seq is not None:
+            out.setdefault(m.key, set()).add(seq)
+    return out
