@@ -236,11 +236,16 @@ class RealtimeRun:
         return m
 
     def first_zero_after(self, t: float) -> float:
-        """Seconds from ``t`` (epoch) to the first zero command the base reported, as seen on
-        the robot host (the base's own stamps are its simulated clock)."""
-        zero = next((x for x in self.rows() if x[0] > t and x[2] == x[3] == x[4] == 0.0), None)
+        """Seconds from ``t`` (epoch) to the first zero command the base put out, on the robot
+        host's clock. The base stamps its odometry on its own (realtime) clock and the probe
+        notes when each message arrives: with their offset at its smallest over the run (the
+        quickest delivery), the zero's own stamp says when the base put it out, not how long
+        a loaded host took to hand it to the probe."""
+        rows = self.rows()
+        zero = next((x for x in rows if x[0] > t and x[2] == x[3] == x[4] == 0.0), None)
         assert zero is not None, "the base never stopped"
-        return zero[0] - t
+        offset = min(x[0] - x[1] for x in rows)
+        return zero[1] + offset - t
 
     def base_counters(self) -> dict:
         self.robot.communicate(timeout=120)  # it saw the verdict and stopped its nodes
@@ -258,8 +263,8 @@ class RealtimeRun:
                     p.kill()
 
 
-#: when the base must have reported zero: its deadman, one integration period (100 Hz), one
-#: odometry period (30 Hz), and delivery on the host
+#: when the base must have put out zero: its deadman, one integration period (100 Hz), one
+#: odometry period (30 Hz), and the quickest delivery of an odometry message on the host
 ZERO_BOUND_S = 0.5 + 0.01 + 1.0 / 30 + 0.02
 
 
@@ -280,7 +285,7 @@ def test_a_cut_link_stops_the_base_by_its_deadman_and_the_run_resumes(tmp_path, 
         subprocess.run(["sh", str(NETNS), "restore", hosts], check=True)
         run.converged()
         took = run.first_zero_after(t_cut)
-        assert took <= ZERO_BOUND_S, f"the base reported zero {took:.3f} s after the cut"
+        assert took <= ZERO_BOUND_S, f"the base put out zero {took:.3f} s after the cut"
         assert run.base_counters()["safety"]["timeouts"] >= 1
         (tmp_path / "cut.json").write_text(json.dumps({"time_to_zero_s": took}))
         print(f"time to zero after the cut: {took:.3f} s (bound {ZERO_BOUND_S:.3f} s)")
