@@ -279,13 +279,19 @@ def test_a_cut_link_stops_the_base_by_its_deadman_and_the_run_resumes(tmp_path, 
 
     with RealtimeRun(tmp_path, hosts) as run:
         run.wait_translating()
-        t_cut = time.time()
+        t_asked = time.time()
         subprocess.run(["sh", str(NETNS), "cut", hosts], check=True)
+        # the link is down by now, at the latest (a loaded host takes a while to run the
+        # script): the base's deadman counts from its last command, which came before
+        t_cut = time.time()
         threading.Event().wait(2.0)  # the link stays down for 2 s (the scenario, not a sync)
         subprocess.run(["sh", str(NETNS), "restore", hosts], check=True)
         run.converged()
         took = run.first_zero_after(t_cut)
-        assert took <= ZERO_BOUND_S, f"the base put out zero {took:.3f} s after the cut"
+        assert took <= ZERO_BOUND_S, (
+            f"the base put out zero {took:.3f} s after the cut (asked for "
+            f"{t_cut - t_asked:.3f} s before it was done)"
+        )
         assert run.base_counters()["safety"]["timeouts"] >= 1
         (tmp_path / "cut.json").write_text(json.dumps({"time_to_zero_s": took}))
         print(f"time to zero after the cut: {took:.3f} s (bound {ZERO_BOUND_S:.3f} s)")
