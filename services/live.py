@@ -86,7 +86,7 @@ def topics(opt: ZenohOptions, duration_s: float = 2.0, robot: str | None = None)
                     r.schema = "(not an episervo message)"
             r.add(t_ns / 1e9, len(payload))
 
-    with Node("topics", as_tool(opt), liveliness=False) as node:
+    with Node("topics", as_tool(opt, duration_s), liveliness=False) as node:
         node.subscribe_bytes(f"episervo/{robot or opt.robot}/**", on_sample)
         node.wait_router(min(2.0, duration_s))
         node.stop.wait(duration_s)
@@ -153,7 +153,7 @@ def echo(
             if count is not None and n[0] >= count:
                 done.set()
 
-    with Node("echo", as_tool(opt), liveliness=False) as node:
+    with Node("echo", as_tool(opt, first_within or timeout), liveliness=False) as node:
         node.subscribe_bytes(k, on_sample)
         for _ in _ticks(done, node.stop, timeout, 0.2, first_within, lambda: n[0]):
             pass
@@ -235,7 +235,7 @@ def hz(
         with lock:
             rate.add(t_ns / 1e9, len(payload))
 
-    with Node("hz", as_tool(opt), liveliness=False) as node:
+    with Node("hz", as_tool(opt, first_within or duration_s), liveliness=False) as node:
         node.subscribe_bytes(k, on_sample)
         for _ in _ticks(stop, node.stop, duration_s, period_s, first_within, lambda: rate.count):
             if on_stats is not None:

@@ -21,7 +21,7 @@ def status(
     node answers; then queries every status at once. A node listed in ``expect`` that is
     not alive, or alive but silent within ``timeout`` (busy, e.g. working through a
     backlog), gets a ``status_error`` saying so instead of being left out."""
-    with Node("status", as_tool(opt), liveliness=False) as node:
+    with Node("status", as_tool(opt, timeout), liveliness=False) as node:
         return node_status(node, timeout, expect)
 
 
@@ -30,7 +30,7 @@ def fleet_status(opt: ZenohOptions, timeout: float = 2.0) -> dict[str, dict[str,
     ``episervo/*/alive/*`` and one status query per node (all at once). A node alive but
     silent within ``timeout`` gets a ``status_error``."""
     out: dict[str, dict[str, dict]] = {}
-    with Node("status", as_tool(opt), liveliness=False) as node:
+    with Node("status", as_tool(opt, timeout), liveliness=False) as node:
         node.wait_router(min(2.0, timeout))
         for key, _ in node.liveliness_query("episervo/*/alive/*", timeout):
             parts = key.split("/")
@@ -114,7 +114,7 @@ def publish_confirmed(
             done.set()
 
     t_first = t_done = None
-    with Node(key_attr, as_tool(opt), liveliness=False) as node:
+    with Node(key_attr, as_tool(opt, timeout), liveliness=False) as node:
         node.subscribe(getattr(node.keys, watch_attr), cls, on_answer)
         pub = node.publisher(getattr(node.keys, key_attr))
         end = time.monotonic() + timeout
@@ -143,7 +143,7 @@ def teach(opt: ZenohOptions, timeout: float = 10.0) -> tuple[ImageMsg | None, fl
     stamp) confirms too, should the announcement be lost."""
     # the desired image before the request, by query: a different one confirms (no clocks of
     # two hosts compared)
-    with Node("teach-baseline", as_tool(opt), liveliness=False) as node:
+    with Node("teach-baseline", as_tool(opt, timeout), liveliness=False) as node:
         node.wait_router(min(2.0, timeout))
         before = {
             m.stamp

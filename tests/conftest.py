@@ -105,6 +105,28 @@ def status_of(node, name: str, timeout: float = 5.0) -> dict:
     return {}
 
 
+#: a start nearer the paper's goal than the paper's own (2.5 m and 20 deg off, against 12.2 m
+#: and 45 deg): every phase of the loop in under half the paper run's frames (about 310
+#: against 680 on rendered images), for the tests of processes, latches and recordings rather
+#: than of the paper's figures
+NEAR_START = "2,1.5,20deg"
+
+
+def near_start(text: str) -> str:
+    """A launch file's text whose every base (simulated or the example driver) starts at
+    :data:`NEAR_START` instead of the paper's start."""
+    import re
+
+    out = re.sub(
+        r'(module = "episervo_services\.base"\s*\nargs = \[)',
+        rf'\1"--start", "{NEAR_START}", ',
+        text,
+    )
+    out = out.replace('"--start", "10,7,0.7853981633974483"', f'"--start", "{NEAR_START}"')
+    assert out != text, "no base process to start nearer the goal"
+    return out
+
+
 def sim_delay_frames() -> int:
     """The pipeline depth of deploy/sim.toml: its base's --delay-frames."""
     from episervo.launch import load_launch

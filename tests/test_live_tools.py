@@ -159,3 +159,26 @@ def test_the_commands_as_a_user_types_them():
             env=env,
         )
         assert out.returncode == 1 and "nothing published under episervo/none/" in out.stdout
+
+
+def test_a_tool_tries_its_router_for_its_own_timeout_and_a_node_for_ten_seconds(tmp_path):
+    """`estop release --timeout 3` against a router that will not have it gives up after
+    3 s, not a node's 10 (bounded to 2-10 s: a loaded machine still connects); a tool
+    joining a secure launch by its client config gets the same bound."""
+    from episervo.runtime.options import as_tool, zenoh_config
+
+    def timeout_ms(opt: ZenohOptions) -> int:
+        return json.loads(zenoh_config(opt).get_json("connect/timeout_ms"))
+
+    node = ZenohOptions(mode="client")
+    assert timeout_ms(node) == 10_000
+    assert timeout_ms(as_tool(ZenohOptions(), 3.0)) == 3000
+    assert timeout_ms(as_tool(ZenohOptions(), 0.1)) == 2000
+    assert timeout_ms(as_tool(ZenohOptions(), 60.0)) == 10_000
+    assert timeout_ms(as_tool(ZenohOptions())) == 10_000
+    conf = tmp_path / "client.json5"
+    conf.write_text(
+        '{mode: "client", connect: {endpoints: ["tcp/127.0.0.1:9"], timeout_ms: 10000}}'
+    )
+    assert timeout_ms(as_tool(ZenohOptions(connect=(), config=str(conf)), 5.0)) == 5000
+    assert timeout_ms(ZenohOptions(connect=(), config=str(conf))) == 10_000

@@ -15,6 +15,7 @@ from conftest import (
     free_endpoint,
     listening,
     make_deployment,
+    near_start,
     router,
     sim_delay_frames,
     wait_for,
@@ -26,9 +27,14 @@ pytestmark = pytest.mark.multiprocess
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def launch_file(tmp_path: Path, name: str = "sim.toml", src: str = "sim.toml", **replace) -> Path:
-    """A copy of deploy/<src> (each launch picks its own free port) with replacements."""
+def launch_file(
+    tmp_path: Path, name: str = "sim.toml", src: str = "sim.toml", near: bool = False, **replace
+) -> Path:
+    """A copy of deploy/<src> (each launch picks its own free port) with replacements; near:
+    its base starts at the tests' nearer start (:data:`conftest.NEAR_START`)."""
     text = (ROOT / "deploy" / src).read_text()
+    if near:
+        text = near_start(text)
     for a, b in replace.items():
         assert a in text, a
         text = text.replace(a, b)
@@ -37,8 +43,8 @@ def launch_file(tmp_path: Path, name: str = "sim.toml", src: str = "sim.toml", *
     return p
 
 
-def realtime_launch_file(tmp_path: Path, name: str, **replace) -> Path:
-    return launch_file(tmp_path, name, "sim-realtime.toml", **replace)
+def realtime_launch_file(tmp_path: Path, name: str, near: bool = False, **replace) -> Path:
+    return launch_file(tmp_path, name, "sim-realtime.toml", near, **replace)
 
 
 def connect_of(run: Path, timeout: float = 60.0) -> str:
@@ -154,7 +160,7 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
     from episervo.runtime import ZenohOptions
     from episervo_services.tools import status
 
-    path = realtime_launch_file(tmp_path, "rt.toml")
+    path = realtime_launch_file(tmp_path, "rt.toml", near=True)
     odom = []
     lock = threading.Lock()
     run = tmp_path / "rt"
@@ -205,7 +211,7 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
 def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
     import msgpack
 
-    path = launch_file(tmp_path, "flood.toml")
+    path = launch_file(tmp_path, "flood.toml", near=True)
     garbage = [
         b"\xc1",
         msgpack.packb([1, 2, 3]),
@@ -258,7 +264,13 @@ def test_malformed_flood_is_counted_and_the_run_converges(tmp_path):
 def test_example_driver_in_place_of_the_simulated_base(tmp_path):
     """The example driver runs the SDK's base node, as the simulated base does."""
     src = ROOT / "deploy" / "examples" / "example-driver.toml"
-    rc = launch(str(src), out=str(tmp_path / "ex"), quiet=True)
+    # with its script beside it, as the launch file finds it relative to its own folder
+    (tmp_path / "kinematic_base_driver.py").write_text(
+        src.with_name("kinematic_base_driver.py").read_text()
+    )
+    near = tmp_path / src.name
+    near.write_text(near_start(src.read_text()))
+    rc = launch(str(near), out=str(tmp_path / "ex"), quiet=True)
     m = json.loads((tmp_path / "ex" / "metrics.json").read_text())
     assert rc == 0 and m["converged"], m["reason"]
     counters = m["final_counters"]["base"]
@@ -313,7 +325,7 @@ def test_recorded_run_holds_every_published_message(tmp_path):
 
     out = tmp_path / "rec"
     rc = launch(
-        str(launch_file(tmp_path, "rec.toml")),
+        str(launch_file(tmp_path, "rec.toml", near=True)),
         out=str(out),
         quiet=True,
         record=str(out / "session.mcap"),
@@ -361,7 +373,7 @@ def test_recorded_run_holds_every_published_message(tmp_path):
     r = rerun(out / "session.mcap", out=tmp_path / "rerun")
     # every frame up to the terminal one (seq steps - 1) has its recorded command; after it
     # a pipelined run renders a few more frames while the launch stops, answered or not
-    assert r["frames"] > 300 and r["compared"] >= m["steps"], r
+    assert r["frames"] >= m["steps"] > 200 and r["compared"] >= m["steps"], r
     assert all(s >= m["steps"] for s in r["not_compared"]), (r["not_compared"], m["steps"])
     assert r["identical"] == r["compared"], r
 
@@ -425,7 +437,7 @@ def test_sigkilled_recorder_keeps_everything_but_its_last_chunk(tmp_path):
 
     from episervo.recording import CHUNK_BYTES, read_recording, recording_info
 
-    path = launch_file(tmp_path, "kill_rec.toml")
+    path = launch_file(tmp_path, "kill_rec.toml", near=True)
     out = tmp_path / "kr"
     killed = tmp_path / "killed.mcap"
     with Background(path, out, record=str(out / "reference.mcap")) as bg:
@@ -502,7 +514,8 @@ def test_estop_over_zenoh_latches_until_released_and_the_run_resumes(tmp_path):
     from episervo_services.tools import estop
 
     dep = make_deployment(tmp_path, "secure")
-    path = dep.launch_file
+    path = dep.launch_file.with_name("near.toml")  # beside it: its paths are relative
+    path.write_text(near_start(dep.launch_file.read_text()))
     run = tmp_path / "estop"
     odom, states = [], []
     lock = threading.Lock()

@@ -17,10 +17,10 @@ REFUSED_BY_ACCESS = (
 )
 
 
-def _node(opt):
+def _node(opt, timeout: float):
     from episervo.runtime import Node, as_tool
 
-    return Node("param", as_tool(opt), liveliness=False)
+    return Node("param", as_tool(opt, timeout), liveliness=False)
 
 
 def fetch(node, name: str, timeout: float) -> dict:
@@ -73,7 +73,7 @@ def cmd_param_list(args) -> int:
     from episervo.runtime import zenoh_options
 
     opt = zenoh_options(args)
-    with _node(opt) as node:
+    with _node(opt, args.timeout) as node:
         found = _fetch_or_say(node, opt, args.node or "*", args.timeout)
     if not found:
         return 1
@@ -101,7 +101,7 @@ def cmd_param_get(args) -> int:
     from episervo.runtime import zenoh_options
 
     opt = zenoh_options(args)
-    with _node(opt) as node:
+    with _node(opt, args.timeout) as node:
         found = _fetch_or_say(node, opt, args.node, args.timeout)
     if not found:
         return 1
@@ -123,7 +123,7 @@ def cmd_param_set(args) -> int:
     from episervo.runtime import zenoh_options
 
     opt = zenoh_options(args)
-    with _node(opt) as node:
+    with _node(opt, args.timeout) as node:
         found = _fetch_or_say(node, opt, args.node, args.timeout)
         if not found:
             return 1

@@ -40,6 +40,10 @@ class ZenohOptions:
     #: the run folder of the live launch this node or tool found by itself (no endpoint
     #: given), else None
     joined: str | None = None
+    #: how long a client keeps trying to reach its router, s (None: a node's
+    #: CLIENT_CONNECT_TIMEOUT_MS, or what its config file says); a tool's follows its
+    #: --timeout (:func:`as_tool`)
+    connect_timeout_s: float | None = None
 
 
 #: node programs whose identity in a secure launch is not their name without "episervo-"
@@ -208,15 +212,30 @@ def zenoh_config(opt: ZenohOptions) -> zenoh.Config:
             "connect/retry",
             '{"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}',
         )
+    if mode == "client" and opt.connect_timeout_s is not None:
+        conf.insert_json5("connect/timeout_ms", str(round(opt.connect_timeout_s * 1000)))
     if opt.listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(opt.listen)))
     return conf
 
 
-def as_tool(opt: ZenohOptions) -> ZenohOptions:
+#: a tool's bounds on how long it tries to reach its router, s: at least this long whatever
+#: its --timeout (a loaded machine), at most a node's
+TOOL_CONNECT_S = (2.0, CLIENT_CONNECT_TIMEOUT_MS / 1000)
+
+
+def as_tool(opt: ZenohOptions, timeout: float | None = None) -> ZenohOptions:
     """The options of a tool node (status, e-stop, teach, replay, the launcher's monitor): a
     Zenoh client of the router rather than a peer, so that it sees every token and reply the
-    router knows at once instead of racing the peer mesh it would join."""
+    router knows at once instead of racing the peer mesh it would join. timeout: the tool's
+    own (s), which also bounds how long it tries to reach the router (within
+    :data:`TOOL_CONNECT_S`): `estop release --timeout 3` against a router that refuses it
+    gives up after 3 s, not a node's 10."""
     import dataclasses
 
-    return dataclasses.replace(opt, mode="client") if effective_mode(opt) == "peer" else opt
+    if effective_mode(opt) == "peer":
+        opt = dataclasses.replace(opt, mode="client")
+    if timeout is not None:
+        lo, hi = TOOL_CONNECT_S
+        opt = dataclasses.replace(opt, connect_timeout_s=min(hi, max(lo, timeout)))
+    return opt
