@@ -95,11 +95,21 @@ def view(user: User, words: list[str]) -> None:
             p.wait(10)
 
 
+#: what the plain launch (``--insecure``) runs of the sequence: the commands whose way in
+#: differs from the secure launch's (the endpoint found, the e-stop that a secure launch
+#: keeps to its operator, the stop); the others join the run as status does, and read what
+#: the secure variant reads
+PLAIN_COMMANDS = {"launch", "ps", "status", "estop", "stop"}
+
+
 @pytest.mark.parametrize("how", ["secure", "plain"])
 def test_the_newcomer_sequence_of_deploy_readme_runs_as_written(tmp_path, how):
     user = User(tmp_path)
     lines = newcomer_lines()
     assert [w[1] for w in lines][:2] == ["launch", "ps"], lines
+    assert PLAIN_COMMANDS <= {w[1] for w in lines}, lines
+    if how == "plain":
+        lines = [w for w in lines if w[1] in PLAIN_COMMANDS]
     launch_line = lines[0] + (["--insecure"] if how == "plain" else [])
     out = user.ok(launch_line)
     m = re.search(r"launched robot 'sim' on (tls|tcp)/127\.0\.0\.1:(\d+)", out)
