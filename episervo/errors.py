@@ -66,3 +66,17 @@ class MessageError(EpiservoError, ValueError):
     def __init__(self, reason: str, schema: str | None = None):
         self.schema, self.reason = schema, reason
         super().__init__(f"{schema}: {reason}" if schema else reason)
+
+
+class Ros2Unavailable(EpiservoError):
+    """The ``dds`` transport of the ROS 2 drivers needs rclpy and the ROS 2 message
+    packages, which are not installed (``detail``: what the import said)."""
+
+    exit_status = 2
+
+    def __init__(self, detail: str):
+        self.detail = detail
+        super().__init__(
+            f"the ROS 2 'dds' transport needs rclpy ({detail}): pip install 'episervo[ros2]' "
+            "(or choose --transport zenoh-bridge, which needs no ROS)"
+        )
