@@ -74,10 +74,12 @@ def _py_files(*dirs):
 
 def test_only_the_runtime_opens_zenoh_sessions():
     """Every process is a runtime Node; benchmarks/ keeps a bare-Zenoh baseline on purpose
-    (it measures what the runtime costs) and is not checked."""
+    (it measures what the runtime costs) and is not checked, nor is the simulated ROS 2
+    robot's bridge form (sim/ros2_links.py): it stands for zenoh-bridge-ros2dds, a program
+    that is not episervo's."""
     bad = []
     for f in _py_files("episervo", "services", "sim", "deploy", "tests"):
-        if f.parent.name == "runtime":
+        if f.parent.name == "runtime" or f.relative_to(PROJECT).as_posix() == "sim/ros2_links.py":
             continue
         for node in ast.walk(ast.parse(f.read_text())):
             if (
