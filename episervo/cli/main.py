@@ -8,6 +8,7 @@ import argparse
 import sys
 
 from . import (
+    bag_cmds,
     calib_cmds,
     completion_cmds,
     deploy_cmds,
@@ -30,6 +31,7 @@ COMMAND_MODULES = (
     live_cmds,
     param_cmds,
     recording_cmds,
+    bag_cmds,
     protocol_cmds,
     deploy_cmds,
     calib_cmds,

@@ -1,4 +1,5 @@
-"""Recording commands: record, info, replay, report, export, rerun."""
+"""Recording commands: record, info, replay, report, export, rerun (``export ros2`` and
+``import ros2``: :mod:`.bag_cmds`)."""
 
 from __future__ import annotations
 
@@ -192,6 +193,10 @@ def cmd_export(args) -> int:
     from ..foxglove import ViewOptions, export_foxglove
     from ..recording.parts import recording_parts
 
+    if args.format == "ros2":
+        from .bag_cmds import cmd_export_ros2
+
+        return cmd_export_ros2(args)
     try:
         opts = ViewOptions(image_format=args.images, jpeg_quality=args.jpeg_quality)
     except ValueError as exc:
@@ -326,10 +331,14 @@ def _add_report(sub) -> None:
 
 
 def _add_export(sub) -> None:
-    ex = sub.add_parser("export", help="convert a recording for other tools")
-    ex.add_argument("format", choices=("foxglove",))
+    ex = sub.add_parser(
+        "export",
+        help="convert a recording for other tools: foxglove (an MCAP file), ros2 (a rosbag2 "
+        "folder)",
+    )
+    ex.add_argument("format", choices=("foxglove", "ros2"))
     ex.add_argument("file", nargs="+", help=RECORDING_HELP)
-    ex.add_argument("output", metavar="OUT.mcap")
+    ex.add_argument("output", metavar="OUT", help="foxglove: OUT.mcap; ros2: a new folder")
     ex.add_argument(
         "--images",
         choices=("jpeg", "png"),
@@ -337,7 +346,9 @@ def _add_export(sub) -> None:
         help="how raw recorded images are compressed (compressed ones pass through)",
     )
     ex.add_argument("--jpeg-quality", type=int, default=90, metavar="Q", help="1-100")
-    ex.add_argument("--force", action="store_true", help="overwrite OUT.mcap")
+    ex.add_argument(
+        "--force", action="store_true", help="overwrite OUT (ros2: an existing rosbag2 folder)"
+    )
     ex.set_defaults(func=cmd_export)
 
 
