@@ -35,9 +35,9 @@ default it is a Zenoh peer listening on ``--listen`` (as the bridge is), or a cl
 router at ``--connect``.
 
 Faults, for tests: ``--odom-silent-after S [--odom-silent-for D]`` stops publishing
-``odom`` S s after the start, for D s (default: for good); SIGSTOP / SIGCONT stalls the
-whole robot. ``--write-calibration FILE`` writes the camera's calibration (what its vendor
-would ship beside it) and exits.
+``odom`` S s after the start, for D s (default: for good), and each SIGUSR1 turns ``odom``
+off or on again; SIGSTOP / SIGCONT stalls the whole robot. ``--write-calibration FILE``
+writes the camera's calibration (what its vendor would ship beside it) and exits.
 """
 
 from __future__ import annotations
@@ -193,6 +193,7 @@ class RosRobot:
         self.vcam = VirtualCamera(scenario, colour=args.image_format in ("rgb8", "bgr8"))
         self.stop = threading.Event()
         self.t0 = time.monotonic()
+        self.odom_muted = False  # SIGUSR1 turns it over
         self.published = {"odom": 0, "ground_truth": 0, "image": 0, "tf": 0}
         self.cmd_cls = cmd_vel_type(args.cmd_vel_type)
         link.subscribe("cmd_vel", self.cmd_cls, self.on_cmd_vel)
@@ -217,10 +218,15 @@ class RosRobot:
         t = msg.twist if hasattr(msg, "twist") else msg  # TwistStamped or Twist
         self.base.command(t.linear.x, t.linear.y, t.angular.z)
 
+    def mute_odom(self, *_) -> None:
+        """SIGUSR1: odometry silent from now on, or back (a fault to test against)."""
+        self.odom_muted = not self.odom_muted
+        print(f"sim_robot: odom {'silent' if self.odom_muted else 'published again'}", flush=True)
+
     def odom_silent(self) -> bool:
         a = self.args
-        if a.odom_silent_after is None:
-            return False
+        if a.odom_silent_after is None or self.odom_muted:
+            return self.odom_muted
         since = time.monotonic() - self.t0 - a.odom_silent_after
         return since >= 0 and (a.odom_silent_for is None or since < a.odom_silent_for)
 
@@ -365,6 +371,7 @@ def main(argv=None) -> int:
         robot = RosRobot(link, a, scenario)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: robot.stop.set())
+        signal.signal(signal.SIGUSR1, robot.mute_odom)
         print(robot.describe(), flush=True)
         robot.run()
         b = robot.base
