@@ -160,6 +160,10 @@ def test_every_wire_message_round_trips_through_its_episervo_msgs_definition():
     for name, text in defs.items():  # each parses alone, the header first
         fields = get_types_from_msg(text, name)[name][1]
         assert fields[0] == ("header", fields[0][1]) and "std_msgs/msg/Header" in str(fields[0])
+    from rosidl_adapter.parser import parse_message_string  # ROS 2's own .msg parser
+
+    for name, text in defs.items():
+        assert parse_message_string(msgdefs.PACKAGE, name.rsplit("/", 1)[1], text).fields
     assert "float64[<=1] compute_ms  # " in defs["episervo_msgs/msg/Matches"]
     assert "rows of 2 columns, flattened row-major" in defs["episervo_msgs/msg/Matches"]
     for m in wire_samples():
@@ -318,7 +322,11 @@ def test_bad_input_is_one_line_and_leaves_no_file(run, tmp_path, capsys):
     cases = [
         (bag, f"/{ROBOT}/camera/imag", "no topic /t/camera/imag for the images; did you mean"),
         (bag, f"/{ROBOT}/base/cmd_vel", "is geometry_msgs/msg/TwistStamped; the images must be"),
-        (tmp_path / "deep", "/cam/image", "encoding '16UC1' not supported"),
+        (
+            tmp_path / "deep",
+            "/cam/image",
+            "image encoding '16UC1' not supported (episervo takes mono8, rgb8, bgr8",
+        ),
         (tmp_path / "small", "/cam/image", "images are 320x240, the calibration is 640x640"),
         (tmp_path, "/cam/image", "not a rosbag2 folder"),
     ]
@@ -339,6 +347,7 @@ def test_bad_input_is_one_line_and_leaves_no_file(run, tmp_path, capsys):
 
 def test_cli_export_and_import(run, tmp_path, capsys):
     from episervo.cli.main import main
+    from episervo.ros2 import msgdefs
 
     rec, cal, _, _ = run
     bag = tmp_path / "bag"
@@ -346,8 +355,12 @@ def test_cli_export_and_import(run, tmp_path, capsys):
     assert f"wrote {bag}/: " in capsys.readouterr().out
     assert main(["export", "ros2", str(rec), str(bag)]) == 2
     assert "exists" in capsys.readouterr().err
-    assert main(["export", "ros2", str(rec), str(bag), "--force"]) == 0
-    capsys.readouterr()
+    pkg = tmp_path / "src" / "episervo_msgs"
+    assert main(["export", "ros2", str(rec), str(bag), "--force", "--msg-package", str(pkg)]) == 0
+    assert "episervo_msgs package (14 files)" in capsys.readouterr().out
+    assert (pkg / "msg" / "Matches.msg").read_text() == msgdefs.msg_text(MatchesMsg)
+    assert '"msg/ControllerState.msg"' in (pkg / "CMakeLists.txt").read_text()
+    assert "<version>" in (pkg / "package.xml").read_text()
     out = tmp_path / "back.mcap"
     argv = ["import", "ros2", str(bag), str(out), "--image-topic", f"/{ROBOT}/camera/image"]
     assert main(argv) == 0
@@ -355,3 +368,41 @@ def test_cli_export_and_import(run, tmp_path, capsys):
     assert main(argv) == 2 and main([*argv, "--force", "--desired-topic", ""]) == 0
     assert "rerun needs one" in capsys.readouterr().err
     assert json.loads(json.dumps(read_recording(out).complete)) is True
+
+
+def test_a_fleet_recording_exports_each_robots_frames_apart_and_imports_one(run, tmp_path):
+    from episervo.ros2 import cdr
+    from episervo.ros2.bag import export_ros2
+    from episervo.ros2.bag_import import ImportOptions, import_ros2
+
+    fleet = tmp_path / "fleet.mcap"
+    w = McapRecorder(fleet)
+    for m in read_recording(run[0]).messages:
+        for r in ("r1", "r2"):
+            w.write(m.key.replace(f"episervo/{ROBOT}/", f"episervo/{r}/"), m.payload, m.log_time_ns)
+    w.close()
+    export_ros2([fleet], tmp_path / "bag")
+    tfs = [
+        cdr.decode(cdr.TF_MESSAGE, raw).transforms[0] for _, raw in _raw(tmp_path / "bag", "/tf")
+    ]
+    pairs = {(t.header.frame_id, t.child_frame_id) for t in tfs}
+    assert pairs == {(f"{r}/odom", f"{r}/base_link") for r in ("r1", "r2")} | {
+        ("world", f"{r}/odom") for r in ("r1", "r2")
+    }
+    out = tmp_path / "r2.mcap"
+    r = import_ros2(tmp_path / "bag", out, ImportOptions(image_topic="/r2/camera/image"))
+    assert r["robot"] == "r2" and r["counts"]["cmd"] == r["counts"]["odom"] == FRAMES, r
+    keys = {m.key for m in read_recording(out).messages}
+    assert keys == {
+        f"episervo/r2/{k}"
+        for k in (
+            "camera/calibration",
+            "camera/image",
+            "tracker/desired",
+            "tracker/matches",
+            "controller/state",
+            "base/cmd_vel",
+            "base/odom",
+            "sim/pose",
+        )
+    }

@@ -22,6 +22,11 @@ def cmd_export_ros2(args) -> int:
             raise ConfigError("exists and is not a rosbag2 folder: not replaced", str(out))
         shutil.rmtree(out)
     r = export_ros2(parts, out)
+    if args.msg_package:
+        from ..ros2.msgdefs import write_package
+
+        written = write_package(args.msg_package)
+        print(f"wrote the episervo_msgs package ({len(written)} files) to {args.msg_package}/")
     skipped = sum(r["skipped"].values())
     print(
         f"wrote {out}/: {r['messages']} messages on {len(r['topics'])} topics"

@@ -349,6 +349,12 @@ def _add_export(sub) -> None:
     ex.add_argument(
         "--force", action="store_true", help="overwrite OUT (ros2: an existing rosbag2 folder)"
     )
+    ex.add_argument(
+        "--msg-package",
+        metavar="DIR",
+        help="ros2: also write the episervo_msgs package there (colcon build it for ROS 2 "
+        "tools to publish episervo's own topics)",
+    )
     ex.set_defaults(func=cmd_export)
 
 

@@ -56,9 +56,23 @@ _IMAGES = (cdr.IMAGE, cdr.COMPRESSED_IMAGE)
 _TWISTS = (cdr.TWIST, cdr.TWIST_STAMPED)
 
 
-def _topic(topics: dict, given: str | None, types: tuple, suffix: str, src: str, what: str):
+def _namespace(topic: str) -> str:
+    """``/t/camera/image`` -> ``/t/`` (a robot's topics in an exported bag); ``/image`` -> ``/``."""
+    parts = topic.strip("/").split("/")
+    return f"/{parts[0]}/" if len(parts) > 1 else "/"
+
+
+def _one(found: list[str], ns: str) -> str | None:
+    """The one of ``found``, or the one of them under ``ns``; None if not one."""
+    if len(found) > 1:
+        found = [t for t in found if t.startswith(ns)]
+    return found[0] if len(found) == 1 else None
+
+
+def _topic(topics: dict, given: str | None, types: tuple, suffix: str, src: str, what: str, ns="/"):
     """The topic to read for ``what``: the one given (checked), else the one topic of
-    ``types`` whose name ends in ``suffix`` (None when there is not exactly one)."""
+    ``types`` whose name ends in ``suffix``, or the one of them under ``ns`` (the camera's
+    namespace); None when there is not one."""
     if given == "":
         return None
     if given is not None:
@@ -76,8 +90,7 @@ def _topic(topics: dict, given: str | None, types: tuple, suffix: str, src: str,
                 f"topic {given} is {topics[given]}; the {what} must be {' or '.join(types)}", src
             )
         return given
-    found = [t for t, v in topics.items() if v in types and t.endswith(suffix)]
-    return found[0] if len(found) == 1 else None
+    return _one([t for t, v in topics.items() if v in types and t.endswith(suffix)], ns)
 
 
 def _open_bag(bag_dir: Path):
@@ -144,14 +157,15 @@ class _Importer:
             self._put(rest, cls.decode(msgdefs.from_ros(m, cls).encode()), t_ns)
 
     def _image(self, role: str, topic: str, typename: str, m: Any, t_ns: int) -> None:
+        if typename == cdr.IMAGE and m.encoding not in cdr.IMAGE_ENCODINGS:
+            raise ConfigError(  # what the tracker cannot use: no recording
+                f"{topic}: image encoding {m.encoding!r} not supported (episervo takes "
+                f"{', '.join(cdr.IMAGE_ENCODINGS)}, or a CompressedImage)",
+                self.src,
+            )
         try:
-            if typename == cdr.IMAGE:
-                img = cdr.read_image(m)
-            else:
-                img = cdr.read_compressed_image(m)
-        except MessageError as exc:
-            if "encoding" in str(exc):  # what the calibration cannot use: no recording
-                raise ConfigError(f"{topic}: {exc.reason}", self.src) from None
+            img = cdr.read_image(m) if typename == cdr.IMAGE else cdr.read_compressed_image(m)
+        except MessageError:  # data that does not fit its size, or does not decode
             self.counts["undecodable"] += 1
             return
         h, w = img.shape
@@ -176,15 +190,17 @@ class _Importer:
         self.counts[role] = self.counts.get(role, 0) + 1
 
 
-def _calibration(opts: ImportOptions, reader, topics: dict, src: str) -> tuple[CalibrationMsg, str]:
-    """The calibration message, and the bag's calibration topic to leave out ("" none)."""
-    bag_cal = [t for t, v in topics.items() if v == msgdefs.ros_typename(CalibrationMsg)]
+def _calibration(opts: ImportOptions, reader, topics: dict, src: str, ns: str):
+    """The calibration message, and the bag's calibration topic (under the camera's
+    namespace ``ns``) to leave out ("" none)."""
+    name = msgdefs.ros_typename(CalibrationMsg)
+    bag_cal = _one([t for t, v in topics.items() if v == name], ns) or ""
     if opts.calibration is not None:
         from ..camera import load_calibration
 
         cam = load_calibration(opts.calibration)
-        return CalibrationMsg.from_camera(cam, 0.0), bag_cal[0] if bag_cal else ""
-    conns = [c for c in reader.connections if c.topic in bag_cal[:1]]
+        return CalibrationMsg.from_camera(cam, 0.0), bag_cal
+    conns = [c for c in reader.connections if c.topic == bag_cal]
     for c, _, raw in reader.messages(connections=conns) if conns else ():  # []: every one
         m = cdr.decode(c.msgtype, raw)
         return msgdefs.from_ros(m, CalibrationMsg), c.topic
@@ -193,10 +209,11 @@ def _calibration(opts: ImportOptions, reader, topics: dict, src: str) -> tuple[C
     )
 
 
-def _seqs(reader, topics: dict) -> dict[int, int]:
-    """stamp ns -> seq of the frames an exported bag's episervo_msgs/Matches name."""
+def _seqs(reader, roles: dict) -> dict[int, int]:
+    """stamp ns -> seq of the frames an exported bag's episervo_msgs/Matches name (those
+    read: the camera's robot's)."""
     name = msgdefs.ros_typename(MatchesMsg)
-    conns = [c for c in reader.connections if topics.get(c.topic) == name]
+    conns = [c for c in reader.connections if c.msgtype == name and c.topic in roles]
     out: dict[int, int] = {}
     for c, _, raw in reader.messages(connections=conns) if conns else ():
         m = cdr.decode(name, raw)
@@ -206,7 +223,9 @@ def _seqs(reader, topics: dict) -> dict[int, int]:
 
 
 def _roles(opts: ImportOptions, topics: dict, src: str, skip: str) -> dict[str, str]:
-    """topic -> what it is read as (:class:`_Importer`)."""
+    """topic -> what it is read as (:class:`_Importer`); of several candidates, those under
+    the camera's namespace (an exported bag of several robots)."""
+    ns = _namespace(opts.image_topic)
     roles = {_topic(topics, opts.image_topic, _IMAGES, "", src, "images"): "image"}
     pick = (
         ("desired", opts.desired_topic, _IMAGES, "tracker/desired", "desired image"),
@@ -217,13 +236,14 @@ def _roles(opts: ImportOptions, topics: dict, src: str, skip: str) -> dict[str, 
     for role, given, types, suffix, what in pick:
         if role == "desired" and opts.desired is not None:
             continue
-        t = _topic(topics, given, types, suffix, src, what)
+        t = _topic(topics, given, types, suffix, src, what, ns)
         if t is not None and t not in roles:
             roles[t] = role
     own = msgdefs.by_typename()
-    for t, v in topics.items():
-        if v in own and t != skip and t not in roles:
-            roles[t] = "episervo"
+    mine = [t for t, v in topics.items() if v in own and t != skip and t not in roles]
+    if any(t.startswith(ns) for t in mine):
+        mine = [t for t in mine if t.startswith(ns)]
+    roles.update(dict.fromkeys(mine, "episervo"))
     return roles
 
 
@@ -246,7 +266,8 @@ def import_ros2(bag_dir: str | Path, out: str | Path, opts: ImportOptions) -> di
     reader = _open_bag(bag_dir)
     try:
         topics = {c.topic: c.msgtype for c in reader.connections}
-        calib, cal_topic = _calibration(opts, reader, topics, src)
+        _topic(topics, opts.image_topic, _IMAGES, "", src, "images")  # named first if wrong
+        calib, cal_topic = _calibration(opts, reader, topics, src, _namespace(opts.image_topic))
         roles = _roles(opts, topics, src, cal_topic)
         imp = _Importer(
             rec=McapRecorder(out.with_name(out.name + ".part")),
@@ -254,7 +275,7 @@ def import_ros2(bag_dir: str | Path, out: str | Path, opts: ImportOptions) -> di
             robot=_robot(opts, roles),
             calib=calib,
             roles=roles,
-            seq_of=_seqs(reader, topics),
+            seq_of=_seqs(reader, roles),
             counts={"image": 0, "cmd": 0, "odom": 0, "truth": 0, "episervo": 0, "undecodable": 0},
         )
         _run_import(imp, reader, opts)
