@@ -5,9 +5,10 @@ depend on the tracker's order. With ``--dt`` the controller uses that fixed peri
 (lockstep); otherwise the difference of the frames' stamps (at most 1 s). When no pairs
 arrive for ``--stale`` s -- or for three recent frame intervals, if frames come slower on a
 loaded machine, at most 1 s -- it commands zero (10 Hz) until they come back. While the
-base's odometry reports its e-stop latched, the controller pauses: it answers each frame
-with a zero command and a state whose reason says so, without stepping, and resumes where it
-was once the e-stop is released.
+base's odometry reports its e-stop latched, or a fault of its device (a ROS 2 robot's
+odometry silent), the controller pauses: it answers each frame with a zero command and a
+state whose reason says so, without stepping, and resumes where it was once the e-stop is
+released or the fault clears.
 """
 
 from __future__ import annotations
@@ -81,6 +82,7 @@ class ControllerNode(Stage):
         self.declare_params(o.config, self._reconfigure)
         self.lock = threading.Lock()
         self.estop = False
+        self.fault: str | None = None  # the base's device fault, from its odometry
         self.clock = FrameClock(o.stale_s)
         self.ctrl: EpipolarController | None = None
 
@@ -120,14 +122,20 @@ class ControllerNode(Stage):
                 "engaged: pausing" if m.estop else "released: resuming",
             )
         self.estop = m.estop
+        if m.fault != self.fault:
+            what = f"{m.fault}: pausing" if m.fault else "cleared: resuming"
+            self.warn_counted("fault_changes", "base fault %s", what)
+        self.fault = m.fault
 
     def on_matches(self, m: MatchesMsg) -> None:
-        if self.estop:
+        fault = self.fault
+        if self.estop or fault:
             with self.lock:
                 self._seen(m)
                 st = self.ctrl.state
             self.counters.inc("paused_frames")
-            self._publish(m, Twist(), st, "paused: base e-stop engaged", None)
+            why = "base e-stop engaged" if self.estop else f"base fault: {fault}"
+            self._publish(m, Twist(), st, f"paused: {why}", None)
             return
         with self.lock:  # a lockstep retry is answered as before
             if not self.lockstep:

@@ -63,6 +63,11 @@ class BaseDriver(abc.ABC):
         camera, and lockstep runs)."""
         return None
 
+    def fault(self) -> str | None:
+        """Why the base cannot be driven now, one line (None: it can). The node outputs zero
+        while it lasts (not latched), says it in status and odometry; called every period."""
+        return None
+
     def close(self) -> None:
         """Stop the motors and release the device."""
 
@@ -295,7 +300,17 @@ class BaseNode(DeviceNode):
                 "error": self.latch.error if self.latch else None,
             },
             "safety": dict(self.guard.counters),
+            "fault": self.guard.fault,
         }
+
+    def _watch_fault(self) -> None:
+        """Hand the driver's fault to the safety rules (zero while it lasts); said once when
+        it comes and when it clears. Runs under ``self.lock``."""
+        fault, was = self.driver.fault(), self.guard.fault
+        if fault != was:
+            self.guard.fault = fault
+            what = f"{fault}: commanding zero" if fault else f"cleared (was: {was})"
+            self.warn_counted("faults" if fault else "faults_cleared", "base fault %s", what)
 
     def odometry(self) -> tuple[float, float, float]:
         odo = self.driver.odometry()
@@ -328,6 +343,7 @@ class BaseNode(DeviceNode):
                 estop=self.guard.estopped,
                 timed_out=self.guard.timed_out(self.now()),
                 estop_reason=self.guard.estop_reason if self.guard.estopped else None,
+                fault=self.guard.fault,
             )
         )
         # after the messages, so the file write is not on the path to the next frame (a
@@ -358,6 +374,7 @@ class BaseNode(DeviceNode):
                     del self.cmds[old]
                 if self.stop.is_set():
                     break
+                self._watch_fault()
                 if ok and need < 0:
                     out = Twist()  # before the first command applies: stand still
                 elif ok and cmd is not None:
@@ -391,6 +408,7 @@ class BaseNode(DeviceNode):
         tick, nxt = 0, time.monotonic()
         while not self.stop.is_set():
             with self.lock:
+                self._watch_fault()
                 out = self.guard.output(self.now(), self.dt)
             self._apply(out)
             self.t = self.now()

@@ -6,7 +6,9 @@ Rules (docs/protocol.md, "Safety"):
 - commands with NaN/inf, or beyond ``reject_factor`` times a limit, are rejected (counted,
   the previous command stays in force until the deadman);
 - accepted commands are clamped to the limits and the output is rate limited (acceleration);
-- the e-stop latches: output zero until an explicit release, commands meanwhile are ignored.
+- the e-stop latches: output zero until an explicit release, commands meanwhile are ignored;
+- a fault of the device (``fault``, e.g. its odometry silent): output zero while it lasts,
+  not latched; motion then resumes from zero, within the acceleration limits.
 """
 
 from __future__ import annotations
@@ -63,12 +65,15 @@ class BaseSafety:
         self._out = ZERO_TWIST
         self.estopped = False
         self.estop_reason = ""
+        #: the device's fault, one line (None: none): zero while it lasts
+        self.fault: str | None = None
         self.counters = {
             "accepted": 0,
             "rejected_nonfinite": 0,
             "rejected_range": 0,
             "ignored_estop": 0,
             "timeouts": 0,
+            "fault_zero": 0,
         }
         self._timed_out = True
 
@@ -111,8 +116,10 @@ class BaseSafety:
 
     def output(self, now: float, dt: float) -> Twist:
         """The twist to apply over the next ``dt`` seconds at time ``now``."""
-        if self.estopped:
-            self._out = ZERO_TWIST  # an e-stop stops at once, not on a ramp
+        if self.estopped or self.fault is not None:
+            self._out = ZERO_TWIST  # an e-stop or a fault stops at once, not on a ramp
+            if not self.estopped:
+                self.counters["fault_zero"] += 1
             return self._out
         timed_out = self.timed_out(now)
         if timed_out and not self._timed_out:

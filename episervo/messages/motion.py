@@ -40,6 +40,13 @@ class OdometryMsg(Message, frozen=True, kw_only=True):
             "'e-stop state cannot be saved: ...'"
         ),
     ] = None
+    fault: Annotated[
+        str | None,
+        meta(
+            "the device's fault while it has one (absent otherwise): the base outputs zero "
+            "and the controller pauses, e.g. 'robot odometry silent for 1.2 s (topic /odom)'"
+        ),
+    ] = None
 
 
 @wire("episervo.Pose", 1)
