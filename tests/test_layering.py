@@ -105,8 +105,8 @@ def test_every_service_is_a_small_node_class():
         classes = [n for n in tree.body if isinstance(n, ast.ClassDef)]
         mod = importlib.import_module(f"episervo_services.{f.stem}")
         nodes = [c for c in classes if issubclass(getattr(mod, c.name), Node)]
-        if f.stem in ("base", "camera"):
-            # the simulated devices run through the driver SDK's nodes
+        if f.stem in ("base", "camera", "ros2_camera"):
+            # the simulated devices and the ROS 2 camera run through the driver SDK's nodes
             assert "episervo.drivers" in f.read_text() and not classes, f.name
             continue
         assert len(nodes) == 1, f"{f.name}: {[c.name for c in classes]}"
