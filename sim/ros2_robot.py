@@ -194,6 +194,7 @@ class RosRobot:
         self.stop = threading.Event()
         self.t0 = time.monotonic()
         self.odom_muted = False  # SIGUSR1 turns it over
+        self.failed: str | None = None
         self.published = {"odom": 0, "ground_truth": 0, "image": 0, "tf": 0}
         self.cmd_cls = cmd_vel_type(args.cmd_vel_type)
         link.subscribe("cmd_vel", self.cmd_cls, self.on_cmd_vel)
@@ -259,7 +260,7 @@ class RosRobot:
             (a.camera_rate, self.publish_image),
         ]
         threads = [
-            threading.Thread(target=paced, args=(self.stop, hz, work), daemon=True, name=n)
+            threading.Thread(target=self._loop, args=(hz, work, n), daemon=True, name=n)
             for (hz, work), n in zip(loops, ("integrate", "state", "camera"))
         ]
         for th in threads:
@@ -270,6 +271,16 @@ class RosRobot:
             self.stop.set()
             for th in threads:
                 th.join(timeout=2.0)
+
+    def _loop(self, rate_hz: float, work: Callable[[], None], name: str) -> None:
+        """One of the robot's loops; an error in it (the robot inside a pillar) ends the robot
+        in one line, exit status 1."""
+        try:
+            paced(self.stop, rate_hz, work)
+        except Exception as exc:
+            self.failed = f"sim_robot: {name} loop failed: {type(exc).__name__}: {exc}"
+            print(self.failed, flush=True)
+            self.stop.set()
 
     def describe(self) -> str:
         a, n = self.args, self.link.name
@@ -366,7 +377,11 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as exc:  # a bad scenario or calibration path: one line
         print(f"sim_robot: {exc}")
         return 2
-    link = _link(a)
+    try:
+        link = _link(a)
+    except Exception as exc:  # rclpy's or Zenoh's: an endpoint taken, no network
+        print(f"sim_robot: cannot open the {a.transport} transport: {exc}")
+        return 1
     try:
         robot = RosRobot(link, a, scenario)
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -382,7 +397,7 @@ def main(argv=None) -> int:
         )
     finally:
         link.close()
-    return 0
+    return 1 if robot.failed else 0
 
 
 if __name__ == "__main__":
