@@ -363,8 +363,12 @@ def test_cli_export_and_import(run, tmp_path, capsys):
     assert "<version>" in (pkg / "package.xml").read_text()
     out = tmp_path / "back.mcap"
     argv = ["import", "ros2", str(bag), str(out), "--image-topic", f"/{ROBOT}/camera/image"]
+    from episervo.ros2 import cdr
+
+    cdr.typestore.cache_clear()  # as in a new process: the episervo_msgs types not registered
+    msgdefs.register.cache_clear()
     assert main(argv) == 0
-    assert f"{FRAMES} images, {FRAMES} commands" in capsys.readouterr().out
+    assert f"{FRAMES} images, 1 desired, {FRAMES} commands" in capsys.readouterr().out
     assert main(argv) == 2 and main([*argv, "--force", "--desired-topic", ""]) == 0
     assert "rerun needs one" in capsys.readouterr().err
     assert json.loads(json.dumps(read_recording(out).complete)) is True
@@ -406,3 +410,46 @@ def test_a_fleet_recording_exports_each_robots_frames_apart_and_imports_one(run,
             "sim/pose",
         )
     }
+
+
+def test_a_robots_bag_without_episervo_types_imports_for_rerun(run, tmp_path):
+    """A bag as a ROS 2 robot records it (sqlite3 storage, Humble's default): rgb8 images,
+    unstamped Twist commands, odometry; the calibration and the desired image from files."""
+    import cv2
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from episervo.rerun import rerun
+    from episervo.ros2 import cdr
+    from episervo.ros2.bag_import import ImportOptions, import_ros2
+
+    rec, cal, _, _ = run
+    msgs = read_recording(rec).messages
+    frames = [decode(m.payload, ImageMsg) for m in msgs if m.key.endswith("/camera/image")][:3]
+    (desired,) = [decode(m.payload, ImageMsg) for m in msgs if m.key.endswith("/desired")]
+    cv2.imwrite(str(tmp_path / "taught.png"), desired.to_array())
+    store = cdr.typestore()
+    with Writer(tmp_path / "bag", version=8, storage_plugin=StoragePlugin.SQLITE3) as w:
+        cam = w.add_connection("/camera/image_raw", cdr.IMAGE, typestore=store)
+        cmd = w.add_connection("/cmd_vel", cdr.TWIST, typestore=store)
+        odo = w.add_connection("/odom", cdr.ODOMETRY, typestore=store)
+        for i, f in enumerate(frames):
+            t = 1_700_000_000_000_000_000 + i * 33_000_000
+            rgb = cv2.cvtColor(f.to_array(), cv2.COLOR_GRAY2RGB)
+            w.write(cam, t, cdr.encode(cdr.IMAGE, cdr.image(rgb, t / 1e9, encoding="rgb8")))
+            w.write(cmd, t + 10_000_000, cdr.encode(cdr.TWIST, cdr.twist(0.1, 0.0, -0.05)))
+            w.write(odo, t + 20_000_000, cdr.encode(cdr.ODOMETRY, cdr.odometry(t / 1e9, i, 0, 0)))
+    out = tmp_path / "robot.mcap"
+    opts = ImportOptions(
+        image_topic="/camera/image_raw", calibration=cal, desired=tmp_path / "taught.png"
+    )
+    r = import_ros2(tmp_path / "bag", out, opts)
+    assert r["robot"] == "robot" and r["notes"] == []
+    assert r["topics"] == {"/camera/image_raw": "image", "/cmd_vel": "cmd", "/odom": "odom"}
+    back = read_recording(out).messages
+    got = [decode(m.payload, ImageMsg) for m in back if m.key == "episervo/robot/camera/image"]
+    assert [g.seq for g in got] == [0, 1, 2]
+    assert all(bytes(g.data) == bytes(f.data) for g, f in zip(got, frames))  # gray again
+    cmds = [decode(m.payload, TwistMsg) for m in back if m.key.endswith("/base/cmd_vel")]
+    assert [(c.seq, c.vx, c.omega) for c in cmds] == [(i, 0.1, -0.05) for i in range(3)]
+    again = rerun(out)
+    assert again["frames"] == again["compared"] == 3, again

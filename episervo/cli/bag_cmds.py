@@ -64,8 +64,9 @@ def cmd_import(args) -> int:
     tmp.unlink(missing_ok=True)
     c = r["counts"]
     print(
-        f"wrote {out}: {c['image']} images, {c['cmd']} commands, {c['odom']} odometry, "
-        f"{c['truth']} true poses, {c['episervo']} episervo messages (robot {r['robot']})"
+        f"wrote {out}: {c['image']} images, {c['desired']} desired, {c['cmd']} commands, "
+        f"{c['odom']} odometry, {c['truth']} true poses, {c['episervo']} more episervo "
+        f"messages (robot {r['robot']})"
         + (f", {c['undecodable']} undecodable left out" if c["undecodable"] else "")
     )
     for note in r["notes"]:

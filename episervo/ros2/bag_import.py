@@ -185,9 +185,19 @@ class _Importer:
 
     def _put(self, rest: str, msg: Any, t_ns: int) -> None:
         self.rec.write(self.key(rest), msg.encode(), t_ns)
-        kind = {"camera/image": "image", "base/cmd_vel": "cmd", "base/odom": "odom"}
-        role = "truth" if rest == "sim/pose" else kind.get(rest, "episervo")
+        role = _KINDS.get(rest, "episervo")
         self.counts[role] = self.counts.get(role, 0) + 1
+
+
+#: the key tails the counts of an import name apart (all others: "episervo")
+_KINDS = {
+    "camera/image": "image",
+    "camera/calibration": "calibration",
+    "tracker/desired": "desired",
+    "base/cmd_vel": "cmd",
+    "base/odom": "odom",
+    "sim/pose": "truth",
+}
 
 
 def _calibration(opts: ImportOptions, reader, topics: dict, src: str, ns: str):
@@ -247,10 +257,13 @@ def _roles(opts: ImportOptions, topics: dict, src: str, skip: str) -> dict[str, 
     return roles
 
 
-def _robot(opts: ImportOptions, roles: dict) -> str:
+def _robot(opts: ImportOptions, roles: dict, cal_topic: str) -> str:
+    """--robot, else the namespace of the bag's episervo_msgs topics (an exported bag's
+    robot), else "robot"."""
     if opts.robot:
         return opts.robot
-    names = {t.strip("/").split("/")[0] for t, r in roles.items() if r == "episervo"}
+    own = [t for t, r in roles.items() if r == "episervo"] + ([cal_topic] if cal_topic else [])
+    names = {t.strip("/").split("/")[0] for t in own}
     return names.pop() if len(names) == 1 else "robot"
 
 
@@ -263,6 +276,7 @@ def import_ros2(bag_dir: str | Path, out: str | Path, opts: ImportOptions) -> di
     src = str(bag_dir)
     if out.exists():
         raise ConfigError("exists; give another name", str(out))
+    msgdefs.register()  # the codec decodes episervo_msgs from here on
     reader = _open_bag(bag_dir)
     try:
         topics = {c.topic: c.msgtype for c in reader.connections}
@@ -272,11 +286,11 @@ def import_ros2(bag_dir: str | Path, out: str | Path, opts: ImportOptions) -> di
         imp = _Importer(
             rec=McapRecorder(out.with_name(out.name + ".part")),
             src=src,
-            robot=_robot(opts, roles),
+            robot=_robot(opts, roles, cal_topic),
             calib=calib,
             roles=roles,
             seq_of=_seqs(reader, roles),
-            counts={"image": 0, "cmd": 0, "odom": 0, "truth": 0, "episervo": 0, "undecodable": 0},
+            counts=dict.fromkeys((*_KINDS.values(), "episervo", "undecodable"), 0),
         )
         _run_import(imp, reader, opts)
     finally:
