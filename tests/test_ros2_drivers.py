@@ -357,3 +357,80 @@ def test_zenoh_bridge_base_and_camera_against_raw_keys(camera):
             assert tr.status()["matched"] == {"bot1/cmd_vel": True}
         finally:
             base.close()
+
+
+@pytest.mark.multiprocess
+def test_the_ros2_nodes_drive_a_bridged_robot_and_stop_it_when_its_odometry_stops(tmp_path, camera):
+    """episervo_services.ros2_base and ros2_camera as a launch starts them (their flags),
+    against a robot on raw bridge keys: the camera's frames come out as camera/image, the
+    ground truth as sim/pose, commands go out as Twist; odometry silent: zero, the fault in
+    episervo's odometry."""
+    from episervo.camera.files import save_calibration
+    from episervo.messages import ImageMsg, PoseMsg
+    from episervo_services import ros2_base, ros2_camera
+
+    save_calibration(camera, tmp_path / "camera.toml")
+    ep, stop, feeding = free_endpoint(), threading.Event(), threading.Event()
+    flags = ["--connect", ep, "--transport", "zenoh-bridge", "--ros-namespace", "sim"]
+    with router(ep), client(ep, name="robot") as robot, client(ep) as c:
+        cmds: list[bytes] = []
+        robot.subscribe_bytes("sim/cmd_vel", lambda k, b, t: cmds.append(b))
+        pubs = {k: robot.publisher(f"sim/{k}") for k in ("odom", "ground_truth", "camera/image")}
+        odom, poses, images = [], [], []
+        c.subscribe(c.keys.odom, OdometryMsg, odom.append)
+        c.subscribe(c.keys.pose, PoseMsg, poses.append)
+        c.subscribe(c.keys.image, ImageMsg, images.append, max_bytes=1 << 22)
+        cmd = c.publisher(c.keys.cmd_vel)
+        frame = ros_image(camera.height, camera.width)
+
+        def feed():
+            while not stop.wait(0.03):
+                if feeding.is_set():
+                    pubs["odom"].put_bytes(ros_odometry(0.5, 0.25, 0.1))
+                    pubs["ground_truth"].put_bytes(ros_odometry(-3.0, 1.0, -2.0, "world"))
+                pubs["camera/image"].put_bytes(frame)
+
+        feeding.set()
+        threading.Thread(target=feed, daemon=True).start()
+        a = ros2_base.parser().parse_args(
+            flags
+            + ["--ground-truth-topic", "ground_truth", "--latch", "none", "--odom-timeout", "0.3"]
+        )
+        base = ros2_base.make(a, ZenohOptions(connect=(ep,)), stop)
+        a = ros2_camera.parser().parse_args(
+            flags + ["--calibration", str(tmp_path / "camera.toml")]
+        )
+        cam = ros2_camera.make(a, ZenohOptions(connect=(ep,)), stop)
+        threads = [
+            threading.Thread(target=lambda n=n: n.__enter__().run(), daemon=True)
+            for n in (base, cam)
+        ]
+        for th in threads:
+            th.start()
+        try:
+            assert wait_for(lambda: poses and images and odom and cmds, 15)
+            assert (poses[-1].x, poses[-1].y) == pytest.approx((-3.0, 1.0))
+            assert (odom[-1].x, odom[-1].y, odom[-1].fault) == (0.5, 0.25, None)
+            assert images[-1].to_array().shape == (camera.height, camera.width)
+
+            def driven() -> bool:
+                cmd.put(TwistMsg(time.time(), -1, 0.2, 0.0, 0.0))
+                return ser.deserialize_message(cmds[-1], geometry.Twist).linear.x > 0
+
+            assert wait_for(driven, 5, 0.05)
+            feeding.clear()  # the robot's odometry stops: a fault, zero at once
+            assert wait_for(lambda: odom[-1].fault is not None, 5)
+            assert odom[-1].fault.startswith("robot odometry silent for")
+            n = len(cmds)
+            assert wait_for(lambda: len(cmds) > n + 3, 5)
+            # (one sent before the fault was seen may still be on its way)
+            assert all(
+                ser.deserialize_message(b, geometry.Twist).linear.x == 0 for b in cmds[n + 1 :]
+            )
+            assert base.status()["ros2"]["topics"]["/sim/odom"]["count"] > 0
+        finally:
+            stop.set()
+            for th in threads:
+                th.join(10)
+            base.__exit__(None, None, None)
+            cam.__exit__(None, None, None)

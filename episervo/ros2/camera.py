@@ -68,6 +68,7 @@ class Ros2Camera(CameraDriver):
         self.refused: dict[str, int] = {}
         self._last_frame = time.monotonic()
         self._said_silent = False
+        self.silences = 0  # times the topic fell silent for silent_s
         transport.subscribe(image_topic, self.typename, self._on_image, SENSOR_DATA)
 
     def _on_image(self, data: bytes, t_ns: int) -> None:
@@ -121,7 +122,13 @@ class Ros2Camera(CameraDriver):
         if new is None:
             if now - self._last_frame > self.silent_s and not self._said_silent:
                 self._said_silent = True
-                log.warning("camera: no image on %s for %.1f s", self.topic, now - self._last_frame)
+                self.silences += 1
+                log.warning(
+                    "camera: no image on %s for %.1f s (silence #%d)",
+                    self.topic,
+                    now - self._last_frame,
+                    self.silences,
+                )
             return None
         self._last_frame, self._said_silent = now, False
         got = self._decode(new[0])
@@ -139,6 +146,7 @@ class Ros2Camera(CameraDriver):
             "frames": self.frames,
             "replaced": self.replaced,
             "refused": dict(self.refused),
+            "silences": self.silences,
         }
 
     def close(self) -> None:

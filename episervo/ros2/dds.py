@@ -16,6 +16,7 @@ while a peer of that QoS is on the topic.
 from __future__ import annotations
 
 import importlib
+import os
 import threading
 import time
 from typing import Any, Callable
@@ -68,18 +69,22 @@ class DdsTransport(Ros2Transport):
     def __init__(self, namespace: str = "", name: str = "episervo"):
         super().__init__(namespace, name)
         rclpy = _import_rclpy()
+        domain = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        if domain and not (domain.isdigit() and int(domain) <= 232):  # Fast DDS would exit
+            raise ConfigError(f"ROS_DOMAIN_ID must be a whole number 0-232, got {domain!r}")
         self._rclpy = rclpy
         self._ctx = rclpy.context.Context()
-        rclpy.init(args=[], context=self._ctx)
         try:
+            rclpy.init(args=[], context=self._ctx)
             self.node = rclpy.create_node(
                 _node_name(name), namespace="/" + self.namespace, context=self._ctx
             )
             self._executor = rclpy.executors.SingleThreadedExecutor(context=self._ctx)
             self._executor.add_node(self.node)
-        except Exception:
+        except Exception as exc:  # e.g. a namespace ROS 2 refuses, ROS_DOMAIN_ID out of range
             rclpy.try_shutdown(context=self._ctx)
-            raise
+            first = (str(exc).splitlines() or [type(exc).__name__])[0].rstrip(":")
+            raise ConfigError(f"cannot start the ROS 2 node {name!r}: {first}") from None
         #: our topics: (we publish, our QoS); those with a peer of incompatible QoS
         self._endpoints: dict[str, tuple[bool, Qos]] = {}
         self._suspect: set[str] = set()
