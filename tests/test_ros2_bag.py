@@ -146,6 +146,7 @@ def test_every_message_of_the_export_deserialises_with_the_bags_own_definitions(
         s = make_reader(f).get_summary()
     assert {sc.encoding for sc in s.schemas.values()} == {"ros2msg"}
     assert {ch.message_encoding for ch in s.channels.values()} == {"cdr"}
+    assert {c.compression for c in s.chunk_indexes} == {"zstd"}
 
 
 def test_every_wire_message_round_trips_through_its_episervo_msgs_definition():

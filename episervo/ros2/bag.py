@@ -70,10 +70,12 @@ class _BagOut:
     """A rosbag2 writer with one connection per (topic, type), made at its first message."""
 
     def __init__(self, out: Path):
-        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
         self.store = msgdefs.register()
         self.writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
+        # zstd chunks, as the recording's: MCAP readers decompress them themselves
+        self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self.writer.open()
         self.conns: dict[tuple[str, str], Any] = {}
         self.counts: dict[str, dict] = {}
