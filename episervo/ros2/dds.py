@@ -29,6 +29,7 @@ from .transport import RELIABLE, OnMessage, Qos, Ros2Transport
 def _import_rclpy():
     try:
         import rclpy
+        import rclpy.duration
         import rclpy.event_handler
         import rclpy.executors
         import rclpy.qos
@@ -90,6 +91,7 @@ class DdsTransport(Ros2Transport):
         self._suspect: set[str] = set()
         self._policies: dict[str, str] = {}  # the policy the last event named
         self._checked = 0.0
+        self._pubs: list[Any] = []
         self._closed = False
         self._spin = threading.Thread(target=self._spin_until_closed, name=f"{name}-rclpy")
         self._spin.daemon = True
@@ -189,6 +191,7 @@ class DdsTransport(Ros2Transport):
         pub = self.node.create_publisher(
             ros_class(typename), name, self._profile(qos), event_callbacks=ev
         )
+        self._pubs.append(pub)
         counter = "published_" + name
 
         def put(data: bytes) -> None:
@@ -221,6 +224,9 @@ class DdsTransport(Ros2Transport):
             return
         self._closed = True
         try:
+            wait = self._rclpy.duration.Duration(seconds=0.2)
+            for pub in self._pubs:  # the last command (the base's zero) delivered, if it can be
+                pub.wait_for_all_acked(wait)
             self._executor.shutdown(timeout_sec=1.0)
             self.node.destroy_node()
         finally:
