@@ -268,6 +268,29 @@ def test_import_of_the_export_reruns_and_reports_as_the_original(run, tmp_path):
     assert calibration(b2) == calibration(rec) == calibration(out)
 
 
+def test_h264_frames_export_decoded_as_image(run, tmp_path):
+    from episervo.ros2 import cdr
+    from episervo.ros2.bag import export_ros2
+
+    rec = tmp_path / "h264.mcap"
+    w = McapRecorder(rec, images=ImagePolicy("h264"))
+    for m in read_recording(run[0]).messages[:20]:  # three frames
+        w.write(m.key, m.payload, m.log_time_ns)
+    w.close()
+    export_ros2([rec], tmp_path / "bag")
+    decoded = [
+        decode(m.payload, ImageMsg).to_array()
+        for m in read_recording(rec).messages
+        if m.key.endswith("/camera/image")
+    ]
+    got = [
+        cdr.read_image(cdr.decode(cdr.IMAGE, raw))
+        for _, raw in _raw(tmp_path / "bag", f"/{ROBOT}/camera/image")
+    ]
+    assert len(got) == len(decoded) == 3
+    assert all(np.array_equal(g, d) for g, d in zip(got, decoded))  # what every reader sees
+
+
 def test_compressed_images_export_as_compressed_image_with_their_bytes(run, tmp_path):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import CompressedImage
