@@ -211,7 +211,7 @@ def tf_message(transforms: list[Any]) -> Any:
 # --- odometry ---------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class OdometryReading:
     """What a nav_msgs/Odometry says of a planar base: stamp (epoch s), pose (x m, y m, yaw
     rad) of ``child_frame_id`` in ``frame_id``, velocity in the child frame (m/s, rad/s)."""
