@@ -118,7 +118,6 @@ class _Exporter:
 
     def _convert(self, key: str, m: Any, t_ns: int) -> None:
         topic, robot = ros_topic(key), _robot_of(key)
-        base, odom = self.frame(robot, BASE_FRAME), self.frame(robot, ODOM_FRAME)
         if isinstance(m, CompressedVideoMsg):
             m = self._video_frame(key, m)
         if isinstance(m, ImageMsg):
@@ -132,30 +131,39 @@ class _Exporter:
             )
             self.bag.write(topic, cdr.COMPRESSED_IMAGE, c, t_ns)
         elif isinstance(m, TwistMsg):
-            tw = cdr.twist_stamped(m.vx, m.vy, m.omega, m.stamp, base)
+            tw = cdr.twist_stamped(m.vx, m.vy, m.omega, m.stamp, self.frame(robot, BASE_FRAME))
             self.bag.write(topic, cdr.TWIST_STAMPED, tw, t_ns)
         elif isinstance(m, OdometryMsg):
-            o = cdr.odometry(
-                m.stamp, m.x, m.y, m.theta, m.vx, m.vy, m.omega, frame_id=odom, child_frame_id=base
-            )
-            self.bag.write(topic, cdr.ODOMETRY, o, t_ns)
-            self.odom[robot] = (m.x, m.y, m.theta)
-            self._tf(cdr.transform(m.stamp, odom, base, m.x, m.y, m.theta), t_ns)
+            self._odometry(topic, robot, m, t_ns)
         elif isinstance(m, PoseMsg):
-            world = self.frame("", WORLD_FRAME)
-            gt = cdr.odometry(m.stamp, m.x, m.y, m.theta, frame_id=world, child_frame_id=base)
-            self.bag.write(
-                f"/{robot}/{GROUND_TRUTH}" if robot else "/" + GROUND_TRUTH, cdr.ODOMETRY, gt, t_ns
-            )
-            o = self.odom.get(robot)
-            if o is None:
-                self._tf(cdr.transform(m.stamp, world, base, m.x, m.y, m.theta), t_ns)
-            else:
-                self._tf(
-                    cdr.transform(m.stamp, world, odom, *world_odom((m.x, m.y, m.theta), o)), t_ns
-                )
+            self._true_pose(robot, m, t_ns)
         else:
             self.bag.write(topic, msgdefs.ros_typename(type(m)), msgdefs.to_ros(m), t_ns)
+
+    def _odometry(self, topic: str, robot: str, m: OdometryMsg, t_ns: int) -> None:
+        base, odom = self.frame(robot, BASE_FRAME), self.frame(robot, ODOM_FRAME)
+        o = cdr.odometry(
+            m.stamp, m.x, m.y, m.theta, m.vx, m.vy, m.omega, frame_id=odom, child_frame_id=base
+        )
+        self.bag.write(topic, cdr.ODOMETRY, o, t_ns)
+        self.odom[robot] = (m.x, m.y, m.theta)
+        self._tf(cdr.transform(m.stamp, odom, base, m.x, m.y, m.theta), t_ns)
+
+    def _true_pose(self, robot: str, m: PoseMsg, t_ns: int) -> None:
+        """The true pose on ground_truth, and world -> odom on /tf (the newest odometry's:
+        in a simulated run the same frame's), or world -> base_link without odometry."""
+        base, world = self.frame(robot, BASE_FRAME), WORLD_FRAME
+        gt = cdr.odometry(m.stamp, m.x, m.y, m.theta, frame_id=world, child_frame_id=base)
+        self.bag.write(
+            f"/{robot}/{GROUND_TRUTH}" if robot else f"/{GROUND_TRUTH}", cdr.ODOMETRY, gt, t_ns
+        )
+        o = self.odom.get(robot)
+        if o is None:
+            tf = cdr.transform(m.stamp, world, base, m.x, m.y, m.theta)
+        else:
+            xyt = world_odom((m.x, m.y, m.theta), o)
+            tf = cdr.transform(m.stamp, world, self.frame(robot, ODOM_FRAME), *xyt)
+        self._tf(tf, t_ns)
 
     def _tf(self, transform: Any, t_ns: int) -> None:
         self.bag.write(TF_TOPIC, cdr.TF_MESSAGE, cdr.tf_message([transform]), t_ns)
