@@ -5,10 +5,11 @@ Zenoh keys of zenoh-bridge-ros2dds (``--transport zenoh-bridge``)."""
 
 from __future__ import annotations
 
-from episervo.drivers.camera import CameraNode
+from episervo.drivers.camera import CameraConfig, CameraNode
 from episervo.ros2.camera import IMAGE_TYPES, Ros2Camera
 from episervo.ros2.transport import add_transport_args, transport_of
 from episervo.runtime import node_parser, run_node
+from episervo.runtime.params import configured
 
 
 def make(args, opt, stop) -> CameraNode:
@@ -24,7 +25,8 @@ def make(args, opt, stop) -> CameraNode:
             image_type=args.image_type,
             mount_height=args.mount_height,
         )
-        return CameraNode(driver, opt, clock="realtime", stop=stop)
+        cfg = configured(CameraConfig(), args.param)  # latency_s; the robot sets the rate
+        return CameraNode(driver, opt, clock="realtime", latency_s=cfg.latency_s, stop=stop)
     except BaseException:
         transport.close()
         raise
