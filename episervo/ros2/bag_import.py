@@ -153,8 +153,12 @@ class _Importer:
                 self._put("sim/pose", PoseMsg(o.t, n, o.x, o.y, o.yaw), t_ns)
         else:
             cls = msgdefs.by_typename()[typename]
-            rest = topic.strip("/").split("/", 1)[-1]
-            self._put(rest, cls.decode(msgdefs.from_ros(m, cls).encode()), t_ns)
+            try:  # checked as every receiver checks it
+                msg = cls.decode(msgdefs.from_ros(m, cls).encode())
+            except (MessageError, ValueError):
+                self.counts["undecodable"] += 1
+                return
+            self._put(topic.strip("/").split("/", 1)[-1], msg, t_ns)
 
     def _image(self, role: str, topic: str, typename: str, m: Any, t_ns: int) -> None:
         if typename == cdr.IMAGE and m.encoding not in cdr.IMAGE_ENCODINGS:
