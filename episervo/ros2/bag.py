@@ -93,7 +93,7 @@ class _BagOut:
         self.writer.close()
 
 
-@dataclass
+@dataclass(kw_only=True)
 class _Exporter:
     """The conversion of one recording's messages (module docstring: the mapping)."""
 
@@ -199,7 +199,7 @@ def export_ros2(parts: Sequence[str | Path], out_dir: str | Path) -> dict:
         raise ConfigError(f"the folder {out.parent} does not exist (create it first)", str(out))
     robots = {_robot_of(k) for k in set_info(list(parts))["channels"]} - {""}
     bag = _BagOut(out)
-    ex = _Exporter(bag, prefixed=len(robots) > 1, odom={}, videos={}, skipped={})
+    ex = _Exporter(bag=bag, prefixed=len(robots) > 1, odom={}, videos={}, skipped={})
     status = ReadResult()
     try:
         for key, schema, t_ns, _, data in iter_recording(list(parts), False, status):

@@ -107,7 +107,7 @@ def _open_bag(bag_dir: Path):
     return reader
 
 
-@dataclass
+@dataclass(kw_only=True)
 class _Importer:
     """The conversion of one bag's messages into a recording (:func:`import_ros2`)."""
 
