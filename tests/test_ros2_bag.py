@@ -360,6 +360,13 @@ def test_bad_input_is_one_line_and_leaves_no_file(run, tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert words in err and "\n" not in err, err
         assert not out.exists() and not list(tmp_path.glob("x.mcap*"))
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "small.png"), np.zeros((240, 320), np.uint8))
+    argv = ["import", "ros2", str(bag), str(out), "--image-topic", f"/{ROBOT}/camera/image"]
+    assert main([*argv, "--desired", str(tmp_path / "small.png")]) == 2
+    assert "the desired image is 320x240, the calibration is 640x640" in capsys.readouterr().err
+    assert not list(tmp_path.glob("x.mcap*"))
     assert (
         main(["import", "ros2", str(tmp_path / "small"), str(out), "--image-topic", "/cam/image"])
         == 2

@@ -316,6 +316,12 @@ def _run_import(imp: _Importer, reader, opts: ImportOptions) -> None:
             img = cv2.imread(str(opts.desired), cv2.IMREAD_GRAYSCALE)
             if img is None:
                 raise ConfigError("cannot read the desired image", str(opts.desired))
+            if img.shape != (imp.calib.height, imp.calib.width):
+                raise ConfigError(
+                    f"the desired image is {img.shape[1]}x{img.shape[0]}, the calibration "
+                    f"is {imp.calib.width}x{imp.calib.height}",
+                    str(opts.desired),
+                )
             imp._put("tracker/desired", ImageMsg.from_array(img, 0.0, -1), t0)
         conns = [c for c in reader.connections if c.topic in imp.roles]
         for c, t_ns, raw in reader.messages(connections=conns):
