@@ -147,6 +147,15 @@ def test_every_message_of_the_export_deserialises_with_the_bags_own_definitions(
     assert {sc.encoding for sc in s.schemas.values()} == {"ros2msg"}
     assert {ch.message_encoding for ch in s.channels.values()} == {"cdr"}
     assert {c.compression for c in s.chunk_indexes} == {"zstd"}
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as r:  # ros2 bag play publishes with these
+        qos = {c.topic: c.ext.offered_qos_profiles[0] for c in r.connections}
+    assert {t for t, q in qos.items() if q.reliability.name == "BEST_EFFORT"} == {
+        f"{p}/camera/image",
+        f"{p}/tracker/desired",
+    }
+    assert qos[f"{p}/base/cmd_vel"].reliability.name == "RELIABLE"
 
 
 def test_every_wire_message_round_trips_through_its_episervo_msgs_definition():

@@ -66,6 +66,34 @@ def _robot_of(key: str) -> str:
     return parts[1] if len(parts) > 2 and parts[0] == "episervo" else ""
 
 
+def offered_qos(typename: str):
+    """The QoS a topic is offered with (what ``ros2 bag play`` publishes it with), as ROS
+    drivers offer them and episervo's ROS 2 drivers expect: images sensor-data (best effort,
+    the last 5), everything else reliable (the last 10); volatile; the rest the defaults."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    image = typename in (cdr.IMAGE, cdr.COMPRESSED_IMAGE)
+    unset = QosTime(0, 0)  # rmw's "unspecified": the default (none)
+    return Qos(
+        history=QosHistory.KEEP_LAST,
+        depth=5 if image else 10,
+        reliability=QosReliability.BEST_EFFORT if image else QosReliability.RELIABLE,
+        durability=QosDurability.VOLATILE,
+        deadline=unset,
+        lifespan=unset,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=unset,
+        avoid_ros_namespace_conventions=False,
+    )
+
+
 class _BagOut:
     """A rosbag2 writer with one connection per (topic, type), made at its first message."""
 
@@ -83,7 +111,10 @@ class _BagOut:
     def write(self, topic: str, typename: str, msg: Any, t_ns: int) -> None:
         conn = self.conns.get((topic, typename))
         if conn is None:
-            conn = self.writer.add_connection(topic, typename, typestore=self.store)
+            qos = [offered_qos(typename)]
+            conn = self.writer.add_connection(
+                topic, typename, typestore=self.store, offered_qos_profiles=qos
+            )
             self.conns[(topic, typename)] = conn
             self.counts[topic] = {"type": typename, "count": 0}
         self.writer.write(conn, t_ns, cdr.encode(typename, msg))
