@@ -105,6 +105,8 @@ def register(sub) -> None:
             metavar="T",
             help=f"{what} (default: the one topic ending in {suffix}; '' for none)",
         )
-    im.add_argument("--robot", help="the recording's robot name (default: the bag's, or robot)")
+    im.add_argument(
+        "--robot", metavar="NAME", help="the recording's robot name (default: the bag's, or robot)"
+    )
     im.add_argument("--force", action="store_true", help="overwrite OUT.mcap")
     im.set_defaults(func=cmd_import)
