@@ -69,6 +69,15 @@ def client(endpoint: str, robot: str = "sim", name: str = "test-client"):
     return Node(name, ZenohOptions(connect=(endpoint,), robot=robot), liveliness=False)
 
 
+def routed(endpoint: str, keys, timeout: float = 30.0) -> bool:
+    """True once the router at ``endpoint`` routes every key of ``keys`` to a subscriber (a
+    probe publisher's matching status), False at ``timeout``: a subscription just declared
+    has reached the router, so a new session that publishes at once (a replay waits 2 s for
+    its subscribers, then goes on) loses nothing on a loaded machine."""
+    with client(endpoint, name="route-probe") as probe:
+        return probe.wait_matched([probe.publisher(k) for k in keys], timeout)
+
+
 def make_deployment(tmp_path, robot: str = "sec", sim: bool = True, **kw):
     """``episervo deploy init`` into tmp_path/deploy-<robot>, its router on a free port."""
     from episervo.deploy import init_deployment

@@ -500,7 +500,14 @@ def test_frame_latencies_from_receive_times():
 def test_replay_withholds_command_keys_unless_allowed(tmp_path):
     """A replay into a live system must not drive the robot: base/cmd_vel, base/estop and
     tracker/teach are not published by default (a subscriber counts them)."""
-    from conftest import client, count_commands, free_endpoint, router, write_command_recording
+    from conftest import (
+        client,
+        count_commands,
+        free_endpoint,
+        routed,
+        router,
+        write_command_recording,
+    )
     from episervo.runtime import Node, ZenohOptions
     from episervo_services.replay import ReplayRefused, replay
 
@@ -509,6 +516,7 @@ def test_replay_withholds_command_keys_unless_allowed(tmp_path):
     ep = free_endpoint()
     with router(ep), client(ep, robot="rp") as sub:
         got = count_commands(sub, "rp")
+        assert routed(ep, ["episervo/rp/base/odom"])
         res = replay(str(p), ZenohOptions(connect=(ep,), robot="rp"), rate=0)
         assert wait_for(lambda: got.get("base/odom", 0) == 20, 10), got
         assert res["withheld_commands"] == 60 and res["messages"] == 20

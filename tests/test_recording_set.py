@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from conftest import client, free_endpoint, router, wait_for
+from conftest import client, free_endpoint, routed, router, wait_for
 from episervo.cli.main import main
 from episervo.messages import ImageMsg, PoseMsg, TwistMsg
 from episervo.recording import McapRecorder, RecordingError, SplitRecorder, read_recording
@@ -80,9 +80,10 @@ def test_a_real_split_recording_is_one_recording_for_info_and_replay(tmp_path, c
 
         with client(ep, robot="t", name="listener") as sub:
             sub.session.declare_subscriber("episervo/t/**", on)
+            assert routed(ep, ("episervo/t/camera/image", "episervo/t/sim/pose"))
             args = ["replay", *map(str, parts), "--connect", ep, "--rate", "0", "--quiet"]
             assert main(args) == 0
-            assert done.wait(30.0)
+            assert done.wait(30.0), (len(got), 2 * N)
         assert "replayed 24 messages" in capsys.readouterr().out
         assert got.count("episervo/t/camera/image") == N
 
