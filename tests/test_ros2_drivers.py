@@ -427,7 +427,7 @@ def test_the_ros2_nodes_drive_a_bridged_robot_and_stop_it_when_its_odometry_stop
             assert all(
                 ser.deserialize_message(b, geometry.Twist).linear.x == 0 for b in cmds[n + 1 :]
             )
-            assert base.status()["ros2"]["topics"]["/sim/odom"]["count"] > 0
+            assert base.status()["ros2"]["topics"]["sim/odom"]["count"] > 0
         finally:
             stop.set()
             for th in threads:

@@ -33,8 +33,8 @@ CMD_VEL_TYPES = {"twist": cdr.TWIST, "twist_stamped": cdr.TWIST_STAMPED}
 class _PoseTopic:
     """The newest planar pose on a nav_msgs/Odometry topic, and when it came."""
 
-    def __init__(self, name: str):
-        self.name = name
+    def __init__(self, name: str, where: str):
+        self.name, self.where = name, where  # its address; in words (topic /odom)
         self.pose: tuple[float, float, float] | None = None
         self.at: float | None = None  # monotonic s of the last one
         self.count = 0
@@ -74,12 +74,13 @@ class Ros2Base(BaseDriver):
         self.started = clock()
         self._lock = threading.Lock()
         self._put = transport.publisher(cmd_vel_topic, self.cmd_type, RELIABLE)
-        self.cmd_topic = transport.resolve(cmd_vel_topic)
-        self.odom = _PoseTopic(transport.resolve(odom_topic))
+        self.cmd_topic = transport.address(cmd_vel_topic)
+        self.odom = _PoseTopic(transport.address(odom_topic), transport.where(odom_topic))
         transport.subscribe(odom_topic, cdr.ODOMETRY, self._on(self.odom), RELIABLE)
         self.truth: _PoseTopic | None = None
         if ground_truth_topic:
-            self.truth = _PoseTopic(transport.resolve(ground_truth_topic))
+            gt = ground_truth_topic
+            self.truth = _PoseTopic(transport.address(gt), transport.where(gt))
             transport.subscribe(ground_truth_topic, cdr.ODOMETRY, self._on(self.truth), RELIABLE)
 
     def _on(self, topic: _PoseTopic) -> Callable[[bytes, int], None]:
@@ -88,7 +89,7 @@ class Ros2Base(BaseDriver):
                 pose = cdr.read_odometry(cdr.decode(cdr.ODOMETRY, data)).pose
             except MessageError as exc:
                 self.transport.counters.warn(
-                    self.transport.name, "malformed_odometry", "on %s: %s", topic.name, exc
+                    self.transport.name, "malformed_odometry", "on %s: %s", topic.where, exc
                 )
                 return
             with self._lock:
@@ -125,20 +126,20 @@ class Ros2Base(BaseDriver):
         if silent <= self.odom_timeout_s:
             return None
         if at is None:
-            return f"no robot odometry yet ({silent:.1f} s; topic {self.odom.name})"
-        return f"robot odometry silent for {silent:.1f} s (topic {self.odom.name})"
+            return f"no robot odometry yet ({silent:.1f} s; {self.odom.where})"
+        return f"robot odometry silent for {silent:.1f} s ({self.odom.where})"
 
     def wait_ready(self, timeout_s: float, stop: threading.Event | None = None) -> list[str]:
         """Wait (bounded, ends early on ``stop``) for the first odometry and, with a
         ground-truth topic, the first ground truth (the base node decides at start whether
-        it publishes a ground-truth pose). Returns the topics still silent."""
+        it publishes a ground-truth pose). Returns the topics still silent, in words."""
         end = time.monotonic() + timeout_s
         waiting = [t for t in (self.odom, self.truth) if t is not None]
         for t in waiting:
             while not t.got.wait(0.05):
                 if time.monotonic() >= end or (stop is not None and stop.is_set()):
                     break
-        return [t.name for t in waiting if not t.got.is_set()]
+        return [t.where for t in waiting if not t.got.is_set()]
 
     def status(self) -> dict:
         """For the node's status: the transport's and each topic's count and age."""

@@ -52,6 +52,12 @@ class BridgeTransport(Ros2Transport):
     def key(self, topic: str) -> str:
         return bridge_key(topic, self.namespace)
 
+    def address(self, topic: str) -> str:
+        return self.key(topic)
+
+    def where(self, topic: str) -> str:
+        return f"key {self.key(topic)}"
+
     def publisher(self, topic: str, typename: str, qos: Qos = RELIABLE) -> Callable[[bytes], None]:
         key = self.key(topic)
         pub = self._pubs[key] = self.node.publisher(key)

@@ -58,7 +58,7 @@ class Ros2Camera(CameraDriver):
         self.transport, self.own_transport = transport, own_transport
         self.calibration, self.mount_height = calibration, mount_height
         self.typename = IMAGE_TYPES[image_type]
-        self.topic = transport.resolve(image_topic)
+        self.topic, self.where = transport.address(image_topic), transport.where(image_topic)
         self.wait_s, self.silent_s = wait_s, silent_s
         self._cond = threading.Condition()
         self._new: tuple[bytes, int] | None = None
@@ -83,7 +83,7 @@ class Ros2Camera(CameraDriver):
         if n == 1:
             log.warning(
                 "camera: frame on %s refused: %s (more counted: refused.%s)",
-                self.topic,
+                self.where,
                 line,
                 cause,
             )
@@ -124,8 +124,9 @@ class Ros2Camera(CameraDriver):
                 self._said_silent = True
                 self.silences += 1
                 log.warning(
-                    "camera: no image on %s for %.1f s (silence #%d)",
-                    self.topic,
+                    "camera: no image on %s %s %.1f s (silence #%d)",
+                    self.where,
+                    "for" if self.frames or self.refused else "yet, after",
                     now - self._last_frame,
                     self.silences,
                 )

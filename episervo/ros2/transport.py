@@ -75,6 +75,14 @@ class Ros2Transport(abc.ABC):
     def resolve(self, topic: str) -> str:
         return resolve(topic, self.namespace)
 
+    def address(self, topic: str) -> str:
+        """Where ``topic``'s messages travel: its ROS 2 name (a bridge: its Zenoh key)."""
+        return self.resolve(topic)
+
+    def where(self, topic: str) -> str:
+        """``topic`` in words, for a line of the log: ``topic /bot1/odom``."""
+        return f"topic {self.address(topic)}"
+
     @abc.abstractmethod
     def publisher(self, topic: str, typename: str, qos: Qos = RELIABLE) -> Callable[[bytes], None]:
         """A function publishing CDR bytes of ``typename`` on ``topic``."""
