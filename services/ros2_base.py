@@ -22,6 +22,8 @@ class Ros2BaseNode(BaseNode):
     bounded) for the robot's first odometry and ground truth; its status says the ROS 2
     side (transport, topics, their age, problems)."""
 
+    driver: Ros2Base
+
     def __init__(self, driver: Ros2Base, opt, *, ready_timeout_s: float = 10.0, **kw):
         super().__init__(driver, opt, **kw)
         self.ready_timeout_s = ready_timeout_s
