@@ -1,6 +1,8 @@
 """The one CDR codec of the ROS 2 side, over rosbags' type store (``Stores.LATEST``): the
 bytes rclpy's ``serialize_message`` gives, with their 4-byte encapsulation header
-(``00 01 00 00``, little-endian), and no ROS installed.
+(``00 01 00 00``, little-endian), and no ROS installed. Byte for byte but for alignment
+padding: rosbags writes zeros there, rclpy (Fast CDR) leaves what was in memory, so two
+rclpy serialisations of one message may differ; each side decodes the other's bytes.
 
 ``encode(typename, msg) -> bytes`` and ``decode(typename, data) -> msg`` (a rosbags message
 object); their errors are a :class:`~episervo.errors.MessageError` naming the type and what
