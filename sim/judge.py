@@ -5,7 +5,9 @@ It writes once, at the controller's first terminal phase (then exits), or when s
 before (verdict TIMEOUT). Times are seconds since the first controller state; start_pose is
 the first pose the base published. The final pose is, as in the in-process runner, the one
 ``delay_frames`` steps after the terminal frame (the commands the base still had to apply;
-lockstep), or the newest if it does not come within 2 s (``final_pose_seq`` says which).
+lockstep), or the newest if it does not come within 2 s (``final_pose_seq`` says which);
+with ``--final-pose rest`` (a camera that numbers its own frames, as a ROS 2 robot's does),
+the first pose after the terminal state at which the robot has stood still for 0.3 s.
 
 After ``episervo teach`` the goal is where the taught image was taken (:mod:`episervo_sim.taught`),
 not the scenario's: ``goal`` says which, ``taught`` how it was found. When that pose cannot
@@ -30,12 +32,30 @@ from .taught import PoseHistory
 
 #: the controller's terminal phases, by name (declared in episervo.control.types)
 TERMINAL = TERMINAL_PHASE_NAMES
+#: --final-pose rest: the robot stands still when its pose has not changed for this long, s
+#: (a pose repeated once is a base publishing faster than its robot's ground truth comes)
+REST_S = 0.3
 
 
 class JudgeNode(Node):
-    def __init__(self, opt, stop=None, *, scenario: Scenario, out: Path, delay_frames: int = 0):
+    def __init__(
+        self,
+        opt,
+        stop=None,
+        *,
+        scenario: Scenario,
+        out: Path,
+        delay_frames: int = 0,
+        final_pose: str = "seq",
+    ):
         super().__init__("judge", opt, stop)
         self.delay_frames = delay_frames
+        #: "seq": the pose numbered as the terminal frame (+ delay_frames); "rest": the first
+        #: pose after the terminal state at which the robot has stood still for REST_S, for
+        #: a camera whose frames are not numbered by the base's steps (a ROS 2 robot's)
+        self.final_by = final_pose
+        self._rest: PoseMsg | None = None
+        self._still_since = 0.0  # monotonic s: since when the pose has not changed
         self.poses: dict[int, PoseMsg] = {}  # the last poses by seq
         self.got_final = threading.Event()
         self.t_first_pose: float | None = None  # monotonic s: the loop's first step
@@ -90,6 +110,11 @@ class JudgeNode(Node):
 
     def _on_pose(self, m: PoseMsg) -> None:
         with self.lock:
+            last, now = self.pose, time.monotonic()
+            if last is None or (m.x, m.y, m.theta) != (last.x, last.y, last.theta):
+                self._still_since = now
+            elif self.done.is_set() and self._rest is None and now - self._still_since >= REST_S:
+                self._rest = m
             self.pose = m
             if self.first_pose is None:
                 self.first_pose, self.t_first_pose = m, time.monotonic()
@@ -104,6 +129,8 @@ class JudgeNode(Node):
         the lock)."""
         if self.final is None or self.final.phase not in TERMINAL:
             return None
+        if self.final_by == "rest":
+            return self._rest
         return self.poses.get(self.final.seq + self.delay_frames)
 
     def run(self) -> int:
@@ -191,6 +218,14 @@ def parser():
         metavar="D",
         help="the base's --delay-frames: the final pose is D steps after the terminal frame",
     )
+    p.add_argument(
+        "--final-pose",
+        choices=("seq", "rest"),
+        default="seq",
+        help="seq: the pose of the terminal frame's step (+ D); rest: the first pose after "
+        "the terminal state at which the robot stands still (a camera that numbers its own "
+        "frames, e.g. a ROS 2 robot's); either: the newest after 2 s",
+    )
     return p
 
 
@@ -202,6 +237,7 @@ def entry(argv=None) -> int:
             scenario=load_scenario(a.scenario),
             out=Path(a.out),
             delay_frames=a.delay_frames,
+            final_pose=a.final_pose,
         ),
         parser(),
         argv,

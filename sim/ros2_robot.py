@@ -390,9 +390,11 @@ def main(argv=None) -> int:
         print(robot.describe(), flush=True)
         robot.run()
         b = robot.base
+        pose, _ = b.step()
         print(
-            f"sim_robot: stopped; cmd_vel {b.commands} (rejected {b.rejected}), "
-            f"published {robot.published}",
+            f"sim_robot: stopped at ({pose[0]:.6f} m, {pose[1]:.6f} m, "
+            f"{math.degrees(pose[2]):.5f} deg) in the world; cmd_vel {b.commands} "
+            f"(rejected {b.rejected}), published {robot.published}",
             flush=True,
         )
     finally:

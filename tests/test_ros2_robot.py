@@ -10,16 +10,20 @@ Every rclpy process of a test gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a
 ROS_DOMAIN_ID of the test's own (the launcher passes its environment to its children), so
 two tests at once never hear each other."""
 
+import json
 import math
+import os
 import random
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
-from conftest import client, free_endpoint, wait_for
+from conftest import NEAR_START, client, free_endpoint, status_of, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the acceptance of issue 26, tighter than the paper scenario's own tolerance
@@ -66,6 +70,39 @@ def test_the_robot_writes_its_cameras_calibration(tmp_path):
     out = tmp_path / "camera.toml"
     assert main(["--scenario", "warehouse", "--write-calibration", str(out)]) == 0
     assert load_calibration(out) == VirtualCamera(load_scenario("warehouse")).camera
+
+
+def test_the_judge_at_rest_scores_where_the_robot_stopped(monkeypatch, tmp_path):
+    """--final-pose rest: not the pose numbered as the terminal frame (a ROS 2 camera's
+    numbers are its own), nor a pose repeated once, but the first after the terminal state
+    that held for 0.3 s."""
+    from episervo.messages import ControllerStateMsg, PoseMsg
+    from episervo.runtime import ZenohOptions
+    from episervo_sim import judge
+    from episervo_sim.scenario import load_scenario
+
+    now = [10.0]
+    monkeypatch.setattr(judge.time, "monotonic", lambda: now[0])
+    j = judge.JudgeNode(
+        ZenohOptions(), scenario=load_scenario("paper"), out=tmp_path / "m.json", final_pose="rest"
+    )
+
+    def pose(seq, x):  # at 8 Hz (exact in binary)
+        now[0] += 0.125
+        j._on_pose(PoseMsg(now[0], seq, x, 0.0, 0.0))
+
+    for seq in range(5):
+        pose(seq, 0.1 - 0.02 * seq)
+    done = dict(reason="at the goal", xi=0.0, s=0.0, n_pairs=50, vx=0.0, vy=0.0, omega=0.0)
+    j._on_state(ControllerStateMsg(stamp=now[0], seq=2, phase="DONE", **done))
+    assert j._final_pose() is None  # not seq 2's pose
+    pose(5, 0.01)
+    pose(6, 0.01)  # repeated once: the robot may still move
+    pose(7, 0.005)
+    for seq in range(8, 13):
+        pose(seq, 0.005)
+    rest = j._final_pose()
+    assert rest is not None and rest.seq == 10 and rest.x == 0.005 and j.got_final.is_set()
 
 
 def test_the_launch_files_load_with_the_robot_apart_from_zenoh():
@@ -270,3 +307,202 @@ def _robot_log(tmp_path: Path) -> str:
 def _yaw(m) -> float:
     q = m.pose.pose.orientation
     return 2 * math.atan2(q.z, q.w)
+
+
+# ------------------------------------------------------------------ launches
+def ros2_launch_file(tmp_path: Path, src: str, **replace: str) -> Path:
+    """A copy of deploy/<src> whose robot starts at :data:`conftest.NEAR_START` (and the
+    bridge's endpoint, where there is one, on a free port)."""
+    text = (ROOT / "deploy" / src).read_text()
+    start = '"--scenario", "paper", "--transport"'
+    replace = {start: f'"--scenario", "paper", "--start", "{NEAR_START}", "--transport"'} | replace
+    for a, b in replace.items():
+        assert a in text, a
+        text = text.replace(a, b)
+    p = tmp_path / src
+    p.write_text(text)
+    return p
+
+
+class Launch:
+    """``launch()`` of a file on a thread, plain (the tests join its router with their own
+    clients), ended through its stop event when the test leaves the block."""
+
+    def __init__(self, path: Path, out: Path):
+        from episervo.launch import launch
+
+        self.out, self.rc, self.stop_event = out, None, threading.Event()
+
+        def run():
+            self.rc = launch(
+                str(path), out=str(out), quiet=True, stop=self.stop_event, insecure=True
+            )
+
+        self.thread = threading.Thread(target=run, daemon=True)
+        self.thread.start()
+
+    def connect(self, timeout: float = 60.0) -> str:
+        f = self.out / "launch.json"
+        assert wait_for(f.exists, timeout), f"no {f}"
+        return json.loads(f.read_text())["connect"]
+
+    def pid(self, name: str, timeout: float = 60.0) -> int:
+        def known():
+            try:
+                return name in json.loads((self.out / "pids.json").read_text())
+            except (OSError, ValueError):
+                return False
+
+        assert wait_for(known, timeout), f"no {name} in pids.json"
+        return json.loads((self.out / "pids.json").read_text())[name]
+
+    def join(self, timeout: float) -> bool:
+        self.thread.join(timeout)
+        return not self.thread.is_alive()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.thread.is_alive():
+            self.stop_event.set()
+            self.thread.join(30)
+
+
+def check_metrics(out: Path) -> dict:
+    """The run's metrics.json: DONE, within 1 cm and 0.1 deg by the ground truth."""
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["verdict"] == "DONE" and m["converged"] and m["false_done"] is False, m["reason"]
+    assert m["position_error_m"] <= TOL_M and abs(m["heading_error_deg"]) <= TOL_DEG, m
+    return m
+
+
+class Watch:
+    """What a test client sees of a launch: episervo's base odometry (its applied output),
+    the controller's commands and states, the ground truth, with receive times."""
+
+    def __init__(self, c):
+        from episervo.messages import ControllerStateMsg, OdometryMsg, PoseMsg, TwistMsg
+
+        self.lock = threading.Lock()
+        self.seen: dict[str, list] = {"odom": [], "cmd": [], "state": [], "pose": []}
+        for name, key, cls in (
+            ("odom", c.keys.odom, OdometryMsg),
+            ("cmd", c.keys.cmd_vel, TwistMsg),
+            ("state", c.keys.state, ControllerStateMsg),
+            ("pose", c.keys.pose, PoseMsg),
+        ):
+            c.subscribe(key, cls, lambda m, name=name: self._keep(name, m))
+
+    def _keep(self, name, m) -> None:
+        with self.lock:
+            self.seen[name].append((time.monotonic(), m))
+
+    def since(self, name: str, t: float) -> list:
+        with self.lock:
+            return [(ti, m) for ti, m in self.seen[name] if ti >= t]
+
+
+def zero_after(watch: Watch, t: float) -> float | None:
+    """When the base's output was first zero after ``t`` (monotonic s), or None."""
+    zero = [ti for ti, m in watch.since("odom", t) if m.vx == m.vy == m.omega == 0.0]
+    return zero[0] if zero else None
+
+
+#: episervo's base node's deadman (ros2_base --timeout), s
+DEADMAN_S = 0.5
+
+
+def moving_since(watch: Watch, t: float) -> bool:
+    return any(abs(m.vx) + abs(m.vy) + abs(m.omega) > 1e-3 for _, m in watch.since("odom", t))
+
+
+def stall(robot: int, watch: Watch, seconds: float = 2.0) -> float:
+    """SIGSTOP the ROS robot for ``seconds``: episervo's base commands zero within its
+    deadman of the last command it had (or of the stall). Returns when it was resumed."""
+    os.kill(robot, signal.SIGSTOP)
+    t_stop = time.monotonic()
+    try:
+        assert wait_for(lambda: zero_after(watch, t_stop) is not None, seconds)
+        time.sleep(max(0.0, t_stop + seconds - time.monotonic()))
+    finally:
+        os.kill(robot, signal.SIGCONT)
+    t_cont = time.monotonic()
+    t_zero = zero_after(watch, t_stop)
+    held = [m for ti, m in watch.since("odom", t_zero) if ti < t_cont]
+    assert all(m.vx == m.vy == m.omega == 0.0 for m in held), "the base moved while stalled"
+    last = [ti for ti, m in watch.since("cmd", t_stop) if ti < t_zero and (m.vx or m.vy or m.omega)]
+    late = t_zero - max([t_stop] + last)
+    # the deadman plus one of the base's periods and delivery slack on a loaded machine
+    assert late <= DEADMAN_S + 0.15, late
+    print(f"stalled robot: base output zero {late:.3f} s after the last command")
+    return t_cont
+
+
+def silence_odometry(robot: int, watch: Watch, c) -> float:
+    """SIGUSR1: the ROS robot's odom stops. The base node says so (status, fault) and the
+    controller pauses; the base commands zero, and the robot stands. SIGUSR1 again."""
+    os.kill(robot, signal.SIGUSR1)
+    t_mute = time.monotonic()
+    try:
+
+        def paused():
+            return [
+                ti
+                for ti, m in watch.since("state", t_mute)
+                if m.reason.startswith("paused: base fault")
+            ]
+
+        assert wait_for(paused, 5.0), "the controller did not pause"
+        t_paused = paused()[0]
+        said = json.dumps(status_of(c, "base"))
+        assert "odom" in said and "silent" in said, said
+        time.sleep(1.0)  # the robot's own timeout of the last command, and some
+        t = time.monotonic()
+        time.sleep(1.0)
+        outputs = watch.since("odom", t_paused + 0.2)
+        assert outputs and all(m.vx == m.vy == m.omega == 0.0 for _, m in outputs)
+        assert all(m.fault for _, m in watch.since("odom", t_paused + 0.2))
+        poses = [(m.x, m.y, m.theta) for _, m in watch.since("pose", t)]
+        assert len(poses) > 10 and len(set(poses)) == 1, "the robot moved"
+    finally:
+        os.kill(robot, signal.SIGUSR1)
+    return time.monotonic()
+
+
+@pytest.mark.multiprocess
+def test_the_dds_launch_converges_through_a_stall_and_silent_odometry(tmp_path, ros_domain):
+    """deploy/ros2-sim.toml (rclpy, real clock): the robot stalled for 2 s and later its
+    odometry silent, the run resumes each time and ends DONE within 1 cm and 0.1 deg by the
+    robot's own ground truth."""
+    pytest.importorskip("rclpy")
+    out = tmp_path / "dds"
+    with Launch(ros2_launch_file(tmp_path, "ros2-sim.toml"), out) as run:
+        with client(run.connect()) as c:
+            w = Watch(c)
+            robot = run.pid("robot")
+            assert wait_for(lambda: moving_since(w, 0.0), 180), "the robot never moved"
+            t = stall(robot, w)
+            assert wait_for(lambda: moving_since(w, t), 30), "the run did not resume"
+            t = silence_odometry(robot, w, c)
+            assert wait_for(lambda: moving_since(w, t), 30), "the run did not resume"
+            assert run.join(240), "the run did not finish"
+    assert run.rc == 0
+    m = check_metrics(out)
+    print(f"dds: {m['verdict']} {m['position_error_m']:.4f} m {m['heading_error_deg']:.3f} deg")
+
+
+@pytest.mark.multiprocess
+def test_the_zenoh_bridge_launch_converges(tmp_path):
+    """deploy/ros2-bridge-sim.toml: no DDS anywhere, the robot's bridge on an endpoint of its
+    own; DONE within 1 cm and 0.1 deg by the robot's ground truth."""
+    pytest.importorskip("rclpy")
+    out = tmp_path / "bridge"
+    path = ros2_launch_file(
+        tmp_path, "ros2-bridge-sim.toml", **{"tcp/127.0.0.1:7448": free_endpoint()}
+    )
+    with Launch(path, out) as run:
+        assert run.join(300), "the run did not finish"
+    assert run.rc == 0
+    m = check_metrics(out)
+    print(f"bridge: {m['verdict']} {m['position_error_m']:.4f} m {m['heading_error_deg']:.3f} deg")
