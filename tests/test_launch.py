@@ -352,3 +352,45 @@ def test_a_process_option_is_read_as_argparse_reads_it():
     )
     assert p.option("--delay-frames") == "2"  # the last one given wins
     assert p.option("--rate") == "30" and p.option("--state", "none") == "none"
+
+
+def test_a_free_ros_domain_is_one_no_participant_of_this_host_is_in(tmp_path):
+    """``ros_domain = "free"``: a domain whose RTPS discovery ports are free (a socket bound on
+    one, as a DDS participant binds it, takes its domain out); a ROS_DOMAIN_ID in the
+    environment wins; a number is that domain; other values are refused in one line."""
+    import random
+    import socket
+
+    from episervo.launch.ros_domain import FREE_DOMAINS, discovery_port, domain_in_use, ros_env
+
+    rng = random.Random(3)
+    taken = [d for d in rng.sample(list(FREE_DOMAINS), 40) if not domain_in_use(d)][:3]
+    socks = []
+    try:
+        for i, d in enumerate(taken):  # participant 0, 1, 2 of three domains
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("0.0.0.0", discovery_port(d, i)))
+            socks.append(s)
+        assert all(domain_in_use(d) for d in taken)
+        drawn = {int(ros_env("free", {})["ROS_DOMAIN_ID"]) for _ in range(60)}
+        assert drawn and not drawn & set(taken) and drawn <= set(FREE_DOMAINS)
+    finally:
+        for s in socks:
+            s.close()
+    assert not any(domain_in_use(d) for d in taken)
+    env = ros_env("free", {})
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert ros_env("free", {"ROS_DOMAIN_ID": "7"}) == {}
+    assert "ROS_AUTOMATIC_DISCOVERY_RANGE" not in ros_env(
+        "free", {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+    )
+    assert ros_env(12, {}) == {"ROS_DOMAIN_ID": "12"}
+    assert ros_env(None, {}) == {}
+    for bad in ('"any"', "233", "-1", "1.5"):
+        f = tmp_path / "bad.toml"
+        f.write_text(
+            f'[launch]\nros_domain = {bad}\n[[process]]\nname = "router"\nrole = "router"\n'
+            'module = "episervo_services.router"\n'
+        )
+        with pytest.raises(ConfigError, match=r"ros_domain: expected \"free\" or a ROS domain id"):
+            load_launch(f)

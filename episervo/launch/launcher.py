@@ -31,6 +31,7 @@ from ..runtime.runs import new_record, process_identity, update_record, write_re
 from .children import Child
 from ..runtime.keys import check_robot_name
 from .isolation import free_port, port_in_use, tcp_host_port, wait_listening
+from .ros_domain import ros_env
 from .monitor import MonitorNode, ProgressLine
 from .outcome import finish
 from .params import apply_sets
@@ -95,8 +96,12 @@ class Launch:
             )
             spec.processes.insert(0, recorder)
         self.connect = spec.connect or f"tcp/127.0.0.1:{free_port()}"
+        self.bridge = f"tcp/127.0.0.1:{free_port()}"
         subst = {"run": str(run), "robot": spec.robot, "connect": self.connect}
+        subst["bridge"] = self.bridge
         env = dict(os.environ, PYTHONUNBUFFERED="1", **{RUN_DIR_ENV: str(run)})
+        self.ros_env = ros_env(spec.ros_domain, os.environ)
+        env.update(self.ros_env)
         order = [Role.ROUTER, Role.SETUP, Role.RECORDER]
         procs = sorted(
             spec.processes, key=lambda p: order.index(p.role) if p.role in order else len(order)
@@ -387,6 +392,7 @@ def _announce(la: Launch, path: str, clients: str | None, o: LaunchOptions) -> N
             "file": str(Path(path).resolve()),
             "robot": spec.robot,
             "connect": la.connect,
+            "ros_domain_id": la.ros_env.get("ROS_DOMAIN_ID"),
             "pid": os.getpid(),
             "pid_id": process_identity(os.getpid()),
         },

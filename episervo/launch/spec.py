@@ -59,6 +59,9 @@ LAUNCH_KEYS = {
     "start_window_s": "an exit within this many seconds of a start is a start failure",
     "zenoh_configs": "a folder of Zenoh configs: <name>.json5 is given to the process of that "
     "name as --config, launch.json5 is the launcher's own session (a deployment's DIR/zenoh)",
+    "ros_domain": 'the children\'s ROS_DOMAIN_ID: "free" (a domain no DDS participant of this '
+    "host is in, and discovery on this host only) or a number 0-232; an ROS_DOMAIN_ID in the "
+    "environment wins",
 }
 #: [[process]] keys
 PROCESS_KEYS = {
@@ -66,7 +69,7 @@ PROCESS_KEYS = {
     "role": "one of the Role values",
     "module": "run as `python -m <module>` (exactly one of module and script)",
     "script": "run a Python file; a relative path is from the launch file's folder",
-    "args": "arguments; {run}, {robot} and {connect} are substituted",
+    "args": "arguments; {run}, {robot}, {connect} and {bridge} are substituted",
     "restart": "never | on-failure | always",
     "max_restarts": "restarts allowed over the launch (then the child stays down)",
     "restart_delay_s": "wait this long before a restart",
@@ -111,6 +114,7 @@ class LaunchSpec:
     max_start_failures: int = 3
     start_window_s: float = 10.0
     zenoh_configs: str | None = None
+    ros_domain: str | int | None = None
     processes: list[ProcessSpec] = field(default_factory=list)
     source: str = ""
 
@@ -146,8 +150,9 @@ _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 #: <zenoh_configs>/launch.json5)
 RESERVED_NAMES = ("launch",)
 _MODULE = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
-#: what args may substitute
-PLACEHOLDERS = ("run", "robot", "connect")
+#: what args may substitute ({bridge}: a second free loopback endpoint of the launch, for a
+#: Zenoh bridge such as zenoh-bridge-ros2dds or the simulated ROS 2 robot's stand-in)
+PLACEHOLDERS = ("run", "robot", "connect", "bridge")
 
 
 def _number(v: Any) -> bool:
@@ -184,6 +189,10 @@ LAUNCH_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
         "a number of seconds in [0, 1e9]",
     ),
     "zenoh_configs": (lambda v: isinstance(v, str) and bool(v), "a folder (a string)"),
+    "ros_domain": (
+        lambda v: v == "free" or (_whole(v) and 0 <= v <= 232),
+        '"free" or a ROS domain id 0-232',
+    ),
 }
 PROCESS_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "name": (
@@ -199,7 +208,8 @@ PROCESS_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "script": (lambda v: isinstance(v, str) and bool(v), "a file path (a string)"),
     "args": (
         _args_ok,
-        "a list of strings, with only {run}, {robot} and {connect} in braces ({{ }} for a brace)",
+        "a list of strings, with only {run}, {robot}, {connect} and {bridge} in braces ({{ }} "
+        "for a brace)",
     ),
     "restart": (lambda v: isinstance(v, str), "a string (a restart policy)"),
     "max_restarts": (lambda v: _whole(v) and v >= 0, "a whole number >= 0"),
