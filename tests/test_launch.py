@@ -88,6 +88,7 @@ def test_deploy_files_declare_roles_and_load(tmp_path):
         "sim-realtime.toml",
         "examples/example-driver.toml",
         "examples/real-camera.toml",
+        "examples/ros2-robot.toml",
     ):
         spec = load_launch(ROOT / "deploy" / f)
         roles = {p.role for p in spec.processes}
