@@ -7,8 +7,8 @@ deadman and the run resumes; its odometry silent, the base node says so and the 
 pauses. The paper start and the warehouse are CLI runs (the issue's closing note).
 
 Every rclpy process of a test gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a
-ROS_DOMAIN_ID of the test's own (the launcher passes its environment to its children), so
-two tests at once never hear each other."""
+ROS_DOMAIN_ID of its own (the robot alone: the test's; a launch: its free one), so two
+tests at once never hear each other."""
 
 import json
 import math
@@ -311,8 +311,7 @@ def _yaw(m) -> float:
 
 # ------------------------------------------------------------------ launches
 def ros2_launch_file(tmp_path: Path, src: str, **replace: str) -> Path:
-    """A copy of deploy/<src> whose robot starts at :data:`conftest.NEAR_START` (and the
-    bridge's endpoint, where there is one, on a free port)."""
+    """A copy of deploy/<src> whose robot starts at :data:`conftest.NEAR_START`."""
     text = (ROOT / "deploy" / src).read_text()
     start = '"--scenario", "paper", "--transport"'
     replace = {start: f'"--scenario", "paper", "--start", "{NEAR_START}", "--transport"'} | replace
@@ -471,11 +470,12 @@ def silence_odometry(robot: int, watch: Watch, c) -> float:
 
 
 @pytest.mark.multiprocess
-def test_the_dds_launch_converges_through_a_stall_and_silent_odometry(tmp_path, ros_domain):
-    """deploy/ros2-sim.toml (rclpy, real clock): the robot stalled for 2 s and later its
-    odometry silent, the run resumes each time and ends DONE within 1 cm and 0.1 deg by the
-    robot's own ground truth."""
+def test_the_dds_launch_converges_through_a_stall_and_silent_odometry(tmp_path, monkeypatch):
+    """deploy/ros2-sim.toml (rclpy, real clock, a free ROS domain of the launch's own): the
+    robot stalled for 2 s and later its odometry silent, the run resumes each time and ends
+    DONE within 1 cm and 0.1 deg by the robot's own ground truth."""
     pytest.importorskip("rclpy")
+    monkeypatch.delenv("ROS_DOMAIN_ID", raising=False)  # the launch's ros_domain = "free"
     out = tmp_path / "dds"
     with Launch(ros2_launch_file(tmp_path, "ros2-sim.toml"), out) as run:
         with client(run.connect()) as c:
@@ -488,6 +488,7 @@ def test_the_dds_launch_converges_through_a_stall_and_silent_odometry(tmp_path, 
             assert wait_for(lambda: moving_since(w, t), 30), "the run did not resume"
             assert run.join(240), "the run did not finish"
     assert run.rc == 0
+    assert 1 <= int(json.loads((out / "launch.json").read_text())["ros_domain_id"]) <= 101
     m = check_metrics(out)
     print(f"dds: {m['verdict']} {m['position_error_m']:.4f} m {m['heading_error_deg']:.3f} deg")
 
@@ -498,9 +499,7 @@ def test_the_zenoh_bridge_launch_converges(tmp_path):
     own; DONE within 1 cm and 0.1 deg by the robot's ground truth."""
     pytest.importorskip("rclpy")
     out = tmp_path / "bridge"
-    path = ros2_launch_file(
-        tmp_path, "ros2-bridge-sim.toml", **{"tcp/127.0.0.1:7448": free_endpoint()}
-    )
+    path = ros2_launch_file(tmp_path, "ros2-bridge-sim.toml")
     with Launch(path, out) as run:
         assert run.join(300), "the run did not finish"
     assert run.rc == 0
