@@ -33,7 +33,7 @@ geometry = pytest.importorskip("geometry_msgs.msg")
 nav = pytest.importorskip("nav_msgs.msg")
 sensor = pytest.importorskip("sensor_msgs.msg")
 
-SILENT = "robot odometry silent for 1.2 s (topic /odom)"
+SILENT = "robot odometry silent for more than 0.5 s (topic /odom)"
 
 
 class Recording(Ros2Transport):
@@ -108,11 +108,13 @@ def test_the_base_faults_while_its_odometry_is_silent_or_its_qos_cannot_match():
     base = Ros2Base(tr, odom_timeout_s=0.5, clock=lambda: now[0])
     assert base.fault() is None  # just started
     now[0] += 0.6
-    assert base.fault() == "no robot odometry yet (0.6 s; topic /bot1/odom)"
+    assert base.fault() == "no robot odometry within 0.5 s (topic /bot1/odom)"
     tr.deliver("/bot1/odom", ros_odometry(0, 0, 0))
     assert base.fault() is None
     now[0] += 1.2
-    assert base.fault() == "robot odometry silent for 1.2 s (topic /bot1/odom)"
+    assert base.fault() == "robot odometry silent for more than 0.5 s (topic /bot1/odom)"
+    now[0] += 2.0  # the same fault for as long as it lasts (a new text would be a new fault)
+    assert base.fault() == "robot odometry silent for more than 0.5 s (topic /bot1/odom)"
     tr.deliver("/bot1/odom", ros_odometry(0, 0, 0))
     assert base.fault() is None  # not latched
     tr._set_problem("/bot1/cmd_vel", "nothing we publish reaches ...", "qos_incompatible")
@@ -307,7 +309,7 @@ def test_dds_base_and_camera_against_an_rclpy_robot(ros_env, camera):
             assert np.allclose(base.odometry(), (1.5, -0.5, 0.25)) and base.fault() is None
             assert cam.grab().shape == (camera.height, camera.width)
             assert wait_for(lambda: base.fault() is not None, 2)  # the robot stopped
-            assert base.fault().startswith("robot odometry silent for")
+            assert base.fault().startswith("robot odometry silent for more than")
             # a subscriber that wants transient-local commands never gets ours: a fault
             bad = robot.create_subscription(
                 geometry.Twist,
@@ -420,7 +422,7 @@ def test_the_ros2_nodes_drive_a_bridged_robot_and_stop_it_when_its_odometry_stop
             assert wait_for(driven, 5, 0.05)
             feeding.clear()  # the robot's odometry stops: a fault, zero at once
             assert wait_for(lambda: odom[-1].fault is not None, 5)
-            assert odom[-1].fault.startswith("robot odometry silent for")
+            assert odom[-1].fault.startswith("robot odometry silent for more than")
             n = len(cmds)
             assert wait_for(lambda: len(cmds) > n + 3, 5)
             # (one sent before the fault was seen may still be on its way)

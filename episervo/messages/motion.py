@@ -44,7 +44,8 @@ class OdometryMsg(Message, frozen=True, kw_only=True):
         str | None,
         meta(
             "the device's fault while it has one (absent otherwise): the base outputs zero "
-            "and the controller pauses, e.g. 'robot odometry silent for 1.2 s (topic /odom)'"
+            "and the controller pauses, e.g. 'robot odometry silent for more than 0.5 s "
+            "(topic /odom)'"
         ),
     ] = None
 

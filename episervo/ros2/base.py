@@ -125,9 +125,11 @@ class Ros2Base(BaseDriver):
         silent = self.clock() - (at if at is not None else self.started)
         if silent <= self.odom_timeout_s:
             return None
+        # the same text for as long as the cause lasts: a fault that changes is a new one
+        # (counted, logged by the base and the controller)
         if at is None:
-            return f"no robot odometry yet ({silent:.1f} s; {self.odom.where})"
-        return f"robot odometry silent for {silent:.1f} s ({self.odom.where})"
+            return f"no robot odometry within {self.odom_timeout_s:g} s ({self.odom.where})"
+        return f"robot odometry silent for more than {self.odom_timeout_s:g} s ({self.odom.where})"
 
     def wait_ready(self, timeout_s: float, stop: threading.Event | None = None) -> list[str]:
         """Wait (bounded, ends early on ``stop``) for the first odometry and, with a
