@@ -256,7 +256,9 @@ def test_oversized_payloads_are_rejected_before_decoding_and_counted():
     )
     with router(ep), client(ep) as c, Node("controller", ZenohOptions(connect=(ep,))) as node:
         node.subscribe(node.keys.matches, MatchesMsg, got.append)
-        pub = c.publisher(c.keys.matches)
+        # blocking: with the default (drop) the small one can be dropped in transit behind the
+        # big one on a loaded machine, which is not what this test is about
+        pub = c.publisher(c.keys.matches, block=True)
         assert c.wait_matched([pub], 10)
         pub.put(big)
         pub.put(small)
