@@ -69,6 +69,12 @@ class Ros2Camera(CameraDriver):
         self._last_frame = time.monotonic()
         self._said_silent = False
         self.silences = 0  # times the topic fell silent for silent_s
+        # rosbags builds its type store and this type's decoder on first use (0.5-2 s): now,
+        # not on the first frame, which came that much late and the frames behind it were lost
+        sample = (cdr.image if self.typename == cdr.IMAGE else cdr.compressed_image)(
+            np.zeros((2, 2), np.uint8), 0.0
+        )
+        cdr.decode(self.typename, cdr.encode(self.typename, sample))
         transport.subscribe(image_topic, self.typename, self._on_image, SENSOR_DATA)
 
     def _on_image(self, data: bytes, t_ns: int) -> None:
