@@ -448,7 +448,7 @@ module = "episervo_services.router"
         ("", "max_restarts = 1.5", "max_restarts: expected a whole number >= 0, got 1.5"),
         ("", 'args = "--listen"', "args: expected a list of strings"),
         ("", "args = [1, 2]", "args: expected a list of strings"),
-        ("", 'args = ["{rn}"]', "with only {run}, {robot} and {connect}"),
+        ("", 'args = ["{rn}"]', "with only {run}, {robot}, {connect} and {bridge}"),
         ("", 'restrat = "never"', "unknown key(s) 'restrat' (did you mean 'restart'?)"),
         ("", "connect_args = 1", "connect_args: expected true or false, got 1"),
         ("", 'restart = "allways"', "did you mean 'always'?"),

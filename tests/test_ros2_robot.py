@@ -230,8 +230,13 @@ def test_the_robot_answers_a_ros2_peer_over_dds(tmp_path, ros_domain):
         # 1 s of commands plus the 0.5 s the last one holds
         assert 0.25 <= x2 - 1.0 <= 0.35 and x2 == x1, (x1, x2)
         assert last.twist.twist.linear.x == 0.0
+        # the odometry of the same tick (published with it; on a loaded machine it can come
+        # after the ground truth)
+        assert peer.spin(
+            10, lambda: any(m.header.stamp == last.header.stamp for _, m in got["odom"])
+        )
         same = [m for _, m in got["odom"] if m.header.stamp == last.header.stamp]
-        assert same and same[0].pose.pose.position.x == pytest.approx(x2 - 1.0, abs=1e-12)
+        assert same[0].pose.pose.position.x == pytest.approx(x2 - 1.0, abs=1e-12)
     finally:
         peer.close()
         assert stop_robot(proc) == 0, (tmp_path / "robot.log").read_text()
@@ -458,12 +463,14 @@ def silence_odometry(robot: int, watch: Watch, c) -> float:
         assert "odom" in said and "silent" in said, said
         time.sleep(1.0)  # the robot's own timeout of the last command, and some
         t = time.monotonic()
-        time.sleep(1.0)
+        # a second of the robot's poses (30 Hz) from then on: it stands (waited for, not slept:
+        # a loaded machine delivers them late)
+        assert wait_for(lambda: len(watch.since("pose", t)) > 30, 10), "no poses while silent"
         outputs = watch.since("odom", t_paused + 0.2)
         assert outputs and all(m.vx == m.vy == m.omega == 0.0 for _, m in outputs)
         assert all(m.fault for _, m in watch.since("odom", t_paused + 0.2))
         poses = [(m.x, m.y, m.theta) for _, m in watch.since("pose", t)]
-        assert len(poses) > 10 and len(set(poses)) == 1, "the robot moved"
+        assert len(set(poses)) == 1, "the robot moved"
     finally:
         os.kill(robot, signal.SIGUSR1)
     return time.monotonic()
