@@ -747,7 +747,9 @@ def print_round(r: dict) -> None:
         f"{r['p90_ms']:.2f} ms over {r['n']} frames ({r['answered']} of "
         f"{r['measured_after_warmup']} answered, {r['ambiguous']} ambiguous, "
         f"{r['unmatched']} unmatched); tracker + controller compute p50 "
-        f"{r['compute_p50_ms']:.2f} ms, the rest {r['rest_p50_ms']:.2f} ms; legs "
+        f"{r['compute_p50_ms']:.2f} ms, the rest {r['rest_p50_ms']:.2f} ms; load "
+        f"{r['load_1min'][0]:.1f}-{r['load_1min'][1]:.1f}; CPU/frame "
+        f"{r['cpu_ms_per_frame']['total']:.1f} ms; legs "
         + ", ".join(f"{k} {v:.2f}" for k, v in r["legs_p50_ms"].items())
         + f"{'; ros2_camera ' + json.dumps(r['camera']) if r['path'] == 'ros2' else ''}",
         flush=True,
@@ -786,8 +788,10 @@ def main() -> None:
         for path in order:
             logdir = tmp / f"round{i + 1}-{path}"
             logdir.mkdir()
+            load0 = os.getloadavg()[0]
             r = run_round(path, files, logdir, domains[len(rounds)])
             r |= {"pair": i + 1, "path": path, "ros_domain_id": domains[len(rounds)]}
+            r["load_1min"] = [load0, os.getloadavg()[0]]  # the machine's, before and after
             rounds.append(r)
             print_round(r)
     s = summarise(rounds)
