@@ -756,6 +756,24 @@ def print_round(r: dict) -> None:
     )
 
 
+def run_rounds(n: int, files: dict, tmp: Path) -> list[dict]:
+    """``n`` pairs of rounds, native and ros2 in turn (ABBA), each in ``tmp/roundI-PATH``."""
+    domains = random.SystemRandom().sample(range(1, 101), 2 * n)
+    rounds: list[dict] = []
+    for i in range(n):
+        order = ("native", "ros2") if i % 2 == 0 else ("ros2", "native")
+        for path in order:
+            logdir = tmp / f"round{i + 1}-{path}"
+            logdir.mkdir()
+            load0 = os.getloadavg()[0]
+            r = run_round(path, files, logdir, domains[len(rounds)])
+            r |= {"pair": i + 1, "path": path, "ros_domain_id": domains[len(rounds)]}
+            r["load_1min"] = [load0, os.getloadavg()[0]]  # the machine's, before and after
+            rounds.append(r)
+            print_round(r)
+    return rounds
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300, help="frames per round")
@@ -781,19 +799,10 @@ def main() -> None:
         "warmup": args.warmup,
     }
     print(f"{files['n']} frames of the paper run rendered ({tmp}); rounds:", flush=True)
-    domains = random.SystemRandom().sample(range(1, 101), 2 * args.rounds)
-    rounds = []
-    for i in range(args.rounds):
-        order = ("native", "ros2") if i % 2 == 0 else ("ros2", "native")
-        for path in order:
-            logdir = tmp / f"round{i + 1}-{path}"
-            logdir.mkdir()
-            load0 = os.getloadavg()[0]
-            r = run_round(path, files, logdir, domains[len(rounds)])
-            r |= {"pair": i + 1, "path": path, "ros_domain_id": domains[len(rounds)]}
-            r["load_1min"] = [load0, os.getloadavg()[0]]  # the machine's, before and after
-            rounds.append(r)
-            print_round(r)
+    try:
+        rounds = run_rounds(args.rounds, files, tmp)
+    finally:
+        files["frames"].unlink(missing_ok=True)  # 120 MB; the rounds' logs stay
     s = summarise(rounds)
     costs = conversion_costs(sample)
     n, ro, r50, r90 = s["native"], s["ros2"], s["ratio_p50"], s["ratio_p90"]
