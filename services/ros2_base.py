@@ -14,7 +14,7 @@ from episervo.drivers import SafetyConfig
 from episervo.drivers.base import BaseNode
 from episervo.ros2.base import CMD_VEL_TYPES, Ros2Base
 from episervo.ros2.transport import add_transport_args, transport_of
-from episervo.runtime import node_parser, run_node
+from episervo.runtime import node_parser, run_node, zenoh_config
 
 
 class Ros2BaseNode(BaseNode):
@@ -40,6 +40,7 @@ class Ros2BaseNode(BaseNode):
 
 
 def make(args, opt, stop) -> Ros2BaseNode:
+    zenoh_config(opt)  # a bad Zenoh configuration is said before any DDS thread starts
     transport = transport_of(args, opt, "episervo-base")
     try:
         driver = Ros2Base(

@@ -8,7 +8,7 @@ from __future__ import annotations
 from episervo.drivers.camera import CameraConfig, CameraNode
 from episervo.ros2.camera import IMAGE_TYPES, Ros2Camera
 from episervo.ros2.transport import add_transport_args, transport_of
-from episervo.runtime import node_parser, run_node
+from episervo.runtime import node_parser, run_node, zenoh_config
 from episervo.runtime.params import configured
 
 
@@ -16,6 +16,7 @@ def make(args, opt, stop) -> CameraNode:
     from episervo.camera import load_calibration
 
     calib = load_calibration(args.calibration, size=tuple(args.size) if args.size else None)
+    zenoh_config(opt)  # a bad Zenoh configuration is said before any DDS thread starts
     transport = transport_of(args, opt, "episervo-camera")
     try:
         driver = Ros2Camera(
