@@ -290,10 +290,16 @@ def test_the_bridge_form_puts_rclpy_bytes_on_the_bridges_keys(tmp_path):
             cmd = TwistStamped()
             cmd.header.frame_id = "base_link"
             cmd.twist.angular.z = 0.5
+            pace = threading.Event()  # a command stream at 20 Hz (the scenario, not a sync)
             for _ in range(10):
                 pub.put(serialize_message(cmd))
-                time.sleep(0.05)
-            time.sleep(1.0)
+                pace.wait(0.05)
+
+            def stands() -> bool:  # its last 10 true poses the same, after its timeout
+                last = [deserialize_message(d, Odometry) for d in got["bot1/ground_truth"][-10:]]
+                return len({_yaw(m) for m in last}) == 1 and last[-1].twist.twist.angular.z == 0
+
+            assert wait_for(stands, 10), "the robot did not stop after its command timeout"
             yaw1 = _yaw(deserialize_message(got["bot1/ground_truth"][-1], Odometry))
             # 0.5 rad/s for the 0.5 s of commands and the 0.5 s the last one holds
             assert 0.4 <= math.remainder(yaw1 - yaw0, 2 * math.pi) <= 0.6, (yaw0, yaw1)
@@ -428,7 +434,8 @@ def stall(robot: int, watch: Watch, seconds: float = 2.0) -> float:
     t_stop = time.monotonic()
     try:
         assert wait_for(lambda: zero_after(watch, t_stop) is not None, seconds)
-        time.sleep(max(0.0, t_stop + seconds - time.monotonic()))
+        # the stall lasts its seconds (the scenario, not a sync)
+        threading.Event().wait(max(0.0, t_stop + seconds - time.monotonic()))
     finally:
         os.kill(robot, signal.SIGCONT)
     t_cont = time.monotonic()
@@ -461,7 +468,13 @@ def silence_odometry(robot: int, watch: Watch, c) -> float:
         t_paused = paused()[0]
         said = json.dumps(status_of(c, "base"))
         assert "odom" in said and "silent" in said, said
-        time.sleep(1.0)  # the robot's own timeout of the last command, and some
+
+        # the robot's own timeout of the last command runs out: its true pose stops changing
+        def standing() -> bool:
+            last = [(m.x, m.y, m.theta) for _, m in watch.since("pose", t_paused)][-10:]
+            return len(last) == 10 and len(set(last)) == 1
+
+        assert wait_for(standing, 10), "the robot kept moving while its odometry was silent"
         t = time.monotonic()
         # a second of the robot's poses (30 Hz) from then on: it stands (waited for, not slept:
         # a loaded machine delivers them late)
