@@ -5,9 +5,11 @@ It writes once, at the controller's first terminal phase (then exits), or when s
 before (verdict TIMEOUT). Times are seconds since the first controller state; start_pose is
 the first pose the base published. The final pose is, as in the in-process runner, the one
 ``delay_frames`` steps after the terminal frame (the commands the base still had to apply;
-lockstep), or the newest if it does not come within 2 s (``final_pose_seq`` says which);
-with ``--final-pose rest`` (a camera that numbers its own frames, as a ROS 2 robot's does),
-the first pose after the terminal state at which the robot has stood still for 0.3 s.
+lockstep), or the newest if it does not come within 2 s (``final_pose_seq`` and
+``final_pose_by`` say which); with ``--final-pose rest``, or when the frames are not numbered
+by the base's steps (a realtime camera, a ROS 2 robot's: the pose of the terminal frame's seq
+does not have its stamp), the first pose after the terminal state at which the robot has
+stood still for 0.3 s.
 
 After ``episervo teach`` the goal is where the taught image was taken (:mod:`episervo_sim.taught`),
 not the scenario's: ``goal`` says which, ``taught`` how it was found. When that pose cannot
@@ -129,9 +131,19 @@ class JudgeNode(Node):
         the lock)."""
         if self.final is None or self.final.phase not in TERMINAL:
             return None
-        if self.final_by == "rest":
+        if self._final_by() == "rest":
             return self._rest
         return self.poses.get(self.final.seq + self.delay_frames)
+
+    def _final_by(self) -> str:
+        """How the final pose is found (under the lock): "seq" only when the base numbers the
+        frames (the pose of the terminal frame's seq has the terminal frame's stamp, as in
+        lockstep); a realtime camera numbers its own frames, and a pose of the same seq is
+        one of another instant (seconds earlier: a false verdict), so then "rest"."""
+        if self.final_by == "rest" or self.final is None:
+            return "rest"
+        p = self.poses.get(self.final.seq)
+        return "seq" if p is not None and p.stamp == self.final.stamp else "rest"
 
     def run(self) -> int:
         while not self.done.wait(0.1) and not self.stop.is_set():
@@ -148,7 +160,9 @@ class JudgeNode(Node):
     def metrics(self) -> dict:
         with self.lock:
             st, first, changes = self.final, self.first_pose, list(self.changes)
-            pose = self._final_pose() or self.pose
+            found = self._final_pose()
+            pose = found or self.pose
+            final_by = self._final_by() if found is not None else "newest"
             taught = dict(self.taught) if self.taught else None
         sc, run = self.scenario, self.scenario.run
         terminal = st is not None and st.phase in TERMINAL
@@ -189,6 +203,7 @@ class JudgeNode(Node):
             "noise_estimate_px": st.noise_px if st else None,
             "final_pose": fp,
             "final_pose_seq": pose.seq if pose else None,
+            "final_pose_by": final_by,
             "start_pose": start,
             "goal_pose": goal,
             "start_distance_m": start_distance,

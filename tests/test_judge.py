@@ -62,7 +62,8 @@ class Judged:
         self.pubs["desired"].put(ImageMsg.from_array(img, stamp, -1))
         assert wait_for(lambda: self.node.taught is not None, 10)
 
-    def done(self, seq: int, stamp: float) -> dict:
+    def done(self, seq: int, stamp: float, then=None) -> dict:
+        """The terminal state; ``then(j)`` plays on while the judge has not finished."""
         st = ControllerStateMsg(
             stamp=stamp,
             seq=seq,
@@ -76,6 +77,9 @@ class Judged:
             omega=0.01,
         )
         self.pubs["state"].put(st)
+        deadline = time.monotonic() + 20
+        while then is not None and self.th.is_alive() and time.monotonic() < deadline:
+            then(self)
         self.th.join(20)
         assert not self.th.is_alive(), "the judge did not finish"
         return json.loads(self.out.read_text())
@@ -146,3 +150,37 @@ def test_without_a_teach_the_scenario_goal_is_judged(tmp_path):
     assert m["goal"] == "scenario" and m["taught"] is None
     assert m["converged"] is False and m["false_done"] is True  # DONE 12.2 m from the goal
     assert abs(m["position_error_m"] - math.hypot(10, 7)) < 1e-9
+
+
+def test_a_camera_numbering_its_own_frames_is_judged_where_the_robot_came_to_rest(tmp_path):
+    """Real time: the camera numbers its frames itself, so the base's pose of the terminal
+    frame's seq is another instant (here 30 cm before the goal: seconds earlier). The judge
+    sees the stamps differ and scores the pose where the robot came to rest, not that one (a
+    false verdict in session 16's CI: DONE at 0.7 mm judged as not converged)."""
+    goal = (0.0, 0.0, 0.0)
+    with Judged(tmp_path) as j:
+        for k in range(20):  # the base's steps: driving in, 3 cm a step, on the goal at 10
+            j.pose(k, k / 30, max(0.0, 0.3 - 0.03 * k), 0.0, 0.0)
+        step = [20]
+        pace = threading.Event()
+
+        def standing(j):  # the base publishes on at the goal
+            j.pose(step[0], step[0] / 30, *goal)
+            step[0] += 1
+            pace.wait(1 / 30)  # the scenario's frame period, not a sync
+
+        m = j.done(0, time.time(), then=standing)  # the camera's frame 0: the end
+    assert m["final_pose_by"] == "rest", m
+    assert m["position_error_m"] == 0.0 and m["converged"] is True and m["false_done"] is False
+
+
+def test_in_lockstep_the_pose_of_the_terminal_frame_is_judged(tmp_path):
+    """Lockstep: the pose of the terminal frame's seq has its stamp: that pose is scored,
+    even though the base has moved on since (the newest pose is 1 m away)."""
+    with Judged(tmp_path) as j:
+        for k in range(10):
+            j.pose(k, k / 30, *START)
+        j.pose(10, 10 / 30, START[0] + 1.0, START[1], START[2])
+        m = j.done(9, 9 / 30)
+    assert m["final_pose_by"] == "seq" and m["final_pose_seq"] == 9, m
+    assert m["final_pose"] == list(START)

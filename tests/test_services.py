@@ -96,6 +96,7 @@ def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
         assert "frames_skipped" not in fc["tracker"] and "lockstep_skipped" not in fc["base"]
         # the pose D steps after the terminal frame (seq steps - 1)
         assert m["final_pose_seq"] == m["steps"] - 1 + sim_delay_frames()
+        assert m["final_pose_by"] == "seq"
 
 
 def pids_of(run: Path) -> dict:
@@ -202,7 +203,10 @@ def test_killed_controller_stops_the_base_and_is_restarted(tmp_path):
         assert t_stop - t_kill <= 0.5 + 1 / 30 + 0.05, t_stop - t_kill
         assert bg.join(240), "the run did not finish"
     m = json.loads((run / "metrics.json").read_text())
-    assert m["converged"], m["reason"]
+    said = ("reason", "position_error_m", "heading_error_deg", "final_pose_by", "steps")
+    assert m["converged"], {k: m[k] for k in said}
+    # the camera numbers its own frames: the pose where the robot came to rest is scored
+    assert m["final_pose_by"] == "rest", m["final_pose_by"]
     assert m["restarts"]["controller"] >= 1
     print(f"base stopped {t_stop - t_kill:.3f} s after the controller was killed")
 
