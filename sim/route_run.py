@@ -1,0 +1,332 @@
+"""Routes in process: teach a route by driving a smooth path through via points, and repeat it
+by servoing to each key image in turn (issue 27; the keys and the switching rule are
+:mod:`episervo.route`).
+
+Teach: the robot follows the via points at ``speed`` m/s, its heading turning with the path
+(rate-limited, as a person drives a robot forward), one frame every 1 / rate_hz s. At each
+frame the view is compared with the last key (:func:`episervo.route.key_due`): ideal features
+count the scene points both see; rendered features run the OpenCV tracker against the last
+key's image. The route folder keeps each key's rendered image, its pose (odometry = the
+ground truth in simulation) and what chose it, plus ``truth_path.csv``, the teach run's
+ground-truth path (simulation only: the lateral deviation of a repeat is measured from it).
+
+Repeat: the in-process loop of :mod:`.runner`, whose desired view is the current key's; at an
+intermediate key the controller restarts on the next key once :func:`episervo.route.switch_due`
+says it is in reach; the last key ends with the arrival test. A terminal phase other than DONE
+at an intermediate key ends the repeat there (``LOST at key k: ...``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from episervo.control import Phase
+from episervo.errors import ConfigError
+from episervo.frames import wrap_angle
+from episervo.route import KeyPolicy, SwitchPolicy, key_due, switch_due
+from episervo.route.keys import chord_deviation
+from episervo.route.folder import Route, RouteKey, save_route
+
+from .runner import _Loop
+from .scenario import Scenario
+
+#: the teach run's heading turns at most this fast, rad/s
+TEACH_OMEGA_MAX = 0.8
+TRUTH_FILE = "truth_path.csv"
+
+
+# ---------------------------------------------------------------------- the teach path
+def path_poses(via, speed: float, rate_hz: float, omega_max: float = TEACH_OMEGA_MAX):
+    """(T, 3) poses (x m, y m, theta rad) one frame apart along the polyline ``via`` ((P, 2)
+    metres, P >= 2) at ``speed`` m/s. Corners are rounded by averaging the position over
+    +/- 0.3 m of path; the heading follows the path's direction, turning at most
+    ``omega_max`` rad/s (starting along the first leg)."""
+    v = np.asarray(via, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 2 or not np.isfinite(v).all():
+        raise ConfigError(f"via must be at least two finite [x, y] points, got {via!r}", key="via")
+    seg = np.diff(v, axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+    length = float(cum[-1])
+    if length <= 0:
+        raise ConfigError("via: the points are all the same place", key="via")
+    step = speed / rate_hz
+    s = np.arange(0.0, length + 1e-9, step)
+    if s[-1] < length:
+        s = np.append(s, length)
+    offsets = np.linspace(-0.3, 0.3, 13)
+    ss = np.clip(s[:, None] + offsets[None, :], 0.0, length)
+    xy = np.stack(
+        [np.interp(ss, cum, v[:, 0]).mean(axis=1), np.interp(ss, cum, v[:, 1]).mean(axis=1)], 1
+    )
+    d = np.diff(xy, axis=0, append=xy[-1:] + (xy[-1:] - xy[-2:-1]))
+    want = np.arctan2(d[:, 1], d[:, 0])
+    th = np.empty(len(s))
+    th[0] = math.atan2(seg[0, 1], seg[0, 0])
+    dmax = omega_max / rate_hz
+    for i in range(1, len(s)):
+        th[i] = th[i - 1] + float(np.clip(wrap_angle(want[i] - th[i - 1]), -dmax, dmax))
+    return np.column_stack([xy, np.vectorize(wrap_angle)(th)])
+
+
+def path_length(xy: np.ndarray) -> float:
+    """Length of a (T, >=2) path of positions, metres."""
+    d = np.diff(np.asarray(xy)[:, :2], axis=0)
+    return float(np.hypot(d[:, 0], d[:, 1]).sum())
+
+
+# ---------------------------------------------------------------------- teaching
+class _ViewCompare:
+    """How much of the last key the current view still shares: ideal features by the scene
+    points both see, rendered ones by the tracker's pairs against the key image."""
+
+    def __init__(self, scenario: Scenario, features: str, rng: np.random.Generator):
+        from .features import IdealFeatures
+        from .scenario import tracker_config_for
+        from .virtual_camera import VirtualCamera
+
+        self.kind = features
+        self.vcam = VirtualCamera(scenario, rng=rng)
+        self.cfg = tracker_config_for(scenario)
+        self.seed = scenario.run.seed
+        self.ideal = IdealFeatures(scenario, self.vcam.camera, rng) if features == "ideal" else None
+
+    def key(self, pose) -> tuple[np.ndarray, int]:
+        """A key at ``pose``: its image (what the camera delivers, taught lighting) and how
+        many features it has."""
+        img = self.vcam.desired_image(pose)
+        if self.ideal is not None:
+            self._key_px = self.ideal.observe(pose)
+            return img, int(np.isfinite(self._key_px[:, 0]).sum())
+        from episervo.tracking import PanoramicTracker
+
+        self.tracker = PanoramicTracker(self.vcam.camera, img, self.cfg, seed=self.seed)
+        return img, len(self.tracker.desired_kp)
+
+    def shared(self, pose) -> int:
+        if self.ideal is not None:
+            cur = self.ideal.observe(pose)
+            return int((np.isfinite(cur[:, 0]) & np.isfinite(self._key_px[:, 0])).sum())
+        return self.tracker.step(self.vcam.image(pose)).n
+
+
+def teach_route(
+    scenario: Scenario,
+    via,
+    out: str | Path,
+    *,
+    features: str = "rendered",
+    speed: float = 0.4,
+    policy: KeyPolicy | None = None,
+    name: str = "",
+    progress: Callable[[str], None] | None = None,
+) -> Route:
+    """Drive the path through ``via`` in ``scenario``'s world and write the route it teaches
+    to ``out``. Returns the Route (with its images)."""
+    policy = policy or KeyPolicy()
+    poses = path_poses(via, speed, scenario.run.rate_hz)
+    cmp_ = _ViewCompare(scenario, features, np.random.default_rng(scenario.run.seed))
+    keys: list[RouteKey] = []
+    images: list[np.ndarray] = []
+    dt = 1.0 / scenario.run.rate_hz
+    travelled, n_key, i_key, last_print = 0.0, 0, 0, 0.0
+
+    def take(i: int, why: str) -> None:
+        nonlocal n_key, travelled, i_key
+        img, n_key = cmp_.key(poses[i])
+        pose = tuple(float(c) for c in poses[i])
+        keys.append(
+            RouteKey(
+                image=f"key_{len(keys):03d}.png",
+                t_s=i * dt,
+                pose_odom=pose,
+                pose_truth=pose,
+                chosen=why,
+            )
+        )
+        images.append(img)
+        travelled, i_key = 0.0, i
+
+    take(0, "start")
+    for i in range(1, len(poses)):
+        travelled += math.hypot(*(poses[i, :2] - poses[i - 1, :2]))
+        last = i == len(poses) - 1
+        chord = chord_deviation(poses[i_key : i + 1, :2])
+        why = (
+            "end of the route"
+            if last
+            else key_due(cmp_.shared(poses[i]), n_key, travelled, policy, chord)
+        )
+        if why:
+            take(i, why)
+        if progress and (time.perf_counter() - last_print > 0.5 or last):
+            last_print = time.perf_counter()
+            progress(f"teach: {i * dt:6.1f} s, {len(keys)} keys, {travelled:4.2f} m since the last")
+    route = Route(
+        name=name or Path(out).name,
+        keys=keys,
+        camera=cmp_.vcam.camera,
+        features=features,
+        scenario=scenario.name,
+        length_m=path_length(poses),
+        teach_time_s=(len(poses) - 1) * dt,
+        images=images,
+    )
+    save_route(route, out)
+    t = np.arange(len(poses)) * dt
+    np.savetxt(
+        Path(out) / TRUTH_FILE,
+        np.column_stack([t, poses]),
+        delimiter=",",
+        header="t_s,x_m,y_m,theta_rad (the teach run's ground truth)",
+        comments="# ",
+    )
+    return route
+
+
+def load_truth_path(folder: str | Path) -> np.ndarray | None:
+    """(T, 4) t, x, y, theta of the teach run's ground truth, or None (a route of a robot)."""
+    p = Path(folder) / TRUTH_FILE
+    return np.loadtxt(p, delimiter=",", ndmin=2) if p.is_file() else None
+
+
+# ---------------------------------------------------------------------- repeating
+@dataclass
+class RouteRepeat:
+    """A repeat's result: metrics (the single-goal fields for the last key, plus ``route``),
+    the (T, 3) ground-truth path and the key switches."""
+
+    metrics: dict
+    path: np.ndarray
+    switches: list[dict]
+
+
+class _Keys:
+    """The desired view of key k for the loop's feature source."""
+
+    def __init__(self, loop: _Loop, route: Route):
+        self.loop, self.route = loop, route
+
+    def set(self, k: int) -> None:
+        eye = self.loop.eye
+        if eye.kind == "ideal":
+            truth = self.route.keys[k].pose_truth
+            if truth is None:
+                raise ConfigError(f"key {k} has no pose_truth: ideal features need one")
+            eye.desired_px = eye.observe(truth)
+        else:
+            from episervo.tracking import PanoramicTracker
+
+            old = eye.tracker
+            eye.tracker = PanoramicTracker(old.camera, self.route.images[k], old.config)
+            eye.desired_px = eye.tracker.desired_kp.copy()
+        self.loop.md_all = eye.desired_px
+        self.loop.ctrl.reset()
+
+
+def repeat_route(
+    scenario: Scenario,
+    route: Route,
+    *,
+    start=None,
+    policy: SwitchPolicy | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> RouteRepeat:
+    """Repeat ``route`` in ``scenario``'s world from ``start`` (default: the first key's
+    pose), with the scenario's features and realism. The run may last 4x the teach time
+    plus a minute (or the scenario's max_time_s if longer)."""
+    policy = policy or SwitchPolicy()
+    last = route.keys[-1].pose_truth
+    if last is None:
+        raise ConfigError(
+            "the route has no ground truth (taught on a robot): it cannot be judged here"
+        )
+    t_max = max(scenario.run.max_time_s, 4 * route.teach_time_s + 60)
+    sc = dataclasses.replace(
+        scenario,
+        goal=last,
+        start=tuple(start) if start is not None else route.keys[0].pose_truth,
+    ).with_run(max_time_s=t_max)
+    t0 = time.perf_counter()
+    loop = _Loop(sc, None, 10**9)
+    keys = _Keys(loop, route)
+    k, n, held = 0, len(route.keys), 0
+    keys.set(0)
+    path, switches, lost = [sc.start], [], None
+    while loop.t < t_max:
+        ended = loop.frame()
+        st = loop.ctrl.state
+        if k < n - 1:
+            why = switch_due(st, policy)
+            held = held + 1 if why else 0
+            if why and (held >= policy.switch_frames or st.phase is Phase.DONE):
+                switches.append(_switch(k, loop, why))
+                k, held = k + 1, 0
+                keys.set(k)
+                ended = False
+            elif st.phase.terminal:
+                lost = f"LOST at key {k}: {st.phase.value}: {st.reason}"
+        if ended or lost or loop.stopped_by:
+            break
+        loop.drive(False)
+        path.append(loop.pose)
+        if progress and k < n:
+            progress(
+                f"repeat: t={loop.t:6.1f}s key {k}/{n - 1} {st.phase.value:<12} pairs={st.n_pairs}"
+            )
+    res = loop.result(t0)
+    return RouteRepeat(
+        _metrics(res.metrics, route, k, switches, lost, np.array(path)), np.array(path), switches
+    )
+
+
+def _switch(k: int, loop: _Loop, why: str) -> dict:
+    x, y, th = loop.pose
+    return {"key": k, "t": round(loop.t, 4), "reason": why, "pose": [x, y, th]}
+
+
+def _metrics(m: dict, route: Route, k: int, switches, lost, path: np.ndarray) -> dict:
+    """The run's metrics for the last key plus the route's: keys reached, lateral deviation
+    from the teach run's path, the mean speed against the teach run's."""
+    if lost:
+        m.update(verdict="LOST", reason=lost, converged=False, false_done=False)
+    reached = len(switches) + (1 if m["verdict"] == Phase.DONE.value else 0)
+    truth = load_truth_path(route.folder) if route.folder else None
+    lat = lateral_deviation(path[:, :2], truth[:, 1:3]) if truth is not None else None
+    rep_len, teach_speed = path_length(path), route.length_m / max(route.teach_time_s, 1e-9)
+    speed = rep_len / m["sim_time_s"] if m["sim_time_s"] > 0 else 0.0
+    m["route"] = {
+        "name": route.name,
+        "keys_total": len(route.keys),
+        "keys_reached": reached,
+        "key_at_end": k,
+        "lateral_rms_m": None if lat is None else float(np.sqrt(np.mean(lat**2))),
+        "lateral_max_m": None if lat is None else float(lat.max()),
+        "collisions": int(m.get("collisions", 0) or 0),
+        "length_m": rep_len,
+        "mean_speed_ratio": speed / teach_speed if teach_speed > 0 else None,
+        "switches": switches,
+    }
+    return m
+
+
+def lateral_deviation(xy: np.ndarray, taught: np.ndarray) -> np.ndarray:
+    """(T,) distance of each (T, 2) position to the nearest point of the (P, 2) taught
+    polyline, metres (over the whole polyline: where a route passes one place twice, the
+    nearer pass)."""
+    a, b = taught[:-1], taught[1:]
+    ab = b - a
+    L2 = np.maximum((ab**2).sum(1), 1e-18)
+    out = np.empty(len(xy))
+    for i in range(0, len(xy), 256):  # bounded memory: 256 x P at a time
+        p = xy[i : i + 256, None, :]
+        t = np.clip(((p - a) * ab).sum(2) / L2, 0.0, 1.0)
+        d = p - (a + t[..., None] * ab)
+        out[i : i + 256] = np.sqrt((d**2).sum(2)).min(1)
+    return out
