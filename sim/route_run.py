@@ -32,6 +32,7 @@ from episervo.errors import ConfigError
 from episervo.frames import wrap_angle
 from episervo.route import KeyPolicy, SwitchPolicy, key_due, switch_due
 from episervo.route.keys import chord_deviation
+from episervo.route.switching import switch_distances
 from episervo.route.folder import Route, RouteKey, save_route
 
 from .runner import _Loop
@@ -257,13 +258,14 @@ def repeat_route(
     loop = _Loop(sc, None, 10**9)
     keys = _Keys(loop, route)
     k, n, held = 0, len(route.keys), 0
+    reach = switch_distances(np.array([key.pose_odom[:2] for key in route.keys]), policy)
     keys.set(0)
     path, switches, lost = [sc.start], [], None
     while loop.t < t_max:
         ended = loop.frame()
         st = loop.ctrl.state
         if k < n - 1:
-            why = switch_due(st, policy)
+            why = switch_due(st, float(reach[k]))
             held = held + 1 if why else 0
             if why and (held >= policy.switch_frames or st.phase is Phase.DONE):
                 switches.append(_switch(k, loop, why))

@@ -15,6 +15,7 @@ from episervo.errors import ConfigError
 from episervo.route import KeyPolicy, SwitchPolicy, key_due, switch_due
 from episervo.route.folder import Route, RouteKey, load_route, save_route
 from episervo.route.keys import chord_deviation
+from episervo.route.switching import switch_distances
 
 
 # ---------------------------------------------------------------------- keys
@@ -58,13 +59,27 @@ def _state(phase: Phase, distance_m: float | None) -> ControllerState:
 
 
 def test_the_next_key_is_taken_when_translating_within_reach_or_at_done():
-    pol = SwitchPolicy(switch_distance_m=0.35)
-    assert switch_due(_state(Phase.ROTATE, None), pol) is None
-    assert switch_due(_state(Phase.TRANSLATE, None), pol) is None  # no estimate yet
-    assert switch_due(_state(Phase.TRANSLATE, 0.8), pol) is None
-    assert switch_due(_state(Phase.TRANSLATE, 0.3), pol).startswith("in reach: 30 cm")
-    assert switch_due(_state(Phase.DONE, None), pol).startswith("reached")
-    assert switch_due(_state(Phase.STALLED, 0.1), pol) is None  # an outcome, not a switch
+    assert switch_due(_state(Phase.ROTATE, None), 0.35) is None
+    assert switch_due(_state(Phase.TRANSLATE, None), 0.35) is None  # no estimate yet
+    assert switch_due(_state(Phase.TRANSLATE, 0.8), 0.35) is None
+    assert switch_due(_state(Phase.TRANSLATE, 0.3), 0.35).startswith("in reach: 30.0 cm")
+    assert switch_due(_state(Phase.DONE, None), 0.35).startswith("reached")
+    assert switch_due(_state(Phase.STALLED, 0.1), 0.35) is None  # an outcome, not a switch
+
+
+def test_a_switch_cuts_a_turn_by_at_most_max_cut_and_reaches_a_short_leg_halfway():
+    pol = SwitchPolicy(switch_distance_m=0.35, max_cut_m=0.03)
+    keys = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [4.0, 2.0], [4.0, 2.2], [4.0, 0.0]])
+    d = switch_distances(keys, pol)
+    assert d[0] == d[1] == 0.35  # straight on
+    assert d[2] == pytest.approx(0.03)  # a right angle: the cut is d sin(90 deg)
+    assert d[3] == pytest.approx(0.1)  # the next leg is 0.2 m: half of it
+    assert d[4] == pytest.approx(0.03)  # turning back
+    assert d[5] == 0.0  # the last key is arrived at
+    for i in range(1, 4):  # the corner a switch cuts: d sin(phi) <= max_cut
+        a, b = keys[i] - keys[i - 1], keys[i + 1] - keys[i]
+        sin = abs(a[0] * b[1] - a[1] * b[0]) / np.hypot(*a) / np.hypot(*b)
+        assert d[i] * sin <= 0.03 + 1e-12
 
 
 # ---------------------------------------------------------------------- the folder
@@ -139,3 +154,71 @@ def test_a_route_taught_with_another_calibration_is_refused_naming_what_differs(
     with pytest.raises(ConfigError, match="taught with another calibration.*cx") as e:
         load_route(tmp_path / "r", camera=other)
     assert "\n" not in str(e.value)
+
+
+# ---------------------------------------------------------------------- in process
+@pytest.fixture(scope="module")
+def warehouse_route(tmp_path_factory):
+    """A 13 m route with three turns, taught in the warehouse with ideal features."""
+    from episervo_sim.route_run import teach_route
+    from episervo_sim.scenario import load_scenario
+
+    sc = load_scenario("warehouse").with_run(features="ideal")
+    out = tmp_path_factory.mktemp("route") / "r"
+    teach_route(sc, [(-7, 5), (-2, 5), (-2, 0), (1.5, -1)], out, features="ideal")
+    return sc, out
+
+
+def test_a_taught_route_has_keys_at_its_turns_and_at_most_the_spacing_apart(warehouse_route):
+    sc, out = warehouse_route
+    r = load_route(out)
+    xy = np.array([k.pose_odom[:2] for k in r.keys])
+    gaps = np.hypot(*np.diff(xy, axis=0).T)
+    assert gaps.max() <= 3.0 + 0.02 and r.keys[0].chosen == "start"
+    assert r.keys[-1].chosen == "end of the route" and abs(r.length_m - 13.3) < 0.1
+    assert sum(k.chosen.startswith("turn:") for k in r.keys) >= 3, [k.chosen for k in r.keys]
+    # every key is within 1 cm of the taught path (they are poses of it)
+    from episervo_sim.route_run import lateral_deviation, load_truth_path
+
+    truth = load_truth_path(out)
+    assert lateral_deviation(xy, truth[:, 1:3]).max() < 0.01
+
+
+def test_a_route_repeats_through_every_key_and_ends_at_the_last_within_1_mm(warehouse_route):
+    from episervo_sim.route_run import repeat_route
+
+    sc, out = warehouse_route
+    res = repeat_route(sc, load_route(out))
+    m, r = res.metrics, res.metrics["route"]
+    assert m["verdict"] == "DONE" and m["converged"] and not m["false_done"], m["reason"]
+    assert m["position_error_m"] < 0.001 and abs(m["heading_error_deg"]) < 0.01
+    assert r["keys_reached"] == r["keys_total"] and len(r["switches"]) == r["keys_total"] - 1
+    assert [s["key"] for s in r["switches"]] == list(range(r["keys_total"] - 1))  # none skipped
+    assert r["lateral_rms_m"] <= 0.03 and r["lateral_max_m"] <= 0.10, r
+    assert r["mean_speed_ratio"] >= 0.5, r
+
+
+def test_a_repeat_that_loses_its_key_says_which_and_stops(warehouse_route, monkeypatch):
+    """The camera covered from 10 s on (a person in front of it): the controller starves at
+    the key it was going to, and the repeat ends there with the reason; no key is skipped
+    and the robot is not judged as arrived."""
+    from episervo_sim import features
+    from episervo_sim.route_run import repeat_route
+
+    sc, out = warehouse_route
+    seen = features.IdealFeatures.observe
+    clock = {"frames": 0}
+
+    def covered(self, pose):
+        m = seen(self, pose)
+        clock["frames"] += 1
+        return m * np.nan if clock["frames"] > 300 else m  # 10 s of frames at 30 Hz
+
+    monkeypatch.setattr(features.IdealFeatures, "observe", covered)
+    res = repeat_route(sc, load_route(out))
+    m, r = res.metrics, res.metrics["route"]
+    assert m["verdict"] == "LOST" and not m["converged"] and not m["false_done"]
+    k = r["key_at_end"]
+    assert 0 < k < r["keys_total"] - 1 and m["reason"].startswith(f"LOST at key {k}: FAILED: ")
+    assert "usable pairs" in m["reason"], m["reason"]
+    assert r["keys_reached"] == k == len(r["switches"])

@@ -17,6 +17,7 @@ from . import (
     protocol_cmds,
     recording_cmds,
     robot_cmds,
+    route_cmds,
     run_cmds,
     sim_cmds,
 )
@@ -26,6 +27,7 @@ from ..program.parser import Parser
 
 COMMAND_MODULES = (
     sim_cmds,
+    route_cmds,
     run_cmds,
     robot_cmds,
     live_cmds,

@@ -1,0 +1,185 @@
+"""Route commands: ``route teach``, ``route show``, ``route repeat`` (issue 27; docs/routes.md)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..argtypes import pose_arg
+from ..errors import ConfigError
+from .sim_args import add_sim_args, scenario_from_args
+
+
+def _progress(args):
+    if getattr(args, "quiet", False):
+        return None
+    return lambda s: print("\r" + s, end="", file=sys.stderr, flush=True)
+
+
+def parse_via(text: str, scenario) -> list[tuple[float, float]]:
+    """``--via "x,y;x,y;..."`` (metres) or ``scenario`` (the scenario's own [route] via)."""
+    if text.strip() == "scenario":
+        if not scenario.route:
+            raise ConfigError(
+                f"--via scenario: the scenario {scenario.name!r} names no tour ([route] via); "
+                'give the points: --via "x,y;x,y;..."',
+                key="via",
+            )
+        return [tuple(p) for p in scenario.route]
+    pts = []
+    for i, part in enumerate(p for p in text.split(";") if p.strip()):
+        try:
+            x, y = (float(c) for c in part.split(","))
+        except ValueError:
+            raise ConfigError(
+                f'--via point {i + 1} is {part.strip()!r}: expected x,y in metres ("x,y;x,y;...")',
+                key="via",
+            ) from None
+        pts.append((x, y))
+    if len(pts) < 2:
+        raise ConfigError(f"--via needs at least two points, got {len(pts)}", key="via")
+    return pts
+
+
+def cmd_teach(args) -> int:
+    from episervo.route import KeyPolicy
+    from episervo_sim.route_run import teach_route
+
+    sc = scenario_from_args(args)
+    via = parse_via(args.via, sc)
+    prog = _progress(args)
+    policy = KeyPolicy(max_spacing_m=args.max_spacing)
+    route = teach_route(
+        sc, via, args.out, features=sc.run.features, speed=args.speed, policy=policy, progress=prog
+    )
+    if prog:
+        print(file=sys.stderr)
+    print(
+        f"route {route.name}: {len(route.keys)} keys over {route.length_m:.1f} m "
+        f"({route.teach_time_s:.1f} s at {args.speed:g} m/s) in {sc.name}, "
+        f"{route.features} features -> {args.out}/"
+    )
+    return 0
+
+
+def cmd_show(args) -> int:
+    from episervo.route.folder import load_route
+    from episervo_sim.route_plot import key_table, route_figure
+    from episervo_sim.route_run import load_truth_path
+    from episervo_sim.scenario import load_scenario
+
+    route = load_route(args.route)
+    print(
+        f"route {route.name}: {len(route.keys)} keys, {route.length_m:.1f} m taught in "
+        f"{route.teach_time_s:.1f} s ({route.scenario or 'a robot'}, {route.features} features)"
+    )
+    for line in key_table(route):
+        print(line)
+    name = args.scenario or route.scenario
+    if not name:
+        print("no floor plan: the route names no scenario (give --scenario to draw it on one)")
+        return 0
+    out = Path(args.out) if args.out else Path(args.route) / "route.png"
+    truth = load_truth_path(args.route)
+    taught = None if truth is None else truth[:, 1:3]
+    route_figure(route, load_scenario(name).world, out, taught=taught)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_repeat(args) -> int:
+    from episervo.route.folder import load_route
+    from episervo_sim.route_plot import route_figure
+    from episervo_sim.route_run import load_truth_path, repeat_route
+
+    route = load_route(args.route)
+    if args.scenario is None:
+        if not route.scenario:
+            raise ConfigError("the route names no scenario: give --scenario", key="scenario")
+        args.scenario = route.scenario
+    if args.features is None:
+        args.features = route.features
+    sc = scenario_from_args(args)
+    prog = _progress(args)
+    res = repeat_route(sc, route, start=args.start, progress=prog)
+    if prog:
+        print(file=sys.stderr)
+    m, r = res.metrics, res.metrics["route"]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float) + "\n")
+    truth = load_truth_path(args.route)
+    route_figure(
+        route,
+        sc.world,
+        out / "route_repeat.png",
+        taught=None if truth is None else truth[:, 1:3],
+        repeats=[res.path],
+        title=f"repeat of {route.name}: {m['verdict']}",
+    )
+    lat = (
+        "n/a"
+        if r["lateral_rms_m"] is None
+        else (f"{100 * r['lateral_rms_m']:.1f} cm RMS, {100 * r['lateral_max_m']:.1f} cm max")
+    )
+    print(
+        f"route {route.name}: {m['verdict']} ({m['reason']}); keys {r['keys_reached']}/"
+        f"{r['keys_total']}, lateral {lat}, speed {r['mean_speed_ratio']:.2f} of the teach run's"
+    )
+    print(
+        f"  ground truth at the last key: {1000 * m['position_error_m']:.2f} mm, "
+        f"{m['heading_error_deg']:+.4f} deg: {'converged' if m['converged'] else 'NOT converged'}"
+        + ("; FALSE DONE" if m["false_done"] else "")
+    )
+    print(f"  wrote {out}/metrics.json and route_repeat.png")
+    return 0 if m["converged"] else 1
+
+
+def register(sub) -> None:
+    r = sub.add_parser(
+        "route",
+        help="teach a route of key images once, then repeat it (docs/routes.md)",
+        description="Routes: a folder of key images taught along a path, repeated by "
+        "servoing to each key in turn.",
+    )
+    rs = r.add_subparsers(dest="route_command", metavar="SUBCOMMAND")
+    rs.required = True
+    t = rs.add_parser(
+        "teach",
+        help="teach a route in simulation along via points",
+        description="Drives a smooth path through the via points in the scenario's world "
+        "and takes key images where the view has changed enough (docs/routes.md).",
+    )
+    add_sim_args(t)
+    t.add_argument("--via", required=True, help='"x,y;x,y;..." metres, or "scenario" (its tour)')
+    t.add_argument("--out", required=True, metavar="ROUTE", help="the route folder to write")
+    t.add_argument("--speed", type=float, default=0.4, help="teach speed, m/s (default 0.4)")
+    t.add_argument("--max-spacing", type=float, default=3.0, help="metres between keys at most")
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=cmd_teach)
+    s = rs.add_parser("show", help="list a route's keys and draw them on the floor plan")
+    s.add_argument("route", metavar="ROUTE")
+    s.add_argument("--scenario", default=None, help="the world to draw (default: the route's)")
+    s.add_argument("--out", default=None, metavar="PNG", help="default: ROUTE/route.png")
+    s.set_defaults(func=cmd_show)
+    p = rs.add_parser(
+        "repeat",
+        help="repeat a route in simulation",
+        description="Servoes to each key image of the route in turn, in process; writes "
+        "DIR/metrics.json (the last key's verdict and the route's figures) and a figure. "
+        "Exit status 1 when the last key is not reached within --tolerance.",
+    )
+    p.add_argument("route", metavar="ROUTE")
+    add_sim_args(p)
+    p.set_defaults(scenario=None, features=None)
+    p.add_argument(
+        "--start",
+        type=pose_arg,
+        default=None,
+        metavar="X,Y,THETA",
+        help="start pose (default: the first key's)",
+    )
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_repeat)
