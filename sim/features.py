@@ -20,7 +20,7 @@ from .ideal_camera import IdealCamera
 from .render.optics import optics_for
 from .scenario import Scenario
 from .virtual_camera import VirtualCamera
-from .world import hall_points
+from .world import floor_plan, hall_points
 
 
 class IdealFeatures:
@@ -29,7 +29,12 @@ class IdealFeatures:
     def __init__(self, scenario: Scenario, camera: Camera, rng: np.random.Generator):
         self.points_world = hall_points(scenario.world)
         self.eye = IdealCamera(
-            camera, self.points_world, scenario.camera.height, scenario.run.noise_px, rng
+            camera,
+            self.points_world,
+            scenario.camera.height,
+            scenario.run.noise_px,
+            rng,
+            plan=floor_plan(scenario.world),  # walls, boxes and pillars hide what is behind
         )
         self.optics = optics_for(scenario.camera, camera, rng)
         self.desired_px = self.observe(scenario.goal)

@@ -7,13 +7,18 @@ import numpy as np
 from episervo.camera import Camera
 from episervo.frames import world_to_mirror
 
+from .floorplan import FloorPlan, occluded
+
 
 class IdealCamera:
     """Projects world points seen from a robot pose to pixels.
 
     camera: the true calibration. points_world: (N, 3) metres. height: mirror focus above the
     floor, metres. noise_px: standard deviation of Gaussian pixel noise added to every
-    observation (u and v independently). rng: numpy Generator for the noise.
+    observation (u and v independently). rng: numpy Generator for the noise. plan: the
+    world's floor plan (episervo_sim.floorplan): a point is seen only if no face of a wall or
+    box, and no pillar, stands between the mirror and it (all of them floor to ceiling);
+    None, or a plan without obstacles, sees every point in the mirror's view.
     """
 
     def __init__(
@@ -23,12 +28,14 @@ class IdealCamera:
         height: float,
         noise_px: float = 0.0,
         rng: np.random.Generator | None = None,
+        plan: FloorPlan | None = None,
     ):
         self.camera = camera
         self.points_world = np.asarray(points_world, dtype=np.float64)
         self.height = float(height)
         self.noise_px = float(noise_px)
         self.rng = rng or np.random.default_rng(0)
+        self.plan = plan if plan is not None and plan.has_obstacles else None
 
     def observe(self, pose_world_robot) -> np.ndarray:
         """(N, 2) pixels of every scene point from ``pose_world_robot`` (NaN where unseen);
@@ -37,4 +44,6 @@ class IdealCamera:
         if self.noise_px > 0:
             m = m + self.rng.normal(0.0, self.noise_px, m.shape)
             m[~self.camera._inside_rim_pixels(m)] = np.nan
+        if self.plan is not None:
+            m[occluded(self.plan, pose_world_robot, self.points_world[:, :2])] = np.nan
         return m

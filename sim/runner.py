@@ -12,13 +12,15 @@ import numpy as np
 
 from episervo.camera import Camera
 from episervo.control import EpipolarController, Phase, Twist, phase_durations
-from episervo.errors import EpiservoError
+from episervo.errors import ConfigError, EpiservoError
 from episervo.frames import integrate_body_twist, wrap_angle
 from episervo.params import flat_values
 
 from .calibration_error import perturb_calibration
 from .features import make_features
+from .floorplan import clearance
 from .scenario import Scenario, controller_config_for
+from .world import floor_plan
 
 TIMESERIES_COLUMNS = (
     "t",
@@ -76,7 +78,9 @@ def run_scenario(
     probability ``drop`` before the tracker and controller see it (the base keeps its last
     command, and stops after ``deadman_s`` without one, as a real base does); each command
     applied ``delay_frames`` frames after the frame it answers. The controller is told the
-    true time since the last frame it processed, as stamps would tell it.
+    true time since the last frame it processed, as stamps would tell it. The base is a disc
+    of ``robot_radius_m``: a step that takes it into a wall, box, pillar or the outer wall
+    ends the run at the contact, verdict COLLIDED (a start inside one is a ConfigError).
     """
     t0 = time.perf_counter()
     run = scenario.run
@@ -85,7 +89,8 @@ def run_scenario(
         dropped = loop.processed > 0 and run.drop > 0 and loop.cond.random() < run.drop
         if not dropped and loop.frame():
             break
-        loop.drive(dropped)
+        if loop.drive(dropped):
+            break
     return loop.result(t0)
 
 
@@ -103,6 +108,9 @@ class _Loop:
         self.scenario, self.progress, self.snapshot_every = scenario, progress, snapshot_every
         run = scenario.run
         self.cam = scenario.camera.build(scenario.base_dir)
+        self.plan = floor_plan(scenario.world)
+        self.collided: str | None = None
+        self._check_start(scenario.start)
         rng = np.random.default_rng(run.seed)
         self.eye = make_features(scenario, self.cam, rng)
         self.ctrl_cam = perturb_calibration(
@@ -127,6 +135,35 @@ class _Loop:
         self.stopped_by: str | None = None
         self.ma_all = np.full_like(self.md_all, np.nan)
         self.processed = 0
+
+    def _check_start(self, start) -> None:
+        """A ConfigError if the start position is inside an obstacle (or the outer wall)."""
+        d, what = clearance(self.plan, np.array([start[:2]], dtype=float))
+        if d[0] <= 0.05:
+            raise ConfigError(
+                f"start pose ({start[0]:.3f}, {start[1]:.3f}) is inside the {what[0]}",
+                key="start.pose",
+            )
+
+    def _contact(self, pose, a: Twist, step: float) -> tuple[tuple, float] | None:
+        """Where a step of ``step`` seconds at twist ``a`` from ``pose`` first touches an
+        obstacle with the base's disc, as (the pose there, the time taken), or None: the
+        clearance is checked at the step's end, and the contact found by bisection (a
+        step that moves away from an obstacle it touches is no collision)."""
+        r = self.scenario.run.robot_radius_m
+        end = integrate_body_twist(pose, a.vx, a.vy, a.omega, step)
+        d = clearance(self.plan, np.array([pose[:2], end[:2]], dtype=float))[0]
+        if not (d[1] < r and d[1] < d[0]):
+            return None
+        lo, hi = 0.0, 1.0
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            p = integrate_body_twist(pose, a.vx, a.vy, a.omega, mid * step)
+            if clearance(self.plan, np.array([p[:2]], dtype=float))[0][0] < r:
+                hi = mid
+            else:
+                lo = mid
+        return integrate_body_twist(pose, a.vx, a.vy, a.omega, lo * step), lo * step
 
     def frame(self) -> bool:
         """One frame the tracker and controller see: observe, control, record. True when
@@ -192,9 +229,10 @@ class _Loop:
                 f" deg xi={st.xi:.2e} pairs={st.n_pairs}"
             )
 
-    def drive(self, dropped: bool) -> None:
+    def drive(self, dropped: bool) -> bool:
         """The base until the next frame: the command due now (``delay_frames`` late), the
-        deadman, one jittered frame interval of motion."""
+        deadman, one jittered frame interval of motion. True when the base collided (it
+        stops at the contact)."""
         run = self.scenario.run
         self.pending.append(None if dropped else self.cmd)
         arrived = self.pending.popleft()
@@ -205,17 +243,28 @@ class _Loop:
         dt, jitter = self.dt, run.dt_jitter
         step = dt if jitter == 0 else dt * (1.0 + self.cond.uniform(-jitter, jitter))
         a = self.applied
+        hit = self._contact(self.pose, a, step)
+        if hit is not None:
+            self.pose, step = hit
+            self.t += step
+            x, y = self.pose[0], self.pose[1]
+            what = clearance(self.plan, np.array([[x, y]]))[1][0]
+            self.collided = f"collided with the {what} at ({x:.3f}, {y:.3f}) m, t = {self.t:.2f} s"
+            return True
         self.pose = integrate_body_twist(self.pose, a.vx, a.vy, a.omega, step)
         self.t += step
         self.since += step
+        return False
 
     def result(self, t0: float) -> RunResult:
         """The end: the commands still in flight executed, metrics, the RunResult. t0: the
         run's start, perf_counter seconds (for its wall time)."""
         # the base still executes what it was sent before the end (actuation delay)
-        for late in self.pending:
+        for late in self.pending if self.collided is None else ():
             if late is None:
                 continue
+            if self._contact(self.pose, late, self.dt) is not None:
+                break  # the base stops short of an obstacle rather than run into it
             self.pose = integrate_body_twist(self.pose, late.vx, late.vy, late.omega, self.dt)
             self.t += self.dt
         if self.stopped_by is None:
@@ -227,6 +276,9 @@ class _Loop:
             failed = Phase.FAILED.value
             metrics.update(verdict=failed, final_phase=failed, reason=self.stopped_by)
             metrics["false_done"] = False
+        metrics["collisions"] = int(self.collided is not None)
+        if self.collided is not None:
+            metrics.update(verdict="COLLIDED", reason=self.collided, false_done=False)
         metrics["features"] = eye.kind
         # what the run ran with, by node, as a launch's nodes state it (docs/parameters.md)
         metrics["params"] = {"controller": flat_values(ctrl.config)}

@@ -19,11 +19,14 @@ Example (``sim/scenarios/paper.toml``)::
     [realism]          # the virtual camera's imperfections (optional; episervo_sim.render.realism)
     preset = "realistic"          # none | realistic | harsh, then any Realism field
     people = 3
+    [route]            # the scenario's tour (optional): a path through the world, metres
+    via = [[10.5, -3.0], [7.0, -2.2], [7.0, 0.0]]
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -111,7 +114,9 @@ class RunSpec:
     Frame timing (episervo_sim.runner.run_scenario): dt_jitter, each frame interval jittered by
     up to +/- this fraction; drop, the probability that a frame is lost; delay_frames, frames of
     actuation delay; deadman_s, a base without commands for this long stops.
-    tol_position_m, tol_heading_deg: the ground-truth tolerance of ``converged``."""
+    tol_position_m, tol_heading_deg: the ground-truth tolerance of ``converged``.
+    robot_radius_m: the base's footprint, a disc: a pose at which it overlaps a wall, box,
+    pillar or the hall's outer wall ends the run as COLLIDED (episervo_sim.runner)."""
 
     rate_hz: float = 30.0
     max_time_s: float = 180.0
@@ -126,6 +131,7 @@ class RunSpec:
     deadman_s: float = 0.5
     tol_position_m: float = 0.02
     tol_heading_deg: float = 0.2
+    robot_radius_m: float = 0.25
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -139,6 +145,7 @@ class Scenario:
     controller: dict[str, Any] = field(default_factory=dict)
     realism: Realism = Realism()
     tracker: dict[str, Any] = field(default_factory=dict)
+    route: tuple[tuple[float, float], ...] = ()  # the tour's via points, metres ([route] via)
     description: str = ""
     source: str | None = None
     base_dir: Path | None = None
@@ -196,6 +203,33 @@ def parse_pose(v: Any, what: str, source: str | None = None) -> tuple[float, flo
         raise ConfigError(str(exc), source=source, key=what) from None
 
 
+def _check_run(run: RunSpec, source: str) -> None:
+    """ConfigError naming the first bad value of the ``[run]`` table."""
+    if run.controller not in ("default", "paper"):
+        raise ConfigError(
+            f"controller must be 'default' or 'paper', got {run.controller!r}",
+            source,
+            "run.controller",
+        )
+    if run.features not in ("ideal", "rendered"):
+        raise ConfigError(
+            f"features must be 'ideal' or 'rendered', got {run.features!r}", source, "run.features"
+        )
+    for k in ("rate_hz", "max_time_s", "deadman_s", "tol_position_m", "tol_heading_deg"):
+        if not getattr(run, k) > 0:
+            raise ConfigError(f"must be > 0, got {getattr(run, k)!r}", source, f"run.{k}")
+    if not run.robot_radius_m >= 0:
+        raise ConfigError(f"must be >= 0, got {run.robot_radius_m!r}", source, "run.robot_radius_m")
+    if not 0 <= run.dt_jitter < 1:
+        raise ConfigError(f"must be in [0, 1), got {run.dt_jitter!r}", source, "run.dt_jitter")
+    if not 0 <= run.drop < 1:
+        raise ConfigError(f"must be in [0, 1), got {run.drop!r}", source, "run.drop")
+    if not (isinstance(run.delay_frames, int) and run.delay_frames >= 0):
+        raise ConfigError(
+            f"must be a whole number >= 0, got {run.delay_frames!r}", source, "run.delay_frames"
+        )
+
+
 def scenario_from_dict(
     d: dict, source: str = "<scenario>", base_dir: Path | None = None
 ) -> Scenario:
@@ -210,6 +244,7 @@ def scenario_from_dict(
         "controller",
         "tracker",
         "realism",
+        "route",
     }
     bad = sorted(set(d) - known)
     if bad:
@@ -218,27 +253,7 @@ def scenario_from_dict(
         if not isinstance(d.get(k), dict) or "pose" not in d[k]:
             raise ConfigError(f"[{k}] with a pose = [x, y, theta] is required", source, k)
     run = _table(d, "run", RunSpec, source)
-    if run.controller not in ("default", "paper"):
-        raise ConfigError(
-            f"controller must be 'default' or 'paper', got {run.controller!r}",
-            source,
-            "run.controller",
-        )
-    if run.features not in ("ideal", "rendered"):
-        raise ConfigError(
-            f"features must be 'ideal' or 'rendered', got {run.features!r}", source, "run.features"
-        )
-    for k in ("rate_hz", "max_time_s", "deadman_s", "tol_position_m", "tol_heading_deg"):
-        if not getattr(run, k) > 0:
-            raise ConfigError(f"must be > 0, got {getattr(run, k)!r}", source, f"run.{k}")
-    if not 0 <= run.dt_jitter < 1:
-        raise ConfigError(f"must be in [0, 1), got {run.dt_jitter!r}", source, "run.dt_jitter")
-    if not 0 <= run.drop < 1:
-        raise ConfigError(f"must be in [0, 1), got {run.drop!r}", source, "run.drop")
-    if not (isinstance(run.delay_frames, int) and run.delay_frames >= 0):
-        raise ConfigError(
-            f"must be a whole number >= 0, got {run.delay_frames!r}", source, "run.delay_frames"
-        )
+    _check_run(run, source)
     ctrl = d.get("controller", {})
     if not isinstance(ctrl, dict):
         raise ConfigError("[controller] must be a table", source, "controller")
@@ -267,12 +282,39 @@ def scenario_from_dict(
         controller=dict(ctrl),
         realism=realism,
         tracker=dict(trk),
+        route=parse_route(d.get("route"), source),
         description=str(d.get("description", "")),
         source=source,
         base_dir=base_dir,
     )
+    for i, (x, y) in enumerate(sc.route):
+        if abs(x) >= sc.world.half_x or abs(y) >= sc.world.half_y:
+            raise ConfigError(f"({x}, {y}) is outside the hall", source, f"route.via[{i}]")
     check_params(sc)
     return sc
+
+
+def parse_route(t: Any, source: str | None = None) -> tuple[tuple[float, float], ...]:
+    """The ``[route]`` table: ``via = [[x, y], ...]``, two or more points in metres (world
+    frame), the tour a path follows. Raises ConfigError naming the bad entry."""
+    if t is None:
+        return ()
+    if not isinstance(t, dict) or set(t) != {"via"}:
+        got = sorted(t) if isinstance(t, dict) else type(t).__name__
+        raise ConfigError(f"[route] holds via = [[x, y], ...] only, got {got}", source, "route")
+    via = t["via"]
+    if not isinstance(via, list) or len(via) < 2:
+        raise ConfigError(f"needs two or more [x, y] points, got {via!r}", source, "route.via")
+    out = []
+    for i, p in enumerate(via):
+        try:
+            xy = tuple(float(v) for v in p)
+        except (TypeError, ValueError):
+            xy = ()
+        if len(xy) != 2 or not all(math.isfinite(v) for v in xy):
+            raise ConfigError(f"expected [x, y] in metres, got {p!r}", source, f"route.via[{i}]")
+        out.append(xy)
+    return tuple(out)
 
 
 def controller_config_for(scenario: Scenario):

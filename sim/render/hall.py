@@ -1,7 +1,9 @@
 """The textured hall: four walls, floor, ceiling and pillars, with one texture atlas.
 
 World frame: z up, the hall centred on the origin, walls at x = +/-half_x and y = +/-half_y,
-floor z = 0, ceiling z = height. Pillars are vertical cylinders from floor to ceiling. Every
+floor z = 0, ceiling z = height. Pillars are vertical cylinders from floor to ceiling; a
+building's interior walls and boxes (episervo_sim.floorplan) are vertical faces from floor to
+ceiling too, its doorways floor-to-ceiling gaps, each face with its own band. Every
 vertical surface has a texture coordinate U (metres along it) and z; floor and ceiling are
 textured by (x, y). All textures live in one atlas image so a frame is one ``cv2.remap``.
 """
@@ -15,6 +17,7 @@ import numpy as np
 
 from episervo.errors import ConfigError
 
+from ..floorplan import FloorPlan, inside_solids
 from .texture import blob_texture, panel_texture
 
 GAP = 4  # texels between atlas bands (no bilinear bleeding)
@@ -51,6 +54,7 @@ class HallScene:
     floor_gain: float = 1.0
     ceiling_gain: float = 1.0
     light_falloff: float = 0.0
+    plan: FloorPlan | None = None  # a building's solids; their faces come after the pillars
 
 
 TEXTURES = ("blobs", "panels")
@@ -62,7 +66,9 @@ class SceneAtlas:
 
     atlas_bgr (H, W, 3) and atlas_gray (H, W) uint8. vertical_offsets (S, 2) atlas (x, y) of U=0
     at the top (z = height) of each vertical surface: 0..3 the walls x+, x-, y+, y-, then the
-    pillars. floor_offset / ceiling_offset: atlas (x, y) of the corner (-half_x, -half_y).
+    pillars, then the plan's faces (each textured and lit by its room). faces: (F, 4) the
+    plan's face segments, metres (episervo_sim.floorplan.FloorPlan.faces).
+    floor_offset / ceiling_offset: atlas (x, y) of the corner (-half_x, -half_y).
     """
 
     scene: HallScene
@@ -72,10 +78,11 @@ class SceneAtlas:
     floor_offset: tuple[float, float]
     ceiling_offset: tuple[float, float]
     pillar_xyr: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    faces: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
 
-def build_scene(scene: HallScene) -> SceneAtlas:
-    """Generate the textures and pack them into one atlas (about 0.3 s for the default hall)."""
+def _check_scene(scene: HallScene) -> None:
+    """ConfigError naming the first bad value of ``scene``."""
     if scene.half_x <= 0 or scene.half_y <= 0 or scene.height <= 0:
         raise ConfigError(f"hall extents must be > 0, got {scene}", key="world")
     for p in scene.pillars:
@@ -99,16 +106,26 @@ def build_scene(scene: HallScene) -> SceneAtlas:
         raise ConfigError(
             f"light_falloff must be in [0, 1), got {scene.light_falloff}", key="world.light_falloff"
         )
+
+
+def build_scene(scene: HallScene) -> SceneAtlas:
+    """Generate the textures and pack them into one atlas (about 0.3 s for the default hall)."""
+    _check_scene(scene)
     rng = np.random.default_rng(scene.seed)
     t, ft = scene.texels_per_m, scene.floor_texels_per_m
     wall_tex = blob_texture if scene.texture == "blobs" else panel_texture
     band_h = int(math.ceil(scene.height * t))
     lengths = [2 * scene.half_y, 2 * scene.half_y, 2 * scene.half_x, 2 * scene.half_x]
     lengths += [2 * math.pi * p.radius for p in scene.pillars]
+    plan = scene.plan
+    faces = plan.faces if plan is not None else np.zeros((0, 4))
+    face_len = np.hypot(faces[:, 2] - faces[:, 0], faces[:, 3] - faces[:, 1])
+    n_round = len(lengths)
+    lengths += [float(v) for v in face_len]
     tiles, offsets = [], []
     x, y = GAP, GAP
     row_h = 0
-    max_w = int(math.ceil(max(lengths[:4]) * t)) + 2 * GAP
+    max_w = int(math.ceil(max(lengths[:4] + lengths[n_round:]) * t)) + 2 * GAP
     # brightness down a wall: 1 at the ceiling, 1 - light_falloff at the floor
     shade = (1.0 - scene.light_falloff * np.linspace(0.0, 1.0, band_h))[:, None, None]
     for i, L in enumerate(lengths):
@@ -116,8 +133,14 @@ def build_scene(scene: HallScene) -> SceneAtlas:
         if x + w > max_w:
             x, y = GAP, y + row_h + GAP
             row_h = 0
-        tex = wall_tex(w, band_h, t, rng) if i < 4 else blob_texture(w, band_h, t, rng)
-        gain = scene.wall_gains[i] if i < 4 else float(np.mean(scene.wall_gains))
+        if i >= n_round:  # a face of the plan: its room's texture and light
+            assert plan is not None
+            f = i - n_round
+            face_tex = blob_texture if plan.face_texture[f] == "blobs" else panel_texture
+            tex, gain = face_tex(w, band_h, t, rng), float(plan.face_gain[f])
+        else:
+            tex = wall_tex(w, band_h, t, rng) if i < 4 else blob_texture(w, band_h, t, rng)
+            gain = scene.wall_gains[i] if i < 4 else float(np.mean(scene.wall_gains))
         if gain != 1.0 or scene.light_falloff:
             tex = np.clip(tex * (gain * shade), 0, 255).astype(np.uint8)
         tiles.append((x, y, tex))
@@ -151,6 +174,7 @@ def build_scene(scene: HallScene) -> SceneAtlas:
         floor_offset=floor_xy,
         ceiling_offset=ceil_xy,
         pillar_xyr=pxyr.reshape(-1, 3),
+        faces=np.array(faces, dtype=np.float64).reshape(-1, 4),
     )
 
 
@@ -168,7 +192,7 @@ def cast_vertical(
     circle of K equally spaced azimuths, ``alpha[k] = circle_from + 2 pi k / K``; each pillar
     is then tested only on the azimuths that can meet it (else on every ray).
     Returns (D, S, U): distance to the first vertical surface, metres; its index (walls 0..3,
-    pillars 4..); and the texture coordinate U along it, metres.
+    pillars 4.., then the plan's faces); and the texture coordinate U along it, metres.
     """
     sc = sa.scene
     c, s = cos_sin if cos_sin is not None else (np.cos(alpha), np.sin(alpha))
@@ -208,11 +232,69 @@ def cast_vertical(
         S[idx] = 4 + i
         ang = np.arctan2(oy + t * s[idx], ox + t * c[idx])
         U[idx] = np.mod(ang, 2 * np.pi) * r
+    if len(sa.faces):
+        _cast_faces(sa.faces, 4 + len(sa.pillar_xyr), px, py, c, s, (D, S, U), circle_from)
     return D, S, U
 
 
+def _face_rays(
+    f: np.ndarray, px: float, py: float, c: np.ndarray, s: np.ndarray, circle_from: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(ray, face) index pairs to test: each face turned towards (px, py), on the azimuths
+    its ends span seen from there (+- one ray), with the rays as :func:`cast_vertical` has
+    them; (F, 4) segments ``f``."""
+    ax, ay = f[:, 0] - px, f[:, 1] - py
+    bx, by = f[:, 2] - px, f[:, 3] - py
+    front = np.flatnonzero(ax * (by - ay) - ay * (bx - ax) < 0)
+    # a face turned towards the eye is seen clockwise from a to b: its window is b -> a
+    ta = np.arctan2(by[front], bx[front])
+    w = np.mod(np.arctan2(ay[front], ax[front]) - ta, 2 * math.pi)
+    K = len(c)
+    if circle_from is not None:
+        k_lo = np.floor((ta - circle_from) * K / (2 * math.pi)).astype(np.int64) - 1
+        n = np.ceil(w * K / (2 * math.pi)).astype(np.int64) + 3
+        starts = np.cumsum(n) - n
+        off = np.arange(int(n.sum())) - np.repeat(starts, n)
+        return (np.repeat(k_lo, n) + off) % K, np.repeat(front, n)
+    alpha = np.arctan2(s, c)
+    rays, faces = [], []
+    for j, a0, wj in zip(front, ta, w):
+        rel = np.mod(alpha - a0 + 1e-9, 2 * math.pi)
+        k = np.flatnonzero(rel <= wj + 2e-9)
+        rays.append(k)
+        faces.append(np.full(len(k), j))
+    if not rays:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(rays), np.concatenate(faces)
+
+
+def _cast_faces(f, first_index, px, py, c, s, dsu, circle_from) -> None:
+    """Bring the plan's faces ``f`` (F, 4) into the cast ``dsu`` = (D, S, U) in place: a ray
+    takes the nearest face it meets closer than what it had; S = first_index + face."""
+    D, S, U = dsu
+    ray, face = _face_rays(f, px, py, c, s, circle_from)
+    ci, si = c[ray], s[ray]
+    ax, ay = f[face, 0] - px, f[face, 1] - py
+    ex, ey = f[face, 2] - f[face, 0], f[face, 3] - f[face, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = ci * ey - si * ex
+        t = (ax * ey - ay * ex) / den
+        u = (ax * si - ay * ci) / den
+    hit = np.flatnonzero((t > 0) & (u >= 0) & (u <= 1) & (t < D[ray]))
+    if not len(hit):
+        return
+    order = hit[np.lexsort((t[hit], ray[hit]))]
+    rs = ray[order]
+    first = order[np.r_[True, rs[1:] != rs[:-1]]]
+    r = ray[first]
+    D[r] = t[first]
+    S[r] = first_index + face[first]
+    U[r] = u[first] * np.hypot(ex[first], ey[first])
+
+
 def check_pose_in_hall(sa: SceneAtlas, pose, margin: float = 0.05) -> None:
-    """Raise ConfigError if the robot position is outside the hall or inside a pillar."""
+    """Raise ConfigError if the robot position is outside the hall or inside a pillar, wall
+    or box."""
     x, y = pose[0], pose[1]
     sc = sa.scene
     if abs(x) >= sc.half_x - margin or abs(y) >= sc.half_y - margin:
@@ -225,3 +307,9 @@ def check_pose_in_hall(sa: SceneAtlas, pose, margin: float = 0.05) -> None:
             raise ConfigError(
                 f"pose ({x:.3f}, {y:.3f}) is inside the pillar at ({qx}, {qy}) r={r}", key="pose"
             )
+    plan = sc.plan
+    if plan is not None and plan.solids and inside_solids(plan, np.array([[x, y]]), margin)[0]:
+        from ..floorplan import clearance
+
+        what = clearance(plan, np.array([[x, y]]))[1][0]
+        raise ConfigError(f"pose ({x:.3f}, {y:.3f}) is inside the {what}", key="pose")
