@@ -206,8 +206,14 @@ def _room(i: int, r, default_texture: str) -> Room:
     return Room((x0, y0, x1, y1), str(tex), float(gain), str(r.get("name", f"room {i}")))
 
 
+SKIN_M = 1e-6  # a room's skin on the outer wall lies this far inside it
+
+
 def _with_faces(plan: FloorPlan, texture: str) -> FloorPlan:
-    """The plan with its faces, each textured and lit by the room it faces into."""
+    """The plan with its faces, each textured and lit by the room it faces into; then each
+    room's skins: where its rect runs along an outer wall, a face just inside that wall,
+    turned into the room, that the renderer draws in the room's texture and light (solid
+    -1: it hides nothing and holds no ideal points, which the outer walls keep)."""
     segs, owner, tex, gain = [], [], [], []
     for i, s in enumerate(plan.solids):
         c = s.corners()
@@ -220,6 +226,22 @@ def _with_faces(plan: FloorPlan, texture: str) -> FloorPlan:
             owner.append(i)
             tex.append(room.texture if room is not None and room.texture else texture)
             gain.append(room.gain if room is not None else 1.0)
+    hx, hy, e = plan.half_x, plan.half_y, SKIN_M
+    for room in plan.rooms:
+        x0, y0, x1, y1 = room.rect
+        a, b, c, d = max(x0, -hx), max(y0, -hy), min(x1, hx), min(y1, hy)
+        skins = [
+            (c, -hy + e, a, -hy + e) if y0 <= -hy else None,  # outward normal +y
+            (hx - e, d, hx - e, b) if x1 >= hx else None,  # -x
+            (a, hy - e, c, hy - e) if y1 >= hy else None,  # -y
+            (-hx + e, b, -hx + e, d) if x0 <= -hx else None,  # +x
+        ]
+        for seg in skins:
+            if seg is not None and math.hypot(seg[2] - seg[0], seg[3] - seg[1]) > 1e-6:
+                segs.append(seg)
+                owner.append(-1)
+                tex.append(room.texture or texture)
+                gain.append(room.gain)
     return FloorPlan(
         half_x=plan.half_x,
         half_y=plan.half_y,
@@ -283,7 +305,7 @@ def occluded(plan: FloorPlan, eye_xy, points_xy: np.ndarray) -> np.ndarray:
     q = np.asarray(points_xy, dtype=np.float64)
     dx, dy = q[:, 0] - px, q[:, 1] - py
     hidden = np.zeros(len(q), bool)
-    f = plan.faces
+    f = plan.faces[plan.face_solid >= 0]  # not the rooms' skins
     if len(f):
         ex, ey = f[:, 2] - f[:, 0], f[:, 3] - f[:, 1]
         ax, ay = f[:, 0] - px, f[:, 1] - py

@@ -124,7 +124,7 @@ def building_points(spec: HallSpec) -> np.ndarray:
     plan = floor_plan(spec)
     hx, hy = spec.half_x, spec.half_y
     outer = [(hx, -hy, hx, hy), (-hx, hy, -hx, -hy), (hx, hy, -hx, hy), (-hx, -hy, hx, -hy)]
-    segs = np.vstack([np.array(outer), plan.faces])
+    segs = np.vstack([np.array(outer), plan.faces[plan.face_solid >= 0]])
     rng = np.random.default_rng(spec.seed)
     out = []
     for x0, y0, x1, y1 in segs:

@@ -51,15 +51,23 @@ def test_old_worlds_points_are_unchanged():
 
 def test_a_wall_hides_a_point_a_doorway_shows_it(building):
     plan = floor_plan(building.world)
-    pts = np.array([[*THROUGH_DOOR, 1.2], [*BEHIND_WALL, 1.2], [5.0, 6.0, 1.2], [10.0, -7.95, 1.2]])
+    pts = np.array(
+        [
+            [*THROUGH_DOOR, 1.2],
+            [*BEHIND_WALL, 1.2],
+            [5.0, 6.0, 1.2],
+            [10.0, -7.95, 1.2],
+            [14.0, -3.0, 1.2],
+        ]
+    )
     hidden = occluded(plan, EYE, pts[:, :2])
     # through the door; behind the corridor wall; two walls away; a shelving face in the room
-    # turned towards the eye (on it, not behind it)
-    assert hidden.tolist() == [False, True, True, False]
+    # turned towards the eye (on it, not behind it); the room's outer wall (behind its skin)
+    assert hidden.tolist() == [False, True, True, False, False]
     cam = building.camera.build()
     eye = IdealCamera(cam, pts, building.camera.height, plan=plan)
     m = eye.observe((*EYE, 0.3))
-    assert np.isfinite(m[[0, 3]]).all() and np.isnan(m[[1, 2]]).all()
+    assert np.isfinite(m[[0, 3, 4]]).all() and np.isnan(m[[1, 2]]).all()
     # a pillar hides what is behind it too (the north room's at (-2, 5))
     assert occluded(plan, (-2.0, 3.0), np.array([[-2.0, 7.9]])).tolist() == [True]
 
@@ -72,6 +80,23 @@ def test_the_building_points_lie_on_faces_none_inside_a_solid(building):
     d, _ = clearance(floor_plan(building.world), pts[:, :2])
     assert np.all(np.abs(d) < 1e-6)  # on a face or an outer wall
     assert pts[:, 2].min() >= building.world.z_min and pts[:, 2].max() <= building.world.z_max
+
+
+def test_each_room_paints_its_faces_and_its_stretch_of_the_outer_walls(building):
+    plan = floor_plan(building.world)
+    skins = np.flatnonzero(plan.face_solid < 0)
+    assert len(skins) == 11  # the corridor's two ends, three walls of each corner room, ...
+    for f in range(len(plan.faces)):
+        x0, y0, x1, y1 = plan.faces[f]
+        # the room on the face's outward side
+        L = math.hypot(x1 - x0, y1 - y0)
+        mx, my = (x0 + x1) / 2 + 0.02 * (y1 - y0) / L, (y0 + y1) / 2 - 0.02 * (x1 - x0) / L
+        room = plan.room_at(mx, my)
+        if room is not None:
+            assert (plan.face_texture[f], plan.face_gain[f]) == (room.texture, room.gain)
+        if f in skins:
+            assert room is not None  # turned into the hall, along an outer wall
+            assert abs(abs(x0) - 14.0) < 1e-5 or abs(abs(y0) - 9.0) < 1e-5
 
 
 def _brute_force_cast(atlas, px, py, alpha):

@@ -283,10 +283,13 @@ def _cast_faces(f, first_index, px, py, c, s, dsu, circle_from) -> None:
     hit = np.flatnonzero((t > 0) & (u >= 0) & (u <= 1) & (t < D[ray]))
     if not len(hit):
         return
-    order = hit[np.lexsort((t[hit], ray[hit]))]
-    rs = ray[order]
-    first = order[np.r_[True, rs[1:] != rs[:-1]]]
-    r = ray[first]
+    nearest = D.copy()
+    np.minimum.at(nearest, ray[hit], t[hit])
+    win = hit[t[hit] == nearest[ray[hit]]]
+    pick = np.full(len(D), -1, np.int64)
+    pick[ray[win]] = win  # one pair per ray (of a tie at a corner, either face)
+    r = np.flatnonzero(pick >= 0)
+    first = pick[r]
     D[r] = t[first]
     S[r] = first_index + face[first]
     U[r] = u[first] * np.hypot(ex[first], ey[first])
