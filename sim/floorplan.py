@@ -107,7 +107,8 @@ def _numbers(entry, n: int, what: str, form: str) -> tuple[float, ...]:
     except (TypeError, ValueError):
         vals = ()
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
-        raise ValueError(f"{what} = {entry!r}: expected {form}")
+        shown = list(entry) if isinstance(entry, tuple) else entry
+        raise ValueError(f"{what} = {shown!r}: expected {form}")
     return vals
 
 
@@ -151,7 +152,10 @@ def build_plan(
             raise ValueError(f"{what} = {list(d)}: on {where} centre line; a door is on one")
         j, s = on[0]
         if not (width > 0 and s - width / 2 >= 0 and s + width / 2 <= lines[j][4]):
-            raise ValueError(f"{what} = {list(d)}: width > 0 and within wall {j} needed")
+            raise ValueError(
+                f"{what} = {list(d)}: the width must be > 0 and the door fit within wall {j} "
+                f"{list(walls[j])}"
+            )
         if any(s - width / 2 < b and a < s + width / 2 for a, b in cuts[j]):
             raise ValueError(f"{what} = {list(d)}: overlaps another door of wall {j}")
         cuts[j].append((s - width / 2, s + width / 2))
