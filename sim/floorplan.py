@@ -4,7 +4,8 @@ solids standing from floor to ceiling, and the three questions asked of them.
 World frame, metres, z up, the hall centred on the origin with its outer walls at
 x = +/-half_x, y = +/-half_y. Everything in the plan is vertical from floor to ceiling (the
 renderer's 2.5-D model): an interior wall is a slab of ``thickness`` around its centre line
-(extended by half the thickness at both ends, so walls meeting at a corner close it), a
+(extended at both ends by half the thickness less a millimetre: walls meeting at a corner
+close it, and a wall that ends on another ends inside it, not on its face), a
 doorway is a floor-to-ceiling gap cut from the one wall whose centre line passes through it,
 a box is an axis-aligned block (shelves, cabinets). Each solid is an oriented rectangle; its
 four faces are segments in counter-clockwise order, so a face's outward normal is
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 TEXTURES = ("blobs", "panels")
+BURIED_M = 1e-3  # a wall's ends reach half its thickness less this beyond its centre line
 
 
 @dataclass(frozen=True)
@@ -166,7 +168,8 @@ def build_plan(
     solids = []
     h = thickness / 2
     for j, (x0, y0, ux, uy, length) in enumerate(lines):
-        edges = [-h] + [v for c in sorted(cuts[j]) for v in c] + [length + h]
+        ext = h - BURIED_M  # a wall ending on another ends inside it, not on its face
+        edges = [-ext] + [v for c in sorted(cuts[j]) for v in c] + [length + ext]
         for k in range(0, len(edges), 2):
             a, b = edges[k], edges[k + 1]
             if b - a > 1e-6:
