@@ -99,6 +99,20 @@ def test_each_room_paints_its_faces_and_its_stretch_of_the_outer_walls(building)
             assert abs(abs(x0) - 14.0) < 1e-5 or abs(abs(y0) - 9.0) < 1e-5
 
 
+def test_no_face_lies_on_another_solids_face(building):
+    """A wall ending on another ends inside it: a face on another's face would draw a strip
+    of its own texture in that wall."""
+    from episervo_sim.floorplan import _rect_distance
+
+    plan = floor_plan(building.world)
+    own = plan.face_solid >= 0
+    f = plan.faces[own]
+    mid = 0.5 * (f[:, :2] + f[:, 2:])
+    d = _rect_distance(plan, mid)
+    d[np.arange(len(f)), plan.face_solid[own]] = np.inf  # not its own solid
+    assert not np.any(np.abs(d) < 1e-4)
+
+
 def _brute_force_cast(atlas, px, py, alpha):
     """Every face against every ray, no azimuth windows: the reference of the cast."""
     from episervo_sim.render.hall import SceneAtlas
