@@ -302,14 +302,44 @@ def disc_hit(plan: FloorPlan, x: float, y: float, radius: float) -> str | None:
     return what[0] if d[0] < radius else None
 
 
-def occluded(plan: FloorPlan, eye_xy, points_xy: np.ndarray) -> np.ndarray:
+def normals_at(plan: FloorPlan, points_xy: np.ndarray) -> np.ndarray:
+    """(N, 2) the outward unit normal of the face (of a solid, or an outer wall, turned
+    into the hall) each point (N, 2) lies on, within 1 um; (0, 0) for a point on none."""
+    q = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+    hx, hy = plan.half_x, plan.half_y
+    outer = np.array(
+        [(hx, -hy, hx, hy), (-hx, hy, -hx, -hy), (hx, hy, -hx, hy), (-hx, -hy, hx, -hy)]
+    )
+    f = np.vstack([outer, plan.faces[plan.face_solid >= 0]])
+    e = f[:, 2:] - f[:, :2]
+    L = np.hypot(e[:, 0], e[:, 1])
+    n = np.column_stack([e[:, 1], -e[:, 0]]) / L[:, None]
+    n[:4] *= -1  # the outer walls are seen from inside
+    w = q[:, None, :] - f[None, :, :2]  # (N, F, 2)
+    u = np.clip((w[..., 0] * e[:, 0] + w[..., 1] * e[:, 1]) / L**2, 0.0, 1.0)
+    d = np.hypot(w[..., 0] - u * e[:, 0], w[..., 1] - u * e[:, 1])
+    k = np.argmin(d, axis=1)
+    return np.where(d[np.arange(len(q)), k][:, None] < 1e-6, n[k], 0.0)
+
+
+def occluded(
+    plan: FloorPlan, eye_xy, points_xy: np.ndarray, normals: np.ndarray | None = None
+) -> np.ndarray:
     """(N,) bool: the scene points (N, 2) (on faces or outer walls) that a face of a solid or
     a pillar hides from ``eye_xy`` (the mirror's position; everything is vertical, so the
     plan view decides). Only the faces turned towards the eye can hide anything (a line of
     sight enters a solid through one of them); a point's own face meets its line of sight at
-    its end, not before it."""
+    its end, not before it. normals: (N, 2) from :func:`normals_at`, if given: a point on a
+    face turned away from the eye is hidden without a test (the same answer, sooner)."""
     px, py = float(eye_xy[0]), float(eye_xy[1])
     q = np.asarray(points_xy, dtype=np.float64)
+    if normals is not None:
+        away = normals[:, 0] * (px - q[:, 0]) + normals[:, 1] * (py - q[:, 1]) <= 0
+        away &= np.any(normals != 0, axis=1)
+        test = np.flatnonzero(~away)
+        hidden = away.copy()
+        hidden[test] = occluded(plan, eye_xy, q[test])
+        return hidden
     dx, dy = q[:, 0] - px, q[:, 1] - py
     hidden = np.zeros(len(q), bool)
     f = plan.faces[plan.face_solid >= 0]  # not the rooms' skins

@@ -7,7 +7,7 @@ import numpy as np
 from episervo.camera import Camera
 from episervo.frames import world_to_mirror
 
-from .floorplan import FloorPlan, occluded
+from .floorplan import FloorPlan, normals_at, occluded
 
 
 class IdealCamera:
@@ -36,6 +36,8 @@ class IdealCamera:
         self.noise_px = float(noise_px)
         self.rng = rng or np.random.default_rng(0)
         self.plan = plan if plan is not None and plan.has_obstacles else None
+        if self.plan is not None:  # each point's face, so those turned away skip the test
+            self._normals = normals_at(self.plan, self.points_world[:, :2])
 
     def observe(self, pose_world_robot) -> np.ndarray:
         """(N, 2) pixels of every scene point from ``pose_world_robot`` (NaN where unseen);
@@ -45,5 +47,6 @@ class IdealCamera:
             m = m + self.rng.normal(0.0, self.noise_px, m.shape)
             m[~self.camera._inside_rim_pixels(m)] = np.nan
         if self.plan is not None:
-            m[occluded(self.plan, pose_world_robot, self.points_world[:, :2])] = np.nan
+            eye = pose_world_robot
+            m[occluded(self.plan, eye, self.points_world[:, :2], self._normals)] = np.nan
         return m

@@ -72,6 +72,19 @@ def test_a_wall_hides_a_point_a_doorway_shows_it(building):
     assert occluded(plan, (-2.0, 3.0), np.array([[-2.0, 7.9]])).tolist() == [True]
 
 
+def test_points_on_faces_turned_away_are_hidden_as_the_full_test_says(building):
+    from episervo_sim.floorplan import normals_at
+
+    plan = floor_plan(building.world)
+    pts = hall_points(building.world)[:, :2]
+    normals = normals_at(plan, pts)
+    assert np.all(np.abs(np.hypot(normals[:, 0], normals[:, 1]) - 1) < 1e-12)
+    for eye in [EYE, (0.0, 0.0), (-9.5, 4.0), (-12.0, -7.0), (3.7, 5.0)]:
+        full = occluded(plan, eye, pts)
+        assert (occluded(plan, eye, pts, normals) == full).all(), eye
+        assert 0.3 < full.mean() < 0.98
+
+
 def test_the_building_points_lie_on_faces_none_inside_a_solid(building):
     from episervo_sim.floorplan import clearance
 
