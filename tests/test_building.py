@@ -199,6 +199,13 @@ def test_driving_into_a_wall_is_a_collision_not_a_passage(building, monkeypatch)
     assert m["final_pose"][1] == pytest.approx(0.94 - r, abs=1e-6)
 
 
+def test_a_rendered_run_into_a_wall_collides_before_the_renderer_sees_it(building, monkeypatch):
+    sc = replace(building, start=(5.0, -3.0, math.pi / 2)).with_run(features="rendered")
+    m = _drive_straight(monkeypatch, sc, 0.4)
+    assert m["verdict"] == "COLLIDED" and "wall 1" in m["reason"], m["reason"]
+    assert m["final_pose"][1] == pytest.approx(-1.06 - building.run.robot_radius_m, abs=1e-6)
+
+
 def test_a_start_inside_a_box_is_a_config_error(building):
     with pytest.raises(ConfigError, match="start pose .* inside the box 8"):
         run_scenario(replace(building, start=(3.0, -3.0, 0.0)))
