@@ -200,7 +200,9 @@ def test_driving_into_a_wall_is_a_collision_not_a_passage(building, monkeypatch)
 
 
 def test_a_rendered_run_into_a_wall_collides_before_the_renderer_sees_it(building, monkeypatch):
-    sc = replace(building, start=(5.0, -3.0, math.pi / 2)).with_run(features="rendered")
+    small = replace(building.camera, width=240, height_px=240)  # a fast renderer
+    sc = replace(building, start=(5.0, -3.0, math.pi / 2), camera=small)
+    sc = sc.with_run(features="rendered")
     m = _drive_straight(monkeypatch, sc, 0.4)
     assert m["verdict"] == "COLLIDED" and "wall 1" in m["reason"], m["reason"]
     assert m["final_pose"][1] == pytest.approx(-1.06 - building.run.robot_radius_m, abs=1e-6)
