@@ -32,7 +32,7 @@ from episervo.errors import ConfigError
 from episervo.frames import wrap_angle
 from episervo.route import KeyPolicy, SwitchPolicy, key_due, switch_due
 from episervo.route.keys import chord_deviation
-from episervo.route.switching import switch_distances
+from episervo.route.switching import en_route_config, switch_distances
 from episervo.route.folder import Route, RouteKey, save_route
 
 from .runner import _Loop
@@ -108,7 +108,9 @@ class _ViewCompare:
         from episervo.tracking import PanoramicTracker
 
         self.tracker = PanoramicTracker(self.vcam.camera, img, self.cfg, seed=self.seed)
-        return img, len(self.tracker.desired_kp)
+        # what the tracker pairs at the key itself (it keeps a bounded number of tracks,
+        # fewer than the key's features): the count the shared pairs are a fraction of
+        return img, self.tracker.step(self.vcam.image(pose)).n
 
     def shared(self, pose) -> int:
         if self.ideal is not None:
@@ -211,10 +213,14 @@ class RouteRepeat:
 class _Keys:
     """The desired view of key k for the loop's feature source."""
 
-    def __init__(self, loop: _Loop, route: Route):
+    def __init__(self, loop: _Loop, route: Route, policy: SwitchPolicy):
         self.loop, self.route = loop, route
+        self.final = loop.ctrl.config
+        self.en_route = en_route_config(self.final, policy)
 
     def set(self, k: int) -> None:
+        """Servo to key k from here: its desired view, and the controller restarted on it
+        (its configuration en route at an intermediate key, the scenario's at the last)."""
         eye = self.loop.eye
         if eye.kind == "ideal":
             truth = self.route.keys[k].pose_truth
@@ -228,7 +234,9 @@ class _Keys:
             eye.tracker = PanoramicTracker(old.camera, self.route.images[k], old.config)
             eye.desired_px = eye.tracker.desired_kp.copy()
         self.loop.md_all = eye.desired_px
-        self.loop.ctrl.reset()
+        ctrl = self.loop.ctrl
+        ctrl.config = self.final if k == len(self.route.keys) - 1 else self.en_route
+        ctrl.reset()
 
 
 def repeat_route(
@@ -256,7 +264,7 @@ def repeat_route(
     ).with_run(max_time_s=t_max)
     t0 = time.perf_counter()
     loop = _Loop(sc, None, 10**9)
-    keys = _Keys(loop, route)
+    keys = _Keys(loop, route, policy)
     k, n, held = 0, len(route.keys), 0
     reach = switch_distances(np.array([key.pose_odom[:2] for key in route.keys]), policy)
     keys.set(0)
@@ -276,8 +284,10 @@ def repeat_route(
                 lost = f"LOST at key {k}: {st.phase.value}: {st.reason}"
         if ended or lost or loop.stopped_by:
             break
-        loop.drive(False)
+        collided = loop.drive(False)
         path.append(loop.pose)
+        if collided:  # the base stopped at the contact: an outcome (COLLIDED), not a pass
+            break
         if progress and k < n:
             progress(
                 f"repeat: t={loop.t:6.1f}s key {k}/{n - 1} {st.phase.value:<12} pairs={st.n_pairs}"

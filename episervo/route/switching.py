@@ -15,12 +15,14 @@ intermediate key other than DONE is the route's outcome at that key (``LOST at k
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..checks import check_positive
+from ..control.config import ControllerConfig
 from ..control.types import ControllerState, Phase
 
 
@@ -29,11 +31,14 @@ class SwitchPolicy:
     """switch_distance_m: at an intermediate key, move on once the controller's distance
     estimate to it is below this, metres (at most; see :func:`switch_distances`).
     max_cut_m: the corner a switch may cut where the route turns, metres. switch_frames:
-    consecutive frames the estimate must hold."""
+    consecutive frames the estimate must hold. en_route_heading_rad: at an intermediate
+    key, ROTATE hands over to translation once the heading estimate is within this, radians
+    (the end game's precision is for the last key; translation reads the derotated view)."""
 
     switch_distance_m: float = 0.35
     max_cut_m: float = 0.03
     switch_frames: int = 2
+    en_route_heading_rad: float = 0.02
 
     def __post_init__(self):
         check_positive(self.switch_distance_m, "switch_distance_m")
@@ -62,6 +67,14 @@ def switch_distances(xy: np.ndarray, policy: SwitchPolicy) -> np.ndarray:
                 d = min(d, policy.max_cut_m)
         out[i] = d
     return out
+
+
+def en_route_config(final: ControllerConfig, policy: SwitchPolicy) -> ControllerConfig:
+    """The controller's configuration towards an intermediate key: ``final`` (the last
+    key's) with ROTATE handing over at ``en_route_heading_rad``."""
+    return dataclasses.replace(
+        final, heading_enter_rad=max(final.heading_enter_rad, policy.en_route_heading_rad)
+    )
 
 
 def switch_due(st: ControllerState, distance_m: float) -> str | None:
