@@ -276,7 +276,7 @@ def repeat_route(
             why = switch_due(st, float(reach[k]))
             held = held + 1 if why else 0
             if why and (held >= policy.switch_frames or st.phase is Phase.DONE):
-                switches.append(_switch(k, loop, why))
+                switches.append(_switch(k, loop, why, len(path) - 1))
                 k, held = k + 1, 0
                 keys.set(k)
                 ended = False
@@ -298,19 +298,23 @@ def repeat_route(
     )
 
 
-def _switch(k: int, loop: _Loop, why: str) -> dict:
-    x, y, th = loop.pose
-    return {"key": k, "t": round(loop.t, 4), "reason": why, "pose": [x, y, th]}
+def _switch(k: int, loop: _Loop, why: str, step: int) -> dict:
+    x, y, th = (float(c) for c in loop.pose)
+    return {"key": k, "t": round(loop.t, 4), "step": step, "reason": why, "pose": [x, y, th]}
 
 
 def _metrics(m: dict, route: Route, k: int, switches, lost, path: np.ndarray) -> dict:
     """The run's metrics for the last key plus the route's: keys reached, lateral deviation
-    from the teach run's path, the mean speed against the teach run's."""
+    from the teach run's path once on the route (from the first key on; None before it is
+    reached), the mean speed against the teach run's."""
     if lost:
         m.update(verdict="LOST", reason=lost, converged=False, false_done=False)
     reached = len(switches) + (1 if m["verdict"] == Phase.DONE.value else 0)
     truth = load_truth_path(route.folder) if route.folder else None
-    lat = lateral_deviation(path[:, :2], truth[:, 1:3]) if truth is not None else None
+    # on the route: from the first key on (the way from a start off the route to its first
+    # key is the approach, not a deviation from the taught path)
+    on = path[switches[0]["step"] :, :2] if switches else path[:0, :2]
+    lat = lateral_deviation(on, truth[:, 1:3]) if truth is not None and len(on) else None
     rep_len, teach_speed = path_length(path), route.length_m / max(route.teach_time_s, 1e-9)
     speed = rep_len / m["sim_time_s"] if m["sim_time_s"] > 0 else 0.0
     m["route"] = {

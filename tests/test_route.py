@@ -71,7 +71,8 @@ def test_a_switch_cuts_a_turn_by_at_most_max_cut_and_reaches_a_short_leg_halfway
     pol = SwitchPolicy(switch_distance_m=0.35, max_cut_m=0.03)
     keys = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [4.0, 2.0], [4.0, 2.2], [4.0, 0.0]])
     d = switch_distances(keys, pol)
-    assert d[0] == d[1] == 0.35  # straight on
+    assert d[0] == pytest.approx(0.03)  # the first key: the way in is not the route's
+    assert d[1] == 0.35  # straight on
     assert d[2] == pytest.approx(0.03)  # a right angle: the cut is d sin(90 deg)
     assert d[3] == pytest.approx(0.1)  # the next leg is 0.2 m: half of it
     assert d[4] == pytest.approx(0.03)  # turning back

@@ -136,6 +136,55 @@ def cmd_repeat(args) -> int:
     return 0 if m["converged"] else 1
 
 
+def cmd_sweep(args) -> int:
+    import numpy as np
+
+    from episervo.route.folder import load_route
+    from episervo_sim.route_plot import route_figure
+    from episervo_sim.route_run import load_truth_path
+    from episervo_sim.route_sweep import RouteSweepSpec, format_table, run_route_sweep
+
+    route = load_route(args.route)
+    if args.scenario is None:
+        if not route.scenario:
+            raise ConfigError("the route names no scenario: give --scenario", key="scenario")
+        args.scenario = route.scenario
+    if args.features is None:
+        args.features = route.features
+    sc = scenario_from_args(args)
+    spec = RouteSweepSpec(
+        repeats=args.repeats,
+        radius_m=args.start_radius,
+        heading_spread_deg=args.heading_spread,
+        seed=args.sweep_seed,
+        tol_position_m=args.tol_position,
+        tol_heading_deg=args.tol_heading,
+    )
+    prog = None
+    if not args.quiet:
+        prog = lambda k, n: print(f"\r{k}/{n} repeats", end="", file=sys.stderr, flush=True)  # noqa: E731
+    result = run_route_sweep(sc, args.route, spec, workers=args.workers, progress=prog)
+    if prog:
+        print(file=sys.stderr)
+    print(format_table(result))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [np.array(r.pop("path_xy")) for r in result["runs"]]
+    (out / "route_sweep.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    truth = load_truth_path(args.route)
+    route_figure(
+        route,
+        sc.world,
+        out / "route_sweep.png",
+        taught=None if truth is None else truth[:, 1:3],
+        repeats=paths,
+        title=f"{len(paths)} repeats of {route.name}",
+    )
+    print(f"  wrote {out}/route_sweep.json and route_sweep.png")
+    s = result["summary"]
+    return 0 if s["within_tolerance"] == s["repeats"] and not s["false_done"] else 1
+
+
 def register(sub) -> None:
     r = sub.add_parser(
         "route",
@@ -183,3 +232,25 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_repeat)
+    w = rs.add_parser(
+        "sweep",
+        help="repeat a route from perturbed starts: the table and a figure of every path",
+        description="Repeats the route from --repeats starts within --start-radius of its "
+        "start and --heading-spread of its heading; prints the table (within tolerance at "
+        "the last key, lateral deviation, collisions, false DONE, speed) and writes "
+        "DIR/route_sweep.json and DIR/route_sweep.png. Exit status 1 unless every repeat "
+        "ends within tolerance.",
+    )
+    w.add_argument("route", metavar="ROUTE")
+    add_sim_args(w)
+    w.set_defaults(scenario=None, features=None)
+    w.add_argument("--repeats", type=int, default=20)
+    w.add_argument("--start-radius", type=float, default=0.5, help="metres (default 0.5)")
+    w.add_argument("--heading-spread", type=float, default=20.0, help="+/- deg (default 20)")
+    w.add_argument("--sweep-seed", type=int, default=1, help="seed of the starts")
+    w.add_argument("--tol-position", type=float, default=0.01, help="metres (default 0.01)")
+    w.add_argument("--tol-heading", type=float, default=0.1, help="degrees (default 0.1)")
+    w.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    w.add_argument("--out", required=True, metavar="DIR")
+    w.add_argument("--quiet", action="store_true")
+    w.set_defaults(func=cmd_sweep)

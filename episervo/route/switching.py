@@ -50,7 +50,8 @@ class SwitchPolicy:
 def switch_distances(xy: np.ndarray, policy: SwitchPolicy) -> np.ndarray:
     """(K,) the switch distance at each of K keys, metres, from their (K, 2) taught positions
     (odometry, metres): ``switch_distance_m``, held to ``max_cut_m / sin(phi)`` where the
-    route turns by phi at the key and to half the leg to the next key; 0 at the last key
+    route turns by phi at the key and to half the leg to the next key; ``max_cut_m`` at the
+    first key (the way in, from a start anywhere near, is not the route's); 0 at the last key
     (it is not switched from, it is arrived at)."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     out = np.zeros(len(xy))
@@ -58,7 +59,9 @@ def switch_distances(xy: np.ndarray, policy: SwitchPolicy) -> np.ndarray:
         d = policy.switch_distance_m
         nxt = xy[i + 1] - xy[i]
         d = min(d, 0.5 * float(np.hypot(*nxt)))
-        if i > 0:
+        if i == 0:  # the way in is a start anywhere near: reach the first key
+            d = min(d, policy.max_cut_m)
+        else:
             prev = xy[i] - xy[i - 1]
             a = math.atan2(prev[0] * nxt[1] - prev[1] * nxt[0], float(prev @ nxt))
             if abs(math.sin(a)) > 1e-9 and abs(a) < math.pi / 2:
