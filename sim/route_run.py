@@ -1,6 +1,5 @@
-"""Routes in process: teach a route by driving a smooth path through via points, and repeat it
-by servoing to each key image in turn (issue 27; the keys and the switching rule are
-:mod:`episervo.route`).
+"""Routes in process: teach a route by driving a smooth path through via points (issue 27;
+when a key is taken is :mod:`episervo.route.keys`; the repeat is :mod:`.route_repeat`).
 
 Teach: the robot follows the via points at ``speed`` m/s, its heading turning with the path
 (rate-limited, as a person drives a robot forward), one frame every 1 / rate_hz s. At each
@@ -9,33 +8,23 @@ count the scene points both see; rendered features run the OpenCV tracker agains
 key's image. The route folder keeps each key's rendered image, its pose (odometry = the
 ground truth in simulation) and what chose it, plus ``truth_path.csv``, the teach run's
 ground-truth path (simulation only: the lateral deviation of a repeat is measured from it).
-
-Repeat: the in-process loop of :mod:`.runner`, whose desired view is the current key's; at an
-intermediate key the controller restarts on the next key once :func:`episervo.route.switch_due`
-says it is in reach; the last key ends with the arrival test. A terminal phase other than DONE
-at an intermediate key ends the repeat there (``LOST at key k: ...``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from episervo.control import Phase
 from episervo.errors import ConfigError
 from episervo.frames import wrap_angle
-from episervo.route import KeyPolicy, SwitchPolicy, key_due, switch_due
-from episervo.route.keys import chord_deviation
-from episervo.route.switching import en_route_config, switch_distances
+from episervo.route import KeyPolicy, key_due
 from episervo.route.folder import Route, RouteKey, save_route
+from episervo.route.keys import chord_deviation
 
-from .runner import _Loop
 from .scenario import Scenario
 
 #: the teach run's heading turns at most this fast, rad/s
@@ -197,139 +186,6 @@ def load_truth_path(folder: str | Path) -> np.ndarray | None:
     """(T, 4) t, x, y, theta of the teach run's ground truth, or None (a route of a robot)."""
     p = Path(folder) / TRUTH_FILE
     return np.loadtxt(p, delimiter=",", ndmin=2) if p.is_file() else None
-
-
-# ---------------------------------------------------------------------- repeating
-@dataclass
-class RouteRepeat:
-    """A repeat's result: metrics (the single-goal fields for the last key, plus ``route``),
-    the (T, 3) ground-truth path and the key switches."""
-
-    metrics: dict
-    path: np.ndarray
-    switches: list[dict]
-
-
-class _Keys:
-    """The desired view of key k for the loop's feature source."""
-
-    def __init__(self, loop: _Loop, route: Route, policy: SwitchPolicy):
-        self.loop, self.route = loop, route
-        self.final = loop.ctrl.config
-        self.en_route = en_route_config(self.final, policy)
-
-    def set(self, k: int) -> None:
-        """Servo to key k from here: its desired view, and the controller restarted on it
-        (its configuration en route at an intermediate key, the scenario's at the last)."""
-        eye = self.loop.eye
-        if eye.kind == "ideal":
-            truth = self.route.keys[k].pose_truth
-            if truth is None:
-                raise ConfigError(f"key {k} has no pose_truth: ideal features need one")
-            eye.desired_px = eye.observe(truth)
-        else:
-            from episervo.tracking import PanoramicTracker
-
-            old = eye.tracker
-            eye.tracker = PanoramicTracker(old.camera, self.route.images[k], old.config)
-            eye.desired_px = eye.tracker.desired_kp.copy()
-        self.loop.md_all = eye.desired_px
-        ctrl = self.loop.ctrl
-        ctrl.config = self.final if k == len(self.route.keys) - 1 else self.en_route
-        ctrl.reset()
-
-
-def repeat_route(
-    scenario: Scenario,
-    route: Route,
-    *,
-    start=None,
-    policy: SwitchPolicy | None = None,
-    progress: Callable[[str], None] | None = None,
-) -> RouteRepeat:
-    """Repeat ``route`` in ``scenario``'s world from ``start`` (default: the first key's
-    pose), with the scenario's features and realism. The run may last 4x the teach time
-    plus a minute (or the scenario's max_time_s if longer)."""
-    policy = policy or SwitchPolicy()
-    last = route.keys[-1].pose_truth
-    if last is None:
-        raise ConfigError(
-            "the route has no ground truth (taught on a robot): it cannot be judged here"
-        )
-    t_max = max(scenario.run.max_time_s, 4 * route.teach_time_s + 60)
-    sc = dataclasses.replace(
-        scenario,
-        goal=last,
-        start=tuple(start) if start is not None else route.keys[0].pose_truth,
-    ).with_run(max_time_s=t_max)
-    t0 = time.perf_counter()
-    loop = _Loop(sc, None, 10**9)
-    keys = _Keys(loop, route, policy)
-    k, n, held = 0, len(route.keys), 0
-    reach = switch_distances(np.array([key.pose_odom[:2] for key in route.keys]), policy)
-    keys.set(0)
-    path, switches, lost = [sc.start], [], None
-    while loop.t < t_max:
-        ended = loop.frame()
-        st = loop.ctrl.state
-        if k < n - 1:
-            why = switch_due(st, float(reach[k]))
-            held = held + 1 if why else 0
-            if why and (held >= policy.switch_frames or st.phase is Phase.DONE):
-                switches.append(_switch(k, loop, why, len(path) - 1))
-                k, held = k + 1, 0
-                keys.set(k)
-                ended = False
-            elif st.phase.terminal:
-                lost = f"LOST at key {k}: {st.phase.value}: {st.reason}"
-        if ended or lost or loop.stopped_by:
-            break
-        collided = loop.drive(False)
-        path.append(loop.pose)
-        if collided:  # the base stopped at the contact: an outcome (COLLIDED), not a pass
-            break
-        if progress and k < n:
-            progress(
-                f"repeat: t={loop.t:6.1f}s key {k}/{n - 1} {st.phase.value:<12} pairs={st.n_pairs}"
-            )
-    res = loop.result(t0)
-    return RouteRepeat(
-        _metrics(res.metrics, route, k, switches, lost, np.array(path)), np.array(path), switches
-    )
-
-
-def _switch(k: int, loop: _Loop, why: str, step: int) -> dict:
-    x, y, th = (float(c) for c in loop.pose)
-    return {"key": k, "t": round(loop.t, 4), "step": step, "reason": why, "pose": [x, y, th]}
-
-
-def _metrics(m: dict, route: Route, k: int, switches, lost, path: np.ndarray) -> dict:
-    """The run's metrics for the last key plus the route's: keys reached, lateral deviation
-    from the teach run's path once on the route (from the first key on; None before it is
-    reached), the mean speed against the teach run's."""
-    if lost:
-        m.update(verdict="LOST", reason=lost, converged=False, false_done=False)
-    reached = len(switches) + (1 if m["verdict"] == Phase.DONE.value else 0)
-    truth = load_truth_path(route.folder) if route.folder else None
-    # on the route: from the first key on (the way from a start off the route to its first
-    # key is the approach, not a deviation from the taught path)
-    on = path[switches[0]["step"] :, :2] if switches else path[:0, :2]
-    lat = lateral_deviation(on, truth[:, 1:3]) if truth is not None and len(on) else None
-    rep_len, teach_speed = path_length(path), route.length_m / max(route.teach_time_s, 1e-9)
-    speed = rep_len / m["sim_time_s"] if m["sim_time_s"] > 0 else 0.0
-    m["route"] = {
-        "name": route.name,
-        "keys_total": len(route.keys),
-        "keys_reached": reached,
-        "key_at_end": k,
-        "lateral_rms_m": None if lat is None else float(np.sqrt(np.mean(lat**2))),
-        "lateral_max_m": None if lat is None else float(lat.max()),
-        "collisions": int(m.get("collisions", 0) or 0),
-        "length_m": rep_len,
-        "mean_speed_ratio": speed / teach_speed if teach_speed > 0 else None,
-        "switches": switches,
-    }
-    return m
 
 
 def lateral_deviation(xy: np.ndarray, taught: np.ndarray) -> np.ndarray:

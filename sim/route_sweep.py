@@ -68,7 +68,7 @@ def route_starts(scenario: Scenario, first, spec: RouteSweepSpec) -> np.ndarray:
 def _one(job) -> dict:
     from episervo.route.folder import load_route
 
-    from .route_run import repeat_route
+    from .route_repeat import repeat_route
 
     scenario, folder, start, i = job
     res = repeat_route(scenario, load_route(folder), start=start)

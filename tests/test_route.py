@@ -186,7 +186,7 @@ def test_a_taught_route_has_keys_at_its_turns_and_at_most_the_spacing_apart(ware
 
 
 def test_a_route_repeats_through_every_key_and_ends_at_the_last_within_1_mm(warehouse_route):
-    from episervo_sim.route_run import repeat_route
+    from episervo_sim.route_repeat import repeat_route
 
     sc, out = warehouse_route
     res = repeat_route(sc, load_route(out))
@@ -199,27 +199,67 @@ def test_a_route_repeats_through_every_key_and_ends_at_the_last_within_1_mm(ware
     assert r["mean_speed_ratio"] >= 0.5, r
 
 
-def test_a_repeat_that_loses_its_key_says_which_and_stops(warehouse_route, monkeypatch):
-    """The camera covered from 10 s on (a person in front of it): the controller starves at
-    the key it was going to, and the repeat ends there with the reason; no key is skipped
-    and the robot is not judged as arrived."""
-    from episervo_sim import features
-    from episervo_sim.route_run import repeat_route
+def test_a_repeat_that_loses_its_key_for_good_says_which_and_stops(warehouse_route, monkeypatch):
+    """The camera covered from 10 s on, for good: the controller starves at the key it was
+    going to; the robot stands and looks for its route, and after the wait the repeat ends
+    LOST at that key with the reason; no key is skipped, nothing is judged as arrived."""
+    from episervo_sim.route_repeat import repeat_route
 
     sc, out = warehouse_route
+    _cover(monkeypatch, from_frame=300, frames=None)
+    res = repeat_route(sc, load_route(out))
+    m, r = res.metrics, res.metrics["route"]
+    assert m["verdict"] == "LOST" and not m["converged"] and not m["false_done"]
+    k = r["key_at_end"]
+    assert 0 < k < r["keys_total"] - 1 and m["reason"].startswith(f"LOST at key {k}: FAILED: ")
+    assert "usable pairs" in m["reason"] and "no key in view for 20 s" in m["reason"]
+    assert r["keys_reached"] == k == len(r["switches"]) and r["recoveries"] == 0
+
+
+def _cover(monkeypatch, from_frame: int, frames: int | None):
+    """The camera covered (every ideal feature hidden) from frame ``from_frame`` on, for
+    ``frames`` frames (None: for good): a person standing in front of it."""
+    from episervo_sim import features
+
     seen = features.IdealFeatures.observe
     clock = {"frames": 0}
 
     def covered(self, pose):
         m = seen(self, pose)
         clock["frames"] += 1
-        return m * np.nan if clock["frames"] > 300 else m  # 10 s of frames at 30 Hz
+        f = clock["frames"]
+        hidden = f > from_frame and (frames is None or f <= from_frame + frames)
+        return m * np.nan if hidden else m
 
     monkeypatch.setattr(features.IdealFeatures, "observe", covered)
-    res = repeat_route(sc, load_route(out))
-    m, r = res.metrics, res.metrics["route"]
-    assert m["verdict"] == "LOST" and not m["converged"] and not m["false_done"]
-    k = r["key_at_end"]
-    assert 0 < k < r["keys_total"] - 1 and m["reason"].startswith(f"LOST at key {k}: FAILED: ")
-    assert "usable pairs" in m["reason"], m["reason"]
-    assert r["keys_reached"] == k == len(r["switches"])
+
+
+def test_a_key_hidden_for_5_s_is_recovered_and_the_route_ends_within_1_mm(
+    warehouse_route, monkeypatch
+):
+    from episervo_sim.route_repeat import repeat_route
+
+    sc, out = warehouse_route
+    _cover(monkeypatch, from_frame=300, frames=150)  # 5 s at 30 Hz, from 10 s on
+    m = repeat_route(sc, load_route(out)).metrics
+    r = m["route"]
+    assert r["losses"] == 1 and r["recoveries"] == 1, r["events"]
+    lost = next(e for e in r["events"] if e["event"] == "lost")
+    back = next(e for e in r["events"] if e["event"] == "recovered")
+    assert "usable pairs" in lost["reason"] and back["after_s"] >= 5.0 - 1.0, r["events"]
+    assert back["best"] >= lost["key"] - 1  # it carries on from where it was, not the start
+    assert m["verdict"] == "DONE" and m["converged"] and m["position_error_m"] < 0.001
+
+
+def test_a_repeat_started_halfway_joins_the_route_at_the_key_where_it_stands(warehouse_route):
+    from episervo_sim.route_repeat import repeat_route
+
+    sc, out = warehouse_route
+    route = load_route(out)
+    mid = len(route.keys) // 2
+    x, y, th = route.keys[mid].pose_truth
+    m = repeat_route(sc, route, start=(x + 0.3, y - 0.2, th + 1.0)).metrics
+    r = m["route"]
+    assert abs(r["joined_at"] - mid) <= 1, r["join"]
+    assert r["join"]["best"] == r["joined_at"] and r["join"]["pairs"] > r["join"]["key0_pairs"]
+    assert m["verdict"] == "DONE" and m["converged"], m["reason"]

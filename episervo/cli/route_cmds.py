@@ -91,7 +91,8 @@ def cmd_show(args) -> int:
 def cmd_repeat(args) -> int:
     from episervo.route.folder import load_route
     from episervo_sim.route_plot import route_figure
-    from episervo_sim.route_run import load_truth_path, repeat_route
+    from episervo_sim.route_repeat import repeat_route
+    from episervo_sim.route_run import load_truth_path
 
     route = load_route(args.route)
     if args.scenario is None:
