@@ -11,8 +11,6 @@ the first key is not, is drawn again (the controller has no obstacle avoidance; 
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -21,6 +19,7 @@ import numpy as np
 
 from episervo.errors import ConfigError
 
+from .executors import map_runs
 from .scenario import Scenario
 
 
@@ -85,28 +84,18 @@ def run_route_sweep(
     spec: RouteSweepSpec,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    cluster: str | None = None,
 ) -> dict:
-    """Repeat the route of ``folder`` from ``spec.repeats`` starts; the table's figures."""
+    """Repeat the route of ``folder`` from ``spec.repeats`` starts; the table's figures. The
+    repeats run on ``workers`` local processes, or on the Dask cluster at ``cluster`` (whose
+    workers read ``folder`` at the same path)."""
     from episervo.route.folder import load_route
 
     route = load_route(folder)
     first = route.keys[0].pose_truth or route.keys[0].pose_odom
     starts = route_starts(scenario, first, spec)
     jobs = [(scenario, str(folder), tuple(map(float, s)), i) for i, s in enumerate(starts)]
-    workers = workers or min(os.cpu_count() or 1, 4)
-    runs: list[dict] = []
-    if workers == 1:
-        it = map(_one, jobs)
-        for k, m in enumerate(it, 1):
-            runs.append(m)
-            if progress:
-                progress(k, len(jobs))
-    else:
-        with ProcessPoolExecutor(workers) as pool:
-            for k, m in enumerate(pool.map(_one, jobs), 1):
-                runs.append(m)
-                if progress:
-                    progress(k, len(jobs))
+    runs = map_runs(_one, jobs, workers=workers, cluster=cluster, progress=progress)
     return {
         "route": route.name,
         "scenario": scenario.name,

@@ -2,19 +2,19 @@
 
 Each cell runs the scenario (one start, or several) under one set of timing conditions and
 reports the controller's verdict next to the ground truth. Cells are independent processes'
-work, so they run in a pool; the table and the JSON hold every figure.
+work, so they run in a pool or on a Dask cluster (sim/executors.py); the table and the JSON
+hold every figure.
 """
 
 from __future__ import annotations
 
 import itertools
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
+from .executors import map_runs
 from .runner import run_scenario
 from .scenario import Scenario
 from .sweep import SweepSpec, random_starts
@@ -71,8 +71,10 @@ def condition_matrix(
     spec: MatrixSpec,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    cluster: str | None = None,
 ) -> dict:
-    """Run every (rate, delay, drop) cell; returns {"cells": [...], "passed": bool, ...}."""
+    """Run every (rate, delay, drop) cell; returns {"cells": [...], "passed": bool, ...}.
+    The runs run on ``workers`` local processes, or on the Dask cluster at ``cluster``."""
     starts = [tuple(scenario.start)]
     if spec.starts > 1:
         extra = random_starts(
@@ -85,13 +87,7 @@ def condition_matrix(
         for (hz, d, dr) in axes
         for i, st in enumerate(starts)
     ]
-    workers = workers or min(os.cpu_count() or 1, 4)
-    with ProcessPoolExecutor(workers) as pool:
-        runs = []
-        for k, r in enumerate(pool.map(_cell, jobs), 1):
-            runs.append(r)
-            if progress:
-                progress(k, len(jobs))
+    runs = map_runs(_cell, jobs, workers=workers, cluster=cluster, progress=progress)
     cells = []
     for i, (hz, d, dr) in enumerate(axes):
         rs = runs[i * len(starts) : (i + 1) * len(starts)]

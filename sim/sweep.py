@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
-from typing import Callable, Iterable
+from typing import Callable
 
 import numpy as np
 
 from episervo.control import Phase
 
+from .executors import map_runs
 from .runner import run_scenario
 from .scenario import Scenario
 
@@ -82,8 +81,11 @@ def run_sweep(
     spec: SweepSpec,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    cluster: str | None = None,
 ) -> dict:
-    """Run every (start, noise, calibration error) and summarise per condition."""
+    """Run every (start, noise, calibration error) and summarise per condition. The runs run
+    on ``workers`` local processes, or on the Dask cluster at ``cluster`` (sim/executors.py):
+    the same results either way."""
     starts = random_starts(spec, scenario.goal, scenario)
     jobs = [
         (scenario, s, nz, ce, spec.seed * 100003 + i)
@@ -91,21 +93,7 @@ def run_sweep(
         for ce in spec.calib_errors
         for i, s in enumerate(starts)
     ]
-    workers = workers or min(os.cpu_count() or 1, 4)
-    results: list[dict] = []
-    if workers == 1:
-        it: Iterable[dict] = map(_one, jobs)
-    else:
-        pool = ProcessPoolExecutor(workers)
-        it = pool.map(_one, jobs, chunksize=2)
-    try:
-        for k, m in enumerate(it, 1):
-            results.append(m)
-            if progress:
-                progress(k, len(jobs))
-    finally:
-        if workers != 1:
-            pool.shutdown(cancel_futures=True)
+    results = map_runs(_one, jobs, workers=workers, cluster=cluster, progress=progress, chunksize=2)
     conditions = []
     for nz in spec.noise_levels:
         for ce in spec.calib_errors:
