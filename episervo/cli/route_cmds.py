@@ -7,8 +7,10 @@ import sys
 from pathlib import Path
 
 from ..argtypes import pose_arg
+from ..route import KeyPolicy
 from ..errors import ConfigError
 from .sim_args import add_sim_args, scenario_from_args
+from .sim_cmds import CLUSTER_HELP
 
 
 def _progress(args):
@@ -43,13 +45,12 @@ def parse_via(text: str, scenario) -> list[tuple[float, float]]:
 
 
 def cmd_teach(args) -> int:
-    from episervo.route import KeyPolicy
     from episervo_sim.route_run import teach_route
 
     sc = scenario_from_args(args)
     via = parse_via(args.via, sc)
     prog = _progress(args)
-    policy = KeyPolicy(max_spacing_m=args.max_spacing)
+    policy = KeyPolicy(max_spacing_m=args.max_spacing, min_shared_fraction=args.min_shared)
     route = teach_route(
         sc, via, args.out, features=sc.run.features, speed=args.speed, policy=policy, progress=prog
     )
@@ -164,7 +165,9 @@ def cmd_sweep(args) -> int:
     prog = None
     if not args.quiet:
         prog = lambda k, n: print(f"\r{k}/{n} repeats", end="", file=sys.stderr, flush=True)  # noqa: E731
-    result = run_route_sweep(sc, args.route, spec, workers=args.workers, progress=prog)
+    result = run_route_sweep(
+        sc, args.route, spec, workers=args.workers, progress=prog, cluster=args.cluster
+    )
     if prog:
         print(file=sys.stderr)
     print(format_table(result))
@@ -206,6 +209,13 @@ def register(sub) -> None:
     t.add_argument("--out", required=True, metavar="ROUTE", help="the route folder to write")
     t.add_argument("--speed", type=float, default=0.4, help="teach speed, m/s (default 0.4)")
     t.add_argument("--max-spacing", type=float, default=3.0, help="metres between keys at most")
+    t.add_argument(
+        "--min-shared",
+        type=float,
+        default=KeyPolicy().min_shared_fraction,
+        metavar="FRAC",
+        help="a key when fewer of the last key's pairs than this are still matched (0-1)",
+    )
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_teach)
     s = rs.add_parser("show", help="list a route's keys and draw them on the floor plan")
@@ -252,6 +262,7 @@ def register(sub) -> None:
     w.add_argument("--tol-position", type=float, default=0.01, help="metres (default 0.01)")
     w.add_argument("--tol-heading", type=float, default=0.1, help="degrees (default 0.1)")
     w.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    w.add_argument("--cluster", default=None, metavar="ADDRESS", help=CLUSTER_HELP)
     w.add_argument("--out", required=True, metavar="DIR")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)

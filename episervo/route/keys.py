@@ -31,7 +31,7 @@ class KeyPolicy:
     more than this, metres. max_spacing_m, min_spacing_m: odometry travel since the last key,
     metres, above which a key is taken anyway and below which none is."""
 
-    min_shared_fraction: float = 0.6
+    min_shared_fraction: float = 0.4
     min_pairs: int = 60
     max_chord_deviation_m: float = 0.04
     max_spacing_m: float = 3.0
