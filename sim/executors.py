@@ -35,28 +35,31 @@ def default_workers() -> int:
 
 
 @contextmanager
-def dask_executor(address: str, timeout_s: float = CLUSTER_TIMEOUT_S) -> Iterator[Executor]:
+def dask_executor(address: str, timeout_s: float | None = None) -> Iterator[Executor]:
     """A concurrent.futures executor on the Dask cluster whose scheduler is at ``address``
     (``tcp://HOST:PORT``); its ``map`` keeps the jobs' order. A ConfigError (one line, exit
-    status 2) when dask.distributed is not installed or no scheduler answers within
-    ``timeout_s`` seconds. The client is closed on leaving."""
+    status 2) when no scheduler answers within ``timeout_s`` seconds (default
+    :data:`CLUSTER_TIMEOUT_S`) or the address is not one; an EpiservoError (exit status 2) when
+    dask.distributed is not installed. The client is closed on leaving."""
     try:
         from distributed import Client
     except ImportError as e:
         raise EpiservoError(f"--cluster needs dask.distributed ({e}): {CLUSTER_EXTRA}") from None
+    timeout_s = CLUSTER_TIMEOUT_S if timeout_s is None else timeout_s
     failure = None
     try:
         client = Client(address, timeout=timeout_s, set_as_default=False)
-    except (OSError, ValueError, TimeoutError) as e:
-        failure = str(e).splitlines()[0] if str(e) else type(e).__name__
+    except ValueError as e:  # not an address: no scheme or port
+        failure = f"{address} is not a Dask scheduler's address ({e}): give tcp://HOST:PORT"
+    except (OSError, TimeoutError):
+        failure = (
+            f"no Dask scheduler answers at {address} within {timeout_s:g} s: start one "
+            "(`dask scheduler`, then `dask worker ADDRESS` on each machine) or give the address "
+            "it prints, tcp://HOST:8786"
+        )
     if failure is not None:
         gc.collect()  # the half-made client closes now, quietly, not at exit with a traceback
-        raise ConfigError(
-            f"no Dask scheduler answers at {address} within {timeout_s:g} s ({failure}): "
-            "start one (`dask scheduler`, then `dask worker ADDRESS` on each machine) or give "
-            "the address it prints, tcp://HOST:8786",
-            key="--cluster",
-        )
+        raise ConfigError(failure, key="--cluster")
     try:
         yield client.get_executor(pure=False)  # every run is one task, even two equal jobs
     finally:

@@ -48,6 +48,13 @@ def cmd_simulate(args) -> int:
     return 0 if m["converged"] else 1
 
 
+#: --cluster of sweep, matrix and route sweep
+CLUSTER_HELP = (
+    "run the runs on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:8786) instead "
+    "of local processes; pip install 'episervo[cluster]'"
+)
+
+
 def cmd_sweep(args) -> int:
     from episervo_sim.sweep import SweepSpec, format_table, run_sweep
 
@@ -63,7 +70,7 @@ def cmd_sweep(args) -> int:
     )
     return _study(
         args,
-        lambda prog: run_sweep(sc, spec, workers=args.workers, progress=prog),
+        lambda prog: run_sweep(sc, spec, workers=args.workers, progress=prog, cluster=args.cluster),
         format_table,
         "sweep",
         lambda res: 0,
@@ -106,7 +113,9 @@ def cmd_matrix(args) -> int:
 
     return _study(
         args,
-        lambda prog: condition_matrix(sc, spec, workers=args.workers, progress=prog),
+        lambda prog: condition_matrix(
+            sc, spec, workers=args.workers, progress=prog, cluster=args.cluster
+        ),
         format_matrix,
         "matrix",
         lambda res: 0 if res["passed"] else 1,
@@ -248,6 +257,7 @@ def _add_sweep(sub) -> None:
     )
     w.add_argument("--tol-heading", type=float, default=0.1, help="and this, degrees (default 0.1)")
     w.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    w.add_argument("--cluster", default=None, metavar="ADDRESS", help=CLUSTER_HELP)
     w.add_argument("--out", default=None, metavar="DIR")
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
@@ -271,6 +281,7 @@ def _add_matrix(sub) -> None:
     mx.add_argument("--tol-position", type=float, default=0.01, help="metres (default 0.01)")
     mx.add_argument("--tol-heading", type=float, default=0.1, help="degrees (default 0.1)")
     mx.add_argument("--workers", type=int, default=None)
+    mx.add_argument("--cluster", default=None, metavar="ADDRESS", help=CLUSTER_HELP)
     mx.add_argument("--out", default=None, metavar="DIR")
     mx.add_argument("--quiet", action="store_true")
     mx.set_defaults(func=cmd_matrix)
