@@ -8,7 +8,9 @@ loaded machine, at most 1 s -- it commands zero (10 Hz) until they come back. Wh
 base's odometry reports its e-stop latched, or a fault of its device (a ROS 2 robot's
 odometry silent), the controller pauses: it answers each frame with a zero command and a
 state whose reason says so, without stepping, and resumes where it was once the e-stop is
-released or the fault clears.
+released or the fault clears. Each Matches says which desired image its pairs are against
+(``desired_stamp``): a new one (a teach, the route node's next key) restarts the controller
+on it, from its first phase (``desired_changes``); each state carries it on.
 """
 
 from __future__ import annotations
@@ -85,6 +87,7 @@ class ControllerNode(Stage):
         self.fault: str | None = None  # the base's device fault, from its odometry
         self.clock = FrameClock(o.stale_s)
         self.ctrl: EpipolarController | None = None
+        self.desired_stamp: float | None = None  # of the Matches last stepped on
 
     def setup(self) -> None:
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
@@ -144,6 +147,7 @@ class ControllerNode(Stage):
 
     def _step(self, m: MatchesMsg) -> Twist:
         """The command for a frame not seen before (pairs in track id order)."""
+        self.desired_stamp = restart_on_new_desired(self, m.desired_stamp)
         dt = self.options.dt_s if self.lockstep else self.clock.dt(m.stamp)
         order = np.argsort(m.ids, kind="stable")
         desired, current, ids = m.desired_px[order], m.current_px[order], m.ids[order]
@@ -166,6 +170,16 @@ class ControllerNode(Stage):
         self.pub_state.put(state_msg(m, cmd, st, reason, step))
 
 
+def restart_on_new_desired(node: ControllerNode, stamp: float | None) -> float | None:
+    """A frame against the desired image stamped ``stamp``: if it is another than the last
+    frame's, the controller restarts from its first phase (not before its first step).
+    Returns the stamp to remember."""
+    if stamp != node.desired_stamp and node.ctrl.state.frames > 0:
+        node.ctrl.reset()  # a new desired image (a teach, a route's next key): servo to it
+        node.counters.inc("desired_changes")
+    return stamp
+
+
 def state_msg(m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None):
     """The wire message of the controller's state ``st`` after frame ``m``."""
     a, h = st.arrival, st.heading_estimate
@@ -184,6 +198,7 @@ def state_msg(m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None):
         compute_ms=step,
         distance_estimate=None if a is None else float(a.distance_m),
         noise_px=None if a is None else float(a.noise_px),
+        desired_stamp=m.desired_stamp,
     )
 
 

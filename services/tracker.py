@@ -1,7 +1,12 @@
 """Feature tracker node: desired image + camera images -> matched pairs.
 
-The desired image comes from a file (``--desired``) or is taught: a message on
-``.../tracker/teach`` makes the next camera image the desired one (``episervo teach``).
+The desired image comes from a file (``--desired``), is taught: a message on
+``.../tracker/teach`` makes the next camera image the desired one (``episervo teach``), or is
+given: an Image on ``.../tracker/desired/set`` (the route node's key images) of the
+calibrated size becomes the desired one at the next frame (another size is logged, counted
+in ``desired_rejected`` and refused; the same image with the same stamp again changes
+nothing). Each Matches carries the stamp of the desired image it is against
+(``desired_stamp``; absent for the file's): a new one makes the controller restart.
 Images arrive through a newest-message receiver: when tracking is slower than the camera,
 the older queued frames are passed over and counted from the gaps in ``seq``. In lockstep
 (``--every-frame``) every frame is tracked, in order: a pipelined base has two in flight.
@@ -56,6 +61,8 @@ class TrackerNode(Stage):
         self.desired_img = read_desired(o.desired) if o.desired else None
         self.tracker: PanoramicTracker | None = None
         self.teach = threading.Event()
+        self.given = GivenDesired(self)  # from desired/set, taken at the next frame
+        self.desired_stamp: float | None = None  # None: the file's (or none yet)
         self.last_seq: int | None = None  # of the last frame tracked or taught
 
     def setup(self) -> None:
@@ -65,6 +72,7 @@ class TrackerNode(Stage):
         every = self.options.every_frame
         self.frames = self.latest(self.keys.image, ImageMsg, max_bytes=size, every=every)
         self.subscribe(self.keys.teach, TeachMsg, lambda m: self.teach.set())
+        self.subscribe(self.keys.desired_set, ImageMsg, self.given.put, max_bytes=size)
         self.pub = self.publisher(self.keys.matches)
         # the desired image, also for whoever asks later (a recorder started mid-run)
         self.desired = self.latched(self.keys.desired, "published_Image")
@@ -82,17 +90,18 @@ class TrackerNode(Stage):
             return
         self.counters.inc("lost_no_image")
         why = f"no camera image for {silent:.1f} s (camera stalled or disconnected)"
-        self.pub.put(MatchesMsg.empty(time.time(), -1, "LOST", why))
+        self.pub.put(MatchesMsg.empty(time.time(), -1, "LOST", why, self.desired_stamp))
 
     def set_desired(
         self, img: np.ndarray, announce: bool = True, stamp: float | None = None
     ) -> None:
-        """The desired image; ``stamp``: the taught frame's (the simulation's judge finds the
-        pose it was taken at by it), else now."""
+        """The desired image; ``stamp`` (also the Matches' desired_stamp): the taught frame's
+        (the judge finds its pose by it) or the given image's; None (the file's): now."""
         o = self.options
         self.tracker = PanoramicTracker(
             self.camera, img, self.params, seed=o.seed, match_threads=o.match_threads
         )
+        self.desired_stamp = stamp
         # the desired image goes on the wire too, so a recording can be re-run offline
         t = time.time() if stamp is None else stamp
         self.desired.set(ImageMsg.from_array(self.tracker.desired, t, -1).encode(), announce)
@@ -108,6 +117,7 @@ class TrackerNode(Stage):
     def run(self) -> int:
         while (m := self.frames.recv()) is not None:
             self.images.heard()
+            self.given.apply()
             if self.teach.is_set():  # this frame is the desired image (a retry included)
                 self._teach(m)
             else:  # a frame seen before (a lockstep retry) is answered as before
@@ -133,13 +143,64 @@ class TrackerNode(Stage):
             return None
         with self.images.busy():
             r, step = self.timed(self.tracker.step, frame)
-        return matches_msg(m, r, step)
+        return matches_msg(m, r, step, self.desired_stamp)
 
     def _count_skipped(self, m: ImageMsg) -> None:
         if self.last_seq is not None and m.seq > self.last_seq + 1:
             # newer frames replaced these while the tracker was busy (or they were lost)
             self.counters.inc("frames_skipped", m.seq - self.last_seq - 1)
         self.last_seq = m.seq
+
+
+class GivenDesired:
+    """Desired images given on desired/set to ``node`` (a TrackerNode): checked as they come
+    (the calibrated size; another is logged, counted in ``desired_rejected`` and refused), the
+    newest kept until the node's next frame :meth:`apply`-s it."""
+
+    def __init__(self, node: TrackerNode):
+        self.node = node
+        self.lock = threading.Lock()
+        self.pending: ImageMsg | None = None
+
+    def put(self, m: ImageMsg) -> None:
+        node, cam = self.node, self.node.camera
+        if (m.width, m.height) != (cam.width, cam.height):
+            node.warn_counted(
+                "desired_rejected",
+                "desired image on %s refused: %dx%d, the calibration is %dx%d",
+                node.keys.desired_set,
+                m.width,
+                m.height,
+                cam.width,
+                cam.height,
+            )
+            return
+        with self.lock:
+            self.pending = m
+
+    def apply(self) -> None:
+        """Before a frame: a desired image given since the last becomes the node's desired
+        one, unless it is the one in use with its stamp (a repeat: ``desired_unchanged``)."""
+        with self.lock:
+            g, self.pending = self.pending, None
+        if g is None:
+            return
+        node, img = self.node, g.to_array()
+        if node.tracker is not None and g.stamp == node.desired_stamp and self._same(img):
+            node.counters.inc("desired_unchanged")
+            return
+        try:
+            with node.images.busy():
+                node.set_desired(img, stamp=g.stamp)
+        except ConfigError as exc:  # an image the tracker cannot use: the old one stays
+            node.warn_counted("desired_rejected", "desired image refused: %s", exc)
+            return
+        node.answers.clear()
+
+    def _same(self, img: np.ndarray) -> bool:
+        d = self.node.tracker.desired
+        g = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        return d.shape == g.shape and bool(np.array_equal(d, g))
 
 
 def read_desired(path: str) -> np.ndarray:
@@ -150,8 +211,11 @@ def read_desired(path: str) -> np.ndarray:
     return img
 
 
-def matches_msg(frame: ImageMsg, r, compute_ms: float) -> MatchesMsg:
-    """The wire message of the tracker's result ``r`` for ``frame``."""
+def matches_msg(
+    frame: ImageMsg, r, compute_ms: float, desired_stamp: float | None = None
+) -> MatchesMsg:
+    """The wire message of the tracker's result ``r`` for ``frame`` (against the desired image
+    stamped ``desired_stamp``; None: the file's)."""
     return MatchesMsg(
         stamp=frame.stamp,
         seq=frame.seq,
@@ -162,6 +226,7 @@ def matches_msg(frame: ImageMsg, r, compute_ms: float) -> MatchesMsg:
         current_px=r.current_px,
         quality=r.quality.astype(np.float32),
         compute_ms=compute_ms,
+        desired_stamp=desired_stamp,
     )
 
 

@@ -36,3 +36,11 @@ class ControllerStateMsg(Message, frozen=True, kw_only=True):
     noise_px: Annotated[
         float | None, meta("its estimate of the per-pair measurement noise", "px", finite=False)
     ] = None
+    desired_stamp: Annotated[
+        float | None,
+        meta(
+            "the desired image this state is for: its Matches' desired_stamp (absent: the "
+            "one loaded at the tracker's start)",
+            "s",
+        ),
+    ] = None

@@ -25,9 +25,20 @@ class MatchesMsg(Message, frozen=True, kw_only=True):
     current_px: Annotated[Array, meta("current-image pixels (u, v)", "px", cols=2)]
     quality: Annotated[Array, meta("per pair, (0, 1]", dtype="float32")]
     compute_ms: ComputeMs = None
+    desired_stamp: Annotated[
+        float | None,
+        meta(
+            "stamp of the desired image the pairs are against (as tracker/desired announces "
+            "it), absent for the one loaded at the tracker's start: a new value is a new "
+            "desired image, and the controller restarts on it",
+            "s",
+        ),
+    ] = None
 
     @classmethod
-    def empty(cls, stamp: float, seq: int, status: str, reason: str) -> "MatchesMsg":
+    def empty(
+        cls, stamp: float, seq: int, status: str, reason: str, desired_stamp: float | None = None
+    ) -> "MatchesMsg":
         """No pairs, with a status and its reason (e.g. LOST: no camera image)."""
         e = np.zeros((0, 2))
         return cls(
@@ -39,6 +50,7 @@ class MatchesMsg(Message, frozen=True, kw_only=True):
             desired_px=e,
             current_px=e,
             quality=np.zeros(0, np.float32),
+            desired_stamp=desired_stamp,
         )
 
 

@@ -32,6 +32,9 @@ class Keys:
         self.matches = f"{r}/tracker/matches"
         self.desired = f"{r}/tracker/desired"
         self.teach = f"{r}/tracker/teach"
+        # a desired image given (the route node's key images): its own key, so that access
+        # control can give this right alone
+        self.desired_set = f"{r}/tracker/desired/set"
         self.state = f"{r}/controller/state"
         self.cmd_vel = f"{r}/base/cmd_vel"
         self.odom = f"{r}/base/odom"
@@ -40,6 +43,7 @@ class Keys:
         self.estop_engage = f"{r}/base/estop/engage"
         self.estop_release = f"{r}/base/estop/release"
         self.pose = f"{r}/sim/pose"
+        self.route_state = f"{r}/route/state"
         self.alive = f"{r}/alive"
 
     def status(self, node: str) -> str:
