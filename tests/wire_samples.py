@@ -19,6 +19,7 @@ from episervo.messages import (
     OdometryMsg,
     ParamsMsg,
     PoseMsg,
+    RouteStateMsg,
     TeachMsg,
     TwistMsg,
 )
@@ -144,6 +145,27 @@ def wire_samples() -> list:
             ok=False,
             reason="tracker.max_pairs is read at start",
             last_frame=17,
+        ),
+        RouteStateMsg(
+            stamp=1700000003.0,
+            route="tour",
+            key=3,
+            keys_total=9,
+            phase="EN_ROUTE",
+            desired_stamp=1700000002.75,
+            switches=3,
+            reason="in reach: 2.9 cm estimated (< 3.0 cm)",
+        ),
+        RouteStateMsg(
+            stamp=1700000004.0,
+            route="tour",
+            key=7,
+            keys_total=9,
+            phase="LOST",
+            desired_stamp=1700000003.5,
+            switches=7,
+            reason="in reach: 33.0 cm estimated (< 35.0 cm)",
+            lost="LOST at key 7: FAILED: 3 usable pairs (< 8) on 15 frames",
         ),
     ]
 

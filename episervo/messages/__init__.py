@@ -1,7 +1,7 @@
 """Wire messages: one typed class per message, declared once (see :mod:`.schema`, the
 framework: declaration, msgpack encoding, the one decoder, JSON Schemas), grouped by topic in
 the catalogue (:mod:`.camera`, :mod:`.tracking`, :mod:`.motion`, :mod:`.control`,
-:mod:`.params`; every message by schema name in :mod:`.catalogue`)."""
+:mod:`.params`, :mod:`.route`; every message by schema name in :mod:`.catalogue`)."""
 
 from ..errors import MessageError
 from .camera import CalibrationMsg, CompressedImageMsg, CompressedVideoMsg, ImageMsg
@@ -9,6 +9,7 @@ from .catalogue import ALL_MESSAGES, BY_SCHEMA, decode_any, markdown_reference
 from .control import ControllerStateMsg
 from .motion import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
 from .params import ParamsMsg
+from .route import RouteStateMsg
 from .schema import (
     Array,
     ComputeMs,
@@ -43,6 +44,7 @@ __all__ = [
     "OdometryMsg",
     "ParamsMsg",
     "PoseMsg",
+    "RouteStateMsg",
     "Seq",
     "Stamp",
     "TeachMsg",

@@ -8,6 +8,7 @@ from .camera import CalibrationMsg, CompressedImageMsg, CompressedVideoMsg, Imag
 from .control import ControllerStateMsg
 from .motion import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
 from .params import ParamsMsg
+from .route import RouteStateMsg
 from .schema import Message, decode, peek_schema, type_text
 from .tracking import MatchesMsg, TeachMsg
 
@@ -25,6 +26,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     ControllerStateMsg,
     TeachMsg,
     ParamsMsg,
+    RouteStateMsg,
 )
 BY_SCHEMA = {m.SCHEMA: m for m in ALL_MESSAGES}
 

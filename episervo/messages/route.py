@@ -1,0 +1,42 @@
+"""The route node's message: where a repeat is on its route (issue 27)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from .schema import Message, Stamp, meta, wire
+
+
+@wire("episervo.RouteState", 1)
+class RouteStateMsg(Message, frozen=True, kw_only=True):
+    """Where a repeat is on its route: the key the tracker has been given, how many there
+    are, the switches so far and why the last was made; when the route ended, how."""
+
+    stamp: Stamp
+    route: Annotated[str, meta("the route's name")]
+    key: Annotated[int, meta("the key being servoed to, from 0")]
+    keys_total: Annotated[int, meta("keys of the route")]
+    phase: Annotated[
+        Literal["EN_ROUTE", "LAST_KEY", "DONE", "LOST"],
+        meta(
+            "EN_ROUTE: towards an intermediate key; LAST_KEY: towards the last (the "
+            "controller's arrival test ends the run); DONE: arrived at the last; LOST: a "
+            "terminal phase other than DONE at a key"
+        ),
+    ]
+    desired_stamp: Annotated[
+        float,
+        meta("the stamp the key's image was given with (the Matches' and states' for it)", "s"),
+    ]
+    switches: Annotated[int, meta("switches made so far (one per key left)")]
+    reason: Annotated[str, meta("why the last switch was made (empty before the first)")]
+    lost: Annotated[str | None, meta("LOST at key k: the controller's phase and reason")] = None
+
+    def ends_run(self, phase: str, desired_stamp: float | None) -> bool:
+        """Whether a controller state of terminal ``phase`` for the desired image stamped
+        ``desired_stamp`` ends a run on this route: DONE only at the last key and for its
+        image (at an intermediate key the route moves on; a DONE still in flight for the
+        key before is not the end); any other terminal phase at any key does."""
+        if phase != "DONE":
+            return True
+        return self.key == self.keys_total - 1 and desired_stamp == self.desired_stamp
