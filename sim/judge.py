@@ -14,7 +14,13 @@ stood still for 0.3 s.
 After ``episervo teach`` the goal is where the taught image was taken (:mod:`episervo_sim.taught`),
 not the scenario's: ``goal`` says which, ``taught`` how it was found. When that pose cannot
 be known (``cannot_judge`` says why), ``converged``, ``false_done`` and the errors are None:
-the judge says it cannot judge rather than score the wrong goal."""
+the judge says it cannot judge rather than score the wrong goal.
+
+``--goal X,Y,TH`` judges that pose instead (``goal: "given"``; a teach changes nothing);
+``--route FOLDER`` the route's last key's ground truth (``goal: "route"``), and on a route
+(a route node's ``route/state``) the run ends at the terminal phase that ends the route
+(:meth:`episervo.messages.RouteStateMsg.ends_run`: not a DONE at an intermediate key);
+metrics then add ``route``, the route node's last state."""
 
 from __future__ import annotations
 
@@ -24,7 +30,8 @@ import time
 from pathlib import Path
 
 from episervo.control import TERMINAL_PHASE_NAMES, Phase, phase_durations
-from episervo.messages import ControllerStateMsg, ImageMsg, PoseMsg, TeachMsg
+from episervo.argtypes import pose_arg
+from episervo.messages import ControllerStateMsg, ImageMsg, PoseMsg, RouteStateMsg, TeachMsg
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.files import save_json
 
@@ -49,6 +56,8 @@ class JudgeNode(Node):
         out: Path,
         delay_frames: int = 0,
         final_pose: str = "seq",
+        goal: tuple[float, float, float] | None = None,
+        goal_kind: str = "given",
     ):
         super().__init__("judge", opt, stop)
         self.delay_frames = delay_frames
@@ -73,12 +82,19 @@ class JudgeNode(Node):
         self.teach_seen = False  # a teach asked for, its desired image not announced yet
         #: after a teach: {"stamp", "pose" (None: not known), "how"}
         self.taught: dict | None = None
+        self.goal, self.goal_kind = goal, goal_kind  # given: judged instead of the scenario's
+        self.route: RouteStateMsg | None = None
 
     def setup(self) -> None:
         self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
         self.subscribe(self.keys.pose, PoseMsg, self._on_pose)
         self.subscribe(self.keys.teach, TeachMsg, self._on_teach)
         self.subscribe(self.keys.desired, ImageMsg, self._on_desired, max_bytes=ImageMsg.MAX_BYTES)
+        self.subscribe(self.keys.route_state, RouteStateMsg, self._on_route)
+
+    def _on_route(self, m: RouteStateMsg) -> None:
+        with self.lock:
+            self.route = m
 
     def _on_teach(self, m: TeachMsg) -> None:
         with self.lock:
@@ -89,7 +105,7 @@ class JudgeNode(Node):
         the goal becomes the pose it was taken at."""
         run = self.scenario.run
         with self.lock:
-            if self.done.is_set():
+            if self.done.is_set() or self.goal is not None:
                 return
             if not (self.teach_seen or m.stamp in self.history.by_stamp):
                 return  # the one loaded from a file at the tracker's start
@@ -104,7 +120,8 @@ class JudgeNode(Node):
             if not self.changes or self.changes[-1][1] != m.phase:
                 self.changes.append((m.stamp, m.phase, m.reason))
             self.final = m
-            if m.phase in TERMINAL:
+            r = self.route
+            if m.phase in TERMINAL and (r is None or r.ends_run(m.phase, m.desired_stamp)):
                 self.t_done = time.monotonic()
                 self.done.set()
                 if self._final_pose() is not None:
@@ -164,6 +181,7 @@ class JudgeNode(Node):
             pose = found or self.pose
             final_by = self._final_by() if found is not None else "newest"
             taught = dict(self.taught) if self.taught else None
+            route = self.route
         sc, run = self.scenario, self.scenario.run
         terminal = st is not None and st.phase in TERMINAL
         t_first = changes[0][0] if changes else 0.0
@@ -174,6 +192,9 @@ class JudgeNode(Node):
         loop_wall = t1 - self.t_first_pose if self.t_first_pose is not None else None
         start = [first.x, first.y, first.theta] if first else list(sc.start)
         goal = list(sc.goal) if taught is None else taught["pose"]
+        kind = "scenario" if taught is None else "taught"
+        if self.goal is not None:
+            goal, kind = list(self.goal), self.goal_kind
         verdict = st.phase if terminal else "TIMEOUT"
         if goal is None:  # taught where the ground truth cannot say
             err: dict = {"position_error_m": None, "heading_error_deg": None}
@@ -192,7 +213,7 @@ class JudgeNode(Node):
             "verdict": verdict,
             "converged": converged,
             "false_done": false_done,
-            "goal": "scenario" if taught is None else "taught",
+            "goal": kind,
             "taught": taught,
             "cannot_judge": None if goal is not None else f"taught: {taught['how']}",
             "tolerance": {"position_m": run.tol_position_m, "heading_deg": run.tol_heading_deg},
@@ -219,7 +240,30 @@ class JudgeNode(Node):
             "phase_changes": [
                 {"t": round(t - t_first, 6), "phase": p, "reason": r} for t, p, r in changes
             ],
+            **({"route": _route_fields(route)} if route is not None else {}),
         }
+
+
+def _route_fields(m: RouteStateMsg) -> dict:
+    return {
+        "name": m.route,
+        "keys_total": m.keys_total,
+        "key_at_end": m.key,
+        "keys_reached": m.switches + (1 if m.phase == "DONE" else 0),
+        "phase": m.phase,
+        "lost": m.lost,
+    }
+
+
+def route_goal(folder: str) -> tuple[float, float, float]:
+    """The ground truth of a route's last key (ConfigError for a route taught on a robot)."""
+    from episervo.errors import ConfigError
+    from episervo.route.folder import load_route
+
+    truth = load_route(folder).keys[-1].pose_truth
+    if truth is None:
+        raise ConfigError("the route has no ground truth (taught on a robot)", source=folder)
+    return truth
 
 
 def parser():
@@ -241,6 +285,9 @@ def parser():
         "the terminal state at which the robot stands still (a camera that numbers its own "
         "frames, e.g. a ROS 2 robot's); either: the newest after 2 s",
     )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--goal", type=pose_arg, help="judge this pose instead (X,Y,TH; 45deg)")
+    g.add_argument("--route", metavar="FOLDER", help="judge the route's last key's true pose")
     return p
 
 
@@ -253,6 +300,8 @@ def entry(argv=None) -> int:
             out=Path(a.out),
             delay_frames=a.delay_frames,
             final_pose=a.final_pose,
+            goal=route_goal(a.route) if a.route else a.goal,
+            goal_kind="route" if a.route else "given",
         ),
         parser(),
         argv,

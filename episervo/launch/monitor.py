@@ -8,7 +8,7 @@ import threading
 import time
 
 from ..control.types import TERMINAL_PHASE_NAMES
-from ..messages import ControllerStateMsg, OdometryMsg
+from ..messages import ControllerStateMsg, OdometryMsg, RouteStateMsg
 from ..runtime import Node, ZenohOptions, as_tool
 
 #: the controller's terminal phases, by name (declared in episervo.control.types)
@@ -17,7 +17,8 @@ TERMINAL = TERMINAL_PHASE_NAMES
 
 class MonitorNode(Node):
     """``state``: the newest ControllerState; ``terminal``: set at the first terminal phase
-    (``final`` holds that state)."""
+    (``final`` holds that state) -- on a route (a route node's ``route/state``), the first
+    that ends it (:meth:`RouteStateMsg.ends_run`: a DONE at an intermediate key does not)."""
 
     def __init__(self, opt: ZenohOptions):
         super().__init__("launch", as_tool(opt), liveliness=False)
@@ -28,17 +29,25 @@ class MonitorNode(Node):
         #: the base's e-stop as its odometry last said: None (no odometry yet) or the reason
         #: ("" when released)
         self.estop: str | None = None
+        self.route: RouteStateMsg | None = None
 
     def setup(self) -> None:
         self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
         self.subscribe(self.keys.odom, OdometryMsg, self._on_odom)
+        self.subscribe(self.keys.route_state, RouteStateMsg, self._on_route)
+
+    def _on_route(self, m: RouteStateMsg) -> None:
+        self.route = m
 
     def _on_odom(self, m: OdometryMsg) -> None:
         self.estop = (m.estop_reason or "engaged") if m.estop else ""
 
     def _on_state(self, m: ControllerStateMsg) -> None:
         self.state = m
+        r = self.route
         if m.phase in TERMINAL and not self.terminal.is_set():
+            if r is not None and not r.ends_run(m.phase, m.desired_stamp):
+                return
             self.final = m
             self.terminal.set()
 
@@ -55,8 +64,10 @@ class MonitorNode(Node):
             return f"waiting for the controller's state ({t:.0f} s)"
         d = f"{m.distance_estimate:.3f} m" if m.distance_estimate is not None else "-"
         s = f"{m.s:.2f} px" if m.s == m.s else "-"
+        r = self.route
+        at = f"key {r.key}/{r.keys_total - 1} " if r is not None else ""
         return (
-            f"{m.phase:<11} distance {d:>9}  xi {m.xi:9.3g}  s {s:>9}  pairs {m.n_pairs:4d}"
+            f"{at}{m.phase:<11} distance {d:>9}  xi {m.xi:9.3g}  s {s:>9}  pairs {m.n_pairs:4d}"
             f"  frame {m.seq:6d}  {t:5.0f} s"
         )
 
