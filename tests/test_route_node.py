@@ -4,13 +4,23 @@ deploy/route.toml on a taught route (multiprocess, slow)."""
 
 from __future__ import annotations
 
+import json
+import math
+import os
+import signal
+import threading
+from pathlib import Path
+
 import msgspec
 import numpy as np
+import pytest
 
 from episervo.camera import default_camera
 from episervo.control import EpipolarController
 from episervo.messages import ControllerStateMsg, ImageMsg, MatchesMsg, RouteStateMsg
 from episervo.runtime import ZenohOptions
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 class FakePublisher:
@@ -279,3 +289,181 @@ def test_a_restarted_route_node_carries_on_from_its_state_file_and_refuses_anoth
     fresh, c = Progress(_route(4), SwitchPolicy()), Counters()
     resume_from(fresh, str(f), c)
     assert fresh.k == 0 and c.get("state_ignored") == 1
+
+
+# ---------------------------------------------------------------------- the route role
+def test_the_route_role_may_give_the_desired_image_and_say_its_progress_and_nothing_else():
+    """Its ACL: puts on tracker/desired/set and route/state only; it is not among everyone
+    (who may receive all and engage the e-stop), and receives only the controller's state
+    and the calibration, plus the queries of its own status."""
+    from episervo.deploy import access_control
+    from episervo.deploy.roles import role
+
+    r = role("route")
+    assert r.put == ("tracker/desired/set", "route/state") and r.serve == () and r.node
+    acl = access_control("r7")
+    rules = {x["id"]: x for x in acl["rules"]}
+    subjects = {x["id"]: x["cert_common_names"] for x in acl["subjects"]}
+    cn = "route.r7.episervo"
+    assert cn not in subjects["everyone"] and subjects["route"] == [cn]
+    mine = next(p["rules"] for p in acl["policies"] if p["subjects"] == ["route"])
+    assert rules["route-put"]["key_exprs"] == [
+        "episervo/r7/tracker/desired/set",
+        "episervo/r7/route/state",
+    ]
+    observe = rules["route-observe"]
+    assert observe["flows"] == ["ingress"] and set(observe["key_exprs"]) == {
+        "episervo/r7/controller/state",
+        "episervo/r7/camera/calibration",
+        "episervo/r7/_flush/route",
+    }
+    assert "engage-estop" not in mine and "observe" not in mine
+    # no other role may give the desired image (the tracker publishes tracker/desired only)
+    assert rules["route-matched"]["messages"] == ["declare_subscriber"]  # its puts find them
+    for other in acl["rules"]:
+        if (
+            other["id"] != "route-put"
+            and "put" in other["messages"]
+            and "ingress" in other["flows"]
+        ):
+            assert "episervo/r7/tracker/desired/set" not in other["key_exprs"], other["id"]
+
+
+# ---------------------------------------------------------------------- over Zenoh
+@pytest.fixture(scope="module")
+def taught_route(tmp_path_factory):
+    """A 3 m route in the warehouse, taught in process with rendered features (3 keys at a
+    spacing of at most 1.5 m), from the scenario's start: the launch's base starts there."""
+    from episervo.route import KeyPolicy
+    from episervo_sim.route_run import teach_route
+    from episervo_sim.scenario import load_scenario
+
+    out = tmp_path_factory.mktemp("taught") / "route"
+    sc = load_scenario("warehouse")
+    policy = KeyPolicy(max_spacing_m=1.5)
+    teach_route(sc, [(-7, 5), (-4, 5)], out, features="rendered", policy=policy)
+    return out
+
+
+class Launch:
+    """deploy/route.toml launched on a thread (secure unless ``insecure``) into ``run``, whose
+    ``route`` folder is a copy of the taught one."""
+
+    def __init__(self, route: Path, run: Path, insecure: bool = False):
+        import shutil
+
+        from episervo.launch import launch
+
+        shutil.copytree(route, run / "route")
+        self.run, self.stop = run, threading.Event()
+        self.rc: object = None
+
+        def go():
+            try:
+                self.rc = launch(
+                    str(ROOT / "deploy" / "route.toml"),
+                    out=str(run),
+                    quiet=True,
+                    stop=self.stop,
+                    insecure=insecure,
+                )
+            except BaseException as exc:  # the test sees it as the launch's result
+                self.rc = exc
+
+        self.thread = threading.Thread(target=go, daemon=True)
+        self.thread.start()
+
+    def join(self, timeout: float) -> bool:
+        self.thread.join(timeout)
+        return not self.thread.is_alive()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.thread.is_alive():  # always end the launch, even when an assertion failed
+            self.stop.set()
+            self.thread.join(60)
+
+    def metrics(self) -> dict:
+        return json.loads((self.run / "metrics.json").read_text())
+
+    def route_record(self) -> dict:
+        """The route node's last status (its counters file, written at exit)."""
+        return json.loads((self.run / "route.counters.json").read_text())
+
+
+def _state_file(run: Path) -> dict:
+    try:
+        return json.loads((run / "route.state.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _check_the_end(m: dict, rec: dict, keys_total: int) -> None:
+    assert m["verdict"] == "DONE" and m["goal"] == "route", (m["verdict"], m["reason"])
+    assert m["converged"] and not m["false_done"] and m["position_error_m"] < 0.01, m
+    r = m["route"]
+    assert r["keys_total"] == keys_total and r["keys_reached"] == keys_total, r
+    assert r["phase"] == "DONE" and r["lost"] is None
+    switches = rec["switches"]
+    # through every key, in order, each once
+    assert [s["key"] for s in switches] == list(range(keys_total - 1)), switches
+    assert rec["phase"] == "DONE" and rec["key"] == keys_total - 1
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_a_route_repeated_over_zenoh_switches_through_every_key_and_ends_at_the_last(
+    tmp_path, taught_route
+):
+    """deploy/route.toml, secure (the route node with its own role): DONE within 1 cm of the
+    last key's true pose, the route node through every key in order."""
+    from episervo.route.folder import load_route
+
+    n = len(load_route(taught_route).keys)
+    with Launch(taught_route, tmp_path / "run") as la:
+        assert la.join(600), "the route run did not end"
+    assert la.rc == 0, la.rc
+    m, rec = la.metrics(), la.route_record()
+    _check_the_end(m, rec, n)
+    assert rec["counters"].get("keys_given", 0) >= n
+    print(
+        f"route over Zenoh: {n} keys, DONE {1000 * m['position_error_m']:.2f} mm and "
+        f"{m['heading_error_deg']:.4f} deg from the last key; switches "
+        + "; ".join(f"key {s['key']} at frame {s['seq']}: {s['reason']}" for s in rec["switches"])
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_a_route_node_killed_mid_route_is_restarted_and_carries_on_from_its_key(
+    tmp_path, taught_route
+):
+    """SIGKILL the route node once it is at key 1 (of 3): the launch restarts it, it resumes
+    at key 1 from route.state.json (the same image and stamp: the tracker and the controller
+    carry on), and the run ends DONE at the last key with every key switched once."""
+    from episervo.route.folder import load_route
+    from conftest import wait_for
+
+    n = len(load_route(taught_route).keys)
+    run = tmp_path / "run"
+    with Launch(taught_route, run) as la:
+        assert wait_for(lambda: _state_file(run).get("key", 0) >= 1, 600), "never at key 1"
+        at = _state_file(run)
+        assert at["key"] == 1 and at["phase"] == "EN_ROUTE", at
+        pid = json.loads((run / "pids.json").read_text())["route"]
+        os.kill(pid, signal.SIGKILL)
+        assert la.join(600), "the route run did not end"
+    assert la.rc == 0, la.rc
+    m, rec = la.metrics(), la.route_record()
+    assert m["restarts"]["route"] == 1, m["restarts"]
+    assert rec["counters"].get("resumed") == 1, rec["counters"]  # the restarted node's
+    _check_the_end(m, rec, n)
+    assert rec["switches"][0]["key"] == 0 and math.isclose(
+        rec["switches"][0]["t"], at["switches"][0]["t"]
+    )  # the switch before the kill, kept
+    print(
+        f"route node killed at key {at['key']}, resumed there; DONE "
+        f"{1000 * m['position_error_m']:.2f} mm from the last key"
+    )

@@ -1,8 +1,9 @@
 """The roles of a deployment, what each may do, and the router's access control.
 
 Everyone authenticated may subscribe, query and receive under ``episervo/<robot>/**``, and
-engage the e-stop. Beyond that a role may publish only the keys listed for it, answer
-queries only on the keys it serves, and declare only its own liveliness token
+engage the e-stop -- but a role that lists its own ``reads`` (the route node) may receive
+only those keys, and not engage the e-stop. Beyond that a role may publish only the keys
+listed for it, answer queries only on the keys it serves, and declare only its own liveliness token
 (``alive/<role>``), status and parameter queryables (``<role>/status``, ``<role>/params``,
 ``<role>/params/set``) and publish its parameters (``<role>/params``). Only the operator may
 set a node's parameters (a query on ``<node>/params/set``). Everything else is denied at
@@ -19,13 +20,16 @@ class RoleRights:
     """name: the role (and the node name its token and status use). put: key tails under
     ``episervo/<robot>/`` it may publish. serve: key tails it may answer queries on.
     node: True for a process of the robot (it declares a token and a status queryable);
-    False for people and tools. does: one line for docs and the CLI."""
+    False for people and tools. does: one line for docs and the CLI. reads: key tails it
+    may subscribe to, query and receive, and nothing else (None: everything under
+    ``episervo/<robot>/``, and engage the e-stop, as everyone)."""
 
     name: str
     put: tuple[str, ...]
     serve: tuple[str, ...]
     node: bool
     does: str
+    reads: tuple[str, ...] | None = None
 
 
 ROLES: tuple[RoleRights, ...] = (
@@ -49,6 +53,14 @@ ROLES: tuple[RoleRights, ...] = (
         "releases the e-stop, teaches the goal",
     ),
     RoleRights("viewer", (), (), False, "subscribes and queries only"),
+    RoleRights(
+        "route",
+        ("tracker/desired/set", "route/state"),
+        (),
+        True,
+        "gives the tracker a route's key images",
+        reads=("controller/state", "camera/calibration"),
+    ),
 )
 #: what every authenticated participant may publish
 EVERYONE_PUT = ("base/estop/engage",)
@@ -93,6 +105,22 @@ def _rule(rid: str, flow: str, messages, keys) -> dict:
     }
 
 
+def _own_reads(root: str, r: RoleRights) -> list[dict]:
+    """The receiving rules of a role with its own ``reads``: it may subscribe to and query
+    those keys (and its own flush, docs: a node's last messages), and the router delivers
+    to it those keys, the subscribers of what it publishes (so its puts find them) and the
+    queries of its status and parameters."""
+    own = [f"{root}/{r.name}/{k}" for k in ("status", "params", "params/set")] if r.node else []
+    flush = [f"{root}/_flush/{r.name}"]
+    reads = [f"{root}/{k}" for k in r.reads or ()]
+    puts = [f"{root}/{k}" for k in r.put]
+    return [
+        _rule(f"{r.name}-observe", "ingress", _RECEIVE, reads + flush),
+        _rule(f"{r.name}-deliver", "egress", _ALL, reads + own + flush),
+        _rule(f"{r.name}-matched", "egress", ["declare_subscriber"], puts),
+    ]
+
+
 def access_control(
     robot: str,
     roles: tuple[RoleRights, ...] = ROLES,
@@ -116,7 +144,7 @@ def access_control(
         # that key, so a wildcard query that reaches it sets nothing
         {**_rule("no-param-set", "ingress", ["query"], param_set), "permission": "deny"},
     ]
-    everyone = [common_name(robot, r.name) for r in roles] + list(linked)
+    everyone = [common_name(robot, r.name) for r in roles if r.reads is None] + list(linked)
     setters = [common_name(robot, n) for n in PARAM_SETTERS]
     setters += [cn for cn, carried in linked.items() if set(carried) & set(PARAM_SETTERS)]
     subjects = [
@@ -145,6 +173,9 @@ def access_control(
         if serve:
             own.append(f"{r.name}-serve")
             rules.append(_rule(own[-1], "ingress", ["declare_queryable", "reply"], serve))
+        if r.reads is not None:
+            own += [f"{r.name}-observe", f"{r.name}-deliver", f"{r.name}-matched"]
+            rules += _own_reads(root, r)
         if r.node:
             own.append(f"{r.name}-token")
             rules.append(
