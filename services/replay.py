@@ -35,12 +35,13 @@ def select(messages, keys: tuple[str, ...] = (), start_offset_s: float = 0.0):
 
 
 #: key tails that command the robot: a replay withholds them unless told otherwise
-COMMAND_TAILS = ("base/cmd_vel", "base/estop", "tracker/teach")
+COMMAND_TAILS = ("base/cmd_vel", "base/estop", "tracker/teach", "tracker/desired/set")
 
 
 def is_command_key(key: str) -> bool:
-    """base/cmd_vel, tracker/teach, and anything under base/estop (engage, release, and the
-    single key of recordings made before they were split)."""
+    """base/cmd_vel, tracker/teach, tracker/desired/set (a route node's key images: they
+    change the goal), and anything under base/estop (engage, release, and the single key of
+    recordings made before they were split)."""
     return any(key.endswith("/" + t) or f"/{t}/" in key for t in COMMAND_TAILS)
 
 

@@ -329,6 +329,16 @@ def test_the_route_role_may_give_the_desired_image_and_say_its_progress_and_noth
             assert "episervo/r7/tracker/desired/set" not in other["key_exprs"], other["id"]
 
 
+def test_a_replay_withholds_the_given_desired_image_as_a_command():
+    """A recording of a route run holds the key images on tracker/desired/set: replayed into
+    a live robot they would change its goal, so a replay withholds them as it does a teach."""
+    from episervo_services.replay import is_command_key
+
+    assert is_command_key("episervo/sim/tracker/desired/set")
+    assert not is_command_key("episervo/sim/tracker/desired")  # the announcement: data
+    assert not is_command_key("episervo/sim/route/state")
+
+
 # ---------------------------------------------------------------------- over Zenoh
 @pytest.fixture(scope="module")
 def taught_route(tmp_path_factory):
