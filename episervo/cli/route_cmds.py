@@ -111,6 +111,7 @@ def cmd_repeat(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(m, indent=2, default=float) + "\n")
+    _save_path(out / "path.csv", res.path, sc.run.rate_hz)
     truth = load_truth_path(args.route)
     route_figure(
         route,
@@ -134,8 +135,22 @@ def cmd_repeat(args) -> int:
         f"{m['heading_error_deg']:+.4f} deg: {'converged' if m['converged'] else 'NOT converged'}"
         + ("; FALSE DONE" if m["false_done"] else "")
     )
-    print(f"  wrote {out}/metrics.json and route_repeat.png")
+    print(f"  wrote {out}/metrics.json, path.csv and route_repeat.png")
     return 0 if m["converged"] else 1
+
+
+def _save_path(path: Path, poses, rate_hz: float) -> None:
+    """The repeat's ground-truth path: one row per frame, t s, x m, y m, theta rad."""
+    import numpy as np
+
+    t = np.arange(len(poses)) / rate_hz
+    np.savetxt(
+        path,
+        np.column_stack([t, poses]),
+        delimiter=",",
+        header="t_s,x_m,y_m,theta_rad",
+        comments="# ",
+    )
 
 
 def cmd_sweep(args) -> int:
