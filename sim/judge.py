@@ -240,17 +240,20 @@ class JudgeNode(Node):
             "phase_changes": [
                 {"t": round(t - t_first, 6), "phase": p, "reason": r} for t, p, r in changes
             ],
-            **({"route": _route_fields(route)} if route is not None else {}),
+            **({"route": _route_fields(route, verdict)} if route is not None else {}),
         }
 
 
-def _route_fields(m: RouteStateMsg) -> dict:
+def _route_fields(m: RouteStateMsg, verdict: str) -> dict:
+    """The route's part of the metrics from its node's last state; the run ended by a DONE
+    at the last key (the node's own DONE comes after) reached every key."""
+    arrived = m.phase == "DONE" or (verdict == Phase.DONE.value and m.phase == "LAST_KEY")
     return {
         "name": m.route,
         "keys_total": m.keys_total,
         "key_at_end": m.key,
-        "keys_reached": m.switches + (1 if m.phase == "DONE" else 0),
-        "phase": m.phase,
+        "keys_reached": m.switches + (1 if arrived else 0),
+        "phase": "DONE" if arrived else m.phase,
         "lost": m.lost,
     }
 

@@ -410,6 +410,14 @@ def _state_file(run: Path) -> dict:
         return {}
 
 
+def _desired_images(run: Path) -> int:
+    """Desired images the tracker has taken so far (its log's lines)."""
+    try:
+        return (run / "tracker.log").read_text(errors="replace").count("desired image set")
+    except OSError:
+        return 0
+
+
 def _check_the_end(m: dict, rec: dict, keys_total: int) -> None:
     assert m["verdict"] == "DONE" and m["goal"] == "route", (m["verdict"], m["reason"])
     assert m["converged"] and not m["false_done"] and m["position_error_m"] < 0.01, m
@@ -460,6 +468,8 @@ def test_a_route_node_killed_mid_route_is_restarted_and_carries_on_from_its_key(
     run = tmp_path / "run"
     with Launch(taught_route, run) as la:
         assert wait_for(lambda: _state_file(run).get("key", 0) >= 1, 600), "never at key 1"
+        # and the tracker has taken key 1's image (the controller servoes to it)
+        assert wait_for(lambda: _desired_images(run) >= 2, 60), "key 1 never reached the tracker"
         at = _state_file(run)
         assert at["key"] == 1 and at["phase"] == "EN_ROUTE", at
         pid = json.loads((run / "pids.json").read_text())["route"]
@@ -469,6 +479,10 @@ def test_a_route_node_killed_mid_route_is_restarted_and_carries_on_from_its_key(
     m, rec = la.metrics(), la.route_record()
     assert m["restarts"]["route"] == 1, m["restarts"]
     assert rec["counters"].get("resumed") == 1, rec["counters"]  # the restarted node's
+    # it gave key 1 again with the same stamp: the tracker kept it, the controller ran on
+    tracker, controller = (m["final_counters"][n] for n in ("tracker", "controller"))
+    assert tracker.get("desired_unchanged", 0) >= 1 and tracker["desired_images"] == n, tracker
+    assert controller["desired_changes"] == n - 1, controller
     _check_the_end(m, rec, n)
     assert rec["switches"][0]["key"] == 0 and math.isclose(
         rec["switches"][0]["t"], at["switches"][0]["t"]
