@@ -491,3 +491,75 @@ def test_a_route_node_killed_mid_route_is_restarted_and_carries_on_from_its_key(
         f"route node killed at key {at['key']}, resumed there; DONE "
         f"{1000 * m['position_error_m']:.2f} mm from the last key"
     )
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_the_route_role_over_the_router_gives_the_desired_image_and_can_do_nothing_else(
+    tmp_path,
+):
+    """Over a deployment's own router, with the route node's certificate: its desired image
+    reaches the tracker (a viewer's does not); its Twists, teach and e-stop never reach the
+    base or the tracker; it gets the calibration by query but hears no odometry."""
+    from conftest import as_role, make_deployment, status_of, wait_for
+    from episervo.launch.isolation import tcp_host_port, wait_listening
+    from episervo.messages import CalibrationMsg, EstopMsg, OdometryMsg, TeachMsg, TwistMsg
+    from test_deploy import Processes
+
+    dep = make_deployment(tmp_path)
+    host, port = tcp_host_port(dep.endpoints[0])
+    with Processes(dep, tmp_path / "run") as ps:
+        router = ps.start("router", "episervo_services.router")
+        assert wait_listening(host, port, 30, lambda: router.poll() is None), ps.log("router")
+        ps.start("base", "episervo_services.base", "--clock", "realtime", "--scenario", "paper")
+        ps.start("camera", "episervo_services.camera", "--clock", "realtime", "--rate", "10")
+        ps.start("tracker", "episervo_services.tracker")  # no desired image yet
+        lock = threading.Lock()
+        heard: dict[str, list] = {"viewer": [], "route": []}
+        with (
+            as_role(dep, dep.client("viewer"), "viewer") as viewer,
+            as_role(dep, dep.node_config("route"), "route-role") as rt,
+        ):
+            for who, node in (("viewer", viewer), ("route", rt)):
+                node.subscribe(
+                    node.keys.odom,
+                    OdometryMsg,
+                    lambda m, w=who: (lock.acquire(), heard[w].append(m), lock.release()),
+                )
+            assert wait_for(lambda: len(heard["viewer"]) > 3, 60), ps.log("base")
+
+            def tracker() -> dict:
+                return status_of(viewer, "tracker")
+
+            assert wait_for(lambda: tracker().get("counters", {}).get("received_Image"), 60)
+            cal = rt.query_message(rt.keys.calibration, CalibrationMsg, 10)  # it may read this
+            assert cal is not None, "the route role cannot query the calibration"
+            img = np.full((cal.height, cal.width), 90, np.uint8)
+            img[::7, :] = 200  # something to detect
+            img[:, ::11] = 30
+
+            def put_n(node, key, msg, n=10):
+                pub = node.publisher(key, block=True)
+                for _ in range(n):
+                    with lock:
+                        seen = len(heard["viewer"])
+                    assert wait_for(lambda: len(heard["viewer"]) > seen, 5)
+                    pub.put(msg)
+
+            # a viewer's desired image never reaches the tracker; the route role's does
+            put_n(viewer, viewer.keys.desired_set, ImageMsg.from_array(img, 1.0, -1), 5)
+            put_n(rt, rt.keys.teach, TeachMsg(0.0))
+            put_n(rt, rt.keys.cmd_vel, TwistMsg(0.0, -1, 0.5, 0.3, 0.2), 20)
+            put_n(rt, rt.keys.estop_engage, EstopMsg(0.0, True, "route"), 5)
+            put_n(rt, rt.keys.desired_set, ImageMsg.from_array(img, 2.0, -1), 1)
+            assert wait_for(lambda: tracker().get("has_desired"), 30), tracker()
+            tr = tracker()["counters"]
+            assert tr.get("received_Image", 0) > 0 and tr["desired_images"] == 1, tr
+            assert "received_Teach" not in tr, tr
+            announced = viewer.query_message(viewer.keys.desired, ImageMsg, 10)
+            assert announced is not None and announced.stamp == 2.0  # the route role's
+            base = status_of(viewer, "base")["counters"]
+            assert "received_Twist" not in base and "received_Estop" not in base, base
+            with lock:
+                assert not any(m.estop for m in heard["viewer"])
+                assert heard["route"] == [], "the route role heard the odometry"
