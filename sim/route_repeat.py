@@ -2,10 +2,12 @@
 desired view is the current key's.
 
 - **Joining.** The repeat starts at the key that best matches the view where the robot
-  stands (``join="best"``, the default), ranked by :class:`KeyRanker`: ideal features count
-  the scene points the view shares with each key; rendered ones run the tracker (matching
-  and verification) against each key image: a panorama turns freely in azimuth, so the
-  verified pair count ranks keys whatever the heading. ``join="first"`` starts at key 0.
+  stands (``join="best"``, the default), ranked by :class:`KeyRanker`: the pairs the view
+  shares with each key (ideal features: the scene points both see; rendered: the tracker's
+  verified pairs against each key image), and among the keys with at least 80 % of the most,
+  the one whose pairs' rays are nearest once the best rotation about the mirror axis is taken
+  out. A panorama turns freely in azimuth, so both rank keys whatever the heading.
+  ``join="first"`` starts at key 0.
 - **Switching.** At an intermediate key the controller restarts on the next key once
   :func:`episervo.route.switch_due` says it is in reach; towards an intermediate key it runs
   with :func:`episervo.route.switching.en_route_config`, the last key ends with the arrival
@@ -70,10 +72,15 @@ class RouteRepeat:
 
 
 class KeyRanker:
-    """Scores every key of ``route`` against the current view (higher: more pairs shared)."""
+    """Scores keys of ``route`` against the current view: the pairs each shares with it, and
+    how far apart the pairs' rays are once the best rotation about the mirror axis is taken
+    out (``residual``, radians: the mean azimuth difference left plus the mean elevation
+    difference; rotation-invariant, it grows with the distance to the key). A view that
+    shares as many pairs with several keys (an open hall) is told apart by the residual."""
 
     def __init__(self, loop: _Loop, route: Route):
         self.loop, self.route = loop, route
+        self.camera = loop.ctrl.camera  # what the robot believes: the ranking uses no truth
         eye = loop.eye
         if eye.kind == "ideal":
             self.key_px = [eye.observe(_truth(route, k)) for k in range(len(route.keys))]
@@ -83,21 +90,40 @@ class KeyRanker:
             t = eye.tracker
             self.trackers = [PanoramicTracker(t.camera, img, t.config) for img in route.images]
 
-    def scores(self, keys) -> np.ndarray:
-        """(K,) pairs each key shares with the view of the loop's last frame; 0 for the keys
-        not in ``keys`` (indices)."""
+    def scores(self, keys) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) pairs each key shares with the loop's last frame and (K,) their residual,
+        radians; 0 pairs and inf for the keys not in ``keys`` (indices)."""
         eye = self.loop.eye
-        out = np.zeros(len(self.route.keys), np.int64)
-        if eye.kind == "ideal":
-            cur = np.isfinite(self.loop.ma_all[:, 0])
-            for k in keys:
-                out[k] = int((cur & np.isfinite(self.key_px[k][:, 0])).sum())
-            return out
-        img = eye.last_image
+        n = len(self.route.keys)
+        pairs, resid = np.zeros(n, np.int64), np.full(n, np.inf)
         for k in keys:
-            self.trackers[k].reset()
-            out[k] = self.trackers[k].step(img).n
-        return out
+            if eye.kind == "ideal":
+                cur = self.loop.ma_all
+                both = np.isfinite(cur[:, 0]) & np.isfinite(self.key_px[k][:, 0])
+                d, a = self.key_px[k][both], cur[both]
+            else:
+                self.trackers[k].reset()
+                m = self.trackers[k].step(eye.last_image)
+                d, a = m.desired_px, m.current_px
+            pairs[k] = len(d)
+            if len(d):
+                resid[k] = derotated_residual(self.camera, d, a)
+        return pairs, resid
+
+
+def derotated_residual(camera, desired_px: np.ndarray, current_px: np.ndarray) -> float:
+    """Mean angular distance, radians, between the rays of (N, 2) desired and current pixels
+    after the rotation about the mirror axis that best aligns their azimuths."""
+    rd, ra = camera.back_project(desired_px), camera.back_project(current_px)
+    ok = np.isfinite(rd[:, 0]) & np.isfinite(ra[:, 0])
+    if not ok.any():
+        return float("inf")
+    rd, ra = rd[ok], ra[ok]
+    dz = np.arctan2(ra[:, 1], ra[:, 0]) - np.arctan2(rd[:, 1], rd[:, 0])
+    phi = np.arctan2(np.sin(dz).mean(), np.cos(dz).mean())
+    daz = np.abs(np.angle(np.exp(1j * (dz - phi))))
+    el = lambda r: np.arctan2(r[:, 2], np.hypot(r[:, 0], r[:, 1]))  # noqa: E731
+    return float(daz.mean() + np.abs(el(ra) - el(rd)).mean())
 
 
 def _truth(route: Route, k: int):
@@ -114,7 +140,8 @@ class _Repeat:
         self.sc, self.route, self.opt, self.progress = sc, route, opt, progress
         self.loop = _Loop(sc, None, 10**9)
         self.final = self.loop.ctrl.config
-        self.en_route = en_route_config(self.final, opt.switch)
+        #: towards an intermediate key: joined or recovered to (False), or after a switch
+        self.en_route = {sw: en_route_config(self.final, opt.switch, sw) for sw in (False, True)}
         self.reach = switch_distances(
             np.array([key.pose_odom[:2] for key in route.keys]), opt.switch
         )
@@ -126,8 +153,9 @@ class _Repeat:
         self.lost_since: float | None = None
 
     # -------------------------------------------------------------- keys
-    def set_key(self, k: int) -> None:
-        """Servo to key k from here: its desired view; the controller restarted on it."""
+    def set_key(self, k: int, switched: bool = False) -> None:
+        """Servo to key k from here: its desired view; the controller restarted on it
+        (``switched``: from the key before, with its heading)."""
         eye, route, loop = self.loop.eye, self.route, self.loop
         if eye.kind == "ideal":
             eye.desired_px = eye.observe(_truth(route, k))
@@ -138,7 +166,7 @@ class _Repeat:
             eye.tracker = PanoramicTracker(old.camera, route.images[k], old.config)
             eye.desired_px = eye.tracker.desired_kp.copy()
         loop.md_all = eye.desired_px
-        loop.ctrl.config = self.final if k == len(route.keys) - 1 else self.en_route
+        loop.ctrl.config = self.final if k == len(route.keys) - 1 else self.en_route[switched]
         loop.ctrl.reset()
         self.k, self.held = k, 0
 
@@ -153,9 +181,13 @@ class _Repeat:
             if around is None
             else range(max(0, around - RECOVER_WINDOW), min(n, around + RECOVER_WINDOW + 1))
         )
-        s = self.ranker.scores(keys)
-        best = int(np.argmax(s))
-        return best, int(s[best]), s
+        pairs, resid = self.ranker.scores(keys)
+        # among the keys that share nearly the most pairs, the nearest by the residual
+        near = pairs >= max(self.opt.min_rank_pairs, 0.8 * pairs.max())
+        best = (
+            int(np.argmin(np.where(near, resid, np.inf))) if near.any() else int(np.argmax(pairs))
+        )
+        return best, int(pairs[best]), pairs
 
     def event(self, what: str, **kw) -> None:
         self.events.append({"t": round(self.loop.t, 4), "event": what, "key": self.k, **kw})
@@ -208,7 +240,7 @@ class _Repeat:
                         "pose": [x, y, th],
                     }
                 )
-                self.set_key(self.k + 1)
+                self.set_key(self.k + 1, switched=True)
                 return False
         if st.phase.terminal and st.phase is not Phase.DONE:
             return self._lose(f"{st.phase.value}: {st.reason}")

@@ -72,11 +72,20 @@ def switch_distances(xy: np.ndarray, policy: SwitchPolicy) -> np.ndarray:
     return out
 
 
-def en_route_config(final: ControllerConfig, policy: SwitchPolicy) -> ControllerConfig:
+def en_route_config(
+    final: ControllerConfig, policy: SwitchPolicy, switched: bool
+) -> ControllerConfig:
     """The controller's configuration towards an intermediate key: ``final`` (the last
-    key's) with ROTATE handing over at ``en_route_heading_rad``."""
+    key's) with ROTATE handing over at ``en_route_heading_rad``. ``switched``: the key is
+    the next after a switch, so the robot comes with the heading of the key before, within
+    the turn between two keys of the basin of the rotation law: no ALIGN then (its
+    full-circle scan could lock onto a wrong minimum between two keys close together at a
+    turn and turn for good: 5 of 20 warehouse repeats timed out so at one key before this).
+    A key joined or recovered to, from any heading, keeps ALIGN."""
     return dataclasses.replace(
-        final, heading_enter_rad=max(final.heading_enter_rad, policy.en_route_heading_rad)
+        final,
+        heading_enter_rad=max(final.heading_enter_rad, policy.en_route_heading_rad),
+        initial_alignment=final.initial_alignment and not switched,
     )
 
 
