@@ -128,8 +128,6 @@ def save_route(route: Route, folder: str | Path) -> Path:
 def load_route(folder: str | Path, camera: Camera | None = None) -> Route:
     """Read and check a route folder. camera: the calibration of the camera that will repeat
     it; a route taught with another is refused (ConfigError naming what differs)."""
-    import cv2
-
     root = Path(folder)
     path = root / ROUTE_FILE if root.is_dir() else root
     root = path.parent
@@ -145,7 +143,24 @@ def load_route(folder: str | Path, camera: Camera | None = None) -> Route:
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"cannot read: {exc}", source=src) from None
     _known(doc, {"route", "key"}, "", src)
-    head = doc.get("route")
+    head = _head(doc.get("route"), src)
+    taught = _taught_camera(head, root, camera, src)
+    keys, images = _keys(doc.get("key"), root, taught, src)
+    return Route(
+        name=str(head.get("name", root.name)),
+        keys=keys,
+        camera=taught,
+        features=head.get("features", "rendered"),
+        scenario=str(head.get("scenario", "")),
+        length_m=float(head.get("length_m", 0.0)),
+        teach_time_s=float(head.get("teach_time_s", 0.0)),
+        images=images,
+        folder=root,
+    )
+
+
+def _head(head, src: str) -> dict:
+    """The checked [route] table."""
     if not isinstance(head, dict):
         raise ConfigError("no [route] table", source=src, key="route")
     _known(head, ROUTE_FIELDS, "route.", src)
@@ -162,6 +177,11 @@ def load_route(folder: str | Path, camera: Camera | None = None) -> Route:
             source=src,
             key="route.features",
         )
+    return head
+
+
+def _taught_camera(head: dict, root: Path, camera: Camera | None, src: str) -> Camera:
+    """The calibration the route was taught with, checked against ``camera`` if given."""
     cal = root / str(head.get("calibration", "calibration.toml"))
     try:
         taught = load_calibration(cal)
@@ -183,7 +203,13 @@ def load_route(folder: str | Path, camera: Camera | None = None) -> Route:
                 source=src,
                 key="route.calibration",
             )
-    raw = doc.get("key")
+    return taught
+
+
+def _keys(raw, root: Path, taught: Camera, src: str) -> tuple[list[RouteKey], list[np.ndarray]]:
+    """The checked [[key]] entries and their images ((H, W) uint8 each)."""
+    import cv2
+
     if not isinstance(raw, list) or len(raw) < 1:
         raise ConfigError("no [[key]] entries: a route has at least one key", source=src)
     keys, images = [], []
@@ -207,17 +233,7 @@ def load_route(folder: str | Path, camera: Camera | None = None) -> Route:
                 key=where + "image",
             )
         images.append(img)
-    return Route(
-        name=str(head.get("name", root.name)),
-        keys=keys,
-        camera=taught,
-        features=features,
-        scenario=str(head.get("scenario", "")),
-        length_m=float(head.get("length_m", 0.0)),
-        teach_time_s=float(head.get("teach_time_s", 0.0)),
-        images=images,
-        folder=root,
-    )
+    return keys, images
 
 
 def calibration_differences(a: Camera, b: Camera, rtol: float = 1e-6) -> list[str]:
