@@ -89,11 +89,10 @@ def cmd_show(args) -> int:
     return 0
 
 
-def cmd_repeat(args) -> int:
+def _route_and_scenario(args):
+    """The route of ``args.route`` and the scenario to repeat it in: --scenario, else the
+    route's own; --features, else those it was taught with."""
     from episervo.route.folder import load_route
-    from episervo_sim.route_plot import route_figure
-    from episervo_sim.route_repeat import repeat_route
-    from episervo_sim.route_run import load_truth_path
 
     route = load_route(args.route)
     if args.scenario is None:
@@ -102,7 +101,15 @@ def cmd_repeat(args) -> int:
         args.scenario = route.scenario
     if args.features is None:
         args.features = route.features
-    sc = scenario_from_args(args)
+    return route, scenario_from_args(args)
+
+
+def cmd_repeat(args) -> int:
+    from episervo_sim.route_plot import route_figure
+    from episervo_sim.route_repeat import repeat_route
+    from episervo_sim.route_run import load_truth_path
+
+    route, sc = _route_and_scenario(args)
     prog = _progress(args)
     res = repeat_route(sc, route, start=args.start, progress=prog)
     if prog:
@@ -156,19 +163,11 @@ def _save_path(path: Path, poses, rate_hz: float) -> None:
 def cmd_sweep(args) -> int:
     import numpy as np
 
-    from episervo.route.folder import load_route
     from episervo_sim.route_plot import route_figure
     from episervo_sim.route_run import load_truth_path
     from episervo_sim.route_sweep import RouteSweepSpec, format_table, run_route_sweep
 
-    route = load_route(args.route)
-    if args.scenario is None:
-        if not route.scenario:
-            raise ConfigError("the route names no scenario: give --scenario", key="scenario")
-        args.scenario = route.scenario
-    if args.features is None:
-        args.features = route.features
-    sc = scenario_from_args(args)
+    route, sc = _route_and_scenario(args)
     spec = RouteSweepSpec(
         repeats=args.repeats,
         radius_m=args.start_radius,
