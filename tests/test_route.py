@@ -263,3 +263,27 @@ def test_a_repeat_started_halfway_joins_the_route_at_the_key_where_it_stands(war
     assert abs(r["joined_at"] - mid) <= 1, r["join"]
     assert r["join"]["best"] == r["joined_at"] and r["join"]["pairs"] > r["join"]["key0_pairs"]
     assert m["verdict"] == "DONE" and m["converged"], m["reason"]
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (
+            ["route", "repeat", "NOPE", "--out", "x"],
+            "no route here: NOPE does not exist",
+        ),
+        (["route", "teach", "--via", "1,2", "--out", "x"], "--via needs at least two points"),
+        (["route", "teach", "--via", "1,2;a,b", "--out", "x"], "--via point 2 is 'a,b'"),
+        (["route", "teach", "--via", "scenario", "--out", "x"], "names no tour"),
+    ],
+)
+def test_a_route_command_with_bad_input_says_it_in_one_line_and_exits_2(
+    argv, expected, capsys, tmp_path, monkeypatch
+):
+    from episervo.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert expected in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "x").exists()  # nothing written
