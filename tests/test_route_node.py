@@ -446,6 +446,8 @@ def test_a_route_repeated_over_zenoh_switches_through_every_key_and_ends_at_the_
     m, rec = la.metrics(), la.route_record()
     _check_the_end(m, rec, n)
     assert rec["counters"].get("keys_given", 0) >= n
+    # each key's switch is in metrics.json too (the launch adds every node's last status)
+    assert m["services"]["route"]["switches"] == rec["switches"]
     print(
         f"route over Zenoh: {n} keys, DONE {1000 * m['position_error_m']:.2f} mm and "
         f"{m['heading_error_deg']:.4f} deg from the last key; switches "
