@@ -24,7 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from episervo.control import ControllerConfig, EpipolarController, Twist
-from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
+from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, RouteStateMsg, TwistMsg
+from episervo.route import SwitchPolicy
+from episervo.route.switching import en_route_config
 from episervo.runtime import AnswerCache, Stage, node_parser, run_node
 from episervo.runtime.params import configured
 
@@ -88,6 +90,7 @@ class ControllerNode(Stage):
         self.clock = FrameClock(o.stale_s)
         self.ctrl: EpipolarController | None = None
         self.desired_stamp: float | None = None  # of the Matches last stepped on
+        self.route = self.key_route = None  # a route node's last state; the one of this key
 
     def setup(self) -> None:
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
@@ -95,12 +98,13 @@ class ControllerNode(Stage):
         self.ctrl = EpipolarController(self.follow_calibration(), self.params)
         self.subscribe(self.keys.odom, OdometryMsg, self.on_odom)
         self.subscribe(self.keys.matches, MatchesMsg, self.on_matches)
+        self.subscribe(self.keys.route_state, RouteStateMsg, lambda m: setattr(self, "route", m))
         if not self.lockstep:
             self.timer(0.1, self.check_stale, "stale")
 
     def _reconfigure(self, config: ControllerConfig) -> int | None:
         with self.lock:  # between frames: the next one runs with it
-            self.ctrl.reconfigure(config)
+            self.ctrl.reconfigure(route_config(config, self.key_route, self.desired_stamp))
             return self.answers.newest if self.answers.newest >= 0 else None
 
     def stage_status(self) -> dict:
@@ -172,12 +176,27 @@ class ControllerNode(Stage):
 
 def restart_on_new_desired(node: ControllerNode, stamp: float | None) -> float | None:
     """A frame against the desired image stamped ``stamp``: if it is another than the last
-    frame's, the controller restarts from its first phase (not before its first step).
-    Returns the stamp to remember."""
-    if stamp != node.desired_stamp and node.ctrl.state.frames > 0:
+    frame's, the controller restarts on it from its first phase (counted once it has
+    stepped), with :func:`route_config`'s configuration. Returns the stamp to remember."""
+    if stamp != node.desired_stamp:
+        frames = node.ctrl.state.frames
+        node.key_route = node.route
+        node.ctrl.config = route_config(node.params, node.route, stamp)
         node.ctrl.reset()  # a new desired image (a teach, a route's next key): servo to it
-        node.counters.inc("desired_changes")
+        if frames > 0:
+            node.counters.inc("desired_changes")
     return stamp
+
+
+def route_config(config: ControllerConfig, route: RouteStateMsg | None, stamp: float | None):
+    """The configuration towards the desired image stamped ``stamp``: ``config``, but on a
+    route whose node gave that image (its state comes before the image) towards an
+    intermediate key :func:`~episervo.route.switching.en_route_config` -- as the in-process
+    repeat: ROTATE hands over sooner, and after a switch no ALIGN (the robot comes with the
+    key before's heading). The last key, and anything else, has ``config`` as it is."""
+    if route is None or route.desired_stamp != stamp or route.phase != "EN_ROUTE":
+        return config
+    return en_route_config(config, SwitchPolicy(), switched=route.switches > 0)
 
 
 def state_msg(m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None):

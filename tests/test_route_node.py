@@ -144,10 +144,45 @@ def test_the_controller_restarts_on_a_new_desired_image_and_its_state_says_which
     node, resets = _controller()
     for k, d in enumerate([5.0, 5.0, 5.0, 6.0, 6.0]):
         node.on_matches(_matches(k, d))
-    assert resets == [3]  # once, at the first frame against the new image
+    assert resets == [0, 3]  # its first frame (a fresh controller), then the new image's
     assert node.counters.get("desired_changes") == 1
     assert node.ctrl.state.frames == 2  # stepped twice since
     assert [s.desired_stamp for s in node.pub_state.sent] == [5.0] * 3 + [6.0] * 2
+
+
+def test_towards_a_routes_intermediate_key_the_controller_runs_as_the_in_process_repeat():
+    """The route node's state comes before its key's image: towards an intermediate key the
+    controller restarts with en_route_config (no ALIGN after a switch, ROTATE handing over
+    at 0.02 rad); the last key, or a state of another image, leaves its configuration as
+    launched; a live change of a gain still applies there."""
+    from episervo_services.controller import route_config
+
+    node, resets = _controller()
+    final = node.params
+    rs = RouteStateMsg(
+        stamp=0.0,
+        route="r",
+        key=1,
+        keys_total=3,
+        phase="EN_ROUTE",
+        desired_stamp=6.0,
+        switches=1,
+        reason="",
+    )
+    assert route_config(final, rs, 6.0).initial_alignment is False
+    assert route_config(final, rs, 6.0).heading_enter_rad == 0.02
+    first = msgspec.structs.replace(rs, key=0, switches=0, desired_stamp=5.0)
+    assert route_config(final, first, 5.0).initial_alignment is final.initial_alignment
+    last = msgspec.structs.replace(rs, key=2, phase="LAST_KEY")
+    assert route_config(final, last, 6.0) == final and route_config(final, rs, 7.0) == final
+    node.route = first
+    node.on_matches(_matches(0, 5.0))
+    node.route = rs
+    node.on_matches(_matches(1, 5.0))  # the route moved on; this frame is still key 0's
+    assert node.ctrl.config.heading_enter_rad == 0.02 and node.ctrl.config.initial_alignment
+    node.on_matches(_matches(2, 6.0))
+    assert node.ctrl.config.initial_alignment is False and node.ctrl.state.phase.value != "ALIGN"
+    assert node._reconfigure(final) == 2  # taken where the run is, no ConfigError
 
 
 def test_the_controller_does_not_restart_on_its_first_frames_nor_on_the_files_image():
