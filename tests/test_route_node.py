@@ -600,3 +600,33 @@ def test_the_route_role_over_the_router_gives_the_desired_image_and_can_do_nothi
             with lock:
                 assert not any(m.estop for m in heard["viewer"])
                 assert heard["route"] == [], "the route role heard the odometry"
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_a_route_taught_with_another_calibration_is_refused_in_one_line_and_nothing_moves(
+    tmp_path, taught_route
+):
+    """The route's calibration.toml is not the camera's (cx 3 px off): the route node says so
+    in one line and exits 2, the launch aborts (exit 5), the tracker was never given a key
+    and the base never moved."""
+    import shutil
+
+    from episervo.camera import load_calibration
+    from episervo.camera.files import save_calibration
+
+    spoilt = tmp_path / "spoilt"
+    shutil.copytree(taught_route, spoilt)
+    cam = load_calibration(spoilt / "calibration.toml")
+    save_calibration(cam.with_changes(cx=cam.cx + 3.0), spoilt / "calibration.toml")
+    with Launch(spoilt, tmp_path / "run") as la:
+        assert la.join(300), "the launch did not end"
+    assert la.rc == 5, la.rc
+    log = (la.run / "route.log").read_text(errors="replace")
+    errors = [ln for ln in log.splitlines() if "taught with another calibration" in ln]
+    assert len(errors) == 1 and "cx" in errors[0] and "Traceback" not in log, log
+    tracker = (la.run / "tracker.log").read_text(errors="replace")
+    assert "desired image set" not in tracker
+    base = json.loads((la.run / "base.counters.json").read_text())["counters"]
+    assert base.get("applied_nonzero", 0) == 0, base
+    print(errors[0].split("error: ", 1)[-1])
