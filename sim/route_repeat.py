@@ -169,6 +169,9 @@ class _Repeat:
         loop.ctrl.config = self.final if k == len(route.keys) - 1 else self.en_route[switched]
         loop.ctrl.reset()
         self.k, self.held = k, 0
+        # a key joined or recovered to is reached to max_cut_m: the way in is not the route's
+        cut = self.opt.switch.max_cut_m
+        self.reach_k = float(self.reach[k]) if switched else min(float(self.reach[k]), cut)
 
     def rank(self, around: int | None = None) -> tuple[int, int, np.ndarray]:
         """The best key for the last frame's view: (key, its pairs, every score); among all
@@ -227,7 +230,7 @@ class _Repeat:
         """Switch, lose or end after a frame; True when the repeat ends."""
         st, n = self.loop.ctrl.state, len(self.route.keys)
         if self.k < n - 1:
-            why = switch_due(st, float(self.reach[self.k]))
+            why = switch_due(st, self.reach_k)
             self.held = self.held + 1 if why else 0
             if why and (self.held >= self.opt.switch.switch_frames or st.phase is Phase.DONE):
                 x, y, th = (float(c) for c in self.loop.pose)

@@ -25,19 +25,23 @@ from .scenario import Scenario
 
 @dataclass(frozen=True, kw_only=True)
 class RouteSweepSpec:
-    """repeats: how many. radius_m, heading_spread_deg: the start perturbation. seed: of the
-    starts. tol_position_m, tol_heading_deg: 'ok' at the last key within these."""
+    """repeats: how many. radius_m, heading_spread_deg: the start perturbation. along: the
+    disc is about a point drawn uniformly along the taught path (not the first key), the
+    heading any (a robot put down anywhere near the route: it joins at the best key). seed:
+    of the starts. tol_position_m, tol_heading_deg: 'ok' at the last key within these."""
 
     repeats: int = 20
     radius_m: float = 0.5
     heading_spread_deg: float = 20.0
+    along: bool = False
     seed: int = 1
     tol_position_m: float = 0.01
     tol_heading_deg: float = 0.1
 
 
-def route_starts(scenario: Scenario, first, spec: RouteSweepSpec) -> np.ndarray:
-    """(repeats, 3) start poses about the first key's pose ``first`` (x m, y m, theta rad)."""
+def route_starts(scenario: Scenario, first, spec: RouteSweepSpec, taught=None) -> np.ndarray:
+    """(repeats, 3) start poses about the first key's pose ``first`` (x m, y m, theta rad),
+    or with ``spec.along`` about points of ``taught`` ((T, >=2) the taught path, metres)."""
     from .world import floor_plan
     from .floorplan import clearance
 
@@ -50,9 +54,16 @@ def route_starts(scenario: Scenario, first, spec: RouteSweepSpec) -> np.ndarray:
             break
         r = spec.radius_m * math.sqrt(rng.uniform())
         a = rng.uniform(-math.pi, math.pi)
-        x, y = first[0] + r * math.cos(a), first[1] + r * math.sin(a)
-        th = first[2] + math.radians(rng.uniform(-spec.heading_spread_deg, spec.heading_spread_deg))
-        way = np.linspace([x, y], first[:2], 12)
+        if spec.along:
+            at = taught[int(rng.integers(len(taught)))]
+            x, y = at[0] + r * math.cos(a), at[1] + r * math.sin(a)
+            th = rng.uniform(-math.pi, math.pi)
+            way = np.linspace([x, y], at[:2], 12)  # in sight of the route
+        else:
+            x, y = first[0] + r * math.cos(a), first[1] + r * math.sin(a)
+            spread = math.radians(rng.uniform(-spec.heading_spread_deg, spec.heading_spread_deg))
+            th = first[2] + spread
+            way = np.linspace([x, y], first[:2], 12)
         if clearance(plan, way)[0].min() >= need:
             out.append((x, y, math.atan2(math.sin(th), math.cos(th))))
     if len(out) < spec.repeats:
@@ -93,7 +104,15 @@ def run_route_sweep(
 
     route = load_route(folder)
     first = route.keys[0].pose_truth or route.keys[0].pose_odom
-    starts = route_starts(scenario, first, spec)
+    truth = None
+    if spec.along:
+        from .route_run import load_truth_path
+
+        truth = load_truth_path(folder)
+        if truth is None:
+            raise ConfigError("--along-route needs the teach run's path (truth_path.csv)")
+        truth = truth[:, 1:3]
+    starts = route_starts(scenario, first, spec, truth)
     jobs = [(scenario, str(folder), tuple(map(float, s)), i) for i, s in enumerate(starts)]
     runs = map_runs(_one, jobs, workers=workers, cluster=cluster, progress=progress)
     return {
@@ -145,7 +164,11 @@ def format_table(result: dict) -> str:
 
     lines = [
         f"route {result['route']} in {result['scenario']}: {s['repeats']} repeats from starts "
-        f"within {spec['radius_m']:g} m and +/-{spec['heading_spread_deg']:g} deg",
+        + (
+            f"within {spec['radius_m']:g} m of points along the route, any heading"
+            if spec.get("along")
+            else f"within {spec['radius_m']:g} m and +/-{spec['heading_spread_deg']:g} deg"
+        ),
         f"  within {100 * spec['tol_position_m']:g} cm and {spec['tol_heading_deg']:g} deg at "
         f"the last key: {s['within_tolerance']} of {s['repeats']}   verdicts {s['verdicts']}",
         f"  false DONE {s['false_done']}   collisions {s['collisions']}   keys reached (least) "

@@ -172,6 +172,7 @@ def cmd_sweep(args) -> int:
         repeats=args.repeats,
         radius_m=args.start_radius,
         heading_spread_deg=args.heading_spread,
+        along=args.along_route,
         seed=args.sweep_seed,
         tol_position_m=args.tol_position,
         tol_heading_deg=args.tol_heading,
@@ -272,6 +273,12 @@ def register(sub) -> None:
     w.add_argument("--repeats", type=int, default=20)
     w.add_argument("--start-radius", type=float, default=0.5, help="metres (default 0.5)")
     w.add_argument("--heading-spread", type=float, default=20.0, help="+/- deg (default 20)")
+    w.add_argument(
+        "--along-route",
+        action="store_true",
+        help="starts within --start-radius of points anywhere along the route, any heading "
+        "(the repeat joins at the best key)",
+    )
     w.add_argument("--sweep-seed", type=int, default=1, help="seed of the starts")
     w.add_argument("--tol-position", type=float, default=0.01, help="metres (default 0.01)")
     w.add_argument("--tol-heading", type=float, default=0.1, help="degrees (default 0.1)")
