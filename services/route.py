@@ -81,7 +81,7 @@ class Progress:
         if self.lost is not None:
             return "LOST"
         if self.done:
-            return "DONE"
+            return "ARRIVED"
         return "LAST_KEY" if self.k == self.n - 1 else "EN_ROUTE"
 
     def step(self, m: ControllerStateMsg) -> str | None:
@@ -144,7 +144,7 @@ class Progress:
         self.k, self.stamp = k, None if stamp is None else float(stamp)
         self.switches = [s for s in rec.get("switches") or [] if isinstance(s, dict)]
         self.lost = rec.get("lost") if isinstance(rec.get("lost"), str) else None
-        self.done = rec.get("phase") == "DONE"
+        self.done = rec.get("phase") == "ARRIVED"
         return None
 
 
@@ -207,7 +207,11 @@ class RouteNode(Node):
                 self.give()
             elif what is not None:
                 self.counters.inc("route_" + what)
-                log.log(logging.WARNING if p.lost else logging.INFO, "route: %s", p.lost or "DONE")
+                log.log(
+                    logging.WARNING if p.lost else logging.INFO,
+                    "route: %s",
+                    p.lost or "arrived at the last key",
+                )
                 self.save()
                 self.pub_state.put(p.message())
 

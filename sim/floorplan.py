@@ -42,7 +42,7 @@ class Room:
         return x0 <= x <= x1 and y0 <= y <= y1
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Solid:
     """An oriented rectangle from floor to ceiling: centre (cx, cy), unit axis (ux, uy),
     half extents (a along the axis, b across), metres; label names it in messages."""
@@ -70,7 +70,7 @@ class Solid:
         )
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class FloorPlan:
     """The solids and their faces. faces: (F, 4) segments (x0, y0, x1, y1), metres, four per
     solid in its order; face_solid (F,) the solid of each; face_texture (F,) and face_gain
@@ -175,13 +175,25 @@ def build_plan(
             if b - a > 1e-6:
                 m = (a + b) / 2
                 label = f"wall {j} {list(walls[j])}"
-                solids.append(Solid(x0 + m * ux, y0 + m * uy, ux, uy, (b - a) / 2, h, label))
+                solids.append(
+                    Solid(
+                        cx=x0 + m * ux,
+                        cy=y0 + m * uy,
+                        ux=ux,
+                        uy=uy,
+                        a=(b - a) / 2,
+                        b=h,
+                        label=label,
+                    )
+                )
     for i, bx in enumerate(boxes):
         what = f"world.boxes[{i}]"
         x, y, a, b = _numbers(bx, 4, what, "[x, y, half_w, half_d] in metres")
         if not (a > 0 and b > 0 and abs(x) + a < half_x and abs(y) + b < half_y):
             raise ValueError(f"{what} = {list(bx)}: half sizes > 0, inside the hall")
-        solids.append(Solid(x, y, 1.0, 0.0, a, b, f"box {i} at ({x:g}, {y:g})"))
+        solids.append(
+            Solid(cx=x, cy=y, ux=1.0, uy=0.0, a=a, b=b, label=f"box {i} at ({x:g}, {y:g})")
+        )
     room_list = tuple(_room(i, r, texture) for i, r in enumerate(rooms))
     plan = FloorPlan(
         half_x=half_x,

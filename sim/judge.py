@@ -247,13 +247,13 @@ class JudgeNode(Node):
 def _route_fields(m: RouteStateMsg, verdict: str) -> dict:
     """The route's part of the metrics from its node's last state; the run ended by a DONE
     at the last key (the node's own DONE comes after) reached every key."""
-    arrived = m.phase == "DONE" or (verdict == Phase.DONE.value and m.phase == "LAST_KEY")
+    arrived = m.phase == "ARRIVED" or (verdict == Phase.DONE.value and m.phase == "LAST_KEY")
     return {
         "name": m.route,
         "keys_total": m.keys_total,
         "key_at_end": m.key,
         "keys_reached": m.switches + (1 if arrived else 0),
-        "phase": "DONE" if arrived else m.phase,
+        "phase": "ARRIVED" if arrived else m.phase,
         "lost": m.lost,
     }
 

@@ -17,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from episervo.control import Phase
 from episervo.errors import ConfigError
 
 from .executors import map_runs
@@ -129,7 +130,7 @@ def summarise(runs: list[dict], spec: RouteSweepSpec) -> dict:
     ok = [
         r
         for r in runs
-        if r["verdict"] == "DONE"
+        if r["verdict"] == Phase.DONE.value
         and r["position_error_m"] <= spec.tol_position_m
         and abs(r["heading_error_deg"]) <= spec.tol_heading_deg
     ]

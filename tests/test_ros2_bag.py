@@ -397,7 +397,10 @@ def test_cli_export_and_import(run, tmp_path, capsys):
     assert "exists" in capsys.readouterr().err
     pkg = tmp_path / "src" / "episervo_msgs"
     assert main(["export", "ros2", str(rec), str(bag), "--force", "--msg-package", str(pkg)]) == 0
-    assert "episervo_msgs package (14 files)" in capsys.readouterr().out
+    files = sorted(p for p in pkg.rglob("*") if p.is_file())
+    # a .msg per wire message of the catalogue, package.xml and CMakeLists.txt
+    assert len(list((pkg / "msg").glob("*.msg"))) == len(files) - 2 >= 12
+    assert f"episervo_msgs package ({len(files)} files)" in capsys.readouterr().out
     assert (pkg / "msg" / "Matches.msg").read_text() == msgdefs.msg_text(MatchesMsg)
     assert '"msg/ControllerState.msg"' in (pkg / "CMakeLists.txt").read_text()
     assert "<version>" in (pkg / "package.xml").read_text()

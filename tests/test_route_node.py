@@ -265,11 +265,11 @@ def test_the_route_moves_on_within_reach_for_switch_frames_states_of_its_own_key
     assert p.k == 3 and p.phase == "LAST_KEY"
     p.stamp = 13.0
     assert p.step(_state("TRANSLATE", 13.0, 0.0)) is None  # the last key: no switching
-    assert p.step(_state("DONE", 13.0, 0.0)) == "done" and p.phase == "DONE"
+    assert p.step(_state("DONE", 13.0, 0.0)) == "done" and p.phase == "ARRIVED"
     assert [s["key"] for s in p.switches] == [0, 1, 2]
     assert p.switches[1]["reason"].startswith("reached")
     m = p.message()
-    assert (m.key, m.keys_total, m.switches, m.phase) == (3, 4, 3, "DONE")
+    assert (m.key, m.keys_total, m.switches, m.phase) == (3, 4, 3, "ARRIVED")
     assert RouteStateMsg.decode(m.encode()) == m
 
 
@@ -458,11 +458,11 @@ def _check_the_end(m: dict, rec: dict, keys_total: int) -> None:
     assert m["converged"] and not m["false_done"] and m["position_error_m"] < 0.01, m
     r = m["route"]
     assert r["keys_total"] == keys_total and r["keys_reached"] == keys_total, r
-    assert r["phase"] == "DONE" and r["lost"] is None
+    assert r["phase"] == "ARRIVED" and r["lost"] is None
     switches = rec["switches"]
     # through every key, in order, each once
     assert [s["key"] for s in switches] == list(range(keys_total - 1)), switches
-    assert rec["phase"] == "DONE" and rec["key"] == keys_total - 1
+    assert rec["phase"] == "ARRIVED" and rec["key"] == keys_total - 1
 
 
 @pytest.mark.slow

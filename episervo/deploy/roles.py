@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RoleRights:
     """name: the role (and the node name its token and status use). put: key tails under
     ``episervo/<robot>/`` it may publish. serve: key tails it may answer queries on.
@@ -33,32 +33,68 @@ class RoleRights:
 
 
 ROLES: tuple[RoleRights, ...] = (
-    RoleRights("controller", ("base/cmd_vel", "controller/state"), (), True, "drives the base"),
-    RoleRights("camera", ("camera/*",), ("camera/*",), True, "images and the calibration"),
-    RoleRights("base", ("base/odom", "sim/pose"), (), True, "odometry (and simulated pose)"),
     RoleRights(
-        "tracker",
-        ("tracker/matches", "tracker/desired"),
-        ("tracker/desired",),
-        True,
-        "matched features and the desired image",
+        name="controller",
+        put=("base/cmd_vel", "controller/state"),
+        serve=(),
+        node=True,
+        does="drives the base",
     ),
-    RoleRights("recorder", (), (), True, "subscribes and queries only"),
-    RoleRights("judge", (), (), True, "simulation only: reads the ground truth"),
     RoleRights(
-        "operator",
-        ("base/estop/release", "tracker/teach"),
-        (),
-        False,
-        "releases the e-stop, teaches the goal",
+        name="camera",
+        put=("camera/*",),
+        serve=("camera/*",),
+        node=True,
+        does="images and the calibration",
     ),
-    RoleRights("viewer", (), (), False, "subscribes and queries only"),
     RoleRights(
-        "route",
-        ("tracker/desired/set", "route/state"),
-        (),
-        True,
-        "gives the tracker a route's key images",
+        name="base",
+        put=("base/odom", "sim/pose"),
+        serve=(),
+        node=True,
+        does="odometry (and simulated pose)",
+    ),
+    RoleRights(
+        name="tracker",
+        put=("tracker/matches", "tracker/desired"),
+        serve=("tracker/desired",),
+        node=True,
+        does="matched features and the desired image",
+    ),
+    RoleRights(
+        name="recorder",
+        put=(),
+        serve=(),
+        node=True,
+        does="subscribes and queries only",
+    ),
+    RoleRights(
+        name="judge",
+        put=(),
+        serve=(),
+        node=True,
+        does="simulation only: reads the ground truth",
+    ),
+    RoleRights(
+        name="operator",
+        put=("base/estop/release", "tracker/teach"),
+        serve=(),
+        node=False,
+        does="releases the e-stop, teaches the goal",
+    ),
+    RoleRights(
+        name="viewer",
+        put=(),
+        serve=(),
+        node=False,
+        does="subscribes and queries only",
+    ),
+    RoleRights(
+        name="route",
+        put=("tracker/desired/set", "route/state"),
+        serve=(),
+        node=True,
+        does="gives the tracker a route's key images",
         reads=("controller/state", "camera/calibration"),
     ),
 )

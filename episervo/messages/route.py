@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
+from ..control.types import Phase
 from .schema import Message, Stamp, meta, wire
 
 
@@ -17,10 +18,10 @@ class RouteStateMsg(Message, frozen=True, kw_only=True):
     key: Annotated[int, meta("the key being servoed to, from 0")]
     keys_total: Annotated[int, meta("keys of the route")]
     phase: Annotated[
-        Literal["EN_ROUTE", "LAST_KEY", "DONE", "LOST"],
+        Literal["EN_ROUTE", "LAST_KEY", "ARRIVED", "LOST"],
         meta(
             "EN_ROUTE: towards an intermediate key; LAST_KEY: towards the last (the "
-            "controller's arrival test ends the run); DONE: arrived at the last; LOST: a "
+            "controller's arrival test ends the run); ARRIVED: DONE at the last; LOST: a "
             "terminal phase other than DONE at a key"
         ),
     ]
@@ -37,6 +38,6 @@ class RouteStateMsg(Message, frozen=True, kw_only=True):
         ``desired_stamp`` ends a run on this route: DONE only at the last key and for its
         image (at an intermediate key the route moves on; a DONE still in flight for the
         key before is not the end); any other terminal phase at any key does."""
-        if phase != "DONE":
+        if phase != Phase.DONE.value:
             return True
         return self.key == self.keys_total - 1 and desired_stamp == self.desired_stamp
