@@ -617,9 +617,12 @@ def test_param_set_changes_the_next_frame_refuses_the_rest_and_a_viewers(tmp_pat
                 after = [s for s in states if s.seq > last]
             assert any(abs(s.omega) > 0.01 for s in before)
             assert min(s.seq for s in after) == last + 1  # the very next frame
-            assert all(abs(s.omega) <= 0.01 and math.hypot(s.vx, s.vy) <= 0.01 for s in after), [
-                (s.seq, s.omega, s.vx, s.vy) for s in after if abs(s.omega) > 0.01
+            over = [
+                (s.seq, s.phase, s.omega, s.vx, s.vy)
+                for s in after
+                if abs(s.omega) > 0.01 or math.hypot(s.vx, s.vy) > 0.01
             ]
+            assert not over, (last, over)  # seq, phase and command of each frame over a limit
             assert main(["param", "get", "controller", "limits.omega_max", *cli]) == 0
             assert capsys.readouterr().out.strip() == "0.01"
         bg.stop()
