@@ -617,10 +617,13 @@ def test_param_set_changes_the_next_frame_refuses_the_rest_and_a_viewers(tmp_pat
                 after = [s for s in states if s.seq > last]
             assert any(abs(s.omega) > 0.01 for s in before)
             assert min(s.seq for s in after) == last + 1  # the very next frame
+            # the speed clamp scales (vx, vy) by v_max / |v|: the norm it gives is v_max to
+            # the last bit or one rounding above it (0.010000000000000002: the failure of
+            # sessions 15 and 16 under load), so the limit holds to 1e-12 relative
             over = [
                 (s.seq, s.phase, s.omega, s.vx, s.vy)
                 for s in after
-                if abs(s.omega) > 0.01 or math.hypot(s.vx, s.vy) > 0.01
+                if abs(s.omega) > 0.01 or math.hypot(s.vx, s.vy) > 0.01 * (1 + 1e-12)
             ]
             assert not over, (last, over)  # seq, phase and command of each frame over a limit
             assert main(["param", "get", "controller", "limits.omega_max", *cli]) == 0
