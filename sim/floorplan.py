@@ -139,32 +139,7 @@ def build_plan(
         if length == 0 or max(abs(x0), abs(x1)) > hx or max(abs(y0), abs(y1)) > hy:
             raise ValueError(f"{what} = {list(w)}: must have a length and lie inside the hall")
         lines.append((x0, y0, (x1 - x0) / length, (y1 - y0) / length, length))
-    cuts: list[list[tuple[float, float]]] = [[] for _ in lines]
-    gaps: list[tuple[float, float, float, float]] = []
-    for i, d in enumerate(doors):
-        what = f"world.doors[{i}]"
-        x, y, width = _numbers(d, 3, what, "[x, y, width] in metres, on a wall's centre line")
-        on = []
-        for j, (x0, y0, ux, uy, length) in enumerate(lines):
-            s = (x - x0) * ux + (y - y0) * uy
-            if abs((x - x0) * uy - (y - y0) * ux) <= 1e-6 and -1e-9 <= s <= length + 1e-9:
-                on.append((j, s))
-        if len(on) != 1:
-            where = "no wall's" if not on else f"{len(on)} walls' ({[j for j, _ in on]})"
-            raise ValueError(f"{what} = {list(d)}: on {where} centre line; a door is on one")
-        j, s = on[0]
-        if not (width > 0 and s - width / 2 >= 0 and s + width / 2 <= lines[j][4]):
-            raise ValueError(
-                f"{what} = {list(d)}: the width must be > 0 and the door fit within wall {j} "
-                f"{list(walls[j])}"
-            )
-        if any(s - width / 2 < b and a < s + width / 2 for a, b in cuts[j]):
-            raise ValueError(f"{what} = {list(d)}: overlaps another door of wall {j}")
-        cuts[j].append((s - width / 2, s + width / 2))
-        ux, uy = lines[j][2], lines[j][3]
-        gaps.append(
-            (x - ux * width / 2, y - uy * width / 2, x + ux * width / 2, y + uy * width / 2)
-        )
+    cuts, gaps = _cut_doors(doors, lines, walls)
     solids = []
     h = thickness / 2
     for j, (x0, y0, ux, uy, length) in enumerate(lines):
@@ -204,6 +179,39 @@ def build_plan(
         doors=np.array(gaps, dtype=np.float64).reshape(-1, 4),
     )
     return _with_faces(plan, texture)
+
+
+def _cut_doors(doors, lines, walls):
+    """Where each door cuts its wall: per wall the (start, end) distances along its centre
+    line, metres, and each door's gap segment (x0, y0, x1, y1). ValueError names a door that
+    is on no wall's centre line or on several, does not fit, or overlaps another."""
+    cuts: list[list[tuple[float, float]]] = [[] for _ in lines]
+    gaps: list[tuple[float, float, float, float]] = []
+    for i, d in enumerate(doors):
+        what = f"world.doors[{i}]"
+        x, y, width = _numbers(d, 3, what, "[x, y, width] in metres, on a wall's centre line")
+        on = []
+        for j, (x0, y0, ux, uy, length) in enumerate(lines):
+            s = (x - x0) * ux + (y - y0) * uy
+            if abs((x - x0) * uy - (y - y0) * ux) <= 1e-6 and -1e-9 <= s <= length + 1e-9:
+                on.append((j, s))
+        if len(on) != 1:
+            where = "no wall's" if not on else f"{len(on)} walls' ({[j for j, _ in on]})"
+            raise ValueError(f"{what} = {list(d)}: on {where} centre line; a door is on one")
+        j, s = on[0]
+        if not (width > 0 and s - width / 2 >= 0 and s + width / 2 <= lines[j][4]):
+            raise ValueError(
+                f"{what} = {list(d)}: the width must be > 0 and the door fit within wall {j} "
+                f"{list(walls[j])}"
+            )
+        if any(s - width / 2 < b and a < s + width / 2 for a, b in cuts[j]):
+            raise ValueError(f"{what} = {list(d)}: overlaps another door of wall {j}")
+        cuts[j].append((s - width / 2, s + width / 2))
+        ux, uy = lines[j][2], lines[j][3]
+        gaps.append(
+            (x - ux * width / 2, y - uy * width / 2, x + ux * width / 2, y + uy * width / 2)
+        )
+    return cuts, gaps
 
 
 def _room(i: int, r, default_texture: str) -> Room:

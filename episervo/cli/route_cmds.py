@@ -213,6 +213,13 @@ def register(sub) -> None:
     )
     rs = r.add_subparsers(dest="route_command", metavar="SUBCOMMAND")
     rs.required = True
+    _add_teach(rs)
+    _add_show(rs)
+    _add_repeat(rs)
+    _add_sweep(rs)
+
+
+def _add_teach(rs) -> None:
     t = rs.add_parser(
         "teach",
         help="teach a route in simulation along via points",
@@ -233,11 +240,17 @@ def register(sub) -> None:
     )
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_teach)
+
+
+def _add_show(rs) -> None:
     s = rs.add_parser("show", help="list a route's keys and draw them on the floor plan")
     s.add_argument("route", metavar="ROUTE")
     s.add_argument("--scenario", default=None, help="the world to draw (default: the route's)")
     s.add_argument("--out", default=None, metavar="PNG", help="default: ROUTE/route.png")
     s.set_defaults(func=cmd_show)
+
+
+def _add_repeat(rs) -> None:
     p = rs.add_parser(
         "repeat",
         help="repeat a route in simulation",
@@ -258,6 +271,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_repeat)
+
+
+def _add_sweep(rs) -> None:
     w = rs.add_parser(
         "sweep",
         help="repeat a route from perturbed starts: the table and a figure of every path",
