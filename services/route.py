@@ -36,9 +36,9 @@ import numpy as np
 from episervo.control import Phase
 from episervo.errors import ConfigError
 from episervo.messages import CalibrationMsg, ControllerStateMsg, ImageMsg, RouteStateMsg
-from episervo.route import SwitchPolicy, switch_due
+from episervo.route import SwitchPolicy
 from episervo.route.folder import Route, load_route
-from episervo.route.switching import switch_distances
+from episervo.route.switching import SwitchHold, switch_distances
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.files import cannot_write, write_atomic
 
@@ -67,7 +67,8 @@ class Progress:
     def __init__(self, route: Route, policy: SwitchPolicy):
         self.name, self.n, self.policy = route.name, len(route.keys), policy
         self.reach = switch_distances(np.array([k.pose_odom[:2] for k in route.keys]), policy)
-        self.k, self.stamp, self.held = 0, None, 0
+        self.k, self.stamp = 0, None
+        self.hold = SwitchHold(policy)
         self.switches: list[dict] = []
         self.lost: str | None = None
         self.done = False
@@ -93,11 +94,11 @@ class Progress:
         phase = Phase(m.phase)
         if self.k < self.n - 1:
             st = SimpleNamespace(phase=phase, distance_estimate_m=m.distance_estimate)
-            why = switch_due(st, float(self.reach[self.k]))
-            self.held = self.held + 1 if why else 0
-            if why and (self.held >= self.policy.switch_frames or phase is Phase.DONE):
+            why = self.hold.update(st, float(self.reach[self.k]))
+            if why:
                 self.switches.append({"key": self.k, "seq": m.seq, "t": m.stamp, "reason": why})
-                self.k, self.stamp, self.held = self.k + 1, None, 0
+                self.k, self.stamp = self.k + 1, None
+                self.hold.reset()
                 return "switch"
         if not phase.terminal:
             return None

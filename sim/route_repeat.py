@@ -31,9 +31,9 @@ import numpy as np
 
 from episervo.control import Phase, Twist
 from episervo.errors import ConfigError
-from episervo.route import SwitchPolicy, switch_due
+from episervo.route import SwitchPolicy
 from episervo.route.folder import Route
-from episervo.route.switching import en_route_config, switch_distances
+from episervo.route.switching import SwitchHold, en_route_config, switch_distances
 
 from .route_run import lateral_deviation, load_truth_path, path_length
 from .runner import _Loop
@@ -146,7 +146,8 @@ class _Repeat:
             np.array([key.pose_odom[:2] for key in route.keys]), opt.switch
         )
         self.ranker: KeyRanker | None = None
-        self.k, self.held, self.lost = 0, 0, None
+        self.k, self.lost = 0, None
+        self.hold = SwitchHold(opt.switch)
         self.path = [sc.start]
         self.switches: list[dict] = []
         self.events: list[dict] = []  # joins, losses, recoveries
@@ -168,7 +169,8 @@ class _Repeat:
         loop.md_all = eye.desired_px
         loop.ctrl.config = self.final if k == len(route.keys) - 1 else self.en_route[switched]
         loop.ctrl.reset()
-        self.k, self.held = k, 0
+        self.k = k
+        self.hold.reset()
         # a key joined or recovered to is reached to max_cut_m: the way in is not the route's
         cut = self.opt.switch.max_cut_m
         self.reach_k = float(self.reach[k]) if switched else min(float(self.reach[k]), cut)
@@ -230,9 +232,8 @@ class _Repeat:
         """Switch, lose or end after a frame; True when the repeat ends."""
         st, n = self.loop.ctrl.state, len(self.route.keys)
         if self.k < n - 1:
-            why = switch_due(st, self.reach_k)
-            self.held = self.held + 1 if why else 0
-            if why and (self.held >= self.opt.switch.switch_frames or st.phase is Phase.DONE):
+            why = self.hold.update(st, self.reach_k)
+            if why:
                 x, y, th = (float(c) for c in self.loop.pose)
                 self.switches.append(
                     {

@@ -250,6 +250,14 @@ def _add_show(rs) -> None:
     s.set_defaults(func=cmd_show)
 
 
+def _route_in_a_world(p) -> None:
+    """ROUTE and the simulation flags of repeat and sweep: the scenario and the features
+    default to the route's own (:func:`_route_and_scenario`)."""
+    p.add_argument("route", metavar="ROUTE")
+    add_sim_args(p)
+    p.set_defaults(scenario=None, features=None)
+
+
 def _add_repeat(rs) -> None:
     p = rs.add_parser(
         "repeat",
@@ -258,9 +266,7 @@ def _add_repeat(rs) -> None:
         "DIR/metrics.json (the last key's verdict and the route's figures) and a figure. "
         "Exit status 1 when the last key is not reached within --tolerance.",
     )
-    p.add_argument("route", metavar="ROUTE")
-    add_sim_args(p)
-    p.set_defaults(scenario=None, features=None)
+    _route_in_a_world(p)
     p.add_argument(
         "--start",
         type=pose_arg,
@@ -283,9 +289,7 @@ def _add_sweep(rs) -> None:
         "DIR/route_sweep.json and DIR/route_sweep.png. Exit status 1 unless every repeat "
         "ends within tolerance.",
     )
-    w.add_argument("route", metavar="ROUTE")
-    add_sim_args(w)
-    w.set_defaults(scenario=None, features=None)
+    _route_in_a_world(w)
     w.add_argument("--repeats", type=int, default=20)
     w.add_argument("--start-radius", type=float, default=0.5, help="metres (default 0.5)")
     w.add_argument("--heading-spread", type=float, default=20.0, help="+/- deg (default 20)")

@@ -101,3 +101,24 @@ def switch_due(st: ControllerState, distance_m: float) -> str | None:
     if d is not None and d <= distance_m:
         return f"in reach: {100 * d:.1f} cm estimated (< {100 * distance_m:.1f} cm)"
     return None
+
+
+class SwitchHold:
+    """The switch rule over consecutive frames, for one key at a time: :meth:`update` gives
+    the reason to move on once :func:`switch_due` has held for ``switch_frames`` frames (at
+    once on DONE), else None; :meth:`reset` at each new key. The in-process repeat and the
+    route node both decide by it."""
+
+    def __init__(self, policy: SwitchPolicy):
+        self.policy, self.held = policy, 0
+
+    def reset(self) -> None:
+        self.held = 0
+
+    def update(self, st, distance_m: float) -> str | None:
+        """``st``: the frame's state (its ``phase`` and ``distance_estimate_m``)."""
+        why = switch_due(st, distance_m)
+        self.held = self.held + 1 if why else 0
+        if why and (self.held >= self.policy.switch_frames or st.phase is Phase.DONE):
+            return why
+        return None
