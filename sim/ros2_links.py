@@ -106,7 +106,10 @@ class BridgeLink:
         self._sub = self.session.declare_subscriber(self.name(topic), on_sample)
 
     def spin(self, stop: threading.Event) -> None:
-        stop.wait()
+        # a timed wait: Linux may hand SIGTERM to one of Zenoh's threads, and the Python
+        # handler (which sets stop) only runs once the main thread runs Python code again
+        while not stop.wait(0.1):
+            pass
 
     def close(self) -> None:
         self.session.close()

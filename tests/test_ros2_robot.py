@@ -132,8 +132,24 @@ def start_robot(tmp_path: Path, *args: str) -> subprocess.Popen:
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
 
 
-def stop_robot(proc: subprocess.Popen) -> int:
-    proc.terminate()
+def _tgkill(pid: int, tid: int, sig: int) -> None:
+    import ctypes
+
+    nr = {"x86_64": 234, "aarch64": 131}[os.uname().machine]  # SYS_tgkill
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.syscall(nr, pid, tid, sig) != 0:
+        raise OSError(ctypes.get_errno(), f"tgkill {pid}/{tid}")
+
+
+def stop_robot(proc: subprocess.Popen, via_thread: bool = False) -> int:
+    """SIGTERM, then at most 10 s to exit. via_thread: the signal goes to one of the robot's
+    other threads (Zenoh's, rclpy's), as Linux may deliver a process's signal to any."""
+    others = sorted(int(t) for t in os.listdir(f"/proc/{proc.pid}/task")) if via_thread else []
+    others = [t for t in others if t != proc.pid]
+    if others:
+        _tgkill(proc.pid, others[-1], signal.SIGTERM)
+    else:
+        proc.terminate()
     try:
         return proc.wait(10)
     except subprocess.TimeoutExpired:
@@ -239,7 +255,7 @@ def test_the_robot_answers_a_ros2_peer_over_dds(tmp_path, ros_domain):
         assert same[0].pose.pose.position.x == pytest.approx(x2 - 1.0, abs=1e-12)
     finally:
         peer.close()
-        assert stop_robot(proc) == 0, (tmp_path / "robot.log").read_text()
+        assert stop_robot(proc, via_thread=True) == 0, (tmp_path / "robot.log").read_text()
     assert "tf not published" in (tmp_path / "robot.log").read_text()
 
 
@@ -305,7 +321,7 @@ def test_the_bridge_form_puts_rclpy_bytes_on_the_bridges_keys(tmp_path):
             assert 0.4 <= math.remainder(yaw1 - yaw0, 2 * math.pi) <= 0.6, (yaw0, yaw1)
             sub.undeclare()
     finally:
-        rc = stop_robot(proc)
+        rc = stop_robot(proc, via_thread=True)
     log = _robot_log(tmp_path)
     assert rc == 0, log
     assert log.count("undecodable") == 1 and "cmd_vel 10 (rejected 0)" in log, log
