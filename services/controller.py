@@ -28,6 +28,7 @@ from episervo.messages import ControllerStateMsg, MatchesMsg, OdometryMsg, Route
 from episervo.route import SwitchPolicy
 from episervo.route.switching import en_route_config
 from episervo.runtime import AnswerCache, Stage, node_parser, run_node
+from episervo.runtime.lockstep import IdlePace
 from episervo.runtime.params import configured
 
 
@@ -91,6 +92,7 @@ class ControllerNode(Stage):
         self.ctrl: EpipolarController | None = None
         self.desired_stamp: float | None = None  # of the Matches last stepped on
         self.route = self.key_route = None  # a route node's last state; the one of this key
+        self.idle = IdlePace(o.dt_s) if self.lockstep else None
 
     def setup(self) -> None:
         self.pub_cmd = self.publisher(self.keys.cmd_vel)
@@ -123,11 +125,8 @@ class ControllerNode(Stage):
 
     def on_odom(self, m: OdometryMsg) -> None:
         if m.estop != self.estop:
-            self.warn_counted(
-                "estop_changes",
-                "base e-stop %s",
-                "engaged: pausing" if m.estop else "released: resuming",
-            )
+            what = "engaged: pausing" if m.estop else "released: resuming"
+            self.warn_counted("estop_changes", "base e-stop %s", what)
         self.estop = m.estop
         if m.fault != self.fault:
             what = f"{m.fault}: pausing" if m.fault else "cleared: resuming"
@@ -135,13 +134,14 @@ class ControllerNode(Stage):
         self.fault = m.fault
 
     def on_matches(self, m: MatchesMsg) -> None:
-        fault = self.fault
-        if self.estop or fault:
+        why = paused_why(self.estop, self.fault)
+        if self.idle and (why or self.ctrl.state.phase.terminal):
+            self.idle.wait(self.stop)  # lockstep with nothing to do: at the control period
+        if why:
             with self.lock:
                 self._seen(m)
                 st = self.ctrl.state
             self.counters.inc("paused_frames")
-            why = "base e-stop engaged" if self.estop else f"base fault: {fault}"
             self._publish(m, Twist(), st, f"paused: {why}", None)
             return
         with self.lock:  # a lockstep retry is answered as before
@@ -172,6 +172,13 @@ class ControllerNode(Stage):
         """Publish the command for frame ``m``, then the state (``step``: compute, ms)."""
         self.pub_cmd.put(TwistMsg(m.stamp, m.seq, cmd.vx, cmd.vy, cmd.omega))
         self.pub_state.put(state_msg(m, cmd, st, reason, step))
+
+
+def paused_why(estop: bool, fault: str | None) -> str | None:
+    """Why the controller pauses (the base's e-stop, or its device fault), or None."""
+    if estop:
+        return "base e-stop engaged"
+    return f"base fault: {fault}" if fault else None
 
 
 def restart_on_new_desired(node: ControllerNode, stamp: float | None) -> float | None:

@@ -147,6 +147,32 @@ def test_the_lockstep_controller_answers_a_retry_as_before_and_steps_once():
     assert node.pub_cmd.sent[-1].seq == 0 and node.pub_state.sent[-1].compute_ms is None
 
 
+def test_a_lockstep_controller_with_nothing_to_do_goes_on_at_its_control_period():
+    """Paused (the base's e-stop) or terminal and kept alive: each frame is answered, one
+    control period after the one before at the soonest; a running controller is not held."""
+    import threading
+    import time
+
+    node, steps = controller(dt_s=0.05)
+    node.on_matches(MatchesMsg.empty(0.0, 0, "OK", ""))  # running: not held
+    assert node.idle.frames == 0 and not node.ctrl.state.phase.terminal
+    node.estop = True
+    t0 = time.monotonic()
+    for k in range(1, 6):
+        node.on_matches(MatchesMsg.empty(k * 0.05, k, "OK", ""))
+    assert time.monotonic() - t0 >= 4 * 0.05  # a lower bound: load only makes it longer
+    assert node.idle.frames == 5 and [c.seq for c in node.pub_cmd.sent] == list(range(6))
+    assert all(c.vx == c.vy == c.omega == 0.0 for c in node.pub_cmd.sent[1:])
+    stop = threading.Event()
+    stop.set()
+    from episervo.runtime.lockstep import IdlePace
+
+    pace = IdlePace(60.0)
+    assert pace.wait(stop) == 0.0 and pace.wait(stop) > 0  # a stop ends the wait at once
+    with pytest.raises(ValueError, match="period > 0"):
+        IdlePace(0.0)
+
+
 def test_the_realtime_controller_steps_on_every_frame():
     node, steps = controller(dt_s=None)
     m = MatchesMsg.empty(1.0, 5, "OK", "")

@@ -5,10 +5,13 @@ restarted node). With a pipelined base (``--delay-frames D``) the frame asked ag
 the stages have already passed. :class:`Answers` keeps a stage's last answers by frame
 ``seq``; :class:`AnswerCache`, what the tracker and the controller answer through
 (:meth:`episervo.runtime.stage.Stage.answer`), gives a frame seen again the same answer, so
-no stage's state changes twice."""
+no stage's state changes twice. :class:`IdlePace` holds a stage with nothing to do to the
+control period."""
 
 from __future__ import annotations
 
+import threading
+import time
 from collections import OrderedDict
 from typing import Callable, Generic, TypeVar
 
@@ -102,3 +105,30 @@ class AnswerCache(Generic[T]):
 
     def __len__(self) -> int:
         return len(self._kept)
+
+
+class IdlePace:
+    """Lockstep with nothing to do (a controller at its terminal phase and kept alive, or
+    paused by the e-stop): the loop goes on at ``period_s``, as the simulated clock would in
+    real time, not as fast as the machine can (a kept-alive simulation standing at its goal
+    spun 1.2 cores of a 2-core machine). The frames and their order are those of a loop
+    running at full speed: only wall time changes."""
+
+    def __init__(self, period_s: float):
+        if not period_s > 0:
+            raise ValueError(f"IdlePace needs a period > 0 s, got {period_s!r}")
+        self.period_s = period_s
+        self.frames = 0  # idle frames paced so far
+        self._due = 0.0  # the next idle frame no sooner than this, monotonic s
+
+    def wait(self, stop: threading.Event) -> float:
+        """Wait until one period after the last idle frame (at once if that is past, or when
+        ``stop`` is set). Returns the seconds waited."""
+        now = time.monotonic()
+        waited = 0.0
+        if now < self._due:
+            stop.wait(self._due - now)
+            waited = self._due - now
+        self._due = max(now, self._due) + self.period_s
+        self.frames += 1
+        return waited
