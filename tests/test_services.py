@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import (
+    NEAR_START,
     as_role,
     client,
     free_endpoint,
@@ -55,16 +56,23 @@ def connect_of(run: Path, timeout: float = 60.0) -> str:
 
 
 @pytest.mark.slow
-def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
-    tmp_path, paper_rendered_metrics
-):
-    """As a new user would: the same launch file twice at the same time. Each launch picks
-    its own port, so the runs cannot merge (nor their e-stop latches: a robot is its name on
-    its router): both reproduce the in-process run with one frame of actuation delay, as the
-    pipelined lockstep is (the same steps, the same final pose to 1e-12 m), and each base
-    received exactly the commands its own controller published. No frame is passed over and
-    no step asked again."""
-    path = launch_file(tmp_path, "sim.toml")
+def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(tmp_path):
+    """As a new user would: the same launch file twice at the same time (from the tests'
+    nearer start). Each launch picks its own port, so the runs cannot merge (nor their
+    e-stop latches: a robot is its name on its router): both reproduce the in-process run
+    with the pipelined base's actuation delay (the same steps, the same final pose to
+    1e-12 m), and each base received exactly the commands its own controller published. No
+    frame is passed over and no step asked again."""
+    import dataclasses
+
+    from episervo.frames import parse_pose
+    from episervo_sim.runner import run_scenario
+    from episervo_sim.scenario import load_scenario
+
+    path = launch_file(tmp_path, "sim.toml", near=True)
+    sc = load_scenario("paper").with_run(features="rendered", delay_frames=sim_delay_frames())
+    sc = dataclasses.replace(sc, start=parse_pose(NEAR_START, "start"))
+    in_process = run_scenario(sc).metrics
     runs = [tmp_path / "a", tmp_path / "b"]
     with Background(path, runs[0]) as a, Background(path, runs[1]) as b:
         assert a.join(600) and b.join(600), "the runs did not finish"
@@ -75,12 +83,10 @@ def test_one_file_launched_twice_at_once_gives_two_separate_exact_runs(
     for bg, out in zip((a, b), runs):
         m = json.loads((out / "metrics.json").read_text())
         assert bg.rc == 0 and m["converged"], m["reason"]
-        assert m["steps"] == paper_rendered_metrics["steps"]
+        assert m["steps"] == in_process["steps"]
         # the same steps to the same pose: to the last bit until session 6; since then the
         # two can differ in the last bit of the final pose (1e-16 m), cause not yet found
-        np.testing.assert_allclose(
-            m["final_pose"], paper_rendered_metrics["final_pose"], rtol=0, atol=1e-12
-        )
+        np.testing.assert_allclose(m["final_pose"], in_process["final_pose"], rtol=0, atol=1e-12)
         pids = json.loads((out / "pids.json").read_text())
         recs = {
             n: json.loads((out / f"{n}.counters.json").read_text())
