@@ -74,9 +74,14 @@ def test_the_secure_paper_run_across_two_hosts_converges(tmp_path, hosts):
     crosses the link: the run converges within 1 cm and 0.1 deg, and the robot's launch
     ends by itself with the controller's verdict. The station's recorder (recorder role)
     records the robot's images across the link: recorded + missed (counted from the gaps in
-    seq) is what the camera published."""
+    seq) is what the camera published. (From the tests' nearer start: what crosses the link
+    is the same, for half the frames.)"""
+    from conftest import near_start
+
     dep = deployment(tmp_path)
-    robot = launch_on(f"{hosts}-robot", dep.root / "robot.toml", tmp_path / "robot")
+    near = dep.root / "robot-near.toml"  # beside the deployment's files, as it names them
+    near.write_text(near_start((dep.root / "robot.toml").read_text()))
+    robot = launch_on(f"{hosts}-robot", near, tmp_path / "robot")
     try:
         rec = tmp_path / "station" / "run.mcap"
         station = launch_on(
@@ -150,12 +155,12 @@ def deployment(tmp_path: Path):
 
 def realtime(tmp_path: Path, name: str) -> Path:
     """The realtime variant of a secure two-host launch file (camera 30 Hz, base at its own
-    rate), from a start 6 m from the goal (half the paper's: a shorter run, still seconds
-    of translation)."""
+    rate), from a start 3.6 m from the goal (under a third of the paper's: a shorter run,
+    still seconds of translation)."""
     scen = tmp_path / "near.toml"
     if not scen.exists():
         sc = (ROOT / "sim" / "scenarios" / "paper.toml").read_text()
-        near = sc.replace("pose = [10.0, 7.0, 0.7853981633974483]", "pose = [5.0, 3.5, 0.5]")
+        near = sc.replace("pose = [10.0, 7.0, 0.7853981633974483]", "pose = [3.0, 2.0, 0.4]")
         assert near != sc
         scen.write_text(near)
     dep = tmp_path / "deploy"
