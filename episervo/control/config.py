@@ -14,6 +14,7 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..params import check_fields, flatten, nested, param, with_changes
+from ..selfcal.config import SelfCalConfig
 from .laws import rotation_law_names, translation_law_names
 from .limits import TwistLimits
 
@@ -239,6 +240,7 @@ class ControllerConfig:
     kappa_min: float = _p(0.01, "lowest fitted kappa", "1/m", gt=0)
     kappa_max: float = _p(2.0, "highest fitted kappa (above kappa_min)", "1/m", gt=0)
     limits: TwistLimits = nested(TwistLimits)
+    selfcal: SelfCalConfig = nested(SelfCalConfig, live=False)
 
     def __post_init__(self):
         check_fields(self)

@@ -23,6 +23,7 @@ from ..camera.model import Camera
 from ..checks import check_pixels, check_positive, check_same_length
 from ..errors import ConfigError, InputError
 from ..params import flat_values, specs
+from ..selfcal.refiner import CameraRefiner
 from .config import ControllerConfig
 from .laws import rotation_law
 from .limits import apply_limits
@@ -30,6 +31,12 @@ from .measurement import DesiredView, Measurement
 from .phases import PHASE_HANDLERS, Context, Outcome, PhaseHandler, RunMemory
 from .transitions import NON_FINITE_COMMAND, STARVED, Transition, check_taken
 from .types import ZERO_TWIST, ControllerState, Phase, Twist
+
+
+#: the phases in which the robot turns in place (the refiner fits the image centre on them),
+#: and those in which the refiner may change the mirror's shape (before translation)
+TURNING = frozenset({Phase.ALIGN.value, Phase.ROTATE.value})
+SHAPING = TURNING | {Phase.DISAMBIGUATE.value}
 
 
 class EpipolarController:
@@ -44,13 +51,16 @@ class EpipolarController:
     """
 
     def __init__(self, camera: Camera, config: ControllerConfig | None = None):
+        self._initial_camera = camera
         self.camera = camera
         self.config = config or ControllerConfig.default()
         self.reset()
 
     def reset(self) -> None:
-        """Forget the run: back to the first phase, zero command."""
+        """Forget the run: back to the first phase, zero command, the camera given (a
+        refined one is forgotten too)."""
         cfg = self.config
+        self.camera = self._initial_camera
         self._handlers: dict[Phase, PhaseHandler] = {cls.phase: cls(cfg) for cls in PHASE_HANDLERS}
         self.state = ControllerState(
             phase=Phase.ALIGN if cfg.initial_alignment else Phase.ROTATE, reason="starting"
@@ -65,6 +75,11 @@ class EpipolarController:
         self._starved = 0
         self._desired = DesiredView()  # the desired half of the back-projection, kept
         self._handlers[self.state.phase].enter(self.ctx, None)
+        self.refiner = (
+            CameraRefiner(self.camera, cfg.selfcal, turning=TURNING, shaping=SHAPING)
+            if cfg.selfcal.enabled
+            else None
+        )
 
     def reconfigure(self, config: ControllerConfig) -> None:
         """Run on with ``config`` from the next :meth:`step`, where the run is. Only its
@@ -146,6 +161,7 @@ class EpipolarController:
             ctx.prev_cmd = ZERO_TWIST
             return ZERO_TWIST
         handler = self._handlers[st.phase]
+        refined = self.refiner is not None and self._refine(md, ma)
         m = Measurement(
             self.camera,
             md,
@@ -156,6 +172,8 @@ class EpipolarController:
             virtual_step=handler.virtual_step(),
         )
         st.n_pairs, st.n_rejected = m.n, m.n_rejected
+        if refined and m.n >= 3:  # the phase starts over with the refined camera
+            handler.enter(ctx, m)
         if m.n < cfg.min_pairs:
             self._starved += 1
             if self._starved >= cfg.starvation_frames:
@@ -189,6 +207,22 @@ class EpipolarController:
             cmd = apply_limits(out.twist, ctx.prev_cmd, cfg.limits, dt)
         ctx.prev_cmd = cmd
         return cmd
+
+    def _refine(self, md: np.ndarray, ma: np.ndarray) -> bool:
+        """Feed the refiner this frame; True if it changed the camera (then in use from this
+        frame on: the phases read ``ctx.camera``, the desired view's cache is keyed on it)."""
+        assert self.refiner is not None
+        ctx = self.ctx
+        new = self.refiner.observe(
+            phase=self.state.phase.value, ids=ctx.ids, md=md, ma=ma, speed=ctx.prev_cmd.speed
+        )
+        self.state.selfcal = self.refiner.summary
+        if new is None:
+            return False
+        self.camera = ctx.camera = new
+        if ctx.run.arrival is not None:
+            ctx.run.arrival.camera = new
+        return True
 
 
 def _finite(t: Twist) -> bool:

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from ..selfcal.refiner import RefinerSummary
     from .arrival import ArrivalEstimate
 
 
@@ -84,7 +85,9 @@ class ControllerState:
     (non-finite or outside the mirror). arrival: the last TRANSLATE frame's
     :class:`~episervo.control.arrival.ArrivalEstimate` (noise floor, distance estimate), or
     None before translation. frames: frames processed; time_s, phase_time_s: seconds of the
-    caller's dt since the start and since the phase was entered.
+    caller's dt since the start and since the phase was entered. selfcal: the online
+    refiner's :class:`~episervo.selfcal.refiner.RefinerSummary` (what it estimated, how sure,
+    applied or why not), or None when ``selfcal.enabled`` is off.
     """
 
     phase: Phase = Phase.ROTATE
@@ -106,6 +109,7 @@ class ControllerState:
     frames: int = 0
     time_s: float = 0.0
     phase_time_s: float = 0.0
+    selfcal: RefinerSummary | None = None
 
     @property
     def distance_estimate_m(self) -> float | None:
