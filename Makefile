@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs/demo
 
-.PHONY: demo demo-inprocess test test-fast lint venv bench sweep clean
+.PHONY: demo demo-inprocess test test-fast lint venv bench sweep clean bytecode
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -17,7 +17,13 @@ $(STAMP): $(BIN)/python pyproject.toml
 
 venv: $(STAMP)
 
-demo: $(STAMP)
+# the project's own bytecode, written once: with PYTHONDONTWRITEBYTECODE set (as on many CI
+# machines) every node, CLI call and test child would otherwise compile episervo from source
+# at each start (0.15-0.2 s of CPU each, hundreds of starts in `make test`)
+bytecode: $(STAMP)
+	$(BIN)/python -m compileall -q episervo sim services
+
+demo: $(STAMP) bytecode
 	$(BIN)/episervo launch deploy/sim.toml --out $(OUT) --record $(OUT)/session.mcap
 	$(BIN)/episervo report $(OUT)/session.mcap -o $(OUT)/report
 	@$(BIN)/python -c "import json; m = json.load(open('$(OUT)/metrics.json')); print('paper scenario over Zenoh (lockstep): verdict', m['verdict'], '- ground truth: position error %.4f m, heading error %+.4f deg,' % (m['position_error_m'], m['heading_error_deg']), 'converged' if m['converged'] else 'NOT converged', '(tolerance %g m, %g deg)' % (m['tolerance']['position_m'], m['tolerance']['heading_deg']))"
@@ -27,12 +33,12 @@ demo-inprocess: $(STAMP)
 
 # both cores: two pytest workers, each test file on one worker (a file's multi-process tests
 # run one after another, as their network namespaces and fixtures expect)
-test: $(STAMP) lint
+test: $(STAMP) lint bytecode
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # the fast tier: the tests that run in this process alone (unit, property, in-process
 # scenario runs), no child process and no Zenoh session (tests/conftest.py holds the line)
-test-fast: $(STAMP)
+test-fast: $(STAMP) bytecode
 	$(BIN)/python -m pytest -q -n 2 -m "not multiprocess and not slow"
 
 lint: $(STAMP)
