@@ -1,6 +1,7 @@
 """The tier guard of tests/tiers.py, run on small test files of its own (pytester): an
 unmarked test that starts a process or a Zenoh session fails naming the mark, through a
-fixture too; a marked one passes; and a failing marked test shows its children's logs."""
+fixture too; a marked one passes, and so does an unmarked one in which a library starts its
+own helper (matplotlib's fc-list); and a failing marked test shows its children's logs."""
 
 from pathlib import Path
 
@@ -20,6 +21,13 @@ def started():
 
 def test_pure():
     assert 1 + 1 == 2
+
+def test_a_library_building_its_font_cache():  # matplotlib's first import on a new machine
+    try:
+        subprocess.run(["fc-list", "--help"], capture_output=True)
+    except OSError:
+        pass
+    assert True
 
 def test_spawns():
     subprocess.run([sys.executable, "-c", "pass"], check=True)
@@ -48,10 +56,11 @@ def test_the_guard_fails_unmarked_spawners_and_failures_show_child_logs(pytester
     pytester.makeini("[pytest]\nmarkers =\n    multiprocess: x\n")
     result = pytester.runpytest_subprocess("-p", "tiers", "-q", "-rA")
     out = result.stdout.str()
-    result.assert_outcomes(passed=4, failed=1, errors=2)  # 2 errors at teardown
+    result.assert_outcomes(passed=5, failed=1, errors=2)  # 2 errors at teardown
     assert "test_pure PASSED" in out or "PASSED test_inner.py::test_pure" in out, out
     for name in ("test_spawns", "test_through_a_session_fixture"):
         assert f"test_inner.py::{name} starts a child process" in out, out
         assert "is not marked multiprocess" in out, out
     assert "ERROR test_inner.py::test_marked_spawns" not in out, out
+    assert "ERROR test_inner.py::test_a_library_building" not in out, out
     assert "child log" in out and "the tracker's last words" in out, out

@@ -27,8 +27,8 @@ MARK = "multiprocess"
 _spawns: list[str] | None = None  # what the running unmarked test started; None otherwise
 
 
-def _record(what: str) -> None:
-    if _spawns is not None:
+def _record(what: str | None) -> None:
+    if _spawns is not None and what is not None:
         _spawns.append(what)
 
 
@@ -43,8 +43,17 @@ def _wrap(owner, name: str, what) -> None:
     setattr(owner, name, wrapper)
 
 
-def _popen_what(self, args=None, *rest) -> str:
+#: children a library starts for itself, not the test: matplotlib's font manager runs
+#: ``fc-list`` once to build its font cache on a machine that has none (a fresh CI machine),
+#: in whichever test first imports it
+LIBRARY_HELPERS = frozenset({"fc-list"})
+
+
+def _popen_what(self, args=None, *rest) -> str | None:
     shown = args if isinstance(args, str) else list(args or [])[:3]
+    first = shown.split()[0] if isinstance(shown, str) and shown else (shown or [""])[0]
+    if os.path.basename(str(first)) in LIBRARY_HELPERS:
+        return None
     return f"a child process ({shown})"
 
 
