@@ -180,13 +180,23 @@ def sym3_eigvals(A: np.ndarray) -> np.ndarray:
 
 
 def heading_from_rotation_scan(
-    ud: np.ndarray, ua: np.ndarray, steps: int = 360, window: float = np.pi
+    ud: np.ndarray,
+    ua: np.ndarray,
+    steps: int = 360,
+    window: float = np.pi,
+    *,
+    near: float | None = None,
+    spread: float = 0.5 * np.pi,
 ) -> float:
     """Heading error theta_actual - theta_desired, radians in (-pi, pi], that minimises
     :func:`xi_under_rotation` over ``steps`` angles in [-window, window) refined by a
-    parabola."""
+    parabola. near: only the angles within ``spread`` of this heading (radians, e.g. the
+    :func:`heading_from_azimuths` estimate) compete: xi has a second minimum near the half
+    turn, which a wrong calibration can make the deeper one."""
     psi = np.linspace(-window, window, steps, endpoint=False)
     x = _xi_from_rotation_gram(_rotation_gram(ud, ua), psi)
+    if near is not None:
+        x = np.where(np.abs(wrap_angle(psi - near)) <= spread, x, np.inf)
     k = int(np.argmin(x))
     n = len(psi)
     full_circle = window >= np.pi
@@ -401,3 +411,14 @@ def summed_azimuth_difference(camera: Camera, md: np.ndarray, ma: np.ndarray) ->
     """
     d = azimuths(camera, ma) - azimuths(camera, md)
     return float(np.sum(np.abs(wrap_angle(d))))
+
+
+def heading_from_azimuths(ud: np.ndarray, ua: np.ndarray) -> float:
+    """Heading error theta_actual - theta_desired, radians in (-pi, pi], as the circular
+    median of the features' azimuth changes. ud, ua: (N, 3) desired and current directions
+    (or mirror points) in the mirror frame. Coarse (the parallax of a translation spreads
+    the changes, about symmetrically) but unambiguous, and the azimuths depend on the image
+    centre and aspect only, not on the mirror's shape or the focal length."""
+    d = wrap_angle(np.arctan2(ud[:, 1], ud[:, 0]) - np.arctan2(ua[:, 1], ua[:, 0]))
+    mean = math.atan2(float(np.sin(d).sum()), float(np.cos(d).sum()))
+    return float(wrap_angle(mean + float(np.median(wrap_angle(d - mean)))))
