@@ -17,6 +17,16 @@ class SelfCalConfig:
         "features swept by the rotations in place, then the mirror's shape from the views "
         "before translation",
     )
+    survey_deg: float = param(
+        60.0,
+        "while the image centre is not known, ALIGN first turns the robot in place through "
+        "up to this angle (the features sweep the arcs the centre fit needs), then aligns; "
+        "0: no survey turn",
+        "deg",
+        ge=0,
+        le=360,
+    )
+    survey_rate_deg_s: float = param(30.0, "the survey turn's rate", "deg/s", gt=0)
     min_arc_deg: float = param(
         20.0, "a centre fit needs the tracks to have swept this median angle", "deg", gt=0
     )

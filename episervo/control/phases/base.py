@@ -40,6 +40,8 @@ class RunMemory:
     heading checks done; drift_rotations: re-rotations because the heading drifted. carry: what
     a translation law keeps across re-rotations.
     arrival: the arrival estimator (its kappa is learnt from the run's motion).
+    surveyed: rotation commanded by ALIGN's survey turn for the online calibration, radians;
+    survey_sign: its direction (+1 or -1, chosen on its first frame; 0 before).
     """
 
     c: np.ndarray | None = None
@@ -49,6 +51,8 @@ class RunMemory:
     drift_rotations: int = 0
     carry: dict = field(default_factory=dict)
     arrival: "ArrivalEstimator | None" = None
+    surveyed: float = 0.0
+    survey_sign: float = 0.0
 
 
 @dataclass(kw_only=True)
