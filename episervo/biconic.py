@@ -204,7 +204,8 @@ def heading_from_rotation_scan(
         k = min(max(k, 1), n - 2)
     y0, y1, y2 = x[(k - 1) % n], x[k], x[(k + 1) % n]
     den = y0 - 2 * y1 + y2
-    off = 0.5 * (y0 - y2) / den if den > 0 else 0.0
+    # (no refinement at the edge of a kept half circle: a neighbour left out is inf)
+    off = 0.5 * (y0 - y2) / den if den > 0 and math.isfinite(den) else 0.0
     best = psi[k] + float(np.clip(off, -1, 1)) * (psi[1] - psi[0])
     return float(wrap_angle(best))
 

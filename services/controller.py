@@ -225,6 +225,7 @@ def state_msg(m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None):
         distance_estimate=None if a is None else float(a.distance_m),
         noise_px=None if a is None else float(a.noise_px),
         desired_stamp=m.desired_stamp,
+        **({} if st.selfcal is None else st.selfcal.wire_fields()),
     )
 
 

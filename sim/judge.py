@@ -34,6 +34,7 @@ from episervo.argtypes import pose_arg
 from episervo.messages import ControllerStateMsg, ImageMsg, PoseMsg, RouteStateMsg, TeachMsg
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.files import save_json
+from episervo.selfcal.refiner import selfcal_metrics
 
 from .runner import pose_errors
 from .scenario import Scenario, load_scenario
@@ -241,7 +242,13 @@ class JudgeNode(Node):
                 {"t": round(t - t_first, 6), "phase": p, "reason": r} for t, p, r in changes
             ],
             **({"route": _route_fields(route, verdict)} if route is not None else {}),
+            **({"selfcal": _selfcal_fields(st)} if st and st.selfcal_cx is not None else {}),
         }
+
+
+def _selfcal_fields(st: ControllerStateMsg) -> dict:
+    """The online calibration's part of the metrics from the controller's last state."""
+    return selfcal_metrics({f: getattr(st, f) for f in st.__struct_fields__})
 
 
 def _route_fields(m: RouteStateMsg, verdict: str) -> dict:

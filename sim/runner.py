@@ -15,8 +15,9 @@ from episervo.control import EpipolarController, Phase, Twist, phase_durations
 from episervo.errors import ConfigError, EpiservoError
 from episervo.frames import integrate_body_twist, wrap_angle
 from episervo.params import flat_values
+from episervo.selfcal.refiner import selfcal_metrics
 
-from .calibration_error import perturb_calibration
+from .calibration_error import calibration_truth, perturb_calibration
 from .features import make_features
 from .floorplan import clearance
 from .scenario import Scenario, controller_config_for
@@ -135,6 +136,20 @@ class _Loop:
         self.stopped_by: str | None = None
         self.ma_all = np.full_like(self.md_all, np.nan)
         self.processed = 0
+
+    def _selfcal(self, ctrl: EpipolarController) -> dict:
+        """metrics.json's ``selfcal``: the camera the online calibration ended with, how
+        sure, what it did, and (a simulation knows it) how far the belief was from the truth
+        before and after, on the desired image's scene points."""
+        s = ctrl.state.selfcal
+        assert s is not None
+        notes = {"centre_note": s.centre_note, "shape_note": s.shape_note}
+        px = self.md_all
+        truth = {
+            "given": calibration_truth(self.cam, self.ctrl_cam, px),
+            "refined": calibration_truth(self.cam, ctrl.camera, px),
+        }
+        return selfcal_metrics(s.wire_fields(), {**notes, "truth": truth})
 
     def _check_start(self, start) -> None:
         """A ConfigError if the start position is inside an obstacle (or the outer wall)."""
@@ -280,6 +295,8 @@ class _Loop:
         if self.collided is not None:
             metrics.update(verdict="COLLIDED", reason=self.collided, false_done=False)
         metrics["features"] = eye.kind
+        if ctrl.state.selfcal is not None:
+            metrics["selfcal"] = self._selfcal(ctrl)
         # what the run ran with, by node, as a launch's nodes state it (docs/parameters.md)
         metrics["params"] = {"controller": flat_values(ctrl.config)}
         if eye.kind == "rendered":

@@ -6,6 +6,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from episervo.biconic import (
+    heading_from_azimuths,
     arc_lengths_px,
     auto_epipolar,
     biconic_polyline,
@@ -100,6 +101,23 @@ def test_rotation_scan_matches_direct_measure_and_finds_heading(camera):
     direct = [auto_epipolar(ud, ua @ rot_z(p).T).xi for p in psi]
     np.testing.assert_allclose(xi_under_rotation(ud, ua, psi), direct, rtol=1e-6, atol=1e-12)
     assert abs(heading_from_rotation_scan(ud, ua) - np.radians(130)) < 1e-3
+
+
+@settings(max_examples=60, deadline=None)
+@given(qa=planar, seed=st.integers(0, 2**31))
+def test_the_azimuths_put_the_heading_in_its_half_circle(camera, qa, seed):
+    """The features' azimuth changes give the heading to within a few tens of degrees at any
+    pose of the hall (never near half a turn off), and the xi scan kept to the half circle
+    about it finds the heading itself (ALIGN: xi's minimum near the half turn cannot win)."""
+    xd, xa, _, _ = views(camera, seed, (0, 0, 0), qa)
+    ud, ua = unit(xd), unit(xa)
+    coarse = heading_from_azimuths(ud, ua)
+    assert abs(wrap_angle(coarse - qa[2])) < np.radians(45)
+    fine = heading_from_rotation_scan(ud, ua, near=coarse)
+    assert abs(wrap_angle(fine - qa[2])) < np.radians(0.1)
+    # the scan kept away from the truth cannot find it
+    away = heading_from_rotation_scan(ud, ua, near=wrap_angle(qa[2] + np.pi), spread=1.0)
+    assert abs(wrap_angle(away - qa[2])) > 1.0
 
 
 def test_epipoles_lie_on_every_biconic_in_auto_epipolar_configuration(camera):

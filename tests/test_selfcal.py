@@ -253,3 +253,33 @@ def test_the_controller_converges_with_a_10_percent_calibration_error():
     m = res.metrics
     assert m["verdict"] == Phase.DONE.value, m["reason"]
     assert m["position_error_m"] < 1e-3 and abs(m["heading_error_deg"]) < 0.01
+    # what it estimated, in metrics.json, against the truth the simulation knows
+    sc_ = m["selfcal"]
+    assert sc_["applied"] >= 1 and sc_["centre_sigma_px"] < 0.25, sc_
+    given, refined = sc_["truth"]["given"], sc_["truth"]["refined"]
+    assert given["azimuth_rms_deg"] > 1.0  # the error was real
+    assert refined["centre_error_px"] < 0.5 and refined["azimuth_rms_deg"] < 0.05, refined
+
+
+def test_a_start_near_the_goal_heading_surveys_before_it_aligns():
+    """A start 16 deg from the goal heading: ALIGN would hand over at once and the rotations
+    of the run (2 deg each) never show the centre; the survey turn (selfcal.survey_deg) does,
+    and the run ends at the goal. Without the refiner the same start FAILED (the heading
+    kept drifting: the wrong aspect bends the azimuths)."""
+    from episervo_sim.runner import run_scenario
+    from episervo_sim.scenario import load_scenario
+
+    start = (-3.405, 5.769, -0.274)
+    sc = replace(load_scenario("paper"), start=start).with_run(calib_error_pct=10, seed=100009)
+    on = run_scenario(sc.with_params(["controller.selfcal.enabled=true"])).metrics
+    assert on["verdict"] == Phase.DONE.value and on["converged"], on["reason"]
+    surveyed = [c for c in on["phase_changes"] if c["phase"] == Phase.ROTATE.value][0]["t"]
+    assert surveyed > 0.5, on["phase_changes"]  # 30 deg/s: the turn took its time
+    assert on["selfcal"]["truth"]["refined"]["centre_error_px"] < 0.5, on["selfcal"]
+    off = run_scenario(sc).metrics
+    assert not off["converged"] and off["verdict"] != Phase.DONE.value, off["reason"]
+    # the survey turns only while the centre is unknown: with it given as known, none
+    none = run_scenario(
+        sc.with_params(["controller.selfcal.enabled=true", "controller.selfcal.survey_deg=0"])
+    ).metrics
+    assert [c for c in none["phase_changes"] if c["phase"] == Phase.ROTATE.value][0]["t"] < 0.1

@@ -46,6 +46,12 @@ PLOT_SCHEMAS: dict[str, dict] = {
             "heading_estimate_deg": _num("estimated heading error", "deg"),
             "distance_estimate": _num("estimated distance to the goal", "m"),
             "compute_ms": _num("controller step time", "ms"),
+            "selfcal_cx": _num("online calibration: image centre in use, x", "px"),
+            "selfcal_cy": _num("online calibration: image centre in use, y", "px"),
+            "selfcal_aspect": _num("online calibration: fx / fy in use"),
+            "selfcal_centre_sigma_px": _num("1-sigma of the last centre fit", "px"),
+            "selfcal_shape": _num("online calibration: mirror shape in use (b/a or xi)"),
+            "selfcal_applied": _num("refinements applied so far"),
         },
         "required": ["phase", "phase_index", "reason", "n_pairs"],
     },
@@ -126,6 +132,12 @@ def controller_row(msg: ControllerStateMsg) -> dict:
         "heading_estimate_deg": _n(math.degrees(he)) if he is not None else None,
         "distance_estimate": _n(msg.distance_estimate),
         "compute_ms": _n(msg.compute_ms),
+        "selfcal_cx": _n(msg.selfcal_cx),
+        "selfcal_cy": _n(msg.selfcal_cy),
+        "selfcal_aspect": _n(msg.selfcal_aspect),
+        "selfcal_centre_sigma_px": _n(msg.selfcal_centre_sigma_px),
+        "selfcal_shape": _n(msg.selfcal_shape),
+        "selfcal_applied": _n(msg.selfcal_applied),
     }
 
 

@@ -11,7 +11,8 @@ from .schema import ComputeMs, Message, Seq, Stamp, meta, wire
 class ControllerStateMsg(Message, frozen=True, kw_only=True):
     """The controller's phase and measures, per frame. v2: the terminal phase STALLED
     (stopped before the image could confirm arrival) and the arrival estimate
-    (distance_estimate, noise_px)."""
+    (distance_estimate, noise_px); later, optional: the online calibration (selfcal_*,
+    absent when it is off)."""
 
     stamp: Stamp
     seq: Seq
@@ -43,4 +44,21 @@ class ControllerStateMsg(Message, frozen=True, kw_only=True):
             "one loaded at the tracker's start)",
             "s",
         ),
+    ] = None
+    selfcal_cx: Annotated[
+        float | None, meta("online calibration (selfcal.enabled): image centre in use, x", "px")
+    ] = None
+    selfcal_cy: Annotated[float | None, meta("image centre in use, y", "px")] = None
+    selfcal_aspect: Annotated[float | None, meta("fx / fy in use")] = None
+    selfcal_centre_sigma_px: Annotated[
+        float | None, meta("1-sigma of the last centre fit (absent before one)", "px")
+    ] = None
+    selfcal_shape: Annotated[
+        float | None, meta("the mirror's shape in use: b/a (hyperbolic) or xi (unified)")
+    ] = None
+    selfcal_shape_sigma: Annotated[
+        float | None, meta("1-sigma of the shape fit (absent before one)")
+    ] = None
+    selfcal_applied: Annotated[
+        int | None, meta("refinements applied to the camera so far (centre fits + shape)")
     ] = None

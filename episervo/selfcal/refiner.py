@@ -23,7 +23,7 @@ import numpy as np
 
 from ..camera.model import Camera
 from .config import SelfCalConfig
-from .radial import ShapeFit, fit_radial_shape, with_shape
+from .radial import ShapeFit, fit_radial_shape, shape_name, shape_of, with_shape
 from .rotation_centre import CentreFit, ellipse_residual_px, fit_rotation_centre
 
 SHAPE_ATTEMPTS = 3
@@ -42,7 +42,8 @@ class RefinerSummary:
     residual of the camera in use when it was judged, px; centre_applied: how many centre
     fits changed the camera; centre_settled: the camera's centre is known (applied, or
     confirmed within ``change_sigmas``). shape: the shape fit, or None; shape_applied: it
-    changed the camera. centre_note, shape_note: why (text for people).
+    changed the camera. centre_note, shape_note: why (text for people). cx, cy, aspect,
+    shape_name, shape_value: the camera in use (:meth:`in_use`).
     """
 
     centre: CentreFit | None = None
@@ -53,10 +54,46 @@ class RefinerSummary:
     shape: ShapeFit | None = None
     shape_applied: bool = False
     shape_note: str = "waiting for the centre"
+    cx: float = math.nan
+    cy: float = math.nan
+    aspect: float = math.nan
+    shape_name: str = ""
+    shape_value: float = math.nan
 
     @property
     def applied(self) -> bool:
         return self.centre_applied > 0 or self.shape_applied
+
+    def in_use(self, camera: Camera) -> None:
+        """Note ``camera`` as the one in use: cx, cy (px), aspect (fx / fy), shape_name
+        and shape_value (b/a or xi)."""
+        self.cx, self.cy, self.aspect = camera.cx, camera.cy, camera.fx / camera.fy
+        self.shape_name, self.shape_value = shape_name(camera), float(shape_of(camera))
+
+    def wire_fields(self) -> dict:
+        """The ``selfcal_*`` fields of ControllerStateMsg: the camera in use (centre px,
+        aspect, shape), the 1-sigma of the fits it came from (None before a fit) and how
+        many refinements were applied."""
+        c, sh = self.centre, self.shape
+        return {
+            "selfcal_cx": self.cx,
+            "selfcal_cy": self.cy,
+            "selfcal_aspect": self.aspect,
+            "selfcal_centre_sigma_px": (
+                max(c.sigma_cx, c.sigma_cy) if c is not None and c.ok else None
+            ),
+            "selfcal_shape": self.shape_value,
+            "selfcal_shape_sigma": sh.sigma if sh is not None and sh.ok else None,
+            "selfcal_applied": self.centre_applied + int(self.shape_applied),
+        }
+
+
+def selfcal_metrics(fields: dict, notes: dict | None = None) -> dict:
+    """metrics.json's ``selfcal`` entry from the ``selfcal_*`` fields of a controller state
+    (:meth:`RefinerSummary.wire_fields`, or a ControllerStateMsg's): the same names without
+    the prefix, plus ``notes`` (what the refiner did and why, where known)."""
+    out = {k.removeprefix("selfcal_"): v for k, v in fields.items() if k.startswith("selfcal_")}
+    return {**out, **(notes or {})}
 
 
 def with_centre(camera: Camera, cx: float, cy: float, aspect: float) -> Camera:
@@ -89,6 +126,7 @@ class CameraRefiner:
         self.config = config
         self.turning, self.shaping = turning, shaping
         self.summary = RefinerSummary()
+        self.summary.in_use(camera)
         # the robot stands still before its first command
         self._speeds: deque[float] = deque([0.0] * config.settle_frames, config.settle_frames)
         self._segment = 0
@@ -182,6 +220,7 @@ class CameraRefiner:
             )
             return None
         self.camera = with_centre(cam, fit.cx, fit.cy, fit.aspect)
+        s.in_use(self.camera)
         s.centre_applied += 1
         s.centre_settled = True
         s.centre_note = (
@@ -234,6 +273,7 @@ class CameraRefiner:
             )
             return None
         self.camera = with_shape(self.camera, fit.value)
+        s.in_use(self.camera)
         s.shape_applied = True
         s.shape_note = (
             f"applied: {fit.name} {fit.prior:.4f} -> {fit.value:.4f} +- {fit.sigma:.4f}; "
@@ -242,4 +282,4 @@ class CameraRefiner:
         return self.camera
 
 
-__all__ = ["CameraRefiner", "RefinerSummary", "with_centre"]
+__all__ = ["CameraRefiner", "RefinerSummary", "selfcal_metrics", "with_centre"]
