@@ -17,6 +17,7 @@ from episervo.camera import Camera
 from episervo.tracking import PanoramicTracker, TrackerConfig
 
 from .ideal_camera import IdealCamera
+from .mount import mount_for
 from .render.optics import optics_for
 from .scenario import Scenario
 from .virtual_camera import VirtualCamera
@@ -27,6 +28,7 @@ class IdealFeatures:
     kind = "ideal"
 
     def __init__(self, scenario: Scenario, camera: Camera, rng: np.random.Generator):
+        run = scenario.run
         self.points_world = hall_points(scenario.world)
         self.eye = IdealCamera(
             camera,
@@ -35,6 +37,7 @@ class IdealFeatures:
             scenario.run.noise_px,
             rng,
             plan=floor_plan(scenario.world),  # walls, boxes and pillars hide what is behind
+            mount=mount_for(run.mount_tilt_deg, run.mount_offset_mm, run.seed),
         )
         self.optics = optics_for(scenario.camera, camera, rng)
         self.desired_px = self.observe(scenario.goal)

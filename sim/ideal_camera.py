@@ -8,6 +8,7 @@ from episervo.camera import Camera
 from episervo.frames import world_to_mirror
 
 from .floorplan import FloorPlan, normals_at, occluded
+from .mount import Mount
 
 
 class IdealCamera:
@@ -18,7 +19,8 @@ class IdealCamera:
     observation (u and v independently). rng: numpy Generator for the noise. plan: the
     world's floor plan (episervo_sim.floorplan): a point is seen only if no face of a wall or
     box, and no pillar, stands between the mirror and it (all of them floor to ceiling);
-    None, or a plan without obstacles, sees every point in the mirror's view.
+    None, or a plan without obstacles, sees every point in the mirror's view. mount: the
+    head's tilt and offset on the robot (episervo_sim.mount), None for a perfect mount.
     """
 
     def __init__(
@@ -29,8 +31,10 @@ class IdealCamera:
         noise_px: float = 0.0,
         rng: np.random.Generator | None = None,
         plan: FloorPlan | None = None,
+        mount: Mount | None = None,
     ):
         self.camera = camera
+        self.mount = mount
         self.points_world = np.asarray(points_world, dtype=np.float64)
         self.height = float(height)
         self.noise_px = float(noise_px)
@@ -42,11 +46,16 @@ class IdealCamera:
     def observe(self, pose_world_robot) -> np.ndarray:
         """(N, 2) pixels of every scene point from ``pose_world_robot`` (NaN where unseen);
         row i is always point i, so rows are the track ids."""
-        m = self.camera.project(world_to_mirror(self.points_world, pose_world_robot, self.height))
+        eye = pose_world_robot
+        if self.mount is None:
+            p = world_to_mirror(self.points_world, eye, self.height)
+        else:
+            eye = self.mount.sensor_pose(eye)
+            p = self.mount.to_sensor(world_to_mirror(self.points_world, eye, self.height))
+        m = self.camera.project(p)
         if self.noise_px > 0:
             m = m + self.rng.normal(0.0, self.noise_px, m.shape)
             m[~self.camera._inside_rim_pixels(m)] = np.nan
         if self.plan is not None:
-            eye = pose_world_robot
             m[occluded(self.plan, eye, self.points_world[:, :2], self._normals)] = np.nan
         return m

@@ -374,6 +374,8 @@ def summarise(
         "phase_changes": [{"t": round(t, 6), "phase": p, "reason": r} for t, p, r in changes],
         "noise_px": run.noise_px,
         "calib_error_pct": run.calib_error_pct,
+        "mount_tilt_deg": run.mount_tilt_deg,
+        "mount_offset_mm": run.mount_offset_mm,
         "seed": run.seed,
         "conditions": {
             "rate_hz": run.rate_hz,

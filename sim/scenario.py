@@ -116,7 +116,11 @@ class RunSpec:
     actuation delay; deadman_s, a base without commands for this long stops.
     tol_position_m, tol_heading_deg: the ground-truth tolerance of ``converged``.
     robot_radius_m: the base's footprint, a disc: a pose at which it overlaps a wall, box,
-    pillar or the hall's outer wall ends the run as COLLIDED (episervo_sim.runner)."""
+    pillar or the hall's outer wall ends the run as COLLIDED (episervo_sim.runner).
+    mount_tilt_deg, mount_offset_mm: the camera head's mount errors, applied to the camera
+    itself (episervo_sim.mount; directions drawn from the seed): its axis leaning by this
+    much, its focus this far off the rotation axis. The calibration everyone is given is that
+    of the untilted head on the axis."""
 
     rate_hz: float = 30.0
     max_time_s: float = 180.0
@@ -132,6 +136,8 @@ class RunSpec:
     tol_position_m: float = 0.02
     tol_heading_deg: float = 0.2
     robot_radius_m: float = 0.25
+    mount_tilt_deg: float = 0.0
+    mount_offset_mm: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -220,6 +226,10 @@ def _check_run(run: RunSpec, source: str) -> None:
             raise ConfigError(f"must be > 0, got {getattr(run, k)!r}", source, f"run.{k}")
     if not run.robot_radius_m >= 0:
         raise ConfigError(f"must be >= 0, got {run.robot_radius_m!r}", source, "run.robot_radius_m")
+    for key, top in (("mount_tilt_deg", 10.0), ("mount_offset_mm", 50.0)):
+        v = getattr(run, key)
+        if not 0 <= v <= top:
+            raise ConfigError(f"must be in [0, {top:g}], got {v!r}", source, f"run.{key}")
     if not 0 <= run.dt_jitter < 1:
         raise ConfigError(f"must be in [0, 1), got {run.dt_jitter!r}", source, "run.dt_jitter")
     if not 0 <= run.drop < 1:

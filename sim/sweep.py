@@ -165,7 +165,21 @@ def summarise_condition(rs: list[dict], noise: float, calib: float, spec: SweepS
             for r in rs
             if r not in ok
         ][:50],
+        **({"selfcal": _selfcal_stats(rs)} if any("selfcal" in r for r in rs) else {}),
     }
+
+
+def _selfcal_stats(rs: list[dict]) -> dict:
+    """The online calibration over a condition's runs: for the calibration given and the
+    one each run ended with, the worst and median image-centre error (px) and azimuth RMS
+    error (deg) against the truth, and how many runs refined their camera."""
+    out: dict = {"runs_refined": sum(r["selfcal"]["applied"] > 0 for r in rs if "selfcal" in r)}
+    for which in ("given", "refined"):
+        t = [r["selfcal"]["truth"][which] for r in rs if "selfcal" in r]
+        for key in ("centre_error_px", "azimuth_rms_deg"):
+            v = np.array([x[key] for x in t if x[key] is not None], dtype=float)
+            out[f"{which}_{key}"] = {"median": _pct(v, 50), "max": _pct(v, 100)}
+    return out
 
 
 def format_table(summary: dict) -> str:
@@ -202,5 +216,14 @@ def format_table(summary: dict) -> str:
         if others:
             lines.append(
                 " " * 9 + "other verdicts: " + ", ".join(f"{k} {v}" for k, v in others.items())
+            )
+        if "selfcal" in c:
+            sc = c["selfcal"]
+            lines.append(
+                " " * 9 + f"selfcal: {sc['runs_refined']} runs refined; image centre error "
+                f"{sc['given_centre_error_px']['max']:.2f} -> "
+                f"{sc['refined_centre_error_px']['max']:.2f} px, azimuth RMS "
+                f"{sc['given_azimuth_rms_deg']['max']:.3f} -> "
+                f"{sc['refined_azimuth_rms_deg']['max']:.3f} deg (worst run, given -> refined)"
             )
     return "\n".join(lines)

@@ -9,6 +9,7 @@ import math
 import cv2
 import numpy as np
 
+from .mount import mount_for
 from .render import CatadioptricRenderer, build_scene
 from .render.optics import optics_for
 from .render.realism import People, Sensor, run_lighting
@@ -43,7 +44,12 @@ class VirtualCamera:
         self.height = scenario.camera.height
         self.rate_hz = scenario.run.rate_hz
         atlas = build_scene(hall_scene(scenario.world))
-        self.renderer = CatadioptricRenderer(cam, atlas, self.height, colour=colour)
+        self.mount = mount_for(
+            scenario.run.mount_tilt_deg, scenario.run.mount_offset_mm, scenario.run.seed
+        )
+        self.renderer = CatadioptricRenderer(
+            cam, atlas, self.height, colour=colour, mount=self.mount
+        )
         self.run_renderer = self.renderer
         if r.lighting_change:  # the run's lights: dimmed, one lamp off
             lamp = (0.25 * atlas.scene.half_x, -0.2 * atlas.scene.half_y)
@@ -52,7 +58,9 @@ class VirtualCamera:
                 atlas_gray=run_lighting(atlas.atlas_gray, atlas, lamp),
                 atlas_bgr=run_lighting(atlas.atlas_bgr, atlas, lamp),
             )
-            self.run_renderer = CatadioptricRenderer(cam, dim, self.height, colour=colour)
+            self.run_renderer = CatadioptricRenderer(
+                cam, dim, self.height, colour=colour, mount=self.mount
+            )
         rng = rng if rng is not None else np.random.default_rng(scenario.run.seed + 13)
         self.optics = optics_for(scenario.camera, cam, rng)
         # the sensor's noise: its own generators, so runs repeat whatever else draws numbers

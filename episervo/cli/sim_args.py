@@ -42,6 +42,8 @@ RUN_FIELDS = (
     ("dt_jitter", "dt_jitter"),
     ("drop", "drop"),
     ("delay", "delay_frames"),
+    ("mount_tilt", "mount_tilt_deg"),
+    ("mount_offset", "mount_offset_mm"),
 )
 
 
@@ -86,6 +88,21 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
         help="a controller or tracker parameter over the scenario's [controller] / [tracker] "
         "table (repeatable; e.g. controller.alpha=2, tracker.max_pairs=300; the keys of a "
         "launch file's [process.params], docs/parameters.md)",
+    )
+    p.add_argument(
+        "--mount-tilt",
+        type=nonneg_arg,
+        default=None,
+        metavar="DEG",
+        help="the camera head's axis leans this much (towards an azimuth drawn from the seed): "
+        "the images are those of the tilted head, the calibration that of an upright one",
+    )
+    p.add_argument(
+        "--mount-offset",
+        type=nonneg_arg,
+        default=None,
+        metavar="MM",
+        help="the mirror's focus this far off the robot's rotation axis (direction from the seed)",
     )
     p.add_argument("--max-time", type=float, default=None, help="simulated seconds allowed")
     p.add_argument(

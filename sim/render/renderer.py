@@ -29,6 +29,7 @@ import numpy as np
 from episervo.camera import Camera
 
 from .hall import SceneAtlas, cast_vertical, check_pose_in_hall
+from ..mount import Mount
 from .kernel import BX, BY, N_CONSTS, P, Q, TAN, THR, atlas_coords
 
 
@@ -41,6 +42,9 @@ class CatadioptricRenderer:
 
     camera: the true calibration. scene: a built :class:`SceneAtlas`. height: mirror focus
     above the floor, metres. azimuth_samples: resolution of the per-frame horizontal ray cast.
+    mount: the head's tilt and offset on the robot (episervo_sim.mount), None for a perfect
+    one: a tilt changes each pixel's ray in the robot's axes (fixed per pixel, so the tables
+    hold it), an offset moves the eye with the robot's heading.
     A renderer reuses its per-frame buffers: one thread renders with it at a time (each
     returned image is new).
     """
@@ -52,14 +56,16 @@ class CatadioptricRenderer:
         height: float,
         azimuth_samples: int = 8192,
         colour: bool = False,
+        mount: Mount | None = None,
     ):
         self.camera, self.scene, self.height = camera, scene, float(height)
+        self.mount = mount
         self.colour = colour
         self.K = int(azimuth_samples)
         H, W = camera.height, camera.width
         vv, uu = np.mgrid[0:H, 0:W]
         px = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
-        x = camera._back_project(px)
+        x = self._robot_axes(camera._back_project(px))
         inside = np.isfinite(x[:, 0])
         self.index = np.flatnonzero(inside)
         x = x[inside]
@@ -71,7 +77,7 @@ class CatadioptricRenderer:
         self.cos_el = rho / np.linalg.norm(x, axis=1)
         # angular size of a pixel (radians), from the neighbour one pixel to the right
         nb = px[inside] + np.array([1.0, 0.0])
-        xn = camera._back_project(nb)
+        xn = self._robot_axes(camera._back_project(nb))
         dn = np.where(np.isfinite(xn), xn, x)
         u1 = x / np.linalg.norm(x, axis=1, keepdims=True)
         u2 = dn / np.linalg.norm(dn, axis=1, keepdims=True)
@@ -107,10 +113,19 @@ class CatadioptricRenderer:
         Z = np.where(vertical, z, np.where(tan_el < 0, 0.0, sc.height))
         return np.column_stack([x0 + r * np.cos(alpha), y0 + r * np.sin(alpha), Z])
 
+    def _robot_axes(self, x: np.ndarray) -> np.ndarray:
+        """(N, 3) rays of the mirror frame in the robot's axes (the mount's tilt)."""
+        return x if self.mount is None else self.mount.to_robot(x)
+
+    def _eye(self, pose) -> tuple[float, float, float]:
+        """The mirror focus's pose for the robot at ``pose`` (the mount's offset)."""
+        return tuple(pose) if self.mount is None else self.mount.sensor_pose(pose)
+
     def world_points(self, pose, pixels: np.ndarray) -> np.ndarray:
         """Ground truth: (N, 2) pixels (sub-pixel) -> (N, 3) world points seen there, metres;
         NaN rows outside the mirror."""
-        x = self.camera.back_project(pixels)
+        pose = self._eye(pose)
+        x = self._robot_axes(self.camera.back_project(pixels))
         out = np.full((len(x), 3), np.nan)
         ok = np.isfinite(x[:, 0])
         if ok.any():
@@ -281,6 +296,7 @@ class CatadioptricRenderer:
         BGR when ``colour``. Pixels outside the mirror rim are 0. One compiled pass computes
         the atlas coordinates of the pixels inside the rim (:mod:`.kernel`), one
         ``cv2.remap`` samples the atlas (both mip levels side by side)."""
+        pose = self._eye(pose)
         ta, tb, tc = (T.reshape(-1) for T in self._fill_tables(pose))
         th = float(pose[2])
         ft = self.scene.scene.floor_texels_per_m
@@ -305,7 +321,7 @@ class CatadioptricRenderer:
     def render_passes(self, pose) -> np.ndarray:
         """The same image through OpenCV passes over full-image maps and one ``cv2.remap``:
         the reference the compiled pass is tested against, pixel for pixel."""
-        return self._sample(*self._maps(pose))
+        return self._sample(*self._maps(self._eye(pose)))
 
     def _sample(self, mx: np.ndarray, my: np.ndarray) -> np.ndarray:
         """The atlas at (H, W) float32 coordinates: bilinear, black off the atlas."""
@@ -315,5 +331,5 @@ class CatadioptricRenderer:
         """(H, W, 3) world point seen at each pixel centre, metres; NaN outside the mirror rim."""
         H, W = self._shape
         out = np.full((H * W, 3), np.nan)
-        out[self.index] = self.world_points_along(pose, self.az, self.tan_el)
+        out[self.index] = self.world_points_along(self._eye(pose), self.az, self.tan_el)
         return out.reshape(H, W, 3)
