@@ -470,7 +470,13 @@ def test_params_in_a_launch_give_the_in_process_run_bit_for_bit_and_the_recordin
 
     out = tmp_path / "run"
     rc = launch(
-        str(_launch_file(tmp_path, "alpha = 5\nmax_rotation_rad = 0.3")),
+        str(
+            _launch_file(
+                tmp_path,
+                "alpha = 5\nmax_rotation_rad = 0.3\nselfcal.enabled = true\n"
+                "selfcal.min_arc_deg = 10",
+            )
+        ),
         out=str(out),
         quiet=True,
         record=str(out / "session.mcap"),
@@ -485,15 +491,37 @@ def test_params_in_a_launch_give_the_in_process_run_bit_for_bit_and_the_recordin
         )
         return run_scenario(sc.with_params(sets)).metrics
 
-    sets = ("controller.alpha=5", "controller.max_rotation_rad=0.3", "tracker.max_pairs=120")
+    sets = (
+        "controller.alpha=5",
+        "controller.max_rotation_rad=0.3",
+        "tracker.max_pairs=120",
+        "controller.selfcal.enabled=true",
+        "controller.selfcal.min_arc_deg=10",
+    )
     ref = inproc(*sets)
     assert m["steps"] == ref["steps"] and m["final_pose"] == ref["final_pose"], (m, ref)
     assert m["reason"] == ref["reason"]
+    # the online calibration over Zenoh: what it estimated, as in process, in metrics.json
+    # (from the controller's state messages) and in the recording
+    assert m["selfcal"]["centre_sigma_px"] == ref["selfcal"]["centre_sigma_px"] is not None
+    assert {k: m["selfcal"][k] for k in ("cx", "cy", "aspect", "shape", "applied")} == {
+        k: ref["selfcal"][k] for k in ("cx", "cy", "aspect", "shape", "applied")
+    }
     assert [c["phase"] for c in m["phase_changes"]] == [c["phase"] for c in ref["phase_changes"]]
     for left_out in range(2):  # alpha, max_pairs: each one changes the run
         other = inproc(*[s for i, s in enumerate(sets) if i != (0 if left_out == 0 else 2)])
         assert other["final_pose"] != ref["final_pose"], sets[left_out]
 
+    from episervo.messages import ControllerStateMsg
+    from episervo.recording import iter_recording
+
+    states = [
+        ControllerStateMsg.decode(r.payload)
+        for r in iter_recording(out / "session.mcap", decode_images=False)
+        if r.schema == ControllerStateMsg.SCHEMA
+    ]
+    assert states and all(st.selfcal_cx is not None for st in states)
+    assert states[-1].selfcal_centre_sigma_px == m["selfcal"]["centre_sigma_px"]
     info = recording_info(out / "session.mcap")
     p = info["params"]
     assert p["controller"]["alpha"] == 5.0 and p["controller"]["rotation_law"] == "xi"
