@@ -1,10 +1,12 @@
-"""``episervo calib show FILE`` and ``episervo calib convert IN -o OUT.toml``: calibration
-files of any supported kind (docs/camera.md)."""
+"""``episervo calib show FILE [OTHER]``, ``episervo calib convert IN -o OUT.toml`` and
+``episervo calib refine RECORDING -o OUT.toml``: calibration files of any supported kind
+(docs/camera.md)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from ..argtypes import pair_arg
@@ -20,11 +22,11 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _load(args):
+def _load(args, path=None):
     from ..camera import load_calibration
 
     return load_calibration(
-        args.file,
+        path or args.file,
         size=args.size,
         camera=args.camera,
         rim_px=args.rim_px,
@@ -37,6 +39,8 @@ def cmd_show(args) -> int:
     from ..camera.view import field_of_view
 
     cam = _load(args)
+    if args.other:
+        return _compare(args, cam, _load(args, args.other))
     fov = field_of_view(cam)
     params = {k: v for k, v in vars(cam).items()}
     if args.json:
@@ -72,6 +76,60 @@ def cmd_show(args) -> int:
     return 0
 
 
+def _compare(args, a, b) -> int:
+    """``calib show A B``: the parameters of both, side by side, and B - A."""
+    pa, pb = vars(a), vars(b)
+    names = [k for k in pa if k in pb and k not in ("width", "height")]
+    names += [k for k in pb if k not in pa]
+    if args.json:
+        diff = {
+            k: pb[k] - pa[k]
+            for k in names
+            if isinstance(pa.get(k), (int, float)) and isinstance(pb.get(k), (int, float))
+        }
+        both = {"a": {"model": a.model, **pa}, "b": {"model": b.model, **pb}, "b_minus_a": diff}
+        print(json.dumps(both, default=str))
+        return 0
+    print(f"A {args.file}: {a.model} camera, {a.width} x {a.height} px")
+    print(f"B {args.other}: {b.model} camera, {b.width} x {b.height} px")
+    print(f"  {'':<12} {'A':>14} {'B':>14} {'B - A':>12}")
+    for k in names:
+        va, vb = pa.get(k, "-"), pb.get(k, "-")
+        if isinstance(va, (int, float)) and isinstance(vb, (int, float)):
+            print(f"  {k:<12} {va:>14.7g} {vb:>14.7g} {vb - va:>+12.4g}")
+        elif va != vb:
+            print(f"  {k:<12} {va!s:>14} {vb!s:>14}")
+    ratio = (b.fx / b.fy) / (a.fx / a.fy) - 1.0
+    print(f"  {'fx / fy':<12} {a.fx / a.fy:>14.7g} {b.fx / b.fy:>14.7g} {ratio:>+12.4g} (relative)")
+    if a.model == b.model == "hyperbolic":  # the mirror's shape, what calib refine fits
+        sa, sb = a.b / a.a, b.b / b.a
+        print(f"  {'b / a':<12} {sa:>14.7g} {sb:>14.7g} {sb / sa - 1.0:>+12.4g} (relative)")
+    return 0
+
+
+def cmd_refine(args) -> int:
+    from ..calib_refine import refine_recording, report_lines
+    from ..camera import load_calibration, save_calibration
+    from ..recording.parts import recording_parts
+
+    given = load_calibration(args.calibration) if args.calibration else None
+    parts = recording_parts(args.recording)
+    r = refine_recording(parts if len(parts) > 1 else parts[0], given)
+    if not r.estimated:
+        print(
+            f"episervo calib refine: cannot estimate the image centre, aspect or "
+            f"{r.summary.shape_name}: {r.why_not()}; wrote nothing",
+            file=sys.stderr,
+        )
+        return 1
+    for line in report_lines(r):
+        print(line)
+    save_calibration(r.camera, args.output)
+    compare = f" (compare: episervo calib show {args.calibration} {args.output})"
+    print(f"wrote {args.output}" + (compare if args.calibration else ""))
+    return 0
+
+
 def cmd_convert(args) -> int:
     from ..camera import save_calibration
 
@@ -99,11 +157,14 @@ def _common(p) -> None:
 
 
 def register(sub) -> None:
-    cp = sub.add_parser("calib", help="calibration files: show, convert")
+    cp = sub.add_parser("calib", help="calibration files: show, convert, refine")
     csub = cp.add_subparsers(dest="calib_command", metavar="ACTION")
     csub.required = True
-    sh = csub.add_parser("show", help="parameters, field of view, and a figure of the mask")
+    sh = csub.add_parser(
+        "show", help="parameters, field of view, and a figure of the mask; or two compared"
+    )
     _common(sh)
+    sh.add_argument("other", nargs="?", metavar="OTHER", help="a second calibration: compare")
     sh.add_argument("-o", "--out", metavar="FILE.png", help="draw the rim, horizon and rings")
     sh.add_argument("--image", metavar="IMAGE", help="draw over this camera image")
     sh.add_argument("--json", action="store_true")
@@ -112,3 +173,19 @@ def register(sub) -> None:
     _common(cv)
     cv.add_argument("-o", "--output", required=True, metavar="OUT.toml")
     cv.set_defaults(func=cmd_convert)
+    rf = csub.add_parser(
+        "refine",
+        help="refine a calibration from a recorded run (image centre, aspect, mirror shape)",
+    )
+    rf.add_argument(
+        "recording",
+        metavar="RECORDING.mcap",
+        help="the run's recording (a file, a split set's first part or its folder)",
+    )
+    rf.add_argument(
+        "--calibration",
+        metavar="FILE",
+        help="the calibration the run used (default: the recording's camera/calibration)",
+    )
+    rf.add_argument("-o", "--output", required=True, metavar="OUT.toml")
+    rf.set_defaults(func=cmd_refine)
