@@ -78,7 +78,7 @@ class RefineResult:
     def why_not(self) -> str:
         """Why nothing was estimated (one line, for people)."""
         n = self.still_turning
-        if self.summary.centre is None:  # never enough turning frames for one fit
+        if self.summary.centre_tried is None:  # never enough turning frames for one fit
             return (
                 f"the recording has no rotation in place to fit ({n} frame{'s' * (n != 1)} "
                 "in ALIGN or ROTATE with no translation commanded): the features' circles "
@@ -143,28 +143,12 @@ def recorded_frames(messages, initial_phase: str) -> list[Frame]:
     return frames
 
 
-@dataclass(kw_only=True)
-class Refined:
-    """The refiner after the frames, and the centre fit the camera stands on: the last one
-    applied or confirmed (``centre_fit``; the summary's ``centre`` is the last fit made,
-    which a later refused one may have replaced), with its note; None if there is none."""
-
-    refiner: CameraRefiner
-    centre_fit: CentreFit | None = None
-    centre_note: str = ""
-
-
-def refine_frames(camera: Camera, frames: list[Frame], config: SelfCalConfig) -> Refined:
+def refine_frames(camera: Camera, frames: list[Frame], config: SelfCalConfig) -> CameraRefiner:
     """The refiner fed ``frames``, started from ``camera`` (the controller's phase sets)."""
-    out = Refined(refiner=CameraRefiner(camera, config, turning=TURNING, shaping=SHAPING))
-    s = out.refiner.summary
+    ref = CameraRefiner(camera, config, turning=TURNING, shaping=SHAPING)
     for f in frames:
-        before = (s.centre, s.centre_applied)
-        out.refiner.observe(phase=f.phase, ids=f.ids, md=f.md, ma=f.ma, speed=f.speed)
-        new_fit = s.centre is not before[0]
-        if new_fit and (s.centre_applied > before[1] or s.centre_note.startswith("kept")):
-            out.centre_fit, out.centre_note = s.centre, s.centre_note
-    return out
+        ref.observe(phase=f.phase, ids=f.ids, md=f.md, ma=f.ma, speed=f.speed)
+    return ref
 
 
 def refine_recording(
@@ -192,16 +176,15 @@ def refine_recording(
     )
     first = "ALIGN" if ccfg.initial_alignment else "ROTATE"
     frames = recorded_frames(rec.messages, first)
-    done = refine_frames(calibration, frames, ccfg.selfcal)
-    ref = done.refiner
+    ref = refine_frames(calibration, frames, ccfg.selfcal)
     return RefineResult(
         recording=name,
         calibration_source=source,
         given=calibration,
         camera=ref.camera,
         summary=ref.summary,
-        centre_fit=done.centre_fit,
-        centre_note=done.centre_note,
+        centre_fit=ref.summary.centre,
+        centre_note=ref.summary.centre_used_note,
         frames=len(frames),
         still_turning=_still_turning(frames, ccfg.selfcal.settle_frames),
     )
@@ -249,7 +232,6 @@ def report_lines(r: RefineResult) -> list[str]:
 __all__ = [
     "Frame",
     "RefineResult",
-    "Refined",
     "recorded_frames",
     "refine_frames",
     "refine_recording",

@@ -208,24 +208,14 @@ def route_config(config: ControllerConfig, route: RouteStateMsg | None, stamp: f
 
 def state_msg(m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None):
     """The wire message of the controller's state ``st`` after frame ``m``."""
-    a, h = st.arrival, st.heading_estimate
-    return ControllerStateMsg(
+    return ControllerStateMsg.from_state(
+        st,
+        cmd,
         stamp=m.stamp,
         seq=m.seq,
-        phase=st.phase.value,
         reason=reason,
-        xi=float(st.xi),
-        s=float(st.s),
-        n_pairs=int(st.n_pairs),
-        vx=cmd.vx,
-        vy=cmd.vy,
-        omega=cmd.omega,
-        heading_estimate=None if h is None else float(h),
         compute_ms=step,
-        distance_estimate=None if a is None else float(a.distance_m),
-        noise_px=None if a is None else float(a.noise_px),
         desired_stamp=m.desired_stamp,
-        **({} if st.selfcal is None else st.selfcal.wire_fields()),
     )
 
 

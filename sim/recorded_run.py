@@ -8,7 +8,6 @@ benchmarks/bench_calib_refine.py)."""
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
@@ -25,11 +24,11 @@ from episervo.params import flat_values
 from episervo.recording import McapRecorder
 from episervo.runtime.keys import Keys
 
-from .runner import RunResult, _Loop
+from .runner import ClosedLoop, RunResult, drive_loop
 from .scenario import Scenario
 
 
-class _RecordingLoop(_Loop):
+class _RecordingLoop(ClosedLoop):
     """The runner's loop (the same physics, timing and controller), each frame also written
     to ``rec`` under the keys of robot ``keys``."""
 
@@ -70,27 +69,7 @@ class _RecordingLoop(_Loop):
         )
         c, st = self.cmd, self.ctrl.state
         self._put(k.cmd_vel, TwistMsg(t, seq, c.vx, c.vy, c.omega))
-        selfcal = {} if st.selfcal is None else st.selfcal.wire_fields()
-        self._put(
-            k.state,
-            ControllerStateMsg(
-                stamp=t,
-                seq=seq,
-                phase=st.phase.value,
-                reason=st.reason,
-                xi=float(st.xi),
-                s=float(st.s),
-                n_pairs=int(st.n_pairs),
-                vx=c.vx,
-                vy=c.vy,
-                omega=c.omega,
-                **{k2: v for k2, v in selfcal.items() if not _nan(v)},
-            ),
-        )
-
-
-def _nan(v) -> bool:
-    return isinstance(v, float) and math.isnan(v)
+        self._put(k.state, ControllerStateMsg.from_state(st, c, stamp=t, seq=seq))
 
 
 def record_scenario(scenario: Scenario, path: str | Path, robot: str = "sim") -> RunResult:
@@ -101,15 +80,7 @@ def record_scenario(scenario: Scenario, path: str | Path, robot: str = "sim") ->
     t0 = time.perf_counter()
     rec = McapRecorder(path)
     try:
-        loop = _RecordingLoop(scenario, rec, Keys(robot))
-        run = scenario.run
-        while loop.t < run.max_time_s:
-            dropped = loop.processed > 0 and run.drop > 0 and loop.cond.random() < run.drop
-            if not dropped and loop.frame():
-                break
-            if loop.drive(dropped):
-                break
-        return loop.result(t0)
+        return drive_loop(_RecordingLoop(scenario, rec, Keys(robot)), t0)
     finally:
         rec.close()
 

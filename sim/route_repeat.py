@@ -36,7 +36,7 @@ from episervo.route.folder import Route
 from episervo.route.switching import SwitchHold, en_route_config, switch_distances
 
 from .route_run import lateral_deviation, load_truth_path, path_length
-from .runner import _Loop
+from .runner import ClosedLoop
 from .scenario import Scenario
 
 #: while lost, rank the keys every this many frames, those within this many of the lost one
@@ -78,7 +78,7 @@ class KeyRanker:
     difference; rotation-invariant, it grows with the distance to the key). A view that
     shares as many pairs with several keys (an open hall) is told apart by the residual."""
 
-    def __init__(self, loop: _Loop, route: Route):
+    def __init__(self, loop: ClosedLoop, route: Route):
         self.loop, self.route = loop, route
         self.camera = loop.ctrl.camera  # what the robot believes: the ranking uses no truth
         eye = loop.eye
@@ -138,7 +138,7 @@ class _Repeat:
 
     def __init__(self, sc: Scenario, route: Route, opt: RepeatOptions, progress):
         self.sc, self.route, self.opt, self.progress = sc, route, opt, progress
-        self.loop = _Loop(sc, None, 10**9)
+        self.loop = ClosedLoop(sc, None, 10**9)
         self.final = self.loop.ctrl.config
         #: towards an intermediate key: joined or recovered to (False), or after a switch
         self.en_route = {sw: en_route_config(self.final, opt.switch, sw) for sw in (False, True)}
@@ -261,7 +261,7 @@ class _Repeat:
         self.loop.cmd = Twist()
         return False
 
-    def _look(self, loop: _Loop) -> bool:
+    def _look(self, loop: ClosedLoop) -> bool:
         """Lost: stand still and rank the keys; servo on once one is found."""
         loop.cmd = Twist()
         if loop.processed % RERANK_FRAMES == 0:

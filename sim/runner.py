@@ -84,8 +84,14 @@ def run_scenario(
     ends the run at the contact, verdict COLLIDED (a start inside one is a ConfigError).
     """
     t0 = time.perf_counter()
-    run = scenario.run
-    loop = _Loop(scenario, progress, snapshot_every)
+    return drive_loop(ClosedLoop(scenario, progress, snapshot_every), t0)
+
+
+def drive_loop(loop: "ClosedLoop", t0: float) -> RunResult:
+    """Run ``loop`` (a :class:`ClosedLoop`, or one that also writes what it sees) frame by
+    frame until it ends or its scenario's max_time_s, losing frames at the run's ``drop``
+    rate; its result, wall time from ``t0`` (perf_counter)."""
+    run = loop.scenario.run
     while loop.t < run.max_time_s:
         dropped = loop.processed > 0 and run.drop > 0 and loop.cond.random() < run.drop
         if not dropped and loop.frame():
@@ -95,7 +101,7 @@ def run_scenario(
     return loop.result(t0)
 
 
-class _Loop:
+class ClosedLoop:
     """One run's closed loop: the world's features, the controller, the base's commands in
     flight, the clock, and what is recorded (rows, snapshots, phase changes, keyframes).
 

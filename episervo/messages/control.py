@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 from .schema import ComputeMs, Message, Seq, Stamp, meta, wire
+
+if TYPE_CHECKING:
+    from ..control.types import ControllerState, Twist
 
 
 @wire("episervo.ControllerState", 2)
@@ -62,3 +65,38 @@ class ControllerStateMsg(Message, frozen=True, kw_only=True):
     selfcal_applied: Annotated[
         int | None, meta("refinements applied to the camera so far (centre fits + shape)")
     ] = None
+
+    @classmethod
+    def from_state(
+        cls,
+        st: "ControllerState",
+        cmd: "Twist",
+        *,
+        stamp: float,
+        seq: int,
+        reason: str | None = None,
+        compute_ms: float | None = None,
+        desired_stamp: float | None = None,
+    ) -> "ControllerStateMsg":
+        """The message of the controller's state ``st`` (episervo.control) after the frame
+        ``stamp``/``seq``, with the command ``cmd`` it sent (reason: ``st.reason`` unless
+        given; compute_ms: the step's time; desired_stamp: the Matches' own)."""
+        a, h = st.arrival, st.heading_estimate
+        return cls(
+            stamp=stamp,
+            seq=seq,
+            phase=st.phase.value,
+            reason=st.reason if reason is None else reason,
+            xi=float(st.xi),
+            s=float(st.s),
+            n_pairs=int(st.n_pairs),
+            vx=cmd.vx,
+            vy=cmd.vy,
+            omega=cmd.omega,
+            heading_estimate=None if h is None else float(h),
+            compute_ms=compute_ms,
+            distance_estimate=None if a is None else float(a.distance_m),
+            noise_px=None if a is None else float(a.noise_px),
+            desired_stamp=desired_stamp,
+            **({} if st.selfcal is None else st.selfcal.wire_fields()),
+        )

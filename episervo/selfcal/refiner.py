@@ -38,7 +38,9 @@ MIN_CHANGE_SHAPE = 1e-5
 class RefinerSummary:
     """What the refiner estimated, how sure it is, and what it did with it.
 
-    centre: the last centre fit (or None before one); centre_prior_rms_px: the ellipse
+    centre: the centre fit the camera in use stands on (the last one applied or confirmed;
+    None before one), centre_used_note its note; centre_tried: the last fit made, whatever
+    became of it (centre_note says what); centre_prior_rms_px: the ellipse
     residual of the camera in use when it was judged, px; centre_applied: how many centre
     fits changed the camera; centre_settled: the camera's centre is known (applied, or
     confirmed within ``change_sigmas``). shape: the shape fit, or None; shape_applied: it
@@ -47,6 +49,8 @@ class RefinerSummary:
     """
 
     centre: CentreFit | None = None
+    centre_used_note: str = ""
+    centre_tried: CentreFit | None = None
     centre_prior_rms_px: float = math.nan
     centre_applied: int = 0
     centre_settled: bool = False
@@ -182,7 +186,7 @@ class CameraRefiner:
             min_tracks=cfg.min_tracks,
             huber_px=cfg.huber_px,
         )
-        s.centre = fit
+        s.centre_tried = fit
         if not fit.ok:
             s.centre_note = f"not fitted: {fit.reason}"
             return None
@@ -212,6 +216,7 @@ class CameraRefiner:
         if dev <= cfg.change_sigmas:
             s.centre_settled = True
             s.centre_note = f"kept: the camera agrees within {dev:.1f} sigma"
+            s.centre, s.centre_used_note = fit, s.centre_note
             return None
         if not fit.rms_px < (1.0 - cfg.min_residual_drop) * prior:
             s.centre_note = (
@@ -228,6 +233,7 @@ class CameraRefiner:
             f"{fit.sigma_cy:.2f}), aspect {fit.aspect:.5f} +- {fit.sigma_aspect:.1e}; "
             f"ellipse residual {prior:.3f} -> {fit.rms_px:.3f} px"
         )
+        s.centre, s.centre_used_note = fit, s.centre_note
         return self.camera
 
     # ------------------------------------------------------------------ the shape
