@@ -44,6 +44,15 @@ def cmd_simulate(args) -> int:
         + ("; FALSE DONE" if m["false_done"] else "")
     )
     print("  phases " + ", ".join(f"{k} {v:.2f} s" for k, v in m["phases"].items()))
+    if "selfcal" in m:
+        c = m["selfcal"]
+        g, r = c["truth"]["given"], c["truth"]["refined"]
+        print(
+            f"  online calibration: {c['applied']} refinement(s); {c['centre_note']}; "
+            f"{c['shape_note']}\n  against the truth: image centre {g['centre_error_px']:.2f} -> "
+            f"{r['centre_error_px']:.2f} px, azimuth RMS {g['azimuth_rms_deg']:.3f} -> "
+            f"{r['azimuth_rms_deg']:.3f} deg (given -> refined)"
+        )
     print(f"  wrote {len(paths)} files to {out}/")
     return 0 if m["converged"] else 1
 
