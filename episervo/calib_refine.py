@@ -23,10 +23,10 @@ import numpy as np
 from .camera.model import Camera
 from .control import ControllerConfig
 from .control.controller import SHAPING, TURNING
-from .errors import ConfigError, MessageError
-from .messages import CalibrationMsg, ControllerStateMsg, MatchesMsg, TwistMsg, decode
+from .errors import ConfigError
+from .messages import CalibrationMsg, ControllerStateMsg, MatchesMsg, TwistMsg
 from .params import with_changes
-from .recording import RecordingError, read_recording, set_name
+from .recording import RecordingError, decoded_on, read_recording, set_name
 from .recording.params import latest_params
 from .selfcal import CameraRefiner, CentreFit, RefinerSummary, SelfCalConfig
 
@@ -87,17 +87,6 @@ class RefineResult:
         return f"from {n} frame{'s' * (n != 1)} of rotation in place, {self.summary.centre_note}"
 
 
-def _decoded(messages, suffix: str, cls) -> list:
-    out = []
-    for key, schema, _, _, data in messages:
-        if key.endswith(suffix) and schema == cls.SCHEMA:
-            try:
-                out.append(decode(data, cls))
-            except MessageError:
-                pass
-    return out
-
-
 def _by_seq(msgs) -> dict:
     out: dict = {}
     for m in msgs:
@@ -109,9 +98,9 @@ def recorded_frames(messages, initial_phase: str) -> list[Frame]:
     """The frames of a recording's messages (RecordedMessage tuples), in seq order; the
     first frame's phase is ``initial_phase`` (the controller's first). RecordingError when
     there are no Matches with pairs, or no controller states to tell the phases."""
-    matches = _by_seq(_decoded(messages, "/tracker/matches", MatchesMsg))
-    states = _by_seq(_decoded(messages, "/controller/state", ControllerStateMsg))
-    cmds = _by_seq(_decoded(messages, "/base/cmd_vel", TwistMsg))
+    matches = _by_seq(decoded_on(messages, "/tracker/matches", MatchesMsg))
+    states = _by_seq(decoded_on(messages, "/controller/state", ControllerStateMsg))
+    cmds = _by_seq(decoded_on(messages, "/base/cmd_vel", TwistMsg))
     if not any(len(m.ids) for m in matches.values()):
         raise RecordingError(
             "no tracker/matches messages with pairs: there is nothing to refine from "
@@ -162,7 +151,7 @@ def refine_recording(
     name = set_name(path)
     source = "given"
     if calibration is None:
-        cal = _decoded(rec.messages, "/camera/calibration", CalibrationMsg)
+        cal = decoded_on(rec.messages, "/camera/calibration", CalibrationMsg)
         if not cal:
             raise ConfigError(
                 "the recording holds no camera/calibration message: give the calibration "

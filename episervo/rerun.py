@@ -19,23 +19,12 @@ import numpy as np
 
 from .control import ControllerConfig, EpipolarController
 from .errors import EpiservoError
-from .messages import CalibrationMsg, ImageMsg, MessageError, TwistMsg, decode
+from .messages import CalibrationMsg, ImageMsg, TwistMsg
 from .params import with_changes
-from .recording import read_recording
+from .recording import decoded_on, read_recording
 from .recording.params import latest_params
 from .recording.parts import set_name
 from .tracking import PanoramicTracker, TrackerConfig
-
-
-def _by_key_suffix(messages, suffix: str, cls):
-    out = []
-    for key, schema, _, _, data in messages:
-        if key.endswith(suffix) and schema == cls.SCHEMA:
-            try:
-                out.append(decode(data, cls))
-            except MessageError:
-                pass
-    return out
 
 
 def rerun(
@@ -51,10 +40,10 @@ def rerun(
     instead of the recorded one (None: as recorded, else the default)."""
     rec = read_recording(path)
     started = latest_params(((m[1], m[4]) for m in rec.messages), first=True)
-    cal = _by_key_suffix(rec.messages, "/camera/calibration", CalibrationMsg)
-    desired = _by_key_suffix(rec.messages, "/tracker/desired", ImageMsg)
-    images = _by_key_suffix(rec.messages, "/camera/image", ImageMsg)
-    cmds = _by_key_suffix(rec.messages, "/base/cmd_vel", TwistMsg)
+    cal = decoded_on(rec.messages, "/camera/calibration", CalibrationMsg)
+    desired = decoded_on(rec.messages, "/tracker/desired", ImageMsg)
+    images = decoded_on(rec.messages, "/camera/image", ImageMsg)
+    cmds = decoded_on(rec.messages, "/base/cmd_vel", TwistMsg)
     for what, lst in (("calibration", cal), ("tracker/desired", desired), ("camera/image", images)):
         if not lst:
             raise EpiservoError(

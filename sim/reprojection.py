@@ -11,12 +11,12 @@ import numpy as np
 
 from episervo.camera import Camera
 from episervo.camera.view import field_of_view
+from episervo.selfcal.radial import golden_min
 
 AZIMUTH_STEP_DEG = 5.0
 ELEVATIONS = 12
 #: the best scale of tan(elevation) is searched in [1 / SCALE_SPAN, SCALE_SPAN]
 SCALE_SPAN = 1.5
-_GOLD = (math.sqrt(5.0) - 1.0) / 2.0
 
 
 def ray_set(truth: Camera, inset_deg: float = 1.0) -> np.ndarray:
@@ -56,21 +56,8 @@ def best_scale(truth: Camera, cam: Camera, rays: np.ndarray, steps: int = 60) ->
     i = int(np.nanargmin(vals))
     lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
 
-    def f(k: float) -> float:
-        return reprojection_rms_px(truth, cam, rays, k)
-
-    c, d = hi - _GOLD * (hi - lo), lo + _GOLD * (hi - lo)
-    fc, fd = f(c), f(d)
-    for _ in range(steps):
-        if fc < fd:
-            hi, d, fd = d, c, fc
-            c = hi - _GOLD * (hi - lo)
-            fc = f(c)
-        else:
-            lo, c, fc = c, d, fd
-            d = lo + _GOLD * (hi - lo)
-            fd = f(d)
-    return float(c if fc < fd else d)
+    k, _ = golden_min(lambda k: reprojection_rms_px(truth, cam, rays, k), lo, hi, steps)
+    return float(k)
 
 
 def reprojection_error(truth: Camera, cam: Camera) -> dict:

@@ -18,7 +18,14 @@ from .loss import MISSED_METADATA, PUBLISHERS, Missed, missed_line
 from .params import PARAMS_METADATA, latest_params
 from .parts import iter_parts, recording_parts, set_info, set_name
 from .queue_writer import MAX_QUEUE_BYTES, WriteQueue
-from .reader import ReadResult, RecordedMessage, iter_recording, open_checked, read_recording
+from .reader import (
+    ReadResult,
+    RecordedMessage,
+    decoded_on,
+    iter_recording,
+    open_checked,
+    read_recording,
+)
 from .recover import recover_recording
 from .writer import CHUNK_BYTES, PARAMS_SCHEMA, McapRecorder, SplitRecorder, split_name
 
@@ -45,6 +52,7 @@ __all__ = [
     "clock_of",
     "clocks_summary",
     "iter_parts",
+    "decoded_on",
     "iter_recording",
     "latest_params",
     "missed_line",

@@ -19,7 +19,7 @@ from mcap.records import Channel, Chunk, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
 
-from ..messages import CompressedImageMsg, CompressedVideoMsg, ImageMsg, MessageError
+from ..messages import CompressedImageMsg, CompressedVideoMsg, ImageMsg, MessageError, decode
 from .errors import RecordingError
 from .summary import MAGIC, summary_of
 
@@ -241,3 +241,17 @@ def read_recording(
     res = ReadResult()
     res.messages = list(iter_recording(path, decode_images, res))
     return res
+
+
+def decoded_on(messages, suffix: str, cls) -> list:
+    """The messages of schema ``cls`` recorded on keys ending with ``suffix``
+    (``"/tracker/matches"``), decoded, in order; ``messages``: RecordedMessage tuples. One
+    that does not decode is left out (the reader already counted what it could not read)."""
+    out = []
+    for key, schema, _, _, data in messages:
+        if key.endswith(suffix) and schema == cls.SCHEMA:
+            try:
+                out.append(decode(data, cls))
+            except MessageError:
+                pass
+    return out

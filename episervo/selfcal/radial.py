@@ -88,7 +88,9 @@ def _cylinder_rays(camera: Camera, m: np.ndarray) -> np.ndarray:
         return x / h[:, None]
 
 
-def _golden(f: Callable[[float], float], lo: float, hi: float, steps: int) -> tuple[float, float]:
+def golden_min(
+    f: Callable[[float], float], lo: float, hi: float, steps: int
+) -> tuple[float, float]:
     """(argmin, min) of f on [lo, hi] by golden-section search."""
     a, b = lo, hi
     c, d = b - _GOLD * (b - a), a + _GOLD * (b - a)
@@ -132,7 +134,7 @@ def _best_psi(dd: np.ndarray, da: np.ndarray, psi_max: float) -> float:
     def f(p: float) -> float:
         return float(_frame_costs(dd, da, np.array([p]))[0])
 
-    return _golden(f, grid[i] - step, grid[i] + step, INNER_STEPS)[1]
+    return golden_min(f, grid[i] - step, grid[i] + step, INNER_STEPS)[1]
 
 
 def _cost(
@@ -194,7 +196,7 @@ def fit_radial_shape(
     grid = prior * (1.0 + np.linspace(-rel_range, rel_range, SHAPE_GRID))
     i = int(np.argmin([cost(float(v)) for v in grid]))
     lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, SHAPE_GRID - 1)]
-    best, r1 = _golden(cost, float(lo), float(hi), OUTER_STEPS)
+    best, r1 = golden_min(cost, float(lo), float(hi), OUTER_STEPS)
     # 1-sigma from the curvature: r(v) ~ r1 + (v - best)^2 / (2 var) * 2 * s2 / ...
     h = 1e-3 * abs(best)
     curv = (cost(best + h) - 2.0 * r1 + cost(best - h)) / (h * h)
