@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .camera.model import Camera
-from .control import ControllerConfig
+from .control import ControllerConfig, Phase
 from .control.controller import SHAPING, TURNING
 from .errors import ConfigError
 from .messages import CalibrationMsg, ControllerStateMsg, MatchesMsg, TwistMsg
@@ -163,7 +163,7 @@ def refine_recording(
     ccfg = with_changes(
         ControllerConfig(), started.get("controller", {}), "the recorded controller"
     )
-    first = "ALIGN" if ccfg.initial_alignment else "ROTATE"
+    first = (Phase.ALIGN if ccfg.initial_alignment else Phase.ROTATE).value
     frames = recorded_frames(rec.messages, first)
     ref = refine_frames(calibration, frames, ccfg.selfcal)
     return RefineResult(

@@ -503,10 +503,9 @@ def test_params_in_a_launch_give_the_in_process_run_bit_for_bit_and_the_recordin
     assert m["reason"] == ref["reason"]
     # the online calibration over Zenoh: what it estimated, as in process, in metrics.json
     # (from the controller's state messages) and in the recording
-    assert m["selfcal"]["centre_sigma_px"] == ref["selfcal"]["centre_sigma_px"] is not None
-    assert {k: m["selfcal"][k] for k in ("cx", "cy", "aspect", "shape", "applied")} == {
-        k: ref["selfcal"][k] for k in ("cx", "cy", "aspect", "shape", "applied")
-    }
+    wire = ("cx", "cy", "aspect", "centre_sigma_px", "shape", "shape_sigma", "applied")
+    assert m["selfcal"]["cx"] is not None
+    assert {k: m["selfcal"][k] for k in wire} == {k: ref["selfcal"][k] for k in wire}
     assert [c["phase"] for c in m["phase_changes"]] == [c["phase"] for c in ref["phase_changes"]]
     for left_out in range(2):  # alpha, max_pairs: each one changes the run
         other = inproc(*[s for i, s in enumerate(sets) if i != (0 if left_out == 0 else 2)])
@@ -521,7 +520,8 @@ def test_params_in_a_launch_give_the_in_process_run_bit_for_bit_and_the_recordin
         if r.schema == ControllerStateMsg.SCHEMA
     ]
     assert states and all(st.selfcal_cx is not None for st in states)
-    assert states[-1].selfcal_centre_sigma_px == m["selfcal"]["centre_sigma_px"]
+    assert states[-1].selfcal_aspect == m["selfcal"]["aspect"]
+    assert states[-1].selfcal_applied == m["selfcal"]["applied"]
     info = recording_info(out / "session.mcap")
     p = info["params"]
     assert p["controller"]["alpha"] == 5.0 and p["controller"]["rotation_law"] == "xi"
