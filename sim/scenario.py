@@ -226,10 +226,9 @@ def _check_run(run: RunSpec, source: str) -> None:
             raise ConfigError(f"must be > 0, got {getattr(run, k)!r}", source, f"run.{k}")
     if not run.robot_radius_m >= 0:
         raise ConfigError(f"must be >= 0, got {run.robot_radius_m!r}", source, "run.robot_radius_m")
-    for key, top in (("mount_tilt_deg", 10.0), ("mount_offset_mm", 50.0)):
-        v = getattr(run, key)
-        if not 0 <= v <= top:
-            raise ConfigError(f"must be in [0, {top:g}], got {v!r}", source, f"run.{key}")
+    for key in ("mount_tilt_deg", "mount_offset_mm"):  # as --mount-tilt / --mount-offset
+        if not getattr(run, key) >= 0:
+            raise ConfigError(f"must be >= 0, got {getattr(run, key)!r}", source, f"run.{key}")
     if not 0 <= run.dt_jitter < 1:
         raise ConfigError(f"must be in [0, 1), got {run.dt_jitter!r}", source, "run.dt_jitter")
     if not 0 <= run.drop < 1:
