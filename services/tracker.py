@@ -97,10 +97,7 @@ class TrackerNode(Stage):
     ) -> None:
         """The desired image; ``stamp`` (also the Matches' desired_stamp): the taught frame's
         (the judge finds its pose by it) or the given image's; None (the file's): now."""
-        o = self.options
-        self.tracker = PanoramicTracker(
-            self.camera, img, self.params, seed=o.seed, match_threads=o.match_threads
-        )
+        self.tracker = _new_tracker(self, img)
         self.desired_stamp = stamp
         # the desired image goes on the wire too, so a recording can be re-run offline
         t = time.time() if stamp is None else stamp
@@ -112,6 +109,7 @@ class TrackerNode(Stage):
         return {
             "has_desired": self.tracker is not None,
             "redetection": dict(self.tracker.totals) if self.tracker else {},
+            "lean": self.tracker.lean_status() if self.tracker else None,
         }
 
     def run(self) -> int:
@@ -143,6 +141,8 @@ class TrackerNode(Stage):
             return None
         with self.images.busy():
             r, step = self.timed(self.tracker.step, frame)
+        if news := self.tracker.lean_news():
+            log.info("tracker: %s", news)
         return matches_msg(m, r, step, self.desired_stamp)
 
     def _count_skipped(self, m: ImageMsg) -> None:
@@ -150,6 +150,20 @@ class TrackerNode(Stage):
             # newer frames replaced these while the tracker was busy (or they were lost)
             self.counters.inc("frames_skipped", m.seq - self.last_seq - 1)
         self.last_seq = m.seq
+
+
+def _new_tracker(node: TrackerNode, img: np.ndarray) -> PanoramicTracker:
+    """A tracker of the desired image ``img`` for ``node``, with its options and the head's
+    lean its last tracker measured (the lean is the head's, not the image's)."""
+    o, last = node.options, node.tracker
+    return PanoramicTracker(
+        node.camera,
+        img,
+        node.params,
+        seed=o.seed,
+        match_threads=o.match_threads,
+        leveller=last.leveller if last else None,
+    )
 
 
 class GivenDesired:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import deque
@@ -20,6 +21,7 @@ from episervo.selfcal.refiner import selfcal_metrics
 from .calibration_error import calibration_truth, perturb_calibration
 from .features import make_features
 from .floorplan import clearance
+from .mount import mount_for
 from .scenario import Scenario, controller_config_for
 from .world import floor_plan
 
@@ -308,6 +310,8 @@ class ClosedLoop:
         if eye.kind == "rendered":
             metrics["tracker_status_frames"] = dict(eye.status_counts)
             metrics["params"]["tracker"] = flat_values(eye.tracker.config)
+            if eye.tracker.leveller is not None:
+                metrics["tracker_level"] = level_metrics(eye.tracker.leveller, sc.run)
         return RunResult(
             scenario=sc,
             rows=self.rows,
@@ -321,6 +325,22 @@ class ClosedLoop:
             features=eye,
             keyframes=self.keyframes,
         )
+
+
+def level_metrics(leveller, run) -> dict:
+    """metrics.json's ``tracker_level``: the head's lean the tracker measured
+    (:class:`~episervo.tracking.levelling.LevelEstimate`) and, against the simulated mount,
+    the angle between the rotation it uses and the truth (``error_deg``; the mirror's own
+    axis when none is applied)."""
+    out = dataclasses.asdict(leveller.estimate)
+    mount = mount_for(run.mount_tilt_deg, run.mount_offset_mm, run.seed)
+    true = np.eye(3) if mount is None else mount.R_robot_sensor
+    used = np.eye(3) if leveller.R_robot_mirror is None else leveller.R_robot_mirror
+    z = np.array([0.0, 0.0, 1.0])  # the vertical each puts the mirror's axis at
+    cos = float(np.clip((true @ z) @ (used @ z), -1.0, 1.0))
+    out["truth_tilt_deg"] = float(np.degrees(np.arccos(np.clip(true[2, 2], -1.0, 1.0))))
+    out["error_deg"] = float(np.degrees(np.arccos(cos)))
+    return out
 
 
 def _keyframe(label: str, t: float, eye, current_all: np.ndarray, st) -> dict:

@@ -41,6 +41,7 @@ from .flow import lk, track_frame
 from .matching import detect, match_desired, ring_mask
 from .redetection import Redetection
 from .spread import spread_keep
+from .levelling import Leveller
 from .tracks import MATCHED_QUALITY, Matches, Tracks, TrackerStatus
 from .verification import verify
 
@@ -101,6 +102,14 @@ class TrackerConfig:
         gt=0,
     )
     ransac_iterations: int = _p(2000, "RANSAC iterations of the verification", ge=1)
+    level: bool = _p(
+        True,
+        "measure the head's lean from the tracks of turns in place and verify in the robot's "
+        "axes (episervo.tracking.levelling)",
+    )
+    level_min_tilt_deg: float = _p(
+        0.2, "a measured lean below this (or within 3 sigma of 0) is not applied", "deg", ge=0
+    )
     lk_window: int = _p(21, "Lucas-Kanade window", "px", ge=3)
     lk_levels: int = _p(3, "Lucas-Kanade pyramid levels", ge=0)
     lk_motion_margin: float = _p(
@@ -189,6 +198,7 @@ class PanoramicTracker:
     match_threads: OpenCV threads for a SIFT detection (0: the process's setting). The
     detection is the one long step, while which the other nodes of a lockstep pipeline wait:
     two threads halve it where every other frame runs on one; the features are the same.
+    leveller: the lean measured by the tracker of an earlier desired image (same camera).
 
     State between frames: ``tracks`` (:class:`~episervo.tracking.tracks.Tracks`, the
     pairs), the last image, the last frame's largest motion and the re-matching rules'
@@ -202,6 +212,7 @@ class PanoramicTracker:
         config: TrackerConfig | None = None,
         seed: int = 0,
         match_threads: int = 0,
+        leveller: Leveller | None = None,
     ):
         if match_threads < 0:
             raise ConfigError(f"match_threads must be >= 0 (0: the process's), got {match_threads}")
@@ -219,6 +230,11 @@ class PanoramicTracker:
         kp, des = detect(self._sift_initial, gray, self.mask, match_threads)
         self.desired_kp = np.array([k.pt for k in kp], np.float64).reshape(-1, 2)
         self.desired_des = des if des is not None else np.zeros((0, 128), np.float32)
+        #: the head's lean measured from the turns so far (None: tracker.level off); a new
+        #: desired image keeps what an earlier tracker measured (``leveller``)
+        self.leveller = (
+            (leveller or Leveller(camera, cfg.level_min_tilt_deg)) if cfg.level else None
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -229,9 +245,19 @@ class PanoramicTracker:
         # re-detections by reason (rematch_few_pairs, ...) and drift_corrected, since reset
         self.totals: collections.Counter[str] = collections.Counter()
         self.redetection = Redetection(self.config)
+        if self.leveller is not None:  # the lean stays; the ids of the tracks do not
+            self.leveller.forget_tracks()
         self._motion_px = np.inf  # the largest track displacement of the last frame (inf: unknown)
         #: this frame's drift corrections: (desired id, (2,) old px, (2,) new px)
         self.corrections: list[tuple[int, np.ndarray, np.ndarray]] = []
+
+    def lean_status(self) -> dict | None:
+        """The head's lean as measured (a JSON status' fields), None with tracker.level off."""
+        return self.leveller.estimate.status() if self.leveller is not None else None
+
+    def lean_news(self) -> str:
+        """Once, when the lean is first applied, a line that says so; else ""."""
+        return self.leveller.news() if self.leveller is not None else ""
 
     # ------------------------------------------------------------------ helpers
     def _to_gray(self, img) -> tuple[np.ndarray | None, str]:
@@ -256,6 +282,7 @@ class PanoramicTracker:
             threshold_rad=cfg.ransac_threshold_rad,
             iterations=cfg.ransac_iterations,
             rng=self._rng,
+            R_robot_mirror=self.leveller.R_robot_mirror if self.leveller else None,
         )
 
     def _match(
@@ -281,6 +308,8 @@ class PanoramicTracker:
         self.corrections = []
         counts = {"dropped_lk": 0, "dropped_geometry": 0, "added": 0}
         anchored = self._follow(gray, counts)
+        if self.leveller is not None:
+            self.leveller.observe(self.tracks.ids, self.tracks.px)
         why = self.redetection.reason(self.tracks.ids, self.frames, anchored)
         if why:
             self._rematch(gray, why, counts)

@@ -16,13 +16,19 @@ def verify(
     threshold_rad: float,
     iterations: int,
     rng: np.random.Generator,
+    R_robot_mirror: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N,) bool: the pairs of (N, 2) desired pixels ``md`` and current pixels ``ma`` that
     back-project inside the rim and are consistent with one planar essential matrix (RANSAC
     on the mirror points, :func:`episervo.epipolar.ransac_essential`, tolerance
-    ``threshold_rad``). All False with fewer than 8 such pairs."""
+    ``threshold_rad``). All False with fewer than 8 such pairs. R_robot_mirror: (3, 3)
+    rotation from the mirror frame to the robot's axes (a leaning head,
+    :mod:`episervo.tracking.levelling`): the rays are verified in the robot's axes, where
+    the motion is planar; None: the mirror's axis is the robot's vertical."""
     xd = camera.back_project(md)
     xa = camera.back_project(ma)
+    if R_robot_mirror is not None:
+        xd, xa = xd @ R_robot_mirror.T, xa @ R_robot_mirror.T
     ok = np.isfinite(xd[:, 0]) & np.isfinite(xa[:, 0])
     keep = np.zeros(len(md), bool)
     if ok.sum() < 8:
