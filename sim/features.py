@@ -96,6 +96,9 @@ class RenderedFeatures:
         self.status_counts[self.status] = self.status_counts.get(self.status, 0) + 1
         out = np.full_like(self.desired_px, np.nan)
         out[m.ids] = m.current_px
+        # the desired pixels as the tracker gives them (those of an upright head once it
+        # knows the lean, episervo.tracking.levelling); the runner reads this array
+        self.desired_px[m.ids] = m.desired_px
         return out
 
 

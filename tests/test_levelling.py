@@ -197,3 +197,42 @@ def test_the_lean_goes_in_a_json_status_and_survives_a_new_desired_image():
     assert len(lv._recent) == 0  # the old image's track ids are forgotten
     fresh = PanoramicTracker(cam, img)
     assert fresh.leveller is not lv and fresh.leveller.R_robot_mirror is None
+
+
+def test_the_tracker_finds_the_lean_of_a_rendered_head_turning_in_place():
+    """Rendered paper hall, the head leaning 1 deg: turning in place 1 deg a frame, the
+    tracker measures the lean from its own corners, applies it, and gives the pairs as an
+    upright head sees them (their rays in the robot's axes)."""
+    from episervo.tracking import PanoramicTracker
+    from episervo_sim.mount import mount_for
+    from episervo_sim.scenario import load_scenario
+    from episervo_sim.virtual_camera import VirtualCamera
+
+    sc = load_scenario("paper").with_run(mount_tilt_deg=1.0, mount_offset_mm=2.0, seed=3)
+    vcam = VirtualCamera(sc, rng=np.random.default_rng(0))
+    mount = mount_for(1.0, 2.0, 3)
+    x, y, th = sc.goal
+    trk = PanoramicTracker(vcam.camera, vcam.desired_image(sc.goal))
+    news = []
+    for i in range(1, 121):  # a turn of 120 deg, then back to the goal heading
+        step = i if i <= 60 else 120 - i
+        trk.step(vcam.image((x, y, th + math.radians(2.0 * step))))
+        news.append(trk.lean_news())
+    lv = trk.leveller
+    assert lv.estimate.applied and lv.estimate.turns >= 3
+    assert _lean_error_deg(lv.R_robot_mirror, mount) < 0.15
+    assert sum(bool(n) for n in news) == 1 and "leans" in "".join(news)
+    # back at the goal: the pairs given are those of an upright head, desired and current alike
+    m = trk.step(vcam.image(sc.goal))
+    assert len(m.ids) >= 8
+    raw = trk.desired_kp[m.ids]
+    cam = vcam.camera
+    up_rays = cam.back_project(m.desired_px)
+    want = cam.back_project(raw) @ lv.R_robot_mirror.T
+    cos = np.sum(unit(up_rays) * unit(want), axis=1)
+    assert np.nanmin(cos) > math.cos(1e-6)
+    assert np.nanmedian(np.linalg.norm(m.current_px - m.desired_px, axis=1)) < 0.5
+
+
+def unit(v):
+    return v / np.linalg.norm(v, axis=1, keepdims=True)

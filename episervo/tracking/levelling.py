@@ -14,6 +14,9 @@ lean (:func:`robot_from_mirror`). A translation between the two frames shifts ne
 points differently, which no rotation explains: the pair is then refused by its residual.
 :class:`Leveller` does this on the tracker's frames as they come, with no knowledge of the
 commands, and gives ``R_robot_mirror`` once the lean is measured and large enough to matter.
+It follows corners of its own (LK, all around the mirror), not the tracker's pairs: until
+the lean is known, the verification keeps the pairs of the few sectors where it does not
+show, and over a narrow fan a translation looks like a turn about a horizontal axis.
 """
 
 from __future__ import annotations
@@ -25,24 +28,40 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera
+import cv2
 
-#: frames between two attempts, and the frame gaps tried (the widest turn that passes wins)
-EVERY_FRAMES = 10
-LAGS = (10, 20, 40, 80, 120)
-#: a pair of frames is one turn in place when its rays fit one rotation this well (RMS, rad)
-MAX_RMS_RAD = 1.5e-3
+from ..camera import Camera
+from .flow import lk
+
+#: the corners are followed on every FOLLOW_EVERY-th image (half the cost; LK's pyramid takes
+#: two frames' motion); attempts every EVERY_FRAMES followed images, over the gaps LAGS
+#: (in followed images: 20 to 240 frames)
+FOLLOW_EVERY = 2
+EVERY_FRAMES = 5
+LAGS = (5, 10, 20, 40, 60)
+#: a pair of frames is one turn in place when its rays fit one rotation to this RMS, rad,
+#: plus MAX_RMS_PER_RAD per radian turned: corners followed frame to frame through a turn
+#: drift along their motion (LK's window turns with the image), about 1 % of it
+MAX_RMS_RAD = 3e-3
+MAX_RMS_PER_RAD = 0.02
 #: ... by at least this many tracks, and this share of those the two frames share
 MIN_TRACKS = 12
 MIN_INLIER_SHARE = 0.7
 #: and when it turned at least this much (the axis error is the rays' error over the angle)
 MIN_TURN_RAD = math.radians(4.0)
-#: turns measured before the lean is trusted
+#: turns measured before the lean is trusted; after SETTLED_TURNS no more corners are followed
 MIN_TURNS = 3
+SETTLED_TURNS = 15
+#: corners followed, spread over AZIMUTH_BINS sectors; fewer than MIN_CORNERS: new ones added
+CORNERS = 96
+AZIMUTH_BINS = 12
+MIN_CORNERS = 64
+#: images between two top-ups (a corner detection costs a few LK steps)
+SEED_EVERY = 20
 #: the tracks must surround the robot (|mean of their azimuths' unit vectors| at most this):
 #: over a few sectors a translation looks like a turn about a horizontal axis, all around
 #: it does not (the residual shows it)
-MAX_AZIMUTH_RESULTANT = 0.95
+MAX_AZIMUTH_RESULTANT = 0.5
 #: a turn whose axis leans more than this is no turn in place of a sound mount
 MAX_LEAN_RAD = math.radians(5.0)
 
@@ -79,6 +98,14 @@ def robot_from_mirror(up: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(ang) * k + (1.0 - math.cos(ang)) * (k @ k)
 
 
+def upright_pixels(camera: Camera, R_robot_mirror: np.ndarray, px: np.ndarray) -> np.ndarray:
+    """(N, 2) pixels of the leaning head -> (N, 2) pixels where an upright head of the same
+    calibration at the same place sees the same rays (their ray in the robot's axes); NaN
+    rows stay NaN. Beyond the rim they are left for the reader's own rim test."""
+    x = camera.back_project(px)
+    return camera.pixel_from_direction(x @ R_robot_mirror.T)
+
+
 def turn_axis(u1: np.ndarray, u2: np.ndarray) -> tuple[np.ndarray, float, float, int] | None:
     """The rotation of one turn in place from (N, 3) unit rays of the same tracks in two
     frames (mirror frame): ((3,) axis with z > 0, angle rad, RMS residual rad, inliers), or
@@ -101,7 +128,11 @@ def turn_axis(u1: np.ndarray, u2: np.ndarray) -> tuple[np.ndarray, float, float,
     rms = math.sqrt(float(np.sum(w * r * r)) / k)
     axis, angle = rotation_axis_angle(Q)
     axis = axis if axis[2] > 0 else -axis
-    if rms > MAX_RMS_RAD or angle < MIN_TURN_RAD or math.acos(min(axis[2], 1.0)) > MAX_LEAN_RAD:
+    if (
+        rms > MAX_RMS_RAD + MAX_RMS_PER_RAD * angle
+        or angle < MIN_TURN_RAD
+        or math.acos(min(axis[2], 1.0)) > MAX_LEAN_RAD
+    ):
         return None
     return axis, angle, rms, k
 
@@ -128,24 +159,34 @@ class LevelEstimate:
 
 
 class Leveller:
-    """Measures the head's lean from the tracks of turns in place (see the module).
+    """Measures the head's lean from the corners it follows through turns in place (see the
+    module).
 
     camera: the calibration (its rays). min_tilt_deg: a lean below this, or within 3 sigma
-    of zero, is not applied (an upright head keeps the identity, bit for bit).
-    :meth:`observe` takes each frame's tracks; :attr:`R_robot_mirror` is None until a lean
-    is applied, then the (3, 3) rotation from the mirror frame to the robot's axes.
+    of zero, is not applied (an upright head keeps the identity, bit for bit). mask: (H, W)
+    uint8, where corners are looked for (the tracker's detection ring). :meth:`observe_image`
+    takes each frame; :attr:`R_robot_mirror` is None until a lean is applied, then the
+    (3, 3) rotation from the mirror frame to the robot's axes.
     """
 
-    def __init__(self, camera: Camera, min_tilt_deg: float):
+    def __init__(self, camera: Camera, min_tilt_deg: float, mask: np.ndarray | None = None):
         self.camera = camera
         self.min_tilt_deg = min_tilt_deg
+        self.mask = mask
         self._recent: collections.deque = collections.deque(maxlen=max(LAGS) + 1)
         self._frame = 0
+        self._next_id = 0
+        self.forget_tracks()
         self._lean: list[np.ndarray] = []  # each turn's (2,) lean, small-angle, rad
         self._weight: list[float] = []
         self.R_robot_mirror: np.ndarray | None = None
         self.estimate = LevelEstimate()
         self._told = False
+
+    @property
+    def settled(self) -> bool:
+        """Enough turns measured: no more corners are followed (nothing more to pay)."""
+        return len(self._lean) >= SETTLED_TURNS
 
     def news(self) -> str:
         """Once, when the lean is first applied, a line that says so (for a log); else ""."""
@@ -160,12 +201,62 @@ class Leveller:
         )
 
     def forget_tracks(self) -> None:
-        """Another desired image: the track ids mean other features (the lean stays)."""
+        """The image stream starts again (a new tracker): the corners are looked for afresh
+        (the lean stays)."""
         self._recent.clear()
-        self._frame = 0
+        self._ids, self._px = np.zeros(0, np.int64), np.zeros((0, 2))
+        self._last: np.ndarray | None = None
+        self._images = 0
+        self._seeded = 0  # the image of the last top-up
+
+    def observe_image(self, prev: np.ndarray | None, gray: np.ndarray, cfg) -> None:
+        """One frame: (H, W) uint8 ``gray``; prev: None at the first of a stream (else
+        unused: the leveller keeps the last image it followed). cfg: the tracker's config
+        (its LK fields). Every FOLLOW_EVERY-th image, the corners are followed by LK (the
+        lost ones dropped), topped up when fewer than MIN_CORNERS remain, and
+        :meth:`observe`-d."""
+        if self.settled:
+            return
+        if prev is None:
+            self.forget_tracks()
+        self._images += 1
+        if self._last is not None and self._images % FOLLOW_EVERY:
+            return
+        if self._last is not None and len(self._px):
+            p1, ok, _ = lk(cfg, self._last, gray, self._px, None)
+            self._ids, self._px = self._ids[ok], p1[ok]
+        self._last = gray
+        n = len(self._px)
+        if n < MIN_TRACKS or (n < MIN_CORNERS and self._images >= self._seeded + SEED_EVERY):
+            self._seeded = self._images
+            self._add_corners(gray)
+        self.observe(self._ids, self._px)
+
+    def _add_corners(self, gray: np.ndarray) -> None:
+        """New corners in the sectors that have fewest, up to CORNERS / AZIMUTH_BINS each."""
+        found = cv2.goodFeaturesToTrack(gray, 4 * CORNERS, 0.01, 12, mask=self.mask)
+        if found is None:
+            return
+        new = found.reshape(-1, 2).astype(np.float64)  # strongest first
+        c = self.camera
+        per = CORNERS // AZIMUTH_BINS
+
+        def bins(px):
+            az = np.arctan2((px[:, 1] - c.cy) / c.fy, (px[:, 0] - c.cx) / c.fx)
+            return ((az + math.pi) / (2 * math.pi) * AZIMUTH_BINS).astype(int) % AZIMUTH_BINS
+
+        room = per - np.bincount(bins(self._px), minlength=AZIMUTH_BINS)[:AZIMUTH_BINS]
+        take = np.zeros(len(new), bool)
+        for i, b in enumerate(bins(new)):
+            if room[b] > 0:
+                take[i], room[b] = True, room[b] - 1
+        k = int(take.sum())
+        self._ids = np.concatenate([self._ids, self._next_id + np.arange(k)])
+        self._px = np.concatenate([self._px, new[take]])
+        self._next_id += k
 
     def observe(self, ids: np.ndarray, px: np.ndarray) -> None:
-        """One frame's tracks: (N,) desired-feature ids, (N, 2) current pixels."""
+        """One frame's corners: (N,) ids, (N, 2) pixels (what :meth:`observe_image` gives)."""
         self._frame += 1
         self._recent.append((ids.copy(), px.copy()))
         if self._frame % EVERY_FRAMES or len(ids) < MIN_TRACKS:
@@ -221,4 +312,5 @@ __all__ = [
     "rotation_axis_angle",
     "rotation_between",
     "turn_axis",
+    "upright_pixels",
 ]

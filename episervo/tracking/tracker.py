@@ -41,7 +41,7 @@ from .flow import lk, track_frame
 from .matching import detect, match_desired, ring_mask
 from .redetection import Redetection
 from .spread import spread_keep
-from .levelling import Leveller
+from .levelling import Leveller, upright_pixels
 from .tracks import MATCHED_QUALITY, Matches, Tracks, TrackerStatus
 from .verification import verify
 
@@ -233,7 +233,7 @@ class PanoramicTracker:
         #: the head's lean measured from the turns so far (None: tracker.level off); a new
         #: desired image keeps what an earlier tracker measured (``leveller``)
         self.leveller = (
-            (leveller or Leveller(camera, cfg.level_min_tilt_deg)) if cfg.level else None
+            (leveller or Leveller(camera, cfg.level_min_tilt_deg, self.mask)) if cfg.level else None
         )
         self.reset()
 
@@ -306,10 +306,10 @@ class PanoramicTracker:
             return Matches.empty(TrackerStatus.LOST, f"bad frame: {why}")
         self.frames += 1
         self.corrections = []
+        if self.leveller is not None:  # its own corners, from the last image
+            self.leveller.observe_image(self._prev, gray, self.config)
         counts = {"dropped_lk": 0, "dropped_geometry": 0, "added": 0}
         anchored = self._follow(gray, counts)
-        if self.leveller is not None:
-            self.leveller.observe(self.tracks.ids, self.tracks.px)
         why = self.redetection.reason(self.tracks.ids, self.frames, anchored)
         if why:
             self._rematch(gray, why, counts)
@@ -412,10 +412,15 @@ class PanoramicTracker:
             status, reason = TrackerStatus.DEGRADED, f"{n} verified pairs (< {wanted})"
         else:
             status, reason = TrackerStatus.OK, f"{n} verified pairs"
+        md, ma = self.desired_kp[t.ids], t.px.copy()
+        if self.leveller is not None and self.leveller.R_robot_mirror is not None:
+            # the pairs as an upright head sees them: the controller's planar geometry holds
+            R = self.leveller.R_robot_mirror
+            md, ma = upright_pixels(self.camera, R, md), upright_pixels(self.camera, R, ma)
         return Matches(
             ids=t.ids.copy(),
-            desired_px=self.desired_kp[t.ids],
-            current_px=t.px.copy(),
+            desired_px=md,
+            current_px=ma,
             quality=t.quality,
             status=status,
             reason=reason,
