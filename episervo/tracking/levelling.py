@@ -1,4 +1,4 @@
-"""The head's lean from the tracker's own tracks: a turn in place turns them about the robot's axis.
+"""The camera head's lean on its mount, from turns in place: they turn every ray about the axis.
 
 The controller and the verification take the mirror's axis for the robot's vertical. A real
 head leans on its mount: with R the rotation from the mirror frame to the robot's axes
@@ -8,7 +8,7 @@ in the robot's axes turns by ``Rz(-theta)``, so in the mirror frame every ray tu
 
     Q = R^T Rz(-theta) R,   a rotation about R^T z: the robot's vertical in the mirror frame.
 
-The tracks of two frames of a turn give Q (the rotation that best maps the first frame's unit
+The corners of two frames of a turn give Q (the rotation that best maps the first frame's unit
 rays onto the second's, :func:`rotation_between`), its axis the vertical, and the vertical the
 lean (:func:`robot_from_mirror`). A translation between the two frames shifts near and far
 points differently, which no rotation explains: the pair is then refused by its residual.
