@@ -236,3 +236,31 @@ def test_the_tracker_finds_the_lean_of_a_rendered_head_turning_in_place():
 
 def unit(v):
     return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def test_an_upright_head_gets_the_same_pairs_with_the_leveller_as_without():
+    """The leveller reads an upright head's lean near zero and never applies it: every
+    frame's pairs are those of the tracker without it, bit for bit."""
+    from episervo.tracking import PanoramicTracker, TrackerConfig
+    from episervo_sim.scenario import load_scenario
+    from episervo_sim.virtual_camera import VirtualCamera
+
+    sc = load_scenario("paper")
+    vcam = VirtualCamera(sc, rng=np.random.default_rng(0))
+    x, y, th = sc.goal
+    desired = vcam.desired_image(sc.goal)
+    on = PanoramicTracker(vcam.camera, desired, TrackerConfig(level=True))
+    off = PanoramicTracker(vcam.camera, desired, TrackerConfig(level=False))
+    assert off.leveller is None and off.lean_status() is None
+    for i in range(1, 91):  # a turn of 90 deg, then a drive with a slow turn
+        pose = (
+            (x, y, th + math.radians(1.5 * i))
+            if i <= 60
+            else (x + 0.01 * (i - 60), y, th + math.radians(90.0 - 0.2 * (i - 60)))
+        )
+        img = vcam.image(pose)
+        a, b = on.step(img), off.step(img)
+        assert np.array_equal(a.ids, b.ids) and np.array_equal(a.current_px, b.current_px)
+        assert np.array_equal(a.desired_px, b.desired_px)
+    assert on.leveller.estimate.turns >= 3
+    assert on.leveller.estimate.tilt_deg < 0.3 and not on.leveller.estimate.applied

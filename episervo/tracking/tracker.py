@@ -108,7 +108,11 @@ class TrackerConfig:
         "axes (episervo.tracking.levelling)",
     )
     level_min_tilt_deg: float = _p(
-        0.2, "a measured lean below this (or within 3 sigma of 0) is not applied", "deg", ge=0
+        0.3,
+        "a measured lean below this (or within 3 sigma of 0) is not applied (an upright head "
+        "reads up to 0.18 deg: the drift of LK through a turn)",
+        "deg",
+        ge=0,
     )
     lk_window: int = _p(21, "Lucas-Kanade window", "px", ge=3)
     lk_levels: int = _p(3, "Lucas-Kanade pyramid levels", ge=0)
