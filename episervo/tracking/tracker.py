@@ -110,7 +110,7 @@ class TrackerConfig:
     level_min_tilt_deg: float = _p(
         0.3,
         "a measured lean below this (or within 3 sigma of 0) is not applied (an upright head "
-        "reads up to 0.18 deg: the drift of LK through a turn)",
+        "reads up to 0.22 deg: the drift of LK through a turn)",
         "deg",
         ge=0,
     )
