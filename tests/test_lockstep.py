@@ -190,6 +190,9 @@ def test_the_tracker_answers_a_retried_frame_as_before_unless_it_is_taught():
         def __init__(self):
             self.frames = 0
 
+        def lean_news(self):  # as PanoramicTracker: the head's lean, once
+            return ""
+
         def step(self, frame):
             self.frames += 1
             return type(

@@ -53,6 +53,9 @@ class FakeTracker:
         self.frames += 1
         return _Result()
 
+    def lean_news(self):  # as PanoramicTracker: the head's lean, once
+        return ""
+
 
 def _tracker_node(size=(8, 6)):
     """A tracker node without a session: a camera of ``size`` (w, h), a fake tracker whose

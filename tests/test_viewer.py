@@ -61,7 +61,13 @@ def test_a_protocol_client_receives_and_decodes_every_live_channel(tmp_path):
                 try:
                     ok = wait_for(epipoles_drawn, 240, poll=0.2)
                     got = client.snapshot()
-                    assert ok, (sorted(got), client.errors)
+                    phases = {c["phase"] for c in got.get("/sim/controller", [])}
+                    circles = {len(a.circles) for a in got.get("/sim/camera/annotations", [])}
+                    assert ok, (
+                        f"missing {sorted(topics - set(got))}; phases seen {sorted(phases)}; "
+                        f"circles per annotation {sorted(circles)}; errors {client.errors}; "
+                        f"launch result {result}"
+                    )
                     # a client that comes late still gets the desired image (sent again to
                     # new subscribers) and the scene (once a second)
                     with FoxgloveClient(f"ws://127.0.0.1:{view.port}") as late:
