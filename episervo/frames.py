@@ -57,6 +57,12 @@ def skew(v) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
+def axis_rotation(axis, angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` radians about the (3,) unit ``axis`` (Rodrigues)."""
+    k = skew(axis)
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+
+
 def relative_motion(pose_world_desired, pose_world_actual, height: float = 0.0):
     """Relative camera motion between two robot poses whose mirror frames sit ``height`` above.
 

@@ -14,11 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """(3, 3) rotation by ``angle`` radians about the unit ``axis`` (Rodrigues)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+from episervo.frames import axis_rotation
 
 
 @dataclass(frozen=True)
@@ -39,7 +35,7 @@ class Mount:
         axis = np.array([-math.sin(lean), math.cos(lean), 0.0])
         r = offset_mm * 1e-3
         return cls(
-            _axis_rotation(axis, math.radians(tilt_deg)),
+            axis_rotation(axis, math.radians(tilt_deg)),
             (r * math.cos(away), r * math.sin(away)),
         )
 

@@ -31,6 +31,7 @@ import numpy as np
 import cv2
 
 from ..camera import Camera
+from ..frames import axis_rotation
 from .flow import lk
 
 #: the corners are followed on every FOLLOW_EVERY-th image (half the cost; LK's pyramid takes
@@ -93,9 +94,7 @@ def robot_from_mirror(up: np.ndarray) -> np.ndarray:
     s, c = float(np.linalg.norm(v)), float(a @ z)
     if s < 1e-15:
         return np.eye(3)
-    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]]) / s
-    ang = math.atan2(s, c)
-    return np.eye(3) + math.sin(ang) * k + (1.0 - math.cos(ang)) * (k @ k)
+    return axis_rotation(v / s, math.atan2(s, c))
 
 
 def upright_pixels(camera: Camera, R_robot_mirror: np.ndarray, px: np.ndarray) -> np.ndarray:
