@@ -208,16 +208,14 @@ class Leveller:
         self._images = 0
         self._seeded = 0  # the image of the last top-up
 
-    def observe_image(self, prev: np.ndarray | None, gray: np.ndarray, cfg) -> None:
-        """One frame: (H, W) uint8 ``gray``; prev: None at the first of a stream (else
-        unused: the leveller keeps the last image it followed). cfg: the tracker's config
-        (its LK fields). Every FOLLOW_EVERY-th image, the corners are followed by LK (the
-        lost ones dropped), topped up when fewer than MIN_CORNERS remain, and
-        :meth:`observe`-d."""
+    def observe_image(self, gray: np.ndarray, cfg) -> None:
+        """One frame: (H, W) uint8 ``gray``, after the last one given (since
+        :meth:`forget_tracks`); cfg: the tracker's config (its LK fields). Every
+        FOLLOW_EVERY-th image, the corners are followed by LK from the last image followed
+        (the lost ones dropped), topped up when fewer than MIN_CORNERS remain (at most every
+        SEED_EVERY images), and :meth:`observe`-d."""
         if self.settled:
             return
-        if prev is None:
-            self.forget_tracks()
         self._images += 1
         if self._last is not None and self._images % FOLLOW_EVERY:
             return

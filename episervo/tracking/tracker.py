@@ -40,8 +40,8 @@ from ..params import check_fields, param
 from .flow import lk, track_frame
 from .matching import detect, match_desired, ring_mask
 from .redetection import Redetection
-from .spread import spread_keep
 from .levelling import Leveller, upright_pixels
+from .spread import spread_keep
 from .tracks import MATCHED_QUALITY, Matches, Tracks, TrackerStatus
 from .verification import verify
 
@@ -104,8 +104,8 @@ class TrackerConfig:
     ransac_iterations: int = _p(2000, "RANSAC iterations of the verification", ge=1)
     level: bool = _p(
         True,
-        "measure the head's lean from the tracks of turns in place and verify in the robot's "
-        "axes (episervo.tracking.levelling)",
+        "measure the head's lean from corners followed through turns in place, then verify "
+        "and give the pairs in the robot's axes (episervo.tracking.levelling)",
     )
     level_min_tilt_deg: float = _p(
         0.3,
@@ -249,7 +249,7 @@ class PanoramicTracker:
         # re-detections by reason (rematch_few_pairs, ...) and drift_corrected, since reset
         self.totals: collections.Counter[str] = collections.Counter()
         self.redetection = Redetection(self.config)
-        if self.leveller is not None:  # the lean stays; the ids of the tracks do not
+        if self.leveller is not None:  # the lean stays; its corners start again
             self.leveller.forget_tracks()
         self._motion_px = np.inf  # the largest track displacement of the last frame (inf: unknown)
         #: this frame's drift corrections: (desired id, (2,) old px, (2,) new px)
@@ -311,7 +311,7 @@ class PanoramicTracker:
         self.frames += 1
         self.corrections = []
         if self.leveller is not None:  # its own corners, from the last image
-            self.leveller.observe_image(self._prev, gray, self.config)
+            self.leveller.observe_image(gray, self.config)
         counts = {"dropped_lk": 0, "dropped_geometry": 0, "added": 0}
         anchored = self._follow(gray, counts)
         why = self.redetection.reason(self.tracks.ids, self.frames, anchored)
