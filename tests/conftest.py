@@ -5,7 +5,8 @@ import pytest
 
 from episervo.camera import default_camera
 
-pytest_plugins = ["tiers"]  # tests/tiers.py: the fast tier's guard, child logs on failure
+pytest_plugins = ["tiers", "schedule"]  # tests/tiers.py: the fast tier's guard, child logs on
+# failure; tests/schedule.py: the longest files first
 
 
 @pytest.fixture(autouse=True)

@@ -141,6 +141,37 @@ def test_base_node_in_lockstep_steps_once_per_command_and_publishes_ground_truth
 
 @pytest.mark.parametrize("impl", sorted(BASES))
 @pytest.mark.multiprocess
+def test_a_lockstep_base_waiting_for_its_command_stops_when_told_not_at_the_retry(impl):
+    """SIGINT to a base waiting a minute for the next command: it ends at once (the wait
+    is woken by the stop), not when the wait runs out."""
+    from episervo.drivers import BaseNode
+
+    ep = free_endpoint()
+    with router(ep):
+        stop = threading.Event()
+        node = BaseNode(
+            BASES[impl]((1.0, 2.0, 0.0)),
+            ZenohOptions(connect=(ep,)),
+            clock="lockstep",
+            stop=stop,
+            retry_s=600.0,
+        )
+        done = threading.Event()
+        th = threading.Thread(target=lambda: (node.__enter__().run(), done.set()), daemon=True)
+        th.start()
+        try:
+            assert wait_for(lambda: node.counters.get("published_Odometry") >= 1, 20)
+            stop.set()
+            assert done.wait(60), "still waiting for a command after the stop"
+        finally:
+            stop.set()
+            th.join(10)
+            node.__exit__(None, None, None)
+    assert node.counters.get("lockstep_retries") == 0  # it never gave up on step 0
+
+
+@pytest.mark.parametrize("impl", sorted(BASES))
+@pytest.mark.multiprocess
 def test_pipelined_base_applies_each_frames_command_one_step_late_and_asks_again(impl):
     """delay_frames=1: step k applies the command of frame k - 1, whatever came since (a
     newer frame's command arriving first is not taken); step 0 applies nothing, once frame 0

@@ -64,3 +64,15 @@ def test_the_guard_fails_unmarked_spawners_and_failures_show_child_logs(pytester
     assert "ERROR test_inner.py::test_marked_spawns" not in out, out
     assert "ERROR test_inner.py::test_a_library_building" not in out, out
     assert "child log" in out and "the tracker's last words" in out, out
+
+
+def test_the_longest_first_order_names_files_that_exist_and_runs_them_first(request):
+    from schedule import LONGEST_FIRST
+
+    here = Path(__file__).parent
+    assert [n for n in LONGEST_FIRST if not (here / n).is_file()] == []
+    assert len(set(LONGEST_FIRST)) == len(LONGEST_FIRST)
+    # in this session's collection (whatever was selected), the named files come first
+    names = [item.path.name for item in request.session.items]
+    rank = [LONGEST_FIRST.index(n) if n in LONGEST_FIRST else len(LONGEST_FIRST) for n in names]
+    assert rank == sorted(rank)

@@ -358,6 +358,7 @@ class BaseNode(DeviceNode):
             self.close_files()
 
     def _run_lockstep(self) -> None:
+        self.notify_on_stop(self.lock)  # a stop ends the wait for a command at once
         self._publish(Twist())
         while not self.stop.is_set():
             k = self.seq

@@ -124,7 +124,10 @@ class CameraNode(DeviceNode):
     def setup(self) -> None:
         calib = self.calib.encode()
         self.queryable(self.keys.calibration, lambda: calib)
-        self.pub_img = self.publisher(self.keys.image)
+        # lockstep: an image is never dropped in transit (a large message under Zenoh's
+        # default congestion control can be, to a slow subscriber as the recorder at start;
+        # a recording then lacks a frame and its re-run is not the run)
+        self.pub_img = self.publisher(self.keys.image, block=self.clock == "lockstep")
         self.pub_cal = self.publisher(self.keys.calibration)
         if self.driver.wants_pose or self.clock == "lockstep":
             self.subscribe(self.keys.pose, PoseMsg, self._on_pose)

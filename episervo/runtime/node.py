@@ -386,6 +386,17 @@ class Node(Queries):
             self._closed.wait(0.2)
 
     # ---------------------------------------------------------------- timers
+    def notify_on_stop(self, cond: threading.Condition) -> None:
+        """Notify ``cond`` once stopped: a loop waiting on it for a while (a lockstep base
+        for its command) sees the stop at once, not at the end of its wait."""
+
+        def watch() -> None:
+            self.stop.wait()
+            with cond:
+                cond.notify_all()
+
+        self._thread(watch, "stop-notify")
+
     def _thread(self, target: Callable[[], None], what: str) -> threading.Thread:
         th = threading.Thread(target=target, name=f"{self.name}-{what}", daemon=True)
         self._threads.append(th)

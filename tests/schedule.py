@@ -1,0 +1,39 @@
+"""The order the test files run in: the longest first.
+
+`make test` runs each file on one of two workers (pytest-xdist ``--dist loadfile``), and a
+worker takes the next file when it is nearly done with its own. Were a long file last, one
+worker would run it alone at the end while the other stood idle (xdist's own order, by the
+number of tests in a file, puts the few long multi-process tests last). So the files that
+take the most time run first, in the order below (worker-seconds of a run of the whole
+suite, measured); every other file follows in its collection order. A file renamed or gone
+only loses its place."""
+
+from __future__ import annotations
+
+#: the longest files, longest first (worker-seconds on the 2-core machine, idle)
+LONGEST_FIRST = (
+    "test_services.py",  # 143
+    "test_two_hosts.py",  # 94
+    "test_daily_loop.py",  # 70
+    "test_ros2_robot.py",  # 62
+    "test_render_track.py",  # 47
+    "test_route_node.py",  # 31
+    "test_fleet.py",  # 30
+    "test_errors.py",  # 24
+    "test_params.py",  # 21
+    "test_deploy.py",  # 21
+    "test_capture.py",  # 20
+    "test_drivers.py",  # 17
+    "test_recording.py",  # 16
+    "test_cli.py",  # 14
+    "test_viewer.py",  # 14
+    "test_full_disk.py",  # 14
+    "test_controller_machine.py",  # 13
+)
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    last = len(LONGEST_FIRST)
+    # stable: the tests of one file keep their order, the unnamed files theirs
+    items.sort(key=lambda item: rank.get(item.path.name, last))
