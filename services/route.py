@@ -171,7 +171,7 @@ class RouteNode(Node):
         self.route = load_route(o.route, cal.to_camera())  # another camera's: ConfigError
         self.progress = Progress(self.route, o.switch)
         resume_from(self.progress, o.state_path, self.counters)
-        self.pub_desired = self.publisher(self.keys.desired_set)
+        self.pub_desired = self.publisher(self.keys.desired_set, block=True)  # key images: no loss
         self.pub_state = self.publisher(self.keys.route_state)
         self.subscribe(self.keys.state, ControllerStateMsg, self.on_state)
 

@@ -1,8 +1,8 @@
 """The order the test files run in: the longest first.
 
-`make test` runs each file on one of two workers (pytest-xdist ``--dist loadfile``), and a
+`make test` runs each file on one of its workers (pytest-xdist ``--dist loadfile``), and a
 worker takes the next file when it is nearly done with its own. Were a long file last, one
-worker would run it alone at the end while the other stood idle (xdist's own order, by the
+worker would run it alone at the end while the others stood idle (xdist's own order, by the
 number of tests in a file, puts the few long multi-process tests last). So the files that
 take the most time run first, in the order below (worker-seconds of a run of the whole
 suite, measured); every other file follows in its collection order. A file renamed or gone

@@ -18,7 +18,9 @@ class Latched:
     def __init__(self, node: "Node", key: str, counter: str):
         self.node, self.key, self.counter = node, key, counter
         self.data: bytes | None = None
-        self.pub = node.publisher(key)
+        # blocking congestion control: a large value (an image) under the default (drop)
+        # can be lost to a subscriber slow to take it, and it is published only once
+        self.pub = node.publisher(key, block=True)
         node.queryable(key, lambda: self.data)
 
     def set(self, data: bytes, publish: bool = True) -> None:
