@@ -31,13 +31,12 @@ demo: $(STAMP) bytecode
 demo-inprocess: $(STAMP)
 	$(BIN)/episervo simulate --scenario paper --features rendered --out $(OUT)-inprocess
 
-# three pytest workers on two cores (the multi-process tests wait on their children and on
-# real time for much of their run: 9 % less wall than two), each test file on one worker (a
-# file's multi-process tests run one after another, as their network namespaces and
-# fixtures expect), the longest files first (tests/schedule.py), so that no worker runs a
-# long one alone at the end
+# both cores: two pytest workers (three gave no steady gain: every test ran slower, 1083
+# worker-seconds against 702), each test file on one worker (a file's multi-process tests
+# run one after another, as their network namespaces and fixtures expect), the longest
+# files first (tests/schedule.py), so that neither worker runs a long one alone at the end
 test: $(STAMP) lint bytecode
-	$(BIN)/python -m pytest -q -n 3 --dist loadfile --no-loadscope-reorder
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder
 
 # the fast tier: the tests that run in this process alone (unit, property, in-process
 # scenario runs), no child process and no Zenoh session (tests/conftest.py holds the line)

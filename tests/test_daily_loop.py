@@ -172,7 +172,7 @@ def no_certificate_cannot_release(user: User, endpoint: str) -> None:
     release the engaged e-stop, nor publish anything."""
     port = endpoint.rpartition(":")[2]
     for ep in (f"tcp/127.0.0.1:{port}", f"tls/127.0.0.1:{port}"):
-        r = user.run(["episervo", "estop", "release", "--connect", ep, "--timeout", "3"])
+        r = user.run(["episervo", "estop", "release", "--connect", ep, "--timeout", "1"])
         assert r.returncode != 0, (ep, r.stdout, r.stderr)
     assert user.status()["base"]["estop"] is True
 
