@@ -35,7 +35,9 @@ from episervo.route import SwitchPolicy
 from episervo.route.folder import Route
 from episervo.route.switching import SwitchHold, en_route_config, switch_distances
 
-from .route_run import lateral_deviation, load_truth_path, path_length
+from episervo.route.folder import load_truth_path
+
+from .route_run import lateral_deviation, path_length
 from .runner import ClosedLoop
 from .scenario import Scenario
 

@@ -22,14 +22,13 @@ import numpy as np
 from episervo.errors import ConfigError
 from episervo.frames import wrap_angle
 from episervo.route import KeyPolicy, key_due
-from episervo.route.folder import Route, RouteKey, save_route
+from episervo.route.folder import Route, RouteKey, save_route, save_truth_path
 from episervo.route.keys import chord_deviation
 
 from .scenario import Scenario
 
 #: the teach run's heading turns at most this fast, rad/s
 TEACH_OMEGA_MAX = 0.8
-TRUTH_FILE = "truth_path.csv"
 
 
 # ---------------------------------------------------------------------- the teach path
@@ -171,21 +170,8 @@ def teach_route(
         images=images,
     )
     save_route(route, out)
-    t = np.arange(len(poses)) * dt
-    np.savetxt(
-        Path(out) / TRUTH_FILE,
-        np.column_stack([t, poses]),
-        delimiter=",",
-        header="t_s,x_m,y_m,theta_rad (the teach run's ground truth)",
-        comments="# ",
-    )
+    save_truth_path(out, np.arange(len(poses)) * dt, poses)
     return route
-
-
-def load_truth_path(folder: str | Path) -> np.ndarray | None:
-    """(T, 4) t, x, y, theta of the teach run's ground truth, or None (a route of a robot)."""
-    p = Path(folder) / TRUTH_FILE
-    return np.loadtxt(p, delimiter=",", ndmin=2) if p.is_file() else None
 
 
 def lateral_deviation(xy: np.ndarray, taught: np.ndarray) -> np.ndarray:

@@ -107,7 +107,7 @@ def run_route_sweep(
     first = route.keys[0].pose_truth or route.keys[0].pose_odom
     truth = None
     if spec.along:
-        from .route_run import load_truth_path
+        from episervo.route.folder import load_truth_path
 
         truth = load_truth_path(folder)
         if truth is None:

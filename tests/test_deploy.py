@@ -120,7 +120,8 @@ class Processes:
 @pytest.mark.multiprocess
 def test_each_role_may_do_only_what_it_is_for(tmp_path):
     """Over the deployment's own router: no certificate, no connection; a viewer's and a
-    tracker's Twists move the robot 0 mm and never reach the base; a viewer cannot release
+    tracker's Twists move the robot 0 mm and never reach the base, nor a viewer's teleop
+    Twists, while the teleop role's drive it; a viewer cannot release
     the e-stop, teach, or replace the calibration; no node listens on any socket."""
     import msgspec
 
@@ -179,6 +180,7 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
             as_role(dep, dep.client("viewer"), "viewer") as viewer,
             as_role(dep, dep.node_config("tracker"), "rogue-tracker") as rogue_tracker,
             as_role(dep, dep.node_config("controller"), "controller-role") as ctl,
+            as_role(dep, dep.client("teleop"), "teleop-person") as person,
         ):
 
             def keep(into):
@@ -225,6 +227,18 @@ def test_each_role_may_do_only_what_it_is_for(tmp_path):
             assert moved_mm == 0.0, moved_mm
             assert base["received_Twist"] == 20, base  # none of the 100 rogue ones
             assert wait_for(lambda: poses[-1].x - p1.x > 0.01, 10), "the controller did not drive"
+
+            # -- a viewer's teleop Twists: refused at the router; the teleop role's drive
+            left = TwistMsg(0.0, -1, 0.0, 0.3, 0.0)
+            with lock:
+                p2 = poses[-1]
+            per_odometry(viewer.publisher(viewer.keys.teleop, block=True), left, 20)
+            assert status_of(viewer, "base")["safety"]["teleop_accepted"] == 0
+            per_odometry(person.publisher(person.keys.teleop, block=True), left, 20)
+            assert wait_for(
+                lambda: status_of(viewer, "base")["safety"]["teleop_accepted"] >= 20, 10
+            )
+            assert wait_for(lambda: poses[-1].y - p2.y > 0.01, 10), "the teleop did not drive"
 
             # -- anyone may engage the e-stop; a viewer cannot release it, not even with a
             # forged message on the engage key; an operator can

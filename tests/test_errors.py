@@ -34,6 +34,9 @@ SAFE_ARGS = {("view",): ["--port", "0"]}
 #: commands that serve until stopped and wait for their router by design (the live view
 #: fills once the router comes): no "no router" case
 WAIT_FOR_ROUTER = {("view",)}
+#: commands that read the keyboard: with no terminal on stdin (as here) they say so before
+#: they look for a router
+NEEDS_A_TERMINAL = {("teleop",)}
 #: a log line of a node (logging's format in episervo.runtime.entry)
 _LOG_LINE = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d+ \S+ (DEBUG|INFO|WARNING) ")
 
@@ -124,7 +127,9 @@ def results(tmp_path_factory):
             if "--config" in opts and not inputs:  # the Zenoh configuration of a tool
                 argv = [*w, *fill(p, tmp), "--config", str(bad), *extra]
                 j.add(f"--config is {what}", argv, expect="config")
-        if "--connect" in opts and not inputs and words not in WAIT_FOR_ROUTER:
+        if words in NEEDS_A_TERMINAL:
+            j.add("no terminal", [*w, *fill(p, tmp), "--connect", free_endpoint(), *extra])
+        elif "--connect" in opts and not inputs and words not in WAIT_FOR_ROUTER:
             # no router there: one line, not 13 s and a Rust source file
             argv = [*w, *fill(p, tmp), "--connect", free_endpoint(), *extra]
             argv += ["--timeout", "1"] if "--timeout" in opts else []
@@ -219,6 +224,18 @@ def test_a_command_with_no_router_says_so_in_one_line(results):
         return None
 
     assert check(results, ("no router",), test) >= 8
+
+
+def test_a_command_that_reads_the_keyboard_says_in_one_line_that_it_needs_a_terminal(results):
+    def test(r):
+        lines = problem_lines(r["stderr"])
+        if r["rc"] != EXIT_USAGE:
+            return f"exit status {r['rc']}, expected {EXIT_USAGE}"
+        if len(lines) != 1 or "needs a terminal" not in lines[0]:
+            return "not one line saying it needs a terminal"
+        return None
+
+    assert check(results, ("no terminal",), test) == len(NEEDS_A_TERMINAL)
 
 
 def test_a_closed_stdout_ends_quietly(results):

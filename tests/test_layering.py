@@ -99,8 +99,15 @@ def test_every_service_is_a_small_node_class():
     import importlib
 
     for f in sorted((PROJECT / "services").glob("*.py")):
-        if f.name in ("__init__.py", "tools.py", "replay.py", "live.py"):
-            continue  # tools, replay and live are functions over tool nodes
+        if f.name in (
+            "__init__.py",
+            "tools.py",
+            "replay.py",
+            "live.py",
+            "teleop.py",
+            "route_teach.py",
+        ):
+            continue  # tools, replay, live, teleop and route_teach: functions over tool nodes
         tree = ast.parse(f.read_text())
         classes = [n for n in tree.body if isinstance(n, ast.ClassDef)]
         mod = importlib.import_module(f"episervo_services.{f.stem}")

@@ -179,7 +179,8 @@ def test_a_taught_route_has_keys_at_its_turns_and_at_most_the_spacing_apart(ware
     assert r.keys[-1].chosen == "end of the route" and abs(r.length_m - 13.3) < 0.1
     assert sum(k.chosen.startswith("turn:") for k in r.keys) >= 3, [k.chosen for k in r.keys]
     # every key is within 1 cm of the taught path (they are poses of it)
-    from episervo_sim.route_run import lateral_deviation, load_truth_path
+    from episervo.route.folder import load_truth_path
+    from episervo_sim.route_run import lateral_deviation
 
     truth = load_truth_path(out)
     assert lateral_deviation(xy, truth[:, 1:3]).max() < 0.01

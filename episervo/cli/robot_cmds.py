@@ -1,10 +1,13 @@
-"""Commands for a running robot: status, teach, estop (launch, ps, logs, stop: run_cmds)."""
+"""Commands for a running robot: status, teach, estop, teleop (launch, ps, logs, stop:
+run_cmds)."""
 
 from __future__ import annotations
 
 import json
 import sys
+import threading
 
+from ..argtypes import positive_arg
 from ..errors import EpiservoError
 
 
@@ -173,6 +176,20 @@ def cmd_estop(args) -> int:
     return 0
 
 
+def cmd_teleop(args) -> int:
+    import signal
+
+    from episervo.runtime import zenoh_options
+    from episervo.teleop import HeldKeys
+    from episervo_services.teleop import teleop
+
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGHUP):  # a closed terminal too: stop the robot
+        signal.signal(sig, lambda *_: stop.set())
+    keys = HeldKeys(speed_mps=args.speed, turn_radps=args.turn)
+    return teleop(zenoh_options(args), keys, rate_hz=args.rate, stop=stop)
+
+
 def register(sub) -> None:
     from ..runtime import add_zenoh_args
 
@@ -209,3 +226,15 @@ def register(sub) -> None:
         help="seconds to wait for the base's odometry to confirm (default 5)",
     )
     es.set_defaults(func=cmd_estop)
+
+    tp = sub.add_parser(
+        "teleop",
+        help="drive the base by hand from the keyboard (first while its commands flow)",
+        description="w/s forward/back, a/d left/right, q/e turn, space stops, +/- speed, x or "
+        "Esc ends. The robot stops when a key is released or the terminal loses focus.",
+    )
+    add_zenoh_args(tp, identity="teleop")
+    tp.add_argument("--speed", type=positive_arg, default=0.3, help="m/s of a key")
+    tp.add_argument("--turn", type=positive_arg, default=0.6, help="rad/s of a key")
+    tp.add_argument("--rate", type=positive_arg, default=20.0, help="Hz while a key is held")
+    tp.set_defaults(func=cmd_teleop)

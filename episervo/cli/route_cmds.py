@@ -6,9 +6,10 @@ import json
 import sys
 from pathlib import Path
 
-from ..argtypes import pose_arg
+from ..argtypes import pose_arg, positive_arg
 from ..route import KeyPolicy
 from ..errors import ConfigError
+from ..runtime import add_zenoh_args
 from .sim_args import add_sim_args, scenario_from_args
 from .sim_cmds import CLUSTER_HELP
 
@@ -45,6 +46,8 @@ def parse_via(text: str, scenario) -> list[tuple[float, float]]:
 
 
 def cmd_teach(args) -> int:
+    if args.via is None:
+        return _teach_live(args)
     from episervo_sim.route_run import teach_route
 
     sc = scenario_from_args(args)
@@ -64,10 +67,51 @@ def cmd_teach(args) -> int:
     return 0
 
 
+def _teach_live(args) -> int:
+    """``route teach --out ROUTE`` without ``--via``: from the running robot over Zenoh, while
+    it is driven (``episervo teleop``), until Ctrl-C or ``--duration``."""
+    import signal
+    import threading
+
+    from episervo.runtime import zenoh_options
+    from episervo_services.route_teach import teach_live
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    prog = _progress(args)
+    policy = KeyPolicy(max_spacing_m=args.max_spacing, min_shared_fraction=args.min_shared)
+    opt = zenoh_options(args)
+
+    def started() -> None:
+        print(
+            f"teaching a route from robot {opt.robot!r}: drive it (episervo teleop); Ctrl-C "
+            "ends the route where the robot is",
+            file=sys.stderr,
+        )
+
+    route = teach_live(
+        opt,
+        args.out,
+        policy=policy,
+        stop=stop,
+        max_time_s=args.duration,
+        progress=prog,
+        started=started,
+    )
+    if prog:
+        print(file=sys.stderr)
+    print(
+        f"route {route.name}: {len(route.keys)} keys over {route.length_m:.1f} m of odometry "
+        f"({route.teach_time_s:.1f} s) from robot {opt.robot!r} -> {args.out}/"
+    )
+    return 0
+
+
 def cmd_show(args) -> int:
     from episervo.route.folder import load_route
     from episervo_sim.route_plot import key_table, route_figure
-    from episervo_sim.route_run import load_truth_path
+    from episervo.route.folder import load_truth_path
     from episervo_sim.scenario import load_scenario
 
     route = load_route(args.route)
@@ -107,7 +151,7 @@ def _route_and_scenario(args):
 def cmd_repeat(args) -> int:
     from episervo_sim.route_plot import route_figure
     from episervo_sim.route_repeat import repeat_route
-    from episervo_sim.route_run import load_truth_path
+    from episervo.route.folder import load_truth_path
 
     route, sc = _route_and_scenario(args)
     prog = _progress(args)
@@ -164,7 +208,7 @@ def cmd_sweep(args) -> int:
     import numpy as np
 
     from episervo_sim.route_plot import route_figure
-    from episervo_sim.route_run import load_truth_path
+    from episervo.route.folder import load_truth_path
     from episervo_sim.route_sweep import RouteSweepSpec, format_table, run_route_sweep
 
     route, sc = _route_and_scenario(args)
@@ -222,12 +266,24 @@ def register(sub) -> None:
 def _add_teach(rs) -> None:
     t = rs.add_parser(
         "teach",
-        help="teach a route in simulation along via points",
-        description="Drives a smooth path through the via points in the scenario's world "
-        "and takes key images where the view has changed enough (docs/routes.md).",
+        help="teach a route from the running robot while it is driven, or in simulation",
+        description="Takes key images where the view has changed enough (docs/routes.md). "
+        "Without --via: from the running robot over Zenoh while it is driven (episervo "
+        "teleop), until Ctrl-C or --duration. With --via: drives a smooth path through the "
+        "via points in the scenario's world, in process.",
     )
     add_sim_args(t)
-    t.add_argument("--via", required=True, help='"x,y;x,y;..." metres, or "scenario" (its tour)')
+    add_zenoh_args(t, identity="viewer")
+    t.add_argument(
+        "--via", default=None, help='simulation: "x,y;x,y;..." metres, or "scenario" (its tour)'
+    )
+    t.add_argument(
+        "--duration",
+        type=positive_arg,
+        default=None,
+        metavar="S",
+        help="from the robot: end after S s (default: at Ctrl-C)",
+    )
     t.add_argument("--out", required=True, metavar="ROUTE", help="the route folder to write")
     t.add_argument("--speed", type=float, default=0.4, help="teach speed, m/s (default 0.4)")
     t.add_argument("--max-spacing", type=float, default=3.0, help="metres between keys at most")

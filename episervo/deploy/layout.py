@@ -9,6 +9,7 @@
     DIR/zenoh/<node>.json5       one client config per node of the launch (and launch.json5,
                                  the launcher's own session, with the viewer's certificate)
     DIR/clients/operator.json5   for people and tools: e-stop release, teach
+    DIR/clients/teleop.json5     for people and tools: drive the base by hand (episervo teleop)
     DIR/clients/viewer.json5     for people and tools: watch only
 
 Every path inside the files is absolute, so they work from any working directory."""
@@ -21,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..runtime.discovery import PEOPLE
 from ..runtime.options import CLIENT_CONNECT_TIMEOUT_MS
 from . import pki
 from .roles import ROLES, RoleRights, access_control, common_name
@@ -304,7 +306,7 @@ def _write_configs(d: Deployment, roles: list[RoleRights], two_hosts: bool) -> N
             f"The launcher's own session (the {as_role} role: watch only).",
             client_config(root, as_role, endpoints[:1]),
         )
-    for who in ("operator", "viewer"):
+    for who in PEOPLE:
         _json5(
             d.client(who),
             f"For people and tools: the {who} of robot {robot!r}, e.g.\n"

@@ -83,6 +83,13 @@ ROLES: tuple[RoleRights, ...] = (
         does="releases the e-stop, teaches the goal",
     ),
     RoleRights(
+        name="teleop",
+        put=("base/teleop",),
+        serve=(),
+        node=False,
+        does="drives the base by hand (first while its commands flow)",
+    ),
+    RoleRights(
         name="viewer",
         put=(),
         serve=(),

@@ -28,14 +28,14 @@ import logging
 import threading
 import time
 from pathlib import Path
-from typing import Callable
 
 from ..control.types import Twist
 from ..errors import ConfigError
 from ..frames import integrate_body_twist
-from ..messages import EstopMsg, OdometryMsg, PoseMsg, TwistMsg
-from ..runtime import Node, ZenohOptions
+from ..messages import OdometryMsg, PoseMsg, TwistMsg
+from ..runtime import ZenohOptions
 from ..runtime.params import configured
+from .commands import subscribe_safety
 from .device import DeviceNode
 from .latch import Estop, Latch, latch_option
 from .safety import BaseSafety, SafetyConfig
@@ -70,63 +70,6 @@ class BaseDriver(abc.ABC):
 
     def close(self) -> None:
         """Stop the motors and release the device."""
-
-
-def subscribe_safety(
-    node: Node,
-    guard: BaseSafety,
-    lock,
-    now: Callable[[], float],
-    on_command: Callable[[TwistMsg, bool], None] | None = None,
-    on_estop: Callable[[bool, str], str | None] | None = None,
-) -> None:
-    """Feed ``cmd_vel`` and ``estop`` of ``node``'s robot into ``guard`` (under ``lock``, a
-    Lock or Condition shared with whatever reads ``guard``); ``now()`` is the guard's clock,
-    s. Rejected commands are counted and logged (rate-limited); ``on_command(msg, accepted)``
-    runs under the lock after each command. ``on_estop(engage, reason)``, if given, handles
-    each e-stop message instead (taking ``lock`` itself, e.g. :meth:`Estop.set
-    <episervo.drivers.latch.Estop.set>`): it returns None, or why a release was refused
-    (logged so)."""
-
-    def on_cmd(m: TwistMsg) -> None:
-        with lock:
-            ok, why = guard.command(Twist(m.vx, m.vy, m.omega), now())
-            if on_command is not None:
-                on_command(m, ok)
-        if not ok:
-            node.warn_counted("commands_rejected", "rejected command seq %d: %s", m.seq, why)
-
-    def estop_msg(m: EstopMsg, key_engages: bool) -> None:
-        if m.engage != key_engages:  # the key decides; a payload saying otherwise is forged
-            node.warn_counted(
-                "estop_rejected",
-                "e-stop message with engage=%s on %s rejected",
-                m.engage,
-                node.keys.estop_engage if key_engages else node.keys.estop_release,
-            )
-            return
-        refused: str | None = None
-        if on_estop is not None:
-            refused = on_estop(m.engage, m.reason or "")
-        else:
-            with lock:
-                if m.engage:
-                    guard.engage_estop(m.reason or "")
-                else:
-                    guard.release_estop()
-        if refused is not None:
-            node.warn_counted("estop_release_refused", "e-stop release refused: %s", refused)
-            return
-        node.warn_counted(
-            "estop_" + ("engaged" if m.engage else "released"),
-            "e-stop %s%s",
-            "ENGAGED" if m.engage else "released",
-            f": {m.reason}" if m.engage and m.reason else "",
-        )
-
-    node.subscribe(node.keys.cmd_vel, TwistMsg, on_cmd)
-    node.subscribe(node.keys.estop_engage, EstopMsg, lambda m: estop_msg(m, True))
-    node.subscribe(node.keys.estop_release, EstopMsg, lambda m: estop_msg(m, False))
 
 
 class BaseNode(DeviceNode):
@@ -274,6 +217,7 @@ class BaseNode(DeviceNode):
             self.now,
             self._on_command,
             self.estop.set,
+            teleop=self.clock == "realtime",
         )
         self.pub_odom = self.publisher(self.keys.odom)
         self.pub_pose = (

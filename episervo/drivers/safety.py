@@ -8,7 +8,11 @@ Rules (docs/protocol.md, "Safety"):
 - accepted commands are clamped to the limits and the output is rate limited (acceleration);
 - the e-stop latches: output zero until an explicit release, commands meanwhile are ignored;
 - a fault of the device (``fault``, e.g. its odometry silent): output zero while it lasts,
-  not latched; motion then resumes from zero, within the acceleration limits.
+  not latched; motion then resumes from zero, within the acceleration limits;
+- teleoperation first: while a person's teleop commands flow (one accepted within the
+  deadman time), the controller's are ignored, counted; once they stop for that long the
+  controller's are taken again (as twist_mux arbitrates on ROS robots). The deadman, the
+  limits and the e-stop hold for both alike.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ SAFETY_AT_START = "is a safety rule of the base, read at start (the run records 
 DEADMAN_BOUND_S = 5.0
 #: the highest reject_factor a configuration may give
 REJECT_FACTOR_BOUND = 10.0
+#: why a controller's command was not taken: a person teleoperates
+TELEOPERATED = "teleoperated: a person's commands take priority while they flow"
 
 
 @dataclass(frozen=True)
@@ -74,11 +80,20 @@ class BaseSafety:
             "ignored_estop": 0,
             "timeouts": 0,
             "fault_zero": 0,
+            "teleop_accepted": 0,
+            "ignored_teleop": 0,
         }
         self._timed_out = True
+        self._last_teleop_time: float | None = None
 
-    def command(self, cmd: Twist, now: float) -> tuple[bool, str]:
-        """Offer a command at time ``now`` (seconds); returns (accepted, reason)."""
+    def teleoperated(self, now: float) -> bool:
+        """True while teleop commands flow: one accepted within the deadman time."""
+        t = self._last_teleop_time
+        return t is not None and now - t <= self.config.timeout_s
+
+    def command(self, cmd: Twist, now: float, teleop: bool = False) -> tuple[bool, str]:
+        """Offer a command at time ``now`` (seconds): the controller's, or a person's
+        (``teleop``), which takes priority while it flows. Returns (accepted, reason)."""
         vals = (cmd.vx, cmd.vy, cmd.omega)
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
             self.counters["rejected_nonfinite"] += 1
@@ -90,6 +105,12 @@ class BaseSafety:
         if self.estopped:
             self.counters["ignored_estop"] += 1
             return False, "e-stop latched"
+        if teleop:
+            self._last_teleop_time = now
+            self.counters["teleop_accepted"] += 1
+        elif self.teleoperated(now):
+            self.counters["ignored_teleop"] += 1
+            return False, TELEOPERATED
         self._cmd = cmd
         self._last_cmd_time = now
         self.counters["accepted"] += 1

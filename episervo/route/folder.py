@@ -39,6 +39,9 @@ from ..errors import CalibrationError, ConfigError
 
 VERSION = 1
 ROUTE_FILE = "route.toml"
+#: the teach run's ground-truth path (simulation only): a repeat's lateral deviation is
+#: measured from it
+TRUTH_FILE = "truth_path.csv"
 ROUTE_FIELDS = {
     "version",
     "name",
@@ -123,6 +126,26 @@ def save_route(route: Route, folder: str | Path) -> Path:
     )
     route.folder = out
     return path
+
+
+def save_truth_path(folder: str | Path, t_s: np.ndarray, poses: np.ndarray) -> Path:
+    """Write the teach run's ground truth (simulation only) beside its route: (T,) times,
+    s, and (T, 3) poses x m, y m, theta rad, as ``truth_path.csv``; returns its path."""
+    path = Path(folder) / TRUTH_FILE
+    np.savetxt(
+        path,
+        np.column_stack([np.asarray(t_s, float), np.asarray(poses, float)]),
+        delimiter=",",
+        header="t_s,x_m,y_m,theta_rad (the teach run's ground truth)",
+        comments="# ",
+    )
+    return path
+
+
+def load_truth_path(folder: str | Path) -> np.ndarray | None:
+    """(T, 4) t, x, y, theta of the teach run's ground truth, or None (a route of a robot)."""
+    p = Path(folder) / TRUTH_FILE
+    return np.loadtxt(p, delimiter=",", ndmin=2) if p.is_file() else None
 
 
 def load_route(folder: str | Path, camera: Camera | None = None) -> Route:

@@ -4,7 +4,7 @@ given no endpoint (``--connect``) and no Zenoh config (``--config``).
 The launch is the newest live one of this checkout (:mod:`.runs`), or the one named by
 ``--run DIR`` or ``--robot NAME``. A secure launch (every launch unless ``--insecure``) is
 joined with the client config of its deployment: ``clients/<role>.json5`` for people and
-tools (``--as operator|viewer``), ``zenoh/<name>.json5`` for a node of the launch."""
+tools (``--as operator|teleop|viewer``), ``zenoh/<name>.json5`` for a node of the launch."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from ..errors import ConfigError
 from .runs import live_records, records
 
 #: the identities a person or a tool may take in a secure launch (``--as``)
-PEOPLE = ("operator", "viewer")
+PEOPLE = ("operator", "teleop", "viewer")
 
 
 class NoLaunchFound(ConfigError):

@@ -37,6 +37,8 @@ class Keys:
         self.desired_set = f"{r}/tracker/desired/set"
         self.state = f"{r}/controller/state"
         self.cmd_vel = f"{r}/base/cmd_vel"
+        # a person's commands (`episervo teleop`): priority over cmd_vel while they flow
+        self.teleop = f"{r}/base/teleop"
         self.odom = f"{r}/base/odom"
         # engage and release on separate keys, so that access control can tell them apart:
         # anyone on the robot may engage, only an operator may release

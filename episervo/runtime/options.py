@@ -100,8 +100,8 @@ def add_zenoh_args(p: argparse.ArgumentParser, identity: str | None = None) -> N
         dest="identity",
         default=identity,
         metavar="ROLE",
-        help="in a secure launch, the identity to join as: operator or viewer for people and "
-        f"tools, a node's name for a node (default: {identity})",
+        help="in a secure launch, the identity to join as: operator, teleop or viewer for people "
+        f"and tools, a node's name for a node (default: {identity})",
     )
     g.add_argument(
         "--run-dir",

@@ -1,0 +1,136 @@
+"""``episervo route teach`` on a live robot: key images from its camera over Zenoh while it
+is driven (``episervo teleop``, or a script on the teleop role), until stopped.
+
+A tool node: it asks for the camera's calibration, follows ``camera/image`` (the newest
+image each time it is ready: tracking against the last key takes longer than a frame on a
+small computer, and a frame passed over loses nothing a key needs), ``base/odom`` and, in
+simulation, ``sim/pose``. Each image is taken with the newest odometry pose at its arrival
+(the odometry and the camera run on clocks of their own; at 0.3 m/s a frame of 30 Hz is
+1 cm). :class:`~episervo.route.teacher.KeyTeacher` decides the keys. Stopped (Ctrl-C,
+SIGTERM, ``max_time_s``), it makes the last frame the route's end and writes the folder, with
+the ground-truth path when the simulation gave one. The path since the last key follows
+every odometry message, not only the frames tracked: on a loaded computer the tracking falls
+behind, and a corner passed meanwhile still takes its key at the next frame."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from episervo.errors import ConfigError
+from episervo.messages import CalibrationMsg, ImageMsg, OdometryMsg, PoseMsg
+from episervo.route import KeyPolicy
+from episervo.route.folder import Route, save_route, save_truth_path
+from episervo.route.teacher import KeyTeacher
+from episervo.runtime import Node, ZenohOptions, as_tool
+
+
+class _Motion:
+    """What the robot's odometry and (in simulation) ground truth say between the frames,
+    filled by the subscriptions, read by the teach loop."""
+
+    def __init__(self, node: Node):
+        self.lock = threading.Lock()
+        self.t0 = time.monotonic()
+        self.odom: tuple[float, float, float] | None = None
+        self.between: list[tuple[float, float, float]] = []  # the odometry since the last frame
+        self.truth: list[tuple[float, float, float, float]] = []  # (t s, x, y, theta)
+        node.subscribe(node.keys.odom, OdometryMsg, self._on_odom)
+        node.subscribe(node.keys.pose, PoseMsg, self._on_pose)
+
+    def _on_odom(self, m: OdometryMsg) -> None:
+        with self.lock:
+            self.odom = (m.x, m.y, m.theta)
+            if len(self.between) < 10_000:  # bounded: a minute at 100 Hz between two frames
+                self.between.append(self.odom)
+
+    def _on_pose(self, m: PoseMsg) -> None:
+        with self.lock:
+            if len(self.truth) < 2_000_000:  # bounded: 11 hours at 50 Hz
+                self.truth.append((time.monotonic() - self.t0, m.x, m.y, m.theta))
+
+    def take(self):
+        """(odometry pose or None, ground-truth pose or None, the odometry passed since)."""
+        with self.lock:
+            passed, self.between = self.between, []
+            return self.odom, (self.truth[-1][1:] if self.truth else None), passed
+
+    def truth_path(self) -> np.ndarray:
+        with self.lock:
+            return np.asarray(self.truth, dtype=float).reshape(-1, 4)
+
+
+def teach_live(
+    opt: ZenohOptions,
+    out: str | Path,
+    *,
+    name: str | None = None,
+    policy: KeyPolicy | None = None,
+    stop: threading.Event | None = None,
+    max_time_s: float | None = None,
+    progress: Callable[[str], None] | None = None,
+    tracker_config=None,
+    started: Callable[[], None] | None = None,
+) -> Route:
+    """Teach until ``stop`` is set (or ``max_time_s`` of wall time); write and return the
+    route. ``started()`` is called once the camera has answered. ConfigError when no camera
+    answers with its calibration, or no image came."""
+    stop = stop or threading.Event()
+    with Node("route-teach", as_tool(opt), stop=stop, liveliness=False) as node:
+        cal = node.query_message(node.keys.calibration, CalibrationMsg, 15.0)
+        if cal is None:
+            raise ConfigError(
+                f"no camera answered on {node.keys.calibration} within 15 s (is the robot's "
+                "camera running? `episervo status` lists its nodes)"
+            )
+        if started is not None:
+            started()
+        teacher = KeyTeacher(cal.to_camera(), tracker_config, policy)
+        motion = _Motion(node)
+        images = node.latest(node.keys.image, ImageMsg, max_bytes=ImageMsg.MAX_BYTES)
+        timer = threading.Timer(max_time_s or 0.0, stop.set)
+        timer.daemon = True
+        if max_time_s is not None:
+            timer.start()
+        _follow(node, teacher, motion, images, progress)
+        timer.cancel()
+        if teacher.frames == 0:
+            raise ConfigError(
+                f"no camera image with odometry came on {node.keys.image} (is the base running?)"
+            )
+        route = teacher.finish(name or Path(out).name)
+        path = motion.truth_path()
+    save_route(route, out)
+    if len(path) >= 2:
+        save_truth_path(out, path[:, 0], path[:, 1:])
+    return route
+
+
+def _follow(node: Node, teacher: KeyTeacher, motion: _Motion, images, progress) -> None:
+    """Each newest image to the teacher with the odometry, until the node stops."""
+    cam, last_print = teacher.camera, 0.0
+    while not node.stop.is_set():
+        m = images.recv()
+        if m is None:
+            return
+        pose, here, passed = motion.take()
+        if pose is None:
+            continue  # no odometry yet: a key needs its pose
+        img = m.to_array()
+        if img.shape != (cam.height, cam.width):
+            node.warn_counted(
+                "image_wrong_size", "image of %s, not the calibration's size", img.shape
+            )
+            continue
+        if teacher.frames:  # the path between frames (a corner the tracking missed)
+            for p in passed:
+                teacher.odometry(p)
+        why = teacher.frame(img, pose, time.monotonic() - motion.t0, here)
+        if progress and (why or time.monotonic() - last_print > 1.0):
+            last_print = time.monotonic()
+            said = f"; key {len(teacher.keys) - 1}: {why}" if why else ""
+            progress(f"teach: {teacher.frames} frames, {len(teacher.keys)} keys{said}")
