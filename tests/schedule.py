@@ -19,11 +19,13 @@ LONGEST_FIRST = (
     "test_render_track.py",  # 47
     "test_route_node.py",  # 31
     "test_fleet.py",  # 30
+    "test_route_teach.py",  # 20
     "test_errors.py",  # 24
     "test_params.py",  # 21
     "test_deploy.py",  # 21
     "test_capture.py",  # 20
     "test_drivers.py",  # 17
+    "test_teleop.py",  # 9
     "test_recording.py",  # 16
     "test_cli.py",  # 14
     "test_viewer.py",  # 14

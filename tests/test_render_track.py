@@ -1,5 +1,6 @@
 """Rendering virtual camera and OpenCV tracker: geometry, ground truth, precision, bad frames."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -559,9 +560,11 @@ def test_a_scenario_builds_its_calibration_file_from_any_directory(tmp_path, mon
 
 @pytest.mark.slow
 def test_closed_loop_through_a_distorted_camera_from_an_opencv_calibration():
-    """The paper's run rendered through the unified camera of an OpenCV omnidir file (k1
-    -0.2, p1 0.001, skew): within 1 cm and 0.1 deg, and the world point seen at a pixel
-    lands back on that pixel through the distortion."""
+    """The paper's loop rendered through the unified camera of an OpenCV omnidir file (k1
+    -0.2, p1 0.001, skew), from the tests' nearer start (every phase, in half the frames of
+    the paper's start; the paper's own start is the golden rendered run above): within 1 cm
+    and 0.1 deg, and the world point seen at a pixel lands back on that pixel through the
+    distortion."""
     from episervo.camera import UnifiedCamera
     from episervo_sim.runner import run_scenario
 
@@ -573,6 +576,7 @@ def test_closed_loop_through_a_distorted_camera_from_an_opencv_calibration():
     P = rend.world_points(sc.start, px)
     back = cam.project(world_to_mirror(P, sc.start, sc.camera.height))
     np.testing.assert_allclose(back, px, atol=1e-6)
-    m = run_scenario(sc.with_run(features="rendered")).metrics
+    near = dataclasses.replace(sc, start=(2.0, 1.5, math.radians(20.0)))  # NEAR_START
+    m = run_scenario(near.with_run(features="rendered")).metrics
     assert m["converged"] and m["verdict"] == "DONE", m["reason"]
     assert m["position_error_m"] <= 0.01 and abs(m["heading_error_deg"]) <= 0.1, m
