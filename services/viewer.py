@@ -40,6 +40,7 @@ from episervo.foxglove.scene import (
 )
 from episervo.foxglove.sink import ChannelSink
 from episervo.messages import CalibrationMsg, ImageMsg, MatchesMsg
+from episervo.route.folder import key_poses
 from episervo.runtime import Node, node_parser, run_node
 
 log = logging.getLogger("episervo")
@@ -319,6 +320,12 @@ def parser():
         help="serve a --host beyond loopback (no client is authenticated: prefer a tunnel)",
     )
     p.add_argument("--name", default="viewer", help="node name (status key)")
+    p.add_argument(
+        "--route",
+        default=None,
+        metavar="ROUTE",
+        help="a route folder: its keys in the scene, the one being servoed to marked",
+    )
     return p
 
 
@@ -335,8 +342,9 @@ def _read(path: str | None, what: str) -> bytes | None:
 def make(a, opt, stop) -> ViewerNode:
     if not 0 <= a.port <= 65535:
         raise ConfigError(f"--port must be 0-65535, got {a.port}")
+    keys = key_poses(a.route) if a.route else ()
     try:
-        view = ViewOptions(jpeg_quality=a.jpeg_quality, max_conics=a.conics)
+        view = ViewOptions(jpeg_quality=a.jpeg_quality, max_conics=a.conics, route_keys=keys)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     options = ViewerOptions(

@@ -818,3 +818,62 @@ def test_seq_gaps_are_losses_only_on_keys_that_number_every_message():
         g.add("episervo/r/tracker/matches", m.encode())
     assert g.missed == {"episervo/r/camera/image": 3}
     assert g.answer_gaps == {"episervo/r/tracker/matches": 2}
+
+
+def test_an_export_of_a_repeat_draws_the_route_and_marks_the_key_being_servoed_to(tmp_path):
+    """`export foxglove --route ROUTE` of a recording with the route node's states: the
+    scene holds the route's keys (an arrow at each pose, a line through them), those behind
+    the current key green, the current one yellow and larger, those ahead grey; the route
+    channel has a row per state, valid against its schema."""
+    from foxglove_client import protobuf_class
+    from mcap.reader import make_reader
+
+    from episervo.camera import default_camera
+    from episervo.foxglove import ViewOptions, export_foxglove
+    from episervo.messages import RouteStateMsg
+    from episervo.route.folder import Route, RouteKey, key_poses, save_route
+
+    cam = default_camera(64, 64)
+    poses = [(0.0, 0.0, 0.0), (1.0, 0.0, 0.5), (1.5, 1.0, 1.5)]
+    keys = [
+        RouteKey(image=f"key_{i}.png", t_s=i, pose_odom=p, chosen="x") for i, p in enumerate(poses)
+    ]
+    route = Route(name="r", keys=keys, camera=cam, images=[np.zeros((64, 64), np.uint8)] * 3)
+    save_route(route, tmp_path / "route")
+    assert key_poses(tmp_path / "route") == tuple(poses)
+    p = tmp_path / "rep.mcap"
+    r = McapRecorder(p)
+    for i in range(4):
+        t = 1_000_000_000 + i * 600_000_000
+        r.write("episervo/t/base/odom", odometry(0.4 * i, i).encode(), t)
+        state = RouteStateMsg(
+            stamp=0.6 * i,
+            route="r",
+            key=min(i, 1),
+            keys_total=3,
+            phase="EN_ROUTE",
+            desired_stamp=0.0,
+            switches=min(i, 1),
+            reason="within reach" if i else "",
+        )
+        r.write("episervo/t/route/state", state.encode(), t + 1)
+    r.close()
+    out = export_foxglove(
+        p, tmp_path / "fox.mcap", ViewOptions(route_keys=key_poses(tmp_path / "route"))
+    )
+    assert out["skipped"] == 0
+    checked = check_foxglove_file(tmp_path / "fox.mcap")
+    assert checked["episervo.view.Route"] == 4
+    with open(tmp_path / "fox.mcap", "rb") as f:
+        scenes = [(s.data, m.data) for s, c, m in make_reader(f).iter_messages(topics=["/t/scene"])]
+    cls = protobuf_class("foxglove.SceneUpdate", scenes[-1][0])
+    ent = {e.id: e for e in cls.FromString(scenes[-1][1]).entities}["t/route"]
+    assert [(a.pose.position.x, a.pose.position.y) for a in ent.arrows] == [p[:2] for p in poses]
+    assert len(ent.lines) == 1 and len(ent.lines[0].points) == 3
+
+    def rgb(c):
+        return (round(c.r, 3), round(c.g, 3), round(c.b, 3))
+
+    green, yellow, grey = (0.2, 0.9, 0.3), (1.0, 0.85, 0.1), (0.8, 0.8, 0.8)  # primitives.py
+    assert [rgb(a.color) for a in ent.arrows] == [green, yellow, grey]
+    assert ent.arrows[1].shaft_length > ent.arrows[0].shaft_length

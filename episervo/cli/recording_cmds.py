@@ -197,8 +197,13 @@ def cmd_export(args) -> int:
         from .bag_cmds import cmd_export_ros2
 
         return cmd_export_ros2(args)
+    from ..route.folder import key_poses
+
+    keys = key_poses(args.route) if args.route else ()
     try:
-        opts = ViewOptions(image_format=args.images, jpeg_quality=args.jpeg_quality)
+        opts = ViewOptions(
+            image_format=args.images, jpeg_quality=args.jpeg_quality, route_keys=keys
+        )
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     if Path(args.output).exists() and not args.force:
@@ -346,6 +351,12 @@ def _add_export(sub) -> None:
         help="how raw recorded images are compressed (compressed ones pass through)",
     )
     ex.add_argument("--jpeg-quality", type=int, default=90, metavar="Q", help="1-100")
+    ex.add_argument(
+        "--route",
+        default=None,
+        metavar="ROUTE",
+        help="foxglove: the repeated route's folder, its keys drawn in the scene",
+    )
     ex.add_argument(
         "--force", action="store_true", help="overwrite OUT (ros2: an existing rosbag2 folder)"
     )

@@ -1,6 +1,6 @@
 """The plot channels of the view: plain JSON objects with their JSON Schemas
 (:data:`PLOT_SCHEMAS`, declared by the export and the live view), one row per tracker frame,
-controller state, velocity command and odometry message."""
+controller state, velocity command, odometry message and route state."""
 
 from __future__ import annotations
 
@@ -9,10 +9,11 @@ import typing
 
 import numpy as np
 
-from ..messages import ControllerStateMsg, MatchesMsg, OdometryMsg, TwistMsg
+from ..messages import ControllerStateMsg, MatchesMsg, OdometryMsg, RouteStateMsg, TwistMsg
 
 PHASES: tuple[str, ...] = typing.get_args(typing.get_type_hints(ControllerStateMsg)["phase"])
 TRACKER_STATES: tuple[str, ...] = typing.get_args(typing.get_type_hints(MatchesMsg)["status"])
+ROUTE_PHASES: tuple[str, ...] = typing.get_args(typing.get_type_hints(RouteStateMsg)["phase"])
 
 
 def _n(x) -> float | None:
@@ -94,6 +95,25 @@ PLOT_SCHEMAS: dict[str, dict] = {
         },
         "required": ["x", "y", "theta_deg", "estop", "timed_out"],
     },
+    "route": {
+        "title": "episervo.view.Route",
+        "type": "object",
+        "properties": {
+            "route": {"type": "string"},
+            "key": {"type": "integer", "description": "the key being servoed to, from 0"},
+            "keys_total": {"type": "integer"},
+            "progress": _num("the key being servoed to over the last key (0-1)"),
+            "phase": {"type": "string", "enum": list(ROUTE_PHASES)},
+            "phase_index": {
+                "type": "integer",
+                "description": "index in " + ", ".join(ROUTE_PHASES),
+            },
+            "switches": {"type": "integer"},
+            "reason": {"type": "string", "description": "why the last switch was made"},
+            "lost": {"type": ["string", "null"], "description": "LOST at key k: why"},
+        },
+        "required": ["route", "key", "keys_total", "phase", "switches"],
+    },
 }
 
 
@@ -162,4 +182,19 @@ def odometry_row(msg: OdometryMsg) -> dict:
         "omega": _n(msg.omega),
         "estop": msg.estop,
         "timed_out": msg.timed_out,
+    }
+
+
+def route_row(msg: RouteStateMsg) -> dict:
+    """The ``route`` channel's row of one route state."""
+    return {
+        "route": msg.route,
+        "key": msg.key,
+        "keys_total": msg.keys_total,
+        "progress": _n(msg.key / max(1, msg.keys_total - 1)),
+        "phase": msg.phase,
+        "phase_index": ROUTE_PHASES.index(msg.phase),
+        "switches": msg.switches,
+        "reason": msg.reason,
+        "lost": msg.lost,
     }

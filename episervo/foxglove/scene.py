@@ -18,12 +18,15 @@ topic                       schema                     what
 ``tf``                      foxglove.FrameTransforms   world -> <robot>/base_link (odometry),
                                                        base_link -> <robot>/camera
 ``scene``                   foxglove.SceneUpdate       the robot, its path, the true path
-                                                       (simulation)
+                                                       (simulation); a route's keys (given
+                                                       to the view), the current one marked
 ``controller``              JSON (episervo.view.*)     phase, xi, log10 xi, s, pairs, command,
                                                        heading and distance estimates
 ``tracker``                 JSON                       status, reason, pairs, compute time
 ``command``                 JSON                       the velocity command sent to the base
 ``odometry``                JSON                       pose, velocity, e-stop, timed out
+``route``                   JSON                       the key a repeat servoes to, phase,
+                                                       switches, a loss
 ==========================  =========================  ======================================
 
 The plot channels' rows and schemas are in :mod:`.plots`, the image annotations (and their
@@ -48,11 +51,20 @@ from ..messages import (
     MatchesMsg,
     OdometryMsg,
     PoseMsg,
+    RouteStateMsg,
     TwistMsg,
 )
 from .annotations import image_annotations
-from .plots import PLOT_SCHEMAS, command_row, controller_row, odometry_row, plot_schema, tracker_row
-from .primitives import GREY, PATH, TRUTH
+from .plots import (
+    PLOT_SCHEMAS,
+    command_row,
+    controller_row,
+    odometry_row,
+    plot_schema,
+    route_row,
+    tracker_row,
+)
+from .primitives import GREEN, GREY, PATH, TRUTH, YELLOW
 from .primitives import quat_z as _quat_z
 from .primitives import stamp as _stamp
 
@@ -66,6 +78,7 @@ FEEDS: dict[str, type] = {
     "base/cmd_vel": TwistMsg,
     "base/odom": OdometryMsg,
     "sim/pose": PoseMsg,
+    "route/state": RouteStateMsg,
 }
 
 #: the scene (robot and path) is sent at most this often, s
@@ -76,12 +89,16 @@ SCENE_PERIOD_S = 1.0
 class ViewOptions:
     """image_format: jpeg or png for images that arrive raw. jpeg_quality: 1-100.
     max_conics: bi-conics drawn (evenly chosen by track id; each costs 121 projections).
-    path_points: poses kept for the path (older ones thinned out)."""
+    path_points: poses kept for the path (older ones thinned out). route_keys: the key poses
+    of the route being repeated ((x m, y m, theta rad) each, the teach run's odometry frame,
+    drawn in the world frame: the same on a simulated robot, offset on a robot whose
+    odometry started elsewhere), from its route.toml; empty: none drawn."""
 
     image_format: str = "jpeg"
     jpeg_quality: int = 80
     max_conics: int = 24
     path_points: int = 4000
+    route_keys: tuple[tuple[float, float, float], ...] = ()
 
     def __post_init__(self):
         if self.image_format not in ("jpeg", "png"):
@@ -126,6 +143,7 @@ class SceneBuilder:
         self.phase = Phase.ALIGN.value
         self.path, self.truth = _Path(self.opt.path_points), _Path(self.opt.path_points)
         self.odom: OdometryMsg | None = None
+        self.route: RouteStateMsg | None = None
         self._handlers = {
             "camera/calibration": self.calibration,
             "tracker/matches": self.matches_msg,
@@ -133,6 +151,7 @@ class SceneBuilder:
             "base/cmd_vel": self.command,
             "base/odom": self.odometry,
             "sim/pose": self.true_pose,
+            "route/state": self.route_state,
         }
 
     def topic(self, name: str) -> str:
@@ -195,6 +214,10 @@ class SceneBuilder:
         self.truth.add(msg.x, msg.y)
         return []
 
+    def route_state(self, msg: RouteStateMsg) -> list:
+        self.route = msg
+        return [(self.topic("route"), route_row(msg))]
+
     # ---------------------------------------------------------------- outputs
     def scene(self, stamp: float) -> list:
         """The robot (a box and an arrow in its own frame) and its paths (world frame)."""
@@ -241,7 +264,38 @@ class SceneBuilder:
                         ],
                     )
                 )
+        if self.opt.route_keys:
+            ents.append(self._route_entity(ts))
         return [(self.topic("scene"), fg.SceneUpdate(entities=ents))]
+
+    def _route_entity(self, ts) -> fg.SceneEntity:
+        """The route's keys in the world frame: a line through them, an arrow at each (its
+        heading), green behind the key being servoed to, grey ahead, the current one
+        yellow and larger (all grey before the route node has said where it is)."""
+        keys = self.opt.route_keys
+        at = self.route.key if self.route is not None else -1
+        arrows = []
+        for i, (x, y, th) in enumerate(keys):
+            big = i == at
+            arrows.append(
+                fg.ArrowPrimitive(
+                    pose=fg.Pose(position=fg.Vector3(x=x, y=y, z=0.05), orientation=_quat_z(th)),
+                    shaft_length=0.3 if big else 0.15,
+                    shaft_diameter=0.04 if big else 0.02,
+                    head_length=0.12 if big else 0.06,
+                    head_diameter=0.1 if big else 0.05,
+                    color=YELLOW if big else GREEN if i < at else GREY,
+                )
+            )
+        line = fg.LinePrimitive(
+            type=fg.LinePrimitiveLineType.LineStrip,
+            thickness=0.01,
+            color=GREY,
+            points=[fg.Point3(x=x, y=y, z=0.02) for x, y, _ in keys],
+        )
+        return fg.SceneEntity(
+            timestamp=ts, frame_id="world", id=f"{self.robot}/route", arrows=arrows, lines=[line]
+        )
 
     def image(
         self, msg: ImageMsg | CompressedImageMsg | CompressedVideoMsg, name: str = "camera/image"

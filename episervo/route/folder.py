@@ -182,6 +182,12 @@ def load_route(folder: str | Path, camera: Camera | None = None) -> Route:
     )
 
 
+def key_poses(folder: str | Path) -> tuple[tuple[float, float, float], ...]:
+    """The odometry pose of each key of the route in ``folder`` (checked as
+    :func:`load_route` checks it): what a view draws."""
+    return tuple(k.pose_odom for k in load_route(folder).keys)
+
+
 def _head(head, src: str) -> dict:
     """The checked [route] table."""
     if not isinstance(head, dict):
