@@ -580,3 +580,18 @@ def test_closed_loop_through_a_distorted_camera_from_an_opencv_calibration():
     m = run_scenario(near.with_run(features="rendered")).metrics
     assert m["converged"] and m["verdict"] == "DONE", m["reason"]
     assert m["position_error_m"] <= 0.01 and abs(m["heading_error_deg"]) <= 0.1, m
+
+
+def test_a_still_view_keeps_its_pairs(world, paper):
+    """The same image bit for bit (a still robot, a noise-free camera: a key image taught
+    where the robot stands) keeps its pairs: every planar essential matrix explains a view
+    that has not moved, where the minimal solver finds none."""
+    cam, _, rend = world
+    img = rend.render((2.0, 1.5, 0.0))
+    trk = PanoramicTracker(cam, img)
+    for _ in range(3):
+        m = trk.step(img)
+        assert m.status is TrackerStatus.OK and m.n >= 100, (m.n, m.reason)
+        assert np.abs(m.current_px - m.desired_px).max() < 1e-6
+    m = trk.step(rend.render((2.02, 1.5, 0.01)))  # and then it moves
+    assert m.status is TrackerStatus.OK and m.n >= 100

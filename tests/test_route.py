@@ -288,3 +288,38 @@ def test_a_route_command_with_bad_input_says_it_in_one_line_and_exits_2(
     err = capsys.readouterr().err.strip()
     assert expected in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "x").exists()  # nothing written
+
+
+def test_a_live_teach_takes_the_start_a_key_past_a_corner_and_the_end():
+    """KeyTeacher on rendered frames of a path with a corner, the tracker busy (one frame
+    tracked every 0.3 m) while the odometry comes every 5 cm: the corner still takes a
+    key at the first frame past it, and every pairs count is against what the key shares."""
+    from episervo.route.teacher import KeyTeacher
+    from episervo_sim.render import CatadioptricRenderer, build_scene
+    from episervo_sim.scenario import load_scenario
+    from episervo_sim.world import hall_scene
+
+    sc = load_scenario("paper")
+    cam = sc.camera.build()
+    rend = CatadioptricRenderer(cam, build_scene(hall_scene(sc.world)), sc.camera.height)
+    path = [(2.0 + 0.05 * i, 1.5, 0.0) for i in range(21)]  # 1 m forward
+    path += [(3.0, 1.5 + 0.05 * i, 0.0) for i in range(1, 13)]  # then 0.6 m left
+    teacher = KeyTeacher(cam)
+    whys = []
+    for i, pose in enumerate(path):
+        if i % 6 == 0 or i == len(path) - 1:
+            whys.append(teacher.frame(rend.render(pose), pose, 0.1 * i, pose))
+        else:
+            teacher.odometry(pose)
+    route = teacher.finish("corner")
+    chosen = [k.chosen for k in route.keys]
+    assert chosen[0] == "start" and route.keys[-1].pose_odom == path[-1], chosen  # ends here
+    assert any(c.startswith("turn") for c in chosen), chosen
+    assert not any("last key's 0 features" in c for c in chosen), chosen
+    turn = next(k for k in route.keys if k.chosen.startswith("turn"))
+    assert turn.pose_odom[1] > 1.5  # past the corner, not before it
+    assert route.length_m == pytest.approx(1.6, abs=1e-9)
+    assert [k.image for k in route.keys] == [f"key_{i:03d}.png" for i in range(len(route.keys))]
+    assert len(route.images) == len(route.keys) and route.images[0].shape == (cam.height, cam.width)
+    with pytest.raises(ValueError, match="expected"):
+        teacher.frame(np.zeros((10, 10), np.uint8), path[-1], 9.0)

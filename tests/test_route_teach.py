@@ -14,30 +14,8 @@ from conftest import wait_for
 ROOT = Path(__file__).resolve().parents[1]
 START = (2.0, 1.5, 0.0)
 
-LAUNCH = f"""
-[launch]
-robot = "sim"
-max_wall_s = 300
-
-[[process]]
-name = "router"
-role = "router"
-module = "episervo_services.router"
-args = ["--listen", "{{connect}}"]
-restart = "always"
-
-[[process]]
-name = "base"
-role = "base"
-module = "episervo_services.base"
-args = ["--scenario", "paper", "--clock", "realtime", "--start", "{START[0]},{START[1]},{START[2]}"]
-
-[[process]]
-name = "camera"
-role = "camera"
-module = "episervo_services.camera"
-args = ["--scenario", "paper", "--clock", "realtime", "--rate", "15"]
-"""
+#: the shipped teaching launch (router, realtime base and camera, no controller)
+LAUNCH = ROOT / "deploy" / "teach.toml"
 
 
 @pytest.mark.slow
@@ -58,7 +36,9 @@ def test_a_route_taught_live_with_scripted_teleop_repeats_to_within_1_cm(tmp_pat
             self.rc = launch(str(path), out=str(self.out), quiet=True, stop=self.stop_event)
 
     path, out, folder = tmp_path / "teach.toml", tmp_path / "run", tmp_path / "route"
-    path.write_text(LAUNCH)
+    text = LAUNCH.read_text()
+    assert f'"--start", "{START[0]:g},{START[1]:g},{START[2]:g}"' in text  # where it starts
+    path.write_text(text)
     with Secure(path, out):
         connect_of(out)
         assert wait_for(lambda: (out / "pids.json").exists(), 120)
