@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
+import cv2
 import numpy as np
 
 from episervo.errors import ConfigError
@@ -39,8 +40,12 @@ class _Motion:
         self.odom: tuple[float, float, float] | None = None
         self.between: list[tuple[float, float, float]] = []  # the odometry since the last frame
         self.truth: list[tuple[float, float, float, float]] = []  # (t s, x, y, theta)
+        #: the newest image, with the odometry, ground truth and time at its arrival: the
+        #: route's end is the robot's last view, not the last one the tracking got to
+        self.newest: tuple | None = None
         node.subscribe(node.keys.odom, OdometryMsg, self._on_odom)
         node.subscribe(node.keys.pose, PoseMsg, self._on_pose)
+        node.subscribe(node.keys.image, ImageMsg, self._on_image, max_bytes=ImageMsg.MAX_BYTES)
 
     def _on_odom(self, m: OdometryMsg) -> None:
         with self.lock:
@@ -52,6 +57,12 @@ class _Motion:
         with self.lock:
             if len(self.truth) < 2_000_000:  # bounded: 11 hours at 50 Hz
                 self.truth.append((time.monotonic() - self.t0, m.x, m.y, m.theta))
+
+    def _on_image(self, m: ImageMsg) -> None:
+        with self.lock:
+            if self.odom is not None:
+                here = self.truth[-1][1:] if self.truth else None
+                self.newest = (m, self.odom, time.monotonic() - self.t0, here)
 
     def take(self):
         """(odometry pose or None, ground-truth pose or None, the odometry passed since)."""
@@ -102,7 +113,13 @@ def teach_live(
             raise ConfigError(
                 f"no camera image with odometry came on {node.keys.image} (is the base running?)"
             )
-        route = teacher.finish(name or Path(out).name)
+        final = None
+        if motion.newest is not None:  # the robot's last view ends the route
+            m, pose, t, here = motion.newest
+            img = _grey(m.to_array())
+            if img.shape == (teacher.camera.height, teacher.camera.width):
+                final = (img, pose, t, here)
+        route = teacher.finish(name or Path(out).name, final=final)
         path = motion.truth_path()
     save_route(route, out)
     if len(path) >= 2:
@@ -120,7 +137,7 @@ def _follow(node: Node, teacher: KeyTeacher, motion: _Motion, images, progress) 
         pose, here, passed = motion.take()
         if pose is None:
             continue  # no odometry yet: a key needs its pose
-        img = m.to_array()
+        img = _grey(m.to_array())
         if img.shape != (cam.height, cam.width):
             node.warn_counted(
                 "image_wrong_size", "image of %s, not the calibration's size", img.shape
@@ -134,3 +151,8 @@ def _follow(node: Node, teacher: KeyTeacher, motion: _Motion, images, progress) 
             last_print = time.monotonic()
             said = f"; key {len(teacher.keys) - 1}: {why}" if why else ""
             progress(f"teach: {teacher.frames} frames, {len(teacher.keys)} keys{said}")
+
+
+def _grey(img: np.ndarray) -> np.ndarray:
+    """A colour camera's image in grey, as a route keeps its keys."""
+    return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img

@@ -55,7 +55,11 @@ def teleop(
     odom: list[OdometryMsg] = []
     with Node("teleop", as_tool(opt), liveliness=False) as node:
         pub = node.publisher(node.keys.teleop)
-        node.subscribe(node.keys.odom, OdometryMsg, lambda m: odom[:1].clear() or odom.append(m))
+
+        def on_odom(m: OdometryMsg) -> None:
+            odom[:] = [m]  # the newest only: what the status line shows
+
+        node.subscribe(node.keys.odom, OdometryMsg, on_odom)
         seq = 0
 
         def send(vx: float, vy: float, omega: float) -> None:

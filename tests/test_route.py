@@ -323,3 +323,13 @@ def test_a_live_teach_takes_the_start_a_key_past_a_corner_and_the_end():
     assert len(route.images) == len(route.keys) and route.images[0].shape == (cam.height, cam.width)
     with pytest.raises(ValueError, match="expected"):
         teacher.frame(np.zeros((10, 10), np.uint8), path[-1], 9.0)
+    # the tracking behind (one frame at the start only): the robot's last view ends it
+    late = KeyTeacher(cam)
+    late.frame(rend.render(path[0]), path[0], 0.0)
+    for pose in path[1:]:
+        late.odometry(pose)
+    img = rend.render(path[-1])
+    ended = late.finish("late", final=(img, path[-1], 5.0, path[-1]))
+    assert [k.chosen for k in ended.keys] == ["start", "end of the route"]
+    assert ended.keys[-1].pose_odom == path[-1] and ended.keys[-1].t_s == 5.0
+    assert ended.length_m == pytest.approx(1.6, abs=1e-9)

@@ -154,6 +154,7 @@ def test_teleop_in_a_terminal_drives_the_base_and_a_released_key_stops_it():
                     seen = len(odom)
                     assert wait_for(lambda: len(odom) > seen, 5)
                     threading.Event().wait(0.03)  # a keyboard's repeat period (the scenario)
+                assert "driving: vx +0.30" in out.text and "base at (" in out.text, out.text[-300:]
                 x1, y1 = odom[-1].x, odom[-1].y
                 assert x1 > 0.1 and abs(y1 - y0) < 1e-9, (x1, y1)  # forward, not to the left
                 # released: the tool sends zeros, the base stops at once (not at its deadman)

@@ -109,12 +109,17 @@ class KeyTeacher:
         self._path = [self._path[-1]]
         self._travelled = 0.0
 
-    def finish(self, name: str, scenario: str = "") -> Route:
-        """The route taught so far, its last frame as the end (a key of its own unless it
-        is one already). ValueError before any frame."""
+    def finish(self, name: str, scenario: str = "", final=None) -> Route:
+        """The route taught so far, ended by ``final`` (image, odometry pose, time, ground
+        truth or None: the robot's last view, which the tracking may not have got to), else
+        by the last frame (a key of its own unless it is one already). ValueError before
+        any frame."""
         if self._last is None or self._t0 is None:
             raise ValueError("no camera frame came: nothing to teach")
-        if self.frames > 1 and self.keys[-1].t_s != self._last[2] - self._t0:
+        if final is not None and final[2] > self._last[2]:
+            self.odometry(final[1])
+            self._last = final
+        if self.keys[-1].t_s != self._last[2] - self._t0:
             self._take("end of the route")
         return Route(
             name=name,
