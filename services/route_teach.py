@@ -1,16 +1,17 @@
 """``episervo route teach`` on a live robot: key images from its camera over Zenoh while it
 is driven (``episervo teleop``, or a script on the teleop role), until stopped.
 
-A tool node: it asks for the camera's calibration, follows ``camera/image`` (the newest
-image each time it is ready: tracking against the last key takes longer than a frame on a
-small computer, and a frame passed over loses nothing a key needs), ``base/odom`` and, in
-simulation, ``sim/pose``. Each image is taken with the newest odometry pose at its arrival
-(the odometry and the camera run on clocks of their own; at 0.3 m/s a frame of 30 Hz is
-1 cm). :class:`~episervo.route.teacher.KeyTeacher` decides the keys. Stopped (Ctrl-C,
-SIGTERM, ``max_time_s``), it makes the last frame the route's end and writes the folder, with
-the ground-truth path when the simulation gave one. The path since the last key follows
-every odometry message, not only the frames tracked: on a loaded computer the tracking falls
-behind, and a corner passed meanwhile still takes its key at the next frame."""
+A tool node: it asks for the camera's calibration and follows ``camera/image`` (one
+subscription; the newest image each time the loop is ready: tracking against the last key
+takes longer than a frame on a small computer, and a frame passed over loses nothing a key
+needs), ``base/odom`` and, in simulation, ``sim/pose``. Each image is taken with the newest
+odometry pose at its arrival (the odometry and the camera run on clocks of their own; at
+0.3 m/s a frame of 30 Hz is 1 cm). :class:`~episervo.route.teacher.KeyTeacher` decides the
+keys. Stopped (Ctrl-C, SIGTERM, ``max_time_s``), it makes the robot's last view the route's
+end and writes the folder, with the ground-truth path when the simulation gave one. The path
+since the last key follows every odometry message, not only the frames tracked: on a loaded
+computer the tracking falls behind, and a corner passed meanwhile still takes its key at the
+next frame."""
 
 from __future__ import annotations
 
@@ -35,7 +36,11 @@ class _Motion:
     filled by the subscriptions, read by the teach loop."""
 
     def __init__(self, node: Node):
-        self.lock = threading.Lock()
+        self.node = node
+        self.lock = threading.Condition()
+        node.notify_on_stop(self.lock)  # a stop ends the wait for the next image
+        self._taken = 0  # images handed to the teach loop: a newer one has a higher count
+        self._arrived = 0
         self.t0 = time.monotonic()
         self.odom: tuple[float, float, float] | None = None
         self.between: list[tuple[float, float, float]] = []  # the odometry since the last frame
@@ -63,12 +68,20 @@ class _Motion:
             if self.odom is not None:
                 here = self.truth[-1][1:] if self.truth else None
                 self.newest = (m, self.odom, time.monotonic() - self.t0, here)
+                self._arrived += 1
+                self.lock.notify_all()
 
-    def take(self):
-        """(odometry pose or None, ground-truth pose or None, the odometry passed since)."""
+    def next_image(self):
+        """Wait for an image newer than the last one taken (with odometry at its arrival);
+        returns (image message, odometry pose, time s, ground truth or None, the odometry
+        passed since the last one taken), or None once the node stops."""
         with self.lock:
+            self.lock.wait_for(lambda: self._arrived > self._taken or self.node.stop.is_set())
+            if self.node.stop.is_set() or self.newest is None:
+                return None
+            self._taken = self._arrived
             passed, self.between = self.between, []
-            return self.odom, (self.truth[-1][1:] if self.truth else None), passed
+            return (*self.newest, passed)
 
     def truth_path(self) -> np.ndarray:
         with self.lock:
@@ -102,12 +115,11 @@ def teach_live(
             started()
         teacher = KeyTeacher(cal.to_camera(), tracker_config, policy)
         motion = _Motion(node)
-        images = node.latest(node.keys.image, ImageMsg, max_bytes=ImageMsg.MAX_BYTES)
         timer = threading.Timer(max_time_s or 0.0, stop.set)
         timer.daemon = True
         if max_time_s is not None:
             timer.start()
-        _follow(node, teacher, motion, images, progress)
+        _follow(node, teacher, motion, progress)
         timer.cancel()
         if teacher.frames == 0:
             raise ConfigError(
@@ -127,16 +139,11 @@ def teach_live(
     return route
 
 
-def _follow(node: Node, teacher: KeyTeacher, motion: _Motion, images, progress) -> None:
+def _follow(node: Node, teacher: KeyTeacher, motion: _Motion, progress) -> None:
     """Each newest image to the teacher with the odometry, until the node stops."""
     cam, last_print = teacher.camera, 0.0
-    while not node.stop.is_set():
-        m = images.recv()
-        if m is None:
-            return
-        pose, here, passed = motion.take()
-        if pose is None:
-            continue  # no odometry yet: a key needs its pose
+    while (got := motion.next_image()) is not None:
+        m, pose, t, here, passed = got
         img = _grey(m.to_array())
         if img.shape != (cam.height, cam.width):
             node.warn_counted(
@@ -146,7 +153,7 @@ def _follow(node: Node, teacher: KeyTeacher, motion: _Motion, images, progress) 
         if teacher.frames:  # the path between frames (a corner the tracking missed)
             for p in passed:
                 teacher.odometry(p)
-        why = teacher.frame(img, pose, time.monotonic() - motion.t0, here)
+        why = teacher.frame(img, pose, t, here)
         if progress and (why or time.monotonic() - last_print > 1.0):
             last_print = time.monotonic()
             said = f"; key {len(teacher.keys) - 1}: {why}" if why else ""
