@@ -5,11 +5,9 @@ Teach: the robot follows the via points at ``speed`` m/s, its heading turning wi
 (rate-limited, as a person drives a robot forward), one frame every 1 / rate_hz s. At each
 frame the view is compared with the last key (:func:`episervo.route.key_due`): ideal features
 count the scene points both see; rendered features run the OpenCV tracker against the last
-key's image, chained from frame to frame and afresh as a repeat will
-(:mod:`episervo.route.shared`). The route folder keeps each key's rendered image, its pose
-(odometry = the ground truth in simulation) and what chose it, plus ``truth_path.csv``, the
-teach run's ground-truth path (simulation only: the lateral deviation of a repeat is measured
-from it).
+key's image. The route folder keeps each key's rendered image, its pose (odometry = the
+ground truth in simulation) and what chose it, plus ``truth_path.csv``, the teach run's
+ground-truth path (simulation only: the lateral deviation of a repeat is measured from it).
 """
 
 from __future__ import annotations
@@ -88,25 +86,25 @@ class _ViewCompare:
         self.seed = scenario.run.seed
         self.ideal = IdealFeatures(scenario, self.vcam.camera, rng) if features == "ideal" else None
 
-    def key(self, pose, fresh_every_m: float) -> tuple[np.ndarray, int]:
+    def key(self, pose) -> tuple[np.ndarray, int]:
         """A key at ``pose``: its image (what the camera delivers, taught lighting) and how
-        many features it has (rendered: matched afresh every ``fresh_every_m`` of travel,
-        as a repeat will, :class:`~episervo.route.shared.SharedPairs`)."""
+        many features it has."""
         img = self.vcam.desired_image(pose)
         if self.ideal is not None:
             self._key_px = self.ideal.observe(pose)
             return img, int(np.isfinite(self._key_px[:, 0]).sum())
-        from episervo.route.shared import SharedPairs
+        from episervo.tracking import PanoramicTracker
 
-        view = self.vcam.image(pose)
-        self.pairs = SharedPairs(self.vcam.camera, img, self.cfg, self.seed, fresh_every_m, view)
-        return img, self.pairs.key_pairs
+        self.tracker = PanoramicTracker(self.vcam.camera, img, self.cfg, seed=self.seed)
+        # what the tracker pairs at the key itself (it keeps a bounded number of tracks,
+        # fewer than the key's features): the count the shared pairs are a fraction of
+        return img, self.tracker.step(self.vcam.image(pose)).n
 
-    def shared(self, pose, travelled_m: float) -> int:
+    def shared(self, pose) -> int:
         if self.ideal is not None:
             cur = self.ideal.observe(pose)
             return int((np.isfinite(cur[:, 0]) & np.isfinite(self._key_px[:, 0])).sum())
-        return self.pairs.update(self.vcam.image(pose), travelled_m)
+        return self.tracker.step(self.vcam.image(pose)).n
 
 
 def teach_route(
@@ -132,7 +130,7 @@ def teach_route(
 
     def take(i: int, why: str) -> None:
         nonlocal n_key, travelled, i_key
-        img, n_key = cmp_.key(poses[i], policy.fresh_every_m)
+        img, n_key = cmp_.key(poses[i])
         pose = tuple(float(c) for c in poses[i])
         keys.append(
             RouteKey(
@@ -154,7 +152,7 @@ def teach_route(
         why = (
             "end of the route"
             if last
-            else key_due(cmp_.shared(poses[i], travelled), n_key, travelled, policy, chord)
+            else key_due(cmp_.shared(poses[i]), n_key, travelled, policy, chord)
         )
         if why:
             take(i, why)

@@ -44,38 +44,11 @@ def test_a_key_is_taken_for_lost_pairs_a_turn_or_spacing_never_before_the_minimu
         ({"max_spacing_m": 0.0}, "max_spacing_m"),
         ({"min_spacing_m": 5.0}, "min_spacing_m"),
         ({"max_chord_deviation_m": -1.0}, "max_chord_deviation_m"),
-        ({"fresh_every_m": -0.1}, "fresh_every_m"),
-        ({"fresh_every_m": 3.0}, "fresh_every_m"),
     ],
 )
 def test_a_bad_key_policy_names_its_field(bad, word):
     with pytest.raises(ValueError, match=word):
         KeyPolicy(**bad)
-
-
-def test_far_from_a_key_the_shared_pairs_are_those_a_fresh_match_finds():
-    """The building's room of the worst rendered repeat (13 cm off the path before the
-    count was fresh): 2.4 m from a key, the chain of frames still holds more pairs than a
-    fresh match of the key finds there, which is what a repeat switching to the key has;
-    the count is the fresh one, and near the key both keep nearly all."""
-    from episervo.route.shared import SharedPairs
-    from episervo_sim.scenario import load_scenario, tracker_config_for
-    from episervo_sim.virtual_camera import VirtualCamera
-
-    sc = load_scenario("building").with_run(features="rendered")
-    vcam = VirtualCamera(sc, rng=np.random.default_rng(0))
-    key = (0.04, 0.15, math.radians(65.0))
-    pairs = SharedPairs(vcam.camera, vcam.desired_image(key), tracker_config_for(sc), 0, 0.2)
-    assert pairs.key_pairs >= 200
-    counts = []
-    for i in range(1, 121):  # 2.4 m north, 2 cm a frame
-        pose = (key[0], key[1] + 0.02 * i, key[2])
-        counts.append((pairs.update(vcam.image(pose), 0.02 * i), pairs.fresh))
-    near, (far, fresh_far) = counts[9], counts[-1]
-    assert near[1] >= 0.8 * pairs.key_pairs, counts  # 0.2 m: a fresh match finds nearly all
-    chained_far = pairs.chained.step(vcam.image((key[0], key[1] + 2.4, key[2]))).n
-    assert far == fresh_far < chained_far, (far, fresh_far, chained_far)
-    assert far < 0.6 * pairs.key_pairs, counts  # a key is due well before 2.4 m
 
 
 # ---------------------------------------------------------------------- switching

@@ -1,12 +1,10 @@
 """When a teach run takes a key image.
 
-The criterion is the pairs lost: a key is taken when fewer than ``min_shared_fraction`` of
-the last key's features are still matched in the current image (or fewer than
-``min_pairs``), because the epipolar controller needs pairs, and the pairs it can use towards
-a key are exactly those the current view still shares with it; a key taken before the shared
-fraction falls stays in reach from where the previous one was reached. Rendered features
-count them as a repeat will find them, by a fresh match (:mod:`.shared`), not only along the
-teach run's chain of frames. Rotation
+The criterion is the tracked pairs lost: a key is taken when fewer than
+``min_shared_fraction`` of the last key's features are still matched in the current image (or
+fewer than ``min_pairs``), because the epipolar controller needs pairs, and the pairs it can
+use towards a key are exactly those the current view still shares with it; a key taken before
+the shared fraction falls stays in reach from where the previous one was reached. Rotation
 alone loses no pairs of a panorama, so it takes no key. A repeat drives straight from key to
 key (the controller translates along the baseline), so a key is also taken where the path
 travelled since the last key leaves the straight chord to here by more than
@@ -31,16 +29,13 @@ class KeyPolicy:
     fraction are still matched (0..1). min_pairs: or fewer pairs than this.
     max_chord_deviation_m: or when the path since the last key leaves the chord to here by
     more than this, metres. max_spacing_m, min_spacing_m: odometry travel since the last key,
-    metres, above which a key is taken anyway and below which none is. fresh_every_m: rendered
-    features: travel between two fresh matches of the key against the view, metres
-    (:class:`~episervo.route.shared.SharedPairs`: the pairs a repeat will find)."""
+    metres, above which a key is taken anyway and below which none is."""
 
     min_shared_fraction: float = 0.4
     min_pairs: int = 60
     max_chord_deviation_m: float = 0.04
     max_spacing_m: float = 3.0
     min_spacing_m: float = 0.25
-    fresh_every_m: float = 0.2
 
     def __post_init__(self):
         if not 0.0 < self.min_shared_fraction < 1.0:
@@ -49,11 +44,6 @@ class KeyPolicy:
             )
         check_positive(self.max_spacing_m, "max_spacing_m")
         check_positive(self.max_chord_deviation_m, "max_chord_deviation_m")
-        if not 0.0 <= self.fresh_every_m < self.max_spacing_m:
-            raise ValueError(
-                f"fresh_every_m must be in [0, max_spacing_m={self.max_spacing_m}), got "
-                f"{self.fresh_every_m!r}"
-            )
         if not 0.0 <= self.min_spacing_m < self.max_spacing_m:
             raise ValueError(
                 f"min_spacing_m must be in [0, max_spacing_m={self.max_spacing_m}), got "

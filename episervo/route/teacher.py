@@ -2,8 +2,7 @@
 
 Each frame is a camera image with the odometry pose at its time (and, in simulation, the
 ground truth). The first frame is the route's first key; then each frame's image is
-tracked against the last key's (the OpenCV tracker, chained and afresh as a repeat will,
-:mod:`.shared`) and
+tracked against the last key's (the OpenCV tracker, as a repeat will) and
 :func:`~episervo.route.keys.key_due` says whether the view has changed enough that it
 becomes the next key: the pairs lost, the path leaving the chord at a turn, the spacing.
 :meth:`KeyTeacher.finish` makes the last frame the route's end. ``episervo route teach``
@@ -20,7 +19,6 @@ import numpy as np
 from ..camera import Camera
 from .folder import Route, RouteKey
 from .keys import KeyPolicy, chord_deviation, key_due
-from .shared import SharedPairs
 
 Pose = tuple[float, float, float]
 
@@ -45,7 +43,8 @@ class KeyTeacher:
         self._path: list[tuple[float, float]] = []
         self._travelled = 0.0
         self._length = 0.0
-        self._shared: SharedPairs | None = None
+        self._n_key = 0
+        self._tracker = None
         self._last: tuple[np.ndarray, Pose, float, Pose | None] | None = None
         self._t0: float | None = None
         self.frames = 0
@@ -80,15 +79,17 @@ class KeyTeacher:
         if not self.keys:
             self._take("start")
             return "start"
-        assert self._shared is not None
-        shared = self._shared.update(image, self._travelled)
+        assert self._tracker is not None
+        shared = self._tracker.step(image).n
         chord = chord_deviation(np.asarray(self._path))
-        why = key_due(shared, self._shared.key_pairs, self._travelled, self.policy, chord)
+        why = key_due(shared, self._n_key, self._travelled, self.policy, chord)
         if why:
             self._take(why)
         return why
 
     def _take(self, why: str) -> None:
+        from ..tracking import PanoramicTracker
+
         assert self._last is not None and self._t0 is not None
         image, pose, t_s, truth = self._last
         self.keys.append(
@@ -101,9 +102,10 @@ class KeyTeacher:
             )
         )
         self.images.append(image.copy())
-        self._shared = SharedPairs(
-            self.camera, image, self.cfg, self.seed, self.policy.fresh_every_m
-        )
+        self._tracker = PanoramicTracker(self.camera, image, self.cfg, seed=self.seed)
+        # what the tracker pairs at the key itself: the count the shared pairs are a
+        # fraction of (it keeps a bounded number of tracks, fewer than the key's features)
+        self._n_key = self._tracker.step(image).n
         self._path = [self._path[-1]]
         self._travelled = 0.0
 
