@@ -34,7 +34,7 @@ def make(args, opt, stop) -> CameraNode:
         from episervo_sim.devices import SimCamera
         from episervo_sim.scenario import load_scenario
 
-        driver = SimCamera(load_scenario(args.scenario), colour=args.colour)
+        driver = SimCamera(load_scenario(args.scenario), colour=args.colour, cover=args.cover)
     cfg = configured(CameraConfig(args.rate, args.latency), args.param)
     return CameraNode(
         driver,
@@ -58,6 +58,13 @@ def parser():
         default=0.0,
         metavar="S",
         help="publish each image this long after its capture (realtime), seconds",
+    )
+    p.add_argument(
+        "--cover",
+        type=pair_arg(int, "FRAME,FRAMES"),
+        metavar="FRAME,FRAMES",
+        help="virtual camera: the lens covered (a person standing in front of it) from frame "
+        "FRAME on, for FRAMES frames",
     )
     g = p.add_argument_group("a real camera (OpenCV VideoCapture)")
     g.add_argument(

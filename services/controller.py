@@ -200,10 +200,11 @@ def route_config(config: ControllerConfig, route: RouteStateMsg | None, stamp: f
     route whose node gave that image (its state comes before the image) towards an
     intermediate key :func:`~episervo.route.switching.en_route_config` -- as the in-process
     repeat: ROTATE hands over sooner, and after a switch no ALIGN (the robot comes with the
-    key before's heading). The last key, and anything else, has ``config`` as it is."""
+    key before's heading; a key joined or recovered to, from any heading, keeps it). The
+    last key, and anything else, has ``config`` as it is."""
     if route is None or route.desired_stamp != stamp or route.phase != "EN_ROUTE":
         return config
-    return en_route_config(config, SwitchPolicy(), switched=route.switches > 0)
+    return en_route_config(config, SwitchPolicy(), switched=route.switched)
 
 
 def state_msg(m: MatchesMsg, cmd: Twist, st, reason: str, step: float | None):

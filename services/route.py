@@ -29,18 +29,19 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
-from episervo.control import Phase
 from episervo.errors import ConfigError
-from episervo.messages import CalibrationMsg, ControllerStateMsg, ImageMsg, RouteStateMsg
+from episervo.messages import CalibrationMsg, ControllerStateMsg, ImageMsg
 from episervo.route import SwitchPolicy
+from episervo.route import ranking
 from episervo.route.folder import Route, load_route
-from episervo.route.switching import SwitchHold, switch_distances
+from episervo.route.progress import Progress
+from episervo.route.ranking import KeyRanker
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.files import cannot_write, write_atomic
+
 
 log = logging.getLogger("episervo")
 
@@ -51,102 +52,21 @@ class RouteOptions:
 
     route: the route folder. state_path: where the key being servoed to is kept across
     restarts (None: nowhere). switch: when an intermediate key is left. resend_s: a key
-    whose controller states have not come for this long is given again, s."""
+    whose controller states have not come for this long is given again, s. join: "best"
+    (rank the keys against the first camera image and start at the best) or "first".
+    min_rank_pairs: a key joined or recovered to shares this many pairs with the view.
+    max_recoveries: losses recovered from before one ends the route. recover_frames: camera
+    images a loss may stand and look for a key before it ends the route."""
 
     route: str
     state_path: str | None = None
     switch: SwitchPolicy = field(default_factory=SwitchPolicy)
     calibration_timeout_s: float = 30.0
     resend_s: float = 2.0
-
-
-class Progress:
-    """Where a repeat is on ``route`` (no I/O): the key being servoed to (``k``), the stamp
-    it was given with (None: not given yet), the switches made, how it ended."""
-
-    def __init__(self, route: Route, policy: SwitchPolicy):
-        self.name, self.n, self.policy = route.name, len(route.keys), policy
-        self.reach = switch_distances(np.array([k.pose_odom[:2] for k in route.keys]), policy)
-        self.k, self.stamp = 0, None
-        self.hold = SwitchHold(policy)
-        self.switches: list[dict] = []
-        self.lost: str | None = None
-        self.done = False
-
-    @property
-    def finished(self) -> bool:
-        return self.done or self.lost is not None
-
-    @property
-    def phase(self) -> str:
-        if self.lost is not None:
-            return "LOST"
-        if self.done:
-            return "ARRIVED"
-        return "LAST_KEY" if self.k == self.n - 1 else "EN_ROUTE"
-
-    def step(self, m: ControllerStateMsg) -> str | None:
-        """One controller state: "switch" when the next key is due (``k`` has moved on and
-        ``stamp`` is None: the caller gives it), "done" or "lost" when the route ends here,
-        else None. A state of another desired image than the key's is passed over."""
-        if self.finished or self.stamp is None or m.desired_stamp != self.stamp:
-            return None
-        phase = Phase(m.phase)
-        if self.k < self.n - 1:
-            st = SimpleNamespace(phase=phase, distance_estimate_m=m.distance_estimate)
-            why = self.hold.update(st, float(self.reach[self.k]))
-            if why:
-                self.switches.append({"key": self.k, "seq": m.seq, "t": m.stamp, "reason": why})
-                self.k, self.stamp = self.k + 1, None
-                self.hold.reset()
-                return "switch"
-        if not phase.terminal:
-            return None
-        if phase is Phase.DONE:  # at the last key (an intermediate one switched above)
-            self.done = True
-            return "done"
-        self.lost = f"LOST at key {self.k}: {m.phase}: {m.reason}"
-        return "lost"
-
-    def message(self) -> RouteStateMsg:
-        return RouteStateMsg(
-            stamp=time.time(),
-            route=self.name,
-            key=self.k,
-            keys_total=self.n,
-            phase=self.phase,
-            desired_stamp=self.stamp if self.stamp is not None else 0.0,
-            switches=len(self.switches),
-            reason=self.switches[-1]["reason"] if self.switches else "",
-            lost=self.lost,
-        )
-
-    def record(self) -> dict:
-        """What the state file keeps (and the node's status shows)."""
-        return {
-            "route": self.name,
-            "keys_total": self.n,
-            "key": self.k,
-            "desired_stamp": self.stamp,
-            "phase": self.phase,
-            "switches": self.switches,
-            "lost": self.lost,
-        }
-
-    def resume(self, rec: dict) -> str | None:
-        """Carry on from a state file's record; None when taken, else why it is not."""
-        if rec.get("route") != self.name or rec.get("keys_total") != self.n:
-            return f"of another route ({rec.get('route')!r}, {rec.get('keys_total')} keys)"
-        k, stamp = rec.get("key"), rec.get("desired_stamp")
-        if not isinstance(k, int) or not 0 <= k < self.n:
-            return f"key {k!r} is not one of the route's"
-        if stamp is not None and not isinstance(stamp, (int, float)):
-            return f"desired_stamp {stamp!r} is not a number"
-        self.k, self.stamp = k, None if stamp is None else float(stamp)
-        self.switches = [s for s in rec.get("switches") or [] if isinstance(s, dict)]
-        self.lost = rec.get("lost") if isinstance(rec.get("lost"), str) else None
-        self.done = rec.get("phase") == "ARRIVED"
-        return None
+    join: str = "best"
+    min_rank_pairs: int = 40
+    max_recoveries: int = 3
+    recover_frames: int = 600
 
 
 class RouteNode(Node):
@@ -156,7 +76,7 @@ class RouteNode(Node):
     def __init__(self, opt, stop=None, options: RouteOptions | None = None, **fields):
         self.options = options or RouteOptions(**fields)
         super().__init__("route", opt, stop)
-        self.lock = threading.Lock()
+        self.lock = threading.Condition()
         self.route: Route | None = None
         self.progress: Progress | None = None
         self.given_at = self.heard_at = 0.0  # monotonic s: the key given, a state of it heard
@@ -169,19 +89,29 @@ class RouteNode(Node):
                 f"no calibration on {self.keys.calibration} within {o.calibration_timeout_s:g} s"
             )
         self.route = load_route(o.route, cal.to_camera())  # another camera's: ConfigError
-        self.progress = Progress(self.route, o.switch)
-        resume_from(self.progress, o.state_path, self.counters)
+        self.progress = Progress(self.route, o.switch, o.max_recoveries)
+        resumed = resume_from(self.progress, o.state_path, self.counters)
+        self.progress.joining = o.join == "best" and not resumed and self.progress.n > 1
+        self.ranker = KeyRanker(self.route.camera, self.route.images)
+        self.views = Views(self)
+        self.notify_on_stop(self.lock)
         self.pub_desired = self.publisher(self.keys.desired_set, block=True)  # key images: no loss
         self.pub_state = self.publisher(self.keys.route_state)
         self.subscribe(self.keys.state, ControllerStateMsg, self.on_state)
 
     def run(self) -> int:
         self.wait_matched([self.pub_desired], 5.0)  # the tracker's subscription, bounded
+        p = self.progress
         with self.lock:
-            if not self.progress.finished:
+            if not (p.finished or p.joining or p.recovering):
                 self.give()
         self.timer(0.5, self.tick, "watch")
-        return super().run()
+        while not self.stop.is_set():  # ranking the keys: at the start, after each loss
+            if p.joining or p.recovering:
+                find_key(self, None if p.joining else p.k)
+            with self.lock:
+                self.lock.wait_for(lambda: p.recovering is not None or self.stop.is_set())
+        return 0
 
     def give(self) -> None:
         """Give the tracker the current key (under the lock); a new key gets a new stamp,
@@ -198,29 +128,19 @@ class RouteNode(Node):
 
     def on_state(self, m: ControllerStateMsg) -> None:
         with self.lock:
-            p = self.progress
-            if m.desired_stamp == p.stamp:
+            if m.desired_stamp == self.progress.stamp:
                 self.heard_at = time.monotonic()
-            what = p.step(m)
-            if what == "switch":
-                self.counters.inc("switches")
-                log.info("route: at key %d: %s", p.k - 1, p.switches[-1]["reason"])
-                self.give()
-            elif what is not None:
-                self.counters.inc("route_" + what)
-                log.log(
-                    logging.WARNING if p.lost else logging.INFO,
-                    "route: %s",
-                    p.lost or "arrived at the last key",
-                )
-                self.save()
-                self.pub_state.put(p.message())
+            what = self.progress.step(m)
+            if what is not None:
+                after_step(self, what)
 
     def tick(self) -> None:
-        """Twice a second: the progress again; a key not heard of for resend_s given again."""
+        """Twice a second: the progress again; a key not heard of for resend_s given again
+        (not while the keys are being ranked: none is given then)."""
         with self.lock:
             p, now = self.progress, time.monotonic()
-            if not p.finished and now - max(self.given_at, self.heard_at) > self.options.resend_s:
+            idle = p.finished or p.joining or p.recovering
+            if not idle and now - max(self.given_at, self.heard_at) > self.options.resend_s:
                 self.counters.inc("keys_resent")
                 self.give()
             else:
@@ -234,10 +154,124 @@ class RouteNode(Node):
             return self.progress.record() if self.progress else {}
 
 
-def resume_from(p: Progress, path: str | None, counters) -> None:
-    """Carry ``p`` on from the state file at ``path`` if there is one of this route."""
-    if not path or not Path(path).is_file():
+def after_step(node: RouteNode, what: str) -> None:
+    """Under the node's lock: what a controller state made of the route (Progress.step's
+    "switch", "recover", "done" or "lost"), logged, counted, published and kept."""
+    p = node.progress
+    if what == "switch":
+        node.counters.inc("switches")
+        log.info("route: at key %d: %s", p.k - 1, p.switches[-1]["reason"])
+        node.give()
         return
+    if what == "recover":
+        node.counters.inc("losses")
+        log.warning(
+            "route: key %d lost (%s): standing, looking for the route (%d recoveries left)",
+            p.k,
+            p.recovering,
+            p.recoveries_left,
+        )
+        node.lock.notify_all()  # the main thread ranks the keys near it
+    else:
+        node.counters.inc("route_" + what)
+        log.log(logging.WARNING if p.lost else logging.INFO, "route: %s", p.lost or "arrived")
+    node.save()
+    node.pub_state.put(p.message())
+
+
+def found(node: RouteNode, k: int, pairs: int, why: str) -> None:
+    """Under the node's lock: servo on from key k, found by ranking."""
+    what = "joined the route" if node.progress.joining else "recovered"
+    node.progress.found(k, pairs)
+    node.counters.inc("joins" if node.progress.events[-1]["event"] == "joined" else "recoveries")
+    log.info("route: %s at key %d/%d: %s", what, k, node.progress.n - 1, why)
+    node.give()
+
+
+def lost_view(node: RouteNode, why: str) -> None:
+    """Under the node's lock: no key came in view after a loss; the route ends LOST."""
+    node.progress.give_up(why)
+    node.counters.inc("route_lost")
+    log.warning("route: %s", node.progress.lost)
+    node.save()
+    node.pub_state.put(node.progress.message())
+
+
+class Views:
+    """The camera's newest image, kept as it came (400 KB; decoded only when asked for) and
+    counted: ``count`` images so far."""
+
+    def __init__(self, node: Node):
+        self.node = node
+        self.cond = threading.Condition()
+        node.notify_on_stop(self.cond)
+        self.raw: bytes | None = None
+        self.count = 0
+        self.counter = node.malformed_counter(node.keys.image)
+        node.subscribe_bytes(node.keys.image, self._on_image)
+
+    def _on_image(self, _key: str, payload: bytes, _t_ns: int) -> None:
+        with self.cond:
+            self.raw, self.count = payload, self.count + 1
+            self.cond.notify_all()
+
+    def newer(self, than: int, timeout_s: float) -> tuple[np.ndarray, int] | None:
+        """The newest image after the ``than``-th (its array and count), waiting up to
+        ``timeout_s`` for one; None on a stop or when none came. A malformed one is counted
+        and waited past."""
+        deadline = time.monotonic() + timeout_s
+        node = self.node
+        while True:
+            with self.cond:
+                left = deadline - time.monotonic()
+                came = self.cond.wait_for(lambda: self.count > than or node.stop.is_set(), left)
+                if not came or node.stop.is_set() or self.raw is None:
+                    return None
+                raw, n = self.raw, self.count
+            msg = node.decode(raw, node.keys.image, ImageMsg, self.counter, ImageMsg.MAX_BYTES)
+            if msg is not None:
+                return msg.to_array(), n
+            than = n
+
+
+def find_key(node, around: int | None) -> None:
+    """Rank ``node``'s route keys (all, or those near key ``around`` after a loss) on each
+    newest camera image until one shares ``min_rank_pairs`` with the view: the node's
+    progress then goes on from that key, which it gives the tracker. Joining, the first
+    image decides: no key in view starts at key 0, as taught. Recovering, after
+    ``recover_frames`` camera images with none in view the route ends LOST."""
+    o, p = node.options, node.progress
+    keys = ranking.window(p.n, around)
+    seen, first = node.views.count, None
+    while not node.stop.is_set():
+        got = node.views.newer(seen, o.calibration_timeout_s)
+        if got is None:
+            if node.stop.is_set():
+                return
+            with node.lock:
+                why = f"no camera image on {node.keys.image} for {o.calibration_timeout_s:g} s"
+                lost_view(node, why) if around is not None else found(node, 0, 0, why)
+            return
+        img, seen = got
+        first = seen if first is None else first
+        pairs, resid = node.ranker.scores(img, keys)
+        best = ranking.pick(pairs, resid, o.min_rank_pairs)
+        with node.lock:
+            if pairs[best] >= o.min_rank_pairs:
+                found(node, best, int(pairs[best]), f"{pairs[best]} pairs with the view")
+                return
+            if around is None:  # no key in view at the start: from the first, as taught
+                found(node, 0, int(pairs[0]), f"no key shares {o.min_rank_pairs} pairs")
+                return
+            if seen - first >= o.recover_frames:
+                lost_view(node, f"no key in view for {seen - first} camera images")
+                return
+
+
+def resume_from(p: Progress, path: str | None, counters) -> bool:
+    """Carry ``p`` on from the state file at ``path`` if there is one of this route (True)."""
+    if not path or not Path(path).is_file():
+        return False
     try:
         rec = json.loads(Path(path).read_text())
         why = p.resume(rec) if isinstance(rec, dict) else "not a JSON object"
@@ -245,9 +279,10 @@ def resume_from(p: Progress, path: str | None, counters) -> None:
         why = f"cannot be read: {exc}"
     if why:
         counters.warn("route", "state_ignored", "route: %s ignored: %s; from key 0", path, why)
-        return
+        return False
     counters.inc("resumed")
     log.info("route: resumed at key %d/%d from %s", p.k, p.n - 1, path)
+    return True
 
 
 def save_progress(p: Progress, path: str | None, counters) -> None:
@@ -277,6 +312,29 @@ def parser():
         help="an intermediate key is left after N states within reach (default %(default)s)",
     )
     p.add_argument(
+        "--join",
+        choices=("best", "first"),
+        default=RouteOptions.join,
+        help="best: start at the key that best matches the first camera image; first: at "
+        "key 0 (default %(default)s)",
+    )
+    p.add_argument(
+        "--max-recoveries",
+        type=int,
+        default=RouteOptions.max_recoveries,
+        metavar="N",
+        help="losses recovered from (the robot stands, ranks the keys near the lost one "
+        "and servoes on to one in view) before one ends the route (default %(default)s)",
+    )
+    p.add_argument(
+        "--recover-frames",
+        type=int,
+        default=RouteOptions.recover_frames,
+        metavar="N",
+        help="camera images a loss stands and looks for a key before the route ends LOST "
+        "(default %(default)s: 20 s at 30 Hz)",
+    )
+    p.add_argument(
         "--resend",
         type=float,
         default=2.0,
@@ -294,7 +352,19 @@ def options(a) -> RouteOptions:
         raise ConfigError(f"--switch-frames: {exc}") from None
     if not a.resend > 0:
         raise ConfigError(f"--resend must be > 0 s, got {a.resend}")
-    return RouteOptions(route=a.route, state_path=a.state, switch=switch, resend_s=a.resend)
+    if a.max_recoveries < 0:
+        raise ConfigError(f"--max-recoveries must be >= 0, got {a.max_recoveries}")
+    if a.recover_frames < 1:
+        raise ConfigError(f"--recover-frames must be >= 1, got {a.recover_frames}")
+    return RouteOptions(
+        route=a.route,
+        state_path=a.state,
+        switch=switch,
+        resend_s=a.resend,
+        join=a.join,
+        max_recoveries=a.max_recoveries,
+        recover_frames=a.recover_frames,
+    )
 
 
 def entry(argv=None) -> int:

@@ -96,6 +96,11 @@ class JudgeNode(Node):
     def _on_route(self, m: RouteStateMsg) -> None:
         with self.lock:
             self.route = m
+            if m.ends_route and not self.done.is_set() and self.final is not None:
+                self.t_done = time.monotonic()  # the route gave up: its loss ends the run
+                self.done.set()
+                if self._final_pose() is not None:
+                    self.got_final.set()
 
     def _on_teach(self, m: TeachMsg) -> None:
         with self.lock:
@@ -262,6 +267,7 @@ def _route_fields(m: RouteStateMsg, verdict: str) -> dict:
         "keys_reached": m.switches + (1 if arrived else 0),
         "phase": "ARRIVED" if arrived else m.phase,
         "lost": m.lost,
+        "recoveries": m.recoveries,
     }
 
 

@@ -14,7 +14,7 @@ desired view is the current key's.
   test of the scenario's controller (DONE only when the image says so).
 - **Recovery.** A terminal phase other than DONE (the view hidden, the key not found) stops
   the robot: it stands, ranks the keys near the lost one every ``RERANK_FRAMES`` frames (those
-  within ``RECOVER_WINDOW`` of it), and once a key shares
+  within ``episervo.route.ranking.RECOVER_WINDOW`` of it), and once a key shares
   at least ``min_rank_pairs`` pairs it servoes to it and carries on (at most
   ``max_recoveries`` times; after ``recover_wait_s`` of standing, or past the limit, the repeat
   ends LOST at that key with the reason). Each loss and each recovery is in the metrics.
@@ -31,7 +31,7 @@ import numpy as np
 
 from episervo.control import Phase, Twist
 from episervo.errors import ConfigError
-from episervo.route import SwitchPolicy
+from episervo.route import SwitchPolicy, ranking
 from episervo.route.folder import Route
 from episervo.route.switching import SwitchHold, en_route_config, switch_distances
 
@@ -41,9 +41,9 @@ from .route_run import lateral_deviation, path_length
 from .runner import ClosedLoop
 from .scenario import Scenario
 
-#: while lost, rank the keys every this many frames, those within this many of the lost one
+#: while lost, rank the keys every this many frames (those within
+#: episervo.route.ranking.RECOVER_WINDOW of the lost one)
 RERANK_FRAMES = 15
-RECOVER_WINDOW = 8
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,23 +74,20 @@ class RouteRepeat:
 
 
 class KeyRanker:
-    """Scores keys of ``route`` against the current view: the pairs each shares with it, and
-    how far apart the pairs' rays are once the best rotation about the mirror axis is taken
-    out (``residual``, radians: the mean azimuth difference left plus the mean elevation
-    difference; rotation-invariant, it grows with the distance to the key). A view that
-    shares as many pairs with several keys (an open hall) is told apart by the residual."""
+    """Scores keys of ``route`` against the loop's last frame
+    (:mod:`episervo.route.ranking`): rendered features by the tracker's pairs against each
+    key image, ideal ones by the scene points both see; the residual with the camera the
+    robot believes (the ranking uses no truth)."""
 
     def __init__(self, loop: ClosedLoop, route: Route):
         self.loop, self.route = loop, route
-        self.camera = loop.ctrl.camera  # what the robot believes: the ranking uses no truth
+        self.camera = loop.ctrl.camera
         eye = loop.eye
         if eye.kind == "ideal":
             self.key_px = [eye.observe(_truth(route, k)) for k in range(len(route.keys))]
         else:
-            from episervo.tracking import PanoramicTracker
-
             t = eye.tracker
-            self.trackers = [PanoramicTracker(t.camera, img, t.config) for img in route.images]
+            self.ranker = ranking.KeyRanker(t.camera, route.images, t.config)
 
     def scores(self, keys) -> tuple[np.ndarray, np.ndarray]:
         """(K,) pairs each key shares with the loop's last frame and (K,) their residual,
@@ -104,28 +101,11 @@ class KeyRanker:
                 both = np.isfinite(cur[:, 0]) & np.isfinite(self.key_px[k][:, 0])
                 d, a = self.key_px[k][both], cur[both]
             else:
-                self.trackers[k].reset()
-                m = self.trackers[k].step(eye.last_image)
-                d, a = m.desired_px, m.current_px
+                d, a = self.ranker.pairs_of(k, eye.last_image)
             pairs[k] = len(d)
             if len(d):
-                resid[k] = derotated_residual(self.camera, d, a)
+                resid[k] = ranking.derotated_residual(self.camera, d, a)
         return pairs, resid
-
-
-def derotated_residual(camera, desired_px: np.ndarray, current_px: np.ndarray) -> float:
-    """Mean angular distance, radians, between the rays of (N, 2) desired and current pixels
-    after the rotation about the mirror axis that best aligns their azimuths."""
-    rd, ra = camera.back_project(desired_px), camera.back_project(current_px)
-    ok = np.isfinite(rd[:, 0]) & np.isfinite(ra[:, 0])
-    if not ok.any():
-        return float("inf")
-    rd, ra = rd[ok], ra[ok]
-    dz = np.arctan2(ra[:, 1], ra[:, 0]) - np.arctan2(rd[:, 1], rd[:, 0])
-    phi = np.arctan2(np.sin(dz).mean(), np.cos(dz).mean())
-    daz = np.abs(np.angle(np.exp(1j * (dz - phi))))
-    el = lambda r: np.arctan2(r[:, 2], np.hypot(r[:, 0], r[:, 1]))  # noqa: E731
-    return float(daz.mean() + np.abs(el(ra) - el(rd)).mean())
 
 
 def _truth(route: Route, k: int):
@@ -182,18 +162,8 @@ class _Repeat:
         keys, or within RECOVER_WINDOW keys of ``around``."""
         if self.ranker is None:
             self.ranker = KeyRanker(self.loop, self.route)
-        n = len(self.route.keys)
-        keys = (
-            range(n)
-            if around is None
-            else range(max(0, around - RECOVER_WINDOW), min(n, around + RECOVER_WINDOW + 1))
-        )
-        pairs, resid = self.ranker.scores(keys)
-        # among the keys that share nearly the most pairs, the nearest by the residual
-        near = pairs >= max(self.opt.min_rank_pairs, 0.8 * pairs.max())
-        best = (
-            int(np.argmin(np.where(near, resid, np.inf))) if near.any() else int(np.argmax(pairs))
-        )
+        pairs, resid = self.ranker.scores(ranking.window(len(self.route.keys), around))
+        best = ranking.pick(pairs, resid, self.opt.min_rank_pairs)
         return best, int(pairs[best]), pairs
 
     def event(self, what: str, **kw) -> None:

@@ -94,6 +94,27 @@ def test_camera_latency_needs_the_realtime_clock():
     assert CameraNode(cam, ZenohOptions(), clock="realtime", latency_s=0.1).latency_s == 0.1
 
 
+def test_a_covered_simulated_camera_is_grey_for_exactly_its_frames_whatever_the_retries():
+    """--cover FRAME,FRAMES: frames FRAME .. FRAME+FRAMES-1 are flat grey (a person in front
+    of the lens); a step asked for again is the same frame, not one more; a bad cover is
+    refused naming it."""
+    from episervo.errors import ConfigError
+    from episervo_sim.devices import SimCamera
+    from episervo_sim.scenario import load_scenario
+
+    sc = load_scenario("paper")
+    cam = SimCamera(sc, cover=(5, 2))
+    cam.set_pose(sc.start)
+    flat = []
+    for seq in (3, 4, 5, 5, 5, 6, 7, 8):  # frame 5 asked for three times
+        cam.set_frame(seq)
+        img = cam.grab()
+        flat.append(bool(img.min() == img.max()))
+    assert flat == [False, False, True, True, True, True, False, False]
+    with pytest.raises(ConfigError, match="--cover"):
+        SimCamera(sc, cover=(5, 0))
+
+
 @contextlib.contextmanager
 def lockstep_base(impl: str, **kw):
     """A lockstep BaseNode of driver ``impl`` at (1, 2, 0) on its own router, run on a thread;

@@ -171,10 +171,14 @@ def test_towards_a_routes_intermediate_key_the_controller_runs_as_the_in_process
         desired_stamp=6.0,
         switches=1,
         reason="",
+        switched=True,
     )
     assert route_config(final, rs, 6.0).initial_alignment is False
     assert route_config(final, rs, 6.0).heading_enter_rad == 0.02
-    first = msgspec.structs.replace(rs, key=0, switches=0, desired_stamp=5.0)
+    # a key recovered to after a loss comes from any heading: ALIGN as at the first
+    recovered = msgspec.structs.replace(rs, switched=False, recoveries=1)
+    assert route_config(final, recovered, 6.0).initial_alignment is final.initial_alignment
+    first = msgspec.structs.replace(rs, key=0, switches=0, desired_stamp=5.0, switched=False)
     assert route_config(final, first, 5.0).initial_alignment is final.initial_alignment
     last = msgspec.structs.replace(rs, key=2, phase="LAST_KEY")
     assert route_config(final, last, 6.0) == final and route_config(final, rs, 7.0) == final
@@ -287,6 +291,79 @@ def test_a_terminal_phase_other_than_done_at_a_key_is_the_route_lost_there():
     assert p.phase == "LOST" and p.step(_state("TRANSLATE", 5.0, 0.0)) is None  # it stays
 
 
+def test_a_loss_with_recoveries_left_stands_and_looks_and_the_route_goes_on_from_the_key_found(
+    tmp_path,
+):
+    """A loss at a key is a recovery while there are some left: the route RECOVERING gives
+    no key (none resent) and says the loss does not end the run; the key found by ranking
+    is served from any heading (not switched to); the loss after the last recovery, or none
+    found, ends the route LOST with the reason; a restart resumes the recovery."""
+    from episervo.route import SwitchPolicy
+    from episervo.route.progress import Progress
+    from episervo.runtime import Counters
+    from episervo_services.route import resume_from, save_progress
+
+    p = Progress(_route(6), SwitchPolicy(switch_frames=1), max_recoveries=1)
+    p.stamp = 5.0
+    assert p.step(_state("TRANSLATE", 5.0, 0.0)) == "switch" and p.switched  # to key 1
+    p.stamp = 6.0
+    assert p.message().recoveries_left == 1
+    assert p.step(_state("FAILED", 6.0, reason="3 usable pairs (< 8)")) == "recover"
+    m = p.message()
+    assert (m.phase, m.key, m.recoveries_left, p.stamp) == ("RECOVERING", 1, 1, None)
+    assert not m.ends_run("FAILED", 6.0) and not m.ends_route  # the route will go on
+    f = tmp_path / "route.state.json"
+    save_progress(p, str(f), Counters())
+    back = Progress(_route(6), SwitchPolicy(), max_recoveries=1)
+    assert resume_from(back, str(f), Counters()) and back.phase == "RECOVERING"
+    p.found(3, 120)  # the best key in view, two past the lost one
+    m = p.message()
+    assert (m.phase, m.key, m.switched, m.recoveries, m.recoveries_left) == (
+        "EN_ROUTE",
+        3,
+        False,
+        1,
+        0,
+    )
+    assert [e["event"] for e in p.events] == ["lost", "recovered"]
+    p.stamp = 7.0
+    assert p.message().ends_run("FAILED", 7.0)  # no recovery left: this loss ends the run
+    assert p.step(_state("FAILED", 7.0, reason="xi not decreasing")) == "lost"
+    assert p.lost == "LOST at key 3: FAILED: xi not decreasing (after 1 recoveries)"
+    assert p.message().ends_route and p.message().recoveries_left == 0
+    # recovering, with no key in view for long enough
+    q = Progress(_route(6), SwitchPolicy(), max_recoveries=2)
+    q.stamp = 1.0
+    assert q.step(_state("STALLED", 1.0, reason="no distance estimate for 30 frames")) == "recover"
+    q.give_up("no key in view for 600 camera images")
+    assert q.lost == (
+        "LOST at key 0: STALLED: no distance estimate for 30 frames; no key in view for 600 camera "
+        "images"
+    )
+    assert q.message().ends_route and q.finished
+
+
+def test_joining_ranks_the_keys_and_starts_at_the_best_in_view():
+    """The ranking (episervo.route.ranking) picks, among the keys that share nearly the most
+    pairs, the nearest by the derotated residual; with none sharing enough, the most shared;
+    a recovery ranks only the keys near the lost one."""
+    from episervo.route.progress import Progress
+    from episervo.route import SwitchPolicy
+    from episervo.route.ranking import RECOVER_WINDOW, pick, window
+
+    pairs = np.array([10, 150, 160, 40, 0])
+    resid = np.array([0.3, 0.01, 0.05, 0.2, np.inf])
+    assert pick(pairs, resid, 40) == 1  # 150 is within 80 % of 160, and nearer
+    assert pick(np.array([5, 30, 12]), np.array([0.1, 0.2, 0.3]), 40) == 1
+    assert list(window(100, None)) == list(range(100))
+    assert list(window(100, 3)) == list(range(0, 3 + RECOVER_WINDOW + 1))
+    p = Progress(_route(4), SwitchPolicy())
+    p.joining = True
+    assert p.message().phase == "JOINING"
+    p.found(2, 150)
+    assert (p.k, p.phase, p.events[-1]["event"], p.switched) == (2, "EN_ROUTE", "joined", False)
+
+
 def test_the_route_state_ends_a_run_only_at_the_last_keys_done():
     m = RouteStateMsg(
         stamp=0.0,
@@ -302,6 +379,7 @@ def test_the_route_state_ends_a_run_only_at_the_last_keys_done():
     last = msgspec.structs.replace(m, key=2, desired_stamp=6.0, phase="LAST_KEY")
     assert not last.ends_run("DONE", 5.0)  # the key before's, still in flight
     assert last.ends_run("DONE", 6.0) and last.ends_run("STALLED", 6.0)
+    assert not m.ends_route and msgspec.structs.replace(m, phase="LOST").ends_route
 
 
 def test_a_restarted_route_node_carries_on_from_its_state_file_and_refuses_another_routes(
@@ -333,7 +411,7 @@ def test_a_restarted_route_node_carries_on_from_its_state_file_and_refuses_anoth
 def test_the_route_role_may_give_the_desired_image_and_say_its_progress_and_nothing_else():
     """Its ACL: puts on tracker/desired/set and route/state only; it is not among everyone
     (who may receive all and engage the e-stop), and receives only the controller's state
-    and the calibration, plus the queries of its own status."""
+    the calibration and the camera's images, plus the queries of its own status."""
     from episervo.deploy import access_control
     from episervo.deploy.roles import role
 
@@ -353,6 +431,7 @@ def test_the_route_role_may_give_the_desired_image_and_say_its_progress_and_noth
     assert observe["flows"] == ["ingress"] and set(observe["key_exprs"]) == {
         "episervo/r7/controller/state",
         "episervo/r7/camera/calibration",
+        "episervo/r7/camera/image",  # to rank its keys against the view (join, recover)
         "episervo/r7/_flush/route",
     }
     assert "engage-estop" not in mine and "observe" not in mine
@@ -397,7 +476,14 @@ class Launch:
     """deploy/route.toml launched on a thread (secure unless ``insecure``) into ``run``, whose
     ``route`` folder is a copy of the taught one."""
 
-    def __init__(self, route: Path, run: Path, insecure: bool = False):
+    def __init__(
+        self,
+        route: Path,
+        run: Path,
+        insecure: bool = False,
+        start: str | None = None,
+        cover: str | None = None,
+    ):
         import shutil
 
         from episervo.launch import launch
@@ -405,11 +491,23 @@ class Launch:
         shutil.copytree(route, run / "route")
         self.run, self.stop = run, threading.Event()
         self.rc: object = None
+        file = ROOT / "deploy" / "route.toml"
+        if start or cover:  # the base elsewhere, the camera covered for a while
+            text = file.read_text()
+            base = 'module = "episervo_services.base"\nargs = ['
+            camera = 'module = "episervo_services.camera"\nargs = ['
+            assert base in text and camera in text
+            if start:
+                text = text.replace(base, f'{base}"--start", "{start}", ')
+            if cover:
+                text = text.replace(camera, f'{camera}"--cover", "{cover}", ')
+            file = run / "route-launch.toml"
+            file.write_text(text)
 
         def go():
             try:
                 self.rc = launch(
-                    str(ROOT / "deploy" / "route.toml"),
+                    str(file),
                     out=str(run),
                     quiet=True,
                     stop=self.stop,
@@ -531,6 +629,58 @@ def test_a_route_node_killed_mid_route_is_restarted_and_carries_on_from_its_key(
         f"route node killed at key {at['key']}, resumed there; DONE "
         f"{1000 * m['position_error_m']:.2f} mm from the last key"
     )
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_a_route_over_zenoh_joins_at_the_key_where_the_robot_stands(tmp_path, taught_route):
+    """The base starts beside key 1 (of 3), turned: the route node ranks the keys against the
+    first camera image, joins at key 1 and gives it first (key 0 never), and the run ends
+    DONE at the last key."""
+    from episervo.route.folder import load_route
+
+    route = load_route(taught_route)
+    n = len(route.keys)
+    x, y, th = route.keys[1].pose_truth
+    start = f"{x + 0.1:.3f},{y - 0.08:.3f},{th + 0.3:.4f}"
+    with Launch(taught_route, tmp_path / "run", start=start) as la:
+        assert la.join(600), "the route run did not end"
+    assert la.rc == 0, la.rc
+    m, rec = la.metrics(), la.route_record()
+    joined = rec["events"][0]
+    assert joined["event"] == "joined" and joined["key"] == 1, rec["events"]
+    assert joined["pairs"] >= 40 and rec["counters"].get("joins") == 1, rec
+    assert [s["key"] for s in rec["switches"]] == list(range(1, n - 1)), rec["switches"]
+    assert m["verdict"] == "DONE" and m["converged"] and m["position_error_m"] < 0.01, m
+    assert m["final_counters"]["tracker"]["desired_images"] == n - 1  # key 0 never given
+    err = 1000 * m["position_error_m"]
+    print(f"joined at key 1 with {joined['pairs']} pairs; DONE {err:.2f} mm")
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_a_route_over_zenoh_recovers_when_its_key_is_hidden_for_5_s(tmp_path, taught_route):
+    """The camera covered for 150 frames (5 s at 30 Hz) from frame 140, on the way to key 1
+    (key 0 is left at about frame 114, key 1 at 192): the controller
+    loses its key, the route node stands RECOVERING (the loss does not end the run), ranks
+    the keys near the lost one once the view clears, servoes on from the key it finds (the
+    nearest: the key behind, just left, or the one it was going to) and ends DONE at the
+    last key, with the loss and the recovery in its record."""
+    with Launch(taught_route, tmp_path / "run", cover="140,150") as la:
+        assert la.join(600), "the route run did not end"
+    assert la.rc == 0, la.rc
+    m, rec = la.metrics(), la.route_record()
+    events = [e["event"] for e in rec["events"]]
+    assert "lost" in events and "recovered" in events, rec["events"]
+    lost = next(e for e in rec["events"] if e["event"] == "lost")
+    back = next(e for e in rec["events"] if e["event"] == "recovered")
+    # it carries on from where it stands (the key behind, if it is the nearer), not the start
+    assert back["key"] >= lost["key"] - 1 and back["pairs"] >= 40, rec["events"]
+    assert back["t"] - lost["t"] > 0
+    assert rec["counters"].get("losses") == 1 and rec["counters"].get("recoveries") == 1
+    assert m["verdict"] == "DONE" and m["converged"] and m["position_error_m"] < 0.01, m
+    assert m["route"]["recoveries"] == 1 and m["route"]["lost"] is None, m["route"]
+    print(f"lost at key {lost['key']} ({lost['reason']}); recovered to key {back['key']}")
 
 
 @pytest.mark.slow

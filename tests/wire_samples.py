@@ -155,6 +155,8 @@ def wire_samples() -> list:
             desired_stamp=1700000002.75,
             switches=3,
             reason="in reach: 2.9 cm estimated (< 3.0 cm)",
+            switched=True,
+            recoveries_left=3,
         ),
         RouteStateMsg(
             stamp=1700000004.0,
@@ -166,6 +168,7 @@ def wire_samples() -> list:
             switches=7,
             reason="in reach: 33.0 cm estimated (< 35.0 cm)",
             lost="LOST at key 7: FAILED: 3 usable pairs (< 8) on 15 frames",
+            recoveries=3,
         ),
     ]
 

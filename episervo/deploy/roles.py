@@ -101,8 +101,8 @@ ROLES: tuple[RoleRights, ...] = (
         put=("tracker/desired/set", "route/state"),
         serve=(),
         node=True,
-        does="gives the tracker a route's key images",
-        reads=("controller/state", "camera/calibration"),
+        does="gives the tracker a route's key images (ranked against the camera's view)",
+        reads=("controller/state", "camera/calibration", "camera/image"),
     ),
 )
 #: what every authenticated participant may publish

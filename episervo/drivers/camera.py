@@ -77,6 +77,11 @@ class CameraDriver(abc.ABC):
     def set_pose(self, pose_world_robot: tuple[float, float, float]) -> None:
         """Simulated cameras: the pose (x m, y m, theta rad) the next frame is taken at."""
 
+    def set_frame(self, seq: int) -> None:
+        """The number of the next frame (lockstep: the base's step, the same again when the
+        base asks for a step again; realtime: the node's own count). Most drivers ignore it;
+        a simulated one may act on it (a lens covered for some frames)."""
+
     def close(self) -> None:
         """Release the device."""
 
@@ -222,6 +227,7 @@ class CameraNode(DeviceNode):
                     continue
                 m = self._todo.popleft()  # one image per pose message
             self.driver.set_pose((m.x, m.y, m.theta))
+            self.driver.set_frame(m.seq)
             self._frame(m.stamp, m.seq)
 
     def _run_realtime(self) -> None:
@@ -242,6 +248,7 @@ class CameraNode(DeviceNode):
                     continue  # no pose yet: nothing to render
                 self.driver.set_pose((m.x, m.y, m.theta))
             seq += 1
+            self.driver.set_frame(seq)
             self._frame(time.time(), seq)
 
 

@@ -18,7 +18,8 @@ TERMINAL = TERMINAL_PHASE_NAMES
 class MonitorNode(Node):
     """``state``: the newest ControllerState; ``terminal``: set at the first terminal phase
     (``final`` holds that state) -- on a route (a route node's ``route/state``), the first
-    that ends it (:meth:`RouteStateMsg.ends_run`: a DONE at an intermediate key does not)."""
+    that ends it (:meth:`RouteStateMsg.ends_run`: a DONE at an intermediate key does not,
+    nor a loss the route recovers from), or the route's own LOST."""
 
     def __init__(self, opt: ZenohOptions):
         super().__init__("launch", as_tool(opt), liveliness=False)
@@ -38,6 +39,9 @@ class MonitorNode(Node):
 
     def _on_route(self, m: RouteStateMsg) -> None:
         self.route = m
+        if m.ends_route and not self.terminal.is_set():  # no recovery left, or none found
+            self.final = self.state
+            self.terminal.set()
 
     def _on_odom(self, m: OdometryMsg) -> None:
         self.estop = (m.estop_reason or "engaged") if m.estop else ""
