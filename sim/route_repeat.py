@@ -299,7 +299,8 @@ def _metrics(m: dict, rep: _Repeat, path: np.ndarray) -> dict:
     route, switches = rep.route, rep.switches
     if rep.lost:
         m.update(verdict="LOST", reason=rep.lost, converged=False, false_done=False)
-    reached = len(switches) + (1 if m["verdict"] == Phase.DONE.value else 0)
+    # the keys left (one recovered to behind the lost one is left again: counted once)
+    reached = len({s["key"] for s in switches}) + (1 if m["verdict"] == Phase.DONE.value else 0)
     truth = load_truth_path(route.folder) if route.folder else None
     # on the route: from the first key on (the way from a start off the route to its first
     # key is the approach, not a deviation from the taught path)

@@ -680,6 +680,7 @@ def test_a_route_over_zenoh_recovers_when_its_key_is_hidden_for_5_s(tmp_path, ta
     assert rec["counters"].get("losses") == 1 and rec["counters"].get("recoveries") == 1
     assert m["verdict"] == "DONE" and m["converged"] and m["position_error_m"] < 0.01, m
     assert m["route"]["recoveries"] == 1 and m["route"]["lost"] is None, m["route"]
+    assert m["route"]["keys_reached"] == m["route"]["keys_total"], m["route"]  # each once
     print(f"lost at key {lost['key']} ({lost['reason']}); recovered to key {back['key']}")
 
 

@@ -31,7 +31,9 @@ class RouteStateMsg(Message, frozen=True, kw_only=True):
         float,
         meta("the stamp the key's image was given with (the Matches' and states' for it)", "s"),
     ]
-    switches: Annotated[int, meta("switches made so far (one per key left)")]
+    switches: Annotated[
+        int, meta("keys left so far by a switch (one left again after a recovery counts once)")
+    ]
     reason: Annotated[str, meta("why the last switch was made (empty before the first)")]
     lost: Annotated[str | None, meta("LOST at key k: the controller's phase and reason")] = None
     switched: Annotated[

@@ -111,7 +111,7 @@ class Progress:
             keys_total=self.n,
             phase=self.phase,
             desired_stamp=self.stamp if self.stamp is not None else 0.0,
-            switches=len(self.switches),
+            switches=len({sw["key"] for sw in self.switches}),  # a key left twice is one
             reason=self.switches[-1]["reason"] if self.switches else "",
             lost=self.lost,
             switched=self.switched,
