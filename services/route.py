@@ -4,14 +4,20 @@
 At start it takes the camera's calibration (a query on ``camera/calibration``) and loads the
 route folder with it (:func:`episervo.route.folder.load_route`): a route taught with another
 calibration, a missing image, an unknown key are one line and exit status 2 -- nothing moves,
-the tracker is never given a key. Then it gives the tracker key 0 on ``tracker/desired/set``
+the tracker is never given a key. Then it gives the tracker its first key (key 0, or the one
+it joined at, below) on ``tracker/desired/set``
 (an Image stamped with a stamp of its own, which the tracker's Matches and the controller's
 states carry on as ``desired_stamp``) and follows ``controller/state``: only the states of the
 key it gave count (those still in flight for the key before are passed over). At an
 intermediate key it moves on once :func:`episervo.route.switch_due` holds on
 ``switch_frames`` consecutive states (at once on DONE); at the last key it gives nothing more
 and the controller's own arrival test ends the run. A terminal phase other than DONE is the
-route's outcome at that key, ``LOST at key k: PHASE: reason``, logged and published.
+route's outcome at that key, ``LOST at key k: PHASE: reason``, logged and published -- unless
+recoveries are left: then the robot stands (the controller has stopped) and the node ranks
+the keys near the lost one against the newest camera image (:mod:`episervo.route.ranking`)
+until one shares ``min_rank_pairs`` pairs with the view, and servoes on from it; after
+``recover_frames`` images with none in view the route ends LOST. At the start it ranks every
+key the same way and joins the route at the best (``--join first``: key 0).
 
 Its progress is on ``route/state`` (``episervo.RouteState``) at each change and twice a
 second, and in its status. The key and its stamp are kept in ``--state FILE`` (written
