@@ -325,6 +325,14 @@ def parser():
         "key 0 (default %(default)s)",
     )
     p.add_argument(
+        "--min-rank-pairs",
+        type=int,
+        default=RouteOptions.min_rank_pairs,
+        metavar="N",
+        help="a key joined or recovered to shares at least N pairs with the view "
+        "(default %(default)s)",
+    )
+    p.add_argument(
         "--max-recoveries",
         type=int,
         default=RouteOptions.max_recoveries,
@@ -362,12 +370,17 @@ def options(a) -> RouteOptions:
         raise ConfigError(f"--max-recoveries must be >= 0, got {a.max_recoveries}")
     if a.recover_frames < 1:
         raise ConfigError(f"--recover-frames must be >= 1, got {a.recover_frames}")
+    if a.min_rank_pairs < 8:
+        raise ConfigError(
+            f"--min-rank-pairs must be >= 8 (the tracker's least), got {a.min_rank_pairs}"
+        )
     return RouteOptions(
         route=a.route,
         state_path=a.state,
         switch=switch,
         resend_s=a.resend,
         join=a.join,
+        min_rank_pairs=a.min_rank_pairs,
         max_recoveries=a.max_recoveries,
         recover_frames=a.recover_frames,
     )

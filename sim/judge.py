@@ -19,8 +19,9 @@ the judge says it cannot judge rather than score the wrong goal.
 ``--goal X,Y,TH`` judges that pose instead (``goal: "given"``; a teach changes nothing);
 ``--route FOLDER`` the route's last key's ground truth (``goal: "route"``), and on a route
 (a route node's ``route/state``) the run ends at the terminal phase that ends the route
-(:meth:`episervo.messages.RouteStateMsg.ends_run`: not a DONE at an intermediate key);
-metrics then add ``route``, the route node's last state."""
+(:class:`episervo.route.progress.RouteWatch`: not a DONE at an intermediate key, nor a loss
+the route recovers from) or at the route's own LOST (verdict LOST); metrics then add
+``route``, the route node's last state."""
 
 from __future__ import annotations
 
@@ -35,6 +36,8 @@ from episervo.messages import ControllerStateMsg, ImageMsg, PoseMsg, RouteStateM
 from episervo.runtime import Node, node_parser, run_node
 from episervo.runtime.files import save_json
 from episervo.selfcal.refiner import selfcal_metrics
+
+from episervo.route.progress import RouteWatch
 
 from .runner import pose_errors
 from .scenario import Scenario, load_scenario
@@ -85,6 +88,7 @@ class JudgeNode(Node):
         self.taught: dict | None = None
         self.goal, self.goal_kind = goal, goal_kind  # given: judged instead of the scenario's
         self.route: RouteStateMsg | None = None
+        self.watch = RouteWatch()
 
     def setup(self) -> None:
         self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
@@ -96,7 +100,7 @@ class JudgeNode(Node):
     def _on_route(self, m: RouteStateMsg) -> None:
         with self.lock:
             self.route = m
-            if m.ends_route and not self.done.is_set() and self.final is not None:
+            if self.watch.on_route(m) and not self.done.is_set() and self.final is not None:
                 self.t_done = time.monotonic()  # the route gave up: its loss ends the run
                 self.done.set()
                 if self._final_pose() is not None:
@@ -126,8 +130,7 @@ class JudgeNode(Node):
             if not self.changes or self.changes[-1][1] != m.phase:
                 self.changes.append((m.stamp, m.phase, m.reason))
             self.final = m
-            r = self.route
-            if m.phase in TERMINAL and (r is None or r.ends_run(m.phase, m.desired_stamp)):
+            if self.watch.ends_run(m.phase, m.desired_stamp, m.phase in TERMINAL):
                 self.t_done = time.monotonic()
                 self.done.set()
                 if self._final_pose() is not None:
@@ -202,6 +205,9 @@ class JudgeNode(Node):
         if self.goal is not None:
             goal, kind = list(self.goal), self.goal_kind
         verdict = st.phase if terminal else "TIMEOUT"
+        route_lost = route is not None and route.ends_route
+        if route_lost:  # the route ended it: no recovery left, or no key found (as in process)
+            verdict = "LOST"
         if goal is None:  # taught where the ground truth cannot say
             err: dict = {"position_error_m": None, "heading_error_deg": None}
             converged = false_done = None
@@ -224,7 +230,7 @@ class JudgeNode(Node):
             "cannot_judge": None if goal is not None else f"taught: {taught['how']}",
             "tolerance": {"position_m": run.tol_position_m, "heading_deg": run.tol_heading_deg},
             "final_phase": st.phase if st else None,
-            "reason": st.reason if st else "",
+            "reason": route.lost if route_lost else (st.reason if st else ""),
             **err,
             "distance_estimate_m": st.distance_estimate if st else None,
             "noise_estimate_px": st.noise_px if st else None,
@@ -267,6 +273,7 @@ def _route_fields(m: RouteStateMsg, verdict: str) -> dict:
         "keys_reached": m.switches + (1 if arrived else 0),
         "phase": "ARRIVED" if arrived else m.phase,
         "lost": m.lost,
+        "losses": m.losses,
         "recoveries": m.recoveries,
     }
 

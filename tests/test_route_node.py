@@ -326,8 +326,10 @@ def test_a_loss_with_recoveries_left_stands_and_looks_and_the_route_goes_on_from
         0,
     )
     assert [e["event"] for e in p.events] == ["lost", "recovered"]
+    assert p.reach_k == pytest.approx(min(p.reach[3], SwitchPolicy().max_cut_m))  # reached
     p.stamp = 7.0
     assert p.message().ends_run("FAILED", 7.0)  # no recovery left: this loss ends the run
+    assert not p.message().ends_run("FAILED", 6.0)  # the lost key's, still in flight
     assert p.step(_state("FAILED", 7.0, reason="xi not decreasing")) == "lost"
     assert p.lost == "LOST at key 3: FAILED: xi not decreasing (after 1 recoveries)"
     assert p.message().ends_route and p.message().recoveries_left == 0
@@ -380,6 +382,34 @@ def test_the_route_state_ends_a_run_only_at_the_last_keys_done():
     assert not last.ends_run("DONE", 5.0)  # the key before's, still in flight
     assert last.ends_run("DONE", 6.0) and last.ends_run("STALLED", 6.0)
     assert not m.ends_route and msgspec.structs.replace(m, phase="LOST").ends_route
+    assert not m.ends_run("FAILED", 4.0)  # the key before's, still in flight
+    ranking = msgspec.structs.replace(m, phase="RECOVERING")
+    assert not ranking.ends_run("FAILED", 5.0) and not ranking.ends_run("DONE", 5.0)
+
+
+def test_a_route_node_gone_for_good_leaves_the_run_to_end_as_without_a_route():
+    """RouteWatch (the launcher's and the judge's): while the route node speaks, a loss it
+    will recover from ends nothing; once it has been silent for stale_states controller
+    states and stale_s seconds (killed, not restarted), a terminal state ends the run."""
+    from episervo.route.progress import RouteWatch
+
+    w = RouteWatch(stale_states=3, stale_s=0.0)
+    assert w.ends_run("FAILED", 1.0, terminal=True)  # no route: as always
+    rs = RouteStateMsg(
+        stamp=0.0,
+        route="r",
+        key=1,
+        keys_total=3,
+        phase="RECOVERING",
+        desired_stamp=0.0,
+        switches=1,
+        reason="",
+        recoveries_left=2,
+    )
+    assert not w.on_route(rs)
+    assert [w.ends_run("FAILED", 5.0, terminal=True) for _ in range(3)] == [False, False, True]
+    assert not w.on_route(rs) and not w.ends_run("FAILED", 5.0, terminal=True)  # it spoke
+    assert w.on_route(msgspec.structs.replace(rs, phase="LOST", lost="LOST at key 1: ..."))
 
 
 def test_a_restarted_route_node_carries_on_from_its_state_file_and_refuses_another_routes(
@@ -680,7 +710,9 @@ def test_a_route_over_zenoh_recovers_when_its_key_is_hidden_for_5_s(tmp_path, ta
     assert rec["counters"].get("losses") == 1 and rec["counters"].get("recoveries") == 1
     assert m["verdict"] == "DONE" and m["converged"] and m["position_error_m"] < 0.01, m
     assert m["route"]["recoveries"] == 1 and m["route"]["lost"] is None, m["route"]
-    assert m["route"]["keys_reached"] == m["route"]["keys_total"], m["route"]  # each once
+    left = {s["key"] for s in rec["switches"]}  # a key left again after the recovery: once
+    assert m["route"]["keys_reached"] == len(left) + 1, (m["route"], rec["switches"])
+    assert m["route"]["losses"] == 1, m["route"]
     print(f"lost at key {lost['key']} ({lost['reason']}); recovered to key {back['key']}")
 
 

@@ -9,6 +9,7 @@ import time
 
 from ..control.types import TERMINAL_PHASE_NAMES
 from ..messages import ControllerStateMsg, OdometryMsg, RouteStateMsg
+from ..route.progress import RouteWatch
 from ..runtime import Node, ZenohOptions, as_tool
 
 #: the controller's terminal phases, by name (declared in episervo.control.types)
@@ -18,8 +19,8 @@ TERMINAL = TERMINAL_PHASE_NAMES
 class MonitorNode(Node):
     """``state``: the newest ControllerState; ``terminal``: set at the first terminal phase
     (``final`` holds that state) -- on a route (a route node's ``route/state``), the first
-    that ends it (:meth:`RouteStateMsg.ends_run`: a DONE at an intermediate key does not,
-    nor a loss the route recovers from), or the route's own LOST."""
+    that ends it (:class:`~episervo.route.progress.RouteWatch`: a DONE at an intermediate
+    key does not, nor a loss the route recovers from), or the route's own LOST."""
 
     def __init__(self, opt: ZenohOptions):
         super().__init__("launch", as_tool(opt), liveliness=False)
@@ -31,6 +32,7 @@ class MonitorNode(Node):
         #: ("" when released)
         self.estop: str | None = None
         self.route: RouteStateMsg | None = None
+        self.watch = RouteWatch()
 
     def setup(self) -> None:
         self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
@@ -39,7 +41,7 @@ class MonitorNode(Node):
 
     def _on_route(self, m: RouteStateMsg) -> None:
         self.route = m
-        if m.ends_route and not self.terminal.is_set():  # no recovery left, or none found
+        if self.watch.on_route(m) and not self.terminal.is_set():  # its own LOST
             self.final = self.state
             self.terminal.set()
 
@@ -48,10 +50,8 @@ class MonitorNode(Node):
 
     def _on_state(self, m: ControllerStateMsg) -> None:
         self.state = m
-        r = self.route
-        if m.phase in TERMINAL and not self.terminal.is_set():
-            if r is not None and not r.ends_run(m.phase, m.desired_stamp):
-                return
+        ends = self.watch.ends_run(m.phase, m.desired_stamp, m.phase in TERMINAL)
+        if ends and not self.terminal.is_set():
             self.final = m
             self.terminal.set()
 

@@ -43,6 +43,7 @@ class RouteStateMsg(Message, frozen=True, kw_only=True):
             "one joined or recovered to, from any heading)"
         ),
     ] = False
+    losses: Annotated[int, meta("keys lost so far (each a recovery, or the route's end)")] = 0
     recoveries: Annotated[int, meta("losses recovered from so far")] = 0
     recoveries_left: Annotated[
         int, meta("losses that will still be recovered from (0: the next one ends the run)")
@@ -52,12 +53,16 @@ class RouteStateMsg(Message, frozen=True, kw_only=True):
         """Whether a controller state of terminal ``phase`` for the desired image stamped
         ``desired_stamp`` ends a run on this route: DONE only at the last key and for its
         image (at an intermediate key the route moves on; a DONE still in flight for the
-        key before is not the end); another terminal phase does unless the route will
-        recover from it (``recoveries_left``, or recovering already): then the route's own
-        LOST ends it (:meth:`ends_route`)."""
+        key before is not the end); another terminal phase for the key's image does unless
+        the route will recover from it (``recoveries_left``): then the route's own LOST ends
+        it (:meth:`ends_route`). While the keys are ranked (JOINING, RECOVERING) and for an
+        image the route has left (the key before a switch or a recovery, still in flight),
+        nothing ends it."""
+        if self.phase in ("JOINING", "RECOVERING") or desired_stamp != self.desired_stamp:
+            return False
         if phase != Phase.DONE.value:
-            return self.recoveries_left == 0 and self.phase != "RECOVERING"
-        return self.key == self.keys_total - 1 and desired_stamp == self.desired_stamp
+            return self.recoveries_left == 0
+        return self.key == self.keys_total - 1
 
     @property
     def ends_route(self) -> bool:

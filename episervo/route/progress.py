@@ -24,6 +24,7 @@ class Progress:
         self.name, self.n, self.policy = route.name, len(route.keys), policy
         self.reach = switch_distances(np.array([k.pose_odom[:2] for k in route.keys]), policy)
         self.k, self.stamp = 0, None
+        self.reach_k = float(self.reach[0])  # the current key's switch distance, m
         self.hold = SwitchHold(policy)
         self.switches: list[dict] = []
         self.lost: str | None = None
@@ -66,7 +67,14 @@ class Progress:
         self.events.append({"event": what, "key": k, "pairs": pairs, "t": time.time()})
         self.k, self.stamp, self.switched = k, None, False
         self.joining, self.recovering = False, None
+        self._set_reach()
         self.hold.reset()
+
+    def _set_reach(self) -> None:
+        """The current key's switch distance: a key joined or recovered to is reached to
+        ``max_cut_m`` (the way in, from anywhere near, is not the route's), as in process."""
+        d = float(self.reach[self.k])
+        self.reach_k = d if self.switched else min(d, self.policy.max_cut_m)
 
     def give_up(self, why: str) -> None:
         """No key came in view after a loss: the route ends LOST at its key."""
@@ -82,10 +90,11 @@ class Progress:
         phase = Phase(m.phase)
         if self.k < self.n - 1:
             st = SimpleNamespace(phase=phase, distance_estimate_m=m.distance_estimate)
-            why = self.hold.update(st, float(self.reach[self.k]))
+            why = self.hold.update(st, self.reach_k)
             if why:
                 self.switches.append({"key": self.k, "seq": m.seq, "t": m.stamp, "reason": why})
                 self.k, self.stamp, self.switched = self.k + 1, None, True
+                self._set_reach()
                 self.hold.reset()
                 return "switch"
         if not phase.terminal:
@@ -115,6 +124,7 @@ class Progress:
             reason=self.switches[-1]["reason"] if self.switches else "",
             lost=self.lost,
             switched=self.switched,
+            losses=sum(e["event"] == "lost" for e in self.events),
             recoveries=self.recoveries,
             recoveries_left=self.recoveries_left,
         )
@@ -151,4 +161,39 @@ class Progress:
         self.recovering = why if isinstance(why, str) and not self.finished else None
         self.switched = rec.get("switched") is True
         self.events = [e for e in rec.get("events") or [] if isinstance(e, dict)]
+        self._set_reach()
         return None
+
+
+class RouteWatch:
+    """A follower's view of the route node (the launcher's monitor, the judge): its newest
+    ``RouteState`` and whether a controller state ends the run (:meth:`ends_run`). A route
+    node that has said nothing for ``stale_states`` controller states and ``stale_s``
+    seconds (it speaks twice a second) is taken as gone, killed and not restarted: its last
+    word (a recovery coming, a key being ranked) no longer holds, and a terminal state ends
+    the run as it does without a route."""
+
+    def __init__(self, stale_states: int = 300, stale_s: float = 10.0):
+        self.route: RouteStateMsg | None = None
+        self.stale_states, self.stale_s = stale_states, stale_s
+        self._at, self._states = 0.0, 0
+
+    def on_route(self, m: RouteStateMsg) -> bool:
+        """A route state: True when the route itself ends the run (its LOST)."""
+        self.route, self._at, self._states = m, time.monotonic(), 0
+        return m.ends_route
+
+    def ends_run(self, phase: str, desired_stamp: float | None, terminal: bool) -> bool:
+        """Each controller state (its ``phase``, ``desired_stamp``, whether the phase is
+        terminal): whether it ends the run."""
+        self._states += 1
+        if not terminal:
+            return False
+        r = self.route
+        if r is None or self.gone:
+            return True
+        return r.ends_run(phase, desired_stamp)
+
+    @property
+    def gone(self) -> bool:
+        return self._states >= self.stale_states and time.monotonic() - self._at >= self.stale_s

@@ -9,8 +9,9 @@ key: from ``d`` before a key where the route turns by ``phi``, the robot passes 
 ``d sin(phi)`` to its inside, so the distance at each key is held to ``max_cut_m / sin(phi)``
 (:func:`switch_distances`), and to half the next leg. The last key ends with the
 controller's own arrival test: DONE only when the image says so. Any terminal phase at an
-intermediate key other than DONE is the route's outcome at that key (``LOST at key 7:
-...``); nothing skips a key.
+intermediate key other than DONE is a loss at that key: a recovery (the keys ranked again,
+:mod:`.ranking`; it may go on from a key before or after), or the route's outcome there
+(``LOST at key 7: ...``); nothing skips a key silently.
 """
 
 from __future__ import annotations
