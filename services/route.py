@@ -204,8 +204,9 @@ def lost_view(node: RouteNode, why: str) -> None:
 
 
 class Views:
-    """The camera's newest image, kept as it came (400 KB; decoded only when asked for) and
-    counted: ``count`` images so far."""
+    """The camera's newest image while the keys are ranked (:meth:`watch` to
+    :meth:`unwatch`: the rest of the time the node takes none), kept as it came (400 KB;
+    decoded only when asked for) and counted: ``count`` images so far."""
 
     def __init__(self, node: Node):
         self.node = node
@@ -214,7 +215,18 @@ class Views:
         self.raw: bytes | None = None
         self.count = 0
         self.counter = node.malformed_counter(node.keys.image)
-        node.subscribe_bytes(node.keys.image, self._on_image)
+        self.sub = None
+
+    def watch(self) -> None:
+        if self.sub is None:
+            self.sub = self.node.subscribe_bytes(self.node.keys.image, self._on_image)
+
+    def unwatch(self) -> None:
+        if self.sub is not None:
+            self.node.unsubscribe(self.sub)
+            self.sub = None
+        with self.cond:
+            self.raw = None  # an image from before is not the view the next ranking wants
 
     def _on_image(self, _key: str, payload: bytes, _t_ns: int) -> None:
         with self.cond:
@@ -246,6 +258,14 @@ def find_key(node, around: int | None) -> None:
     progress then goes on from that key, which it gives the tracker. Joining, the first
     image decides: no key in view starts at key 0, as taught. Recovering, after
     ``recover_frames`` camera images with none in view the route ends LOST."""
+    node.views.watch()
+    try:
+        _rank_until_found(node, around)
+    finally:
+        node.views.unwatch()
+
+
+def _rank_until_found(node, around: int | None) -> None:
     o, p = node.options, node.progress
     keys = ranking.window(p.n, around)
     seen, first = node.views.count, None

@@ -359,6 +359,14 @@ class Node(Queries):
         self._decls.append(sub)
         return sub
 
+    def unsubscribe(self, sub) -> None:
+        """Undeclare a subscription of :meth:`subscribe` or :meth:`subscribe_bytes` before
+        the node closes (one needed for a while: the route node's camera images while it
+        ranks its keys)."""
+        if sub in self._decls:
+            self._decls.remove(sub)
+            sub.undeclare()
+
     def received_at(self) -> float:
         """perf_counter() when the message this thread is handling arrived (before decoding):
         in a ``subscribe`` handler, or after ``Latest.recv()`` returned."""
