@@ -10,27 +10,31 @@ only loses its place."""
 
 from __future__ import annotations
 
-#: the longest files, longest first (worker-seconds on the 2-core machine, idle)
+#: the longest files, longest first (worker-seconds on the 2-core machine, idle: session 20's
+#: last fresh-clone run; test_route_node with session 21's join and recovery tests)
 LONGEST_FIRST = (
-    "test_services.py",  # 143
-    "test_two_hosts.py",  # 94
-    "test_daily_loop.py",  # 70
-    "test_ros2_robot.py",  # 62
-    "test_render_track.py",  # 47
-    "test_route_node.py",  # 31
-    "test_fleet.py",  # 30
-    "test_route_teach.py",  # 20
-    "test_errors.py",  # 24
-    "test_params.py",  # 21
-    "test_deploy.py",  # 21
-    "test_capture.py",  # 20
-    "test_drivers.py",  # 17
-    "test_teleop.py",  # 9
-    "test_recording.py",  # 16
-    "test_cli.py",  # 14
-    "test_viewer.py",  # 14
+    "test_services.py",  # 189
+    "test_route_node.py",  # 110
+    "test_two_hosts.py",  # 86
+    "test_render_track.py",  # 81
+    "test_ros2_robot.py",  # 71
+    "test_daily_loop.py",  # 63
+    "test_fleet.py",  # 46
+    "test_errors.py",  # 39
+    "test_deploy.py",  # 35
+    "test_params.py",  # 31
+    "test_route_teach.py",  # 25
+    "test_controller_machine.py",  # 24
+    "test_drivers.py",  # 24
+    "test_recording.py",  # 18
+    "test_realism.py",  # 15
+    "test_viewer.py",  # 15
+    "test_cluster.py",  # 15
+    "test_launch.py",  # 15
+    "test_capture.py",  # 15
     "test_full_disk.py",  # 14
-    "test_controller_machine.py",  # 13
+    "test_cli.py",  # 13
+    "test_teleop.py",  # 8
 )
 
 
