@@ -509,11 +509,23 @@ def test_a_non_finite_command_fails_before_the_clamp_can_hide_it(paper):
     assert cmd.as_array().tolist() == [0.0, 0.0, 0.0]
 
 
-def test_newton_law_without_alignment_refuses_a_local_minimum(paper):
-    """Started 170 deg off with ALIGN disabled, eq. 7 descends into xi's minimum near 180 deg;
-    the controller must say so (FAILED), not translate from there or claim DONE."""
-    m = run_scenario(
-        replace(paper, start=(3.0, 2.0, math.radians(170)), controller={"initial_alignment": False})
-    ).metrics
-    assert m["verdict"] == "FAILED" and "local minimum" in m["reason"]
+def test_newton_law_without_alignment_turns_out_of_a_local_minimum_once(paper, monkeypatch):
+    """Started 170 deg off with ALIGN disabled (a route's key after a switch), eq. 7 descends
+    into xi's minimum near 180 deg; the controller sees it by the full-circle scan, ALIGN
+    turns to the scan's minimum (out of the basin), and the run ends DONE at the goal --
+    never translating from the local minimum. A second local minimum in the same run is
+    FAILED, with the reason."""
+    from episervo.control.phases import rotate
+
+    start = replace(paper, start=(3.0, 2.0, math.radians(170)))
+    m = run_scenario(replace(start, controller={"initial_alignment": False})).metrics
+    assert list(m["phases"])[:2] == ["ROTATE", "ALIGN"], m["phase_changes"]
+    out = m["phase_changes"][1]["reason"]
+    assert "full-circle minimum of xi is 180 deg away" in out and "aligning" in out
+    assert m["verdict"] == "DONE" and m["converged"] and not m["false_done"]
+    # a scan that keeps saying "local minimum": ALIGN once, then FAILED
+    monkeypatch.setattr(rotate, "heading_from_rotation_scan", lambda *a, **k: 3.0)
+    m = run_scenario(replace(start, controller={"initial_alignment": False})).metrics
+    assert m["verdict"] == "FAILED" and "local minimum" in m["reason"], m["reason"]
+    assert [c["phase"] for c in m["phase_changes"]].count("ALIGN") == 1
     assert not m["false_done"]

@@ -51,6 +51,14 @@ AUTO_EPIPOLAR = Transition(
     "(window mean not 10 % below the last) with xi <= xi_floor_max",
     immediate=True,
 )
+OUT_OF_BASIN = Transition(
+    "out of the basin",
+    Phase.ROTATE,
+    Phase.ALIGN,
+    "a radian law run without ALIGN (towards a route's key after a switch) would hand over "
+    "where the full-circle scan puts the minimum of xi more than align_tolerance_rad away: "
+    "a local minimum; ALIGN turns to the scan's minimum (once a run, else FAILED)",
+)
 RE_ALIGNED = Transition(
     "re-aligned",
     Phase.ROTATE,
@@ -143,6 +151,7 @@ MACHINE_TRANSITIONS: tuple[Transition, ...] = (STARVED, NON_FINITE_COMMAND)
 TABLE: tuple[Transition, ...] = (
     ALIGNED,
     AUTO_EPIPOLAR,
+    OUT_OF_BASIN,
     RE_ALIGNED,
     XI_NOT_DECREASING,
     EPIPOLE_CHOSEN,

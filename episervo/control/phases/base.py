@@ -42,6 +42,8 @@ class RunMemory:
     arrival: the arrival estimator (its kappa is learnt from the run's motion).
     surveyed: rotation commanded by ALIGN's survey turn for the online calibration, radians;
     survey_sign: its direction (+1 or -1, chosen on its first frame; 0 before).
+    realigned: ROTATE, run without ALIGN, found itself in a local minimum and handed over to
+    ALIGN (once a run).
     """
 
     c: np.ndarray | None = None
@@ -53,6 +55,7 @@ class RunMemory:
     arrival: "ArrivalEstimator | None" = None
     surveyed: float = 0.0
     survey_sign: float = 0.0
+    realigned: bool = False
 
 
 @dataclass(kw_only=True)

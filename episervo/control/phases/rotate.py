@@ -7,7 +7,7 @@ import math
 from ...biconic import heading_from_rotation_scan
 from ..progress import ProgressMonitor
 from ..types import Phase, Twist
-from ..transitions import AUTO_EPIPOLAR, RE_ALIGNED, XI_NOT_DECREASING
+from ..transitions import AUTO_EPIPOLAR, OUT_OF_BASIN, RE_ALIGNED, XI_NOT_DECREASING
 from .base import Outcome, PhaseHandler
 
 
@@ -72,6 +72,11 @@ class Rotate(PhaseHandler):
                     h = heading_from_rotation_scan(m.ud, m.ua, cfg.scan_steps)
                     local = abs(h) > cfg.align_tolerance_rad
                     what = f"the full-circle minimum of xi is {math.degrees(h):.0f} deg away"
+                    if local and not run.realigned:
+                        # a turn at a route's key wider than the law's basin: the scan
+                        # knows where the minimum is, so ALIGN turns there, once
+                        run.realigned = True
+                        return Outcome(Twist(), OUT_OF_BASIN, f"{what}: aligning")
             else:
                 local = m.xi > cfg.xi_floor_max
                 what = f"stuck at xi={m.xi:.3g} > {cfg.xi_floor_max:g}"
