@@ -187,9 +187,10 @@ def after_step(node: RouteNode, what: str) -> None:
 
 def found(node: RouteNode, k: int, pairs: int, why: str) -> None:
     """Under the node's lock: servo on from key k, found by ranking."""
-    what = "joined the route" if node.progress.joining else "recovered"
+    joining = node.progress.joining
     node.progress.found(k, pairs)
-    node.counters.inc("joins" if node.progress.events[-1]["event"] == "joined" else "recoveries")
+    node.counters.inc("joins" if joining else "recoveries")
+    what = "joined the route" if joining else "recovered"
     log.info("route: %s at key %d/%d: %s", what, k, node.progress.n - 1, why)
     node.give()
 
@@ -197,10 +198,7 @@ def found(node: RouteNode, k: int, pairs: int, why: str) -> None:
 def lost_view(node: RouteNode, why: str) -> None:
     """Under the node's lock: no key came in view after a loss; the route ends LOST."""
     node.progress.give_up(why)
-    node.counters.inc("route_lost")
-    log.warning("route: %s", node.progress.lost)
-    node.save()
-    node.pub_state.put(node.progress.message())
+    after_step(node, "lost")
 
 
 class Views:

@@ -87,8 +87,7 @@ class JudgeNode(Node):
         #: after a teach: {"stamp", "pose" (None: not known), "how"}
         self.taught: dict | None = None
         self.goal, self.goal_kind = goal, goal_kind  # given: judged instead of the scenario's
-        self.route: RouteStateMsg | None = None
-        self.watch = RouteWatch()
+        self.watch = RouteWatch()  # the route node's newest state, if there is one
 
     def setup(self) -> None:
         self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
@@ -99,12 +98,8 @@ class JudgeNode(Node):
 
     def _on_route(self, m: RouteStateMsg) -> None:
         with self.lock:
-            self.route = m
             if self.watch.on_route(m) and not self.done.is_set() and self.final is not None:
-                self.t_done = time.monotonic()  # the route gave up: its loss ends the run
-                self.done.set()
-                if self._final_pose() is not None:
-                    self.got_final.set()
+                self._end()  # the route gave up: its loss ends the run
 
     def _on_teach(self, m: TeachMsg) -> None:
         with self.lock:
@@ -131,10 +126,14 @@ class JudgeNode(Node):
                 self.changes.append((m.stamp, m.phase, m.reason))
             self.final = m
             if self.watch.ends_run(m.phase, m.desired_stamp, m.phase in TERMINAL):
-                self.t_done = time.monotonic()
-                self.done.set()
-                if self._final_pose() is not None:
-                    self.got_final.set()
+                self._end()
+
+    def _end(self) -> None:
+        """The run ended at the last state (under the lock)."""
+        self.t_done = time.monotonic()
+        self.done.set()
+        if self._final_pose() is not None:
+            self.got_final.set()
 
     def _on_pose(self, m: PoseMsg) -> None:
         with self.lock:
@@ -190,7 +189,7 @@ class JudgeNode(Node):
             pose = found or self.pose
             final_by = self._final_by() if found is not None else "newest"
             taught = dict(self.taught) if self.taught else None
-            route = self.route
+            route = self.watch.route
         sc, run = self.scenario, self.scenario.run
         terminal = st is not None and st.phase in TERMINAL
         t_first = changes[0][0] if changes else 0.0

@@ -31,8 +31,7 @@ class MonitorNode(Node):
         #: the base's e-stop as its odometry last said: None (no odometry yet) or the reason
         #: ("" when released)
         self.estop: str | None = None
-        self.route: RouteStateMsg | None = None
-        self.watch = RouteWatch()
+        self.watch = RouteWatch()  # the route node's newest state, if there is one
 
     def setup(self) -> None:
         self.subscribe(self.keys.state, ControllerStateMsg, self._on_state)
@@ -40,7 +39,6 @@ class MonitorNode(Node):
         self.subscribe(self.keys.route_state, RouteStateMsg, self._on_route)
 
     def _on_route(self, m: RouteStateMsg) -> None:
-        self.route = m
         if self.watch.on_route(m) and not self.terminal.is_set():  # its own LOST
             self.final = self.state
             self.terminal.set()
@@ -68,7 +66,7 @@ class MonitorNode(Node):
             return f"waiting for the controller's state ({t:.0f} s)"
         d = f"{m.distance_estimate:.3f} m" if m.distance_estimate is not None else "-"
         s = f"{m.s:.2f} px" if m.s == m.s else "-"
-        r = self.route
+        r = self.watch.route
         at = f"key {r.key}/{r.keys_total - 1} " if r is not None else ""
         return (
             f"{at}{m.phase:<11} distance {d:>9}  xi {m.xi:9.3g}  s {s:>9}  pairs {m.n_pairs:4d}"
