@@ -85,6 +85,21 @@ def frames_arg(text: str) -> int:
     return v
 
 
+def int_at_least(least: int, what: str = "a whole number"):
+    """An argparse type: an integer >= ``least`` (``what`` names it in the error)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if v < least:
+            raise argparse.ArgumentTypeError(f"expected {what} >= {least}, got {text!r}")
+        return v
+
+    return parse
+
+
 def tolerance_arg(text: str) -> tuple[float, float]:
     v = floats_arg(text)
     if len(v) != 2 or not all(math.isfinite(x) and x > 0 for x in v):

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from episervo.errors import ConfigError
+from episervo.argtypes import int_at_least, positive_arg
 from episervo.messages import CalibrationMsg, ControllerStateMsg, ImageMsg
 from episervo.route import SwitchPolicy
 from episervo.route import ranking
@@ -330,7 +330,7 @@ def parser():
     )
     p.add_argument(
         "--switch-frames",
-        type=int,
+        type=int_at_least(1, "a number of states"),
         default=SwitchPolicy.switch_frames,
         metavar="N",
         help="an intermediate key is left after N states within reach (default %(default)s)",
@@ -344,7 +344,7 @@ def parser():
     )
     p.add_argument(
         "--min-rank-pairs",
-        type=int,
+        type=int_at_least(8, "a number of pairs"),
         default=RouteOptions.min_rank_pairs,
         metavar="N",
         help="a key joined or recovered to shares at least N pairs with the view "
@@ -352,7 +352,7 @@ def parser():
     )
     p.add_argument(
         "--max-recoveries",
-        type=int,
+        type=int_at_least(0, "a number of recoveries"),
         default=RouteOptions.max_recoveries,
         metavar="N",
         help="losses recovered from (the robot stands, ranks the keys near the lost one "
@@ -360,7 +360,7 @@ def parser():
     )
     p.add_argument(
         "--recover-frames",
-        type=int,
+        type=int_at_least(1, "a number of camera images"),
         default=RouteOptions.recover_frames,
         metavar="N",
         help="camera images a loss stands and looks for a key before the route ends LOST "
@@ -368,7 +368,7 @@ def parser():
     )
     p.add_argument(
         "--resend",
-        type=float,
+        type=positive_arg,
         default=2.0,
         metavar="S",
         help="give the key again when no controller state of it came for S s (default 2)",
@@ -378,24 +378,10 @@ def parser():
 
 def options(a) -> RouteOptions:
     """The route node's options from its parsed command line."""
-    try:
-        switch = SwitchPolicy(switch_frames=a.switch_frames)
-    except ValueError as exc:
-        raise ConfigError(f"--switch-frames: {exc}") from None
-    if not a.resend > 0:
-        raise ConfigError(f"--resend must be > 0 s, got {a.resend}")
-    if a.max_recoveries < 0:
-        raise ConfigError(f"--max-recoveries must be >= 0, got {a.max_recoveries}")
-    if a.recover_frames < 1:
-        raise ConfigError(f"--recover-frames must be >= 1, got {a.recover_frames}")
-    if a.min_rank_pairs < 8:
-        raise ConfigError(
-            f"--min-rank-pairs must be >= 8 (the tracker's least), got {a.min_rank_pairs}"
-        )
     return RouteOptions(
         route=a.route,
         state_path=a.state,
-        switch=switch,
+        switch=SwitchPolicy(switch_frames=a.switch_frames),
         resend_s=a.resend,
         join=a.join,
         min_rank_pairs=a.min_rank_pairs,

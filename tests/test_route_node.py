@@ -816,3 +816,24 @@ def test_a_route_taught_with_another_calibration_is_refused_in_one_line_and_noth
     base = json.loads((la.run / "base.counters.json").read_text())["counters"]
     assert base.get("applied_nonzero", 0) == 0, base
     print(errors[0].split("error: ", 1)[-1])
+
+
+@pytest.mark.parametrize(
+    "flag, value, says",
+    [
+        ("--min-rank-pairs", "3", "a number of pairs >= 8"),
+        ("--recover-frames", "0", "a number of camera images >= 1"),
+        ("--max-recoveries", "x", "a number of recoveries"),
+        ("--switch-frames", "0", "a number of states >= 1"),
+    ],
+)
+def test_a_bad_route_node_option_is_refused_before_it_connects(capsys, flag, value, says):
+    """Refused by the parser, naming the flag and what it expects (not after looking for a
+    router, which would say there is none)."""
+    from episervo_services.route import parser
+
+    with pytest.raises(SystemExit) as e:
+        parser().parse_args(["--route", "r", flag, value])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {flag}: expected {says}" in err, err
